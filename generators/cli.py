@@ -1,0 +1,65 @@
+"""``pz generate <generator>``: the options every generator shares."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+
+from generators.registry import GENERATORS, get_generator
+from generators.runner import generate_dataset
+from pz_dataset.config import ConfigError, describe, load_config, to_dict
+
+log = logging.getLogger(__name__)
+
+
+def add_generator_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by every generator."""
+    p.add_argument("--out", required=False, help="dataset folder (path or fsspec URL)")
+    p.add_argument("--num-episodes", type=int, default=8, help="episodes to generate")
+    p.add_argument("--seed", type=int, default=0, help="run seed; episode seeds derive from it")
+    p.add_argument("--config", metavar="FILE", help="JSON or TOML file of config values")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                   help="override one config value (JSON value; repeatable)")
+    p.add_argument("--episodes-per-shard", type=int, default=64,
+                   help="episodes per zarr shard")
+    p.add_argument("--show-config", action="store_true",
+                   help="print the resolved config as JSON and exit")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Entry point: adds ``pz generate`` to the ``pz`` command."""
+    gen = subparsers.add_parser("generate", help="generate episodes with a generator")
+    sub = gen.add_subparsers(dest="generator", metavar="GENERATOR", required=True)
+    for name in sorted(GENERATORS):
+        g = get_generator(name)
+        keys = "\n".join(f"  {k} = {d}  {h}" for k, d, h in describe(g.config_cls))
+        p = sub.add_parser(name, help=(g.config_cls.__doc__ or "").strip().splitlines()[0],
+                           formatter_class=argparse.RawDescriptionHelpFormatter,
+                           epilog=f"config keys (--set KEY=VALUE):\n{keys}")
+        add_generator_options(p)
+        p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    g = get_generator(args.generator)
+    try:
+        config = load_config(g.config_cls, file=args.config, overrides=args.set)
+    except ConfigError as exc:
+        log.error("%s", exc)
+        return 2
+    if args.show_config:
+        print(json.dumps(to_dict(config), indent=2))
+        return 0
+    if not args.out:
+        log.error("--out is required")
+        return 2
+    if args.num_episodes < 0 or args.episodes_per_shard < 1:
+        log.error("--num-episodes must be >= 0 and --episodes-per-shard >= 1")
+        return 2
+    report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
+                              seed=args.seed, episodes_per_shard=args.episodes_per_shard,
+                              progress=not args.no_progress)
+    print(json.dumps({"out": args.out, **report.as_dict()}))
+    return 1 if report.failed else 0

@@ -1,0 +1,122 @@
+"""Summaries of a dataset: the ``pz info`` table and the ``pz stats`` plots."""
+
+from __future__ import annotations
+
+import os
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from pz_dataset.io.reader import Dataset
+
+
+def info_table(ds: Dataset) -> str:
+    """Episodes, frames, points and stored bytes per category and subtype."""
+    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for e in ds.entries:
+        groups[(e["category"], e["subtype"])].append(e)
+    header = ("category", "subtype", "episodes", "frames", "points", "mean N", "bytes",
+              "bytes/ep")
+    rows = []
+
+    def row(cat: str, sub: str, es: list[dict]) -> tuple[str, ...]:
+        n = len(es)
+        pts = sum(int(e["N"]) for e in es)
+        nbytes = sum(int(e["nbytes"]) for e in es)
+        return (cat, sub, str(n), str(sum(int(e["T"]) for e in es)), str(pts),
+                f"{pts / n:.0f}" if n else "-", _human(nbytes), _human(nbytes / n) if n else "-")
+
+    for (cat, sub), es in sorted(groups.items()):
+        rows.append(row(cat, sub, es))
+    rows.append(row("all", "", list(ds.entries)))
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    fmt = lambda r: "  ".join(c.ljust(w) if i < 2 else c.rjust(w)  # noqa: E731
+                              for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+    lines = [f"{ds.url}  (format {ds.info.format_version}, {len(ds)} episodes)",
+             fmt(header), fmt(tuple("-" * w for w in widths))]
+    lines += [fmt(r) for r in rows[:-1]] + [fmt(tuple("-" * w for w in widths)), fmt(rows[-1])]
+    return "\n".join(lines)
+
+
+def _human(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if abs(n) < 1000 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000.0
+    return f"{n:.1f} TB"
+
+
+def write_stats_plots(ds: Dataset, out: str | os.PathLike[str], *,
+                      max_episodes: int = 2000) -> list[Path]:
+    """Write motion.png, points.png and visibility.png into ``out``; returns the paths.
+
+    Motion is each episode's mean final displacement of its tracked points [m];
+    visibility is the fraction of tracked points visible at each frame.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    n = len(ds)
+    picks = np.unique(np.linspace(0, n - 1, min(n, max_episodes)).astype(int)) if n else []
+    motion: dict[str, list[float]] = defaultdict(list)
+    points: dict[str, list[int]] = defaultdict(list)
+    vis: dict[str, list[np.ndarray]] = defaultdict(list)
+    for i in picks:
+        entry = ds.entries[int(i)]
+        ep = ds[int(i)]
+        cat = entry["category"]
+        tracks = ep.tracks
+        motion[cat].append(float(np.linalg.norm(tracks[-1] - tracks[0], axis=-1).mean()))
+        points[cat].append(int(entry["N"]))
+        vis[cat].append(ep.visible.mean(axis=1))
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for cat, vals in sorted(motion.items()):
+        ax.hist(np.array(vals) * 100, bins=30, alpha=0.6, label=f"{cat} ({len(vals)})")
+    ax.set_xlabel("mean final displacement per episode [cm]")
+    ax.set_ylabel("episodes")
+    ax.set_title("Motion magnitude per category")
+    ax.legend()
+    paths.append(_save(fig, out / "motion.png"))
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for cat, vals in sorted(points.items()):
+        ax.hist(vals, bins=30, alpha=0.6, label=f"{cat} ({len(vals)})")
+    ax.set_xlabel("tracked points N per episode")
+    ax.set_ylabel("episodes")
+    ax.set_title("Points per episode")
+    ax.legend()
+    paths.append(_save(fig, out / "points.png"))
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for cat, curves in sorted(vis.items()):
+        T = min(len(c) for c in curves)
+        stack = np.stack([c[:T] for c in curves])
+        mean = stack.mean(axis=0)
+        ax.plot(np.arange(T), mean, label=f"{cat} ({len(curves)})")
+        ax.fill_between(np.arange(T), np.percentile(stack, 10, axis=0),
+                        np.percentile(stack, 90, axis=0), alpha=0.2)
+    ax.set_xlabel("frame")
+    ax.set_ylabel("fraction of tracked points visible")
+    ax.set_ylim(0, 1.02)
+    ax.set_title("Visibility over time (mean, 10-90th percentile)")
+    ax.legend()
+    paths.append(_save(fig, out / "visibility.png"))
+    return paths
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    tmp = path.with_name(f".tmp-{path.name}")
+    fig.tight_layout()
+    fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,1 @@
+"""Files: the zarr shard writer and reader, the manifest and info file."""

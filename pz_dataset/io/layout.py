@@ -1,0 +1,123 @@
+"""Names and paths of a dataset folder, and the file-system plumbing under them.
+
+A dataset folder (a local path or any fsspec URL)::
+
+    DATASET/
+      info.json                 format version, counts, generator configs, creation facts
+      manifest.jsonl            header line, then one JSON line per committed episode
+      shards/
+        w0-000000.zarr/         a zarr v3 group holding many episodes
+          zarr.json             attributes["pz"]: format version, shard name, entries
+          episodes/
+            <episode_id>/       one group per episode; attributes["meta"] = episode meta
+              rgb/  depth/  instance/  K/  cam_to_world/  track_uv/  tracks/
+              visible/  point_instance/  point_part/  cond_tracks/  cond_idx/  actuators/
+        .tmp-w0-000001-<hex>.zarr/   a shard being written: never read
+
+The manifest is authoritative: an episode exists when its line is in
+``manifest.jsonl``. Shards appear only complete (written under a ``.tmp-`` name,
+then renamed), and the manifest and info files are replaced whole.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import uuid
+from typing import Any
+
+import fsspec
+from fsspec.implementations.local import LocalFileSystem
+
+INFO_FILE = "info.json"
+MANIFEST_FILE = "manifest.jsonl"
+SHARDS_DIR = "shards"
+SHARD_SUFFIX = ".zarr"
+TMP_PREFIX = ".tmp-"
+EPISODES_GROUP = "episodes"
+
+#: Columns of every manifest line, in order.
+MANIFEST_COLUMNS = ("episode_id", "shard", "category", "subtype", "split", "seed",
+                    "T", "H", "W", "N", "Na", "G", "nbytes", "checksum")
+
+
+def shard_name(writer_tag: str, index: int) -> str:
+    """Final name of a shard, e.g. ``w0-000003.zarr``."""
+    return f"{writer_tag}-{index:06d}{SHARD_SUFFIX}"
+
+
+def tmp_shard_name(writer_tag: str, index: int) -> str:
+    return f"{TMP_PREFIX}{writer_tag}-{index:06d}-{uuid.uuid4().hex[:8]}{SHARD_SUFFIX}"
+
+
+def episode_path(episode_id: str) -> str:
+    """Path of an episode's group inside its shard."""
+    return f"{EPISODES_GROUP}/{episode_id}"
+
+
+class Location:
+    """A dataset root as an fsspec file system plus a path on it."""
+
+    def __init__(self, path_or_url: str | os.PathLike[str]):
+        text = os.fspath(path_or_url)
+        self.url = text
+        self.fs, self.root = fsspec.core.url_to_fs(text)
+        self.root = self.root.rstrip("/") or "/"
+        self.is_local = isinstance(self.fs, LocalFileSystem)
+
+    def join(self, *parts: str) -> str:
+        return "/".join([self.root, *parts])
+
+    def url_of(self, *parts: str) -> str:
+        """URL (or local path) of a path under the root, for zarr's stores."""
+        if self.is_local:
+            return os.path.join(self.root, *parts)
+        protocol = self.fs.protocol[0] if isinstance(self.fs.protocol, tuple) else self.fs.protocol
+        return f"{protocol}://" + self.join(*parts).lstrip("/")
+
+    def exists(self, *parts: str) -> bool:
+        return self.fs.exists(self.join(*parts))
+
+    def read_text(self, *parts: str) -> str:
+        with self.fs.open(self.join(*parts), "rb") as f:
+            return f.read().decode("utf-8")
+
+    def write_text_atomic(self, text: str, *parts: str) -> None:
+        """Write a file so that readers see the old or the new content, never half."""
+        final = self.join(*parts)
+        parent = final.rsplit("/", 1)[0]
+        tmp = f"{parent}/{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{final.rsplit('/', 1)[1]}"
+        self.fs.makedirs(parent, exist_ok=True)
+        data = text.encode("utf-8")
+        if self.is_local:
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, final)
+        else:  # object stores: one PUT is atomic; rename where the fs has one
+            self.fs.pipe_file(tmp, data)
+            self.fs.mv(tmp, final)
+
+    def rename_dir(self, src: str, dst: str) -> None:
+        """Rename a directory (atomic on a local file system)."""
+        if self.is_local:
+            os.replace(src, dst)
+        else:
+            self.fs.mv(src, dst, recursive=True)
+
+    def listdir(self, *parts: str) -> list[str]:
+        """Base names of the entries of a directory ([] if it does not exist)."""
+        path = self.join(*parts)
+        if not self.fs.exists(path):
+            return []
+        names = self.fs.ls(path, detail=False)
+        return sorted(n.rstrip("/").rsplit("/", 1)[-1] for n in names)
+
+    def du(self, *parts: str) -> int:
+        """Bytes stored under a path."""
+        return int(self.fs.du(self.join(*parts), total=True))
+
+
+def dumps_line(obj: dict[str, Any]) -> str:
+    return json.dumps(obj, sort_keys=False, separators=(",", ":"), allow_nan=False)

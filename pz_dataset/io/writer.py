@@ -1,0 +1,274 @@
+"""Crash-safe, resumable writer of zarr v3 shards and the dataset manifest."""
+
+from __future__ import annotations
+
+import logging
+import os
+from typing import Any
+
+import numpy as np
+import zarr
+
+from pz_dataset.episode import Episode
+from pz_dataset.io.layout import (
+    EPISODES_GROUP,
+    INFO_FILE,
+    MANIFEST_FILE,
+    SHARD_SUFFIX,
+    SHARDS_DIR,
+    TMP_PREFIX,
+    Location,
+    episode_path,
+    shard_name,
+    tmp_shard_name,
+)
+from pz_dataset.io.metadata import (
+    DatasetFormatError,
+    DatasetInfo,
+    check_format_version,
+    config_key,
+    creation_facts,
+    manifest_text,
+    now_iso,
+    read_info,
+    read_manifest,
+    summarize,
+)
+from pz_dataset.io.zarr_store import compressor_for, store_for
+from pz_dataset.schema import EPISODE_FIELDS, FORMAT_VERSION
+
+log = logging.getLogger(__name__)
+
+SHARD_ATTR = "pz"
+
+
+class DatasetWriter:
+    """Append episodes to a dataset folder, many episodes per zarr shard.
+
+    Guarantees:
+
+    - a shard becomes visible only complete: it is written under a ``.tmp-``
+      name and renamed when it holds ``episodes_per_shard`` episodes (or
+      ``max_shard_bytes``), or when the writer closes;
+    - ``manifest.jsonl`` and ``info.json`` are replaced whole after each shard;
+    - opening a writer on an existing folder resumes it: complete shards that
+      a killed writer renamed but did not list are adopted, abandoned ``.tmp-``
+      shards are deleted, and :meth:`has` reports the committed episode ids so
+      callers skip them.
+
+    Leaving the ``with`` block by an exception (Ctrl-C included) commits the
+    episodes already written, then re-raises.
+
+    Args:
+        path: dataset folder, a local path or an fsspec URL.
+        episodes_per_shard: episodes per shard before it is committed.
+        max_shard_bytes: commit a shard early once it stores this many bytes.
+        writer_tag: prefix of this writer's shard names; parallel writers into
+            one folder need distinct tags (and one manifest owner).
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, episodes_per_shard: int = 64,
+                 max_shard_bytes: int = 1 << 30, writer_tag: str = "w0"):
+        if episodes_per_shard < 1:
+            raise ValueError(f"episodes_per_shard must be >= 1, got {episodes_per_shard}")
+        if not writer_tag or not all(c.isalnum() or c in "_" for c in writer_tag):
+            raise ValueError(f"writer_tag {writer_tag!r} must be letters, digits or '_'")
+        self.loc = Location(path)
+        self.episodes_per_shard = episodes_per_shard
+        self.max_shard_bytes = max_shard_bytes
+        self.writer_tag = writer_tag
+        self.loc.fs.makedirs(self.loc.join(SHARDS_DIR), exist_ok=True)
+        self._info = self._load_or_create_info()
+        header, self._entries = read_manifest(self.loc)
+        self._revision = int(header.get("revision", 0))
+        self._ids = {e["episode_id"] for e in self._entries}
+        self._recover()
+        self._shard_tmp: str | None = None
+        self._shard_final: str | None = None
+        self._shard_root: zarr.Group | None = None
+        self._shard_entries: list[dict[str, Any]] = []
+        self._shard_bytes = 0
+        self._next_index = self._next_shard_index()
+        self._closed = False
+
+    # -- public API ---------------------------------------------------------------
+
+    def has(self, episode_id: str) -> bool:
+        """Whether the episode is committed or already written to the open shard."""
+        return episode_id in self._ids
+
+    @property
+    def num_committed(self) -> int:
+        return len(self._entries)
+
+    def write(self, episode: Episode) -> dict[str, Any]:
+        """Write one episode into the open shard; returns its manifest entry.
+
+        Raises:
+            ValueError: the episode id is already in the dataset.
+            SchemaError: the episode does not match the schema.
+        """
+        if self._closed:
+            raise RuntimeError("writer is closed")
+        episode.check_structure()
+        eid = episode.episode_id
+        if eid in self._ids:
+            raise ValueError(f"episode {eid!r} is already in {self.loc.url}")
+        if self._shard_root is None:
+            self._open_shard()
+        assert self._shard_root is not None and self._shard_final is not None
+        dims = episode.dims
+        try:
+            self._write_group(episode, dims)
+        except BaseException:
+            # never leave a partial episode inside a shard that will be committed
+            self.loc.fs.rm(self.loc.join(SHARDS_DIR, self._shard_tmp, episode_path(eid)),
+                           recursive=True)
+            raise
+        nbytes = self.loc.du(SHARDS_DIR, self._shard_tmp, episode_path(eid))
+        entry = {
+            "episode_id": eid,
+            "shard": self._shard_final,
+            "category": episode.meta["category"],
+            "subtype": episode.meta["subtype"],
+            "split": episode.meta["split"],
+            "seed": int(episode.meta["seed"]),
+            **{k: int(v) for k, v in dims.items()},
+            "nbytes": nbytes,
+            "checksum": episode.checksum(),
+        }
+        key = config_key(episode.meta["generator"], episode.meta["config"])
+        self._info.generator_configs.setdefault(key, {
+            "generator": episode.meta["generator"],
+            "generator_version": episode.meta["generator_version"],
+            "config": episode.meta["config"],
+        })
+        self._shard_entries.append(entry)
+        self._ids.add(eid)
+        self._shard_bytes += nbytes
+        if (len(self._shard_entries) >= self.episodes_per_shard
+                or self._shard_bytes >= self.max_shard_bytes):
+            self.commit()
+        return entry
+
+    def commit(self) -> None:
+        """Make the open shard and its episodes visible (no-op if none is open)."""
+        if self._shard_root is None:
+            return
+        assert self._shard_tmp is not None and self._shard_final is not None
+        if not self._shard_entries:  # nothing complete in it: drop it
+            self.loc.fs.rm(self.loc.join(SHARDS_DIR, self._shard_tmp), recursive=True)
+            self._next_index -= 1
+            self._shard_root = None
+            self._shard_tmp = self._shard_final = None
+            return
+        self._shard_root.attrs[SHARD_ATTR] = {
+            "format_version": FORMAT_VERSION,
+            "shard": self._shard_final,
+            "entries": self._shard_entries,
+        }
+        self.loc.rename_dir(self.loc.join(SHARDS_DIR, self._shard_tmp),
+                            self.loc.join(SHARDS_DIR, self._shard_final))
+        log.info("committed shard %s (%d episodes)", self._shard_final, len(self._shard_entries))
+        self._entries.extend(self._shard_entries)
+        self._shard_root = None
+        self._shard_tmp = self._shard_final = None
+        self._shard_entries = []
+        self._shard_bytes = 0
+        self._write_manifest_and_info()
+
+    def close(self) -> None:
+        """Commit the open shard and refresh the manifest and info."""
+        if self._closed:
+            return
+        self.commit()
+        self._write_manifest_and_info()
+        self._closed = True
+
+    def __enter__(self) -> DatasetWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- internals ----------------------------------------------------------------
+
+    def _write_group(self, episode: Episode, dims: dict[str, int]) -> None:
+        assert self._shard_root is not None
+        group = self._shard_root.require_group(EPISODES_GROUP).create_group(episode.episode_id)
+        for spec in EPISODE_FIELDS:
+            data = getattr(episode, spec.name)
+            arr = group.create_array(
+                spec.name, shape=data.shape, dtype=spec.np_dtype,
+                chunks=spec.resolve_chunks(dims),
+                compressors=[compressor_for(spec.codec, spec.np_dtype.itemsize)],
+                fill_value=np.zeros((), dtype=spec.np_dtype).item(),
+                attributes={"unit": spec.unit, "frame": spec.frame},
+            )
+            if data.size:
+                arr[...] = data
+        group.attrs["meta"] = episode.meta
+
+    def _load_or_create_info(self) -> DatasetInfo:
+        if self.loc.exists(INFO_FILE):
+            return read_info(self.loc)
+        if self.loc.exists(MANIFEST_FILE):
+            raise DatasetFormatError(f"{self.loc.url}: has {MANIFEST_FILE} but no {INFO_FILE}")
+        info = DatasetInfo(created=creation_facts())
+        self.loc.write_text_atomic(info.to_json(), INFO_FILE)
+        return info
+
+    def _recover(self) -> None:
+        """Adopt complete but unlisted shards; delete abandoned temporary shards."""
+        listed = {e["shard"] for e in self._entries}
+        adopted = 0
+        for name in self.loc.listdir(SHARDS_DIR):
+            path = self.loc.join(SHARDS_DIR, name)
+            if name.startswith(TMP_PREFIX):
+                log.warning("removing unfinished shard %s", path)
+                self.loc.fs.rm(path, recursive=True)
+            elif name.endswith(SHARD_SUFFIX) and name not in listed:
+                entries = self._shard_entries_on_disk(name)
+                new = [e for e in entries if e["episode_id"] not in self._ids]
+                if len(new) != len(entries):
+                    raise DatasetFormatError(
+                        f"{path}: holds episodes already listed in another shard")
+                self._entries.extend(new)
+                self._ids.update(e["episode_id"] for e in new)
+                adopted += len(new)
+                log.warning("adopted shard %s (%d episodes) missing from the manifest",
+                            name, len(new))
+        if adopted or self._info.manifest_revision != self._revision:
+            self._write_manifest_and_info()
+
+    def _shard_entries_on_disk(self, name: str) -> list[dict[str, Any]]:
+        root = zarr.open_group(store_for(self.loc, SHARDS_DIR, name, read_only=True), mode="r")
+        attrs = root.attrs.get(SHARD_ATTR)
+        if not isinstance(attrs, dict) or "entries" not in attrs:
+            raise DatasetFormatError(f"{self.loc.url}/{SHARDS_DIR}/{name}: shard has no "
+                                     f"'{SHARD_ATTR}' attributes; it was not written by pz")
+        check_format_version(attrs.get("format_version", "?"), f"{self.loc.url}/{name}")
+        return list(attrs["entries"])
+
+    def _next_shard_index(self) -> int:
+        prefix = f"{self.writer_tag}-"
+        used = [int(n[len(prefix):len(prefix) + 6]) for n in self.loc.listdir(SHARDS_DIR)
+                if n.startswith(prefix) and n.endswith(SHARD_SUFFIX)]
+        return max(used, default=-1) + 1
+
+    def _open_shard(self) -> None:
+        self._shard_final = shard_name(self.writer_tag, self._next_index)
+        self._shard_tmp = tmp_shard_name(self.writer_tag, self._next_index)
+        self._next_index += 1
+        store = store_for(self.loc, SHARDS_DIR, self._shard_tmp, read_only=False)
+        self._shard_root = zarr.open_group(store, mode="w", zarr_format=3)
+
+    def _write_manifest_and_info(self) -> None:
+        self._revision += 1
+        self.loc.write_text_atomic(manifest_text(self._revision, self._entries), MANIFEST_FILE)
+        info = self._info
+        info.manifest_revision = self._revision
+        info.counts, info.num_frames = summarize(self._entries)
+        info.num_episodes = len(self._entries)
+        info.updated = now_iso()
+        self.loc.write_text_atomic(info.to_json(), INFO_FILE)

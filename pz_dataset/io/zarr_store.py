@@ -1,0 +1,32 @@
+"""zarr v3 stores and codecs for the dataset's shards."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import zarr
+from zarr.codecs import BloscCodec
+
+from pz_dataset.io.layout import Location
+from pz_dataset.schema import Codec
+
+#: zarr compressor for each schema codec. Chosen by benchmarks/perf/compression.py
+#: (figures in docs/performance.md).
+CODEC_SETTINGS: dict[Codec, dict[str, Any]] = {
+    Codec.LZ4: {"cname": "lz4", "clevel": 5, "shuffle": "shuffle"},
+    Codec.ZSTD: {"cname": "zstd", "clevel": 3, "shuffle": "shuffle"},
+}
+
+
+def compressor_for(codec: Codec, dtype_size: int) -> BloscCodec:
+    settings = dict(CODEC_SETTINGS[codec])
+    if dtype_size == 1 and settings["shuffle"] == "shuffle":
+        settings["shuffle"] = "bitshuffle"  # byte shuffle is a no-op on 1-byte types
+    return BloscCodec(typesize=dtype_size, **settings)
+
+
+def store_for(loc: Location, *parts: str, read_only: bool) -> zarr.abc.store.Store:
+    """A zarr store for a folder under the dataset root."""
+    if loc.is_local:
+        return zarr.storage.LocalStore(loc.url_of(*parts), read_only=read_only)
+    return zarr.storage.FsspecStore.from_url(loc.url_of(*parts), read_only=read_only)

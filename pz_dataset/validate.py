@@ -1,0 +1,252 @@
+"""Validation of episodes and dataset folders: ``pz validate PATH``.
+
+Checks, each reported with the episode and field it concerns:
+
+- schema: every field present with its dtype and a shape consistent with the
+  others; meta keys; dimension ranges;
+- values: no NaN or inf, depth >= 0, intrinsics and poses well formed, ids in
+  range, track pixels inside the image and on foreground;
+- geometry: frame-0 tracks equal the unprojection of frame-0 depth at
+  ``track_uv`` (within 1 mm), conditioning tracks equal the dense tracks at
+  ``cond_idx``, no point is visible outside the image or behind the camera;
+- dataset: info against manifest, manifest against shards, checksums.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pz_dataset.episode import Episode, check_meta
+from pz_dataset.geometry import in_image, project, rotation_error, unproject
+from pz_dataset.io.layout import SHARDS_DIR, TMP_PREFIX, Location
+from pz_dataset.io.metadata import read_info, read_manifest, summarize
+from pz_dataset.io.reader import Dataset, ShardError
+from pz_dataset.schema import EPISODE_FIELDS, FIELD_NAMES, SchemaError, infer_dims
+
+#: Largest allowed distance between frame-0 tracks and unprojected depth [m].
+UNPROJECT_TOL_M = 1e-3
+_FLOAT_FIELDS = [f.name for f in EPISODE_FIELDS if f.np_dtype.kind == "f"]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One finding. ``severity`` is ``"error"`` or ``"warning"``."""
+
+    episode: str  # episode id, or "-" for dataset-level findings
+    field: str  # schema field, "meta", "manifest", "info" or "shard"
+    message: str
+    severity: str = "error"
+
+
+@dataclass
+class Report:
+    """Findings of a validation run."""
+
+    episodes_checked: int = 0
+    problems: list[Problem] = field(default_factory=list)
+
+    @property
+    def errors(self) -> list[Problem]:
+        return [p for p in self.problems if p.severity == "error"]
+
+    @property
+    def warnings(self) -> list[Problem]:
+        return [p for p in self.problems if p.severity == "warning"]
+
+    @property
+    def ok(self) -> bool:
+        return not self.errors
+
+    def format(self, max_rows: int = 200) -> str:
+        lines = [f"checked {self.episodes_checked} episodes: {len(self.errors)} errors, "
+                 f"{len(self.warnings)} warnings"]
+        for p in self.problems[:max_rows]:
+            lines.append(f"  {p.severity.upper():7s} {p.episode}  [{p.field}]  {p.message}")
+        if len(self.problems) > max_rows:
+            lines.append(f"  ... and {len(self.problems) - max_rows} more")
+        return "\n".join(lines)
+
+
+def check_episode(ep: Episode, entry: dict[str, Any] | None = None) -> list[Problem]:
+    """Every per-episode check; ``entry`` (its manifest line) adds the manifest checks."""
+    eid = str(ep.meta.get("episode_id", entry["episode_id"] if entry else "?"))
+    problems: list[Problem] = []
+
+    def bad(field_name: str, message: str) -> None:
+        problems.append(Problem(eid, field_name, message))
+
+    # -- schema
+    for spec in EPISODE_FIELDS:
+        a = getattr(ep, spec.name)
+        if a.dtype != spec.np_dtype:
+            bad(spec.name, f"dtype {a.dtype}, expected {spec.dtype}")
+    try:
+        dims = infer_dims({n: getattr(ep, n).shape for n in FIELD_NAMES})
+    except SchemaError as exc:
+        bad(exc.field, str(exc).split(": ", 1)[-1])
+        return problems
+    try:
+        check_meta(ep.meta)
+    except SchemaError as exc:
+        bad("meta", str(exc).split(": ", 1)[-1])
+    if problems:
+        return problems
+
+    # -- manifest line against the episode
+    if entry is not None:
+        for k, v in dims.items():
+            if int(entry[k]) != v:
+                bad("manifest", f"manifest says {k}={entry[k]}, arrays give {k}={v}")
+        for k in ("category", "subtype", "split", "seed"):
+            if entry[k] != ep.meta.get(k):
+                bad("manifest", f"manifest says {k}={entry[k]!r}, meta says {ep.meta.get(k)!r}")
+        checksum = ep.checksum()
+        if checksum != entry["checksum"]:
+            bad("manifest", f"checksum mismatch: stored {entry['checksum'][:19]}..., "
+                f"content {checksum[:19]}...")
+
+    # -- finite values
+    finite_ok = True
+    for name in _FLOAT_FIELDS:
+        a = getattr(ep, name)
+        n_bad = int(a.size - np.isfinite(a).sum())
+        if n_bad:
+            bad(name, f"{n_bad} NaN or inf values")
+            finite_ok = False
+    if not finite_ok:
+        return problems
+
+    T, H, W, N = dims["T"], dims["H"], dims["W"], dims["N"]
+    # -- ranges
+    if (ep.depth < 0).any():
+        bad("depth", f"{int((ep.depth < 0).sum())} negative depths")
+    K = ep.K.astype(np.float64)
+    if not (K[0, 0] > 0 and K[1, 1] > 0 and np.allclose(K[2], [0, 0, 1]) and K[1, 0] == 0):
+        bad("K", f"not a pinhole intrinsics matrix: {K.tolist()}")
+    cams = ep.cam_to_world.astype(np.float64)
+    rot_err = rotation_error(cams[:, :3, :3])
+    if (rot_err > 1e-4).any() or (np.linalg.det(cams[:, :3, :3]) <= 0).any():
+        bad("cam_to_world", f"rotation not orthonormal (max error {rot_err.max():.2e})")
+    if not np.allclose(cams[:, 3], [0, 0, 0, 1]):
+        bad("cam_to_world", "last row is not [0, 0, 0, 1]")
+    uv = ep.track_uv
+    inside = (uv[:, 0] >= -0.5) & (uv[:, 0] < W - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] < H - 0.5)
+    if not inside.all():
+        bad("track_uv", f"{int((~inside).sum())} points outside the {W}x{H} image")
+        return problems
+    col = np.rint(uv[:, 0]).astype(np.int64)
+    row = np.rint(uv[:, 1]).astype(np.int64)
+    if len(np.unique(row * W + col)) != N:
+        bad("track_uv", "two tracked points share a pixel")
+    fg = int((ep.instance[0] > 0).sum())
+    if fg != N:
+        bad("track_uv", f"frame 0 has {fg} foreground pixels but N={N} points are tracked")
+    if (ep.point_instance == 0).any():
+        bad("point_instance", f"{int((ep.point_instance == 0).sum())} points with id 0")
+    elif not np.array_equal(ep.instance[0, row, col], ep.point_instance):
+        n = int((ep.instance[0, row, col] != ep.point_instance).sum())
+        bad("point_instance", f"{n} points disagree with instance[0] at their pixel")
+    if not ep.visible[0].all():
+        bad("visible", f"{int((~ep.visible[0]).sum())} points invisible at frame 0, "
+            "where every tracked point is a seen pixel")
+    ci = ep.cond_idx
+    if ((ci < -1) | (ci >= N)).any():
+        bad("cond_idx", f"indices {ci.tolist()} outside -1..{N - 1}")
+    if dims["G"]:
+        q = ep.actuators[..., 3:7].astype(np.float64)
+        qn = np.linalg.norm(q, axis=-1)
+        if (np.abs(qn - 1) > 1e-3).any():
+            bad("actuators", f"quaternion norm off 1 by up to {np.abs(qn - 1).max():.2e}")
+        c = ep.actuators[..., 7]
+        if ((c < 0) | (c > 1)).any():
+            bad("actuators", "closure outside [0, 1]")
+
+    # -- geometry
+    p0 = unproject(uv, ep.depth[0, row, col], K, cams[0])
+    err = np.linalg.norm(p0 - ep.tracks[0].astype(np.float64), axis=-1)
+    if err.max() > UNPROJECT_TOL_M:
+        bad("tracks", f"frame-0 tracks differ from unprojected depth by up to "
+            f"{err.max() * 1000:.2f} mm (> {UNPROJECT_TOL_M * 1000:.0f} mm) at "
+            f"{int((err > UNPROJECT_TOL_M).sum())} points")
+    valid = (ci >= 0) & (ci < N)
+    if valid.any():
+        diff = np.abs(ep.cond_tracks[:, valid] - ep.tracks[:, ci[valid]]).max()
+        if diff > 1e-6:
+            bad("cond_tracks", f"differ from tracks at cond_idx by up to {diff:.3g} m")
+    outside = 0
+    for t in range(T):
+        puv, z = project(ep.tracks[t], K, cams[t])
+        outside += int((ep.visible[t] & ~in_image(puv, z, H, W)).sum())
+    if outside:
+        bad("visible", f"{outside} point-frames marked visible outside the image or "
+            "behind the camera")
+    return problems
+
+
+def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
+                     progress: Callable[[Iterable[Any]], Iterable[Any]] | None = None) -> Report:
+    """Validate a dataset folder; never raises for bad content, reports it."""
+    report = Report()
+    loc = Location(path_or_url)
+
+    def bad(where: str, field_name: str, message: str, severity: str = "error") -> None:
+        report.problems.append(Problem(where, field_name, message, severity))
+
+    try:
+        info = read_info(loc)
+        header, entries = read_manifest(loc)
+    except Exception as exc:  # version errors and format errors alike
+        bad("-", "info", str(exc))
+        return report
+
+    # -- info against manifest
+    counts, frames = summarize(entries)
+    if info.manifest_revision == header.get("revision"):
+        if info.counts != counts or info.num_episodes != len(entries) or info.num_frames != frames:
+            bad("-", "info", f"counts {info.counts} / {info.num_episodes} episodes / "
+                f"{info.num_frames} frames disagree with the manifest's {counts} / "
+                f"{len(entries)} / {frames}")
+    else:
+        bad("-", "info", f"info.json describes manifest revision {info.manifest_revision}, "
+            f"the manifest is revision {header.get('revision')} (a writer stopped between "
+            "the two updates); reopen the writer or run `pz repair` to refresh it", "warning")
+    dup = [k for k, n in Counter(e["episode_id"] for e in entries).items() if n > 1]
+    if dup:
+        bad("-", "manifest", f"duplicate episode ids: {dup[:5]}")
+
+    # -- shards on disk against the manifest
+    listed = {e["shard"] for e in entries}
+    on_disk = set(loc.listdir(SHARDS_DIR))
+    for name in sorted(listed - on_disk):
+        bad("-", "shard", f"shard {name} is in the manifest but not on disk")
+    for name in sorted(on_disk - listed):
+        if name.startswith(TMP_PREFIX):
+            bad("-", "shard", f"{name} is an unfinished shard of an interrupted writer "
+                "(never read; reopening the writer removes it)", "warning")
+        else:
+            bad("-", "shard", f"shard {name} is not in the manifest (reopening the writer "
+                "or `pz repair` adopts it)", "warning")
+
+    if not check_arrays:
+        return report
+    ds = Dataset(loc, info, entries)
+    items: Iterable[int] = range(len(entries))
+    if progress is not None:
+        items = progress(items)
+    for i in items:
+        entry = entries[i]
+        if entry["shard"] not in on_disk:
+            continue
+        try:
+            ep = ds[i]
+            report.problems.extend(check_episode(ep, entry))
+        except ShardError as exc:
+            field_name = next((n for n in FIELD_NAMES if f"'{n}'" in str(exc)), "shard")
+            bad(entry["episode_id"], field_name, str(exc))
+        report.episodes_checked += 1
+    return report
