@@ -69,8 +69,9 @@ class Split(StrEnum):
 class Codec(StrEnum):
     """Compression of a stored array (all lossless; see docs/performance.md)."""
 
-    LZ4 = "lz4"  # Blosc LZ4 with byte shuffle: fast decode, for arrays the loader reads
-    ZSTD = "zstd"  # Blosc Zstandard with byte shuffle: smaller, for the rest
+    LZ4HC = "lz4hc"  # Blosc LZ4HC level 9, byte shuffle: fastest decode, for what the loader reads
+    LZ4HC_BIT = "lz4hc-bit"  # Blosc LZ4HC level 9, bit shuffle: for booleans the loader reads
+    ZSTD = "zstd"  # Blosc Zstandard level 3, byte shuffle: smallest, for the rest
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ _PC = POINT_CHUNK
 #: Every array of an episode, in canonical order.
 EPISODE_FIELDS: tuple[FieldSpec, ...] = (
     FieldSpec("rgb", "uint8", ("T", "H", "W", 3), "-", "image",
-              "rendered color, sRGB, channels R, G, B", (1, "H", "W", 3), Codec.LZ4),
+              "rendered color, sRGB, channels R, G, B", (1, "H", "W", 3), Codec.LZ4HC),
     FieldSpec("depth", "float32", ("T", "H", "W"), "m", "camera",
               "metric z-depth along the camera's optical axis; 0 where no surface",
               (1, "H", "W"), Codec.ZSTD),
@@ -138,16 +139,16 @@ EPISODE_FIELDS: tuple[FieldSpec, ...] = (
               "pixel (u, v) of each tracked point in frame 0", (_PC, 2), Codec.ZSTD),
     FieldSpec("tracks", "float32", ("T", "N", 3), "m", "world",
               "position of each tracked surface point at every frame",
-              ("T", _PC, 3), Codec.LZ4),
+              ("T", _PC, 3), Codec.LZ4HC),
     FieldSpec("visible", "bool", ("T", "N"), "-", "-",
-              "point unoccluded and inside the image at frame t", ("T", _PC), Codec.LZ4),
+              "point unoccluded and inside the image at frame t", ("T", _PC), Codec.LZ4HC_BIT),
     FieldSpec("point_instance", "uint16", ("N",), "-", "-",
               "instance id of each tracked point (>= 1)", (_PC,), Codec.ZSTD),
     FieldSpec("point_part", "uint16", ("N",), "-", "-",
               "rigid part id of each tracked point within its instance (0 for a "
               "single-part object or a deformable)", (_PC,), Codec.ZSTD),
     FieldSpec("cond_tracks", "float32", ("T", "Na", 3), "m", "world",
-              "conditioning trajectories given to the model", ("T", "Na", 3), Codec.LZ4),
+              "conditioning trajectories given to the model", ("T", "Na", 3), Codec.LZ4HC),
     FieldSpec("cond_idx", "int32", ("Na",), "-", "-",
               "index into N of each conditioning track, or -1 for an actuator path",
               ("Na",), Codec.ZSTD),
@@ -217,7 +218,8 @@ class SchemaError(ValueError):
 
 
 def _fmt_shape(shape: tuple[str | int, ...]) -> str:
-    return "(" + ", ".join(str(s) for s in shape) + ")"
+    inner = ", ".join(str(s) for s in shape)
+    return f"({inner},)" if len(shape) == 1 else f"({inner})"
 
 
 def markdown_table() -> str:
@@ -247,5 +249,27 @@ def markdown_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def write_docs(path: str) -> None:
+    """Replace the schema tables between the markers of a Markdown file."""
+    import os
+
+    begin, end = "<!-- schema:begin -->\n", "<!-- schema:end -->"
+    with open(path) as f:
+        text = f.read()
+    if begin not in text or end not in text:
+        raise SystemExit(f"{path}: no {begin.strip()} ... {end} markers")
+    head, rest = text.split(begin, 1)
+    tail = rest.split(end, 1)[1]
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(head + begin + markdown_table() + end + tail)
+    os.replace(tmp, path)
+
+
 if __name__ == "__main__":
-    print(markdown_table(), end="")
+    import sys
+
+    if len(sys.argv) == 3 and sys.argv[1] == "--write":
+        write_docs(sys.argv[2])
+    else:
+        print(markdown_table(), end="")

@@ -20,16 +20,16 @@ class TestSceneConfig:
     num_frames: int = 10
     #: frame rate of the stored frames [1/s]
     fps: float = 10.0
-    #: image height [px]
-    height: int = 256
+    #: image height [px]; 224 matches the model input, so the loader need not resample
+    height: int = 224
     #: image width [px]
-    width: int = 256
+    width: int = 224
     #: number of moving objects [min, max]
     num_objects: tuple[int, int] = (1, 2)
     #: shapes to draw from
     shapes: tuple[str, ...] = ("box", "sphere")
     #: object size (box edge, sphere diameter) [m]
-    size_m: tuple[float, float] = (0.15, 0.4)
+    size_m: tuple[float, float] = (0.2, 0.45)
     #: box aspect: each edge is size times a factor in this range
     box_aspect: tuple[float, float] = (0.5, 1.0)
     #: translation speed [m/s]
@@ -37,7 +37,7 @@ class TestSceneConfig:
     #: spin rate about a random axis [rad/s]
     spin_radps: tuple[float, float] = (0.0, 3.0)
     #: camera distance from the look-at point [m]
-    cam_distance_m: tuple[float, float] = (1.3, 2.0)
+    cam_distance_m: tuple[float, float] = (0.9, 1.5)
     #: camera elevation above the floor plane [deg]
     cam_elevation_deg: tuple[float, float] = (20.0, 60.0)
     #: camera azimuth [deg]

@@ -13,16 +13,15 @@ from pz_dataset.schema import Codec
 #: zarr compressor for each schema codec. Chosen by benchmarks/perf/compression.py
 #: (figures in docs/performance.md).
 CODEC_SETTINGS: dict[Codec, dict[str, Any]] = {
-    Codec.LZ4: {"cname": "lz4", "clevel": 5, "shuffle": "shuffle"},
+    Codec.LZ4HC: {"cname": "lz4hc", "clevel": 9, "shuffle": "shuffle"},
+    Codec.LZ4HC_BIT: {"cname": "lz4hc", "clevel": 9, "shuffle": "bitshuffle"},
     Codec.ZSTD: {"cname": "zstd", "clevel": 3, "shuffle": "shuffle"},
 }
 
 
 def compressor_for(codec: Codec, dtype_size: int) -> BloscCodec:
-    settings = dict(CODEC_SETTINGS[codec])
-    if dtype_size == 1 and settings["shuffle"] == "shuffle":
-        settings["shuffle"] = "bitshuffle"  # byte shuffle is a no-op on 1-byte types
-    return BloscCodec(typesize=dtype_size, **settings)
+    """The zarr Blosc codec for a schema codec and an item size [bytes]."""
+    return BloscCodec(typesize=dtype_size, **CODEC_SETTINGS[codec])
 
 
 def store_for(loc: Location, *parts: str, read_only: bool) -> zarr.abc.store.Store:

@@ -1,0 +1,45 @@
+# PointZero toolkit. `make demo` and `make test` work on a fresh clone.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+# A CPU build of torch, installed before the project so that pip never pulls a
+# CUDA build on a CPU machine. Override on other machines, e.g. TORCH_SPEC=torch.
+TORCH_SPEC ?= torch==2.13.0
+DEMO ?= demo
+
+.PHONY: install demo test lint docs perf clean
+
+install: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml Makefile
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
+	$(BIN)/python -m pip install --quiet -e ".[all]"
+	touch $@
+
+# Generate a small dataset, validate it, summarize it, plot it, load batches.
+demo: install
+	$(BIN)/pz generate test-scene --out $(DEMO)/data --num-episodes 24 --seed 0 --episodes-per-shard 8
+	$(BIN)/pz validate $(DEMO)/data
+	$(BIN)/pz info $(DEMO)/data
+	$(BIN)/pz stats $(DEMO)/data --out $(DEMO)/stats
+	$(BIN)/python examples/load_batches.py $(DEMO)/data
+
+test: install
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q
+
+lint: install
+	$(BIN)/ruff check .
+
+# Refresh the schema tables in docs/format.md from pz_dataset/schema.py.
+docs: install
+	$(BIN)/python -m pz_dataset.schema --write docs/format.md
+
+# Measure and rewrite docs/performance.md (minutes; not part of the tests).
+perf: install
+	$(BIN)/python -m benchmarks.perf.compression
+	$(BIN)/python -m benchmarks.perf.loader
+
+clean:
+	rm -rf $(VENV) $(DEMO) .pytest_cache .ruff_cache *.egg-info

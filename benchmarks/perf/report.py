@@ -1,0 +1,60 @@
+"""Writing a measured section into docs/performance.md."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import re
+from pathlib import Path
+
+DOC = Path(__file__).resolve().parents[2] / "docs" / "performance.md"
+_HEAD = """# Performance
+
+Every figure on this page is written by a script in `benchmarks/perf/`; rerun the
+script to refresh its section. Each section names the machine and the date.
+"""
+
+
+def machine() -> str:
+    """One line describing this machine: CPU model, cores, memory, OS, Python."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem = ""
+    try:
+        kb = int(Path("/proc/meminfo").read_text().split()[1])
+        mem = f", {kb / 1024 / 1024:.0f} GiB RAM"
+    except (OSError, ValueError, IndexError):
+        pass
+    return (f"{cpu}, {os.cpu_count()} cores{mem}, {platform.system()} "
+            f"{platform.release()}, Python {platform.python_version()}")
+
+
+def write_section(name: str, title: str, body: str) -> Path:
+    """Replace (or append) section ``name`` of docs/performance.md."""
+    today = _dt.date.today().isoformat()
+    block = (f"<!-- perf:{name}:begin -->\n## {title}\n\n"
+             f"Measured {today} on {machine()} by `python -m benchmarks.perf.{name}`.\n\n"
+             f"{body.rstrip()}\n<!-- perf:{name}:end -->")
+    text = DOC.read_text() if DOC.exists() else _HEAD
+    pattern = re.compile(rf"<!-- perf:{name}:begin -->.*?<!-- perf:{name}:end -->", re.S)
+    text = pattern.sub(lambda _: block, text) if pattern.search(text) else (
+        text.rstrip() + "\n\n" + block + "\n")
+    DOC.parent.mkdir(parents=True, exist_ok=True)
+    tmp = DOC.with_name(".tmp-performance.md")
+    tmp.write_text(text)
+    os.replace(tmp, DOC)
+    return DOC
+
+
+def table(header: list[str], rows: list[list[str]]) -> str:
+    """A Markdown table."""
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)

@@ -1,0 +1,337 @@
+"""Training samples from episodes, in numpy: point sampling, normalization, augmentation.
+
+:class:`SampleReader` is the framework-free core of
+:class:`pz_dataset.torch.PointTrackDataset`. A sample is a pure function of
+``(seed, epoch, index)``: the same triple gives the same arrays in any process.
+
+Normalization follows the paper: subtract the frame-0 centroid of the sampled
+points and divide by their 99th-percentile distance from it; an augmentation
+rotation is applied after that. :func:`denormalize` inverts both, for scoring
+in physical units.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from pz_dataset.geometry import random_rotation, unproject
+from pz_dataset.io.fastread import ChunkCache
+from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR
+from pz_dataset.io.reader import open_dataset
+from pz_dataset.schema import Category
+
+#: The paper's training mix weights: by subtype for deformables, else by category.
+PAPER_MIX_WEIGHTS: dict[str, float] = {
+    "shorts": 0.33, "tshirt": 0.33, "towel": 0.33, "articulated": 1.0, "rigid": 0.33,
+}
+CATEGORY_INDEX: dict[str, int] = {c.value: i for i, c in enumerate(Category)}
+#: Conditioning tracks are padded to this many slots (the schema allows 1..3).
+MAX_COND_TRACKS = 3
+_NOISE_BANK = 1 << 20
+
+
+@dataclass
+class AugmentConfig:
+    """The paper's augmentations; each is switched off by setting it to 0 / "none"."""
+
+    #: random rotation of points, tracks and conditioning tracks about the centroid:
+    #: "z" (about gravity, keeps the floor level), "so3" (any rotation) or "none"
+    rotation: Literal["none", "z", "so3"] = "z"
+    #: std of Gaussian noise on the observed points [normalized units]
+    point_noise_std: float = 0.01
+    #: std of Gaussian noise on the conditioning tracks [normalized units]
+    cond_noise_std: float = 0.01
+    #: probability of applying each image augmentation below
+    image_p: float = 0.5
+    #: brightness offset drawn from U(-b, b), image in [0, 1]
+    brightness: float = 0.2
+    #: contrast factor drawn from U(1 - c, 1 + c) about the image mean
+    contrast: float = 0.2
+    #: fraction of pixels set to 0 or 1 is drawn from U(0, s)
+    salt_pepper: float = 0.01
+    #: std of additive Gaussian image noise
+    image_noise_std: float = 0.03
+
+    @classmethod
+    def off(cls) -> AugmentConfig:
+        return cls(rotation="none", point_noise_std=0.0, cond_noise_std=0.0, image_p=0.0,
+                   brightness=0.0, contrast=0.0, salt_pepper=0.0, image_noise_std=0.0)
+
+
+def normalization(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Frame-0 centroid [m] and 99th-percentile radius [m] of a point set (N, 3).
+
+    The percentile is the order statistic nearest to 0.99 (N - 1).
+    """
+    pt = np.ascontiguousarray(points.T, dtype=np.float64)  # (3, N): fast row ops
+    center = pt.mean(axis=1)
+    d = pt - center[:, None]
+    r2 = (d * d).sum(axis=0)
+    k = int(round(0.99 * (len(r2) - 1)))
+    radius = float(np.sqrt(np.partition(r2, k)[k]))
+    return center, max(radius, 1e-6)
+
+
+def _affine(x: np.ndarray, A: np.ndarray, b: np.ndarray, *, out: np.ndarray) -> np.ndarray:
+    """``out = x @ A + b`` for x (..., 3) float32, avoiding numpy's slow size-3 broadcasts."""
+    np.matmul(x, A, out=out)
+    y = out.reshape(-1, 3)  # a view: out is contiguous
+    for j in range(3):
+        y[:, j] += b[j]
+    return out
+
+
+def normalize(x: np.ndarray, center: np.ndarray, scale: float | np.ndarray,
+              rotation: np.ndarray) -> np.ndarray:
+    """World [m] -> normalized: ``((x - center) / scale) @ rotation.T`` for x (..., 3)."""
+    return ((x - center) / scale) @ rotation.T
+
+
+def denormalize(x: np.ndarray, center: np.ndarray, scale: float | np.ndarray,
+                rotation: np.ndarray) -> np.ndarray:
+    """Normalized -> world [m], the inverse of :func:`normalize` (numpy or torch)."""
+    return (x @ rotation) * scale + center
+
+
+class SampleReader:
+    """Reads training samples from a dataset folder.
+
+    Args:
+        path: dataset folder or fsspec URL.
+        num_points: points per sample; an episode with fewer points repeats
+            randomly chosen ones.
+        num_frames: frames per sample, frame 0 first.
+        frame_stride: step between the stored frames taken.
+        image_size: ``(height, width)`` the frame-0 image is resized to, an int
+            for a square, or None for no image.
+        normalize: apply the paper's normalization.
+        augment: augmentations, or None for none.
+        points_from: ``"tracks"`` (frame-0 tracks, equal to the unprojected
+            depth within 1 mm by validation) or ``"depth"`` (unproject depth).
+        seed: base seed of every random draw.
+        category, subtype, split: filters, as for :func:`pz_dataset.open`.
+    """
+
+    def __init__(self, path: str, *, num_points: int = 2048, num_frames: int = 10,
+                 frame_stride: int = 1, image_size: int | tuple[int, int] | None = 224,
+                 normalize: bool = True, augment: AugmentConfig | None = None,
+                 points_from: Literal["tracks", "depth"] = "tracks", seed: int = 0,
+                 category: str | list[str] | None = None, subtype: str | list[str] | None = None,
+                 split: str | list[str] | None = None):
+        if num_points < 1 or num_frames < 1 or frame_stride < 1:
+            raise ValueError("num_points, num_frames and frame_stride must be >= 1")
+        if points_from not in ("tracks", "depth"):
+            raise ValueError(f"points_from must be 'tracks' or 'depth', got {points_from!r}")
+        self.ds = open_dataset(path, category=category, subtype=subtype, split=split)
+        self.path = path
+        self.num_points = num_points
+        self.frames = np.arange(num_frames) * frame_stride
+        self.image_size = (image_size, image_size) if isinstance(image_size, int) else image_size
+        self.normalize = normalize
+        self.augment = augment
+        self.points_from = points_from
+        self.seed = int(seed)
+        need = int(self.frames[-1]) + 1
+        self._need, self._stride = need, frame_stride
+        short = [e["episode_id"] for e in self.ds.entries if int(e["T"]) < need]
+        if short:
+            raise ValueError(f"{len(short)} episodes have fewer than {need} frames "
+                             f"(num_frames={num_frames}, frame_stride={frame_stride}), "
+                             f"e.g. {short[0]}; filter them out or lower the stride")
+        self._pid: int | None = None
+        self._cache: ChunkCache | None = None
+        self._noise: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    @property
+    def entries(self) -> list[dict]:
+        return self.ds.entries
+
+    def _chunks(self) -> ChunkCache:
+        if self._pid != os.getpid():  # a DataLoader worker after fork: fresh handles
+            self._cache = ChunkCache(self.ds.loc)
+            self._pid = os.getpid()
+        assert self._cache is not None
+        return self._cache
+
+    def _noise_bank(self) -> np.ndarray:
+        """Seeded Gaussian image noise in 0..255 units; samples take random windows of it."""
+        if self._noise is None:
+            assert self.augment is not None
+            g = np.random.default_rng([self.seed, 0x5EED])
+            self._noise = g.standard_normal(_NOISE_BANK, dtype=np.float32)
+            self._noise *= np.float32(255.0 * self.augment.image_noise_std)
+        return self._noise
+
+    def sample_shapes(self) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+        """Shape and dtype of every key of a sample."""
+        n, F = self.num_points, len(self.frames)
+        f32 = np.dtype(np.float32)
+        shapes = {
+            "points": ((n, 3), f32),
+            "point_idx": ((n,), np.dtype(np.int64)),
+            "tracks": ((F, n, 3), f32),
+            "visible": ((F, n), np.dtype(bool)),
+            "cond_tracks": ((F, MAX_COND_TRACKS, 3), f32),
+            "cond_mask": ((MAX_COND_TRACKS,), np.dtype(bool)),
+            "center": ((3,), f32),
+            "scale": ((), f32),
+            "rotation": ((3, 3), f32),
+            "category": ((), np.dtype(np.int64)),
+            "index": ((), np.dtype(np.int64)),
+        }
+        if self.image_size is not None:
+            shapes["image"] = ((3, *self.image_size), np.dtype(np.uint8))
+        return shapes
+
+    def sample(self, index: int, epoch: int = 0,
+               out: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """The sample of episode ``index`` at ``epoch``; see the module docstring.
+
+        With ``out`` (arrays shaped as :meth:`sample_shapes`), the sample is
+        written into it, which saves a copy when filling a batch.
+        """
+        if out is None:
+            out = {k: np.empty(shape, dtype) for k, (shape, dtype) in self.sample_shapes().items()}
+        e = self.ds.entries[index]
+        rng = np.random.default_rng([self.seed, int(epoch), int(index)])
+        cache = self._chunks()
+        base = f"{SHARDS_DIR}/{e['shard']}/{EPISODES_GROUP}/{e['episode_id']}"
+        N, n = int(e["N"]), self.num_points
+        if N >= n:
+            off = int(rng.integers(0, N - n + 1))
+            lo, hi, pick = off, off + n, None
+        else:
+            lo, hi = 0, N
+            pick = np.concatenate([rng.permutation(N), rng.integers(0, N, n - N)])
+        fs = slice(0, self._need, self._stride)
+        tracks = cache.read(f"{base}/tracks", slice(0, self._need), slice(lo, hi))[fs]
+        visible = cache.read(f"{base}/visible", slice(0, self._need), slice(lo, hi))[fs]
+        if pick is not None:
+            tracks, visible = tracks[:, pick], visible[:, pick]
+        cond = cache.read(f"{base}/cond_tracks", slice(0, self._need))[fs]
+        if self.points_from == "depth":
+            uv = cache.read(f"{base}/track_uv", slice(lo, hi))
+            if pick is not None:
+                uv = uv[pick]
+            d0 = cache.read(f"{base}/depth", slice(0, 1))[0]
+            col = np.rint(uv[:, 0]).astype(np.int64)
+            row = np.rint(uv[:, 1]).astype(np.int64)
+            K = cache.read(f"{base}/K")
+            cam0 = cache.read(f"{base}/cam_to_world", slice(0, 1))[0]
+            points = unproject(uv, d0[row, col], K, cam0).astype(np.float32)
+        else:
+            points = tracks[0]
+
+        if self.normalize:
+            center, scale = normalization(points)
+        else:
+            center, scale = np.zeros(3), 1.0
+        aug = self.augment
+        rot = np.eye(3)
+        if aug is not None and aug.rotation == "z":
+            a = rng.uniform(0, 2 * np.pi)
+            c, s = np.cos(a), np.sin(a)
+            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        elif aug is not None and aug.rotation == "so3":
+            rot = random_rotation(rng)
+        # one affine map x -> x A + b, with A = R^T / s and b = -c A
+        A = (rot.T / scale).astype(np.float32)
+        b = (-center @ rot.T / scale).astype(np.float32)
+        _affine(tracks, A, b, out=out["tracks"])
+        if self.points_from == "tracks":
+            out["points"][...] = out["tracks"][0]
+        else:
+            _affine(points, A, b, out=out["points"])
+        na = cond.shape[1]
+        cond_out = out["cond_tracks"]
+        cond_out[...] = 0.0
+        _affine(cond, A, b, out=cond_out[:, :na])
+        if aug is not None and aug.point_noise_std > 0:
+            out["points"] += rng.standard_normal((n, 3), dtype=np.float32) * np.float32(
+                aug.point_noise_std)
+        if aug is not None and aug.cond_noise_std > 0:
+            cond_out[:, :na] += rng.standard_normal(cond.shape, dtype=np.float32) * np.float32(
+                aug.cond_noise_std)
+        out["visible"][...] = visible
+        out["point_idx"][...] = np.arange(lo, hi) if pick is None else pick
+        out["cond_mask"][...] = np.arange(MAX_COND_TRACKS) < na
+        out["center"][...] = center
+        out["scale"][...] = scale
+        out["rotation"][...] = rot
+        out["category"][...] = CATEGORY_INDEX[e["category"]]
+        out["index"][...] = index
+        if self.image_size is not None:
+            rgb = cache.read(f"{base}/rgb", slice(0, 1))[0]
+            self._image(rgb, rng, out=out["image"])
+        return out
+
+    def _image(self, rgb: np.ndarray, rng: np.random.Generator, *, out: np.ndarray) -> None:
+        """Resize and augment the frame-0 image in 8 bits into ``out`` (3, h, w) uint8."""
+        h, w = self.image_size  # type: ignore[misc]
+        aug = self.augment
+        if rgb.shape[:2] != (h, w):
+            from PIL import Image
+
+            rgb = np.asarray(Image.fromarray(rgb).resize((w, h), Image.BILINEAR))
+        if aug is None or aug.image_p <= 0:
+            out[...] = rgb.transpose(2, 0, 1)
+            return
+        u = rng.random(4)
+        gain, offset = 1.0, 0.0
+        if aug.brightness > 0 and u[0] < aug.image_p:
+            offset = 255.0 * rng.uniform(-aug.brightness, aug.brightness)
+        if aug.contrast > 0 and u[1] < aug.image_p:
+            m = float(rgb[::4, ::4].mean())  # mean of a 1/16 subsample
+            gain = rng.uniform(1 - aug.contrast, 1 + aug.contrast)
+            offset += m * (1.0 - gain)
+        noise = aug.image_noise_std > 0 and u[2] < aug.image_p
+        if gain == 1.0 and offset == 0.0 and not noise:
+            out[...] = rgb.transpose(2, 0, 1)
+        else:  # brightness, contrast and noise in float, then back to 8 bits
+            f = rgb.astype(np.float32)  # (h, w, 3)
+            if gain != 1.0:
+                f *= np.float32(gain)
+            if offset != 0.0:
+                f += np.float32(offset)
+            if noise:
+                bank = self._noise_bank()
+                start = int(rng.integers(0, len(bank) - f.size))
+                f += bank[start:start + f.size].reshape(f.shape)
+            np.clip(f, 0.0, 255.0, out=f)
+            out[...] = f.astype(np.uint8).transpose(2, 0, 1)
+        if aug.salt_pepper > 0 and u[3] < aug.image_p:
+            k = int(rng.uniform(0, aug.salt_pepper) * h * w)
+            flat = out.reshape(3, -1)
+            flat[:, rng.integers(0, h * w, k)] = rng.integers(0, 2, k).astype(np.uint8) * 255
+
+
+def mix_probabilities(entries: list[dict], weights: dict[str, float]) -> np.ndarray:
+    """Per-episode sampling probabilities for a category/subtype mix.
+
+    An episode's group is its subtype when ``weights`` names it, else its
+    category. Each group gets probability proportional to its weight, shared
+    equally by its episodes.
+
+    Raises:
+        ValueError: an episode belongs to no weighted group, or no weight is > 0.
+    """
+    groups = []
+    for e in entries:
+        g = e["subtype"] if e["subtype"] in weights else e["category"]
+        if g not in weights:
+            raise ValueError(f"episode {e['episode_id']} ({e['category']}/{e['subtype']}) has "
+                             f"no mix weight; weights name {sorted(weights)}")
+        groups.append(g)
+    present = sorted(set(groups))
+    total = sum(weights[g] for g in present)
+    if total <= 0:
+        raise ValueError(f"mix weights of the groups present ({present}) sum to 0")
+    counts = {g: groups.count(g) for g in present}
+    return np.array([weights[g] / total / counts[g] for g in groups])

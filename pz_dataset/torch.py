@@ -1,0 +1,177 @@
+"""PyTorch loading: :class:`PointTrackDataset` and :class:`CategoryMixSampler`.
+
+    >>> from torch.utils.data import DataLoader
+    >>> from pz_dataset.torch import PointTrackDataset, CategoryMixSampler
+    >>> ds = PointTrackDataset("data/", num_points=2048, augment=AugmentConfig())
+    >>> sampler = CategoryMixSampler(ds, num_samples=10_000, seed=0)
+    >>> loader = DataLoader(ds, batch_size=64, sampler=sampler, num_workers=2)
+    >>> for epoch in range(10):
+    ...     sampler.set_epoch(epoch)
+    ...     for batch in loader: ...
+
+Each sample is a dict of tensors (shapes without the batch dimension; ``n`` =
+``num_points``, ``F`` = ``num_frames``):
+
+==============  ===============  =====================================================
+key             shape, dtype     meaning
+==============  ===============  =====================================================
+points          (n, 3) float32   observed frame-0 points, normalized (+ noise)
+point_idx       (n,) int64       index of each point into the episode's N points
+tracks          (F, n, 3) f32    target tracks of those points, normalized; frame 0 first
+visible         (F, n) bool      visibility of each target point
+cond_tracks     (F, 3, 3) f32    conditioning tracks, normalized (+ noise), zero-padded
+cond_mask       (3,) bool        which conditioning slots are real
+image           (3, h, w) uint8  frame-0 RGB, resized (+ augmentations); /255 for [0, 1]
+center          (3,) float32     normalization centroid [m]
+scale           () float32       normalization radius [m]
+rotation        (3, 3) float32   augmentation rotation
+category        () int64         0 deformable, 1 articulated, 2 rigid
+index           () int64         episode index in the dataset
+==============  ===============  =====================================================
+
+Samples are deterministic per ``(seed, epoch, index)``, in the main process and
+in any DataLoader worker. :class:`CategoryMixSampler` yields ``(index, epoch)``
+pairs, which carries the epoch into persistent workers; a plain integer index
+uses the epoch of :meth:`PointTrackDataset.set_epoch`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler
+
+from pz_dataset.loader import (
+    PAPER_MIX_WEIGHTS,
+    AugmentConfig,
+    SampleReader,
+    mix_probabilities,
+)
+from pz_dataset.loader import denormalize as _denormalize
+
+__all__ = ["PAPER_MIX_WEIGHTS", "AugmentConfig", "CategoryMixSampler", "PointTrackDataset",
+           "denormalize", "make_loader"]
+
+_TORCH_DTYPES = {np.dtype(k).str: v for k, v in [
+    ("float32", torch.float32), ("bool", torch.bool), ("uint8", torch.uint8),
+    ("int64", torch.int64), ("int32", torch.int32)]}
+
+
+class PointTrackDataset(Dataset):
+    """Training samples of a dataset folder.
+
+    Arguments as :class:`pz_dataset.loader.SampleReader`; ``ds[i]`` is one sample,
+    ``ds[(i, epoch)]`` one sample at an explicit epoch, ``ds[[k1, k2, ...]]`` a batch.
+    """
+
+    def __init__(self, path: str, num_points: int = 2048, **kwargs: Any):
+        self.reader = SampleReader(path, num_points=num_points, **kwargs)
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        return len(self.reader)
+
+    @property
+    def entries(self) -> list[dict]:
+        return self.reader.entries
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __getitem__(self, key: int | tuple[int, int] | list) -> dict[str, torch.Tensor]:
+        if isinstance(key, list):
+            return self._batch(key)
+        index, epoch = (key if isinstance(key, tuple) else (key, self.epoch))
+        arrays = self.reader.sample(int(index), int(epoch))
+        return {k: torch.from_numpy(v) for k, v in arrays.items()}
+
+    def _batch(self, keys: list) -> dict[str, torch.Tensor]:
+        """A whole batch written into one set of tensors (no per-sample collation).
+
+        In a DataLoader worker the tensors live in shared memory from the start,
+        so handing them to the main process copies nothing.
+        """
+        in_worker = torch.utils.data.get_worker_info() is not None
+        out: dict[str, torch.Tensor] = {}
+        for k, (shape, dtype) in self.reader.sample_shapes().items():
+            t = torch.empty((len(keys), *shape), dtype=_TORCH_DTYPES[dtype.str])
+            out[k] = t.share_memory_() if in_worker else t
+        views = {k: t.numpy() for k, t in out.items()}
+        for b, key in enumerate(keys):
+            index, epoch = (key if isinstance(key, tuple) else (key, self.epoch))
+            self.reader.sample(int(index), int(epoch), out={k: v[b, ...] for k, v in views.items()})
+        return out
+
+
+def denormalize(x: torch.Tensor, sample: dict[str, torch.Tensor]) -> torch.Tensor:
+    """Normalized points (..., 3) back to world meters, with a sample's (or batch's) keys.
+
+    For a batch, ``x`` has shape (B, ..., 3) and the keys carry the batch dim.
+    """
+    center, scale, rot = sample["center"], sample["scale"], sample["rotation"]
+    if center.dim() == 1:
+        return _denormalize(x, center, scale, rot)
+    extra = x.dim() - 2
+    c = center.reshape(center.shape[0], *([1] * extra), 3)
+    s = scale.reshape(scale.shape[0], *([1] * (extra + 1)))
+    flat = x.reshape(x.shape[0], -1, 3) @ rot  # (B, M, 3)
+    return flat.reshape(x.shape) * s + c
+
+
+class CategoryMixSampler(Sampler):
+    """Draws episodes by category/subtype weights (default: the paper's mix).
+
+    Args:
+        dataset: a :class:`PointTrackDataset`.
+        weights: group -> weight; a group is a subtype named in ``weights``, else
+            the category. Default :data:`PAPER_MIX_WEIGHTS` (shorts, tshirt, towel
+            0.33 each, articulated 1.0, rigid 0.33).
+        num_samples: draws per epoch (default: the dataset's length).
+        seed: base seed; draws are a function of ``(seed, epoch)``.
+        replacement: draw with replacement (required when ``num_samples`` exceeds
+            the number of episodes with non-zero probability).
+    """
+
+    def __init__(self, dataset: PointTrackDataset, weights: dict[str, float] | None = None,
+                 num_samples: int | None = None, seed: int = 0, replacement: bool = True):
+        self.probs = mix_probabilities(dataset.entries, weights or PAPER_MIX_WEIGHTS)
+        self.num_samples = len(dataset) if num_samples is None else int(num_samples)
+        if not replacement and self.num_samples > int((self.probs > 0).sum()):
+            raise ValueError("num_samples exceeds the episodes available without replacement")
+        self.seed = int(seed)
+        self.replacement = replacement
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.num_samples
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        rng = np.random.default_rng([self.seed, self.epoch])
+        picks = rng.choice(len(self.probs), size=self.num_samples, replace=self.replacement,
+                           p=self.probs)
+        for i in picks:
+            yield int(i), self.epoch
+
+
+def make_loader(dataset: PointTrackDataset, batch_size: int, *,
+                sampler: Sampler | None = None, num_workers: int = 2, drop_last: bool = False,
+                **kwargs: Any) -> DataLoader:
+    """A DataLoader that builds each batch in one piece inside the worker.
+
+    Same samples as ``DataLoader(dataset, batch_size, sampler=...)``, faster: no
+    per-sample tensors, no collation copy, batches born in shared memory. The
+    default sampler is a :class:`CategoryMixSampler` with the paper's weights.
+    Extra keyword arguments go to ``DataLoader`` (``pin_memory``, ...).
+    """
+    sampler = sampler if sampler is not None else CategoryMixSampler(dataset)
+    batches = BatchSampler(sampler, batch_size, drop_last)
+    if num_workers:
+        kwargs.setdefault("prefetch_factor", 4)
+    return DataLoader(dataset, batch_size=None, sampler=batches, num_workers=num_workers,
+                      **kwargs)

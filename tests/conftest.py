@@ -1,0 +1,47 @@
+"""Session fixtures: small real datasets made by the test-scene generator."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from generators.runner import generate_dataset
+from generators.test_scene import GENERATOR, TestSceneConfig
+
+#: A small, fast test-scene config (real rendering, tiny images).
+SMALL = {"height": 48, "width": 64, "num_frames": 6, "min_points": 50}
+
+
+def small_config(**overrides) -> TestSceneConfig:
+    return TestSceneConfig(**{**SMALL, **overrides})
+
+
+def make_dataset(path: Path, *, num_episodes: int = 6, seed: int = 0,
+                 episodes_per_shard: int = 3, **config) -> Path:
+    generate_dataset(GENERATOR, small_config(**config), str(path), num_episodes=num_episodes,
+                     seed=seed, episodes_per_shard=episodes_per_shard, progress=False)
+    return path
+
+
+@pytest.fixture(scope="session")
+def dataset_dir(tmp_path_factory) -> Path:
+    """Six episodes in two shards; treat as read-only."""
+    return make_dataset(tmp_path_factory.mktemp("ds") / "data")
+
+
+@pytest.fixture
+def dataset_copy(dataset_dir, tmp_path) -> Path:
+    """A private copy of :func:`dataset_dir` that a test may corrupt."""
+    dst = tmp_path / "data"
+    shutil.copytree(dataset_dir, dst)
+    return dst
+
+
+@pytest.fixture(scope="session")
+def loader_dir(tmp_path_factory) -> Path:
+    """Episodes with T = 10 and enough points for 256-point samples."""
+    return make_dataset(tmp_path_factory.mktemp("ld") / "data", num_episodes=5, seed=3,
+                        num_frames=10, height=64, width=64, min_points=300,
+                        cam_distance_m=[0.8, 1.0], size_m=[0.35, 0.45])

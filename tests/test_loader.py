@@ -1,0 +1,242 @@
+"""PointTrackDataset: shapes, determinism, normalization, augmentations, mixing."""
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+import pz_dataset
+from pz_dataset.io.fastread import ChunkCache
+from pz_dataset.io.layout import Location
+from pz_dataset.loader import AugmentConfig, mix_probabilities, normalization
+from pz_dataset.schema import FIELD_NAMES
+from pz_dataset.torch import CategoryMixSampler, PointTrackDataset, denormalize, make_loader
+
+NP = 256
+
+
+def _ds(path, **kw):
+    kw.setdefault("num_points", NP)
+    kw.setdefault("image_size", 64)
+    return PointTrackDataset(str(path), **kw)
+
+
+def test_sample_shapes_and_types(loader_dir):
+    ds = _ds(loader_dir, augment=AugmentConfig())
+    s = ds[0]
+    assert s["points"].shape == (NP, 3) and s["points"].dtype == torch.float32
+    assert s["tracks"].shape == (10, NP, 3)
+    assert s["visible"].shape == (10, NP) and s["visible"].dtype == torch.bool
+    assert s["cond_tracks"].shape == (10, 3, 3) and s["cond_mask"].shape == (3,)
+    assert s["image"].shape == (3, 64, 64) and s["image"].dtype == torch.uint8
+    assert s["category"].item() == 2 and s["index"].item() == 0
+    assert s["point_idx"].shape == (NP,)
+
+
+def test_sample_matches_episode_without_augmentation(loader_dir):
+    ds = _ds(loader_dir, augment=None)
+    ep = pz_dataset.open(loader_dir)[1]
+    s = {k: v.numpy() for k, v in ds[(1, 3)].items()}
+    idx = s["point_idx"]
+    world = denormalize(torch.from_numpy(s["tracks"]), {k: torch.from_numpy(v) for k, v
+                                                      in s.items()}).numpy()
+    np.testing.assert_allclose(world, ep.tracks[:, idx], atol=1e-5)
+    np.testing.assert_array_equal(s["visible"], ep.visible[:, idx])
+    np.testing.assert_allclose(s["points"], s["tracks"][0])
+    c, r = normalization(ep.tracks[0, idx])
+    np.testing.assert_allclose(s["center"], c, rtol=1e-6)
+    # the normalized cloud has its 99th-percentile radius at 1
+    radius = np.linalg.norm(s["points"] - s["points"].mean(0), axis=-1)
+    assert abs(np.percentile(radius, 99, method="nearest") - 1.0) < 1e-4
+    na = ep.dims["Na"]
+    np.testing.assert_array_equal(s["cond_mask"], np.arange(3) < na)
+    cond_world = s["cond_tracks"][:, :na] * s["scale"] + s["center"]
+    np.testing.assert_allclose(cond_world, ep.cond_tracks, atol=1e-5)
+    np.testing.assert_array_equal(s["image"], ep.rgb[0].transpose(2, 0, 1))
+
+
+def test_points_from_depth_agree_with_tracks(loader_dir):
+    a = _ds(loader_dir, points_from="depth")[(2, 0)]
+    b = _ds(loader_dir, points_from="tracks")[(2, 0)]
+    world_a = a["points"] * a["scale"] + a["center"]
+    world_b = b["points"] * b["scale"] + b["center"]
+    assert (world_a - world_b).abs().max() < 1e-3
+
+
+def test_deterministic_per_seed_epoch_index(loader_dir):
+    ds = _ds(loader_dir, augment=AugmentConfig(image_p=1.0), seed=7)
+    a, b = ds[(3, 2)], ds[(3, 2)]
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    c = ds[(3, 5)]
+    assert not torch.equal(a["points"], c["points"])
+    other = _ds(loader_dir, augment=AugmentConfig(image_p=1.0), seed=8)[(3, 2)]
+    assert not torch.equal(a["tracks"], other["tracks"])
+
+
+def test_same_samples_with_dataloader_workers(loader_dir):
+    ds = _ds(loader_dir, augment=AugmentConfig(image_p=1.0), seed=1)
+    sampler = CategoryMixSampler(ds, num_samples=12, seed=4)
+    sampler.set_epoch(2)
+    keys = list(sampler)
+    assert all(e == 2 for _, e in keys)
+    ref = [ds[k] for k in keys]
+    for loader in (DataLoader(ds, batch_size=4, sampler=sampler, num_workers=2),
+                   make_loader(ds, 4, sampler=sampler, num_workers=2),
+                   make_loader(ds, 4, sampler=sampler, num_workers=0)):
+        got = [b for b in loader]
+        for i, key in enumerate(keys):
+            batch = got[i // 4]
+            for k, v in ref[i].items():
+                assert torch.equal(batch[k][i % 4], v), (key, k)
+
+
+def test_rotation_keeps_distances(loader_dir):
+    aug = AugmentConfig(rotation="so3", point_noise_std=0, cond_noise_std=0, image_p=0)
+    ds = _ds(loader_dir, augment=aug)
+    s = ds[(0, 1)]
+    plain = _ds(loader_dir, augment=None)[(0, 1)]
+    assert torch.equal(s["point_idx"], plain["point_idx"])
+    R = s["rotation"]
+    assert torch.allclose(R @ R.T, torch.eye(3), atol=1e-5)
+    assert not torch.allclose(R, torch.eye(3))
+    def pairwise(x):
+        x = x[:200].double()
+        return (x[:, None] - x[None]).norm(dim=-1)
+
+    assert torch.allclose(pairwise(s["tracks"][-1]), pairwise(plain["tracks"][-1]), atol=1e-5)
+    world = denormalize(s["tracks"], s)
+    world_plain = denormalize(plain["tracks"], plain)
+    assert torch.allclose(world, world_plain, atol=1e-5)
+    z = _ds(loader_dir, augment=AugmentConfig(rotation="z", point_noise_std=0,
+                                              cond_noise_std=0, image_p=0))[(0, 1)]
+    assert torch.allclose(z["rotation"][2], torch.tensor([0.0, 0.0, 1.0]))
+
+
+def test_noise_touches_inputs_only(loader_dir):
+    aug = AugmentConfig(rotation="none", point_noise_std=0.05, cond_noise_std=0.05, image_p=0)
+    s = _ds(loader_dir, augment=aug)[(2, 0)]
+    plain = _ds(loader_dir, augment=None)[(2, 0)]
+    assert torch.equal(s["tracks"], plain["tracks"])
+    assert 0.03 < (s["points"] - plain["points"]).std() < 0.07
+    m = s["cond_mask"]
+    assert (s["cond_tracks"][:, m] - plain["cond_tracks"][:, m]).abs().max() > 0
+    assert (s["cond_tracks"][:, ~m] == 0).all()
+
+
+def test_image_augmentations(loader_dir):
+    plain = _ds(loader_dir, augment=None)[(0, 0)]["image"].float()
+    bright = AugmentConfig.off()
+    bright.image_p, bright.brightness = 1.0, 0.3
+    b = _ds(loader_dir, augment=bright)[(0, 0)]["image"].float()
+    assert abs((b - plain).mean()) > 1.0 and (b - plain).std() < 20
+    noisy = AugmentConfig.off()
+    noisy.image_p, noisy.image_noise_std = 1.0, 0.05
+    n = _ds(loader_dir, augment=noisy)[(0, 0)]["image"].float()
+    assert 5 < (n - plain).std() < 20
+    sp = AugmentConfig.off()
+    sp.image_p, sp.salt_pepper = 1.0, 0.2
+    x = _ds(loader_dir, augment=sp)[(0, 0)]["image"]
+    changed = (x.float() != plain).any(dim=0)
+    assert changed.any() and ((x[:, changed] == 0) | (x[:, changed] == 255)).all()
+
+
+def test_image_resize(loader_dir):
+    s = _ds(loader_dir, image_size=(40, 30))[(0, 0)]
+    assert s["image"].shape == (3, 40, 30)
+    assert "image" not in _ds(loader_dir, image_size=None)[0]
+
+
+def test_few_points_repeat(loader_dir):
+    ds = _ds(loader_dir, num_points=50_000)
+    s = ds[0]
+    n = ds.entries[0]["N"]
+    assert s["tracks"].shape == (10, 50_000, 3)
+    assert set(s["point_idx"].tolist()) == set(range(n))
+
+
+def test_frame_stride(loader_dir):
+    ds = _ds(loader_dir, num_frames=4, frame_stride=3, augment=None)
+    s = ds[(0, 0)]
+    ep = pz_dataset.open(loader_dir)[0]
+    world = denormalize(s["tracks"], s).numpy()
+    np.testing.assert_allclose(world, ep.tracks[[0, 3, 6, 9]][:, s["point_idx"].numpy()],
+                               atol=1e-5)
+    with pytest.raises(ValueError, match="fewer than 13 frames"):
+        _ds(loader_dir, num_frames=5, frame_stride=3)
+
+
+def test_mix_probabilities():
+    entries = ([{"episode_id": f"t{i}", "category": "deformable", "subtype": "towel"}
+                for i in range(10)]
+               + [{"episode_id": f"s{i}", "category": "deformable", "subtype": "shorts"}
+                  for i in range(2)]
+               + [{"episode_id": f"a{i}", "category": "articulated", "subtype": "cabinet"}
+                  for i in range(5)]
+               + [{"episode_id": f"r{i}", "category": "rigid", "subtype": "kubric"}
+                  for i in range(3)])
+    from pz_dataset.loader import PAPER_MIX_WEIGHTS
+
+    p = mix_probabilities(entries, PAPER_MIX_WEIGHTS)
+    assert abs(p.sum() - 1) < 1e-12
+    total = 0.33 * 3 + 1.0
+    np.testing.assert_allclose(p[:10].sum(), 0.33 / total)
+    np.testing.assert_allclose(p[10:12].sum(), 0.33 / total)
+    np.testing.assert_allclose(p[12:17].sum(), 1.0 / total)
+    np.testing.assert_allclose(p[17:].sum(), 0.33 / total)
+    assert len(set(p[:10])) == 1
+    with pytest.raises(ValueError, match="no mix weight"):
+        mix_probabilities(entries, {"towel": 1.0})
+
+
+def test_sampler_follows_weights(loader_dir):
+    ds = _ds(loader_dir)
+    weights = {"rigid": 1.0}
+    sampler = CategoryMixSampler(ds, weights=weights, num_samples=5000, seed=0)
+    counts = np.bincount([i for i, _ in sampler], minlength=len(ds))
+    assert (np.abs(counts / 5000 - 1 / len(ds)) < 5 * np.sqrt(0.2 * 0.8 / 5000)).all()
+    a, b = list(sampler), list(sampler)
+    assert a == b
+    sampler.set_epoch(1)
+    assert list(sampler) != a
+
+
+def test_fast_reader_equals_zarr(loader_dir, tmp_path):
+    ds = pz_dataset.open(loader_dir)
+    cache = ChunkCache(Location(str(loader_dir)))
+    rng = np.random.default_rng(0)
+    for e in ds.entries[:2]:
+        ep = ds[e["episode_id"]]
+        base = f"shards/{e['shard']}/episodes/{e['episode_id']}"
+        for name in FIELD_NAMES:
+            ref = getattr(ep, name)
+            np.testing.assert_array_equal(cache.read(f"{base}/{name}"), ref, err_msg=name)
+            if ref.size and ref.ndim and ref.shape[-1] > 1:
+                sel = []
+                for n in ref.shape:
+                    a = int(rng.integers(0, n))
+                    sel.append(slice(a, int(rng.integers(a, n + 1))))
+                np.testing.assert_array_equal(cache.read(f"{base}/{name}", *sel),
+                                              ref[tuple(sel)], err_msg=name)
+    # chunks equal to the fill value are not written: the reader fills them
+    import zarr
+
+    g = zarr.open_group(str(tmp_path / "z.zarr"), mode="w")
+    a = g.create_array("v", shape=(4, 3000), chunks=(4, 1024), dtype=bool)
+    data = np.zeros((4, 3000), dtype=bool)
+    data[:, 2500] = True
+    a[...] = data
+    c = ChunkCache(Location(str(tmp_path)))
+    np.testing.assert_array_equal(c.read("z.zarr/v"), data)
+
+
+def test_example_script_runs(loader_dir):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "load_batches.py"
+    spec = importlib.util.spec_from_file_location("load_batches", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = mod.main([str(loader_dir), "--batches", "2", "--batch-size", "3", "--workers", "0"])
+    assert out["samples"] == 6 and 0 < out["motion_m"] < 5
