@@ -3,8 +3,12 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 # A CPU build of torch, installed before the project so that pip never pulls a
-# CUDA build on a CPU machine. Override on other machines, e.g. TORCH_SPEC=torch.
+# CUDA build on a CPU machine. On the reference machine pip finds this CPU wheel
+# locally; elsewhere pass the CPU index, e.g.
+#   make test TORCH_PIP_ARGS="--index-url https://download.pytorch.org/whl/cpu"
+# or TORCH_SPEC=torch on a GPU machine.
 TORCH_SPEC ?= torch==2.13.0
+TORCH_PIP_ARGS ?=
 DEMO ?= demo
 
 .PHONY: install demo test lint docs perf clean
@@ -13,7 +17,7 @@ install: $(VENV)/.installed
 
 $(VENV)/.installed: pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet "$(TORCH_SPEC)"
+	$(BIN)/python -m pip install --quiet $(TORCH_PIP_ARGS) "$(TORCH_SPEC)"
 	$(BIN)/python -m pip install --quiet -e ".[all]"
 	touch $@
 

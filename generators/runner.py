@@ -11,6 +11,8 @@ import numpy as np
 from tqdm import tqdm
 
 from generators.registry import Generator, Rejected
+from pz_dataset.config import to_dict
+from pz_dataset.io.metadata import config_key
 from pz_dataset.io.writer import DatasetWriter
 
 log = logging.getLogger(__name__)
@@ -23,9 +25,14 @@ def derive_seed(seed: int, index: int, attempt: int = 0) -> int:
     return int((int(state[0]) << 31) ^ int(state[1])) & ((1 << 62) - 1)
 
 
+def run_prefix(generator_name: str, seed: int) -> str:
+    """Common prefix of the episode ids of one run."""
+    return f"{generator_name}-s{int(seed)}-"
+
+
 def episode_id_for(generator_name: str, seed: int, index: int) -> str:
     """Id of the ``index``-th episode of a run with ``seed``: stable across resumes."""
-    return f"{generator_name}-s{int(seed)}-{index:06d}"
+    return f"{run_prefix(generator_name, seed)}{index:06d}"
 
 
 @dataclass
@@ -52,6 +59,7 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
     """
     report = GenerationReport()
     with DatasetWriter(out, episodes_per_shard=episodes_per_shard) as writer:
+        _check_same_run(writer, generator, config, seed)
         bar = tqdm(range(num_episodes), desc=f"generate {generator.name}", unit="ep",
                    disable=not progress)
         for index in bar:
@@ -76,3 +84,25 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
             if report.rejections:
                 bar.set_postfix(rejected=dict(report.rejections), refresh=False)
     return report
+
+
+class ConfigMismatchError(ValueError):
+    """A resumed run would mix episodes of different configs under one run's ids."""
+
+
+def _check_same_run(writer: DatasetWriter, generator: Generator, config: Any, seed: int) -> None:
+    """Refuse to resume a run whose ids exist but were made by another config or version."""
+    prefix = run_prefix(generator.name, seed)
+    if not any(e["episode_id"].startswith(prefix) for e in writer.entries):
+        return
+    key = config_key(generator.name, to_dict(config))
+    known = writer.info.generator_configs.get(key)
+    if known is None:
+        raise ConfigMismatchError(
+            f"{writer.loc.url} already holds episodes of {generator.name} with seed {seed} "
+            "made with a different config; resuming would mix the two under one run's ids. "
+            "Use the same config, another --seed, or another --out.")
+    if known["generator_version"] != generator.version:
+        raise ConfigMismatchError(
+            f"{writer.loc.url} holds {generator.name} {known['generator_version']} episodes of "
+            f"seed {seed}; this is version {generator.version}. Use another --seed or --out.")

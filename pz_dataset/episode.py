@@ -14,14 +14,14 @@ from pz_dataset.schema import (
     FIELD_NAMES,
     FIELDS,
     FORMAT_VERSION,
+    META_KEYS,
     Category,
     SchemaError,
     Split,
     infer_dims,
 )
 
-_REQUIRED_META = ("episode_id", "category", "subtype", "split", "seed", "fps",
-                  "generator", "generator_version", "config", "versions")
+_REQUIRED_META = tuple(META_KEYS)
 
 
 class Episode:
@@ -145,8 +145,9 @@ def check_meta(meta: Mapping[str, Any]) -> None:
     if not isinstance(meta["episode_id"], str) or not _valid_id(meta["episode_id"]):
         raise SchemaError("meta", f"episode_id {meta['episode_id']!r} must be a non-empty "
                           "string of letters, digits, '-', '_' and '.'")
-    if not isinstance(meta["config"], dict):
-        raise SchemaError("meta", "config must be a JSON object")
+    for key in ("config", "versions", "physics", "stats"):
+        if not isinstance(meta[key], dict):
+            raise SchemaError("meta", f"{key} must be a JSON object")
     try:
         canonical_json(meta)
     except (TypeError, ValueError) as exc:

@@ -76,23 +76,19 @@ def write_stats_plots(ds: Dataset, out: str | os.PathLike[str], *,
         vis[cat].append(ep.visible.mean(axis=1))
     paths = []
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for cat, vals in sorted(motion.items()):
-        ax.hist(np.array(vals) * 100, bins=30, alpha=0.6, label=f"{cat} ({len(vals)})")
-    ax.set_xlabel("mean final displacement per episode [cm]")
-    ax.set_ylabel("episodes")
-    ax.set_title("Motion magnitude per category")
-    ax.legend()
-    paths.append(_save(fig, out / "motion.png"))
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for cat, vals in sorted(points.items()):
-        ax.hist(vals, bins=30, alpha=0.6, label=f"{cat} ({len(vals)})")
-    ax.set_xlabel("tracked points N per episode")
-    ax.set_ylabel("episodes")
-    ax.set_title("Points per episode")
-    ax.legend()
-    paths.append(_save(fig, out / "points.png"))
+    for name, by_cat, scale, xlabel, title in [
+        ("motion", motion, 100.0, "mean final displacement per episode [cm]",
+         "Motion magnitude per category"),
+        ("points", points, 1.0, "tracked points N per episode", "Points per episode"),
+    ]:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for cat, vals in sorted(by_cat.items()):
+            ax.hist(np.asarray(vals) * scale, bins=30, alpha=0.6, label=f"{cat} ({len(vals)})")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("episodes")
+        ax.set_title(title)
+        ax.legend()
+        paths.append(_save(fig, out / f"{name}.png"))
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for cat, curves in sorted(vis.items()):

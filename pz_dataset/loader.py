@@ -21,7 +21,7 @@ import numpy as np
 from pz_dataset.geometry import random_rotation, unproject
 from pz_dataset.io.fastread import ChunkCache
 from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR
-from pz_dataset.io.reader import open_dataset
+from pz_dataset.io.reader import ShardError, open_dataset
 from pz_dataset.schema import Category
 
 #: The paper's training mix weights: by subtype for deformables, else by category.
@@ -205,29 +205,39 @@ class SampleReader:
         base = f"{SHARDS_DIR}/{e['shard']}/{EPISODES_GROUP}/{e['episode_id']}"
         N, n = int(e["N"]), self.num_points
         if N >= n:
-            off = int(rng.integers(0, N - n + 1))
-            lo, hi, pick = off, off + n, None
+            # n consecutive stored points from a uniform start, wrapping past the end:
+            # every point is in a sample with probability n / N
+            off = int(rng.integers(0, N))
+            ranges = [(off, min(off + n, N))] + ([(0, off + n - N)] if off + n > N else [])
+            pick = None
         else:
-            lo, hi = 0, N
+            ranges = [(0, N)]
             pick = np.concatenate([rng.permutation(N), rng.integers(0, N, n - N)])
+
+        def window(name: str, *lead: slice) -> np.ndarray:
+            parts = [cache.read(f"{base}/{name}", *lead, slice(a, b)) for a, b in ranges]
+            block = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=len(lead))
+            return block if pick is None else np.take(block, pick, axis=len(lead))
+
         fs = slice(0, self._need, self._stride)
-        tracks = cache.read(f"{base}/tracks", slice(0, self._need), slice(lo, hi))[fs]
-        visible = cache.read(f"{base}/visible", slice(0, self._need), slice(lo, hi))[fs]
-        if pick is not None:
-            tracks, visible = tracks[:, pick], visible[:, pick]
-        cond = cache.read(f"{base}/cond_tracks", slice(0, self._need))[fs]
-        if self.points_from == "depth":
-            uv = cache.read(f"{base}/track_uv", slice(lo, hi))
-            if pick is not None:
-                uv = uv[pick]
-            d0 = cache.read(f"{base}/depth", slice(0, 1))[0]
-            col = np.rint(uv[:, 0]).astype(np.int64)
-            row = np.rint(uv[:, 1]).astype(np.int64)
-            K = cache.read(f"{base}/K")
-            cam0 = cache.read(f"{base}/cam_to_world", slice(0, 1))[0]
-            points = unproject(uv, d0[row, col], K, cam0).astype(np.float32)
-        else:
-            points = tracks[0]
+        try:
+            tracks = window("tracks", slice(0, self._need))[fs]
+            visible = window("visible", slice(0, self._need))[fs]
+            cond = cache.read(f"{base}/cond_tracks", slice(0, self._need))[fs]
+            if self.points_from == "depth":
+                uv = window("track_uv")
+                d0 = cache.read(f"{base}/depth", slice(0, 1))[0]
+                col = np.rint(uv[:, 0]).astype(np.int64)
+                row = np.rint(uv[:, 1]).astype(np.int64)
+                K = cache.read(f"{base}/K")
+                cam0 = cache.read(f"{base}/cam_to_world", slice(0, 1))[0]
+                points = unproject(uv, d0[row, col], K, cam0).astype(np.float32)
+            else:
+                points = tracks[0]
+            rgb = cache.read(f"{base}/rgb", slice(0, 1))[0] if self.image_size else None
+        except Exception as exc:  # name the shard and episode, whatever broke
+            raise ShardError(e["shard"], e["episode_id"],
+                             f"cannot read sample ({type(exc).__name__}: {exc})") from exc
 
         if self.normalize:
             center, scale = normalization(points)
@@ -260,15 +270,15 @@ class SampleReader:
             cond_out[:, :na] += rng.standard_normal(cond.shape, dtype=np.float32) * np.float32(
                 aug.cond_noise_std)
         out["visible"][...] = visible
-        out["point_idx"][...] = np.arange(lo, hi) if pick is None else pick
+        out["point_idx"][...] = (np.concatenate([np.arange(a, b) for a, b in ranges])
+                                 if pick is None else pick)
         out["cond_mask"][...] = np.arange(MAX_COND_TRACKS) < na
         out["center"][...] = center
         out["scale"][...] = scale
         out["rotation"][...] = rot
         out["category"][...] = CATEGORY_INDEX[e["category"]]
         out["index"][...] = index
-        if self.image_size is not None:
-            rgb = cache.read(f"{base}/rgb", slice(0, 1))[0]
+        if rgb is not None:
             self._image(rgb, rng, out=out["image"])
         return out
 

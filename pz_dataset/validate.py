@@ -23,7 +23,7 @@ import numpy as np
 
 from pz_dataset.episode import Episode, check_meta
 from pz_dataset.geometry import in_image, project, rotation_error, unproject
-from pz_dataset.io.layout import SHARDS_DIR, TMP_PREFIX, Location
+from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR, TMP_PREFIX, Location, episode_path
 from pz_dataset.io.metadata import read_info, read_manifest, summarize
 from pz_dataset.io.reader import Dataset, ShardError
 from pz_dataset.schema import EPISODE_FIELDS, FIELD_NAMES, SchemaError, infer_dims
@@ -232,9 +232,11 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
             bad("-", "shard", f"shard {name} is not in the manifest (reopening the writer "
                 "or `pz repair` adopts it)", "warning")
 
+    ds = Dataset(loc, info, entries)
+    for name in sorted(listed & on_disk):
+        _check_shard(ds, name, [e for e in entries if e["shard"] == name], bad)
     if not check_arrays:
         return report
-    ds = Dataset(loc, info, entries)
     items: Iterable[int] = range(len(entries))
     if progress is not None:
         items = progress(items)
@@ -243,6 +245,8 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
         if entry["shard"] not in on_disk:
             continue
         try:
+            for field_name, message in _missing_chunks(loc, entry):
+                bad(entry["episode_id"], field_name, message)
             ep = ds[i]
             report.problems.extend(check_episode(ep, entry))
         except ShardError as exc:
@@ -250,3 +254,49 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
             bad(entry["episode_id"], field_name, str(exc))
         report.episodes_checked += 1
     return report
+
+
+def _check_shard(ds: Dataset, name: str, entries: list[dict[str, Any]],
+                 bad: Callable[..., None]) -> None:
+    """The shard's own entry list and episode groups against the manifest."""
+    try:
+        group = ds.shard_group(name)
+        attrs = group.attrs.get("pz") or {}
+        own = {e["episode_id"]: e for e in attrs.get("entries", [])}
+        groups = set(group[EPISODES_GROUP].group_keys()) if EPISODES_GROUP in group else set()
+    except (ShardError, KeyError, TypeError) as exc:
+        bad("-", "shard", f"shard {name}: cannot read its attributes ({exc})")
+        return
+    for e in entries:
+        eid = e["episode_id"]
+        if eid not in own:
+            bad(eid, "shard", f"listed in the manifest but not in shard {name}'s own entries")
+        elif own[eid].get("checksum") != e["checksum"]:
+            bad(eid, "shard", f"shard {name}'s entry disagrees with the manifest's checksum")
+        if eid not in groups:
+            bad(eid, "shard", f"shard {name} has no group for this episode")
+    orphans = sorted(groups - set(own))
+    if orphans:
+        bad("-", "shard", f"shard {name} holds {len(orphans)} unlisted episode groups "
+            f"(e.g. {orphans[0]}); readers ignore them", "warning")
+
+
+def _missing_chunks(loc: Location, entry: dict[str, Any]) -> list[tuple[str, str]]:
+    """Arrays of an episode whose chunk files are not all on disk."""
+    base = loc.join(SHARDS_DIR, entry["shard"], episode_path(entry["episode_id"]))
+    prefix = base.rstrip("/") + "/"
+    found: Counter[str] = Counter()
+    for path in loc.fs.find(base):
+        rel = path[len(prefix):] if path.startswith(prefix) else path
+        parts = rel.split("/")
+        if len(parts) > 2 and parts[1] == "c":
+            found[parts[0]] += 1
+    dims = {k: int(entry[k]) for k in ("T", "H", "W", "N", "Na", "G")}
+    out = []
+    for spec in EPISODE_FIELDS:
+        shape, chunks = spec.resolve_shape(dims), spec.resolve_chunks(dims)
+        expected = int(np.prod([-(-n // c) for n, c in zip(shape, chunks, strict=True)]))
+        if found[spec.name] < expected:
+            out.append((spec.name, f"{expected - found[spec.name]} of {expected} chunk files "
+                        "missing"))
+    return out

@@ -38,14 +38,16 @@ def test_kill_mid_run_then_resume(tmp_path):
         while _committed(out) < target and proc.poll() is None and time.time() < deadline:
             time.sleep(0.005)
         time.sleep(0.03)  # land somewhere inside the next episode or shard
-        if proc.poll() is None:
+        killed = proc.poll() is None
+        if killed:
             os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
+        assert killed or target == 10, "the writer finished before it could be killed"
         report = validate_dataset(str(out))
         assert report.ok, report.format()
         n = len(pz_dataset.open(out))
         seen.append(n)
-        assert n < 16 or target == 10
+        assert n >= target or not killed
     assert seen == sorted(seen)
     proc = _start(out)
     assert proc.wait(timeout=300) == 0, proc.stderr.read().decode()

@@ -101,6 +101,7 @@ def test_config_from_file_and_overrides(tmp_path):
     ("speed_mps=[2, 1]", "speed_mps: low 2.0 > high 1.0"),
     ("shapes=[\"torus\"]", "shapes must be"),
     ("height", "expected key=value"),
+    ("fov_deg=[10, 200]", "fov_deg must lie in"),
 ])
 def test_config_errors_say_what_is_wrong(override, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[")):
@@ -122,3 +123,17 @@ def test_every_config_key_is_documented():
     doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
     for key, default, _ in describe(TestSceneConfig):
         assert f"| `{key}` | `{default}` |" in doc, key
+
+
+def test_resume_refuses_a_different_config(tmp_path):
+    from generators.runner import ConfigMismatchError, generate_dataset
+
+    out = str(tmp_path / "d")
+    generate_dataset(GENERATOR, small_config(), out, num_episodes=2, seed=0, progress=False)
+    with pytest.raises(ConfigMismatchError, match="different config"):
+        generate_dataset(GENERATOR, small_config(fps=5.0), out, num_episodes=3, seed=0,
+                         progress=False)
+    # another seed is another run: fine in the same folder
+    r = generate_dataset(GENERATOR, small_config(fps=5.0), out, num_episodes=1, seed=1,
+                         progress=False)
+    assert r.written == 1

@@ -179,19 +179,75 @@ def test_interrupt_inside_with_commits_written_episodes(dataset_dir, tmp_path):
     assert not [p for p in (out / "shards").iterdir() if p.name.startswith(".tmp-")]
 
 
-def test_failed_write_leaves_no_partial_episode(dataset_dir, tmp_path):
+def test_interrupt_mid_episode_leaves_no_partial_group(dataset_dir, tmp_path, monkeypatch):
+    """Ctrl-C while the 5th array of an episode is written (injected into zarr)."""
     src = pz_dataset.open(dataset_dir)
     out = tmp_path / "out"
-    with DatasetWriter(out, episodes_per_shard=100) as w:
-        w.write(src[0])
-        bad = src[1]
-        bad.meta = {**bad.meta, "config": {"not_json": object()}}
-        with pytest.raises(Exception):  # noqa: B017 (serialization error of the meta)
-            w.write(bad)
+    calls = {"n": 0}
+    real = zarr.Group.create_array
+
+    def create_array(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == len(FIELD_NAMES) + 5:  # inside the second episode
+            raise KeyboardInterrupt
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(zarr.Group, "create_array", create_array)
+    with pytest.raises(KeyboardInterrupt):
+        with DatasetWriter(out, episodes_per_shard=100) as w:
+            w.write(src[0])
+            w.write(src[1])
+    monkeypatch.undo()
     ds = pz_dataset.open(out)
     assert ds.episode_ids == [src.episode_ids[0]]
     shard = zarr.open_group(str(out / "shards" / ds.entries[0]["shard"]), mode="r")
     assert list(shard["episodes"].group_keys()) == [src.episode_ids[0]]
+    from pz_dataset.validate import validate_dataset
+
+    assert validate_dataset(str(out)).problems == []
+
+
+def test_one_writer_at_a_time(dataset_copy):
+    from pz_dataset.io.writer import WriterLockedError
+
+    w = DatasetWriter(dataset_copy)
+    with pytest.raises(WriterLockedError, match="being written by pid"):
+        DatasetWriter(dataset_copy)
+    w.close()
+    DatasetWriter(dataset_copy).close()  # free again
+
+
+def test_writer_refuses_newer_minor_version(dataset_copy):
+    info = json.loads((dataset_copy / "info.json").read_text())
+    info["format_version"] = "1.9"
+    (dataset_copy / "info.json").write_text(json.dumps(info))
+    with pytest.raises(FormatVersionError, match="newer"):
+        DatasetWriter(dataset_copy)
+    assert len(pz_dataset.open(dataset_copy)) == 6  # still readable
+
+
+def test_leftover_temporary_files_are_removed(dataset_copy):
+    stray = dataset_copy / ".tmp-0badc0de-manifest.jsonl"
+    stray.write_text("half")
+    DatasetWriter(dataset_copy).close()
+    assert not stray.exists()
+
+
+def test_object_store_does_not_adopt_unlisted_shards(dataset_dir):
+    url = "memory://pz-test/unlisted"
+    src = pz_dataset.open(dataset_dir)
+    with DatasetWriter(url, episodes_per_shard=3) as w:
+        for ep in src:
+            w.write(ep)
+    import fsspec
+
+    fs = fsspec.filesystem("memory")
+    lines = fs.cat_file("/pz-test/unlisted/manifest.jsonl").decode().splitlines()
+    fs.pipe_file("/pz-test/unlisted/manifest.jsonl", ("\n".join(lines[:4]) + "\n").encode())
+    DatasetWriter(url).close()
+    assert len(pz_dataset.open(url)) == 3
+    shards = fs.ls("/pz-test/unlisted/shards", detail=False)
+    assert shards == ["/pz-test/unlisted/shards/w0-000000.zarr"]
 
 
 def test_adopts_shard_missing_from_manifest(dataset_copy):

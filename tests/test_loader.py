@@ -218,16 +218,17 @@ def test_fast_reader_equals_zarr(loader_dir, tmp_path):
                     sel.append(slice(a, int(rng.integers(a, n + 1))))
                 np.testing.assert_array_equal(cache.read(f"{base}/{name}", *sel),
                                               ref[tuple(sel)], err_msg=name)
-    # chunks equal to the fill value are not written: the reader fills them
-    import zarr
+    # the writer writes every chunk, all-zero ones included; a missing chunk is an error
+    e = ds.entries[0]
+    vis = loader_dir / "shards" / e["shard"] / "episodes" / e["episode_id"] / "visible"
+    assert len([p for p in (vis / "c").rglob("*") if p.is_file()]) == -(-e["N"] // 1024)
+    import shutil
 
-    g = zarr.open_group(str(tmp_path / "z.zarr"), mode="w")
-    a = g.create_array("v", shape=(4, 3000), chunks=(4, 1024), dtype=bool)
-    data = np.zeros((4, 3000), dtype=bool)
-    data[:, 2500] = True
-    a[...] = data
-    c = ChunkCache(Location(str(tmp_path)))
-    np.testing.assert_array_equal(c.read("z.zarr/v"), data)
+    shutil.copytree(loader_dir, tmp_path / "copy")
+    victim = tmp_path / "copy" / vis.relative_to(loader_dir) / "c" / "0" / "0"
+    victim.unlink()
+    with pytest.raises(pz_dataset.ShardError, match=f"{e['episode_id']}.*missing"):
+        PointTrackDataset(str(tmp_path / "copy"), num_points=100_000, image_size=None)[(0, 0)]
 
 
 def test_example_script_runs(loader_dir):
@@ -240,3 +241,56 @@ def test_example_script_runs(loader_dir):
     spec.loader.exec_module(mod)
     out = mod.main([str(loader_dir), "--batches", "2", "--batch-size", "3", "--workers", "0"])
     assert out["samples"] == 6 and 0 < out["motion_m"] < 5
+
+
+def test_every_point_is_sampled_equally_often(loader_dir):
+    from pz_dataset.loader import SampleReader
+
+    r = SampleReader(str(loader_dir), num_points=NP, image_size=None)
+    N = r.entries[0]["N"]
+    counts = np.zeros(N)
+    S = 600
+    for epoch in range(S):
+        counts[r.sample(0, epoch)["point_idx"]] += 1
+    expected = S * NP / N
+    # with a window that does not wrap, the first and last points are rarely drawn
+    head, middle = counts[: N // 10].mean(), counts[N // 3: 2 * N // 3].mean()
+    assert abs(head / expected - 1) < 0.25 and abs(middle / expected - 1) < 0.25
+    assert counts.min() > 0
+
+
+def test_batched_denormalize(loader_dir):
+    ds = _ds(loader_dir, augment=AugmentConfig(rotation="so3", point_noise_std=0,
+                                               cond_noise_std=0, image_p=0))
+    batch = ds[[(0, 1), (1, 1), (2, 1)]]
+    world = denormalize(batch["tracks"], batch)
+    for b in range(3):
+        one = ds[(b, 1)]
+        assert torch.allclose(world[b], denormalize(one["tracks"], one), atol=1e-6)
+    ep = pz_dataset.open(loader_dir)[2]
+    np.testing.assert_allclose(world[2].numpy(), ep.tracks[:, batch["point_idx"][2].numpy()],
+                               atol=1e-5)
+
+
+def test_sampler_mixes_groups(loader_dir, tmp_path):
+    """Episodes relabeled into four groups, drawn by the paper's weights."""
+    from pz_dataset import DatasetWriter
+    from pz_dataset.loader import PAPER_MIX_WEIGHTS
+
+    labels = [("deformable", "towel"), ("deformable", "towel"), ("deformable", "shorts"),
+              ("articulated", "cabinet"), ("rigid", "test_scene")]
+    src = pz_dataset.open(loader_dir)
+    out = tmp_path / "mix"
+    with DatasetWriter(out) as w:
+        for ep, (cat, sub) in zip(src, labels, strict=True):
+            w.write(pz_dataset.Episode.from_arrays({**ep.meta, "category": cat, "subtype": sub},
+                                                   **ep.arrays()))
+    ds = _ds(out)
+    sampler = CategoryMixSampler(ds, num_samples=20_000, seed=1)
+    draws = np.bincount([i for i, _ in sampler], minlength=5) / 20_000
+    p = mix_probabilities(ds.entries, PAPER_MIX_WEIGHTS)
+    total = 0.33 * 2 + 1.0 + 0.33
+    np.testing.assert_allclose(p, [0.165 / total, 0.165 / total, 0.33 / total, 1.0 / total,
+                                   0.33 / total])
+    assert np.abs(draws - p).max() < 0.015
+    assert ds[(3, 0)]["category"].item() == 1

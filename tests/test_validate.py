@@ -159,3 +159,27 @@ def test_unreadable_array_is_an_error_not_a_crash(dataset_copy):
     assert [(p.episode, p.field) for p in report.errors] == [(e["episode_id"], "depth")]
     assert e["shard"] in report.errors[0].message
     assert report.episodes_checked == 6
+
+
+def test_missing_chunk_file_is_named(dataset_copy):
+    e = pz_dataset.open(dataset_copy).entries[1]
+    c = dataset_copy / "shards" / e["shard"] / "episodes" / e["episode_id"] / "visible" / "c"
+    sorted(p for p in c.rglob("*") if p.is_file())[0].unlink()
+    report = validate_dataset(str(dataset_copy))
+    fields = {(p.episode, p.field) for p in report.errors}
+    assert (e["episode_id"], "visible") in fields
+    assert any("chunk files missing" in p.message for p in report.errors)
+
+
+def test_orphan_group_and_shard_entries(dataset_copy):
+    ds = pz_dataset.open(dataset_copy)
+    e = ds.entries[0]
+    shard = zarr.open_group(str(dataset_copy / "shards" / e["shard"]), mode="r+")
+    shard["episodes"].create_group("stray-episode")
+    report = validate_dataset(str(dataset_copy))
+    assert report.ok and any("unlisted episode groups" in p.message for p in report.warnings)
+    attrs = dict(shard.attrs["pz"])
+    attrs["entries"] = attrs["entries"][1:]
+    shard.attrs["pz"] = attrs
+    report = validate_dataset(str(dataset_copy))
+    assert (e["episode_id"], "shard") in {(p.episode, p.field) for p in report.errors}

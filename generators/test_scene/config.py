@@ -82,5 +82,5 @@ class TestSceneConfig:
                              f"{list(self.shapes)}")
         if self.size_m[0] <= 0 or self.cam_distance_m[0] <= 0:
             raise ValueError("size_m and cam_distance_m must be positive")
-        if not 0 < self.fov_deg[0] and self.fov_deg[1] < 170:
+        if not (0 < self.fov_deg[0] and self.fov_deg[1] < 170):
             raise ValueError(f"fov_deg must lie in (0, 170), got {list(self.fov_deg)}")

@@ -20,11 +20,16 @@ from collections import OrderedDict
 from typing import Any
 
 import numcodecs
+import numcodecs.blosc
+import numcodecs.zstd
 import numpy as np
 import zarr
 
 from pz_dataset.io.layout import Location
 from pz_dataset.io.zarr_store import store_for
+
+#: Arrays up to this size in one chunk stay decoded in the reader cache [bytes].
+SMALL_ARRAY_BYTES = 4096
 
 _DTYPES = {"bool": "|b1", "uint8": "|u1", "uint16": "<u2", "int32": "<i4", "float32": "<f4",
            "int64": "<i8", "float64": "<f8", "uint32": "<u4", "int16": "<i2", "int8": "|i1"}
@@ -55,29 +60,33 @@ class ArrayChunks:
         self.dtype = np.dtype(_DTYPES[meta["data_type"]])
         self.shape = tuple(meta["shape"])
         self.chunks = tuple(grid["configuration"]["chunk_shape"])
-        self.fill = np.array(meta.get("fill_value") or 0).astype(self.dtype)
         codecs = meta["codecs"]
         if not codecs or codecs[0]["name"] != "bytes":
             raise UnsupportedLayout(f"{path}: first codec is not 'bytes'")
         endian = codecs[0].get("configuration", {}).get("endian", "little")
         if endian != "little" and self.dtype.itemsize > 1:
             raise UnsupportedLayout(f"{path}: big-endian data")
-        self._decoders = []
+        self._decoders = []  # plain functions: the codec classes add per-call checks
         for c in codecs[1:]:
             if c["name"] == "blosc":
-                self._decoders.append(numcodecs.Blosc())
+                self._decoders.append(numcodecs.blosc.decompress)
             elif c["name"] == "zstd":
-                self._decoders.append(numcodecs.Zstd())
+                self._decoders.append(numcodecs.zstd.decompress)
             elif c["name"] == "gzip":
-                self._decoders.append(numcodecs.GZip())
+                self._decoders.append(numcodecs.GZip().decode)
             else:
                 raise UnsupportedLayout(f"{path}: codec {c['name']}")
         self._decoders.reverse()
         self._nbytes = math.prod(self.chunks) * self.dtype.itemsize
         self._prefix = loc.join(path, "c") + "/"
+        # a tiny single-chunk array (K, cond_tracks, ...) is kept once decoded
+        self._keep = self._nbytes <= SMALL_ARRAY_BYTES and self.chunks == self.shape
+        self._kept: np.ndarray | None = None
 
     def chunk(self, coords: tuple[int, ...]) -> np.ndarray:
         """Decoded chunk at grid ``coords`` (full chunk shape, edge padding included)."""
+        if self._kept is not None:
+            return self._kept
         key = self._prefix + "/".join(map(str, coords))
         try:
             if self.loc.is_local:  # plain open(): a tenth of fsspec's per-call cost
@@ -85,13 +94,16 @@ class ArrayChunks:
                     raw: Any = f.read()
             else:
                 raw = self.loc.fs.cat_file(key)
-        except FileNotFoundError:  # chunks equal to the fill value are not written
-            return np.full(self.chunks, self.fill, dtype=self.dtype)
-        for dec in self._decoders:
-            raw = dec.decode(raw)
+        except FileNotFoundError:  # the writer writes every chunk: a missing one is damage
+            raise FileNotFoundError(f"chunk {key} is missing") from None
+        for decode in self._decoders:
+            raw = decode(raw)
         if len(raw) != self._nbytes:
             raise ValueError(f"{key}: decoded {len(raw)} bytes, expected {self._nbytes}")
-        return np.frombuffer(raw, dtype=self.dtype).reshape(self.chunks)
+        out = np.frombuffer(raw, dtype=self.dtype).reshape(self.chunks)
+        if self._keep:
+            self._kept = out
+        return out
 
     def read(self, selection: tuple[slice, ...]) -> np.ndarray:
         """Basic slicing (step 1, one slice per dimension, missing ones = all).
@@ -145,7 +157,11 @@ class _ZarrFallback:
 
 
 class ChunkCache:
-    """Bounded LRU of parsed array readers, keyed by array path."""
+    """Bounded LRU of parsed array readers, keyed by array path.
+
+    Holds at most ``max_arrays`` readers; each keeps at most one decoded chunk
+    of :data:`SMALL_ARRAY_BYTES`, so the cache stays within a few tens of MB.
+    """
 
     def __init__(self, loc: Location, max_arrays: int = 4096):
         self.loc = loc

@@ -105,8 +105,8 @@ class Dataset:
         try:
             group = self.shard_group(shard)[episode_path(eid)]
             meta = dict(group.attrs["meta"])
-        except ShardError:
-            raise
+        except ShardError as exc:
+            raise ShardError(shard, eid, str(exc).split(": ", 1)[-1]) from exc
         except Exception as exc:
             reason = f"cannot open episode ({type(exc).__name__}: {exc})"
             raise ShardError(shard, eid, reason) from exc

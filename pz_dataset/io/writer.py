@@ -25,6 +25,7 @@ from pz_dataset.io.layout import (
 from pz_dataset.io.metadata import (
     DatasetFormatError,
     DatasetInfo,
+    FormatVersionError,
     check_format_version,
     config_key,
     creation_facts,
@@ -63,8 +64,11 @@ class DatasetWriter:
         path: dataset folder, a local path or an fsspec URL.
         episodes_per_shard: episodes per shard before it is committed.
         max_shard_bytes: commit a shard early once it stores this many bytes.
-        writer_tag: prefix of this writer's shard names; parallel writers into
-            one folder need distinct tags (and one manifest owner).
+        writer_tag: prefix of this writer's shard names.
+
+    One writer at a time per folder: on a local file system a lock file
+    (``.pz-writer.lock``, released when the process ends however it ends)
+    makes a second writer, or ``pz repair`` during a run, fail at once.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, episodes_per_shard: int = 64,
@@ -78,11 +82,17 @@ class DatasetWriter:
         self.max_shard_bytes = max_shard_bytes
         self.writer_tag = writer_tag
         self.loc.fs.makedirs(self.loc.join(SHARDS_DIR), exist_ok=True)
-        self._info = self._load_or_create_info()
-        header, self._entries = read_manifest(self.loc)
-        self._revision = int(header.get("revision", 0))
-        self._ids = {e["episode_id"] for e in self._entries}
-        self._recover()
+        self._lock = _acquire_lock(self.loc)
+        try:
+            self._info = self._load_or_create_info()
+            header, self._entries = read_manifest(self.loc)
+            self._revision = int(header.get("revision", 0))
+            self._ids = {e["episode_id"] for e in self._entries}
+            self._recover()
+        except BaseException:
+            if self._lock is not None:
+                self._lock.close()
+            raise
         self._shard_tmp: str | None = None
         self._shard_final: str | None = None
         self._shard_root: zarr.Group | None = None
@@ -101,6 +111,15 @@ class DatasetWriter:
     def num_committed(self) -> int:
         return len(self._entries)
 
+    @property
+    def entries(self) -> list[dict[str, Any]]:
+        """Manifest entries committed so far (read-only view)."""
+        return list(self._entries)
+
+    @property
+    def info(self) -> DatasetInfo:
+        return self._info
+
     def write(self, episode: Episode) -> dict[str, Any]:
         """Write one episode into the open shard; returns its manifest entry.
 
@@ -118,38 +137,41 @@ class DatasetWriter:
             self._open_shard()
         assert self._shard_root is not None and self._shard_final is not None
         dims = episode.dims
-        try:
+        checksum = episode.checksum()
+        group_path = self.loc.join(SHARDS_DIR, self._shard_tmp, episode_path(eid))
+        try:  # until the entry is recorded, an interruption removes the episode's group
             self._write_group(episode, dims)
+            entry = {
+                "episode_id": eid,
+                "shard": self._shard_final,
+                "category": episode.meta["category"],
+                "subtype": episode.meta["subtype"],
+                "split": episode.meta["split"],
+                "seed": int(episode.meta["seed"]),
+                **{k: int(v) for k, v in dims.items()},
+                "nbytes": self.loc.du(SHARDS_DIR, self._shard_tmp, episode_path(eid)),
+                "checksum": checksum,
+            }
+            self._shard_entries.append(entry)
         except BaseException:
-            # never leave a partial episode inside a shard that will be committed
-            self.loc.fs.rm(self.loc.join(SHARDS_DIR, self._shard_tmp, episode_path(eid)),
-                           recursive=True)
+            if self.loc.fs.exists(group_path):
+                self.loc.fs.rm(group_path, recursive=True)
             raise
-        nbytes = self.loc.du(SHARDS_DIR, self._shard_tmp, episode_path(eid))
-        entry = {
-            "episode_id": eid,
-            "shard": self._shard_final,
-            "category": episode.meta["category"],
-            "subtype": episode.meta["subtype"],
-            "split": episode.meta["split"],
-            "seed": int(episode.meta["seed"]),
-            **{k: int(v) for k, v in dims.items()},
-            "nbytes": nbytes,
-            "checksum": episode.checksum(),
-        }
-        key = config_key(episode.meta["generator"], episode.meta["config"])
-        self._info.generator_configs.setdefault(key, {
-            "generator": episode.meta["generator"],
-            "generator_version": episode.meta["generator_version"],
-            "config": episode.meta["config"],
-        })
-        self._shard_entries.append(entry)
         self._ids.add(eid)
-        self._shard_bytes += nbytes
+        self._shard_bytes += entry["nbytes"]
+        self._note_config(episode.meta)
         if (len(self._shard_entries) >= self.episodes_per_shard
                 or self._shard_bytes >= self.max_shard_bytes):
             self.commit()
         return entry
+
+    def _note_config(self, meta: dict[str, Any]) -> None:
+        key = config_key(meta["generator"], meta["config"])
+        self._info.generator_configs.setdefault(key, {
+            "generator": meta["generator"],
+            "generator_version": meta["generator_version"],
+            "config": meta["config"],
+        })
 
     def commit(self) -> None:
         """Make the open shard and its episodes visible (no-op if none is open)."""
@@ -178,12 +200,16 @@ class DatasetWriter:
         self._write_manifest_and_info()
 
     def close(self) -> None:
-        """Commit the open shard and refresh the manifest and info."""
+        """Commit the open shard, refresh the manifest and info, release the lock."""
         if self._closed:
             return
-        self.commit()
-        self._write_manifest_and_info()
-        self._closed = True
+        try:
+            self.commit()
+            self._write_manifest_and_info()
+        finally:
+            self._closed = True
+            if self._lock is not None:
+                self._lock.close()  # closing the file releases the flock
 
     def __enter__(self) -> DatasetWriter:
         return self
@@ -204,6 +230,8 @@ class DatasetWriter:
                 compressors=[compressor_for(spec.codec, spec.np_dtype.itemsize)],
                 fill_value=np.zeros((), dtype=spec.np_dtype).item(),
                 attributes={"unit": spec.unit, "frame": spec.frame},
+                # every chunk is written, so a missing chunk file means damage
+                config={"write_empty_chunks": True},
             )
             if data.size:
                 arr[...] = data
@@ -211,7 +239,13 @@ class DatasetWriter:
 
     def _load_or_create_info(self) -> DatasetInfo:
         if self.loc.exists(INFO_FILE):
-            return read_info(self.loc)
+            info = read_info(self.loc)
+            if _minor(info.format_version) > _minor(FORMAT_VERSION):
+                raise FormatVersionError(
+                    f"{self.loc.url}: dataset has format version {info.format_version}, newer "
+                    f"than the {FORMAT_VERSION} this writer writes; upgrade the toolkit to "
+                    "add episodes to it")
+            return info
         if self.loc.exists(MANIFEST_FILE):
             raise DatasetFormatError(f"{self.loc.url}: has {MANIFEST_FILE} but no {INFO_FILE}")
         info = DatasetInfo(created=creation_facts())
@@ -219,13 +253,24 @@ class DatasetWriter:
         return info
 
     def _recover(self) -> None:
-        """Adopt complete but unlisted shards; delete abandoned temporary shards."""
+        """Adopt complete but unlisted shards; delete what interrupted writers left.
+
+        Only a local file system renames a shard atomically, so only there can an
+        unlisted shard be trusted whole; elsewhere (object stores copy file by
+        file) an unlisted shard is deleted and its episodes are made again.
+        """
+        for name in self.loc.listdir():
+            if name.startswith(TMP_PREFIX):  # half-written manifest or info file
+                self.loc.fs.rm(self.loc.join(name))
         listed = {e["shard"] for e in self._entries}
         adopted = 0
         for name in self.loc.listdir(SHARDS_DIR):
             path = self.loc.join(SHARDS_DIR, name)
             if name.startswith(TMP_PREFIX):
                 log.warning("removing unfinished shard %s", path)
+                self.loc.fs.rm(path, recursive=True)
+            elif name.endswith(SHARD_SUFFIX) and name not in listed and not self.loc.is_local:
+                log.warning("removing unlisted shard %s (not renamed atomically here)", path)
                 self.loc.fs.rm(path, recursive=True)
             elif name.endswith(SHARD_SUFFIX) and name not in listed:
                 entries = self._shard_entries_on_disk(name)
@@ -235,11 +280,17 @@ class DatasetWriter:
                         f"{path}: holds episodes already listed in another shard")
                 self._entries.extend(new)
                 self._ids.update(e["episode_id"] for e in new)
+                self._note_adopted_configs(name, new)
                 adopted += len(new)
                 log.warning("adopted shard %s (%d episodes) missing from the manifest",
                             name, len(new))
         if adopted or self._info.manifest_revision != self._revision:
             self._write_manifest_and_info()
+
+    def _note_adopted_configs(self, name: str, entries: list[dict[str, Any]]) -> None:
+        root = zarr.open_group(store_for(self.loc, SHARDS_DIR, name, read_only=True), mode="r")
+        for e in entries:
+            self._note_config(dict(root[episode_path(e["episode_id"])].attrs["meta"]))
 
     def _shard_entries_on_disk(self, name: str) -> list[dict[str, Any]]:
         root = zarr.open_group(store_for(self.loc, SHARDS_DIR, name, read_only=True), mode="r")
@@ -272,3 +323,42 @@ class DatasetWriter:
         info.num_episodes = len(self._entries)
         info.updated = now_iso()
         self.loc.write_text_atomic(info.to_json(), INFO_FILE)
+
+
+LOCK_FILE = ".pz-writer.lock"
+
+
+class WriterLockedError(RuntimeError):
+    """Another writer holds the dataset folder."""
+
+
+def _acquire_lock(loc: Location):
+    """Exclusive advisory lock on a local dataset folder (released when the process dies).
+
+    Object stores have no locks: there, one writer at a time is the user's job.
+    """
+    if not loc.is_local:
+        return None
+    import fcntl
+
+    f = open(os.path.join(loc.root, LOCK_FILE), "a+")  # noqa: SIM115 (held until close)
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        holder = f.read().strip() or "another process"
+        f.close()
+        raise WriterLockedError(f"{loc.url} is being written by {holder}; one writer at a "
+                                "time (wait for it, or stop it first)") from None
+    f.seek(0)
+    f.truncate()
+    f.write(f"pid {os.getpid()}\n")
+    f.flush()
+    return f
+
+
+def _minor(version: str) -> int:
+    try:
+        return int(str(version).split(".")[1])
+    except (IndexError, ValueError):
+        return 0
