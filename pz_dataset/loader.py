@@ -305,15 +305,13 @@ class SampleReader:
         if gain == 1.0 and offset == 0.0 and not noise:
             out[...] = rgb.transpose(2, 0, 1)
         else:  # brightness, contrast and noise in float, then back to 8 bits
-            f = rgb.astype(np.float32)  # (h, w, 3)
-            if gain != 1.0:
-                f *= np.float32(gain)
-            if offset != 0.0:
-                f += np.float32(offset)
+            f = np.multiply(rgb, np.float32(gain), dtype=np.float32)  # (h, w, 3)
             if noise:
                 bank = self._noise_bank()
                 start = int(rng.integers(0, len(bank) - f.size))
                 f += bank[start:start + f.size].reshape(f.shape)
+            if offset != 0.0:
+                f += np.float32(offset)
             np.clip(f, 0.0, 255.0, out=f)
             out[...] = f.astype(np.uint8).transpose(2, 0, 1)
         if aug.salt_pepper > 0 and u[3] < aug.image_p:

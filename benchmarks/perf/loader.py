@@ -169,8 +169,8 @@ def main() -> None:
         "**Layout, one core, samples/s** (2048 points, T = 10, frame-0 image, "
         "normalization, no augmentation): naive = each episode's whole `tracks` and "
         "`visible` one chunk read through zarr-python, points chosen after reading; "
-        "ours = points stored shuffled in 1024-point chunks, one contiguous range read "
-        "directly.\n\n"
+        "ours = points stored shuffled in 1024-point chunks, one run of consecutive points "
+        "(wrapping) read directly.\n\n"
         + table(["layout", "samples/s"], [["naive", f"{naive:.0f}"], ["ours", f"{ours:.0f}"]]),
         "**`PointTrackDataset` + `DataLoader`**, N = 2048, T = 10, 224x224 image, batch 64, "
         "`CategoryMixSampler`; peak RSS is the largest worker process (the main process "
