@@ -145,6 +145,7 @@ class SampleReader:
         self._pid: int | None = None
         self._cache: ChunkCache | None = None
         self._noise: np.ndarray | None = None
+        self._scratch: tuple[np.ndarray, np.ndarray] | None = None
 
     def __len__(self) -> int:
         return len(self.ds)
@@ -159,6 +160,12 @@ class SampleReader:
             self._pid = os.getpid()
         assert self._cache is not None
         return self._cache
+
+    def _image_scratch(self, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """Float32 and uint8 work buffers of an image's shape, kept between samples."""
+        if self._scratch is None or self._scratch[0].shape != shape:
+            self._scratch = (np.empty(shape, np.float32), np.empty(shape, np.uint8))
+        return self._scratch
 
     def _noise_bank(self) -> np.ndarray:
         """Seeded Gaussian image noise in 0..255 units; samples take random windows of it."""
@@ -305,7 +312,8 @@ class SampleReader:
         if gain == 1.0 and offset == 0.0 and not noise:
             out[...] = rgb.transpose(2, 0, 1)
         else:  # brightness, contrast and noise in float, then back to 8 bits
-            f = np.multiply(rgb, np.float32(gain), dtype=np.float32)  # (h, w, 3)
+            f, f8 = self._image_scratch(rgb.shape)  # reused: no fresh pages per sample
+            np.multiply(rgb, np.float32(gain), out=f)  # (h, w, 3)
             if noise:
                 bank = self._noise_bank()
                 start = int(rng.integers(0, len(bank) - f.size))
@@ -313,7 +321,8 @@ class SampleReader:
             if offset != 0.0:
                 f += np.float32(offset)
             np.clip(f, 0.0, 255.0, out=f)
-            out[...] = f.astype(np.uint8).transpose(2, 0, 1)
+            np.copyto(f8, f, casting="unsafe")
+            out[...] = f8.transpose(2, 0, 1)
         if aug.salt_pepper > 0 and u[3] < aug.image_p:
             k = int(rng.uniform(0, aug.salt_pepper) * h * w)
             flat = out.reshape(3, -1)

@@ -17,14 +17,17 @@ unless ``--data`` is given):
 from __future__ import annotations
 
 import argparse
+import json
 import resource
+import subprocess
+import sys
 import tempfile
 import time
 
 import numpy as np
 import zarr
 
-from benchmarks.perf.report import table, write_section
+from benchmarks.perf.report import calibration_ms, table, write_section
 
 
 def _rate(fn, n: int) -> float:
@@ -121,13 +124,32 @@ def dataloader_rate(path: str, workers: int, augment: bool, batches: int, fast: 
     return rate, peak_children
 
 
+def _fresh_process_rate(path: str, fast: bool, workers: int, augment: bool,
+                        batches: int) -> tuple[float, float, float]:
+    """One loader setting in a new process, so that no state of this one is forked."""
+    out = subprocess.run(
+        [sys.executable, "-m", "benchmarks.perf.loader", "--data", path, "--batches",
+         str(batches), "--one", f"{int(fast)},{workers},{int(augment)}"],
+        capture_output=True, text=True, check=True)
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    return res["rate"], res["peak"], res["calibration"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--data", help="dataset folder (default: generate test scenes)")
     ap.add_argument("--episodes", type=int, default=96)
     ap.add_argument("--batches", type=int, default=40)
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--one", metavar="FAST,WORKERS,AUGMENT",
+                    help="internal: measure one loader setting on --data, print JSON")
     args = ap.parse_args()
+    if args.one:
+        fast, workers, augment = (int(x) for x in args.one.split(","))
+        cal = calibration_ms()
+        rate, peak = dataloader_rate(args.data, workers, bool(augment), args.batches, bool(fast))
+        print(json.dumps({"rate": rate, "peak": peak, "calibration": cal}))
+        return
     import pz_dataset
 
     tmp = tempfile.mkdtemp(prefix="pz-loader-")
@@ -153,10 +175,11 @@ def main() -> None:
     for fast in (False, True):
         for workers in (0, 2):
             for augment in (False, True):
-                rate, peak = dataloader_rate(path, workers, augment, args.batches, fast)
+                rate, peak, cal = _fresh_process_rate(path, fast, workers, augment,
+                                                      args.batches)
                 lrows.append(["`make_loader`" if fast else "`DataLoader`", str(workers),
                               "on" if augment else "off", f"{rate:.0f}",
-                              f"{peak:.0f}" if workers else "-"])
+                              f"{peak:.0f}" if workers else "-", f"{cal:.0f}"])
                 print(lrows[-1], flush=True)
     main_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
@@ -173,10 +196,10 @@ def main() -> None:
         "(wrapping) read directly.\n\n"
         + table(["layout", "samples/s"], [["naive", f"{naive:.0f}"], ["ours", f"{ours:.0f}"]]),
         "**`PointTrackDataset` + `DataLoader`**, N = 2048, T = 10, 224x224 image, batch 64, "
-        "`CategoryMixSampler`; peak RSS is the largest worker process (the main process "
-        f"peaked at {main_rss:.0f} MB over the whole script):\n\n"
-        + table(["loader", "workers", "augmentations", "samples/s", "worker peak RSS MB"],
-                lrows),
+        "`CategoryMixSampler`, each setting in a fresh process; peak RSS is the largest "
+        f"worker process (this script's own process peaked at {main_rss:.0f} MB):\n\n"
+        + table(["loader", "workers", "augmentations", "samples/s", "worker peak RSS MB",
+                 "calibration ms"], lrows),
         f"**Bytes per episode on disk** at the default resolution: mean "
         f"{nbytes.mean() / 1e6:.2f} MB, median {np.median(nbytes) / 1e6:.2f} MB "
         f"({nbytes.mean() / 10 / 1e3:.0f} kB per frame).",

@@ -36,11 +36,36 @@ def machine() -> str:
             f"{platform.release()}, Python {platform.python_version()}")
 
 
+def calibration_ms() -> float:
+    """Best-of-5 time of a fixed Python + numpy workload [ms]; lower is a faster machine.
+
+    Shared virtual machines change speed over a day; quote this beside a
+    figure to compare runs.
+    """
+    import time
+
+    import numpy as np
+
+    x = np.random.default_rng(0).random(1 << 20, dtype=np.float32)
+    best = float("inf")
+    for _ in range(5):
+        t = time.perf_counter()
+        s = 0
+        for i in range(200_000):
+            s += i
+        for _ in range(20):
+            x = np.sqrt(x * 1.0001 + 0.5)
+        best = min(best, time.perf_counter() - t)
+    return best * 1e3
+
+
 def write_section(name: str, title: str, body: str) -> Path:
     """Replace (or append) section ``name`` of docs/performance.md."""
     today = _dt.date.today().isoformat()
     block = (f"<!-- perf:{name}:begin -->\n## {title}\n\n"
-             f"Measured {today} on {machine()} by `python -m benchmarks.perf.{name}`.\n\n"
+             f"Measured {today} on {machine()} by `python -m benchmarks.perf.{name}`; "
+             f"calibration workload {calibration_ms():.0f} ms (lower = faster machine; "
+             "the speed of this shared VM varies during a day).\n\n"
              f"{body.rstrip()}\n<!-- perf:{name}:end -->")
     text = DOC.read_text() if DOC.exists() else _HEAD
     pattern = re.compile(rf"<!-- perf:{name}:begin -->.*?<!-- perf:{name}:end -->", re.S)
