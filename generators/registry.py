@@ -7,14 +7,9 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from pz_dataset.episode import Episode
+from pz_dataset.observe.observer import Rejected
 
-
-class Rejected(Exception):
-    """A sampled scene failed a quality gate; ``reason`` is a short counted key."""
-
-    def __init__(self, reason: str, detail: str = ""):
-        self.reason = reason
-        super().__init__(f"{reason}: {detail}" if detail else reason)
+__all__ = ["GENERATORS", "Generator", "Rejected", "get_generator"]
 
 
 class Generator(Protocol):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -9,13 +10,31 @@ import pytest
 
 from generators.runner import generate_dataset
 from generators.test_scene import GENERATOR, TestSceneConfig
+from pz_dataset.config import from_dict
 
 #: A small, fast test-scene config (real rendering, tiny images).
-SMALL = {"height": 48, "width": 64, "num_frames": 6, "min_points": 50}
+SMALL = {"num_frames": 6,
+         "observer": {"camera": {"height": 48, "width": 64}, "gates": {"min_points": 50}}}
 
 
 def small_config(**overrides) -> TestSceneConfig:
-    return TestSceneConfig(**{**SMALL, **overrides})
+    """SMALL with overrides; nested sections (``observer``) merge key by key."""
+    data = json.loads(json.dumps(SMALL))
+    _merge(data, overrides)
+    return from_dict(TestSceneConfig, data)
+
+
+def _merge(dst: dict, src: dict) -> None:
+    for k, v in src.items():
+        if isinstance(v, dict) and isinstance(dst.get(k), dict):
+            _merge(dst[k], v)
+        else:
+            dst[k] = v
+
+
+def camera(**kw) -> dict:
+    """Observer overrides for the camera section."""
+    return {"observer": {"camera": kw}}
 
 
 def make_dataset(path: Path, *, num_episodes: int = 6, seed: int = 0,
@@ -43,5 +62,6 @@ def dataset_copy(dataset_dir, tmp_path) -> Path:
 def loader_dir(tmp_path_factory) -> Path:
     """Episodes with T = 10 and enough points for 256-point samples."""
     return make_dataset(tmp_path_factory.mktemp("ld") / "data", num_episodes=5, seed=3,
-                        num_frames=10, height=64, width=64, min_points=300,
-                        cam_distance_m=[0.8, 1.0], size_m=[0.35, 0.45])
+                        num_frames=10, size_m=[0.35, 0.45],
+                        observer={"camera": {"height": 64, "width": 64, "distance_m": [0.8, 1.0]},
+                                  "gates": {"min_points": 300}})

@@ -6,6 +6,9 @@ import sys
 
 import pytest
 
+SMALL_ARGS = ["--set", "observer.camera.height=40", "--set", "observer.camera.width=48",
+              "--set", "num_frames=5", "--set", "observer.gates.min_points=30", "--no-progress"]
+
 
 def pz(*args, check=True):
     proc = subprocess.run([sys.executable, "-m", "pz_dataset.cli", *map(str, args)],
@@ -18,12 +21,10 @@ def pz(*args, check=True):
 def test_generate_info_validate_stats(tmp_path):
     out = tmp_path / "d"
     r = pz("generate", "test-scene", "--out", out, "--num-episodes", 3, "--seed", 2,
-           "--set", "height=40", "--set", "width=48", "--set", "num_frames=5",
-           "--set", "min_points=30", "--no-progress")
+           *SMALL_ARGS)
     assert json.loads(r.stdout.strip().splitlines()[-1])["written"] == 3
     r = pz("generate", "test-scene", "--out", out, "--num-episodes", 3, "--seed", 2,
-           "--set", "height=40", "--set", "width=48", "--set", "num_frames=5",
-           "--set", "min_points=30", "--no-progress")
+           *SMALL_ARGS)
     assert json.loads(r.stdout.strip().splitlines()[-1])["skipped"] == 3
     info = pz("info", out).stdout
     assert "rigid" in info and "test_scene" in info and " 3 " in info
@@ -37,13 +38,14 @@ def test_generate_info_validate_stats(tmp_path):
 
 def test_show_config_and_help():
     cfg = json.loads(pz("generate", "test-scene", "--show-config", "--set", "fps=5").stdout)
-    assert cfg["fps"] == 5.0 and cfg["height"] == 224
+    assert cfg["fps"] == 5.0 and cfg["observer"]["camera"]["height"] == 224
     assert "num_frames" in pz("generate", "test-scene", "--help").stdout
 
 
 @pytest.mark.parametrize("args, message", [
-    (["generate", "test-scene", "--out", "x", "--set", "fov_deg=wide"], "fov_deg"),
-    (["generate", "test-scene", "--set", "height=100"], "--out is required"),
+    (["generate", "test-scene", "--out", "x", "--set", "observer.camera.fov_deg=wide"],
+     "fov_deg"),
+    (["generate", "test-scene", "--set", "fps=5"], "--out is required"),
     (["info", "/nonexistent/pz"], "not a pz dataset folder"),
 ])
 def test_errors_are_clear(args, message):

@@ -10,9 +10,9 @@ import pz_dataset
 from pz_dataset.validate import validate_dataset
 from tests.conftest import make_dataset
 
-ARGS = ["--set", "height=64", "--set", "width=64", "--set", "num_frames=6",
-        "--set", "min_points=50", "--episodes-per-shard", "2", "--seed", "11",
-        "--num-episodes", "16", "--no-progress"]
+ARGS = ["--set", "observer.camera.height=64", "--set", "observer.camera.width=64",
+        "--set", "num_frames=6", "--set", "observer.gates.min_points=50",
+        "--episodes-per-shard", "2", "--seed", "11", "--num-episodes", "16", "--no-progress"]
 
 
 def _committed(path) -> int:
@@ -54,7 +54,8 @@ def test_kill_mid_run_then_resume(tmp_path):
     ds = pz_dataset.open(out)
     assert len(ds) == 16 and len(set(ds.episode_ids)) == 16
     assert validate_dataset(str(out)).problems == []
-    ref = pz_dataset.open(make_dataset(tmp_path / "ref", num_episodes=16, seed=11,
-                                       height=64, width=64, num_frames=6, min_points=50))
+    ref = pz_dataset.open(make_dataset(
+        tmp_path / "ref", num_episodes=16, seed=11, num_frames=6,
+        observer={"camera": {"height": 64, "width": 64}, "gates": {"min_points": 50}}))
     got = {e["episode_id"]: e["checksum"] for e in ds.entries}
     assert got == {e["episode_id"]: e["checksum"] for e in ref.entries}

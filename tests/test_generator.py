@@ -15,7 +15,8 @@ from tests.conftest import small_config
 
 @pytest.fixture(scope="module")
 def episode():
-    return GENERATOR.generate(small_config(num_objects=[2, 2], height=72, width=96),
+    return GENERATOR.generate(small_config(num_objects=[2, 2],
+                                           observer={"camera": {"height": 72, "width": 96}}),
                               seed=derive_seed(4, 0), episode_id="e0")
 
 
@@ -67,13 +68,14 @@ def test_conditioning_tracks_have_largest_displacement(episode):
 def test_meta_is_complete(episode):
     m = episode.meta
     assert m["generator"] == "test-scene" and m["category"] == "rigid"
-    assert m["config"]["height"] == 72 and "numpy" in m["versions"]
+    assert m["config"]["observer"]["camera"]["height"] == 72 and "warp" in m["versions"]
     json.dumps(m, allow_nan=False)
 
 
 def test_rejects_empty_views():
     with pytest.raises(Rejected) as info:
-        GENERATOR.generate(small_config(min_points=10**6), seed=1, episode_id="x")
+        GENERATOR.generate(small_config(observer={"gates": {"min_points": 10**6}}), seed=1,
+                           episode_id="x")
     assert info.value.reason == "too_few_points"
 
 
@@ -85,9 +87,11 @@ def test_registry():
 
 def test_config_from_file_and_overrides(tmp_path):
     f = tmp_path / "c.toml"
-    f.write_text('height = 40\nwidth = 50\nsize_m = [0.1, 0.2]\n')
-    cfg = load_config(TestSceneConfig, file=f, overrides=["width=60", 'shapes=["box"]'])
-    assert (cfg.height, cfg.width, cfg.size_m, cfg.shapes) == (40, 60, (0.1, 0.2), ("box",))
+    f.write_text('size_m = [0.1, 0.2]\n[observer.camera]\nheight = 40\nwidth = 50\n')
+    cfg = load_config(TestSceneConfig, file=f,
+                      overrides=["observer.camera.width=60", 'shapes=["box"]'])
+    cam = cfg.observer.camera
+    assert (cam.height, cam.width, cfg.size_m, cfg.shapes) == (40, 60, (0.1, 0.2), ("box",))
     j = tmp_path / "c.json"
     j.write_text(json.dumps({"num_frames": 4}))
     assert load_config(TestSceneConfig, file=j).num_frames == 4
@@ -95,13 +99,14 @@ def test_config_from_file_and_overrides(tmp_path):
 
 @pytest.mark.parametrize("override, message", [
     ("heigth=3", "unknown config key 'heigth'"),
-    ("height=tall", "height: expected an integer"),
+    ("observer.camera.heigth=3", "unknown config key 'observer.camera.heigth'"),
+    ("observer.camera.height=tall", "observer.camera.height: expected an integer"),
     ("size_m=[0.3]", "size_m: expected 2 values"),
-    ("num_cond_tracks=[1, 4]", "num_cond_tracks must lie in 1..3"),
+    ("observer.num_cond_probs=[1, 0]", "observer.num_cond_probs: expected 3 values"),
     ("speed_mps=[2, 1]", "speed_mps: low 2.0 > high 1.0"),
     ("shapes=[\"torus\"]", "shapes must be"),
     ("height", "expected key=value"),
-    ("fov_deg=[10, 200]", "fov_deg must lie in"),
+    ("observer.camera.fov_deg=[10, 200]", "fov_deg must lie in"),
 ])
 def test_config_errors_say_what_is_wrong(override, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[")):

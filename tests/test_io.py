@@ -63,7 +63,8 @@ def test_info_and_manifest(dataset_dir):
     assert info["num_episodes"] == 6 and info["num_frames"] == 36
     assert len(info["generator_configs"]) == 1
     cfg = next(iter(info["generator_configs"].values()))
-    assert cfg["generator"] == "test-scene" and cfg["config"]["height"] == 48
+    assert cfg["generator"] == "test-scene"
+    assert cfg["config"]["observer"]["camera"]["height"] == 48
     lines = (dataset_dir / "manifest.jsonl").read_text().splitlines()
     assert len(lines) == 7
     entry = json.loads(lines[1])

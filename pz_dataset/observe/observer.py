@@ -1,0 +1,168 @@
+"""The observer: a simulated ``SceneTrajectory`` in, an episode's arrays out.
+
+Steps: sample a camera and the lighting; ray-cast every frame (depth, instance,
+color); lift every foreground pixel of frame 0 to the surface point it sees
+(face and barycentric coordinates) and follow that point on the simulated
+geometry through all frames; visibility by a depth test; conditioning tracks;
+quality gates. The observer knows nothing about physics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pz_dataset.geometry import project, unproject
+from pz_dataset.observe.appearance import Lighting, LightingConfig, shade
+from pz_dataset.observe.camera import CameraConfig, sample_camera
+from pz_dataset.observe.conditioning import select_largest_displacement
+from pz_dataset.observe.points import shuffle_points
+from pz_dataset.observe.render import SceneMesh, pixel_directions
+from pz_dataset.observe.scene import SceneTrajectory
+from pz_dataset.observe.visibility import depth_test_visibility
+
+
+class Rejected(Exception):
+    """A sample failed a quality gate; ``reason`` is a short key counted in logs and info."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        self.reason = reason
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+
+
+@dataclass
+class GateConfig:
+    """Quality gates; a sample failing one is rejected, never written."""
+
+    #: fewest tracked (foreground) pixels in frame 0
+    min_points: int = 200
+    #: fewest visible tracked points at the last frame, as a fraction of N
+    min_visible_last: float = 0.05
+    #: smallest mean 2D motion of the tracked points from frame 0 to the last [px]
+    min_flow_px: float = 1.0
+    #: largest vertex speed between frames [m/s] (explosion)
+    max_speed_mps: float = 20.0
+
+    def validate(self) -> None:
+        if self.min_points < 1:
+            raise ValueError(f"min_points must be >= 1, got {self.min_points}")
+        if not 0 <= self.min_visible_last <= 1:
+            raise ValueError(f"min_visible_last must lie in [0, 1], got {self.min_visible_last}")
+        if self.min_flow_px < 0 or self.max_speed_mps <= 0:
+            raise ValueError("min_flow_px must be >= 0 and max_speed_mps > 0")
+
+
+@dataclass
+class ObserverConfig:
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    lighting: LightingConfig = field(default_factory=LightingConfig)
+    gates: GateConfig = field(default_factory=GateConfig)
+    #: probability of 1, 2 and 3 conditioning tracks (largest-displacement selection)
+    num_cond_probs: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
+    #: keep conditioning points apart on the object
+    cond_spread: bool = True
+
+    def validate(self) -> None:
+        self.camera.validate()
+        self.lighting.validate()
+        self.gates.validate()
+        p = np.asarray(self.num_cond_probs, dtype=float)
+        if (p < 0).any() or p.sum() <= 0:
+            raise ValueError(f"num_cond_probs must be >= 0 and not all 0: {list(p)}")
+
+
+@dataclass
+class Observation:
+    """The arrays of an episode (schema names) and summary numbers."""
+
+    arrays: dict[str, np.ndarray]
+    stats: dict[str, Any]
+
+
+def observe(scene: SceneTrajectory, config: ObserverConfig,
+            rng: np.random.Generator) -> Observation:
+    """Render and track a scene. Raises :class:`Rejected` when a gate fails."""
+    scene.check()
+    config.validate()
+    cam_cfg, gates = config.camera, config.gates
+    H, W, T = cam_cfg.height, cam_cfg.width, scene.num_frames
+    mesh = SceneMesh(scene)
+    verts = [mesh.vertices(t) for t in range(T)]
+    if not all(np.isfinite(v).all() for v in verts):
+        raise Rejected("nan", "non-finite vertex positions")
+    if T > 1:
+        speed = max(np.linalg.norm(verts[t + 1] - verts[t], axis=-1).max() for t in range(T - 1))
+        speed *= scene.fps
+        if speed > gates.max_speed_mps:
+            raise Rejected("explosion", f"vertex speed {speed:.1f} m/s > {gates.max_speed_mps}")
+
+    K, cam = sample_camera(cam_cfg, scene.center, rng)
+    light = Lighting.sample(config.lighting, rng)
+    dirs = pixel_directions(K, cam, H, W)
+    origin = cam[:3, 3]
+    depth = np.zeros((T, H, W), dtype=np.float32)
+    instance = np.zeros((T, H, W), dtype=np.uint16)
+    rgb = np.zeros((T, H, W, 3), dtype=np.uint8)
+    hits0 = None
+    for t in range(T):
+        hits = mesh.cast(t, origin, dirs)
+        hit = hits.face >= 0
+        depth[t] = np.where(hit, hits.t, 0.0).reshape(H, W)
+        instance[t] = np.where(hit, mesh.face_instance[np.maximum(hits.face, 0)], 0).reshape(H, W)
+        rgb[t] = shade(mesh, hits, verts[t], dirs, light, H, W)
+        if t == 0:
+            hits0 = hits
+    assert hits0 is not None
+
+    # exact tracks: the surface point each frame-0 foreground pixel sees
+    fg = np.nonzero(instance[0].ravel() > 0)[0]
+    N = len(fg)
+    if N < gates.min_points:
+        raise Rejected("too_few_points", f"{N} foreground pixels < {gates.min_points}")
+    fg = fg[shuffle_points(N, rng)]
+    face, u, v = hits0.face[fg], hits0.u[fg], hits0.v[fg]
+    rows, cols = fg // W, fg % W
+    track_uv = np.stack([cols, rows], axis=-1).astype(np.float32)
+    tracks = np.stack([mesh.points_at(face, u, v, t, verts[t]) for t in range(T)])
+    # frame 0 agrees with the unprojected float32 depth (checked, not assumed)
+    p0 = unproject(track_uv, depth[0, rows, cols], K, cam)
+    err = float(np.linalg.norm(p0 - tracks[0], axis=-1).max())
+    if err > 1e-3:
+        raise Rejected("track_mismatch", f"frame-0 tracks off depth by {err * 1e3:.2f} mm")
+    tracks = tracks.astype(np.float32)
+    point_instance = mesh.face_instance[face]
+    cam_to_world = np.repeat(cam[None].astype(np.float32), T, axis=0)
+    K32 = K.astype(np.float32)
+    visible = np.stack([depth_test_visibility(tracks[t], point_instance, depth[t], instance[t],
+                                              K32, cam_to_world[t]) for t in range(T)])
+    if visible[-1].mean() < gates.min_visible_last:
+        raise Rejected("left_view", f"{visible[-1].mean():.1%} of points visible at the end")
+    uv_last, _ = project(tracks[-1], K, cam)
+    flow = float(np.linalg.norm(uv_last - track_uv, axis=-1).mean())
+    if flow < gates.min_flow_px:
+        raise Rejected("no_motion", f"mean 2D motion {flow:.2f} px < {gates.min_flow_px}")
+
+    if scene.cond_paths is not None:
+        cond_tracks = scene.cond_paths.astype(np.float32)
+        cond_idx = np.full(cond_tracks.shape[1], -1, dtype=np.int32)
+    else:
+        p = np.asarray(config.num_cond_probs, dtype=float)
+        k = int(rng.choice([1, 2, 3], p=p / p.sum()))
+        cond_idx = select_largest_displacement(tracks, min(k, N), spread=config.cond_spread)
+        cond_tracks = tracks[:, cond_idx]
+    actuators = (scene.actuators.astype(np.float32) if scene.actuators is not None
+                 else np.zeros((T, 0, 8), dtype=np.float32))
+    disp = np.linalg.norm(tracks[-1] - tracks[0], axis=-1)
+    arrays = {
+        "rgb": rgb, "depth": depth, "instance": instance, "K": K32,
+        "cam_to_world": cam_to_world, "track_uv": track_uv, "tracks": tracks,
+        "visible": visible, "point_instance": point_instance.astype(np.uint16),
+        "point_part": mesh.face_part[face].astype(np.uint16), "cond_tracks": cond_tracks,
+        "cond_idx": cond_idx, "actuators": actuators,
+    }
+    stats = {"num_points": int(N), "mean_final_displacement_m": float(disp.mean()),
+             "mean_flow_px": flow, "visible_fraction_last": float(visible[-1].mean()),
+             "frame0_track_error_m": err}
+    return Observation(arrays, stats)
