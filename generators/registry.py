@@ -37,6 +37,7 @@ class _Entry:
 #: Generator name -> where it lives (imported on first use).
 GENERATORS: dict[str, _Entry] = {
     "test-scene": _Entry("generators.test_scene", "GENERATOR"),
+    "rigid": _Entry("generators.rigid", "GENERATOR"),
 }
 
 
