@@ -21,9 +21,10 @@ $(VENV)/.installed: pyproject.toml Makefile
 	$(BIN)/python -m pip install --quiet -e ".[all]"
 	touch $@
 
-# Generate a small dataset, validate it, summarize it, plot it, load batches.
+# Generate a small mixed dataset, validate it, summarize it, plot it, load batches.
 demo: install
-	$(BIN)/pz generate test-scene --out $(DEMO)/data --num-episodes 24 --seed 0 --episodes-per-shard 8
+	$(BIN)/pz generate rigid --out $(DEMO)/data --num-episodes 24 --seed 0 --episodes-per-shard 8
+	$(BIN)/pz generate test-scene --out $(DEMO)/data --num-episodes 8 --seed 0 --episodes-per-shard 8
 	$(BIN)/pz validate $(DEMO)/data
 	$(BIN)/pz info $(DEMO)/data
 	$(BIN)/pz stats $(DEMO)/data --out $(DEMO)/stats

@@ -7,6 +7,7 @@ a fixed step and the shared observer renders and tracks the recorded poses.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -161,6 +162,7 @@ class RigidGenerator:
         import mujoco
 
         config.validate()
+        t0 = time.perf_counter()
         rng = np.random.default_rng(seed)
         bodies = self.sample_bodies(config, rng)
         floor_friction = _u(rng, config.floor_friction)
@@ -197,7 +199,10 @@ class RigidGenerator:
         scene = SceneTrajectory(config.fps, objects, center=center, physics=physics,
                                 simulator={"name": "mujoco", "version": mujoco.__version__,
                                            "timestep_s": config.timestep_s})
+        t_sim = time.perf_counter() - t0
         obs = observe(scene, config.observer, rng)
+        #: wall-clock split of the last episode (benchmarks/perf/generation.py)
+        self.last_timings = {"simulate_s": t_sim, **obs.timings}
         meta = {
             "episode_id": episode_id, "category": self.category, "subtype": self.subtype,
             "split": split_for_seed(seed, config.split_fractions), "seed": int(seed),

@@ -11,6 +11,8 @@ kinematically and do not collide; the category is ``rigid``, the subtype
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from generators.meshes import box, floor_quad, uv_sphere
@@ -84,9 +86,13 @@ class TestSceneGenerator:
 
     def generate(self, config: TestSceneConfig, *, seed: int, episode_id: str) -> Episode:
         config.validate()
+        t0 = time.perf_counter()
         rng = np.random.default_rng(seed)
         scene = build_scene(config, rng)
+        t_scene = time.perf_counter() - t0
         obs = observe(scene, config.observer, rng)
+        #: wall-clock split of the last episode (benchmarks/perf/generation.py)
+        self.last_timings = {"simulate_s": t_scene, **obs.timings}
         meta = {
             "episode_id": episode_id,
             "category": self.category,

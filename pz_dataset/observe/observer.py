@@ -9,6 +9,7 @@ quality gates. The observer knows nothing about physics.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -75,10 +76,12 @@ class ObserverConfig:
 
 @dataclass
 class Observation:
-    """The arrays of an episode (schema names) and summary numbers."""
+    """The arrays of an episode (schema names), summary numbers for ``meta["stats"]``
+    and wall-clock timings (kept out of the episode, which must be deterministic)."""
 
     arrays: dict[str, np.ndarray]
     stats: dict[str, Any]
+    timings: dict[str, float] = field(default_factory=dict)
 
 
 def observe(scene: SceneTrajectory, config: ObserverConfig,
@@ -98,6 +101,7 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
         if speed > gates.max_speed_mps:
             raise Rejected("explosion", f"vertex speed {speed:.1f} m/s > {gates.max_speed_mps}")
 
+    t_start = time.perf_counter()
     K, cam = sample_camera(cam_cfg, scene.center, rng)
     light = Lighting.sample(config.lighting, rng)
     dirs = pixel_directions(K, cam, H, W)
@@ -115,6 +119,7 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
         if t == 0:
             hits0 = hits
     assert hits0 is not None
+    t_render = time.perf_counter()
 
     # exact tracks: the surface point each frame-0 foreground pixel sees
     fg = np.nonzero(instance[0].ravel() > 0)[0]
@@ -165,4 +170,6 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
     stats = {"num_points": int(N), "mean_final_displacement_m": float(disp.mean()),
              "mean_flow_px": flow, "visible_fraction_last": float(visible[-1].mean()),
              "frame0_track_error_m": err}
-    return Observation(arrays, stats)
+    t_end = time.perf_counter()
+    return Observation(arrays, stats, {"render_s": t_render - t_start,
+                                       "track_s": t_end - t_render})

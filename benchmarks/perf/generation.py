@@ -1,0 +1,84 @@
+"""Seconds per episode per core, split into simulation, rendering, tracking and writing.
+
+Usage: ``python -m benchmarks.perf.generation [--episodes 12]``
+
+Runs each generator at its default config on one core (seeds 0, 1, ...;
+rejected seeds are counted, not timed) and writes each accepted episode with
+the dataset writer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from collections import Counter
+
+import numpy as np
+
+from benchmarks.perf.report import calibration_ms, table, write_section
+from generators.registry import Rejected, get_generator
+from pz_dataset.io.writer import DatasetWriter
+
+GENERATORS = ("rigid", "test-scene")
+TARGET_S = 2.0  # issue 3: at most 2 s per episode per core at the default resolution
+
+
+def measure(name: str, episodes: int, out: str) -> tuple[list[str], Counter]:
+    gen = get_generator(name)
+    config = gen.config_cls()
+    parts: dict[str, list[float]] = {"simulate_s": [], "render_s": [], "track_s": [],
+                                     "write_s": [], "total_s": []}
+    rejected: Counter = Counter()
+    with DatasetWriter(f"{out}/{name}", episodes_per_shard=64) as writer:
+        seed = 0
+        while len(parts["total_s"]) < episodes:
+            t0 = time.perf_counter()
+            try:
+                ep = gen.generate(config, seed=seed, episode_id=f"{name}-{seed}")
+            except Rejected as r:
+                rejected[r.reason] += 1
+                seed += 1
+                continue
+            t1 = time.perf_counter()
+            writer.write(ep)
+            t2 = time.perf_counter()
+            for k in ("simulate_s", "render_s", "track_s"):
+                parts[k].append(gen.last_timings[k])
+            parts["write_s"].append(t2 - t1)
+            parts["total_s"].append(t2 - t0)
+            seed += 1
+    mean = {k: float(np.mean(v)) for k, v in parts.items()}
+    row = [f"`{name}`", *(f"{mean[k]:.3f}" for k in ("simulate_s", "render_s", "track_s",
+                                                    "write_s", "total_s")),
+           "yes" if mean["total_s"] <= TARGET_S else "no",
+           ", ".join(f"{k} {v}" for k, v in sorted(rejected.items())) or "-"]
+    return row, rejected
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--episodes", type=int, default=12)
+    ap.add_argument("--no-write", action="store_true", help="print only")
+    args = ap.parse_args()
+    out = tempfile.mkdtemp(prefix="pz-gen-")
+    # compile and cache Warp's kernel first, so that no episode pays for it
+    get_generator("test-scene").generate(get_generator("test-scene").config_cls(), seed=1,
+                                         episode_id="warm-up")
+    cal = calibration_ms()
+    rows = [measure(name, args.episodes, out)[0] for name in GENERATORS]
+    body = (f"{args.episodes} accepted episodes per generator at its default config "
+            f"(224x224, T = 10), one process on one core, seconds per episode (mean). "
+            f"Render = camera, ray casting and shading of all frames; track = exact tracks, "
+            f"visibility, conditioning and gates; write = zarr shard writing with checksums. "
+            f"Target: at most {TARGET_S:.0f} s per episode per core. Calibration before the "
+            f"runs: {cal:.0f} ms.\n\n"
+            + table(["generator", "simulate", "render", "track", "write", "total",
+                     f"<= {TARGET_S:.0f} s", "rejected seeds"], rows))
+    print(body)
+    if not args.no_write:
+        print("wrote", write_section("generation", "Generation speed", body))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""The rigid-drop generator: physics checks, determinism, shapes, configs."""
+
+import numpy as np
+import pytest
+
+from generators.registry import Rejected
+from generators.rigid import GENERATOR, RigidConfig
+from generators.rigid.shapes import FAMILIES, make_shape, user_shape
+from generators.rigid.sim import Body, simulate
+from pz_dataset.config import ConfigError, from_dict, load_config
+from pz_dataset.validate import check_episode
+
+SMALL = {"observer": {"camera": {"height": 64, "width": 64}, "gates": {"min_points": 40}}}
+
+
+def small(**kw) -> RigidConfig:
+    data = {**SMALL, **kw}
+    return from_dict(RigidConfig, data)
+
+
+def _generate(config, start=0, tries=30):
+    for seed in range(start, start + tries):
+        try:
+            return GENERATOR.generate(config, seed=seed, episode_id=f"r{seed}")
+        except Rejected:
+            continue
+    raise AssertionError("every seed was rejected")
+
+
+def _body(family="ellipsoid", z=1.0, **kw):
+    shape = make_shape(family, 0.2, np.random.default_rng(0))
+    args = dict(position=np.array([0.0, 0.0, z]), quat=np.array([1.0, 0, 0, 0]),
+                velocity=np.zeros(3), angular_velocity=np.zeros(3), density=800.0,
+                friction=0.8, damping_ratio=1.0)
+    args.update(kw)
+    return Body(shape, **args)
+
+
+def test_free_fall_follows_gravity():
+    fps = 50.0
+    res = simulate([_body(z=3.0)], num_frames=20, fps=fps, timestep=0.001)
+    z = res.poses[:, 0, 2, 3]
+    t_contact = res.first_contact_time
+    frames = [k for k in range(20) if (k + 1) / fps < t_contact]
+    acc = np.diff(z[frames], 2) * fps**2
+    np.testing.assert_allclose(acc, -9.81, atol=1e-6)
+    assert np.isinf(t_contact) or t_contact > 0.3
+
+
+@pytest.mark.parametrize("family", ["box", "cylinder", "hull", "compound"])
+def test_objects_at_rest_do_not_sink(family):
+    b = _body(family, z=0.3)
+    res = simulate([b], num_frames=30, fps=10.0, timestep=0.001)
+    P = res.poses[-1, 0]
+    lowest = (b.shape.vertices @ P[:3, :3].T + P[:3, 3])[:, 2].min()
+    assert lowest > -0.002, f"{family} sank {-lowest * 1000:.2f} mm"
+    speed = np.linalg.norm(res.poses[-1, 0, :3, 3] - res.poses[-2, 0, :3, 3]) * 10
+    assert speed < 0.01
+
+
+def test_episode_is_valid_and_rigid():
+    ep = _generate(small(num_objects_probs=[0, 0, 1]))
+    assert check_episode(ep) == []
+    assert ep.meta["generator"] == "rigid" and "mujoco" in ep.meta["versions"]
+    assert len(ep.meta["physics"]["objects"]) == 3
+    for k in np.unique(ep.point_instance):
+        sel = np.nonzero(ep.point_instance == k)[0][:150]
+        p = ep.tracks[:, sel].astype(np.float64)
+        d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
+        assert np.abs(d - d[0]).max() < 1e-3
+    assert 1 <= ep.dims["Na"] <= 3
+
+
+def test_same_seed_same_episode():
+    cfg = small()
+    a = _generate(cfg, start=3)
+    b = GENERATOR.generate(cfg, seed=a.meta["seed"], episode_id=a.episode_id)
+    assert a.equals(b)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_every_family_builds_and_simulates(family):
+    rng = np.random.default_rng(1)
+    shape = make_shape(family, 0.25, rng)
+    assert shape.faces.max() < len(shape.vertices) and shape.uv.shape == (len(shape.faces), 3, 2)
+    assert 0.03 < shape.radius < 0.5
+    res = simulate([_body(family, z=0.4)], num_frames=5, fps=10.0, timestep=0.001)
+    assert res.finite and res.masses[0] > 0
+
+
+def test_user_mesh_folder(tmp_path):
+    import trimesh
+
+    trimesh.creation.torus(major_radius=1.0, minor_radius=0.3).export(tmp_path / "torus.obj")
+    trimesh.creation.box(extents=[1, 2, 3]).export(tmp_path / "brick.stl")
+    shape = user_shape(tmp_path / "torus.obj", 0.3)
+    assert abs(np.ptp(shape.vertices, axis=0).max() - 0.3) < 1e-6
+    cfg = small(mesh_folder=str(tmp_path), mesh_probability=1.0, num_objects_probs=[1, 0, 0])
+    ep = _generate(cfg)
+    assert ep.meta["physics"]["objects"][0]["family"] in ("user:torus.obj", "user:brick.stl")
+    assert check_episode(ep) == []
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(ValueError, match="no mesh files"):
+        GENERATOR.generate(small(mesh_folder=str(empty)), seed=0, episode_id="x")
+
+
+@pytest.mark.parametrize("override, message", [
+    ("families=[\"torus\"]", "families must be a subset"),
+    ("density=[100, 10]", "density: low 100.0 > high 10.0"),
+    ("timestep_s=0.0007", "whole number of steps"),
+    ("num_objects_probs=[0, 0, 0]", "num_objects_probs"),
+])
+def test_config_errors(override, message):
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[")):
+        load_config(RigidConfig, overrides=[override])
+
+
+def test_every_config_key_is_documented():
+    from pathlib import Path
+
+    from pz_dataset.config import describe
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
+    for key, default, _ in describe(RigidConfig):
+        assert f"| `{key}` | `{default}` |" in doc, key
