@@ -73,6 +73,8 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
                                             episode_id=eid)
                 except Rejected as rej:
                     report.rejections[rej.reason] += 1
+                    counts = writer.info.rejections.setdefault(generator.name, {})
+                    counts[rej.reason] = counts.get(rej.reason, 0) + 1  # saved at each commit
                     log.debug("%s attempt %d rejected: %s", eid, attempt, rej)
                     continue
                 writer.write(ep)
@@ -83,6 +85,8 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
                 log.error("%s: every one of %d attempts was rejected", eid, max_attempts)
             if report.rejections:
                 bar.set_postfix(rejected=dict(report.rejections), refresh=False)
+    log.info("%s: %d written, %d skipped, %d failed, rejected %s", generator.name,
+             report.written, report.skipped, report.failed, dict(report.rejections) or "none")
     return report
 
 

@@ -124,3 +124,23 @@ def test_every_config_key_is_documented():
     doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
     for key, default, _ in describe(RigidConfig):
         assert f"| `{key}` | `{default}` |" in doc, key
+
+
+def test_cli_generates_rigid_and_counts_rejections(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "d"
+    args = [sys.executable, "-m", "pz_dataset.cli", "generate", "rigid", "--out", str(out),
+            "--num-episodes", "2", "--seed", "1", "--no-progress",
+            "--set", "observer.camera.height=48", "--set", "observer.camera.width=48",
+            "--set", "observer.gates.min_points=20", "--set", "observer.gates.min_flow_px=15"]
+    r = subprocess.run(args, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    report = json.loads(r.stdout.strip().splitlines()[-1])
+    assert report["written"] == 2
+    info = json.loads((out / "info.json").read_text())
+    assert info["counts"] == {"rigid": {"drop": 2}}
+    assert info["rejections"].get("rigid", {}) == report["rejections"]
+    assert sum(report["rejections"].values()) > 0  # a 15 px motion gate rejects some drops

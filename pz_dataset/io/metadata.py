@@ -55,6 +55,8 @@ class DatasetInfo:
     num_frames: int = 0
     counts: dict[str, dict[str, int]] = field(default_factory=dict)  # category -> subtype -> n
     generator_configs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: generator -> quality-gate reason -> rejected samples, summed over runs
+    rejections: dict[str, dict[str, int]] = field(default_factory=dict)
     created: dict[str, Any] = field(default_factory=dict)
     updated: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
