@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import zlib
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,10 +19,11 @@ from pz_dataset.io.writer import DatasetWriter
 log = logging.getLogger(__name__)
 
 
-def derive_seed(seed: int, index: int, attempt: int = 0) -> int:
-    """Episode seed from the run seed, the episode index and the retry attempt."""
-    state = np.random.SeedSequence([int(seed), int(index), int(attempt)]).generate_state(
-        2, dtype=np.uint32)
+def derive_seed(seed: int, index: int, attempt: int = 0, *, generator: str = "") -> int:
+    """Episode seed from the run seed, the episode index, the retry attempt and the
+    generator's name (so that two generators run with one seed draw unrelated scenes)."""
+    words = [int(seed), int(index), int(attempt), zlib.crc32(generator.encode())]
+    state = np.random.SeedSequence(words).generate_state(2, dtype=np.uint32)
     return int((int(state[0]) << 31) ^ int(state[1])) & ((1 << 62) - 1)
 
 
@@ -69,8 +71,9 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
                 continue
             for attempt in range(max_attempts):
                 try:
-                    ep = generator.generate(config, seed=derive_seed(seed, index, attempt),
-                                            episode_id=eid)
+                    ep = generator.generate(
+                        config, seed=derive_seed(seed, index, attempt, generator=generator.name),
+                        episode_id=eid)
                 except Rejected as rej:
                     report.rejections[rej.reason] += 1
                     counts = writer.info.rejections.setdefault(generator.name, {})

@@ -19,7 +19,7 @@ def test_round_trip_equals_generated(dataset_dir):
     ds = pz_dataset.open(dataset_dir)
     assert len(ds) == 6
     ep = ds["test-scene-s0-000002"]
-    again = GENERATOR.generate(small_config(), seed=derive_seed(0, 2),
+    again = GENERATOR.generate(small_config(), seed=derive_seed(0, 2, generator="test-scene"),
                                episode_id="test-scene-s0-000002")
     assert ep.equals(again)
     assert ep.checksum() == ds.entries[2]["checksum"]
