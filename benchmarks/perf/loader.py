@@ -140,6 +140,8 @@ def main() -> None:
     ap.add_argument("--data", help="dataset folder (default: generate test scenes)")
     ap.add_argument("--episodes", type=int, default=96)
     ap.add_argument("--batches", type=int, default=40)
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="runs per loader setting; the table shows the best and the median")
     ap.add_argument("--no-write", action="store_true", help="print only")
     ap.add_argument("--one", metavar="FAST,WORKERS,AUGMENT",
                     help="internal: measure one loader setting on --data, print JSON")
@@ -175,11 +177,14 @@ def main() -> None:
     for fast in (False, True):
         for workers in (0, 2):
             for augment in (False, True):
-                rate, peak, cal = _fresh_process_rate(path, fast, workers, augment,
-                                                      args.batches)
+                runs = [_fresh_process_rate(path, fast, workers, augment, args.batches)
+                        for _ in range(args.repeats)]
+                rates = [r[0] for r in runs]
                 lrows.append(["`make_loader`" if fast else "`DataLoader`", str(workers),
-                              "on" if augment else "off", f"{rate:.0f}",
-                              f"{peak:.0f}" if workers else "-", f"{cal:.0f}"])
+                              "on" if augment else "off", f"{max(rates):.0f}",
+                              f"{np.median(rates):.0f}",
+                              f"{max(r[1] for r in runs):.0f}" if workers else "-",
+                              f"{min(r[2] for r in runs):.0f}-{max(r[2] for r in runs):.0f}"])
                 print(lrows[-1], flush=True)
     main_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
@@ -196,10 +201,11 @@ def main() -> None:
         "(wrapping) read directly.\n\n"
         + table(["layout", "samples/s"], [["naive", f"{naive:.0f}"], ["ours", f"{ours:.0f}"]]),
         "**`PointTrackDataset` + `DataLoader`**, N = 2048, T = 10, 224x224 image, batch 64, "
-        "`CategoryMixSampler`, each setting in a fresh process; peak RSS is the largest "
+        "`CategoryMixSampler`, each setting run `--repeats` times, each run in a fresh "
+        "process (calibration measured at the start of each run); peak RSS is the largest "
         f"worker process (this script's own process peaked at {main_rss:.0f} MB):\n\n"
-        + table(["loader", "workers", "augmentations", "samples/s", "worker peak RSS MB",
-                 "calibration ms"], lrows),
+        + table(["loader", "workers", "augmentations", "best samples/s",
+                 "median samples/s", "worker peak RSS MB", "calibration ms"], lrows),
         f"**Bytes per episode on disk** at the default resolution: mean "
         f"{nbytes.mean() / 1e6:.2f} MB, median {np.median(nbytes) / 1e6:.2f} MB "
         f"({nbytes.mean() / 10 / 1e3:.0f} kB per frame).",
