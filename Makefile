@@ -23,7 +23,8 @@ $(VENV)/.installed: pyproject.toml Makefile
 
 # Generate a small mixed dataset, validate it, summarize it, plot it, load batches.
 demo: install
-	$(BIN)/pz generate rigid --out $(DEMO)/data --num-episodes 24 --seed 0 --episodes-per-shard 8
+	$(BIN)/pz generate rigid --out $(DEMO)/data --num-episodes 16 --seed 0 --episodes-per-shard 8
+	$(BIN)/pz generate articulated --out $(DEMO)/data --num-episodes 16 --seed 0 --episodes-per-shard 8
 	$(BIN)/pz generate test-scene --out $(DEMO)/data --num-episodes 8 --seed 0 --episodes-per-shard 8
 	$(BIN)/pz validate $(DEMO)/data
 	$(BIN)/pz info $(DEMO)/data

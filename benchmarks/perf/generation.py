@@ -20,7 +20,7 @@ from benchmarks.perf.report import calibration_ms, table, write_section
 from generators.registry import Rejected, get_generator
 from pz_dataset.io.writer import DatasetWriter
 
-GENERATORS = ("rigid", "test-scene")
+GENERATORS = ("articulated", "rigid", "test-scene")
 TARGET_S = 2.0  # issue 3: at most 2 s per episode per core at the default resolution
 
 
