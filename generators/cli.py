@@ -63,3 +63,30 @@ def run(args: argparse.Namespace) -> int:
                               progress=not args.no_progress)
     print(json.dumps({"out": args.out, **report.as_dict()}))
     return 1 if report.failed else 0
+
+
+def register_sheet(subparsers: argparse._SubParsersAction) -> None:
+    """Entry point: adds ``pz sheet`` (contact sheets of a generator's families)."""
+    p = subparsers.add_parser("sheet", help="render a contact sheet: one episode per family, "
+                              "first and last frame")
+    p.add_argument("generator", choices=sorted(GENERATORS))
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                   help="override one config value")
+    p.add_argument("--columns", type=int, default=4)
+    p.set_defaults(func=run_sheet)
+
+
+def run_sheet(args: argparse.Namespace) -> int:
+    from generators.sheet import contact_sheet
+
+    g = get_generator(args.generator)
+    try:
+        config = load_config(g.config_cls, overrides=args.set)
+    except ConfigError as exc:
+        log.error("%s", exc)
+        return 2
+    path = contact_sheet(g, config, args.out, seed=args.seed, columns=args.columns)
+    print(path)
+    return 0

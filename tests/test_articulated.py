@@ -106,3 +106,21 @@ def test_every_config_key_is_documented():
     doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
     for key, default, _ in describe(ArticulatedConfig):
         assert f"| `{key}` | `{default}` |" in doc, key
+
+
+def test_contact_sheet_command(tmp_path):
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    out = tmp_path / "sheet.png"
+    r = subprocess.run([sys.executable, "-m", "pz_dataset.cli", "sheet", "articulated",
+                        "--out", str(out), "--set", 'families=["laptop", "chest", "faucet"]',
+                        "--set", "observer.camera.height=48", "--set", "observer.camera.width=48",
+                        "--set", "observer.gates.min_points=20", "--set", "min_moving_points=5",
+                        "--columns", "2"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    im = np.asarray(Image.open(out))
+    assert im.shape == (2 * 48, 2 * 96, 3)
+    assert im[:48, :96].std() > 5 and (im[48:, 96:] == 0).all()  # 3 tiles in a 2x2 grid

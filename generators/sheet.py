@@ -1,0 +1,50 @@
+"""Contact sheets: one episode per family of a generator, first and last frame."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from generators.registry import Generator, Rejected
+from generators.runner import derive_seed
+
+
+def contact_sheet(generator: Generator, config: Any, out: str | os.PathLike[str], *,
+                  seed: int = 0, columns: int = 4, max_attempts: int = 40) -> Path:
+    """Render each family of ``config.families`` (or one episode) into a labeled PNG grid."""
+    from PIL import Image, ImageDraw
+
+    families = list(getattr(config, "families", ()) or [""])
+    tiles = []
+    for fam in families:
+        cfg = dataclasses.replace(config, families=(fam,)) if fam else config
+        for attempt in range(max_attempts):
+            try:
+                ep = generator.generate(cfg, seed=derive_seed(seed, len(tiles), attempt,
+                                                              generator=generator.name),
+                                        episode_id=f"sheet-{fam or generator.name}")
+                break
+            except Rejected:
+                continue
+        else:
+            raise RuntimeError(f"{generator.name}: every attempt for {fam!r} was rejected")
+        tile = np.concatenate([ep.rgb[0], ep.rgb[-1]], axis=1)
+        im = Image.fromarray(tile)
+        ImageDraw.Draw(im).text((4, 2), fam or generator.name, fill=(255, 255, 255))
+        tiles.append(np.asarray(im))
+    h, w = tiles[0].shape[:2]
+    rows = -(-len(tiles) // columns)
+    sheet = np.zeros((rows * h, min(columns, len(tiles)) * w, 3), dtype=np.uint8)
+    for i, t in enumerate(tiles):
+        r, c = divmod(i, columns)
+        sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = t
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".tmp-{path.name}")
+    Image.fromarray(sheet).save(tmp, format="PNG")
+    os.replace(tmp, path)
+    return path
