@@ -124,3 +124,20 @@ def test_contact_sheet_command(tmp_path):
     im = np.asarray(Image.open(out))
     assert im.shape == (2 * 48, 2 * 96, 3)
     assert im[:48, :96].std() > 5 and (im[48:, 96:] == 0).all()  # 3 tiles in a 2x2 grid
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_many_seeds_build_compile_and_render(family):
+    """Eight seeds per family: each gives a valid episode or a counted rejection, no error."""
+    cfg = from_dict(ArticulatedConfig, {**SMALL, "families": [family]})
+    ok = 0
+    for seed in range(100, 108):
+        try:
+            ep = GENERATOR.generate(cfg, seed=seed, episode_id=f"m{seed}")
+        except Rejected as r:
+            assert r.reason in {"no_motion", "left_view", "too_few_points", "moving_part_hidden",
+                                "invisible_motion"}
+            continue
+        ok += 1
+        assert np.isfinite(ep.tracks).all() and ep.dims["N"] >= 40
+    assert ok >= 2

@@ -51,6 +51,16 @@ class ArticulatedConfig:
     min_motion_fraction: float = 0.3
     #: camera distance as multiples of the object's bounding radius
     camera_distance_radii: tuple[float, float] = (2.2, 3.4)
+    #: the camera's azimuth stays within this angle of the object's front (+x) [deg]
+    view_cone_deg: float = 75.0
+    #: PartNet-Mobility folder (<id>/mobility.urdf); "" = procedural families only
+    partnet_root: str = ""
+    #: probability of a PartNet-Mobility object instead of a family, when partnet_root is set
+    partnet_probability: float = 1.0
+    #: up axis of the PartNet-Mobility files ("y" or "z")
+    partnet_up: str = "y"
+    #: height PartNet-Mobility objects are scaled to [m]
+    partnet_height_m: tuple[float, float] = (0.4, 1.6)
     #: fewest tracked points on the moving part (else rejected: moving_part_hidden)
     min_moving_points: int = 100
     #: smallest mean 2D motion of the moving part's points [px] (else: invisible_motion)
@@ -71,6 +81,10 @@ class ArticulatedConfig:
             lo, hi = getattr(self, name)
             if not 0 < lo <= hi:
                 raise ValueError(f"{name} must satisfy 0 < low <= high, got {[lo, hi]}")
+        if not 0 <= self.view_cone_deg <= 180:
+            raise ValueError(f"view_cone_deg must lie in [0, 180], got {self.view_cone_deg}")
+        if self.partnet_up not in ("y", "z"):
+            raise ValueError(f"partnet_up must be 'y' or 'z', got {self.partnet_up!r}")
         if not 0 <= self.min_motion_fraction <= 1:
             raise ValueError("min_motion_fraction must lie in [0, 1]")
         self.observer.validate()
@@ -81,6 +95,8 @@ def _fmt(x) -> str:
 
 
 def _geoms(boxes, scale: float) -> str:
+    if not boxes:  # mesh parts: kinematics only, no collision geometry needed
+        return '<inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001"/>'
     return "".join(f'<geom type="box" size="{_fmt(h * scale)}" pos="{_fmt(c * scale)}"/>'
                    for h, c in boxes)
 
@@ -97,7 +113,8 @@ def build_mjcf(spec: ArticulatedSpec, scale: float, yaw: float) -> str:
             kind = "hinge" if p.joint_type == "hinge" else "slide"
             s = scale if kind == "slide" else 1.0  # lengths scale with the object, angles not
             rng = f"{p.range[0] * s:.9g} {p.range[1] * s:.9g}"
-            out.append(f'<body name="{p.name}" pos="{_fmt(p.joint_pos * scale)}">'
+            out.append(f'<body name="{p.name}" pos="{_fmt(p.joint_pos * scale)}" '
+                       f'quat="{_fmt(p.quat)}">'
                        f'<joint name="j_{p.name}" type="{kind}" axis="{_fmt(p.axis)}" '
                        f'range="{rng}" limited="true"/>{_geoms(p.boxes, scale)}'
                        f'{children(p.name)}</body>')
@@ -140,8 +157,17 @@ class ArticulatedGenerator:
         t0 = time.perf_counter()
         rng = np.random.default_rng(seed)
         family = str(rng.choice(list(config.families)))
-        spec = FAMILIES[family](rng)
-        scale = float(rng.uniform(*config.scale))
+        if config.partnet_root and rng.random() < config.partnet_probability:
+            from generators.articulated.partnet import find_objects, load_partnet
+
+            objects_found = find_objects(config.partnet_root)
+            spec = load_partnet(objects_found[int(rng.integers(len(objects_found)))],
+                                up=config.partnet_up)
+            family = spec.family
+            scale = float(rng.uniform(*config.partnet_height_m))
+        else:
+            spec = FAMILIES[family](rng)
+            scale = float(rng.uniform(*config.scale))
         yaw = float(rng.uniform(0, 2 * np.pi))
         model = mujoco.MjModel.from_xml_string(build_mjcf(spec, scale, yaw))
         data = mujoco.MjData(model)
@@ -172,7 +198,11 @@ class ArticulatedGenerator:
         for k, b in enumerate(bodies):
             name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)
             boxes = spec.base if name == "base" else part_specs[name].boxes
-            v, f, uv = _box_mesh(boxes, scale)
+            mesh = spec.base_mesh if name == "base" else part_specs[name].mesh
+            if mesh is not None:
+                v, f, uv = mesh[0] * scale, mesh[1], mesh[2]
+            else:
+                v, f, uv = _box_mesh(boxes, scale)
             objects.append(MeshObject(name, f, v, poses[:, k], instance=1, part=k,
                                       appearance=Appearance(texture=procedural_texture(rng),
                                                             uv=uv)))
@@ -194,8 +224,11 @@ class ArticulatedGenerator:
         all_v = np.concatenate([o.world_vertices(0) for o in objects[:-1]])
         radius = float(np.linalg.norm(all_v - all_v.mean(0), axis=1).max())
         center = all_v.mean(axis=0)
-        cam = dataclasses.replace(config.observer.camera, distance_m=tuple(
-            radius * r for r in config.camera_distance_radii))
+        front = float(np.rad2deg(yaw))
+        cam = dataclasses.replace(
+            config.observer.camera,
+            distance_m=tuple(radius * r for r in config.camera_distance_radii),
+            azimuth_deg=(front - config.view_cone_deg, front + config.view_cone_deg))
         axis_world = data.xaxis[mover].copy()
         anchor_world = data.xanchor[mover].copy()
         physics = {

@@ -28,6 +28,10 @@ class PartSpec:
     range: tuple[float, float]  # [rad] or [m]; 0 = closed
     handle: np.ndarray  # handle point in the part frame
     parent: str = "base"
+    #: rotation of the part frame in the parent frame (w, x, y, z)
+    quat: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    #: a triangle mesh (vertices, faces, uv) in the part frame instead of boxes
+    mesh: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
 
 @dataclass
@@ -35,6 +39,8 @@ class ArticulatedSpec:
     family: str
     base: list[Box]
     parts: list[PartSpec] = field(default_factory=list)
+    #: a triangle mesh (vertices, faces, uv) for the base instead of boxes
+    base_mesh: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     @property
     def height(self) -> float:

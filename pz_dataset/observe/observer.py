@@ -41,7 +41,8 @@ class GateConfig:
     min_points: int = 200
     #: fewest visible tracked points at the last frame, as a fraction of N
     min_visible_last: float = 0.05
-    #: smallest mean 2D motion of the tracked points from frame 0 to the last [px]
+    #: smallest 2D motion from frame 0 to the last of the 1 % fastest tracked points [px]
+    #: (the 99th percentile, so that a small moving part on a still body counts)
     min_flow_px: float = 1.0
     #: largest vertex speed between frames [m/s] (explosion)
     max_speed_mps: float = 20.0
@@ -145,9 +146,12 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
     if visible[-1].mean() < gates.min_visible_last:
         raise Rejected("left_view", f"{visible[-1].mean():.1%} of points visible at the end")
     uv_last, _ = project(tracks[-1], K, cam)
-    flow = float(np.linalg.norm(uv_last - track_uv, axis=-1).mean())
-    if flow < gates.min_flow_px:
-        raise Rejected("no_motion", f"mean 2D motion {flow:.2f} px < {gates.min_flow_px}")
+    point_flow = np.linalg.norm(uv_last - track_uv, axis=-1)
+    flow = float(point_flow.mean())
+    flow99 = float(np.percentile(point_flow, 99))
+    if flow99 < gates.min_flow_px:
+        raise Rejected("no_motion", f"99th-percentile 2D motion {flow99:.2f} px < "
+                       f"{gates.min_flow_px}")
 
     if scene.cond_paths is not None:
         cond_tracks = scene.cond_paths.astype(np.float32)
@@ -168,7 +172,8 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
         "cond_idx": cond_idx, "actuators": actuators,
     }
     stats = {"num_points": int(N), "mean_final_displacement_m": float(disp.mean()),
-             "mean_flow_px": flow, "visible_fraction_last": float(visible[-1].mean()),
+             "mean_flow_px": flow, "p99_flow_px": flow99,
+             "visible_fraction_last": float(visible[-1].mean()),
              "frame0_track_error_m": err}
     t_end = time.perf_counter()
     return Observation(arrays, stats, {"render_s": t_render - t_start,
