@@ -20,11 +20,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from generators.articulated.families import FAMILIES, ArticulatedSpec
-from generators.meshes import box, floor_quad
-from pz_dataset.config import to_dict
+from generators.common import episode_meta, floor_object, package_versions
+from generators.meshes import box
 from pz_dataset.episode import Episode
 from pz_dataset.geometry import project
-from pz_dataset.observe import split_for_seed
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.observer import ObserverConfig, Rejected, observe
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
@@ -206,9 +205,7 @@ class ArticulatedGenerator:
             objects.append(MeshObject(name, f, v, poses[:, k], instance=1, part=k,
                                       appearance=Appearance(texture=procedural_texture(rng),
                                                             uv=uv)))
-        fv, ff, fuv = floor_quad(6.0, tiles=float(rng.uniform(4, 16)))
-        objects.append(MeshObject("floor", ff, fv, np.tile(np.eye(4), (T, 1, 1)), instance=0,
-                                  appearance=Appearance(texture=procedural_texture(rng), uv=fuv)))
+        objects.append(floor_object(6.0, T, rng, tiles=(4.0, 16.0)))
         # the gripper on the moving part's handle
         mover_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, mover_body)
         handle = part_specs[mover_name].handle * scale
@@ -254,26 +251,12 @@ class ArticulatedGenerator:
         flow = float(np.linalg.norm(uv_last - a["track_uv"][moving], axis=-1).mean())
         if flow < config.min_moving_flow_px:
             raise Rejected("invisible_motion", f"moving part moves {flow:.1f} px")
-        meta = {
-            "episode_id": episode_id, "category": self.category, "subtype": family,
-            "split": split_for_seed(seed, config.split_fractions), "seed": int(seed),
-            "fps": float(config.fps), "generator": self.name,
-            "generator_version": self.version, "config": to_dict(config),
-            "versions": _versions(), "physics": physics,
-            "stats": {**obs.stats, "moving_points": int(moving.sum()),
-                      "moving_flow_px": flow},
-        }
+        meta = episode_meta(self, config, seed=seed, episode_id=episode_id, subtype=family,
+                            physics=physics,
+                            stats={**obs.stats, "moving_points": int(moving.sum()),
+                                   "moving_flow_px": flow},
+                            versions=package_versions("mujoco", "warp"))
         return Episode.from_arrays(meta, **a)
-
-
-def _versions() -> dict[str, str]:
-    import mujoco
-    import warp
-
-    import pz_dataset
-
-    return {"pz": pz_dataset.__version__, "numpy": np.__version__, "mujoco": mujoco.__version__,
-            "warp": warp.__version__}
 
 
 GENERATOR = ArticulatedGenerator()

@@ -12,13 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from generators.meshes import floor_quad
+from generators.common import episode_meta, floor_object, package_versions
 from generators.rigid.shapes import FAMILIES, load_user_meshes, make_shape, user_shape
 from generators.rigid.sim import Body, simulate
-from pz_dataset.config import to_dict
 from pz_dataset.episode import Episode
 from pz_dataset.geometry import random_rotation
-from pz_dataset.observe import split_for_seed
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.observer import ObserverConfig, Rejected, observe
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
@@ -177,10 +175,7 @@ class RigidGenerator:
             objects.append(MeshObject(
                 f"{b.shape.family}{i}", b.shape.faces, b.shape.vertices, sim.poses[:, i - 1],
                 instance=i, appearance=Appearance(texture=procedural_texture(rng), uv=b.shape.uv)))
-        T = config.num_frames
-        fv, ff, fuv = floor_quad(config.floor_half_m, tiles=float(rng.uniform(3, 12)))
-        objects.append(MeshObject("floor", ff, fv, np.tile(np.eye(4), (T, 1, 1)), instance=0,
-                                  appearance=Appearance(texture=procedural_texture(rng), uv=fuv)))
+        objects.append(floor_object(config.floor_half_m, config.num_frames, rng))
         start = np.mean([b.position for b in bodies], axis=0)
         end = sim.poses[-1, :, :3, 3].mean(axis=0)
         center = np.array([*(0.5 * (start[:2] + end[:2])), 0.1])
@@ -203,14 +198,10 @@ class RigidGenerator:
         obs = observe(scene, config.observer, rng)
         #: wall-clock split of the last episode (benchmarks/perf/generation.py)
         self.last_timings = {"simulate_s": t_sim, **obs.timings}
-        meta = {
-            "episode_id": episode_id, "category": self.category, "subtype": self.subtype,
-            "split": split_for_seed(seed, config.split_fractions), "seed": int(seed),
-            "fps": float(config.fps), "generator": self.name,
-            "generator_version": self.version, "config": to_dict(config),
-            "versions": _versions(), "physics": physics,
-            "stats": {**obs.stats, "num_objects": len(bodies)},
-        }
+        meta = episode_meta(self, config, seed=seed, episode_id=episode_id,
+                            subtype=self.subtype, physics=physics,
+                            stats={**obs.stats, "num_objects": len(bodies)},
+                            versions=package_versions("mujoco", "trimesh", "warp"))
         return Episode.from_arrays(meta, **obs.arrays)
 
 
@@ -220,17 +211,6 @@ def _matrix_to_quat(R: np.ndarray) -> np.ndarray:
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, np.asarray(R, dtype=np.float64).ravel())
     return q
-
-
-def _versions() -> dict[str, str]:
-    import mujoco
-    import trimesh
-    import warp
-
-    import pz_dataset
-
-    return {"pz": pz_dataset.__version__, "numpy": np.__version__, "mujoco": mujoco.__version__,
-            "trimesh": trimesh.__version__, "warp": warp.__version__}
 
 
 GENERATOR = RigidGenerator()

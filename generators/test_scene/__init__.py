@@ -15,12 +15,11 @@ import time
 
 import numpy as np
 
-from generators.meshes import box, floor_quad, uv_sphere
+from generators.common import episode_meta, floor_object, package_versions
+from generators.meshes import box, uv_sphere
 from generators.test_scene.config import TestSceneConfig
-from pz_dataset.config import to_dict
 from pz_dataset.episode import Episode
 from pz_dataset.geometry import axis_angle_to_matrix, random_rotation
-from pz_dataset.observe import split_for_seed
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.observer import observe
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
@@ -66,9 +65,7 @@ def build_scene(config: TestSceneConfig, rng: np.random.Generator) -> SceneTraje
         physics.append({"shape": kind, "extent_m": extent.tolist(),
                         "velocity_mps": velocity.tolist(), "spin_axis": axis.tolist(),
                         "spin_radps": spin})
-    fv, ff, fuv = floor_quad(config.floor_half_m, tiles=float(rng.uniform(3, 12)))
-    objects.append(MeshObject("floor", ff, fv, np.tile(np.eye(4), (T, 1, 1)), instance=0,
-                              appearance=Appearance(texture=procedural_texture(rng), uv=fuv)))
+    objects.append(floor_object(config.floor_half_m, T, rng))
     return SceneTrajectory(fps=config.fps, objects=objects, center=np.array([0.0, 0.0, 0.15]),
                            physics={"objects": physics, "kinematic": True},
                            simulator={"name": "none (kinematic)"})
@@ -93,29 +90,11 @@ class TestSceneGenerator:
         obs = observe(scene, config.observer, rng)
         #: wall-clock split of the last episode (benchmarks/perf/generation.py)
         self.last_timings = {"simulate_s": t_scene, **obs.timings}
-        meta = {
-            "episode_id": episode_id,
-            "category": self.category,
-            "subtype": self.subtype,
-            "split": split_for_seed(seed, config.split_fractions),
-            "seed": int(seed),
-            "fps": float(config.fps),
-            "generator": self.name,
-            "generator_version": self.version,
-            "config": to_dict(config),
-            "versions": _versions(),
-            "physics": scene.physics,
-            "stats": {**obs.stats, "num_objects": len(scene.objects) - 1},
-        }
+        meta = episode_meta(self, config, seed=seed, episode_id=episode_id,
+                            subtype=self.subtype, physics=scene.physics,
+                            stats={**obs.stats, "num_objects": len(scene.objects) - 1},
+                            versions=package_versions("warp"))
         return Episode.from_arrays(meta, **obs.arrays)
-
-
-def _versions() -> dict[str, str]:
-    import warp
-
-    import pz_dataset
-
-    return {"pz": pz_dataset.__version__, "numpy": np.__version__, "warp": warp.__version__}
 
 
 GENERATOR = TestSceneGenerator()
