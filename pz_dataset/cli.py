@@ -68,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         log.error("interrupted")
         return 130
+    except ImportError as exc:
+        log.error("%s; install the extra that provides it, e.g. pip install "
+                  "'pointzero-toolkit[viz]' for pz stats or '[gen]' for generators", exc)
+        return 1
     except (OSError, RuntimeError, ValueError, KeyError) as exc:
         log.error("%s", exc)
         return 1
