@@ -79,6 +79,14 @@ def from_dict(cls: type[C], data: dict[str, Any], *, where: str = "") -> C:
     return obj
 
 
+def check_ranges(config: Any, *names: str) -> None:
+    """Raise ``ValueError`` naming the first ``[low, high]`` field with low > high."""
+    for name in names:
+        lo, hi = getattr(config, name)
+        if lo > hi:
+            raise ValueError(f"{name}: low {lo} > high {hi}")
+
+
 def to_dict(config: Any) -> dict[str, Any]:
     """JSON-ready dict of a config dataclass (tuples become lists)."""
     return json.loads(json.dumps(dataclasses.asdict(config)))

@@ -15,6 +15,7 @@ import numpy as np
 from generators.common import episode_meta, floor_object, package_versions
 from generators.rigid.shapes import FAMILIES, load_user_meshes, make_shape, user_shape
 from generators.rigid.sim import Body, simulate
+from pz_dataset.config import check_ranges
 from pz_dataset.episode import Episode
 from pz_dataset.geometry import random_rotation
 from pz_dataset.observe.appearance import procedural_texture
@@ -88,11 +89,8 @@ class RigidConfig:
         if bad or (not self.families and not self.mesh_folder):
             raise ValueError(f"families must be a subset of {list(FAMILIES)}, got "
                              f"{list(self.families)}")
-        for name in ("size_m", "density", "friction", "floor_friction", "damping_ratio",
-                     "drop_height_m", "throw_speed_mps", "throw_up_mps", "spin_radps"):
-            lo, hi = getattr(self, name)
-            if lo > hi:
-                raise ValueError(f"{name}: low {lo} > high {hi}")
+        check_ranges(self, "size_m", "density", "friction", "floor_friction", "damping_ratio",
+                     "drop_height_m", "throw_speed_mps", "throw_up_mps", "spin_radps")
         if self.size_m[0] <= 0 or self.density[0] <= 0 or self.damping_ratio[0] <= 0:
             raise ValueError("size_m, density and damping_ratio must be positive")
         if not 0 < self.timestep_s <= 0.01:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from pz_dataset.config import check_ranges
 from pz_dataset.observe.observer import ObserverConfig
 from pz_dataset.observe.splits import DEFAULT_SPLIT_FRACTIONS
 
@@ -45,10 +46,7 @@ class TestSceneConfig:
             raise ValueError(f"num_frames must be >= 2, got {self.num_frames}")
         if self.fps <= 0:
             raise ValueError(f"fps must be > 0, got {self.fps}")
-        for name in ("num_objects", "size_m", "box_aspect", "speed_mps", "spin_radps"):
-            lo, hi = getattr(self, name)
-            if lo > hi:
-                raise ValueError(f"{name}: low {lo} > high {hi}")
+        check_ranges(self, "num_objects", "size_m", "box_aspect", "speed_mps", "spin_radps")
         if not 1 <= self.num_objects[0] <= self.num_objects[1] <= 8:
             raise ValueError(f"num_objects must lie in 1..8, got {list(self.num_objects)}")
         bad = set(self.shapes) - {"box", "sphere"}

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pz_dataset.config import check_ranges
 from pz_dataset.observe.render import Hits, SceneMesh
 
 PATTERNS = ("solid", "checker", "stripes", "noise", "dots")
@@ -63,10 +64,7 @@ class LightingConfig:
     ambient: tuple[float, float] = (0.2, 0.5)
 
     def validate(self) -> None:
-        for name in ("elevation_deg", "intensity", "ambient"):
-            lo, hi = getattr(self, name)
-            if lo > hi:
-                raise ValueError(f"{name}: low {lo} > high {hi}")
+        check_ranges(self, "elevation_deg", "intensity", "ambient")
 
 
 @dataclass

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pz_dataset.config import check_ranges
 from pz_dataset.geometry import intrinsics_from_fov, look_at
 
 
@@ -36,10 +37,7 @@ class CameraConfig:
     def validate(self) -> None:
         if self.height < 8 or self.width < 8:
             raise ValueError(f"image must be at least 8x8, got {self.height}x{self.width}")
-        for name in ("distance_m", "elevation_deg", "azimuth_deg", "fov_deg"):
-            lo, hi = getattr(self, name)
-            if lo > hi:
-                raise ValueError(f"{name}: low {lo} > high {hi}")
+        check_ranges(self, "distance_m", "elevation_deg", "azimuth_deg", "fov_deg")
         if self.distance_m[0] <= 0:
             raise ValueError("distance_m must be positive")
         if not (0 < self.fov_deg[0] and self.fov_deg[1] < 170):
