@@ -26,6 +26,8 @@ demo: install
 	$(BIN)/pz generate rigid --out $(DEMO)/data --num-episodes 16 --seed 0 --episodes-per-shard 8
 	$(BIN)/pz generate articulated --out $(DEMO)/data --num-episodes 16 --seed 0 --episodes-per-shard 8
 	$(BIN)/pz generate test-scene --out $(DEMO)/data --num-episodes 8 --seed 0 --episodes-per-shard 8
+	$(BIN)/pz generate cloth --subtype all --out $(DEMO)/data --num-episodes 4 --seed 0 \
+		--episodes-per-shard 8 --set garment.target_vertices=300
 	$(BIN)/pz validate $(DEMO)/data
 	$(BIN)/pz info $(DEMO)/data
 	$(BIN)/pz stats $(DEMO)/data --out $(DEMO)/stats

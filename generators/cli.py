@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 
@@ -39,6 +40,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                            formatter_class=argparse.RawDescriptionHelpFormatter,
                            epilog=f"config keys (--set KEY=VALUE):\n{keys}")
         add_generator_options(p)
+        subtypes = getattr(g.config_cls, "__dataclass_fields__", {}).get("subtypes")
+        if subtypes is not None:
+            known = subtypes.default_factory() if callable(subtypes.default_factory) \
+                else subtypes.default
+            p.add_argument("--subtype", action="append", metavar="|".join([*known, "all"]),
+                           help="subtype to generate (repeatable; default: all)")
         p.set_defaults(func=run)
 
 
@@ -49,6 +56,15 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
+    if getattr(args, "subtype", None):
+        known = dataclasses.fields(g.config_cls)
+        default = next(f for f in known if f.name == "subtypes").default
+        chosen = tuple(default) if "all" in args.subtype else tuple(args.subtype)
+        bad = sorted(set(chosen) - set(default))
+        if bad:
+            log.error("unknown --subtype %s; known: %s, all", ", ".join(bad), ", ".join(default))
+            return 2
+        config.subtypes = chosen
     if args.show_config:
         print(json.dumps(to_dict(config), indent=2))
         return 0

@@ -38,6 +38,7 @@ class _Entry:
 GENERATORS: dict[str, _Entry] = {
     "test-scene": _Entry("generators.test_scene", "GENERATOR"),
     "rigid": _Entry("generators.rigid", "GENERATOR"),
+    "cloth": _Entry("generators.cloth", "GENERATOR"),
     "articulated": _Entry("generators.articulated", "GENERATOR"),
 }
 

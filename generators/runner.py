@@ -62,36 +62,95 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
     report = GenerationReport()
     with DatasetWriter(out, episodes_per_shard=episodes_per_shard) as writer:
         _check_same_run(writer, generator, config, seed)
-        bar = tqdm(range(num_episodes), desc=f"generate {generator.name}", unit="ep",
-                   disable=not progress)
-        for index in bar:
-            eid = episode_id_for(generator.name, seed, index)
-            if writer.has(eid):
-                report.skipped += 1
-                continue
-            for attempt in range(max_attempts):
-                try:
-                    ep = generator.generate(
-                        config, seed=derive_seed(seed, index, attempt, generator=generator.name),
-                        episode_id=eid)
-                except Rejected as rej:
-                    report.rejections[rej.reason] += 1
-                    counts = writer.info.rejections.setdefault(generator.name, {})
-                    counts[rej.reason] = counts.get(rej.reason, 0) + 1  # saved at each commit
-                    log.debug("%s attempt %d rejected: %s", eid, attempt, rej)
-                    continue
-                writer.write(ep)
-                report.written += 1
-                break
-            else:
-                report.failed += 1
-                log.error("%s: every one of %d attempts was rejected", eid, max_attempts)
-            if report.rejections:
-                bar.set_postfix(rejected=dict(report.rejections), refresh=False)
+        worlds = int(getattr(config, "worlds", 1))
+        if worlds > 1 and hasattr(generator, "generate_batch"):
+            _generate_batched(generator, config, writer, report, num_episodes=num_episodes,
+                              seed=seed, worlds=worlds, max_attempts=max_attempts,
+                              progress=progress)
+        else:
+            _generate_one_by_one(generator, config, writer, report, num_episodes=num_episodes,
+                                 seed=seed, max_attempts=max_attempts, progress=progress)
     log.info("%s: %d written, %d skipped, %d failed, rejected %s", generator.name,
              report.written, report.skipped, report.failed, dict(report.rejections) or "none")
     return report
 
+
+
+def _count_rejection(writer: DatasetWriter, report: GenerationReport, name: str,
+                     rej: Rejected) -> None:
+    report.rejections[rej.reason] += 1
+    counts = writer.info.rejections.setdefault(name, {})
+    counts[rej.reason] = counts.get(rej.reason, 0) + 1  # saved at each commit
+
+
+def _generate_one_by_one(generator: Generator, config: Any, writer: DatasetWriter,
+                         report: GenerationReport, *, num_episodes: int, seed: int,
+                         max_attempts: int, progress: bool) -> None:
+    bar = tqdm(range(num_episodes), desc=f"generate {generator.name}", unit="ep",
+               disable=not progress)
+    for index in bar:
+        eid = episode_id_for(generator.name, seed, index)
+        if writer.has(eid):
+            report.skipped += 1
+            continue
+        for attempt in range(max_attempts):
+            try:
+                ep = generator.generate(
+                    config, seed=derive_seed(seed, index, attempt, generator=generator.name),
+                    episode_id=eid)
+            except Rejected as rej:
+                _count_rejection(writer, report, generator.name, rej)
+                log.debug("%s attempt %d rejected: %s", eid, attempt, rej)
+                continue
+            writer.write(ep)
+            report.written += 1
+            break
+        else:
+            report.failed += 1
+            log.error("%s: every one of %d attempts was rejected", eid, max_attempts)
+        if report.rejections:
+            bar.set_postfix(rejected=dict(report.rejections), refresh=False)
+
+
+def _generate_batched(generator: Any, config: Any, writer: DatasetWriter,
+                      report: GenerationReport, *, num_episodes: int, seed: int, worlds: int,
+                      max_attempts: int, progress: bool) -> None:
+    """Episodes simulated ``worlds`` at a time (``generator.generate_batch``); a rejected
+    episode goes back into the queue with its next attempt's seed. Episode ids and
+    seeds are those of the one-by-one path, so results do not depend on ``worlds``
+    beyond the solver's floating-point tolerance (docs/generators.md)."""
+    pending = []
+    for index in range(num_episodes):
+        eid = episode_id_for(generator.name, seed, index)
+        if writer.has(eid):
+            report.skipped += 1
+        else:
+            pending.append((index, 0))
+    bar = tqdm(total=len(pending), desc=f"generate {generator.name} x{worlds}", unit="ep",
+               disable=not progress)
+    while pending:
+        batch, pending = pending[:worlds], pending[worlds:]
+        ids = [episode_id_for(generator.name, seed, i) for i, _ in batch]
+        seeds = [derive_seed(seed, i, a, generator=generator.name) for i, a in batch]
+        results = generator.generate_batch(config, seeds, ids)
+        retry = []
+        for (index, attempt), eid, res in zip(batch, ids, results, strict=True):
+            if isinstance(res, Rejected):
+                _count_rejection(writer, report, generator.name, res)
+                if attempt + 1 < max_attempts:
+                    retry.append((index, attempt + 1))
+                else:
+                    report.failed += 1
+                    bar.update(1)
+                    log.error("%s: every one of %d attempts was rejected", eid, max_attempts)
+                continue
+            writer.write(res)
+            report.written += 1
+            bar.update(1)
+        pending = retry + pending
+        if report.rejections:
+            bar.set_postfix(rejected=dict(report.rejections), refresh=False)
+    bar.close()
 
 class ConfigMismatchError(ValueError):
     """A resumed run would mix episodes of different configs under one run's ids."""

@@ -24,8 +24,11 @@ KINDS = ("towel", "tshirt", "shorts")
 class GarmentConfig:
     """Ranges ``[low, high]`` of the garment parameters [m, deg]."""
 
-    #: target triangle edge length [m]
+    #: target triangle edge length [m] (used when target_vertices is 0)
     edge_length_m: float = 0.02
+    #: if > 0, choose the edge length per garment so the mesh has about this many
+    #: vertices (simulation cost grows with the vertex count, not the garment size)
+    target_vertices: int = 0
     #: towel width and length
     towel_width_m: tuple[float, float] = (0.3, 0.7)
     towel_aspect: tuple[float, float] = (1.0, 2.0)
@@ -56,6 +59,8 @@ class GarmentConfig:
     def validate(self) -> None:
         if not 0.003 <= self.edge_length_m <= 0.1:
             raise ValueError(f"edge_length_m must lie in [0.003, 0.1], got {self.edge_length_m}")
+        if self.target_vertices < 0 or 0 < self.target_vertices < 20:
+            raise ValueError(f"target_vertices must be 0 or >= 20, got {self.target_vertices}")
         for name, value in vars(self).items():
             if isinstance(value, tuple) and value[0] > value[1]:
                 raise ValueError(f"{name}: low {value[0]} > high {value[1]}")
@@ -220,7 +225,14 @@ def make_garment(kind: str, config: GarmentConfig, rng: np.random.Generator) -> 
     radius = _u(rng, config.corner_radius_m)
     params["corner_radius_m"] = radius
     outline = _chaikin(_densify(outline, radius), config.rounding)
-    v2, faces = triangulate(outline, config.edge_length_m)
+    h = config.edge_length_m
+    if config.target_vertices:
+        x, y = outline[:, 0], outline[:, 1]
+        area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+        # a triangular lattice of spacing h has 2 / (sqrt(3) h^2) vertices per unit area
+        h = float(np.sqrt(2.0 * area / (np.sqrt(3.0) * config.target_vertices)))
+    params["edge_length_m"] = h
+    v2, faces = triangulate(outline, h)
     center = (v2.min(axis=0) + v2.max(axis=0)) / 2
     v2 = v2 - center
     outline = outline - center

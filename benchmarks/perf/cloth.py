@@ -1,0 +1,111 @@
+"""Cloth generation speed: seconds per episode per core, and mesh resolution against
+time and quality.
+
+Usage: ``python -m benchmarks.perf.cloth [--episodes 3] [--resolutions 300,600,1100,2000]``
+
+The first table splits the default config's time into settling (drop, settle and
+any pre-fold), the recorded action, rendering, tracking and writing. The second
+runs one accepted episode per mesh resolution (``garment.target_vertices``) and
+reports its time and the quality figures the gates use. Warp kernels are
+compiled by a warm-up episode first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from collections import Counter
+
+import numpy as np
+
+from benchmarks.perf.report import calibration_ms, table, write_section
+from generators.cloth import GENERATOR, ClothConfig
+from generators.registry import Rejected
+from pz_dataset.io.writer import DatasetWriter
+
+TARGET_S = 30.0  # issue 5: at most 30 s per episode per core at the defaults
+
+
+def _run(config: ClothConfig, episodes: int, out: str, seed0: int = 0):
+    parts: dict[str, list[float]] = {k: [] for k in ("settle_s", "action_s", "render_s",
+                                                      "track_s", "write_s", "total_s")}
+    quality: list[dict] = []
+    rejected: Counter = Counter()
+    seed = seed0
+    with DatasetWriter(out, episodes_per_shard=64) as writer:
+        while len(parts["total_s"]) < episodes:
+            t0 = time.perf_counter()
+            try:
+                ep = GENERATOR.generate(config, seed=seed, episode_id=f"cloth-{seed}")
+            except Rejected as r:
+                rejected[r.reason] += 1
+                seed += 1
+                continue
+            t1 = time.perf_counter()
+            writer.write(ep)
+            t2 = time.perf_counter()
+            for k in ("settle_s", "action_s", "render_s", "track_s"):
+                parts[k].append(GENERATOR.last_timings[k])
+            parts["write_s"].append(t2 - t1)
+            parts["total_s"].append(t2 - t0)
+            quality.append({**ep.meta["physics"]["quality"],
+                            "particles": ep.meta["physics"]["num_particles"],
+                            "points": ep.meta["stats"]["num_points"]})
+            seed += 1
+    return {k: float(np.mean(v)) for k, v in parts.items()}, quality, rejected
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--resolutions", default="300,600,1100,2000")
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args()
+    out = tempfile.mkdtemp(prefix="pz-cloth-")
+    warm = ClothConfig(num_frames=3, settle_s=0.05)
+    warm.garment.target_vertices = 60
+    for s in range(5):
+        try:
+            GENERATOR.generate(warm, seed=s, episode_id="warm-up")
+            break
+        except Rejected:
+            pass
+    cal = calibration_ms()
+    cfg = ClothConfig()
+    mean, quality, rejected = _run(cfg, args.episodes, f"{out}/default")
+    row = [f"{np.mean([q['particles'] for q in quality]):.0f}",
+           *(f"{mean[k]:.2f}" for k in ("settle_s", "action_s", "render_s", "track_s",
+                                        "write_s", "total_s")),
+           "yes" if mean["total_s"] <= TARGET_S else "no",
+           ", ".join(f"{k} {v}" for k, v in sorted(rejected.items())) or "-"]
+    first = table(["particles", "settle", "action", "render", "track", "write", "total",
+                   f"<= {TARGET_S:.0f} s", "rejected seeds"], [row])
+    res_rows = []
+    for n in [int(x) for x in args.resolutions.split(",")]:
+        c = ClothConfig()
+        c.garment.target_vertices = n
+        m, q, rej = _run(c, 1, f"{out}/res{n}", seed0=100)
+        q = q[0]
+        res_rows.append([str(n), str(q["particles"]), f"{m['settle_s'] + m['action_s']:.1f}",
+                         f"{m['total_s']:.1f}", f"{q['strain_p99']:.3f}",
+                         f"{q['strain_max']:.3f}", str(q["self_intersections"]),
+                         f"{q['below_table_m'] * 1e3:.2f}", str(q["points"]),
+                         ", ".join(f"{k} {v}" for k, v in sorted(rej.items())) or "-"])
+    second = table(["target vertices", "particles", "simulate [s]", "total [s]", "strain p99",
+                    "strain max", "self-intersections", "below table [mm]", "tracked points",
+                    "rejected seeds"], res_rows)
+    body = (f"Default config (VBD, substep 1/240 s, 5 iterations, self-contact on, "
+            f"T = 10 at 10 fps, 224x224), {args.episodes} accepted episodes, one process on "
+            f"one core, seconds per episode (mean). Settle = drop, settling and any pre-fold "
+            f"(probability 0.2); action = the recorded motion. Target: at most "
+            f"{TARGET_S:.0f} s per episode per core with at least 1,000 particles. "
+            f"Calibration {cal:.0f} ms.\n\n{first}\n\nMesh resolution against time and "
+            f"quality (one accepted episode each, seeds from 100):\n\n{second}")
+    print(body)
+    if not args.no_write:
+        print("wrote", write_section("cloth", "Cloth generation speed", body))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,92 @@
+"""Cloth quality measures: edge strain and self-intersections.
+
+Used by the cloth generator's quality gates and by the solver comparison in
+``benchmarks/perf/cloth.py``. Self-intersections are counted with a Warp BVH
+(``wp.Mesh``): every mesh edge is tested against the triangles its bounding box
+overlaps, skipping triangles that share a vertex with it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+
+def mesh_edges(faces: np.ndarray) -> np.ndarray:
+    """Unique undirected edges of a triangle mesh, shape (E, 2), sorted per row."""
+    f = np.asarray(faces, dtype=np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    return np.unique(np.sort(e, axis=1), axis=0)
+
+
+def edge_strain(points: np.ndarray, edges: np.ndarray, rest_length: np.ndarray) -> np.ndarray:
+    """Relative length change ``|x_i - x_j| / L0 - 1`` of every edge, shape (..., E).
+
+    ``points`` has shape (..., V, 3); positive is stretch, negative compression.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    d = np.linalg.norm(p[..., edges[:, 0], :] - p[..., edges[:, 1], :], axis=-1)
+    return d / rest_length - 1.0
+
+
+@wp.kernel
+def _edge_triangle_crossings(mesh: wp.uint64, points: wp.array[wp.vec3],
+                             faces: wp.array[wp.int32], edges: wp.array2d[wp.int32],
+                             count: wp.array[wp.int32]):
+    e = wp.tid()
+    i = edges[e, 0]
+    j = edges[e, 1]
+    a = points[i]
+    b = points[j]
+    lo = wp.min(a, b)
+    hi = wp.max(a, b)
+    query = wp.mesh_query_aabb(mesh, lo, hi)
+    f = int(0)  # noqa: UP018 (a mutable Warp variable)
+    n = int(0)  # noqa: UP018
+    while wp.mesh_query_aabb_next(query, f):
+        f0 = faces[3 * f]
+        f1 = faces[3 * f + 1]
+        f2 = faces[3 * f + 2]
+        if f0 == i or f1 == i or f2 == i or f0 == j or f1 == j or f2 == j:
+            continue
+        p0 = points[f0]
+        p1 = points[f1]
+        p2 = points[f2]
+        # segment a-b against triangle p0 p1 p2 (Moller-Trumbore)
+        d = b - a
+        e1 = p1 - p0
+        e2 = p2 - p0
+        pv = wp.cross(d, e2)
+        det = wp.dot(e1, pv)
+        if wp.abs(det) < 1.0e-12:
+            continue
+        inv = 1.0 / det
+        tv = a - p0
+        u = wp.dot(tv, pv) * inv
+        if u < 0.0 or u > 1.0:
+            continue
+        qv = wp.cross(tv, e1)
+        v = wp.dot(d, qv) * inv
+        if v < 0.0 or u + v > 1.0:
+            continue
+        t = wp.dot(e2, qv) * inv
+        if t >= 0.0 and t <= 1.0:
+            n += 1
+    count[e] = n
+
+
+def self_intersections(points: np.ndarray, faces: np.ndarray,
+                       edges: np.ndarray | None = None) -> int:
+    """Number of (edge, triangle) pairs that cross, edges and triangles sharing no
+    vertex. 0 for an intersection-free mesh; a cloth passing through itself
+    scores at least a few (each crossing curve is cut by several edges)."""
+    edges = mesh_edges(faces) if edges is None else edges
+    pts = wp.array(np.asarray(points, dtype=np.float32), dtype=wp.vec3, device="cpu")
+    idx = wp.array(np.asarray(faces, dtype=np.int32).ravel(), dtype=wp.int32, device="cpu")
+    mesh = wp.Mesh(points=pts, indices=idx)
+    out = wp.zeros(len(edges), dtype=wp.int32, device="cpu")
+    wp.launch(_edge_triangle_crossings, dim=len(edges),
+              inputs=[mesh.id, pts, idx, wp.array(edges.astype(np.int32), dtype=wp.int32,
+                                                  device="cpu")],
+              outputs=[out], device="cpu")
+    return int(out.numpy().sum())

@@ -1,0 +1,203 @@
+"""The cloth generator: Newton VBD simulation, grasps, gates, episodes (small meshes)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("newton")
+
+from generators.cloth import GENERATOR, ClothConfig  # noqa: E402
+from generators.cloth.actions import boundary_loop, grasp_candidates  # noqa: E402
+from generators.cloth.garments import GarmentConfig, make_garment  # noqa: E402
+from generators.cloth.quality import edge_strain, mesh_edges, self_intersections  # noqa: E402
+from generators.cloth.sim import ClothSim, SimSettings, WorldSpec  # noqa: E402
+from generators.registry import Rejected  # noqa: E402
+from pz_dataset.geometry import unproject  # noqa: E402
+from pz_dataset.validate import check_episode  # noqa: E402
+
+
+def small_config(**kw) -> ClothConfig:
+    cfg = ClothConfig(num_frames=4, settle_s=0.25, prefold_probability=0.0, **kw)
+    cfg.garment = GarmentConfig(target_vertices=120)
+    return cfg
+
+
+def _towel(n: int = 120):
+    cfg = GarmentConfig(target_vertices=n, towel_width_m=(0.4, 0.4), towel_aspect=(1.5, 1.5))
+    return make_garment("towel", cfg, np.random.default_rng(3))
+
+
+def test_towel_corner_grasps_are_the_four_corners():
+    g = _towel()
+    corners = grasp_candidates(g.vertices, g.faces, "corner")
+    assert len(corners) == 4
+    lo, hi = g.vertices[:, :2].min(axis=0), g.vertices[:, :2].max(axis=0)
+    for c in corners:  # each near a different bounding-box corner
+        p = g.vertices[c, :2]
+        assert min(abs(p[0] - lo[0]), abs(p[0] - hi[0])) < 0.05
+        assert min(abs(p[1] - lo[1]), abs(p[1] - hi[1])) < 0.05
+    assert set(boundary_loop(g.faces)) == set(g.boundary_vertices)
+    shirt = make_garment("tshirt", GarmentConfig(target_vertices=300), np.random.default_rng(0))
+    assert len(grasp_candidates(shirt.vertices, shirt.faces, "keypoint")) >= 6
+    with pytest.raises(ValueError, match="grasp mode"):
+        grasp_candidates(g.vertices, g.faces, "sleeve")
+
+
+def test_target_vertices_sets_the_resolution():
+    for kind in ("towel", "tshirt", "shorts"):
+        g = make_garment(kind, GarmentConfig(target_vertices=1000), np.random.default_rng(1))
+        assert 800 <= len(g.vertices) <= 1250, (kind, len(g.vertices))
+
+
+def test_self_intersections_counts_crossings():
+    g = _towel()
+    assert self_intersections(g.vertices, g.faces) == 0
+    # a second copy rotated to stand upright through the first one
+    v2 = g.vertices[:, [0, 2, 1]].copy()
+    both_v = np.concatenate([g.vertices, v2])
+    both_f = np.concatenate([g.faces, g.faces + len(g.vertices)])
+    assert self_intersections(both_v, both_f) > 5
+
+
+def test_cloth_at_rest_does_not_penetrate_the_table():
+    g = _towel()
+    v0 = g.vertices.copy()
+    v0[:, 2] += 0.03
+    sim = ClothSim([WorldSpec(v0, g.vertices, g.faces)])
+    for _ in range(int(0.5 / sim.settings.substep_s)):
+        sim.step()
+    q = sim.positions()
+    assert np.isfinite(q).all()
+    assert q[:, 2].min() > 0.0  # particles rest one radius above the plane
+    assert q[:, 2].max() < 0.01  # and lie flat
+    assert np.linalg.norm(sim.velocities(), axis=1).max() < 0.05
+    edges = mesh_edges(g.faces)
+    rest = np.linalg.norm(g.vertices[edges[:, 0]] - g.vertices[edges[:, 1]], axis=1)
+    assert np.abs(edge_strain(q, edges, rest)).max() < 0.05
+
+
+def test_grasped_particles_follow_the_commanded_path_and_strain_is_bounded():
+    cfg = small_config(actions=("lift",), two_grasp_probability=1.0)
+    cfg.num_frames = 10  # the default speed of the motion
+    w = GENERATOR.sample_world(cfg, 5, "lift")
+    GENERATOR.simulate(cfg, [w])
+    frames = np.stack(w.frames)
+    plan = w.plan
+    times = np.arange(cfg.num_frames) / cfg.fps
+    commanded = plan.grasp_points(times)
+    assert len(plan.grasp_vertices) == 2
+    np.testing.assert_allclose(frames[:, plan.grasp_vertices], commanded, atol=1e-5)
+    assert w.grasp_error < 1e-5
+    lift = plan.params["lift_offset"][2]
+    assert frames[-1, plan.grasp_vertices, 2].min() > frames[0, plan.grasp_vertices, 2].max() \
+        + 0.5 * lift
+    g = w.garment
+    edges = mesh_edges(g.faces)
+    rest = np.linalg.norm(g.vertices[edges[:, 0]] - g.vertices[edges[:, 1]], axis=1)
+    strain = np.abs(edge_strain(frames, edges, rest))
+    assert np.percentile(strain, 99, axis=1).max() < cfg.max_strain
+
+
+@pytest.fixture(scope="module")
+def episode():
+    cfg = small_config()
+    for seed in range(10):
+        try:
+            return cfg, seed, GENERATOR.generate(cfg, seed=seed, episode_id=f"cloth-{seed}")
+        except Rejected:
+            continue
+    pytest.fail("ten seeds in a row were rejected")
+
+
+def test_episode_is_valid_and_conditioned_on_the_actuator(episode):
+    cfg, _, ep = episode
+    assert check_episode(ep) == []
+    meta = ep.meta
+    assert meta["category"] == "deformable"
+    assert meta["subtype"] in ("towel", "tshirt", "shorts")
+    T = cfg.num_frames
+    act = ep.actuators
+    assert act.shape[0] == T and act.shape[2] == 8 and act.shape[1] >= 1
+    assert (ep.cond_idx == -1).all()
+    assert ep.cond_tracks.shape == (T, act.shape[1], 3)
+    # frame-0 tracks are the unprojected depth of their pixels
+    uv = ep.track_uv
+    d = ep.depth[0][uv[:, 1].astype(int), uv[:, 0].astype(int)]
+    p0 = unproject(uv, d, ep.K, ep.cam_to_world[0])
+    assert np.abs(p0 - ep.tracks[0]).max() < 1e-3
+    q = meta["physics"]["quality"]
+    assert q["below_table_m"] <= cfg.max_below_table_m
+    assert q["strain_p99"] <= cfg.max_strain
+
+
+def test_same_seed_same_episode(episode):
+    cfg, seed, ep = episode
+    again = GENERATOR.generate(cfg, seed=seed, episode_id=f"cloth-{seed}")
+    for name in ("tracks", "rgb", "depth", "cond_tracks", "actuators"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(ep, name), err_msg=name)
+
+
+def test_two_worlds_in_one_model_match_single_worlds():
+    cfg = small_config(actions=("fold", "push"))
+    seeds = [11, 12]
+    singles = []
+    for s in seeds:
+        w = GENERATOR.sample_world(cfg, s, f"w{s}")
+        GENERATOR.simulate(cfg, [w])
+        singles.append(np.stack(w.frames))
+    worlds = [GENERATOR.sample_world(cfg, s, f"w{s}") for s in seeds]
+    GENERATOR.simulate(cfg, worlds)
+    for w, single in zip(worlds, singles, strict=True):
+        batched = np.stack(w.frames)
+        # worlds do not interact, but the solver's graph colouring spans the whole model,
+        # so float round-off differs: settled worlds agree to ~1e-6 m, moving ones less, and the
+        # action (chaotic contact dynamics) lets that grow (docs/generators.md)
+        assert np.abs(batched[0] - single[0]).max() < 2e-3
+        assert np.abs(batched - single).mean() < 5e-3
+        if w.plan.kind != "push":
+            times = np.arange(cfg.num_frames) / cfg.fps
+            np.testing.assert_allclose(batched[:, w.plan.grasp_vertices],
+                                       w.plan.grasp_points(times), atol=1e-5)
+
+
+def test_config_errors_are_clear():
+    with pytest.raises(ValueError, match="subtypes"):
+        small_config(subtypes=("hat",)).validate()
+    with pytest.raises(ValueError, match="whole number"):
+        small_config(fps=7.0).validate()
+    with pytest.raises(ValueError, match="substep_s"):
+        small_config(sim=SimSettings(substep_s=0.5)).validate()
+    with pytest.raises(ValueError, match="ClothSim needs"):
+        ClothSim([])
+    bad = dataclasses.replace(small_config(), density=(0.0, 0.1))
+    with pytest.raises(ValueError, match="density"):
+        bad.validate()
+
+
+def test_every_config_key_is_documented():
+    from pathlib import Path
+
+    from pz_dataset.config import describe
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
+    for key, default, _ in describe(ClothConfig):
+        assert f"| `{key}` | `{default}` |" in doc, key
+
+
+def test_cli_subtype_and_batched_worlds(tmp_path):
+    from pz_dataset.cli import main as pz
+    from pz_dataset.io.reader import open_dataset
+
+    out = tmp_path / "cloth"
+    args = ["generate", "cloth", "--out", str(out), "--num-episodes", "2", "--no-progress",
+            "--subtype", "towel", "--set", "num_frames=4", "--set", "settle_s=0.25",
+            "--set", "prefold_probability=0", "--set", "garment.target_vertices=100",
+            "--set", "worlds=2"]
+    assert pz(args) == 0
+    ds = open_dataset(str(out))
+    assert len(ds) == 2
+    assert {ds[i].meta["subtype"] for i in range(2)} == {"towel"}
+    assert pz(["generate", "cloth", "--out", str(out), "--subtype", "hat"]) == 2
