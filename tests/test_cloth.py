@@ -62,11 +62,12 @@ def test_self_intersections_counts_crossings():
     assert self_intersections(both_v, both_f) > 5
 
 
-def test_cloth_at_rest_does_not_penetrate_the_table():
+@pytest.mark.parametrize("solver", ["style3d", "vbd"])
+def test_cloth_at_rest_does_not_penetrate_the_table(solver):
     g = _towel()
     v0 = g.vertices.copy()
     v0[:, 2] += 0.03
-    sim = ClothSim([WorldSpec(v0, g.vertices, g.faces)])
+    sim = ClothSim([WorldSpec(v0, g.vertices, g.faces)], SimSettings(solver=solver))
     for _ in range(int(0.5 / sim.settings.substep_s)):
         sim.step()
     q = sim.positions()
@@ -79,8 +80,10 @@ def test_cloth_at_rest_does_not_penetrate_the_table():
     assert np.abs(edge_strain(q, edges, rest)).max() < 0.05
 
 
-def test_grasped_particles_follow_the_commanded_path_and_strain_is_bounded():
-    cfg = small_config(actions=("lift",), two_grasp_probability=1.0)
+@pytest.mark.parametrize("solver", ["style3d", "vbd"])
+def test_grasped_particles_follow_the_commanded_path_and_strain_is_bounded(solver):
+    cfg = small_config(actions=("lift",), two_grasp_probability=1.0,
+                       sim=SimSettings(solver=solver))
     cfg.num_frames = 10  # the default speed of the motion
     w = GENERATOR.sample_world(cfg, 5, "lift")
     GENERATOR.simulate(cfg, [w])
@@ -98,7 +101,8 @@ def test_grasped_particles_follow_the_commanded_path_and_strain_is_bounded():
     edges = mesh_edges(g.faces)
     rest = np.linalg.norm(g.vertices[edges[:, 0]] - g.vertices[edges[:, 1]], axis=1)
     strain = np.abs(edge_strain(frames, edges, rest))
-    assert np.percentile(strain, 99, axis=1).max() < cfg.max_strain
+    # VBD converges more slowly on a sheet hanging from two patches (docs/generators.md)
+    assert np.percentile(strain, 99, axis=1).max() < (0.1 if solver == "style3d" else 0.3)
 
 
 @pytest.fixture(scope="module")
@@ -148,19 +152,30 @@ def test_two_worlds_in_one_model_match_single_worlds():
         w = GENERATOR.sample_world(cfg, s, f"w{s}")
         GENERATOR.simulate(cfg, [w])
         singles.append(np.stack(w.frames))
-    worlds = [GENERATOR.sample_world(cfg, s, f"w{s}") for s in seeds]
-    GENERATOR.simulate(cfg, worlds)
-    for w, single in zip(worlds, singles, strict=True):
-        batched = np.stack(w.frames)
-        # worlds do not interact, but the solver's graph colouring spans the whole model,
-        # so float round-off differs: settled worlds agree to ~1e-6 m, moving ones less, and the
-        # action (chaotic contact dynamics) lets that grow (docs/generators.md)
-        assert np.abs(batched[0] - single[0]).max() < 2e-3
-        assert np.abs(batched - single).mean() < 5e-3
+
+    def batched():
+        worlds = [GENERATOR.sample_world(cfg, s, f"w{s}") for s in seeds]
+        GENERATOR.simulate(cfg, worlds)
+        return worlds
+
+    worlds = batched()
+    times = np.arange(cfg.num_frames) / cfg.fps
+    for w, again, single in zip(worlds, batched(), singles, strict=True):
+        frames = np.stack(w.frames)
+        # a batched run is reproducible
+        np.testing.assert_array_equal(frames, np.stack(again.frames))
+        # worlds do not interact, but Style3D's conjugate-gradient step sizes are sums over
+        # the whole model, so a batched world is a different (equally valid) approximate
+        # solve: it stays close to its single-world run, not equal (docs/generators.md)
+        assert np.abs(frames - single).mean() < 0.01
+        assert np.abs(frames - single).max() < 0.1
         if w.plan.kind != "push":
-            times = np.arange(cfg.num_frames) / cfg.fps
-            np.testing.assert_allclose(batched[:, w.plan.grasp_vertices],
+            np.testing.assert_allclose(frames[:, w.plan.grasp_vertices],
                                        w.plan.grasp_points(times), atol=1e-5)
+        g = w.garment
+        edges = mesh_edges(g.faces)
+        rest = np.linalg.norm(g.vertices[edges[:, 0]] - g.vertices[edges[:, 1]], axis=1)
+        assert np.percentile(np.abs(edge_strain(frames, edges, rest)), 99) < cfg.max_strain
 
 
 def test_config_errors_are_clear():
@@ -168,6 +183,8 @@ def test_config_errors_are_clear():
         small_config(subtypes=("hat",)).validate()
     with pytest.raises(ValueError, match="whole number"):
         small_config(fps=7.0).validate()
+    with pytest.raises(ValueError, match="solver must be"):
+        small_config(sim=SimSettings(solver="flex")).validate()
     with pytest.raises(ValueError, match="substep_s"):
         small_config(sim=SimSettings(substep_s=0.5)).validate()
     with pytest.raises(ValueError, match="ClothSim needs"):

@@ -1,10 +1,11 @@
-"""Cloth: towels, t-shirts and shorts on Newton's VBD solver: ``pz generate cloth``.
+"""Cloth: towels, t-shirts and shorts on Newton (Style3D solver): ``pz generate cloth``.
 
 A procedural garment (``garments.py``) is dropped from a random pose onto the
 table (the plane z = 0) and settles, flat or crumpled, optionally pre-folded;
 then one or two grippers fold, lift or drop it, or a kinematic pusher slides it
-(``actions.py``), while T frames are recorded. Newton (on Warp) integrates the
-cloth with self-contact (``sim.py``); the shared observer renders and tracks the
+(``actions.py``), while T frames are recorded. Newton's Style3D solver (on Warp)
+integrates the cloth with self-contact (``sim.py``; ``sim.solver=vbd`` selects
+Newton's VBD solver instead); the shared observer renders and tracks the
 deforming mesh. The grasp (or pusher) paths are the conditioning tracks, with
 ``cond_idx = -1``; gripper and pusher poses are the ``actuators``.
 
@@ -87,13 +88,13 @@ class ClothConfig:
     push_distance_m: tuple[float, float] = (0.08, 0.2)
     #: material: areal density [kg/m^2]
     density: tuple[float, float] = (0.1, 0.4)
-    #: membrane stiffness [N/m], log-uniform; shear stiffness as a fraction of it
-    stretch: tuple[float, float] = (5.0e2, 3.0e3)
-    shear_ratio: tuple[float, float] = (0.3, 1.0)
-    #: dihedral bending stiffness [N m], log-uniform
-    bending: tuple[float, float] = (1.0e-5, 3.0e-3)
-    #: membrane and bending damping [s], log-uniform
-    damping: tuple[float, float] = (1.0e-5, 3.0e-4)
+    #: membrane stretch stiffness [N/m], log-uniform; shear stiffness as a fraction of it
+    stretch: tuple[float, float] = (3.0e2, 3.0e3)
+    shear_ratio: tuple[float, float] = (0.05, 0.5)
+    #: bending stiffness [N m] (Style3D edge_aniso_ke), log-uniform
+    bending: tuple[float, float] = (2.0e-6, 2.0e-4)
+    #: internal damping: velocity relaxation towards the neighbours' mean [1/s], log-uniform
+    damping: tuple[float, float] = (1.0, 30.0)
     #: linear air drag per area [N s/m^3]
     drag: tuple[float, float] = (0.1, 1.5)
     #: cloth-table friction coefficient
@@ -113,7 +114,7 @@ class ClothConfig:
     #: quality gates: deepest particle under the table [m]; 99th-percentile edge strain;
     #: self-intersecting edge-triangle pairs at the last frame; grasp deviation [m]
     max_below_table_m: float = 0.002
-    max_strain: float = 0.3
+    max_strain: float = 0.15
     max_self_intersections: int = 40
     max_grasp_error_m: float = 1.0e-4
     #: largest particle speed during the simulation [m/s] (explosion)
@@ -210,7 +211,6 @@ class ClothGenerator:
             bending=_logu(rng, config.bending), damping=_logu(rng, config.damping),
             drag=_u(rng, config.drag), friction=_u(rng, config.friction))
         mat.shear = mat.stretch * _u(rng, config.shear_ratio)
-        mat.bending_damping = mat.damping
         # initial pose: wrinkled, tilted, turned, lifted
         crumpled = bool(rng.random() < config.crumple_probability)
         amp = _u(rng, config.wrinkle_crumpled_m if crumpled else config.wrinkle_flat_m)
@@ -437,7 +437,7 @@ class ClothGenerator:
         scene = SceneTrajectory(
             config.fps, objects, actuators=plan.actuators(times), cond_paths=cond,
             center=center, physics=physics,
-            simulator={"name": "newton (SolverVBD)", "version": newton.__version__,
+            simulator={"name": f"newton ({config.sim.solver})", "version": newton.__version__,
                        "warp": warp.__version__, "substep_s": config.sim.substep_s,
                        "iterations": config.sim.iterations,
                        "self_contact": config.sim.self_contact, "device": config.sim.device})

@@ -1,4 +1,4 @@
-"""Cloth simulation on Newton's VBD solver (Warp), one or many worlds per model.
+"""Cloth simulation on Newton (Warp): Style3D or VBD, one or many worlds per model.
 
 Units are SI: meters, kilograms, seconds; z is up and the table top is the
 plane z = 0. One :class:`ClothSim` holds one Newton model with one world per
@@ -6,16 +6,24 @@ garment; worlds share nothing but the time step, so on a GPU many independent
 episodes advance together (``device="cuda:0"``), and on the CPU the same code
 runs with one or a few worlds.
 
-Grasped particles are kinematic: their mass is zero while held (VBD then keeps
-them exactly where they are put) and their position is written before every
+Worlds are also placed ``world_spacing_m`` apart along x (and shifted back in
+every position this class returns), because Style3D's self-collision does not
+look at world ids.
+
+Grasped particles are kinematic: their mass is zero while held (both solvers
+then keep them exactly where they are put) and their position is written before every
 substep, so they follow the commanded path exactly; releasing one restores its
 mass. The pusher is a kinematic capsule body whose pose is written before every
 substep. Air drag is an external force ``-drag * area_i * v_i`` on every particle
-(VBD has no aerodynamic model of its own).
+and internal damping pulls each particle's velocity towards the mean of its mesh
+neighbours' at a rate ``damping`` [1/s] (neither solver has an aerodynamic model,
+and Style3D has no damping of its own).
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,25 +38,26 @@ __all__ = ["ClothMaterial", "ClothSim", "SimSettings", "WorldSpec"]
 
 @dataclass
 class ClothMaterial:
-    """Physical parameters of one garment (VBD's StVK membrane and dihedral bending).
+    """Physical parameters of one garment.
 
     Attributes:
         density: areal density [kg/m^2].
-        stretch: membrane stiffness ``tri_ke`` (first Lame parameter) [N/m].
-        shear: membrane stiffness ``tri_ka`` (second Lame parameter) [N/m].
-        bending: dihedral bending stiffness ``edge_ke`` [N m].
-        damping: membrane damping ``tri_kd`` [s].
-        bending_damping: bending damping ``edge_kd`` [s].
+        stretch: membrane stretch stiffness [N/m] (Style3D weft and warp
+            ``tri_aniso_ke``; VBD ``tri_ke``).
+        shear: membrane shear stiffness [N/m] (Style3D shear ``tri_aniso_ke``; VBD
+            ``tri_ka``).
+        bending: bending stiffness (Style3D ``edge_aniso_ke`` [N m]; VBD ``edge_ke``).
+        damping: rate at which a particle's velocity relaxes towards its neighbours'
+            mean [1/s] (internal damping, applied as a force).
         drag: linear air drag per unit area [N s/m^3].
         friction: cloth-table Coulomb friction coefficient.
     """
 
     density: float = 0.2
     stretch: float = 1.0e3
-    shear: float = 1.0e3
-    bending: float = 1.0e-3
-    damping: float = 1.0e-4
-    bending_damping: float = 1.0e-5
+    shear: float = 3.0e2
+    bending: float = 1.0e-5
+    damping: float = 5.0
     drag: float = 0.5
     friction: float = 0.6
 
@@ -60,10 +69,12 @@ class ClothMaterial:
 class SimSettings:
     """Solver settings shared by all worlds of a model."""
 
-    #: substep [s]; 1/240 s with 5 VBD iterations was the fastest stable setting measured
-    #: (docs/generators.md)
+    #: Newton solver: style3d (measured faster and better converged, docs/generators.md)
+    #: or vbd
+    solver: str = "style3d"
+    #: substep [s]
     substep_s: float = 1.0 / 240.0
-    #: VBD iterations per substep
+    #: non-linear iterations per substep
     iterations: int = 5
     #: vertex-triangle and edge-edge self-contact
     self_contact: bool = True
@@ -80,8 +91,12 @@ class SimSettings:
     particle_radius_m: float = 0.003
     #: Warp device ("cpu", "cuda:0", ...)
     device: str = "cpu"
+    #: distance between neighbouring worlds along x [m]
+    world_spacing_m: float = 5.0
 
     def validate(self) -> None:
+        if self.solver not in ("style3d", "vbd"):
+            raise ValueError(f"solver must be style3d or vbd, got {self.solver!r}")
         if not 0 < self.substep_s <= 0.02:
             raise ValueError(f"substep_s must lie in (0, 0.02], got {self.substep_s}")
         if self.iterations < 1:
@@ -116,10 +131,28 @@ class WorldSpec:
 
 
 @wp.kernel
-def _drag_and_pin(qd: wp.array[wp.vec3], area: wp.array[float], drag: wp.array[float],
+def _drag(qd: wp.array[wp.vec3], area: wp.array[float], drag: wp.array[float],
                   f: wp.array[wp.vec3]):
     i = wp.tid()
     f[i] = f[i] - drag[i] * area[i] * qd[i]
+
+
+@wp.kernel
+def _neighbour_damping(qd: wp.array[wp.vec3], mass: wp.array[float], rate: wp.array[float],
+                       start: wp.array[wp.int32], nbr: wp.array[wp.int32], dt: float,
+                       f: wp.array[wp.vec3]):
+    i = wp.tid()
+    a = start[i]
+    b = start[i + 1]
+    if b <= a or mass[i] == 0.0:
+        return
+    mean = wp.vec3(0.0, 0.0, 0.0)
+    for k in range(a, b):
+        mean = mean + qd[nbr[k]]
+    mean = mean / float(b - a)
+    # relax towards the neighbours' mean by 1 - exp(-rate dt) in one substep
+    frac = 1.0 - wp.exp(-rate[i] * dt)
+    f[i] = f[i] + mass[i] * frac * (mean - qd[i]) / dt
 
 
 @wp.kernel
@@ -136,6 +169,17 @@ def _vertex_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     for k in range(3):
         np.add.at(out, f[:, k], a / 3.0)
     return out
+
+
+def _neighbour_lists(faces: np.ndarray, n: int, offset: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR lists of each vertex's mesh neighbours (global ids: + offset)."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    both = np.concatenate([e, e[:, ::-1]])
+    both = both[np.argsort(both[:, 0], kind="stable")]
+    start = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(start, both[:, 0] + 1, 1)
+    return np.cumsum(start), both[:, 1] + offset
 
 
 #: the commanded kinematic state at a time: (particle ids, positions (k, 3), velocities (k, 3))
@@ -157,16 +201,23 @@ class ClothSim:
         s = self.settings
         self.device = wp.get_device(s.device)
         b = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=(0.0, 0.0, -9.81))
+        style3d = s.solver == "style3d"
+        if style3d:
+            from newton.solvers import style3d as s3d
+
+            newton.solvers.SolverStyle3D.register_custom_attributes(b)
         self.offsets: list[int] = []
         self.counts: list[int] = []
         self.pusher_bodies: list[int] = []
-        areas, drags = [], []
+        self.shift = np.zeros((len(worlds), 3))
+        areas, drags, rates, neighbours = [], [], [], []
         for w, spec in enumerate(worlds):
             m = spec.material
+            self.shift[w, 0] = w * s.world_spacing_m
             b.begin_world(label=f"cloth_{w}")
             cfg = b.default_shape_cfg.copy()
             cfg.ke, cfg.kd = s.contact_ke, s.contact_kd
-            # VBD mixes friction as sqrt(soft_contact_mu * shape_mu)
+            # both solvers mix friction as sqrt(soft_contact_mu * shape_mu)
             cfg.mu = m.friction ** 2 / max(s.self_friction, 1e-6)
             b.add_ground_plane(cfg=cfg)
             if spec.pusher_radius_m > 0:
@@ -181,45 +232,81 @@ class ClothSim:
             else:
                 self.pusher_bodies.append(-1)
             rest = np.asarray(spec.rest_vertices, dtype=np.float64)
-            self.offsets.append(b.particle_count)
+            faces = np.asarray(spec.faces, dtype=np.int64)
+            offset = b.particle_count
+            self.offsets.append(offset)
             self.counts.append(len(rest))
-            b.add_cloth_mesh(pos=wp.vec3(0.0, 0.0, 0.0), rot=wp.quat_identity(), scale=1.0,
-                             vel=wp.vec3(0.0, 0.0, 0.0),
-                             vertices=[wp.vec3(*p) for p in rest],
-                             indices=np.asarray(spec.faces, dtype=np.int32).ravel().tolist(),
-                             density=m.density, tri_ke=m.stretch, tri_ka=m.shear,
-                             tri_kd=m.damping, edge_ke=m.bending, edge_kd=m.bending_damping,
-                             particle_radius=s.particle_radius_m)
+            common = dict(pos=wp.vec3(0.0, 0.0, 0.0), rot=wp.quat_identity(),
+                          vel=wp.vec3(0.0, 0.0, 0.0), vertices=[wp.vec3(*p) for p in rest],
+                          indices=faces.astype(np.int32).ravel().tolist(), density=m.density,
+                          particle_radius=s.particle_radius_m)
+            if style3d:
+                s3d.add_cloth_mesh(b, **common,
+                                   tri_aniso_ke=wp.vec3(m.stretch, m.stretch, m.shear),
+                                   edge_aniso_ke=wp.vec3(m.bending, m.bending, m.bending))
+            else:
+                b.add_cloth_mesh(**common, scale=1.0, tri_ke=m.stretch, tri_ka=m.shear,
+                                 tri_kd=1e-4, edge_ke=m.bending, edge_kd=1e-5)
             b.end_world()
-            areas.append(_vertex_areas(rest, np.asarray(spec.faces)))
+            areas.append(_vertex_areas(rest, faces))
             drags.append(np.full(len(rest), m.drag))
-        b.color(include_bending=True)
+            rates.append(np.full(len(rest), m.damping))
+            neighbours.append(_neighbour_lists(faces, len(rest), offset))
+        if not style3d:
+            b.color(include_bending=True)
         self.model = model = b.finalize(device=self.device)
         model.soft_contact_ke = s.contact_ke
         model.soft_contact_kd = s.contact_kd
         model.soft_contact_mu = s.self_friction
         self.mass = model.particle_mass.numpy().copy()
         self._mass_now = self.mass.copy()
-        self.area = wp.array(np.concatenate(areas).astype(np.float32), dtype=float,
-                             device=self.device)
-        self.drag = wp.array(np.concatenate(drags).astype(np.float32), dtype=float,
-                             device=self.device)
+
+        def arr(x, dtype=float):
+            return wp.array(x, dtype=dtype, device=self.device)
+
+        self.area = arr(np.concatenate(areas).astype(np.float32))
+        self.drag = arr(np.concatenate(drags).astype(np.float32))
+        self.rate = arr(np.concatenate(rates).astype(np.float32))
+        starts, nbrs, base = [np.zeros(1, np.int32)], [], 0
+        for st, nb in neighbours:
+            starts.append((st[1:] + base).astype(np.int32))
+            nbrs.append(nb.astype(np.int32))
+            base += len(nb)
+        self.nbr_start = arr(np.concatenate(starts), wp.int32)
+        self.nbr = arr(np.concatenate(nbrs), wp.int32)
         self.pipeline = newton.CollisionPipeline(model, soft_contact_gap=s.particle_radius_m)
-        kw = {}
-        if s.self_contact:
-            kw = dict(particle_enable_self_contact=True,
-                      particle_self_contact_margin=s.self_contact_margin_m,
-                      particle_self_contact_gap=s.self_contact_gap_m)
-        self.solver = newton.solvers.SolverVBD(
-            model, iterations=s.iterations, collision_pipeline=self.pipeline,
-            integrate_with_external_rigid_solver=True, **kw)
+        if style3d:
+            self.contacts = self.pipeline.contacts()
+            with contextlib.redirect_stdout(io.StringIO()):  # its set-up timer prints
+                self.solver = newton.solvers.SolverStyle3D(
+                    model, config=newton.solvers.SolverStyle3D.Config(iterations=s.iterations))
+            if s.self_contact:
+                self.solver.collision.radius = s.self_contact_margin_m
+            else:
+                self.solver.collision = None
+        else:
+            self.contacts = None
+            kw = {}
+            if s.self_contact:
+                kw = dict(particle_enable_self_contact=True,
+                          particle_self_contact_margin=s.self_contact_margin_m,
+                          particle_self_contact_gap=s.self_contact_gap_m)
+            self.solver = newton.solvers.SolverVBD(
+                model, iterations=s.iterations, collision_pipeline=self.pipeline,
+                integrate_with_external_rigid_solver=True, **kw)
         self.state0, self.state1 = model.state(), model.state()
         self.control = model.control()
         # initial positions (the rest shape was used only to build the elements)
-        q = np.concatenate([np.asarray(spec.vertices, dtype=np.float32) for spec in worlds])
+        q = np.concatenate([np.asarray(spec.vertices, dtype=np.float64) + self.shift[w]
+                            for w, spec in enumerate(worlds)]).astype(np.float32)
         self.state0.particle_q.assign(q)
         self.state1.particle_q.assign(q)
+        self._particle_shift = np.concatenate(
+            [np.tile(self.shift[w], (n, 1)) for w, n in enumerate(self.counts)])
+        if style3d and s.self_contact:
+            self.solver.rebuild_bvh(self.state0)
         self.time = 0.0
+        self.steps = 0
 
     # -- kinematic control -------------------------------------------------------------
     def set_held(self, held: np.ndarray) -> None:
@@ -234,8 +321,8 @@ class ClothSim:
         self.model.particle_inv_mass.assign(inv.astype(np.float32))
 
     def positions(self) -> np.ndarray:
-        """All particle positions [m], shape (P, 3), float64."""
-        return self.state0.particle_q.numpy().astype(np.float64)
+        """All particle positions [m] in each world's own frame, shape (P, 3), float64."""
+        return self.state0.particle_q.numpy().astype(np.float64) - self._particle_shift
 
     def velocities(self) -> np.ndarray:
         return self.state0.particle_qd.numpy().astype(np.float64)
@@ -248,12 +335,14 @@ class ClothSim:
              pushers: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] | None = None
              ) -> None:
         """Advance one substep. ``kinematic`` = (global ids, positions, velocities) at the
-        end of the substep; ``pushers`` = [(world, position, quaternion xyzw, velocity)]."""
+        end of the substep; ``pushers`` = [(world, position, quaternion xyzw, velocity)].
+        Positions are in each world's own frame."""
         dt = self.settings.substep_s
         s0, s1 = self.state0, self.state1
         s0.clear_forces()
         if kinematic is not None and len(kinematic[0]):
             idx, pos, vel = kinematic
+            pos = np.asarray(pos) + self._particle_shift[np.asarray(idx, dtype=np.int64)]
             wp.launch(_set_kinematic, dim=len(idx), device=self.device,
                       inputs=[wp.array(np.asarray(idx, dtype=np.int32), dtype=wp.int32,
                                        device=self.device),
@@ -267,14 +356,23 @@ class ClothSim:
             bqd = s0.body_qd.numpy()
             for w, p, quat, v in pushers:
                 body = self.pusher_bodies[w]
-                bq[body, :3], bq[body, 3:] = p, quat
+                bq[body, :3], bq[body, 3:] = np.asarray(p) + self.shift[w], quat
                 bqd[body, :3], bqd[body, 3:] = v, 0.0
             s0.body_q.assign(bq)
             s0.body_qd.assign(bqd)
             s1.body_q.assign(bq)
             s1.body_qd.assign(bqd)
-        wp.launch(_drag_and_pin, dim=self.model.particle_count, device=self.device,
+        n = self.model.particle_count
+        wp.launch(_drag, dim=n, device=self.device,
                   inputs=[s0.particle_qd, self.area, self.drag], outputs=[s0.particle_f])
-        self.solver.step(s0, s1, self.control, None, dt)
+        wp.launch(_neighbour_damping, dim=n, device=self.device,
+                  inputs=[s0.particle_qd, self.model.particle_mass, self.rate, self.nbr_start,
+                          self.nbr, dt], outputs=[s0.particle_f])
+        if self.contacts is not None:  # Style3D: body and table contacts from the pipeline
+            if self.settings.self_contact and self.steps % 24 == 0:
+                self.solver.rebuild_bvh(s0)
+            self.pipeline.collide(s0, self.contacts)
+        self.solver.step(s0, s1, self.control, self.contacts, dt)
         self.state0, self.state1 = s1, s0
         self.time += dt
+        self.steps += 1
