@@ -15,18 +15,24 @@ from generators.runner import derive_seed
 
 def contact_sheet(generator: Generator, config: Any, out: str | os.PathLike[str], *,
                   seed: int = 0, columns: int = 4, max_attempts: int = 40) -> Path:
-    """Render each family of ``config.families`` (or one episode) into a labeled PNG grid."""
+    """Render each variant of a generator into a labeled PNG grid: the pairs of
+    ``generator.sheet_variants(config)`` (label, config) when it has one, else each
+    family of ``config.families``, else one episode."""
     from PIL import Image, ImageDraw
 
-    families = list(getattr(config, "families", ()) or [""])
+    if hasattr(generator, "sheet_variants"):
+        variants = generator.sheet_variants(config)
+    else:
+        variants = [(fam, dataclasses.replace(config, families=(fam,)) if fam else config)
+                    for fam in (list(getattr(config, "families", ()) or [""]))]
     tiles = []
-    for fam in families:
-        cfg = dataclasses.replace(config, families=(fam,)) if fam else config
+    for fam, cfg in variants:
         for attempt in range(max_attempts):
             try:
+                label = (fam or generator.name).replace(" ", "-")
                 ep = generator.generate(cfg, seed=derive_seed(seed, len(tiles), attempt,
                                                               generator=generator.name),
-                                        episode_id=f"sheet-{fam or generator.name}")
+                                        episode_id=f"sheet-{label}")
                 break
             except Rejected:
                 continue

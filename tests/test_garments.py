@@ -68,3 +68,35 @@ def test_bad_garment_config():
         make_garment("towel", GarmentConfig(edge_length_m=1.0), np.random.default_rng(0))
     with pytest.raises(ValueError, match="unknown garment"):
         make_garment("skirt", GarmentConfig(), np.random.default_rng(0))
+
+
+def _area(g) -> float:
+    v, f = g.vertices, g.faces
+    return float(0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]],
+                                               v[f[:, 2]] - v[f[:, 0]]), axis=1).sum())
+
+
+@pytest.mark.parametrize("kind", ["towel", "tshirt", "shorts"])
+def test_garment_areas_lie_in_their_ranges(kind):
+    cfg = GarmentConfig(edge_length_m=0.03)
+    for seed in range(12):
+        g = make_garment(kind, cfg, np.random.default_rng(seed))
+        area, p = _area(g), g.params
+        if kind == "towel":
+            # a rectangle of the sampled size, less a little at the rounded corners
+            rect = p["width_m"] * p["length_m"]
+            assert 0.97 * rect < area <= rect, (seed, area, rect)
+            lo = cfg.towel_width_m[0] ** 2 * cfg.towel_aspect[0]
+            hi = cfg.towel_width_m[1] ** 2 * cfg.towel_aspect[1]
+            assert lo * 0.97 < area <= hi
+        elif kind == "tshirt":
+            # more than the narrower body alone, less than the body's box plus two sleeves
+            body_lo = min(p["waist_m"], p["chest_m"]) * p["length_m"] * 0.8
+            box = max(p["waist_m"], p["chest_m"]) * p["length_m"]
+            sleeves = 2 * p["sleeve_length_m"] * p["sleeve_width_m"]
+            assert body_lo < area < box + sleeves, (seed, area)
+        else:
+            # the hip band above the crotch at least, the two legs' boxes at most
+            band = p["waist_m"] * p["crotch_m"] * 0.5
+            box = (p["waist_m"] + 2 * p["leg_width_m"]) * (p["crotch_m"] + p["leg_length_m"])
+            assert band < area < box, (seed, area)

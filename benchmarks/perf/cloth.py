@@ -60,6 +60,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=3)
     ap.add_argument("--resolutions", default="300,600,1100,2000")
+    ap.add_argument("--res-episodes", type=int, default=2,
+                    help="accepted episodes per resolution")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     out = tempfile.mkdtemp(prefix="pz-cloth-")
@@ -83,25 +85,32 @@ def main() -> None:
                    f"<= {TARGET_S:.0f} s", "rejected seeds"], [row])
     res_rows = []
     for n in [int(x) for x in args.resolutions.split(",")]:
-        c = ClothConfig()
+        c = ClothConfig(prefold_probability=0.0)
         c.garment.target_vertices = n
-        m, q, rej = _run(c, 1, f"{out}/res{n}", seed0=100)
-        q = q[0]
-        res_rows.append([str(n), str(q["particles"]), f"{m['settle_s'] + m['action_s']:.1f}",
-                         f"{m['total_s']:.1f}", f"{q['strain_p99']:.3f}",
-                         f"{q['strain_max']:.3f}", str(q["self_intersections"]),
-                         f"{q['below_table_m'] * 1e3:.2f}", str(q["points"]),
+        m, qs, rej = _run(c, args.res_episodes, f"{out}/res{n}", seed0=100)
+
+        def worst(key, qs=qs):
+            return max(q[key] for q in qs)
+
+        res_rows.append([str(n), f"{np.mean([q['particles'] for q in qs]):.0f}",
+                         f"{m['settle_s'] + m['action_s']:.1f}", f"{m['total_s']:.1f}",
+                         f"{worst('strain_p99'):.3f}", f"{worst('strain_max'):.3f}",
+                         str(worst("self_intersections")),
+                         f"{worst('below_table_m') * 1e3:.2f}",
+                         f"{np.mean([q['points'] for q in qs]):.0f}",
                          ", ".join(f"{k} {v}" for k, v in sorted(rej.items())) or "-"])
     second = table(["target vertices", "particles", "simulate [s]", "total [s]", "strain p99",
                     "strain max", "self-intersections", "below table [mm]", "tracked points",
                     "rejected seeds"], res_rows)
-    body = (f"Default config (VBD, substep 1/240 s, 5 iterations, self-contact on, "
+    body = (f"Default config (Newton Style3D, substep 1/240 s, 5 iterations, self-collision on, "
             f"T = 10 at 10 fps, 224x224), {args.episodes} accepted episodes, one process on "
             f"one core, seconds per episode (mean). Settle = drop, settling and any pre-fold "
             f"(probability 0.2); action = the recorded motion. Target: at most "
             f"{TARGET_S:.0f} s per episode per core with at least 1,000 particles. "
             f"Calibration {cal:.0f} ms.\n\n{first}\n\nMesh resolution against time and "
-            f"quality (one accepted episode each, seeds from 100):\n\n{second}")
+            f"quality ({args.res_episodes} accepted episodes each from seed 100, pre-fold off "
+            f"so that every row simulates the same 1.5 s; time is the mean, quality figures "
+            f"the worst episode):\n\n{second}")
     print(body)
     if not args.no_write:
         print("wrote", write_section("cloth", "Cloth generation speed", body))

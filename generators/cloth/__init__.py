@@ -92,7 +92,7 @@ class ClothConfig:
     stretch: tuple[float, float] = (3.0e2, 3.0e3)
     shear_ratio: tuple[float, float] = (0.05, 0.5)
     #: bending stiffness [N m] (Style3D edge_aniso_ke), log-uniform
-    bending: tuple[float, float] = (2.0e-6, 2.0e-4)
+    bending: tuple[float, float] = (1.0e-6, 5.0e-5)
     #: internal damping: velocity relaxation towards the neighbours' mean [1/s], log-uniform
     damping: tuple[float, float] = (1.0, 30.0)
     #: linear air drag per area [N s/m^3]
@@ -101,7 +101,7 @@ class ClothConfig:
     friction: tuple[float, float] = (0.3, 1.0)
     #: initial pose: height of the lowest point above the table [m], tilt [deg]
     drop_height_m: tuple[float, float] = (0.02, 0.12)
-    tilt_deg: tuple[float, float] = (0.0, 35.0)
+    tilt_deg: tuple[float, float] = (0.0, 15.0)
     #: probability of a crumpled start (large wrinkles) instead of a nearly flat one
     crumple_probability: float = 0.4
     #: wrinkle amplitude [m] of flat and of crumpled starts
@@ -464,6 +464,12 @@ class ClothGenerator:
             except Rejected as r:
                 out.append(r)
         return out
+
+    def sheet_variants(self, config: ClothConfig) -> list[tuple[str, ClothConfig]]:
+        """One contact-sheet tile per garment kind and action (``pz sheet cloth``)."""
+        return [(f"{kind} {action}", dataclasses.replace(config, subtypes=(kind,),
+                                                         actions=(action,)))
+                for kind in config.subtypes for action in config.actions]
 
     def generate(self, config: ClothConfig, *, seed: int, episode_id: str) -> Episode:
         result = self.generate_batch(config, [seed], [episode_id])[0]
