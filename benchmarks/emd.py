@@ -1,0 +1,299 @@
+"""Exact-to-a-certificate Earth Mover's Distance between equal-size point sets.
+
+EMD(X, Y) = min over permutations s of (1/N) sum_i |x_i - y_s(i)| (Euclidean,
+not squared): a linear assignment problem. :func:`emd_assignment` solves it by
+Bertsekas' auction algorithm with epsilon scaling (compiled with numba) on a
+sparse candidate graph (each point's k nearest neighbours in the other set,
+plus the edges the certificate below asks for), and proves the result with a
+dual bound computed over all N^2 pairs:
+
+- the auction ends with prices p_j and an assignment in which every point's
+  match is within epsilon of its best value ``c_ij + p_j``;
+- u_i = min_j (c_ij + p_j) over *all* j and v_j = -p_j are feasible duals of the
+  assignment LP (u_i + v_j <= c_ij), so ``lower = (sum u + sum v) / N`` is a
+  lower bound of the optimum;
+- if the gap to the assignment's value is larger than the auction's own
+  guarantee, some point has a better match outside the graph: those edges are
+  added and the auction resumes from its prices.
+
+The value returned is that of a real permutation (an upper bound) and
+``lower`` certifies it: ``value - lower`` is at most ``rel_tol * value``
+(default 1e-6) unless the certificate says otherwise, and it is always reported.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+try:
+    import numba as _nb
+except ImportError:  # pragma: no cover - numba is a core dependency
+    _nb = None
+
+__all__ = ["EMDResult", "emd_assignment"]
+
+#: epsilon-scaling factor between auction phases
+_THETA = 5.0
+
+
+@dataclass
+class EMDResult:
+    """An assignment and its certificate.
+
+    Attributes:
+        value: mean matched distance of ``perm`` [units of the input].
+        lower: a proven lower bound of the optimal mean distance.
+        perm: ``perm[i]`` is the point of Y matched to point i of X, shape (N,).
+        edges: candidate edges the auction used.
+        rounds: certificate rounds (1 when the first candidate graph sufficed).
+    """
+
+    value: float
+    lower: float
+    perm: np.ndarray
+    edges: int
+    rounds: int
+
+    @property
+    def gap(self) -> float:
+        """Certified relative gap ``(value - lower) / value`` (0 when value is 0)."""
+        return 0.0 if self.value <= 0 else max(0.0, (self.value - self.lower) / self.value)
+
+
+def _jit(**kw):
+    if _nb is None:  # pragma: no cover
+        raise ImportError("benchmarks.emd needs numba: pip install numba")
+    return _nb.njit(cache=True, **kw)
+
+
+@_jit()
+def _auction(ptr, idx, cost, prices, eps, max_bids, assign, owner, reset):
+    """Gauss-Seidel forward auction, min-cost form, on a CSR candidate graph.
+
+    Persons (rows) are the points of X, objects the points of Y. Person i bids for
+    the object j minimizing c_ij + p_j, raising p_j by the margin to its second
+    best plus eps. With ``reset`` false, only the unassigned persons start bidding
+    (the others keep their objects). Returns the number of bids, or -1 when max_bids was exceeded
+    (the graph has no perfect matching, or prices are far from converged)."""
+    n = assign.shape[0]
+    if reset:
+        for i in range(n):
+            assign[i] = -1
+        for j in range(n):
+            owner[j] = -1
+    stack = np.empty(n, dtype=np.int64)
+    top = 0
+    for i in range(n - 1, -1, -1):
+        if assign[i] < 0:
+            stack[top] = i
+            top += 1
+    bids = 0
+    while top > 0:
+        top -= 1
+        i = stack[top]
+        best = np.inf
+        second = np.inf
+        bj = -1
+        for e in range(ptr[i], ptr[i + 1]):
+            j = idx[e]
+            v = cost[e] + prices[j]
+            if v < best:
+                second = best
+                best = v
+                bj = j
+            elif v < second:
+                second = v
+        if bj < 0:
+            return -1
+        if second == np.inf:
+            second = best + 1e3 * eps + 1.0
+        prices[bj] += second - best + eps
+        old = owner[bj]
+        owner[bj] = i
+        assign[i] = bj
+        if old >= 0:
+            assign[old] = -1
+            stack[top] = old
+            top += 1
+        bids += 1
+        if bids > max_bids:
+            return -1
+    return bids
+
+
+@_jit(parallel=True, fastmath=False)
+def _certify(x, y, prices, current, eps, best_v, extra, rows):
+    """Dense pass over the pairs of the given rows: best_v[i] = min_j (|x_i - y_j| + p_j),
+    and in extra[i] up to extra.shape[1] objects j with |x_i - y_j| + p_j <
+    current[i] - eps (-1 where fewer): the edges that the candidate graph misses."""
+    n = x.shape[0]
+    m = extra.shape[1]
+    for r in _nb.prange(rows.shape[0]):
+        i = rows[r]
+        bv = np.inf
+        xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
+        for t in range(m):
+            extra[i, t] = -1
+        found = 0
+        limit = current[i] - eps
+        for j in range(n):
+            d0 = xi0 - y[j, 0]
+            d1 = xi1 - y[j, 1]
+            d2 = xi2 - y[j, 2]
+            v = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + prices[j]
+            if v < bv:
+                bv = v
+            if v < limit and found < m:
+                extra[i, found] = j
+                found += 1
+        best_v[i] = bv
+
+
+@_jit()
+def _greedy(order, rows, cols, n, assign, owner):
+    """Greedy matching along edges sorted by cost; returns the number matched."""
+    for i in range(n):
+        assign[i] = -1
+        owner[i] = -1
+    matched = 0
+    for e in order:
+        i = rows[e]
+        j = cols[e]
+        if assign[i] < 0 and owner[j] < 0:
+            assign[i] = j
+            owner[j] = i
+            matched += 1
+    return matched
+
+
+def _knn(x: np.ndarray, y: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    from scipy.spatial import cKDTree
+
+    n = len(x)
+    k = min(k, n)
+    d, j = cKDTree(y).query(x, k=k, workers=-1)
+    return (np.asarray(j, dtype=np.int64).reshape(n, k),
+            np.asarray(d, dtype=np.float64).reshape(n, k))
+
+
+@_jit()
+def _csr(x, y, rows, cols):
+    """CSR arrays (ptr, idx, cost) of the unique edges (rows[e], cols[e])."""
+    n = x.shape[0]
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    for e in range(rows.shape[0]):
+        ptr[rows[e] + 1] += 1
+    for i in range(n):
+        ptr[i + 1] += ptr[i]
+    fill = ptr[:-1].copy()
+    idx = np.empty(rows.shape[0], dtype=np.int64)
+    for e in range(rows.shape[0]):
+        idx[fill[rows[e]]] = cols[e]
+        fill[rows[e]] += 1
+    # drop repeated edges within each row
+    mark = np.full(n, -1, dtype=np.int64)
+    out_ptr = np.zeros(n + 1, dtype=np.int64)
+    out_idx = np.empty(rows.shape[0], dtype=np.int64)
+    cost = np.empty(rows.shape[0], dtype=np.float64)
+    m = 0
+    for i in range(n):
+        for e in range(ptr[i], ptr[i + 1]):
+            j = idx[e]
+            if mark[j] != i:
+                mark[j] = i
+                out_idx[m] = j
+                d0 = x[i, 0] - y[j, 0]
+                d1 = x[i, 1] - y[j, 1]
+                d2 = x[i, 2] - y[j, 2]
+                cost[m] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                m += 1
+        out_ptr[i + 1] = m
+    return out_ptr, out_idx[:m], cost[:m]
+
+
+def emd_assignment(x: np.ndarray, y: np.ndarray, *, rel_tol: float = 1e-4, k: int = 10,
+                   max_rounds: int = 30) -> EMDResult:
+    """Optimal (to ``rel_tol``, certified) assignment between point sets x and y.
+
+    Args:
+        x, y: point sets, shape (N, 3), any float dtype (computed in float64).
+        rel_tol: target certified relative gap (the auction stops at epsilon
+            ``rel_tol / 2`` times the nearest-neighbour scale).
+        k: nearest neighbours per point in the first candidate graph.
+        max_rounds: certificate rounds before every pair becomes a candidate.
+    """
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    n = len(x)
+    if n == 1:
+        v = float(np.linalg.norm(x[0] - y[0]))
+        return EMDResult(v, v, np.zeros(1, dtype=np.int64), 1, 0)
+    knn_j, knn_d = _knn(x, y, max(2, k))
+    assign = np.empty(n, dtype=np.int64)
+    owner = np.empty(n, dtype=np.int64)
+    # a perfect matching inside the candidate graph: greedy on the kNN edges, the
+    # leftovers matched optimally among themselves (scipy; they are few), their
+    # edges added. Short edges here keep the auction's price war short.
+    rows = np.repeat(np.arange(n), knn_j.shape[1])
+    cols = knn_j.ravel()
+    _greedy(np.argsort(knn_d.ravel(), kind="stable"), rows, cols, n, assign, owner)
+    free_i = np.nonzero(assign < 0)[0]
+    if len(free_i):
+        from scipy.optimize import linear_sum_assignment
+
+        free_j = np.nonzero(owner < 0)[0]
+        sub = np.sqrt(((x[free_i][:, None] - y[free_j][None]) ** 2).sum(axis=-1))
+        r, c = linear_sum_assignment(sub)
+        assign[free_i[r]] = free_j[c]
+    rows = np.concatenate([rows, np.arange(n)])
+    cols = np.concatenate([cols, assign])
+    scale = max(float(knn_d[:, 0].mean()), 1e-300)
+    eps_final = 0.5 * rel_tol * scale
+    prices = np.zeros(n)
+    best_v = np.empty(n)
+    extra = np.empty((n, 16), dtype=np.int64)
+    eps0 = max(float(np.median(knn_d[:, -1])), eps_final)
+    check = np.arange(n)
+    for rnd in range(1, max_rounds + 2):
+        dense = rnd > max_rounds
+        if dense:
+            rows = np.repeat(np.arange(n), n)
+            cols = np.tile(np.arange(n), n)
+        ptr, idx, cost = _csr(x, y, rows, cols)
+        eps = eps0 if rnd == 1 else eps_final
+        before_assign, before_prices = assign.copy(), prices.copy()
+        while True:
+            bids = _auction(ptr, idx, cost, prices, eps, 50_000 * n, assign, owner, rnd == 1)
+            if bids < 0:  # pragma: no cover - the graph holds a perfect matching
+                raise RuntimeError("auction did not converge")
+            if eps <= eps_final:
+                break
+            eps = max(eps / _THETA, eps_final)
+        matched = np.sqrt(((x - y[assign]) ** 2).sum(axis=1))
+        value = float(matched.mean())
+        current = matched + prices[assign]
+        if rnd > 1:
+            # prices only rise, so a person whose object and its price did not change
+            # has no new violation, and its old bound u_i stays dual feasible
+            changed = (assign != before_assign) | (prices[assign] != before_prices[assign])
+            check = np.nonzero(changed)[0]
+        _certify(x, y, prices, current, eps_final, best_v, extra, check)
+        lower = min(float((best_v.sum() - prices.sum()) / n), value)
+        if value - lower <= rel_tol * value or dense:
+            return EMDResult(value, lower, assign.copy(), int(ptr[-1]), rnd)
+        sel = extra[check]
+        add_r, add_t = np.nonzero(sel >= 0)
+        if len(add_r) == 0:
+            return EMDResult(value, lower, assign.copy(), int(ptr[-1]), rnd)
+        add_i = check[add_r]
+        rows = np.concatenate([rows, add_i])
+        cols = np.concatenate([cols, sel[add_r, add_t]])
+        # only the persons with new, better edges bid again; the others keep their
+        # epsilon-complementary slackness
+        free = np.unique(add_i)
+        owner[assign[free]] = -1
+        assign[free] = -1
+    raise AssertionError("unreachable")
