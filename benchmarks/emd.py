@@ -124,32 +124,40 @@ def _auction(ptr, idx, cost, prices, eps, max_bids, assign, owner, reset):
     return bids
 
 
-@_jit(parallel=True, fastmath=False)
+@_jit(parallel=True, fastmath={"nnan", "ninf", "nsz", "reassoc", "contract"})
 def _certify(x, y, prices, current, eps, best_v, extra, rows):
     """Dense pass over the pairs of the given rows: best_v[i] = min_j (|x_i - y_j| + p_j),
     and in extra[i] up to extra.shape[1] objects j with |x_i - y_j| + p_j <
-    current[i] - eps (-1 where fewer): the edges that the candidate graph misses."""
+    current[i] - eps (-1 where fewer): the edges that the candidate graph misses.
+
+    The minimum is a reduction that the compiler may reorder and vectorize (exact:
+    a minimum does not round); square roots stay exact (no approximate-math flag)."""
     n = x.shape[0]
     m = extra.shape[1]
     for r in _nb.prange(rows.shape[0]):
         i = rows[r]
-        bv = np.inf
         xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
-        for t in range(m):
-            extra[i, t] = -1
-        found = 0
-        limit = current[i] - eps
+        bv = np.inf
         for j in range(n):
             d0 = xi0 - y[j, 0]
             d1 = xi1 - y[j, 1]
             d2 = xi2 - y[j, 2]
-            v = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + prices[j]
-            if v < bv:
-                bv = v
-            if v < limit and found < m:
-                extra[i, found] = j
-                found += 1
+            bv = min(bv, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + prices[j])
         best_v[i] = bv
+        for t in range(m):
+            extra[i, t] = -1
+        limit = current[i] - eps
+        if bv < limit:  # a better match outside the graph: collect some (rare)
+            found = 0
+            for j in range(n):
+                d0 = xi0 - y[j, 0]
+                d1 = xi1 - y[j, 1]
+                d2 = xi2 - y[j, 2]
+                if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + prices[j] < limit:
+                    extra[i, found] = j
+                    found += 1
+                    if found == m:
+                        break
 
 
 @_jit()
@@ -169,14 +177,90 @@ def _greedy(order, rows, cols, n, assign, owner):
     return matched
 
 
-def _knn(x: np.ndarray, y: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    from scipy.spatial import cKDTree
+@_jit()
+def _grid_build(y, h, lo, dims):
+    n = y.shape[0]
+    nc = dims[0] * dims[1] * dims[2]
+    cell = np.empty(n, np.int64)
+    for j in range(n):
+        cx = min(int((y[j, 0] - lo[0]) / h), dims[0] - 1)
+        cy = min(int((y[j, 1] - lo[1]) / h), dims[1] - 1)
+        cz = min(int((y[j, 2] - lo[2]) / h), dims[2] - 1)
+        cell[j] = (cx * dims[1] + cy) * dims[2] + cz
+    start = np.zeros(nc + 1, np.int64)
+    for j in range(n):
+        start[cell[j] + 1] += 1
+    for c in range(nc):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(n, np.int64)
+    for j in range(n):
+        order[fill[cell[j]]] = j
+        fill[cell[j]] += 1
+    return start, order
 
-    n = len(x)
+@_jit(parallel=True)
+def _grid_knn(x, y, k, h, lo, dims, start, order, out_j, out_d):
+    n = x.shape[0]
+    for i in _nb.prange(n):
+        bd = np.full(k, np.inf)
+        bj = np.full(k, -1, np.int64)
+        cx = min(max(int((x[i, 0] - lo[0]) / h), 0), dims[0] - 1)
+        cy = min(max(int((x[i, 1] - lo[1]) / h), 0), dims[1] - 1)
+        cz = min(max(int((x[i, 2] - lo[2]) / h), 0), dims[2] - 1)
+        r = 0
+        maxr = max(dims[0], max(dims[1], dims[2]))
+        while r <= maxr:
+            # the cells on the shell at Chebyshev radius r around the query's cell
+            for ax in range(cx - r, cx + r + 1):
+                if ax < 0 or ax >= dims[0]:
+                    continue
+                for ay in range(cy - r, cy + r + 1):
+                    if ay < 0 or ay >= dims[1]:
+                        continue
+                    for az in range(cz - r, cz + r + 1):
+                        if az < 0 or az >= dims[2]:
+                            continue
+                        if max(abs(ax - cx), max(abs(ay - cy), abs(az - cz))) != r:
+                            continue
+                        c = (ax * dims[1] + ay) * dims[2] + az
+                        for t in range(start[c], start[c + 1]):
+                            j = order[t]
+                            d0 = x[i, 0] - y[j, 0]
+                            d1 = x[i, 1] - y[j, 1]
+                            d2 = x[i, 2] - y[j, 2]
+                            d = d0 * d0 + d1 * d1 + d2 * d2
+                            if d < bd[k - 1]:
+                                p = k - 1
+                                while p > 0 and bd[p - 1] > d:
+                                    bd[p] = bd[p - 1]
+                                    bj[p] = bj[p - 1]
+                                    p -= 1
+                                bd[p] = d
+                                bj[p] = j
+            # every point not yet seen lies beyond this shell, at least r * h away
+            if bj[k - 1] >= 0 and bd[k - 1] <= (r * h) ** 2:
+                break
+            r += 1
+        for t in range(k):
+            out_j[i, t] = bj[t]
+            out_d[i, t] = math.sqrt(bd[t])
+
+def _knn(x: np.ndarray, y: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The k nearest points of y to each point of x (ids, distances), exact, through a
+    uniform grid of about k points per cell, searched in shells of cells (numba)."""
+    n = len(y)
     k = min(k, n)
-    d, j = cKDTree(y).query(x, k=k, workers=-1)
-    return (np.asarray(j, dtype=np.int64).reshape(n, k),
-            np.asarray(d, dtype=np.float64).reshape(n, k))
+    lo = np.minimum(x.min(0), y.min(0))
+    hi = np.maximum(x.max(0), y.max(0))
+    ext = np.maximum(hi - lo, 1e-9 * max(float((hi - lo).max()), 1e-300))
+    h = float((np.prod(ext) * k / n) ** (1 / 3))
+    dims = np.maximum(1, np.ceil(ext / h).astype(np.int64))
+    start, order = _grid_build(y, h, lo, dims)
+    out_j = np.empty((len(x), k), np.int64)
+    out_d = np.empty((len(x), k))
+    _grid_knn(x, y, k, h, lo, dims, start, order, out_j, out_d)
+    return out_j, out_d
 
 
 @_jit()
@@ -254,7 +338,7 @@ def emd_assignment(x: np.ndarray, y: np.ndarray, *, rel_tol: float = 1e-4, k: in
     eps_final = 0.5 * rel_tol * scale
     prices = np.zeros(n)
     best_v = np.empty(n)
-    extra = np.empty((n, 16), dtype=np.int64)
+    extra = np.empty((n, 32), dtype=np.int64)
     eps0 = max(float(np.median(knn_d[:, -1])), eps_final)
     check = np.arange(n)
     for rnd in range(1, max_rounds + 2):
