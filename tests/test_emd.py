@@ -68,3 +68,16 @@ def test_edge_cases_and_invariances():
     assert emd_assignment(x + shift, y + shift).value == pytest.approx(base, rel=1e-4)
     p = rng.permutation(64)
     assert emd_assignment(x[p], y).value == pytest.approx(base, rel=1e-4)
+
+
+def test_grid_knn_matches_a_kd_tree():
+    from scipy.spatial import cKDTree
+
+    from benchmarks.emd import _knn
+
+    rng = np.random.default_rng(4)
+    for y in (rng.random((500, 3)), rng.normal(size=(500, 3)) * [1.0, 0.01, 3.0]):
+        x = rng.random((300, 3))
+        j, d = _knn(x, y, 7)
+        d_ref, _ = cKDTree(y).query(x, k=7)
+        np.testing.assert_allclose(d, d_ref, rtol=1e-12)

@@ -1,0 +1,154 @@
+"""The benchmark's metrics as pure array functions: MSE, MDE, Chamfer, EMD.
+
+Every function takes a prediction ``pred`` and a ground truth ``gt`` of the same
+shape ``(..., N, 3)`` (points in world units, meters in our data), numpy arrays or
+torch tensors, and returns one value per leading index, shape ``(...)``, of the
+same kind (a torch result sits on the input's device). Definitions follow the
+paper's appendix, for corresponding, equal-size point sets P (pred) and G (gt):
+
+- ``mse``: (1/N) sum_i |P_i - G_i|^2 [m^2] (squared norm, summed over x, y, z);
+- ``mde``: (1/N) sum_i |P_i - G_i| [m];
+- ``chamfer``: (1/2N) sum_p min_g |p - g| + (1/2N) sum_g min_p |g - p| [m]
+  (bi-directional, distances not squared; ignores correspondence);
+- ``emd``: min over permutations s of (1/N) sum_i |P_i - G_s(i)| [m], exact to a
+  certified relative gap of 1e-4 (``benchmarks/emd.py``; ``emd(...,
+  return_bound=True)`` also returns the proven lower bounds).
+
+``curves(metric, pred_tracks, gt_tracks)`` evaluates a metric at every timestep
+of tracks shaped ``(..., T, N, 3)``. Bad input (shapes that differ, no points,
+a last axis other than 3, NaN or infinity) raises :class:`MetricInputError`
+naming the argument.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = ["METRICS", "MetricInputError", "chamfer", "curves", "emd", "mde", "mse"]
+
+
+class MetricInputError(ValueError):
+    """The arrays given to a metric cannot be scored; the message says why."""
+
+
+def _is_torch(a: Any) -> bool:
+    return type(a).__module__.startswith("torch")
+
+
+def _check(pred: Any, gt: Any) -> None:
+    if _is_torch(pred) != _is_torch(gt):
+        raise MetricInputError("pred and gt must both be numpy arrays or both torch tensors")
+    for name, a in (("pred", pred), ("gt", gt)):
+        shape = tuple(a.shape)
+        if len(shape) < 2 or shape[-1] != 3:
+            raise MetricInputError(f"{name} must have shape (..., N, 3), got {shape}")
+        if shape[-2] == 0:
+            raise MetricInputError(f"{name} has no points (N = 0)")
+    if tuple(pred.shape) != tuple(gt.shape):
+        raise MetricInputError(f"pred {tuple(pred.shape)} and gt {tuple(gt.shape)} differ "
+                               "in shape; the metrics compare equal-size point sets")
+    for name, a in (("pred", pred), ("gt", gt)):
+        finite = bool(a.isfinite().all()) if _is_torch(a) else bool(np.isfinite(a).all())
+        if not finite:
+            raise MetricInputError(f"{name} holds NaN or infinite values")
+
+
+def mse(pred: Any, gt: Any) -> Any:
+    """Mean squared point error [m^2], shape (...)."""
+    _check(pred, gt)
+    return ((pred - gt) ** 2).sum(-1).mean(-1)
+
+
+def mde(pred: Any, gt: Any) -> Any:
+    """Mean distance error [m], shape (...)."""
+    _check(pred, gt)
+    d = pred - gt
+    return (d * d).sum(-1).sqrt().mean(-1) if _is_torch(d) else \
+        np.sqrt((d * d).sum(-1)).mean(-1)
+
+
+def chamfer(pred: Any, gt: Any) -> Any:
+    """Bi-directional Chamfer distance [m], shape (...): exact nearest neighbours
+    (SciPy's cKDTree for numpy; ``torch.cdist`` in chunks for torch)."""
+    _check(pred, gt)
+    if _is_torch(pred):
+        return _chamfer_torch(pred, gt)
+    from scipy.spatial import cKDTree
+
+    lead = pred.shape[:-2]
+    p = np.asarray(pred, dtype=np.float64).reshape(-1, *pred.shape[-2:])
+    g = np.asarray(gt, dtype=np.float64).reshape(-1, *gt.shape[-2:])
+    out = np.empty(len(p))
+    for b in range(len(p)):
+        d_pg, _ = cKDTree(g[b]).query(p[b], k=1)
+        d_gp, _ = cKDTree(p[b]).query(g[b], k=1)
+        out[b] = 0.5 * (d_pg.mean() + d_gp.mean())
+    return out.reshape(lead).astype(np.result_type(pred.dtype, np.float32))
+
+
+def _chamfer_torch(pred: Any, gt: Any, chunk_elems: int = 1 << 26) -> Any:
+    import torch
+
+    lead = pred.shape[:-2]
+    n = pred.shape[-2]
+    p = pred.reshape(-1, n, 3)
+    g = gt.reshape(-1, n, 3)
+    out = torch.empty(len(p), dtype=pred.dtype, device=pred.device)
+    step = max(1, chunk_elems // (n * n))
+    for s in range(0, len(p), step):
+        d = torch.cdist(p[s:s + step].double(), g[s:s + step].double())
+        out[s:s + step] = (0.5 * (d.min(-1).values.mean(-1) +
+                                  d.min(-2).values.mean(-1))).to(pred.dtype)
+    return out.reshape(lead)
+
+
+def emd(pred: Any, gt: Any, *, return_bound: bool = False, rel_tol: float = 1e-4) -> Any:
+    """Earth Mover's Distance [m], shape (...): the mean distance of the optimal
+    one-to-one matching, exact to a certified relative gap ``rel_tol``.
+
+    With ``return_bound``, returns ``(value, lower)``: ``lower`` is a proven lower
+    bound of the optimum and ``value`` the cost of a real permutation. Torch input
+    is solved on the CPU and returned on its device."""
+    from benchmarks.emd import emd_assignment
+
+    _check(pred, gt)
+    torch_in = _is_torch(pred)
+    p = pred.detach().cpu().double().numpy() if torch_in else np.asarray(pred, np.float64)
+    g = gt.detach().cpu().double().numpy() if torch_in else np.asarray(gt, np.float64)
+    lead = p.shape[:-2]
+    p = p.reshape(-1, *p.shape[-2:])
+    g = g.reshape(-1, *g.shape[-2:])
+    val = np.empty(len(p))
+    low = np.empty(len(p))
+    for b in range(len(p)):
+        r = emd_assignment(p[b], g[b], rel_tol=rel_tol)
+        val[b], low[b] = r.value, r.lower
+    val, low = val.reshape(lead), low.reshape(lead)
+    if torch_in:
+        import torch
+
+        val = torch.as_tensor(val, dtype=pred.dtype, device=pred.device)
+        low = torch.as_tensor(low, dtype=pred.dtype, device=pred.device)
+    else:
+        dtype = np.result_type(pred.dtype, np.float32)
+        val, low = val.astype(dtype), low.astype(dtype)
+    return (val, low) if return_bound else val
+
+
+#: metric name -> function, in the paper's table order
+METRICS: dict[str, Callable[[Any, Any], Any]] = {"mse": mse, "mde": mde, "chamfer": chamfer,
+                                                 "emd": emd}
+
+
+def curves(metric: str | Callable[[Any, Any], Any], pred_tracks: Any, gt_tracks: Any) -> Any:
+    """A metric at every timestep: tracks (..., T, N, 3) -> values (..., T).
+
+    ``metric`` is a name of :data:`METRICS` or a function of (pred, gt)."""
+    fn = METRICS[metric] if isinstance(metric, str) else metric
+    if len(tuple(pred_tracks.shape)) < 3:
+        raise MetricInputError(f"tracks must have shape (..., T, N, 3), got "
+                               f"{tuple(pred_tracks.shape)}")
+    return fn(pred_tracks, gt_tracks)
