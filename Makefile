@@ -32,6 +32,12 @@ demo: install
 	$(BIN)/pz info $(DEMO)/data
 	$(BIN)/pz stats $(DEMO)/data --out $(DEMO)/stats
 	$(BIN)/python examples/load_batches.py $(DEMO)/data
+	for m in static nearest-track rigid-fit; do \
+		$(BIN)/pz bench run --model $$m --data $(DEMO)/data --split all --samples 10 \
+			--num-points 1024 --out $(DEMO)/results/$$m.json --no-progress || exit 1; \
+	done
+	$(BIN)/pz bench table $(DEMO)/results/static.json $(DEMO)/results/nearest-track.json \
+		$(DEMO)/results/rigid-fit.json
 
 test: install
 	$(BIN)/ruff check .

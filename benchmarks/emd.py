@@ -319,19 +319,25 @@ def emd_assignment(x: np.ndarray, y: np.ndarray, *, rel_tol: float = 1e-4, k: in
     assign = np.empty(n, dtype=np.int64)
     owner = np.empty(n, dtype=np.int64)
     # a perfect matching inside the candidate graph: greedy on the kNN edges, the
-    # leftovers matched optimally among themselves (scipy; they are few), their
-    # edges added. Short edges here keep the auction's price war short.
+    # leftovers matched optimally among themselves (scipy) when few, else in order
+    # along their main axis; their edges added. Short edges here keep the auction's
+    # price war short.
     rows = np.repeat(np.arange(n), knn_j.shape[1])
     cols = knn_j.ravel()
     _greedy(np.argsort(knn_d.ravel(), kind="stable"), rows, cols, n, assign, owner)
     free_i = np.nonzero(assign < 0)[0]
     if len(free_i):
-        from scipy.optimize import linear_sum_assignment
-
         free_j = np.nonzero(owner < 0)[0]
-        sub = np.sqrt(((x[free_i][:, None] - y[free_j][None]) ** 2).sum(axis=-1))
-        r, c = linear_sum_assignment(sub)
-        assign[free_i[r]] = free_j[c]
+        if len(free_i) <= 256:
+            from scipy.optimize import linear_sum_assignment
+
+            sub = np.sqrt(((x[free_i][:, None] - y[free_j][None]) ** 2).sum(axis=-1))
+            r, c = linear_sum_assignment(sub)
+            assign[free_i[r]] = free_j[c]
+        else:  # many (the sets are far apart): pair them in order along their main axis
+            both = np.concatenate([x[free_i], y[free_j]])
+            axis = np.linalg.svd(both - both.mean(axis=0), full_matrices=False)[2][0]
+            assign[free_i[np.argsort(x[free_i] @ axis)]] = free_j[np.argsort(y[free_j] @ axis)]
     rows = np.concatenate([rows, np.arange(n)])
     cols = np.concatenate([cols, assign])
     scale = max(float(knn_d[:, 0].mean()), 1e-300)
