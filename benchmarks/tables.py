@@ -30,7 +30,8 @@ def markdown_table(results: list[dict[str, Any]], statistic: str = "mean") -> st
         row = []
         for g, m in cols:
             v = r["summary"][statistic][m].get(g)
-            row.append(None if v is None else v * UNITS[m][1])
+            # ranked as printed (two decimals), so that equal printed values tie
+            row.append(None if v is None else round(v * UNITS[m][1], 2))
         values.append(row)
     marks = [[""] * len(cols) for _ in results]
     for c in range(len(cols)):

@@ -110,3 +110,15 @@ def test_cli_run_and_table(dataset_dir, tmp_path, capsys):
                str(tmp_path / "x.json")]) == 2
     with pytest.raises(ValueError, match="statistic"):
         markdown_table([res], "best")
+
+
+def test_table_ties_share_their_mark():
+    def res(name, v):
+        stat = {m: {"rigid": v, "overall": v} for m in ("mse", "mde", "chamfer", "emd")}
+        return {"model": name, "num_scenes": 1, "summary": {"mean": stat}}
+
+    text = markdown_table([res("a", 0.010001), res("b", 0.010002), res("c", 0.5)])
+    rows = {line.split(" | ")[0].strip("| "): line for line in text.splitlines()
+            if line.startswith("| a-") or line.startswith("| b-") or line.startswith("| c-")}
+    assert "**1.00**" in rows["a-mean"] and "**1.00**" in rows["b-mean"]
+    assert "<u>50.00</u>" in rows["c-mean"]
