@@ -19,7 +19,6 @@ import logging
 import os
 import time
 import zlib
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -124,11 +123,11 @@ def run_model(model: Model, dataset, *, split: str, samples: int, seed: int = 0,
     }
 
 
-def write_results(results: dict[str, Any], out: str | os.PathLike[str]) -> Path:
-    """Write a results JSON atomically (temporary file, then rename)."""
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".tmp-{path.name}")
-    tmp.write_text(json.dumps(results, indent=1))
-    os.replace(tmp, path)
-    return path
+def write_results(results: dict[str, Any], out: str | os.PathLike[str]) -> str:
+    """Write a results JSON atomically (a path or an fsspec URL); returns where."""
+    from pz_dataset.io.layout import Location
+
+    text = os.fspath(out)
+    parent, _, name = text.rpartition("/")
+    Location(parent or ".").write_text_atomic(json.dumps(results, indent=1), name)
+    return text

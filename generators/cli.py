@@ -40,13 +40,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                            formatter_class=argparse.RawDescriptionHelpFormatter,
                            epilog=f"config keys (--set KEY=VALUE):\n{keys}")
         add_generator_options(p)
-        subtypes = getattr(g.config_cls, "__dataclass_fields__", {}).get("subtypes")
-        if subtypes is not None:
-            known = subtypes.default_factory() if callable(subtypes.default_factory) \
-                else subtypes.default
+        known = _subtypes(g.config_cls)
+        if known:
             p.add_argument("--subtype", action="append", metavar="|".join([*known, "all"]),
                            help="subtype to generate (repeatable; default: all)")
         p.set_defaults(func=run)
+
+
+def _subtypes(config_cls: type) -> tuple[str, ...]:
+    """The subtypes a generator's config can choose from (its ``subtypes`` default)."""
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    return tuple(config_cls().subtypes) if "subtypes" in names else ()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,9 +61,8 @@ def run(args: argparse.Namespace) -> int:
         log.error("%s", exc)
         return 2
     if getattr(args, "subtype", None):
-        known = dataclasses.fields(g.config_cls)
-        default = next(f for f in known if f.name == "subtypes").default
-        chosen = tuple(default) if "all" in args.subtype else tuple(args.subtype)
+        default = _subtypes(g.config_cls)
+        chosen = default if "all" in args.subtype else tuple(args.subtype)
         bad = sorted(set(chosen) - set(default))
         if bad:
             log.error("unknown --subtype %s; known: %s, all", ", ".join(bad), ", ".join(default))

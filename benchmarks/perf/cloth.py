@@ -14,46 +14,22 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import time
-from collections import Counter
 
 import numpy as np
 
+from benchmarks.perf.generation import timed_episodes
 from benchmarks.perf.report import calibration_ms, table, write_section
 from generators.cloth import GENERATOR, ClothConfig
 from generators.registry import Rejected
-from pz_dataset.io.writer import DatasetWriter
 
 TARGET_S = 30.0  # issue 5: at most 30 s per episode per core at the defaults
 
 
 def _run(config: ClothConfig, episodes: int, out: str, seed0: int = 0):
-    parts: dict[str, list[float]] = {k: [] for k in ("settle_s", "action_s", "render_s",
-                                                      "track_s", "write_s", "total_s")}
-    quality: list[dict] = []
-    rejected: Counter = Counter()
-    seed = seed0
-    with DatasetWriter(out, episodes_per_shard=64) as writer:
-        while len(parts["total_s"]) < episodes:
-            t0 = time.perf_counter()
-            try:
-                ep = GENERATOR.generate(config, seed=seed, episode_id=f"cloth-{seed}")
-            except Rejected as r:
-                rejected[r.reason] += 1
-                seed += 1
-                continue
-            t1 = time.perf_counter()
-            writer.write(ep)
-            t2 = time.perf_counter()
-            for k in ("settle_s", "action_s", "render_s", "track_s"):
-                parts[k].append(GENERATOR.last_timings[k])
-            parts["write_s"].append(t2 - t1)
-            parts["total_s"].append(t2 - t0)
-            quality.append({**ep.meta["physics"]["quality"],
-                            "particles": ep.meta["physics"]["num_particles"],
-                            "points": ep.meta["stats"]["num_points"]})
-            seed += 1
-    return {k: float(np.mean(v)) for k, v in parts.items()}, quality, rejected
+    mean, metas, rejected = timed_episodes(GENERATOR, config, episodes, out, seed0=seed0)
+    quality = [{**m["physics"]["quality"], "particles": m["physics"]["num_particles"],
+                "points": m["stats"]["num_points"]} for m in metas]
+    return mean, quality, rejected
 
 
 def main() -> None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 
 import numpy as np
 
@@ -24,18 +24,21 @@ GENERATORS = ("articulated", "rigid", "test-scene")
 TARGET_S = 2.0  # issue 3: at most 2 s per episode per core at the default resolution
 
 
-def measure(name: str, episodes: int, out: str) -> tuple[list[str], Counter]:
-    gen = get_generator(name)
-    config = gen.config_cls()
-    parts: dict[str, list[float]] = {"simulate_s": [], "render_s": [], "track_s": [],
-                                     "write_s": [], "total_s": []}
+def timed_episodes(gen, config, episodes: int, out: str, *, seed0: int = 0
+                   ) -> tuple[dict[str, float], list[dict], Counter]:
+    """Generate and write ``episodes`` accepted episodes from seed ``seed0`` on.
+
+    Returns the mean seconds per part (the generator's ``last_timings``, plus
+    ``write_s`` and ``total_s``), the accepted episodes' meta, and the rejections."""
+    parts: dict[str, list[float]] = defaultdict(list)
+    metas: list[dict] = []
     rejected: Counter = Counter()
-    with DatasetWriter(f"{out}/{name}", episodes_per_shard=64) as writer:
-        seed = 0
-        while len(parts["total_s"]) < episodes:
+    seed = seed0
+    with DatasetWriter(out, episodes_per_shard=64) as writer:
+        while len(metas) < episodes:
             t0 = time.perf_counter()
             try:
-                ep = gen.generate(config, seed=seed, episode_id=f"{name}-{seed}")
+                ep = gen.generate(config, seed=seed, episode_id=f"{gen.name}-{seed}")
             except Rejected as r:
                 rejected[r.reason] += 1
                 seed += 1
@@ -43,12 +46,18 @@ def measure(name: str, episodes: int, out: str) -> tuple[list[str], Counter]:
             t1 = time.perf_counter()
             writer.write(ep)
             t2 = time.perf_counter()
-            for k in ("simulate_s", "render_s", "track_s"):
-                parts[k].append(gen.last_timings[k])
+            for k, v in gen.last_timings.items():
+                parts[k].append(v)
             parts["write_s"].append(t2 - t1)
             parts["total_s"].append(t2 - t0)
+            metas.append(ep.meta)
             seed += 1
-    mean = {k: float(np.mean(v)) for k, v in parts.items()}
+    return {k: float(np.mean(v)) for k, v in parts.items()}, metas, rejected
+
+
+def measure(name: str, episodes: int, out: str) -> tuple[list[str], Counter]:
+    gen = get_generator(name)
+    mean, _, rejected = timed_episodes(gen, gen.config_cls(), episodes, f"{out}/{name}")
     row = [f"`{name}`", *(f"{mean[k]:.3f}" for k in ("simulate_s", "render_s", "track_s",
                                                     "write_s", "total_s")),
            "yes" if mean["total_s"] <= TARGET_S else "no",
