@@ -32,10 +32,16 @@ demo: install
 	$(BIN)/pz info $(DEMO)/data
 	$(BIN)/pz stats $(DEMO)/data --out $(DEMO)/stats
 	$(BIN)/python examples/load_batches.py $(DEMO)/data
-	for m in static nearest-track rigid-fit; do \
-		$(BIN)/pz bench run --model $$m --data $(DEMO)/data --split all --samples 10 \
-			--num-points 1024 --out $(DEMO)/results/$$m.json --no-progress || exit 1; \
+	$(BIN)/pz bench split $(DEMO)/data --split all --name demo --num-points 1024 \
+		--out $(DEMO)/split.json
+	for m in static nearest-track; do \
+		$(BIN)/pz bench run --model $$m --data $(DEMO)/data --split-file $(DEMO)/split.json \
+			--samples 10 --out $(DEMO)/results/$$m.json --no-progress || exit 1; \
 	done
+	$(BIN)/pz bench predict --model rigid-fit --data $(DEMO)/data --split-file $(DEMO)/split.json \
+		--samples 10 --out $(DEMO)/submissions/rigid-fit.zarr --no-progress
+	$(BIN)/pz bench score $(DEMO)/submissions/rigid-fit.zarr --data $(DEMO)/data \
+		--split-file $(DEMO)/split.json --out $(DEMO)/results/rigid-fit.json --no-progress
 	$(BIN)/pz bench table $(DEMO)/results/static.json $(DEMO)/results/nearest-track.json \
 		$(DEMO)/results/rigid-fit.json
 

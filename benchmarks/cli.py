@@ -22,20 +22,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--num-points", type=int, default=2048, help="benchmark points per scene")
     run.add_argument("--emd-curves", action="store_true", help="EMD at every timestep too")
     run.add_argument("--limit", type=int, help="score only the first N scenes")
+    run.add_argument("--split-file", help="pinned split file (pz bench split): score its "
+                     "episodes and refuse a dataset that does not match it")
     run.add_argument("--out", required=True, help="results JSON to write")
     run.add_argument("--no-progress", action="store_true")
     run.set_defaults(func=_run)
-    table = sub.add_parser("table", help="print a Markdown table of results files")
+    _register_submissions(sub)
+    table = sub.add_parser("table", help="print a Markdown or LaTeX table of results files")
     table.add_argument("results", nargs="+", help="results JSON files")
     table.add_argument("--statistic", default="mean",
                        help="first, mean, medoid, oracle or pooled_median")
+    table.add_argument("--format", choices=("markdown", "latex"), default="markdown",
+                       help="markdown (default) or latex (a booktabs table)")
     table.set_defaults(func=_table)
+    board = sub.add_parser("leaderboard", help="write a static HTML leaderboard of a folder "
+                           "of results files")
+    board.add_argument("results_dir", metavar="RESULTS_DIR", help="folder of results JSON files")
+    board.add_argument("--out", required=True, help="folder to write index.html and "
+                       "results.json to")
+    board.set_defaults(func=_leaderboard)
     models = sub.add_parser("models", help="list the registered models")
     models.set_defaults(func=_models)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from benchmarks.harness import run_model, write_results
+    from benchmarks.harness import run_model
     from benchmarks.protocol import get_model
     from pz_dataset.io.reader import open_dataset
 
@@ -44,29 +55,53 @@ def _run(args: argparse.Namespace) -> int:
     except KeyError as exc:
         log.error("%s", exc.args[0])
         return 2
-    results = run_model(model, open_dataset(args.data), split=args.split,
-                        samples=args.samples, seed=args.seed, num_points=args.num_points,
-                        emd_curves=args.emd_curves, limit=args.limit,
-                        progress=not args.no_progress)
-    path = write_results(results, args.out)
+    try:
+        split_file = _split_file(args)
+        results = run_model(model, open_dataset(args.data), split=args.split,
+                            samples=args.samples, seed=args.seed, num_points=args.num_points,
+                            emd_curves=args.emd_curves, limit=args.limit,
+                            progress=not args.no_progress, split_file=split_file)
+    except ValueError as exc:  # split file unusable, dataset mismatch, bad predictions
+        log.error("%s", exc)
+        return 2
+    return _report(results, args.out, seconds=round(results["seconds"], 2))
+
+
+def _report(results: dict, out: str, **extra) -> int:
+    """Write a results JSON and print a one-line summary of it."""
+    from benchmarks.harness import write_results
+
+    path = write_results(results, out)
     overall = {m: results["summary"]["mean"][m]["overall"] for m in ("mde", "chamfer", "emd")}
     print(json.dumps({"out": str(path), "model": results["model"],
-                      "scenes": results["num_scenes"], "mean_overall_m": overall,
-                      "seconds": round(results["seconds"], 2)}))
+                      "scenes": results["num_scenes"], "mean_overall_m": overall, **extra}))
     return 0
 
 
 def _table(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from benchmarks.tables import markdown_table
+    from benchmarks.tables import latex_table, markdown_table
 
     results = [json.loads(Path(p).read_text()) for p in args.results]
+    fmt = latex_table if args.format == "latex" else markdown_table
     try:
-        print(markdown_table(results, args.statistic))
+        print(fmt(results, args.statistic))
     except ValueError as exc:
         log.error("%s", exc)
         return 2
+    return 0
+
+
+def _leaderboard(args: argparse.Namespace) -> int:
+    from benchmarks.leaderboard import build_leaderboard
+
+    try:
+        page = build_leaderboard(args.results_dir, args.out)
+    except (FileNotFoundError, ValueError) as exc:
+        log.error("%s", exc)
+        return 2
+    print(json.dumps({"out": str(page)}))
     return 0
 
 
@@ -74,4 +109,100 @@ def _models(args: argparse.Namespace) -> int:
     from benchmarks.protocol import available_models
 
     print("\n".join(available_models()))
+    return 0
+
+
+def _register_submissions(sub: argparse._SubParsersAction) -> None:
+    """``pz bench predict``, ``pz bench score`` and ``pz bench split``."""
+    pred = sub.add_parser("predict", help="run a registered model and write a predictions "
+                          "file (a leaderboard submission)")
+    pred.add_argument("--model", required=True)
+    pred.add_argument("--data", required=True, help="dataset folder or URL")
+    pred.add_argument("--split", default="test")
+    pred.add_argument("--split-file", help="pinned split file")
+    pred.add_argument("--samples", type=int, default=10)
+    pred.add_argument("--seed", type=int, default=0)
+    pred.add_argument("--num-points", type=int, default=2048)
+    pred.add_argument("--limit", type=int, help="only the first N scenes")
+    pred.add_argument("--out", required=True, help="predictions folder (.zarr) to write")
+    pred.add_argument("--no-progress", action="store_true")
+    pred.set_defaults(func=_predict)
+    score = sub.add_parser("score", help="validate a predictions file and score it")
+    score.add_argument("predictions", help="predictions folder (.zarr) or URL")
+    score.add_argument("--data", required=True, help="dataset folder or URL")
+    score.add_argument("--split", default="test")
+    score.add_argument("--split-file", help="pinned split file")
+    score.add_argument("--num-points", type=int, default=2048)
+    score.add_argument("--emd-curves", action="store_true")
+    score.add_argument("--max-bytes", type=int, help="refuse larger files (default: 10%% "
+                       "over the raw float32 size of the split's predictions)")
+    score.add_argument("--out", required=True, help="results JSON to write")
+    score.add_argument("--no-progress", action="store_true")
+    score.set_defaults(func=_score)
+    split = sub.add_parser("split", help="pin a split: write its episode ids and content "
+                           "checksums to a versioned split file")
+    split.add_argument("data", help="dataset folder or URL")
+    split.add_argument("--split", default="test", help="train, val, test or all")
+    split.add_argument("--name", help="the split's name (default pointzero-SPLIT)")
+    split.add_argument("--num-points", type=int, default=2048)
+    split.add_argument("--out", required=True, help="split file (JSON) to write")
+    split.set_defaults(func=_split)
+
+
+def _split_file(args: argparse.Namespace):
+    from benchmarks.splits import load_split_file
+
+    return load_split_file(args.split_file) if getattr(args, "split_file", None) else None
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from benchmarks.protocol import get_model
+    from benchmarks.submission import write_model_predictions
+    from pz_dataset.io.reader import open_dataset
+
+    try:
+        model = get_model(args.model)
+        out = write_model_predictions(model, open_dataset(args.data), args.out,
+                                      split=args.split, samples=args.samples, seed=args.seed,
+                                      num_points=args.num_points, limit=args.limit,
+                                      split_file=_split_file(args),
+                                      progress=not args.no_progress)
+    except KeyError as exc:
+        log.error("%s", exc.args[0])
+        return 2
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
+    print(json.dumps({"out": out, "model": args.model}))
+    return 0
+
+
+def _score(args: argparse.Namespace) -> int:
+    from benchmarks.submission import score_predictions
+    from pz_dataset.io.reader import open_dataset
+
+    try:
+        results = score_predictions(args.predictions, open_dataset(args.data),
+                                    split=args.split, split_file=_split_file(args),
+                                    num_points=args.num_points, emd_curves=args.emd_curves,
+                                    max_bytes=args.max_bytes, progress=not args.no_progress)
+    except ValueError as exc:  # SubmissionError, SplitMismatchError, SplitFileError
+        log.error("%s", exc)
+        return 2
+    return _report(results, args.out, predictions_sha256=results["predictions_sha256"])
+
+
+def _split(args: argparse.Namespace) -> int:
+    from benchmarks.splits import make_split_file, write_split_file
+    from pz_dataset.io.reader import open_dataset
+
+    try:
+        pinned = make_split_file(open_dataset(args.data), split=args.split, name=args.name,
+                                 num_points=args.num_points)
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
+    out = write_split_file(pinned, args.out)
+    print(json.dumps({"out": out, "name": pinned["name"], "episodes": len(pinned["episodes"]),
+                      "hash": pinned["hash"]}))
     return 0

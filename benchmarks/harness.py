@@ -9,6 +9,10 @@ and the per-timestep curves (MSE, MDE and Chamfer, averaged over samples; EMD
 curves with ``emd_curves``). The results file (JSON, written atomically) holds
 the per-scene errors, the sample statistics per category and overall, the model
 card, and the hash of the split's episode ids and content checksums.
+
+The same scoring serves predictions files (:mod:`benchmarks.submission`): a
+scene is scored by :func:`score_scene` whether its samples come from a model
+run here or from a submitted file.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import logging
 import os
 import time
 import zlib
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -30,9 +35,15 @@ from benchmarks.stats import KIND, pointwise_medoid, summarize
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RESULTS_VERSION", "benchmark_points", "run_model", "split_hash"]
+__all__ = ["RESULTS_VERSION", "assemble_results", "benchmark_points", "benchmark_scenes",
+           "model_samples",
+           "prediction_problems", "run_model", "score_scene", "select_entries", "split_hash",
+           "split_header", "write_results"]
 
 RESULTS_VERSION = "1"
+#: name of the rule that picks a scene's benchmark points (recorded in split files)
+POINTS_RULE = "crc32-episode-id-v1"
+UNITS = {"mse": "m^2", "mde": "m", "chamfer": "m", "emd": "m"}
 
 
 def benchmark_points(episode_id: str, n_available: int, num_points: int) -> np.ndarray:
@@ -51,6 +62,27 @@ def split_hash(entries: list[dict[str, Any]]) -> str:
     return h.hexdigest()
 
 
+def select_entries(dataset, split: str, *, limit: int | None = None,
+                   split_file: dict[str, Any] | None = None):
+    """The dataset view and manifest entries to score, in order.
+
+    With a pinned ``split_file`` (:func:`benchmarks.splits.load_split_file`) the
+    episodes are the file's, and a dataset that does not hold them with the same
+    content checksums raises :class:`benchmarks.splits.SplitMismatchError`."""
+    if split_file is not None:
+        from benchmarks.splits import match_dataset
+
+        entries = match_dataset(split_file, dataset)
+        view = dataset
+    else:
+        view = dataset if split == "all" else dataset.filter(split=split)
+        entries = list(view.entries)
+    entries = entries[:limit] if limit else entries
+    if not entries:
+        raise ValueError(f"{dataset.url}: no episodes in split {split!r}")
+    return view, entries
+
+
 def _scene(ep, idx: np.ndarray) -> tuple[Scene, np.ndarray]:
     tracks = np.asarray(ep.tracks)
     gt = tracks[:, idx].astype(np.float64)
@@ -62,65 +94,118 @@ def _scene(ep, idx: np.ndarray) -> tuple[Scene, np.ndarray]:
     return scene, gt
 
 
-def run_model(model: Model, dataset, *, split: str, samples: int, seed: int = 0,
-              num_points: int = 2048, emd_curves: bool = False, limit: int | None = None,
-              progress: bool = True) -> dict[str, Any]:
-    """Score ``model`` on the episodes of ``split`` ("all" for every episode)."""
-    if samples < 1:
-        raise ValueError(f"samples must be >= 1, got {samples}")
-    view = dataset if split == "all" else dataset.filter(split=split)
-    entries = list(view.entries)[:limit] if limit else list(view.entries)
-    if not entries:
-        raise ValueError(f"{dataset.url}: no episodes in split {split!r}")
-    scenes_out = []
-    t0 = time.perf_counter()
-    for entry in tqdm(entries, desc=f"bench {model.name}", unit="scene", disable=not progress):
+def benchmark_scenes(view, entries: list[dict[str, Any]], num_points: int, *,
+                     desc: str = "bench", progress: bool = True
+                     ) -> Iterator[tuple[Scene, np.ndarray]]:
+    """Each entry's :class:`Scene` and its ground-truth tracks (T, N, 3) float64 [m].
+
+    This is what a team iterates over to write a predictions file: predict
+    ``scene`` and store the result under ``scene.episode_id``."""
+    for entry in tqdm(entries, desc=desc, unit="scene", disable=not progress):
         ep = view[entry["episode_id"]]
-        n_avail = int(np.asarray(ep.tracks).shape[1])
-        idx = benchmark_points(ep.episode_id, n_avail, num_points)
-        scene, gt = _scene(ep, idx)
-        rng = np.random.default_rng([seed, zlib.crc32(ep.episode_id.encode())])
-        pred = np.asarray(model.predict(scene, samples, rng))
-        want = (samples, gt.shape[0], gt.shape[1], 3)
-        if pred.shape != want:
-            raise ValueError(f"{model.name} returned shape {pred.shape} for "
-                             f"{ep.episode_id}; expected {want}")
-        if not np.isfinite(pred).all():
-            raise ValueError(f"{model.name} returned NaN or infinite values for "
-                             f"{ep.episode_id}")
-        pred = pred.astype(np.float64)
-        scored = pred[:1] if getattr(model, "deterministic", False) else pred
-        errors = {}
-        for name, fn in METRICS.items():
-            e = np.asarray(fn(scored[:, -1], np.broadcast_to(gt[-1], scored[:, -1].shape)))
-            errors[name] = np.resize(e, samples).tolist()
-        if len(scored) == 1:  # identical samples: the medoid is the prediction itself
-            medoid = {name: errors[name][0] for name in METRICS}
-        else:
-            med = pointwise_medoid(pred[:, -1])
-            medoid = {name: float(fn(med, gt[-1])) for name, fn in METRICS.items()}
-        crv = {}
-        for name in METRICS:
-            if name == "emd" and not emd_curves:
-                continue
-            c = curves(name, scored, np.broadcast_to(gt, scored.shape))
-            crv[name] = np.asarray(c).mean(axis=0).tolist()
-        scenes_out.append({"episode_id": ep.episode_id, "category": ep.meta["category"],
-                           "subtype": ep.meta["subtype"], "num_points": int(len(idx)),
-                           "errors": errors, "medoid": medoid, "curves": crv})
+        idx = benchmark_points(ep.episode_id, int(np.asarray(ep.tracks).shape[1]), num_points)
+        yield _scene(ep, idx)
+
+
+def prediction_problems(pred: Any, want: tuple[int, ...], where: str) -> list[str]:
+    """Every reason ``pred`` is not a valid (S, T, N, 3) prediction; [] when valid."""
+    arr = np.asarray(pred)
+    if arr.shape != want:
+        return [f"{where}: shape {arr.shape}, expected {want} (samples, frames, points, xyz)"]
+    if not np.issubdtype(arr.dtype, np.floating):
+        return [f"{where}: dtype {arr.dtype}, expected floating point"]
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        return [f"{where}: {int(bad.sum())} NaN or infinite values"]
+    return []
+
+
+def model_samples(model: Model, scene: Scene, shape: tuple[int, ...], samples: int,
+                  seed: int) -> np.ndarray:
+    """S samples of ``model`` for ``scene``, drawn with the scene's seeded generator
+    ``default_rng([seed, crc32(episode id)])``; refused (ValueError) unless they
+    have shape (S, *shape) and finite values."""
+    rng = np.random.default_rng([seed, zlib.crc32(scene.episode_id.encode())])
+    pred = np.asarray(model.predict(scene, samples, rng))
+    problems = prediction_problems(pred, (samples, *shape), f"{model.name} on "
+                                   f"{scene.episode_id}")
+    if problems:
+        raise ValueError(problems[0])
+    return pred
+
+
+def score_scene(pred: np.ndarray, gt: np.ndarray, *, deterministic: bool = False,
+                emd_curves: bool = False) -> dict[str, Any]:
+    """Errors of S samples (S, T, N, 3) against ground truth (T, N, 3), both [m].
+
+    Returns ``errors`` (metric -> S final-frame values), ``medoid`` (metric ->
+    the pointwise medoid's final-frame value) and ``curves`` (metric -> T values,
+    the per-timestep metric averaged over samples). ``deterministic`` scores the
+    first sample only and copies its errors (the samples must then be equal)."""
+    pred = np.asarray(pred, np.float64)
+    samples = len(pred)
+    scored = pred[:1] if deterministic else pred
+    errors = {}
+    for name, fn in METRICS.items():
+        e = np.asarray(fn(scored[:, -1], np.broadcast_to(gt[-1], scored[:, -1].shape)))
+        errors[name] = np.resize(e, samples).tolist()
+    if len(scored) == 1:  # identical samples: the medoid is the prediction itself
+        medoid = {name: errors[name][0] for name in METRICS}
+    else:
+        med = pointwise_medoid(pred[:, -1])
+        medoid = {name: float(fn(med, gt[-1])) for name, fn in METRICS.items()}
+    crv = {}
+    for name in METRICS:
+        if name == "emd" and not emd_curves:
+            continue
+        c = curves(name, scored, np.broadcast_to(gt, scored.shape))
+        crv[name] = np.asarray(c).mean(axis=0).tolist()
+    return {"errors": errors, "medoid": medoid, "curves": crv}
+
+
+def assemble_results(scenes_out: list[dict[str, Any]], **header: Any) -> dict[str, Any]:
+    """The results dict: ``header`` fields, the sample statistics and the scenes."""
     errors = {m: np.array([s["errors"][m] for s in scenes_out]).T for m in METRICS}
     medoid = {m: np.array([s["medoid"][m] for s in scenes_out]) for m in METRICS}
     summary = summarize(errors, medoid, [s["category"] for s in scenes_out])
-    return {
-        "results_version": RESULTS_VERSION, "model": model.name,
-        "card": getattr(model, "card", {"name": model.name}),
-        "data": dataset.url, "split": split, "split_hash": split_hash(entries),
-        "num_scenes": len(scenes_out), "samples": samples, "seed": seed,
-        "num_points": num_points, "units": {"mse": "m^2", "mde": "m", "chamfer": "m",
-                                            "emd": "m"},
-        "statistic_kinds": KIND, "summary": summary, "scenes": scenes_out,
-        "seconds": time.perf_counter() - t0,
-    }
+    return {"results_version": RESULTS_VERSION, **header, "num_scenes": len(scenes_out),
+            "units": dict(UNITS), "statistic_kinds": KIND, "summary": summary,
+            "scenes": scenes_out}
+
+
+def split_header(split: str, entries, split_file: dict[str, Any] | None) -> dict[str, Any]:
+    out = {"split": split, "split_hash": split_hash(entries)}
+    if split_file is not None:
+        out["split_file"] = {k: split_file[k] for k in ("name", "split_version", "hash")}
+    return out
+
+
+def run_model(model: Model, dataset, *, split: str, samples: int, seed: int = 0,
+              num_points: int = 2048, emd_curves: bool = False, limit: int | None = None,
+              progress: bool = True, split_file: dict[str, Any] | None = None
+              ) -> dict[str, Any]:
+    """Score ``model`` on the episodes of ``split`` ("all" for every episode).
+
+    With ``split_file`` the episodes and ``num_points`` are the pinned split's."""
+    if samples < 1:
+        raise ValueError(f"samples must be >= 1, got {samples}")
+    if split_file is not None:
+        num_points, split = int(split_file["num_points"]), split_file["split"]
+    view, entries = select_entries(dataset, split, limit=limit, split_file=split_file)
+    scenes_out = []
+    t0 = time.perf_counter()
+    for scene, gt in benchmark_scenes(view, entries, num_points, desc=f"bench {model.name}",
+                                      progress=progress):
+        pred = model_samples(model, scene, gt.shape, samples, seed)
+        scored = score_scene(pred, gt, deterministic=getattr(model, "deterministic", False),
+                             emd_curves=emd_curves)
+        scenes_out.append({"episode_id": scene.episode_id, "category": scene.meta["category"],
+                           "subtype": scene.meta["subtype"], "num_points": int(gt.shape[1]),
+                           **scored})
+    return assemble_results(
+        scenes_out, model=model.name, card=getattr(model, "card", {"name": model.name}),
+        data=dataset.url, **split_header(split, entries, split_file), samples=samples,
+        seed=seed, num_points=num_points, seconds=time.perf_counter() - t0)
 
 
 def write_results(results: dict[str, Any], out: str | os.PathLike[str]) -> str:

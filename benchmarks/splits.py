@@ -1,0 +1,135 @@
+"""Pinned benchmark splits: a versioned file of episode ids and content checksums.
+
+A leaderboard is only comparable if every entry was scored on the same scenes.
+A split file pins them: the episode ids of the benchmark's test set, each with
+the content checksum the dataset's manifest records for it (a hash of the
+episode's arrays, written by the shard writer), the number of benchmark points
+per scene and the rule that picks them. ``pz bench split`` writes one from a
+dataset; ``pz bench run`` and ``pz bench score`` take ``--split-file`` and
+refuse a dataset that does not hold every pinned episode with the same content,
+listing each episode that is missing or differs.
+
+File layout (JSON)::
+
+    {"split_version": "1", "name": "pointzero-test", "split": "test",
+     "num_points": 2048, "points_rule": "crc32-episode-id-v1",
+     "hash": "<sha256 over the sorted id:checksum lines>",
+     "episodes": [{"episode_id": "...", "checksum": "...", "category": "..."}, ...]}
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+from benchmarks.harness import POINTS_RULE, split_hash
+
+__all__ = ["SPLIT_FILE_VERSION", "SplitFileError", "SplitMismatchError", "load_split_file",
+           "make_split_file", "match_dataset", "write_split_file"]
+
+SPLIT_FILE_VERSION = "1"
+
+
+class SplitFileError(ValueError):
+    """A split file that cannot be used (unreadable, wrong version, inconsistent)."""
+
+
+class SplitMismatchError(ValueError):
+    """A dataset that does not hold the pinned split; ``problems`` lists every difference."""
+
+    def __init__(self, where: str, problems: list[str]):
+        self.problems = problems
+        shown = "\n  ".join(problems[:50])
+        more = f"\n  ... and {len(problems) - 50} more" if len(problems) > 50 else ""
+        super().__init__(f"{where} does not match the pinned split "
+                         f"({len(problems)} problems):\n  {shown}{more}")
+
+
+def make_split_file(dataset, *, split: str = "test", name: str | None = None,
+                    num_points: int = 2048) -> dict[str, Any]:
+    """A split file pinning the episodes of ``split`` ("all" for every episode)."""
+    view = dataset if split == "all" else dataset.filter(split=split)
+    entries = sorted(view.entries, key=lambda e: e["episode_id"])
+    if not entries:
+        raise ValueError(f"{dataset.url}: no episodes in split {split!r}")
+    missing = [e["episode_id"] for e in entries if not e.get("checksum")]
+    if missing:
+        raise ValueError(f"{dataset.url}: {len(missing)} episodes have no content checksum "
+                         f"in the manifest (first: {missing[0]}); cannot pin them")
+    return {"split_version": SPLIT_FILE_VERSION, "name": name or f"pointzero-{split}",
+            "split": split, "num_points": int(num_points), "points_rule": POINTS_RULE,
+            "hash": split_hash(entries),
+            "episodes": [{"episode_id": e["episode_id"], "checksum": e["checksum"],
+                          "category": e["category"]} for e in entries]}
+
+
+def write_split_file(split_file: dict[str, Any], out: str | os.PathLike[str]) -> str:
+    """Write a split file atomically; returns where."""
+    from pz_dataset.io.layout import Location
+
+    text = os.fspath(out)
+    parent, _, fname = text.rpartition("/")
+    Location(parent or ".").write_text_atomic(json.dumps(split_file, indent=1) + "\n", fname)
+    return text
+
+
+def load_split_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read and check a split file: version, fields, duplicate ids and its own hash."""
+    import fsspec
+
+    where = os.fspath(path)
+    try:
+        with fsspec.open(where, "rb") as f:
+            data = json.loads(f.read().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SplitFileError(f"{where}: cannot read split file ({exc})") from exc
+    if not isinstance(data, dict):
+        raise SplitFileError(f"{where}: not a split file (a JSON object is expected)")
+    version = data.get("split_version")
+    if version != SPLIT_FILE_VERSION:
+        raise SplitFileError(f"{where}: split_version {version!r} is not supported "
+                             f"(this toolkit reads {SPLIT_FILE_VERSION!r})")
+    for key in ("name", "split", "num_points", "points_rule", "hash", "episodes"):
+        if key not in data:
+            raise SplitFileError(f"{where}: missing field {key!r}")
+    if data["points_rule"] != POINTS_RULE:
+        raise SplitFileError(f"{where}: points_rule {data['points_rule']!r} is not "
+                             f"{POINTS_RULE!r}; scenes would not match")
+    if not isinstance(data["num_points"], int) or data["num_points"] < 1:
+        raise SplitFileError(f"{where}: num_points must be a positive integer")
+    eps = data["episodes"]
+    if not isinstance(eps, list) or not eps or not all(
+            isinstance(e, dict) and isinstance(e.get("episode_id"), str)
+            and isinstance(e.get("checksum"), str) for e in eps):
+        raise SplitFileError(f"{where}: episodes must be a non-empty list of "
+                             f"{{episode_id, checksum}} objects")
+    ids = [e["episode_id"] for e in eps]
+    if len(set(ids)) != len(ids):
+        raise SplitFileError(f"{where}: duplicate episode ids")
+    if split_hash(eps) != data["hash"]:
+        raise SplitFileError(f"{where}: hash does not match its episodes (edited file?)")
+    return data
+
+
+def match_dataset(split_file: dict[str, Any], dataset) -> list[dict[str, Any]]:
+    """The dataset's manifest entries of the pinned episodes, in the file's order.
+
+    Raises :class:`SplitMismatchError` listing every pinned episode that is
+    missing from the dataset or whose content checksum differs."""
+    by_id = {e["episode_id"]: e for e in dataset.entries}
+    problems, entries = [], []
+    for pinned in split_file["episodes"]:
+        eid = pinned["episode_id"]
+        entry = by_id.get(eid)
+        if entry is None:
+            problems.append(f"episode {eid}: not in the dataset")
+        elif entry.get("checksum") != pinned["checksum"]:
+            problems.append(f"episode {eid}: content differs (checksum "
+                            f"{str(entry.get('checksum'))[:12]}, pinned "
+                            f"{pinned['checksum'][:12]})")
+        else:
+            entries.append(entry)
+    if problems:
+        raise SplitMismatchError(f"{dataset.url} (split file {split_file['name']!r})", problems)
+    return entries

@@ -1,0 +1,349 @@
+"""Leaderboard submissions: the predictions file, its validation and its scoring.
+
+A predictions file is a zarr v3 group (a folder, or a URL fsspec reaches)::
+
+    predictions.zarr/
+      zarr.json                 attributes: pz_predictions_version, card, samples,
+                                num_points, points_rule, split, episode_ids
+      tracks/<episode_id>       float32 (S, T, N, 3) [m]: S samples of the tracks
+                                of the scene's N benchmark points, frames 0..T-1
+
+The points of an episode are its benchmark points in the harness's order
+(:func:`benchmarks.harness.benchmark_points`, what
+:func:`benchmarks.harness.benchmark_scenes` hands out); frame 0 must be the
+observed points themselves, which is how a wrong point order is caught. The
+model card names the entry (``name``), its parameter count (``parameters``),
+its training data (``training_data``) and where its code is (``code``).
+
+zarr stores plain typed arrays and JSON: reading a predictions file executes
+nothing from it (no pickle). :func:`score_predictions` checks the whole file
+before any scoring result exists and raises :class:`SubmissionError` with every
+problem it found; a results file is written only for a valid submission.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import time
+import uuid
+from typing import Any
+
+import numpy as np
+import zarr
+
+from benchmarks.harness import (
+    POINTS_RULE,
+    assemble_results,
+    benchmark_scenes,
+    model_samples,
+    prediction_problems,
+    score_scene,
+    select_entries,
+    split_header,
+)
+from pz_dataset.io.layout import TMP_PREFIX, Location
+from pz_dataset.io.zarr_store import store_for
+
+log = logging.getLogger(__name__)
+
+__all__ = ["CARD_FIELDS", "FRAME0_TOLERANCE_M", "PREDICTIONS_VERSION", "PredictionsWriter",
+           "SubmissionError", "check_card", "predictions_sha256", "score_predictions",
+           "write_model_predictions"]
+
+PREDICTIONS_VERSION = "1"
+#: model card fields and their types
+CARD_FIELDS = {"name": str, "parameters": int, "training_data": str, "code": str}
+#: frame 0 must match the observed points: median distance per sample at most this [m]
+FRAME0_TOLERANCE_M = 0.01
+_TRACKS = "tracks"
+
+
+class SubmissionError(ValueError):
+    """A malformed predictions file; ``problems`` lists every problem found."""
+
+    def __init__(self, where: str, problems: list[str]):
+        self.where, self.problems = where, problems
+        shown = "\n  ".join(problems[:100])
+        more = f"\n  ... and {len(problems) - 100} more" if len(problems) > 100 else ""
+        super().__init__(f"{where}: submission rejected, {len(problems)} problem"
+                         f"{'s' if len(problems) != 1 else ''}:\n  {shown}{more}")
+
+
+def check_card(card: Any) -> list[str]:
+    """Problems with a model card; [] when it has every field with the right type."""
+    if not isinstance(card, dict):
+        return ["card: missing or not an object"]
+    out = []
+    for key, typ in CARD_FIELDS.items():
+        value = card.get(key)
+        if value is None:
+            out.append(f"card: missing field {key!r}")
+        elif not isinstance(value, typ) or isinstance(value, bool):
+            out.append(f"card: {key!r} must be {typ.__name__}, got {type(value).__name__}")
+        elif typ is str and not value.strip():
+            out.append(f"card: {key!r} is empty")
+        elif typ is int and value < 0:
+            out.append(f"card: {key!r} is negative")
+    return out
+
+
+class PredictionsWriter:
+    """Writes a predictions file; it becomes visible only when :meth:`close` succeeds.
+
+    Everything goes to a temporary sibling folder that is renamed onto ``out`` at
+    the end (an existing ``out`` is replaced only then); an exception inside a
+    ``with`` block leaves no file behind.
+
+    Args:
+        out: the predictions folder to write (a path or fsspec URL).
+        card: model card (see :data:`CARD_FIELDS`).
+        samples: S, the number of samples per scene.
+        num_points: the benchmark's points per scene (the split's).
+        split: the split name, recorded for the reader.
+    """
+
+    def __init__(self, out: str | os.PathLike[str], card: dict[str, Any], *, samples: int,
+                 num_points: int, split: str = "test"):
+        problems = check_card(card)
+        if problems:
+            raise ValueError("; ".join(problems))
+        if samples < 1:
+            raise ValueError(f"samples must be >= 1, got {samples}")
+        text = os.fspath(out).rstrip("/")
+        parent, _, self._name = text.rpartition("/")
+        self._loc = Location(parent or ".")
+        self._tmp = f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{self._name}"
+        self._loc.fs.makedirs(self._loc.root, exist_ok=True)
+        self._root = zarr.open_group(store_for(self._loc, self._tmp, read_only=False),
+                                     mode="w", zarr_format=3)
+        self._tracks = self._root.create_group(_TRACKS)
+        self.samples, self.num_points, self.split = samples, num_points, split
+        self.card = dict(card)
+        self.episode_ids: list[str] = []
+        self.out = text
+
+    def add(self, episode_id: str, tracks: Any) -> None:
+        """Store S samples (S, T, N, 3) [m] of one scene (cast to float32)."""
+        if episode_id in self.episode_ids:
+            raise ValueError(f"episode {episode_id} added twice")
+        arr = np.asarray(tracks)
+        if arr.ndim != 4 or arr.shape[0] != self.samples or arr.shape[-1] != 3:
+            raise ValueError(f"episode {episode_id}: tracks of shape {arr.shape}, expected "
+                             f"({self.samples}, T, N, 3)")
+        arr = arr.astype(np.float32)
+        a = self._tracks.create_array(episode_id, shape=arr.shape, dtype="float32",
+                                      chunks=arr.shape,
+                                      compressors=[zarr.codecs.BloscCodec(
+                                          cname="zstd", clevel=3, shuffle="shuffle",
+                                          typesize=4)])
+        a[...] = arr
+        self.episode_ids.append(episode_id)
+
+    def close(self) -> str:
+        """Write the attributes and move the file into place; returns its path."""
+        self._root.attrs.update({
+            "pz_predictions_version": PREDICTIONS_VERSION, "card": self.card,
+            "samples": self.samples, "num_points": self.num_points,
+            "points_rule": POINTS_RULE, "split": self.split,
+            "episode_ids": list(self.episode_ids)})
+        final = self._loc.join(self._name)
+        if self._loc.fs.exists(final):
+            old = self._loc.join(f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-old-{self._name}")
+            self._loc.rename_dir(final, old)
+            self._loc.rename_dir(self._loc.join(self._tmp), final)
+            self._loc.fs.rm(old, recursive=True)
+        else:
+            self._loc.rename_dir(self._loc.join(self._tmp), final)
+        return self.out
+
+    def abort(self) -> None:
+        """Remove the temporary folder."""
+        tmp = self._loc.join(self._tmp)
+        if self._loc.fs.exists(tmp):
+            self._loc.fs.rm(tmp, recursive=True)
+
+    def __enter__(self) -> PredictionsWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+def _files(loc: Location) -> list[tuple[str, int]]:
+    """(path relative to the root, size) of every file under it, sorted."""
+    found = loc.fs.find(loc.root, detail=True)
+    n = len(loc.root.rstrip("/")) + 1
+    return sorted((p[n:], int(info.get("size") or 0)) for p, info in found.items()
+                  if info.get("type") != "directory")
+
+
+def predictions_sha256(path: str | os.PathLike[str]) -> str:
+    """sha256 over the predictions file's files: each relative path, size and bytes."""
+    loc = Location(path)
+    h = hashlib.sha256()
+    for rel, size in _files(loc):
+        h.update(f"{rel}\0{size}\0".encode())
+        h.update(loc.fs.cat_file(loc.join(rel)))
+    return h.hexdigest()
+
+
+def _expected_shape(entry: dict[str, Any], samples: int, num_points: int) -> tuple[int, ...]:
+    return (samples, int(entry["T"]), min(int(entry["N"]), num_points), 3)
+
+
+def _structure(loc: Location, entries: list[dict[str, Any]], num_points: int,
+               max_bytes: int | None, problems: list[str]) -> tuple[zarr.Group | None, int]:
+    """Check everything the metadata tells; returns the tracks group and S."""
+    if not loc.fs.isdir(loc.root):
+        problems.append("not found, or not a folder (a zarr group is expected)")
+        return None, 0
+    files = _files(loc)
+    size = sum(s for _, s in files)
+    try:
+        root = zarr.open_group(store_for(loc, read_only=True), mode="r", zarr_format=3)
+        attrs = dict(root.attrs)
+    except Exception as exc:  # zarr raises many types for a broken store
+        problems.append(f"not a zarr v3 group ({type(exc).__name__}: {exc})")
+        return None, 0
+    version = attrs.get("pz_predictions_version")
+    if version != PREDICTIONS_VERSION:
+        problems.append(f"pz_predictions_version is {version!r}, expected "
+                        f"{PREDICTIONS_VERSION!r}")
+    problems.extend(check_card(attrs.get("card")))
+    samples = attrs.get("samples")
+    if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
+        problems.append(f"samples is {samples!r}, expected a positive integer")
+        samples = 0
+    if attrs.get("num_points") != num_points:
+        problems.append(f"num_points is {attrs.get('num_points')!r}; the benchmark uses "
+                        f"{num_points}")
+    if attrs.get("points_rule") != POINTS_RULE:
+        problems.append(f"points_rule is {attrs.get('points_rule')!r}, expected "
+                        f"{POINTS_RULE!r}")
+    limit = max_bytes
+    if limit is None and samples:
+        raw = sum(4 * np.prod(_expected_shape(e, samples, num_points)) for e in entries)
+        limit = int(1.1 * raw) + 16384 * len(entries) + (1 << 20)
+    if limit is not None and size > limit:
+        problems.append(f"oversized: {size:,} bytes on disk, at most {limit:,} expected "
+                        f"for {len(entries)} scenes")
+        return None, samples
+    try:
+        tracks = root[_TRACKS]
+        if not isinstance(tracks, zarr.Group):
+            raise TypeError("not a group")
+        present = set(tracks.array_keys())
+        others = set(tracks.group_keys())
+    except Exception as exc:
+        problems.append(f"no {_TRACKS!r} group ({type(exc).__name__}: {exc})")
+        return None, samples
+    wanted = [e["episode_id"] for e in entries]
+    missing = [eid for eid in wanted if eid not in present]
+    extra = sorted((present | others) - set(wanted))
+    for eid in missing:
+        problems.append(f"episode {eid}: missing")
+    for eid in extra:
+        problems.append(f"episode {eid}: not in the split (extra)")
+    listed = attrs.get("episode_ids")
+    if not isinstance(listed, list) or sorted(map(str, listed)) != sorted(present):
+        problems.append("episode_ids in the attributes do not list the stored tracks")
+    for e in entries:
+        eid = e["episode_id"]
+        if eid not in present:
+            continue
+        arr = tracks[eid]
+        if arr.dtype != np.float32:
+            problems.append(f"episode {eid}: dtype {arr.dtype}, expected float32")
+        want = _expected_shape(e, samples, num_points)
+        if samples and tuple(arr.shape) != want:
+            problems.append(f"episode {eid}: shape {tuple(arr.shape)}, expected {want} "
+                            f"(samples, frames, points, xyz)")
+    return tracks, samples
+
+
+def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "test",
+                      split_file: dict[str, Any] | None = None, num_points: int = 2048,
+                      emd_curves: bool = False, max_bytes: int | None = None,
+                      progress: bool = True) -> dict[str, Any]:
+    """Validate a predictions file against a split and score it.
+
+    Checks, before returning any result: the file's version, model card, sample
+    count, point count and rule; every episode of the split present and no
+    other; each array's dtype (float32) and shape (S, T, N, 3); its size on disk
+    (``max_bytes``, default 10% over the raw float32 size); finite values; frame
+    0 equal to the observed points (point order). With ``split_file`` the
+    episodes and ``num_points`` are the pinned split's. Raises
+    :class:`SubmissionError` listing every problem, else returns a results dict
+    (the layout of :func:`benchmarks.harness.run_model`) with the predictions'
+    sha256."""
+    where = os.fspath(path)
+    if split_file is not None:
+        num_points, split = int(split_file["num_points"]), split_file["split"]
+    view, entries = select_entries(dataset, split, split_file=split_file)
+    loc = Location(where)
+    problems: list[str] = []
+    tracks, samples = _structure(loc, entries, num_points, max_bytes, problems)
+    if tracks is None or not samples:
+        raise SubmissionError(where, problems)
+    t0 = time.perf_counter()
+    bad_ids = {p.split(":")[0].removeprefix("episode ") for p in problems}
+    todo = [e for e in entries if e["episode_id"] not in bad_ids]
+    scenes_out = []
+    for scene, gt in benchmark_scenes(view, todo, num_points, desc="score", progress=progress):
+        eid = scene.episode_id
+        try:
+            pred = np.asarray(tracks[eid][...])
+        except Exception as exc:
+            problems.append(f"episode {eid}: unreadable ({type(exc).__name__}: {exc})")
+            continue
+        found = prediction_problems(pred, (samples, *gt.shape), f"episode {eid}")
+        if not found:
+            off = np.median(np.linalg.norm(pred[:, 0] - scene.points[None], axis=-1), axis=-1)
+            if off.max() > FRAME0_TOLERANCE_M:
+                found = [f"episode {eid}: frame 0 is {off.max() * 100:.1f} cm (median) from "
+                         f"the observed points: points out of order, or frame 0 is not the "
+                         f"observed points"]
+        problems.extend(found)
+        if problems:  # keep checking, stop scoring
+            continue
+        scored = score_scene(pred, gt, deterministic=bool((pred == pred[:1]).all()),
+                             emd_curves=emd_curves)
+        scenes_out.append({"episode_id": eid, "category": scene.meta["category"],
+                           "subtype": scene.meta["subtype"], "num_points": int(gt.shape[1]),
+                           **scored})
+    if problems:
+        raise SubmissionError(where, problems)
+    root = zarr.open_group(store_for(loc, read_only=True), mode="r", zarr_format=3)
+    card = dict(root.attrs["card"])
+    return assemble_results(
+        scenes_out, model=card["name"], card=card, data=dataset.url,
+        **split_header(split, entries, split_file), samples=samples, seed=None,
+        num_points=num_points, predictions=where, predictions_sha256=predictions_sha256(where),
+        seconds=time.perf_counter() - t0)
+
+
+def write_model_predictions(model, dataset, out: str | os.PathLike[str], *, split: str = "test",
+                            samples: int = 10, seed: int = 0, num_points: int = 2048,
+                            split_file: dict[str, Any] | None = None,
+                            card: dict[str, Any] | None = None, limit: int | None = None,
+                            progress: bool = True) -> str:
+    """Run a registered model over a split and write its predictions file.
+
+    The samples are drawn exactly as :func:`benchmarks.harness.run_model` draws
+    them (same seeds), so scoring the file reproduces ``pz bench run``."""
+    if split_file is not None:
+        num_points, split = int(split_file["num_points"]), split_file["split"]
+    view, entries = select_entries(dataset, split, limit=limit, split_file=split_file)
+    card = dict(card or getattr(model, "card", {}) or {})
+    card.setdefault("name", model.name)
+    with PredictionsWriter(out, card, samples=samples, num_points=num_points,
+                           split=split) as writer:
+        for scene, gt in benchmark_scenes(view, entries, num_points,
+                                          desc=f"predict {model.name}", progress=progress):
+            writer.add(scene.episode_id, model_samples(model, scene, gt.shape, samples, seed))
+    return os.fspath(out)
