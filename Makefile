@@ -44,6 +44,9 @@ demo: install
 		--split-file $(DEMO)/split.json --out $(DEMO)/results/rigid-fit.json --no-progress
 	$(BIN)/pz bench table $(DEMO)/results/static.json $(DEMO)/results/nearest-track.json \
 		$(DEMO)/results/rigid-fit.json
+	$(BIN)/pz bench table $(DEMO)/results/*.json --format latex > $(DEMO)/results/table.tex
+	$(BIN)/pz bench leaderboard $(DEMO)/results --out $(DEMO)/site
+	@echo "leaderboard: open $(DEMO)/site/index.html in a browser; LaTeX table: $(DEMO)/results/table.tex"
 
 test: install
 	$(BIN)/ruff check .

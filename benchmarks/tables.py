@@ -2,56 +2,189 @@
 
 MDE, CD and EMD in cm and MSE in 1e-2 m^2 (synthetic data), best value of a
 column in bold and the second underlined. Only rows of one statistic kind are
-ranked together (``benchmarks.stats.KIND``).
+ranked together (``benchmarks.stats.KIND``); every table holds one statistic.
+
+:func:`table_data` computes the values and marks once; :func:`markdown_table`,
+:func:`latex_table` and the HTML leaderboard (``benchmarks.leaderboard``) only
+format them.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from benchmarks.stats import KIND
 
-__all__ = ["UNITS", "markdown_table"]
+__all__ = ["GROUPS", "UNITS", "TableData", "latex_escape", "latex_table", "markdown_table",
+           "rank_marks", "table_columns", "table_data"]
 
 #: metric -> (column label, factor from meters / m^2)
 UNITS = {"mse": ("MSE [1e-2 m^2]", 100.0), "mde": ("MDE [cm]", 100.0),
          "chamfer": ("CD [cm]", 100.0), "emd": ("EMD [cm]", 100.0)}
 GROUPS = ("deformable", "articulated", "rigid", "overall")
 
+#: metric -> (short name, unit in LaTeX)
+_LATEX_UNITS = {"mse": ("MSE", r"$10^{-2}\,\mathrm{m}^2$"), "mde": ("MDE", "cm"),
+                "chamfer": ("CD", "cm"), "emd": ("EMD", "cm")}
+
+_LATEX_SPECIAL = str.maketrans({
+    "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+    "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
+    "<": r"\textless{}", ">": r"\textgreater{}", "|": r"\textbar{}", "\n": " ", "\r": " ",
+})
+
+
+@dataclass(frozen=True)
+class TableData:
+    """The numbers of one table, before formatting.
+
+    Attributes:
+        statistic: the statistic every row shows (``benchmarks.stats.STATISTICS``).
+        columns: (group, metric) per column, groups in :data:`GROUPS` order.
+        values: per row (results file) and column, the value in paper units rounded
+            to two decimals as printed, or None where the results lack it.
+        marks: per row and column, "best", "second" or "".
+    """
+
+    statistic: str
+    columns: list[tuple[str, str]]
+    values: list[list[float | None]]
+    marks: list[list[str]]
+
+
+def _summary(result: dict[str, Any], statistic: str) -> dict[str, dict[str, float]]:
+    return result.get("summary", {}).get(statistic) or {}
+
+
+def table_columns(results: list[dict[str, Any]], statistics: list[str]) -> list[tuple[str, str]]:
+    """(group, metric) columns: the groups that any result has at any of ``statistics``."""
+    present = {g for r in results for s in statistics for m in UNITS
+               for g in _summary(r, s).get(m, {})}
+    return [(g, m) for g in GROUPS if g in present for m in UNITS]
+
+
+def rank_marks(values: list[list[float | None]]) -> list[list[str]]:
+    """Per column, "best" for the lowest value and "second" for the next one.
+
+    Equal values share their mark (values are compared as given, so round them as
+    printed first); None is never marked.
+    """
+    marks = [[""] * len(row) for row in values]
+    for c in range(len(values[0]) if values else 0):
+        ranked = sorted({row[c] for row in values if row[c] is not None})
+        for r, row in enumerate(values):
+            if row[c] is None:
+                continue
+            if row[c] == ranked[0]:
+                marks[r][c] = "best"
+            elif len(ranked) > 1 and row[c] == ranked[1]:
+                marks[r][c] = "second"
+    return marks
+
+
+def table_data(results: list[dict[str, Any]], statistic: str = "mean",
+               columns: list[tuple[str, str]] | None = None) -> TableData:
+    """Values in paper units and their marks, one row per results dict.
+
+    Args:
+        results: results dicts as ``benchmarks.harness.run_model`` returns them.
+        statistic: one of ``benchmarks.stats.KIND``; all rows show it, so only
+            values of one statistic kind are ranked together.
+        columns: (group, metric) columns; default: the groups present at ``statistic``.
+    Raises:
+        ValueError: on an unknown statistic.
+    """
+    if statistic not in KIND:
+        raise ValueError(f"unknown statistic {statistic!r}; known: {', '.join(KIND)}")
+    cols = table_columns(results, [statistic]) if columns is None else list(columns)
+    values = []
+    for r in results:
+        summary = _summary(r, statistic)
+        row = []
+        for g, m in cols:
+            v = summary.get(m, {}).get(g)
+            # ranked as printed (two decimals), so that equal printed values tie
+            row.append(None if v is None else round(float(v) * UNITS[m][1], 2))
+        values.append(row)
+    return TableData(statistic, cols, values, rank_marks(values))
+
+
+def _footer(results: list[dict[str, Any]], statistic: str) -> str:
+    n = sorted({res["num_scenes"] for res in results})
+    return f"{statistic} ({KIND[statistic]}) over {n} scenes."
+
 
 def markdown_table(results: list[dict[str, Any]], statistic: str = "mean") -> str:
     """One row per results file: each group's four metrics at ``statistic``."""
-    if statistic not in KIND:
-        raise ValueError(f"unknown statistic {statistic!r}; known: {', '.join(KIND)}")
-    groups = [g for g in GROUPS if any(g in r["summary"][statistic]["mde"] for r in results)]
-    cols = [(g, m) for g in groups for m in UNITS]
-    values = []
-    for r in results:
-        row = []
-        for g, m in cols:
-            v = r["summary"][statistic][m].get(g)
-            # ranked as printed (two decimals), so that equal printed values tie
-            row.append(None if v is None else round(v * UNITS[m][1], 2))
-        values.append(row)
-    marks = [[""] * len(cols) for _ in results]
-    for c in range(len(cols)):
-        ranked = sorted({v[c] for v in values if v[c] is not None})
-        for r, v in enumerate(values):
-            if v[c] is not None and ranked and v[c] == ranked[0]:
-                marks[r][c] = "best"
-            elif v[c] is not None and len(ranked) > 1 and v[c] == ranked[1]:
-                marks[r][c] = "second"
-    head = ["entry"] + [f"{g} {UNITS[m][0]}" for g, m in cols]
+    data = table_data(results, statistic)
+    head = ["entry"] + [f"{g} {UNITS[m][0]}" for g, m in data.columns]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
-    for r, res in enumerate(results):
+    for res, values, marks in zip(results, data.values, data.marks, strict=True):
         cells = [f"{res['model']}-{statistic}"]
-        for c, v in enumerate(values[r]):
+        for v, mark in zip(values, marks, strict=True):
             text = "-" if v is None else f"{v:.2f}"
-            if marks[r][c] == "best":
+            if mark == "best":
                 text = f"**{text}**"
-            elif marks[r][c] == "second":
+            elif mark == "second":
                 text = f"<u>{text}</u>"
             cells.append(text)
         lines.append("| " + " | ".join(cells) + " |")
-    n = {res["num_scenes"] for res in results}
-    return "\n".join(lines) + f"\n\n{statistic} ({KIND[statistic]}) over {sorted(n)} scenes."
+    return "\n".join(lines) + "\n\n" + _footer(results, statistic)
+
+
+def latex_escape(text: str) -> str:
+    """``text`` with LaTeX's special characters escaped, for text mode."""
+    return str(text).translate(_LATEX_SPECIAL)
+
+
+def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
+                caption: str | None = None, label: str | None = None) -> str:
+    """The table of :func:`markdown_table` as a booktabs ``table`` float.
+
+    One column group per category (and overall) under a ``\\multicolumn`` header,
+    the best value of a column in ``\\textbf``, the second in ``\\underline``.
+    Needs ``\\usepackage{booktabs}`` in the preamble.
+
+    Args:
+        results: results dicts as ``benchmarks.harness.run_model`` returns them.
+        statistic: one of ``benchmarks.stats.KIND``.
+        caption: the caption (LaTeX source, not escaped); default: the statistic,
+            its kind, the units and the numbers of scenes.
+        label: a ``\\label`` for the table, if given.
+    """
+    data = table_data(results, statistic)
+    groups = list(dict.fromkeys(g for g, _ in data.columns))
+    per_group = len(UNITS)
+    spec = "l" + "c" * len(data.columns)
+    if caption is None:
+        scenes = ", ".join(str(n) for n in sorted({res["num_scenes"] for res in results}))
+        caption = latex_escape(f"{statistic} ({KIND[statistic]}) over {scenes} scenes") + (
+            r". MSE in $10^{-2}\,\mathrm{m}^2$, MDE, CD and EMD in cm; lower is better; "
+            r"best in \textbf{bold}, second \underline{underlined}.")
+    lines = [r"% requires \usepackage{booktabs}", r"\begin{table}[t]", r"\centering",
+             rf"\caption{{{caption}}}"]
+    if label:
+        lines.append(rf"\label{{{label}}}")
+    lines += [rf"\begin{{tabular}}{{{spec}}}", r"\toprule"]
+    head = [""] + [rf"\multicolumn{{{per_group}}}{{c}}{{{latex_escape(g.capitalize())}}}"
+                   for g in groups]
+    lines.append(" & ".join(head) + r" \\")
+    lines.append(" ".join(rf"\cmidrule(lr){{{2 + i * per_group}-{1 + (i + 1) * per_group}}}"
+                          for i in range(len(groups))))
+    lines.append(" & ".join(["Entry", *(_LATEX_UNITS[m][0] for _, m in data.columns)]) + r" \\")
+    lines.append(" & ".join(["", *(rf"{{\scriptsize ({_LATEX_UNITS[m][1]})}}"
+                                   for _, m in data.columns)]) + r" \\")
+    lines.append(r"\midrule")
+    for res, values, marks in zip(results, data.values, data.marks, strict=True):
+        cells = [latex_escape(f"{res['model']}-{statistic}")]
+        for v, mark in zip(values, marks, strict=True):
+            text = "--" if v is None else f"{v:.2f}"
+            if mark == "best":
+                text = rf"\textbf{{{text}}}"
+            elif mark == "second":
+                text = rf"\underline{{{text}}}"
+            cells.append(text)
+        lines.append(" & ".join(cells) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return "\n".join(lines) + "\n"

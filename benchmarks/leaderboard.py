@@ -1,0 +1,397 @@
+"""A static HTML leaderboard of results files: ``pz bench leaderboard``.
+
+:func:`build_leaderboard` reads every results JSON of a folder (as
+``benchmarks.harness.run_model`` writes them) and writes, atomically::
+
+    out_dir/
+        index.html    # one self-contained page: inline CSS and JS, the data inline
+        results.json  # the merged table data that the page shows
+
+The page has one row per results file: the model name, the code link, parameters
+and training data from the model card, the statistic shown, the number of
+scenes, the split hash and the predictions hash (``predictions_sha256``, where
+the results have one), then the four metrics per category and overall in paper
+units (``benchmarks.tables.UNITS``). A selector switches the statistic; only one
+statistic is shown and ranked at a time, so statistics of different kinds
+(``benchmarks.stats.KIND``) are never ranked together. Clicking a column header
+sorts by it, ascending first, descending on the next click. The best value of a
+column is bold and the second underlined, ranked as printed (two decimals) by
+``benchmarks.tables.table_data``, the same code as the Markdown and LaTeX tables.
+
+The page fetches nothing: the data sits in a ``<script type="application/json">``
+tag with ``<``, ``>`` and ``&`` written as JSON escapes, and every text from a
+results file reaches the HTML escaped (Python) or through ``textContent`` (JS).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import logging
+import math
+import os
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from benchmarks.stats import KIND, STATISTICS
+from benchmarks.tables import table_columns, table_data
+
+log = logging.getLogger(__name__)
+
+__all__ = ["LEADERBOARD_VERSION", "build_leaderboard", "leaderboard_data", "load_results_dir",
+           "render_page"]
+
+LEADERBOARD_VERSION = "1"
+DEFAULT_STATISTIC = "mean"
+#: hex digits of a hash shown in the table (the full hash is in the cell's title)
+HASH_CHARS = 12
+
+#: metric -> (short label, unit) for the page's headers
+_LABELS = {"mse": ("MSE", "1e-2 m²"), "mde": ("MDE", "cm"), "chamfer": ("CD", "cm"),
+           "emd": ("EMD", "cm")}
+#: the entry columns before the metrics: (key, header, sortable)
+_META = (("model", "Entry", True), ("code", "Code", False), ("parameters", "Parameters", True),
+         ("training_data", "Training data", True), ("statistic", "Statistic", False),
+         ("num_scenes", "Scenes", True), ("split_hash", "Split", True),
+         ("predictions_sha256", "Predictions", True))
+
+
+def _results_problem(obj: Any) -> str | None:
+    """Why ``obj`` is not a results dict, or None if it is one."""
+    if not isinstance(obj, dict):
+        return f"top level is {type(obj).__name__}, not an object"
+    for key in ("model", "summary", "num_scenes"):
+        if key not in obj:
+            return f"no {key!r} key"
+    if not isinstance(obj["model"], str):
+        return "'model' is not a string"
+    summary = obj["summary"]
+    if not isinstance(summary, dict) or not any(s in summary for s in STATISTICS):
+        return "'summary' holds none of the statistics " + ", ".join(STATISTICS)
+    for stat, metrics in summary.items():
+        if not isinstance(metrics, dict):
+            return f"summary[{stat!r}] is not an object"
+        for metric, groups in metrics.items():
+            if not isinstance(groups, dict):
+                return f"summary[{stat!r}][{metric!r}] is not an object"
+            for group, v in groups.items():
+                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                    return f"summary[{stat!r}][{metric!r}][{group!r}] is not a finite number"
+    return None
+
+
+def load_results_dir(results_dir: str | os.PathLike[str]) -> list[tuple[str, dict[str, Any]]]:
+    """(file name, results dict) of every results JSON in a folder, by file name.
+
+    Files that are not JSON, or JSON that is not a results dict, are skipped with
+    a logged warning.
+
+    Raises:
+        FileNotFoundError: if ``results_dir`` is not a folder.
+        ValueError: if it holds no results JSON.
+    """
+    folder = Path(results_dir)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such folder")
+    found = []
+    for path in sorted(folder.glob("*.json")):
+        try:
+            obj = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            log.warning("skipping %s: not readable as JSON (%s)", path, exc)
+            continue
+        problem = _results_problem(obj)
+        if problem:
+            log.warning("skipping %s: not a results JSON (%s)", path, problem)
+            continue
+        found.append((path.name, obj))
+    if not found:
+        raise ValueError(f"{folder}: no results JSON files (*.json with 'model', 'summary' and "
+                         "'num_scenes', as pz bench run writes them)")
+    return found
+
+
+def leaderboard_data(named: list[tuple[str, dict[str, Any]]], *,
+                     built: datetime | None = None) -> dict[str, Any]:
+    """The merged table data of results dicts: what the page shows, JSON-ready.
+
+    Keys: ``leaderboard_version``; ``built`` (ISO 8601, UTC); ``statistics``
+    (statistic -> kind, those any entry has); ``default_statistic``; ``columns``
+    (group, metric, label, unit per metric column); ``split_hashes`` (the distinct
+    ones); ``entries`` (per results file: file, model, code, parameters,
+    training_data, num_scenes, samples, split, split_hash, predictions_sha256,
+    split_file (the pinned split's name, version and hash, where scored on one)
+    and ``summary``, the results' statistics in meters and m^2); ``tables``
+    (statistic -> ``kind``, ``values`` per entry and column in paper units as
+    printed, ``marks`` per entry and column: "best", "second" or "").
+    """
+    built = built or datetime.now(UTC)
+    results = [r for _, r in named]
+    stats = [s for s in STATISTICS if any(s in r["summary"] for r in results)]
+    columns = table_columns(results, stats)
+    entries = []
+    for name, r in named:
+        card = r.get("card") if isinstance(r.get("card"), dict) else {}
+        entries.append({
+            "file": name, "model": r["model"], "code": card.get("code"),
+            "parameters": card.get("parameters"), "training_data": card.get("training_data"),
+            "num_scenes": r["num_scenes"], "samples": r.get("samples"), "split": r.get("split"),
+            "split_hash": r.get("split_hash"), "predictions_sha256": r.get("predictions_sha256"),
+            "split_file": r.get("split_file"),
+            "summary": {s: r["summary"][s] for s in stats if s in r["summary"]},
+        })
+    tables = {}
+    for s in stats:
+        t = table_data(results, s, columns)
+        tables[s] = {"kind": KIND[s], "values": t.values, "marks": t.marks}
+    return {
+        "leaderboard_version": LEADERBOARD_VERSION,
+        "built": built.astimezone(UTC).isoformat(timespec="seconds"),
+        "statistics": {s: KIND[s] for s in stats},
+        "default_statistic": DEFAULT_STATISTIC if DEFAULT_STATISTIC in stats else stats[0],
+        "columns": [{"group": g, "metric": m, "label": _LABELS[m][0], "unit": _LABELS[m][1]}
+                    for g, m in columns],
+        "split_hashes": sorted({str(e["split_hash"]) for e in entries if e["split_hash"]}),
+        "entries": entries, "tables": tables,
+    }
+
+
+def build_leaderboard(results_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str], *,
+                      built: datetime | None = None) -> Path:
+    """Write ``out_dir/index.html`` and ``out_dir/results.json``; returns the page's path.
+
+    Args:
+        results_dir: a folder of results JSON files (``pz bench run --out``).
+        out_dir: where to write the site (created if missing).
+        built: the build time shown on the page (default: now).
+    Raises:
+        FileNotFoundError, ValueError: see :func:`load_results_dir`.
+    """
+    from pz_dataset.io.layout import Location
+
+    data = leaderboard_data(load_results_dir(results_dir), built=built)
+    if len(data["split_hashes"]) > 1:
+        log.warning("%s: entries were scored on %d different splits", results_dir,
+                    len(data["split_hashes"]))
+    out = Path(out_dir)
+    loc = Location(str(out))
+    loc.write_text_atomic(json.dumps(data, indent=1), "results.json")
+    loc.write_text_atomic(render_page(data), "index.html")
+    log.info("leaderboard of %d entries written to %s", len(data["entries"]), out / "index.html")
+    return out / "index.html"
+
+
+def _script_json(data: dict[str, Any]) -> str:
+    """JSON that cannot end or confuse a <script> element (no <, > or & left)."""
+    text = json.dumps(data, allow_nan=False, separators=(",", ":"))
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
+def _text(value: Any) -> str:
+    return "–" if value is None or value == "" else html.escape(str(value))
+
+
+def _meta_cell(key: str, entry: dict[str, Any], statistic: str) -> str:
+    value = entry.get(key)
+    if key == "statistic":
+        return f'<td class="stat">{html.escape(statistic)}</td>'
+    if key == "model":
+        return f'<td class="model" title="{html.escape(entry["file"])}">{_text(value)}</td>'
+    if key == "code":
+        if isinstance(value, str) and value.startswith(("https://", "http://")):
+            return (f'<td><a href="{html.escape(value)}" rel="noopener noreferrer">'
+                    "code</a></td>")
+        return f"<td>{_text(value)}</td>"
+    if key == "parameters":
+        if isinstance(value, int) and not isinstance(value, bool):
+            return f'<td class="num">{value:,}</td>'
+        return f'<td class="num">{_text(value)}</td>'
+    if key in ("split_hash", "predictions_sha256"):
+        if not value:
+            return "<td>–</td>"
+        full = html.escape(str(value))
+        pinned = entry.get("split_file")
+        if key == "split_hash" and isinstance(pinned, dict) and pinned.get("name"):
+            full += html.escape(f" (split file {pinned['name']} v{pinned.get('split_version')})")
+        return f'<td><code title="{full}">{html.escape(str(value)[:HASH_CHARS])}</code></td>'
+    cls = ' class="num"' if key == "num_scenes" else ""
+    return f"<td{cls}>{_text(value)}</td>"
+
+
+def render_page(data: dict[str, Any]) -> str:
+    """The page for :func:`leaderboard_data`'s output, rows at the default statistic."""
+    stat = data["default_statistic"]
+    table = data["tables"][stat]
+    cols = data["columns"]
+    groups = list(dict.fromkeys(c["group"] for c in cols))
+    head1 = ["<tr>"]
+    for key, label, sortable in _META:
+        attr = f' data-sort="{key}"' if sortable else ""
+        inner = f'<button type="button">{label}</button>' if sortable else label
+        head1.append(f'<th rowspan="2" scope="col"{attr}>{inner}</th>')
+    for g in groups:
+        n = sum(c["group"] == g for c in cols)
+        head1.append(f'<th colspan="{n}" scope="colgroup" class="group">'
+                     f"{html.escape(g.capitalize())}</th>")
+    head1.append("</tr>")
+    head2 = ["<tr>"]
+    for i, c in enumerate(cols):
+        head2.append(f'<th scope="col" data-sort="c{i}" class="metric" '
+                     f'title="{html.escape(c["group"])} {c["label"]} [{c["unit"]}]">'
+                     f'<button type="button">{c["label"]}<small>{c["unit"]}</small></button></th>')
+    head2.append("</tr>")
+    rows = []
+    for i, entry in enumerate(data["entries"]):
+        cells = [_meta_cell(key, entry, stat) for key, _, _ in _META]
+        for v, mark in zip(table["values"][i], table["marks"][i], strict=True):
+            cls = f"metric {mark}".strip()
+            cells.append(f'<td class="{cls}">{"–" if v is None else f"{v:.2f}"}</td>')
+        rows.append(f'<tr data-entry="{i}">' + "".join(cells) + "</tr>")
+    options = "".join(
+        f'<option value="{s}"{" selected" if s == stat else ""}>{s} ({kind})</option>'
+        for s, kind in data["statistics"].items())
+    built = html.escape(data["built"].replace("T", " ").replace("+00:00", " UTC"))
+    splits = len(data["split_hashes"])
+    notice = (f'<p class="notice">The entries were scored on {splits} different splits '
+              "(column Split): their numbers are not comparable.</p>" if splits > 1 else "")
+    return f"""<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>PointZero benchmark leaderboard</title>
+<link rel="icon" href="data:,">
+<style>{_CSS}</style>
+</head>
+<body>
+<h1>PointZero benchmark leaderboard</h1>
+<p>3D point-track completion: errors at the final frame, per category and overall. MSE in
+1e-2 m², MDE, Chamfer distance (CD) and EMD in cm; lower is better. The best value of a
+column is <b>bold</b>, the second <u>underlined</u> (ranked as printed). Click a column
+header to sort by it; click again to reverse.</p>
+<form id="controls"><label for="statistic">Statistic</label>
+<select id="statistic">{options}</select>
+<span>kind: <span id="kind">{html.escape(table["kind"])}</span>; only one statistic is
+shown and ranked at a time, statistics of different kinds are never ranked together.</span>
+</form>
+{notice}
+<div class="scroll"><table id="leaderboard">
+<thead>{"".join(head1)}{"".join(head2)}</thead>
+<tbody>{"".join(rows)}</tbody>
+</table></div>
+<footer>Built {built} from {len(data["entries"])} results files.
+Hashes are shortened to {HASH_CHARS} hex digits; hover for the full hash.
+The numbers: <a href="results.json">results.json</a>.</footer>
+<script type="application/json" id="leaderboard-data">{_script_json(data)}</script>
+<script>{_JS}</script>
+</body>
+</html>
+"""
+
+
+_CSS = """
+body { font: 14px/1.45 system-ui, sans-serif; margin: 1.5em; color: #1b1b1b; }
+h1 { font-size: 1.4em; margin: 0 0 .4em; }
+#controls { margin: .8em 0; display: flex; gap: .6em; align-items: center; flex-wrap: wrap; }
+.notice { background: #fff3cd; border: 1px solid #e0c36a; padding: .4em .7em; }
+.scroll { overflow-x: auto; }
+table { border-collapse: collapse; white-space: nowrap; }
+th, td { padding: .25em .6em; border-bottom: 1px solid #ddd; }
+thead th { background: #f3f4f6; vertical-align: bottom; }
+th.group { text-align: center; border-bottom: 1px solid #999; }
+td.num, td.metric { text-align: right; font-variant-numeric: tabular-nums; }
+td.best { font-weight: 700; }
+td.second { text-decoration: underline; }
+th button { font: inherit; font-weight: 600; background: none; border: 0; padding: 0;
+  cursor: pointer; color: inherit; }
+th button small { display: block; font-weight: 400; color: #555; }
+th[aria-sort="ascending"] button::after { content: " \\25B2"; }
+th[aria-sort="descending"] button::after { content: " \\25BC"; }
+td.model, th[data-sort="model"] { position: sticky; left: 0; z-index: 1; }
+td.model { background: #fff; font-weight: 600; }
+tbody tr:hover, tbody tr:hover td.model { background: #f8fafc; }
+code { font-size: .95em; }
+footer { margin-top: 1em; color: #555; }
+"""
+
+_JS = """
+(function () {
+  "use strict";
+  var data = JSON.parse(document.getElementById("leaderboard-data").textContent);
+  var tbody = document.querySelector("#leaderboard tbody");
+  var select = document.getElementById("statistic");
+  var headers = document.querySelectorAll("#leaderboard th[data-sort]");
+  var sortKey = null;
+  var descending = false;
+
+  function value(i, key) {
+    if (key.charAt(0) === "c" && /^c[0-9]+$/.test(key)) {
+      return data.tables[select.value].values[i][Number(key.slice(1))];
+    }
+    var v = data.entries[i][key];
+    return v === undefined || v === "" ? null : v;
+  }
+
+  function compare(a, b) {
+    if (typeof a === "number" && typeof b === "number") { return a - b; }
+    return String(a).localeCompare(String(b));
+  }
+
+  function sortRows() {
+    if (sortKey === null) { return; }
+    var rows = Array.prototype.slice.call(tbody.rows);
+    rows.sort(function (ra, rb) {
+      var i = Number(ra.dataset.entry), j = Number(rb.dataset.entry);
+      var a = value(i, sortKey), b = value(j, sortKey);
+      if (a === null && b === null) { return i - j; }
+      if (a === null) { return 1; }   /* missing values last, either way */
+      if (b === null) { return -1; }
+      var c = compare(a, b);
+      return (descending ? -c : c) || i - j;
+    });
+    rows.forEach(function (r) { tbody.appendChild(r); });
+    headers.forEach(function (th) {
+      if (th.dataset.sort === sortKey) {
+        th.setAttribute("aria-sort", descending ? "descending" : "ascending");
+      } else {
+        th.removeAttribute("aria-sort");
+      }
+    });
+  }
+
+  function show(stat) {
+    var table = data.tables[stat];
+    Array.prototype.forEach.call(tbody.rows, function (tr) {
+      var i = Number(tr.dataset.entry);
+      tr.querySelector("td.stat").textContent = stat;
+      tr.querySelectorAll("td.metric").forEach(function (td, c) {
+        var v = table.values[i][c];
+        var mark = table.marks[i][c];
+        td.textContent = v === null ? "\\u2013" : v.toFixed(2);
+        td.className = mark ? "metric " + mark : "metric";
+      });
+    });
+    document.getElementById("kind").textContent = table.kind;
+    sortRows();
+  }
+
+  headers.forEach(function (th) {
+    th.addEventListener("click", function () {
+      var key = th.dataset.sort;
+      descending = key === sortKey ? !descending : false;
+      sortKey = key;
+      sortRows();
+    });
+  });
+  select.addEventListener("change", function () {
+    show(select.value);
+    try {
+      history.replaceState(null, "", "#" + select.value);
+    } catch (e) { /* some file:// contexts refuse; the selection still works */ }
+  });
+  var wanted = decodeURIComponent(location.hash.slice(1));
+  if (Object.prototype.hasOwnProperty.call(data.tables, wanted)) { select.value = wanted; }
+  show(select.value);
+}());
+"""

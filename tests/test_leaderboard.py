@@ -1,0 +1,304 @@
+"""The static HTML leaderboard: its data, its page, and the page in headless Chromium.
+
+The browser tests drive Debian's chromium through its chromedriver with Selenium
+(no downloaded browser). They skip where chromium, chromedriver or selenium is
+missing, unless ``PZ_REQUIRE_BROWSER`` is set (CI sets it), then they fail.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+
+import numpy as np
+import pytest
+
+from benchmarks.harness import run_model
+from benchmarks.leaderboard import build_leaderboard
+from benchmarks.protocol import Scene, get_model
+from benchmarks.stats import KIND, summarize
+from benchmarks.tables import table_data
+from pz_dataset.cli import main as pz
+from pz_dataset.io.reader import open_dataset
+
+CHROMIUM = os.environ.get("PZ_CHROMIUM", "/usr/bin/chromium")
+CHROMEDRIVER = os.environ.get("PZ_CHROMEDRIVER", "/usr/bin/chromedriver")
+#: a model name that would run as a script if the page did not escape it
+EVIL = '<script>window.pwned = 1</script> & "co"'
+METRICS = ("mse", "mde", "chamfer", "emd")
+
+
+class _Jitter:
+    """A stochastic entry: the static guess plus seeded noise, with a full model card."""
+
+    name = EVIL
+    deterministic = False
+    card = {"name": EVIL, "code": "https://example.org/jitter?a=1&b=<2>", "parameters": 1234567,
+            "training_data": "PointZero train <v1>"}
+
+    def predict(self, scene: Scene, num_samples: int, rng: np.random.Generator):
+        base = np.repeat(scene.points[None], scene.num_frames, axis=0)
+        return base[None] + rng.normal(scale=0.03, size=(num_samples, *base.shape))
+
+
+def synthetic_results(name: str, groups: list[str], scale: float, seed: int) -> dict:
+    """A results dict in run_model's layout with made-up errors (S = 3 samples per scene)."""
+    rng = np.random.default_rng(seed)
+    errors = {m: scale * rng.uniform(0.5, 1.5, size=(3, len(groups))) for m in METRICS}
+    medoid = {m: e.mean(axis=0) for m, e in errors.items()}
+    return {"results_version": "1", "model": name,
+            "card": {"name": name, "parameters": "41M", "training_data": "none",
+                     "code": "javascript:alert(1)"},
+            "split": "test", "split_hash": "ab" * 32, "num_scenes": len(groups), "samples": 3,
+            "statistic_kinds": KIND, "summary": summarize(errors, medoid, groups),
+            "predictions_sha256": "cd" * 32, "scenes": []}
+
+
+@pytest.fixture(scope="module")
+def results_dir(dataset_dir, tmp_path_factory):
+    """Real results of the analytic entries and a noisy one, a synthetic one, and junk."""
+    out = tmp_path_factory.mktemp("results")
+    ds = open_dataset(str(dataset_dir))
+    models = [get_model(n) for n in ("static", "nearest-track", "rigid-fit")] + [_Jitter()]
+    for i, model in enumerate(models):
+        res = run_model(model, ds, split="all", samples=4, num_points=64, progress=False)
+        if model.name == EVIL:
+            res["predictions_sha256"] = "0123456789abcdef" * 4
+        (out / f"{i}.json").write_text(json.dumps(res))
+    cats = ["deformable", "articulated", "deformable", "rigid"]
+    (out / "9-synthetic.json").write_text(json.dumps(synthetic_results("synth", cats, 0.02, 0)))
+    (out / "notes.json").write_text("[1, 2, 3]")
+    (out / "broken.json").write_text("{not json")
+    (out / "readme.txt").write_text("not a results file")
+    return out
+
+
+@pytest.fixture(scope="module")
+def site(results_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("site")
+    build_leaderboard(results_dir, out)
+    return out
+
+
+def _embedded(page: str) -> dict:
+    m = re.search(r'<script type="application/json" id="leaderboard-data">(.*?)</script>',
+                  page, re.S)
+    return json.loads(m.group(1))
+
+
+def test_build_writes_page_and_data(results_dir, tmp_path, caplog):
+    with caplog.at_level(logging.WARNING, logger="benchmarks.leaderboard"):
+        page_path = build_leaderboard(results_dir, tmp_path / "site")
+    assert page_path == tmp_path / "site" / "index.html"
+    skipped = " ".join(r.getMessage() for r in caplog.records)
+    assert "notes.json" in skipped and "broken.json" in skipped and "readme" not in skipped
+    data = json.loads((tmp_path / "site" / "results.json").read_text())
+    assert [e["file"] for e in data["entries"]] == ["0.json", "1.json", "2.json", "3.json",
+                                                    "9-synthetic.json"]
+    assert data["statistics"] == KIND
+    assert sorted(os.listdir(tmp_path / "site")) == ["index.html", "results.json"]  # no temp
+    page = page_path.read_text()
+    assert _embedded(page) == data
+    # the marks are the tables' marks: one ranking code for Markdown, LaTeX and HTML
+    results = [json.loads((results_dir / e["file"]).read_text()) for e in data["entries"]]
+    cols = [(c["group"], c["metric"]) for c in data["columns"]]
+    assert [g for g, _ in cols[::4]] == ["deformable", "articulated", "rigid", "overall"]
+    for stat in KIND:
+        t = table_data(results, stat, cols)
+        assert data["tables"][stat] == {"kind": KIND[stat], "values": t.values,
+                                        "marks": t.marks}
+
+
+def test_page_is_self_contained_and_escaped(site):
+    page = (site / "index.html").read_text()
+    assert "<script>window.pwned" not in page and "</script> &" not in page
+    assert "&lt;script&gt;window.pwned = 1&lt;/script&gt; &amp; &quot;co&quot;" in page
+    data_text = re.search(r'id="leaderboard-data">(.*?)</script>', page, re.S).group(1)
+    assert "<" not in data_text and ">" not in data_text and "&" not in data_text
+    # nothing to fetch: no src=, no stylesheet link; the only URL is the card's code link
+    assert " src=" not in page and 'rel="stylesheet"' not in page
+    assert re.findall(r'href="(https?://[^"]*)"', page) == [
+        "https://example.org/jitter?a=1&amp;b=&lt;2&gt;"]
+    assert 'href="javascript' not in page and "<td>javascript:alert(1)</td>" in page  # text
+    assert page.count("<script") == 2
+
+
+def test_build_errors(tmp_path, caplog):
+    with pytest.raises(FileNotFoundError, match="no such folder"):
+        build_leaderboard(tmp_path / "missing", tmp_path / "site")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="no results JSON"):
+        build_leaderboard(tmp_path / "empty", tmp_path / "site")
+    (tmp_path / "empty" / "x.json").write_text(json.dumps({"model": "m", "summary": {}}))
+    with pytest.raises(ValueError, match="no results JSON"):
+        build_leaderboard(tmp_path / "empty", tmp_path / "site")
+    assert "no 'num_scenes' key" in caplog.text
+    nan = synthetic_results("nan", ["rigid"], 0.01, 1)
+    nan["summary"]["mean"]["mde"]["rigid"] = float("nan")
+    (tmp_path / "empty" / "x.json").write_text(json.dumps(nan))
+    with pytest.raises(ValueError, match="no results JSON"):
+        build_leaderboard(tmp_path / "empty", tmp_path / "site")
+    assert "is not a finite number" in caplog.text
+    assert not (tmp_path / "site").exists()
+
+
+def test_cli_leaderboard(results_dir, tmp_path, capsys):
+    assert pz(["bench", "leaderboard", str(results_dir), "--out", str(tmp_path / "s")]) == 0
+    assert json.loads(capsys.readouterr().out)["out"] == str(tmp_path / "s" / "index.html")
+    (tmp_path / "none").mkdir()
+    assert pz(["bench", "leaderboard", str(tmp_path / "none"), "--out", str(tmp_path)]) == 2
+
+
+# --- in the browser ---------------------------------------------------------------------
+
+#: reads the table as rendered: per row the entry, the statistic and per metric cell its
+#: text, class and computed style (one round trip instead of hundreds)
+_READ_TABLE = """
+return Array.from(document.querySelectorAll('#leaderboard tbody tr')).map(function (tr) {
+  return {entry: Number(tr.dataset.entry), model: tr.querySelector('td.model').textContent,
+          stat: tr.querySelector('td.stat').textContent,
+          cells: Array.from(tr.querySelectorAll('td.metric')).map(function (td) {
+            var s = getComputedStyle(td);
+            return [td.textContent, td.className, s.fontWeight, s.textDecorationLine];
+          })};
+});
+"""
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    """Headless Debian chromium through its chromedriver; nothing is downloaded."""
+    missing = [p for p in (CHROMIUM, CHROMEDRIVER) if not os.access(p, os.X_OK)]
+    try:
+        from selenium import webdriver
+        from selenium.webdriver.chrome.options import Options
+        from selenium.webdriver.chrome.service import Service
+    except ImportError:
+        missing.append("the selenium package")
+    if missing:
+        why = f"browser test needs {', '.join(missing)}"
+        if os.environ.get("PZ_REQUIRE_BROWSER"):
+            pytest.fail(f"{why} (PZ_REQUIRE_BROWSER is set)")
+        pytest.skip(why)
+    opts = Options()
+    opts.binary_location = CHROMIUM
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                 "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--window-size=1600,900",
+                 f"--user-data-dir={tmp_path_factory.mktemp('chromium-profile')}"):
+        opts.add_argument(flag)
+    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SE_OFFLINE", "true")  # Selenium Manager must not look for downloads
+        driver = webdriver.Chrome(service=Service(executable_path=CHROMEDRIVER), options=opts)
+    driver.set_page_load_timeout(30)
+    yield driver
+    driver.quit()
+
+
+def _open(browser, site):
+    browser.get((site / "index.html").as_uri())
+    return json.loads((site / "results.json").read_text())
+
+
+def _severe(browser):
+    return [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+
+
+def _header(browser, data, group, metric):
+    from selenium.webdriver.common.by import By
+
+    c = next(i for i, col in enumerate(data["columns"])
+             if (col["group"], col["metric"]) == (group, metric))
+    return browser.find_element(By.CSS_SELECTOR, f'th[data-sort="c{c}"]'), c
+
+
+def _numbers(rows, c):
+    return [None if r["cells"][c][0] == "–" else float(r["cells"][c][0]) for r in rows]
+
+
+def _check_cells(rows, data, stat):
+    table = data["tables"][stat]
+    for r in rows:
+        assert r["stat"] == stat
+        for c, (text, cls, weight, decoration) in enumerate(r["cells"]):
+            v, mark = table["values"][r["entry"]][c], table["marks"][r["entry"]][c]
+            assert text == ("–" if v is None else f"{v:.2f}")
+            assert cls.split() == ["metric", *([mark] if mark else [])]
+            assert (weight == "700") == (mark == "best"), (r["model"], c, weight)
+            assert ("underline" in decoration) == (mark == "second"), (r["model"], c)
+
+
+def test_browser_page_loads_and_shows_every_entry(browser, site):
+    data = _open(browser, site)
+    assert _severe(browser) == []
+    assert browser.title == "PointZero benchmark leaderboard"
+    rows = browser.execute_script(_READ_TABLE)
+    assert [r["model"] for r in rows] == [e["model"] for e in data["entries"]]
+    assert EVIL in [r["model"] for r in rows]  # shown as text ...
+    assert browser.execute_script("return window.pwned === undefined")  # ... never run
+    assert browser.execute_script("return document.scripts.length") == 2
+    _check_cells(rows, data, "mean")
+    marks = {m for r in data["tables"]["mean"]["marks"] for m in r}
+    assert marks == {"best", "second", ""}
+    text = browser.find_element("css selector", "body").text
+    assert "0123456789ab" in text and "0123456789abc" not in text  # shortened hash
+    assert "1,234,567" in text and data["built"][:10] in text
+    # control: the log check does see a script error
+    browser.get("data:text/html,<script>throw new Error('control')</script>")
+    assert any("control" in e["message"] for e in _severe(browser))
+
+
+def test_browser_header_click_sorts_then_reverses(browser, site):
+    data = _open(browser, site)
+    th, c = _header(browser, data, "overall", "mde")
+    th.click()
+    rows = browser.execute_script(_READ_TABLE)
+    nums = _numbers(rows, c)
+    assert None not in nums and nums == sorted(nums) and len(set(nums)) > 2
+    assert th.get_attribute("aria-sort") == "ascending"
+    th.click()
+    nums = _numbers(browser.execute_script(_READ_TABLE), c)
+    assert nums == sorted(nums, reverse=True)
+    assert th.get_attribute("aria-sort") == "descending"
+    # a column with missing values: those stay last in both directions
+    th2, c2 = _header(browser, data, "deformable", "emd")
+    th2.click()
+    nums = _numbers(browser.execute_script(_READ_TABLE), c2)
+    assert nums[0] is not None and nums[1:] == [None] * (len(nums) - 1)
+    assert th.get_attribute("aria-sort") is None
+    ent = browser.find_element("css selector", 'th[data-sort="model"]')
+    ent.click()
+    models = [r["model"] for r in browser.execute_script(_READ_TABLE)]
+    assert models == sorted(e["model"] for e in data["entries"])  # "<" sorts first
+    ent.click()
+    assert [r["model"] for r in browser.execute_script(_READ_TABLE)] == models[::-1]
+    assert _severe(browser) == []
+
+
+def test_browser_statistic_switch(browser, site):
+    from selenium.webdriver.support.ui import Select
+
+    data = _open(browser, site)
+    th, c = _header(browser, data, "overall", "mse")
+    th.click()
+    evil = next(i for i, e in enumerate(data["entries"]) if e["model"] == EVIL)
+    before = browser.execute_script(_READ_TABLE)
+    for stat in ("oracle", "pooled_median", "first"):
+        Select(browser.find_element("id", "statistic")).select_by_value(stat)
+        rows = browser.execute_script(_READ_TABLE)
+        _check_cells(rows, data, stat)
+        assert browser.find_element("id", "kind").text == KIND[stat]
+        nums = _numbers(rows, c)
+        assert nums == sorted(nums)  # the sort is kept, on the new values
+    # the noisy entry's oracle is below its mean: the values changed on the page
+    Select(browser.find_element("id", "statistic")).select_by_value("oracle")
+    after = {r["entry"]: r for r in browser.execute_script(_READ_TABLE)}
+    was = {r["entry"]: r for r in before}
+    assert float(after[evil]["cells"][c][0]) < float(was[evil]["cells"][c][0])
+    assert browser.current_url.endswith("#oracle")
+    browser.refresh()  # the statistic in the address is the one shown
+    assert {r["stat"] for r in browser.execute_script(_READ_TABLE)} == {"oracle"}
+    assert _severe(browser) == []

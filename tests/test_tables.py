@@ -1,0 +1,152 @@
+"""Markdown and LaTeX result tables: shared ranking, marks, escaping, LaTeX structure."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from benchmarks.tables import latex_escape, latex_table, markdown_table, rank_marks, table_data
+from pz_dataset.cli import main as pz
+
+METRICS = ("mse", "mde", "chamfer", "emd")
+#: a name with every character that LaTeX treats specially
+NASTY = r"net_v2 & 50% $x# {a} ~b^c \d <e> |f"
+
+
+def res(name, values, num_scenes=4):
+    """A results dict with the harness's summary layout: {statistic: {metric: {group: v}}}."""
+    stat = {m: dict(values) for m in METRICS}
+    return {"model": name, "num_scenes": num_scenes, "summary": {"mean": stat, "oracle": stat}}
+
+
+def test_rank_marks_ties_and_missing():
+    marks = rank_marks([[1.0, None], [1.0, 2.0], [3.0, 2.5], [4.0, None]])
+    assert [m[0] for m in marks] == ["best", "best", "second", ""]
+    assert [m[1] for m in marks] == ["", "best", "second", ""]
+    assert rank_marks([]) == []
+
+
+def test_table_data_ranks_as_printed_in_paper_units():
+    rows = [res("a", {"rigid": 0.010001, "overall": 0.3}),
+            res("b", {"rigid": 0.010004, "overall": 0.2}),
+            res("c", {"rigid": 0.5, "overall": 0.1}), res("d", {"rigid": 0.6, "overall": 0.1})]
+    t = table_data(rows, "mean")
+    assert t.columns == [(g, m) for g in ("rigid", "overall") for m in METRICS]
+    assert [v[0] for v in t.values] == [1.0, 1.0, 50.0, 60.0]  # cm, rounded to 0.01
+    assert [m[0] for m in t.marks] == ["best", "best", "second", ""]
+    assert [m[4] for m in t.marks] == ["", "second", "best", "best"]
+    with pytest.raises(ValueError, match="unknown statistic"):
+        table_data(rows, "best")
+
+
+def _latex_rows(text):
+    """Cells of each tabular row (between \\toprule and \\bottomrule), rules left out."""
+    body = text.split(r"\toprule", 1)[1].split(r"\bottomrule", 1)[0]
+    rows = []
+    for line in body.strip().splitlines():
+        line = line.strip()
+        if line.startswith((r"\midrule", r"\cmidrule")):
+            continue
+        assert line.endswith(r"\\"), line
+        rows.append([c.strip() for c in re.split(r"(?<!\\)&", line[:-2])])
+    return rows
+
+
+def _width(cells):
+    """Columns a row spans: a \\multicolumn{n} cell counts n."""
+    return sum(int(m.group(1)) if (m := re.match(r"\\multicolumn\{(\d+)\}", c)) else 1
+               for c in cells)
+
+
+def _balanced(text):
+    depth, i = 0, 0
+    while i < len(text):
+        if text[i] == "\\":
+            i += 2  # an escaped character (\{, \}, \\, \&) or the start of a command
+            continue
+        depth += {"{": 1, "}": -1}.get(text[i], 0)
+        if depth < 0:
+            return False
+        i += 1
+    return depth == 0
+
+
+def _three_groups():
+    return [res(NASTY, {"rigid": 0.01, "articulated": 0.02, "overall": 0.015}),
+            res("b", {"rigid": 0.02, "deformable": 0.05, "overall": 0.03}),
+            res("c", {"rigid": 0.01, "articulated": 0.04, "deformable": 0.01,
+                      "overall": 0.02})]
+
+
+def test_latex_structure_marks_and_escaping():
+    rows = _three_groups()
+    text = latex_table(rows, "mean", label="tab:bench")
+    assert _balanced(text)
+    spec = re.search(r"\\begin\{tabular\}\{([^}]*)\}", text).group(1)
+    ncols = len(re.findall(r"[lcr]", spec))
+    assert ncols == 1 + 4 * 4  # entry + 4 metrics x (deformable, articulated, rigid, overall)
+    table = _latex_rows(text)
+    assert all(_width(cells) == ncols for cells in table)
+    assert re.findall(r"\\multicolumn\{4\}\{c\}\{(\w+)\}", text) == [
+        "Deformable", "Articulated", "Rigid", "Overall"]
+    assert r"\cmidrule(lr){2-5} \cmidrule(lr){6-9} \cmidrule(lr){10-13} \cmidrule(lr){14-17}" \
+        in text
+    assert r"\label{tab:bench}" in text and r"\usepackage{booktabs}" in text
+    body = {cells[0]: cells[1:] for cells in table[3:]}
+    name = latex_escape(NASTY) + "-mean"
+    assert set(body) == {name, "b-mean", "c-mean"}
+    # rigid MSE: a and c tie for best (1.00), b second
+    assert body[name][8] == r"\textbf{1.00}" and body["c-mean"][8] == r"\textbf{1.00}"
+    assert body["b-mean"][8] == r"\underline{2.00}"
+    assert body[name][0] == "--"  # no deformable scenes
+    # the marks are the ones of the Markdown table, cell by cell
+    md = [line.split(" | ")[1:] for line in markdown_table(rows).splitlines()[2:5]]
+    for tex_row, md_row in zip(table[3:], md, strict=True):
+        for tex, mdc in zip(tex_row[1:], md_row, strict=True):
+            assert tex.startswith(r"\textbf") == mdc.strip(" |").startswith("**")
+            assert tex.startswith(r"\underline") == mdc.strip(" |").startswith("<u>")
+
+
+def test_latex_escape_leaves_no_special_character():
+    out = latex_escape(NASTY)
+    assert out == (r"net\_v2 \& 50\% \$x\# \{a\} \textasciitilde{}b\textasciicircum{}c "
+                   r"\textbackslash{}d \textless{}e\textgreater{} \textbar{}f")
+    stripped = re.sub(r"\\(text\w+\{\}|[&%$#_{}])", "", out)
+    assert not set(stripped) & set("\\&%$#_{}~^<>|")
+    assert latex_escape("a\nb") == "a b"
+
+
+def test_latex_only_one_statistic_per_table():
+    text = latex_table(_three_groups(), "oracle")
+    assert "-oracle" in text and "-mean" not in text and "(oracle)" in text
+    with pytest.raises(ValueError, match="unknown statistic"):
+        latex_table(_three_groups(), "medoid-ish")
+
+
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="pdflatex is not installed")
+def test_latex_compiles(tmp_path):
+    doc = ("\\documentclass{article}\n\\usepackage{booktabs}\n\\usepackage[margin=1cm,"
+           "landscape]{geometry}\n\\begin{document}\n" + latex_table(_three_groups())
+           + "\\end{document}\n")
+    (tmp_path / "t.tex").write_text(doc)
+    run = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "t.tex"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout[-2000:]
+    assert (tmp_path / "t.pdf").stat().st_size > 0
+
+
+def test_cli_table_format_latex(tmp_path, capsys):
+    paths = []
+    for i, r in enumerate(_three_groups()):
+        paths.append(tmp_path / f"r{i}.json")
+        paths[-1].write_text(json.dumps(r))
+    assert pz(["bench", "table", *map(str, paths), "--format", "latex",
+               "--statistic", "oracle"]) == 0
+    out = capsys.readouterr().out
+    assert r"\begin{tabular}" in out and "b-oracle" in out
+    assert pz(["bench", "table", *map(str, paths)]) == 0
+    assert "| b-mean |" in capsys.readouterr().out
