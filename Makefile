@@ -10,6 +10,8 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 TORCH_PIP_ARGS ?=
 DEMO ?= demo
+# the episode `make demo` draws, exports to MCAP and to USD (a cloth episode: actuators too)
+DEMO_EPISODE ?= cloth-s0-000000
 
 .PHONY: install demo test lint docs perf clean
 
@@ -32,6 +34,14 @@ demo: install
 	$(BIN)/pz info $(DEMO)/data
 	$(BIN)/pz stats $(DEMO)/data --out $(DEMO)/stats
 	$(BIN)/python examples/load_batches.py $(DEMO)/data
+	$(BIN)/pz show $(DEMO)/data --episode $(DEMO_EPISODE) --out $(DEMO)/views/episode.png \
+		--video $(DEMO)/views/episode.mp4
+	$(BIN)/pz convert $(DEMO)/data --to mcap --out $(DEMO)/views/mcap --episode $(DEMO_EPISODE) \
+		--no-progress
+	$(BIN)/pz export usd $(DEMO)/data --episode $(DEMO_EPISODE) --out $(DEMO)/views/episode.usdc
+	@echo "views of $(DEMO_EPISODE): $(DEMO)/views/episode.png and .mp4 (any image viewer or" \
+		"player), $(DEMO)/views/mcap/$(DEMO_EPISODE).mcap (Foxglove: Open local file)," \
+		"$(DEMO)/views/episode.usdc (Blender 4.4+, Omniverse, usdview); see docs/viewing.md"
 	$(BIN)/pz bench split $(DEMO)/data --split all --name demo --num-points 1024 \
 		--out $(DEMO)/split.json
 	for m in static nearest-track; do \

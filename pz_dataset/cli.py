@@ -1,6 +1,7 @@
 """The ``pz`` command.
 
-``pz_dataset`` owns ``info``, ``validate``, ``stats`` and ``repair``. Other
+``pz_dataset`` owns ``info``, ``validate``, ``stats``, ``repair``, ``convert``,
+``export`` and ``show``. Other
 packages add subcommands through the ``pz.commands`` entry-point group (each
 entry is a ``register(subparsers)`` function), so this module imports none of
 them.
@@ -46,6 +47,51 @@ def build_parser() -> argparse.ArgumentParser:
                        "ones, refresh manifest and info")
     p.add_argument("path", help="dataset folder or fsspec URL")
     p.set_defaults(func=_cmd_repair)
+
+    p = sub.add_parser("convert", help="convert between zarr datasets and folders of MCAP "
+                       "episodes (lossless)")
+    p.add_argument("path", help="dataset folder, folder of MCAP episodes, or fsspec URL")
+    p.add_argument("--to", required=True, choices=("mcap", "zarr"))
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--episode", action="append", help="only this episode (repeatable)")
+    p.add_argument("--no-viewing", action="store_true",
+                   help="MCAP: arrays and metadata only, no Foxglove topics")
+    p.add_argument("--episodes-per-shard", type=int, default=64, help="zarr: shard size")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_convert)
+
+    p = sub.add_parser("export", help="write one episode for other tools (USD)")
+    export = p.add_subparsers(dest="format", metavar="FORMAT", required=True)
+    p = export.add_parser("usd", help="one episode as a USD stage: animated points, "
+                          "conditioning tracks, actuators, camera (needs usd-core)")
+    p.add_argument("path", help="dataset folder or fsspec URL")
+    p.add_argument("--episode", required=True, help="episode id")
+    p.add_argument("--out", required=True,
+                   help="output file: .usda (text), .usdc / .usd (binary) or .usdz")
+    p.add_argument("--color-by", choices=("instance", "displacement", "rgb"),
+                   default="instance", help="point colors (default: instance)")
+    p.add_argument("--point-width", type=float, default=None,
+                   help="point diameter [m] (default: median neighbour spacing at frame 0)")
+    p.set_defaults(func=_cmd_export_usd)
+
+    p = sub.add_parser("show", help="contact sheet (PNG) or video (MP4) of one episode: "
+                       "frames with tracks, conditioning tracks, depth, instances")
+    p.add_argument("path", help="dataset folder or fsspec URL")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--episode", metavar="ID", help="episode id (default: the first)")
+    which.add_argument("--index", type=int, metavar="I", help="episode index in the manifest")
+    p.add_argument("--out", metavar="FILE.png", help="contact sheet image to write")
+    p.add_argument("--video", metavar="FILE.mp4", help="video to write (opencv, mp4v)")
+    p.add_argument("--frames", type=int, metavar="K",
+                   help="sheet: K evenly spaced frames (default: all)")
+    p.add_argument("--max-tracks", type=int, default=300, metavar="N",
+                   help="tracks drawn at most, a seeded subsample (default: 300)")
+    p.add_argument("--color-by", choices=("time", "displacement"), default="time",
+                   help="track colors along the trail (default: time)")
+    p.add_argument("--video-fps", type=float, metavar="FPS",
+                   help="video frame rate (default: the episode's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the track subsample")
+    p.set_defaults(func=_cmd_show)
 
     for ep in entry_points(group="pz.commands"):
         try:
@@ -112,6 +158,66 @@ def _cmd_repair(args: argparse.Namespace) -> int:
 
     with DatasetWriter(args.path) as w:
         print(f"{args.path}: {w.num_committed} episodes committed")
+    return 0
+
+
+def _cmd_export_usd(args: argparse.Namespace) -> int:
+    from pz_dataset.export.usd import UsdExportError, export_usd
+    from pz_dataset.io.reader import open_dataset
+
+    ds = open_dataset(args.path)
+    if args.episode not in ds:
+        some = ", ".join(ds.episode_ids[:3]) + (", ..." if len(ds) > 3 else "")
+        log.error("no episode %r in %s (%d episodes: %s)", args.episode, args.path, len(ds),
+                  some or "none")
+        return 2
+    try:
+        out = export_usd(ds[args.episode], args.out, color_by=args.color_by,
+                         point_width=args.point_width)
+    except UsdExportError as exc:
+        log.error("%s", exc)
+        return 2
+    print(out)
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from pz_dataset.io.reader import open_dataset
+    from pz_dataset.show import write_sheet, write_video
+
+    if not (args.out or args.video):
+        log.error("pz show: give --out FILE.png and/or --video FILE.mp4")
+        return 2
+    ds = open_dataset(args.path)
+    key = args.episode if args.episode is not None else (args.index or 0)
+    try:
+        ep = ds[key]
+    except (KeyError, IndexError) as exc:
+        some = ", ".join(ds.episode_ids[:3]) + (", ..." if len(ds) > 3 else "")
+        log.error("%s (%d episodes: %s)", exc.args[0], len(ds), some or "none")
+        return 2
+    opts = {"color_by": args.color_by, "max_tracks": args.max_tracks, "seed": args.seed}
+    if args.out:
+        print(write_sheet(ep, args.out, frames=args.frames, **opts))
+    if args.video:
+        print(write_video(ep, args.video, fps=args.video_fps, **opts))
+    return 0
+
+
+def _cmd_convert(args: argparse.Namespace) -> int:
+    import json
+
+    from pz_dataset.convert import convert
+
+    try:
+        counts = convert(args.path, args.out, to=args.to, episodes=args.episode,
+                         viewing=not args.no_viewing,
+                         episodes_per_shard=args.episodes_per_shard,
+                         progress=not args.no_progress)
+    except KeyError as exc:
+        log.error("%s", exc.args[0])
+        return 2
+    print(json.dumps({"out": args.out, "to": args.to, **counts}))
     return 0
 
 

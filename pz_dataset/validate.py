@@ -197,6 +197,11 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
     def bad(where: str, field_name: str, message: str, severity: str = "error") -> None:
         report.problems.append(Problem(where, field_name, message, severity))
 
+    from pz_dataset.io.reader import _is_mcap_folder
+
+    if _is_mcap_folder(loc):
+        _validate_mcap(loc, check_arrays, progress, bad, report)
+        return report
     try:
         info = read_info(loc)
         header, entries = read_manifest(loc)
@@ -254,6 +259,43 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
             bad(entry["episode_id"], field_name, str(exc))
         report.episodes_checked += 1
     return report
+
+
+def _validate_mcap(loc: Location, check_arrays: bool, progress, bad, report: Report) -> None:
+    """A folder of MCAP episodes: each file's record, duplicates, then the arrays."""
+    from pz_dataset.io.mcap_episodes import MCAP_SUFFIX, read_entry, verify_file
+    from pz_dataset.io.reader import McapDataset
+
+    entries = []
+    for name in loc.listdir():
+        if not name.endswith(MCAP_SUFFIX):
+            continue
+        if name.startswith(TMP_PREFIX):
+            bad("-", "shard", f"{name} is an unfinished MCAP file of an interrupted "
+                "conversion (never read)", "warning")
+            continue
+        try:
+            entries.append(read_entry(loc, name))
+        except (ShardError, RuntimeError) as exc:
+            bad(name, "shard", str(exc))
+    dup = [k for k, n in Counter(e["episode_id"] for e in entries).items() if n > 1]
+    if dup:
+        bad("-", "manifest", f"episode ids in more than one file: {dup[:5]}")
+    if not check_arrays:
+        return
+    ds = McapDataset(loc, None, entries)  # type: ignore[arg-type]
+    items: Iterable[int] = range(len(entries))
+    if progress is not None:
+        items = progress(items)
+    for i in items:
+        for message in verify_file(loc, entries[i]):
+            bad(entries[i]["episode_id"], "shard", f"{entries[i]['shard']}: {message}")
+        try:
+            report.problems.extend(check_episode(ds[i], entries[i]))
+        except ShardError as exc:
+            field_name = next((n for n in FIELD_NAMES if f"'{n}'" in str(exc)), "shard")
+            bad(entries[i]["episode_id"], field_name, str(exc))
+        report.episodes_checked += 1
 
 
 def _check_shard(ds: Dataset, name: str, entries: list[dict[str, Any]],

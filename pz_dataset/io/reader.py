@@ -86,7 +86,7 @@ class Dataset:
         """A view holding only the episodes that match every given filter."""
         keep = [e for e in self.entries if _match(e["category"], category)
                 and _match(e["subtype"], subtype) and _match(e["split"], split)]
-        view = Dataset(self.loc, self.info, keep)
+        view = type(self)(self.loc, self.info, keep)
         view._shards = self._shards
         return view
 
@@ -128,23 +128,62 @@ class Dataset:
         return Episode(meta, load=load, dims=dims)
 
 
+class McapDataset(Dataset):
+    """A folder of MCAP episodes (``pz convert --to mcap``), read like a zarr dataset.
+
+    Entries come from each file's ``pz.episode`` metadata record; ``shard`` is
+    the file name. Arrays load on first use from the file's ``/pz/arrays/*``
+    channels (:mod:`pz_dataset.io.mcap_episodes`). The zarr-only fast paths (the
+    training loader's direct chunk reads) need a zarr dataset: convert back with
+    ``pz convert DIR --to zarr``."""
+
+    container = "mcap"
+
+    def shard_group(self, shard: str) -> zarr.Group:
+        raise ShardError(shard, None, "an MCAP dataset has no zarr shards; convert it with "
+                         "pz convert DIR --to zarr --out DATASET")
+
+    def _episode(self, entry: dict[str, Any]) -> Episode:
+        from pz_dataset.io.mcap_episodes import read_episode_mcap
+
+        return read_episode_mcap(self.loc, entry)
+
+
 def open_dataset(path_or_url: str | os.PathLike[str], *,
                  category: str | list[str] | None = None,
                  subtype: str | list[str] | None = None,
                  split: str | list[str] | None = None) -> Dataset:
     """Open a dataset folder (local path or fsspec URL such as ``memory://``, ``s3://``).
 
+    A folder of MCAP episodes (no ``info.json``, ``*.mcap`` files) opens as a
+    :class:`McapDataset` with the same interface.
+
     Raises:
         FormatVersionError: the dataset has another format major version.
         DatasetFormatError: the folder has no valid info file or manifest.
     """
     loc = Location(path_or_url)
-    info = read_info(loc)
-    _, entries = read_manifest(loc)
-    ds = Dataset(loc, info, entries)
+    if _is_mcap_folder(loc):
+        from pz_dataset.io.mcap_episodes import mcap_entries, mcap_info
+
+        entries = mcap_entries(loc)
+        ds: Dataset = McapDataset(loc, mcap_info(entries), entries)
+    else:
+        info = read_info(loc)
+        _, entries = read_manifest(loc)
+        ds = Dataset(loc, info, entries)
     if category is None and subtype is None and split is None:
         return ds
     return ds.filter(category=category, subtype=subtype, split=split)
+
+
+def _is_mcap_folder(loc: Location) -> bool:
+    """No zarr info file, and MCAP files: a folder of MCAP episodes."""
+    from pz_dataset.io.layout import INFO_FILE, TMP_PREFIX
+
+    if loc.exists(INFO_FILE):
+        return False
+    return any(n.endswith(".mcap") and not n.startswith(TMP_PREFIX) for n in loc.listdir())
 
 
 def _match(value: str, wanted: str | list[str] | None) -> bool:

@@ -1,0 +1,428 @@
+"""MCAP episodes: one lossless, Foxglove-viewable MCAP file per episode.
+
+``pz convert DATASET --to mcap --out DIR`` writes ``DIR/<episode_id>.mcap``;
+``pz_dataset.open(DIR)`` reads such a folder as it reads a zarr dataset, and
+``pz convert DIR --to zarr --out DATASET`` goes back, array for array. The
+channel layout is documented in docs/format.md ("MCAP episodes"):
+
+- ``/pz/arrays/<name>``: every array of the episode, bit for bit, encoded as
+  NumPy ``.npy`` bytes (message encoding ``npy``, no schema). Arrays with a
+  leading time axis (``rgb``, ``depth``, ``instance``, ``cam_to_world``,
+  ``tracks``, ``visible``, ``cond_tracks``, ``actuators``) are one message per
+  frame; the others one message at time 0. Reading uses
+  ``numpy.load(allow_pickle=False)``: nothing in a file is executed.
+- metadata record ``pz.episode``: the format version, the episode id, the meta
+  (canonical JSON), the dimension sizes and the episode's content checksum.
+- Foxglove topics (protobuf, schemas from the ``foxglove-sdk`` package):
+  ``/camera/rgb``, ``/camera/depth`` (32FC1, meters), ``/camera/instance``
+  (16UC1), ``/camera/calibration``, ``/tf`` (world -> camera), ``/tracks``
+  (point cloud of the tracked points, colored by instance, with displacement,
+  instance and visibility fields), ``/conditioning`` (scene update: the
+  conditioning tracks as lines, the actuators as boxes) and ``/episode/meta``
+  (JSON).
+
+Message log times are the frame times, ``t * 1e9 / fps`` nanoseconds.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import logging
+import os
+import tempfile
+import uuid
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+from pz_dataset.episode import Episode, canonical_json
+from pz_dataset.io.layout import TMP_PREFIX, Location
+from pz_dataset.io.metadata import DatasetInfo, check_format_version
+from pz_dataset.io.reader import ShardError
+from pz_dataset.schema import EPISODE_FIELDS, FIELD_NAMES, FIELDS, FORMAT_VERSION
+
+log = logging.getLogger(__name__)
+
+__all__ = ["ARRAY_TOPIC", "MCAP_SUFFIX", "McapEpisodeError", "load_all",
+           "mcap_entries", "mcap_info", "read_episode_mcap", "write_episode_mcap"]
+
+MCAP_SUFFIX = ".mcap"
+ARRAY_TOPIC = "/pz/arrays/"
+METADATA_NAME = "pz.episode"
+#: the array channels' schema: a text description (custom schema encoding)
+ARRAY_SCHEMA = "pz.NDArray"
+ARRAY_SCHEMA_ENCODING = "pz.text"
+ARRAY_SCHEMA_TEXT = ("A NumPy .npy file (numpy.lib.format): one array, C order, its dtype "
+                     "and shape in the .npy header; read with numpy.load(allow_pickle=False). "
+                     "Per-frame arrays: message t holds frame t.")
+PROFILE = "pointzero"
+#: Foxglove topics with one message per frame
+VIEW_TOPICS = ("/camera/rgb", "/camera/depth", "/camera/instance", "/camera/calibration", "/tf",
+               "/tracks", "/conditioning")
+#: arrays stored one message per frame (their first axis is T)
+PER_FRAME = tuple(f.name for f in EPISODE_FIELDS if f.shape and f.shape[0] == "T")
+_PALETTE = np.array([[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200],
+                     [245, 130, 48], [145, 30, 180], [70, 240, 240], [240, 50, 230],
+                     [210, 245, 60], [250, 190, 212], [0, 128, 128], [220, 190, 255]],
+                    np.uint8)
+
+
+class McapEpisodeError(ShardError):
+    """An MCAP file that is not a readable PointZero episode (a :class:`ShardError`
+    whose shard is the file)."""
+
+    def __init__(self, path: str, reason: str):
+        self.path = path
+        super().__init__(path, None, reason)
+
+
+# -- writing ------------------------------------------------------------------------
+
+
+def _npy(a: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _frame_ns(t: int, fps: float) -> int:
+    return int(round(t * 1e9 / fps))
+
+
+def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix (3, 3), w >= 0."""
+    R = np.asarray(R, np.float64)
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300))
+        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
+        q[i] = s / 4
+        q[j] = (R[j, i] + R[i, j]) / s
+        q[k] = (R[k, i] + R[i, k]) / s
+    q = np.asarray(q)
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def point_cloud_layout() -> np.dtype:
+    """The packed element layout of ``/tracks`` messages (24 bytes per point)."""
+    return np.dtype({"names": ["x", "y", "z", "displacement", "instance", "visible", "red",
+                               "green", "blue", "alpha"],
+                     "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "u1", "u1", "u1", "u1",
+                                 "u1"],
+                     "offsets": [0, 4, 8, 12, 16, 18, 19, 20, 21, 22], "itemsize": 24})
+
+
+def instance_colors(instance: np.ndarray) -> np.ndarray:
+    """RGB (..., 3) uint8 of instance ids from a fixed palette (0 is grey)."""
+    inst = np.asarray(instance).astype(np.int64)
+    out = _PALETTE[(inst - 1) % len(_PALETTE)]
+    out[inst == 0] = 128
+    return out
+
+
+def _viewing_topics(ctx: Any, ep: Episode) -> None:
+    """Log the Foxglove topics of ``ep`` through channels of context ``ctx``."""
+    from foxglove import Channel
+    from foxglove import channels as fc
+    from foxglove import messages as fm
+
+    fps = float(ep.meta["fps"])
+    T, H, W = ep.rgb.shape[:3]
+    rgb, depth, inst = fc.RawImageChannel("/camera/rgb", context=ctx), \
+        fc.RawImageChannel("/camera/depth", context=ctx), \
+        fc.RawImageChannel("/camera/instance", context=ctx)
+    calib = fc.CameraCalibrationChannel("/camera/calibration", context=ctx)
+    tf = fc.FrameTransformsChannel("/tf", context=ctx)
+    cloud = fc.PointCloudChannel("/tracks", context=ctx)
+    scene = fc.SceneUpdateChannel("/conditioning", context=ctx)
+    meta = Channel("/episode/meta", context=ctx)
+
+    K = np.asarray(ep.K, np.float64)
+    P = np.concatenate([K, np.zeros((3, 1))], axis=1)
+    layout = point_cloud_layout()
+    fields = [fm.PackedElementField(name=n, offset=layout.fields[n][1],
+                                    type=getattr(fm.PackedElementFieldNumericType, kind))
+              for n, kind in (("x", "Float32"), ("y", "Float32"), ("z", "Float32"),
+                              ("displacement", "Float32"), ("instance", "Uint16"),
+                              ("visible", "Uint8"), ("red", "Uint8"), ("green", "Uint8"),
+                              ("blue", "Uint8"), ("alpha", "Uint8"))]
+    tracks = np.asarray(ep.tracks)
+    visible = np.asarray(ep.visible)
+    colors = instance_colors(ep.point_instance)
+    cond = np.asarray(ep.cond_tracks)
+    acts = np.asarray(ep.actuators)
+    identity = fm.Pose(position=fm.Vector3(x=0, y=0, z=0),
+                       orientation=fm.Quaternion(x=0, y=0, z=0, w=1))
+    meta.log(dict(ep.meta), log_time=0)
+    for t in range(T):
+        ns = _frame_ns(t, fps)
+        stamp = fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+        rgb.log(fm.RawImage(timestamp=stamp, frame_id="camera", width=W, height=H,
+                            encoding="rgb8", step=3 * W,
+                            data=np.ascontiguousarray(ep.rgb[t]).tobytes()), log_time=ns)
+        depth.log(fm.RawImage(timestamp=stamp, frame_id="camera", width=W, height=H,
+                              encoding="32FC1", step=4 * W,
+                              data=np.ascontiguousarray(ep.depth[t], "<f4").tobytes()),
+                  log_time=ns)
+        inst.log(fm.RawImage(timestamp=stamp, frame_id="camera", width=W, height=H,
+                             encoding="16UC1", step=2 * W,
+                             data=np.ascontiguousarray(ep.instance[t], "<u2").tobytes()),
+                 log_time=ns)
+        calib.log(fm.CameraCalibration(timestamp=stamp, frame_id="camera", width=W, height=H,
+                                       distortion_model="plumb_bob", D=[0.0] * 5,
+                                       K=K.ravel().tolist(), R=np.eye(3).ravel().tolist(),
+                                       P=P.ravel().tolist()), log_time=ns)
+        pose = np.asarray(ep.cam_to_world[t], np.float64)
+        q = quaternion_xyzw(pose[:3, :3])
+        tf.log(fm.FrameTransforms(transforms=[fm.FrameTransform(
+            timestamp=stamp, parent_frame_id="world", child_frame_id="camera",
+            translation=fm.Vector3(x=pose[0, 3], y=pose[1, 3], z=pose[2, 3]),
+            rotation=fm.Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))]), log_time=ns)
+        pts = np.zeros(tracks.shape[1], layout)
+        pts["x"], pts["y"], pts["z"] = tracks[t, :, 0], tracks[t, :, 1], tracks[t, :, 2]
+        pts["displacement"] = np.linalg.norm(tracks[t] - tracks[0], axis=-1)
+        pts["instance"] = ep.point_instance
+        pts["visible"] = visible[t]
+        pts["red"], pts["green"], pts["blue"] = colors[:, 0], colors[:, 1], colors[:, 2]
+        pts["alpha"] = 255
+        cloud.log(fm.PointCloud(timestamp=stamp, frame_id="world", pose=identity,
+                                point_stride=layout.itemsize, fields=fields,
+                                data=pts.tobytes()), log_time=ns)
+        entities = []
+        for j in range(cond.shape[1]):
+            c = _PALETTE[j % len(_PALETTE)] / 255.0
+            color = fm.Color(r=c[0], g=c[1], b=c[2], a=1.0)
+            line = [fm.Point3(x=p[0], y=p[1], z=p[2]) for p in cond[: t + 1, j].tolist()]
+            now = cond[t, j].tolist()
+            entities.append(fm.SceneEntity(
+                timestamp=stamp, frame_id="world", id=f"cond-{j}",
+                lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip,
+                                        pose=identity, thickness=4.0, scale_invariant=True,
+                                        points=line if len(line) > 1 else line * 2,
+                                        color=color)],
+                spheres=[fm.SpherePrimitive(
+                    pose=fm.Pose(position=fm.Vector3(x=now[0], y=now[1], z=now[2]),
+                                 orientation=fm.Quaternion(x=0, y=0, z=0, w=1)),
+                    size=fm.Vector3(x=0.015, y=0.015, z=0.015), color=color)]))
+        for g in range(acts.shape[1]):
+            a = acts[t, g].tolist()
+            closure = float(np.clip(a[7], 0.0, 1.0))
+            entities.append(fm.SceneEntity(
+                timestamp=stamp, frame_id="world", id=f"actuator-{g}",
+                metadata=[fm.KeyValuePair(key="closure", value=f"{closure:.3f}")],
+                cubes=[fm.CubePrimitive(
+                    pose=fm.Pose(position=fm.Vector3(x=a[0], y=a[1], z=a[2]),
+                                 orientation=fm.Quaternion(x=a[4], y=a[5], z=a[6], w=a[3])),
+                    size=fm.Vector3(x=0.03, y=0.03, z=0.03),
+                    color=fm.Color(r=closure, g=0.2, b=1.0 - closure, a=0.8))]))
+        scene.log(fm.SceneUpdate(entities=entities), log_time=ns)
+
+
+def _write_local(ep: Episode, path: str, viewing: bool) -> None:
+    from foxglove import Channel, Context, Schema, open_mcap
+    from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+    ctx = Context()
+    schema = Schema(name=ARRAY_SCHEMA, encoding=ARRAY_SCHEMA_ENCODING,
+                    data=ARRAY_SCHEMA_TEXT.encode())
+    opts = MCAPWriteOptions(compression=MCAPCompression.Zstd, profile=PROFILE,
+                            compression_threads=0)
+    writer = open_mcap(path, allow_overwrite=True, context=ctx, writer_options=opts)
+    try:
+        fps = float(ep.meta["fps"])
+        for spec in EPISODE_FIELDS:
+            a = np.asarray(getattr(ep, spec.name))
+            ch = Channel(ARRAY_TOPIC + spec.name, message_encoding="npy", schema=schema,
+                         context=ctx,
+                         metadata={"dtype": spec.dtype, "per_frame": str(
+                             spec.name in PER_FRAME).lower()})
+            if spec.name in PER_FRAME:
+                for t in range(a.shape[0]):
+                    ch.log(_npy(a[t]), log_time=_frame_ns(t, fps))
+            else:
+                ch.log(_npy(a), log_time=0)
+        if viewing:
+            _viewing_topics(ctx, ep)
+        writer.write_metadata(METADATA_NAME, {
+            "format_version": FORMAT_VERSION, "episode_id": ep.episode_id,
+            "meta": canonical_json(ep.meta), "dims": json.dumps(ep.dims, sort_keys=True),
+            "checksum": ep.checksum()})
+    finally:
+        writer.close()
+
+
+def write_episode_mcap(episode: Episode, out: str | os.PathLike[str], *,
+                       viewing: bool = True) -> str:
+    """Write one episode as an MCAP file (a path or fsspec URL); returns where.
+
+    The file appears complete or not at all: it is written under a temporary
+    name in the same folder and renamed (uploaded, then moved, on object
+    stores). ``viewing=False`` leaves out the Foxglove topics."""
+    episode.check_structure()
+    text = os.fspath(out)
+    parent, _, name = text.rpartition("/")
+    loc = Location(parent or ".")
+    loc.fs.makedirs(loc.root, exist_ok=True)
+    tmp_name = f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{name}"
+    if loc.is_local:
+        tmp = loc.join(tmp_name)
+        try:
+            _write_local(episode, tmp, viewing)
+            os.replace(tmp, loc.join(name))
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+        return text
+    with tempfile.TemporaryDirectory() as d:
+        local = os.path.join(d, name)
+        _write_local(episode, local, viewing)
+        loc.fs.put_file(local, loc.join(tmp_name))
+        loc.fs.mv(loc.join(tmp_name), loc.join(name))
+    return text
+
+
+# -- reading ------------------------------------------------------------------------
+
+
+def _reader(f):
+    from mcap.reader import make_reader
+
+    f.seek(0)
+    return make_reader(f, validate_crcs=True)
+
+
+def _episode_record(path: str, f) -> dict[str, str]:
+    try:
+        reader = _reader(f)
+        for record in reader.iter_metadata():
+            if record.name == METADATA_NAME:
+                return dict(record.metadata)
+    except Exception as exc:  # mcap raises many types for a broken file
+        raise McapEpisodeError(path, f"not a readable MCAP file ({type(exc).__name__}: "
+                               f"{exc})") from exc
+    raise McapEpisodeError(path, f"no {METADATA_NAME!r} metadata record: not a PointZero "
+                           f"episode")
+
+
+def read_entry(loc: Location, name: str) -> dict[str, Any]:
+    """The manifest-style entry of one MCAP episode file (reads only its metadata)."""
+    path = loc.join(name)
+    with loc.fs.open(path, "rb") as f:
+        rec = _episode_record(path, f)
+    check_format_version(rec.get("format_version", "?"), path)
+    try:
+        meta = json.loads(rec["meta"])
+        dims = json.loads(rec["dims"])
+    except (KeyError, json.JSONDecodeError) as exc:
+        raise McapEpisodeError(path, f"metadata record is malformed ({exc})") from exc
+    return {"episode_id": meta["episode_id"], "shard": name, "category": meta["category"],
+            "subtype": meta["subtype"], "split": meta["split"], "seed": int(meta["seed"]),
+            **{k: int(dims[k]) for k in ("T", "H", "W", "N", "Na", "G")},
+            "nbytes": int(loc.fs.size(path)), "checksum": rec.get("checksum", ""),
+            "_meta": meta}
+
+
+def _load_array(path: str, f, name: str, dims: dict[str, int]) -> np.ndarray:
+    spec = FIELDS[name]
+    parts = []
+    try:
+        for _, _, message in _reader(f).iter_messages(topics=[ARRAY_TOPIC + name]):
+            parts.append(np.load(io.BytesIO(message.data), allow_pickle=False))
+    except Exception as exc:
+        raise McapEpisodeError(path, f"array {name!r} unreadable ({type(exc).__name__}: "
+                               f"{exc})") from exc
+    shape = spec.resolve_shape(dims)
+    if name in PER_FRAME:
+        if len(parts) != shape[0]:
+            raise McapEpisodeError(path, f"array {name!r}: {len(parts)} frames, expected "
+                                   f"{shape[0]}")
+        data = np.stack(parts) if parts else np.zeros(shape, spec.np_dtype)
+    else:
+        if len(parts) != 1:
+            raise McapEpisodeError(path, f"array {name!r}: {len(parts)} messages, expected 1")
+        data = parts[0]
+    if data.dtype != spec.np_dtype or data.shape != shape:
+        raise McapEpisodeError(path, f"array {name!r} has {data.dtype} {data.shape}, "
+                               f"expected {spec.dtype} {shape}")
+    return data
+
+
+def read_episode_mcap(loc: Location, entry: dict[str, Any]) -> Episode:
+    """The episode of an entry from :func:`read_entry`; arrays load on first use."""
+    path = loc.join(entry["shard"])
+    dims = {k: int(entry[k]) for k in ("T", "H", "W", "N", "Na", "G")}
+
+    def load(name: str) -> np.ndarray:
+        with loc.fs.open(path, "rb") as f:
+            return _load_array(path, f, name, dims)
+
+    meta = entry.get("_meta")
+    if meta is None:
+        meta = read_entry(loc, entry["shard"])["_meta"]
+    return Episode(dict(meta), load=load, dims=dims)
+
+
+def load_all(loc: Location, entry: dict[str, Any]) -> Episode:
+    """The episode with every array read in one pass over the file."""
+    path = loc.join(entry["shard"])
+    dims = {k: int(entry[k]) for k in ("T", "H", "W", "N", "Na", "G")}
+    with loc.fs.open(path, "rb") as f:
+        arrays = {n: _load_array(path, f, n, dims) for n in FIELD_NAMES}
+    return Episode(dict(entry["_meta"]), arrays)
+
+
+def verify_file(loc: Location, entry: dict[str, Any]) -> list[str]:
+    """Problems found reading every record of an episode's file (chunk CRCs
+    checked), beyond its arrays: unreadable records, and viewing topics whose
+    message count is not T."""
+    path = loc.join(entry["shard"])
+    counts: dict[str, int] = {}
+    try:
+        with loc.fs.open(path, "rb") as f:
+            for _, channel, _ in _reader(f).iter_messages(log_time_order=False):
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    except Exception as exc:
+        return [f"unreadable record ({type(exc).__name__}: {exc})"]
+    out = []
+    for topic in VIEW_TOPICS:
+        n = counts.get(topic, 0)
+        if n and n != entry["T"]:
+            out.append(f"topic {topic}: {n} messages, expected T = {entry['T']}")
+    return out
+
+
+def mcap_entries(loc: Location, names: Iterable[str] | None = None) -> list[dict[str, Any]]:
+    """Entries of every MCAP episode of a folder, sorted by episode id.
+
+    Raises:
+        McapEpisodeError: a file is unreadable, or two files hold one episode id.
+    """
+    if names is None:
+        names = [n for n in loc.listdir() if n.endswith(MCAP_SUFFIX)
+                 and not n.startswith(TMP_PREFIX)]
+    entries = [read_entry(loc, n) for n in names]
+    seen: dict[str, str] = {}
+    for e in entries:
+        if e["episode_id"] in seen:
+            raise McapEpisodeError(loc.join(e["shard"]), f"episode {e['episode_id']} is also "
+                                   f"in {seen[e['episode_id']]}")
+        seen[e["episode_id"]] = e["shard"]
+    return sorted(entries, key=lambda e: e["episode_id"])
+
+
+def mcap_info(entries: list[dict[str, Any]]) -> DatasetInfo:
+    """A :class:`DatasetInfo` summarizing a folder of MCAP episodes."""
+    counts: dict[str, dict[str, int]] = {}
+    for e in entries:
+        sub = counts.setdefault(e["category"], {})
+        sub[e["subtype"]] = sub.get(e["subtype"], 0) + 1
+    return DatasetInfo(num_episodes=len(entries), num_frames=sum(e["T"] for e in entries),
+                       counts=counts, extra={"container": "mcap"})
