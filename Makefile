@@ -11,7 +11,7 @@ TORCH_SPEC ?= torch==2.13.0
 TORCH_PIP_ARGS ?=
 DEMO ?= demo
 # the episode `make demo` draws, exports to MCAP and to USD (a cloth episode: actuators too)
-DEMO_EPISODE ?= cloth-s0-000000
+DEMO_EPISODE ?= cloth-s655263838-000000
 
 .PHONY: install demo test lint docs perf clean
 
@@ -23,13 +23,13 @@ $(VENV)/.installed: pyproject.toml Makefile
 	$(BIN)/python -m pip install --quiet -e ".[all]"
 	touch $@
 
-# Generate a small mixed dataset, validate it, summarize it, plot it, load batches.
+# Plan the paper's mix, generate a small one on every core (with test scenes), validate it,
+# summarize it, plot it, load batches, draw and export one episode, score the analytic entries.
 demo: install
-	$(BIN)/pz generate rigid --out $(DEMO)/data --num-episodes 16 --seed 0 --episodes-per-shard 8
-	$(BIN)/pz generate articulated --out $(DEMO)/data --num-episodes 16 --seed 0 --episodes-per-shard 8
+	$(BIN)/pz generate mix --dry-run --frames 2.9M
+	$(BIN)/pz generate mix --frames 240 --out $(DEMO)/data --seed 0 --episodes-per-shard 8 \
+		--set cloth.garment.target_vertices=300
 	$(BIN)/pz generate test-scene --out $(DEMO)/data --num-episodes 8 --seed 0 --episodes-per-shard 8
-	$(BIN)/pz generate cloth --subtype all --out $(DEMO)/data --num-episodes 4 --seed 0 \
-		--episodes-per-shard 8 --set garment.target_vertices=300
 	$(BIN)/pz validate $(DEMO)/data
 	$(BIN)/pz info $(DEMO)/data
 	$(BIN)/pz stats $(DEMO)/data --out $(DEMO)/stats

@@ -7,6 +7,7 @@ import dataclasses
 import json
 import logging
 
+from generators.mix import add_mix_parser
 from generators.registry import GENERATORS, get_generator
 from generators.runner import generate_dataset
 from pz_dataset.config import ConfigError, describe, load_config, to_dict
@@ -26,6 +27,12 @@ def add_generator_options(p: argparse.ArgumentParser) -> None:
                    help="episodes per zarr shard")
     p.add_argument("--show-config", action="store_true",
                    help="print the resolved config as JSON and exit")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default: every core this process may use; "
+                   "1 = in this process)")
+    p.add_argument("--ray", nargs="?", const=True, default=None, metavar="ADDRESS",
+                   help="run the episodes as Ray tasks: a local Ray without ADDRESS, else "
+                   "a cluster ('auto', 'ray://host:10001'); --out must be visible to every node")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -45,6 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             p.add_argument("--subtype", action="append", metavar="|".join([*known, "all"]),
                            help="subtype to generate (repeatable; default: all)")
         p.set_defaults(func=run)
+    add_mix_parser(sub)
 
 
 def _subtypes(config_cls: type) -> tuple[str, ...]:
@@ -77,9 +85,15 @@ def run(args: argparse.Namespace) -> int:
     if args.num_episodes < 0 or args.episodes_per_shard < 1:
         log.error("--num-episodes must be >= 0 and --episodes-per-shard >= 1")
         return 2
+    from generators.parallel import workers_option
+
+    workers = workers_option(args.workers)
+    if workers is None:
+        log.error("--workers must be >= 1")
+        return 2
     report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
                               seed=args.seed, episodes_per_shard=args.episodes_per_shard,
-                              progress=not args.no_progress)
+                              progress=not args.no_progress, workers=workers, ray=args.ray)
     print(json.dumps({"out": args.out, **report.as_dict()}))
     return 1 if report.failed else 0
 

@@ -51,19 +51,40 @@ class GenerationReport:
 
 def generate_dataset(generator: Generator, config: Any, out: str, *, num_episodes: int,
                      seed: int, episodes_per_shard: int = 64, max_attempts: int = 20,
-                     progress: bool = True) -> GenerationReport:
+                     progress: bool = True, workers: int = 1,
+                     ray: str | bool | None = None) -> GenerationReport:
     """Generate episodes ``0 .. num_episodes-1`` of a run into ``out``.
 
     Episodes already in ``out`` (same ids) are skipped, so re-running after an
     interruption resumes. A sampled scene that fails a quality gate is retried
     with the next attempt's seed, up to ``max_attempts`` times; rejections are
     counted by reason.
+
+    ``workers`` > 1 makes the episodes in that many local processes; ``ray``
+    (True for a local Ray, or a cluster address) makes them as Ray tasks
+    (:mod:`generators.parallel`). The episodes are the same either way.
     """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     report = GenerationReport()
     with DatasetWriter(out, episodes_per_shard=episodes_per_shard) as writer:
         _check_same_run(writer, generator, config, seed)
         worlds = int(getattr(config, "worlds", 1))
-        if worlds > 1 and hasattr(generator, "generate_batch"):
+        pending = [i for i in range(num_episodes)
+                   if not writer.has(episode_id_for(generator.name, seed, i))]
+        if (workers > 1 or ray) and pending:
+            from generators import parallel
+
+            report.skipped = num_episodes - len(pending)
+            common = {"pending": pending, "seed": seed, "episodes_per_shard": episodes_per_shard,
+                      "max_attempts": max_attempts, "progress": progress}
+            if ray:
+                parallel.run_ray(generator, to_dict(config), writer, report,
+                                 address=None if ray is True else str(ray), **common)
+            else:
+                parallel.run_local(generator, to_dict(config), writer, report,
+                                   workers=workers, **common)
+        elif worlds > 1 and hasattr(generator, "generate_batch"):
             _generate_batched(generator, config, writer, report, num_episodes=num_episodes,
                               seed=seed, worlds=worlds, max_attempts=max_attempts,
                               progress=progress)
@@ -81,13 +102,22 @@ def _count_rejection(writer: DatasetWriter, report: GenerationReport, name: str,
     report.rejections[rej.reason] += 1
     counts = writer.info.rejections.setdefault(name, {})
     counts[rej.reason] = counts.get(rej.reason, 0) + 1  # saved at each commit
+    if hasattr(writer, "on_rejection"):  # a parallel task's sink reports it live
+        writer.on_rejection(rej.reason)
+
+
+def _count_failed(writer: DatasetWriter, report: GenerationReport) -> None:
+    report.failed += 1
+    if hasattr(writer, "on_failed"):
+        writer.on_failed()
 
 
 def _generate_one_by_one(generator: Generator, config: Any, writer: DatasetWriter,
-                         report: GenerationReport, *, num_episodes: int, seed: int,
-                         max_attempts: int, progress: bool) -> None:
-    bar = tqdm(range(num_episodes), desc=f"generate {generator.name}", unit="ep",
-               disable=not progress)
+                         report: GenerationReport, *, seed: int, max_attempts: int,
+                         progress: bool, num_episodes: int | None = None,
+                         indices: list[int] | None = None) -> None:
+    todo = list(range(num_episodes or 0)) if indices is None else indices
+    bar = tqdm(todo, desc=f"generate {generator.name}", unit="ep", disable=not progress)
     for index in bar:
         eid = episode_id_for(generator.name, seed, index)
         if writer.has(eid):
@@ -106,21 +136,22 @@ def _generate_one_by_one(generator: Generator, config: Any, writer: DatasetWrite
             report.written += 1
             break
         else:
-            report.failed += 1
+            _count_failed(writer, report)
             log.error("%s: every one of %d attempts was rejected", eid, max_attempts)
         if report.rejections:
             bar.set_postfix(rejected=dict(report.rejections), refresh=False)
 
 
 def _generate_batched(generator: Any, config: Any, writer: DatasetWriter,
-                      report: GenerationReport, *, num_episodes: int, seed: int, worlds: int,
-                      max_attempts: int, progress: bool) -> None:
+                      report: GenerationReport, *, seed: int, worlds: int, max_attempts: int,
+                      progress: bool, num_episodes: int | None = None,
+                      indices: list[int] | None = None) -> None:
     """Episodes simulated ``worlds`` at a time (``generator.generate_batch``); a rejected
     episode goes back into the queue with its next attempt's seed. Episode ids and
     seeds are those of the one-by-one path, so results do not depend on ``worlds``
     beyond the solver's floating-point tolerance (docs/generators.md)."""
     pending = []
-    for index in range(num_episodes):
+    for index in (range(num_episodes or 0) if indices is None else indices):
         eid = episode_id_for(generator.name, seed, index)
         if writer.has(eid):
             report.skipped += 1
@@ -140,7 +171,7 @@ def _generate_batched(generator: Any, config: Any, writer: DatasetWriter,
                 if attempt + 1 < max_attempts:
                     retry.append((index, attempt + 1))
                 else:
-                    report.failed += 1
+                    _count_failed(writer, report)
                     bar.update(1)
                     log.error("%s: every one of %d attempts was rejected", eid, max_attempts)
                 continue

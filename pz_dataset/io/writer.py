@@ -141,17 +141,8 @@ class DatasetWriter:
         group_path = self.loc.join(SHARDS_DIR, self._shard_tmp, episode_path(eid))
         try:  # until the entry is recorded, an interruption removes the episode's group
             self._write_group(episode, dims)
-            entry = {
-                "episode_id": eid,
-                "shard": self._shard_final,
-                "category": episode.meta["category"],
-                "subtype": episode.meta["subtype"],
-                "split": episode.meta["split"],
-                "seed": int(episode.meta["seed"]),
-                **{k: int(v) for k, v in dims.items()},
-                "nbytes": self.loc.du(SHARDS_DIR, self._shard_tmp, episode_path(eid)),
-                "checksum": checksum,
-            }
+            entry = manifest_entry(episode, dims, self._shard_final, checksum,
+                                   self.loc.du(SHARDS_DIR, self._shard_tmp, episode_path(eid)))
             self._shard_entries.append(entry)
         except BaseException:
             if self.loc.fs.exists(group_path):
@@ -221,21 +212,27 @@ class DatasetWriter:
 
     def _write_group(self, episode: Episode, dims: dict[str, int]) -> None:
         assert self._shard_root is not None
-        group = self._shard_root.require_group(EPISODES_GROUP).create_group(episode.episode_id)
-        for spec in EPISODE_FIELDS:
-            data = getattr(episode, spec.name)
-            arr = group.create_array(
-                spec.name, shape=data.shape, dtype=spec.np_dtype,
-                chunks=spec.resolve_chunks(dims),
-                compressors=[compressor_for(spec.codec, spec.np_dtype.itemsize)],
-                fill_value=np.zeros((), dtype=spec.np_dtype).item(),
-                attributes={"unit": spec.unit, "frame": spec.frame},
-                # every chunk is written, so a missing chunk file means damage
-                config={"write_empty_chunks": True},
-            )
-            if data.size:
-                arr[...] = data
-        group.attrs["meta"] = episode.meta
+        write_episode_group(self._shard_root, episode, dims)
+
+    def adopt_shard(self, name: str) -> int:
+        """List a complete shard that another process wrote into ``shards/`` (a
+        :class:`ShardWriter` of a parallel worker); returns its episode count.
+
+        Its entries are read from the shard itself. Raises
+        :class:`DatasetFormatError` if it holds an episode already listed."""
+        if self._closed:
+            raise RuntimeError("writer is closed")
+        entries = self._shard_entries_on_disk(name)
+        dup = [e["episode_id"] for e in entries if e["episode_id"] in self._ids]
+        if dup:
+            raise DatasetFormatError(f"{self.loc.url}/{SHARDS_DIR}/{name}: holds episodes "
+                                     f"already listed ({dup[0]}, ...)")
+        self._entries.extend(entries)
+        self._ids.update(e["episode_id"] for e in entries)
+        self._note_adopted_configs(name, entries)
+        self._write_manifest_and_info()
+        log.info("adopted shard %s (%d episodes)", name, len(entries))
+        return len(entries)
 
     def _load_or_create_info(self) -> DatasetInfo:
         if self.loc.exists(INFO_FILE):
@@ -275,6 +272,12 @@ class DatasetWriter:
             elif name.endswith(SHARD_SUFFIX) and name not in listed:
                 entries = self._shard_entries_on_disk(name)
                 new = [e for e in entries if e["episode_id"] not in self._ids]
+                if not new and self._all_listed_same(entries):
+                    # a retried parallel task's first copy: the same episodes, listed
+                    log.warning("removing unlisted shard %s: its %d episodes are listed in "
+                                "other shards with the same checksums", path, len(entries))
+                    self.loc.fs.rm(path, recursive=True)
+                    continue
                 if len(new) != len(entries):
                     raise DatasetFormatError(
                         f"{path}: holds episodes already listed in another shard")
@@ -286,6 +289,10 @@ class DatasetWriter:
                             name, len(new))
         if adopted or self._info.manifest_revision != self._revision:
             self._write_manifest_and_info()
+
+    def _all_listed_same(self, entries: list[dict[str, Any]]) -> bool:
+        listed = {e["episode_id"]: e["checksum"] for e in self._entries}
+        return all(listed.get(e["episode_id"]) == e["checksum"] for e in entries)
 
     def _note_adopted_configs(self, name: str, entries: list[dict[str, Any]]) -> None:
         root = zarr.open_group(store_for(self.loc, SHARDS_DIR, name, read_only=True), mode="r")
@@ -326,6 +333,98 @@ class DatasetWriter:
 
 
 LOCK_FILE = ".pz-writer.lock"
+
+
+def manifest_entry(episode: Episode, dims: dict[str, int], shard: str, checksum: str,
+                   nbytes: int) -> dict[str, Any]:
+    """The manifest line of an episode stored in ``shard``."""
+    return {
+        "episode_id": episode.episode_id,
+        "shard": shard,
+        "category": episode.meta["category"],
+        "subtype": episode.meta["subtype"],
+        "split": episode.meta["split"],
+        "seed": int(episode.meta["seed"]),
+        **{k: int(v) for k, v in dims.items()},
+        "nbytes": int(nbytes),
+        "checksum": checksum,
+    }
+
+
+class ShardWriter:
+    """One shard written by a worker process for a :class:`DatasetWriter` elsewhere.
+
+    For parallel generation: it takes no lock and touches neither the manifest
+    nor the info file. Episodes go into a ``.tmp-`` shard; :meth:`commit`
+    renames it into ``shards/`` (``<tag>-000000.zarr``) and the process that
+    holds the dataset's writer lists it with :meth:`DatasetWriter.adopt_shard`.
+    A shard never committed is deleted by the next writer that opens the folder,
+    and its episodes are made again.
+
+    Args:
+        path: the dataset folder (path or fsspec URL).
+        tag: a name unique to this shard: letters, digits and '_'.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], tag: str):
+        if not tag or not all(c.isalnum() or c == "_" for c in tag):
+            raise ValueError(f"shard tag {tag!r} must be letters, digits or '_'")
+        self.loc = Location(path)
+        self.name = shard_name(tag, 0)
+        self._tmp = tmp_shard_name(tag, 0)
+        self.loc.fs.makedirs(self.loc.join(SHARDS_DIR), exist_ok=True)
+        store = store_for(self.loc, SHARDS_DIR, self._tmp, read_only=False)
+        self._root = zarr.open_group(store, mode="w", zarr_format=3)
+        self.entries: list[dict[str, Any]] = []
+
+    def write(self, episode: Episode) -> dict[str, Any]:
+        """Write one episode into the shard; returns its manifest entry."""
+        episode.check_structure()
+        dims = episode.dims
+        checksum = episode.checksum()
+        write_episode_group(self._root, episode, dims)
+        entry = manifest_entry(episode, dims, self.name, checksum,
+                               self.loc.du(SHARDS_DIR, self._tmp,
+                                           episode_path(episode.episode_id)))
+        self.entries.append(entry)
+        return entry
+
+    def commit(self) -> str | None:
+        """Rename the shard into place; returns its name (None, and nothing left
+        behind, when it holds no episode)."""
+        if not self.entries:
+            self.abort()
+            return None
+        self._root.attrs[SHARD_ATTR] = {"format_version": FORMAT_VERSION, "shard": self.name,
+                                        "entries": self.entries}
+        self.loc.rename_dir(self.loc.join(SHARDS_DIR, self._tmp),
+                            self.loc.join(SHARDS_DIR, self.name))
+        return self.name
+
+    def abort(self) -> None:
+        """Delete the uncommitted shard."""
+        path = self.loc.join(SHARDS_DIR, self._tmp)
+        if self.loc.fs.exists(path):
+            self.loc.fs.rm(path, recursive=True)
+
+
+def write_episode_group(root: zarr.Group, episode: Episode, dims: dict[str, int]) -> None:
+    """Write one episode's arrays and meta as ``episodes/<id>`` of a shard group."""
+    group = root.require_group(EPISODES_GROUP).create_group(episode.episode_id)
+    for spec in EPISODE_FIELDS:
+        data = getattr(episode, spec.name)
+        arr = group.create_array(
+            spec.name, shape=data.shape, dtype=spec.np_dtype,
+            chunks=spec.resolve_chunks(dims),
+            compressors=[compressor_for(spec.codec, spec.np_dtype.itemsize)],
+            fill_value=np.zeros((), dtype=spec.np_dtype).item(),
+            attributes={"unit": spec.unit, "frame": spec.frame},
+            # every chunk is written, so a missing chunk file means damage
+            config={"write_empty_chunks": True},
+        )
+        if data.size:
+            arr[...] = data
+    group.attrs["meta"] = episode.meta
 
 
 class WriterLockedError(RuntimeError):

@@ -1,0 +1,263 @@
+"""The paper's mix: frame parsing, the plan's rounding, hold-outs, dry run and a tiny run."""
+
+from __future__ import annotations
+
+import json
+import logging
+from fractions import Fraction
+
+import pytest
+
+from generators.mix import (
+    HELD_OUT_SPLITS,
+    MixRecipe,
+    estimate,
+    format_plan,
+    parse_frames,
+    plan_mix,
+    run_mix,
+)
+from pz_dataset.cli import main as pz
+from pz_dataset.config import ConfigError
+from pz_dataset.observe.splits import split_for_seed
+
+#: Tiny articulated and rigid scenes (real simulation and rendering, small images).
+TINY = [f"--set={g}.{kv}" for g in ("articulated", "rigid") for kv in (
+    "observer.camera.height=40", "observer.camera.width=48", "observer.gates.min_points=30",
+    "num_frames=5")] + ["--set=articulated.min_moving_points=10",
+                        "--set=articulated.min_moving_flow_px=1",
+                        '--set=articulated.families=["laptop", "chest"]']
+
+
+@pytest.mark.parametrize("text, frames", [("2.9M", 2_900_000), ("100k", 100_000),
+                                          ("5000", 5000), ("1.2e6", 1_200_000),
+                                          ("2_900_000", 2_900_000), (" 3K ", 3000), (70, 70)])
+def test_parse_frames(text, frames):
+    assert parse_frames(text) == frames
+
+
+@pytest.mark.parametrize("text, message", [("0", "positive"), ("-5k", "positive"),
+                                           ("lots", "expected a number"), ("inf", "positive"),
+                                           ("1.2345k", "not a whole number"), ("", "number")])
+def test_parse_frames_rejects(text, message):
+    with pytest.raises(ValueError, match=message):
+        parse_frames(text)
+
+
+def _by_category(plan):
+    out: dict[str, float] = {}
+    for p in plan:
+        out[p.category] = out.get(p.category, 0.0) + p.share
+    return out
+
+
+def test_paper_plan_has_the_paper_proportions():
+    plan = plan_mix(parse_frames("2.9M"))
+    counts = {p.name: p.num_episodes for p in plan}
+    assert counts == {"cloth/shorts": 41_250, "cloth/tshirt": 41_250, "cloth/towel": 41_250,
+                      "articulated": 125_000, "rigid": 41_250}
+    assert sum(p.frames for p in plan) == 2_900_000
+    cats = _by_category(plan)
+    assert cats["deformable"] == pytest.approx(0.4267, abs=5e-5)
+    assert cats["articulated"] == pytest.approx(0.4310, abs=5e-5)
+    assert cats["rigid"] == pytest.approx(0.1422, abs=5e-5)
+    assert {p.subtype for p in plan if p.generator == "cloth"} == {"shorts", "tshirt", "towel"}
+    for p in plan:
+        assert p.config.num_frames == p.frames_per_episode == 10
+        if p.generator == "cloth":
+            assert tuple(p.config.subtypes) == (p.subtype,)
+
+
+@pytest.mark.parametrize("frames", [71, 100, 999, 12_345, 100_001, 2_899_999])
+def test_plan_rounds_by_largest_remainder(frames):
+    plan = plan_mix(frames)
+    assert plan == plan_mix(frames)  # deterministic
+    assert sum(p.frames for p in plan) <= frames
+    assert sum(p.num_episodes for p in plan) == frames // 10  # as many episodes as fit
+    weights = {"cloth/shorts": Fraction(33), "cloth/tshirt": Fraction(33),
+               "cloth/towel": Fraction(33), "articulated": Fraction(100), "rigid": Fraction(33)}
+    total = frames // 10
+    for p in plan:
+        quota = total * weights[p.name] / sum(weights.values())
+        assert abs(p.num_episodes - quota) < 1
+    cloth = [p.num_episodes for p in plan if p.generator == "cloth"]
+    assert max(cloth) - min(cloth) <= 1
+
+
+def test_plan_with_other_frames_per_episode_stays_within_the_budget():
+    recipe = MixRecipe(overrides={"cloth": ["num_frames=24"], "rigid": ["num_frames=7"]})
+    plan = plan_mix(100_000, recipe)
+    assert sum(p.frames for p in plan) <= 100_000
+    assert 100_000 - sum(p.frames for p in plan) < 24  # no part could take one more episode
+    cats = _by_category(plan)
+    assert cats["deformable"] == pytest.approx(0.4267, abs=2e-3)
+    assert cats["rigid"] == pytest.approx(0.1422, abs=2e-3)
+    assert {p.frames_per_episode for p in plan if p.generator == "cloth"} == {24}
+
+
+def test_small_requests_say_what_is_missing(caplog):
+    with pytest.raises(ValueError, match="give no episode"):
+        plan_mix(9)
+    with caplog.at_level(logging.WARNING, logger="generators.mix"):
+        plan = plan_mix(50)
+    assert sum(p.num_episodes for p in plan) == 5
+    assert "no episode to rigid" in caplog.text and "at least 71 frames" in caplog.text
+    assert all(p.num_episodes >= 1 for p in plan_mix(71))
+
+
+def test_run_seeds_give_every_part_its_own_ids():
+    a, b = plan_mix(1000), plan_mix(1000, MixRecipe(seed=1))
+    prefixes = [p.id_prefix for p in a]
+    assert len(set(prefixes)) == len(a)
+    assert [p.id_prefix for p in plan_mix(1000)] == prefixes
+    assert not set(prefixes) & {p.id_prefix for p in b}
+    assert all(p.id_prefix.startswith(f"{p.generator}-s") for p in a)
+
+
+def test_hold_out_families_become_test_only_runs():
+    plan = plan_mix(2_900_000, MixRecipe(hold_out=("cabinet", "shorts", "box")))
+    by = {p.name: p for p in plan}
+    assert by["cloth/shorts [held out]"].num_episodes == 41_250
+    assert "cloth/shorts" not in by
+    art, art_held = by["articulated"], by["articulated [held out]"]
+    assert art.num_episodes + art_held.num_episodes == 125_000
+    assert art_held.num_episodes == round(125_000 / 14)
+    assert "cabinet" not in art.config.families and art_held.config.families == ("cabinet",)
+    assert by["rigid [held out]"].config.families == ("box",)
+    for p in plan:
+        held = bool(p.held_out)
+        assert (p.config.split_fractions == HELD_OUT_SPLITS) == held
+    assert _by_category(plan)["articulated"] == pytest.approx(0.4310, abs=5e-5)
+    with pytest.raises(ValueError, match="no part of the mix draws this family.*known:"):
+        plan_mix(1000, MixRecipe(hold_out=("spaceship",)))
+
+
+def test_recipe_errors_are_clear():
+    with pytest.raises(ConfigError, match="garment"):
+        plan_mix(1000, MixRecipe(overrides={"cloth": ["garment.nope=1"]}))
+    with pytest.raises(ConfigError, match="no part of the recipe"):
+        MixRecipe(overrides={"test-scene": ["fps=5"]})
+    with pytest.raises(ValueError, match="no recipe part"):
+        MixRecipe().with_weights({"fluids": 1.0})
+    with pytest.raises(ValueError, match="weight 0"):
+        plan_mix(1000, MixRecipe().with_weights({"cloth": 0, "articulated": 0, "rigid": 0}))
+
+
+def test_estimate_from_measured_costs():
+    plan = plan_mix(10_000)
+    costs = {"costs": {"cloth": {"s_per_episode": 20.0, "bytes_per_episode": 2e6,
+                                 "efficiency_2": 0.5, "efficiency_2_steady": 0.8},
+                       "cloth/towel": {"s_per_episode": None, "bytes_per_episode": 1e6},
+                       "articulated": {"s_per_episode": 0.5, "bytes_per_episode": 1e6},
+                       "rigid": {"s_per_episode": 1.0, "bytes_per_episode": 1e6}}}
+    est = estimate(plan, costs)
+    n = {p.name: p.num_episodes for p in plan}
+    cloth = n["cloth/shorts"] + n["cloth/tshirt"] + n["cloth/towel"]
+    core_s = cloth * 20 + n["articulated"] * 0.5 + n["rigid"]
+    assert est["core_hours"] == pytest.approx(core_s / 3600)
+    assert est["bytes"] == pytest.approx((n["cloth/shorts"] + n["cloth/tshirt"]) * 2e6
+                                         + (n["cloth/towel"] + n["articulated"] + n["rigid"]) * 1e6)
+    node = est["wall_hours"]["one 64-core node"]
+    assert node["ideal"] == pytest.approx(core_s / 64 / 3600)
+    assert node["measured_efficiency"] == pytest.approx(
+        (cloth * 20 / 0.8 + n["articulated"] * 0.5 + n["rigid"]) / 64 / 3600)
+    text = format_plan(plan, {**costs, "date": "2026-01-01", "machine": "m", "script": "s"})
+    assert "16 nodes x 64 cores" in text and "measured 2026-01-01 by `s` on m" in text
+    assert "no measurements" in format_plan(plan, None)
+
+
+def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
+    costs = tmp_path / "costs.json"
+    costs.write_text(json.dumps({"date": "2026-01-01", "machine": "here", "script": "s",
+                                 "costs": {g: {"s_per_episode": 1.0, "bytes_per_episode": 1e6}
+                                           for g in ("cloth", "articulated", "rigid")}}))
+    out = tmp_path / "never"
+    assert pz(["generate", "mix", "--frames", "2.9M", "--dry-run", "--out", str(out),
+               "--costs", str(costs)]) == 0
+    text = capsys.readouterr().out
+    assert not out.exists()
+    for needle in ("cloth/shorts", "41,250", "125,000", "290,000", "2,900,000", "14.22%",
+                   "43.10%", "deformable 42.67%", "core-h", "80.6", "290.0 GB",
+                   "one 64-core node", "16 nodes x 64 cores", str(costs)):
+        assert needle in text, needle
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--num-episodes", "5"], "use --frames"),
+    (["--set", "garment.target_vertices=300"], "cloth.garment.target_vertices=300"),
+    (["--frames", "lots"], "expected a number"),
+    (["--hold-out", "spaceship"], "spaceship"),
+    (["--weight", "cloth"], "PART=NUMBER"),
+    (["--seed", "-1"], "mix seed"),
+    ([], "--out is required"),
+])
+def test_cli_errors_are_clear(args, message, caplog):
+    with caplog.at_level(logging.ERROR):
+        assert pz(["generate", "mix", "--frames", "1000", *args]) == 2
+    assert message in caplog.text
+
+
+def test_tiny_mix_run_resumes_and_holds_out(tmp_path, capsys):
+    out = tmp_path / "mix"
+    args = ["generate", "mix", "--frames", "60", "--out", str(out), "--weight", "cloth=0",
+            "--hold-out", "laptop", "--workers", "1", "--no-progress", "--seed", "3", *TINY]
+    assert pz(args) == 0
+    first = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    from pz_dataset.io.reader import open_dataset
+
+    ds = open_dataset(out)
+    plan = plan_mix(60, MixRecipe(seed=3, hold_out=("laptop",), overrides={
+        g: [a.split(".", 1)[1] for a in TINY if a.startswith(f"--set={g}.")]
+        for g in ("articulated", "rigid")}).with_weights({"cloth": 0}))
+    assert first["written"] == len(ds.entries) == sum(p.num_episodes for p in plan) == 12
+    for p in plan:
+        mine = [e for e in ds.entries if e["episode_id"].startswith(p.id_prefix)]
+        assert len(mine) == p.num_episodes
+    held = [p for p in plan if p.held_out]
+    assert held and held[0].num_episodes > 0
+    for e in ds.entries:
+        if e["subtype"] == "laptop":
+            assert e["split"] == "test" and e["episode_id"].startswith(held[0].id_prefix)
+        else:
+            assert e["split"] == split_for_seed(e["seed"])
+    record = ds.info.extra["mixes"]["3"]
+    assert record["hold_out"] == ["laptop"] and record["frames"] == 60
+    assert pz(args) == 0  # the same command again: nothing left to make
+    again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert again["written"] == 0 and again["skipped"] == 12
+
+
+def test_config_file_sections_and_show_config(tmp_path, capsys):
+    cfg = tmp_path / "mix.toml"
+    cfg.write_text('[cloth.garment]\ntarget_vertices = 300\n[weights]\nrigid = 1.0\n')
+    assert pz(["generate", "mix", "--config", str(cfg), "--show-config",
+               "--set", "articulated.fps=5"]) == 0
+    shown = json.loads(capsys.readouterr().out)
+    assert shown["cloth/towel"]["garment"]["target_vertices"] == 300
+    assert shown["cloth/towel"]["subtypes"] == ["towel"]
+    assert shown["articulated"]["fps"] == 5.0
+    costs = tmp_path / "costs.json"
+    costs.write_text(json.dumps({"costs": {"cloth": {"s_per_episode": 1.0,
+                                                     "bytes_per_episode": 1.0}}}))
+    assert pz(["generate", "mix", "--config", str(cfg), "--frames", "2.9M", "--dry-run",
+               "--costs", str(costs)]) == 0
+    text = capsys.readouterr().out
+    assert "rigid" in text and "cloth runs with config changes" in text
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[fluids]\nviscosity = 1\n")
+    assert pz(["generate", "mix", "--config", str(bad), "--dry-run"]) == 2
+
+
+def test_a_resume_with_other_configs_is_refused_before_anything_is_made(tmp_path):
+    from generators.runner import ConfigMismatchError
+    from pz_dataset.io.reader import open_dataset
+
+    overrides = {g: [a.split(".", 1)[1] for a in TINY if a.startswith(f"--set={g}.")]
+                 for g in ("articulated", "rigid")}
+    recipe = MixRecipe(overrides=overrides).with_weights({"cloth": 0, "rigid": 0})
+    run_mix(plan_mix(20, recipe), str(tmp_path / "d"), progress=False)
+    changed = MixRecipe(overrides={**overrides, "articulated": [
+        *overrides["articulated"], "scale=[0.9, 1.1]"]}).with_weights({"cloth": 0})
+    with pytest.raises(ConfigMismatchError):
+        run_mix(plan_mix(40, changed), str(tmp_path / "d"), progress=False)
+    assert len(open_dataset(tmp_path / "d").entries) == 4  # rigid was not made either
