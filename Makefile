@@ -13,7 +13,7 @@ DEMO ?= demo
 # the episode `make demo` draws, exports to MCAP and to USD (a cloth episode: actuators too)
 DEMO_EPISODE ?= cloth-s655263838-000000
 
-.PHONY: install demo test lint docs perf clean
+.PHONY: install demo test lint docs perf perf-gpu clean
 
 install: $(VENV)/.installed
 
@@ -68,11 +68,16 @@ lint: install
 # Refresh the schema tables in docs/format.md from pz_dataset/schema.py.
 docs: install
 	$(BIN)/python -m pz_dataset.schema --write docs/format.md
+	$(BIN)/python -m reference_model.params --write docs/reference_model.md
 
 # Measure and rewrite docs/performance.md (minutes; not part of the tests).
 perf: install
 	$(BIN)/python -m benchmarks.perf.compression
 	$(BIN)/python -m benchmarks.perf.loader
+
+# On a GPU machine: training and sampling throughput of the reference model.
+perf-gpu: install
+	$(BIN)/python -m reference_model.perf_gpu --out perf_gpu.json
 
 clean:
 	rm -rf $(VENV) $(DEMO) .pytest_cache .ruff_cache *.egg-info
