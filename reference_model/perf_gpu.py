@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from reference_model.config import SIZES, ModelConfig, ObjectiveConfig
 from reference_model.model import PointZero, count_parameters
@@ -133,21 +134,34 @@ def measure(size: str, *, device: torch.device, batch_size: int = 32, num_points
         torch.cuda.reset_peak_memory_stats(device)
     try:
         model.train()
+        flops = None
         for i in range(warmup + train_steps):
             if i == warmup:
                 _sync(device)
                 t0 = time.perf_counter()
-            with autocast():
-                loss, _ = training_loss(net, target, ob)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
+            # the first step counts the model FLOPs of forward + backward (matmuls and
+            # attention, as torch.utils.flop_counter sees them)
+            counter = FlopCounterMode(display=False) if i == 0 else contextlib.nullcontext()
+            with counter:
+                with autocast():
+                    loss, _ = training_loss(net, target, ob)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+            if i == 0:
+                flops = counter.get_total_flops()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
             opt.step()
         _sync(device)
         dt = time.perf_counter() - t0
+        peak = peak_flops(device) if bf16 else None
+        achieved = flops * train_steps / dt if flops else None
         result["train"] = {"steps_per_s": train_steps / dt,
                            "samples_per_s": train_steps * batch_size / dt,
                            "ms_per_step": 1e3 * dt / train_steps,
+                           "model_flops_per_step": flops, "achieved_tflops": (
+                               achieved / 1e12 if achieved else None),
+                           "peak_tflops": peak / 1e12 if peak else None,
+                           "mfu": achieved / peak if achieved and peak else None,
                            "peak_mem_gib": _peak_gib(device), "final_loss": float(loss.detach())}
     except torch.cuda.OutOfMemoryError:
         result["train"] = {"error": f"out of memory at batch {batch_size}"}
@@ -182,23 +196,45 @@ def measure(size: str, *, device: torch.device, batch_size: int = 32, num_points
     return result
 
 
+#: dense bf16 tensor-core peak [FLOP/s] by device name (vendor data sheets)
+PEAK_BF16 = {"H100 SXM": 989.4e12, "H100 80GB HBM3": 989.4e12, "H100 PCIe": 756.5e12,
+             "H100 NVL": 835.5e12, "H200": 989.4e12, "A100": 312e12}
+
+
+def peak_flops(device: torch.device) -> float | None:
+    """The device's dense bf16 peak, or None when the card is not in :data:`PEAK_BF16`."""
+    if device.type != "cuda":
+        return None
+    name = torch.cuda.get_device_name(device)
+    for key, value in PEAK_BF16.items():
+        if key in name:
+            return value
+    if "H100" in name:
+        return PEAK_BF16["H100 SXM"]
+    return None
+
+
 def _fmt(v: Any, spec: str) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
 
 def table(results: list[dict[str, Any]]) -> str:
     """Markdown table of :func:`measure` results."""
-    rows = ["| size | params | batch x N | train steps/s | train samples/s | train peak GiB | "
-            "sample scenes/s (S, steps) | sample peak GiB | flash |",
-            "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+    rows = ["| size | params | batch x N | train steps/s | train samples/s | model TFLOP/s | "
+            "MFU | train peak GiB | sample scenes/s (S, steps) | ms per scene | "
+            "sample peak GiB | flash |",
+            "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
     for r in results:
         tr, sa = r.get("train", {}), r.get("sample", {})
         rows.append(
             f"| {r['size']} | {r['parameters'] / 1e6:.1f}M | {r['batch_size']} x "
             f"{r['num_points']} | {tr.get('error') or _fmt(tr.get('steps_per_s'), '.2f')} | "
-            f"{_fmt(tr.get('samples_per_s'), '.1f')} | {_fmt(tr.get('peak_mem_gib'), '.2f')} | "
+            f"{_fmt(tr.get('samples_per_s'), '.1f')} | {_fmt(tr.get('achieved_tflops'), '.0f')} | "
+            f"{_fmt(tr.get('mfu'), '.1%')} | "
+            f"{_fmt(tr.get('peak_mem_gib'), '.2f')} | "
             f"{sa.get('error') or _fmt(sa.get('scenes_per_s'), '.2f')} ({sa.get('samples')}, "
-            f"{sa.get('euler_steps')}) | {_fmt(sa.get('peak_mem_gib'), '.2f')} | "
+            f"{sa.get('euler_steps')}) | {_fmt(sa.get('ms_per_scene'), '.1f')} | "
+            f"{_fmt(sa.get('peak_mem_gib'), '.2f')} | "
             f"{r.get('flash_attention')} |")
     return "\n".join(rows)
 
@@ -220,7 +256,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenes", type=int, default=20, help="scenes to time for sampling")
     p.add_argument("--precision", default="bf16", choices=("bf16", "fp32"))
     p.add_argument("--compile", action="store_true", help="torch.compile the training model")
+    p.add_argument("--write-doc", metavar="JSON", help="write the docs/performance.md "
+                   "section from a JSON this script wrote (on a GPU machine) and exit")
     args = p.parse_args(argv)
+    if args.write_doc:
+        return _write_doc(Path(args.write_doc))
     device = torch.device(args.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         print("no CUDA device; use --device cpu for a functional check", file=sys.stderr)
@@ -238,9 +278,35 @@ def main(argv: list[str] | None = None) -> int:
            "torch": torch.__version__, "python": platform.python_version(),
            "cuda": torch.version.cuda}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({"env": env, "results": results}, indent=1))
+    import datetime
+
+    Path(args.out).write_text(json.dumps({"env": env, "results": results,
+                                          "date": datetime.date.today().isoformat()}, indent=1))
     print(f"{env['device']}, torch {env['torch']}")
     print(table(results))
+    return 0
+
+
+def _write_doc(path: Path) -> int:
+    """The "Reference model on the GPU" section of docs/performance.md from a JSON."""
+    from benchmarks.perf.report import write_section
+
+    data = json.loads(path.read_text())
+    env, results = data["env"], data["results"]
+    r0 = results[0]
+    body = (f"Measured {data.get('date', '?')} on {env['device']} (the device tool's lent "
+            f"card), torch {env['torch']}, CUDA {env['cuda']}, by `python -m "
+            f"reference_model.perf_gpu`.\n\nSynthetic batches (`synthetic_batch`: rigidly "
+            f"moving random clouds, no dataset), N = {r0['num_points']} points, T = "
+            f"{r0['num_frames']}, {r0['objective']} objective, {r0['visual']} visual encoder "
+            f"(frozen, random weights), {r0['precision']} autocast, fused AdamW. Training: "
+            f"batch x N per step, forward + backward + optimizer step. Model FLOPs per step "
+            f"are counted by `torch.utils.flop_counter` on the first step (matmuls and "
+            f"attention, forward and backward); MFU = those FLOPs x steps/s / the card's dense "
+            f"bf16 peak ({r0.get('train', {}).get('peak_tflops') or '?'} TFLOP/s). Sampling: "
+            f"one scene at a time, S samples of N points, the context encoded once, four "
+            f"Euler steps.\n\n" + table(results) + "\n")
+    print("wrote", write_section("reference_gpu", "Reference model on the GPU", body))
     return 0
 
 

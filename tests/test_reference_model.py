@@ -501,3 +501,21 @@ def test_example_configs_parse():
     for f in files:
         cfg = load_config(TrainConfig, file=f)
         assert cfg.model.size in ("small", "base")
+
+
+def test_short_run_trains_and_scores_against_the_analytic_entries(loader_dir, tmp_path):
+    from reference_model.short_run import main as short_run
+
+    out = tmp_path / "short"
+    rc = short_run(["--train", str(loader_dir), "--eval", str(loader_dir), "--out", str(out),
+                    "--set", "steps=3", "--set", 'model.size="tiny"', "--set",
+                    "data.num_workers=0", "--set", "batch_size=2", "--set",
+                    "model.image_size=32", "--samples", "2", "--num-points", "64"])
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["step"] == 3 and summary["config"]["steps"] == 3
+    assert set(summary["emd_overall_cm"]) == {"pointzero-reg", "static", "nearest-track",
+                                              "rigid-fit"}
+    assert all(np.isfinite(v) for v in summary["emd_overall_cm"].values())
+    table = (out / "table.md").read_text()
+    assert "pointzero-reg-mean" in table and "static-mean" in table
