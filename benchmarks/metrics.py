@@ -11,7 +11,8 @@ paper's appendix, for corresponding, equal-size point sets P (pred) and G (gt):
 - ``chamfer``: (1/2N) sum_p min_g |p - g| + (1/2N) sum_g min_p |g - p| [m]
   (bi-directional, distances not squared; ignores correspondence);
 - ``emd``: min over permutations s of (1/N) sum_i |P_i - G_s(i)| [m], exact to a
-  certified relative gap of 1e-4 (``benchmarks/emd.py``; ``emd(...,
+  certified relative gap of 1e-4 (``benchmarks/emd.py`` on the CPU, the batched
+  auction of ``benchmarks/emd_torch.py`` for torch tensors on a GPU; ``emd(...,
   return_bound=True)`` also returns the proven lower bounds).
 
 ``curves(metric, pred_tracks, gt_tracks)`` evaluates a metric at every timestep
@@ -105,17 +106,30 @@ def _chamfer_torch(pred: Any, gt: Any, chunk_elems: int = 1 << 26) -> Any:
     return out.reshape(lead)
 
 
-def emd(pred: Any, gt: Any, *, return_bound: bool = False, rel_tol: float = 1e-4) -> Any:
+def emd(pred: Any, gt: Any, *, return_bound: bool = False, rel_tol: float = 1e-4,
+        backend: str = "auto") -> Any:
     """Earth Mover's Distance [m], shape (...): the mean distance of the optimal
     one-to-one matching, exact to a certified relative gap ``rel_tol``.
 
     With ``return_bound``, returns ``(value, lower)``: ``lower`` is a proven lower
-    bound of the optimum and ``value`` the cost of a real permutation. Torch input
-    is solved on the CPU and returned on its device."""
+    bound of the optimum and ``value`` the cost of a real permutation.
+
+    ``backend`` picks the solver: ``"cpu"`` is the numba auction of
+    ``benchmarks/emd.py``, one problem at a time in float64; ``"torch"`` is the
+    batched auction of ``benchmarks/emd_torch.py`` on the input's device (numpy input
+    goes to a CPU tensor), all leading indices solved together; ``"auto"`` (default)
+    takes ``"torch"`` for torch tensors on a CUDA device and ``"cpu"`` otherwise.
+    Results come back as the input's kind, dtype and device."""
+    _check(pred, gt)
+    if backend not in ("auto", "cpu", "torch"):
+        raise ValueError(f"backend must be 'auto', 'cpu' or 'torch', got {backend!r}")
+    torch_in = _is_torch(pred)
+    if backend == "auto":
+        backend = "torch" if torch_in and pred.device.type == "cuda" else "cpu"
+    if backend == "torch":
+        return _emd_torch(pred, gt, return_bound, rel_tol, torch_in)
     from benchmarks.emd import emd_assignment
 
-    _check(pred, gt)
-    torch_in = _is_torch(pred)
     p = pred.detach().cpu().double().numpy() if torch_in else np.asarray(pred, np.float64)
     g = gt.detach().cpu().double().numpy() if torch_in else np.asarray(gt, np.float64)
     lead = p.shape[:-2]
@@ -135,6 +149,25 @@ def emd(pred: Any, gt: Any, *, return_bound: bool = False, rel_tol: float = 1e-4
     else:
         dtype = np.result_type(pred.dtype, np.float32)
         val, low = val.astype(dtype), low.astype(dtype)
+    return (val, low) if return_bound else val
+
+
+def _emd_torch(pred: Any, gt: Any, return_bound: bool, rel_tol: float, torch_in: bool) -> Any:
+    import torch
+
+    from benchmarks.emd_torch import emd_batched
+
+    p = pred.detach() if torch_in else torch.from_numpy(np.asarray(pred, np.float64))
+    g = gt.detach() if torch_in else torch.from_numpy(np.asarray(gt, np.float64))
+    lead = tuple(p.shape[:-2])
+    n = p.shape[-2]
+    val, low = emd_batched(p.reshape(-1, n, 3), g.reshape(-1, n, 3), rel_tol=rel_tol)
+    val, low = val.reshape(lead), low.reshape(lead)
+    if torch_in:
+        val, low = val.to(pred.dtype), low.to(pred.dtype)
+    else:
+        dtype = np.result_type(pred.dtype, np.float32)
+        val, low = val.numpy().astype(dtype), low.numpy().astype(dtype)
     return (val, low) if return_bound else val
 
 
