@@ -36,7 +36,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--samples", type=int, default=10, help="samples per scene when scoring")
     p.add_argument("--num-points", type=int, default=512, help="benchmark points per scene")
+    p.add_argument("--write-doc", metavar="OUT", help="write the docs/performance.md section "
+                   "from a finished run's OUT folder (e.g. fetched from a GPU machine) and exit")
     args = p.parse_args(argv)
+    if args.write_doc:
+        return write_doc(Path(args.write_doc))
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
 
     from benchmarks.harness import run_model, write_results
@@ -68,7 +72,11 @@ def main(argv: list[str] | None = None) -> int:
         results.append(res)
     table = markdown_table(results)
     (out / "table.md").write_text(table + "\n")
-    summary = {"train_seconds": train_s, "step": ckpt.step, "metrics": ckpt.info.get("metrics"),
+    import torch
+
+    device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "CPU"
+    summary = {"device": device, "train_seconds": train_s, "step": ckpt.step,
+               "metrics": ckpt.info.get("metrics"),
                "config": ckpt.info.get("config"), "eval_scenes": len(ds),
                "train": args.train, "eval": args.eval, "samples": args.samples,
                "num_points": args.num_points,
@@ -77,6 +85,34 @@ def main(argv: list[str] | None = None) -> int:
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     print(table)
     print(json.dumps({k: summary[k] for k in ("train_seconds", "step", "emd_overall_cm")}))
+    return 0
+
+
+def write_doc(out: Path) -> int:
+    """The "Reference model: a short training run" section from ``summary.json`` and
+    ``table.md`` of a finished run."""
+    from benchmarks.perf.report import write_section
+
+    summary = json.loads((out / "summary.json").read_text())
+    cfg = summary.get("config") or {}
+    model, data, optim = cfg.get("model", {}), cfg.get("data", {}), cfg.get("optim", {})
+    metrics = summary.get("metrics") or {}
+    body = (f"{summary.get('device', 'GPU')}; {summary['step']} steps in "
+            f"{summary['train_seconds'] / 60:.1f} min, batch {cfg.get('batch_size')} x "
+            f"{data.get('num_points')} points, {cfg.get('precision')} precision; PointZero "
+            f"{model.get('size')} ({model.get('visual')} image encoder at "
+            f"{model.get('image_size')} px), objective {cfg.get('objective', {}).get('kind')}, "
+            f"AdamW lr {optim.get('lr')} with {optim.get('warmup_steps')} warm-up steps and a "
+            f"cosine decay, EMA {cfg.get('ema_decay')}; final training loss "
+            f"{metrics.get('loss', '?')}. Trained on `{summary['train']}`, scored with "
+            f"`benchmarks.harness.run_model` on the {summary['eval_scenes']} held-out "
+            f"episodes of `{summary['eval']}` (other seeds), {summary['samples']} samples, "
+            f"{summary['num_points']} benchmark points per scene, beside the analytic "
+            f"entries. Command: `python -m reference_model.short_run` (config "
+            f"`reference_model/configs/short_gpu.toml`).\n\n"
+            + (out / "table.md").read_text())
+    print("wrote", write_section("reference_short_run", "Reference model: a short training run",
+                                 body))
     return 0
 
 
