@@ -66,6 +66,10 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if (workers > 1 or ray) and str(out).startswith("memory://"):
+        raise ValueError(f"{out}: a memory:// folder lives in one process, so worker "
+                         "processes cannot write to it; use --workers 1 or a path or URL "
+                         "every worker can reach")
     report = GenerationReport()
     with DatasetWriter(out, episodes_per_shard=episodes_per_shard) as writer:
         _check_same_run(writer, generator, config, seed)

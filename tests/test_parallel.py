@@ -148,3 +148,17 @@ def test_unlisted_duplicate_shards(reference, tmp_path):
     sw.commit()
     with pytest.raises(DatasetFormatError, match="already listed"):
         DatasetWriter(str(out))
+
+
+def test_url_outputs(reference, tmp_path):
+    out = f"file://{tmp_path}/url"
+    report = generate_dataset(GENERATOR, small_config(), out, num_episodes=3, seed=5,
+                              progress=False, workers=2)
+    assert report.written == 3
+    ref = {e["episode_id"]: e["checksum"] for e in reference.entries}
+    got = pz_dataset.open(out).entries
+    assert {e["episode_id"]: e["checksum"] for e in got} == {e["episode_id"]: ref[e["episode_id"]]
+                                                            for e in got}
+    with pytest.raises(ValueError, match="memory://"):
+        generate_dataset(GENERATOR, small_config(), "memory://pz-par", num_episodes=2, seed=5,
+                         progress=False, workers=2)
