@@ -1,6 +1,7 @@
 """PyTorch loading: :class:`PointTrackDataset` and :class:`CategoryMixSampler`.
 
     >>> from torch.utils.data import DataLoader
+    >>> from pz_dataset.loader import AugmentConfig
     >>> from pz_dataset.torch import PointTrackDataset, CategoryMixSampler
     >>> ds = PointTrackDataset("data/", num_points=2048, augment=AugmentConfig())
     >>> sampler = CategoryMixSampler(ds, num_samples=10_000, seed=0)
