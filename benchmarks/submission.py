@@ -28,6 +28,7 @@ import logging
 import os
 import time
 import uuid
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -196,12 +197,24 @@ def _expected_shape(entry: dict[str, Any], samples: int, num_points: int) -> tup
     return (samples, int(entry["T"]), min(int(entry["N"]), num_points), 3)
 
 
+@dataclass
+class _Structure:
+    """What the metadata check found: the tracks group (None when the file cannot be
+    read further), S, the card, and the episodes already found bad."""
+
+    tracks: zarr.Group | None = None
+    samples: int = 0
+    card: dict[str, Any] = field(default_factory=dict)
+    bad: set[str] = field(default_factory=set)
+
+
 def _structure(loc: Location, entries: list[dict[str, Any]], num_points: int,
-               max_bytes: int | None, problems: list[str]) -> tuple[zarr.Group | None, int]:
-    """Check everything the metadata tells; returns the tracks group and S."""
+               max_bytes: int | None, problems: list[str]) -> _Structure:
+    """Check everything the metadata tells."""
+    out = _Structure()
     if not loc.fs.isdir(loc.root):
         problems.append("not found, or not a folder (a zarr group is expected)")
-        return None, 0
+        return out
     files = _files(loc)
     size = sum(s for _, s in files)
     try:
@@ -209,16 +222,18 @@ def _structure(loc: Location, entries: list[dict[str, Any]], num_points: int,
         attrs = dict(root.attrs)
     except Exception as exc:  # zarr raises many types for a broken store
         problems.append(f"not a zarr v3 group ({type(exc).__name__}: {exc})")
-        return None, 0
+        return out
     version = attrs.get("pz_predictions_version")
     if version != PREDICTIONS_VERSION:
         problems.append(f"pz_predictions_version is {version!r}, expected "
                         f"{PREDICTIONS_VERSION!r}")
     problems.extend(check_card(attrs.get("card")))
+    out.card = dict(attrs.get("card") or {})
     samples = attrs.get("samples")
     if not isinstance(samples, int) or isinstance(samples, bool) or samples < 1:
         problems.append(f"samples is {samples!r}, expected a positive integer")
         samples = 0
+    out.samples = samples
     if attrs.get("num_points") != num_points:
         problems.append(f"num_points is {attrs.get('num_points')!r}; the benchmark uses "
                         f"{num_points}")
@@ -232,7 +247,7 @@ def _structure(loc: Location, entries: list[dict[str, Any]], num_points: int,
     if limit is not None and size > limit:
         problems.append(f"oversized: {size:,} bytes on disk, at most {limit:,} expected "
                         f"for {len(entries)} scenes")
-        return None, samples
+        return out
     try:
         tracks = root[_TRACKS]
         if not isinstance(tracks, zarr.Group):
@@ -241,12 +256,13 @@ def _structure(loc: Location, entries: list[dict[str, Any]], num_points: int,
         others = set(tracks.group_keys())
     except Exception as exc:
         problems.append(f"no {_TRACKS!r} group ({type(exc).__name__}: {exc})")
-        return None, samples
+        return out
     wanted = [e["episode_id"] for e in entries]
     missing = [eid for eid in wanted if eid not in present]
     extra = sorted((present | others) - set(wanted))
     for eid in missing:
         problems.append(f"episode {eid}: missing")
+        out.bad.add(eid)
     for eid in extra:
         problems.append(f"episode {eid}: not in the split (extra)")
     listed = attrs.get("episode_ids")
@@ -259,11 +275,14 @@ def _structure(loc: Location, entries: list[dict[str, Any]], num_points: int,
         arr = tracks[eid]
         if arr.dtype != np.float32:
             problems.append(f"episode {eid}: dtype {arr.dtype}, expected float32")
+            out.bad.add(eid)
         want = _expected_shape(e, samples, num_points)
         if samples and tuple(arr.shape) != want:
             problems.append(f"episode {eid}: shape {tuple(arr.shape)}, expected {want} "
                             f"(samples, frames, points, xyz)")
-    return tracks, samples
+            out.bad.add(eid)
+    out.tracks = tracks
+    return out
 
 
 def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "test",
@@ -287,12 +306,12 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
     view, entries = select_entries(dataset, split, split_file=split_file)
     loc = Location(where)
     problems: list[str] = []
-    tracks, samples = _structure(loc, entries, num_points, max_bytes, problems)
+    checked = _structure(loc, entries, num_points, max_bytes, problems)
+    tracks, samples = checked.tracks, checked.samples
     if tracks is None or not samples:
         raise SubmissionError(where, problems)
     t0 = time.perf_counter()
-    bad_ids = {p.split(":")[0].removeprefix("episode ") for p in problems}
-    todo = [e for e in entries if e["episode_id"] not in bad_ids]
+    todo = [e for e in entries if e["episode_id"] not in checked.bad]
     scenes_out = []
     for scene, gt in benchmark_scenes(view, todo, num_points, desc="score", progress=progress):
         eid = scene.episode_id
@@ -318,8 +337,7 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
                            **scored})
     if problems:
         raise SubmissionError(where, problems)
-    root = zarr.open_group(store_for(loc, read_only=True), mode="r", zarr_format=3)
-    card = dict(root.attrs["card"])
+    card = checked.card
     return assemble_results(
         scenes_out, model=card["name"], card=card, data=dataset.url,
         **split_header(split, entries, split_file), samples=samples, seed=None,

@@ -115,20 +115,25 @@ def _footer(results: list[dict[str, Any]], statistic: str) -> str:
     return f"{statistic} ({KIND[statistic]}) over {n} scenes."
 
 
+def _cells(values: list[float | None], marks: list[str], missing: str,
+           styles: dict[str, str]) -> list[str]:
+    """A row's values as printed (two decimals, ``missing`` for None), each wrapped
+    in its mark's format string (``styles["best"]``, ``styles["second"]``)."""
+    out = []
+    for v, mark in zip(values, marks, strict=True):
+        text = missing if v is None else f"{v:.2f}"
+        out.append(styles[mark].format(text) if mark in styles else text)
+    return out
+
+
 def markdown_table(results: list[dict[str, Any]], statistic: str = "mean") -> str:
     """One row per results file: each group's four metrics at ``statistic``."""
     data = table_data(results, statistic)
     head = ["entry"] + [f"{g} {UNITS[m][0]}" for g, m in data.columns]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
     for res, values, marks in zip(results, data.values, data.marks, strict=True):
-        cells = [f"{res['model']}-{statistic}"]
-        for v, mark in zip(values, marks, strict=True):
-            text = "-" if v is None else f"{v:.2f}"
-            if mark == "best":
-                text = f"**{text}**"
-            elif mark == "second":
-                text = f"<u>{text}</u>"
-            cells.append(text)
+        cells = [f"{res['model']}-{statistic}",
+                 *_cells(values, marks, "-", {"best": "**{}**", "second": "<u>{}</u>"})]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n\n" + _footer(results, statistic)
 
@@ -177,14 +182,9 @@ def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
                                    for _, m in data.columns)]) + r" \\")
     lines.append(r"\midrule")
     for res, values, marks in zip(results, data.values, data.marks, strict=True):
-        cells = [latex_escape(f"{res['model']}-{statistic}")]
-        for v, mark in zip(values, marks, strict=True):
-            text = "--" if v is None else f"{v:.2f}"
-            if mark == "best":
-                text = rf"\textbf{{{text}}}"
-            elif mark == "second":
-                text = rf"\underline{{{text}}}"
-            cells.append(text)
+        cells = [latex_escape(f"{res['model']}-{statistic}"),
+                 *_cells(values, marks, "--", {"best": r"\textbf{{{}}}",
+                                               "second": r"\underline{{{}}}"})]
         lines.append(" & ".join(cells) + r" \\")
     lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
     return "\n".join(lines) + "\n"

@@ -58,7 +58,12 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
     counts = {"written": 0, "skipped": 0}
     bar = tqdm(entries, desc=f"convert to {to}", unit="ep", disable=not progress)
     if to == "mcap":
-        from pz_dataset.io.mcap_episodes import MCAP_SUFFIX, McapEpisodeError, read_entry
+        from pz_dataset.io.mcap_episodes import (
+            MCAP_SUFFIX,
+            McapEpisodeError,
+            read_entry,
+            write_episode_mcap,
+        )
 
         loc = Location(out)
         loc.fs.makedirs(loc.root, exist_ok=True)
@@ -72,11 +77,8 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
                 except McapEpisodeError:
                     log.warning("%s: unreadable, writing it again", loc.join(name))
             ep = ds[entry["episode_id"]]
-            _check(ep, entry)
-            from pz_dataset.io.mcap_episodes import write_episode_mcap
-
             write_episode_mcap(ep, loc.url_of(name) if loc.is_local else loc.join(name),
-                               viewing=viewing)
+                               viewing=viewing, checksum=_check(ep, entry))
             counts["written"] += 1
         return counts
     from pz_dataset.io.writer import DatasetWriter
@@ -103,7 +105,10 @@ def _load(ds, entry: dict[str, Any]):
     return ds[entry["episode_id"]]
 
 
-def _check(ep, entry: dict[str, Any]) -> None:
-    if entry.get("checksum") and ep.checksum() != entry["checksum"]:
+def _check(ep, entry: dict[str, Any]) -> str:
+    """The episode's checksum, which must be the manifest's."""
+    checksum = ep.checksum()
+    if entry.get("checksum") and checksum != entry["checksum"]:
         raise ConversionError(f"{entry['episode_id']}: source arrays do not match the "
                               f"manifest's checksum (run pz validate)")
+    return checksum

@@ -226,7 +226,7 @@ def _viewing_topics(ctx: Any, ep: Episode) -> None:
         scene.log(fm.SceneUpdate(entities=entities), log_time=ns)
 
 
-def _write_local(ep: Episode, path: str, viewing: bool) -> None:
+def _write_local(ep: Episode, path: str, viewing: bool, checksum: str) -> None:
     from foxglove import Channel, Context, Schema, open_mcap
     from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
@@ -254,19 +254,21 @@ def _write_local(ep: Episode, path: str, viewing: bool) -> None:
         writer.write_metadata(METADATA_NAME, {
             "format_version": FORMAT_VERSION, "episode_id": ep.episode_id,
             "meta": canonical_json(ep.meta), "dims": json.dumps(ep.dims, sort_keys=True),
-            "checksum": ep.checksum()})
+            "checksum": checksum})
     finally:
         writer.close()
 
 
 def write_episode_mcap(episode: Episode, out: str | os.PathLike[str], *,
-                       viewing: bool = True) -> str:
+                       viewing: bool = True, checksum: str | None = None) -> str:
     """Write one episode as an MCAP file (a path or fsspec URL); returns where.
 
     The file appears complete or not at all: it is written under a temporary
     name in the same folder and renamed (uploaded, then moved, on object
-    stores). ``viewing=False`` leaves out the Foxglove topics."""
+    stores). ``viewing=False`` leaves out the Foxglove topics; ``checksum`` is the
+    episode's :meth:`~pz_dataset.episode.Episode.checksum` when the caller has it."""
     episode.check_structure()
+    checksum = checksum or episode.checksum()
     text = os.fspath(out)
     parent, _, name = text.rpartition("/")
     loc = Location(parent or ".")
@@ -275,7 +277,7 @@ def write_episode_mcap(episode: Episode, out: str | os.PathLike[str], *,
     if loc.is_local:
         tmp = loc.join(tmp_name)
         try:
-            _write_local(episode, tmp, viewing)
+            _write_local(episode, tmp, viewing, checksum)
             os.replace(tmp, loc.join(name))
         finally:
             if os.path.exists(tmp):
@@ -283,7 +285,7 @@ def write_episode_mcap(episode: Episode, out: str | os.PathLike[str], *,
         return text
     with tempfile.TemporaryDirectory() as d:
         local = os.path.join(d, name)
-        _write_local(episode, local, viewing)
+        _write_local(episode, local, viewing, checksum)
         loc.fs.put_file(local, loc.join(tmp_name))
         loc.fs.mv(loc.join(tmp_name), loc.join(name))
     return text
