@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 from dataclasses import dataclass
 
 import torch
@@ -105,9 +106,18 @@ class EMDBatchResult:
         return torch.where(pos, ((self.value - self.lower) / safe).clamp_min(0), 0.0)
 
 
+def _interpreting() -> bool:
+    """Whether Triton runs its kernels in its CPU interpreter (``TRITON_INTERPRET=1``,
+    set before triton is imported): the kernels then run, slowly, on CPU tensors,
+    which is how the test suite checks them without a GPU."""
+    return triton is not None and os.environ.get("TRITON_INTERPRET") == "1"
+
+
 def triton_available(device: torch.device | str) -> bool:
-    """Whether the fused Triton rounds can run on ``device`` (CUDA with Triton)."""
-    return triton is not None and torch.device(device).type == "cuda"
+    """Whether the fused Triton rounds can run on ``device`` (CUDA with Triton, or
+    the CPU under Triton's interpreter)."""
+    kind = torch.device(device).type
+    return triton is not None and (kind == "cuda" or (kind == "cpu" and _interpreting()))
 
 
 def _validate(x: torch.Tensor, y: torch.Tensor) -> None:
@@ -230,7 +240,7 @@ class _Auction:
         self.b, self.n, self.dev = b, n, dev
         self.rel_tol, self.theta, self.max_phases = rel_tol, theta, max_phases
         self.use_triton = use_triton
-        self.use_graph = use_triton and use_graph
+        self.use_graph = use_triton and use_graph and dev.type == "cuda"
         self._graph: torch.cuda.CUDAGraph | None = None
         self.block = min(1024, 1 << max(0, n - 1).bit_length())  # columns per kernel step
         self.x64, self.y64 = x.double().contiguous(), y.double().contiguous()  # (B, N, 3)
@@ -484,7 +494,10 @@ class _Auction:
 
 
 def _programs(dev: torch.device) -> int:
-    """Programs of the persistent Triton kernels: a few per multiprocessor."""
+    """Programs of the persistent Triton kernels: a few per multiprocessor (four in
+    the interpreter, which runs them one after another)."""
+    if dev.type != "cuda":
+        return 4
     return 8 * torch.cuda.get_device_properties(dev).multi_processor_count
 
 

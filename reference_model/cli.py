@@ -87,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
     if trainer.is_main:
         last = result.losses[-1] if result.losses else None
         print(json.dumps({"out_dir": cfg.out_dir, "step": result.step, "loss": last,
-                          "checkpoint": str(result.checkpoint) if result.checkpoint else None}))
+                          "checkpoint": str(result.checkpoint) if result.checkpoint else None,
+                          "stopped_early": result.stopped_early}))
     return 0
 
 

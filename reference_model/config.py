@@ -267,6 +267,9 @@ class TrainConfig:
     tensorboard: bool = True
     #: torch.compile the model
     compile: bool = False
+    #: stop after this many seconds of training (0: no limit), with a checkpoint;
+    #: the schedule stays the one of ``steps``, so a resumed run finishes it
+    time_limit_s: float = 0.0
 
     def validate(self) -> None:
         if self.steps < 1 or self.batch_size < 1:
@@ -275,6 +278,8 @@ class TrainConfig:
             raise ValueError(f"ema_decay must lie in [0, 1), got {self.ema_decay}")
         if self.log_every < 1 or self.checkpoint_every < 1:
             raise ValueError("log_every and checkpoint_every must be >= 1")
+        if self.time_limit_s < 0:
+            raise ValueError(f"time_limit_s must be >= 0, got {self.time_limit_s}")
         if self.post.mode == "imitation" and self.objective.kind != "reg":
             raise ValueError("post.mode=imitation trains point tracks by regression: set "
                              "objective.kind=reg")

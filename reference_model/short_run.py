@@ -97,7 +97,10 @@ def write_doc(out: Path) -> int:
     cfg = summary.get("config") or {}
     model, data, optim = cfg.get("model", {}), cfg.get("data", {}), cfg.get("optim", {})
     metrics = summary.get("metrics") or {}
-    body = (f"{summary.get('device', 'GPU')}; {summary['step']} steps in "
+    planned = cfg.get("steps")
+    of = (f" of the {planned} planned (stopped by the time limit; the cosine schedule "
+          "had not ended)" if planned and summary["step"] < planned else "")
+    body = (f"{summary.get('device', 'GPU')}; {summary['step']} steps{of} in "
             f"{summary['train_seconds'] / 60:.1f} min, batch {cfg.get('batch_size')} x "
             f"{data.get('num_points')} points, {cfg.get('precision')} precision; PointZero "
             f"{model.get('size')} ({model.get('visual')} image encoder at "

@@ -136,6 +136,8 @@ class TrainResult:
     step: int
     losses: list[float] = field(default_factory=list)
     checkpoint: Path | None = None
+    #: True when ``cfg.time_limit_s`` ended the run before ``cfg.steps``
+    stopped_early: bool = False
 
 
 def _dist_env() -> tuple[int, int, int]:
@@ -466,12 +468,22 @@ class Trainer:
                     bar.set_postfix(loss=f"{metrics['loss']:.4f}")
                     if self.step % cfg.log_every == 0 or self.step == cfg.steps:
                         self._log(metrics, writer, seen / max(time.perf_counter() - t0, 1e-9))
-                    if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps:
+                    out_of_time = self._out_of_time(t0)
+                    if (self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps
+                            or out_of_time):
                         last_ckpt = self.save(metrics) or last_ckpt
                         if self.distributed:
                             dist.barrier()
-                    if self.step >= cfg.steps:
+                    if out_of_time:
+                        result.stopped_early = True
+                        if self.is_main:
+                            log.warning("time limit of %.0f s reached at step %d of %d: "
+                                        "stopped with a checkpoint", cfg.time_limit_s,
+                                        self.step, cfg.steps)
+                    if self.step >= cfg.steps or out_of_time:
                         break
+                if result.stopped_early:
+                    break
         finally:
             bar.close()
             if writer is not None:
@@ -482,6 +494,20 @@ class Trainer:
         result.step = self.step
         result.checkpoint = last_ckpt
         return result
+
+    def _out_of_time(self, t0: float) -> bool:
+        """Whether ``cfg.time_limit_s`` has passed since ``t0``; with several processes
+        rank 0's clock decides, checked every ``log_every`` steps so all stop together."""
+        limit = self.cfg.time_limit_s
+        if limit <= 0:
+            return False
+        if not self.distributed:
+            return time.perf_counter() - t0 >= limit
+        if self.step % self.cfg.log_every:
+            return False
+        flag = torch.tensor([float(time.perf_counter() - t0 >= limit)], device=self.device)
+        dist.broadcast(flag, src=0)
+        return bool(flag.item())
 
     def _log(self, metrics: dict[str, float], writer, samples_per_s: float) -> None:
         values = dict(metrics)

@@ -321,6 +321,22 @@ def test_resume_continues_with_identical_loss(loader_dir, tmp_path):
     assert result.losses == straight.losses[2:]
 
 
+def test_time_limit_stops_with_a_checkpoint_and_resumes(loader_dir, tmp_path):
+    # a limit far below one step's time stops after the first step, saved
+    cfg = train_config(loader_dir, tmp_path / "run", steps=50, time_limit_s=1e-9,
+                       ema_decay=0.0)
+    result = Trainer(cfg, progress=False).fit()
+    assert result.stopped_early and result.step == 1 and len(result.losses) == 1
+    assert load_checkpoint(tmp_path / "run").step == 1
+    resumed = Trainer(train_config(loader_dir, tmp_path / "run", steps=3, resume="auto"),
+                      progress=False)
+    assert resumed.step == 1
+    done = resumed.fit()
+    assert not done.stopped_early and done.step == 3
+    with pytest.raises(ValueError, match="time_limit_s"):
+        train_config(loader_dir, tmp_path / "x", time_limit_s=-1.0).validate()
+
+
 # ------------------------------------------------------------------ entries
 
 
