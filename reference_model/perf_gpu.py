@@ -294,10 +294,9 @@ def _write_doc(path: Path) -> int:
     data = json.loads(path.read_text())
     env, results = data["env"], data["results"]
     r0 = results[0]
-    body = (f"Measured {data.get('date', '?')} on {env['device']} (the device tool's lent "
-            f"card), torch {env['torch']}, CUDA {env['cuda']}, by `python -m "
-            f"reference_model.perf_gpu`.\n\nSynthetic batches (`synthetic_batch`: rigidly "
-            f"moving random clouds, no dataset), N = {r0['num_points']} points, T = "
+    body = (f"torch {env['torch']}, CUDA {env['cuda']}.\n\nSynthetic batches "
+            f"(`synthetic_batch`: rigidly moving random clouds, no dataset), "
+            f"N = {r0['num_points']} points, T = "
             f"{r0['num_frames']}, {r0['objective']} objective, {r0['visual']} visual encoder "
             f"(frozen, random weights), {r0['precision']} autocast, fused AdamW. Training: "
             f"batch x N per step, forward + backward + optimizer step. Model FLOPs per step "
@@ -306,7 +305,10 @@ def _write_doc(path: Path) -> int:
             f"bf16 peak ({r0.get('train', {}).get('peak_tflops') or '?'} TFLOP/s). Sampling: "
             f"one scene at a time, S samples of N points, the context encoded once, four "
             f"Euler steps.\n\n" + table(results) + "\n")
-    print("wrote", write_section("reference_gpu", "Reference model on the GPU", body))
+    print("wrote", write_section("reference_gpu", "Reference model on the GPU", body,
+                                 command="python -m reference_model.perf_gpu",
+                                 measured_on=f"{env['device']} (the device tool's lent card)",
+                                 date=data.get("date")))
     return 0
 
 

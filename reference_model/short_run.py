@@ -28,19 +28,25 @@ ANALYTIC = ("static", "nearest-track", "rigid-fit")
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--train", required=True, help="training dataset folder")
-    p.add_argument("--eval", required=True, help="held-out dataset folder")
-    p.add_argument("--out", required=True, help="folder for the results, table and summary")
+    p.add_argument("--train", help="training dataset folder")
+    p.add_argument("--eval", help="held-out dataset folder")
+    p.add_argument("--out", help="folder for the results, table and summary")
     p.add_argument("--run-dir", help="training run folder (default: OUT/run)")
     p.add_argument("--config", default=str(Path(__file__).parent / "configs" / "short_gpu.toml"))
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--samples", type=int, default=10, help="samples per scene when scoring")
     p.add_argument("--num-points", type=int, default=512, help="benchmark points per scene")
+    p.add_argument("--describe", default="", metavar="TEXT",
+                   help="how the training and held-out data were made (kept in summary.json "
+                   "and the docs section)")
     p.add_argument("--write-doc", metavar="OUT", help="write the docs/performance.md section "
                    "from a finished run's OUT folder (e.g. fetched from a GPU machine) and exit")
     args = p.parse_args(argv)
     if args.write_doc:
         return write_doc(Path(args.write_doc))
+    missing = [f"--{a}" for a in ("train", "eval", "out") if not getattr(args, a)]
+    if missing:
+        p.error(f"{', '.join(missing)} required (or --write-doc OUT)")
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
 
     from benchmarks.harness import run_model, write_results
@@ -74,12 +80,16 @@ def main(argv: list[str] | None = None) -> int:
     (out / "table.md").write_text(table + "\n")
     import torch
 
+    from benchmarks.perf.report import machine
+
     device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "CPU"
-    summary = {"device": device, "train_seconds": train_s, "step": ckpt.step,
+    summary = {"device": device, "host": machine(), "date": time.strftime("%Y-%m-%d"),
+               "train_seconds": train_s, "step": ckpt.step,
                "metrics": ckpt.info.get("metrics"),
                "config": ckpt.info.get("config"), "eval_scenes": len(ds),
-               "train": args.train, "eval": args.eval, "samples": args.samples,
-               "num_points": args.num_points,
+               "train": args.train, "eval": args.eval, "data_note": args.describe,
+               "samples": args.samples, "num_points": args.num_points,
+               "overrides": " ".join(f"--set {kv}" for kv in args.set),
                "emd_overall_cm": {r["model"]: 100 * r["summary"]["mean"]["emd"]["overall"]
                                   for r in results}}
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
@@ -100,22 +110,29 @@ def write_doc(out: Path) -> int:
     planned = cfg.get("steps")
     of = (f" of the {planned} planned (stopped by the time limit; the cosine schedule "
           "had not ended)" if planned and summary["step"] < planned else "")
-    body = (f"{summary.get('device', 'GPU')}; {summary['step']} steps{of} in "
+    body = (f"{summary['step']} steps{of} in "
             f"{summary['train_seconds'] / 60:.1f} min, batch {cfg.get('batch_size')} x "
             f"{data.get('num_points')} points, {cfg.get('precision')} precision; PointZero "
             f"{model.get('size')} ({model.get('visual')} image encoder at "
             f"{model.get('image_size')} px), objective {cfg.get('objective', {}).get('kind')}, "
             f"AdamW lr {optim.get('lr')} with {optim.get('warmup_steps')} warm-up steps and a "
             f"cosine decay, EMA {cfg.get('ema_decay')}; final training loss "
-            f"{metrics.get('loss', '?')}. Trained on `{summary['train']}`, scored with "
+            f"{metrics.get('loss', '?')}. "
+            + (f"Data: {summary['data_note'].rstrip('.')}. " if summary.get("data_note") else "")
+            + f"Trained on `{summary['train']}`, scored with "
             f"`benchmarks.harness.run_model` on the {summary['eval_scenes']} held-out "
             f"episodes of `{summary['eval']}` (other seeds), {summary['samples']} samples, "
             f"{summary['num_points']} benchmark points per scene, beside the analytic "
-            f"entries. Command: `python -m reference_model.short_run` (config "
-            f"`reference_model/configs/short_gpu.toml`).\n\n"
+            f"entries. Config `reference_model/configs/short_gpu.toml`"
+            + (f" with {summary['overrides']}" if summary.get("overrides") else "")
+            + ".\n\n"
             + (out / "table.md").read_text())
-    print("wrote", write_section("reference_short_run", "Reference model: a short training run",
-                                 body))
+    on_gpu = summary.get("device", "CPU") != "CPU"
+    name, title = (("reference_short_run", "Reference model: a short training run") if on_gpu
+                   else ("reference_short_run_cpu", "Reference model: a short CPU training run"))
+    print("wrote", write_section(name, title, body, command="python -m reference_model.short_run",
+                                 measured_on=f"{summary.get('device', '?')} (host "
+                                 f"{summary.get('host', '?')})", date=summary.get("date")))
     return 0
 
 

@@ -519,7 +519,8 @@ def test_example_configs_parse():
         assert cfg.model.size in ("small", "base")
 
 
-def test_short_run_trains_and_scores_against_the_analytic_entries(loader_dir, tmp_path):
+def test_short_run_trains_and_scores_against_the_analytic_entries(loader_dir, tmp_path,
+                                                                  monkeypatch):
     from reference_model.short_run import main as short_run
 
     out = tmp_path / "short"
@@ -535,3 +536,13 @@ def test_short_run_trains_and_scores_against_the_analytic_entries(loader_dir, tm
     assert all(np.isfinite(v) for v in summary["emd_overall_cm"].values())
     table = (out / "table.md").read_text()
     assert "pointzero-reg-mean" in table and "static-mean" in table
+    # the docs section: named after the device, with the run's figures and table
+    from benchmarks.perf import report
+
+    doc = tmp_path / "performance.md"
+    monkeypatch.setattr(report, "DOC", doc)
+    assert short_run(["--write-doc", str(out)]) == 0
+    text = doc.read_text()
+    assert "## Reference model: a short CPU training run" in text
+    assert "<!-- perf:reference_short_run_cpu:begin -->" in text
+    assert "3 steps in" in text and "with --set steps=3" in text and table.strip() in text

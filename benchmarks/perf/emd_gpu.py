@@ -188,9 +188,7 @@ def render(fig: dict) -> str:
                   "300k EMDs [min]", "max certified gap", "uncertified", "phases",
                   "rounds", "lower <= scipy <= value", "value - scipy (rel., max)"], rows)
     return (f"`benchmarks.emd_torch.emd_batched`, {fig['kernel']} rounds, on "
-            f"{fig['gpu']} (torch {fig['torch']}; host {fig['host']}; measured "
-            f"{fig['date']}; the line above names the machine that wrote this section "
-            f"from the figures): one batch of {fig['batch']} problems "
+            f"{fig['gpu']} (torch {fig['torch']}): one batch of {fig['batch']} problems "
             f"of N = {fig['n']} points per kind, rel_tol {fig['rel_tol']:g}, after a "
             "warm-up call. '300k EMDs' extrapolates the batch rate to the benchmark's "
             "30k scenes x 10 samples; the scipy check (CPU, float64) covers the first "
@@ -221,7 +219,9 @@ def main() -> None:
     body = render(fig)
     print(body)
     if not args.no_write and fig["device"].startswith("cuda"):
-        print("wrote", write_section("emd_gpu", "Exact EMD on the GPU", body))
+        print("wrote", write_section("emd_gpu", "Exact EMD on the GPU", body,
+                                     measured_on=f"{fig['gpu']} (host {fig['host']})",
+                                     date=fig["date"]))
 
 
 if __name__ == "__main__":
