@@ -110,21 +110,26 @@ def write_doc(out: Path) -> int:
     planned = cfg.get("steps")
     of = (f" of the {planned} planned (stopped by the time limit; the cosine schedule "
           "had not ended)" if planned and summary["step"] < planned else "")
+    prec = cfg.get("precision")
+    prec = "auto precision (bf16 on a GPU, fp32 on a CPU)" if prec == "auto" else f"{prec}"
+    loss = metrics.get("loss")
+    where = (f"Data: {summary['data_note'].rstrip('.')}. Trained on the training episodes"
+             if summary.get("data_note") else f"Trained on `{summary['train']}`")
+    held_out = ("held-out episodes" if summary.get("data_note")
+                else f"held-out episodes of `{summary['eval']}` (other seeds)")
     body = (f"{summary['step']} steps{of} in "
             f"{summary['train_seconds'] / 60:.1f} min, batch {cfg.get('batch_size')} x "
-            f"{data.get('num_points')} points, {cfg.get('precision')} precision; PointZero "
+            f"{data.get('num_points')} points, {prec}; PointZero "
             f"{model.get('size')} ({model.get('visual')} image encoder at "
             f"{model.get('image_size')} px), objective {cfg.get('objective', {}).get('kind')}, "
             f"AdamW lr {optim.get('lr')} with {optim.get('warmup_steps')} warm-up steps and a "
             f"cosine decay, EMA {cfg.get('ema_decay')}; final training loss "
-            f"{metrics.get('loss', '?')}. "
-            + (f"Data: {summary['data_note'].rstrip('.')}. " if summary.get("data_note") else "")
-            + f"Trained on `{summary['train']}`, scored with "
-            f"`benchmarks.harness.run_model` on the {summary['eval_scenes']} held-out "
-            f"episodes of `{summary['eval']}` (other seeds), {summary['samples']} samples, "
-            f"{summary['num_points']} benchmark points per scene, beside the analytic "
-            f"entries. Config `reference_model/configs/short_gpu.toml`"
-            + (f" with {summary['overrides']}" if summary.get("overrides") else "")
+            f"{f'{loss:.4g}' if isinstance(loss, float) else '?'}. {where}, scored with "
+            f"`benchmarks.harness.run_model` on the {summary['eval_scenes']} {held_out}, "
+            f"{summary['samples']} samples, {summary['num_points']} benchmark points per "
+            f"scene, beside the analytic entries. Config "
+            f"`reference_model/configs/short_gpu.toml`"
+            + (f" with `{summary['overrides']}`" if summary.get("overrides") else "")
             + ".\n\n"
             + (out / "table.md").read_text())
     on_gpu = summary.get("device", "CPU") != "CPU"

@@ -545,4 +545,4 @@ def test_short_run_trains_and_scores_against_the_analytic_entries(loader_dir, tm
     text = doc.read_text()
     assert "## Reference model: a short CPU training run" in text
     assert "<!-- perf:reference_short_run_cpu:begin -->" in text
-    assert "3 steps in" in text and "with --set steps=3" in text and table.strip() in text
+    assert "3 steps in" in text and "with `--set steps=3" in text and table.strip() in text
