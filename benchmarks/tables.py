@@ -111,7 +111,7 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
 
 
 def _footer(results: list[dict[str, Any]], statistic: str) -> str:
-    n = sorted({res["num_scenes"] for res in results})
+    n = ", ".join(str(k) for k in sorted({res["num_scenes"] for res in results}))
     return f"{statistic} ({KIND[statistic]}) over {n} scenes."
 
 

@@ -109,6 +109,9 @@ def test_latex_structure_marks_and_escaping():
         for tex, mdc in zip(tex_row[1:], md_row, strict=True):
             assert tex.startswith(r"\textbf") == mdc.strip(" |").startswith("**")
             assert tex.startswith(r"\underline") == mdc.strip(" |").startswith("<u>")
+    scenes = ", ".join(str(n) for n in sorted({r["num_scenes"] for r in rows}))
+    assert markdown_table(rows).rstrip().endswith(f"over {scenes} scenes.")
+    assert "[" not in markdown_table(rows).splitlines()[-1]
 
 
 def test_latex_escape_leaves_no_special_character():
