@@ -5,7 +5,8 @@ not squared): a linear assignment problem. :func:`emd_assignment` solves it by
 Bertsekas' auction algorithm with epsilon scaling (compiled with numba) on a
 sparse candidate graph (each point's k nearest neighbours in the other set,
 plus the edges the certificate below asks for), and proves the result with a
-dual bound computed over all N^2 pairs:
+dual bound that takes every pair into account (its minima are exact, found
+through a grid without visiting all N^2 pairs; see ``_certify``):
 
 - the auction ends with prices p_j and an assignment in which every point's
   match is within epsilon of its best value ``c_ij + p_j``;
@@ -36,7 +37,7 @@ except ImportError:  # pragma: no cover - numba is a core dependency
 __all__ = ["EMDResult", "emd_assignment"]
 
 #: epsilon-scaling factor between auction phases
-_THETA = 5.0
+_THETA = 10.0
 
 
 @dataclass
@@ -125,39 +126,47 @@ def _auction(ptr, idx, cost, prices, eps, max_bids, assign, owner, reset):
 
 
 @_jit(parallel=True, fastmath={"nnan", "ninf", "nsz", "reassoc", "contract"})
-def _certify(x, y, prices, current, eps, best_v, extra, rows):
-    """Dense pass over the pairs of the given rows: best_v[i] = min_j (|x_i - y_j| + p_j),
+def _certify(x, y, prices, current, eps, best_v, extra, rows, pmin, h, lo, dims, start, order):
+    """Pass over the pairs of the given rows: best_v[i] = min_j (|x_i - y_j| + p_j),
     and in extra[i] up to extra.shape[1] objects j with |x_i - y_j| + p_j <
     current[i] - eps (-1 where fewer): the edges that the candidate graph misses.
 
-    The minimum is a reduction that the compiler may reorder and vectorize (exact:
-    a minimum does not round); square roots stay exact (no approximate-math flag)."""
-    n = x.shape[0]
+    Exact without visiting all N^2 pairs: prices are at least ``pmin``, so an object
+    farther than ``R_i = current[i] - pmin`` from x_i has a value of at least
+    ``current[i]``, which person i's own object attains. Only the grid cells
+    (``_grid_build``'s, over y) that meet the box of half-width R_i (a hair wider,
+    for rounding) are visited. The minimum is a reduction that the compiler may
+    reorder (exact: a minimum does not round); square roots stay exact."""
     m = extra.shape[1]
     for r in _nb.prange(rows.shape[0]):
         i = rows[r]
         xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
-        bv = np.inf
-        for j in range(n):
-            d0 = xi0 - y[j, 0]
-            d1 = xi1 - y[j, 1]
-            d2 = xi2 - y[j, 2]
-            bv = min(bv, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + prices[j])
-        best_v[i] = bv
+        bv = current[i]
+        rad = (current[i] - pmin) * (1.0 + 1e-9) + 1e-300
+        a0 = min(max(int(math.floor((xi0 - rad - lo[0]) / h)), 0), dims[0] - 1)
+        a1 = min(max(int(math.floor((xi0 + rad - lo[0]) / h)), 0), dims[0] - 1)
+        b0 = min(max(int(math.floor((xi1 - rad - lo[1]) / h)), 0), dims[1] - 1)
+        b1 = min(max(int(math.floor((xi1 + rad - lo[1]) / h)), 0), dims[1] - 1)
+        c0 = min(max(int(math.floor((xi2 - rad - lo[2]) / h)), 0), dims[2] - 1)
+        c1 = min(max(int(math.floor((xi2 + rad - lo[2]) / h)), 0), dims[2] - 1)
         for t in range(m):
             extra[i, t] = -1
         limit = current[i] - eps
-        if bv < limit:  # a better match outside the graph: collect some (rare)
-            found = 0
-            for j in range(n):
-                d0 = xi0 - y[j, 0]
-                d1 = xi1 - y[j, 1]
-                d2 = xi2 - y[j, 2]
-                if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + prices[j] < limit:
-                    extra[i, found] = j
-                    found += 1
-                    if found == m:
-                        break
+        found = 0
+        for ax in range(a0, a1 + 1):
+            for ay in range(b0, b1 + 1):
+                base = (ax * dims[1] + ay) * dims[2]
+                for t in range(start[base + c0], start[base + c1 + 1]):
+                    j = order[t]
+                    d0 = xi0 - y[j, 0]
+                    d1 = xi1 - y[j, 1]
+                    d2 = xi2 - y[j, 2]
+                    v = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + prices[j]
+                    bv = min(bv, v)
+                    if v < limit and found < m:  # a better match outside the graph (rare)
+                        extra[i, found] = j
+                        found += 1
+        best_v[i] = bv
 
 
 @_jit()
@@ -246,9 +255,10 @@ def _grid_knn(x, y, k, h, lo, dims, start, order, out_j, out_d):
             out_j[i, t] = bj[t]
             out_d[i, t] = math.sqrt(bd[t])
 
-def _knn(x: np.ndarray, y: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def _knn(x: np.ndarray, y: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, tuple]:
     """The k nearest points of y to each point of x (ids, distances), exact, through a
-    uniform grid of about k points per cell, searched in shells of cells (numba)."""
+    uniform grid of about k points per cell, searched in shells of cells (numba); and
+    the grid (cell size, origin, dims, cell starts, point order) for ``_certify``."""
     n = len(y)
     k = min(k, n)
     lo = np.minimum(x.min(0), y.min(0))
@@ -260,7 +270,7 @@ def _knn(x: np.ndarray, y: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     out_j = np.empty((len(x), k), np.int64)
     out_d = np.empty((len(x), k))
     _grid_knn(x, y, k, h, lo, dims, start, order, out_j, out_d)
-    return out_j, out_d
+    return out_j, out_d, (h, lo, dims, start, order)
 
 
 @_jit()
@@ -298,7 +308,7 @@ def _csr(x, y, rows, cols):
     return out_ptr, out_idx[:m], cost[:m]
 
 
-def emd_assignment(x: np.ndarray, y: np.ndarray, *, rel_tol: float = 1e-4, k: int = 10,
+def emd_assignment(x: np.ndarray, y: np.ndarray, *, rel_tol: float = 1e-4, k: int = 16,
                    max_rounds: int = 30) -> EMDResult:
     """Optimal (to ``rel_tol``, certified) assignment between point sets x and y.
 
@@ -315,7 +325,7 @@ def emd_assignment(x: np.ndarray, y: np.ndarray, *, rel_tol: float = 1e-4, k: in
     if n == 1:
         v = float(np.linalg.norm(x[0] - y[0]))
         return EMDResult(v, v, np.zeros(1, dtype=np.int64), 1, 0)
-    knn_j, knn_d = _knn(x, y, max(2, k))
+    knn_j, knn_d, grid = _knn(x, y, max(2, k))
     assign = np.empty(n, dtype=np.int64)
     owner = np.empty(n, dtype=np.int64)
     # a perfect matching inside the candidate graph: greedy on the kNN edges, the
@@ -370,7 +380,8 @@ def emd_assignment(x: np.ndarray, y: np.ndarray, *, rel_tol: float = 1e-4, k: in
             # has no new violation, and its old bound u_i stays dual feasible
             changed = (assign != before_assign) | (prices[assign] != before_prices[assign])
             check = np.nonzero(changed)[0]
-        _certify(x, y, prices, current, eps_final, best_v, extra, check)
+        _certify(x, y, prices, current, eps_final, best_v, extra, check,
+                 float(prices.min()), *grid)
         lower = min(float((best_v.sum() - prices.sum()) / n), value)
         if value - lower <= rel_tol * value or dense:
             return EMDResult(value, lower, assign.copy(), int(ptr[-1]), rnd)

@@ -78,6 +78,34 @@ def test_grid_knn_matches_a_kd_tree():
     rng = np.random.default_rng(4)
     for y in (rng.random((500, 3)), rng.normal(size=(500, 3)) * [1.0, 0.01, 3.0]):
         x = rng.random((300, 3))
-        j, d = _knn(x, y, 7)
+        j, d, _ = _knn(x, y, 7)
         d_ref, _ = cKDTree(y).query(x, k=7)
         np.testing.assert_allclose(d, d_ref, rtol=1e-12)
+
+
+@pytest.mark.parametrize("spread", [0.0, 0.05, 0.5, 3.0])
+def test_certificate_pass_finds_the_dense_minimum(spread):
+    """The grid-pruned certificate pass equals the minimum over all N^2 pairs, for
+    prices of any spread (3.0: the box covers the whole grid), and lists exactly the
+    objects that beat a person's current value (up to its capacity)."""
+    from benchmarks.emd import _certify, _knn
+
+    rng = np.random.default_rng(int(spread * 100))
+    n = 300
+    x = rng.random((n, 3)) * [1.0, 0.3, 2.0]
+    y = rng.random((n, 3)) * [1.0, 0.3, 2.0] + [0.1, 0.0, -0.2]
+    _, _, grid = _knn(x, y, 8)
+    prices = 0.2 + rng.random(n) * spread
+    assign = rng.permutation(n)
+    dense = np.sqrt(((x[:, None] - y[None]) ** 2).sum(-1)) + prices[None]
+    current = dense[np.arange(n), assign]
+    best_v = np.empty(n)
+    extra = np.empty((n, 4), dtype=np.int64)
+    eps = 1e-3
+    rows = np.arange(n)
+    _certify(x, y, prices, current, eps, best_v, extra, rows, float(prices.min()), *grid)
+    np.testing.assert_allclose(best_v, dense.min(1), rtol=1e-14, atol=0)
+    for i in range(n):
+        better = set(np.nonzero(dense[i] < current[i] - eps)[0].tolist())
+        listed = [j for j in extra[i] if j >= 0]
+        assert set(listed) <= better and len(listed) == min(len(better), extra.shape[1])

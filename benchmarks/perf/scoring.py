@@ -69,7 +69,10 @@ def main() -> None:
             f"{args.scenes} scenes, one process on the CPU. Calibration {cal:.0f} ms.\n\n"
             + table(["part", "ms per scene"], rows)
             + f"\n\n{1 / total:.1f} scenes per second: a 30,000-scene test split with ten "
-              f"samples takes about {hours:.1f} h on this machine (GPU path not yet built).")
+              f"samples takes about {hours:.1f} h on this machine. The batched GPU EMD "
+              "(`benchmarks.emd_torch`, `metrics.emd(backend='torch')`) is the path for "
+              "the full split; its speed is in the section \"Exact EMD on the GPU\" once "
+              "measured.")
     print(body)
     if not args.no_write:
         print("wrote", write_section("scoring", "Scoring throughput", body))
