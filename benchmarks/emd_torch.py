@@ -43,6 +43,8 @@ from dataclasses import dataclass
 
 import torch
 
+from benchmarks.metrics import MetricInputError
+
 try:
     import triton
     import triton.language as tl
@@ -63,18 +65,6 @@ _UP = 1.0 + 2 * _F32_EPS
 _TINY = 1e-30
 #: relative margin taken off the float64 lower bound for its own rounding
 _F64_MARGIN = 1e-12
-
-
-class EMDInputError(ValueError):
-    """The point sets cannot be matched; the message says why."""
-
-
-def _input_error(msg: str) -> Exception:
-    try:  # the metrics' error type, so that callers catch one class
-        from benchmarks.metrics import MetricInputError
-    except ImportError:  # pragma: no cover - same package
-        return EMDInputError(msg)
-    return MetricInputError(msg)
 
 
 @dataclass
@@ -123,21 +113,21 @@ def triton_available(device: torch.device | str) -> bool:
 def _validate(x: torch.Tensor, y: torch.Tensor) -> None:
     for name, a in (("x", x), ("y", y)):
         if not isinstance(a, torch.Tensor):
-            raise _input_error(f"{name} must be a torch tensor, got {type(a).__name__}")
+            raise MetricInputError(f"{name} must be a torch tensor, got {type(a).__name__}")
         if a.dim() != 3 or a.shape[-1] != 3:
-            raise _input_error(f"{name} must have shape (B, N, 3), got {tuple(a.shape)}")
+            raise MetricInputError(f"{name} must have shape (B, N, 3), got {tuple(a.shape)}")
         if a.shape[1] == 0:
-            raise _input_error(f"{name} has no points (N = 0)")
+            raise MetricInputError(f"{name} has no points (N = 0)")
         if not a.is_floating_point():
-            raise _input_error(f"{name} must be a floating-point tensor, got {a.dtype}")
+            raise MetricInputError(f"{name} must be a floating-point tensor, got {a.dtype}")
     if x.shape != y.shape:
-        raise _input_error(f"x {tuple(x.shape)} and y {tuple(y.shape)} differ in shape; "
+        raise MetricInputError(f"x {tuple(x.shape)} and y {tuple(y.shape)} differ in shape; "
                            "the EMD matches equal-size point sets")
     if x.device != y.device:
-        raise _input_error(f"x is on {x.device} and y on {y.device}")
+        raise MetricInputError(f"x is on {x.device} and y on {y.device}")
     for name, a in (("x", x), ("y", y)):
         if not bool(torch.isfinite(a).all()):
-            raise _input_error(f"{name} holds NaN or infinite values")
+            raise MetricInputError(f"{name} holds NaN or infinite values")
 
 
 def emd_batched(x: torch.Tensor, y: torch.Tensor, *, rel_tol: float = 1e-4,

@@ -61,6 +61,23 @@ def _subtypes(config_cls: type) -> tuple[str, ...]:
     return tuple(config_cls().subtypes) if "subtypes" in names else ()
 
 
+def check_run_options(args: argparse.Namespace, *, out_hint: str = "") -> int | None:
+    """The options every generating command shares (``--out``, ``--episodes-per-shard``,
+    ``--workers``): the worker count, or None after logging what is wrong."""
+    from generators.parallel import workers_option
+
+    if not args.out:
+        log.error("--out is required%s", out_hint)
+        return None
+    if args.episodes_per_shard < 1:
+        log.error("--episodes-per-shard must be >= 1")
+        return None
+    workers = workers_option(args.workers)
+    if workers is None:
+        log.error("--workers must be >= 1")
+    return workers
+
+
 def run(args: argparse.Namespace) -> int:
     g = get_generator(args.generator)
     try:
@@ -79,17 +96,11 @@ def run(args: argparse.Namespace) -> int:
     if args.show_config:
         print(json.dumps(to_dict(config), indent=2))
         return 0
-    if not args.out:
-        log.error("--out is required")
+    if args.num_episodes < 0:
+        log.error("--num-episodes must be >= 0")
         return 2
-    if args.num_episodes < 0 or args.episodes_per_shard < 1:
-        log.error("--num-episodes must be >= 0 and --episodes-per-shard >= 1")
-        return 2
-    from generators.parallel import workers_option
-
-    workers = workers_option(args.workers)
+    workers = check_run_options(args)
     if workers is None:
-        log.error("--workers must be >= 1")
         return 2
     report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
                               seed=args.seed, episodes_per_shard=args.episodes_per_shard,

@@ -606,17 +606,10 @@ def run_command(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(text)
         return 0
-    if not args.out:
-        log.error("--out is required (or --dry-run)")
-        return 2
-    if args.episodes_per_shard < 1:
-        log.error("--episodes-per-shard must be >= 1")
-        return 2
-    from generators.parallel import workers_option
+    from generators.cli import check_run_options  # lazily: generators.cli imports this module
 
-    workers = workers_option(args.workers)
+    workers = check_run_options(args, out_hint=" (or --dry-run)")
     if workers is None:
-        log.error("--workers must be >= 1")
         return 2
     print(text, flush=True)
     reports = run_mix(plan, args.out, workers=workers, ray=args.ray,

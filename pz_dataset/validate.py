@@ -263,8 +263,7 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
 
 def _validate_mcap(loc: Location, check_arrays: bool, progress, bad, report: Report) -> None:
     """A folder of MCAP episodes: each file's record, duplicates, then the arrays."""
-    from pz_dataset.io.mcap_episodes import MCAP_SUFFIX, read_entry, verify_file
-    from pz_dataset.io.reader import McapDataset
+    from pz_dataset.io.mcap_episodes import MCAP_SUFFIX, load_all, read_entry, verify_file
 
     entries = []
     for name in loc.listdir():
@@ -283,7 +282,6 @@ def _validate_mcap(loc: Location, check_arrays: bool, progress, bad, report: Rep
         bad("-", "manifest", f"episode ids in more than one file: {dup[:5]}")
     if not check_arrays:
         return
-    ds = McapDataset(loc, None, entries)  # type: ignore[arg-type]
     items: Iterable[int] = range(len(entries))
     if progress is not None:
         items = progress(items)
@@ -291,7 +289,7 @@ def _validate_mcap(loc: Location, check_arrays: bool, progress, bad, report: Rep
         for message in verify_file(loc, entries[i]):
             bad(entries[i]["episode_id"], "shard", f"{entries[i]['shard']}: {message}")
         try:
-            report.problems.extend(check_episode(ds[i], entries[i]))
+            report.problems.extend(check_episode(load_all(loc, entries[i]), entries[i]))
         except ShardError as exc:
             field_name = next((n for n in FIELD_NAMES if f"'{n}'" in str(exc)), "shard")
             bad(entries[i]["episode_id"], field_name, str(exc))

@@ -82,6 +82,8 @@ class PointZeroEntry:
             precision == "bf16" or (precision == "auto" and torch.cuda.is_bf16_supported()))
         self.name = f"pointzero-{kind}"
         self.deterministic = kind == "reg"
+        #: the checkpoint's config.json (step, the training config, its last metrics)
+        self.checkpoint_info: dict[str, Any] = ckpt.info
         train = ckpt.info.get("config", {})
         self.card: dict[str, Any] = {
             "name": self.name, "parameters": count_parameters(self.model),

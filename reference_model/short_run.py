@@ -53,7 +53,6 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.protocol import get_model
     from benchmarks.tables import markdown_table
     from pz_dataset.io.reader import open_dataset
-    from reference_model.checkpoint import load_checkpoint
     from reference_model.cli import main as train_main
     from reference_model.entry import PointZeroEntry
 
@@ -66,9 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     if rc:
         return rc
     train_s = time.perf_counter() - t0
-    ckpt = load_checkpoint(str(run_dir))
     entry = PointZeroEntry(str(run_dir))
-    entry.name = f"pointzero-{entry.objective.kind}"
+    info = entry.checkpoint_info
     ds = open_dataset(args.eval)
     results = []
     for model in (entry, *(get_model(n) for n in ANALYTIC)):
@@ -84,9 +82,9 @@ def main(argv: list[str] | None = None) -> int:
 
     device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "CPU"
     summary = {"device": device, "host": machine(), "date": time.strftime("%Y-%m-%d"),
-               "train_seconds": train_s, "step": ckpt.step,
-               "metrics": ckpt.info.get("metrics"),
-               "config": ckpt.info.get("config"), "eval_scenes": len(ds),
+               "train_seconds": train_s, "step": int(info["step"]),
+               "metrics": info.get("metrics"),
+               "config": info.get("config"), "eval_scenes": len(ds),
                "train": args.train, "eval": args.eval, "data_note": args.describe,
                "samples": args.samples, "num_points": args.num_points,
                "overrides": " ".join(f"--set {kv}" for kv in args.set),

@@ -76,15 +76,16 @@ class EMA:
 
     def __init__(self, model: torch.nn.Module, decay: float):
         self.decay = decay
-        self.shadow = {n: p.detach().float().clone() for n, p in model.named_parameters()
-                       if p.requires_grad}
+        named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
+        self.shadow = {n: p.detach().float().clone() for n, p in named}
+        self._shadows = list(self.shadow.values())
+        self._params = [p for _, p in named]
 
     @torch.no_grad()
-    def update(self, model: torch.nn.Module, step: int) -> None:
+    def update(self, step: int) -> None:
+        """Move the averages towards the model's parameters (one fused call a step)."""
         d = min(self.decay, (1 + step) / (10 + step))
-        for n, p in model.named_parameters():
-            if n in self.shadow:
-                self.shadow[n].lerp_(p.detach().float(), 1.0 - d)
+        torch._foreach_lerp_(self._shadows, [p.detach().float() for p in self._params], 1.0 - d)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return self.shadow
@@ -209,6 +210,7 @@ class Trainer:
             self.optimizer, lambda s: lr_factor(s, total=cfg.steps, warmup=o.warmup_steps,
                                                 min_ratio=o.min_lr_ratio))
         self.ema = EMA(self.model, cfg.ema_decay) if cfg.ema_decay > 0 else None
+        self._trainable = [p for p in self.model.parameters() if p.requires_grad]
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(cfg.seed * 7919 + self.rank + 1)
         self.step = 0
@@ -391,14 +393,13 @@ class Trainer:
         loss, parts = self.loss(batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        params = [p for p in self.model.parameters() if p.requires_grad]
         clip = self.cfg.optim.grad_clip
-        gnorm = torch.nn.utils.clip_grad_norm_(params, clip if clip > 0 else float("inf"))
+        gnorm = torch.nn.utils.clip_grad_norm_(self._trainable, clip if clip > 0 else float("inf"))
         self.optimizer.step()
         self.scheduler.step()
         self.step += 1
         if self.ema is not None:
-            self.ema.update(self.model, self.step)
+            self.ema.update(self.step)
         return {"loss": float(loss.detach()), "lr": self.optimizer.param_groups[0]["lr"],
                 "grad_norm": float(gnorm), **parts}
 
@@ -457,7 +458,7 @@ class Trainer:
         t0, seen = time.perf_counter(), 0
         metrics: dict[str, float] = {}
         try:
-            while self.step < cfg.steps:
+            while self.step < cfg.steps and not result.stopped_early:
                 epoch, offset = divmod(self.step, self.steps_per_epoch)
                 self.sampler.set_epoch(epoch, skip=offset * cfg.batch_size)
                 for batch in self.loader:
@@ -468,7 +469,7 @@ class Trainer:
                     bar.set_postfix(loss=f"{metrics['loss']:.4f}")
                     if self.step % cfg.log_every == 0 or self.step == cfg.steps:
                         self._log(metrics, writer, seen / max(time.perf_counter() - t0, 1e-9))
-                    out_of_time = self._out_of_time(t0)
+                    out_of_time = self.step < cfg.steps and self._out_of_time(t0)
                     if (self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps
                             or out_of_time):
                         last_ckpt = self.save(metrics) or last_ckpt
@@ -482,8 +483,6 @@ class Trainer:
                                         self.step, cfg.steps)
                     if self.step >= cfg.steps or out_of_time:
                         break
-                if result.stopped_early:
-                    break
         finally:
             bar.close()
             if writer is not None:

@@ -88,8 +88,8 @@ def main() -> None:
                      "yes" if t_s / t_o >= target else "no", f"{gap:.1e}",
                      f"{dev_o:.1e}", f"{dev_p:.1e}"])
     text = table(["clouds", "scipy [ms]", "POT [ms]", "ours [ms]", "speed-up vs scipy",
-                  "target", "met", "certified gap (max)", "|ours - scipy| (rel., max)",
-                  "|POT - scipy| (rel., max)"], rows)
+                  "target", "met", "certified gap (max)", "ours vs scipy (rel. diff., max)",
+                  "POT vs scipy (rel. diff., max)"], rows)
     body = (f"N = {args.n}, float64; times are the mean over {args.pairs} pairs of clouds "
             f"(seeds 0 to {args.pairs - 1}) of the best of {args.repeats} runs each; one "
             f"process (numba uses both cores in the kNN and certificate passes). "

@@ -333,14 +333,19 @@ def read_entry(loc: Location, name: str) -> dict[str, Any]:
 
 
 def _load_array(path: str, f, name: str, dims: dict[str, int]) -> np.ndarray:
-    spec = FIELDS[name]
-    parts = []
     try:
-        for _, _, message in _reader(f).iter_messages(topics=[ARRAY_TOPIC + name]):
-            parts.append(np.load(io.BytesIO(message.data), allow_pickle=False))
+        parts = [np.load(io.BytesIO(message.data), allow_pickle=False)
+                 for _, _, message in _reader(f).iter_messages(topics=[ARRAY_TOPIC + name])]
     except Exception as exc:
         raise McapEpisodeError(path, f"array {name!r} unreadable ({type(exc).__name__}: "
                                f"{exc})") from exc
+    return _assemble(path, name, parts, dims)
+
+
+def _assemble(path: str, name: str, parts: list[np.ndarray], dims: dict[str, int]
+              ) -> np.ndarray:
+    """One array from its messages' arrays (one per frame, or one), checked."""
+    spec = FIELDS[name]
     shape = spec.resolve_shape(dims)
     if name in PER_FRAME:
         if len(parts) != shape[0]:
@@ -376,8 +381,19 @@ def load_all(loc: Location, entry: dict[str, Any]) -> Episode:
     """The episode with every array read in one pass over the file."""
     path = loc.join(entry["shard"])
     dims = {k: int(entry[k]) for k in ("T", "H", "W", "N", "Na", "G")}
+    parts: dict[str, list[np.ndarray]] = {n: [] for n in FIELD_NAMES}
     with loc.fs.open(path, "rb") as f:
-        arrays = {n: _load_array(path, f, n, dims) for n in FIELD_NAMES}
+        try:
+            topics = [ARRAY_TOPIC + n for n in FIELD_NAMES]
+            for _, channel, message in _reader(f).iter_messages(topics=topics):
+                parts[channel.topic[len(ARRAY_TOPIC):]].append(
+                    np.load(io.BytesIO(message.data), allow_pickle=False))
+        except Exception:
+            # rare: read array by array, so that the error names the array it hit
+            for n in FIELD_NAMES:
+                _load_array(path, f, n, dims)
+            raise
+    arrays = {n: _assemble(path, n, parts[n], dims) for n in FIELD_NAMES}
     return Episode(dict(entry["_meta"]), arrays)
 
 
