@@ -48,7 +48,7 @@ def load_config_data(*, file: str | Path | None = None, overrides: list[str] | N
     """
     data: dict[str, Any] = dict(base or {})
     if file is not None:
-        _deep_update(data, _read_file(Path(file)))
+        _deep_update(data, read_config_file(file))
     for item in overrides or []:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}: expected key=value")
@@ -155,7 +155,10 @@ def _own_field_comments(cls: type) -> dict[str, str]:
     return out
 
 
-def _read_file(path: Path) -> dict[str, Any]:
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """Read a TOML (``.toml``) or JSON (any other suffix) file into a dict; the one
+    config-file reader of the toolkit (ConfigError names the file)."""
+    path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:

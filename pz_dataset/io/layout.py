@@ -31,11 +31,12 @@ from typing import Any
 import fsspec
 from fsspec.implementations.local import LocalFileSystem
 
+from pz_dataset.files import TMP_PREFIX, write_bytes_atomic
+
 INFO_FILE = "info.json"
 MANIFEST_FILE = "manifest.jsonl"
 SHARDS_DIR = "shards"
 SHARD_SUFFIX = ".zarr"
-TMP_PREFIX = ".tmp-"
 EPISODES_GROUP = "episodes"
 
 #: Columns of every manifest line, in order.
@@ -91,17 +92,8 @@ class Location:
         tmp = f"{parent}/{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{final.rsplit('/', 1)[1]}"
         self.fs.makedirs(parent, exist_ok=True)
         data = text.encode("utf-8")
-        if self.is_local:
-            try:
-                with open(tmp, "wb") as f:
-                    f.write(data)
-                    f.flush()
-                    os.fsync(f.fileno())
-                os.replace(tmp, final)
-            except BaseException:  # disk full, interrupted: leave no temporary file
-                if os.path.exists(tmp):
-                    os.remove(tmp)
-                raise
+        if self.is_local:  # disk full, interrupted: no temporary file is left
+            write_bytes_atomic(final, data, fsync=True)
         else:  # object stores: one PUT is atomic; rename where the fs has one
             self.fs.pipe_file(tmp, data)
             self.fs.mv(tmp, final)
