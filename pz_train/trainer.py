@@ -48,7 +48,9 @@ from pz_train.task import StepContext, TrainTask, get_task
 
 log = logging.getLogger(__name__)
 
-__all__ = ["EMA", "EpochSampler", "TrainResult", "Trainer", "count_parameters", "lr_factor"]
+__all__ = ["EMA", "DistEnv", "EpochSampler", "TrainResult", "Trainer", "build_optimizer",
+           "build_scheduler", "count_parameters", "init_distributed", "lr_factor", "pick_device",
+           "resume_path", "setup_precision", "wrap_model"]
 
 
 def count_parameters(model: torch.nn.Module, *, trainable_only: bool = False) -> int:
@@ -144,9 +146,56 @@ class TrainResult:
     stopped_early: bool = False
 
 
-def _dist_env() -> tuple[int, int, int]:
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    return int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0")), world
+@dataclass(frozen=True)
+class DistEnv:
+    """This process's place in a ``torchrun`` job (one process: rank 0 of 1)."""
+
+    rank: int = 0
+    local_rank: int = 0
+    world: int = 1
+
+    @classmethod
+    def from_environ(cls) -> DistEnv:
+        return cls(int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0")),
+                   int(os.environ.get("WORLD_SIZE", "1")))
+
+    @property
+    def distributed(self) -> bool:
+        return self.world > 1
+
+
+# ------------------------------------------------------------ build functions
+# Each piece of a run is built by one small function of its inputs, so that a
+# tool (a perf script, a test, a notebook) can build one piece without the rest;
+# Trainer.__init__ only calls them in order.
+
+def pick_device(want: str, local_rank: int = 0) -> torch.device:
+    """The device of ``cfg.device`` ("auto": this rank's GPU when there is one)."""
+    if want == "auto":
+        want = "cuda" if torch.cuda.is_available() else "cpu"
+    if want == "cuda":
+        dev = torch.device("cuda", local_rank)
+        torch.cuda.set_device(dev)
+        return dev
+    return torch.device(want)
+
+
+def init_distributed(env: DistEnv, device: torch.device) -> None:
+    """Start the process group from the environment (NCCL on GPUs, gloo on CPUs)."""
+    if env.distributed and not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo",
+                                init_method="env://")
+
+
+def setup_precision(precision: str, device: torch.device) -> bool:
+    """Whether to train under bf16 autocast; turns TF32 matmuls on for GPUs."""
+    if device.type == "cuda":
+        torch.backends.cuda.matmul.allow_tf32 = True
+        torch.backends.cudnn.allow_tf32 = True
+    elif precision == "bf16":
+        log.warning("precision=bf16 needs a GPU; training in fp32 on %s", device)
+    return device.type == "cuda" and (
+        precision == "bf16" or (precision == "auto" and torch.cuda.is_bf16_supported()))
 
 
 def _param_groups(model: torch.nn.Module, weight_decay: float,
@@ -160,6 +209,54 @@ def _param_groups(model: torch.nn.Module, weight_decay: float,
         (no_decay if p.ndim < 2 or n.endswith(no_decay_names) else decay).append(p)
     return [{"params": decay, "weight_decay": weight_decay},
             {"params": no_decay, "weight_decay": 0.0}]
+
+
+def build_optimizer(model: torch.nn.Module, optim: Any, device: torch.device,
+                    no_decay_names: tuple[str, ...] = ()) -> torch.optim.AdamW:
+    """AdamW over the trainable parameters (fused kernels on GPUs)."""
+    return torch.optim.AdamW(_param_groups(model, optim.weight_decay, no_decay_names),
+                             lr=optim.lr, betas=tuple(optim.betas),
+                             fused=device.type == "cuda")
+
+
+def build_scheduler(optimizer: torch.optim.Optimizer, optim: Any, total_steps: int,
+                    start_step: int = 0) -> torch.optim.lr_scheduler.LambdaLR:
+    """Linear warm-up and cosine decay (:func:`lr_factor`) of ``optim.lr``, positioned
+    at ``start_step``: the learning rate of every group is set to the schedule's value
+    there. The schedule is always the current config's, so a resumed run may extend
+    ``steps`` or change ``lr``."""
+    for g in optimizer.param_groups:  # LambdaLR scales each group's initial_lr
+        g["initial_lr"] = optim.lr
+
+    def factor(s: int) -> float:
+        return lr_factor(s, total=total_steps, warmup=optim.warmup_steps,
+                         min_ratio=optim.min_lr_ratio)
+
+    # last_epoch = start_step - 1: the constructor takes one step, to start_step
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor, last_epoch=start_step - 1)
+
+
+def wrap_model(model: torch.nn.Module, *, compile: bool, env: DistEnv,
+               device: torch.device, find_unused_parameters: bool = False) -> torch.nn.Module:
+    """The module the steps call: ``torch.compile`` when asked, then DDP with several
+    processes (the unwrapped ``model`` keeps the weights that checkpoints save)."""
+    net: torch.nn.Module = torch.compile(model) if compile else model
+    if env.distributed:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+
+        ids = [device.index] if device.type == "cuda" else None
+        net = DDP(net, device_ids=ids, find_unused_parameters=find_unused_parameters)
+    return net
+
+
+def resume_path(resume: str | None, out_dir: Path) -> Path | None:
+    """The checkpoint ``cfg.resume`` names: None/"" for none, "auto" for the newest
+    in ``out_dir`` (None when it has none), else a run folder or checkpoint."""
+    if resume is None or resume == "":
+        return None
+    if resume == "auto":
+        return resolve_checkpoint(out_dir) if list_checkpoints(out_dir) else None
+    return resolve_checkpoint(resume)
 
 
 class Trainer:
@@ -176,26 +273,19 @@ class Trainer:
                  progress: bool = True):
         self.cfg = cfg
         self.task = task if task is not None else get_task(cfg.task)(cfg)
-        self.rank, self.local_rank, self.world = _dist_env()
-        self.distributed = self.world > 1
-        self.device = self._device()
-        if self.distributed and not dist.is_initialized():
-            backend = "nccl" if self.device.type == "cuda" else "gloo"
-            dist.init_process_group(backend=backend, init_method="env://")
+        self.env = DistEnv.from_environ()
+        self.rank, self.local_rank, self.world = self.env.rank, self.env.local_rank, self.env.world
+        self.distributed = self.env.distributed
+        self.device = pick_device(cfg.device, self.local_rank)
+        init_distributed(self.env, self.device)
         self.is_main = self.rank == 0
         self.progress = progress and self.is_main
         self.out_dir = Path(cfg.out_dir)
-        self.use_bf16 = self.device.type == "cuda" and (
-            cfg.precision == "bf16" or (cfg.precision == "auto" and torch.cuda.is_bf16_supported()))
-        if cfg.precision == "bf16" and self.device.type != "cuda":
-            log.warning("precision=bf16 needs a GPU; training in fp32 on %s", self.device)
-        if self.device.type == "cuda":
-            torch.backends.cuda.matmul.allow_tf32 = True
-            torch.backends.cudnn.allow_tf32 = True
+        self.use_bf16 = setup_precision(cfg.precision, self.device)
 
         torch.manual_seed(cfg.seed)
         self.model: torch.nn.Module = self.task.build_model()
-        self.resume_from = self._resume_path()
+        self.resume_from = resume_path(cfg.resume, self.out_dir)
         resumed = load_checkpoint(self.resume_from) if self.resume_from is not None else None
         if resumed is not None and resumed.task != self.task.name:
             raise ValueError(f"cannot resume task {self.task.name!r} from {resumed.path}, a "
@@ -204,15 +294,7 @@ class Trainer:
         self.model.to(self.device)
         self.params_total = count_parameters(self.model)
         self.params_trainable = count_parameters(self.model, trainable_only=True)
-
-        o = cfg.optim
-        self.optimizer = torch.optim.AdamW(_param_groups(self.model, o.weight_decay,
-                                                         self.task.no_decay), lr=o.lr,
-                                           betas=tuple(o.betas),
-                                           fused=self.device.type == "cuda")
-        self.scheduler = torch.optim.lr_scheduler.LambdaLR(
-            self.optimizer, lambda s: lr_factor(s, total=cfg.steps, warmup=o.warmup_steps,
-                                                min_ratio=o.min_lr_ratio))
+        self.optimizer = build_optimizer(self.model, cfg.optim, self.device, self.task.no_decay)
         self.ema = EMA(self.model, cfg.ema_decay) if cfg.ema_decay > 0 else None
         self._trainable = [p for p in self.model.parameters() if p.requires_grad]
         self.generator = torch.Generator(device=self.device)
@@ -220,38 +302,11 @@ class Trainer:
         self.step = 0
         if resumed is not None:
             self._load_resume(resumed)
-
-        self.net: torch.nn.Module = self.model
-        if cfg.compile:
-            self.net = torch.compile(self.model)
-        if self.distributed:
-            from torch.nn.parallel import DistributedDataParallel as DDP
-
-            ids = [self.device.index] if self.device.type == "cuda" else None
-            self.net = DDP(self.net, device_ids=ids,
-                           find_unused_parameters=self.task.find_unused_parameters)
+        self.scheduler = build_scheduler(self.optimizer, cfg.optim, cfg.steps, self.step)
+        self.net = wrap_model(self.model, compile=cfg.compile, env=self.env, device=self.device,
+                              find_unused_parameters=self.task.find_unused_parameters)
         self.dataset = None
         self.loader = None
-
-    # ------------------------------------------------------------------ setup
-    def _device(self) -> torch.device:
-        want = self.cfg.device
-        if want == "auto":
-            want = "cuda" if torch.cuda.is_available() else "cpu"
-        if want == "cuda":
-            dev = torch.device("cuda", self.local_rank)
-            torch.cuda.set_device(dev)
-            return dev
-        return torch.device(want)
-
-    def _resume_path(self) -> Path | None:
-        r = self.cfg.resume
-        if r is None or r == "":
-            return None
-        if r == "auto":
-            found = list_checkpoints(self.out_dir)
-            return resolve_checkpoint(self.out_dir) if found else None
-        return resolve_checkpoint(r)
 
     @property
     def init_report(self) -> dict[str, Any] | None:
@@ -259,6 +314,8 @@ class Trainer:
         return self.task.init_report
 
     def _load_resume(self, ckpt: Checkpoint) -> None:
+        """Weights, optimizer moments, EMA, noise generators and the step of ``ckpt``
+        (the scheduler is built afterwards at that step, from the current config)."""
         self.model.load_state_dict(ckpt.model_state, strict=True)
         opt = ckpt.optimizer_state()
         if opt is not None:
@@ -266,19 +323,6 @@ class Trainer:
             for g in opt["param_groups"]:  # a GPU run may resume on a CPU and back
                 g["fused"] = fused
             self.optimizer.load_state_dict(opt)
-        sched = ckpt.info.get("scheduler")
-        if sched:
-            self.scheduler.load_state_dict(
-                {**sched, "lr_lambdas": [None] * len(self.optimizer.param_groups)})
-        # the schedule is the current config's: a resumed run may extend steps or change lr
-        o = self.cfg.optim
-        factor = lr_factor(ckpt.step, total=self.cfg.steps, warmup=o.warmup_steps,
-                           min_ratio=o.min_lr_ratio)
-        self.scheduler.base_lrs = [o.lr] * len(self.optimizer.param_groups)
-        for g in self.optimizer.param_groups:
-            g["initial_lr"] = o.lr
-            g["lr"] = o.lr * factor
-        self.scheduler._last_lr = [g["lr"] for g in self.optimizer.param_groups]
         if self.ema is not None and ckpt.ema_state is not None:
             self.ema.load_state_dict({k: v.to(self.device) for k, v in ckpt.ema_state.items()})
         rng = ckpt.rng_state()

@@ -240,6 +240,32 @@ def test_lr_schedule():
     assert math.isclose(f[100], 0.1) and all(a >= b for a, b in zip(f[10:], f[11:], strict=False))
 
 
+
+def test_scheduler_built_at_a_step_continues_the_schedule():
+    from types import SimpleNamespace
+
+    from pz_train.trainer import build_optimizer, build_scheduler
+
+    optim = SimpleNamespace(lr=1e-3, betas=(0.9, 0.99), weight_decay=0.01, warmup_steps=3,
+                            min_lr_ratio=0.1)
+    model = torch.nn.Linear(3, 2)
+    a = build_optimizer(model, optim, torch.device("cpu"))
+    sa = build_scheduler(a, optim, total_steps=10)
+    for _ in range(4):
+        a.step()
+        sa.step()
+    b = build_optimizer(model, optim, torch.device("cpu"))
+    sb = build_scheduler(b, optim, total_steps=10, start_step=4)
+    want = 1e-3 * lr_factor(4, total=10, warmup=3, min_ratio=0.1)
+    assert [g["lr"] for g in b.param_groups] == pytest.approx([want, want])
+    assert sb.get_last_lr() == pytest.approx(sa.get_last_lr())
+    b.step()
+    sb.step()
+    a.step()
+    sa.step()
+    assert sb.get_last_lr() == pytest.approx(sa.get_last_lr()) and sb.last_epoch == 5
+
+
 # ------------------------------------------------------------- runs on real data
 
 
