@@ -14,18 +14,22 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from benchmarks.perf.generation import timed_episodes
 from benchmarks.perf.report import calibration_ms, table, write_section
-from generators.cloth import GENERATOR, ClothConfig
-from generators.registry import Rejected
+
+if TYPE_CHECKING:
+    from generators.cloth import ClothConfig
 
 TARGET_S = 30.0  # issue 5: at most 30 s per episode per core at the defaults
 
 
 def _run(config: ClothConfig, episodes: int, out: str, seed0: int = 0):
+    from generators.cloth import GENERATOR
+
     mean, metas, rejected = timed_episodes(GENERATOR, config, episodes, out, seed0=seed0)
     quality = [{**m["physics"]["quality"], "particles": m["physics"]["num_particles"],
                 "points": m["stats"]["num_points"]} for m in metas]
@@ -33,6 +37,9 @@ def _run(config: ClothConfig, episodes: int, out: str, seed0: int = 0):
 
 
 def main() -> None:
+    from generators.cloth import GENERATOR, ClothConfig
+    from generators.registry import Rejected
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=3)
     ap.add_argument("--resolutions", default="300,600,1100,2000")

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from generators.cloth.garments import GarmentConfig, make_garment
-from generators.cloth.sim import ClothMaterial, ClothSim, SimSettings, WorldSpec
-
 
 def main() -> None:
+    from generators.cloth.garments import GarmentConfig, make_garment
+    from generators.cloth.sim import ClothMaterial, ClothSim, SimSettings, WorldSpec
+
     g = make_garment("towel", GarmentConfig(target_vertices=300), np.random.default_rng(0))
     v0 = g.vertices.copy()
     v0[:, 2] += 2.0

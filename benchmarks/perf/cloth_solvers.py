@@ -26,8 +26,6 @@ import numpy as np
 import warp as wp
 
 from benchmarks.perf.report import calibration_ms, table, write_section
-from generators.cloth.garments import GarmentConfig, make_garment
-from generators.cloth.quality import edge_strain, mesh_edges, self_intersections
 
 SUBSTEP = 1.0 / 240.0
 DENSITY = 0.2  # kg/m^2
@@ -35,6 +33,8 @@ STIFF = 1.0e3  # membrane stiffness [N/m]
 
 
 def _towel(edge: float):
+    from generators.cloth.garments import GarmentConfig, make_garment
+
     return make_garment("towel", GarmentConfig(edge_length_m=edge,
                                                towel_width_m=(0.5, 0.5),
                                                towel_aspect=(1.4, 1.4)),
@@ -99,6 +99,8 @@ def _build(solver: str, g, v0: np.ndarray):
 
 
 def run(solver: str, scene: str, edge: float, seconds: float) -> dict:
+    from generators.cloth.quality import edge_strain, mesh_edges, self_intersections
+
     g = _towel(edge)
     v0 = _initial(g, scene)
     model, s, pipe, st0, st1 = _build(solver, g, v0)

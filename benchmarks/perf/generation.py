@@ -17,7 +17,6 @@ from collections import Counter, defaultdict
 import numpy as np
 
 from benchmarks.perf.report import calibration_ms, table, write_section
-from generators.registry import Rejected, get_generator
 from pz_dataset.io.writer import DatasetWriter
 
 GENERATORS = ("articulated", "rigid", "test-scene")
@@ -30,6 +29,8 @@ def timed_episodes(gen, config, episodes: int, out: str, *, seed0: int = 0
 
     Returns the mean seconds per part (the generator's ``last_timings``, plus
     ``write_s`` and ``total_s``), the accepted episodes' meta, and the rejections."""
+    from generators.registry import Rejected
+
     parts: dict[str, list[float]] = defaultdict(list)
     metas: list[dict] = []
     rejected: Counter = Counter()
@@ -56,6 +57,8 @@ def timed_episodes(gen, config, episodes: int, out: str, *, seed0: int = 0
 
 
 def measure(name: str, episodes: int, out: str) -> tuple[list[str], Counter]:
+    from generators.registry import get_generator
+
     gen = get_generator(name)
     mean, _, rejected = timed_episodes(gen, gen.config_cls(), episodes, f"{out}/{name}")
     row = [f"`{name}`", *(f"{mean[k]:.3f}" for k in ("simulate_s", "render_s", "track_s",
@@ -66,6 +69,8 @@ def measure(name: str, episodes: int, out: str) -> tuple[list[str], Counter]:
 
 
 def main() -> None:
+    from generators.registry import get_generator
+
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--episodes", type=int, default=12)
     ap.add_argument("--no-write", action="store_true", help="print only")

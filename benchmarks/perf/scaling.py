@@ -30,9 +30,6 @@ from collections import Counter, defaultdict
 from typing import Any
 
 from benchmarks.perf.report import calibration_ms, machine, table, write_section
-from generators.mix import COSTS_FILE, MixRecipe, estimate, plan_mix
-from generators.registry import get_generator
-from generators.runner import generate_dataset
 from pz_dataset.io.reader import open_dataset
 
 GENERATORS = ("articulated", "rigid", "cloth")
@@ -43,6 +40,9 @@ SEED = 11
 def _warm_up(name: str, out: str) -> None:
     """One episode in this process, so that the 1-worker run pays no first-episode
     imports or kernel loading (cloth: a small garment, the same kernels)."""
+    from generators.registry import get_generator
+    from generators.runner import generate_dataset
+
     gen = get_generator(name)
     config = gen.config_cls()
     if name == "cloth":
@@ -54,6 +54,8 @@ def _warm_up(name: str, out: str) -> None:
 
 def _start_worker(name: str) -> None:
     import warp as wp
+
+    from generators.registry import get_generator
 
     get_generator(name)
     wp.init()
@@ -114,6 +116,9 @@ def measure(name: str, episodes: int, tmp: str, *, retries: int = 3,
 
 def measure_once(name: str, episodes: int, tmp: str) -> dict[str, Any]:
     """Rates with 1 and 2 workers and bytes per episode of ``episodes`` default episodes."""
+    from generators.registry import get_generator
+    from generators.runner import generate_dataset
+
     gen = get_generator(name)
     config = gen.config_cls()
     _warm_up(name, f"{tmp}/{name}-warm")
@@ -162,6 +167,8 @@ def measure_once(name: str, episodes: int, tmp: str) -> dict[str, Any]:
 
 def paper_plan(costs: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     """Markdown tables of the paper-scale plan priced by ``costs``, and its estimate."""
+    from generators.mix import MixRecipe, estimate, plan_mix
+
     plan = plan_mix(PAPER_FRAMES, MixRecipe())
     est = estimate(plan, costs)
     if est["core_hours"] is None:
@@ -195,6 +202,8 @@ def _hours(h: float) -> str:
 
 
 def main() -> None:
+    from generators.mix import COSTS_FILE
+
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--episodes", type=int, default=16,
                     help="episodes per run for articulated and rigid")
