@@ -97,7 +97,9 @@ def run(args: argparse.Namespace) -> int:
         last = result.losses[-1] if result.losses else None
         print(json.dumps({"out_dir": cfg.out_dir, "step": result.step, "loss": last,
                           "checkpoint": str(result.checkpoint) if result.checkpoint else None,
-                          "stopped_early": result.stopped_early}))
+                          "stopped_early": result.stopped_early,
+                          "wall_s": round(result.wall_s, 3),
+                          "data_wait_fraction": round(result.data_wait_fraction, 4)}))
     return 0
 
 

@@ -144,6 +144,15 @@ class TrainResult:
     checkpoint: Path | None = None
     #: True when ``cfg.time_limit_s`` ended the run before ``cfg.steps``
     stopped_early: bool = False
+    #: seconds of the steps run here (from the first batch request to the last step)
+    wall_s: float = 0.0
+    #: of those, seconds spent waiting for the loader's next batch (a stalled device)
+    data_wait_s: float = 0.0
+
+    @property
+    def data_wait_fraction(self) -> float:
+        """The share of the run's wall time spent waiting for data (0 when none ran)."""
+        return self.data_wait_s / self.wall_s if self.wall_s > 0 else 0.0
 
 
 @dataclass(frozen=True)
@@ -437,18 +446,22 @@ class Trainer:
         last_ckpt: Path | None = None
         t0, seen = time.perf_counter(), 0
         metrics: dict[str, float] = {}
+        asked = t0  # when the next batch was asked for (epoch ends count as waiting)
         try:
             while self.step < cfg.steps and not result.stopped_early:
                 epoch, offset = divmod(self.step, self.steps_per_epoch)
                 self.sampler.set_epoch(epoch, skip=offset * cfg.batch_size)
                 for batch in self.loader:
+                    result.data_wait_s += time.perf_counter() - asked
                     metrics = self.train_step(batch)
                     result.losses.append(metrics["loss"])
                     seen += cfg.batch_size * self.world
                     bar.update(1)
                     bar.set_postfix(loss=f"{metrics['loss']:.4f}")
                     if self.step % cfg.log_every == 0 or self.step == cfg.steps:
-                        self._log(metrics, writer, seen / max(time.perf_counter() - t0, 1e-9))
+                        elapsed = max(time.perf_counter() - t0, 1e-9)
+                        self._log({**metrics, "data_wait_frac": result.data_wait_s / elapsed},
+                                  writer, seen / elapsed)
                     out_of_time = self.step < cfg.steps and self._out_of_time(t0)
                     if (self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps
                             or out_of_time):
@@ -463,6 +476,7 @@ class Trainer:
                                         self.step, cfg.steps)
                     if self.step >= cfg.steps or out_of_time:
                         break
+                    asked = time.perf_counter()  # the wait for the next batch starts
         finally:
             bar.close()
             if writer is not None:
@@ -472,6 +486,7 @@ class Trainer:
                     lg.removeHandler(handler)
                 handler.close()
         result.step = self.step
+        result.wall_s = time.perf_counter() - t0
         result.checkpoint = last_ckpt
         return result
 

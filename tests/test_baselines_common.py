@@ -232,6 +232,28 @@ def test_baseline_resume_continues_with_identical_loss(loader_dir, tmp_path):
     assert len(set(straight.losses)) == 4  # the particles and batches change every step
 
 
+
+def test_fit_reports_the_time_spent_waiting_for_data(loader_dir, tmp_path):
+    import time
+
+    trainer = Trainer(baseline_run(loader_dir, tmp_path / "w", steps=3, checkpoint_every=10),
+                      progress=False)
+    trainer.build_data()
+    real = trainer.loader
+
+    class SlowLoader:  # the real loader, 0.2 s late with every batch
+        def __iter__(self):
+            for batch in real:
+                time.sleep(0.2)
+                yield batch
+
+    trainer.loader = SlowLoader()
+    result = trainer.fit()
+    assert result.step == 3
+    assert result.data_wait_s >= 3 * 0.2
+    assert result.data_wait_s < result.wall_s and 0 < result.data_wait_fraction < 1
+
+
 def test_checkpoints_know_their_task(loader_dir, tmp_path):
     from baselines.entry import BaselineEntry
     from reference_model.build import model_from_checkpoint as pointzero_from_checkpoint
