@@ -38,6 +38,7 @@ from typing import Any
 
 import torch
 
+from pz_dataset.files import write_text_atomic
 from pz_train.config import DEFAULT_TASK
 
 log = logging.getLogger(__name__)
@@ -64,12 +65,6 @@ def _load_tensors(path: Path) -> dict[str, torch.Tensor]:
     from safetensors.torch import load_file
 
     return load_file(str(path), device="cpu")
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def flatten_optimizer_state(sd: dict[str, Any]) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
@@ -138,7 +133,7 @@ def save_checkpoint(run_dir: str | Path, step: int, *, model_state: dict[str, to
         shutil.rmtree(old)
     else:
         os.replace(tmp, final)
-    _write_text_atomic(root / LATEST, name + "\n")
+    write_text_atomic(root / LATEST, name + "\n")
     if keep > 0:
         for old in list_checkpoints(run_dir)[:-keep]:
             shutil.rmtree(old, ignore_errors=True)

@@ -12,11 +12,11 @@ An entry factory takes no argument (the ``pointzero.models`` contract of
 
 from __future__ import annotations
 
-import json
 import os
-import tomllib
 from pathlib import Path
 from typing import Any
+
+from pz_dataset.config import read_config_file
 
 __all__ = ["DEVICE_ENV", "ENTRY_CONFIG_ENV", "checkpoint_env", "entry_config"]
 
@@ -41,8 +41,8 @@ def entry_config(name: str) -> dict[str, Any]:
         return {}
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text()) if p.suffix == ".toml" else json.loads(p.read_text())
-    except (OSError, ValueError) as exc:
+        data = read_config_file(p)
+    except ValueError as exc:
         raise ValueError(f"{ENTRY_CONFIG_ENV}={path}: cannot read ({exc})") from exc
     section = data.get(name, data)
     if not isinstance(section, dict):

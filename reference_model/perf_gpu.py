@@ -38,7 +38,6 @@ import contextlib
 import datetime
 import json
 import math
-import os
 import platform
 import statistics
 import sys
@@ -50,6 +49,7 @@ from typing import Any
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from pz_dataset.files import write_text_atomic
 from reference_model.config import SIZES, ModelConfig, ObjectiveConfig
 from reference_model.model import PointZero, count_parameters
 from reference_model.objectives import sample, training_loss
@@ -388,10 +388,7 @@ def _environment(device: torch.device) -> dict[str, Any]:
 
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, indent=1))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,6 +8,8 @@ import platform
 import re
 from pathlib import Path
 
+from pz_dataset.files import write_text_atomic
+
 DOC = Path(__file__).resolve().parents[2] / "docs" / "performance.md"
 _HEAD = """# Performance
 
@@ -82,11 +84,7 @@ def write_section(name: str, title: str, body: str, *, command: str | None = Non
     pattern = re.compile(rf"<!-- perf:{name}:begin -->.*?<!-- perf:{name}:end -->", re.S)
     text = pattern.sub(lambda _: block, text) if pattern.search(text) else (
         text.rstrip() + "\n\n" + block + "\n")
-    DOC.parent.mkdir(parents=True, exist_ok=True)
-    tmp = DOC.with_name(".tmp-performance.md")
-    tmp.write_text(text)
-    os.replace(tmp, DOC)
-    return DOC
+    return write_text_atomic(DOC, text)
 
 
 def table(header: list[str], rows: list[list[str]]) -> str:

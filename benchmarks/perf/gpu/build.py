@@ -28,6 +28,7 @@ from packaging.utils import canonicalize_name, parse_wheel_filename
 
 from benchmarks.perf.gpu import recipe
 from benchmarks.perf.gpu.layout import KitLayout
+from pz_dataset.files import write_text_atomic
 
 log = logging.getLogger(__name__)
 
@@ -40,13 +41,6 @@ def sha256(path: Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 # ------------------------------------------------------------------------ wheels
@@ -261,9 +255,9 @@ def build(layout: KitLayout, *, wheels: bool = True,
     manifest["data"] = data
     timings["data_s"] = time.perf_counter() - t
     manifest["build_seconds"] = timings  # this run's (a stage up to date takes ~0 s)
-    _write_atomic(layout.note, note + "\n")
+    write_text_atomic(layout.note, note + "\n")
     sums = [(w["sha256"], f"wheels/{w['file']}") for w in manifest["wheels"]]
     sums.append((data["sha256"], layout.data.name))
-    _write_atomic(layout.sums, "".join(f"{h}  {name}\n" for h, name in sums))
-    _write_atomic(layout.manifest, json.dumps(manifest, indent=1) + "\n")
+    write_text_atomic(layout.sums, "".join(f"{h}  {name}\n" for h, name in sums))
+    write_text_atomic(layout.manifest, json.dumps(manifest, indent=1) + "\n")
     return manifest
