@@ -1,6 +1,5 @@
-"""PartNet-Mobility loading, on a fixture written here in the dataset's folder layout."""
-
-import json
+"""PartNet-Mobility loading, on a fixture in the dataset's folder layout
+(tests/partnet_fixture.py)."""
 
 import numpy as np
 import pytest
@@ -10,54 +9,13 @@ from generators.articulated.partnet import find_objects, load_partnet
 from generators.registry import Rejected
 from pz_dataset.config import from_dict
 from pz_dataset.validate import check_episode
-
-URDF = """<?xml version="1.0"?>
-<robot name="fixture">
-  <link name="base"/>
-  <link name="link_0">
-    <visual><origin xyz="0 0 0"/><geometry><mesh filename="textured_objs/original-1.obj"/>
-    </geometry></visual>
-  </link>
-  <link name="link_1">
-    <visual><origin xyz="0 0.25 -0.2"/><geometry><mesh filename="textured_objs/original-2.obj"/>
-    </geometry></visual>
-  </link>
-  <link name="link_2">
-    <visual><origin xyz="-0.2 0 0"/><geometry><mesh filename="textured_objs/original-3.obj"/>
-    </geometry></visual>
-  </link>
-  <joint name="joint_0" type="fixed">
-    <origin xyz="0 0 0" rpy="0 0 0"/><parent link="base"/><child link="link_0"/>
-  </joint>
-  <joint name="joint_1" type="revolute">
-    <origin xyz="0.32 0 0.21" rpy="0 0 0"/><axis xyz="0 1 0"/>
-    <parent link="link_0"/><child link="link_1"/><limit lower="0" upper="1.5"/>
-  </joint>
-  <joint name="joint_2" type="prismatic">
-    <origin xyz="0.12 0.8 0" rpy="0 0 0"/><axis xyz="1 0 0"/>
-    <parent link="link_0"/><child link="link_2"/><limit lower="0" upper="0.3"/>
-  </joint>
-</robot>
-"""
+from tests.partnet_fixture import write_partnet_fixture
 
 
 @pytest.fixture(scope="module")
 def partnet_root(tmp_path_factory):
     """One y-up object: a cabinet body, a door (revolute) and a drawer (prismatic)."""
-    import trimesh
-
-    root = tmp_path_factory.mktemp("partnet")
-    obj = root / "40147"
-    (obj / "textured_objs").mkdir(parents=True)
-    trimesh.creation.box(extents=[0.6, 1.0, 0.4]).apply_translation([0, 0.5, 0]).export(
-        obj / "textured_objs" / "original-1.obj")
-    trimesh.creation.box(extents=[0.02, 0.5, 0.4]).export(
-        obj / "textured_objs" / "original-2.obj")
-    trimesh.creation.box(extents=[0.4, 0.15, 0.36]).export(
-        obj / "textured_objs" / "original-3.obj")
-    (obj / "mobility.urdf").write_text(URDF)
-    (obj / "meta.json").write_text(json.dumps({"model_cat": "StorageFurniture"}))
-    return root
+    return write_partnet_fixture(tmp_path_factory.mktemp("partnet"))
 
 
 def test_load_partnet(partnet_root):

@@ -1,0 +1,155 @@
+"""Checksums of episodes made by every generator for fixed seeds (tests only).
+
+``tests/data/generator_checksums.json`` holds what the generators made when it was
+recorded; ``tests/test_generator_checksums.py`` makes the same episodes again and
+compares. A refactor of the generators must leave every checksum as it is; a change
+that is meant to alter episodes re-records the file and says so in its commit:
+
+    OMP_NUM_THREADS=1 .venv/bin/python -m tests.generator_checksums --record
+
+A checksum covers every array of the episode (name, dtype, shape, bytes) and the
+meta as canonical JSON, except the values of ``meta["versions"]`` (only its package
+names count, so that a version bump of pz or of a simulator package alone does not
+re-record the file) and the PartNet fixture's temporary folder (recorded as
+``<partnet_root>``). The meta holds no wall-clock, timing or host fields. A seed
+whose scene a gate rejects is recorded as ``rejected:<reason>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pz_dataset.config import from_dict
+from pz_dataset.episode import Episode, canonical_json
+
+DATA_FILE = Path(__file__).parent / "data" / "generator_checksums.json"
+
+#: a tiny observer: small images, a low point floor
+_OBSERVER = {"camera": {"height": 48, "width": 64}, "gates": {"min_points": 30}}
+
+
+def episode_digest(ep: Episode, folders: dict[str, str] | None = None) -> dict[str, Any]:
+    """``sha256`` of the whole episode and a short digest per array and of the meta;
+    ``folders`` maps temporary folder names in the meta (a fixture's path in the config)
+    to the placeholders they are recorded as."""
+    whole = hashlib.sha256()
+    parts: dict[str, str] = {}
+    for name in sorted(ep.arrays()):
+        a = np.ascontiguousarray(ep.arrays()[name])
+        head = f"{name}|{a.dtype.str}|{a.shape}|".encode()
+        whole.update(head)
+        whole.update(a.tobytes())
+        parts[name] = hashlib.sha256(head + a.tobytes()).hexdigest()[:16]
+    meta = dict(ep.meta)
+    meta["versions"] = sorted(meta.get("versions", {}))
+    text = canonical_json(meta)
+    for folder, placeholder in (folders or {}).items():
+        text = text.replace(json.dumps(folder)[1:-1], placeholder)
+    text = text.encode()
+    whole.update(text)
+    parts["meta"] = hashlib.sha256(text).hexdigest()[:16]
+    return {"sha256": whole.hexdigest(), "parts": parts}
+
+
+@dataclass(frozen=True)
+class Case:
+    """Episodes of one generator and config for a few seeds."""
+
+    name: str
+    generator: str
+    config: dict[str, Any]
+    seeds: tuple[int, ...]
+    #: simulate the seeds together (the generator's batch path) rather than one by one
+    batch: bool = False
+    #: needs the PartNet fixture folder (its path goes into ``partnet_root``)
+    partnet: bool = False
+
+
+def _cloth(kind: str) -> dict[str, Any]:
+    return {"num_frames": 4, "settle_s": 0.25, "prefold_probability": 0.0,
+            "subtypes": [kind], "garment": {"target_vertices": 120}, "observer": _OBSERVER}
+
+
+CASES: tuple[Case, ...] = (
+    Case("test-scene", "test-scene", {"num_frames": 5, "observer": _OBSERVER}, (0, 1, 2)),
+    Case("rigid", "rigid", {"num_frames": 5, "observer": _OBSERVER}, (0, 1, 2)),
+    Case("articulated", "articulated",
+         {"num_frames": 5, "observer": _OBSERVER, "min_moving_points": 15,
+          "min_moving_flow_px": 1.0}, (0, 1, 2, 3, 4, 5)),
+    Case("articulated-partnet", "articulated",
+         {"num_frames": 5, "observer": {"camera": {"height": 64, "width": 64},
+                                        "gates": {"min_points": 40}},
+          "min_moving_points": 10, "min_moving_flow_px": 1.0}, (7, 8, 9), partnet=True),
+    Case("cloth-towel", "cloth", _cloth("towel"), (0, 1)),
+    Case("cloth-tshirt", "cloth", _cloth("tshirt"), (0,)),
+    Case("cloth-shorts", "cloth", _cloth("shorts"), (0,)),
+    Case("cloth-towel-batch", "cloth", _cloth("towel"), (1, 2), batch=True),
+)
+
+
+def run_case(case: Case, partnet_root: Path | None = None) -> dict[str, Any]:
+    """``{seed: digest or "rejected:<reason>"}`` of the case's episodes."""
+    from generators.registry import Rejected, get_generator
+
+    gen = get_generator(case.generator)
+    data = dict(case.config)
+    if case.partnet:
+        if partnet_root is None:
+            raise ValueError(f"case {case.name} needs the PartNet fixture folder")
+        data["partnet_root"] = str(partnet_root)
+    config = from_dict(gen.config_cls, data)
+    ids = [f"{case.name}-{s}" for s in case.seeds]
+    results = _make(gen, config, list(case.seeds), ids, case.batch)
+    folders = {str(partnet_root): "<partnet_root>"} if case.partnet else {}
+    out: dict[str, Any] = {}
+    for seed, res in zip(case.seeds, results, strict=True):
+        out[str(seed)] = (f"rejected:{res.reason}" if isinstance(res, Rejected)
+                          else episode_digest(res, folders))
+    return out
+
+
+def _make(gen: Any, config: Any, seeds: list[int], ids: list[str],
+          batch: bool) -> list[Episode | Exception]:
+    from generators.registry import Rejected
+
+    if batch:
+        return list(gen.generate_batch(config, seeds, ids))
+    out: list[Episode | Exception] = []
+    for seed, eid in zip(seeds, ids, strict=True):
+        try:
+            out.append(gen.generate(config, seed=seed, episode_id=eid))
+        except Rejected as rej:
+            out.append(rej)
+    return out
+
+
+def record_all() -> dict[str, Any]:
+    from tests.partnet_fixture import write_partnet_fixture
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = write_partnet_fixture(Path(tmp))
+        return {c.name: run_case(c, partnet_root=root) for c in CASES}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--record", action="store_true",
+                        help=f"write {DATA_FILE.relative_to(Path.cwd())}")
+    args = parser.parse_args()
+    table = record_all()
+    text = json.dumps(table, indent=1, sort_keys=True) + "\n"
+    if args.record:
+        DATA_FILE.write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

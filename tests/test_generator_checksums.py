@@ -1,0 +1,44 @@
+"""Every generator makes, for fixed seeds, the episodes recorded in
+tests/data/generator_checksums.json (see tests/generator_checksums.py)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.generator_checksums import CASES, DATA_FILE, Case, run_case
+from tests.partnet_fixture import write_partnet_fixture
+
+RECORDED = json.loads(DATA_FILE.read_text())
+
+
+@pytest.fixture(scope="module")
+def partnet_root(tmp_path_factory):
+    return write_partnet_fixture(tmp_path_factory.mktemp("partnet"))
+
+
+def test_every_case_is_recorded_and_the_record_is_not_trivial():
+    assert sorted(RECORDED) == sorted(c.name for c in CASES)
+    made = [v for case in RECORDED.values() for v in case.values() if isinstance(v, dict)]
+    assert len(made) >= 12 and len({v["sha256"] for v in made}) == len(made)
+    for c in CASES:
+        assert sorted(RECORDED[c.name], key=int) == [str(s) for s in c.seeds]
+        assert any(isinstance(v, dict) for v in RECORDED[c.name].values()), c.name
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_episodes_match_the_recorded_checksums(case: Case, partnet_root):
+    if case.generator == "cloth":
+        pytest.importorskip("newton")
+    got = run_case(case, partnet_root=partnet_root)
+    want = RECORDED[case.name]
+    for seed, expected in want.items():
+        actual = got[seed]
+        if isinstance(expected, str) or isinstance(actual, str):
+            assert actual == expected, f"{case.name} seed {seed}"
+            continue
+        changed = sorted(k for k, v in expected["parts"].items()
+                         if actual["parts"].get(k) != v)
+        assert actual["sha256"] == expected["sha256"], \
+            f"{case.name} seed {seed}: changed {changed or 'the array set'}"
