@@ -1,8 +1,10 @@
 """Generators: procedural scenes, simulated, observed into episodes.
 
-Each generator is registered in :mod:`generators.registry` and exposed as
+Each generator follows :mod:`generators.contract` (it returns a simulated
+scene), is registered in :mod:`generators.registry` and is exposed as
 ``pz generate <name>``. Generators build on :mod:`pz_dataset` and know nothing
-about files: the runner in :mod:`generators.runner` writes what they return.
+about rendering or files: :mod:`generators.episodes` observes their scenes into
+episodes and :mod:`generators.runner` writes those.
 """
 
 from generators.registry import GENERATORS, Generator, Rejected, get_generator

@@ -7,33 +7,14 @@ import dataclasses
 import json
 import logging
 
-from generators.mix import add_mix_parser
+from generators.cli_options import add_generator_options, check_run_options
+from generators.mix.command import add_mix_parser
 from generators.registry import GENERATORS, get_generator
 from generators.runner import check_run_size, generate_dataset
+from generators.sheet import contact_sheet
 from pz_dataset.config import ConfigError, describe, load_config, to_dict
 
 log = logging.getLogger(__name__)
-
-
-def add_generator_options(p: argparse.ArgumentParser) -> None:
-    """Options shared by every generator."""
-    p.add_argument("--out", required=False, help="dataset folder (path or fsspec URL)")
-    p.add_argument("--num-episodes", type=int, default=8, help="episodes to generate")
-    p.add_argument("--seed", type=int, default=0, help="run seed; episode seeds derive from it")
-    p.add_argument("--config", metavar="FILE", help="JSON or TOML file of config values")
-    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
-                   help="override one config value (JSON value; repeatable)")
-    p.add_argument("--episodes-per-shard", type=int, default=64,
-                   help="episodes per zarr shard")
-    p.add_argument("--show-config", action="store_true",
-                   help="print the resolved config as JSON and exit")
-    p.add_argument("--workers", type=int, default=None,
-                   help="worker processes (default: every core this process may use; "
-                   "1 = in this process)")
-    p.add_argument("--ray", nargs="?", const=True, default=None, metavar="ADDRESS",
-                   help="run the episodes as Ray tasks: a local Ray without ADDRESS, else "
-                   "a cluster ('auto', 'ray://host:10001'); --out must be visible to every node")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -59,23 +40,6 @@ def _subtypes(config_cls: type) -> tuple[str, ...]:
     """The subtypes a generator's config can choose from (its ``subtypes`` default)."""
     names = {f.name for f in dataclasses.fields(config_cls)}
     return tuple(config_cls().subtypes) if "subtypes" in names else ()
-
-
-def check_run_options(args: argparse.Namespace, *, out_hint: str = "") -> int | None:
-    """The options every generating command shares (``--out``, ``--episodes-per-shard``,
-    ``--workers``): the worker count, or None after logging what is wrong."""
-    from generators.parallel import workers_option
-
-    if not args.out:
-        log.error("--out is required%s", out_hint)
-        return None
-    if args.episodes_per_shard < 1:
-        log.error("--episodes-per-shard must be >= 1")
-        return None
-    workers = workers_option(args.workers)
-    if workers is None:
-        log.error("--workers must be >= 1")
-    return workers
 
 
 def run(args: argparse.Namespace) -> int:
@@ -125,8 +89,6 @@ def register_sheet(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_sheet(args: argparse.Namespace) -> int:
-    from generators.sheet import contact_sheet
-
     g = get_generator(args.generator)
     try:
         config = load_config(g.config_cls, overrides=args.set)

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+import pz_dataset
 from generators.meshes import floor_quad
 from pz_dataset.config import to_dict
 from pz_dataset.observe import split_for_seed
@@ -24,8 +25,6 @@ def floor_object(half_size: float, num_frames: int, rng: np.random.Generator,
 
 def package_versions(*modules: str) -> dict[str, str]:
     """Versions of pz, numpy and the given modules, for ``meta["versions"]``."""
-    import pz_dataset
-
     out = {"pz": pz_dataset.__version__, "numpy": np.__version__}
     for name in modules:
         out[name] = str(getattr(importlib.import_module(name), "__version__", "unknown"))

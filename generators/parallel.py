@@ -25,11 +25,19 @@ import math
 import multiprocessing as mp
 import os
 import queue
+import threading
+import time
 import uuid
 from collections import Counter
+from types import SimpleNamespace
 from typing import Any
 
 from tqdm import tqdm
+
+from generators.loops import GenerationReport, make_indices
+from generators.registry import get_generator
+from pz_dataset.config import from_dict
+from pz_dataset.io.writer import ShardWriter
 
 log = logging.getLogger(__name__)
 
@@ -70,11 +78,10 @@ def _parent_gone(parent_pid: int | None) -> bool:
 
 
 class _TaskSink:
-    """What the runner's loops write to inside a task: a shard, plus progress events."""
+    """What the loops write to inside a task (a :class:`~generators.loops.EpisodeSink`
+    and :class:`~generators.loops.RejectionListener`): a shard, plus progress events."""
 
     def __init__(self, shard, events, task_id: int, parent_pid: int | None):
-        from types import SimpleNamespace
-
         self._shard = shard
         self._events = events
         self._task = task_id
@@ -110,24 +117,14 @@ def run_task(generator_name: str, config: dict[str, Any], out: str, seed: int,
     (None if no episode was made), the written and failed counts and the
     rejections by reason. With ``parent_pid``, a worker whose parent died
     discards its shard instead of committing it (nobody would list it)."""
-    from generators.registry import get_generator
-    from generators.runner import GenerationReport, _generate_batched, _generate_one_by_one
-    from pz_dataset.config import from_dict
-    from pz_dataset.io.writer import ShardWriter
-
     generator = get_generator(generator_name)
     cfg = from_dict(generator.config_cls, config)
     shard = ShardWriter(out, f"t{uuid.uuid4().hex[:12]}")
     sink = _TaskSink(shard, events, task_id, parent_pid)
     report = GenerationReport()
-    worlds = int(getattr(cfg, "worlds", 1))
     try:
-        if worlds > 1 and hasattr(generator, "generate_batch"):
-            _generate_batched(generator, cfg, sink, report, indices=indices, seed=seed,
-                              worlds=worlds, max_attempts=max_attempts, progress=False)
-        else:
-            _generate_one_by_one(generator, cfg, sink, report, indices=indices, seed=seed,
-                                 max_attempts=max_attempts, progress=False)
+        make_indices(generator, cfg, sink, report, indices=indices, seed=seed,
+                     max_attempts=max_attempts, progress=False)
     except Exception as exc:
         # broken (a full disk, a simulator error): keep the episodes made, and say so
         name = _commit(shard, parent_pid)
@@ -167,8 +164,6 @@ def _init_worker(events, level: int, parent_pid: int) -> None:
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     global _EVENTS, _PARENT
     _EVENTS, _PARENT = events, parent_pid
-    import threading
-
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True,
                      name="pz-parent-watch").start()
 
@@ -176,8 +171,6 @@ def _init_worker(events, level: int, parent_pid: int) -> None:
 def _watch_parent(parent_pid: int, period_s: float = 0.5) -> None:
     """End this worker soon after its parent dies (a pool worker would otherwise
     wait for work forever); its unfinished shard is deleted by the next run."""
-    import time
-
     while not _parent_gone(parent_pid):
         time.sleep(period_s)
     os._exit(3)

@@ -1,31 +1,14 @@
-"""The registry of generators and the protocol each one follows."""
+"""The registry of generators (the contract they follow: :mod:`generators.contract`)."""
 
 from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
-from typing import Any, Protocol
 
-from pz_dataset.episode import Episode
+from generators.contract import Generator
 from pz_dataset.observe.observer import Rejected
 
 __all__ = ["GENERATORS", "Generator", "Rejected", "get_generator"]
-
-
-class Generator(Protocol):
-    """What a generator provides.
-
-    ``generate`` builds one episode from a config and an episode seed; every
-    random draw derives from ``numpy.random.default_rng(seed)``. It raises
-    :class:`Rejected` when the sampled scene fails a quality gate.
-    """
-
-    name: str
-    version: str
-    category: str
-    config_cls: type
-
-    def generate(self, config: Any, *, seed: int, episode_id: str) -> Episode: ...
 
 
 @dataclass(frozen=True)

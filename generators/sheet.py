@@ -9,8 +9,10 @@ from typing import Any
 
 import numpy as np
 
-from generators.registry import Generator, Rejected
-from generators.runner import derive_seed
+from generators.contract import Generator, Rejected, SheetVariants
+from generators.episodes import make_episode
+from generators.loops import derive_seed
+from pz_dataset.files import atomic_path
 
 
 def contact_sheet(generator: Generator, config: Any, out: str | os.PathLike[str], *,
@@ -20,7 +22,7 @@ def contact_sheet(generator: Generator, config: Any, out: str | os.PathLike[str]
     family of ``config.families``, else one episode."""
     from PIL import Image, ImageDraw
 
-    if hasattr(generator, "sheet_variants"):
+    if isinstance(generator, SheetVariants):
         variants = generator.sheet_variants(config)
     else:
         variants = [(fam, dataclasses.replace(config, families=(fam,)) if fam else config)
@@ -30,9 +32,9 @@ def contact_sheet(generator: Generator, config: Any, out: str | os.PathLike[str]
         for attempt in range(max_attempts):
             try:
                 label = (fam or generator.name).replace(" ", "-")
-                ep = generator.generate(cfg, seed=derive_seed(seed, len(tiles), attempt,
-                                                              generator=generator.name),
-                                        episode_id=f"sheet-{label}")
+                ep = make_episode(generator, cfg, episode_id=f"sheet-{label}",
+                                  seed=derive_seed(seed, len(tiles), attempt,
+                                                   generator=generator.name)).episode
                 break
             except Rejected:
                 continue
@@ -49,8 +51,6 @@ def contact_sheet(generator: Generator, config: Any, out: str | os.PathLike[str]
         r, c = divmod(i, columns)
         sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = t
     path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".tmp-{path.name}")
-    Image.fromarray(sheet).save(tmp, format="PNG")
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        Image.fromarray(sheet).save(tmp, format="PNG")
     return path

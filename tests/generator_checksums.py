@@ -118,17 +118,13 @@ def run_case(case: Case, partnet_root: Path | None = None) -> dict[str, Any]:
 
 def _make(gen: Any, config: Any, seeds: list[int], ids: list[str],
           batch: bool) -> list[Episode | Exception]:
-    from generators.registry import Rejected
+    from generators.episodes import make_episodes
 
-    if batch:
-        return list(gen.generate_batch(config, seeds, ids))
-    out: list[Episode | Exception] = []
-    for seed, eid in zip(seeds, ids, strict=True):
-        try:
-            out.append(gen.generate(config, seed=seed, episode_id=eid))
-        except Rejected as rej:
-            out.append(rej)
-    return out
+    if batch:  # together, as `--set worlds=K` makes them
+        made = make_episodes(gen, config, seeds, ids)
+    else:
+        made = [make_episodes(gen, config, [s], [e])[0] for s, e in zip(seeds, ids, strict=True)]
+    return [m if isinstance(m, Exception) else m.episode for m in made]
 
 
 def record_all() -> dict[str, Any]:

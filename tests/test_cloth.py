@@ -85,8 +85,8 @@ def test_grasped_particles_follow_the_commanded_path_and_strain_is_bounded(solve
     cfg = small_config(actions=("lift",), two_grasp_probability=1.0,
                        sim=SimSettings(solver=solver))
     cfg.num_frames = 10  # the default speed of the motion
-    w = GENERATOR.sample_world(cfg, 5, "lift")
-    GENERATOR.simulate(cfg, [w])
+    w = GENERATOR.sample_world(cfg, np.random.default_rng(5))
+    GENERATOR.run_worlds(cfg, [w])
     frames = np.stack(w.frames)
     plan = w.plan
     times = np.arange(cfg.num_frames) / cfg.fps
@@ -149,13 +149,13 @@ def test_two_worlds_in_one_model_match_single_worlds():
     seeds = [11, 12]
     singles = []
     for s in seeds:
-        w = GENERATOR.sample_world(cfg, s, f"w{s}")
-        GENERATOR.simulate(cfg, [w])
+        w = GENERATOR.sample_world(cfg, np.random.default_rng(s))
+        GENERATOR.run_worlds(cfg, [w])
         singles.append(np.stack(w.frames))
 
     def batched():
-        worlds = [GENERATOR.sample_world(cfg, s, f"w{s}") for s in seeds]
-        GENERATOR.simulate(cfg, worlds)
+        worlds = [GENERATOR.sample_world(cfg, np.random.default_rng(s)) for s in seeds]
+        GENERATOR.run_worlds(cfg, worlds)
         return worlds
 
     worlds = batched()

@@ -15,33 +15,31 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from generators.articulated.families import FAMILIES, ArticulatedSpec
-from generators.common import episode_meta, floor_object, package_versions
+from generators.articulated.partnet import find_objects, load_partnet
+from generators.common import floor_object
+from generators.contract import GeneratorConfig, Simulated
+from generators.episodes import EpisodeGenerator
+from generators.gates import PartMovesGate, PartSeenGate
+from generators.mathutil import matrix_to_quat, smoothstep
 from generators.meshes import box
-from pz_dataset.episode import Episode
-from pz_dataset.geometry import project
+from pz_dataset.config import check_ranges
 from pz_dataset.observe.appearance import procedural_texture
-from pz_dataset.observe.observer import ObserverConfig, Rejected, observe
+from pz_dataset.observe.camera import CameraConfig
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
-from pz_dataset.observe.splits import DEFAULT_SPLIT_FRACTIONS
 
 __all__ = ["GENERATOR", "ArticulatedConfig", "ArticulatedGenerator", "build_mjcf"]
 
 
 @dataclass
-class ArticulatedConfig:
+class ArticulatedConfig(GeneratorConfig):
     """One joint of a procedural articulated object moves. Ranges are ``[low, high]``."""
 
-    __test__ = False
-
-    #: number of stored frames T
-    num_frames: int = 10
-    #: frame rate of the stored frames [1/s]
-    fps: float = 10.0
     #: families to draw from
     families: tuple[str, ...] = tuple(FAMILIES)
     #: uniform scale of the whole object
@@ -64,29 +62,22 @@ class ArticulatedConfig:
     min_moving_points: int = 100
     #: smallest mean 2D motion of the moving part's points [px] (else: invisible_motion)
     min_moving_flow_px: float = 3.0
-    #: camera, lighting, quality gates and conditioning
-    observer: ObserverConfig = field(default_factory=ObserverConfig)
-    #: split fractions, assigned from the episode seed
-    split_fractions: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_SPLIT_FRACTIONS))
 
     def validate(self) -> None:
-        if self.num_frames < 2 or self.fps <= 0:
-            raise ValueError("num_frames must be >= 2 and fps > 0")
+        super().validate()
         bad = set(self.families) - set(FAMILIES)
         if bad or not self.families:
             raise ValueError(f"families must be a non-empty subset of {sorted(FAMILIES)}, got "
                              f"{list(self.families)}")
-        for name in ("scale", "camera_distance_radii"):
-            lo, hi = getattr(self, name)
-            if not 0 < lo <= hi:
-                raise ValueError(f"{name} must satisfy 0 < low <= high, got {[lo, hi]}")
+        check_ranges(self, "scale", "camera_distance_radii", "partnet_height_m")
+        if min(self.scale[0], self.camera_distance_radii[0], self.partnet_height_m[0]) <= 0:
+            raise ValueError("scale, camera_distance_radii and partnet_height_m must be > 0")
         if not 0 <= self.view_cone_deg <= 180:
             raise ValueError(f"view_cone_deg must lie in [0, 180], got {self.view_cone_deg}")
         if self.partnet_up not in ("y", "z"):
             raise ValueError(f"partnet_up must be 'y' or 'z', got {self.partnet_up!r}")
         if not 0 <= self.min_motion_fraction <= 1:
             raise ValueError("min_motion_fraction must lie in [0, 1]")
-        self.observer.validate()
 
 
 def _fmt(x) -> str:
@@ -136,11 +127,35 @@ def _box_mesh(boxes, scale: float):
     return np.concatenate(verts), np.concatenate(faces), np.concatenate(uvs)
 
 
-def _smoothstep(s: np.ndarray) -> np.ndarray:
-    return s * s * (3 - 2 * s)
+@dataclass
+class _Object:
+    """The sampled object: its spec and how it stands."""
+
+    spec: ArticulatedSpec
+    family: str
+    scale: float
+    yaw: float
 
 
-class ArticulatedGenerator:
+@dataclass
+class _Kinematics:
+    """The MuJoCo model of the object and the recorded motion of its one moving joint."""
+
+    model: Any  # mujoco.MjModel
+    #: the moving joint, its range and its start and target values
+    mover: int
+    joint_range: tuple[float, float]
+    q_start: float
+    q_target: float
+    #: body ids of the parts (the base first), their poses (T, parts, 4, 4)
+    bodies: list[int]
+    poses: np.ndarray
+    #: the moving joint's axis and anchor in the world at the last frame
+    axis_world: np.ndarray
+    anchor_world: np.ndarray
+
+
+class ArticulatedGenerator(EpisodeGenerator):
     """Generator object registered as ``articulated``."""
 
     __test__ = False
@@ -148,30 +163,63 @@ class ArticulatedGenerator:
     version = "1.0.0"
     category = "articulated"
     config_cls = ArticulatedConfig
+    packages = ("mujoco", "warp")
 
-    def generate(self, config: ArticulatedConfig, *, seed: int, episode_id: str) -> Episode:
+    def simulate(self, config: ArticulatedConfig, rng: np.random.Generator) -> Simulated:
+        """Sample the object, move one joint, place the parts, the gripper and the
+        camera. The moving part must then be seen to move (``Simulated.gates``)."""
         import mujoco
 
-        config.validate()
         t0 = time.perf_counter()
-        rng = np.random.default_rng(seed)
+        obj = self.sample(config, rng)
+        kin = self.kinematics(config, obj, rng)
+        objects = self.meshes(config, obj, kin, rng)
+        part, actuators = self.gripper(obj, kin)
+        vertices = np.concatenate([o.world_vertices(0) for o in objects[:-1]])  # no floor
+        camera = self.camera(config, obj, vertices)
+        physics = {
+            "family": obj.family, "scale": obj.scale, "yaw_rad": obj.yaw,
+            "num_joints": int(kin.model.njnt), "moving_part": self._body_name(kin, part),
+            "moving_part_id": part,
+            "joint_type": "revolute"
+            if kin.model.jnt_type[kin.mover] == mujoco.mjtJoint.mjJNT_HINGE else "prismatic",
+            "joint_range": list(kin.joint_range), "q_start": kin.q_start,
+            "q_target": kin.q_target, "joint_axis_world": kin.axis_world.tolist(),
+            "joint_anchor_world": kin.anchor_world.tolist(),
+            "camera_distance_m": list(camera.distance_m),
+        }
+        scene = SceneTrajectory(config.fps, objects, actuators=actuators,
+                                center=vertices.mean(axis=0), physics=physics,
+                                simulator={"name": "mujoco (kinematics)",
+                                           "version": mujoco.__version__})
+        return Simulated(scene, obj.family,
+                         gates=(PartSeenGate(part, config.min_moving_points),
+                                PartMovesGate(part, config.min_moving_flow_px)),
+                         timings={"simulate_s": time.perf_counter() - t0},
+                         observer=dataclasses.replace(config.observer, camera=camera))
+
+    def sample(self, config: ArticulatedConfig, rng: np.random.Generator) -> _Object:
+        """A procedural family's object, or a PartNet-Mobility one, its scale and yaw."""
         family = str(rng.choice(list(config.families)))
         if config.partnet_root and rng.random() < config.partnet_probability:
-            from generators.articulated.partnet import find_objects, load_partnet
-
-            objects_found = find_objects(config.partnet_root)
-            spec = load_partnet(objects_found[int(rng.integers(len(objects_found)))],
-                                up=config.partnet_up)
+            found = find_objects(config.partnet_root)
+            spec = load_partnet(found[int(rng.integers(len(found)))], up=config.partnet_up)
             family = spec.family
             scale = float(rng.uniform(*config.partnet_height_m))
         else:
             spec = FAMILIES[family](rng)
             scale = float(rng.uniform(*config.scale))
-        yaw = float(rng.uniform(0, 2 * np.pi))
-        model = mujoco.MjModel.from_xml_string(build_mjcf(spec, scale, yaw))
+        return _Object(spec, family, scale, float(rng.uniform(0, 2 * np.pi)))
+
+    def kinematics(self, config: ArticulatedConfig, obj: _Object,
+                   rng: np.random.Generator) -> _Kinematics:
+        """The MJCF model; the moving joint from start to target along a smoothstep, the
+        others at fixed values; the parts' poses by MuJoCo's forward kinematics."""
+        import mujoco
+
+        model = mujoco.MjModel.from_xml_string(build_mjcf(obj.spec, obj.scale, obj.yaw))
         data = mujoco.MjData(model)
         T = config.num_frames
-        # joint values: the moving joint from start to target, the others fixed
         q_fixed = np.array([rng.uniform(*model.jnt_range[j]) * rng.choice([0.0, 1.0])
                             for j in range(model.njnt)])
         mover = int(rng.integers(model.njnt))
@@ -181,7 +229,7 @@ class ArticulatedGenerator:
             qa, qb = rng.uniform(lo, hi, 2)
             if abs(qb - qa) >= config.min_motion_fraction * span:
                 break
-        path = qa + (qb - qa) * _smoothstep(np.linspace(0.0, 1.0, T))
+        path = qa + (qb - qa) * smoothstep(np.linspace(0.0, 1.0, T))
         bodies = list(range(1, model.nbody))
         poses = np.tile(np.eye(4), (T, len(bodies), 1, 1))
         for t in range(T):
@@ -191,72 +239,58 @@ class ArticulatedGenerator:
             for k, b in enumerate(bodies):
                 poses[t, k, :3, :3] = data.xmat[b].reshape(3, 3)
                 poses[t, k, :3, 3] = data.xpos[b]
-        mover_body = int(model.jnt_bodyid[mover])
-        part_specs = {p.name: p for p in spec.parts}
+        return _Kinematics(model, mover, (float(lo), float(hi)), float(qa), float(qb), bodies,
+                           poses, data.xaxis[mover].copy(), data.xanchor[mover].copy())
+
+    def meshes(self, config: ArticulatedConfig, obj: _Object, kin: _Kinematics,
+               rng: np.random.Generator) -> list[MeshObject]:
+        """One textured mesh per part (instance 1, part k), then the floor."""
+        part_specs = {p.name: p for p in obj.spec.parts}
         objects = []
-        for k, b in enumerate(bodies):
-            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)
-            boxes = spec.base if name == "base" else part_specs[name].boxes
-            mesh = spec.base_mesh if name == "base" else part_specs[name].mesh
+        for k in range(len(kin.bodies)):
+            name = self._body_name(kin, k)
+            boxes = obj.spec.base if name == "base" else part_specs[name].boxes
+            mesh = obj.spec.base_mesh if name == "base" else part_specs[name].mesh
             if mesh is not None:
-                v, f, uv = mesh[0] * scale, mesh[1], mesh[2]
+                v, f, uv = mesh[0] * obj.scale, mesh[1], mesh[2]
             else:
-                v, f, uv = _box_mesh(boxes, scale)
-            objects.append(MeshObject(name, f, v, poses[:, k], instance=1, part=k,
+                v, f, uv = _box_mesh(boxes, obj.scale)
+            objects.append(MeshObject(name, f, v, kin.poses[:, k], instance=1, part=k,
                                       appearance=Appearance(texture=procedural_texture(rng),
                                                             uv=uv)))
-        objects.append(floor_object(6.0, T, rng, tiles=(4.0, 16.0)))
-        # the gripper on the moving part's handle
-        mover_name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, mover_body)
-        handle = part_specs[mover_name].handle * scale
-        k_m = bodies.index(mover_body)
-        act = np.zeros((T, 1, 8))
-        for t in range(T):
-            P = poses[t, k_m]
+        objects.append(floor_object(6.0, config.num_frames, rng, tiles=(4.0, 16.0)))
+        return objects
+
+    def gripper(self, obj: _Object, kin: _Kinematics) -> tuple[int, np.ndarray]:
+        """The moving part's index and the gripper holding its handle: actuators
+        (T, 1, 8) = handle position, the part's orientation (w, x, y, z), closed."""
+        part = kin.bodies.index(int(kin.model.jnt_bodyid[kin.mover]))
+        handle = {p.name: p for p in obj.spec.parts}[self._body_name(kin, part)].handle
+        handle = handle * obj.scale
+        act = np.zeros((len(kin.poses), 1, 8))
+        for t, P in enumerate(kin.poses[:, part]):
             act[t, 0, :3] = P[:3, :3] @ handle + P[:3, 3]
-            quat = np.empty(4)
-            mujoco.mju_mat2Quat(quat, P[:3, :3].ravel())
-            act[t, 0, 3:7] = quat
+            act[t, 0, 3:7] = matrix_to_quat(P[:3, :3])
             act[t, 0, 7] = 1.0
-        all_v = np.concatenate([o.world_vertices(0) for o in objects[:-1]])
-        radius = float(np.linalg.norm(all_v - all_v.mean(0), axis=1).max())
-        center = all_v.mean(axis=0)
-        front = float(np.rad2deg(yaw))
-        cam = dataclasses.replace(
+        return part, act
+
+    def camera(self, config: ArticulatedConfig, obj: _Object,
+               vertices: np.ndarray) -> CameraConfig:
+        """The observer's camera fitted to the object (``vertices``: its parts' at frame
+        0, (V, 3) [m]): distance in multiples of its bounding radius, azimuth within
+        the view cone about its front."""
+        radius = float(np.linalg.norm(vertices - vertices.mean(0), axis=1).max())
+        front = float(np.rad2deg(obj.yaw))
+        return dataclasses.replace(
             config.observer.camera,
             distance_m=tuple(radius * r for r in config.camera_distance_radii),
             azimuth_deg=(front - config.view_cone_deg, front + config.view_cone_deg))
-        axis_world = data.xaxis[mover].copy()
-        anchor_world = data.xanchor[mover].copy()
-        physics = {
-            "family": family, "scale": scale, "yaw_rad": yaw, "num_joints": int(model.njnt),
-            "moving_part": mover_name, "moving_part_id": k_m,
-            "joint_type": "revolute" if model.jnt_type[mover] == mujoco.mjtJoint.mjJNT_HINGE
-            else "prismatic",
-            "joint_range": [float(lo), float(hi)], "q_start": float(qa), "q_target": float(qb),
-            "joint_axis_world": axis_world.tolist(), "joint_anchor_world": anchor_world.tolist(),
-            "camera_distance_m": list(cam.distance_m),
-        }
-        scene = SceneTrajectory(config.fps, objects, actuators=act, center=center,
-                                physics=physics, simulator={"name": "mujoco (kinematics)",
-                                                            "version": mujoco.__version__})
-        t_sim = time.perf_counter() - t0
-        obs = observe(scene, dataclasses.replace(config.observer, camera=cam), rng)
-        self.last_timings = {"simulate_s": t_sim, **obs.timings}
-        a = obs.arrays
-        moving = a["point_part"] == k_m
-        if moving.sum() < config.min_moving_points:
-            raise Rejected("moving_part_hidden", f"{int(moving.sum())} points on the moving part")
-        uv_last, _ = project(a["tracks"][-1, moving], a["K"], a["cam_to_world"][-1])
-        flow = float(np.linalg.norm(uv_last - a["track_uv"][moving], axis=-1).mean())
-        if flow < config.min_moving_flow_px:
-            raise Rejected("invisible_motion", f"moving part moves {flow:.1f} px")
-        meta = episode_meta(self, config, seed=seed, episode_id=episode_id, subtype=family,
-                            physics=physics,
-                            stats={**obs.stats, "moving_points": int(moving.sum()),
-                                   "moving_flow_px": flow},
-                            versions=package_versions("mujoco", "warp"))
-        return Episode.from_arrays(meta, **a)
+
+    @staticmethod
+    def _body_name(kin: _Kinematics, part: int) -> str:
+        import mujoco
+
+        return mujoco.mj_id2name(kin.model, mujoco.mjtObj.mjOBJ_BODY, kin.bodies[part])
 
 
 GENERATOR = ArticulatedGenerator()

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from generators.articulated.families import ArticulatedSpec, PartSpec
+from generators.mathutil import matrix_to_quat, quat_to_matrix
 from generators.rigid.shapes import planar_uv
 
 
@@ -53,14 +54,6 @@ def _origin(el) -> np.ndarray:
         T[:3, 3] = [float(x) for x in o.get("xyz", "0 0 0").split()]
         T[:3, :3] = _rpy_matrix(np.array([float(x) for x in o.get("rpy", "0 0 0").split()]))
     return T
-
-
-def _quat(R: np.ndarray) -> np.ndarray:
-    import mujoco
-
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.asarray(R, dtype=np.float64).ravel())
-    return q
 
 
 @dataclass
@@ -157,7 +150,7 @@ def load_partnet(folder: str | Path, *, up: str = "y") -> ArticulatedSpec:
             far = mesh[0][np.argmax(np.linalg.norm(mesh[0], axis=1))]
             parts.append(PartSpec(name, [], "slide" if kind == "prismatic" else "hinge",
                                   anchor, axis / np.linalg.norm(axis), rng, far,
-                                  parent=part_name, quat=_quat(O[:3, :3]), mesh=mesh))
+                                  parent=part_name, quat=matrix_to_quat(O[:3, :3]), mesh=mesh))
 
     attach(roots[0], base, np.eye(4), "base")
     if not parts:
@@ -177,7 +170,7 @@ def load_partnet(folder: str | Path, *, up: str = "y") -> ArticulatedSpec:
             p.range = (p.range[0] * s, p.range[1] * s)
         if p.parent == "base":
             p.joint_pos = (up_R @ p.joint_pos + shift) * s
-            p.quat = _quat(up_R @ _rotation(p.quat))
+            p.quat = matrix_to_quat(up_R @ quat_to_matrix(p.quat))
         else:
             p.joint_pos = p.joint_pos * s
     bm = ((bm[0] @ up_R.T + shift) * s, bm[1], bm[2])
@@ -189,11 +182,3 @@ def load_partnet(folder: str | Path, *, up: str = "y") -> ArticulatedSpec:
         except (OSError, json.JSONDecodeError):
             pass
     return ArticulatedSpec(f"partnet:{category}:{folder.name}", [], parts, base_mesh=bm)
-
-
-def _rotation(q: np.ndarray) -> np.ndarray:
-    import mujoco
-
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, np.asarray(q, dtype=np.float64))
-    return R.reshape(3, 3)

@@ -10,7 +10,7 @@ deforming mesh. The grasp (or pusher) paths are the conditioning tracks, with
 ``cond_idx = -1``; gripper and pusher poses are the ``actuators``.
 
 Many episodes can share one Newton model as separate worlds
-(:meth:`ClothGenerator.generate_batch`, ``--set worlds=K``): on a GPU
+(:meth:`ClothGenerator.simulate_batch`, ``--set worlds=K``): on a GPU
 (``--set sim.device=cuda:0``) that is how throughput is had.
 """
 
@@ -33,14 +33,15 @@ from generators.cloth.actions import (
 from generators.cloth.garments import KINDS, GarmentConfig, make_garment
 from generators.cloth.quality import edge_strain, mesh_edges, self_intersections
 from generators.cloth.sim import ClothMaterial, ClothSim, SimSettings, WorldSpec
-from generators.common import episode_meta, floor_object, package_versions
+from generators.common import floor_object
+from generators.contract import GeneratorConfig, Simulated
+from generators.episodes import EpisodeGenerator
+from generators.mathutil import log_uniform, uniform
 from pz_dataset.config import check_ranges
-from pz_dataset.episode import Episode
 from pz_dataset.geometry import axis_angle_to_matrix
 from pz_dataset.observe.appearance import procedural_texture
-from pz_dataset.observe.observer import ObserverConfig, Rejected, observe
+from pz_dataset.observe.observer import Rejected
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
-from pz_dataset.observe.splits import DEFAULT_SPLIT_FRACTIONS
 
 __all__ = ["GENERATOR", "ClothConfig", "ClothGenerator"]
 
@@ -48,18 +49,12 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
-class ClothConfig:
+class ClothConfig(GeneratorConfig):
     """Garments on a table, grasped and folded, lifted, dropped or pushed.
 
     Ranges are ``[low, high]``, uniform unless marked log-uniform.
     """
 
-    __test__ = False
-
-    #: number of stored frames T
-    num_frames: int = 10
-    #: frame rate of the stored frames [1/s]
-    fps: float = 10.0
     #: garment kinds to draw from (towel, tshirt, shorts)
     subtypes: tuple[str, ...] = KINDS
     #: garment shapes and mesh resolution
@@ -125,14 +120,9 @@ class ClothConfig:
     sim: SimSettings = field(default_factory=SimSettings)
     #: half side of the table square [m]
     table_half_m: float = 1.5
-    #: camera, lighting, quality gates and conditioning
-    observer: ObserverConfig = field(default_factory=ObserverConfig)
-    #: split fractions, assigned from the episode seed
-    split_fractions: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_SPLIT_FRACTIONS))
 
     def validate(self) -> None:
-        if self.num_frames < 2 or self.fps <= 0:
-            raise ValueError("num_frames must be >= 2 and fps > 0")
+        super().validate()
         for name, known in (("subtypes", KINDS), ("actions", ACTIONS),
                             ("grasp_modes", GRASP_MODES)):
             value = getattr(self, name)
@@ -159,23 +149,12 @@ class ClothConfig:
             raise ValueError(f"1 / (fps * sim.substep_s) = {steps:.4f} must be a whole number")
         self.garment.validate()
         self.sim.validate()
-        self.observer.validate()
-
-
-def _u(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
-    return float(rng.uniform(lo_hi[0], lo_hi[1]))
-
-
-def _logu(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
-    return float(np.exp(rng.uniform(np.log(lo_hi[0]), np.log(lo_hi[1]))))
 
 
 @dataclass
 class _World:
     """One episode's sampled scene and, after simulation, its recorded motion."""
 
-    seed: int
-    episode_id: str
     rng: np.random.Generator
     kind: str
     garment: object
@@ -189,10 +168,9 @@ class _World:
     frames: list = field(default_factory=list)
     grasp_error: float = 0.0
     max_speed: float = 0.0
-    rejected: Rejected | None = None
 
 
-class ClothGenerator:
+class ClothGenerator(EpisodeGenerator):
     """Generator object registered as ``cloth``."""
 
     __test__ = False
@@ -200,40 +178,71 @@ class ClothGenerator:
     version = "1.0.0"
     category = "deformable"
     config_cls = ClothConfig
+    packages = ("newton", "warp", "scipy")
+
+    def simulate(self, config: ClothConfig, rng: np.random.Generator) -> Simulated:
+        """One episode: :meth:`simulate_batch` with one world."""
+        result = self.simulate_batch(config, [rng])[0]
+        if isinstance(result, Rejected):
+            raise result
+        return result
+
+    def simulate_batch(self, config: ClothConfig,
+                       rngs: list[np.random.Generator]) -> list[Simulated | Rejected]:
+        """Simulate one episode per rng together, one world each, in one Newton model.
+        Returns the Simulated or the Rejected of each, in order; the timings are the
+        batch's divided by its size."""
+        worlds = [self.sample_world(config, rng) for rng in rngs]
+        timings = self.run_worlds(config, worlds)
+        timings = {k: v / len(worlds) for k, v in timings.items()}
+        out: list[Simulated | Rejected] = []
+        for w in worlds:
+            try:
+                out.append(self._simulated(config, w, timings))
+            except Rejected as r:
+                out.append(r)
+        return out
+
+    def sheet_variants(self, config: ClothConfig) -> list[tuple[str, ClothConfig]]:
+        """One contact-sheet tile per garment kind and action (``pz sheet cloth``)."""
+        return [(f"{kind} {action}", dataclasses.replace(config, subtypes=(kind,),
+                                                         actions=(action,)))
+                for kind in config.subtypes for action in config.actions]
 
     # -- sampling ----------------------------------------------------------------------
-    def sample_world(self, config: ClothConfig, seed: int, episode_id: str) -> _World:
-        rng = np.random.default_rng(seed)
+    def sample_world(self, config: ClothConfig, rng: np.random.Generator) -> _World:
+        """The garment, its material, its initial pose and the action, drawn from ``rng``
+        (which the world keeps for the plan, the textures and the observer)."""
         kind = str(rng.choice(list(config.subtypes)))
         g = make_garment(kind, config.garment, rng)
         mat = ClothMaterial(
-            density=_u(rng, config.density), stretch=_logu(rng, config.stretch),
-            bending=_logu(rng, config.bending), damping=_logu(rng, config.damping),
-            drag=_u(rng, config.drag), friction=_u(rng, config.friction))
-        mat.shear = mat.stretch * _u(rng, config.shear_ratio)
+            density=uniform(rng, config.density), stretch=log_uniform(rng, config.stretch),
+            bending=log_uniform(rng, config.bending), damping=log_uniform(rng, config.damping),
+            drag=uniform(rng, config.drag), friction=uniform(rng, config.friction))
+        mat.shear = mat.stretch * uniform(rng, config.shear_ratio)
         # initial pose: wrinkled, tilted, turned, lifted
         crumpled = bool(rng.random() < config.crumple_probability)
-        amp = _u(rng, config.wrinkle_crumpled_m if crumpled else config.wrinkle_flat_m)
+        amp = uniform(rng, config.wrinkle_crumpled_m if crumpled else config.wrinkle_flat_m)
         v = g.vertices.copy()
         for _ in range(3):
             k = rng.normal(size=2) * rng.uniform(4.0, 14.0)
             v[:, 2] += amp / 3 * np.sin(v[:, :2] @ k + rng.uniform(0, 2 * np.pi))
         yaw = rng.uniform(0, 2 * np.pi)
         axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-        tilt = np.deg2rad(_u(rng, config.tilt_deg))
+        tilt = np.deg2rad(uniform(rng, config.tilt_deg))
         R = axis_angle_to_matrix(axis * tilt) @ axis_angle_to_matrix(
             np.array([0.0, 0.0, rng.uniform(0, 2 * np.pi)]))
         v = v @ R.T
-        v[:, 2] += _u(rng, config.drop_height_m) + config.sim.particle_radius_m - v[:, 2].min()
+        v[:, 2] += uniform(rng, config.drop_height_m) + config.sim.particle_radius_m - v[:, 2].min()
         v[:, :2] += rng.uniform(-0.05, 0.05, 2)
         action = str(rng.choice(list(config.actions)))
-        pusher = ((_u(rng, config.pusher_radius_m), _u(rng, config.pusher_half_length_m))
+        pusher = ((uniform(rng, config.pusher_radius_m), uniform(rng, config.pusher_half_length_m))
                   if action == "push" else (0.0, 0.0))
         physics = {"garment": kind, "garment_params": g.params, "material": mat.as_dict(),
                    "crumpled": crumpled, "wrinkle_m": amp, "tilt_deg": float(np.rad2deg(tilt)),
                    "action": action, "num_particles": len(g.vertices),
                    "num_triangles": len(g.faces)}
-        return _World(seed, episode_id, rng, kind, g, mat, v, physics, action, pusher)
+        return _World(rng, kind, g, mat, v, physics, action, pusher)
 
     def _plan(self, config: ClothConfig, w: _World, q: np.ndarray, action: str,
               duration: float) -> ActionPlan:
@@ -248,7 +257,7 @@ class ClothGenerator:
             back = float(((q - c) @ d).min())
             start = c + d * (back - r - 0.01)
             start[2] = r
-            dist = _u(rng, config.push_distance_m) + r
+            dist = uniform(rng, config.push_distance_m) + r
             plan = ActionPlan("push", np.zeros(0, np.int64), [], start[None], duration,
                               params={"direction": d.tolist(), "distance_m": dist},
                               pusher=(start, d, dist, r, half))
@@ -280,20 +289,20 @@ class ClothGenerator:
             # fold line across the garment, at fold_ratio of the way from the grasp side
             proj = (q[:, :2] - c[:2]) @ axis
             s_grasp = float((m[:2] - c[:2]) @ axis)
-            s_line = s_grasp - _u(rng, config.fold_ratio) * (s_grasp - proj.min())
+            s_line = s_grasp - uniform(rng, config.fold_ratio) * (s_grasp - proj.min())
             mid = start.copy()
             sg = (start[:, :2] - c[:2]) @ axis
             mid[:, :2] = start[:, :2] - np.outer(sg - s_line, axis)
             mid[:, 2] = start[:, 2]
-            params.update(fold_mid=mid, arc_height_ratio=_u(rng, config.fold_arc_height),
+            params.update(fold_mid=mid, arc_height_ratio=uniform(rng, config.fold_arc_height),
                           end_lift_m=0.01)
         else:
             drift = rng.normal(size=2)
-            drift = drift / np.linalg.norm(drift) * _u(rng, config.lift_drift_m)
-            params["lift_offset"] = np.array([*drift, _u(rng, config.lift_height_m)])
+            drift = drift / np.linalg.norm(drift) * uniform(rng, config.lift_drift_m)
+            params["lift_offset"] = np.array([*drift, uniform(rng, config.lift_height_m)])
             if action == "drop":
                 # the lift ends at the release, the rest of the recording is the fall
-                duration *= _u(rng, config.release_fraction)
+                duration *= uniform(rng, config.release_fraction)
                 release = duration
         return ActionPlan(action, grasp_v, held, start, duration, release, params)
 
@@ -339,7 +348,7 @@ class ClothGenerator:
                         if mine.any():
                             w.grasp_error = max(w.grasp_error, float(err[mine].max()))
 
-    def simulate(self, config: ClothConfig, worlds: list[_World]) -> dict[str, float]:
+    def run_worlds(self, config: ClothConfig, worlds: list[_World]) -> dict[str, float]:
         """Settle, optionally pre-fold, then record the action of every world.
         Fills ``frames`` (T positions) of each world; returns wall-clock timings."""
         t_start = time.perf_counter()
@@ -368,7 +377,8 @@ class ClothGenerator:
         plans = []
         for w_i, w in enumerate(worlds):
             q = sim.world_positions(w_i)
-            w.plan = self._plan(config, w, q, w.action, span * _u(w.rng, config.action_fraction))
+            duration = span * uniform(w.rng, config.action_fraction)
+            w.plan = self._plan(config, w, q, w.action, duration)
             w.plan.held_start = [q[h] for h in w.plan.held]
             w.frames = [q.copy()]
             plans.append(w.plan)
@@ -377,7 +387,7 @@ class ClothGenerator:
         t_end = time.perf_counter()
         return {"settle_s": t_settle - t_start, "action_s": t_end - t_settle}
 
-    # -- episodes ----------------------------------------------------------------------
+    # -- scenes ------------------------------------------------------------------------
     def _gates(self, config: ClothConfig, w: _World, frames: np.ndarray) -> dict:
         g = w.garment
         if not np.isfinite(frames).all():
@@ -404,7 +414,8 @@ class ClothGenerator:
                 "below_table_m": below, "self_intersections": si,
                 "grasp_error_m": w.grasp_error, "max_speed_mps": w.max_speed}
 
-    def _episode(self, config: ClothConfig, w: _World, timings: dict) -> Episode:
+    def _simulated(self, config: ClothConfig, w: _World, timings: dict) -> Simulated:
+        """The recorded world past the physics gates, as a scene to observe."""
         import newton
         import warp
 
@@ -441,41 +452,7 @@ class ClothGenerator:
                        "warp": warp.__version__, "substep_s": config.sim.substep_s,
                        "iterations": config.sim.iterations,
                        "self_contact": config.sim.self_contact, "device": config.sim.device})
-        obs = observe(scene, config.observer, rng)
-        self.last_timings = {**timings, **obs.timings}
-        meta = episode_meta(self, config, seed=w.seed, episode_id=w.episode_id, subtype=w.kind,
-                            physics=physics, stats={**obs.stats, "action": plan.kind},
-                            versions=package_versions("newton", "warp", "scipy"))
-        return Episode.from_arrays(meta, **obs.arrays)
-
-    def generate_batch(self, config: ClothConfig, seeds: list[int],
-                       episode_ids: list[str]) -> list[Episode | Rejected]:
-        """Simulate the episodes of ``seeds`` together, one world each, in one model.
-        Returns an Episode or the Rejected of each, in order."""
-        config.validate()
-        worlds = [self.sample_world(config, s, e) for s, e in zip(seeds, episode_ids,
-                                                                   strict=True)]
-        timings = self.simulate(config, worlds)
-        timings = {k: v / len(worlds) for k, v in timings.items()}
-        out: list[Episode | Rejected] = []
-        for w in worlds:
-            try:
-                out.append(self._episode(config, w, timings))
-            except Rejected as r:
-                out.append(r)
-        return out
-
-    def sheet_variants(self, config: ClothConfig) -> list[tuple[str, ClothConfig]]:
-        """One contact-sheet tile per garment kind and action (``pz sheet cloth``)."""
-        return [(f"{kind} {action}", dataclasses.replace(config, subtypes=(kind,),
-                                                         actions=(action,)))
-                for kind in config.subtypes for action in config.actions]
-
-    def generate(self, config: ClothConfig, *, seed: int, episode_id: str) -> Episode:
-        result = self.generate_batch(config, [seed], [episode_id])[0]
-        if isinstance(result, Rejected):
-            raise result
-        return result
+        return Simulated(scene, w.kind, stats={"action": plan.kind}, timings=timings)
 
 
 def _jsonable(d: dict) -> dict:

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from generators.mathutil import quat_z_to, smoothstep, smoothstep_rate
+
 ACTIONS = ("fold", "lift", "drop", "push")
 GRASP_MODES = ("corner", "edge", "keypoint", "random")
 
@@ -91,16 +93,6 @@ def _dedupe(ids: np.ndarray, p2: np.ndarray, min_dist: float) -> np.ndarray:
         if all(np.linalg.norm(p2[i] - p2[j]) >= min_dist for j in keep):
             keep.append(int(i))
     return np.asarray(keep, dtype=np.int64)
-
-
-def smoothstep(s: np.ndarray | float) -> np.ndarray:
-    s = np.clip(s, 0.0, 1.0)
-    return s * s * (3.0 - 2.0 * s)
-
-
-def smoothstep_rate(s: np.ndarray | float) -> np.ndarray:
-    s = np.clip(s, 0.0, 1.0)
-    return 6.0 * s * (1.0 - s)
 
 
 @dataclass
@@ -180,7 +172,7 @@ class ActionPlan:
         # the capsule's axis (its local z) lies horizontal, across the push direction
         d = self.pusher[1]
         axis_dir = np.array([-d[1], d[0], 0.0])
-        return _quat_z_to(axis_dir)
+        return quat_z_to(axis_dir)[[1, 2, 3, 0]]  # Newton's (x, y, z, w)
 
     def actuators(self, times: np.ndarray) -> np.ndarray:
         """Gripper or pusher poses at ``times``: shape (T, G, 8) = xyz, quaternion wxyz,
@@ -199,18 +191,6 @@ class ActionPlan:
         out[..., 3:7] = DOWN_WXYZ
         out[..., 7] = (times < self.release_s).astype(np.float64)[:, None]
         return out
-
-
-def _quat_z_to(v: np.ndarray) -> np.ndarray:
-    """Quaternion (x, y, z, w) rotating +z onto the unit vector ``v``."""
-    z = np.array([0.0, 0.0, 1.0])
-    v = v / np.linalg.norm(v)
-    c = float(np.dot(z, v))
-    if c < -0.999999:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    axis = np.cross(z, v)
-    q = np.array([*axis, 1.0 + c])
-    return q / np.linalg.norm(q)
 
 
 def held_patch(points: np.ndarray, vertex: int, radius: float) -> np.ndarray:

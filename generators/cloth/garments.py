@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from generators.mathutil import uniform
+
 KINDS = ("towel", "tshirt", "shorts")
 
 
@@ -84,23 +86,19 @@ class Garment:
         return np.unique(uniq[counts == 1])
 
 
-def _u(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
-    return float(rng.uniform(lo_hi[0], lo_hi[1]))
-
-
 def towel_outline(c: GarmentConfig, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
-    w = _u(rng, c.towel_width_m)
-    length = w * _u(rng, c.towel_aspect)
+    w = uniform(rng, c.towel_width_m)
+    length = w * uniform(rng, c.towel_aspect)
     pts = np.array([[-w / 2, 0], [w / 2, 0], [w / 2, length], [-w / 2, length]])
     return pts, {"width_m": w, "length_m": length}
 
 
 def tshirt_outline(c: GarmentConfig, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
-    waist, chest = _u(rng, c.tshirt_waist_m), _u(rng, c.tshirt_chest_m)
-    L, sh = _u(rng, c.tshirt_length_m), _u(rng, c.tshirt_shoulder_m)
-    neck, nd = _u(rng, c.tshirt_neck_m), _u(rng, c.tshirt_neck_depth_m)
-    sl, sw = _u(rng, c.tshirt_sleeve_length_m), _u(rng, c.tshirt_sleeve_width_m)
-    ang = np.deg2rad(_u(rng, c.tshirt_sleeve_angle_deg))
+    waist, chest = uniform(rng, c.tshirt_waist_m), uniform(rng, c.tshirt_chest_m)
+    L, sh = uniform(rng, c.tshirt_length_m), uniform(rng, c.tshirt_shoulder_m)
+    neck, nd = uniform(rng, c.tshirt_neck_m), uniform(rng, c.tshirt_neck_depth_m)
+    sl, sw = uniform(rng, c.tshirt_sleeve_length_m), uniform(rng, c.tshirt_sleeve_width_m)
+    ang = np.deg2rad(uniform(rng, c.tshirt_sleeve_angle_deg))
     sh = max(sh, neck + 0.06)
     armpit_y = L - sw / np.cos(ang) * 0.9
     d = np.array([np.cos(ang), -np.sin(ang)])  # sleeve direction (right side)
@@ -121,9 +119,9 @@ def tshirt_outline(c: GarmentConfig, rng: np.random.Generator) -> tuple[np.ndarr
 
 
 def shorts_outline(c: GarmentConfig, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
-    waist, crotch = _u(rng, c.shorts_waist_m), _u(rng, c.shorts_crotch_m)
-    ll, lw = _u(rng, c.shorts_leg_length_m), _u(rng, c.shorts_leg_width_m)
-    ang = np.deg2rad(_u(rng, c.shorts_leg_angle_deg))
+    waist, crotch = uniform(rng, c.shorts_waist_m), uniform(rng, c.shorts_crotch_m)
+    ll, lw = uniform(rng, c.shorts_leg_length_m), uniform(rng, c.shorts_leg_width_m)
+    ang = np.deg2rad(uniform(rng, c.shorts_leg_angle_deg))
     top = crotch + ll
     hem_in = np.array([0.02, 0.0])
     outer_top = np.array([waist / 2, top])
@@ -222,7 +220,7 @@ def make_garment(kind: str, config: GarmentConfig, rng: np.random.Generator) -> 
     if kind not in builders:
         raise ValueError(f"unknown garment {kind!r}; known: {', '.join(KINDS)}")
     outline, params = builders[kind](config, rng)
-    radius = _u(rng, config.corner_radius_m)
+    radius = uniform(rng, config.corner_radius_m)
     params["corner_radius_m"] = radius
     outline = _chaikin(_densify(outline, radius), config.rounding)
     h = config.edge_length_m

@@ -8,34 +8,33 @@ a fixed step and the shared observer renders and tracks the recorded poses.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from generators.common import episode_meta, floor_object, package_versions
+from generators.common import floor_object
+from generators.contract import GeneratorConfig, Simulated
+from generators.episodes import EpisodeGenerator
+from generators.mathutil import matrix_to_quat, uniform
 from generators.rigid.shapes import FAMILIES, load_user_meshes, make_shape, user_shape
-from generators.rigid.sim import Body, simulate
+from generators.rigid.sim import Body
+from generators.rigid.sim import simulate as simulate_bodies
 from pz_dataset.config import check_ranges
-from pz_dataset.episode import Episode
 from pz_dataset.geometry import random_rotation
 from pz_dataset.observe.appearance import procedural_texture
-from pz_dataset.observe.observer import ObserverConfig, Rejected, observe
+from pz_dataset.observe.observer import Rejected
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
-from pz_dataset.observe.splits import DEFAULT_SPLIT_FRACTIONS
 
 __all__ = ["GENERATOR", "RigidConfig", "RigidGenerator"]
 
 
 @dataclass
-class RigidConfig:
-    """Objects dropped or thrown onto a floor. Ranges are ``[low, high]``, uniform."""
+class RigidConfig(GeneratorConfig):
+    """Objects dropped or thrown onto a floor. Ranges are ``[low, high]``, uniform.
 
-    __test__ = False
+    The recording, ``num_frames / fps``, covers the fall, the impacts and the settling.
+    """
 
-    #: number of stored frames T
-    num_frames: int = 10
-    #: frame rate of the stored frames [1/s]; T / fps covers the fall, impacts and settling
-    fps: float = 10.0
     #: probability of 1, 2 and 3 objects
     num_objects_probs: tuple[float, float, float] = (0.4, 0.35, 0.25)
     #: shape families to draw from (box, cylinder, capsule, ellipsoid, hull, superquadric,
@@ -74,14 +73,9 @@ class RigidConfig:
     max_penetration_m: float = 0.01
     #: half side of the floor square [m]
     floor_half_m: float = 3.0
-    #: camera, lighting, quality gates and conditioning
-    observer: ObserverConfig = field(default_factory=ObserverConfig)
-    #: split fractions, assigned from the episode seed
-    split_fractions: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_SPLIT_FRACTIONS))
 
     def validate(self) -> None:
-        if self.num_frames < 2 or self.fps <= 0:
-            raise ValueError("num_frames must be >= 2 and fps > 0")
+        super().validate()
         p = np.asarray(self.num_objects_probs, dtype=float)
         if (p < 0).any() or p.sum() <= 0:
             raise ValueError(f"num_objects_probs must be >= 0, not all 0: {list(p)}")
@@ -97,14 +91,9 @@ class RigidConfig:
             raise ValueError(f"timestep_s must lie in (0, 0.01], got {self.timestep_s}")
         if abs(round(1 / (self.fps * self.timestep_s)) * self.fps * self.timestep_s - 1) > 1e-6:
             raise ValueError("1 / (fps * timestep_s) must be a whole number of steps")
-        self.observer.validate()
 
 
-def _u(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
-    return float(rng.uniform(lo_hi[0], lo_hi[1]))
-
-
-class RigidGenerator:
+class RigidGenerator(EpisodeGenerator):
     """Generator object registered as ``rigid``."""
 
     __test__ = False
@@ -113,6 +102,7 @@ class RigidGenerator:
     category = "rigid"
     subtype = "drop"
     config_cls = RigidConfig
+    packages = ("mujoco", "trimesh", "warp")
 
     def sample_bodies(self, config: RigidConfig, rng: np.random.Generator) -> list[Body]:
         p = np.asarray(config.num_objects_probs, dtype=float)
@@ -120,7 +110,7 @@ class RigidGenerator:
         user = load_user_meshes(config.mesh_folder) if config.mesh_folder else []
         bodies: list[Body] = []
         for _ in range(n):
-            size = _u(rng, config.size_m)
+            size = uniform(rng, config.size_m)
             if user and (not config.families or rng.random() < config.mesh_probability):
                 shape = user_shape(user[int(rng.integers(len(user)))], size)
             else:
@@ -129,7 +119,7 @@ class RigidGenerator:
             low = float((shape.vertices @ R.T)[:, 2].min())
             for _try in range(50):  # a release spot clear of the bodies placed so far
                 xy = rng.uniform(-1, 1, 2) * config.spawn_radius_m
-                z = _u(rng, config.drop_height_m) - low
+                z = uniform(rng, config.drop_height_m) - low
                 pos = np.array([*xy, z])
                 if all(np.linalg.norm(pos - b.position) > shape.radius + b.shape.radius
                        for b in bodies):
@@ -145,25 +135,25 @@ class RigidGenerator:
                 c, s = np.cos(ang), np.sin(ang)
                 d = np.array([c * to_center[0] - s * to_center[1],
                               s * to_center[0] + c * to_center[1]])
-                vel = np.array([*(d * _u(rng, config.throw_speed_mps)),
-                                _u(rng, config.throw_up_mps)])
+                vel = np.array([*(d * uniform(rng, config.throw_speed_mps)),
+                                uniform(rng, config.throw_up_mps)])
                 axis = rng.standard_normal(3)
-                omega = axis / np.linalg.norm(axis) * _u(rng, config.spin_radps)
-            q = _matrix_to_quat(R)
-            bodies.append(Body(shape, pos, q, vel, omega, _u(rng, config.density),
-                               _u(rng, config.friction), _u(rng, config.damping_ratio)))
+                omega = axis / np.linalg.norm(axis) * uniform(rng, config.spin_radps)
+            q = matrix_to_quat(R)
+            bodies.append(Body(shape, pos, q, vel, omega, uniform(rng, config.density),
+                               uniform(rng, config.friction), uniform(rng, config.damping_ratio)))
         return bodies
 
-    def generate(self, config: RigidConfig, *, seed: int, episode_id: str) -> Episode:
+    def simulate(self, config: RigidConfig, rng: np.random.Generator) -> Simulated:
+        """Sample the bodies, drop or throw them, record their poses; the physics
+        gates (non-finite state, penetration) reject here."""
         import mujoco
 
-        config.validate()
         t0 = time.perf_counter()
-        rng = np.random.default_rng(seed)
         bodies = self.sample_bodies(config, rng)
-        floor_friction = _u(rng, config.floor_friction)
-        sim = simulate(bodies, num_frames=config.num_frames, fps=config.fps,
-                       timestep=config.timestep_s, floor_friction=floor_friction)
+        floor_friction = uniform(rng, config.floor_friction)
+        sim = simulate_bodies(bodies, num_frames=config.num_frames, fps=config.fps,
+                              timestep=config.timestep_s, floor_friction=floor_friction)
         if not sim.finite:
             raise Rejected("nan", "MuJoCo state became non-finite")
         if sim.max_penetration > config.max_penetration_m:
@@ -192,23 +182,8 @@ class RigidGenerator:
         scene = SceneTrajectory(config.fps, objects, center=center, physics=physics,
                                 simulator={"name": "mujoco", "version": mujoco.__version__,
                                            "timestep_s": config.timestep_s})
-        t_sim = time.perf_counter() - t0
-        obs = observe(scene, config.observer, rng)
-        #: wall-clock split of the last episode (benchmarks/perf/generation.py)
-        self.last_timings = {"simulate_s": t_sim, **obs.timings}
-        meta = episode_meta(self, config, seed=seed, episode_id=episode_id,
-                            subtype=self.subtype, physics=physics,
-                            stats={**obs.stats, "num_objects": len(bodies)},
-                            versions=package_versions("mujoco", "trimesh", "warp"))
-        return Episode.from_arrays(meta, **obs.arrays)
-
-
-def _matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    import mujoco
-
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.asarray(R, dtype=np.float64).ravel())
-    return q
+        return Simulated(scene, self.subtype, stats={"num_objects": len(bodies)},
+                         timings={"simulate_s": time.perf_counter() - t0})
 
 
 GENERATOR = RigidGenerator()

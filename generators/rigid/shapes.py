@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from generators.mathutil import quat_z_to
 from generators.meshes import box
 
 FAMILIES = ("box", "cylinder", "capsule", "ellipsoid", "hull", "superquadric", "compound")
@@ -61,21 +62,6 @@ def _from_trimesh(mesh, family: str, geoms: list[Geom], scale: float) -> RigidSh
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     return RigidShape(family, v, f, planar_uv(v, f, scale), geoms)
-
-
-def _quat_z_to(axis: np.ndarray) -> tuple[float, float, float, float]:
-    """Unit quaternion (w, x, y, z) turning +z onto ``axis``."""
-    z = np.array([0.0, 0.0, 1.0])
-    a = axis / np.linalg.norm(axis)
-    c = float(z @ a)
-    if c > 1 - 1e-12:
-        return (1.0, 0.0, 0.0, 0.0)
-    if c < -1 + 1e-12:
-        return (0.0, 1.0, 0.0, 0.0)
-    w = np.cross(z, a)
-    q = np.array([1.0 + c, *w])
-    q /= np.linalg.norm(q)
-    return tuple(float(x) for x in q)  # type: ignore[return-value]
 
 
 def make_shape(family: str, size: float, rng: np.random.Generator) -> RigidShape:
@@ -160,7 +146,8 @@ def _compound(s: float, rng: np.random.Generator, size: float) -> RigidShape:
             e.apply_translation([sx * L, 0, 0])
             ends.append(e)
             geoms.append(Geom("sphere", (2.2 * t,), pos=(sx * L, 0.0, 0.0)))
-        geoms.append(Geom("cylinder", (r, L), quat=_quat_z_to(np.array([1.0, 0, 0]))))
+        along_x = tuple(float(x) for x in quat_z_to(np.array([1.0, 0, 0])))
+        geoms.append(Geom("cylinder", (r, L), quat=along_x))
         m = trimesh.util.concatenate([bar, *ends])
         return _from_trimesh(m, "compound", geoms, size)
     offset = 0

@@ -15,20 +15,17 @@ import time
 
 import numpy as np
 
-from generators.common import episode_meta, floor_object, package_versions
+from generators.common import floor_object
+from generators.contract import Simulated
+from generators.episodes import EpisodeGenerator
+from generators.mathutil import uniform
 from generators.meshes import box, uv_sphere
 from generators.test_scene.config import TestSceneConfig
-from pz_dataset.episode import Episode
 from pz_dataset.geometry import axis_angle_to_matrix, random_rotation
 from pz_dataset.observe.appearance import procedural_texture
-from pz_dataset.observe.observer import observe
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
 
 __all__ = ["GENERATOR", "TestSceneConfig", "TestSceneGenerator", "build_scene"]
-
-
-def _uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
-    return float(rng.uniform(lo_hi[0], lo_hi[1]))
 
 
 def build_scene(config: TestSceneConfig, rng: np.random.Generator) -> SceneTrajectory:
@@ -39,7 +36,7 @@ def build_scene(config: TestSceneConfig, rng: np.random.Generator) -> SceneTraje
     objects, physics = [], []
     for k in range(1, n_obj + 1):
         kind = str(rng.choice(list(config.shapes)))
-        size = _uniform(rng, config.size_m)
+        size = uniform(rng, config.size_m)
         if kind == "box":
             extent = 0.5 * size * rng.uniform(*config.box_aspect, 3)
             verts, faces, uv = box(extent, subdivisions=2)
@@ -50,11 +47,11 @@ def build_scene(config: TestSceneConfig, rng: np.random.Generator) -> SceneTraje
             extent = np.array([radius, radius, radius])
         center = np.array([*rng.uniform(-0.35, 0.35, 2), radius + rng.uniform(0.0, 0.2)])
         heading = rng.uniform(0, 2 * np.pi)
-        speed = _uniform(rng, config.speed_mps)
+        speed = uniform(rng, config.speed_mps)
         velocity = speed * np.array([np.cos(heading), np.sin(heading), rng.uniform(0, 0.3)])
         axis = rng.standard_normal(3)
         axis /= np.linalg.norm(axis)
-        spin = _uniform(rng, config.spin_radps)
+        spin = uniform(rng, config.spin_radps)
         R0 = random_rotation(rng)
         poses = np.tile(np.eye(4), (T, 1, 1))
         for t, tt in enumerate(times):
@@ -71,7 +68,7 @@ def build_scene(config: TestSceneConfig, rng: np.random.Generator) -> SceneTraje
                            simulator={"name": "none (kinematic)"})
 
 
-class TestSceneGenerator:
+class TestSceneGenerator(EpisodeGenerator):
     """Generator object registered as ``test-scene``."""
 
     __test__ = False
@@ -80,21 +77,13 @@ class TestSceneGenerator:
     category = "rigid"
     subtype = "test_scene"
     config_cls = TestSceneConfig
+    packages = ("warp",)
 
-    def generate(self, config: TestSceneConfig, *, seed: int, episode_id: str) -> Episode:
-        config.validate()
+    def simulate(self, config: TestSceneConfig, rng: np.random.Generator) -> Simulated:
         t0 = time.perf_counter()
-        rng = np.random.default_rng(seed)
         scene = build_scene(config, rng)
-        t_scene = time.perf_counter() - t0
-        obs = observe(scene, config.observer, rng)
-        #: wall-clock split of the last episode (benchmarks/perf/generation.py)
-        self.last_timings = {"simulate_s": t_scene, **obs.timings}
-        meta = episode_meta(self, config, seed=seed, episode_id=episode_id,
-                            subtype=self.subtype, physics=scene.physics,
-                            stats={**obs.stats, "num_objects": len(scene.objects) - 1},
-                            versions=package_versions("warp"))
-        return Episode.from_arrays(meta, **obs.arrays)
+        return Simulated(scene, self.subtype, stats={"num_objects": len(scene.objects) - 1},
+                         timings={"simulate_s": time.perf_counter() - t0})
 
 
 GENERATOR = TestSceneGenerator()

@@ -1,0 +1,65 @@
+"""The command-line options every generating command shares (``pz generate <name>``,
+``pz generate mix``), and their checks."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from collections.abc import Mapping
+from typing import Any
+
+from generators.parallel import workers_option
+
+log = logging.getLogger("generators.cli")  # the name its messages have always carried
+
+__all__ = ["add_generator_options", "check_run_options"]
+
+#: (flags, argparse keywords) of the shared options, in --help order
+_OPTIONS: tuple[tuple[tuple[str, ...], dict[str, Any]], ...] = (
+    (("--out",), {"required": False, "help": "dataset folder (path or fsspec URL)"}),
+    (("--num-episodes",), {"type": int, "default": 8, "help": "episodes to generate"}),
+    (("--seed",), {"type": int, "default": 0,
+                   "help": "run seed; episode seeds derive from it"}),
+    (("--config",), {"metavar": "FILE", "help": "JSON or TOML file of config values"}),
+    (("--set",), {"metavar": "KEY=VALUE", "action": "append", "default": [],
+                  "help": "override one config value (JSON value; repeatable)"}),
+    (("--episodes-per-shard",), {"type": int, "default": 64, "help": "episodes per zarr shard"}),
+    (("--show-config",), {"action": "store_true",
+                          "help": "print the resolved config as JSON and exit"}),
+    (("--workers",), {"type": int, "default": None,
+                      "help": "worker processes (default: every core this process may use; "
+                      "1 = in this process)"}),
+    (("--ray",), {"nargs": "?", "const": True, "default": None, "metavar": "ADDRESS",
+                  "help": "run the episodes as Ray tasks: a local Ray without ADDRESS, else "
+                  "a cluster ('auto', 'ray://host:10001'); --out must be visible to every "
+                  "node"}),
+    (("--no-progress",), {"action": "store_true", "help": "no progress bar"}),
+)
+
+
+def add_generator_options(p: argparse.ArgumentParser, *,
+                          changes: Mapping[str, Mapping[str, Any]] | None = None) -> None:
+    """Add the shared options to ``p``. ``changes`` replaces argparse keywords of some
+    options, by destination (``{"seed": {"help": ...}}``; ``"help":
+    argparse.SUPPRESS`` hides one)."""
+    changes = dict(changes or {})
+    for flags, kwargs in _OPTIONS:
+        dest = flags[0].lstrip("-").replace("-", "_")
+        p.add_argument(*flags, **{**kwargs, **changes.pop(dest, {})})
+    if changes:
+        raise ValueError(f"no shared option {', '.join(sorted(changes))}")
+
+
+def check_run_options(args: argparse.Namespace, *, out_hint: str = "") -> int | None:
+    """The options every generating command shares (``--out``, ``--episodes-per-shard``,
+    ``--workers``): the worker count, or None after logging what is wrong."""
+    if not args.out:
+        log.error("--out is required%s", out_hint)
+        return None
+    if args.episodes_per_shard < 1:
+        log.error("--episodes-per-shard must be >= 1")
+        return None
+    workers = workers_option(args.workers)
+    if workers is None:
+        log.error("--workers must be >= 1")
+    return workers

@@ -1,0 +1,105 @@
+"""The one path from a generator to an Episode: simulate -> observe -> gates -> meta.
+
+:func:`make_episode` makes the episode of one seed, :func:`make_episodes` those of
+several seeds (together, when the generator is a
+:class:`~generators.contract.BatchGenerator`). Both return the wall-clock timings
+of the steps beside each episode (:class:`Made`); the episode itself holds no
+timing, so that it is a pure function of the config and the seed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from generators.common import episode_meta, package_versions
+from generators.contract import BatchGenerator, Generator, Simulated
+from pz_dataset.episode import Episode
+from pz_dataset.observe.observer import Rejected, observe
+
+__all__ = ["EpisodeGenerator", "Made", "finish_episode", "make_episode", "make_episodes"]
+
+
+@dataclass(frozen=True)
+class Made:
+    """An episode and the wall-clock seconds of its steps (``simulate_s`` or the
+    generator's own parts, then the observer's ``render_s``, ``track_s``, ...)."""
+
+    episode: Episode
+    timings: dict[str, float]
+
+
+def finish_episode(generator: Generator, config: Any, sim: Simulated,
+                   rng: np.random.Generator, *, seed: int, episode_id: str) -> Made:
+    """Observe ``sim.scene`` with ``rng`` (the episode's generator, after the
+    simulation's draws), run ``sim.gates`` on the observation, write the meta.
+
+    Raises:
+        Rejected: from the observer's gates or from ``sim.gates``.
+    """
+    obs = observe(sim.scene, sim.observer or config.observer, rng)
+    stats = {**obs.stats, **sim.stats}
+    for gate in sim.gates:
+        stats.update(gate.check(obs.arrays))
+    meta = episode_meta(generator, config, seed=seed, episode_id=episode_id,
+                        subtype=sim.subtype, physics=sim.scene.physics, stats=stats,
+                        versions=package_versions(*generator.packages))
+    return Made(Episode.from_arrays(meta, **obs.arrays), {**sim.timings, **obs.timings})
+
+
+def make_episode(generator: Generator, config: Any, *, seed: int, episode_id: str) -> Made:
+    """The episode of ``seed``: every random draw comes from
+    ``numpy.random.default_rng(seed)``, the simulation's first, then the observer's.
+
+    Raises:
+        ValueError: the config is invalid.
+        Rejected: the scene fails a quality gate.
+    """
+    config.validate()
+    rng = np.random.default_rng(seed)
+    sim = generator.simulate(config, rng)
+    return finish_episode(generator, config, sim, rng, seed=seed, episode_id=episode_id)
+
+
+def make_episodes(generator: Generator, config: Any, seeds: list[int],
+                  episode_ids: list[str]) -> list[Made | Rejected]:
+    """The episodes of ``seeds``, or the :class:`Rejected` of each, in order. A
+    :class:`~generators.contract.BatchGenerator` simulates them together (its
+    results equal :func:`make_episode`'s up to the solver's floating-point
+    tolerance); any other generator one by one."""
+    if len(seeds) != len(episode_ids):
+        raise ValueError(f"{len(seeds)} seeds but {len(episode_ids)} episode ids")
+    if not isinstance(generator, BatchGenerator):
+        return [_made_or_rejected(generator, config, s, e)
+                for s, e in zip(seeds, episode_ids, strict=True)]
+    config.validate()
+    rngs = [np.random.default_rng(s) for s in seeds]
+    sims = generator.simulate_batch(config, rngs)
+    out: list[Made | Rejected] = []
+    for sim, rng, seed, eid in zip(sims, rngs, seeds, episode_ids, strict=True):
+        if isinstance(sim, Rejected):
+            out.append(sim)
+            continue
+        try:
+            out.append(finish_episode(generator, config, sim, rng, seed=seed, episode_id=eid))
+        except Rejected as rej:
+            out.append(rej)
+    return out
+
+
+def _made_or_rejected(generator: Generator, config: Any, seed: int,
+                      episode_id: str) -> Made | Rejected:
+    try:
+        return make_episode(generator, config, seed=seed, episode_id=episode_id)
+    except Rejected as rej:
+        return rej
+
+
+class EpisodeGenerator:
+    """Base of the registered generators: :meth:`generate`, for scripts and tests."""
+
+    def generate(self, config: Any, *, seed: int, episode_id: str) -> Episode:
+        """:func:`make_episode`'s episode (without the timings)."""
+        return make_episode(self, config, seed=seed, episode_id=episode_id).episode  # type: ignore[arg-type]

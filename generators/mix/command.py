@@ -1,0 +1,127 @@
+"""``pz generate mix``: the command over :mod:`generators.mix`'s plan and costs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from typing import Any
+
+from generators.cli_options import add_generator_options, check_run_options
+from generators.mix.costs import COSTS_FILE, format_plan, load_costs
+from generators.mix.plan import PAPER_PARTS, MixRecipe, parse_frames, plan_mix, run_mix
+from pz_dataset.config import ConfigError, read_config_file, to_dict
+
+log = logging.getLogger("generators.mix")  # the name its messages have always carried
+
+__all__ = ["add_mix_parser", "recipe_from_args", "run_command"]
+
+
+def add_mix_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Adds ``pz generate mix`` to ``pz generate``'s subcommands."""
+    parts = ", ".join(f"{p.name} {p.weight:g}" for p in PAPER_PARTS)
+    p = subparsers.add_parser(
+        "mix", help="The paper's mix of deformable, articulated and rigid episodes.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Make the paper's category mix into one dataset folder: weights "
+        f"(shares of frames) {parts}; about 42.67% deformable, 43.10% articulated, "
+        "14.22% rigid.",
+        epilog="examples:\n"
+        "  pz generate mix --frames 2.9M --dry-run\n"
+        "  pz generate mix --frames 100k --out DIR --hold-out cabinet,shorts\n"
+        "  pz generate mix --frames 5000 --out DIR --set cloth.garment.target_vertices=300\n"
+        "  pz generate mix --frames 2.9M --out s3://bucket/pz --ray auto\n"
+        "--set and --config address a generator: --set GENERATOR.KEY=VALUE; a --config "
+        "file has one section per generator and an optional [weights] section.")
+    add_generator_options(p, changes={  # the shared options, as the mix reads them
+        # the mix counts frames, not episodes: --num-episodes is refused (run_command)
+        "num_episodes": {"help": argparse.SUPPRESS, "default": None},
+        "seed": {"help": "mix seed (>= 0); each part's run seed derives from it and the "
+                 "part's name"},
+        "config": {"help": "JSON or TOML file: one section per generator (cloth, "
+                   "articulated, rigid) and an optional weights section"},
+        "set": {"help": "override one config value of one generator: GENERATOR.KEY=VALUE "
+                "(JSON value; repeatable)"},
+    })
+    p.add_argument("--frames", default="2.9M",
+                   help="stored frames in all, at most (2.9M, 100k, 5000, 1.2e6; default 2.9M)")
+    p.add_argument("--hold-out", action="append", default=[], metavar="FAMILY[,FAMILY]",
+                   help="asset families whose every episode goes to the test split: "
+                   "articulated families (cabinet, ...), rigid shape families (box, ...) or "
+                   "cloth subtypes (shorts, tshirt, towel); repeatable")
+    p.add_argument("--weight", action="append", default=[], metavar="PART=W",
+                   help="replace a recipe weight: a part (cloth/shorts) or a generator "
+                   "(cloth=0 drops cloth); repeatable")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print the plan, expected core-hours and bytes; write nothing")
+    p.add_argument("--costs", metavar="FILE", default=None,
+                   help=f"measured costs for the dry run (default {COSTS_FILE.name})")
+    p.set_defaults(func=run_command)
+    return p
+
+
+def recipe_from_args(args: argparse.Namespace) -> MixRecipe:
+    """The recipe a command line asks for."""
+    sections: dict[str, Any] = _read_sections(args.config) if args.config else {}
+    weights = dict(sections.pop("weights", {}) or {})
+    for item in args.weight:
+        key, sep, value = item.partition("=")
+        try:
+            weights[key.strip()] = float(value)
+        except ValueError:
+            raise ConfigError(f"--weight {item!r}: expected PART=NUMBER") from None
+        if not sep:
+            raise ConfigError(f"--weight {item!r}: expected PART=NUMBER")
+    overrides: dict[str, list[str]] = {}
+    known = sorted({p.generator for p in PAPER_PARTS})
+    for item in args.set:
+        gen, dot, rest = item.partition(".")
+        if not dot or "=" not in rest or "=" in gen or gen not in known:
+            raise ConfigError(f"--set {item!r}: the mix needs GENERATOR.KEY=VALUE with a "
+                              f"generator of the mix ({', '.join(known)}), e.g. "
+                              "cloth.garment.target_vertices=300")
+        overrides.setdefault(gen, []).append(rest)
+    hold = tuple(f.strip() for item in args.hold_out for f in item.split(",") if f.strip())
+    recipe = MixRecipe(seed=args.seed, configs=sections, overrides=overrides, hold_out=hold)
+    return recipe.with_weights(weights) if weights else recipe
+
+
+def _read_sections(path: str) -> dict[str, Any]:
+    data = read_config_file(path)
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise ConfigError(f"config file {path}: expected one section per generator "
+                          "(and an optional weights section)")
+    return data
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """``pz generate mix``."""
+    if args.num_episodes is not None:
+        log.error("the mix counts frames: use --frames instead of --num-episodes")
+        return 2
+    try:
+        frames = parse_frames(args.frames)
+        recipe = recipe_from_args(args)
+        plan = plan_mix(frames, recipe)
+    except (ConfigError, ValueError) as exc:
+        log.error("%s", exc)
+        return 2
+    if args.show_config:
+        print(json.dumps({p.name: to_dict(p.config) for p in plan}, indent=2))
+        return 0
+    costs = load_costs(args.costs)
+    text = format_plan(plan, costs, requested=frames, costs_path=args.costs)
+    if args.dry_run:
+        print(text)
+        return 0
+    workers = check_run_options(args, out_hint=" (or --dry-run)")
+    if workers is None:
+        return 2
+    print(text, flush=True)
+    reports = run_mix(plan, args.out, workers=workers, ray=args.ray,
+                      progress=not args.no_progress, episodes_per_shard=args.episodes_per_shard)
+    totals = {k: sum(getattr(r, k) for r in reports.values())
+              for k in ("written", "skipped", "failed")}
+    print(json.dumps({"out": args.out, **totals,
+                      "parts": {name: r.as_dict() for name, r in reports.items()}}))
+    return 1 if totals["failed"] else 0
