@@ -16,13 +16,22 @@ that a learned model must clear.
   its direction at frame t, about the segment's midpoint, plus the midpoint's
   translation (a rotation about the segment itself cannot be seen and is taken as
   none). With 1 track: its translation.
+
+Each is a benchmark entry through :class:`AnalyticModel`, registered in the
+``pointzero.models`` entry-point group (``pyproject.toml``) by the factories
+:func:`make_static`, :func:`make_nearest_track` and :func:`make_rigid_fit`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
-__all__ = ["BASELINES", "nearest_track", "rigid_fit", "static"]
+from benchmarks.protocol import Scene
+
+__all__ = ["BASELINES", "AnalyticModel", "make_nearest_track", "make_rigid_fit", "make_static",
+           "nearest_track", "rigid_fit", "static"]
 
 
 def _check(points: np.ndarray, cond: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -116,3 +125,45 @@ def rigid_fit(points: np.ndarray, cond: np.ndarray) -> np.ndarray:
 
 #: entry name -> function (points (N, 3), cond (T, k, 3)) -> tracks (T, N, 3)
 BASELINES = {"static": static, "nearest-track": nearest_track, "rigid-fit": rigid_fit}
+#: entry name -> the model card's description
+_DESCRIPTIONS = {"static": "nothing moves",
+                 "nearest-track": "each point follows its nearest conditioning track",
+                 "rigid-fit": "the rigid motion that best explains the conditioning tracks"}
+
+
+class AnalyticModel:
+    """An analytic baseline ``f(points (N, 3), cond (T, k, 3)) -> (T, N, 3)`` as a
+    benchmark entry (:class:`benchmarks.protocol.Model`); every sample is the same."""
+
+    deterministic = True
+
+    def __init__(self, name: str, fn: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                 description: str):
+        self.name = name
+        self.fn = fn
+        self.card = {"name": name, "parameters": 0, "training_data": "none",
+                     "code": "baselines/analytic.py", "description": description}
+
+    def predict(self, scene: Scene, num_samples: int,
+                rng: np.random.Generator) -> np.ndarray:
+        out = self.fn(scene.points, scene.cond_tracks).astype(np.float32)
+        return np.repeat(out[None], num_samples, axis=0)
+
+
+def _entry(name: str) -> AnalyticModel:
+    return AnalyticModel(name, BASELINES[name], _DESCRIPTIONS[name])
+
+
+def make_static() -> AnalyticModel:
+    """The ``static`` entry (``pointzero.models`` factory)."""
+    return _entry("static")
+
+
+def make_nearest_track() -> AnalyticModel:
+    """The ``nearest-track`` entry (``pointzero.models`` factory)."""
+    return _entry("nearest-track")
+
+
+def make_rigid_fit() -> AnalyticModel:
+    """The ``rigid-fit`` entry (``pointzero.models`` factory)."""
+    return _entry("rigid-fit")

@@ -1,4 +1,9 @@
-"""``pz bench``: run a model over a split, and print result tables."""
+"""``pz bench``: run a model over a split, and print result tables.
+
+The options every benchmark command shares (``--data``, ``--split``,
+``--split-file``, ``--samples``, ``--seed``, ``--num-points``, ``--no-progress``)
+are defined once, by the ``add_*_option`` functions here.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,70 @@ import argparse
 import json
 import logging
 
+from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES
+
 log = logging.getLogger(__name__)
+
+__all__ = ["add_data_option", "add_num_points_option", "add_progress_option",
+           "add_samples_option", "add_seed_option", "add_split_options", "register"]
+
+
+def add_data_option(parser: argparse.ArgumentParser, *, positional: bool = False) -> None:
+    """The dataset: ``--data`` (required), or the positional ``data``."""
+    if positional:
+        parser.add_argument("data", help="dataset folder or URL")
+    else:
+        parser.add_argument("--data", required=True, help="dataset folder or URL")
+
+
+def add_split_options(parser: argparse.ArgumentParser, *, split_file: bool = True) -> None:
+    """``--split`` (default test) and, unless ``split_file`` is False, ``--split-file``."""
+    parser.add_argument("--split", default="test", help="train, val, test or all")
+    if split_file:
+        parser.add_argument("--split-file", help="pinned split file (pz bench split): use its "
+                            "episodes, points and S, and refuse a dataset that does not "
+                            "match it")
+
+
+def add_samples_option(parser: argparse.ArgumentParser, *, default: int | None = None,
+                       help: str | None = None) -> None:
+    """``--samples``, S: by default None (the split file's, else the benchmark's)."""
+    parser.add_argument("--samples", type=int, default=default, help=help or (
+        f"seeded samples per scene (default: the split file's, else {DEFAULT_SAMPLES})"))
+
+
+def add_seed_option(parser: argparse.ArgumentParser) -> None:
+    """``--seed`` of the models' samples (default 0)."""
+    parser.add_argument("--seed", type=int, default=0, help="seed of the samples (default 0)")
+
+
+def add_num_points_option(parser: argparse.ArgumentParser) -> None:
+    """``--num-points``, benchmark points per scene (default :data:`DEFAULT_NUM_POINTS`)."""
+    parser.add_argument("--num-points", type=int, default=DEFAULT_NUM_POINTS,
+                        help=f"benchmark points per scene (default {DEFAULT_NUM_POINTS})")
+
+
+def add_progress_option(parser: argparse.ArgumentParser) -> None:
+    """``--no-progress``: no progress bar."""
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_scene_options(parser: argparse.ArgumentParser, *, seed: bool = True,
+                       samples_help: str | None = None) -> None:
+    """The options of every command that goes over a split's scenes."""
+    add_data_option(parser)
+    add_split_options(parser)
+    add_samples_option(parser, help=samples_help)
+    if seed:
+        add_seed_option(parser)
+    add_num_points_option(parser)
+    add_progress_option(parser)
+
+
+def _add_workers_option(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--workers", type=int, default=1,
+                        help=f"processes that score scenes {what} (default 1: all in this "
+                             "process); the results are the same")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -15,21 +83,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = bench.add_subparsers(dest="bench_command", metavar="COMMAND", required=True)
     run = sub.add_parser("run", help="run a registered model over a split and score it")
     run.add_argument("--model", required=True, help="model name (pz bench models lists them)")
-    run.add_argument("--data", required=True, help="dataset folder or URL")
-    run.add_argument("--split", default="test", help="train, val, test or all")
-    run.add_argument("--samples", type=int, help="seeded samples per scene (default: the "
-                     "split file's, else 10)")
-    run.add_argument("--seed", type=int, default=0)
-    run.add_argument("--num-points", type=int, default=2048, help="benchmark points per scene")
+    _add_scene_options(run)
     run.add_argument("--emd-curves", action="store_true", help="EMD at every timestep too")
     run.add_argument("--limit", type=int, help="score only the first N scenes")
-    run.add_argument("--split-file", help="pinned split file (pz bench split): score its "
-                     "episodes and refuse a dataset that does not match it")
     run.add_argument("--out", required=True, help="results JSON to write")
-    run.add_argument("--workers", type=int, default=1,
-                     help="processes that score scenes while the model predicts (default 1: "
-                          "all in this process); the results are the same")
-    run.add_argument("--no-progress", action="store_true")
+    _add_workers_option(run, "while the model predicts")
     run.set_defaults(func=_run)
     _register_submissions(sub)
     table = sub.add_parser("table", help="print a Markdown or LaTeX table of results files")
@@ -123,43 +181,31 @@ def _register_submissions(sub: argparse._SubParsersAction) -> None:
     """``pz bench predict``, ``pz bench score`` and ``pz bench split``."""
     pred = sub.add_parser("predict", help="run a registered model and write a predictions "
                           "file (a leaderboard submission)")
-    pred.add_argument("--model", required=True)
-    pred.add_argument("--data", required=True, help="dataset folder or URL")
-    pred.add_argument("--split", default="test")
-    pred.add_argument("--split-file", help="pinned split file")
-    pred.add_argument("--samples", type=int, help="samples per scene (default: the split "
-                      "file's, else 10)")
-    pred.add_argument("--seed", type=int, default=0)
-    pred.add_argument("--num-points", type=int, default=2048)
+    pred.add_argument("--model", required=True, help="model name (pz bench models lists them)")
+    _add_scene_options(pred)
     pred.add_argument("--limit", type=int, help="only the first N scenes")
     pred.add_argument("--out", required=True, help="predictions folder (.zarr) to write")
-    pred.add_argument("--no-progress", action="store_true")
     pred.set_defaults(func=_predict)
     score = sub.add_parser("score", help="validate a predictions file and score it")
     score.add_argument("predictions", help="predictions folder (.zarr) or URL")
-    score.add_argument("--data", required=True, help="dataset folder or URL")
-    score.add_argument("--split", default="test")
-    score.add_argument("--split-file", help="pinned split file")
-    score.add_argument("--num-points", type=int, default=2048)
-    score.add_argument("--samples", type=int, help="S the file must hold per scene "
-                       "(default: the split file's, else 10); never taken from the file")
-    score.add_argument("--emd-curves", action="store_true")
+    _add_scene_options(score, seed=False, samples_help=(
+        f"S the file must hold per scene (default: the split file's, else "
+        f"{DEFAULT_SAMPLES}); never taken from the file"))
+    score.add_argument("--emd-curves", action="store_true", help="EMD at every timestep too")
     score.add_argument("--max-bytes", type=int, help="refuse larger files (default: 10%% "
                        "over the raw float32 size of S samples of the split's scenes)")
     score.add_argument("--out", required=True, help="results JSON to write")
-    score.add_argument("--workers", type=int, default=1,
-                       help="processes that score the checked scenes (default 1); the "
-                            "results are the same")
-    score.add_argument("--no-progress", action="store_true")
+    _add_workers_option(score, "once checked")
     score.set_defaults(func=_score)
     split = sub.add_parser("split", help="pin a split: write its episode ids and content "
                            "checksums to a versioned split file")
-    split.add_argument("data", help="dataset folder or URL")
-    split.add_argument("--split", default="test", help="train, val, test or all")
+    add_data_option(split, positional=True)
+    add_split_options(split, split_file=False)
     split.add_argument("--name", help="the split's name (default pointzero-SPLIT)")
-    split.add_argument("--num-points", type=int, default=2048)
-    split.add_argument("--samples", type=int, default=10, help="S, the samples per scene "
-                       "every entry is scored with")
+    add_num_points_option(split)
+    add_samples_option(split, default=DEFAULT_SAMPLES,
+                       help=f"S, the samples per scene every entry is scored with (default "
+                            f"{DEFAULT_SAMPLES})")
     split.add_argument("--out", required=True, help="split file (JSON) to write")
     split.set_defaults(func=_split)
 

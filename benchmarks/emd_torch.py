@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import torch
 
-from benchmarks.metrics import MetricInputError
+from benchmarks.errors import MetricInputError
 
 try:
     import triton

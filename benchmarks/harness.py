@@ -19,7 +19,6 @@ the results, their order and every value are those of one process.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -35,35 +34,16 @@ from tqdm import tqdm
 
 from benchmarks.metrics import METRICS, curves
 from benchmarks.protocol import Model, Scene
+from benchmarks.splits import DEFAULT_NUM_POINTS, benchmark_points, match_dataset, split_hash
 from benchmarks.stats import KIND, pointwise_medoid, summarize
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RESULTS_VERSION", "ScenePool", "assemble_results", "benchmark_points",
-           "benchmark_scenes", "model_samples",
-           "prediction_problems", "run_model", "score_scene", "select_entries", "split_hash",
+__all__ = ["RESULTS_VERSION", "ScenePool", "assemble_results", "benchmark_scenes",
+           "model_samples", "prediction_problems", "run_model", "score_scene", "select_entries",
            "split_header", "write_results"]
 
 RESULTS_VERSION = "1"
-#: name of the rule that picks a scene's benchmark points (recorded in split files)
-POINTS_RULE = "crc32-episode-id-v1"
-UNITS = {"mse": "m^2", "mde": "m", "chamfer": "m", "emd": "m"}
-
-
-def benchmark_points(episode_id: str, n_available: int, num_points: int) -> np.ndarray:
-    """The scene's benchmark point indices: a seeded subset, the same for every model."""
-    rng = np.random.default_rng(zlib.crc32(episode_id.encode()))
-    if n_available <= num_points:
-        return np.arange(n_available)
-    return np.sort(rng.choice(n_available, num_points, replace=False))
-
-
-def split_hash(entries: list[dict[str, Any]]) -> str:
-    """sha256 over the sorted (episode id, content checksum) pairs of a split."""
-    h = hashlib.sha256()
-    for e in sorted(entries, key=lambda e: e["episode_id"]):
-        h.update(f"{e['episode_id']}:{e.get('checksum', '')}\n".encode())
-    return h.hexdigest()
 
 
 def select_entries(dataset, split: str, *, limit: int | None = None,
@@ -74,8 +54,6 @@ def select_entries(dataset, split: str, *, limit: int | None = None,
     episodes are the file's, and a dataset that does not hold them with the same
     content checksums raises :class:`benchmarks.splits.SplitMismatchError`."""
     if split_file is not None:
-        from benchmarks.splits import match_dataset
-
         entries = match_dataset(split_file, dataset)
         view = dataset
     else:
@@ -159,8 +137,8 @@ def score_scene(pred: np.ndarray, gt: np.ndarray, *, deterministic: bool = False
         med = pointwise_medoid(pred[:, -1])
         medoid = {name: float(fn(med, gt[-1])) for name, fn in METRICS.items()}
     crv = {}
-    for name in METRICS:
-        if name == "emd" and not emd_curves:
+    for name, metric in METRICS.items():
+        if not (metric.default_curves or emd_curves):
             continue
         c = curves(name, scored, np.broadcast_to(gt, scored.shape))
         crv[name] = np.asarray(c).mean(axis=0).tolist()
@@ -245,8 +223,8 @@ def assemble_results(scenes_out: list[dict[str, Any]], **header: Any) -> dict[st
     medoid = {m: np.array([s["medoid"][m] for s in scenes_out]) for m in METRICS}
     summary = summarize(errors, medoid, [s["category"] for s in scenes_out])
     return {"results_version": RESULTS_VERSION, **header, "num_scenes": len(scenes_out),
-            "units": dict(UNITS), "statistic_kinds": KIND, "summary": summary,
-            "scenes": scenes_out}
+            "units": {m: metric.unit for m, metric in METRICS.items()},
+            "statistic_kinds": KIND, "summary": summary, "scenes": scenes_out}
 
 
 def split_header(split: str, entries, split_file: dict[str, Any] | None) -> dict[str, Any]:
@@ -257,9 +235,9 @@ def split_header(split: str, entries, split_file: dict[str, Any] | None) -> dict
 
 
 def run_model(model: Model, dataset, *, split: str, samples: int, seed: int = 0,
-              num_points: int = 2048, emd_curves: bool = False, limit: int | None = None,
-              progress: bool = True, split_file: dict[str, Any] | None = None,
-              workers: int = 1) -> dict[str, Any]:
+              num_points: int = DEFAULT_NUM_POINTS, emd_curves: bool = False,
+              limit: int | None = None, progress: bool = True,
+              split_file: dict[str, Any] | None = None, workers: int = 1) -> dict[str, Any]:
     """Score ``model`` on the episodes of ``split`` ("all" for every episode).
 
     With ``split_file`` the episodes and ``num_points`` are the pinned split's.

@@ -11,9 +11,9 @@ The page has one row per results file: the model name, the code link, parameters
 and training data from the model card, the statistic shown, the number of
 scenes, the split hash and the predictions hash (``predictions_sha256``, where
 the results have one), then the four metrics per category and overall in paper
-units (``benchmarks.tables.UNITS``). A selector switches the statistic; only one
-statistic is shown and ranked at a time, so statistics of different kinds
-(``benchmarks.stats.KIND``) are never ranked together. Clicking a column header
+units (the metric registry, ``benchmarks.metrics.METRICS``). A selector switches
+the statistic; only one statistic is shown and ranked at a time, so statistics of
+different kinds (``benchmarks.stats.KIND``) are never ranked together. Clicking a column header
 sorts by it, ascending first, descending on the next click. The best value of a
 column is bold and the second underlined, ranked as printed (two decimals) by
 ``benchmarks.tables.table_data``, the same code as the Markdown and LaTeX tables.
@@ -34,8 +34,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from benchmarks.metrics import METRICS
 from benchmarks.stats import KIND, STATISTICS
-from benchmarks.tables import table_columns, table_data
+from benchmarks.tables import table_columns, table_data, units_sentence
 
 log = logging.getLogger(__name__)
 
@@ -47,9 +48,6 @@ DEFAULT_STATISTIC = "mean"
 #: hex digits of a hash shown in the table (the full hash is in the cell's title)
 HASH_CHARS = 12
 
-#: metric -> (short label, unit) for the page's headers
-_LABELS = {"mse": ("MSE", "1e-2 m²"), "mde": ("MDE", "cm"), "chamfer": ("CD", "cm"),
-           "emd": ("EMD", "cm")}
 #: the entry columns before the metrics: (key, header, sortable)
 _META = (("model", "Entry", True), ("code", "Code", False), ("parameters", "Parameters", True),
          ("training_data", "Training data", True), ("statistic", "Statistic", False),
@@ -150,7 +148,8 @@ def leaderboard_data(named: list[tuple[str, dict[str, Any]]], *,
         "built": built.astimezone(UTC).isoformat(timespec="seconds"),
         "statistics": {s: KIND[s] for s in stats},
         "default_statistic": DEFAULT_STATISTIC if DEFAULT_STATISTIC in stats else stats[0],
-        "columns": [{"group": g, "metric": m, "label": _LABELS[m][0], "unit": _LABELS[m][1]}
+        "columns": [{"group": g, "metric": m, "label": METRICS[m].label,
+                     "unit": METRICS[m].html_unit}
                     for g, m in columns],
         "split_hashes": sorted({str(e["split_hash"]) for e in entries if e["split_hash"]}),
         "entries": entries, "tables": tables,
@@ -266,10 +265,10 @@ def render_page(data: dict[str, Any]) -> str:
 </head>
 <body>
 <h1>PointZero benchmark leaderboard</h1>
-<p>3D point-track completion: errors at the final frame, per category and overall. MSE in
-1e-2 m², MDE, Chamfer distance (CD) and EMD in cm; lower is better. The best value of a
-column is <b>bold</b>, the second <u>underlined</u> (ranked as printed). Click a column
-header to sort by it; click again to reverse.</p>
+<p>3D point-track completion: errors at the final frame, per category and overall.
+{html.escape(units_sentence("html_unit"))} (CD: Chamfer distance); lower is better.
+The best value of a column is <b>bold</b>, the second <u>underlined</u> (ranked as
+printed). Click a column header to sort by it; click again to reverse.</p>
 <form id="controls"><label for="statistic">Statistic</label>
 <select id="statistic">{options}</select>
 <span>kind: <span id="kind">{html.escape(table["kind"])}</span>; only one statistic is

@@ -19,20 +19,24 @@ paper's appendix, for corresponding, equal-size point sets P (pred) and G (gt):
 of tracks shaped ``(..., T, N, 3)``. Bad input (shapes that differ, no points,
 a last axis other than 3, NaN or infinity) raises :class:`MetricInputError`
 naming the argument.
+
+:data:`METRICS` is the one registry of the benchmark's metrics: per name (the key
+of results files), the function, its SI unit and how tables show it (display
+scale and unit, short label, LaTeX and HTML units). The harness, the tables and
+the leaderboard read it; none has a table of its own.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-__all__ = ["METRICS", "MetricInputError", "chamfer", "curves", "emd", "mde", "mse"]
+from benchmarks.errors import MetricInputError
 
-
-class MetricInputError(ValueError):
-    """The arrays given to a metric cannot be scored; the message says why."""
+__all__ = ["METRICS", "Metric", "MetricInputError", "chamfer", "curves", "emd", "mde", "mse"]
 
 
 def _is_torch(a: Any) -> bool:
@@ -171,9 +175,54 @@ def _emd_torch(pred: Any, gt: Any, return_bound: bool, rel_tol: float, torch_in:
     return (val, low) if return_bound else val
 
 
-#: metric name -> function, in the paper's table order
-METRICS: dict[str, Callable[[Any, Any], Any]] = {"mse": mse, "mde": mde, "chamfer": chamfer,
-                                                 "emd": emd}
+@dataclass(frozen=True)
+class Metric:
+    """One benchmark metric: its function and every fact about its unit and labels.
+
+    Calling a :class:`Metric` calls its function.
+
+    Attributes:
+        name: the key of the metric in results files (``"mse"``, ...).
+        fn: ``fn(pred, gt)`` (see the module docstring).
+        unit: the SI unit of ``fn``'s values, as results files record it (``"m"``).
+        scale: factor from ``unit`` to the display unit (100: m -> cm).
+        label: short name in table headers (``"MDE"``).
+        display_unit: the display unit in plain text (``"cm"``, ``"1e-2 m^2"``).
+        html_unit: the display unit for a web page (``"1e-2 m²"``).
+        latex_unit: the display unit in LaTeX (``$10^{-2}\\,\\mathrm{m}^2$``).
+        default_curves: whether the harness records its per-timestep curve by
+            default (EMD's costs an exact matching per frame, so it is opt-in).
+    """
+
+    name: str
+    fn: Callable[[Any, Any], Any]
+    unit: str
+    scale: float
+    label: str
+    display_unit: str
+    html_unit: str
+    latex_unit: str
+    default_curves: bool = True
+
+    def __call__(self, pred: Any, gt: Any) -> Any:
+        return self.fn(pred, gt)
+
+    @property
+    def column(self) -> str:
+        """The plain-text column header: label and display unit, ``"MDE [cm]"``."""
+        return f"{self.label} [{self.display_unit}]"
+
+
+_CM = {"scale": 100.0, "display_unit": "cm", "html_unit": "cm", "latex_unit": "cm"}
+
+#: metric name -> :class:`Metric`, in the paper's table order. MSE is shown in
+#: 1e-2 m^2 (the paper's unit for synthetic data), the distances in cm.
+METRICS: dict[str, Metric] = {m.name: m for m in (
+    Metric("mse", mse, "m^2", 100.0, "MSE", "1e-2 m^2", "1e-2 m²", r"$10^{-2}\,\mathrm{m}^2$"),
+    Metric("mde", mde, "m", label="MDE", **_CM),
+    Metric("chamfer", chamfer, "m", label="CD", **_CM),
+    Metric("emd", emd, "m", label="EMD", default_curves=False, **_CM),
+)}
 
 
 def curves(metric: str | Callable[[Any, Any], Any], pred_tracks: Any, gt_tracks: Any) -> Any:

@@ -6,11 +6,12 @@ samples of the future tracks of every observed point, in world units (meters),
 shape (S, T, N, 3). Sample s must depend only on the scene and the
 ``numpy.random.Generator`` it is handed, so that runs are reproducible.
 
-Models are found by name in :func:`get_model`: the built-in analytic entries
-(``static``, ``nearest-track``, ``rigid-fit``) and every Python entry point of
-the group ``pointzero.models`` (a factory taking no argument and returning a
-model), so that an external package plugs in with one line in its
-``pyproject.toml``::
+Models are found by name in :func:`get_model`: every Python entry point of the
+group ``pointzero.models`` (a factory taking no argument and returning a model).
+The toolkit's own entries register there too, the analytic ones
+(``baselines.analytic``: ``static``, ``nearest-track``, ``rigid-fit``) included,
+so this module imports no model package, and an external package plugs in with
+one line in its ``pyproject.toml``::
 
     [project.entry-points."pointzero.models"]
     my-model = "my_package.entry:make_model"
@@ -18,15 +19,13 @@ model), so that an external package plugs in with one line in its
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["ENTRY_POINT_GROUP", "AnalyticModel", "Model", "Scene", "available_models",
-           "get_model"]
+__all__ = ["ENTRY_POINT_GROUP", "Model", "Scene", "available_models", "get_model"]
 
 ENTRY_POINT_GROUP = "pointzero.models"
 
@@ -78,46 +77,18 @@ class Model(Protocol):
                 rng: np.random.Generator) -> np.ndarray: ...
 
 
-class AnalyticModel:
-    """Wraps an analytic baseline ``f(points (N, 3), cond (T, k, 3)) -> (T, N, 3)``."""
-
-    deterministic = True
-
-    def __init__(self, name: str, fn: Callable[[np.ndarray, np.ndarray], np.ndarray],
-                 doc: str):
-        self.name = name
-        self.fn = fn
-        self.card = {"name": name, "parameters": 0, "training_data": "none",
-                     "code": "baselines/analytic.py", "description": doc}
-
-    def predict(self, scene: Scene, num_samples: int,
-                rng: np.random.Generator) -> np.ndarray:
-        out = self.fn(scene.points, scene.cond_tracks).astype(np.float32)
-        return np.repeat(out[None], num_samples, axis=0)
-
-
-def _builtin() -> dict[str, Callable[[], Any]]:
-    from baselines.analytic import BASELINES
-
-    docs = {"static": "nothing moves",
-            "nearest-track": "each point follows its nearest conditioning track",
-            "rigid-fit": "the rigid motion that best explains the conditioning tracks"}
-    return {name: (lambda name=name, fn=fn: AnalyticModel(name, fn, docs[name]))
-            for name, fn in BASELINES.items()}
-
-
 def available_models() -> list[str]:
-    """Names of the built-in entries and of the installed ``pointzero.models`` plugins."""
-    names = set(_builtin())
-    names.update(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP))
-    return sorted(names)
+    """Names of the installed ``pointzero.models`` entries."""
+    return sorted({ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)})
 
 
 def get_model(name: str) -> Model:
-    """The model registered as ``name`` (built-in first, then entry points)."""
-    builtin = _builtin()
-    if name in builtin:
-        return builtin[name]()
+    """The model the ``pointzero.models`` entry point ``name`` makes.
+
+    Raises:
+        KeyError: no entry point of that name (the message lists the known ones).
+        TypeError: the factory returned an object without ``name`` or ``predict``.
+    """
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name == name:
             model = ep.load()()

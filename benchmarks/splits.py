@@ -21,18 +21,25 @@ File layout (JSON)::
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import zlib
 from typing import Any
 
-from benchmarks.harness import POINTS_RULE, split_hash
+import numpy as np
 
-__all__ = ["SPLIT_FILE_VERSION", "SplitFileError", "SplitMismatchError", "load_split_file",
-           "make_split_file", "match_dataset", "write_split_file"]
+__all__ = ["DEFAULT_NUM_POINTS", "DEFAULT_SAMPLES", "POINTS_RULE", "SPLIT_FILE_VERSION",
+           "SplitFileError", "SplitMismatchError", "benchmark_points", "load_split_file",
+           "make_split_file", "match_dataset", "split_hash", "write_split_file"]
 
 SPLIT_FILE_VERSION = "1"
+#: name of the rule of :func:`benchmark_points` (recorded in split and predictions files)
+POINTS_RULE = "crc32-episode-id-v1"
 #: S pinned by a split file that names none (the paper's 10 samples per scene)
 DEFAULT_SAMPLES = 10
+#: benchmark points per scene, unless a split file pins another count
+DEFAULT_NUM_POINTS = 2048
 
 
 class SplitFileError(ValueError):
@@ -50,8 +57,26 @@ class SplitMismatchError(ValueError):
                          f"({len(problems)} problems):\n  {shown}{more}")
 
 
+def benchmark_points(episode_id: str, n_available: int, num_points: int) -> np.ndarray:
+    """The scene's benchmark point indices (rule :data:`POINTS_RULE`): a subset seeded
+    by the episode id, the same for every model."""
+    rng = np.random.default_rng(zlib.crc32(episode_id.encode()))
+    if n_available <= num_points:
+        return np.arange(n_available)
+    return np.sort(rng.choice(n_available, num_points, replace=False))
+
+
+def split_hash(entries) -> str:
+    """sha256 over the sorted (episode id, content checksum) pairs of a split."""
+    h = hashlib.sha256()
+    for e in sorted(entries, key=lambda e: e["episode_id"]):
+        h.update(f"{e['episode_id']}:{e.get('checksum', '')}\n".encode())
+    return h.hexdigest()
+
+
 def make_split_file(dataset, *, split: str = "test", name: str | None = None,
-                    num_points: int = 2048, samples: int = 10) -> dict[str, Any]:
+                    num_points: int = DEFAULT_NUM_POINTS,
+                    samples: int = DEFAULT_SAMPLES) -> dict[str, Any]:
     """A split file pinning the episodes of ``split`` ("all" for every episode),
     the benchmark points per scene and S, the samples per scene."""
     if samples < 1:

@@ -36,7 +36,6 @@ import numpy as np
 import zarr
 
 from benchmarks.harness import (
-    POINTS_RULE,
     ScenePool,
     assemble_results,
     benchmark_scenes,
@@ -45,7 +44,7 @@ from benchmarks.harness import (
     select_entries,
     split_header,
 )
-from benchmarks.splits import DEFAULT_SAMPLES
+from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES, POINTS_RULE
 from benchmarks.untrusted import StoreError, UntrustedStore, check_array_meta
 from pz_dataset.io.layout import TMP_PREFIX, Location
 from pz_dataset.io.zarr_store import store_for
@@ -314,7 +313,8 @@ def _structure(where: str, entries: list[dict[str, Any]], num_points: int, sampl
 
 
 def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "test",
-                      split_file: dict[str, Any] | None = None, num_points: int = 2048,
+                      split_file: dict[str, Any] | None = None,
+                      num_points: int = DEFAULT_NUM_POINTS,
                       samples: int | None = None, emd_curves: bool = False,
                       max_bytes: int | None = None, progress: bool = True,
                       workers: int = 1) -> dict[str, Any]:
@@ -397,7 +397,8 @@ def _score_checked(store, view, todo, num_points: int, samples: int, pool: Scene
 
 
 def write_model_predictions(model, dataset, out: str | os.PathLike[str], *, split: str = "test",
-                            samples: int | None = None, seed: int = 0, num_points: int = 2048,
+                            samples: int | None = None, seed: int = 0,
+                            num_points: int = DEFAULT_NUM_POINTS,
                             split_file: dict[str, Any] | None = None,
                             card: dict[str, Any] | None = None, limit: int | None = None,
                             progress: bool = True) -> str:

@@ -1,7 +1,8 @@
 """Result tables in the paper's layout: per category and overall, paper units.
 
 MDE, CD and EMD in cm and MSE in 1e-2 m^2 (synthetic data), best value of a
-column in bold and the second underlined. Only rows of one statistic kind are
+column in bold and the second underlined. Labels, units and display scales are
+the metric registry's (:data:`benchmarks.metrics.METRICS`). Only rows of one statistic kind are
 ranked together (``benchmarks.stats.KIND``); every table holds one statistic.
 
 :func:`table_data` computes the values and marks once; :func:`markdown_table`,
@@ -14,19 +15,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from benchmarks.metrics import METRICS
 from benchmarks.stats import KIND
 
-__all__ = ["GROUPS", "UNITS", "TableData", "latex_escape", "latex_table", "markdown_table",
-           "rank_marks", "table_columns", "table_data"]
+__all__ = ["GROUPS", "TableData", "latex_escape", "latex_table", "markdown_table",
+           "rank_marks", "table_columns", "table_data", "units_sentence"]
 
-#: metric -> (column label, factor from meters / m^2)
-UNITS = {"mse": ("MSE [1e-2 m^2]", 100.0), "mde": ("MDE [cm]", 100.0),
-         "chamfer": ("CD [cm]", 100.0), "emd": ("EMD [cm]", 100.0)}
 GROUPS = ("deformable", "articulated", "rigid", "overall")
-
-#: metric -> (short name, unit in LaTeX)
-_LATEX_UNITS = {"mse": ("MSE", r"$10^{-2}\,\mathrm{m}^2$"), "mde": ("MDE", "cm"),
-                "chamfer": ("CD", "cm"), "emd": ("EMD", "cm")}
 
 _LATEX_SPECIAL = str.maketrans({
     "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
@@ -53,15 +48,33 @@ class TableData:
     marks: list[list[str]]
 
 
+def units_sentence(unit: str = "display_unit") -> str:
+    """The metrics' display units as a phrase, metrics of one unit together:
+    ``"MSE in 1e-2 m^2, MDE, CD and EMD in cm"``.
+
+    Args:
+        unit: which unit of :class:`benchmarks.metrics.Metric` to name:
+            ``"display_unit"``, ``"html_unit"`` or ``"latex_unit"``.
+    """
+    by_unit: dict[str, list[str]] = {}
+    for metric in METRICS.values():
+        by_unit.setdefault(getattr(metric, unit), []).append(metric.label)
+    parts = []
+    for text, labels in by_unit.items():
+        names = labels[0] if len(labels) == 1 else f"{', '.join(labels[:-1])} and {labels[-1]}"
+        parts.append(f"{names} in {text}")
+    return ", ".join(parts)
+
+
 def _summary(result: dict[str, Any], statistic: str) -> dict[str, dict[str, float]]:
     return result.get("summary", {}).get(statistic) or {}
 
 
 def table_columns(results: list[dict[str, Any]], statistics: list[str]) -> list[tuple[str, str]]:
     """(group, metric) columns: the groups that any result has at any of ``statistics``."""
-    present = {g for r in results for s in statistics for m in UNITS
+    present = {g for r in results for s in statistics for m in METRICS
                for g in _summary(r, s).get(m, {})}
-    return [(g, m) for g in GROUPS if g in present for m in UNITS]
+    return [(g, m) for g in GROUPS if g in present for m in METRICS]
 
 
 def rank_marks(values: list[list[float | None]]) -> list[list[str]]:
@@ -105,7 +118,7 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
         for g, m in cols:
             v = summary.get(m, {}).get(g)
             # ranked as printed (two decimals), so that equal printed values tie
-            row.append(None if v is None else round(float(v) * UNITS[m][1], 2))
+            row.append(None if v is None else round(float(v) * METRICS[m].scale, 2))
         values.append(row)
     return TableData(statistic, cols, values, rank_marks(values))
 
@@ -129,7 +142,7 @@ def _cells(values: list[float | None], marks: list[str], missing: str,
 def markdown_table(results: list[dict[str, Any]], statistic: str = "mean") -> str:
     """One row per results file: each group's four metrics at ``statistic``."""
     data = table_data(results, statistic)
-    head = ["entry"] + [f"{g} {UNITS[m][0]}" for g, m in data.columns]
+    head = ["entry"] + [f"{g} {METRICS[m].column}" for g, m in data.columns]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
     for res, values, marks in zip(results, data.values, data.marks, strict=True):
         cells = [f"{res['model']}-{statistic}",
@@ -160,12 +173,12 @@ def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
     """
     data = table_data(results, statistic)
     groups = list(dict.fromkeys(g for g, _ in data.columns))
-    per_group = len(UNITS)
+    per_group = len(METRICS)
     spec = "l" + "c" * len(data.columns)
     if caption is None:
         scenes = ", ".join(str(n) for n in sorted({res["num_scenes"] for res in results}))
         caption = latex_escape(f"{statistic} ({KIND[statistic]}) over {scenes} scenes") + (
-            r". MSE in $10^{-2}\,\mathrm{m}^2$, MDE, CD and EMD in cm; lower is better; "
+            f". {units_sentence('latex_unit')}; lower is better; "
             r"best in \textbf{bold}, second \underline{underlined}.")
     lines = [r"% requires \usepackage{booktabs}", r"\begin{table}[t]", r"\centering",
              rf"\caption{{{caption}}}"]
@@ -177,8 +190,8 @@ def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
     lines.append(" & ".join(head) + r" \\")
     lines.append(" ".join(rf"\cmidrule(lr){{{2 + i * per_group}-{1 + (i + 1) * per_group}}}"
                           for i in range(len(groups))))
-    lines.append(" & ".join(["Entry", *(_LATEX_UNITS[m][0] for _, m in data.columns)]) + r" \\")
-    lines.append(" & ".join(["", *(rf"{{\scriptsize ({_LATEX_UNITS[m][1]})}}"
+    lines.append(" & ".join(["Entry", *(METRICS[m].label for _, m in data.columns)]) + r" \\")
+    lines.append(" & ".join(["", *(rf"{{\scriptsize ({METRICS[m].latex_unit})}}"
                                    for _, m in data.columns)]) + r" \\")
     lines.append(r"\midrule")
     for res, values, marks in zip(results, data.values, data.marks, strict=True):

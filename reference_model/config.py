@@ -16,6 +16,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
+from pz_dataset.loader import MAX_COND_TRACKS
 from pz_train.config import DataConfig, OptimConfig, RunConfig
 
 __all__ = ["SIZES", "DataConfig", "ModelConfig", "ObjectiveConfig",
@@ -28,9 +29,6 @@ SIZES: dict[str, dict[str, int]] = {
     "small": {"width": 384, "heads": 6, "depth": 6, "perceiver_layers": 3, "visual_tokens": 4},
     "base": {"width": 768, "heads": 12, "depth": 12, "perceiver_layers": 3, "visual_tokens": 4},
 }
-
-#: conditioning slots, the loader's ``MAX_COND_TRACKS`` (checked in the tests)
-MAX_COND_TRACKS = 3
 
 
 @dataclass

@@ -7,8 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks.harness import ScenePool, benchmark_points, run_model, split_hash
+from benchmarks.harness import ScenePool, run_model
 from benchmarks.protocol import Scene, available_models, get_model
+from benchmarks.splits import benchmark_points, split_hash
 from benchmarks.tables import markdown_table
 from pz_dataset.cli import main as pz
 from pz_dataset.io.reader import open_dataset

@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 import zarr
 
-from benchmarks.harness import run_model, split_hash
+from benchmarks.harness import run_model
 from benchmarks.protocol import get_model
 from benchmarks.splits import (
     SplitFileError,
     SplitMismatchError,
     load_split_file,
     make_split_file,
+    split_hash,
     write_split_file,
 )
 from benchmarks.submission import (
