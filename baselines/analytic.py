@@ -25,6 +25,7 @@ Each is a benchmark entry through :class:`AnalyticModel`, registered in the
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 
@@ -154,16 +155,7 @@ def _entry(name: str) -> AnalyticModel:
     return AnalyticModel(name, BASELINES[name], _DESCRIPTIONS[name])
 
 
-def make_static() -> AnalyticModel:
-    """The ``static`` entry (``pointzero.models`` factory)."""
-    return _entry("static")
-
-
-def make_nearest_track() -> AnalyticModel:
-    """The ``nearest-track`` entry (``pointzero.models`` factory)."""
-    return _entry("nearest-track")
-
-
-def make_rigid_fit() -> AnalyticModel:
-    """The ``rigid-fit`` entry (``pointzero.models`` factory)."""
-    return _entry("rigid-fit")
+#: the ``pointzero.models`` factories of the three entries (pyproject.toml)
+make_static = partial(_entry, "static")
+make_nearest_track = partial(_entry, "nearest-track")
+make_rigid_fit = partial(_entry, "rigid-fit")

@@ -296,6 +296,8 @@ def _knn(x: np.ndarray, y: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, 
     hi = np.maximum(x.max(0), y.max(0))
     ext = np.maximum(hi - lo, 1e-9 * max(float((hi - lo).max()), 1e-300))
     h = float((np.prod(ext) * k / n) ** (1 / 3))
+    if not h > 0:  # every point at one spot: the volume underflows; one cell holds all
+        h = float(ext.max())
     dims = np.maximum(1, np.ceil(ext / h).astype(np.int64))
     start, order = _grid_build(y, h, lo, dims)
     out_j = np.empty((len(x), k), np.int64)

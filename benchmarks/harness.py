@@ -34,8 +34,10 @@ from tqdm import tqdm
 
 from benchmarks.metrics import METRICS, curves
 from benchmarks.protocol import Model, Scene
-from benchmarks.splits import DEFAULT_NUM_POINTS, benchmark_points, match_dataset, split_hash
+from benchmarks.splits import DEFAULT_NUM_POINTS, benchmark_points, entries_hash, match_dataset
 from benchmarks.stats import KIND, pointwise_medoid, summarize
+from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.view import DatasetView
 
 log = logging.getLogger(__name__)
 
@@ -46,8 +48,9 @@ __all__ = ["RESULTS_VERSION", "ScenePool", "assemble_results", "benchmark_scenes
 RESULTS_VERSION = "1"
 
 
-def select_entries(dataset, split: str, *, limit: int | None = None,
-                   split_file: dict[str, Any] | None = None):
+def select_entries(dataset: DatasetView, split: str, *, limit: int | None = None,
+                   split_file: dict[str, Any] | None = None
+                   ) -> tuple[DatasetView, list[ManifestEntry]]:
     """The dataset view and manifest entries to score, in order.
 
     With a pinned ``split_file`` (:func:`benchmarks.splits.load_split_file`) the
@@ -76,7 +79,7 @@ def _scene(ep, idx: np.ndarray) -> tuple[Scene, np.ndarray]:
     return scene, gt
 
 
-def benchmark_scenes(view, entries: list[dict[str, Any]], num_points: int, *,
+def benchmark_scenes(view: DatasetView, entries: list[ManifestEntry], num_points: int, *,
                      desc: str = "bench", progress: bool = True
                      ) -> Iterator[tuple[Scene, np.ndarray]]:
     """Each entry's :class:`Scene` and its ground-truth tracks (T, N, 3) float64 [m].
@@ -84,7 +87,7 @@ def benchmark_scenes(view, entries: list[dict[str, Any]], num_points: int, *,
     This is what a team iterates over to write a predictions file: predict
     ``scene`` and store the result under ``scene.episode_id``."""
     for entry in tqdm(entries, desc=desc, unit="scene", disable=not progress):
-        ep = view[entry["episode_id"]]
+        ep = view[entry.episode_id]
         idx = benchmark_points(ep.episode_id, int(np.asarray(ep.tracks).shape[1]), num_points)
         yield _scene(ep, idx)
 
@@ -227,14 +230,17 @@ def assemble_results(scenes_out: list[dict[str, Any]], **header: Any) -> dict[st
             "statistic_kinds": KIND, "summary": summary, "scenes": scenes_out}
 
 
-def split_header(split: str, entries, split_file: dict[str, Any] | None) -> dict[str, Any]:
-    out = {"split": split, "split_hash": split_hash(entries)}
+def split_header(split: str, entries: list[ManifestEntry],
+                 split_file: dict[str, Any] | None) -> dict[str, Any]:
+    """The results' split fields: the split, its hash and the pinned split file's
+    name, version and hash (when scored on one)."""
+    out = {"split": split, "split_hash": entries_hash(entries)}
     if split_file is not None:
         out["split_file"] = {k: split_file[k] for k in ("name", "split_version", "hash")}
     return out
 
 
-def run_model(model: Model, dataset, *, split: str, samples: int, seed: int = 0,
+def run_model(model: Model, dataset: DatasetView, *, split: str, samples: int, seed: int = 0,
               num_points: int = DEFAULT_NUM_POINTS, emd_curves: bool = False,
               limit: int | None = None, progress: bool = True,
               split_file: dict[str, Any] | None = None, workers: int = 1) -> dict[str, Any]:

@@ -37,6 +37,7 @@ from typing import Any
 from benchmarks.metrics import METRICS
 from benchmarks.stats import KIND, STATISTICS
 from benchmarks.tables import table_columns, table_data, units_sentence
+from pz_dataset.files import write_text_atomic
 
 log = logging.getLogger(__name__)
 
@@ -167,16 +168,13 @@ def build_leaderboard(results_dir: str | os.PathLike[str], out_dir: str | os.Pat
     Raises:
         FileNotFoundError, ValueError: see :func:`load_results_dir`.
     """
-    from pz_dataset.io.layout import Location
-
     data = leaderboard_data(load_results_dir(results_dir), built=built)
     if len(data["split_hashes"]) > 1:
         log.warning("%s: entries were scored on %d different splits", results_dir,
                     len(data["split_hashes"]))
     out = Path(out_dir)
-    loc = Location(str(out))
-    loc.write_text_atomic(json.dumps(data, indent=1), "results.json")
-    loc.write_text_atomic(render_page(data), "index.html")
+    write_text_atomic(out / "results.json", json.dumps(data, indent=1))
+    write_text_atomic(out / "index.html", render_page(data))
     log.info("leaderboard of %d entries written to %s", len(data["entries"]), out / "index.html")
     return out / "index.html"
 

@@ -25,13 +25,18 @@ import hashlib
 import json
 import os
 import zlib
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
+from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.view import DatasetView
+
 __all__ = ["DEFAULT_NUM_POINTS", "DEFAULT_SAMPLES", "POINTS_RULE", "SPLIT_FILE_VERSION",
-           "SplitFileError", "SplitMismatchError", "benchmark_points", "load_split_file",
-           "make_split_file", "match_dataset", "split_hash", "write_split_file"]
+           "SplitFileError", "SplitMismatchError", "benchmark_points", "entries_hash",
+           "load_split_file", "make_split_file", "match_dataset", "split_hash",
+           "write_split_file"]
 
 SPLIT_FILE_VERSION = "1"
 #: name of the rule of :func:`benchmark_points` (recorded in split and predictions files)
@@ -66,15 +71,20 @@ def benchmark_points(episode_id: str, n_available: int, num_points: int) -> np.n
     return np.sort(rng.choice(n_available, num_points, replace=False))
 
 
-def split_hash(entries) -> str:
+def split_hash(pairs: Iterable[tuple[str, str]]) -> str:
     """sha256 over the sorted (episode id, content checksum) pairs of a split."""
     h = hashlib.sha256()
-    for e in sorted(entries, key=lambda e: e["episode_id"]):
-        h.update(f"{e['episode_id']}:{e.get('checksum', '')}\n".encode())
+    for episode_id, checksum in sorted(pairs):
+        h.update(f"{episode_id}:{checksum}\n".encode())
     return h.hexdigest()
 
 
-def make_split_file(dataset, *, split: str = "test", name: str | None = None,
+def entries_hash(entries: Iterable[ManifestEntry]) -> str:
+    """:func:`split_hash` of manifest entries."""
+    return split_hash((e.episode_id, e.checksum) for e in entries)
+
+
+def make_split_file(dataset: DatasetView, *, split: str = "test", name: str | None = None,
                     num_points: int = DEFAULT_NUM_POINTS,
                     samples: int = DEFAULT_SAMPLES) -> dict[str, Any]:
     """A split file pinning the episodes of ``split`` ("all" for every episode),
@@ -82,19 +92,19 @@ def make_split_file(dataset, *, split: str = "test", name: str | None = None,
     if samples < 1:
         raise ValueError(f"samples must be >= 1, got {samples}")
     view = dataset if split == "all" else dataset.filter(split=split)
-    entries = sorted(view.entries, key=lambda e: e["episode_id"])
+    entries = sorted(view.entries, key=lambda e: e.episode_id)
     if not entries:
         raise ValueError(f"{dataset.url}: no episodes in split {split!r}")
-    missing = [e["episode_id"] for e in entries if not e.get("checksum")]
+    missing = [e.episode_id for e in entries if not e.checksum]
     if missing:
         raise ValueError(f"{dataset.url}: {len(missing)} episodes have no content checksum "
                          f"in the manifest (first: {missing[0]}); cannot pin them")
     return {"split_version": SPLIT_FILE_VERSION, "name": name or f"pointzero-{split}",
             "split": split, "num_points": int(num_points), "samples": int(samples),
             "points_rule": POINTS_RULE,
-            "hash": split_hash(entries),
-            "episodes": [{"episode_id": e["episode_id"], "checksum": e["checksum"],
-                          "category": e["category"]} for e in entries]}
+            "hash": entries_hash(entries),
+            "episodes": [{"episode_id": e.episode_id, "checksum": e.checksum,
+                          "category": e.category} for e in entries]}
 
 
 def write_split_file(split_file: dict[str, Any], out: str | os.PathLike[str]) -> str:
@@ -144,26 +154,26 @@ def load_split_file(path: str | os.PathLike[str]) -> dict[str, Any]:
     ids = [e["episode_id"] for e in eps]
     if len(set(ids)) != len(ids):
         raise SplitFileError(f"{where}: duplicate episode ids")
-    if split_hash(eps) != data["hash"]:
+    if split_hash((e["episode_id"], e["checksum"]) for e in eps) != data["hash"]:
         raise SplitFileError(f"{where}: hash does not match its episodes (edited file?)")
     return data
 
 
-def match_dataset(split_file: dict[str, Any], dataset) -> list[dict[str, Any]]:
+def match_dataset(split_file: dict[str, Any], dataset: DatasetView) -> list[ManifestEntry]:
     """The dataset's manifest entries of the pinned episodes, in the file's order.
 
     Raises :class:`SplitMismatchError` listing every pinned episode that is
     missing from the dataset or whose content checksum differs."""
-    by_id = {e["episode_id"]: e for e in dataset.entries}
+    by_id = {e.episode_id: e for e in dataset.entries}
     problems, entries = [], []
     for pinned in split_file["episodes"]:
         eid = pinned["episode_id"]
         entry = by_id.get(eid)
         if entry is None:
             problems.append(f"episode {eid}: not in the dataset")
-        elif entry.get("checksum") != pinned["checksum"]:
+        elif entry.checksum != pinned["checksum"]:
             problems.append(f"episode {eid}: content differs (checksum "
-                            f"{str(entry.get('checksum'))[:12]}, pinned "
+                            f"{entry.checksum[:12]}, pinned "
                             f"{pinned['checksum'][:12]})")
         else:
             entries.append(entry)

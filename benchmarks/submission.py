@@ -47,6 +47,7 @@ from benchmarks.harness import (
 from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES, POINTS_RULE
 from benchmarks.untrusted import StoreError, UntrustedStore, check_array_meta
 from pz_dataset.io.layout import TMP_PREFIX, Location
+from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.zarr_store import store_for
 
 log = logging.getLogger(__name__)
@@ -220,8 +221,8 @@ def resolve_samples(samples: int | None, split_file: dict[str, Any] | None) -> i
     return value
 
 
-def _expected_shape(entry: dict[str, Any], samples: int, num_points: int) -> tuple[int, ...]:
-    return (samples, int(entry["T"]), min(int(entry["N"]), num_points), 3)
+def _expected_shape(entry: ManifestEntry, samples: int, num_points: int) -> tuple[int, ...]:
+    return (samples, entry.T, min(entry.N, num_points), 3)
 
 
 @dataclass
@@ -234,14 +235,14 @@ class _Structure:
     bad: set[str] = field(default_factory=set)
 
 
-def size_limit(entries: list[dict[str, Any]], samples: int, num_points: int) -> int:
+def size_limit(entries: list[ManifestEntry], samples: int, num_points: int) -> int:
     """Bytes a valid predictions file of ``entries`` may occupy: 10 % over the raw
     float32 size of S samples per scene, plus metadata room."""
     raw = sum(4 * int(np.prod(_expected_shape(e, samples, num_points))) for e in entries)
     return int(1.1 * raw) + 16384 * len(entries) + (1 << 20)
 
 
-def _structure(where: str, entries: list[dict[str, Any]], num_points: int, samples: int,
+def _structure(where: str, entries: list[ManifestEntry], num_points: int, samples: int,
                max_bytes: int | None, problems: list[str]) -> _Structure:
     """Check everything the metadata tells, with every bound derived from the split."""
     out = _Structure()
@@ -288,7 +289,7 @@ def _structure(where: str, entries: list[dict[str, Any]], num_points: int, sampl
         problems.append(f"no {_TRACKS!r} group ({exc})")
         return out
     present = set(store.array_folders(_TRACKS))
-    wanted = [e["episode_id"] for e in entries]
+    wanted = [e.episode_id for e in entries]
     for eid in wanted:
         if eid not in present:
             problems.append(f"episode {eid}: missing")
@@ -299,7 +300,7 @@ def _structure(where: str, entries: list[dict[str, Any]], num_points: int, sampl
     if not isinstance(listed, list) or sorted(map(str, listed)) != sorted(present):
         problems.append("episode_ids in the attributes do not list the stored tracks")
     for e in entries:
-        eid = e["episode_id"]
+        eid = e.episode_id
         if eid not in present:
             continue
         try:
@@ -348,7 +349,7 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
     if store is None:
         raise SubmissionError(where, problems)
     t0 = time.perf_counter()
-    todo = [e for e in entries if e["episode_id"] not in checked.bad]
+    todo = [e for e in entries if e.episode_id not in checked.bad]
     scenes_out = []
     with ScenePool(workers, emd_curves=emd_curves) as pool:
         _score_checked(store, view, todo, num_points, samples, pool, scenes_out, problems,

@@ -9,12 +9,14 @@ The ground floor of the toolkit: it imports none of the other packages.
 """
 
 from pz_dataset.episode import Episode
-from pz_dataset.io.metadata import DatasetFormatError, FormatVersionError
-from pz_dataset.io.reader import Dataset, ShardError, open_dataset
+from pz_dataset.io.errors import DatasetFormatError, FormatVersionError, ShardError
+from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.mcap_episodes import McapDataset
+from pz_dataset.io.reader import Dataset, open_dataset
+from pz_dataset.io.view import DatasetView
 from pz_dataset.io.writer import DatasetWriter
 from pz_dataset.schema import EPISODE_FIELDS, FORMAT_VERSION, Category, SchemaError, Split
-
-__version__ = "0.1.0"
+from pz_dataset.version import __version__
 
 open = open_dataset  # noqa: A001  (pz_dataset.open is the documented entry point)
 
@@ -24,12 +26,16 @@ __all__ = [
     "Category",
     "Dataset",
     "DatasetFormatError",
+    "DatasetView",
     "DatasetWriter",
     "Episode",
     "FormatVersionError",
+    "ManifestEntry",
+    "McapDataset",
     "SchemaError",
     "ShardError",
     "Split",
+    "__version__",
     "open",
     "open_dataset",
 ]

@@ -14,12 +14,20 @@ from __future__ import annotations
 
 import logging
 import os
-from typing import Any
 
 from tqdm import tqdm
 
+from pz_dataset.episode import Episode
 from pz_dataset.io.layout import Location
-from pz_dataset.io.reader import McapDataset, open_dataset
+from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.mcap_episodes import (
+    MCAP_SUFFIX,
+    McapEpisodeError,
+    read_entry,
+    write_episode_mcap,
+)
+from pz_dataset.io.reader import open_dataset
+from pz_dataset.io.writer import ChecksumMismatchError, DatasetWriter
 
 log = logging.getLogger(__name__)
 
@@ -32,14 +40,14 @@ class ConversionError(RuntimeError):
     """A converted episode differs from its source."""
 
 
-def _select(ds, episodes: list[str] | None) -> list[dict[str, Any]]:
+def _select(ds, episodes: list[str] | None) -> list[ManifestEntry]:
     if not episodes:
         return list(ds.entries)
     missing = [e for e in episodes if e not in ds]
     if missing:
         raise KeyError(f"{ds.url}: no episode {missing[0]!r}")
     wanted = set(episodes)
-    return [e for e in ds.entries if e["episode_id"] in wanted]
+    return [e for e in ds.entries if e.episode_id in wanted]
 
 
 def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str,
@@ -62,67 +70,47 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
     counts = {"written": 0, "skipped": 0}
     bar = tqdm(entries, desc=f"convert to {to}", unit="ep", disable=not progress)
     if to == "mcap":
-        from pz_dataset.io.mcap_episodes import (
-            MCAP_SUFFIX,
-            McapEpisodeError,
-            read_entry,
-            write_episode_mcap,
-        )
-
         loc = Location(out)
         loc.fs.makedirs(loc.root, exist_ok=True)
         for entry in bar:
-            name = entry["episode_id"] + MCAP_SUFFIX
+            name = entry.episode_id + MCAP_SUFFIX
             if loc.exists(name):
                 try:
-                    if read_entry(loc, name)["checksum"] == entry["checksum"]:
+                    if read_entry(loc, name).checksum == entry.checksum:
                         counts["skipped"] += 1
                         continue
                 except McapEpisodeError:
                     log.warning("%s: unreadable, writing it again", loc.join(name))
-            ep = _load(ds, entry)
+            ep = ds.read_whole(entry.episode_id)
             write_episode_mcap(ep, loc.url_of(name) if loc.is_local else loc.join(name),
                                viewing=viewing, checksum=_check(ep, entry), verify=True)
             counts["written"] += 1
         return counts
-    from pz_dataset.io.writer import ChecksumMismatchError, DatasetWriter
-
     with DatasetWriter(out, episodes_per_shard=episodes_per_shard) as writer:
         for entry in bar:
-            if writer.has(entry["episode_id"]):
+            if writer.has(entry.episode_id):
                 counts["skipped"] += 1
                 continue
-            ep = _load(ds, entry)
+            ep = ds.read_whole(entry.episode_id)
             try:
                 writer.write(ep, checksum=_check(ep, entry), verify=True)
             except ChecksumMismatchError as exc:
-                raise ConversionError(f"{entry['episode_id']}: {exc}") from exc
+                raise ConversionError(f"{entry.episode_id}: {exc}") from exc
             counts["written"] += 1
     return counts
 
 
-def _load(ds, entry: dict[str, Any]):
-    """The source episode with every array read (a damaged chunk raises ShardError)."""
-    if isinstance(ds, McapDataset):
-        from pz_dataset.io.mcap_episodes import load_all
-
-        return load_all(ds.loc, entry)
-    ep = ds[entry["episode_id"]]
-    ep.arrays()
-    return ep
-
-
-def _check(ep, entry: dict[str, Any]) -> str:
+def _check(ep: Episode, entry: ManifestEntry) -> str:
     """The source episode's checksum, which must be its manifest's (or record's).
 
     Raises:
         ConversionError: the source's content is not what its checksum says.
     """
     checksum = ep.checksum()
-    if not entry.get("checksum"):
-        raise ConversionError(f"{entry['episode_id']}: the source records no content "
+    if not entry.checksum:
+        raise ConversionError(f"{entry.episode_id}: the source records no content "
                               "checksum to check it against")
-    if checksum != entry["checksum"]:
-        raise ConversionError(f"{entry['episode_id']}: source arrays do not match the "
+    if checksum != entry.checksum:
+        raise ConversionError(f"{entry.episode_id}: source arrays do not match the "
                               f"source's checksum (damaged; run pz validate); not converted")
     return checksum

@@ -8,23 +8,25 @@ from pathlib import Path
 
 import numpy as np
 
-from pz_dataset.io.reader import Dataset
+from pz_dataset.files import atomic_path
+from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.view import DatasetView
 
 
-def info_table(ds: Dataset) -> str:
+def info_table(ds: DatasetView) -> str:
     """Episodes, frames, points and stored bytes per category and subtype."""
-    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    groups: dict[tuple[str, str], list[ManifestEntry]] = defaultdict(list)
     for e in ds.entries:
-        groups[(e["category"], e["subtype"])].append(e)
+        groups[(e.category, e.subtype)].append(e)
     header = ("category", "subtype", "episodes", "frames", "points", "mean N", "bytes",
               "bytes/ep")
     rows = []
 
-    def row(cat: str, sub: str, es: list[dict]) -> tuple[str, ...]:
+    def row(cat: str, sub: str, es: list[ManifestEntry]) -> tuple[str, ...]:
         n = len(es)
-        pts = sum(int(e["N"]) for e in es)
-        nbytes = sum(int(e["nbytes"]) for e in es)
-        return (cat, sub, str(n), str(sum(int(e["T"]) for e in es)), str(pts),
+        pts = sum(e.N for e in es)
+        nbytes = sum(e.nbytes for e in es)
+        return (cat, sub, str(n), str(sum(e.T for e in es)), str(pts),
                 f"{pts / n:.0f}" if n else "-", _human(nbytes), _human(nbytes / n) if n else "-")
 
     for (cat, sub), es in sorted(groups.items()):
@@ -47,7 +49,7 @@ def _human(n: float) -> str:
     return f"{n:.1f} TB"
 
 
-def write_stats_plots(ds: Dataset, out: str | os.PathLike[str], *,
+def write_stats_plots(ds: DatasetView, out: str | os.PathLike[str], *,
                       max_episodes: int = 2000) -> list[Path]:
     """Write motion.png, points.png and visibility.png into ``out``; returns the paths.
 
@@ -69,10 +71,10 @@ def write_stats_plots(ds: Dataset, out: str | os.PathLike[str], *,
     for i in picks:
         entry = ds.entries[int(i)]
         ep = ds[int(i)]
-        cat = entry["category"]
+        cat = entry.category
         tracks = ep.tracks
         motion[cat].append(float(np.linalg.norm(tracks[-1] - tracks[0], axis=-1).mean()))
-        points[cat].append(int(entry["N"]))
+        points[cat].append(entry.N)
         vis[cat].append(ep.visible.mean(axis=1))
     paths = []
 
@@ -110,9 +112,10 @@ def write_stats_plots(ds: Dataset, out: str | os.PathLike[str], *,
 def _save(fig, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
-    tmp = path.with_name(f".tmp-{path.name}")
     fig.tight_layout()
-    fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return path

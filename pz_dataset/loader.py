@@ -21,9 +21,11 @@ from typing import Literal
 import numpy as np
 
 from pz_dataset.geometry import random_rotation, unproject
+from pz_dataset.io.errors import ShardError
 from pz_dataset.io.fastread import ChunkCache
 from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR
-from pz_dataset.io.reader import ShardError, open_dataset
+from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.reader import Dataset, open_dataset
 from pz_dataset.schema import Category
 
 #: The paper's training mix weights: by subtype for deformables, else by category.
@@ -154,7 +156,12 @@ class SampleReader:
             raise ValueError("num_points, num_frames and frame_stride must be >= 1")
         if points_from not in ("tracks", "depth"):
             raise ValueError(f"points_from must be 'tracks' or 'depth', got {points_from!r}")
-        self.ds = open_dataset(path, category=category, subtype=subtype, split=split)
+        ds = open_dataset(path, category=category, subtype=subtype, split=split)
+        if not isinstance(ds, Dataset):
+            raise ValueError(f"{path}: a {ds.container} dataset has no zarr shards, which the "
+                             "training loader reads directly; convert it with pz convert "
+                             f"{path} --to zarr --out DATASET")
+        self.ds: Dataset = ds
         self.path = path
         self.num_points = num_points
         self.frames = np.arange(num_frames) * frame_stride
@@ -165,7 +172,7 @@ class SampleReader:
         self.seed = int(seed)
         need = int(self.frames[-1]) + 1
         self._need, self._stride = need, frame_stride
-        short = [e["episode_id"] for e in self.ds.entries if int(e["T"]) < need]
+        short = [e.episode_id for e in self.ds.entries if e.T < need]
         if short:
             raise ValueError(f"{len(short)} episodes have fewer than {need} frames "
                              f"(num_frames={num_frames}, frame_stride={frame_stride}), "
@@ -179,7 +186,7 @@ class SampleReader:
         return len(self.ds)
 
     @property
-    def entries(self) -> list[dict]:
+    def entries(self) -> list[ManifestEntry]:
         return self.ds.entries
 
     def _chunks(self) -> ChunkCache:
@@ -243,8 +250,8 @@ class SampleReader:
         rng = np.random.default_rng(
             sample_key(self.seed, epoch, index if draw is None else draw, index))
         cache = self._chunks()
-        base = f"{SHARDS_DIR}/{e['shard']}/{EPISODES_GROUP}/{e['episode_id']}"
-        N, n = int(e["N"]), self.num_points
+        base = f"{SHARDS_DIR}/{e.shard}/{EPISODES_GROUP}/{e.episode_id}"
+        N, n = e.N, self.num_points
         if N >= n:
             # n consecutive stored points from a uniform start, wrapping past the end:
             # every point is in a sample with probability n / N
@@ -277,7 +284,7 @@ class SampleReader:
                 points = tracks[0]
             rgb = cache.read(f"{base}/rgb", slice(0, 1))[0] if self.image_size else None
         except Exception as exc:  # name the shard and episode, whatever broke
-            raise ShardError(e["shard"], e["episode_id"],
+            raise ShardError(e.shard, e.episode_id,
                              f"cannot read sample ({type(exc).__name__}: {exc})") from exc
 
         if self.normalize:
@@ -317,7 +324,7 @@ class SampleReader:
         out["center"][...] = center
         out["scale"][...] = scale
         out["rotation"][...] = rot
-        out["category"][...] = CATEGORY_INDEX[e["category"]]
+        out["category"][...] = CATEGORY_INDEX[e.category]
         out["index"][...] = index
         if rgb is not None:
             self._image(rgb, rng, out=out["image"])
@@ -363,7 +370,7 @@ class SampleReader:
             out[:, rows, cols] = rng.integers(0, 2, k).astype(np.uint8) * 255
 
 
-def mix_probabilities(entries: list[dict], weights: dict[str, float]) -> np.ndarray:
+def mix_probabilities(entries: list[ManifestEntry], weights: dict[str, float]) -> np.ndarray:
     """Per-episode sampling probabilities for a category/subtype mix.
 
     An episode's group is its subtype when ``weights`` names it, else its
@@ -375,9 +382,9 @@ def mix_probabilities(entries: list[dict], weights: dict[str, float]) -> np.ndar
     """
     groups = []
     for e in entries:
-        g = e["subtype"] if e["subtype"] in weights else e["category"]
+        g = e.subtype if e.subtype in weights else e.category
         if g not in weights:
-            raise ValueError(f"episode {e['episode_id']} ({e['category']}/{e['subtype']}) has "
+            raise ValueError(f"episode {e.episode_id} ({e.category}/{e.subtype}) has "
                              f"no mix weight; weights name {sorted(weights)}")
         groups.append(g)
     present = sorted(set(groups))

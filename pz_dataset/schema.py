@@ -252,7 +252,7 @@ def markdown_table() -> str:
 
 def write_docs(path: str) -> None:
     """Replace the schema tables between the markers of a Markdown file."""
-    import os
+    from pz_dataset.files import write_text_atomic
 
     begin, end = "<!-- schema:begin -->\n", "<!-- schema:end -->"
     with open(path) as f:
@@ -261,10 +261,7 @@ def write_docs(path: str) -> None:
         raise SystemExit(f"{path}: no {begin.strip()} ... {end} markers")
     head, rest = text.split(begin, 1)
     tail = rest.split(end, 1)[1]
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(head + begin + markdown_table() + end + tail)
-    os.replace(tmp, path)
+    write_text_atomic(path, head + begin + markdown_table() + end + tail)
 
 
 if __name__ == "__main__":

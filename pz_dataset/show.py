@@ -37,9 +37,7 @@ from __future__ import annotations
 import logging
 import math
 import os
-import secrets
 from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -48,6 +46,7 @@ import cv2
 import numpy as np
 
 from pz_dataset.episode import Episode
+from pz_dataset.files import atomic_path
 from pz_dataset.geometry import project
 
 log = logging.getLogger(__name__)
@@ -677,7 +676,7 @@ def write_sheet(episode: Episode, out: str | os.PathLike[str], **kw) -> Path:
         raise ValueError(f"cannot encode an image as {out.suffix!r}: {exc}") from exc
     if not ok:
         raise ValueError(f"cannot encode an image as {out.suffix!r}")
-    with _atomic(out) as tmp:
+    with atomic_path(out) as tmp:
         tmp.write_bytes(buf.tobytes())
     log.info("wrote %s (%d x %d px, %d bytes)", out, img.shape[1], img.shape[0], buf.size)
     return out
@@ -707,7 +706,7 @@ def write_video(episode: Episode, out: str | os.PathLike[str], *, fps: float | N
     frames = video_frames(episode, **kw)
     first = next(frames)
     h, w = first.shape[:2]
-    with _atomic(out) as tmp:
+    with atomic_path(out) as tmp:
         writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter.fourcc(*"mp4v"), fps, (w, h))
         if not writer.isOpened():
             raise RuntimeError(f"OpenCV cannot write an mp4v video to {out} "
@@ -726,17 +725,3 @@ def write_video(episode: Episode, out: str | os.PathLike[str], *, fps: float | N
             raise RuntimeError(f"{out}: the video holds {written} frames, expected {count}")
     log.info("wrote %s (%d frames of %d x %d px at %g fps)", out, count, w, h, fps)
     return out
-
-
-@contextmanager
-def _atomic(out: Path) -> Iterator[Path]:
-    """Yield a temporary path next to ``out`` with the same extension; rename it to
-    ``out`` when the block succeeds, remove it when the block raises."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".tmp-{out.stem}-{secrets.token_hex(4)}{out.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise

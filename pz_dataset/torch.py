@@ -48,6 +48,7 @@ import numpy as np
 import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler
 
+from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.loader import (
     PAPER_MIX_WEIGHTS,
     AugmentConfig,
@@ -83,7 +84,7 @@ class PointTrackDataset(Dataset):
         return len(self.reader)
 
     @property
-    def entries(self) -> list[dict]:
+    def entries(self) -> list[ManifestEntry]:
         return self.reader.entries
 
     def set_epoch(self, epoch: int) -> None:

@@ -25,6 +25,7 @@ import numpy as np
 
 from pz_dataset.episode import Episode, check_meta
 from pz_dataset.geometry import in_image, project, rotation_error, unproject
+from pz_dataset.io.errors import ShardError
 from pz_dataset.io.layout import (
     EPISODES_GROUP,
     MANIFEST_FILE,
@@ -34,8 +35,16 @@ from pz_dataset.io.layout import (
     Location,
     episode_path,
 )
+from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.mcap_episodes import (
+    MCAP_SUFFIX,
+    is_mcap_folder,
+    load_all,
+    read_record,
+    verify_file,
+)
 from pz_dataset.io.metadata import config_key, read_info, read_manifest, summarize
-from pz_dataset.io.reader import Dataset, ShardError
+from pz_dataset.io.reader import Dataset
 from pz_dataset.schema import EPISODE_FIELDS, FIELD_NAMES, SchemaError, infer_dims
 
 #: Largest allowed distance between frame-0 tracks and unprojected depth [m].
@@ -82,9 +91,9 @@ class Report:
         return "\n".join(lines)
 
 
-def check_episode(ep: Episode, entry: dict[str, Any] | None = None) -> list[Problem]:
+def check_episode(ep: Episode, entry: ManifestEntry | None = None) -> list[Problem]:
     """Every per-episode check; ``entry`` (its manifest line) adds the manifest checks."""
-    eid = str(ep.meta.get("episode_id", entry["episode_id"] if entry else "?"))
+    eid = str(ep.meta.get("episode_id", entry.episode_id if entry else "?"))
     problems: list[Problem] = []
 
     def bad(field_name: str, message: str) -> None:
@@ -110,14 +119,15 @@ def check_episode(ep: Episode, entry: dict[str, Any] | None = None) -> list[Prob
     # -- manifest line against the episode
     if entry is not None:
         for k, v in dims.items():
-            if int(entry[k]) != v:
-                bad("manifest", f"manifest says {k}={entry[k]}, arrays give {k}={v}")
+            if entry.dims[k] != v:
+                bad("manifest", f"manifest says {k}={entry.dims[k]}, arrays give {k}={v}")
         for k in ("category", "subtype", "split", "seed"):
-            if entry[k] != ep.meta.get(k):
-                bad("manifest", f"manifest says {k}={entry[k]!r}, meta says {ep.meta.get(k)!r}")
+            if getattr(entry, k) != ep.meta.get(k):
+                bad("manifest", f"manifest says {k}={getattr(entry, k)!r}, meta says "
+                    f"{ep.meta.get(k)!r}")
         checksum = ep.checksum()
-        if checksum != entry["checksum"]:
-            bad("manifest", f"checksum mismatch: stored {entry['checksum'][:19]}..., "
+        if checksum != entry.checksum:
+            bad("manifest", f"checksum mismatch: stored {entry.checksum[:19]}..., "
                 f"content {checksum[:19]}...")
 
     # -- finite values
@@ -207,9 +217,7 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
     def bad(where: str, field_name: str, message: str, severity: str = "error") -> None:
         report.problems.append(Problem(where, field_name, message, severity))
 
-    from pz_dataset.io.reader import _is_mcap_folder
-
-    if _is_mcap_folder(loc):
+    if is_mcap_folder(loc):
         _validate_mcap(loc, check_arrays, progress, bad, report)
         return report
     try:
@@ -242,12 +250,12 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
         bad("-", "info", f"info.json describes manifest revision {info.manifest_revision}, "
             f"the manifest is revision {header.get('revision')} (a writer stopped between "
             "the two updates); reopen the writer or run `pz repair` to refresh it", "warning")
-    dup = [k for k, n in Counter(e["episode_id"] for e in entries).items() if n > 1]
+    dup = [k for k, n in Counter(e.episode_id for e in entries).items() if n > 1]
     if dup:
         bad("-", "manifest", f"duplicate episode ids: {dup[:5]}")
 
     # -- shards on disk against the manifest
-    listed = {e["shard"] for e in entries}
+    listed = {e.shard for e in entries}
     for name in sorted(listed - on_disk):
         bad("-", "shard", f"shard {name} is in the manifest but not on disk")
     for name in sorted(on_disk - listed):
@@ -260,7 +268,7 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
 
     ds = Dataset(loc, info, entries)
     for name in sorted(listed & on_disk):
-        _check_shard(ds, name, [e for e in entries if e["shard"] == name], bad)
+        _check_shard(ds, name, [e for e in entries if e.shard == name], bad)
     if not check_arrays:
         return report
     items: Iterable[int] = range(len(entries))
@@ -269,20 +277,20 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
     no_config: list[str] = []
     for i in items:
         entry = entries[i]
-        if entry["shard"] not in on_disk:
+        if entry.shard not in on_disk:
             continue
         try:
             for field_name, message in _missing_chunks(loc, entry):
-                bad(entry["episode_id"], field_name, message)
+                bad(entry.episode_id, field_name, message)
             ep = ds[i]
             report.problems.extend(check_episode(ep, entry))
             meta = ep.meta
             if config_key(meta.get("generator", "?"), meta.get("config", {})) \
                     not in info.generator_configs:
-                no_config.append(entry["episode_id"])
+                no_config.append(entry.episode_id)
         except ShardError as exc:
             field_name = next((n for n in FIELD_NAMES if f"'{n}'" in str(exc)), "shard")
-            bad(entry["episode_id"], field_name, str(exc))
+            bad(entry.episode_id, field_name, str(exc))
         except (TypeError, ValueError):  # meta problems: check_episode named them
             pass
         report.episodes_checked += 1
@@ -296,9 +304,7 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
 
 def _validate_mcap(loc: Location, check_arrays: bool, progress, bad, report: Report) -> None:
     """A folder of MCAP episodes: each file's record, duplicates, then the arrays."""
-    from pz_dataset.io.mcap_episodes import MCAP_SUFFIX, load_all, read_entry, verify_file
-
-    entries = []
+    records = []
     for name in loc.listdir():
         if not name.endswith(MCAP_SUFFIX):
             continue
@@ -307,29 +313,30 @@ def _validate_mcap(loc: Location, check_arrays: bool, progress, bad, report: Rep
                 "conversion (never read)", "warning")
             continue
         try:
-            entries.append(read_entry(loc, name))
+            records.append(read_record(loc, name))
         except (ShardError, RuntimeError) as exc:
             bad(name, "shard", str(exc))
-    dup = [k for k, n in Counter(e["episode_id"] for e in entries).items() if n > 1]
+    dup = [k for k, n in Counter(e.episode_id for e, _ in records).items() if n > 1]
     if dup:
         bad("-", "manifest", f"episode ids in more than one file: {dup[:5]}")
     if not check_arrays:
         return
-    items: Iterable[int] = range(len(entries))
+    items: Iterable[int] = range(len(records))
     if progress is not None:
         items = progress(items)
     for i in items:
-        for message in verify_file(loc, entries[i]):
-            bad(entries[i]["episode_id"], "shard", f"{entries[i]['shard']}: {message}")
+        entry, meta = records[i]
+        for message in verify_file(loc, entry):
+            bad(entry.episode_id, "shard", f"{entry.shard}: {message}")
         try:
-            report.problems.extend(check_episode(load_all(loc, entries[i]), entries[i]))
+            report.problems.extend(check_episode(load_all(loc, entry, meta), entry))
         except ShardError as exc:
             field_name = next((n for n in FIELD_NAMES if f"'{n}'" in str(exc)), "shard")
-            bad(entries[i]["episode_id"], field_name, str(exc))
+            bad(entry.episode_id, field_name, str(exc))
         report.episodes_checked += 1
 
 
-def _check_shard(ds: Dataset, name: str, entries: list[dict[str, Any]],
+def _check_shard(ds: Dataset, name: str, entries: list[ManifestEntry],
                  bad: Callable[..., None]) -> None:
     """The shard's own entry list and episode groups against the manifest."""
     try:
@@ -341,10 +348,10 @@ def _check_shard(ds: Dataset, name: str, entries: list[dict[str, Any]],
         bad("-", "shard", f"shard {name}: cannot read its attributes ({exc})")
         return
     for e in entries:
-        eid = e["episode_id"]
+        eid = e.episode_id
         if eid not in own:
             bad(eid, "shard", f"listed in the manifest but not in shard {name}'s own entries")
-        elif own[eid].get("checksum") != e["checksum"]:
+        elif own[eid].get("checksum") != e.checksum:
             bad(eid, "shard", f"shard {name}'s entry disagrees with the manifest's checksum")
         if eid not in groups:
             bad(eid, "shard", f"shard {name} has no group for this episode")
@@ -354,9 +361,9 @@ def _check_shard(ds: Dataset, name: str, entries: list[dict[str, Any]],
             f"(e.g. {orphans[0]}); readers ignore them", "warning")
 
 
-def _missing_chunks(loc: Location, entry: dict[str, Any]) -> list[tuple[str, str]]:
+def _missing_chunks(loc: Location, entry: ManifestEntry) -> list[tuple[str, str]]:
     """Arrays of an episode whose chunk files are not all on disk."""
-    base = loc.join(SHARDS_DIR, entry["shard"], episode_path(entry["episode_id"]))
+    base = loc.join(SHARDS_DIR, entry.shard, episode_path(entry.episode_id))
     prefix = base.rstrip("/") + "/"
     found: Counter[str] = Counter()
     for path in loc.fs.find(base):
@@ -364,7 +371,7 @@ def _missing_chunks(loc: Location, entry: dict[str, Any]) -> list[tuple[str, str
         parts = rel.split("/")
         if len(parts) > 2 and parts[1] == "c":
             found[parts[0]] += 1
-    dims = {k: int(entry[k]) for k in ("T", "H", "W", "N", "Na", "G")}
+    dims = entry.dims
     out = []
     for spec in EPISODE_FIELDS:
         shape, chunks = spec.resolve_shape(dims), spec.resolve_chunks(dims)

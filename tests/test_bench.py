@@ -9,7 +9,7 @@ import pytest
 
 from benchmarks.harness import ScenePool, run_model
 from benchmarks.protocol import Scene, available_models, get_model
-from benchmarks.splits import benchmark_points, split_hash
+from benchmarks.splits import benchmark_points, entries_hash
 from benchmarks.tables import markdown_table
 from pz_dataset.cli import main as pz
 from pz_dataset.io.reader import open_dataset
@@ -47,7 +47,7 @@ def test_run_scores_static_as_its_known_error(dataset_dir):
     res = run_model(get_model("static"), ds, split="all", samples=3, num_points=256,
                     progress=False)
     assert res["num_scenes"] == len(ds)
-    assert res["split_hash"] == split_hash(ds.entries)
+    assert res["split_hash"] == entries_hash(ds.entries)
     for scene in res["scenes"]:
         ep = ds[scene["episode_id"]]
         idx = benchmark_points(ep.episode_id, ep.tracks.shape[1], 256)

@@ -14,8 +14,8 @@ import pytest
 import pz_dataset
 from pz_dataset.cli import main as pz
 from pz_dataset.convert import ConversionError, convert
+from pz_dataset.io.errors import ShardError
 from pz_dataset.io.mcap_episodes import write_episode_mcap
-from pz_dataset.io.reader import ShardError
 from pz_dataset.loader import SampleReader
 from pz_dataset.validate import validate_dataset
 

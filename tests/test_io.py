@@ -259,10 +259,11 @@ def test_adopts_shard_missing_from_manifest(dataset_copy):
     kept = [ln for ln in lines[1:] if json.loads(ln)["shard"] != last_shard]
     manifest.write_text("\n".join([lines[0], *kept]) + "\n")
     # info.json as it stood before that commit
+    from pz_dataset.io.manifest import ManifestEntry
     from pz_dataset.io.metadata import summarize
 
     info = json.loads((dataset_copy / "info.json").read_text())
-    entries = [json.loads(ln) for ln in kept]
+    entries = [ManifestEntry.from_dict(json.loads(ln)) for ln in kept]
     info["counts"], info["num_frames"] = summarize(entries)
     info["num_episodes"] = len(entries)
     (dataset_copy / "info.json").write_text(json.dumps(info))

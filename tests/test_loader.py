@@ -8,6 +8,7 @@ from torch.utils.data import DataLoader
 import pz_dataset
 from pz_dataset.io.fastread import ChunkCache
 from pz_dataset.io.layout import Location
+from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.loader import AugmentConfig, mix_probabilities, normalization, normalize
 from pz_dataset.schema import FIELD_NAMES
 from pz_dataset.torch import CategoryMixSampler, PointTrackDataset, denormalize, make_loader
@@ -167,15 +168,17 @@ def test_frame_stride(loader_dir):
         _ds(loader_dir, num_frames=5, frame_stride=3)
 
 
+def _entry(episode_id: str, category: str, subtype: str) -> ManifestEntry:
+    return ManifestEntry(episode_id=episode_id, shard="w0-000000.zarr", category=category,
+                         subtype=subtype, split="train", seed=0, T=6, H=4, W=4, N=10, Na=1,
+                         G=0, nbytes=1, checksum="")
+
+
 def test_mix_probabilities():
-    entries = ([{"episode_id": f"t{i}", "category": "deformable", "subtype": "towel"}
-                for i in range(10)]
-               + [{"episode_id": f"s{i}", "category": "deformable", "subtype": "shorts"}
-                  for i in range(2)]
-               + [{"episode_id": f"a{i}", "category": "articulated", "subtype": "cabinet"}
-                  for i in range(5)]
-               + [{"episode_id": f"r{i}", "category": "rigid", "subtype": "kubric"}
-                  for i in range(3)])
+    entries = ([_entry(f"t{i}", "deformable", "towel") for i in range(10)]
+               + [_entry(f"s{i}", "deformable", "shorts") for i in range(2)]
+               + [_entry(f"a{i}", "articulated", "cabinet") for i in range(5)]
+               + [_entry(f"r{i}", "rigid", "kubric") for i in range(3)])
     from pz_dataset.loader import PAPER_MIX_WEIGHTS
 
     p = mix_probabilities(entries, PAPER_MIX_WEIGHTS)

@@ -18,11 +18,11 @@ from pz_dataset.io.mcap_episodes import (
     ARRAY_TOPIC,
     PER_FRAME,
     VIEW_TOPICS,
+    McapDataset,
     point_cloud_layout,
     quaternion_xyzw,
     write_episode_mcap,
 )
-from pz_dataset.io.reader import McapDataset
 from pz_dataset.validate import validate_dataset
 
 

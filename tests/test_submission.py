@@ -182,7 +182,7 @@ def test_split_file_round_trip_and_mismatch(ds, good, tmp_path):
     changed["episodes"].append({"episode_id": "ghost", "checksum": "1" * 64,
                                 "category": "rigid"})
 
-    changed["hash"] = split_hash(changed["episodes"])
+    changed["hash"] = split_hash((e["episode_id"], e["checksum"]) for e in changed["episodes"])
     with pytest.raises(SplitMismatchError) as err:
         run_model(get_model("static"), ds, split="test", samples=1, split_file=changed,
                   progress=False)

@@ -48,7 +48,6 @@ from __future__ import annotations
 import logging
 import os
 import tempfile
-import uuid
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
@@ -61,10 +60,10 @@ except ImportError as exc:  # usd-core is an optional extra
     raise ImportError(f"USD export needs usd-core ({exc}): pip install "
                       "'pointzero-toolkit[export]'") from exc
 
-import pz_dataset
 from pz_dataset.episode import Episode, canonical_json
-from pz_dataset.io.layout import TMP_PREFIX
+from pz_dataset.files import TMP_PREFIX, atomic_path
 from pz_dataset.schema import FORMAT_VERSION
+from pz_dataset.version import __version__
 
 __all__ = [
     "FILMBACK_WIDTH",
@@ -149,18 +148,14 @@ def export_usd(episode: Episode, out: str | os.PathLike[str], *,
         raise UsdExportError(f"{out}: unknown USD extension {out.suffix!r}; use one of "
                              f"{', '.join(SUFFIXES)}")
     stage = build_stage(episode, color_by=color_by, point_width=point_width)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{out.stem}{suffix}")
     try:
-        if suffix == ".usdz":
-            _write_usdz(stage.GetRootLayer(), out.stem, tmp)
-        elif not stage.GetRootLayer().Export(str(tmp)):
-            raise OSError(f"cannot write {tmp}")
-        os.replace(tmp, out)
+        with atomic_path(out) as tmp:
+            if suffix == ".usdz":
+                _write_usdz(stage.GetRootLayer(), out.stem, tmp)
+            elif not stage.GetRootLayer().Export(str(tmp)):
+                raise OSError(f"cannot write {tmp}")
     except RuntimeError as exc:  # pxr.Tf.ErrorException
         raise OSError(f"cannot write {out}: {exc}") from exc
-    finally:
-        tmp.unlink(missing_ok=True)
     d = episode.dims
     log.info("wrote %s: episode %s, %d frames, %d points, %d conditioning tracks, "
              "%d actuators", out, episode.episode_id, d["T"], d["N"], d["Na"], d["G"])
@@ -196,7 +191,7 @@ def build_stage(episode: Episode, *, color_by: str | ColorBy = ColorBy.INSTANCE,
     facts = _episode_facts(episode)
     stage.SetMetadata("comment", f"PointZero episode {episode.episode_id} "
                       f"({meta['category']}/{meta['subtype']}), exported by pz_dataset "
-                      f"{pz_dataset.__version__}")
+                      f"{__version__}")
     stage.SetMetadata("customLayerData", {"pz": {**facts, "meta_json": canonical_json(meta)}})
 
     world = UsdGeom.Xform.Define(stage, "/World")
@@ -294,7 +289,7 @@ def _episode_facts(episode: Episode) -> dict[str, Any]:
         "generator": str(meta["generator"]),
         "generator_version": str(meta["generator_version"]),
         "format_version": FORMAT_VERSION,
-        "toolkit_version": pz_dataset.__version__,
+        "toolkit_version": __version__,
     }
     facts.update({k: int(v) for k, v in episode.dims.items()})
     return facts

@@ -39,11 +39,6 @@ SHARDS_DIR = "shards"
 SHARD_SUFFIX = ".zarr"
 EPISODES_GROUP = "episodes"
 
-#: Columns of every manifest line, in order.
-MANIFEST_COLUMNS = ("episode_id", "shard", "category", "subtype", "split", "seed",
-                    "T", "H", "W", "N", "Na", "G", "nbytes", "checksum")
-
-
 def shard_name(writer_tag: str, index: int) -> str:
     """Final name of a shard, e.g. ``w0-000003.zarr``."""
     return f"{writer_tag}-{index:06d}{SHARD_SUFFIX}"

@@ -1,7 +1,8 @@
 """MCAP episodes: one lossless, Foxglove-viewable MCAP file per episode.
 
 ``pz convert DATASET --to mcap --out DIR`` writes ``DIR/<episode_id>.mcap``;
-``pz_dataset.open(DIR)`` reads such a folder as it reads a zarr dataset, and
+``pz_dataset.open(DIR)`` reads such a folder as it reads a zarr dataset (a
+:class:`McapDataset`), and
 ``pz convert DIR --to zarr --out DATASET`` goes back, array for array. The
 channel layout is documented in docs/format.md ("MCAP episodes"):
 
@@ -33,20 +34,24 @@ import os
 import tempfile
 import uuid
 from collections.abc import Iterable
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from pz_dataset.episode import Episode, canonical_json
-from pz_dataset.io.layout import TMP_PREFIX, Location
+from pz_dataset.files import atomic_path
+from pz_dataset.io.errors import ShardError
+from pz_dataset.io.layout import INFO_FILE, TMP_PREFIX, Location
+from pz_dataset.io.manifest import DIMENSIONS, ManifestEntry
 from pz_dataset.io.metadata import DatasetInfo, check_format_version
-from pz_dataset.io.reader import ShardError
+from pz_dataset.io.view import DatasetView
 from pz_dataset.schema import EPISODE_FIELDS, FIELD_NAMES, FIELDS, FORMAT_VERSION
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ARRAY_TOPIC", "MCAP_SUFFIX", "McapEpisodeError", "load_all",
-           "mcap_entries", "mcap_info", "read_episode_mcap", "write_episode_mcap"]
+__all__ = ["ARRAY_TOPIC", "MCAP_SUFFIX", "McapDataset", "McapEpisodeError", "is_mcap_folder",
+           "load_all", "mcap_info", "mcap_records", "read_entry", "read_episode_mcap",
+           "read_record", "verify_file", "write_episode_mcap"]
 
 MCAP_SUFFIX = ".mcap"
 ARRAY_TOPIC = "/pz/arrays/"
@@ -276,18 +281,13 @@ def write_episode_mcap(episode: Episode, out: str | os.PathLike[str], *,
     parent, _, name = text.rpartition("/")
     loc = Location(parent or ".")
     loc.fs.makedirs(loc.root, exist_ok=True)
-    tmp_name = f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{name}"
     if loc.is_local:
-        tmp = loc.join(tmp_name)
-        try:
-            _write_local(episode, tmp, viewing, checksum)
+        with atomic_path(loc.join(name)) as tmp:
+            _write_local(episode, str(tmp), viewing, checksum)
             if verify:
-                _verify_written(loc, tmp_name, checksum)
-            os.replace(tmp, loc.join(name))
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+                _verify_written(loc, tmp.name, checksum)
         return text
+    tmp_name = f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{name}"
     with tempfile.TemporaryDirectory() as d:
         local = os.path.join(d, name)
         _write_local(episode, local, viewing, checksum)
@@ -300,9 +300,9 @@ def write_episode_mcap(episode: Episode, out: str | os.PathLike[str], *,
 
 def _verify_written(loc: Location, name: str, checksum: str) -> None:
     """Raise unless the MCAP file ``name`` reads back with content checksum ``checksum``."""
-    entry = read_entry(loc, name)
-    back = load_all(loc, entry).checksum()
-    if back != checksum or entry["checksum"] != checksum:
+    entry, meta = read_record(loc, name)
+    back = load_all(loc, entry, meta).checksum()
+    if back != checksum or entry.checksum != checksum:
         raise McapEpisodeError(loc.join(name), f"read back with checksum {back[:19]}..., "
                                f"written as {checksum[:19]}...; not renamed into place")
 
@@ -330,8 +330,14 @@ def _episode_record(path: str, f) -> dict[str, str]:
                            f"episode")
 
 
-def read_entry(loc: Location, name: str) -> dict[str, Any]:
-    """The manifest-style entry of one MCAP episode file (reads only its metadata)."""
+def read_record(loc: Location, name: str) -> tuple[ManifestEntry, dict[str, Any]]:
+    """The manifest entry and the meta of one MCAP episode file (reads only its
+    metadata record); the entry's ``shard`` is the file name.
+
+    Raises:
+        McapEpisodeError: not a readable PointZero episode, or a malformed record.
+        FormatVersionError: another format major version.
+    """
     path = loc.join(name)
     with loc.fs.open(path, "rb") as f:
         rec = _episode_record(path, f)
@@ -339,13 +345,21 @@ def read_entry(loc: Location, name: str) -> dict[str, Any]:
     try:
         meta = json.loads(rec["meta"])
         dims = json.loads(rec["dims"])
-    except (KeyError, json.JSONDecodeError) as exc:
+        row = {"episode_id": meta["episode_id"], "shard": name, "category": meta["category"],
+               "subtype": meta["subtype"], "split": meta["split"], "seed": int(meta["seed"]),
+               **{k: int(dims[k]) for k in DIMENSIONS},
+               "nbytes": int(loc.fs.size(path)), "checksum": rec.get("checksum", "")}
+    except (KeyError, TypeError, ValueError) as exc:  # JSONDecodeError is a ValueError
         raise McapEpisodeError(path, f"metadata record is malformed ({exc})") from exc
-    return {"episode_id": meta["episode_id"], "shard": name, "category": meta["category"],
-            "subtype": meta["subtype"], "split": meta["split"], "seed": int(meta["seed"]),
-            **{k: int(dims[k]) for k in ("T", "H", "W", "N", "Na", "G")},
-            "nbytes": int(loc.fs.size(path)), "checksum": rec.get("checksum", ""),
-            "_meta": meta}
+    try:
+        return ManifestEntry.from_dict(row, f"{path}: record {METADATA_NAME!r}"), meta
+    except RuntimeError as exc:  # DatasetFormatError naming the field
+        raise McapEpisodeError(path, str(exc)) from exc
+
+
+def read_entry(loc: Location, name: str) -> ManifestEntry:
+    """The manifest entry of one MCAP episode file (see :func:`read_record`)."""
+    return read_record(loc, name)[0]
 
 
 def _load_array(path: str, f, name: str, dims: dict[str, int]) -> np.ndarray:
@@ -378,25 +392,26 @@ def _assemble(path: str, name: str, parts: list[np.ndarray], dims: dict[str, int
     return data
 
 
-def read_episode_mcap(loc: Location, entry: dict[str, Any]) -> Episode:
-    """The episode of an entry from :func:`read_entry`; arrays load on first use."""
-    path = loc.join(entry["shard"])
-    dims = {k: int(entry[k]) for k in ("T", "H", "W", "N", "Na", "G")}
+def read_episode_mcap(loc: Location, entry: ManifestEntry,
+                      meta: dict[str, Any] | None = None) -> Episode:
+    """The episode of an entry from :func:`read_record` (``meta``: the record's, read
+    again from the file when not given); arrays load on first use."""
+    path = loc.join(entry.shard)
+    dims = entry.dims
 
     def load(name: str) -> np.ndarray:
         with loc.fs.open(path, "rb") as f:
             return _load_array(path, f, name, dims)
 
-    meta = entry.get("_meta")
     if meta is None:
-        meta = read_entry(loc, entry["shard"])["_meta"]
+        meta = read_record(loc, entry.shard)[1]
     return Episode(dict(meta), load=load, dims=dims)
 
 
-def load_all(loc: Location, entry: dict[str, Any]) -> Episode:
+def load_all(loc: Location, entry: ManifestEntry, meta: dict[str, Any]) -> Episode:
     """The episode with every array read in one pass over the file."""
-    path = loc.join(entry["shard"])
-    dims = {k: int(entry[k]) for k in ("T", "H", "W", "N", "Na", "G")}
+    path = loc.join(entry.shard)
+    dims = entry.dims
     parts: dict[str, list[np.ndarray]] = {n: [] for n in FIELD_NAMES}
     with loc.fs.open(path, "rb") as f:
         try:
@@ -410,14 +425,14 @@ def load_all(loc: Location, entry: dict[str, Any]) -> Episode:
                 _load_array(path, f, n, dims)
             raise
     arrays = {n: _assemble(path, n, parts[n], dims) for n in FIELD_NAMES}
-    return Episode(dict(entry["_meta"]), arrays)
+    return Episode(dict(meta), arrays)
 
 
-def verify_file(loc: Location, entry: dict[str, Any]) -> list[str]:
+def verify_file(loc: Location, entry: ManifestEntry) -> list[str]:
     """Problems found reading every record of an episode's file (chunk CRCs
     checked), beyond its arrays: unreadable records, and viewing topics whose
     message count is not T."""
-    path = loc.join(entry["shard"])
+    path = loc.join(entry.shard)
     counts: dict[str, int] = {}
     try:
         with loc.fs.open(path, "rb") as f:
@@ -428,13 +443,21 @@ def verify_file(loc: Location, entry: dict[str, Any]) -> list[str]:
     out = []
     for topic in VIEW_TOPICS:
         n = counts.get(topic, 0)
-        if n and n != entry["T"]:
-            out.append(f"topic {topic}: {n} messages, expected T = {entry['T']}")
+        if n and n != entry.T:
+            out.append(f"topic {topic}: {n} messages, expected T = {entry.T}")
     return out
 
 
-def mcap_entries(loc: Location, names: Iterable[str] | None = None) -> list[dict[str, Any]]:
-    """Entries of every MCAP episode of a folder, sorted by episode id.
+def is_mcap_folder(loc: Location) -> bool:
+    """No zarr info file, and MCAP files: a folder of MCAP episodes."""
+    if loc.exists(INFO_FILE):
+        return False
+    return any(n.endswith(MCAP_SUFFIX) and not n.startswith(TMP_PREFIX) for n in loc.listdir())
+
+
+def mcap_records(loc: Location, names: Iterable[str] | None = None
+                 ) -> list[tuple[ManifestEntry, dict[str, Any]]]:
+    """(entry, meta) of every MCAP episode of a folder, sorted by episode id.
 
     Raises:
         McapEpisodeError: a file is unreadable, or two files hold one episode id.
@@ -442,21 +465,68 @@ def mcap_entries(loc: Location, names: Iterable[str] | None = None) -> list[dict
     if names is None:
         names = [n for n in loc.listdir() if n.endswith(MCAP_SUFFIX)
                  and not n.startswith(TMP_PREFIX)]
-    entries = [read_entry(loc, n) for n in names]
+    records = [read_record(loc, n) for n in names]
     seen: dict[str, str] = {}
-    for e in entries:
-        if e["episode_id"] in seen:
-            raise McapEpisodeError(loc.join(e["shard"]), f"episode {e['episode_id']} is also "
-                                   f"in {seen[e['episode_id']]}")
-        seen[e["episode_id"]] = e["shard"]
-    return sorted(entries, key=lambda e: e["episode_id"])
+    for e, _ in records:
+        if e.episode_id in seen:
+            raise McapEpisodeError(loc.join(e.shard), f"episode {e.episode_id} is also "
+                                   f"in {seen[e.episode_id]}")
+        seen[e.episode_id] = e.shard
+    return sorted(records, key=lambda r: r[0].episode_id)
 
 
-def mcap_info(entries: list[dict[str, Any]]) -> DatasetInfo:
+def mcap_info(entries: list[ManifestEntry]) -> DatasetInfo:
     """A :class:`DatasetInfo` summarizing a folder of MCAP episodes."""
     counts: dict[str, dict[str, int]] = {}
     for e in entries:
-        sub = counts.setdefault(e["category"], {})
-        sub[e["subtype"]] = sub.get(e["subtype"], 0) + 1
-    return DatasetInfo(num_episodes=len(entries), num_frames=sum(e["T"] for e in entries),
+        sub = counts.setdefault(e.category, {})
+        sub[e.subtype] = sub.get(e.subtype, 0) + 1
+    return DatasetInfo(num_episodes=len(entries), num_frames=sum(e.T for e in entries),
                        counts=counts, extra={"container": "mcap"})
+
+
+class McapDataset(DatasetView):
+    """A folder of MCAP episodes (``pz convert --to mcap``), read like a zarr dataset.
+
+    Entries come from each file's ``pz.episode`` metadata record; ``shard`` is
+    the file name. Arrays load on first use from the file's ``/pz/arrays/*``
+    channels. It has no zarr shards: the training loader's direct chunk reads
+    need a zarr dataset (``pz convert DIR --to zarr``).
+
+    Args:
+        metas: episode id -> meta, from the files' records.
+    """
+
+    container = "mcap"
+
+    def __init__(self, loc: Location, info: DatasetInfo, entries: list[ManifestEntry], *,
+                 metas: dict[str, dict[str, Any]], verify: Literal["chunks", "full"] = "chunks"):
+        super().__init__(loc, info, entries, verify=verify)
+        self._metas = metas
+
+    @classmethod
+    def open(cls, loc: Location, *, verify: Literal["chunks", "full"] = "chunks"
+             ) -> McapDataset:
+        """The folder's episodes (see :func:`mcap_records`)."""
+        records = mcap_records(loc)
+        entries = [e for e, _ in records]
+        return cls(loc, mcap_info(entries), entries,
+                   metas={e.episode_id: meta for e, meta in records}, verify=verify)
+
+    def _subset(self, entries: list[ManifestEntry]) -> McapDataset:
+        return type(self)(self.loc, self.info, entries, metas=self._metas, verify=self.verify)
+
+    def read_whole(self, key: int | str) -> Episode:
+        """An episode with every array read in one pass over its file."""
+        entry = self.entries[self.index(key)]
+        return load_all(self.loc, entry, self._metas[entry.episode_id])
+
+    def _episode(self, entry: ManifestEntry) -> Episode:
+        meta = self._metas[entry.episode_id]
+        if self.verify != "full":
+            return read_episode_mcap(self.loc, entry, meta)
+        ep = load_all(self.loc, entry, meta)
+        if entry.checksum and ep.checksum() != entry.checksum:
+            raise ShardError(entry.shard, entry.episode_id, "content checksum differs "
+                             "from the file's record")
+        return ep

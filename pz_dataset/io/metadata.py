@@ -10,18 +10,17 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from pz_dataset.episode import canonical_json
-from pz_dataset.io.layout import INFO_FILE, MANIFEST_COLUMNS, MANIFEST_FILE, Location, dumps_line
+from pz_dataset.io.errors import DatasetFormatError, FormatVersionError
+from pz_dataset.io.layout import INFO_FILE, MANIFEST_FILE, Location, dumps_line
+from pz_dataset.io.manifest import MANIFEST_COLUMNS, ManifestEntry
 from pz_dataset.schema import FORMAT_VERSION
+from pz_dataset.version import __version__
+
+__all__ = ["MANIFEST_HEADER_KEY", "DatasetFormatError", "DatasetInfo", "FormatVersionError",
+           "check_format_version", "config_key", "creation_facts", "manifest_text", "now_iso",
+           "read_info", "read_manifest", "summarize"]
 
 MANIFEST_HEADER_KEY = "pz_manifest"
-
-
-class FormatVersionError(RuntimeError):
-    """The dataset was written in a format major version this package cannot read."""
-
-
-class DatasetFormatError(RuntimeError):
-    """The info file or the manifest is missing or malformed."""
 
 
 def check_format_version(found: str, where: str) -> None:
@@ -83,8 +82,6 @@ class DatasetInfo:
 
 def creation_facts() -> dict[str, Any]:
     """Who and what made a dataset: time, toolkit and Python versions, host OS."""
-    from pz_dataset import __version__
-
     return {
         "time": now_iso(),
         "pz_version": __version__,
@@ -97,13 +94,13 @@ def now_iso() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
-def summarize(entries: list[dict[str, Any]]) -> tuple[dict[str, dict[str, int]], int]:
+def summarize(entries: list[ManifestEntry]) -> tuple[dict[str, dict[str, int]], int]:
     """Counts per category and subtype, and the total number of frames."""
-    by: Counter[tuple[str, str]] = Counter((e["category"], e["subtype"]) for e in entries)
+    by: Counter[tuple[str, str]] = Counter((e.category, e.subtype) for e in entries)
     counts: dict[str, dict[str, int]] = {}
     for (cat, sub), n in sorted(by.items()):
         counts.setdefault(cat, {})[sub] = n
-    return counts, sum(int(e["T"]) for e in entries)
+    return counts, sum(e.T for e in entries)
 
 
 def config_key(generator: str, config: dict[str, Any]) -> str:
@@ -120,8 +117,13 @@ def read_info(loc: Location) -> DatasetInfo:
     return DatasetInfo.from_json(loc.read_text(INFO_FILE), f"{loc.url}/{INFO_FILE}")
 
 
-def read_manifest(loc: Location) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Header and entries of the manifest ([] entries if there is none yet)."""
+def read_manifest(loc: Location) -> tuple[dict[str, Any], list[ManifestEntry]]:
+    """Header and entries of the manifest ([] entries if there is none yet).
+
+    Raises:
+        DatasetFormatError: a line that is not JSON, no header, or an entry with a
+            missing or malformed field (the line and the field are named).
+    """
     where = f"{loc.url}/{MANIFEST_FILE}"
     if not loc.exists(MANIFEST_FILE):
         return {MANIFEST_HEADER_KEY: 1, "revision": 0, "format_version": FORMAT_VERSION}, []
@@ -130,22 +132,20 @@ def read_manifest(loc: Location) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         raise DatasetFormatError(f"{where}: empty (expected a header line)")
     try:
         header = json.loads(lines[0])
-        entries = [json.loads(ln) for ln in lines[1:]]
+        rows = [json.loads(ln) for ln in lines[1:]]
     except json.JSONDecodeError as exc:
         raise DatasetFormatError(f"{where}: line is not valid JSON ({exc})") from exc
     if not isinstance(header, dict) or MANIFEST_HEADER_KEY not in header:
         raise DatasetFormatError(f"{where}: first line is not a manifest header")
     check_format_version(header.get("format_version", "?"), where)
-    for i, e in enumerate(entries):
-        missing = [c for c in MANIFEST_COLUMNS if c not in e]
-        if missing:
-            raise DatasetFormatError(f"{where}: line {i + 2} lacks {missing}")
+    entries = [ManifestEntry.from_dict(row, f"{where}: line {i + 2}")
+               for i, row in enumerate(rows)]
     return header, entries
 
 
-def manifest_text(revision: int, entries: list[dict[str, Any]]) -> str:
+def manifest_text(revision: int, entries: list[ManifestEntry]) -> str:
+    """The whole ``manifest.jsonl``: the header line, then one line per entry."""
     header = {MANIFEST_HEADER_KEY: 1, "revision": revision, "format_version": FORMAT_VERSION,
               "columns": list(MANIFEST_COLUMNS)}
-    rows = [dumps_line(header)] + [dumps_line({c: e[c] for c in MANIFEST_COLUMNS})
-                                   for e in entries]
+    rows = [dumps_line(header)] + [dumps_line(e.to_dict()) for e in entries]
     return "\n".join(rows) + "\n"

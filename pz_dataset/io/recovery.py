@@ -13,8 +13,10 @@ import logging
 from collections.abc import Iterable
 from typing import Any
 
+from pz_dataset.io.errors import DatasetFormatError
 from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR, Location, episode_path
-from pz_dataset.io.metadata import DatasetFormatError, check_format_version, config_key
+from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.metadata import check_format_version, config_key
 
 log = logging.getLogger(__name__)
 
@@ -34,27 +36,30 @@ def _attributes(loc: Location, *parts: str) -> dict[str, Any]:
     return attrs if isinstance(attrs, dict) else {}
 
 
-def shard_entries(loc: Location, name: str) -> list[dict[str, Any]]:
+def shard_entries(loc: Location, name: str) -> list[ManifestEntry]:
     """The manifest entries a shard lists in its own attributes.
 
     Raises:
-        DatasetFormatError: the shard has no pz attributes or another major version.
+        DatasetFormatError: the shard has no pz attributes, another major version,
+            or an entry with a missing or malformed field.
     """
     attrs = _attributes(loc, SHARDS_DIR, name).get(SHARD_ATTR)
     if not isinstance(attrs, dict) or not isinstance(attrs.get("entries"), list):
         raise DatasetFormatError(f"{loc.url}/{SHARDS_DIR}/{name}: shard has no "
                                  f"'{SHARD_ATTR}' attributes; it was not written by pz")
     check_format_version(attrs.get("format_version", "?"), f"{loc.url}/{name}")
-    return list(attrs["entries"])
+    where = f"{loc.url}/{SHARDS_DIR}/{name}"
+    return [ManifestEntry.from_dict(e, f"{where}: entry {i}")
+            for i, e in enumerate(attrs["entries"])]
 
 
-def episode_meta(loc: Location, entry: dict[str, Any]) -> dict[str, Any]:
-    """The meta of a listed episode, from its group's attributes."""
-    meta = _attributes(loc, SHARDS_DIR, entry["shard"], episode_path(entry["episode_id"])
-                       ).get("meta")
+def episode_meta(loc: Location, shard: str, episode_id: str) -> dict[str, Any]:
+    """The meta of episode ``episode_id`` of shard folder ``shard``, from its group's
+    attributes."""
+    meta = _attributes(loc, SHARDS_DIR, shard, episode_path(episode_id)).get("meta")
     if not isinstance(meta, dict):
-        raise DatasetFormatError(f"{loc.url}/{SHARDS_DIR}/{entry['shard']}: episode "
-                                 f"{entry['episode_id']} has no meta")
+        raise DatasetFormatError(f"{loc.url}/{SHARDS_DIR}/{shard}: episode "
+                                 f"{episode_id} has no meta")
     return meta
 
 
@@ -65,37 +70,37 @@ def config_record(meta: dict[str, Any]) -> tuple[str, dict[str, Any]]:
         "config": meta["config"]}
 
 
-def generator_configs(loc: Location, entries: Iterable[dict[str, Any]]
+def generator_configs(loc: Location, entries: Iterable[ManifestEntry]
                       ) -> dict[str, dict[str, Any]]:
     """Every generator config the listed episodes were made with, from their meta."""
     out: dict[str, dict[str, Any]] = {}
     for e in entries:
         try:
-            key, record = config_record(episode_meta(loc, e))
+            key, record = config_record(episode_meta(loc, e.shard, e.episode_id))
         except (DatasetFormatError, KeyError) as exc:  # a damaged episode: validate names it
-            log.warning("cannot read the config of episode %s: %s", e["episode_id"], exc)
+            log.warning("cannot read the config of episode %s: %s", e.episode_id, exc)
             continue
         out.setdefault(key, record)
     return out
 
 
-def unique_entries(entries: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], int]:
+def unique_entries(entries: list[ManifestEntry]) -> tuple[list[ManifestEntry], int]:
     """Manifest entries without repeated lines (same id, shard and checksum): the
     first of each is kept. Returns the entries and how many were dropped.
 
     Raises:
         DatasetFormatError: one id listed with two different shards or checksums.
     """
-    seen: dict[str, dict[str, Any]] = {}
+    seen: dict[str, ManifestEntry] = {}
     out = []
     for e in entries:
-        first = seen.get(e["episode_id"])
+        first = seen.get(e.episode_id)
         if first is None:
-            seen[e["episode_id"]] = e
+            seen[e.episode_id] = e
             out.append(e)
-        elif (first["shard"], first["checksum"]) != (e["shard"], e["checksum"]):
-            raise DatasetFormatError(f"episode {e['episode_id']} is listed twice with "
-                                     f"different content ({first['shard']} and {e['shard']}); "
+        elif (first.shard, first.checksum) != (e.shard, e.checksum):
+            raise DatasetFormatError(f"episode {e.episode_id} is listed twice with "
+                                     f"different content ({first.shard} and {e.shard}); "
                                      "remove one line of manifest.jsonl by hand")
     return out, len(entries) - len(out)
 
@@ -115,7 +120,7 @@ def remove_orphan_groups(loc: Location, names: Iterable[str]) -> int:
     removed = 0
     for name in names:
         try:
-            listed = {e["episode_id"] for e in shard_entries(loc, name)}
+            listed = {e.episode_id for e in shard_entries(loc, name)}
         except DatasetFormatError as exc:
             log.warning("%s", exc)
             continue

@@ -22,6 +22,7 @@ from pz_dataset.io.layout import (
     shard_name,
     tmp_shard_name,
 )
+from pz_dataset.io.manifest import DIMENSIONS, ManifestEntry
 from pz_dataset.io.metadata import (
     DatasetFormatError,
     DatasetInfo,
@@ -108,7 +109,7 @@ class DatasetWriter:
             if repair:
                 self._entries, dropped = unique_entries(self._entries)
                 self.repairs["duplicate manifest lines"] = dropped
-            self._ids = {e["episode_id"] for e in self._entries}
+            self._ids = {e.episode_id for e in self._entries}
             self._recover(repair)
         except BaseException:
             if self._lock is not None:
@@ -117,7 +118,7 @@ class DatasetWriter:
         self._shard_tmp: str | None = None
         self._shard_final: str | None = None
         self._shard_root: zarr.Group | None = None
-        self._shard_entries: list[dict[str, Any]] = []
+        self._shard_entries: list[ManifestEntry] = []
         self._shard_bytes = 0
         self._next_index = self._next_shard_index()
         self._closed = False
@@ -133,7 +134,7 @@ class DatasetWriter:
         return len(self._entries)
 
     @property
-    def entries(self) -> list[dict[str, Any]]:
+    def entries(self) -> list[ManifestEntry]:
         """Manifest entries committed so far (read-only view)."""
         return list(self._entries)
 
@@ -142,7 +143,7 @@ class DatasetWriter:
         return self._info
 
     def write(self, episode: Episode, *, checksum: str | None = None,
-              verify: bool = False) -> dict[str, Any]:
+              verify: bool = False) -> ManifestEntry:
         """Write one episode into the open shard; returns its manifest entry.
 
         Args:
@@ -185,7 +186,7 @@ class DatasetWriter:
                 self.loc.fs.rm(group_path, recursive=True)
             raise
         self._ids.add(eid)
-        self._shard_bytes += entry["nbytes"]
+        self._shard_bytes += entry.nbytes
         self._note_config(episode.meta)
         if (len(self._shard_entries) >= self.episodes_per_shard
                 or self._shard_bytes >= self.max_shard_bytes):
@@ -222,7 +223,7 @@ class DatasetWriter:
         self._shard_root.attrs[SHARD_ATTR] = {
             "format_version": FORMAT_VERSION,
             "shard": self._shard_final,
-            "entries": self._shard_entries,
+            "entries": [e.to_dict() for e in self._shard_entries],
         }
         self.loc.rename_dir(self.loc.join(SHARDS_DIR, self._shard_tmp),
                             self.loc.join(SHARDS_DIR, self._shard_final))
@@ -267,12 +268,12 @@ class DatasetWriter:
         if self._closed:
             raise RuntimeError("writer is closed")
         entries = self._shard_entries_on_disk(name)
-        dup = [e["episode_id"] for e in entries if e["episode_id"] in self._ids]
+        dup = [e.episode_id for e in entries if e.episode_id in self._ids]
         if dup:
             raise DatasetFormatError(f"{self.loc.url}/{SHARDS_DIR}/{name}: holds episodes "
                                      f"already listed ({dup[0]}, ...)")
         self._entries.extend(entries)
-        self._ids.update(e["episode_id"] for e in entries)
+        self._ids.update(e.episode_id for e in entries)
         self._note_adopted_configs(name, entries)
         self._write_manifest_and_info()
         log.info("adopted shard %s (%d episodes)", name, len(entries))
@@ -318,7 +319,7 @@ class DatasetWriter:
         for name in self.loc.listdir():
             if name.startswith(TMP_PREFIX):  # half-written manifest or info file
                 self.loc.fs.rm(self.loc.join(name))
-        listed = {e["shard"] for e in self._entries}
+        listed = {e.shard for e in self._entries}
         adopted = 0
         for name in self.loc.listdir(SHARDS_DIR):
             path = self.loc.join(SHARDS_DIR, name)
@@ -330,7 +331,7 @@ class DatasetWriter:
                 self.loc.fs.rm(path, recursive=True)
             elif name.endswith(SHARD_SUFFIX) and name not in listed:
                 entries = self._shard_entries_on_disk(name)
-                new = [e for e in entries if e["episode_id"] not in self._ids]
+                new = [e for e in entries if e.episode_id not in self._ids]
                 if not new and self._all_listed_same(entries):
                     # a retried parallel task's first copy: the same episodes, listed
                     log.warning("removing unlisted shard %s: its %d episodes are listed in "
@@ -341,7 +342,7 @@ class DatasetWriter:
                     raise DatasetFormatError(
                         f"{path}: holds episodes already listed in another shard")
                 self._entries.extend(new)
-                self._ids.update(e["episode_id"] for e in new)
+                self._ids.update(e.episode_id for e in new)
                 self._note_adopted_configs(name, new)
                 adopted += len(new)
                 log.warning("adopted shard %s (%d episodes) missing from the manifest",
@@ -362,20 +363,20 @@ class DatasetWriter:
                 known[k] = found[k]
         if repair:
             self.repairs["unlisted episode groups removed"] = remove_orphan_groups(
-                self.loc, sorted({e["shard"] for e in self._entries}))
+                self.loc, sorted({e.shard for e in self._entries}))
             self.repairs["shards adopted"] = adopted
         if adopted or stale or (repair and any(self.repairs.values())):
             self._write_manifest_and_info()
 
-    def _all_listed_same(self, entries: list[dict[str, Any]]) -> bool:
-        listed = {e["episode_id"]: e["checksum"] for e in self._entries}
-        return all(listed.get(e["episode_id"]) == e["checksum"] for e in entries)
+    def _all_listed_same(self, entries: list[ManifestEntry]) -> bool:
+        listed = {e.episode_id: e.checksum for e in self._entries}
+        return all(listed.get(e.episode_id) == e.checksum for e in entries)
 
-    def _note_adopted_configs(self, name: str, entries: list[dict[str, Any]]) -> None:
+    def _note_adopted_configs(self, name: str, entries: list[ManifestEntry]) -> None:
         for e in entries:
-            self._note_config(episode_meta(self.loc, e))
+            self._note_config(episode_meta(self.loc, e.shard, e.episode_id))
 
-    def _shard_entries_on_disk(self, name: str) -> list[dict[str, Any]]:
+    def _shard_entries_on_disk(self, name: str) -> list[ManifestEntry]:
         return shard_entries(self.loc, name)
 
     def _next_shard_index(self) -> int:
@@ -407,19 +408,13 @@ LOCK_FILE = ".pz-writer.lock"
 
 
 def manifest_entry(episode: Episode, dims: dict[str, int], shard: str, checksum: str,
-                   nbytes: int) -> dict[str, Any]:
-    """The manifest line of an episode stored in ``shard``."""
-    return {
-        "episode_id": episode.episode_id,
-        "shard": shard,
-        "category": episode.meta["category"],
-        "subtype": episode.meta["subtype"],
-        "split": episode.meta["split"],
-        "seed": int(episode.meta["seed"]),
-        **{k: int(v) for k, v in dims.items()},
-        "nbytes": int(nbytes),
-        "checksum": checksum,
-    }
+                   nbytes: int) -> ManifestEntry:
+    """The manifest entry of an episode stored in ``shard``."""
+    meta = episode.meta
+    return ManifestEntry(episode_id=episode.episode_id, shard=shard, category=meta["category"],
+                         subtype=meta["subtype"], split=meta["split"], seed=int(meta["seed"]),
+                         **{k: int(dims[k]) for k in DIMENSIONS}, nbytes=int(nbytes),
+                         checksum=checksum)
 
 
 class ShardWriter:
@@ -446,9 +441,9 @@ class ShardWriter:
         self.loc.fs.makedirs(self.loc.join(SHARDS_DIR), exist_ok=True)
         store = store_for(self.loc, SHARDS_DIR, self._tmp, read_only=False)
         self._root = zarr.open_group(store, mode="w", zarr_format=3)
-        self.entries: list[dict[str, Any]] = []
+        self.entries: list[ManifestEntry] = []
 
-    def write(self, episode: Episode) -> dict[str, Any]:
+    def write(self, episode: Episode) -> ManifestEntry:
         """Write one episode into the shard; returns its manifest entry."""
         episode.check_structure()
         dims = episode.dims
@@ -473,7 +468,7 @@ class ShardWriter:
             self.abort()
             return None
         self._root.attrs[SHARD_ATTR] = {"format_version": FORMAT_VERSION, "shard": self.name,
-                                        "entries": self.entries}
+                                        "entries": [e.to_dict() for e in self.entries]}
         self.loc.rename_dir(self.loc.join(SHARDS_DIR, self._tmp),
                             self.loc.join(SHARDS_DIR, self.name))
         return self.name
