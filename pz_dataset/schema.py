@@ -21,6 +21,8 @@ from enum import StrEnum
 
 import numpy as np
 
+from pz_dataset.files import write_text_atomic
+
 #: Version of the on-disk episode format. The major number changes when a reader
 #: of the previous major version could not read the data correctly; the minor number
 #: when data gain something older readers may ignore (1.1: a crc32c checksum per chunk).
@@ -252,8 +254,6 @@ def markdown_table() -> str:
 
 def write_docs(path: str) -> None:
     """Replace the schema tables between the markers of a Markdown file."""
-    from pz_dataset.files import write_text_atomic
-
     begin, end = "<!-- schema:begin -->\n", "<!-- schema:end -->"
     with open(path) as f:
         text = f.read()

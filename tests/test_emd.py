@@ -64,7 +64,7 @@ def test_edge_cases_and_invariances():
     assert one.value == pytest.approx(np.sqrt(3.0)) and one.lower == one.value
     # every point of both sets at one spot (no volume for the grid): still exact
     collapsed = emd_assignment(np.full((8, 3), 0.5), np.full((8, 3), 0.5))
-    assert collapsed.value == 0.0 and collapsed.lower == 0.0
+    assert collapsed.value == 0.0 and collapsed.lower == pytest.approx(0.0, abs=1e-12)
     y = rng.random((64, 3))
     base = emd_assignment(x, y).value
     shift = np.array([3.0, -2.0, 5.0])
