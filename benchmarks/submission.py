@@ -9,7 +9,7 @@ A predictions file is a zarr v3 group (a folder, or a URL fsspec reaches)::
                                 of the scene's N benchmark points, frames 0..T-1
 
 The points of an episode are its benchmark points in the harness's order
-(:func:`benchmarks.harness.benchmark_points`, what
+(:func:`benchmarks.splits.benchmark_points`, what
 :func:`benchmarks.harness.benchmark_scenes` hands out); frame 0 must be the
 observed points themselves, which is how a wrong point order is caught. The
 model card names the entry (``name``), its parameter count (``parameters``),
