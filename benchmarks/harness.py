@@ -19,7 +19,6 @@ the results, their order and every value are those of one process.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -35,47 +34,29 @@ from tqdm import tqdm
 
 from benchmarks.metrics import METRICS, curves
 from benchmarks.protocol import Model, Scene
+from benchmarks.splits import DEFAULT_NUM_POINTS, benchmark_points, entries_hash, match_dataset
 from benchmarks.stats import KIND, pointwise_medoid, summarize
+from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.view import DatasetView
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RESULTS_VERSION", "ScenePool", "assemble_results", "benchmark_points",
-           "benchmark_scenes", "model_samples",
-           "prediction_problems", "run_model", "score_scene", "select_entries", "split_hash",
+__all__ = ["RESULTS_VERSION", "ScenePool", "assemble_results", "benchmark_scenes",
+           "model_samples", "prediction_problems", "run_model", "score_scene", "select_entries",
            "split_header", "write_results"]
 
 RESULTS_VERSION = "1"
-#: name of the rule that picks a scene's benchmark points (recorded in split files)
-POINTS_RULE = "crc32-episode-id-v1"
-UNITS = {"mse": "m^2", "mde": "m", "chamfer": "m", "emd": "m"}
 
 
-def benchmark_points(episode_id: str, n_available: int, num_points: int) -> np.ndarray:
-    """The scene's benchmark point indices: a seeded subset, the same for every model."""
-    rng = np.random.default_rng(zlib.crc32(episode_id.encode()))
-    if n_available <= num_points:
-        return np.arange(n_available)
-    return np.sort(rng.choice(n_available, num_points, replace=False))
-
-
-def split_hash(entries: list[dict[str, Any]]) -> str:
-    """sha256 over the sorted (episode id, content checksum) pairs of a split."""
-    h = hashlib.sha256()
-    for e in sorted(entries, key=lambda e: e["episode_id"]):
-        h.update(f"{e['episode_id']}:{e.get('checksum', '')}\n".encode())
-    return h.hexdigest()
-
-
-def select_entries(dataset, split: str, *, limit: int | None = None,
-                   split_file: dict[str, Any] | None = None):
+def select_entries(dataset: DatasetView, split: str, *, limit: int | None = None,
+                   split_file: dict[str, Any] | None = None
+                   ) -> tuple[DatasetView, list[ManifestEntry]]:
     """The dataset view and manifest entries to score, in order.
 
     With a pinned ``split_file`` (:func:`benchmarks.splits.load_split_file`) the
     episodes are the file's, and a dataset that does not hold them with the same
     content checksums raises :class:`benchmarks.splits.SplitMismatchError`."""
     if split_file is not None:
-        from benchmarks.splits import match_dataset
-
         entries = match_dataset(split_file, dataset)
         view = dataset
     else:
@@ -98,7 +79,7 @@ def _scene(ep, idx: np.ndarray) -> tuple[Scene, np.ndarray]:
     return scene, gt
 
 
-def benchmark_scenes(view, entries: list[dict[str, Any]], num_points: int, *,
+def benchmark_scenes(view: DatasetView, entries: list[ManifestEntry], num_points: int, *,
                      desc: str = "bench", progress: bool = True
                      ) -> Iterator[tuple[Scene, np.ndarray]]:
     """Each entry's :class:`Scene` and its ground-truth tracks (T, N, 3) float64 [m].
@@ -106,7 +87,7 @@ def benchmark_scenes(view, entries: list[dict[str, Any]], num_points: int, *,
     This is what a team iterates over to write a predictions file: predict
     ``scene`` and store the result under ``scene.episode_id``."""
     for entry in tqdm(entries, desc=desc, unit="scene", disable=not progress):
-        ep = view[entry["episode_id"]]
+        ep = view[entry.episode_id]
         idx = benchmark_points(ep.episode_id, int(np.asarray(ep.tracks).shape[1]), num_points)
         yield _scene(ep, idx)
 
@@ -159,8 +140,8 @@ def score_scene(pred: np.ndarray, gt: np.ndarray, *, deterministic: bool = False
         med = pointwise_medoid(pred[:, -1])
         medoid = {name: float(fn(med, gt[-1])) for name, fn in METRICS.items()}
     crv = {}
-    for name in METRICS:
-        if name == "emd" and not emd_curves:
+    for name, metric in METRICS.items():
+        if not (metric.default_curves or emd_curves):
             continue
         c = curves(name, scored, np.broadcast_to(gt, scored.shape))
         crv[name] = np.asarray(c).mean(axis=0).tolist()
@@ -245,21 +226,24 @@ def assemble_results(scenes_out: list[dict[str, Any]], **header: Any) -> dict[st
     medoid = {m: np.array([s["medoid"][m] for s in scenes_out]) for m in METRICS}
     summary = summarize(errors, medoid, [s["category"] for s in scenes_out])
     return {"results_version": RESULTS_VERSION, **header, "num_scenes": len(scenes_out),
-            "units": dict(UNITS), "statistic_kinds": KIND, "summary": summary,
-            "scenes": scenes_out}
+            "units": {m: metric.unit for m, metric in METRICS.items()},
+            "statistic_kinds": KIND, "summary": summary, "scenes": scenes_out}
 
 
-def split_header(split: str, entries, split_file: dict[str, Any] | None) -> dict[str, Any]:
-    out = {"split": split, "split_hash": split_hash(entries)}
+def split_header(split: str, entries: list[ManifestEntry],
+                 split_file: dict[str, Any] | None) -> dict[str, Any]:
+    """The results' split fields: the split, its hash and the pinned split file's
+    name, version and hash (when scored on one)."""
+    out = {"split": split, "split_hash": entries_hash(entries)}
     if split_file is not None:
         out["split_file"] = {k: split_file[k] for k in ("name", "split_version", "hash")}
     return out
 
 
-def run_model(model: Model, dataset, *, split: str, samples: int, seed: int = 0,
-              num_points: int = 2048, emd_curves: bool = False, limit: int | None = None,
-              progress: bool = True, split_file: dict[str, Any] | None = None,
-              workers: int = 1) -> dict[str, Any]:
+def run_model(model: Model, dataset: DatasetView, *, split: str, samples: int, seed: int = 0,
+              num_points: int = DEFAULT_NUM_POINTS, emd_curves: bool = False,
+              limit: int | None = None, progress: bool = True,
+              split_file: dict[str, Any] | None = None, workers: int = 1) -> dict[str, Any]:
     """Score ``model`` on the episodes of ``split`` ("all" for every episode).
 
     With ``split_file`` the episodes and ``num_points`` are the pinned split's.

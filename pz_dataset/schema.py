@@ -21,6 +21,8 @@ from enum import StrEnum
 
 import numpy as np
 
+from pz_dataset.files import write_text_atomic
+
 #: Version of the on-disk episode format. The major number changes when a reader
 #: of the previous major version could not read the data correctly; the minor number
 #: when data gain something older readers may ignore (1.1: a crc32c checksum per chunk).
@@ -252,8 +254,6 @@ def markdown_table() -> str:
 
 def write_docs(path: str) -> None:
     """Replace the schema tables between the markers of a Markdown file."""
-    import os
-
     begin, end = "<!-- schema:begin -->\n", "<!-- schema:end -->"
     with open(path) as f:
         text = f.read()
@@ -261,10 +261,7 @@ def write_docs(path: str) -> None:
         raise SystemExit(f"{path}: no {begin.strip()} ... {end} markers")
     head, rest = text.split(begin, 1)
     tail = rest.split(end, 1)[1]
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(head + begin + markdown_table() + end + tail)
-    os.replace(tmp, path)
+    write_text_atomic(path, head + begin + markdown_table() + end + tail)
 
 
 if __name__ == "__main__":

@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 import zarr
 
-from benchmarks.harness import run_model, split_hash
+from benchmarks.harness import run_model
 from benchmarks.protocol import get_model
 from benchmarks.splits import (
     SplitFileError,
     SplitMismatchError,
     load_split_file,
     make_split_file,
+    split_hash,
     write_split_file,
 )
 from benchmarks.submission import (
@@ -181,7 +182,7 @@ def test_split_file_round_trip_and_mismatch(ds, good, tmp_path):
     changed["episodes"].append({"episode_id": "ghost", "checksum": "1" * 64,
                                 "category": "rigid"})
 
-    changed["hash"] = split_hash(changed["episodes"])
+    changed["hash"] = split_hash((e["episode_id"], e["checksum"]) for e in changed["episodes"])
     with pytest.raises(SplitMismatchError) as err:
         run_model(get_model("static"), ds, split="test", samples=1, split_file=changed,
                   progress=False)
