@@ -5,7 +5,7 @@ recorded; ``tests/test_generator_checksums.py`` makes the same episodes again an
 compares. A refactor of the generators must leave every checksum as it is; a change
 that is meant to alter episodes re-records the file and says so in its commit:
 
-    OMP_NUM_THREADS=1 .venv/bin/python -m tests.generator_checksums --record
+    OMP_NUM_THREADS=1 .venv/bin/python -m tests.generator_checksums --record [--only CASE]
 
 A checksum covers every array of the episode (name, dtype, shape, bytes) and the
 meta as canonical JSON, except the values of ``meta["versions"]`` (only its package
@@ -127,23 +127,35 @@ def _make(gen: Any, config: Any, seeds: list[int], ids: list[str],
     return [m if isinstance(m, Exception) else m.episode for m in made]
 
 
-def record_all() -> dict[str, Any]:
+def record_all(only: list[str] | None = None) -> dict[str, Any]:
+    """Digests of every case, or of the cases named in ``only``."""
     from tests.partnet_fixture import write_partnet_fixture
 
+    names = {c.name for c in CASES}
+    unknown = sorted(set(only or ()) - names)
+    if unknown:
+        raise SystemExit(f"unknown case(s) {unknown}; the cases are {sorted(names)}")
     with tempfile.TemporaryDirectory() as tmp:
         root = write_partnet_fixture(Path(tmp))
-        return {c.name: run_case(c, partnet_root=root) for c in CASES}
+        return {c.name: run_case(c, partnet_root=root) for c in CASES
+                if not only or c.name in only}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--record", action="store_true",
                         help=f"write {DATA_FILE.relative_to(Path.cwd())}")
+    parser.add_argument("--only", action="append", metavar="CASE",
+                        help="record only this case (repeatable); the others stay as recorded")
     args = parser.parse_args()
-    table = record_all()
+    table = record_all(args.only)
+    if args.only:
+        table = {**json.loads(DATA_FILE.read_text()), **table}
     text = json.dumps(table, indent=1, sort_keys=True) + "\n"
     if args.record:
-        DATA_FILE.write_text(text)
+        from pz_dataset.files import write_text_atomic
+
+        write_text_atomic(DATA_FILE, text)
     print(text)
 
 
