@@ -27,8 +27,10 @@ def timed_episodes(gen, config, episodes: int, out: str, *, seed0: int = 0
                    ) -> tuple[dict[str, float], list[dict], Counter]:
     """Generate and write ``episodes`` accepted episodes from seed ``seed0`` on.
 
-    Returns the mean seconds per part (the generator's ``last_timings``, plus
-    ``write_s`` and ``total_s``), the accepted episodes' meta, and the rejections."""
+    Returns the mean seconds per part (the timings :func:`generators.episodes.make_episode`
+    returns beside each episode, plus ``write_s`` and ``total_s``), the accepted episodes'
+    meta, and the rejections."""
+    from generators.episodes import make_episode
     from generators.registry import Rejected
 
     parts: dict[str, list[float]] = defaultdict(list)
@@ -39,15 +41,16 @@ def timed_episodes(gen, config, episodes: int, out: str, *, seed0: int = 0
         while len(metas) < episodes:
             t0 = time.perf_counter()
             try:
-                ep = gen.generate(config, seed=seed, episode_id=f"{gen.name}-{seed}")
+                made = make_episode(gen, config, seed=seed, episode_id=f"{gen.name}-{seed}")
             except Rejected as r:
                 rejected[r.reason] += 1
                 seed += 1
                 continue
+            ep = made.episode
             t1 = time.perf_counter()
             writer.write(ep)
             t2 = time.perf_counter()
-            for k, v in gen.last_timings.items():
+            for k, v in made.timings.items():
                 parts[k].append(v)
             parts["write_s"].append(t2 - t1)
             parts["total_s"].append(t2 - t0)
