@@ -148,6 +148,11 @@ class TrainResult:
     wall_s: float = 0.0
     #: of those, seconds spent waiting for the loader's next batch (a stalled device)
     data_wait_s: float = 0.0
+    #: (step, seconds since the first batch request, data_wait_s so far) at every log
+    #: point: the steady-state rate is the slope between two of them
+    timeline: list[tuple[int, float, float]] = field(default_factory=list)
+    #: this process's peak allocated GPU memory [GiB] (None on CPUs)
+    peak_memory_gib: float | None = None
 
     @property
     def data_wait_fraction(self) -> float:
@@ -460,6 +465,7 @@ class Trainer:
                     bar.set_postfix(loss=f"{metrics['loss']:.4f}")
                     if self.step % cfg.log_every == 0 or self.step == cfg.steps:
                         elapsed = max(time.perf_counter() - t0, 1e-9)
+                        result.timeline.append((self.step, elapsed, result.data_wait_s))
                         self._log({**metrics, "data_wait_frac": result.data_wait_s / elapsed},
                                   writer, seen / elapsed)
                     out_of_time = self.step < cfg.steps and self._out_of_time(t0)
@@ -487,6 +493,8 @@ class Trainer:
                 handler.close()
         result.step = self.step
         result.wall_s = time.perf_counter() - t0
+        if self.device.type == "cuda":
+            result.peak_memory_gib = torch.cuda.max_memory_allocated(self.device) / 2**30
         result.checkpoint = last_ckpt
         return result
 
