@@ -5,19 +5,26 @@ import pytest
 
 from generators.meshes import box, floor_quad
 from pz_dataset.episode import Episode
-from pz_dataset.observe.appearance import LightingConfig
+from pz_dataset.observe.appearance import AppearanceConfig, LightingConfig
 from pz_dataset.observe.camera import CameraConfig
 from pz_dataset.observe.observer import GateConfig, ObserverConfig, Rejected, observe
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
+from pz_dataset.observe.surroundings import SurroundingsConfig
 from pz_dataset.validate import check_episode
 
 T = 5
 
 
-def _cfg(**gates):
+#: flat lighting: full white ambient, no AO, no highlights, exposure 1 (pixels show albedo)
+FLAT = LightingConfig(ambient=(1.0, 1.0), ao_rays=0, sky_saturation=(0.0, 0.0),
+                      ground_ambient=(1.0, 1.0), exposure=(1.0, 1.0))
+
+
+def _cfg(lighting=FLAT, surroundings="none", **gates):
     return ObserverConfig(camera=CameraConfig(height=48, width=48, distance_m=(1.0, 1.0),
                                               elevation_deg=(50, 50), fov_deg=(50, 50)),
-                          lighting=LightingConfig(ambient=(1.0, 1.0)),
+                          lighting=lighting, appearance=AppearanceConfig(specular=(0.0, 0.0)),
+                          surroundings=SurroundingsConfig(mode=surroundings),
                           gates=GateConfig(**{"min_points": 30, **gates}))
 
 

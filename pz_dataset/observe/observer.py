@@ -1,9 +1,11 @@
 """The observer: a simulated ``SceneTrajectory`` in, an episode's arrays out.
 
-Steps: sample a camera and the lighting; ray-cast every frame (depth, instance,
-color); lift every foreground pixel of frame 0 to the surface point it sees
-(face and barycentric coordinates) and follow that point on the simulated
-geometry through all frames; visibility by a depth test; conditioning tracks;
+Steps: sample a camera and the lighting; put the scene in a random room
+(static background meshes, instance 0); ray-cast every frame (depth, instance,
+color shaded with shadows, ambient occlusion and specular highlights); lift
+every foreground pixel of frame 0 to the surface point it sees (face and
+barycentric coordinates) and follow that point on the simulated geometry
+through all frames; visibility by a depth test; conditioning tracks;
 quality gates. The observer knows nothing about physics.
 """
 
@@ -16,12 +18,22 @@ from typing import Any
 import numpy as np
 
 from pz_dataset.geometry import project, unproject
-from pz_dataset.observe.appearance import Lighting, LightingConfig, shade
+from pz_dataset.observe.appearance import (
+    AppearanceConfig,
+    Lighting,
+    LightingConfig,
+    Shader,
+    apply_texture_dir,
+    background_colors,
+    encode_srgb8,
+    sample_materials,
+)
 from pz_dataset.observe.camera import CameraConfig, sample_camera
 from pz_dataset.observe.conditioning import select_largest_displacement
 from pz_dataset.observe.points import shuffle_points
 from pz_dataset.observe.render import SceneMesh, pixel_directions
 from pz_dataset.observe.scene import SceneTrajectory
+from pz_dataset.observe.surroundings import SurroundingsConfig, add_surroundings
 from pz_dataset.observe.visibility import depth_test_visibility
 
 
@@ -60,7 +72,12 @@ class GateConfig:
 class ObserverConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     lighting: LightingConfig = field(default_factory=LightingConfig)
+    appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
+    surroundings: SurroundingsConfig = field(default_factory=SurroundingsConfig)
     gates: GateConfig = field(default_factory=GateConfig)
+    #: color rays per pixel side (1 = one ray through the center; s = s x s rays averaged
+    #: in linear light); depth, instance ids and tracks always come from the center ray
+    supersample: int = 1
     #: probability of 1, 2 and 3 conditioning tracks (largest-displacement selection)
     num_cond_probs: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
     #: keep conditioning points apart on the object
@@ -69,7 +86,11 @@ class ObserverConfig:
     def validate(self) -> None:
         self.camera.validate()
         self.lighting.validate()
+        self.appearance.validate()
+        self.surroundings.validate()
         self.gates.validate()
+        if not 1 <= self.supersample <= 8:
+            raise ValueError(f"supersample must lie in 1..8, got {self.supersample}")
         p = np.asarray(self.num_cond_probs, dtype=float)
         if (p < 0).any() or p.sum() <= 0:
             raise ValueError(f"num_cond_probs must be >= 0 and not all 0: {list(p)}")
@@ -92,8 +113,7 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
     config.validate()
     cam_cfg, gates = config.camera, config.gates
     H, W, T = cam_cfg.height, cam_cfg.width, scene.num_frames
-    mesh = SceneMesh(scene)
-    verts = [mesh.vertices(t) for t in range(T)]
+    verts = [np.concatenate([o.world_vertices(t) for o in scene.objects]) for t in range(T)]
     if not all(np.isfinite(v).all() for v in verts):
         raise Rejected("nan", "non-finite vertex positions")
     if T > 1:
@@ -104,9 +124,20 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
 
     t_start = time.perf_counter()
     K, cam = sample_camera(cam_cfg, scene.center, rng)
-    light = Lighting.sample(config.lighting, rng)
+    light = Lighting.sample(config.lighting, rng, scene.center)
+    scene = add_surroundings(scene, config.surroundings, cam, light.positions, rng)
+    scene = apply_texture_dir(scene, config.appearance, rng)
+    roughness, specular = sample_materials(scene, config.appearance, rng)
+    mesh = SceneMesh(scene)
+    verts = [mesh.vertices(t) for t in range(T)]
+    shader = Shader(mesh, light, roughness, specular, config.lighting, rng)
     dirs = pixel_directions(K, cam, H, W)
     origin = cam[:3, 3]
+    S = config.supersample
+    offsets = [((i + 0.5) / S - 0.5, (j + 0.5) / S - 0.5) for j in range(S) for i in range(S)]
+    sub_dirs = [pixel_directions(K, cam, H, W, o) for o in offsets] if S > 1 else []
+    rows = np.arange(H).repeat(W).astype(np.float64)
+    backgrounds = [background_colors(light, H, W, rows + o[1]) for o in offsets]
     depth = np.zeros((T, H, W), dtype=np.float32)
     instance = np.zeros((T, H, W), dtype=np.uint16)
     rgb = np.zeros((T, H, W, 3), dtype=np.uint8)
@@ -116,7 +147,13 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
         hit = hits.face >= 0
         depth[t] = np.where(hit, hits.t, 0.0).reshape(H, W)
         instance[t] = np.where(hit, mesh.face_instance[np.maximum(hits.face, 0)], 0).reshape(H, W)
-        rgb[t] = shade(mesh, hits, verts[t], dirs, light, H, W)
+        if S == 1:
+            linear = shader.shade(t, hits, origin, dirs, verts[t], backgrounds[0])
+        else:
+            linear = np.mean([shader.shade(t, mesh.cast(t, origin, d), origin, d, verts[t],
+                                           backgrounds[k], batch=k + 1)
+                              for k, d in enumerate(sub_dirs)], axis=0)
+        rgb[t] = encode_srgb8(linear * light.exposure).reshape(H, W, 3)
         if t == 0:
             hits0 = hits
     assert hits0 is not None

@@ -24,12 +24,17 @@ class Appearance:
             required with ``texture``.
         back_texture: texture seen from behind a face (two-sided cloth); None
             means the front texture.
+        roughness: material roughness in [0.02, 1] (Blinn-Phong exponent
+            ``2 / roughness ** 4 - 2``), or None to let the observer draw one.
+        specular: specular reflectance in [0, 1], or None to let the observer draw one.
     """
 
     colors: np.ndarray | None = None
     texture: np.ndarray | None = None
     uv: np.ndarray | None = None
     back_texture: np.ndarray | None = None
+    roughness: float | None = None
+    specular: float | None = None
 
 
 @dataclass
@@ -126,6 +131,10 @@ class SceneTrajectory:
                 raise ValueError(f"{o.name}: a texture needs uv of shape (F, 3, 2)")
             if a.colors is not None and a.colors.shape != (V, 3):
                 raise ValueError(f"{o.name}: colors must have shape (V, 3)")
+            if a.roughness is not None and not 0.02 <= a.roughness <= 1:
+                raise ValueError(f"{o.name}: roughness must lie in [0.02, 1], got {a.roughness}")
+            if a.specular is not None and not 0 <= a.specular <= 1:
+                raise ValueError(f"{o.name}: specular must lie in [0, 1], got {a.specular}")
             if o.instance < 0 or o.part < 0:
                 raise ValueError(f"{o.name}: negative instance or part id")
         if self.actuators is not None and (self.actuators.ndim != 3 or
