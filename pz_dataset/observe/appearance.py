@@ -269,16 +269,19 @@ class Shader:
         lighting: the episode's lights.
         roughness, specular: per scene object, shape (objects,).
         config: shadows and AO settings.
-        rng: draws the per-pixel random numbers (once per ray batch).
+        rng: seeds the shader's own generator (one draw), which draws the per-pixel
+            random numbers once per ray batch; so ``rng`` advances by the same
+            amount whatever the supersampling.
     """
 
     def __init__(self, mesh: SceneMesh, lighting: Lighting, roughness: np.ndarray,
                  specular: np.ndarray, config: LightingConfig, rng: np.random.Generator):
-        self.mesh, self.light, self.config, self.rng = mesh, lighting, config, rng
+        self.mesh, self.light, self.config = mesh, lighting, config
+        self.rng = np.random.default_rng(int(rng.integers(2 ** 63)))
         self.exponent = 2.0 / np.asarray(roughness, dtype=np.float64) ** 4 - 2.0
         self.specular = np.asarray(specular, dtype=np.float64)
         self._caches: dict[int, _RayCache] = {}
-        self._static = np.array([_is_static(o) for o in mesh.scene.objects], dtype=bool)
+        self._static = np.array([o.is_static for o in mesh.scene.objects], dtype=bool)
         self._frame: int | None = None
         self._normals: tuple[np.ndarray, np.ndarray] | None = None
         self._boxes = np.zeros((0, 2, 3))  # moving objects' boxes at the frame
@@ -481,15 +484,6 @@ def _segment_near_point(a: np.ndarray, b: np.ndarray, c: np.ndarray, radius: flo
                                                            1e-12), 0.0, 1.0)
     gap = ac - s[:, None] * ab
     return np.einsum("nd,nd->n", gap, gap) <= radius * radius
-
-
-def _is_static(o) -> bool:
-    """Whether a mesh object does not move or deform over its frames."""
-    if o.poses is not None:
-        P = np.asarray(o.poses)
-        return bool((P == P[:1]).all())
-    V = np.asarray(o.vertices)
-    return bool((V == V[:1]).all())
 
 
 def background_colors(light: Lighting, height: int, width: int, rows: np.ndarray | None = None

@@ -70,6 +70,15 @@ class MeshObject:
     def num_frames(self) -> int:
         return len(self.poses) if self.poses is not None else len(self.vertices)
 
+    @property
+    def is_static(self) -> bool:
+        """Whether the mesh neither moves nor deforms over its frames."""
+        if self.poses is not None:
+            P = np.asarray(self.poses)
+            return bool((P == P[:1]).all())
+        V = np.asarray(self.vertices)
+        return bool((V == V[:1]).all())
+
     def world_vertices(self, t: int) -> np.ndarray:
         """World positions of the vertices at frame ``t`` [m], shape (V, 3), float64."""
         if self.poses is None:

@@ -161,13 +161,7 @@ def is_support(o: MeshObject) -> bool:
     """Static, horizontal, instance-0 mesh: the generator's floor or table."""
     if o.instance != 0:
         return False
-    v0 = o.world_vertices(0)
-    if np.ptp(v0[:, 2]) > 1e-6:
-        return False
-    if o.poses is not None:
-        return bool((np.asarray(o.poses) == np.asarray(o.poses)[:1]).all())
-    V = np.asarray(o.vertices)
-    return bool((V == V[:1]).all())
+    return bool(np.ptp(o.world_vertices(0)[:, 2]) <= 1e-6) and o.is_static
 
 
 def _texel_tile(o: MeshObject) -> float | None:
