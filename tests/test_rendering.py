@@ -6,14 +6,25 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from pz_dataset.observe.appearance import (AppearanceConfig, Lighting, LightingConfig, Shader,
-                                           encode_srgb8, linear_to_srgb, srgb_to_linear)
+from pz_dataset.observe.appearance import (
+    AppearanceConfig,
+    Lighting,
+    LightingConfig,
+    Shader,
+    encode_srgb8,
+    linear_to_srgb,
+    srgb_to_linear,
+)
 from pz_dataset.observe.camera import CameraConfig
 from pz_dataset.observe.observer import GateConfig, ObserverConfig, observe
 from pz_dataset.observe.render import SceneMesh
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
-from pz_dataset.observe.surroundings import (SurroundingsConfig, add_surroundings, box_mesh,
-                                             quad_mesh)
+from pz_dataset.observe.surroundings import (
+    SurroundingsConfig,
+    add_surroundings,
+    box_mesh,
+    quad_mesh,
+)
 from pz_dataset.observe.textures import PATTERNS, procedural_texture
 
 T = 4
