@@ -6,10 +6,13 @@
 its epoch (:func:`sample_key`): repeated draws of one episode in an epoch are
 different samples, and the same key gives the same arrays in any process.
 
-Normalization follows the paper: subtract the frame-0 centroid of the sampled
-points and divide by their 99th-percentile distance from it; an augmentation
-rotation is applied after that. :func:`denormalize` inverts both, for scoring
-in physical units.
+Positions are expressed in the sample's frame (:mod:`pz_dataset.frames`): the
+frame-0 camera's (the default, as in the paper) or the world's. Normalization
+follows the paper: subtract the frame-0 centroid of the sampled points and
+divide by their 99th-percentile distance from it; an augmentation rotation is
+applied after that. :func:`denormalize` inverts both (back to metres in the
+sample's frame), and the sample's ``to_world`` pose takes them on to world
+metres, for scoring.
 """
 
 from __future__ import annotations
@@ -20,7 +23,15 @@ from typing import Literal
 
 import numpy as np
 
-from pz_dataset.geometry import random_rotation, unproject
+from pz_dataset.frames import (
+    DEFAULT_FRAME,
+    Frame,
+    check_frame,
+    frame_to_world,
+    from_frame,
+    to_frame,
+)
+from pz_dataset.geometry import axis_angle_to_matrix, random_rotation, unproject
 from pz_dataset.io.errors import ShardError
 from pz_dataset.io.fastread import ChunkCache
 from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR
@@ -65,7 +76,8 @@ class AugmentConfig:
     """The paper's augmentations; each is switched off by setting it to 0 / "none"."""
 
     #: random rotation of points, tracks and conditioning tracks about the centroid:
-    #: "z" (about gravity, keeps the floor level), "so3" (any rotation) or "none"
+    #: "z" (world frame: about gravity, keeps the floor level; camera frame: about the
+    #: line of sight to the centroid, a camera roll), "so3" (any rotation) or "none"
     rotation: Literal["none", "z", "so3"] = "z"
     #: std of Gaussian noise on the observed points [normalized units]
     point_noise_std: float = 0.01
@@ -117,14 +129,66 @@ def _affine(x: np.ndarray, A: np.ndarray, b: np.ndarray, *, out: np.ndarray) -> 
 
 def normalize(x: np.ndarray, center: np.ndarray, scale: float | np.ndarray,
               rotation: np.ndarray) -> np.ndarray:
-    """World [m] -> normalized: ``((x - center) / scale) @ rotation.T`` for x (..., 3)."""
+    """Metres in the sample's frame -> normalized: ``((x - center) / scale) @ rotation.T``
+    for x (..., 3)."""
     return ((x - center) / scale) @ rotation.T
 
 
 def denormalize(x: np.ndarray, center: np.ndarray, scale: float | np.ndarray,
                 rotation: np.ndarray) -> np.ndarray:
-    """Normalized -> world [m], the inverse of :func:`normalize` (numpy or torch)."""
+    """Normalized -> metres in the sample's frame, the inverse of :func:`normalize` (numpy
+    or torch); :func:`pz_dataset.frames.from_frame` with the sample's ``to_world`` goes on
+    to world metres."""
     return (x @ rotation) * scale + center
+
+
+@dataclass(frozen=True)
+class InputMap:
+    """World positions [m] -> a model's normalized inputs in a frame, and back.
+
+    The map a sample's positions went through, without augmentation: world ->
+    ``frame`` (through ``to_world``'s inverse) -> minus ``center``, over ``scale``.
+    Benchmark entries build one per scene with :meth:`of_scene` and invert it on
+    their predictions, so that the harness scores in world metres.
+
+    Attributes:
+        frame: ``"camera"`` or ``"world"``.
+        to_world: the 4x4 float64 map of ``frame`` coordinates to world [m].
+        center: centroid [m] of the observed points, in ``frame``, shape (3,).
+        scale: their 99th-percentile radius [m] (1 without normalization).
+    """
+
+    frame: Frame
+    to_world: np.ndarray
+    center: np.ndarray
+    scale: float
+
+    @classmethod
+    def of_scene(cls, points: np.ndarray, cam_to_world: np.ndarray, frame: Frame, *,
+                 normalize: bool = True, where: str = "scene") -> InputMap:
+        """The map of a scene whose frame-0 points (N, 3) [m, world] and frame-0 camera
+        pose (4, 4) are given, as :class:`SampleReader` builds it for ``frame``.
+
+        Raises:
+            ValueError: an unknown frame, a camera pose that is no rigid transform, or
+                points not of shape (N, 3), N >= 1.
+        """
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+            raise ValueError(f"{where}: points must have shape (N, 3), N >= 1, got {pts.shape}")
+        pose = frame_to_world(frame, cam_to_world, where=where)
+        local = to_frame(pts, pose)
+        center, scale = normalization(local) if normalize else (np.zeros(3), 1.0)
+        return cls(frame, pose, center, float(scale))
+
+    def normalize(self, x: np.ndarray) -> np.ndarray:
+        """World positions [m] (..., 3) -> normalized, in ``frame``, float64."""
+        return (to_frame(x, self.to_world) - self.center) / self.scale
+
+    def denormalize(self, x: np.ndarray) -> np.ndarray:
+        """Normalized positions in ``frame`` (..., 3) -> world [m], float64."""
+        return from_frame(np.asarray(x, dtype=np.float64) * self.scale + self.center,
+                          self.to_world)
 
 
 class SampleReader:
@@ -142,6 +206,9 @@ class SampleReader:
         augment: augmentations, or None for none.
         points_from: ``"tracks"`` (frame-0 tracks, equal to the unprojected
             depth within 1 mm by validation) or ``"depth"`` (unproject depth).
+        frame: coordinates of every position of a sample: ``"camera"`` (the
+            frame-0 camera's, as in the paper) or ``"world"`` (z up); see
+            :mod:`pz_dataset.frames`.
         seed: base seed of every random draw.
         category, subtype, split: filters, as for :func:`pz_dataset.open`.
     """
@@ -149,13 +216,15 @@ class SampleReader:
     def __init__(self, path: str, *, num_points: int = 2048, num_frames: int = 10,
                  frame_stride: int = 1, image_size: int | tuple[int, int] | None = 224,
                  normalize: bool = True, augment: AugmentConfig | None = None,
-                 points_from: Literal["tracks", "depth"] = "tracks", seed: int = 0,
+                 points_from: Literal["tracks", "depth"] = "tracks",
+                 frame: Frame = DEFAULT_FRAME, seed: int = 0,
                  category: str | list[str] | None = None, subtype: str | list[str] | None = None,
                  split: str | list[str] | None = None):
         if num_points < 1 or num_frames < 1 or frame_stride < 1:
             raise ValueError("num_points, num_frames and frame_stride must be >= 1")
         if points_from not in ("tracks", "depth"):
             raise ValueError(f"points_from must be 'tracks' or 'depth', got {points_from!r}")
+        self.frame: Frame = check_frame(frame)
         ds = open_dataset(path, category=category, subtype=subtype, split=split)
         if not isinstance(ds, Dataset):
             raise ValueError(f"{path}: a {ds.container} dataset has no zarr shards, which the "
@@ -181,6 +250,8 @@ class SampleReader:
         self._cache: ChunkCache | None = None
         self._noise: np.ndarray | None = None
         self._scratch: tuple[np.ndarray, np.ndarray] | None = None
+        #: episode index -> its frame-0 ``to_world`` pose, read once per process
+        self._poses: dict[int, np.ndarray] = {}
 
     def __len__(self) -> int:
         return len(self.ds)
@@ -225,6 +296,7 @@ class SampleReader:
             "center": ((3,), f32),
             "scale": ((), f32),
             "rotation": ((3, 3), f32),
+            "to_world": ((4, 4), f32),
             "category": ((), np.dtype(np.int64)),
             "index": ((), np.dtype(np.int64)),
         }
@@ -282,26 +354,42 @@ class SampleReader:
                 points = unproject(uv, d0[row, col], K, cam0).astype(np.float32)
             else:
                 points = tracks[0]
+            to_world = self._pose(index, cache, base)
             rgb = cache.read(f"{base}/rgb", slice(0, 1))[0] if self.image_size else None
         except Exception as exc:  # name the shard and episode, whatever broke
             raise ShardError(e.shard, e.episode_id,
                              f"cannot read sample ({type(exc).__name__}: {exc})") from exc
 
+        # stored positions are world; the sample's frame is x_f = (x - t) @ Rw
+        Rw, tw = to_world[:3, :3], to_world[:3, 3]
+        world = self.frame == "world"
         if self.normalize:
-            center, scale = normalization(points)
+            center, scale = normalization(points)  # the radius is the same in any frame
+            if not world:
+                center = (center - tw) @ Rw
         else:
             center, scale = np.zeros(3), 1.0
         aug = self.augment
         rot = np.eye(3)
         if aug is not None and aug.rotation == "z":
             a = rng.uniform(0, 2 * np.pi)
-            c, s = np.cos(a), np.sin(a)
-            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            if world:  # about gravity
+                c, s = np.cos(a), np.sin(a)
+                rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            else:  # about the line of sight to the centroid: a roll of the camera
+                sight = center if self.normalize else (
+                    points.mean(axis=0, dtype=np.float64) - tw) @ Rw
+                rot = axis_angle_to_matrix(_unit(sight) * a)
         elif aug is not None and aug.rotation == "so3":
             rot = random_rotation(rng)
-        # one affine map x -> x A + b, with A = R^T / s and b = -c A
-        A = (rot.T / scale).astype(np.float32)
-        b = (-center @ rot.T / scale).astype(np.float32)
+        # one affine map x -> x A + b from stored world positions: A = Rw R^T / s and
+        # b = -(t Rw + c) R^T / s (world frame: Rw = I, t = 0)
+        if world:
+            A = (rot.T / scale).astype(np.float32)
+            b = (-center @ rot.T / scale).astype(np.float32)
+        else:
+            A = (Rw @ rot.T / scale).astype(np.float32)
+            b = (-(tw @ Rw + center) @ rot.T / scale).astype(np.float32)
         _affine(tracks, A, b, out=out["tracks"])
         if self.points_from == "tracks":
             out["points"][...] = out["tracks"][0]
@@ -324,11 +412,24 @@ class SampleReader:
         out["center"][...] = center
         out["scale"][...] = scale
         out["rotation"][...] = rot
+        out["to_world"][...] = to_world
         out["category"][...] = CATEGORY_INDEX[e.category]
         out["index"][...] = index
         if rgb is not None:
             self._image(rgb, rng, out=out["image"])
         return out
+
+    def _pose(self, index: int, cache: ChunkCache, base: str) -> np.ndarray:
+        """The 4x4 float64 map of episode ``index``'s sample frame to world [m]."""
+        pose = self._poses.get(index)
+        if pose is None:
+            cam0 = None
+            if self.frame == "camera":
+                cam0 = cache.read(f"{base}/cam_to_world", slice(0, 1))[0]
+            pose = frame_to_world(self.frame, cam0,
+                                  where=f"episode {self.entries[index].episode_id}")
+            self._poses[index] = pose
+        return pose
 
     def _image(self, rgb: np.ndarray, rng: np.random.Generator, *, out: np.ndarray) -> None:
         """Resize and augment the frame-0 image in 8 bits into ``out`` (3, h, w) uint8."""
@@ -368,6 +469,12 @@ class SampleReader:
             k = int(rng.uniform(0, aug.salt_pepper) * h * w)
             rows, cols = np.divmod(rng.integers(0, h * w, k), w)  # indexing: any view works
             out[:, rows, cols] = rng.integers(0, 2, k).astype(np.uint8) * 255
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    """``v`` / |v|; the optical axis z for a (near) zero vector (camera frame)."""
+    norm = float(np.linalg.norm(v))
+    return v / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
 
 
 def mix_probabilities(entries: list[ManifestEntry], weights: dict[str, float]) -> np.ndarray:

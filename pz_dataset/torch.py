@@ -11,7 +11,8 @@
     ...     for batch in loader: ...
 
 Each sample is a dict of tensors (shapes without the batch dimension; ``n`` =
-``num_points``, ``F`` = ``num_frames``):
+``num_points``, ``F`` = ``num_frames``), its positions in the sample's ``frame``
+(``"camera"``, the frame-0 camera's, by default; or ``"world"``):
 
 ==============  ===============  =====================================================
 key             shape, dtype     meaning
@@ -23,9 +24,10 @@ visible         (F, n) bool      visibility of each target point
 cond_tracks     (F, 3, 3) f32    conditioning tracks, normalized (+ noise), zero-padded
 cond_mask       (3,) bool        which conditioning slots are real
 image           (3, h, w) uint8  frame-0 RGB, resized (+ augmentations); /255 for [0, 1]
-center          (3,) float32     normalization centroid [m]
+center          (3,) float32     normalization centroid [m], in the sample's frame
 scale           () float32       normalization radius [m]
 rotation        (3, 3) float32   augmentation rotation
+to_world        (4, 4) float32   the sample's frame -> world [m] (cam_to_world[0] or I)
 category        () int64         0 deformable, 1 articulated, 2 rigid
 index           () int64         episode index in the dataset
 ==============  ===============  =====================================================
@@ -48,6 +50,7 @@ import numpy as np
 import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler
 
+from pz_dataset.frames import Frame, check_frame
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.loader import (
     PAPER_MIX_WEIGHTS,
@@ -71,7 +74,8 @@ Key = int | tuple[int, int] | tuple[int, int, int]
 class PointTrackDataset(Dataset):
     """Training samples of a dataset folder.
 
-    Arguments as :class:`pz_dataset.loader.SampleReader`; ``ds[i]`` is one sample,
+    Arguments as :class:`pz_dataset.loader.SampleReader` (``frame="camera"`` or
+    ``"world"`` among them); ``ds[i]`` is one sample,
     ``ds[(i, epoch)]`` one sample at an explicit epoch, ``ds[(i, epoch, draw)]``
     the sample of draw ``draw`` of that epoch, ``ds[[k1, k2, ...]]`` a batch.
     """
@@ -86,6 +90,11 @@ class PointTrackDataset(Dataset):
     @property
     def entries(self) -> list[ManifestEntry]:
         return self.reader.entries
+
+    @property
+    def frame(self) -> Frame:
+        """The frame of the samples' positions (``"camera"`` or ``"world"``)."""
+        return self.reader.frame
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
@@ -126,19 +135,29 @@ class PointTrackDataset(Dataset):
         return out
 
 
-def denormalize(x: torch.Tensor, sample: dict[str, torch.Tensor]) -> torch.Tensor:
-    """Normalized points (..., 3) back to world meters, with a sample's (or batch's) keys.
+def denormalize(x: torch.Tensor, sample: dict[str, torch.Tensor], *,
+                world: bool = True) -> torch.Tensor:
+    """Normalized points (..., 3) back to meters, with a sample's (or batch's) keys.
 
-    For a batch, ``x`` has shape (B, ..., 3) and the keys carry the batch dim.
+    ``world`` True: world meters, through the sample's ``to_world`` pose (whatever
+    the sample's frame); False: meters in the sample's own frame. For a batch,
+    ``x`` has shape (B, ..., 3) and the keys carry the batch dim.
     """
     center, scale, rot = sample["center"], sample["scale"], sample["rotation"]
+    pose = sample.get("to_world") if world else None
     if center.dim() == 1:
-        return _denormalize(x, center, scale, rot)
+        out = _denormalize(x, center, scale, rot)
+        return out if pose is None else out @ pose[:3, :3].T + pose[:3, 3]
     extra = x.dim() - 2
     c = center.reshape(center.shape[0], *([1] * extra), 3)
     s = scale.reshape(scale.shape[0], *([1] * (extra + 1)))
     flat = x.reshape(x.shape[0], -1, 3) @ rot  # (B, M, 3)
-    return flat.reshape(x.shape) * s + c
+    out = flat.reshape(x.shape) * s + c
+    if pose is None:
+        return out
+    R = pose[:, :3, :3].transpose(1, 2)  # (B, 3, 3)
+    t = pose[:, :3, 3].reshape(pose.shape[0], *([1] * extra), 3)
+    return (out.reshape(x.shape[0], -1, 3) @ R).reshape(x.shape) + t
 
 
 class CategoryMixSampler(Sampler):
@@ -184,14 +203,23 @@ class CategoryMixSampler(Sampler):
 
 def make_loader(dataset: PointTrackDataset, batch_size: int, *,
                 sampler: Sampler | None = None, num_workers: int = 2, drop_last: bool = False,
-                **kwargs: Any) -> DataLoader:
+                frame: Frame | None = None, **kwargs: Any) -> DataLoader:
     """A DataLoader that builds each batch in one piece inside the worker.
 
     Same samples as ``DataLoader(dataset, batch_size, sampler=...)``, faster: no
     per-sample tensors, no collation copy, batches born in shared memory. The
     default sampler is a :class:`CategoryMixSampler` with the paper's weights.
-    Extra keyword arguments go to ``DataLoader`` (``pin_memory``, ...).
+    ``frame`` ("camera" or "world"), when given, is the frame the caller expects:
+    a dataset built in the other frame is refused (the frame is the dataset's
+    option, fixed when it is built). Extra keyword arguments go to ``DataLoader``
+    (``pin_memory``, ...).
+
+    Raises:
+        ValueError: ``frame`` is no frame, or not the dataset's.
     """
+    if frame is not None and check_frame(frame, "make_loader frame") != dataset.frame:
+        raise ValueError(f"make_loader(frame={frame!r}) got a dataset whose samples are in "
+                         f"the {dataset.frame!r} frame; build it with frame={frame!r}")
     sampler = sampler if sampler is not None else CategoryMixSampler(dataset)
     batches = BatchSampler(sampler, batch_size, drop_last)
     if num_workers:

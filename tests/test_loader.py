@@ -6,6 +6,7 @@ import torch
 from torch.utils.data import DataLoader
 
 import pz_dataset
+from pz_dataset.frames import from_frame, to_frame
 from pz_dataset.io.fastread import ChunkCache
 from pz_dataset.io.layout import Location
 from pz_dataset.io.manifest import ManifestEntry
@@ -34,8 +35,9 @@ def test_sample_shapes_and_types(loader_dir):
     assert s["point_idx"].shape == (NP,)
 
 
-def test_sample_matches_episode_without_augmentation(loader_dir):
-    ds = _ds(loader_dir, augment=None)
+@pytest.mark.parametrize("frame", ["camera", "world"])
+def test_sample_matches_episode_without_augmentation(loader_dir, frame):
+    ds = _ds(loader_dir, augment=None, frame=frame)
     ep = pz_dataset.open(loader_dir)[1]
     s = {k: v.numpy() for k, v in ds[(1, 3)].items()}
     idx = s["point_idx"]
@@ -44,14 +46,16 @@ def test_sample_matches_episode_without_augmentation(loader_dir):
     np.testing.assert_allclose(world, ep.tracks[:, idx], atol=1e-5)
     np.testing.assert_array_equal(s["visible"], ep.visible[:, idx])
     np.testing.assert_allclose(s["points"], s["tracks"][0])
-    c, r = normalization(ep.tracks[0, idx])
-    np.testing.assert_allclose(s["center"], c, rtol=1e-6)
+    pose = np.asarray(ep.cam_to_world[0], np.float64) if frame == "camera" else np.eye(4)
+    np.testing.assert_array_equal(s["to_world"], pose.astype(np.float32))
+    c, r = normalization(to_frame(ep.tracks[0, idx], pose))
+    np.testing.assert_allclose(s["center"], c, rtol=1e-6, atol=1e-6)
     # the normalized cloud has its 99th-percentile radius at 1
     radius = np.linalg.norm(s["points"] - s["points"].mean(0), axis=-1)
     assert abs(np.percentile(radius, 99, method="nearest") - 1.0) < 1e-4
     na = ep.dims["Na"]
     np.testing.assert_array_equal(s["cond_mask"], np.arange(3) < na)
-    cond_world = s["cond_tracks"][:, :na] * s["scale"] + s["center"]
+    cond_world = from_frame(s["cond_tracks"][:, :na] * s["scale"] + s["center"], pose)
     np.testing.assert_allclose(cond_world, ep.cond_tracks, atol=1e-5)
     np.testing.assert_array_equal(s["image"], ep.rgb[0].transpose(2, 0, 1))
 
@@ -110,8 +114,8 @@ def test_rotation_keeps_distances(loader_dir):
     world = denormalize(s["tracks"], s)
     world_plain = denormalize(plain["tracks"], plain)
     assert torch.allclose(world, world_plain, atol=1e-5)
-    z = _ds(loader_dir, augment=AugmentConfig(rotation="z", point_noise_std=0,
-                                              cond_noise_std=0, image_p=0))[(0, 1)]
+    z = _ds(loader_dir, frame="world", augment=AugmentConfig(
+        rotation="z", point_noise_std=0, cond_noise_std=0, image_p=0))[(0, 1)]
     assert torch.allclose(z["rotation"][2], torch.tensor([0.0, 0.0, 1.0]))
 
 
@@ -318,13 +322,15 @@ def cond_count_dir(loader_dir, tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("rotation", ["none", "so3"])
-def test_conditioning_normalized_for_every_track_count(cond_count_dir, rotation):
+@pytest.mark.parametrize("frame", ["camera", "world"])
+@pytest.mark.parametrize("rotation", ["none", "so3", "z"])
+def test_conditioning_normalized_for_every_track_count(cond_count_dir, rotation, frame):
     """cond_tracks == normalize(cond, center, scale, rotation) for Na = 1, 2, 3,
-    per sample and in the batched path (both write into slices of padded arrays)."""
+    per sample and in the batched path (both write into slices of padded arrays),
+    the world positions first taken into the sample's frame."""
     aug = AugmentConfig.off()
     aug.rotation = rotation
-    ds = _ds(cond_count_dir, augment=aug)
+    ds = _ds(cond_count_dir, augment=aug, frame=frame)
     eps = pz_dataset.open(cond_count_dir)
     keys = [(i, 4, 7 + i) for i in range(len(ds))]
     batch = ds[keys]
@@ -335,14 +341,15 @@ def test_conditioning_normalized_for_every_track_count(cond_count_dir, rotation)
         na = ep.dims["Na"]
         seen.add(na)
         for s in (one, {k: v[b] for k, v in batch.items()}):
-            want = normalize(ep.cond_tracks.astype(np.float64), s["center"].double().numpy(),
+            pose = s["to_world"].double().numpy()
+            want = normalize(to_frame(ep.cond_tracks, pose), s["center"].double().numpy(),
                              float(s["scale"]), s["rotation"].double().numpy())
             got = s["cond_tracks"].numpy()
             np.testing.assert_allclose(got[:, :na], want, atol=2e-5, err_msg=f"Na={na}")
             assert (got[:, na:] == 0).all()
             np.testing.assert_array_equal(s["cond_mask"].numpy(), np.arange(3) < na)
             # the conditioning tracks are the dense tracks of their points, normalized alike
-            dense = normalize(ep.tracks[:, ep.cond_idx].astype(np.float64),
+            dense = normalize(to_frame(ep.tracks[:, ep.cond_idx], pose),
                               s["center"].double().numpy(), float(s["scale"]),
                               s["rotation"].double().numpy())
             np.testing.assert_allclose(got[:, :na], dense, atol=2e-5)
