@@ -39,6 +39,7 @@ from typing import Any
 import torch
 
 from pz_dataset.files import write_text_atomic
+from pz_dataset.frames import LEGACY_FRAME, Frame, check_frame
 from pz_train.config import DEFAULT_TASK
 
 log = logging.getLogger(__name__)
@@ -199,6 +200,40 @@ class Checkpoint:
     def task(self) -> str:
         """The task that wrote the checkpoint (``pointzero`` when it names none)."""
         return str(self.info.get("task", DEFAULT_TASK))
+
+    @property
+    def frame(self) -> Frame:
+        """The frame its model was trained in: the run config's ``data.frame``.
+
+        A config without that key predates the option, when the loader had the
+        world frame only: such a checkpoint is a world-frame one.
+
+        Raises:
+            ValueError: ``data.frame`` names no frame.
+        """
+        data = self.info.get("config", {}).get("data", {})
+        return check_frame(data.get("frame", LEGACY_FRAME), f"{self.path}: config data.frame")
+
+    def require_frame(self, frame: str, *, use: str) -> Frame:
+        """The checkpoint's frame, when ``frame`` is it.
+
+        Args:
+            frame: the frame asked for.
+            use: what the checkpoint is for, for the message ("the entry
+                pointzero-fm", "resuming", ...).
+
+        Raises:
+            ValueError: ``frame`` is another frame (or none): a model sees its
+                inputs in the frame it was trained in, nowhere else.
+        """
+        check_frame(frame, f"{use}: frame")
+        if frame != self.frame:
+            raise ValueError(f"{use}: {self.path} was trained in the {self.frame!r} frame "
+                             f"(its config's data.frame), but the {frame!r} frame was asked "
+                             f"for; a checkpoint must be used in the frame it was trained in: "
+                             f"ask for frame = {self.frame!r}, or use a checkpoint trained with "
+                             f"data.frame = {frame!r}")
+        return self.frame
 
     def optimizer_state(self) -> dict[str, Any] | None:
         """The optimizer state dict, or None when the checkpoint has none."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from pz_dataset.frames import DEFAULT_FRAME, Frame
 from pz_dataset.loader import AugmentConfig
 
 __all__ = ["DEFAULT_TASK", "DataConfig", "OptimConfig", "RunConfig"]
@@ -37,6 +38,9 @@ class DataConfig:
     num_points: int = 2048
     #: step between stored frames
     frame_stride: int = 1
+    #: coordinates the model sees: camera (frame-0 camera, as in the paper) or world (z up);
+    #: saved with every checkpoint, whose entries and resumes then use the same frame
+    frame: Frame = DEFAULT_FRAME
     #: category mix weights (None: the paper's, pz_dataset.loader.PAPER_MIX_WEIGHTS)
     mix_weights: dict[str, float] | None = None
     #: draws per epoch over all processes (None: the dataset's length)

@@ -299,6 +299,8 @@ class Trainer:
         if resumed is not None and resumed.task != self.task.name:
             raise ValueError(f"cannot resume task {self.task.name!r} from {resumed.path}, a "
                              f"checkpoint of task {resumed.task!r}")
+        if resumed is not None:
+            resumed.require_frame(cfg.data.frame, use="resuming (data.frame)")
         self.task.initialize(self.model, resumed, out_dir=self.out_dir, is_main=self.is_main)
         self.model.to(self.device)
         self.params_total = count_parameters(self.model)

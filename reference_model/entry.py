@@ -7,15 +7,18 @@ Each factory takes no argument (the ``pointzero.models`` entry-point contract of
 2. ``POINTZERO_CHECKPOINT`` (any objective; the entry checks it matches);
 3. ``POINTZERO_ENTRY_CONFIG``: a JSON or TOML file whose table named after the
    entry (or whose top level) holds ``checkpoint`` and optionally ``device``,
-   ``ema``, ``batch_samples``, ``precision``.
+   ``ema``, ``batch_samples``, ``precision``, ``frame``.
 
 ``PZ_DEVICE`` picks the device (default: cuda when available). A checkpoint
 path may be a checkpoint folder, its ``model.safetensors`` or a run folder.
 
-``predict`` normalizes the scene as the loader does (frame-0 centroid,
-99th-percentile radius; :func:`pz_dataset.loader.normalization` and
-:func:`~pz_dataset.loader.normalize`), runs the model, and de-normalizes to
-meters; frame 0 of every sample is the observed points. Sample k of a scene
+``predict`` puts the scene (world metres) into the frame the checkpoint was
+trained in (its config's ``data.frame``: the frame-0 camera's, as in the paper,
+or the world's; :attr:`pz_train.checkpoint.Checkpoint.frame`), normalizes it as
+the loader does (frame-0 centroid, 99th-percentile radius;
+:class:`pz_dataset.loader.InputMap`), runs the model, and maps the prediction
+back to world metres; frame 0 of every sample is the observed points. A
+``frame`` option other than the checkpoint's is refused. Sample k of a scene
 starts from noise drawn by ``default_rng([base, k])``, with ``base`` drawn once
 from the harness's generator, so it is the same whatever S is.
 """
@@ -31,7 +34,7 @@ import numpy as np
 import torch
 
 from benchmarks.protocol import Scene
-from pz_dataset.loader import MAX_COND_TRACKS, denormalize, normalization, normalize
+from pz_dataset.loader import MAX_COND_TRACKS, InputMap
 from pz_train.entries import ENTRY_CONFIG_ENV, entry_config
 from reference_model.build import model_from_checkpoint
 from reference_model.model import count_parameters
@@ -56,11 +59,17 @@ class PointZeroEntry:
         ema: use the EMA weights when the checkpoint has them.
         batch_samples: samples per forward pass (memory bound; default all S).
         precision: auto (bf16 autocast on GPUs), bf16 or fp32.
+        frame: the frame the caller expects the model to work in ("camera" or
+            "world"); None takes the checkpoint's.
+
+    Raises:
+        ValueError: another objective, a post-training checkpoint, or a ``frame``
+            that is not the checkpoint's.
     """
 
     def __init__(self, checkpoint: str | os.PathLike[str], *, objective: str | None = None,
                  device: str | None = None, ema: bool = True, batch_samples: int | None = None,
-                 precision: str = "auto"):
+                 precision: str = "auto", frame: str | None = None):
         dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.model, self.objective, ckpt = model_from_checkpoint(str(checkpoint), device=dev,
                                                                  ema=ema)
@@ -79,6 +88,9 @@ class PointZeroEntry:
             precision == "bf16" or (precision == "auto" and torch.cuda.is_bf16_supported()))
         self.name = f"pointzero-{kind}"
         self.deterministic = kind == "reg"
+        #: the frame the model sees its inputs in (the checkpoint's)
+        self.frame = (ckpt.frame if frame is None
+                      else ckpt.require_frame(frame, use=f"the entry {self.name}"))
         #: the checkpoint's config.json (step, the training config, its last metrics)
         self.checkpoint_info: dict[str, Any] = ckpt.info
         train = ckpt.info.get("config", {})
@@ -86,7 +98,8 @@ class PointZeroEntry:
             "name": self.name, "parameters": count_parameters(self.model),
             "training_data": train.get("data", {}).get("path", "unknown"),
             "code": "reference_model/", "objective": kind, "size": cfg.size,
-            "visual": cfg.visual, "checkpoint": str(ckpt.path), "step": ckpt.step,
+            "visual": cfg.visual, "frame": self.frame, "checkpoint": str(ckpt.path),
+            "step": ckpt.step,
             "ema": bool(ema and ckpt.ema_state is not None),
             "sampler": ("none (deterministic)" if kind == "reg" else
                         f"{self.objective.sample_steps} Euler steps, logit-normal quantile "
@@ -94,28 +107,31 @@ class PointZeroEntry:
             "description": "PointZero reference model (3D point track completion)",
         }
 
-    def _inputs(self, scene: Scene) -> tuple[dict[str, torch.Tensor], np.ndarray, float]:
+    def input_map(self, scene: Scene) -> InputMap:
+        """The map of the scene's world positions to this model's normalized inputs."""
+        return InputMap.of_scene(scene.points, scene.cam_to_world, self.frame,
+                                 where=f"{self.name}: scene {scene.episode_id}")
+
+    def _inputs(self, scene: Scene) -> tuple[dict[str, torch.Tensor], InputMap]:
         cfg = self.model.cfg
         T = cfg.num_frames
         if scene.num_frames != T:
             raise ValueError(f"{self.name}: scene {scene.episode_id} has {scene.num_frames} "
                              f"frames; this checkpoint predicts T = {T}")
-        points = np.asarray(scene.points, np.float64)  # (N, 3) [m]
-        center, scale = normalization(points)
-        eye = np.eye(3)
-        cond = np.asarray(scene.cond_tracks, np.float64)[:T]  # (T, k, 3) [m]
+        imap = self.input_map(scene)
+        cond = np.asarray(scene.cond_tracks, np.float64)[:T]  # (T, k, 3) [m, world]
         k = min(cond.shape[1], MAX_COND_TRACKS, cfg.max_cond_tracks)
         padded = np.zeros((T, cfg.max_cond_tracks, 3), np.float32)
-        padded[:, :k] = normalize(cond[:, :k], center, scale, eye)
+        padded[:, :k] = imap.normalize(cond[:, :k])
         dev = self.device
-        inputs = {"points": torch.from_numpy(normalize(points, center, scale, eye)
+        inputs = {"points": torch.from_numpy(imap.normalize(scene.points)
                                              .astype(np.float32))[None].to(dev),
                   "cond_tracks": torch.from_numpy(padded)[None].to(dev)}
         if k < cfg.max_cond_tracks:
             inputs["cond_mask"] = (torch.arange(cfg.max_cond_tracks) < k)[None].to(dev)
         if cfg.visual != "none":
             inputs["image"] = self._image(scene.rgb, cfg.image_size)[None].to(dev)
-        return inputs, center, scale
+        return inputs, imap
 
     @staticmethod
     def _image(rgb: np.ndarray, size: int) -> torch.Tensor:
@@ -162,10 +178,9 @@ class PointZeroEntry:
 
     def predict(self, scene: Scene, num_samples: int, rng: np.random.Generator) -> np.ndarray:
         """S samples (S, T, N, 3) [m] of every point's track; frame 0 = ``scene.points``."""
-        inputs, center, scale = self._inputs(scene)
+        inputs, imap = self._inputs(scene)
         x = self.predict_normalized(inputs, num_samples, rng)  # (S, N, F, 3)
-        fut = denormalize(x.permute(0, 2, 1, 3).double().cpu().numpy(), center, scale,
-                          np.eye(3))  # (S, F, N, 3) [m]
+        fut = imap.denormalize(x.permute(0, 2, 1, 3).double().cpu().numpy())  # (S, F, N, 3) [m]
         first = np.broadcast_to(np.asarray(scene.points, np.float64)[None, None],
                                 (num_samples, 1, *fut.shape[2:]))
         return np.concatenate([first, fut], axis=1).astype(np.float32)
@@ -182,7 +197,7 @@ def _make(kind: str) -> PointZeroEntry:
     return PointZeroEntry(ckpt, objective=kind, device=os.environ.get("PZ_DEVICE") or
                           opts.get("device"), ema=bool(opts.get("ema", True)),
                           batch_samples=opts.get("batch_samples"),
-                          precision=str(opts.get("precision", "auto")))
+                          precision=str(opts.get("precision", "auto")), frame=opts.get("frame"))
 
 
 def make_reg() -> PointZeroEntry:

@@ -82,6 +82,7 @@ class PointZeroTask(TrainTask):
         cfg = self.cfg
         if cfg.post.init_from:
             ckpt = load_checkpoint(cfg.post.init_from)
+            ckpt.require_frame(cfg.data.frame, use="post.init_from (data.frame)")
             report = transfer_weights(model, ckpt.weights(ema=True))
             self.init_report = {"init_from": str(ckpt.path), "step": ckpt.step,
                                 **report.as_dict()}
