@@ -51,3 +51,101 @@ def write_partnet_fixture(root: Path) -> Path:
     (obj / "mobility.urdf").write_text(URDF)
     (obj / "meta.json").write_text(json.dumps({"model_cat": "StorageFurniture"}))
     return root
+
+
+NONCONVEX_URDF = """<?xml version="1.0"?>
+<robot name="nonconvex">
+  <link name="base"/>
+  <link name="body">
+    <visual><origin xyz="0 0 0"/><geometry><mesh filename="textured_objs/original-1.obj"/>
+    </geometry></visual>
+    <visual><origin xyz="0 0 0.6"/><geometry><mesh filename="textured_objs/original-2.obj"/>
+    </geometry></visual>
+  </link>
+  <link name="door">
+    <visual><origin xyz="0.01 -0.2 0.3"/><geometry>
+      <mesh filename="textured_objs/original-3.obj"/></geometry></visual>
+    <visual><origin xyz="0.03 -0.34 0.3" rpy="0 1.5707963 0"/><geometry>
+      <mesh filename="textured_objs/original-4.obj"/></geometry></visual>
+  </link>
+  <link name="tray">
+    <visual><origin xyz="-0.15 0 0.04"/><geometry>
+      <mesh filename="textured_objs/original-5.obj"/></geometry></visual>
+    <visual><origin xyz="0.02 0 0.04"/><geometry>
+      <mesh filename="textured_objs/original-6.obj"/></geometry></visual>
+  </link>
+  <link name="tray_label">
+    <visual><origin xyz="0 0 0"/><geometry><mesh filename="textured_objs/original-7.obj"/>
+    </geometry></visual>
+  </link>
+  <joint name="joint_0" type="fixed">
+    <origin xyz="0 0 0" rpy="0 0 0"/><parent link="base"/><child link="body"/>
+  </joint>
+  <joint name="joint_1" type="revolute">
+    <origin xyz="0.2 0.2 0.02" rpy="0 0 0"/><axis xyz="0 0 1"/>
+    <parent link="body"/><child link="door"/><limit lower="0" upper="1.6"/>
+  </joint>
+  <joint name="joint_2" type="prismatic">
+    <origin xyz="0.2 0 0.66" rpy="0 0 0"/><axis xyz="1 0 0"/>
+    <parent link="body"/><child link="tray"/><limit lower="0" upper="0.2"/>
+  </joint>
+  <joint name="joint_3" type="fixed">
+    <origin xyz="0.005 0.1 0.04" rpy="0 0 0"/><parent link="tray"/><child link="tray_label"/>
+  </joint>
+</robot>
+"""
+
+#: the OBJ files (numbers) drawn by each moving part and the base, fixed links merged
+NONCONVEX_LINKS = {"body": (1, 2), "door": (3, 4), "tray": (5, 6, 7)}
+
+
+def _concatenate(meshes):
+    import trimesh
+
+    return trimesh.util.concatenate(meshes)
+
+
+def nonconvex_meshes() -> dict[int, object]:
+    """The fixture's OBJ meshes by file number (trimesh), before their URDF origins.
+
+    1: an open-front cabinet shell (five boxes in one file, not convex); 2: a round
+    gallery on top (an annulus, not convex); 3: the door panel; 4: an arched handle
+    (a torus, not convex); 5: an open tray (four boxes, not convex); 6: a knob
+    (a sphere); 7: a label plate on the tray (a thin box, joined by a fixed joint).
+    """
+    import trimesh
+
+    box = trimesh.creation.box
+
+    def at(m, xyz):
+        return m.apply_translation(xyz)
+
+    shell = _concatenate([at(box([0.02, 0.4, 0.6]), [-0.19, 0, 0.3]),
+                          at(box([0.4, 0.02, 0.6]), [0, -0.19, 0.3]),
+                          at(box([0.4, 0.02, 0.6]), [0, 0.19, 0.3]),
+                          at(box([0.4, 0.4, 0.02]), [0, 0, 0.01]),
+                          at(box([0.4, 0.4, 0.02]), [0, 0, 0.59])])
+    gallery = trimesh.creation.annulus(r_min=0.15, r_max=0.18, height=0.06, sections=24)
+    ring = trimesh.creation.torus(major_radius=0.05, minor_radius=0.008, major_sections=24,
+                                  minor_sections=8)
+    tray = _concatenate([at(box([0.3, 0.3, 0.01]), [0, 0, -0.035]),
+                         at(box([0.3, 0.01, 0.08]), [0, -0.145, 0]),
+                         at(box([0.3, 0.01, 0.08]), [0, 0.145, 0]),
+                         at(box([0.01, 0.3, 0.08]), [-0.145, 0, 0])])
+    return {1: shell, 2: gallery, 3: box([0.02, 0.4, 0.56]), 4: ring, 5: tray,
+            6: trimesh.creation.icosphere(subdivisions=1, radius=0.02),
+            7: box([0.005, 0.1, 0.03])}
+
+
+def write_partnet_nonconvex_fixture(root: Path) -> Path:
+    """One z-up object under ``root/7310`` whose links hold several visual meshes,
+    most of them not convex: a cabinet shell with a round gallery (the base), a door
+    with a ring handle (revolute) and an open tray with a knob and, on a fixed
+    joint, a label (prismatic). Returns ``root``."""
+    obj = root / "7310"
+    (obj / "textured_objs").mkdir(parents=True)
+    for k, mesh in nonconvex_meshes().items():
+        mesh.export(obj / "textured_objs" / f"original-{k}.obj")
+    (obj / "mobility.urdf").write_text(NONCONVEX_URDF)
+    (obj / "meta.json").write_text(json.dumps({"model_cat": "StorageFurniture"}))
+    return root

@@ -91,9 +91,10 @@ def test_gripper_follows_the_handle():
     assert np.linalg.norm(a[-1, :3] - a[0, :3]) > 0.01
 
 
-def test_same_seed_same_episode():
-    a = _generate(["cabinet"], start=7)
-    cfg = from_dict(ArticulatedConfig, {**SMALL, "families": ["cabinet"]})
+@pytest.mark.parametrize("family", ["cabinet", "kettle", "desk_lamp"])
+def test_same_seed_same_episode(family):
+    a = _generate([family], start=7)
+    cfg = from_dict(ArticulatedConfig, {**SMALL, "families": [family]})
     b = GENERATOR.generate(cfg, seed=a.meta["seed"], episode_id=a.episode_id)
     assert a.equals(b)
 
@@ -136,8 +137,139 @@ def test_many_seeds_build_compile_and_render(family):
             ep = GENERATOR.generate(cfg, seed=seed, episode_id=f"m{seed}")
         except Rejected as r:
             assert r.reason in {"no_motion", "left_view", "too_few_points", "moving_part_hidden",
-                                "invisible_motion"}
+                                "invisible_motion", "parts_collide"}
             continue
         ok += 1
         assert np.isfinite(ep.tracks).all() and ep.dims["N"] >= 40
     assert ok >= 2
+
+
+# --- geometry: what is drawn, what collides ---------------------------------------------
+
+
+def test_at_least_18_families_each_listed_in_the_docs_with_its_joints():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
+    assert len(FAMILIES) >= 18
+    for name in FAMILIES:
+        assert f"| `{name}` |" in doc, name
+
+
+def _bodies(spec):
+    return [("base", spec.base)] + [(p.name, p.pieces) for p in spec.parts]
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_collision_geometry_covers_what_is_drawn(family):
+    """Every drawn vertex of every part lies in one of the part's collision pieces
+    (primitives, convex hulls, or the convex pieces of a non-convex shape)."""
+    from generators.articulated.pieces import part_mesh
+
+    for seed in range(3):
+        spec = FAMILIES[family](np.random.default_rng(seed))
+        for name, pieces in _bodies(spec):
+            assert any(p.collides for p in pieces), name
+            v, f, uv = part_mesh(pieces)
+            assert f.max() < len(v) and uv.shape == (len(f), 3, 2)
+            hit = np.zeros(len(v), dtype=bool)
+            for p in pieces:
+                if p.collides:
+                    hit |= p.inside(v, 5e-4)
+            assert hit.all(), f"{family} seed {seed} {name}: {(~hit).sum()} vertices uncovered"
+
+
+def test_non_convex_shapes_are_decomposed_and_keep_their_hollows():
+    """A tube, an arc and a ring are drawn as one non-convex mesh (whose convex hull,
+    which MuJoCo would collide, fills the hollow) and collide as convex pieces that
+    leave the hollow free."""
+    import trimesh
+
+    from generators.articulated import pieces as pc
+
+    shapes = {"tube": (pc.tube(0.1, 0.11, 0.0, 0.2), [0, 0, 0.1]),
+              "arc": (pc.arc([0, 0, 0], 0.06, 0.008, 0.0, np.pi, (0, 1, 0), (1, 0, 0)),
+                      [0.02, 0, 0]),
+              "ring": (pc.ring([0, 0, 0], 0.1, 0.01), [0, 0, 0])}
+    for name, (pieces, hollow) in shapes.items():
+        [drawn] = [p for p in pieces if p.visible]
+        assert drawn.kind == "visual" and not drawn.collides
+        v, f = drawn.mesh()
+        assert not trimesh.Trimesh(v, f).is_convex, name
+        assert pc.hull(v).inside(np.array([hollow]), 0.0)[0], name  # what MuJoCo would fill
+        colliders = [p for p in pieces if p.collides]
+        assert colliders and all(p.kind in ("box", "capsule") for p in colliders)
+        assert not any(p.inside(np.array([hollow]), 0.0)[0] for p in colliders), name
+        assert np.any([p.inside(v, 1e-6) for p in colliders], axis=0).all(), name
+
+
+def test_the_model_holds_only_primitive_or_convex_mesh_geoms_and_the_floor():
+    import mujoco
+
+    from generators.articulated import build_mjcf
+
+    allowed = {mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_BOX,
+               mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE,
+               mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_MESH}
+    for family, make in FAMILIES.items():
+        spec = make(np.random.default_rng(0))
+        model = mujoco.MjModel.from_xml_string(build_mjcf(spec, 1.0, 0.3))
+        assert set(model.geom_type.tolist()) <= {int(g) for g in allowed}, family
+        assert model.geom_type[0] == mujoco.mjtGeom.mjGEOM_PLANE
+        want = sum(p.collides for _, pieces in _bodies(spec) for p in pieces)
+        assert model.ngeom == want + 1, family
+        touching = {p.name for p in spec.parts if p.touches_parent}
+        assert model.nexclude == len(touching), family
+
+
+def _slider(direction: float):
+    """A 0.2 m cube and a 0.1 m block beside its +x face that slides along
+    ``direction`` x: into the cube (-1) or away from it (+1)."""
+    from generators.articulated import pieces as pc
+    from generators.articulated.spec import ArticulatedSpec, PartSpec
+
+    block = PartSpec("block", [pc.box([0.05, 0.05, 0.05], [0.05, 0, 0])], "slide",
+                     np.array([0.1, 0.0, 0.1]), np.array([direction, 0.0, 0.0]), (0.0, 0.08),
+                     np.array([0.1, 0.0, 0.0]))
+    return ArticulatedSpec("slider", [pc.box([0.1, 0.1, 0.1], [0, 0, 0.1])], [block])
+
+
+def test_parts_that_pass_through_each_other_are_rejected():
+    from generators.articulated import _Object
+
+    cfg = from_dict(ArticulatedConfig, SMALL)
+    kin = GENERATOR.kinematics(cfg, _Object(_slider(+1.0), "slider", 1.0, 0.0),
+                               np.random.default_rng(0))
+    assert kin.q_target != kin.q_start
+    with pytest.raises(Rejected) as err:
+        GENERATOR.kinematics(cfg, _Object(_slider(-1.0), "slider", 1.0, 0.0),
+                             np.random.default_rng(0))
+    assert err.value.reason == "parts_collide" and "base and block" in str(err.value)
+    loose = from_dict(ArticulatedConfig, {**SMALL, "max_penetration_m": 0.1})
+    GENERATOR.kinematics(loose, _Object(_slider(-1.0), "slider", 1.0, 0.0),
+                         np.random.default_rng(0))
+
+
+def test_nested_parts_move_with_their_parent():
+    """A desk lamp's upper arm moving carries the forearm and the shade (its
+    descendants) rigidly with it; the foot stays put."""
+    cfg = from_dict(ArticulatedConfig, {**SMALL, "families": ["desk_lamp"]})
+    for seed in range(200):
+        try:
+            ep = GENERATOR.generate(cfg, seed=seed, episode_id=f"l{seed}")
+        except Rejected:
+            continue
+        if ep.meta["physics"]["moving_part"] == "arm1":
+            break
+    else:
+        raise AssertionError("no desk lamp episode moves its upper arm")
+    parts = _parts(ep)
+    assert sorted(parts) == [0, 1, 2, 3]  # foot, upper arm, forearm, shade
+    assert np.abs(ep.tracks[:, parts[0]] - ep.tracks[:1, parts[0]]).max() < 1e-5
+    arm = np.concatenate([parts[1][:60], parts[2][:60], parts[3][:60]])
+    p = ep.tracks[:, arm].astype(np.float64)
+    d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
+    assert np.abs(d - d[0]).max() < 1e-4  # one rigid body
+    for k in (2, 3):
+        moved = ep.tracks[-1, parts[k]] - ep.tracks[0, parts[k]]
+        assert np.linalg.norm(moved, axis=-1).max() > 0.01

@@ -20,20 +20,27 @@ from typing import Any
 
 import numpy as np
 
-from generators.articulated.families import FAMILIES, ArticulatedSpec
+from generators.articulated.families import FAMILIES
 from generators.articulated.partnet import find_objects, load_partnet
+from generators.articulated.pieces import Piece, mjcf_geoms, part_mesh
+from generators.articulated.spec import ArticulatedSpec
 from generators.common import floor_object
 from generators.contract import GeneratorConfig, Simulated
 from generators.episodes import EpisodeGenerator
 from generators.gates import PartMovesGate, PartSeenGate
 from generators.mathutil import matrix_to_quat, smoothstep
-from generators.meshes import box
 from pz_dataset.config import check_ranges
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.camera import CameraConfig
+from pz_dataset.observe.observer import Rejected
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
 
-__all__ = ["GENERATOR", "ArticulatedConfig", "ArticulatedGenerator", "build_mjcf"]
+__all__ = ["GENERATOR", "POSE_ATTEMPTS", "ArticulatedConfig", "ArticulatedGenerator",
+           "build_mjcf"]
+
+#: draws of the fixed joints and the moving joint's start and target before a scene
+#: whose parts collide is rejected (``parts_collide``)
+POSE_ATTEMPTS = 8
 
 
 @dataclass
@@ -62,6 +69,9 @@ class ArticulatedConfig(GeneratorConfig):
     min_moving_points: int = 100
     #: smallest mean 2D motion of the moving part's points [px] (else: invisible_motion)
     min_moving_flow_px: float = 3.0
+    #: deepest overlap of two parts' collision geometry, or of a part's and the floor's,
+    #: at any frame [m] (else rejected: parts_collide)
+    max_penetration_m: float = 0.002
 
     def validate(self) -> None:
         super().validate()
@@ -76,6 +86,8 @@ class ArticulatedConfig(GeneratorConfig):
             raise ValueError(f"view_cone_deg must lie in [0, 180], got {self.view_cone_deg}")
         if self.partnet_up not in ("y", "z"):
             raise ValueError(f"partnet_up must be 'y' or 'z', got {self.partnet_up!r}")
+        if not self.max_penetration_m >= 0:
+            raise ValueError(f"max_penetration_m must be >= 0, got {self.max_penetration_m}")
         if not 0 <= self.min_motion_fraction <= 1:
             raise ValueError("min_motion_fraction must lie in [0, 1]")
 
@@ -84,18 +96,28 @@ def _fmt(x) -> str:
     return " ".join(f"{float(v):.9g}" for v in np.ravel(x))
 
 
-def _geoms(boxes, scale: float) -> str:
-    if not boxes:  # mesh parts: kinematics only, no collision geometry needed
-        return '<inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001"/>'
-    return "".join(f'<geom type="box" size="{_fmt(h * scale)}" pos="{_fmt(c * scale)}"/>'
-                   for h, c in boxes)
+def _body(pieces: list[Piece], name: str, scale: float) -> tuple[str, str]:
+    """The geoms and mesh assets of one body; a body without collision geometry (a
+    PartNet-Mobility part) gets an inertial so that it can carry a joint."""
+    geoms, assets = mjcf_geoms([p.scaled(scale) for p in pieces], name)
+    if not geoms:
+        geoms = '<inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001"/>'
+    return geoms, assets
 
 
 def build_mjcf(spec: ArticulatedSpec, scale: float, yaw: float) -> str:
-    """MJCF of the object: a fixed base body and one jointed body per part."""
+    """MJCF of the object: a fixed base body and one jointed body per part, their
+    collision geoms (primitives and convex meshes), and the floor plane.
+
+    Contacts between a part and its parent are kept (``filterparent`` off), except
+    for parts that overlap their parent at the joint by design (``touches_parent``).
+    """
     by_parent: dict[str, list] = {}
     for p in spec.parts:
         by_parent.setdefault(p.parent, []).append(p)
+    assets: list[str] = []
+    excludes = [f'<exclude body1="{p.parent}" body2="{p.name}"/>'
+                for p in spec.parts if p.touches_parent]
 
     def children(name: str) -> str:
         out = []
@@ -103,28 +125,25 @@ def build_mjcf(spec: ArticulatedSpec, scale: float, yaw: float) -> str:
             kind = "hinge" if p.joint_type == "hinge" else "slide"
             s = scale if kind == "slide" else 1.0  # lengths scale with the object, angles not
             rng = f"{p.range[0] * s:.9g} {p.range[1] * s:.9g}"
+            geoms, a = _body(p.pieces, p.name, scale)
+            assets.append(a)
             out.append(f'<body name="{p.name}" pos="{_fmt(p.joint_pos * scale)}" '
                        f'quat="{_fmt(p.quat)}">'
                        f'<joint name="j_{p.name}" type="{kind}" axis="{_fmt(p.axis)}" '
-                       f'range="{rng}" limited="true"/>{_geoms(p.boxes, scale)}'
+                       f'range="{rng}" limited="true"/>{geoms}'
                        f'{children(p.name)}</body>')
         return "".join(out)
 
     q = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
-    return (f'<mujoco model="pz-{spec.family}"><compiler angle="radian"/><worldbody>'
-            f'<body name="base" pos="0 0 0" quat="{_fmt(q)}">{_geoms(spec.base, scale)}'
-            f'{children("base")}</body></worldbody></mujoco>')
-
-
-def _box_mesh(boxes, scale: float):
-    verts, faces, uvs, off = [], [], [], 0
-    for h, c in boxes:
-        v, f, uv = box(h * scale, subdivisions=1)
-        verts.append(v + c * scale)
-        faces.append(f + off)
-        uvs.append(uv)
-        off += len(v)
-    return np.concatenate(verts), np.concatenate(faces), np.concatenate(uvs)
+    base_geoms, a = _body(spec.base, "base", scale)
+    assets.append(a)
+    bodies = children("base")
+    return (f'<mujoco model="pz-{spec.family}"><compiler angle="radian"/>'
+            f'<option><flag filterparent="disable"/></option>'
+            f'<asset>{"".join(assets)}</asset><worldbody>'
+            f'<geom name="floor" type="plane" size="0 0 1"/>'
+            f'<body name="base" pos="0 0 0" quat="{_fmt(q)}">{base_geoms}'
+            f'{bodies}</body></worldbody><contact>{"".join(excludes)}</contact></mujoco>')
 
 
 @dataclass
@@ -214,33 +233,64 @@ class ArticulatedGenerator(EpisodeGenerator):
     def kinematics(self, config: ArticulatedConfig, obj: _Object,
                    rng: np.random.Generator) -> _Kinematics:
         """The MJCF model; the moving joint from start to target along a smoothstep, the
-        others at fixed values; the parts' poses by MuJoCo's forward kinematics."""
+        others at fixed values; the parts' poses by MuJoCo's forward kinematics. Values
+        are drawn again (up to ``POSE_ATTEMPTS`` times) while parts collide."""
         import mujoco
 
         model = mujoco.MjModel.from_xml_string(build_mjcf(obj.spec, obj.scale, obj.yaw))
         data = mujoco.MjData(model)
         T = config.num_frames
-        q_fixed = np.array([rng.uniform(*model.jnt_range[j]) * rng.choice([0.0, 1.0])
-                            for j in range(model.njnt)])
         mover = int(rng.integers(model.njnt))
         lo, hi = model.jnt_range[mover]
         span = hi - lo
-        for _ in range(100):
-            qa, qb = rng.uniform(lo, hi, 2)
-            if abs(qb - qa) >= config.min_motion_fraction * span:
-                break
-        path = qa + (qb - qa) * smoothstep(np.linspace(0.0, 1.0, T))
         bodies = list(range(1, model.nbody))
-        poses = np.tile(np.eye(4), (T, len(bodies), 1, 1))
-        for t in range(T):
+        for attempt in range(POSE_ATTEMPTS):
+            q_fixed = np.array([rng.uniform(*model.jnt_range[j]) * rng.choice([0.0, 1.0])
+                                for j in range(model.njnt)])
+            for _ in range(100):
+                qa, qb = rng.uniform(lo, hi, 2)
+                if abs(qb - qa) >= config.min_motion_fraction * span:
+                    break
+            path = qa + (qb - qa) * smoothstep(np.linspace(0.0, 1.0, T))
+            try:
+                poses = self._poses(model, data, q_fixed, mover, path, bodies,
+                                    config.max_penetration_m)
+                break
+            except Rejected:
+                if attempt == POSE_ATTEMPTS - 1:
+                    raise
+        return _Kinematics(model, mover, (float(lo), float(hi)), float(qa), float(qb), bodies,
+                           poses, data.xaxis[mover].copy(), data.xanchor[mover].copy())
+
+    def _poses(self, model, data, q_fixed: np.ndarray, mover: int, path: np.ndarray,
+               bodies: list[int], max_penetration_m: float) -> np.ndarray:
+        """Poses (T, parts, 4, 4) of ``bodies`` with the joints at ``q_fixed`` and the
+        mover along ``path`` (T,), by MuJoCo's forward kinematics.
+
+        Raises:
+            Rejected: ``parts_collide``, when two bodies' collision geoms (or a part's
+                and the floor) overlap by more than ``max_penetration_m`` at a frame.
+        """
+        import mujoco
+
+        poses = np.tile(np.eye(4), (len(path), len(bodies), 1, 1))
+        for t, q in enumerate(path):
             data.qpos[:] = q_fixed
-            data.qpos[model.jnt_qposadr[mover]] = path[t]
-            mujoco.mj_kinematics(model, data)
+            data.qpos[model.jnt_qposadr[mover]] = q
+            mujoco.mj_fwdPosition(model, data)  # kinematics and collision detection
+            if data.ncon:
+                depth = -data.contact.dist[:data.ncon]
+                worst = int(np.argmax(depth))
+                if depth[worst] > max_penetration_m:
+                    a, b = (mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY,
+                                              model.geom_bodyid[g])
+                            for g in data.contact[worst].geom)
+                    raise Rejected("parts_collide", f"{a} and {b} overlap by "
+                                   f"{1000 * depth[worst]:.1f} mm at frame {t}")
             for k, b in enumerate(bodies):
                 poses[t, k, :3, :3] = data.xmat[b].reshape(3, 3)
                 poses[t, k, :3, 3] = data.xpos[b]
-        return _Kinematics(model, mover, (float(lo), float(hi)), float(qa), float(qb), bodies,
-                           poses, data.xaxis[mover].copy(), data.xanchor[mover].copy())
+        return poses
 
     def meshes(self, config: ArticulatedConfig, obj: _Object, kin: _Kinematics,
                rng: np.random.Generator) -> list[MeshObject]:
@@ -249,12 +299,13 @@ class ArticulatedGenerator(EpisodeGenerator):
         objects = []
         for k in range(len(kin.bodies)):
             name = self._body_name(kin, k)
-            boxes = obj.spec.base if name == "base" else part_specs[name].boxes
+            pieces = obj.spec.base if name == "base" else part_specs[name].pieces
             mesh = obj.spec.base_mesh if name == "base" else part_specs[name].mesh
-            if mesh is not None:
-                v, f, uv = mesh[0] * obj.scale, mesh[1], mesh[2]
-            else:
-                v, f, uv = _box_mesh(boxes, obj.scale)
+            if mesh is None:
+                mesh = part_mesh(pieces)
+            if mesh is None:
+                raise ValueError(f"{obj.family}: part {name} has nothing to draw")
+            v, f, uv = mesh[0] * obj.scale, mesh[1], mesh[2]
             objects.append(MeshObject(name, f, v, kin.poses[:, k], instance=1, part=k,
                                       appearance=Appearance(texture=procedural_texture(rng),
                                                             uv=uv)))

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from generators.articulated.families import ArticulatedSpec, PartSpec
+from generators.articulated.spec import ArticulatedSpec, PartSpec
 from generators.mathutil import matrix_to_quat, quat_to_matrix
 from generators.rigid.shapes import planar_uv
 
