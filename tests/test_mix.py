@@ -121,7 +121,9 @@ def test_hold_out_families_become_test_only_runs():
     assert "cloth/shorts" not in by
     art, art_held = by["articulated"], by["articulated [held out]"]
     assert art.num_episodes + art_held.num_episodes == 125_000
-    assert art_held.num_episodes == round(125_000 / 14)
+    from generators.articulated.families import FAMILIES
+
+    assert art_held.num_episodes == round(125_000 / len(FAMILIES))
     assert "cabinet" not in art.config.families and art_held.config.families == ("cabinet",)
     assert by["rigid [held out]"].config.families == ("box",)
     for p in plan:

@@ -245,7 +245,7 @@ class ArticulatedGenerator(EpisodeGenerator):
         span = hi - lo
         bodies = list(range(1, model.nbody))
         for attempt in range(POSE_ATTEMPTS):
-            q_fixed = np.array([rng.uniform(*model.jnt_range[j]) * rng.choice([0.0, 1.0])
+            q_fixed = np.array([self._fixed_value(model.jnt_range[j], rng)
                                 for j in range(model.njnt)])
             for _ in range(100):
                 qa, qb = rng.uniform(lo, hi, 2)
@@ -261,6 +261,14 @@ class ArticulatedGenerator(EpisodeGenerator):
                     raise
         return _Kinematics(model, mover, (float(lo), float(hi)), float(qa), float(qb), bodies,
                            poses, data.xaxis[mover].copy(), data.xanchor[mover].copy())
+
+    @staticmethod
+    def _fixed_value(joint_range: np.ndarray, rng: np.random.Generator) -> float:
+        """A still joint's value: closed (0, or the limit nearest to it), anywhere in
+        its range, or at its upper limit (fully open), each a third of the time."""
+        lo, hi = float(joint_range[0]), float(joint_range[1])
+        u = float(rng.uniform(lo, hi))
+        return (min(max(0.0, lo), hi), u, hi)[int(rng.integers(3))]
 
     def _poses(self, model, data, q_fixed: np.ndarray, mover: int, path: np.ndarray,
                bodies: list[int], max_penetration_m: float) -> np.ndarray:

@@ -201,14 +201,15 @@ def toilet(rng) -> ArticulatedSpec:
     base = [pc.frustum(r * 0.55, r, [cx, 0, 0], [cx, 0, hb]),  # bowl (solid)
             pc.rounded_box([0.09, w / 2, 0.19], [cx - r - 0.095, 0, hb + 0.2], 0.02)]  # tank
     back = cx - r + 0.05  # the seat's hinge; the lid's is behind it by the seat's thickness
+    seat_max = np.deg2rad(rng.uniform(70, 82))  # the open lid leans beyond the open seat
     seat = PartSpec("seat", pc.ring([r - 0.04, 0.0, 0.018], r - 0.06, 0.015, segments=16)
                     + [pc.box([0.015, 0.04, 0.012], [0.015, 0, 0.018])], "hinge",
                     np.array([back, 0.0, hb]), np.array([0.0, -1.0, 0.0]),
-                    (0.0, np.deg2rad(rng.uniform(75, 90))), np.array([2 * r - 0.1, 0, 0.03]))
+                    (0.0, seat_max), np.array([2 * r - 0.1, 0, 0.03]))
     lid_part = PartSpec("lid", [pc.cylinder(r - 0.02, [r - 0.003, 0, 0.0], [r - 0.003, 0, 0.015]),
                                 pc.box([0.012, 0.04, 0.0075], [0.012, 0, 0.0075])], "hinge",
                         np.array([back - 0.037, 0.0, hb + 0.037]), np.array([0.0, -1.0, 0.0]),
-                        (0.0, np.deg2rad(rng.uniform(75, 90))),
+                        (0.0, seat_max + np.deg2rad(rng.uniform(3, 8))),
                         np.array([2 * r - 0.03, 0, 0.015]))
     return ArticulatedSpec("toilet", base, [seat, lid_part])
 
