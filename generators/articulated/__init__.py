@@ -7,7 +7,10 @@ in its range along a smooth path while the others stay at random fixed
 configurations. Frames are kinematic: MuJoCo's forward kinematics places the
 parts at each frame's joint values, so every frame is in static equilibrium by
 construction and the commanded path is followed exactly (a position-controlled
-joint would only add settling error). A virtual gripper holds the moving part's
+joint would only add settling error). Parts are drawn from their pieces'
+triangles and collide through their convex pieces (``pieces.py``): poses in
+which two bodies, or a part and the floor, overlap are drawn again and in the
+end rejected (``parts_collide``). A virtual gripper holds the moving part's
 handle (``actuators``); conditioning tracks are the largest displacements.
 """
 
@@ -179,7 +182,7 @@ class ArticulatedGenerator(EpisodeGenerator):
 
     __test__ = False
     name = "articulated"
-    version = "1.0.0"
+    version = "2.0.0"  # 2: pieces and round families, parts_collide (episodes differ from 1)
     category = "articulated"
     config_cls = ArticulatedConfig
     packages = ("mujoco", "warp")

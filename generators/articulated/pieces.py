@@ -21,7 +21,7 @@ import numpy as np
 from generators.mathutil import quat_to_matrix, quat_z_to
 
 __all__ = ["KINDS", "Piece", "arc", "box", "capsule", "cylinder", "frustum", "hull",
-           "part_mesh", "ring", "rounded_box", "sphere", "tube"]
+           "mjcf_geoms", "part_mesh", "ring", "rounded_box", "sphere", "tube"]
 
 #: the kinds of piece; all but ``visual`` are convex and collide
 KINDS = ("box", "cylinder", "capsule", "sphere", "hull", "visual")
@@ -55,6 +55,10 @@ class Piece:
             raise ValueError(f"piece kind must be one of {KINDS}, got {self.kind!r}")
         if self.kind == "visual" and self.collides:
             raise ValueError("a visual piece is not convex and cannot collide")
+        if self.kind in ("hull", "visual") and self.points is None:
+            raise ValueError(f"a {self.kind} piece needs its points")
+        if self.kind == "visual" and self.faces is None:
+            raise ValueError("a visual piece needs its faces")
 
     @property
     def rotation(self) -> np.ndarray:
