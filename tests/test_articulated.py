@@ -273,3 +273,16 @@ def test_nested_parts_move_with_their_parent():
     for k in (2, 3):
         moved = ep.tracks[-1, parts[k]] - ep.tracks[0, parts[k]]
         assert np.linalg.norm(moved, axis=-1).max() > 0.01
+
+
+def test_bad_pieces_say_what_is_wrong():
+    from generators.articulated import pieces as pc
+
+    with pytest.raises(ValueError, match="piece kind must be one of"):
+        pc.Piece("torus")
+    with pytest.raises(ValueError, match="not convex and cannot collide"):
+        pc.Piece("visual", points=np.zeros((3, 3)), faces=np.zeros((1, 3), dtype=int))
+    with pytest.raises(ValueError, match="a hull piece needs its points"):
+        pc.Piece("hull")
+    big = pc.capsule(0.01, [0, 0, 0], [0, 0, 0.2]).scaled(2.0)
+    assert big.size == pytest.approx((0.02, 0.2)) and big.pos == pytest.approx((0, 0, 0.2))
