@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -38,6 +38,9 @@ from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.reader import Dataset, open_dataset
 from pz_dataset.schema import Category
+
+if TYPE_CHECKING:  # the sensor model is imported only when a reader uses it
+    from pz_dataset.observe.sensor import SensorConfig
 
 #: The paper's training mix weights: by subtype for deformables, else by category.
 PAPER_MIX_WEIGHTS: dict[str, float] = {
@@ -209,6 +212,13 @@ class SampleReader:
         frame: coordinates of every position of a sample: ``"camera"`` (the
             frame-0 camera's, as in the paper) or ``"world"`` (z up); see
             :mod:`pz_dataset.frames`.
+        sensor: a commodity RGB-D camera's noise
+            (:class:`pz_dataset.observe.sensor.SensorConfig`) applied to what the
+            model sees, or None for the exact observation: the frame-0 image gets
+            blur and RGB noise, the observed points are unprojected from the noisy
+            depth at their pixels, and points whose depth the sensor loses are
+            replaced by repeats of measured ones (with their tracks). Target
+            tracks, visibility and conditioning tracks stay exact.
         seed: base seed of every random draw.
         category, subtype, split: filters, as for :func:`pz_dataset.open`.
     """
@@ -217,7 +227,7 @@ class SampleReader:
                  frame_stride: int = 1, image_size: int | tuple[int, int] | None = 224,
                  normalize: bool = True, augment: AugmentConfig | None = None,
                  points_from: Literal["tracks", "depth"] = "tracks",
-                 frame: Frame = DEFAULT_FRAME, seed: int = 0,
+                 frame: Frame = DEFAULT_FRAME, sensor: SensorConfig | None = None, seed: int = 0,
                  category: str | list[str] | None = None, subtype: str | list[str] | None = None,
                  split: str | list[str] | None = None):
         if num_points < 1 or num_frames < 1 or frame_stride < 1:
@@ -238,6 +248,9 @@ class SampleReader:
         self.normalize = normalize
         self.augment = augment
         self.points_from = points_from
+        if sensor is not None:
+            sensor.validate()
+        self.sensor = sensor
         self.seed = int(seed)
         need = int(self.frames[-1]) + 1
         self._need, self._stride = need, frame_stride
@@ -355,7 +368,12 @@ class SampleReader:
             else:
                 points = tracks[0]
             to_world = self._pose(index, cache, base)
-            rgb = cache.read(f"{base}/rgb", slice(0, 1))[0] if self.image_size else None
+            rgb = cache.read(f"{base}/rgb", slice(0, 1))[0] \
+                if self.image_size or self.sensor else None
+            sel = None
+            if self.sensor is not None:
+                points, rgb, sel = self._sensed(cache, base, window("track_uv"), rgb, rng)
+                tracks, visible = tracks[:, sel], visible[:, sel]
         except Exception as exc:  # name the shard and episode, whatever broke
             raise ShardError(e.shard, e.episode_id,
                              f"cannot read sample ({type(exc).__name__}: {exc})") from exc
@@ -391,7 +409,7 @@ class SampleReader:
             A = (Rw @ rot.T / scale).astype(np.float32)
             b = (-(tw @ Rw + center) @ rot.T / scale).astype(np.float32)
         _affine(tracks, A, b, out=out["tracks"])
-        if self.points_from == "tracks":
+        if self.points_from == "tracks" and self.sensor is None:
             out["points"][...] = out["tracks"][0]
         else:
             _affine(points, A, b, out=out["points"])
@@ -406,8 +424,8 @@ class SampleReader:
             cond_out[:, :na] += rng.standard_normal(cond.shape, dtype=np.float32) * np.float32(
                 aug.cond_noise_std)
         out["visible"][...] = visible
-        out["point_idx"][...] = (np.concatenate([np.arange(a, b) for a, b in ranges])
-                                 if pick is None else pick)
+        pidx = np.concatenate([np.arange(a, b) for a, b in ranges]) if pick is None else pick
+        out["point_idx"][...] = pidx if sel is None else pidx[sel]
         out["cond_mask"][...] = np.arange(MAX_COND_TRACKS) < na
         out["center"][...] = center
         out["scale"][...] = scale
@@ -415,9 +433,34 @@ class SampleReader:
         out["to_world"][...] = to_world
         out["category"][...] = CATEGORY_INDEX[e.category]
         out["index"][...] = index
-        if rgb is not None:
+        if rgb is not None and self.image_size is not None:
             self._image(rgb, rng, out=out["image"])
         return out
+
+    def _sensed(self, cache: ChunkCache, base: str, uv: np.ndarray, rgb: np.ndarray,
+                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What a commodity RGB-D camera would have given of frame 0: the observed
+        points [m, world] unprojected from the noisy depth, the noisy image, and the
+        sample's point order ``sel`` (points with lost depth replaced by repeats of
+        measured ones; all of them kept when the sensor lost every one)."""
+        from pz_dataset.observe.sensor import apply_sensor_noise
+
+        d0 = cache.read(f"{base}/depth", slice(0, 1))[0]
+        K = cache.read(f"{base}/K")
+        cam0 = cache.read(f"{base}/cam_to_world", slice(0, 1))[0]
+        noisy_rgb, noisy_d = apply_sensor_noise(rgb, d0, K, rng, self.sensor)
+        col = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, d0.shape[1] - 1)
+        row = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, d0.shape[0] - 1)
+        z = noisy_d[row, col]
+        measured = np.flatnonzero(z > 0)
+        sel = np.arange(len(uv))
+        if 0 < len(measured) < len(uv):
+            lost = np.flatnonzero(z <= 0)
+            sel[lost] = rng.choice(measured, len(lost))
+        elif len(measured) == 0:
+            z = d0[row, col]
+        points = unproject(uv[sel], z[sel], K, cam0).astype(np.float32)
+        return points, noisy_rgb, sel
 
     def _pose(self, index: int, cache: ChunkCache, base: str) -> np.ndarray:
         """The 4x4 float64 map of episode ``index``'s sample frame to world [m]."""

@@ -15,6 +15,7 @@ from typing import Literal
 
 from pz_dataset.frames import DEFAULT_FRAME, Frame
 from pz_dataset.loader import AugmentConfig
+from pz_dataset.observe.sensor import SensorConfig
 
 __all__ = ["DEFAULT_TASK", "DataConfig", "OptimConfig", "RunConfig"]
 
@@ -49,6 +50,11 @@ class DataConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     #: apply the augmentations
     augment_enabled: bool = True
+    #: show the model what a commodity RGB-D camera would give (noisy depth and RGB,
+    #: lost depth; docs/loading.md "Sensor noise"); targets stay exact
+    sensor_noise: bool = False
+    #: the sensor's noise levels, used with sensor_noise
+    sensor: SensorConfig = field(default_factory=SensorConfig)
     #: DataLoader worker processes per training process
     num_workers: int = 4
 

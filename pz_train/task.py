@@ -162,7 +162,8 @@ def point_track_dataset(cfg: RunConfig, *, num_frames: int, image_size: int | No
     ds = (dataset_cls or PointTrackDataset)(
         d.path, num_points=d.num_points, num_frames=num_frames, frame_stride=d.frame_stride,
         image_size=image_size, augment=d.augment if d.augment_enabled else None,
-        frame=d.frame, seed=cfg.seed, category=d.category, subtype=d.subtype,
+        frame=d.frame, sensor=d.sensor if d.sensor_noise else None, seed=cfg.seed,
+        category=d.category, subtype=d.subtype,
         split=None if d.split == "all" else d.split, **kwargs)
     if len(ds) == 0:
         raise ValueError(f"{d.path}: no episodes in split {d.split!r}")

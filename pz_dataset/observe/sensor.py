@@ -14,7 +14,8 @@ commodity RGB-D camera (active stereo or structured light) would give:
 It is pure numpy and draws everything from the ``rng`` it is given, so one
 seed gives one noisy observation. The episode's exact ``depth``, ``rgb`` and
 ``tracks`` stay as they are: the loader calls this on the arrays it hands a
-model (see docs/rendering.md, "Sensor noise").
+model (``SampleReader(sensor=...)``, ``data.sensor_noise`` of ``pz train``; see
+docs/loading.md, "Sensor noise").
 """
 
 from __future__ import annotations
