@@ -69,6 +69,7 @@ lint: install
 docs: install
 	$(BIN)/python -m pz_dataset.schema --write docs/format.md
 	$(BIN)/python -m reference_model.params --write docs/reference_model.md
+	$(BIN)/python -m generators.docs docs/generators.md --write
 
 # Measure and rewrite docs/performance.md (minutes; not part of the tests).
 perf: install
