@@ -13,7 +13,7 @@ def test_timed_episodes_reports_every_part(tmp_path):
         "camera": {"height": 32, "width": 32}, "gates": {"min_points": 10}}})
     mean, metas, rejected = timed_episodes(gen, config, 2, str(tmp_path / "d"))
     assert len(metas) == 2 and all(m["generator"] == "test-scene" for m in metas)
-    assert {"simulate_s", "render_s", "track_s", "write_s", "total_s"} <= set(mean)
+    assert {"simulate_s", "render_s", "track_s", "write_s", "total_s", "cpu_s"} <= set(mean)
     assert all(v >= 0 for v in mean.values())
     assert mean["total_s"] >= mean["write_s"]
     assert sum(rejected.values()) >= 0

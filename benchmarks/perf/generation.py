@@ -28,8 +28,9 @@ def timed_episodes(gen, config, episodes: int, out: str, *, seed0: int = 0
     """Generate and write ``episodes`` accepted episodes from seed ``seed0`` on.
 
     Returns the mean seconds per part (the timings :func:`generators.episodes.make_episode`
-    returns beside each episode, plus ``write_s`` and ``total_s``), the accepted episodes'
-    meta, and the rejections."""
+    returns beside each episode, plus ``write_s``, ``total_s`` and ``cpu_s``, the CPU time
+    of this process per episode, which other jobs on the machine barely change), the
+    accepted episodes' meta, and the rejections."""
     from generators.episodes import make_episode
     from generators.registry import Rejected
 
@@ -39,7 +40,7 @@ def timed_episodes(gen, config, episodes: int, out: str, *, seed0: int = 0
     seed = seed0
     with DatasetWriter(out, episodes_per_shard=64) as writer:
         while len(metas) < episodes:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 made = make_episode(gen, config, seed=seed, episode_id=f"{gen.name}-{seed}")
             except Rejected as r:
@@ -54,6 +55,7 @@ def timed_episodes(gen, config, episodes: int, out: str, *, seed0: int = 0
                 parts[k].append(v)
             parts["write_s"].append(t2 - t1)
             parts["total_s"].append(t2 - t0)
+            parts["cpu_s"].append(time.process_time() - c0)
             metas.append(ep.meta)
             seed += 1
     return {k: float(np.mean(v)) for k, v in parts.items()}, metas, rejected
@@ -65,8 +67,8 @@ def measure(name: str, episodes: int, out: str) -> tuple[list[str], Counter]:
     gen = get_generator(name)
     mean, _, rejected = timed_episodes(gen, gen.config_cls(), episodes, f"{out}/{name}")
     row = [f"`{name}`", *(f"{mean[k]:.3f}" for k in ("simulate_s", "render_s", "track_s",
-                                                    "write_s", "total_s")),
-           "yes" if mean["total_s"] <= TARGET_S else "no",
+                                                    "write_s", "total_s", "cpu_s")),
+           "yes" if mean["cpu_s"] <= TARGET_S else "no",
            ", ".join(f"{k} {v}" for k, v in sorted(rejected.items())) or "-"]
     return row, rejected
 
@@ -80,18 +82,20 @@ def main() -> None:
     args = ap.parse_args()
     out = tempfile.mkdtemp(prefix="pz-gen-")
     # compile and cache Warp's kernel first, so that no episode pays for it
-    get_generator("test-scene").generate(get_generator("test-scene").config_cls(), seed=1,
-                                         episode_id="warm-up")
+    timed_episodes(get_generator("test-scene"), get_generator("test-scene").config_cls(), 1,
+                   f"{out}/warm-up")
     cal = calibration_ms()
     rows = [measure(name, args.episodes, out)[0] for name in GENERATORS]
     body = (f"{args.episodes} accepted episodes per generator at its default config "
             f"(224x224, T = 10), one process on one core, seconds per episode (mean). "
             f"Render = camera, ray casting and shading of all frames; track = exact tracks, "
-            f"visibility, conditioning and gates; write = zarr shard writing with checksums. "
-            f"Target: at most {TARGET_S:.0f} s per episode per core. Calibration before the "
+            f"visibility, conditioning and gates; write = zarr shard writing with checksums; "
+            f"total = wall time; CPU = the process's CPU time per episode (all its threads), "
+            f"which other jobs on a shared machine change little. Target: at most "
+            f"{TARGET_S:.0f} s of CPU per episode (one core). Calibration before the "
             f"runs: {cal:.0f} ms.\n\n"
-            + table(["generator", "simulate", "render", "track", "write", "total",
-                     f"<= {TARGET_S:.0f} s", "rejected seeds"], rows))
+            + table(["generator", "simulate", "render", "track", "write", "total", "CPU",
+                     f"<= {TARGET_S:.0f} s CPU", "rejected seeds"], rows))
     print(body)
     if not args.no_write:
         print("wrote", write_section("generation", "Generation speed", body))
