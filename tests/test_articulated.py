@@ -99,16 +99,6 @@ def test_same_seed_same_episode(family):
     assert a.equals(b)
 
 
-def test_every_config_key_is_documented():
-    from pathlib import Path
-
-    from pz_dataset.config import describe
-
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
-    for key, default, _ in describe(ArticulatedConfig):
-        assert f"| `{key}` | `{default}` |" in doc, key
-
-
 def test_contact_sheet_command(tmp_path):
     import subprocess
     import sys

@@ -194,16 +194,6 @@ def test_config_errors_are_clear():
         bad.validate()
 
 
-def test_every_config_key_is_documented():
-    from pathlib import Path
-
-    from pz_dataset.config import describe
-
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
-    for key, default, _ in describe(ClothConfig):
-        assert f"| `{key}` | `{default}` |" in doc, key
-
-
 def test_cli_subtype_and_batched_worlds(tmp_path):
     from pz_dataset.cli import main as pz
     from pz_dataset.io.reader import open_dataset

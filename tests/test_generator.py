@@ -120,16 +120,6 @@ def test_bad_config_file(tmp_path):
         load_config(TestSceneConfig, file=f)
 
 
-def test_every_config_key_is_documented():
-    from pathlib import Path
-
-    from pz_dataset.config import describe
-
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
-    for key, default, _ in describe(TestSceneConfig):
-        assert f"| `{key}` | `{default}` |" in doc, key
-
-
 def test_resume_refuses_a_different_config(tmp_path):
     from generators.runner import ConfigMismatchError, generate_dataset
 
@@ -145,7 +135,8 @@ def test_resume_refuses_a_different_config(tmp_path):
 
 
 def test_the_config_tables_of_the_docs_are_fresh():
-    """docs/generators.md's config tables are what `python -m generators.docs --write` makes."""
+    """docs/generators.md documents every config key of every generator, with its default:
+    its tables are what `python -m generators.docs --write` makes from the config classes."""
     from pathlib import Path
 
     from generators.docs import main, update_doc

@@ -116,16 +116,6 @@ def test_config_errors(override, message):
         load_config(RigidConfig, overrides=[override])
 
 
-def test_every_config_key_is_documented():
-    from pathlib import Path
-
-    from pz_dataset.config import describe
-
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
-    for key, default, _ in describe(RigidConfig):
-        assert f"| `{key}` | `{default}` |" in doc, key
-
-
 def test_cli_generates_rigid_and_counts_rejections(tmp_path):
     import json
     import subprocess
