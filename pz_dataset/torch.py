@@ -44,13 +44,13 @@ right for passes that draw each episode at most once per epoch.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler
 
-from pz_dataset.frames import Frame, check_frame
+from pz_dataset.frames import DEFAULT_FRAME, Frame, check_frame
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.loader import (
     PAPER_MIX_WEIGHTS,
@@ -58,6 +58,9 @@ from pz_dataset.loader import (
     SampleReader,
     mix_probabilities,
 )
+
+if TYPE_CHECKING:
+    from pz_dataset.observe.sensor import SensorConfig
 from pz_dataset.loader import denormalize as _denormalize
 
 __all__ = ["PAPER_MIX_WEIGHTS", "AugmentConfig", "CategoryMixSampler", "PointTrackDataset",
@@ -75,14 +78,33 @@ class PointTrackDataset(Dataset):
     """Training samples of a dataset folder.
 
     Arguments as :class:`pz_dataset.loader.SampleReader` (``frame="camera"`` or
-    ``"world"`` among them); ``ds[i]`` is one sample,
+    ``"world"``, ``augment``, ``sensor`` and the filters among them: an unknown
+    split, category or subtype raises ``ValueError``); ``ds[i]`` is one sample,
     ``ds[(i, epoch)]`` one sample at an explicit epoch, ``ds[(i, epoch, draw)]``
     the sample of draw ``draw`` of that epoch, ``ds[[k1, k2, ...]]`` a batch.
     """
 
-    def __init__(self, path: str, num_points: int = 2048, **kwargs: Any):
-        self.reader = SampleReader(path, num_points=num_points, **kwargs)
+    def __init__(self, path: str, num_points: int = 2048, *, num_frames: int = 10,
+                 frame_stride: int = 1, image_size: int | tuple[int, int] | None = 224,
+                 normalize: bool = True, augment: AugmentConfig | None = None,
+                 points_from: Literal["tracks", "depth"] = "tracks",
+                 frame: Frame = DEFAULT_FRAME, sensor: SensorConfig | None = None,
+                 seed: int = 0, category: str | list[str] | None = None,
+                 subtype: str | list[str] | None = None,
+                 split: str | list[str] | None = None):
+        self.reader = SampleReader(
+            path, num_points=num_points, num_frames=num_frames, frame_stride=frame_stride,
+            image_size=image_size, normalize=normalize, augment=augment,
+            points_from=points_from, frame=frame, sensor=sensor, seed=seed,
+            category=category, subtype=subtype, split=split)
         self.epoch = 0
+
+    def __repr__(self) -> str:
+        r = self.reader
+        return (f"PointTrackDataset({r.path!r}, {len(self)} episodes, num_points="
+                f"{r.num_points}, num_frames={len(r.frames)}, frame={r.frame!r}, "
+                f"image_size={r.image_size}, augment={'on' if r.augment else 'off'}, "
+                f"sensor={'on' if r.sensor else 'off'})")
 
     def __len__(self) -> int:
         return len(self.reader)

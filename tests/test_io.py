@@ -294,3 +294,29 @@ def test_resume_appends_without_duplicates(tmp_path):
     ref = make_dataset(tmp_path / "ref", num_episodes=5, seed=5)
     assert [e["checksum"] for e in ds.entries] == [
         e["checksum"] for e in pz_dataset.open(ref).entries]
+
+
+def test_filters_fail_loudly_on_values_that_do_not_exist(dataset_dir):
+    ds = pz_dataset.open(dataset_dir)
+    with pytest.raises(ValueError,
+                       match=r"unknown split 'tset'.*train \(\d+\).*did you mean 'test'"):
+        ds.filter(split="tset")
+    with pytest.raises(ValueError, match=r"unknown category 'cloth'.*deformable \(0\)"):
+        ds.filter(category="cloth")
+    with pytest.raises(ValueError, match=r"unknown subtype 'towel'.*test_scene \(6\)"):
+        pz_dataset.open(dataset_dir, subtype="towel")
+    with pytest.raises(ValueError, match="unknown split"):
+        ds.filter(split=["train", "training"])
+    assert len(ds.filter(split="test")) == sum(e.split == "test" for e in ds.entries)
+
+
+def test_slices_and_repr(dataset_dir):
+    ds = pz_dataset.open(dataset_dir)
+    part = ds[1:4]
+    assert type(part) is type(ds) and len(part) == 3
+    assert part.episode_ids == ds.episode_ids[1:4]
+    assert part[0].episode_id == ds[1].episode_id
+    assert len(ds[::2]) == (len(ds) + 1) // 2 and len(ds[10:]) == 0
+    text = repr(ds)
+    assert text.startswith("Dataset(") and f"{len(ds)} episodes" in text
+    assert "rigid: 6" in text and "splits={" in text

@@ -10,14 +10,17 @@ the info, indexing by position or id, iteration, :meth:`DatasetView.filter`, and
 
 from __future__ import annotations
 
+import difflib
 from abc import ABC, abstractmethod
+from collections import Counter
 from collections.abc import Iterator
-from typing import Literal, Self
+from typing import Literal, Self, overload
 
 from pz_dataset.episode import Episode
 from pz_dataset.io.layout import Location
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.metadata import DatasetInfo
+from pz_dataset.schema import Category, Split
 
 __all__ = ["VERIFY_LEVELS", "DatasetView"]
 
@@ -29,8 +32,10 @@ class DatasetView(ABC):
     """A read-only view of a dataset (or a filtered part of it).
 
     ``len(ds)``, ``for ep in ds``, ``ds[i]`` and ``ds["episode-id"]`` give
-    :class:`~pz_dataset.episode.Episode` objects whose arrays load on first use.
-    :meth:`filter` narrows the view by category, subtype or split.
+    :class:`~pz_dataset.episode.Episode` objects whose arrays load on first use;
+    ``ds[2:10]`` is a view of those episodes. :meth:`filter` narrows the view by
+    category, subtype or split (an unknown value raises ``ValueError`` listing
+    what there is); ``repr(ds)`` summarizes it.
 
     Attributes:
         container: ``"zarr"`` or ``"mcap"``.
@@ -63,8 +68,24 @@ class DatasetView(ABC):
         for i in range(len(self)):
             yield self[i]
 
-    def __getitem__(self, key: int | str) -> Episode:
+    @overload
+    def __getitem__(self, key: int | str) -> Episode: ...
+
+    @overload
+    def __getitem__(self, key: slice) -> Self: ...
+
+    def __getitem__(self, key: int | str | slice) -> Episode | Self:
+        if isinstance(key, slice):
+            return self._subset(self.entries[key])
         return self._episode(self.entries[self.index(key)])
+
+    def __repr__(self) -> str:
+        def counts(attr: str) -> str:
+            c = Counter(getattr(e, attr) for e in self.entries)
+            return "{" + ", ".join(f"{k}: {v}" for k, v in sorted(c.items())) + "}"
+
+        return (f"{type(self).__name__}({self.url!r}, {self.container}, {len(self)} episodes, "
+                f"categories={counts('category')}, splits={counts('split')})")
 
     def __contains__(self, episode_id: object) -> bool:
         return episode_id in self._by_id
@@ -93,9 +114,38 @@ class DatasetView(ABC):
     def filter(self, *, category: str | list[str] | None = None,
                subtype: str | list[str] | None = None,
                split: str | list[str] | None = None) -> Self:
-        """A view holding only the episodes that match every given filter."""
+        """A view holding only the episodes that match every given filter.
+
+        Raises:
+            ValueError: a category or split that does not exist, or subtypes none
+                of which an episode of this view has; the message lists the valid
+                values with their episode counts.
+        """
+        self._check_filter("category", category, [c.value for c in Category])
+        self._check_filter("split", split, [s.value for s in Split])
+        self._check_filter("subtype", subtype, None)
         return self._subset([e for e in self.entries if _match(e.category, category)
                              and _match(e.subtype, subtype) and _match(e.split, split)])
+
+    def _check_filter(self, field: str, wanted: str | list[str] | None,
+                      valid: list[str] | None) -> None:
+        """Refuse a filter value outside ``valid`` (None: the values this view holds)."""
+        if wanted is None:
+            return
+        values = [wanted] if isinstance(wanted, str) else list(wanted)
+        have = Counter(getattr(e, field) for e in self.entries)
+        allowed = set(valid) if valid is not None else set(have)
+        bad = [v for v in values if v not in allowed]
+        if valid is None and len(bad) < len(values):
+            bad = []  # an open set (subtypes): a list is fine while one of its values occurs
+        if bad:
+            listed = ", ".join(f"{k} ({have.get(k, 0)})" for k in sorted(allowed | set(have)))
+            what = "exist" if valid is not None else f"occur in {self.url}"
+            close = difflib.get_close_matches(bad[0], sorted(allowed), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise ValueError(f"unknown {field} {bad[0]!r}: the {field} values that {what} "
+                             f"are {listed or 'none (the view is empty)'} (episodes in "
+                             f"parentheses){hint}")
 
     def read_whole(self, key: int | str) -> Episode:
         """An episode with every array read now (a damaged array raises here)."""
