@@ -1,8 +1,9 @@
 """``pz bench``: run a model over a split, and print result tables.
 
-The options every benchmark command shares (``--data``, ``--split``,
+The options every benchmark command shares (the dataset ``DATA``, ``--split``,
 ``--split-file``, ``--samples``, ``--seed``, ``--num-points``, ``--no-progress``)
-are defined once, by the ``add_*_option`` functions here.
+are defined once, by the ``add_*_option`` functions here. Building the parser
+imports no model and no metric.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import json
 import logging
 
 from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES
+from pz_dataset.cli_common import add_dataset_argument, add_out_option, check_out, print_result
 
 log = logging.getLogger(__name__)
 
@@ -19,17 +21,16 @@ __all__ = ["add_data_option", "add_num_points_option", "add_progress_option",
            "add_samples_option", "add_seed_option", "add_split_options", "register"]
 
 
-def add_data_option(parser: argparse.ArgumentParser, *, positional: bool = False) -> None:
-    """The dataset: ``--data`` (required), or the positional ``data``."""
-    if positional:
-        parser.add_argument("data", help="dataset folder or URL")
-    else:
-        parser.add_argument("--data", required=True, help="dataset folder or URL")
+def add_data_option(parser: argparse.ArgumentParser, *, shift_to: str | None = None) -> None:
+    """The dataset: the positional ``DATA`` (``--data`` is its deprecated alias; see
+    :func:`pz_dataset.cli_common.add_dataset_argument`)."""
+    add_dataset_argument(parser, shift_to=shift_to)
 
 
 def add_split_options(parser: argparse.ArgumentParser, *, split_file: bool = True) -> None:
     """``--split`` (default test) and, unless ``split_file`` is False, ``--split-file``."""
-    parser.add_argument("--split", default="test", help="train, val, test or all")
+    parser.add_argument("--split", default="test", help="train, val, test or all (pz info "
+                        "DATA shows the episodes of each)")
     if split_file:
         parser.add_argument("--split-file", help="pinned split file (pz bench split): use its "
                             "episodes, points and S, and refuse a dataset that does not "
@@ -45,13 +46,13 @@ def add_samples_option(parser: argparse.ArgumentParser, *, default: int | None =
 
 def add_seed_option(parser: argparse.ArgumentParser) -> None:
     """``--seed`` of the models' samples (default 0)."""
-    parser.add_argument("--seed", type=int, default=0, help="seed of the samples (default 0)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the samples")
 
 
 def add_num_points_option(parser: argparse.ArgumentParser) -> None:
     """``--num-points``, benchmark points per scene (default :data:`DEFAULT_NUM_POINTS`)."""
     parser.add_argument("--num-points", type=int, default=DEFAULT_NUM_POINTS,
-                        help=f"benchmark points per scene (default {DEFAULT_NUM_POINTS})")
+                        help="benchmark points per scene")
 
 
 def add_progress_option(parser: argparse.ArgumentParser) -> None:
@@ -60,9 +61,10 @@ def add_progress_option(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_scene_options(parser: argparse.ArgumentParser, *, seed: bool = True,
-                       samples_help: str | None = None) -> None:
-    """The options of every command that goes over a split's scenes."""
-    add_data_option(parser)
+                       samples_help: str | None = None, then: str | None = None) -> None:
+    """The options of every command that goes over a split's scenes (``then``: the
+    positional argument after DATA, if any)."""
+    add_data_option(parser, shift_to=then)
     add_split_options(parser)
     add_samples_option(parser, help=samples_help)
     if seed:
@@ -73,12 +75,12 @@ def _add_scene_options(parser: argparse.ArgumentParser, *, seed: bool = True,
 
 def _add_workers_option(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument("--workers", type=int, default=1,
-                        help=f"processes that score scenes {what} (default 1: all in this "
+                        help=f"processes that score scenes {what} (1: all in this "
                              "process); the results are the same")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Entry point: adds ``pz bench`` to the ``pz`` command."""
+    """Score models on a dataset split, write predictions files, tables and leaderboards."""
     bench = subparsers.add_parser("bench", help="score models on a dataset split")
     sub = bench.add_subparsers(dest="bench_command", metavar="COMMAND", required=True)
     run = sub.add_parser("run", help="run a registered model over a split and score it")
@@ -86,7 +88,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _add_scene_options(run)
     run.add_argument("--emd-curves", action="store_true", help="EMD at every timestep too")
     run.add_argument("--limit", type=int, help="score only the first N scenes")
-    run.add_argument("--out", required=True, help="results JSON to write")
+    add_out_option(run, kind="file", what="the results JSON to write", suffixes=(".json",))
     _add_workers_option(run, "while the model predicts")
     run.set_defaults(func=_run)
     _register_submissions(sub)
@@ -95,15 +97,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     table.add_argument("--statistic", default="mean",
                        help="first, mean, medoid, oracle or pooled_median")
     table.add_argument("--format", choices=("markdown", "latex"), default="markdown",
-                       help="markdown (default) or latex (a booktabs table)")
+                       help="markdown or latex (a booktabs table)")
     table.set_defaults(func=_table)
     board = sub.add_parser("leaderboard", help="write a static HTML leaderboard of a folder "
                            "of results files")
     board.add_argument("results_dir", metavar="RESULTS_DIR", help="folder of results JSON files")
-    board.add_argument("--out", required=True, help="folder to write index.html and "
-                       "results.json to")
+    add_out_option(board, kind="folder", what="where index.html and results.json go "
+                   "(created)")
     board.set_defaults(func=_leaderboard)
     models = sub.add_parser("models", help="list the registered models")
+    models.add_argument("--json", action="store_true", help="print one JSON object (name and "
+                        "factory of every model) instead of one name a line")
     models.set_defaults(func=_models)
 
 
@@ -113,6 +117,7 @@ def _run(args: argparse.Namespace) -> int:
     from benchmarks.submission import resolve_samples
     from pz_dataset.io.reader import open_dataset
 
+    check_out(args.out, kind="file", suffixes=(".json",))
     try:
         model = get_model(args.model)
     except KeyError as exc:
@@ -138,8 +143,9 @@ def _report(results: dict, out: str, **extra) -> int:
 
     path = write_results(results, out)
     overall = {m: results["summary"]["mean"][m]["overall"] for m in ("mde", "chamfer", "emd")}
-    print(json.dumps({"out": str(path), "model": results["model"],
-                      "scenes": results["num_scenes"], "mean_overall_m": overall, **extra}))
+    print_result(json.dumps({"out": str(path), "model": results["model"],
+                             "scenes": results["num_scenes"], "mean_overall_m": overall,
+                             **extra}))
     return 0
 
 
@@ -151,7 +157,7 @@ def _table(args: argparse.Namespace) -> int:
     results = [json.loads(Path(p).read_text()) for p in args.results]
     fmt = latex_table if args.format == "latex" else markdown_table
     try:
-        print(fmt(results, args.statistic))
+        print_result(fmt(results, args.statistic))
     except ValueError as exc:
         log.error("%s", exc)
         return 2
@@ -161,19 +167,27 @@ def _table(args: argparse.Namespace) -> int:
 def _leaderboard(args: argparse.Namespace) -> int:
     from benchmarks.leaderboard import build_leaderboard
 
+    check_out(args.out, kind="folder")
     try:
         page = build_leaderboard(args.results_dir, args.out)
     except (FileNotFoundError, ValueError) as exc:
         log.error("%s", exc)
         return 2
-    print(json.dumps({"out": str(page)}))
+    print_result(json.dumps({"out": str(page)}))
     return 0
 
 
 def _models(args: argparse.Namespace) -> int:
-    from benchmarks.protocol import available_models
+    from importlib.metadata import entry_points
 
-    print("\n".join(available_models()))
+    from benchmarks.protocol import ENTRY_POINT_GROUP, available_models
+
+    if args.json:
+        factories = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+        print_result(json.dumps({"models": [{"name": n, "factory": factories[n]}
+                                            for n in available_models()]}))
+    else:
+        print_result("\n".join(available_models()))
     return 0
 
 
@@ -184,29 +198,32 @@ def _register_submissions(sub: argparse._SubParsersAction) -> None:
     pred.add_argument("--model", required=True, help="model name (pz bench models lists them)")
     _add_scene_options(pred)
     pred.add_argument("--limit", type=int, help="only the first N scenes")
-    pred.add_argument("--out", required=True, help="predictions folder (.zarr) to write")
+    add_out_option(pred, kind="folder", what="the predictions folder to write",
+                   suffixes=(".zarr",))
     pred.set_defaults(func=_predict)
-    score = sub.add_parser("score", help="validate a predictions file and score it")
-    score.add_argument("predictions", help="predictions folder (.zarr) or URL")
-    _add_scene_options(score, seed=False, samples_help=(
+    score = sub.add_parser("score", help="validate a predictions file and score it",
+                           usage="%(prog)s [options] DATA PREDICTIONS")
+    _add_scene_options(score, seed=False, then="predictions", samples_help=(
         f"S the file must hold per scene (default: the split file's, else "
         f"{DEFAULT_SAMPLES}); never taken from the file"))
+    score.add_argument("predictions", metavar="PREDICTIONS", nargs="?", default=None,
+                       help="the predictions folder (.zarr) or URL to score")
     score.add_argument("--emd-curves", action="store_true", help="EMD at every timestep too")
     score.add_argument("--max-bytes", type=int, help="refuse larger files (default: 10%% "
                        "over the raw float32 size of S samples of the split's scenes)")
-    score.add_argument("--out", required=True, help="results JSON to write")
+    add_out_option(score, kind="file", what="the results JSON to write", suffixes=(".json",))
     _add_workers_option(score, "once checked")
     score.set_defaults(func=_score)
     split = sub.add_parser("split", help="pin a split: write its episode ids and content "
                            "checksums to a versioned split file")
-    add_data_option(split, positional=True)
+    add_data_option(split)
     add_split_options(split, split_file=False)
     split.add_argument("--name", help="the split's name (default pointzero-SPLIT)")
     add_num_points_option(split)
     add_samples_option(split, default=DEFAULT_SAMPLES,
                        help=f"S, the samples per scene every entry is scored with (default "
                             f"{DEFAULT_SAMPLES})")
-    split.add_argument("--out", required=True, help="split file (JSON) to write")
+    add_out_option(split, kind="file", what="the split file to write", suffixes=(".json",))
     split.set_defaults(func=_split)
 
 
@@ -221,6 +238,7 @@ def _predict(args: argparse.Namespace) -> int:
     from benchmarks.submission import write_model_predictions
     from pz_dataset.io.reader import open_dataset
 
+    check_out(args.out, kind="folder", suffixes=(".zarr",))
     try:
         model = get_model(args.model)
         out = write_model_predictions(model, open_dataset(args.data), args.out,
@@ -234,7 +252,7 @@ def _predict(args: argparse.Namespace) -> int:
     except ValueError as exc:
         log.error("%s", exc)
         return 2
-    print(json.dumps({"out": out, "model": args.model}))
+    print_result(json.dumps({"out": out, "model": args.model}))
     return 0
 
 
@@ -242,6 +260,7 @@ def _score(args: argparse.Namespace) -> int:
     from benchmarks.submission import score_predictions
     from pz_dataset.io.reader import open_dataset
 
+    check_out(args.out, kind="file", suffixes=(".json",))
     try:
         results = score_predictions(args.predictions, open_dataset(args.data),
                                     split=args.split, split_file=_split_file(args),
@@ -259,6 +278,7 @@ def _split(args: argparse.Namespace) -> int:
     from benchmarks.splits import make_split_file, write_split_file
     from pz_dataset.io.reader import open_dataset
 
+    check_out(args.out, kind="file", suffixes=(".json",))
     try:
         pinned = make_split_file(open_dataset(args.data), split=args.split, name=args.name,
                                  num_points=args.num_points, samples=args.samples)
@@ -266,6 +286,6 @@ def _split(args: argparse.Namespace) -> int:
         log.error("%s", exc)
         return 2
     out = write_split_file(pinned, args.out)
-    print(json.dumps({"out": out, "name": pinned["name"], "episodes": len(pinned["episodes"]),
-                      "hash": pinned["hash"]}))
+    print_result(json.dumps({"out": out, "name": pinned["name"],
+                             "episodes": len(pinned["episodes"]), "hash": pinned["hash"]}))
     return 0

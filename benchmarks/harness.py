@@ -38,6 +38,7 @@ from benchmarks.splits import DEFAULT_NUM_POINTS, benchmark_points, entries_hash
 from benchmarks.stats import KIND, pointwise_medoid, summarize
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.view import DatasetView
+from pz_dataset.summary import empty_selection_message, split_counts
 
 log = logging.getLogger(__name__)
 
@@ -64,8 +65,19 @@ def select_entries(dataset: DatasetView, split: str, *, limit: int | None = None
         entries = list(view.entries)
     entries = entries[:limit] if limit else entries
     if not entries:
-        raise ValueError(f"{dataset.url}: no episodes in split {split!r}")
+        raise ValueError(empty_selection_message(
+            dataset.url, f"split {split!r}", dataset.entries,
+            fix=_split_fix(dataset.entries)))
     return view, entries
+
+
+def _split_fix(entries) -> str:
+    """What to do when a split is empty: name the splits that have episodes."""
+    present = [f"--split {s}" for s in split_counts(entries)]
+    if not present:
+        return "generate or convert episodes into the dataset first (pz generate)"
+    return (f"pass {' or '.join(present)} or --split all, or pin a split with "
+            "pz bench split DATA --split SPLIT")
 
 
 def _scene(ep, idx: np.ndarray) -> tuple[Scene, np.ndarray]:

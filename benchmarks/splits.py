@@ -32,6 +32,7 @@ import numpy as np
 
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.view import DatasetView
+from pz_dataset.summary import empty_selection_message
 
 __all__ = ["DEFAULT_NUM_POINTS", "DEFAULT_SAMPLES", "POINTS_RULE", "SPLIT_FILE_VERSION",
            "SplitFileError", "SplitMismatchError", "benchmark_points", "entries_hash",
@@ -94,7 +95,9 @@ def make_split_file(dataset: DatasetView, *, split: str = "test", name: str | No
     view = dataset if split == "all" else dataset.filter(split=split)
     entries = sorted(view.entries, key=lambda e: e.episode_id)
     if not entries:
-        raise ValueError(f"{dataset.url}: no episodes in split {split!r}")
+        raise ValueError(empty_selection_message(
+            dataset.url, f"split {split!r}", dataset.entries,
+            fix="pass --split with a split that has episodes, or --split all"))
     missing = [e.episode_id for e in entries if not e.checksum]
     if missing:
         raise ValueError(f"{dataset.url}: {len(missing)} episodes have no content checksum "

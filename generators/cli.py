@@ -1,4 +1,9 @@
-"""``pz generate <generator>``: the options every generator shares."""
+"""``pz generate <generator>``: the options every generator shares.
+
+Building the parser imports no generator (nor Warp, Newton or MuJoCo): a
+generator's module is imported when it runs, or when its ``--help`` lists its
+config keys.
+"""
 
 from __future__ import annotations
 
@@ -8,32 +13,44 @@ import json
 import logging
 
 from generators.cli_options import add_generator_options, check_run_options
-from generators.mix.command import add_mix_parser
-from generators.registry import GENERATORS, get_generator
-from generators.runner import check_run_size, generate_dataset
-from generators.sheet import contact_sheet
-from pz_dataset.config import ConfigError, describe, load_config, to_dict
+from generators.registry import GENERATORS
+from pz_dataset.cli_common import add_out_option, check_out, help_line, print_result
 
 log = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Entry point: adds ``pz generate`` to the ``pz`` command."""
-    gen = subparsers.add_parser("generate", help="generate episodes with a generator")
+    """Generate episodes with a generator into a dataset folder."""
+    from generators.mix.command import add_mix_parser
+
+    gen = subparsers.add_parser("generate", help=_doc_line(register),
+                                description=_doc_line(register))
     sub = gen.add_subparsers(dest="generator", metavar="GENERATOR", required=True)
     for name in sorted(GENERATORS):
-        g = get_generator(name)
-        keys = "\n".join(f"  {k} = {d}  {h}" for k, d, h in describe(g.config_cls))
-        p = sub.add_parser(name, help=(g.config_cls.__doc__ or "").strip().splitlines()[0],
-                           formatter_class=argparse.RawDescriptionHelpFormatter,
-                           epilog=f"config keys (--set KEY=VALUE):\n{keys}")
+        p = sub.add_parser(name, help=GENERATORS[name].summary,
+                           description=GENERATORS[name].summary,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+            epilog=lambda name=name: _config_epilog(name))
         add_generator_options(p)
-        known = _subtypes(g.config_cls)
-        if known:
-            p.add_argument("--subtype", action="append", metavar="|".join([*known, "all"]),
-                           help="subtype to generate (repeatable; default: all)")
+        p.add_argument("--subtype", action="append", metavar="SUBTYPE",
+                       help="subtype to generate (repeatable; 'all', the default, for every "
+                       "one; the config keys below list them as subtypes)")
         p.set_defaults(func=run)
     add_mix_parser(sub)
+
+
+def _doc_line(fn) -> str:
+    return help_line(fn.__doc__)
+
+
+def _config_epilog(name: str) -> str:
+    """The config keys of generator ``name`` (imports it: only for ``--help``)."""
+    from generators.registry import get_generator
+    from pz_dataset.config import describe
+
+    g = get_generator(name)
+    keys = "\n".join(f"  {k} = {d}  {h}" for k, d, h in describe(g.config_cls))
+    return f"config keys (--set KEY=VALUE):\n{keys}"
 
 
 def _subtypes(config_cls: type) -> tuple[str, ...]:
@@ -43,6 +60,10 @@ def _subtypes(config_cls: type) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from generators.registry import get_generator
+    from generators.runner import check_run_size, generate_dataset
+    from pz_dataset.config import ConfigError, load_config, to_dict
+
     g = get_generator(args.generator)
     try:
         config = load_config(g.config_cls, file=args.config, overrides=args.set)
@@ -51,6 +72,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if getattr(args, "subtype", None):
         default = _subtypes(g.config_cls)
+        if not default:
+            log.error("generator %s has no subtypes; leave out --subtype", args.generator)
+            return 2
         chosen = default if "all" in args.subtype else tuple(args.subtype)
         bad = sorted(set(chosen) - set(default))
         if bad:
@@ -58,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
             return 2
         config.subtypes = chosen
     if args.show_config:
-        print(json.dumps(to_dict(config), indent=2))
+        print_result(json.dumps(to_dict(config), indent=2))
         return 0
     try:  # before anything is created
         check_run_size(args.num_episodes, args.seed)
@@ -71,24 +95,28 @@ def run(args: argparse.Namespace) -> int:
     report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
                               seed=args.seed, episodes_per_shard=args.episodes_per_shard,
                               progress=not args.no_progress, workers=workers, ray=args.ray)
-    print(json.dumps({"out": args.out, **report.as_dict()}))
+    print_result(json.dumps({"out": args.out, **report.as_dict()}))
     return 1 if report.failed else 0
 
 
 def register_sheet(subparsers: argparse._SubParsersAction) -> None:
-    """Entry point: adds ``pz sheet`` (contact sheets of a generator's families)."""
-    p = subparsers.add_parser("sheet", help="render a contact sheet: one episode per family, "
-                              "first and last frame")
-    p.add_argument("generator", choices=sorted(GENERATORS))
-    p.add_argument("--out", required=True, help="PNG file to write")
-    p.add_argument("--seed", type=int, default=0)
+    """Render a contact sheet of a generator: one episode per family, first and last frame."""
+    p = subparsers.add_parser("sheet", help=_doc_line(register_sheet))
+    p.add_argument("generator", choices=sorted(GENERATORS), help="the generator")
+    add_out_option(p, kind="file", what="the PNG image to write", suffixes=(".png",))
+    p.add_argument("--seed", type=int, default=0, help="run seed")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
-                   help="override one config value")
-    p.add_argument("--columns", type=int, default=4)
+                   help="override one config value (JSON value; repeatable)")
+    p.add_argument("--columns", type=int, default=4, help="episodes per row")
     p.set_defaults(func=run_sheet)
 
 
 def run_sheet(args: argparse.Namespace) -> int:
+    from generators.registry import get_generator
+    from generators.sheet import contact_sheet
+    from pz_dataset.config import ConfigError, load_config
+
+    check_out(args.out, kind="file", suffixes=(".png",))
     g = get_generator(args.generator)
     try:
         config = load_config(g.config_cls, overrides=args.set)
@@ -96,5 +124,5 @@ def run_sheet(args: argparse.Namespace) -> int:
         log.error("%s", exc)
         return 2
     path = contact_sheet(g, config, args.out, seed=args.seed, columns=args.columns)
-    print(path)
+    print_result(path)
     return 0

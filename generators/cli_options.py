@@ -8,15 +8,15 @@ import logging
 from collections.abc import Mapping
 from typing import Any
 
-from generators.parallel import workers_option
-
 log = logging.getLogger("generators.cli")  # the name its messages have always carried
 
 __all__ = ["add_generator_options", "check_run_options"]
 
 #: (flags, argparse keywords) of the shared options, in --help order
 _OPTIONS: tuple[tuple[tuple[str, ...], dict[str, Any]], ...] = (
-    (("--out",), {"required": False, "help": "dataset folder (path or fsspec URL)"}),
+    (("--out",), {"required": False, "metavar": "DIR",
+                  "help": "folder: the dataset folder to create or extend (path or fsspec "
+                  "URL)"}),
     (("--num-episodes",), {"type": int, "default": 8, "help": "episodes to generate"}),
     (("--seed",), {"type": int, "default": 0,
                    "help": "run seed; episode seeds derive from it"}),
@@ -53,8 +53,16 @@ def add_generator_options(p: argparse.ArgumentParser, *,
 def check_run_options(args: argparse.Namespace, *, out_hint: str = "") -> int | None:
     """The options every generating command shares (``--out``, ``--episodes-per-shard``,
     ``--workers``): the worker count, or None after logging what is wrong."""
+    from generators.parallel import workers_option
+    from pz_dataset.cli_common import check_out
+
     if not args.out:
         log.error("--out is required%s", out_hint)
+        return None
+    try:
+        check_out(args.out, kind="folder")
+    except ValueError as exc:
+        log.error("%s", exc)
         return None
     if args.episodes_per_shard < 1:
         log.error("--episodes-per-shard must be >= 1")

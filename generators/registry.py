@@ -15,14 +15,21 @@ __all__ = ["GENERATORS", "Generator", "Rejected", "get_generator"]
 class _Entry:
     module: str
     attr: str
+    #: the one-line help of ``pz generate NAME`` (known without importing the module)
+    summary: str = ""
 
 
 #: Generator name -> where it lives (imported on first use).
 GENERATORS: dict[str, _Entry] = {
-    "test-scene": _Entry("generators.test_scene", "GENERATOR"),
-    "rigid": _Entry("generators.rigid", "GENERATOR"),
-    "cloth": _Entry("generators.cloth", "GENERATOR"),
-    "articulated": _Entry("generators.articulated", "GENERATOR"),
+    "test-scene": _Entry("generators.test_scene", "GENERATOR",
+                         "textured boxes and spheres moving rigidly (no simulator)"),
+    "rigid": _Entry("generators.rigid", "GENERATOR",
+                    "objects dropped or thrown onto a floor (MuJoCo)"),
+    "cloth": _Entry("generators.cloth", "GENERATOR",
+                    "garments on a table, grasped and folded, lifted, dropped or pushed "
+                    "(Newton)"),
+    "articulated": _Entry("generators.articulated", "GENERATOR",
+                          "one joint of a procedural articulated object moves (MuJoCo)"),
 }
 
 

@@ -8,17 +8,46 @@ The ground floor of the toolkit: it imports none of the other packages.
     >>> ep.tracks.shape                                # (T, N, 3) float32, meters, world
 """
 
-from pz_dataset.episode import Episode
-from pz_dataset.io.errors import DatasetFormatError, FormatVersionError, ShardError
-from pz_dataset.io.manifest import ManifestEntry
-from pz_dataset.io.mcap_episodes import McapDataset
-from pz_dataset.io.reader import Dataset, open_dataset
-from pz_dataset.io.view import DatasetView
-from pz_dataset.io.writer import DatasetWriter
-from pz_dataset.schema import EPISODE_FIELDS, FORMAT_VERSION, Category, SchemaError, Split
+from importlib import import_module
+
 from pz_dataset.version import __version__
 
-open = open_dataset  # noqa: A001  (pz_dataset.open is the documented entry point)
+#: public name -> the module that defines it; imported on first use (PEP 562), so
+#: that ``import pz_dataset.cli`` (the ``pz`` command) does not import zarr and numpy
+_LAZY = {
+    "Episode": "pz_dataset.episode",
+    "DatasetFormatError": "pz_dataset.io.errors",
+    "FormatVersionError": "pz_dataset.io.errors",
+    "ShardError": "pz_dataset.io.errors",
+    "ManifestEntry": "pz_dataset.io.manifest",
+    "McapDataset": "pz_dataset.io.mcap_episodes",
+    "Dataset": "pz_dataset.io.reader",
+    "open_dataset": "pz_dataset.io.reader",
+    "DatasetView": "pz_dataset.io.view",
+    "DatasetWriter": "pz_dataset.io.writer",
+    "EPISODE_FIELDS": "pz_dataset.schema",
+    "FORMAT_VERSION": "pz_dataset.schema",
+    "Category": "pz_dataset.schema",
+    "SchemaError": "pz_dataset.schema",
+    "Split": "pz_dataset.schema",
+}
+
+
+def __getattr__(name: str):
+    if name == "open":  # pz_dataset.open is the documented entry point
+        name_in, module = "open_dataset", _LAZY["open_dataset"]
+    elif name in _LAZY:
+        name_in, module = name, _LAZY[name]
+    else:
+        raise AttributeError(f"module 'pz_dataset' has no attribute {name!r}")
+    value = getattr(import_module(module), name_in)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "EPISODE_FIELDS",

@@ -1,100 +1,188 @@
 """The ``pz`` command.
 
 ``pz_dataset`` owns ``info``, ``validate``, ``stats``, ``repair``, ``convert``,
-``export`` and ``show``. Other
-packages add subcommands through the ``pz.commands`` entry-point group (each
-entry is a ``register(subparsers)`` function), so this module imports none of
-them.
+``export`` and ``show``. Other packages add subcommands through the
+``pz.commands`` entry-point group: each entry is a ``register(subparsers)``
+function named like the subcommand it adds, whose docstring's first line is that
+subcommand's one-line help. This module imports none of them, and ``pz`` loads a
+plugin only when its subcommand is asked for (``pz --help`` lists the others
+from their entry points' docstrings, read without importing their packages'
+heavy modules), so that ``pz --help`` and ``pz info`` start fast.
+
+Every command takes the dataset as its first positional argument, ``DATA``;
+results go to stdout, everything else (logs, progress) to stderr.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
-from importlib.metadata import entry_points
+from collections.abc import Sequence
+from importlib.metadata import EntryPoint, entry_points
+
+from pz_dataset.cli_common import (
+    PzParser,
+    add_dataset_argument,
+    add_episode_options,
+    add_out_option,
+    check_out,
+    configure_logging,
+    episode_keys,
+    help_line,
+    print_result,
+    progress_allowed,
+    results_to_stdout_only,
+)
 
 log = logging.getLogger("pz")
 
+#: the subcommands this module defines
+BUILTIN_COMMANDS = ("info", "validate", "stats", "repair", "convert", "export", "show")
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="pz", description="PointZero toolkit: generate, validate, inspect and "
-        "benchmark 3D point-track datasets")
-    parser.add_argument("-v", "--verbose", action="count", default=0,
-                        help="more log output (-vv for debug)")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    p = sub.add_parser("info", help="episodes, frames, points and bytes per category")
-    p.add_argument("path", help="dataset folder or fsspec URL")
+def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("info", help="episodes, frames, points and bytes per split, category "
+                       "and subtype")
+    add_dataset_argument(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of "
+                   "the tables")
     p.set_defaults(func=_cmd_info)
 
     p = sub.add_parser("validate", help="check schema, values, geometry and checksums")
-    p.add_argument("path", help="dataset folder or fsspec URL")
+    add_dataset_argument(p)
     p.add_argument("--no-arrays", action="store_true",
                    help="check info, manifest and shards only, not episode arrays")
     p.add_argument("--max-rows", type=int, default=200, help="findings to print at most")
+    p.add_argument("--json", action="store_true", help="print one JSON object (counts and "
+                   "every finding) instead of the report")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_validate)
 
     p = sub.add_parser("stats", help="PNG plots of motion, points and visibility")
-    p.add_argument("path", help="dataset folder or fsspec URL")
-    p.add_argument("--out", required=True, help="folder for the PNG files")
+    add_dataset_argument(p)
+    add_out_option(p, kind="folder", what="where the PNG files go (created)")
     p.add_argument("--max-episodes", type=int, default=2000,
                    help="episodes to read at most (evenly spaced)")
+    p.add_argument("--json", action="store_true", help="print one JSON object naming the "
+                   "files instead of one path a line")
     p.set_defaults(func=_cmd_stats)
 
     p = sub.add_parser("repair", help="adopt complete unlisted shards, drop unfinished "
                        "ones and unlisted episode groups, drop repeated manifest lines, "
                        "rebuild a damaged or stale info.json")
-    p.add_argument("path", help="dataset folder or fsspec URL")
+    add_dataset_argument(p)
     p.set_defaults(func=_cmd_repair)
 
     p = sub.add_parser("convert", help="convert between zarr datasets and folders of MCAP "
                        "episodes (lossless)")
-    p.add_argument("path", help="dataset folder, folder of MCAP episodes, or fsspec URL")
-    p.add_argument("--to", required=True, choices=("mcap", "zarr"))
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--episode", action="append", help="only this episode (repeatable)")
+    add_dataset_argument(p, help="dataset folder, folder of MCAP episodes, or fsspec URL")
+    p.add_argument("--to", required=True, choices=("mcap", "zarr"), help="container to write")
+    add_out_option(p, kind="folder", what="a folder of MCAP episodes (--to mcap) or a zarr "
+                   "dataset folder (--to zarr), created or extended")
+    add_episode_options(p, multiple=True, what="only this episode")
     p.add_argument("--no-viewing", action="store_true",
                    help="MCAP: arrays and metadata only, no Foxglove topics")
     p.add_argument("--episodes-per-shard", type=int, default=64, help="zarr: shard size")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_convert)
 
     p = sub.add_parser("export", help="write one episode for other tools (USD)")
     export = p.add_subparsers(dest="format", metavar="FORMAT", required=True)
     p = export.add_parser("usd", help="one episode as a USD stage: animated points, "
                           "conditioning tracks, actuators, camera (needs usd-core)")
-    p.add_argument("path", help="dataset folder or fsspec URL")
-    p.add_argument("--episode", required=True, help="episode id")
-    p.add_argument("--out", required=True,
-                   help="output file: .usda (text), .usdc / .usd (binary) or .usdz")
+    add_dataset_argument(p)
+    add_episode_options(p, what="the episode to export (default: the first)")
+    add_out_option(p, kind="file", what="the USD stage to write: .usda (text), .usdc / .usd "
+                   "(binary) or .usdz")
     p.add_argument("--color-by", choices=("instance", "displacement", "rgb"),
-                   default="instance", help="point colors (default: instance)")
+                   default="instance", help="point colors")
     p.add_argument("--point-width", type=float, default=None,
                    help="point diameter [m] (default: median neighbour spacing at frame 0)")
     p.set_defaults(func=_cmd_export_usd)
 
     p = sub.add_parser("show", help="contact sheet (PNG) or video (MP4) of one episode: "
                        "frames with tracks, conditioning tracks, depth, instances")
-    p.add_argument("path", help="dataset folder or fsspec URL")
-    which = p.add_mutually_exclusive_group()
-    which.add_argument("--episode", metavar="ID", help="episode id (default: the first)")
-    which.add_argument("--index", type=int, metavar="I", help="episode index in the manifest")
-    p.add_argument("--out", metavar="FILE.png", help="contact sheet image to write")
-    p.add_argument("--video", metavar="FILE.mp4", help="video to write (opencv, mp4v)")
+    add_dataset_argument(p)
+    add_episode_options(p, what="the episode to draw (default: the first)")
+    add_out_option(p, kind="file", what="contact sheet image to write (.png, or any "
+                   "format OpenCV encodes)", required=False)
+    add_out_option(p, kind="file", what="video to write (opencv, mp4v)", required=False,
+                   flag="--video", suffixes=(".mp4",))
     p.add_argument("--frames", type=int, metavar="K",
                    help="sheet: K evenly spaced frames (default: all)")
     p.add_argument("--max-tracks", type=int, default=300, metavar="N",
-                   help="tracks drawn at most, a seeded subsample (default: 300)")
+                   help="tracks drawn at most, a seeded subsample")
     p.add_argument("--color-by", choices=("time", "displacement"), default="time",
-                   help="track colors along the trail (default: time)")
+                   help="track colors along the trail")
     p.add_argument("--video-fps", type=float, metavar="FPS",
                    help="video frame rate (default: the episode's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the track subsample")
     p.set_defaults(func=_cmd_show)
 
+
+def _summary(ep: EntryPoint) -> str:
+    """A plugin subcommand's one-line help: its register function's docstring's first
+    line, read from the module's source without importing the module or its package."""
+    import ast
+    import importlib.util
+    from pathlib import Path
+
+    module, _, attr = ep.value.partition(":")
+    top, *rest = module.strip().split(".")
+    try:
+        spec = importlib.util.find_spec(top)  # a top-level name: found, not imported
+        if spec is None:
+            return ""
+        if rest:
+            base = Path(next(iter(spec.submodule_search_locations or ()))).joinpath(*rest)
+            path = base.with_suffix(".py") if base.with_suffix(".py").is_file() \
+                else base / "__init__.py"
+        else:
+            path = Path(spec.origin or "")
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+    except (ImportError, OSError, SyntaxError, ValueError, StopIteration):
+        return ""
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef) and node.name == attr.strip():
+            return help_line(ast.get_docstring(node))
+    return ""
+
+
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names: its first argument that is not an option (the top
+    level's options take no values)."""
+    for a in argv:
+        if a == "--":
+            return None
+        if not a.startswith("-"):
+            return a
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The ``pz`` parser. With ``argv``, only the plugin whose subcommand ``argv`` names
+    is loaded (every other plugin subcommand is a stub that lists it in the help);
+    without, every plugin is."""
+    from pz_dataset.version import __version__
+
+    parser = PzParser(
+        prog="pz", top_level=True, description="PointZero toolkit: generate, validate, inspect and "
+        "benchmark 3D point-track datasets. Results go to stdout, logs and progress to "
+        "stderr; every command takes the dataset as its first argument (DATA).")
+    parser.add_argument("--version", action="version", version=f"pz {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    _add_builtin_commands(sub)
+    wanted = None if argv is None else _command_in(argv)
     for ep in entry_points(group="pz.commands"):
+        if ep.name in BUILTIN_COMMANDS:
+            log.warning("pz: plugin %s may not replace the built-in %r", ep.value, ep.name)
+            continue
+        if argv is not None and wanted != ep.name:  # listed, not loaded
+            stub = sub.add_parser(ep.name, help=_summary(ep), add_help=False)
+            stub.set_defaults(func=None)
+            continue
         try:
             ep.load()(sub)
         except Exception as exc:  # a broken plugin must not break the other commands
@@ -103,23 +191,29 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args_list = sys.argv[1:] if argv is None else argv
-    verbosity = sum(a.count("v") for a in args_list if a.startswith("-v") and set(a[1:]) == {"v"})
-    verbosity += args_list.count("--verbose")
-    logging.basicConfig(level=[logging.WARNING, logging.INFO, logging.DEBUG][min(verbosity, 2)],
-                        format="%(levelname)s %(name)s: %(message)s")
-    parser = build_parser()
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    # logging for what parsing says (a deprecated flag), before the exact levels are known
+    configure_logging(0, quiet=bool({"-q", "--quiet"} & set(args_list)))
+    parser = build_parser(args_list)
     args = parser.parse_args(args_list)
+    configure_logging(args.verbose, args.quiet)
+    if hasattr(args, "no_progress") and (args.quiet or not progress_allowed()):
+        args.no_progress = True
     try:
-        return int(args.func(args) or 0)
+        with results_to_stdout_only():
+            return int(args.func(args) or 0)
     except KeyboardInterrupt:
         log.error("interrupted")
         return 130
+    except BrokenPipeError:  # stdout closed early (pz info DATA | head): not an error
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
     except ImportError as exc:
         log.error("%s; %s", exc, install_hint(exc))
         return 1
     except (OSError, RuntimeError, ValueError, KeyError) as exc:
-        log.error("%s", exc)
+        log.error("%s", exc.args[0] if isinstance(exc, KeyError) and exc.args else exc)
         return 1
 
 
@@ -142,32 +236,51 @@ def install_hint(exc: ImportError) -> str:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from pz_dataset.inspect import info_table
+    import json
+
+    from pz_dataset.inspect import info_summary, info_table
     from pz_dataset.io.reader import open_dataset
 
-    print(info_table(open_dataset(args.path)))
+    ds = open_dataset(args.data)
+    print_result(json.dumps(info_summary(ds)) if args.json else info_table(ds))
     return 0
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
+    import json
+
     from tqdm import tqdm
 
     from pz_dataset.validate import validate_dataset
 
-    report = validate_dataset(args.path, check_arrays=not args.no_arrays,
-                              progress=lambda it: tqdm(it, desc="validate", unit="ep"))
-    print(report.format(max_rows=args.max_rows))
+    report = validate_dataset(args.data, check_arrays=not args.no_arrays,
+                              progress=lambda it: tqdm(it, desc="validate", unit="ep",
+                                                       disable=args.no_progress))
+    if args.json:
+        print_result(json.dumps({
+            "path": args.data, "ok": report.ok, "episodes_checked": report.episodes_checked,
+            "errors": len(report.errors), "warnings": len(report.warnings),
+            "problems": [{"episode": p.episode, "field": p.field, "severity": p.severity,
+                          "message": p.message} for p in report.problems]}))
+    else:
+        print_result(report.format(max_rows=args.max_rows))
     return 0 if report.ok else 1
 
 
 def _cmd_stats(args: argparse.Namespace) -> int:
+    import json
+
     from pz_dataset.inspect import write_stats_plots
     from pz_dataset.io.reader import open_dataset
 
-    paths = write_stats_plots(open_dataset(args.path), args.out,
+    check_out(args.out, kind="folder")
+    paths = write_stats_plots(open_dataset(args.data), args.out,
                               max_episodes=args.max_episodes)
-    for p in paths:
-        print(p)
+    if args.json:
+        print_result(json.dumps({"out": str(args.out), "files": [str(p) for p in paths]}))
+    else:
+        for p in paths:
+            print_result(p)
     return 0
 
 
@@ -177,34 +290,67 @@ def _cmd_repair(args: argparse.Namespace) -> int:
     from pz_dataset.io.layout import INFO_FILE, MANIFEST_FILE, SHARDS_DIR, Location
     from pz_dataset.io.writer import DatasetWriter
 
-    loc = Location(args.path)
+    loc = Location(args.data)
     if not any(loc.exists(n) for n in (INFO_FILE, MANIFEST_FILE, SHARDS_DIR)):
         log.error("%s: not a dataset folder (no %s, %s or %s/); nothing to repair",
-                  args.path, INFO_FILE, MANIFEST_FILE, SHARDS_DIR)
+                  args.data, INFO_FILE, MANIFEST_FILE, SHARDS_DIR)
         return 2
-    with DatasetWriter(args.path, repair=True) as w:
+    with DatasetWriter(args.data, repair=True) as w:
         done = {k: v for k, v in w.repairs.items() if v}
-        print(json.dumps({"path": args.path, "episodes": w.num_committed, "repaired": done}))
+        print_result(json.dumps({"path": args.data, "episodes": w.num_committed,
+                                 "repaired": done}))
     return 0
+
+
+def select_episode_ids(ds, args: argparse.Namespace, *, default_first: bool = True
+                       ) -> list[str] | None:
+    """The episode ids ``--episode`` / ``--index`` select in ``ds`` (the first episode
+    when neither is given and ``default_first``, else None: all). Raises KeyError
+    naming what exists for an id or index the dataset does not have."""
+    from pz_dataset.summary import contents
+
+    keys = episode_keys(args)
+    if keys is None:
+        if not default_first:
+            return None
+        if len(ds) == 0:
+            raise KeyError(f"{ds.url}: the dataset has no episodes")
+        keys = [0]
+    ids = ds.episode_ids
+    out = []
+    for k in keys:
+        if isinstance(k, int):
+            if not -len(ids) <= k < len(ids):
+                raise KeyError(f"--index {k}: out of range; {ds.url} has "
+                               f"{contents(ds.entries)} (indices 0 to {len(ids) - 1})")
+            out.append(ids[k])
+        elif k in ds:
+            out.append(k)
+        else:
+            some = ", ".join(ids[:3]) + (", ..." if len(ids) > 3 else "")
+            raise KeyError(f"no episode {k!r} in {ds.url}, which has {contents(ds.entries)} "
+                           f"(ids {some or 'none'}); pass one of its ids or --index I")
+    return out
 
 
 def _cmd_export_usd(args: argparse.Namespace) -> int:
     from pz_dataset.export.usd import UsdExportError, export_usd
     from pz_dataset.io.reader import open_dataset
 
-    ds = open_dataset(args.path)
-    if args.episode not in ds:
-        some = ", ".join(ds.episode_ids[:3]) + (", ..." if len(ds) > 3 else "")
-        log.error("no episode %r in %s (%d episodes: %s)", args.episode, args.path, len(ds),
-                  some or "none")
+    check_out(args.out, kind="file", suffixes=(".usda", ".usdc", ".usd", ".usdz"))
+    ds = open_dataset(args.data)
+    try:
+        (eid,) = select_episode_ids(ds, args)
+    except KeyError as exc:
+        log.error("%s", exc.args[0])
         return 2
     try:
-        out = export_usd(ds[args.episode], args.out, color_by=args.color_by,
+        out = export_usd(ds[eid], args.out, color_by=args.color_by,
                          point_width=args.point_width)
     except UsdExportError as exc:
         log.error("%s", exc)
         return 2
-    print(out)
+    print_result(out)
     return 0
 
 
@@ -215,19 +361,20 @@ def _cmd_show(args: argparse.Namespace) -> int:
     if not (args.out or args.video):
         log.error("pz show: give --out FILE.png and/or --video FILE.mp4")
         return 2
-    ds = open_dataset(args.path)
-    key = args.episode if args.episode is not None else (args.index or 0)
+    check_out(args.out, kind="file")
+    check_out(args.video, kind="file", flag="--video", suffixes=(".mp4",))
+    ds = open_dataset(args.data)
     try:
-        ep = ds[key]
-    except (KeyError, IndexError) as exc:
-        some = ", ".join(ds.episode_ids[:3]) + (", ..." if len(ds) > 3 else "")
-        log.error("%s (%d episodes: %s)", exc.args[0], len(ds), some or "none")
+        (eid,) = select_episode_ids(ds, args)
+    except KeyError as exc:
+        log.error("%s", exc.args[0])
         return 2
+    ep = ds[eid]
     opts = {"color_by": args.color_by, "max_tracks": args.max_tracks, "seed": args.seed}
     if args.out:
-        print(write_sheet(ep, args.out, frames=args.frames, **opts))
+        print_result(write_sheet(ep, args.out, frames=args.frames, **opts))
     if args.video:
-        print(write_video(ep, args.video, fps=args.video_fps, **opts))
+        print_result(write_video(ep, args.video, fps=args.video_fps, **opts))
     return 0
 
 
@@ -236,15 +383,21 @@ def _cmd_convert(args: argparse.Namespace) -> int:
 
     from pz_dataset.convert import convert
 
+    check_out(args.out, kind="folder")
     try:
-        counts = convert(args.path, args.out, to=args.to, episodes=args.episode,
+        episodes = None
+        if episode_keys(args) is not None:
+            from pz_dataset.io.reader import open_dataset
+
+            episodes = select_episode_ids(open_dataset(args.data), args)
+        counts = convert(args.data, args.out, to=args.to, episodes=episodes,
                          viewing=not args.no_viewing,
                          episodes_per_shard=args.episodes_per_shard,
                          progress=not args.no_progress)
     except KeyError as exc:
         log.error("%s", exc.args[0])
         return 2
-    print(json.dumps({"out": args.out, "to": args.to, **counts}))
+    print_result(json.dumps({"out": args.out, "to": args.to, **counts}))
     return 0
 
 

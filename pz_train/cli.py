@@ -1,8 +1,8 @@
 """``pz train``: train PointZero or a learned baseline from a config file.
 
-    pz train --config reference_model/configs/pretrain_small.toml --data data/ --out runs/s
-    pz train --config baselines/configs/particleformer.toml --data data/ --out runs/pf
-    torchrun --nproc_per_node 8 -m pz_train.cli --config ... --data ... --out ...
+    pz train data/ --config reference_model/configs/pretrain_small.toml --out runs/s
+    pz train data/ --config baselines/configs/particleformer.toml --out runs/pf
+    torchrun --nproc_per_node 8 -m pz_train.cli data/ --config ... --out ...
 
 The config's ``task`` key (default ``pointzero``) says which model it trains
 (:func:`pz_train.task.load_run_config`). ``register(subparsers)`` is the
@@ -17,19 +17,31 @@ import json
 import logging
 import sys
 
+from pz_dataset.cli_common import (
+    PzParser,
+    add_dataset_argument,
+    add_out_option,
+    check_out,
+    configure_logging,
+    print_result,
+    results_to_stdout_only,
+)
+
 log = logging.getLogger(__name__)
 
 __all__ = ["add_train_options", "main", "register", "run"]
 
 
 def add_train_options(p: argparse.ArgumentParser) -> None:
-    """Options of ``pz train``."""
+    """Options of ``pz train`` (``p`` must be a :class:`PzParser`)."""
+    add_dataset_argument(p, required=False, help="dataset folder or fsspec URL (sets "
+                         "data.path; else the config's)")
     p.add_argument("--config", metavar="FILE",
                    help="JSON or TOML file of run config values; its task key picks the model")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
                    help="override one config value (JSON value; dotted keys; repeatable)")
-    p.add_argument("--data", help="dataset folder (sets data.path)")
-    p.add_argument("--out", help="run folder (sets out_dir)")
+    add_out_option(p, kind="folder", what="the run folder: checkpoints, logs, config (sets "
+                   "out_dir; else the config's)", required=False)
     p.add_argument("--steps", type=int, help="optimizer steps (sets steps)")
     p.add_argument("--resume", metavar="PATH",
                    help="checkpoint or run folder to resume from; 'auto' (default) resumes "
@@ -43,22 +55,28 @@ def add_train_options(p: argparse.ArgumentParser) -> None:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Entry point: adds ``pz train`` to the ``pz`` command."""
-    from pz_dataset.config import describe
-    from pz_train.config import RunConfig
-    from pz_train.task import available_tasks
-
-    keys = "\n".join(f"  {k} = {d}  {h}" for k, d, h in describe(RunConfig))
+    """Train PointZero or a learned baseline from a config file."""
     p = subparsers.add_parser("train", help="train PointZero or a learned baseline",
                               formatter_class=argparse.RawDescriptionHelpFormatter,
-                              epilog=f"config keys of every task (--set KEY=VALUE):\n{keys}\n"
-                              "plus each task's own sections: --show-config prints them all "
-                              "(docs/reference_model.md, docs/baselines.md)\n"
-                              f"tasks: {', '.join(available_tasks())}\n\n"
-                              "multi-GPU: torchrun --nproc_per_node N -m pz_train.cli "
-                              "[options]")
+                              epilog=_epilog)
     add_train_options(p)
     p.set_defaults(func=run)
+
+
+def _epilog() -> str:
+    """The config keys and tasks, for ``--help`` (imports no torch)."""
+    from importlib.metadata import entry_points
+
+    from pz_dataset.config import describe
+    from pz_train.config import TASK_GROUP, RunConfig
+
+    keys = "\n".join(f"  {k} = {d}  {h}" for k, d, h in describe(RunConfig))
+    tasks = sorted({ep.name for ep in entry_points(group=TASK_GROUP)})
+    return (f"config keys of every task (--set KEY=VALUE):\n{keys}\n"
+            "plus each task's own sections: --show-config prints them all "
+            "(docs/reference_model.md, docs/baselines.md)\n"
+            f"tasks: {', '.join(tasks)}\n\n"
+            "multi-GPU: torchrun --nproc_per_node N -m pz_train.cli DATA [options]")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
     from pz_dataset.config import ConfigError, to_dict
     from pz_train.task import load_run_config
 
+    check_out(args.out, kind="folder")
     overrides = list(args.set)
     for flag, key in (("data", "data.path"), ("out", "out_dir"), ("steps", "steps"),
                       ("init_from", "post.init_from")):
@@ -81,10 +100,11 @@ def run(args: argparse.Namespace) -> int:
         log.error("%s", exc)
         return 2
     if args.show_config:
-        print(json.dumps(to_dict(cfg), indent=2))
+        print_result(json.dumps(to_dict(cfg), indent=2))
         return 0
     if not cfg.data.path:
-        log.error("no training data: set data.path in the config or pass --data")
+        log.error("no training data: pass the dataset (pz train DATA ...) or set data.path "
+                  "in the config")
         return 2
     from pz_train.trainer import Trainer
 
@@ -95,24 +115,25 @@ def run(args: argparse.Namespace) -> int:
         trainer.close()
     if trainer.is_main:
         last = result.losses[-1] if result.losses else None
-        print(json.dumps({"out_dir": cfg.out_dir, "step": result.step, "loss": last,
-                          "checkpoint": str(result.checkpoint) if result.checkpoint else None,
-                          "stopped_early": result.stopped_early,
-                          "wall_s": round(result.wall_s, 3),
-                          "data_wait_fraction": round(result.data_wait_fraction, 4)}))
+        print_result(json.dumps({
+            "out_dir": cfg.out_dir, "step": result.step, "loss": last,
+            "checkpoint": str(result.checkpoint) if result.checkpoint else None,
+            "stopped_early": result.stopped_early, "wall_s": round(result.wall_s, 3),
+            "data_wait_fraction": round(result.data_wait_fraction, 4)}))
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m pz_train.cli [options]``: ``pz train`` without the ``pz`` command."""
-    parser = argparse.ArgumentParser(prog="pz_train.cli",
-                                     description="train PointZero or a learned baseline")
-    parser.add_argument("-v", "--verbose", action="count", default=1)
+    parser = PzParser(prog="pz_train.cli", top_level=True,
+                      description="train PointZero or a learned baseline")
     add_train_options(parser)
     args = parser.parse_args(argv)
-    logging.basicConfig(level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
-                        format="%(levelname)s %(name)s: %(message)s")
-    return run(args)
+    configure_logging(args.verbose + 1, args.quiet)  # INFO unless --quiet (as before)
+    if args.quiet:
+        args.no_progress = True
+    with results_to_stdout_only():
+        return run(args)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,10 @@ from typing import Literal
 
 from pz_dataset.loader import AugmentConfig
 
-__all__ = ["DEFAULT_TASK", "DataConfig", "OptimConfig", "RunConfig"]
+__all__ = ["DEFAULT_TASK", "TASK_GROUP", "DataConfig", "OptimConfig", "RunConfig"]
+
+#: the entry-point group of training tasks (:mod:`pz_train.task`)
+TASK_GROUP = "pointzero.tasks"
 
 #: the task of a config or checkpoint that names none: PointZero
 DEFAULT_TASK = "pointzero"

@@ -31,12 +31,11 @@ from torch import nn
 
 from pz_dataset.config import ConfigError, from_dict, load_config_data
 from pz_train.checkpoint import Checkpoint, load_checkpoint
-from pz_train.config import DEFAULT_TASK, RunConfig
+from pz_train.config import DEFAULT_TASK, TASK_GROUP, RunConfig
 
 __all__ = ["TASK_GROUP", "StepContext", "TrainTask", "available_tasks", "batch_to", "get_task",
            "load_run_config", "model_from_checkpoint", "point_track_dataset"]
 
-TASK_GROUP = "pointzero.tasks"
 
 
 @dataclass
@@ -165,7 +164,15 @@ def point_track_dataset(cfg: RunConfig, *, num_frames: int, image_size: int | No
         seed=cfg.seed, category=d.category, subtype=d.subtype,
         split=None if d.split == "all" else d.split, **kwargs)
     if len(ds) == 0:
-        raise ValueError(f"{d.path}: no episodes in split {d.split!r}")
+        from pz_dataset import open_dataset
+        from pz_dataset.summary import empty_selection_message
+
+        what = ", ".join(f"{k} {v!r}" for k, v in (("split", d.split), ("category", d.category),
+                                                   ("subtype", d.subtype)) if v)
+        raise ValueError(empty_selection_message(
+            d.path, what or "the dataset", open_dataset(d.path).entries,
+            fix="set data.split (train, val, test or all), data.category or data.subtype "
+            "to what the dataset has"))
     return ds
 
 

@@ -9,7 +9,10 @@ overlaps, skipping triangles that share a vertex with it.
 from __future__ import annotations
 
 import numpy as np
-import warp as wp
+
+from pz_dataset.observe.warp_init import quiet_warp
+
+wp = quiet_warp()  # Warp, initialized without its banner (in worker processes too)
 
 
 def mesh_edges(faces: np.ndarray) -> np.ndarray:

@@ -29,7 +29,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-import warp as wp
+
+from pz_dataset.observe.warp_init import quiet_warp
+
+wp = quiet_warp()  # Warp, initialized without its banner (in worker processes too)
 
 log = logging.getLogger(__name__)
 

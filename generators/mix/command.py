@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
 from typing import Any
 
 from generators.cli_options import add_generator_options, check_run_options
 from generators.mix.costs import COSTS_FILE, format_plan, load_costs
 from generators.mix.plan import PAPER_PARTS, MixRecipe, parse_frames, plan_mix, run_mix
+from pz_dataset.cli_common import print_result
 from pz_dataset.config import ConfigError, read_config_file, to_dict
 
 log = logging.getLogger("generators.mix")  # the name its messages have always carried
@@ -21,7 +23,7 @@ def add_mix_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
     """Adds ``pz generate mix`` to ``pz generate``'s subcommands."""
     parts = ", ".join(f"{p.name} {p.weight:g}" for p in PAPER_PARTS)
     p = subparsers.add_parser(
-        "mix", help="The paper's mix of deformable, articulated and rigid episodes.",
+        "mix", help="the paper's mix of deformable, articulated and rigid episodes",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Make the paper's category mix into one dataset folder: weights "
         f"(shares of frames) {parts}; about 42.67% deformable, 43.10% articulated, "
@@ -107,21 +109,22 @@ def run_command(args: argparse.Namespace) -> int:
         log.error("%s", exc)
         return 2
     if args.show_config:
-        print(json.dumps({p.name: to_dict(p.config) for p in plan}, indent=2))
+        print_result(json.dumps({p.name: to_dict(p.config) for p in plan}, indent=2))
         return 0
     costs = load_costs(args.costs)
     text = format_plan(plan, costs, requested=frames, costs_path=args.costs)
-    if args.dry_run:
-        print(text)
+    if args.dry_run:  # the plan is the result
+        print_result(text)
         return 0
     workers = check_run_options(args, out_hint=" (or --dry-run)")
     if workers is None:
         return 2
-    print(text, flush=True)
+    if not getattr(args, "quiet", False):  # the plan, before the run: on stderr
+        print(text, file=sys.stderr, flush=True)
     reports = run_mix(plan, args.out, workers=workers, ray=args.ray,
                       progress=not args.no_progress, episodes_per_shard=args.episodes_per_shard)
     totals = {k: sum(getattr(r, k) for r in reports.values())
               for k in ("written", "skipped", "failed")}
-    print(json.dumps({"out": args.out, **totals,
-                      "parts": {name: r.as_dict() for name, r in reports.items()}}))
+    print_result(json.dumps({"out": args.out, **totals,
+                             "parts": {name: r.as_dict() for name, r in reports.items()}}))
     return 1 if totals["failed"] else 0

@@ -22,10 +22,9 @@ _KERNEL = None
 
 def _warp():
     """Warp, imported on first use and kept quiet."""
-    import warp as wp
+    from pz_dataset.observe.warp_init import quiet_warp
 
-    wp.config.log_level = wp.LOG_ERROR  # no start-up banner
-    return wp
+    return quiet_warp()  # no banner, no module-load lines, no missing-driver warning
 
 
 def _kernel():
