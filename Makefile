@@ -45,12 +45,12 @@ demo: install
 	$(BIN)/pz bench split $(DEMO)/data --split all --name demo --num-points 1024 \
 		--out $(DEMO)/split.json
 	for m in static nearest-track; do \
-		$(BIN)/pz bench run --model $$m --data $(DEMO)/data --split-file $(DEMO)/split.json \
+		$(BIN)/pz bench run $(DEMO)/data --model $$m --split-file $(DEMO)/split.json \
 			--samples 10 --out $(DEMO)/results/$$m.json --no-progress || exit 1; \
 	done
-	$(BIN)/pz bench predict --model rigid-fit --data $(DEMO)/data --split-file $(DEMO)/split.json \
+	$(BIN)/pz bench predict $(DEMO)/data --model rigid-fit --split-file $(DEMO)/split.json \
 		--samples 10 --out $(DEMO)/submissions/rigid-fit.zarr --no-progress
-	$(BIN)/pz bench score $(DEMO)/submissions/rigid-fit.zarr --data $(DEMO)/data \
+	$(BIN)/pz bench score $(DEMO)/data $(DEMO)/submissions/rigid-fit.zarr \
 		--split-file $(DEMO)/split.json --out $(DEMO)/results/rigid-fit.json --no-progress
 	$(BIN)/pz bench table $(DEMO)/results/static.json $(DEMO)/results/nearest-track.json \
 		$(DEMO)/results/rigid-fit.json
@@ -74,6 +74,7 @@ docs: install
 perf: install
 	$(BIN)/python -m benchmarks.perf.compression
 	$(BIN)/python -m benchmarks.perf.loader
+	$(BIN)/python -m benchmarks.perf.cli
 
 # On a GPU machine: training and sampling throughput of the reference model.
 perf-gpu: install

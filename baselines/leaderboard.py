@@ -116,8 +116,8 @@ class Entry:
     def train_argv(self, root: Path, steps: int, num_points: int = NUM_POINTS,
                    log_every: int = 20) -> list[str]:
         sets = self.overrides(steps, num_points, log_every)
-        return ["train", "--config", str(REPO / self.config), "--data",
-                str(root / "data" / "train"), "--out", str(root / "runs" / self.name),
+        return ["train", str(root / "data" / "train"), "--config", str(REPO / self.config),
+                "--out", str(root / "runs" / self.name),
                 "--no-progress", *[x for s in sets for x in ("--set", s)]]
 
 
@@ -254,7 +254,7 @@ class Board:
         out = self.root / "results" / f"{name}.json"
         if out.is_file() and (after is None or out.stat().st_mtime > after.stat().st_mtime):
             return
-        self.run(["bench", "run", "--model", name, "--data", str(self.root / "data" / "heldout"),
+        self.run(["bench", "run", str(self.root / "data" / "heldout"), "--model", name,
                   "--split-file", str(self.split_file), "--samples", str(self.samples),
                   "--workers", str(self.workers), "--out", str(out), "--no-progress"],
                  env={"POINTZERO_ENTRY_CONFIG": str(self.entries_toml), "PZ_DEVICE": "cpu"})

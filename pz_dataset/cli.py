@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from importlib.metadata import EntryPoint, entry_points
 
 from pz_dataset.cli_common import (
+    OutPathError,
     PzParser,
     add_dataset_argument,
     add_episode_options,
@@ -212,6 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     except ImportError as exc:
         log.error("%s; %s", exc, install_hint(exc))
         return 1
+    except OutPathError as exc:  # a usage error, found before anything is written
+        log.error("%s", exc)
+        return 2
     except (OSError, RuntimeError, ValueError, KeyError) as exc:
         log.error("%s", exc.args[0] if isinstance(exc, KeyError) and exc.args else exc)
         return 1
@@ -239,9 +243,9 @@ def _cmd_info(args: argparse.Namespace) -> int:
     import json
 
     from pz_dataset.inspect import info_summary, info_table
-    from pz_dataset.io.reader import open_dataset
+    from pz_dataset.summary import open_listing
 
-    ds = open_dataset(args.data)
+    ds = open_listing(args.data)  # info and manifest only: no shard opened, no zarr
     print_result(json.dumps(info_summary(ds)) if args.json else info_table(ds))
     return 0
 
@@ -337,7 +341,7 @@ def _cmd_export_usd(args: argparse.Namespace) -> int:
     from pz_dataset.export.usd import UsdExportError, export_usd
     from pz_dataset.io.reader import open_dataset
 
-    check_out(args.out, kind="file", suffixes=(".usda", ".usdc", ".usd", ".usdz"))
+    check_out(args.out, kind="file")  # (export_usd names the extensions it writes)
     ds = open_dataset(args.data)
     try:
         (eid,) = select_episode_ids(ds, args)

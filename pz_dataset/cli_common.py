@@ -17,10 +17,10 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
-__all__ = ["PzHelpFormatter", "PzParser", "PzRawHelpFormatter", "add_dataset_argument",
-           "add_episode_options", "add_out_option", "check_out", "configure_logging",
-           "episode_keys", "help_line", "plain_text", "print_result", "progress_allowed",
-           "results_stream", "results_to_stdout_only"]
+__all__ = ["OutPathError", "PzHelpFormatter", "PzParser", "PzRawHelpFormatter",
+           "add_dataset_argument", "add_episode_options", "add_out_option", "check_out",
+           "configure_logging", "episode_keys", "help_line", "plain_text", "print_result",
+           "progress_allowed", "results_stream", "results_to_stdout_only"]
 
 log = logging.getLogger("pz")
 
@@ -193,23 +193,28 @@ def add_out_option(parser: argparse.ArgumentParser, *, kind: str, what: str,
                         help=f"{kind}: {what}{ends}")
 
 
+class OutPathError(ValueError):
+    """An output path of the wrong kind (a file for a folder, a folder for a file) or
+    suffix; the ``pz`` command exits with code 2 on it, as on any usage error."""
+
+
 def check_out(path: str | os.PathLike[str] | None, *, kind: str, flag: str = "--out",
               suffixes: Sequence[str] = ()) -> None:
-    """Raise ValueError when ``path`` is a folder where a file is wanted or a file where
-    a folder is wanted (``kind``), or lacks one of ``suffixes``. URLs are checked for
-    their suffix only."""
+    """Raise :class:`OutPathError` (a ValueError) when ``path`` is a folder where a file
+    is wanted or a file where a folder is wanted (``kind``), or lacks one of
+    ``suffixes``. URLs are checked for their suffix only."""
     if path is None:
         return
     p = os.fspath(path)
     ends = f" ending in {' or '.join(suffixes)}" if suffixes else ""
     local = "://" not in p
     if kind == "file" and local and (os.path.isdir(p) or p.endswith(os.sep)):
-        raise ValueError(f"{flag} {p}: is a folder; this command writes a file there "
+        raise OutPathError(f"{flag} {p}: is a folder; this command writes a file there "
                          f"(give a file name{ends})")
     if kind == "folder" and local and os.path.isfile(p):
-        raise ValueError(f"{flag} {p}: is a file; this command writes a folder there")
+        raise OutPathError(f"{flag} {p}: is a file; this command writes a folder there")
     if suffixes and not p.rstrip("/").lower().endswith(tuple(s.lower() for s in suffixes)):
-        raise ValueError(f"{flag} {p}: expected a {kind}{ends}")
+        raise OutPathError(f"{flag} {p}: expected a {kind}{ends}")
 
 
 _RESULTS: TextIO | None = None

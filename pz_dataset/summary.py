@@ -2,16 +2,19 @@
 
 Error messages that find nothing (an empty split, an unknown episode) say what
 exists with these, so that the user sees the fix. This module imports nothing
-heavy (no numpy, no zarr).
+heavy (no numpy, no zarr); :func:`open_listing` reads a dataset's info and
+manifest without opening a shard (``pz info``).
 """
 
 from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Iterable
+from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["category_counts", "contents", "empty_selection_message", "split_counts"]
+__all__ = ["DatasetListing", "category_counts", "contents", "empty_selection_message",
+           "open_listing", "split_counts"]
 
 #: the order splits are listed in; other split names follow, sorted
 _SPLIT_ORDER = ("train", "val", "test")
@@ -58,3 +61,37 @@ def empty_selection_message(where: str, what: str, entries: Iterable[Any], *,
         present = list(split_counts(entries))
         fix = f"choose a split that has episodes ({', '.join(present)}) or 'all'"
     return f"{msg}; {fix}" if fix else msg
+
+
+@dataclass(frozen=True)
+class DatasetListing:
+    """A dataset's info and manifest, without its arrays: what ``pz info`` needs.
+
+    Attributes:
+        url: the dataset's location.
+        info: its :class:`pz_dataset.io.metadata.DatasetInfo`.
+        entries: its manifest entries, in manifest order.
+    """
+
+    url: str
+    info: Any
+    entries: tuple[Any, ...]
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+
+def open_listing(path_or_url: str) -> Any:
+    """The info and manifest of the dataset at ``path_or_url`` (a
+    :class:`DatasetListing`), read without opening a shard, so without importing
+    zarr; a folder of MCAP episodes opens as its :class:`McapDataset`."""
+    from pz_dataset.io.layout import Location
+    from pz_dataset.io.mcap_episodes import McapDataset, is_mcap_folder
+    from pz_dataset.io.metadata import read_info, read_manifest
+
+    loc = Location(path_or_url)
+    if is_mcap_folder(loc):
+        return McapDataset.open(loc)
+    info = read_info(loc)
+    _, entries = read_manifest(loc)
+    return DatasetListing(loc.url, info, tuple(entries))

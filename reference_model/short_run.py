@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else out / "run"
     sets = [x for kv in args.set for x in ("--set", kv)]
     t0 = time.perf_counter()
-    rc = train_main(["--config", args.config, "--data", args.train, "--out", str(run_dir),
+    rc = train_main([args.train, "--config", args.config, "--out", str(run_dir),
                      "--resume", "none", "--no-progress", *sets])
     if rc:
         return rc
