@@ -176,7 +176,11 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     _add_builtin_commands(sub)
     wanted = None if argv is None else _command_in(argv)
-    for ep in entry_points(group="pz.commands"):
+    plugins = list(entry_points(group="pz.commands"))
+    if wanted is not None and wanted not in BUILTIN_COMMANDS and wanted not in {
+            ep.name for ep in plugins}:
+        argv = None  # a plugin may name its subcommand otherwise: load them all
+    for ep in plugins:
         if ep.name in BUILTIN_COMMANDS:
             log.warning("pz: plugin %s may not replace the built-in %r", ep.value, ep.name)
             continue
