@@ -169,9 +169,10 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     from pz_dataset.version import __version__
 
     parser = PzParser(
-        prog="pz", top_level=True, description="PointZero toolkit: generate, validate, inspect and "
-        "benchmark 3D point-track datasets. Results go to stdout, logs and progress to "
-        "stderr; every command takes the dataset as its first argument (DATA).")
+        prog="pz", top_level=True,
+        description="PointZero toolkit: generate, validate, inspect and benchmark 3D "
+        "point-track datasets. Results go to stdout, logs and progress to stderr; every "
+        "command takes the dataset as its first argument (DATA).")
     parser.add_argument("--version", action="version", version=f"pz {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     _add_builtin_commands(sub)

@@ -117,41 +117,58 @@ class PzParser(argparse.ArgumentParser):
         return ns, rest
 
 
+class _DataPositional(argparse.Action):
+    """``DATA``: sets ``data`` and remembers it was given positionally."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        namespace.data = values
+        namespace._data_positional = values
+
+
+class _DataFlag(argparse.Action):
+    """``--data DATA``, deprecated: warns, sets ``data`` and remembers the flag."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        log.warning("%s: --data is deprecated and goes in %s; pass the dataset as the "
+                    "first argument: %s %s ...", parser.prog, DATA_FLAG_REMOVED_IN,
+                    parser.prog, values)
+        namespace.data = values
+        namespace._data_flag = values
+
+
 def add_dataset_argument(parser: argparse.ArgumentParser, *, required: bool = True,
                          help: str = "dataset folder or fsspec URL",
                          shift_to: str | None = None) -> None:
     """The dataset, ``DATA``: the first positional argument of every command.
 
     ``--data DATA`` is its deprecated alias (warns; removed in
-    :data:`DATA_FLAG_REMOVED_IN`). ``shift_to`` names a positional argument that
-    follows ``DATA``: when only one positional and ``--data`` are given (the old
-    form ``pz bench score PREDICTIONS --data DATA``), that positional goes there.
-    ``parser`` must be a :class:`PzParser`, which resolves the two after parsing.
+    :data:`DATA_FLAG_REMOVED_IN`). Both set ``args.data``. On a :class:`PzParser`
+    (every parser of the ``pz`` tree) the two are also checked after parsing: given
+    both, they must agree; ``required`` makes one of them necessary; and
+    ``shift_to`` names a positional argument that follows ``DATA``: when only one
+    positional and ``--data`` are given (the old form ``pz bench score PREDICTIONS
+    --data DATA``), that positional goes there.
     """
-    parser.add_argument("data", metavar="DATA", nargs="?", default=None,
+    parser.add_argument("data", metavar="DATA", nargs="?", default=argparse.SUPPRESS,
+                        action=_DataPositional,
                         help=help + ("" if required else " (optional)"))
-    parser.add_argument("--data", dest="data_flag", metavar="DATA", default=None,
+    parser.add_argument("--data", dest="data", metavar="DATA", default=None, action=_DataFlag,
                         help=f"deprecated: pass DATA as the first argument (--data goes "
                         f"in {DATA_FLAG_REMOVED_IN})")
-    if not isinstance(parser, PzParser):
-        raise TypeError("add_dataset_argument needs a PzParser")
-    parser._dataset_arg = {"required": required, "shift_to": shift_to}
+    if isinstance(parser, PzParser):
+        parser._dataset_arg = {"required": required, "shift_to": shift_to}
 
 
 def _resolve_dataset(parser: argparse.ArgumentParser, ns: argparse.Namespace, *,
                      required: bool, shift_to: str | None) -> None:
-    flag = getattr(ns, "data_flag", None)
-    if hasattr(ns, "data_flag"):
-        del ns.data_flag
+    pos = vars(ns).pop("_data_positional", None)
+    flag = vars(ns).pop("_data_flag", None)
     if flag is not None:
-        msg = (f"{parser.prog}: --data is deprecated and goes in {DATA_FLAG_REMOVED_IN}; "
-               f"pass the dataset as the first argument: {parser.prog} {flag} ...")
-        log.warning("%s", msg)
-        if shift_to is not None and ns.data is not None and getattr(ns, shift_to) is None:
-            setattr(ns, shift_to, ns.data)
-            ns.data = None
-        if ns.data is not None and ns.data != flag:
-            parser.error(f"the dataset is given twice ({ns.data!r} and --data {flag!r})")
+        if shift_to is not None and pos is not None and getattr(ns, shift_to) is None:
+            setattr(ns, shift_to, pos)  # the old order: PREDICTIONS --data DATA
+            pos = None
+        if pos is not None and pos != flag:
+            parser.error(f"the dataset is given twice ({pos!r} and --data {flag!r})")
         ns.data = flag
     if required and ns.data is None:
         parser.error("the dataset DATA is required (a dataset folder or fsspec URL)")
@@ -261,8 +278,7 @@ _HANDLER: logging.Handler | None = None
 
 def configure_logging(verbose: int = 0, quiet: bool = False) -> int:
     """Log to stderr at WARNING (``verbose`` 1: INFO, 2: DEBUG; ``quiet``: ERROR);
-    returns the level. Progress bars (tqdm) are switched off when ``quiet`` or when
-    stderr is not a terminal, in this process and its worker processes."""
+    returns the level. (Progress bars: :func:`progress_allowed`.)"""
     global _HANDLER
     level = logging.ERROR if quiet else [logging.WARNING, logging.INFO,
                                          logging.DEBUG][min(max(verbose, 0), 2)]
@@ -273,14 +289,13 @@ def configure_logging(verbose: int = 0, quiet: bool = False) -> int:
         root.addHandler(_HANDLER)
     root.setLevel(level)
     logging.captureWarnings(True)
-    if quiet or not progress_allowed():
-        os.environ["TQDM_DISABLE"] = "1"
     return level
 
 
 def progress_allowed() -> bool:
-    """Whether progress bars may be drawn: stderr is a terminal and the ``pz`` command
-    was not run with ``--quiet``."""
+    """Whether progress bars may be drawn: stderr is a terminal and ``TQDM_DISABLE``
+    is not set. (The ``pz`` command turns its commands' ``--no-progress`` on when
+    not, and with ``--quiet``.)"""
     if os.environ.get("TQDM_DISABLE", "") not in ("", "0", "false", "False"):
         return False
     try:

@@ -24,6 +24,7 @@ from pz_dataset.cli_common import (
     check_out,
     configure_logging,
     print_result,
+    progress_allowed,
     results_to_stdout_only,
 )
 
@@ -130,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     add_train_options(parser)
     args = parser.parse_args(argv)
     configure_logging(args.verbose + 1, args.quiet)  # INFO unless --quiet (as before)
-    if args.quiet:
+    if args.quiet or not progress_allowed():  # no bar into a log file
         args.no_progress = True
     with results_to_stdout_only():
         return run(args)

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from pz_dataset import cli
-from pz_dataset.cli_common import add_out_option, check_out, plain_text
+from pz_dataset.cli_common import add_dataset_argument, add_out_option, check_out, plain_text
 
 SMALL = ["--set", "observer.camera.height=40", "--set", "observer.camera.width=48",
          "--set", "num_frames=5", "--set", "observer.gates.min_points=30"]
@@ -170,7 +170,11 @@ def test_dataset_is_positional_everywhere_and_data_flag_warns(caplog):
         args = parser.parse_args(["bench", "run", "--model", "m", "--data", "D", "--out",
                                   "r.json"])
     assert args.data == "D" and "--data is deprecated" in caplog.text
-    assert not hasattr(args, "data_flag")
+    assert not hasattr(args, "_data_flag") and not hasattr(args, "_data_positional")
+    plain = argparse.ArgumentParser()  # a plain parser (a plugin's own tests) works too
+    add_dataset_argument(plain)
+    assert plain.parse_args(["D"]).data == "D" and plain.parse_args(["--data", "E"]).data == "E"
+    assert plain.parse_args([]).data is None
     old = parser.parse_args(["bench", "score", "P", "--data", "D", "--out", "r.json"])
     assert (old.data, old.predictions) == ("D", "P")
     with pytest.raises(SystemExit):

@@ -1,6 +1,7 @@
 """Start-up time of the ``pz`` command: ``pz --help``, ``pz --version``, ``pz info``.
 
-Usage: ``python -m benchmarks.perf.cli [--data DIR] [--runs 7] [--no-write]``
+Usage: ``python -m benchmarks.perf.cli [--data DIR] [--runs 7] [--no-write]
+[--baseline-python PYTHON [--baseline-label TEXT]]``
 
 Each command runs as a user runs it, in a fresh process, ``--runs`` times; the
 table gives the median and the fastest wall time. *Warm* runs use the bytecode
@@ -55,8 +56,11 @@ print(json.dumps(sorted(m for m in {heavy!r} if m in sys.modules)), file=sys.std
 def _run(argv: list[str], env: dict[str, str], python: str | None = None) -> float:
     t = time.perf_counter()
     # pz_dataset.cli, not pz_dataset: a baseline checkout may predate python -m pz_dataset
+    # from a neutral folder: python -m puts the working folder first on sys.path, and a
+    # checkout there would shadow the environment's own installed packages
     proc = subprocess.run([python or sys.executable, "-m", "pz_dataset.cli", *argv], env=env,
-                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                          cwd=tempfile.gettempdir())
     wall = time.perf_counter() - t
     if proc.returncode != 0:
         raise RuntimeError(f"pz {' '.join(argv)} failed: {proc.stderr.strip()[-500:]}")
@@ -66,7 +70,7 @@ def _run(argv: list[str], env: dict[str, str], python: str | None = None) -> flo
 def heavy_imports(argv: list[str]) -> list[str]:
     """The :data:`HEAVY` libraries ``pz argv`` imports."""
     proc = subprocess.run([sys.executable, "-c", _PROBE.format(heavy=HEAVY), *argv],
-                          capture_output=True, text=True, check=True)
+                          capture_output=True, text=True, check=True, cwd=tempfile.gettempdir())
     return json.loads(proc.stderr.strip().splitlines()[-1])
 
 
@@ -100,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline-python", metavar="PYTHON",
                     help="also time the warm runs with this interpreter (another checkout's "
                     "environment, e.g. the commit before a change) for a 'before' column")
+    ap.add_argument("--baseline-label", metavar="TEXT",
+                    help="what the baseline is, for the doc (default: its interpreter's path)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="pz-perf-cli-") as tmp:
         data = args.data or _dataset(Path(tmp))
@@ -136,8 +142,9 @@ def main(argv: list[str] | None = None) -> int:
         "Plugin subcommands (`generate`, `bench`, `train`, `sheet`) are loaded only when "
         "named, so `pz --help` imports none of them; `pz info` reads the info file and "
         "the manifest without opening a shard (no zarr)."
-        + (f" The last column times the warm runs of `{args.baseline_python}` (the "
-           "baseline environment) the same way.\n\n" if args.baseline_python else "\n\n")
+        + (f" The last column times the warm runs of the baseline, "
+           f"{args.baseline_label or args.baseline_python}, the same way ('fails': it has "
+           "no such command).\n\n" if args.baseline_python else "\n\n")
         + table(["command", "warm median", "warm min", "cold median", "cold min",
                  "heavy imports", *(["baseline warm median"] if args.baseline_python
                                     else [])], rows))
