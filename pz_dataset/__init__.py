@@ -9,8 +9,21 @@ The ground floor of the toolkit: it imports none of the other packages.
 """
 
 from importlib import import_module
+from typing import TYPE_CHECKING
 
 from pz_dataset.version import __version__
+
+if TYPE_CHECKING:  # what type checkers and IDEs see; at run time, _LAZY below
+    from pz_dataset.episode import Episode
+    from pz_dataset.io.errors import DatasetFormatError, FormatVersionError, ShardError
+    from pz_dataset.io.manifest import ManifestEntry
+    from pz_dataset.io.mcap_episodes import McapDataset
+    from pz_dataset.io.reader import Dataset, open_dataset
+    from pz_dataset.io.view import DatasetView
+    from pz_dataset.io.writer import DatasetWriter
+    from pz_dataset.schema import EPISODE_FIELDS, FORMAT_VERSION, Category, SchemaError, Split
+
+    open = open_dataset  # noqa: A001
 
 #: public name -> the module that defines it; imported on first use (PEP 562), so
 #: that ``import pz_dataset.cli`` (the ``pz`` command) does not import zarr and numpy
