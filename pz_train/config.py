@@ -17,7 +17,10 @@ from pz_dataset.frames import DEFAULT_FRAME, Frame
 from pz_dataset.loader import AugmentConfig
 from pz_dataset.observe.sensor import SensorConfig
 
-__all__ = ["DEFAULT_TASK", "DataConfig", "OptimConfig", "RunConfig"]
+__all__ = ["DEFAULT_TASK", "TASK_GROUP", "DataConfig", "OptimConfig", "RunConfig"]
+
+#: the entry-point group of training tasks (:mod:`pz_train.task`)
+TASK_GROUP = "pointzero.tasks"
 
 #: the task of a config or checkpoint that names none: PointZero
 DEFAULT_TASK = "pointzero"
