@@ -1,4 +1,5 @@
-"""The cloth generator: Newton VBD simulation, grasps, gates, episodes (small meshes)."""
+"""The cloth generator: Newton Style3D/VBD simulation, physics, grasps, gates, episodes
+(small meshes)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from generators.cloth import GENERATOR, ClothConfig  # noqa: E402
 from generators.cloth.actions import boundary_loop, grasp_candidates  # noqa: E402
 from generators.cloth.garments import GarmentConfig, make_garment  # noqa: E402
 from generators.cloth.quality import edge_strain, mesh_edges, self_intersections  # noqa: E402
-from generators.cloth.sim import ClothSim, SimSettings, WorldSpec  # noqa: E402
+from generators.cloth.sim import ClothMaterial, ClothSim, SimSettings, WorldSpec  # noqa: E402
 from generators.registry import Rejected  # noqa: E402
 from pz_dataset.geometry import unproject  # noqa: E402
 from pz_dataset.validate import check_episode  # noqa: E402
@@ -80,6 +81,61 @@ def test_cloth_at_rest_does_not_penetrate_the_table(solver):
     assert np.abs(edge_strain(q, edges, rest)).max() < 0.05
 
 
+def _fall(material: ClothMaterial, seconds: float, **settings) -> ClothSim:
+    g = _towel()
+    v0 = g.vertices.copy()
+    v0[:, 2] += 2.0
+    sim = ClothSim([WorldSpec(v0, g.vertices, g.faces, material)], SimSettings(**settings))
+    for _ in range(int(round(seconds / sim.settings.substep_s))):
+        sim.step()
+    return sim
+
+
+def test_free_fall_reaches_g_t_without_drag():
+    t = 0.3
+    sim = _fall(ClothMaterial(drag=0.0, damping=0.0), t)
+    vz = sim.velocities()[:, 2]
+    assert abs(vz.mean() / (-9.81 * t) - 1.0) < 0.02
+    # a rigid translation: every particle falls alike, and internal damping does not
+    # slow it (it only damps motion relative to the neighbours)
+    assert vz.std() < 0.01 * abs(vz.mean())
+    damped = _fall(ClothMaterial(drag=0.0, damping=30.0), t).velocities()[:, 2]
+    assert abs(damped.mean() / (-9.81 * t) - 1.0) < 0.02
+    # the solver's own velocity (scaled by 0.998 every substep) falls short: the deficit
+    # this setting removes
+    raw = _fall(ClothMaterial(drag=0.0, damping=0.0), t, exact_velocity=False)
+    assert raw.velocities()[:, 2].mean() / (-9.81 * t) < 0.95
+
+
+def test_air_drag_slows_a_flat_fall_monotonically():
+    t = 0.3
+    speeds = [-_fall(ClothMaterial(drag=d, damping=0.0), t).velocities()[:, 2].mean()
+              for d in (0.0, 0.3, 1.0, 3.0)]
+    assert all(a > b for a, b in zip(speeds, speeds[1:], strict=False)), speeds
+    # quadratic drag: the terminal speed of a flat sheet is sqrt(rho_A g / drag)
+    # (0.2 kg/m^2, drag 3: 0.81 m/s), approached from below
+    terminal = np.sqrt(0.2 * 9.81 / 3.0)
+    assert 0.8 * terminal < speeds[-1] < 1.02 * terminal
+
+
+def test_air_drag_acts_on_the_normal_velocity_only():
+    """A sheet moving in its own plane meets no pressure drag; one moving along its
+    normal does."""
+    g = _towel()
+    v0 = g.vertices.copy()
+    v0[:, 2] += 2.0
+    out = []
+    for vel in ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)):
+        sim = ClothSim([WorldSpec(v0, g.vertices, g.faces, ClothMaterial(drag=1.0, damping=0.0))],
+                       SimSettings())
+        sim.state0.particle_qd.assign(np.tile(np.asarray(vel, np.float32), (len(v0), 1)))
+        for _ in range(24):
+            sim.step()
+        out.append(sim.velocities().mean(axis=0))
+    assert abs(out[0][0] - 1.0) < 1e-3  # in-plane: undamped
+    assert out[1][2] < 1.0 - 9.81 * 0.1 - 0.02  # along the normal: gravity and drag
+
+
 @pytest.mark.parametrize("solver", ["style3d", "vbd"])
 def test_grasped_particles_follow_the_commanded_path_and_strain_is_bounded(solver):
     cfg = small_config(actions=("lift",), two_grasp_probability=1.0,
@@ -144,6 +200,31 @@ def test_same_seed_same_episode(episode):
         np.testing.assert_array_equal(getattr(again, name), getattr(ep, name), err_msg=name)
 
 
+def test_quasi_static_mode_stores_equilibria_and_is_deterministic():
+    out = {}
+    for mode in ("dynamic", "quasi_static"):
+        cfg = small_config(actions=("lift",), action_mode=mode)
+        cfg.num_frames = 6
+        runs = []
+        for _ in range(2):
+            w = GENERATOR.sample_world(cfg, np.random.default_rng(21))
+            GENERATOR.run_worlds(cfg, [w])
+            runs.append(w)
+        np.testing.assert_array_equal(np.stack(runs[0].frames), np.stack(runs[1].frames))
+        out[mode] = runs[0]
+    dyn, qs = out["dynamic"], out["quasi_static"]
+    assert qs.physics["action_mode"] == "quasi_static"
+    # the same scene and the same commanded grasp path, frame for frame
+    np.testing.assert_array_equal(dyn.initial, qs.initial)
+    times = np.arange(6) / 10.0
+    for w in (dyn, qs):
+        np.testing.assert_allclose(np.stack(w.frames)[:, w.plan.grasp_vertices],
+                                   w.plan.grasp_points(times), atol=1e-5)
+    # the stored quasi-static frames are much nearer rest than the dynamic ones (not
+    # fully: Style3D creeps towards equilibrium, docs/generators.md)
+    assert qs.max_speed < 0.5 * dyn.max_speed
+
+
 def test_two_worlds_in_one_model_match_single_worlds():
     cfg = small_config(actions=("fold", "push"))
     seeds = [11, 12]
@@ -187,6 +268,10 @@ def test_config_errors_are_clear():
         small_config(sim=SimSettings(solver="flex")).validate()
     with pytest.raises(ValueError, match="substep_s"):
         small_config(sim=SimSettings(substep_s=0.5)).validate()
+    with pytest.raises(ValueError, match="action_mode"):
+        small_config(action_mode="static").validate()
+    with pytest.raises(ValueError, match="linear_iterations"):
+        small_config(sim=SimSettings(linear_iterations=0)).validate()
     with pytest.raises(ValueError, match="ClothSim needs"):
         ClothSim([])
     bad = dataclasses.replace(small_config(), density=(0.0, 0.1))

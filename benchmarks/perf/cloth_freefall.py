@@ -1,33 +1,85 @@
 """Free fall of a cloth in air with each Newton solver: how much of g t it reaches.
 
-Usage: ``python -m benchmarks.perf.cloth_freefall``
+Usage: ``python -m benchmarks.perf.cloth_freefall [--no-write]``
 
-A 300-vertex towel (no drag, no damping) falls from 2 m for 0.4 s at the
-generator's substep (1/240 s) and settings; printed is its mean vertical speed as
-a fraction of the exact g t (the "known artifacts" of docs/generators.md).
+A 300-vertex towel falls from 2 m for 0.4 s at the generator's substep (1/240 s)
+and settings, with drag and internal damping off (and, in the last row, with the
+default drag). Printed, and written to the section "Cloth free fall" of
+docs/performance.md, is its mean vertical speed as a fraction of the exact g t,
+and its mean drop as a fraction of g t^2 / 2 (implicit Euler overshoots that by
+1 / n for n substeps, 1 % here).
+
+Style3D's own velocity update scales the implicit Euler velocity by a hard-coded
+0.998 every substep (``exact_velocity=False`` shows it): after n = 96 substeps
+that leaves sum_k 0.998^k / n = 91 % of g t. The generator recomputes the
+velocity from the positions instead (``SimSettings.exact_velocity``, the default).
 """
 
 from __future__ import annotations
 
+import argparse
+import time
+
 import numpy as np
 
+G = 9.81
+FALL_S = 0.4
 
-def main() -> None:
+#: (label, solver settings, material overrides)
+CASES = [
+    ("style3d, solver's own velocity (0.998 per substep)",
+     {"exact_velocity": False}, {}),
+    ("style3d (default: exact velocity, 5 x 10 iterations)", {}, {}),
+    ("style3d, 5 x 20 iterations", {"linear_iterations": 20}, {}),
+    ("vbd, self-contact on", {"solver": "vbd"}, {}),
+    ("vbd, self-contact off", {"solver": "vbd", "self_contact": False}, {}),
+    ("style3d (default), air drag 0.7 N s^2/m^4", {}, {"drag": 0.7}),
+]
+
+
+def measure(settings: dict, material: dict) -> tuple[float, float, float]:
     from generators.cloth.garments import GarmentConfig, make_garment
     from generators.cloth.sim import ClothMaterial, ClothSim, SimSettings, WorldSpec
 
     g = make_garment("towel", GarmentConfig(target_vertices=300), np.random.default_rng(0))
     v0 = g.vertices.copy()
     v0[:, 2] += 2.0
-    for solver in ("style3d", "vbd"):
-        sim = ClothSim([WorldSpec(v0, g.vertices, g.faces, ClothMaterial(drag=0.0, damping=0.0))],
-                       SimSettings(solver=solver))
-        steps = int(round(0.4 / sim.settings.substep_s))
-        for _ in range(steps):
-            sim.step()
-        vz = float(sim.velocities()[:, 2].mean())
-        print(f"{solver}: after 0.4 s the mean vertical speed is {vz:.3f} m/s, "
-              f"{vz / (-9.81 * 0.4):.0%} of g t")
+    mat = ClothMaterial(**{"drag": 0.0, "damping": 0.0, **material})
+    sim = ClothSim([WorldSpec(v0, g.vertices, g.faces, mat)], SimSettings(**settings))
+    steps = int(round(FALL_S / sim.settings.substep_s))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        sim.step()
+    wall = time.perf_counter() - t0
+    vz = float(sim.velocities()[:, 2].mean())
+    dz = float((sim.positions()[:, 2] - v0[:, 2]).mean())
+    return vz / (-G * FALL_S), dz / (-0.5 * G * FALL_S ** 2), 1e3 * wall / steps
+
+
+def main(argv: list[str] | None = None) -> None:
+    from benchmarks.perf.report import table, write_section
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--no-write", action="store_true", help="print only")
+    args = ap.parse_args(argv)
+    import warp as wp
+
+    wp.config.quiet = True
+    rows = []
+    for label, settings, material in CASES:
+        v, d, ms = measure(settings, material)
+        rows.append([label, f"{v:.1%}", f"{d:.1%}", f"{ms:.1f}"])
+        print(" | ".join(rows[-1]), flush=True)
+    body = (f"A 300-vertex towel falls for {FALL_S} s (96 substeps of 1/240 s), drag and "
+            "damping off unless the row says otherwise; its mean vertical speed as a fraction "
+            "of g t and its mean drop as a fraction of g t^2 / 2 (implicit Euler gives "
+            "101 % for the drop). The generator's default is the second row; the first is "
+            "Style3D's own velocity update, which scales the velocity by 0.998 every "
+            "substep. VBD's self-contact caps each substep's motion at a fraction of the "
+            "contact margin (4 mm), hence its low speed.\n\n"
+            + table(["setting", "speed / g t", "drop / (g t^2 / 2)", "ms per substep"], rows))
+    if not args.no_write:
+        write_section("cloth_freefall", "Cloth free fall", body)
 
 
 if __name__ == "__main__":

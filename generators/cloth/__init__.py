@@ -47,6 +47,8 @@ __all__ = ["GENERATOR", "ClothConfig", "ClothGenerator"]
 
 log = logging.getLogger(__name__)
 
+ACTION_MODES = ("dynamic", "quasi_static")
+
 
 @dataclass
 class ClothConfig(GeneratorConfig):
@@ -69,6 +71,16 @@ class ClothConfig(GeneratorConfig):
     grasp_radius_m: float = 0.02
     #: the motion lasts this fraction of the recording ((T - 1) / fps)
     action_fraction: tuple[float, float] = (0.7, 0.9)
+    #: dynamic: the cloth moves with the grippers in real time; quasi_static: every
+    #: stored frame is the cloth's static equilibrium with the grippers (or pusher) held
+    #: at that frame's pose (the paper's actions; docs/generators.md)
+    action_mode: str = "dynamic"
+    #: quasi_static: at each stored frame the cloth settles, its velocities damped at
+    #: this rate [1/s], until no particle is faster than quasi_static_rest_mps [m/s] or
+    #: for at most quasi_static_settle_s [s]
+    quasi_static_damping: float = 30.0
+    quasi_static_rest_mps: float = 0.01
+    quasi_static_settle_s: float = 0.3
     #: fold: arc height over half the fold distance; fold position along the garment
     fold_arc_height: tuple[float, float] = (0.6, 1.0)
     fold_ratio: tuple[float, float] = (0.35, 0.65)
@@ -142,6 +154,13 @@ class ClothConfig(GeneratorConfig):
         for name in ("two_grasp_probability", "crumple_probability", "prefold_probability"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, "
+                             f"got {self.action_mode!r}")
+        if (self.quasi_static_damping <= 0 or self.quasi_static_rest_mps <= 0
+                or self.quasi_static_settle_s < 0):
+            raise ValueError("quasi_static_damping and quasi_static_rest_mps must be > 0, "
+                             "quasi_static_settle_s >= 0")
         if self.grasp_radius_m < 0 or self.settle_s < 0 or self.worlds < 1:
             raise ValueError("grasp_radius_m and settle_s must be >= 0, worlds >= 1")
         steps = 1.0 / (self.fps * self.sim.substep_s)
@@ -240,7 +259,8 @@ class ClothGenerator(EpisodeGenerator):
                   if action == "push" else (0.0, 0.0))
         physics = {"garment": kind, "garment_params": g.params, "material": mat.as_dict(),
                    "crumpled": crumpled, "wrinkle_m": amp, "tilt_deg": float(np.rad2deg(tilt)),
-                   "action": action, "num_particles": len(g.vertices),
+                   "action": action, "action_mode": config.action_mode,
+                   "num_particles": len(g.vertices),
                    "num_triangles": len(g.faces)}
         return _World(rng, kind, g, mat, v, physics, action, pusher)
 
@@ -308,10 +328,13 @@ class ClothGenerator(EpisodeGenerator):
 
     # -- simulation --------------------------------------------------------------------
     def _run_phase(self, sim: ClothSim, worlds: list[_World], plans: list[ActionPlan | None],
-                   steps: int, t0: float = 0.0, record_every: int = 0) -> None:
+                   steps: int, t0: float = 0.0, record_every: int = 0,
+                   hold: bool = False, settle_rate: float = 0.0) -> None:
+        """``steps`` substeps from time ``t0``; with ``hold`` the grippers and pusher stay
+        at their pose of ``t0`` at rest; ``settle_rate`` as in :meth:`ClothSim.step`."""
         dt = sim.settings.substep_s
         for k in range(steps):
-            t = t0 + (k + 1) * dt
+            t = t0 if hold else t0 + (k + 1) * dt
             ids, pos, vel, pushers = [], [], [], []
             for w_i, plan in enumerate(plans):
                 if plan is None:
@@ -319,10 +342,10 @@ class ClothGenerator(EpisodeGenerator):
                 off = sim.offsets[w_i]
                 if plan.kind == "push":
                     p, quat, v = plan.pusher_pose(t)
-                    pushers.append((w_i, p, quat, v))
+                    pushers.append((w_i, p, quat, 0.0 * v if hold else v))
                 elif plan.held_now(t):
                     gp = plan.grasp_points(t)
-                    gv = plan.grasp_velocities(t)
+                    gv = 0.0 * plan.grasp_points(t) if hold else plan.grasp_velocities(t)
                     for g_i, held in enumerate(plan.held):
                         shift = gp[g_i] - plan.start[g_i]
                         ids.append(held + off)
@@ -331,7 +354,7 @@ class ClothGenerator(EpisodeGenerator):
             held_ids = np.concatenate(ids) if ids else np.zeros(0, np.int64)
             sim.set_held(held_ids)
             kin = (held_ids, np.concatenate(pos), np.concatenate(vel)) if ids else None
-            sim.step(kin, pushers or None)
+            sim.step(kin, pushers or None, settle_rate=settle_rate)
             if record_every and (k + 1) % record_every == 0:
                 q = sim.positions()
                 qd = sim.velocities()
@@ -382,10 +405,36 @@ class ClothGenerator(EpisodeGenerator):
             w.plan.held_start = [q[h] for h in w.plan.held]
             w.frames = [q.copy()]
             plans.append(w.plan)
-        self._run_phase(sim, worlds, plans, per_frame * (config.num_frames - 1),
-                        record_every=per_frame)
+        if config.action_mode == "dynamic":
+            self._run_phase(sim, worlds, plans, per_frame * (config.num_frames - 1),
+                            record_every=per_frame)
+        else:
+            self._record_quasi_static(config, sim, worlds, plans, per_frame)
         t_end = time.perf_counter()
         return {"settle_s": t_settle - t_start, "action_s": t_end - t_settle}
+
+    def _record_quasi_static(self, config: ClothConfig, sim: ClothSim, worlds: list[_World],
+                             plans: list[ActionPlan], per_frame: int) -> None:
+        """Each stored frame: move the grippers (or pusher) on to that frame's pose over one
+        frame interval, then hold them there while the cloth settles (damped) to rest."""
+        dt = sim.settings.substep_s
+        check = 12
+        max_checks = int(np.ceil(config.quasi_static_settle_s / (check * dt)))
+        for f in range(1, config.num_frames):
+            t0 = (f - 1) * per_frame * dt
+            self._run_phase(sim, worlds, plans, per_frame, t0=t0,
+                            settle_rate=config.quasi_static_damping)
+            t_f = f * per_frame * dt
+            for _ in range(max_checks):
+                free = sim.model.particle_mass.numpy() > 0
+                speed = np.linalg.norm(sim.velocities()[free], axis=1)
+                if not len(speed) or speed.max() < config.quasi_static_rest_mps:
+                    break
+                self._run_phase(sim, worlds, plans, check, t0=t_f, hold=True,
+                                settle_rate=config.quasi_static_damping)
+            # the stored frame, as _run_phase records it (with the hold's kinematic state)
+            self._run_phase(sim, worlds, plans, 1, t0=t_f, hold=True, record_every=1,
+                            settle_rate=config.quasi_static_damping)
 
     # -- scenes ------------------------------------------------------------------------
     def _gates(self, config: ClothConfig, w: _World, frames: np.ndarray) -> dict:

@@ -14,10 +14,23 @@ Grasped particles are kinematic: their mass is zero while held (both solvers
 then keep them exactly where they are put) and their position is written before every
 substep, so they follow the commanded path exactly; releasing one restores its
 mass. The pusher is a kinematic capsule body whose pose is written before every
-substep. Air drag is an external force ``-drag * area_i * v_i`` on every particle
-and internal damping pulls each particle's velocity towards the mean of its mesh
-neighbours' at a rate ``damping`` [1/s] (neither solver has an aerodynamic model,
-and Style3D has no damping of its own).
+substep.
+
+Air drag is pressure drag on each triangle relative to still air: with ``v_n``
+the triangle's mean velocity along its normal ``n`` and ``A`` its area, the force
+``-drag * A * |v_n| v_n n`` is shared by its three vertices (``drag`` = 0.5 rho_air
+C_d [N s^2/m^4], as in FleX, which the paper uses; sliding in its own plane meets
+no air resistance). Internal damping pulls each particle's velocity towards the
+mean of its mesh neighbours' at a rate ``damping`` [1/s] (rigid motion is not
+damped). Neither solver has an aerodynamic model and Style3D has no damping of
+its own, so both are forces written before every substep.
+
+Style3D's velocity update (Newton 1.9, ``update_velocity``) multiplies the implicit
+Euler velocity ``(x - x_prev) / dt`` by a hard-coded 0.998 every substep: a drag of
+about 0.5 1/s at 240 Hz that no parameter controls and that leaves a free fall at
+91 % of g t after 0.4 s. With ``SimSettings.exact_velocity`` (the default) the
+velocity is recomputed from the positions after every substep, so damping and drag
+are only the ones above.
 """
 
 from __future__ import annotations
@@ -49,7 +62,8 @@ class ClothMaterial:
         bending: bending stiffness (Style3D ``edge_aniso_ke`` [N m]; VBD ``edge_ke``).
         damping: rate at which a particle's velocity relaxes towards its neighbours'
             mean [1/s] (internal damping, applied as a force).
-        drag: linear air drag per unit area [N s/m^3].
+        drag: quadratic air (pressure) drag coefficient 0.5 rho_air C_d [N s^2/m^4]
+            on the velocity normal to the cloth, relative to still air.
         friction: cloth-table Coulomb friction coefficient.
     """
 
@@ -58,7 +72,7 @@ class ClothMaterial:
     shear: float = 3.0e2
     bending: float = 1.0e-5
     damping: float = 5.0
-    drag: float = 0.5
+    drag: float = 0.7
     friction: float = 0.6
 
     def as_dict(self) -> dict[str, float]:
@@ -76,6 +90,8 @@ class SimSettings:
     substep_s: float = 1.0 / 240.0
     #: non-linear iterations per substep
     iterations: int = 5
+    #: Style3D: preconditioned conjugate-gradient iterations per non-linear iteration
+    linear_iterations: int = 10
     #: vertex-triangle and edge-edge self-contact
     self_contact: bool = True
     #: self-contact interaction distance [m]
@@ -93,6 +109,9 @@ class SimSettings:
     device: str = "cpu"
     #: distance between neighbouring worlds along x [m]
     world_spacing_m: float = 5.0
+    #: Style3D: recompute the velocity as (x - x_prev) / dt after every substep, undoing
+    #: the solver's hard-coded 0.998 velocity scaling (free fall then reaches g t)
+    exact_velocity: bool = True
 
     def validate(self) -> None:
         if self.solver not in ("style3d", "vbd"):
@@ -101,6 +120,8 @@ class SimSettings:
             raise ValueError(f"substep_s must lie in (0, 0.02], got {self.substep_s}")
         if self.iterations < 1:
             raise ValueError(f"iterations must be >= 1, got {self.iterations}")
+        if self.linear_iterations < 1:
+            raise ValueError(f"linear_iterations must be >= 1, got {self.linear_iterations}")
         if self.self_contact_margin_m <= 0 or self.self_contact_gap_m < 0:
             raise ValueError("self_contact_margin_m must be > 0 and self_contact_gap_m >= 0")
         if self.contact_ke <= 0 or self.contact_kd < 0 or self.particle_radius_m <= 0:
@@ -131,10 +152,39 @@ class WorldSpec:
 
 
 @wp.kernel
-def _drag(qd: wp.array[wp.vec3], area: wp.array[float], drag: wp.array[float],
-                  f: wp.array[wp.vec3]):
+def _air_drag(q: wp.array[wp.vec3], qd: wp.array[wp.vec3], tris: wp.array[wp.int32],
+              drag: wp.array[float], density: wp.array[float], dt: float,
+              f: wp.array[wp.vec3]):
+    """Quadratic pressure drag on triangle t relative to still air, shared by its vertices."""
+    t = wp.tid()
+    i, j, k = tris[3 * t], tris[3 * t + 1], tris[3 * t + 2]
+    c = wp.cross(q[j] - q[i], q[k] - q[i])
+    twice_area = wp.length(c)
+    if twice_area < 1.0e-12 or drag[t] <= 0.0:
+        return
+    n = c / twice_area
+    vn = wp.dot((qd[i] + qd[j] + qd[k]) / 3.0, n)
+    # the coefficient is capped so that one explicit substep never more than stops
+    # the normal motion (the exact drag decelerates by less than that)
+    coef = wp.min(drag[t] * wp.abs(vn), density[t] / dt)
+    fi = -(0.5 * twice_area / 3.0) * coef * vn * n
+    wp.atomic_add(f, i, fi)
+    wp.atomic_add(f, j, fi)
+    wp.atomic_add(f, k, fi)
+
+
+@wp.kernel
+def _implicit_velocity(q: wp.array[wp.vec3], q_prev: wp.array[wp.vec3], dt: float,
+                       qd: wp.array[wp.vec3]):
     i = wp.tid()
-    f[i] = f[i] - drag[i] * area[i] * qd[i]
+    qd[i] = (q[i] - q_prev[i]) / dt
+
+
+@wp.kernel
+def _settle_damping(mass: wp.array[float], factor: float, qd: wp.array[wp.vec3]):
+    i = wp.tid()
+    if mass[i] > 0.0:
+        qd[i] = qd[i] * factor
 
 
 @wp.kernel
@@ -163,14 +213,6 @@ def _set_kinematic(idx: wp.array[wp.int32], pos: wp.array[wp.vec3], vel: wp.arra
     qd[idx[k]] = vel[k]
 
 
-def _vertex_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
-    a = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
-    out = np.zeros(len(v))
-    for k in range(3):
-        np.add.at(out, f[:, k], a / 3.0)
-    return out
-
-
 def _neighbour_lists(faces: np.ndarray, n: int, offset: int) -> tuple[np.ndarray, np.ndarray]:
     """CSR lists of each vertex's mesh neighbours (global ids: + offset)."""
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
@@ -189,7 +231,7 @@ PusherFn = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 class ClothSim:
-    """A Newton model of one or more garments on a table, stepped with VBD."""
+    """A Newton model of one or more garments on a table, stepped with Style3D or VBD."""
 
     def __init__(self, worlds: list[WorldSpec], settings: SimSettings | None = None):
         import newton
@@ -210,7 +252,7 @@ class ClothSim:
         self.counts: list[int] = []
         self.pusher_bodies: list[int] = []
         self.shift = np.zeros((len(worlds), 3))
-        areas, drags, rates, neighbours = [], [], [], []
+        tris, drags, densities, rates, neighbours = [], [], [], [], []
         for w, spec in enumerate(worlds):
             m = spec.material
             self.shift[w, 0] = w * s.world_spacing_m
@@ -248,8 +290,9 @@ class ClothSim:
                 b.add_cloth_mesh(**common, scale=1.0, tri_ke=m.stretch, tri_ka=m.shear,
                                  tri_kd=1e-4, edge_ke=m.bending, edge_kd=1e-5)
             b.end_world()
-            areas.append(_vertex_areas(rest, faces))
-            drags.append(np.full(len(rest), m.drag))
+            tris.append(faces + offset)
+            drags.append(np.full(len(faces), m.drag))
+            densities.append(np.full(len(faces), m.density))
             rates.append(np.full(len(rest), m.damping))
             neighbours.append(_neighbour_lists(faces, len(rest), offset))
         if not style3d:
@@ -264,8 +307,10 @@ class ClothSim:
         def arr(x, dtype=float):
             return wp.array(x, dtype=dtype, device=self.device)
 
-        self.area = arr(np.concatenate(areas).astype(np.float32))
+        self.tris = arr(np.concatenate(tris).astype(np.int32).ravel(), wp.int32)
+        self.num_tris = int(sum(len(t) for t in tris))
         self.drag = arr(np.concatenate(drags).astype(np.float32))
+        self.density = arr(np.concatenate(densities).astype(np.float32))
         self.rate = arr(np.concatenate(rates).astype(np.float32))
         starts, nbrs, base = [np.zeros(1, np.int32)], [], 0
         for st, nb in neighbours:
@@ -279,11 +324,14 @@ class ClothSim:
             self.contacts = self.pipeline.contacts()
             with contextlib.redirect_stdout(io.StringIO()):  # its set-up timer prints
                 self.solver = newton.solvers.SolverStyle3D(
-                    model, config=newton.solvers.SolverStyle3D.Config(iterations=s.iterations))
+                    model, config=newton.solvers.SolverStyle3D.Config(
+                        iterations=s.iterations, linear_iterations=s.linear_iterations))
             if s.self_contact:
                 self.solver.collision.radius = s.self_contact_margin_m
             else:
-                self.solver.collision = None
+                # keep the collision object: it also handles the table and the pusher
+                c = self.solver.collision
+                c.stiff_vf = c.stiff_ee = c.stiff_ef = 0.0
         else:
             self.contacts = None
             kw = {}
@@ -332,11 +380,14 @@ class ClothSim:
         return self.positions()[o:o + n]
 
     def step(self, kinematic: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-             pushers: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] | None = None
-             ) -> None:
+             pushers: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] | None = None,
+             settle_rate: float = 0.0) -> None:
         """Advance one substep. ``kinematic`` = (global ids, positions, velocities) at the
         end of the substep; ``pushers`` = [(world, position, quaternion xyzw, velocity)].
-        Positions are in each world's own frame."""
+        Positions are in each world's own frame. ``settle_rate`` [1/s] > 0 damps every
+        free particle's velocity towards rest at that rate after the substep (not
+        physical: used only to reach a static equilibrium sooner, whose positions do
+        not depend on damping)."""
         dt = self.settings.substep_s
         s0, s1 = self.state0, self.state1
         s0.clear_forces()
@@ -363,8 +414,9 @@ class ClothSim:
             s1.body_q.assign(bq)
             s1.body_qd.assign(bqd)
         n = self.model.particle_count
-        wp.launch(_drag, dim=n, device=self.device,
-                  inputs=[s0.particle_qd, self.area, self.drag], outputs=[s0.particle_f])
+        wp.launch(_air_drag, dim=self.num_tris, device=self.device,
+                  inputs=[s0.particle_q, s0.particle_qd, self.tris, self.drag, self.density, dt],
+                  outputs=[s0.particle_f])
         wp.launch(_neighbour_damping, dim=n, device=self.device,
                   inputs=[s0.particle_qd, self.model.particle_mass, self.rate, self.nbr_start,
                           self.nbr, dt], outputs=[s0.particle_f])
@@ -373,6 +425,13 @@ class ClothSim:
                 self.solver.rebuild_bvh(s0)
             self.pipeline.collide(s0, self.contacts)
         self.solver.step(s0, s1, self.control, self.contacts, dt)
+        if self.contacts is not None and self.settings.exact_velocity:
+            wp.launch(_implicit_velocity, dim=n, device=self.device,
+                      inputs=[s1.particle_q, self.solver.x_prev, dt], outputs=[s1.particle_qd])
+        if settle_rate > 0:
+            wp.launch(_settle_damping, dim=n, device=self.device,
+                      inputs=[self.model.particle_mass, float(np.exp(-settle_rate * dt))],
+                      outputs=[s1.particle_qd])
         self.state0, self.state1 = s1, s0
         self.time += dt
         self.steps += 1
