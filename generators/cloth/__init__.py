@@ -102,8 +102,9 @@ class ClothConfig(GeneratorConfig):
     bending: tuple[float, float] = (1.0e-6, 5.0e-5)
     #: internal damping: velocity relaxation towards the neighbours' mean [1/s], log-uniform
     damping: tuple[float, float] = (1.0, 30.0)
-    #: linear air drag per area [N s/m^3]
-    drag: tuple[float, float] = (0.1, 1.5)
+    #: air drag 0.5 rho_air C_d [N s^2/m^4] on the velocity normal to the cloth, relative
+    #: to still air (0.2 to 1.2: C_d 0.33 to 2 at 1.2 kg/m^3)
+    drag: tuple[float, float] = (0.2, 1.2)
     #: cloth-table friction coefficient
     friction: tuple[float, float] = (0.3, 1.0)
     #: initial pose: height of the lowest point above the table [m], tilt [deg]
