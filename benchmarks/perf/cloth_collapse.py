@@ -102,10 +102,26 @@ def measure(sim_over: dict, mat_over: dict) -> dict:
             "ms_per_step": 1e3 * wall / (len(h) - 1)}
 
 
+def section_body(rows: list[list[str]], h0: float) -> str:
+    """The section's text around the table ``rows`` (cases, then the two references)."""
+    from benchmarks.perf.report import table
+
+    head = ["setting", *[f"top at {f:.0%} height [s]" for f in FRACTIONS],
+            f"top height after {DURATION_S} s", "ms per substep"]
+    return (f"A {SIDE_M} m square towel (300 vertices, default material, drag off) stands "
+            f"on one edge, tilted {TILT_DEG:.0f} degrees from vertical, and is released; the "
+            f"time its top edge ({h0:.3f} m up) takes to reach half and a fifth of that "
+            "height. A limp sheet (its self-buckling height is a tenth of its own) should "
+            "come down close to the free-fall time; a rigid plank pivoting about its foot is "
+            "the slow bound. Style3D's slowness is its linear solve's isotropic matrix "
+            "resisting out-of-plane motion (docs/generators.md, known artifacts).\n\n"
+            + table(head, rows))
+
+
 def main(argv: list[str] | None = None) -> None:
     import logging
 
-    from benchmarks.perf.report import table, write_section
+    from benchmarks.perf.report import write_section
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--no-write", action="store_true", help="print only")
@@ -128,14 +144,7 @@ def main(argv: list[str] | None = None) -> None:
     rows.append(["reference: rigid plank about its foot", *[f"{t:.3f}" for t in pl], "", ""])
     for r in rows[-2:]:
         print(" | ".join(r))
-    head = ["setting", *[f"top at {f:.0%} height [s]" for f in FRACTIONS],
-            f"top height after {DURATION_S} s", "ms per substep"]
-    body = (f"A {SIDE_M} m square towel (300 vertices, default material, drag off) stands on "
-            f"one edge, tilted {TILT_DEG:.0f} degrees from vertical, and is released; the time "
-            f"its top edge ({h0:.3f} m up) takes to reach half and a fifth of that height. "
-            "A limp sheet (its self-buckling height is a tenth of its own) should come down "
-            "close to the free-fall time; a rigid plank pivoting about its foot is the slow "
-            "bound.\n\n" + table(head, rows))
+    body = section_body(rows, h0)
     if not args.no_write:
         write_section("cloth_collapse", "Cloth collapse", body)
 
