@@ -89,10 +89,10 @@ gpu-kit: install
 
 # The first learned leaderboard (docs/leaderboard.md): data, a pinned held-out split, PointZero
 # and the four learned baselines trained for LEADERBOARD_STEPS steps each, every entry scored.
-# About an hour with two lanes on 2 cores (see docs/leaderboard.md); resumable.
+# Two to three hours with two lanes on 2 cores (see docs/leaderboard.md); resumable.
 LEADERBOARD_STEPS ?= 1000
 leaderboard: install
-	@echo "make leaderboard: one to two hours on 2 cores; progress below; resumable"
+	@echo "make leaderboard: two to three hours on 2 cores; progress below; resumable"
 	$(BIN)/python -m baselines.leaderboard --steps $(LEADERBOARD_STEPS) --write-doc
 
 clean:

@@ -104,7 +104,8 @@ class Entry:
     sets: tuple[str, ...] = ()
     #: rough relative cost of a training step, to start the longest runs first when
     #: trainings share the cores (PGND, GBND, PTv3: samples/s of a 10-step run at one
-    #: thread on this machine, 2026-12-16; PointZero and ParticleFormer: estimated)
+    #: thread on this machine, 2026-12-16; PointZero: estimated; ParticleFormer: its
+    #: board run of 2026-12-20, about twice PTv3's time a step)
     cost: float = 1.0
 
     def overrides(self, steps: int, num_points: int = NUM_POINTS,
@@ -126,7 +127,7 @@ ENTRIES: tuple[Entry, ...] = (
     Entry("pointzero-reg", "reference_model/configs/short_gpu.toml",
           ('model.size="tiny"', "optim.lr=1e-3", "optim.warmup_steps=100"), cost=0.4),
     Entry("particleformer", "baselines/configs/particleformer.toml", ("optim.warmup_steps=100",),
-          cost=0.3),
+          cost=7.0),
     Entry("pgnd", "baselines/configs/pgnd.toml", ("optim.warmup_steps=100",), cost=3.4),
     Entry("gbnd", "baselines/configs/gbnd.toml", ("optim.warmup_steps=100",), cost=1.0),
     Entry("ptv3", "baselines/configs/ptv3.toml", ("optim.warmup_steps=100",), cost=3.5),

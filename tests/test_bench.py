@@ -119,8 +119,11 @@ def test_bad_predictions_are_refused(dataset_dir):
         run_model(Bad(), ds, split="all", samples=2, num_points=64, progress=False)
     with pytest.raises(ValueError, match="expected"):
         run_model(Short(), ds, split="all", samples=2, num_points=64, progress=False)
-    with pytest.raises(ValueError, match="no episodes"):
+    with pytest.raises(ValueError, match="unknown split 'nosuchsplit'"):
         run_model(Bad(), ds, split="nosuchsplit", samples=2, progress=False)
+    empty = next(s for s in ("val", "test") if not any(e.split == s for e in ds.entries))
+    with pytest.raises(ValueError, match="no episodes"):
+        run_model(Bad(), ds, split=empty, samples=2, progress=False)
 
 
 def test_cli_run_and_table(dataset_dir, tmp_path, capsys):

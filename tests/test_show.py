@@ -183,9 +183,12 @@ def test_conditioning_tracks_are_highlighted(ep):
     img = show.contact_sheet(ep, max_tracks=0)
     assert _highlight_pixels(ep.rgb) == 0  # the raw frames do not hold the color
     cond = _scaled_uv(ep, ep.cond_tracks, lay.scale)  # (T, Na, 2)
+    seen = ep.visible[:, ep.cond_idx[ep.cond_idx >= 0]].any(axis=1)  # (T,) a marker is filled
+    assert seen.any()
     for t in range(T):
         tile = _tile(img, lay, t)
-        assert _highlight_pixels(tile) > 0
+        if seen[t]:  # an occluded conditioning point is drawn as a thin, blended ring only
+            assert _highlight_pixels(tile) > 0
         for a in range(ep.dims["Na"]):  # the marker at frame t
             if ep.visible[t, ep.cond_idx[a]]:
                 u, v = np.round(cond[t, a]).astype(int)
