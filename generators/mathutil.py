@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["log_uniform", "matrix_to_quat", "quat_to_matrix", "quat_z_to", "smoothstep",
-           "smoothstep_rate", "uniform"]
+__all__ = ["fmt_floats", "log_uniform", "matrix_to_quat", "quat_to_matrix", "quat_z_to",
+           "smoothstep", "smoothstep_rate", "uniform"]
 
 
 def uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
@@ -62,3 +62,8 @@ def quat_z_to(v: np.ndarray) -> np.ndarray:
     q = np.array([*np.cross(z, v), 1.0 + c])  # (x, y, z, w), normalized in this order
     q = q / np.linalg.norm(q)
     return q[[3, 0, 1, 2]]
+
+
+def fmt_floats(x) -> str:
+    """Numbers as one space-separated string of 9 significant digits (MJCF attributes)."""
+    return " ".join(f"{float(v):.9g}" for v in np.ravel(x))

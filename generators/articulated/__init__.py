@@ -31,6 +31,7 @@ from generators.common import floor_object
 from generators.contract import GeneratorConfig, Simulated
 from generators.episodes import EpisodeGenerator
 from generators.gates import PartMovesGate, PartSeenGate
+from generators.mathutil import fmt_floats as _fmt
 from generators.mathutil import matrix_to_quat, smoothstep
 from pz_dataset.config import check_ranges
 from pz_dataset.observe.appearance import procedural_texture
@@ -94,9 +95,6 @@ class ArticulatedConfig(GeneratorConfig):
         if not 0 <= self.min_motion_fraction <= 1:
             raise ValueError("min_motion_fraction must lie in [0, 1]")
 
-
-def _fmt(x) -> str:
-    return " ".join(f"{float(v):.9g}" for v in np.ravel(x))
 
 
 def _body(pieces: list[Piece], name: str, scale: float) -> tuple[str, str]:

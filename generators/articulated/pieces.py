@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from generators.mathutil import fmt_floats as _fmt
 from generators.mathutil import quat_to_matrix, quat_z_to
 
 __all__ = ["KINDS", "Piece", "arc", "box", "capsule", "cylinder", "frustum", "hull",
@@ -120,9 +121,6 @@ class Piece:
                      None if self.points is None else self.points * s, self.faces,
                      self.visible, self.collides)
 
-
-def _fmt(x) -> str:
-    return " ".join(f"{float(v):.9g}" for v in np.ravel(x))
 
 
 def mjcf_geoms(pieces: list[Piece], prefix: str) -> tuple[str, str]:

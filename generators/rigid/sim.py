@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from generators.mathutil import fmt_floats as _fmt
 from generators.rigid.shapes import Geom, RigidShape
 
 
@@ -32,9 +33,6 @@ class SimResult:
     first_contact_time: float  # [s], inf if none
     finite: bool
 
-
-def _fmt(x) -> str:
-    return " ".join(f"{float(v):.9g}" for v in np.ravel(x))
 
 
 def build_mjcf(bodies: list[Body], *, timestep: float, floor_friction: float) -> str:
