@@ -1,4 +1,4 @@
-"""The cloth generator: Newton Style3D/VBD simulation, physics, grasps, gates, episodes
+"""The cloth generator: Newton VBD/Style3D simulation, physics, grasps, gates, episodes
 (small meshes)."""
 
 from __future__ import annotations
@@ -101,10 +101,46 @@ def test_free_fall_reaches_g_t_without_drag():
     assert vz.std() < 0.01 * abs(vz.mean())
     damped = _fall(ClothMaterial(drag=0.0, damping=30.0), t).velocities()[:, 2]
     assert abs(damped.mean() / (-9.81 * t) - 1.0) < 0.02
-    # the solver's own velocity (scaled by 0.998 every substep) falls short: the deficit
-    # this setting removes
-    raw = _fall(ClothMaterial(drag=0.0, damping=0.0), t, exact_velocity=False)
+    # Style3D: with the velocity recomputed from the positions it reaches g t too; its own
+    # velocity (scaled by 0.998 every substep) falls short, the deficit that setting removes
+    s3d = dict(solver="style3d", substep_s=1.0 / 240.0)
+    exact = _fall(ClothMaterial(drag=0.0, damping=0.0), t, **s3d)
+    assert abs(exact.velocities()[:, 2].mean() / (-9.81 * t) - 1.0) < 0.02
+    raw = _fall(ClothMaterial(drag=0.0, damping=0.0), t, exact_velocity=False, **s3d)
     assert raw.velocities()[:, 2].mean() / (-9.81 * t) < 0.95
+
+
+def test_vbd_self_contact_caps_the_speed_per_substep():
+    """VBD's penetration-free truncation moves a particle at most 0.5 x relaxation x
+    (margin + gap) per substep: with the former 2 mm gap at 1/240 s a free fall stalls
+    near 0.6 m/s; the default's wider gap and finer substep lift the cap above g t."""
+    t = 0.3
+    narrow = SimSettings(substep_s=1.0 / 240.0, self_contact_gap_m=0.002)
+    cap = narrow.vbd_speed_cap_mps()
+    assert 0.55 < cap < 0.65
+    vz = _fall(ClothMaterial(drag=0.0, damping=0.0), t, substep_s=1.0 / 240.0,
+               self_contact_gap_m=0.002).velocities()[:, 2]
+    assert abs(-vz.mean() / cap - 1.0) < 0.03
+    assert SimSettings().vbd_speed_cap_mps() > 4.0
+
+
+def test_a_leaning_towel_collapses_faster_than_a_rigid_plank():
+    """A 0.4 m towel standing on the table, tilted 10 degrees, is limp: its top comes down
+    faster than a rigid plank pivoting about its foot would (the default solver with
+    self-contact; benchmarks/perf/cloth_collapse.py measures the times)."""
+    from benchmarks.perf.cloth_collapse import plank_times, standing_towel
+
+    g, v = standing_towel(120)
+    s = SimSettings()
+    v[:, 2] += s.particle_radius_m + 5e-4
+    top = np.argsort(-v[:, 2])[:5]
+    sim = ClothSim([WorldSpec(v, g.vertices, g.faces, ClothMaterial(drag=0.0))], s)
+    h0 = v[top, 2].mean() - s.particle_radius_m
+    plank_half = plank_times(h0, 10.0, (0.5,))[0]
+    for _ in range(int(round(plank_half / s.substep_s))):
+        sim.step()
+    h = sim.positions()[top, 2].mean() - s.particle_radius_m
+    assert h < 0.3 * h0  # well past half height when the plank reaches it
 
 
 def test_air_drag_slows_a_flat_fall_monotonically():
@@ -129,7 +165,7 @@ def test_air_drag_acts_on_the_normal_velocity_only():
         sim = ClothSim([WorldSpec(v0, g.vertices, g.faces, ClothMaterial(drag=1.0, damping=0.0))],
                        SimSettings())
         sim.state0.particle_qd.assign(np.tile(np.asarray(vel, np.float32), (len(v0), 1)))
-        for _ in range(24):
+        for _ in range(int(round(0.1 / sim.settings.substep_s))):
             sim.step()
         out.append(sim.velocities().mean(axis=0))
     assert abs(out[0][0] - 1.0) < 1e-3  # in-plane: undamped
@@ -221,7 +257,7 @@ def test_quasi_static_mode_stores_equilibria_and_is_deterministic():
         np.testing.assert_allclose(np.stack(w.frames)[:, w.plan.grasp_vertices],
                                    w.plan.grasp_points(times), atol=1e-5)
     # the stored quasi-static frames are much nearer rest than the dynamic ones (not
-    # fully: Style3D creeps towards equilibrium, docs/generators.md)
+    # fully: the settle budget ends first, docs/generators.md)
     assert qs.max_speed < 0.5 * dyn.max_speed
 
 
@@ -245,9 +281,10 @@ def test_two_worlds_in_one_model_match_single_worlds():
         frames = np.stack(w.frames)
         # a batched run is reproducible
         np.testing.assert_array_equal(frames, np.stack(again.frames))
-        # worlds do not interact, but Style3D's conjugate-gradient step sizes are sums over
-        # the whole model, so a batched world is a different (equally valid) approximate
-        # solve: it stays close to its single-world run, not equal (docs/generators.md)
+        # worlds do not interact, but a batched world need not be bit-identical to its
+        # single-world run (Style3D's conjugate-gradient step sizes are sums over the whole
+        # model; VBD colours the whole model's graph at once): it stays close
+        # (docs/generators.md)
         assert np.abs(frames - single).mean() < 0.01
         assert np.abs(frames - single).max() < 0.1
         if w.plan.kind != "push":
@@ -272,6 +309,10 @@ def test_config_errors_are_clear():
         small_config(action_mode="static").validate()
     with pytest.raises(ValueError, match="linear_iterations"):
         small_config(sim=SimSettings(linear_iterations=0)).validate()
+    with pytest.raises(ValueError, match="vbd_bound_relaxation"):
+        small_config(sim=SimSettings(vbd_bound_relaxation=1.0)).validate()
+    with pytest.raises(ValueError, match="vbd_contact_buffer"):
+        small_config(sim=SimSettings(vbd_contact_buffer=0)).validate()
     with pytest.raises(ValueError, match="ClothSim needs"):
         ClothSim([])
     bad = dataclasses.replace(small_config(), density=(0.0, 0.1))

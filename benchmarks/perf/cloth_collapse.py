@@ -35,13 +35,21 @@ TILT_DEG = 10.0
 DURATION_S = 0.8
 FRACTIONS = (0.5, 0.2)
 
+#: Style3D and the former VBD setting at the former substep
+_S3D = {"solver": "style3d", "substep_s": 1.0 / 240.0}
+_VBD_240 = {"solver": "vbd", "substep_s": 1.0 / 240.0}
+_VBD_OLD = {**_VBD_240, "self_contact_gap_m": 0.002, "vbd_contact_buffer": 32}
+
 #: (label, SimSettings overrides, ClothMaterial overrides)
 CASES = [
-    ("style3d, 5 x 10 iterations (default)", {}, {}),
-    ("style3d, 20 x 10 iterations", {"iterations": 20}, {}),
-    ("style3d, stretch 100 N/m", {}, {"stretch": 100.0, "shear": 30.0}),
-    ("vbd, self-contact on", {"solver": "vbd"}, {}),
-    ("vbd, self-contact off", {"solver": "vbd", "self_contact": False}, {}),
+    ("vbd, self-contact on, 1/480 s, gap 2 cm (default)", {}, {}),
+    ("vbd, self-contact on, 1/240 s, gap 4 cm", {**_VBD_240, "self_contact_gap_m": 0.04,
+                                                 "vbd_contact_buffer": 128}, {}),
+    ("vbd, self-contact on, 1/240 s, gap 2 mm (before)", _VBD_OLD, {}),
+    ("vbd, self-contact off, 1/240 s", {**_VBD_240, "self_contact": False}, {}),
+    ("style3d, 5 x 10 iterations, 1/240 s (the default before)", _S3D, {}),
+    ("style3d, 20 x 10 iterations, 1/240 s", {**_S3D, "iterations": 20}, {}),
+    ("style3d, stretch 100 N/m, 1/240 s", _S3D, {"stretch": 100.0, "shear": 30.0}),
 ]
 
 
@@ -88,18 +96,21 @@ def measure(sim_over: dict, mat_over: dict) -> dict:
     sim = ClothSim([WorldSpec(v, g.vertices, g.faces, mat)], settings)
     base = settings.particle_radius_m
     h0 = float(v[top, 2].mean()) - base
-    heights, t0 = [h0], time.perf_counter()
-    for _ in range(int(round(DURATION_S / settings.substep_s))):
+    heights, t0 = [h0], time.process_time()
+    over = 0
+    for k in range(int(round(DURATION_S / settings.substep_s))):
         sim.step()
         heights.append(float(sim.positions()[top, 2].mean()) - base)
-    wall = time.perf_counter() - t0
+        if k % 24 == 0:
+            over = max(over, sim.self_contact_overflow())
+    cpu = time.process_time() - t0
     h = np.asarray(heights)
     times = []
     for f in FRACTIONS:
         hit = np.nonzero(h <= f * h0)[0]
         times.append(hit[0] * settings.substep_s if len(hit) else np.nan)
-    return {"h0": h0, "times": times, "h_end": h[-1],
-            "ms_per_step": 1e3 * wall / (len(h) - 1)}
+    return {"h0": h0, "times": times, "h_end": h[-1], "overflow": over,
+            "ms_per_step": 1e3 * cpu / (len(h) - 1), "cpu_per_s": cpu / DURATION_S}
 
 
 def section_body(rows: list[list[str]], h0: float) -> str:
@@ -107,14 +118,20 @@ def section_body(rows: list[list[str]], h0: float) -> str:
     from benchmarks.perf.report import table
 
     head = ["setting", *[f"top at {f:.0%} height [s]" for f in FRACTIONS],
-            f"top height after {DURATION_S} s", "ms per substep"]
+            f"top height after {DURATION_S} s", "CPU ms per substep",
+            "CPU s per simulated s", "contact lists overflowed"]
     return (f"A {SIDE_M} m square towel (300 vertices, default material, drag off) stands "
             f"on one edge, tilted {TILT_DEG:.0f} degrees from vertical, and is released; the "
             f"time its top edge ({h0:.3f} m up) takes to reach half and a fifth of that "
             "height. A limp sheet (its self-buckling height is a tenth of its own) should "
             "come down close to the free-fall time; a rigid plank pivoting about its foot is "
-            "the slow bound. Style3D's slowness is its linear solve's isotropic matrix "
-            "resisting out-of-plane motion (docs/generators.md, known artifacts).\n\n"
+            "the slow bound. Times are this process's CPU time (one thread). Style3D's "
+            "slowness is its linear solve's isotropic matrix resisting out-of-plane motion; "
+            "VBD with self-contact moves a particle at most 0.5 x 0.85 x (margin 4 mm + gap) "
+            "per substep, 0.6 m/s with a 2 mm gap at 1/240 s, 4.9 m/s with a 2 cm gap at "
+            "1/480 s (docs/generators.md, known artifacts). 'Contact lists overflowed': the "
+            "most vertices and edges whose self-contact candidates exceeded their list "
+            "(checked every 24 substeps; 0 = none dropped).\n\n"
             + table(head, rows))
 
 
@@ -136,12 +153,14 @@ def main(argv: list[str] | None = None) -> None:
         h0 = r["h0"]
         fmt = [f"not within {DURATION_S:.1f} s" if np.isnan(t) else f"{t:.3f}"
                for t in r["times"]]
-        rows.append([label, *fmt, f"{r['h_end'] / h0:.0%}", f"{r['ms_per_step']:.1f}"])
+        rows.append([label, *fmt, f"{r['h_end'] / h0:.0%}", f"{r['ms_per_step']:.1f}",
+                     f"{r['cpu_per_s']:.1f}", str(r["overflow"])])
         print(" | ".join(rows[-1]), flush=True)
     ff = [np.sqrt(2 * (1 - f) * h0 / G) for f in FRACTIONS]
     pl = plank_times(h0, TILT_DEG)
-    rows.append(["reference: free fall of the top", *[f"{t:.3f}" for t in ff], "", ""])
-    rows.append(["reference: rigid plank about its foot", *[f"{t:.3f}" for t in pl], "", ""])
+    rows.append(["reference: free fall of the top", *[f"{t:.3f}" for t in ff], "", "", "", ""])
+    rows.append(["reference: rigid plank about its foot", *[f"{t:.3f}" for t in pl],
+                 "", "", "", ""])
     for r in rows[-2:]:
         print(" | ".join(r))
     body = section_body(rows, h0)

@@ -1,11 +1,11 @@
-"""Cloth: towels, t-shirts and shorts on Newton (Style3D solver): ``pz generate cloth``.
+"""Cloth: towels, t-shirts and shorts on Newton (VBD solver): ``pz generate cloth``.
 
 A procedural garment (``garments.py``) is dropped from a random pose onto the
 table (the plane z = 0) and settles, flat or crumpled, optionally pre-folded;
 then one or two grippers fold, lift or drop it, or a kinematic pusher slides it
-(``actions.py``), while T frames are recorded. Newton's Style3D solver (on Warp)
-integrates the cloth with self-contact (``sim.py``; ``sim.solver=vbd`` selects
-Newton's VBD solver instead); the shared observer renders and tracks the
+(``actions.py``), while T frames are recorded. Newton's VBD solver (on Warp)
+integrates the cloth with self-contact (``sim.py``; ``sim.solver=style3d`` selects
+Newton's Style3D solver instead); the shared observer renders and tracks the
 deforming mesh. The grasp (or pusher) paths are the conditioning tracks, with
 ``cond_idx = -1``; gripper and pusher poses are the ``actuators``.
 
@@ -98,7 +98,8 @@ class ClothConfig(GeneratorConfig):
     #: membrane stretch stiffness [N/m], log-uniform; shear stiffness as a fraction of it
     stretch: tuple[float, float] = (3.0e2, 3.0e3)
     shear_ratio: tuple[float, float] = (0.05, 0.5)
-    #: bending stiffness [N m] (Style3D edge_aniso_ke), log-uniform
+    #: plate bending stiffness B [N m] (Style3D edge_aniso_ke; VBD hinges get
+    #: 1.5 B / (h1 + h2), docs/generators.md), log-uniform
     bending: tuple[float, float] = (1.0e-6, 5.0e-5)
     #: internal damping: velocity relaxation towards the neighbours' mean [1/s], log-uniform
     damping: tuple[float, float] = (1.0, 30.0)

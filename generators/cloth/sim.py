@@ -62,7 +62,8 @@ class ClothMaterial:
             ``tri_aniso_ke``; VBD ``tri_ke``).
         shear: membrane shear stiffness [N/m] (Style3D shear ``tri_aniso_ke``; VBD
             ``tri_ka``).
-        bending: bending stiffness (Style3D ``edge_aniso_ke`` [N m]; VBD ``edge_ke``).
+        bending: plate bending stiffness B [N m] (Style3D ``edge_aniso_ke``; VBD hinge
+            stiffness ``1.5 B / (h1 + h2)``, see ``_set_vbd_bending``).
         damping: rate at which a particle's velocity relaxes towards its neighbours'
             mean [1/s] (internal damping, applied as a force).
         drag: quadratic air (pressure) drag coefficient 0.5 rho_air C_d [N s^2/m^4]
@@ -86,11 +87,13 @@ class ClothMaterial:
 class SimSettings:
     """Solver settings shared by all worlds of a model."""
 
-    #: Newton solver: style3d (measured faster and better converged, docs/generators.md)
-    #: or vbd
-    solver: str = "style3d"
-    #: substep [s]
-    substep_s: float = 1.0 / 240.0
+    #: Newton solver: vbd (the default: a leaning sheet collapses at a plausible speed
+    #: with self-contact on) or style3d (faster, but out-of-plane motion is heavily
+    #: over-damped; docs/generators.md)
+    solver: str = "vbd"
+    #: substep [s]; VBD's self-contact bounds each particle's motion per substep by
+    #: 0.5 x vbd_bound_relaxation x (margin + gap), so this and the gap set its speed cap
+    substep_s: float = 1.0 / 480.0
     #: non-linear iterations per substep
     iterations: int = 5
     #: Style3D: preconditioned conjugate-gradient iterations per non-linear iteration
@@ -99,8 +102,9 @@ class SimSettings:
     self_contact: bool = True
     #: self-contact interaction distance [m]
     self_contact_margin_m: float = 0.004
-    #: extra detection distance [m]
-    self_contact_gap_m: float = 0.002
+    #: extra detection distance [m] (VBD: widens the per-substep motion bound above; at
+    #: 2 cm and 1/480 s substeps particles may move up to 4.9 m/s)
+    self_contact_gap_m: float = 0.02
     #: cloth-cloth friction coefficient
     self_friction: float = 0.4
     #: particle-table contact stiffness [N/m] and damping [N s/m]
@@ -115,6 +119,11 @@ class SimSettings:
     #: Style3D: recompute the velocity as (x - x_prev) / dt after every substep, undoing
     #: the solver's hard-coded 0.998 velocity scaling (free fall then reaches g t)
     exact_velocity: bool = True
+    #: VBD: the conservative-bound relaxation of its penetration-free truncation, in (0, 1)
+    vbd_bound_relaxation: float = 0.85
+    #: VBD: capacity of each vertex's vertex-triangle candidate list (edges get twice as
+    #: many); candidates beyond it are dropped, so it must grow with the detection distance
+    vbd_contact_buffer: int = 64
 
     def validate(self) -> None:
         if self.solver not in ("style3d", "vbd"):
@@ -131,6 +140,18 @@ class SimSettings:
             raise ValueError("contact_ke and particle_radius_m must be > 0, contact_kd >= 0")
         if self.self_friction < 0:
             raise ValueError("self_friction must be >= 0")
+        if self.vbd_contact_buffer < 1:
+            raise ValueError(f"vbd_contact_buffer must be >= 1, got {self.vbd_contact_buffer}")
+        if not 0 < self.vbd_bound_relaxation < 1:
+            raise ValueError("vbd_bound_relaxation must lie in (0, 1), got "
+                             f"{self.vbd_bound_relaxation}")
+
+    def vbd_speed_cap_mps(self) -> float:
+        """The fastest a particle can move under VBD's self-contact motion bound [m/s]
+        (one bound per substep: detecting before every iteration does not widen it,
+        measured)."""
+        return (0.5 * self.vbd_bound_relaxation
+                * (self.self_contact_margin_m + self.self_contact_gap_m) / self.substep_s)
 
 
 @dataclass
@@ -227,6 +248,34 @@ def _neighbour_lists(faces: np.ndarray, n: int, offset: int) -> tuple[np.ndarray
     return np.cumsum(start), both[:, 1] + offset
 
 
+def _set_vbd_bending(model, worlds: list[tuple[int, int, WorldSpec]]) -> None:
+    """Give VBD's hinges the stiffness of the material's bending stiffness B [N m].
+
+    VBD's hinge energy is ``0.5 k L (theta - theta0)^2`` for an edge of rest length L,
+    so ``k`` [N] is not a plate bending stiffness. A plate bent to curvature c across
+    the edge stores ``0.5 B c^2`` per area; the hinge's share of area is
+    ``L (h1 + h2) / 6`` (a third of each triangle, heights h1, h2 over the edge) and its
+    angle ``theta = c (h1 + h2) / 3`` (the distance between the triangles' centroids),
+    which gives ``k = 1.5 B / (h1 + h2)`` (about 40 B on a 2 cm mesh). Style3D's
+    ``edge_aniso_ke`` is B itself (its quadratic bending energy)."""
+    edges = model.edge_indices.numpy()
+    props = model.edge_bending_properties.numpy()
+    for offset, count, spec in worlds:
+        rest = np.asarray(spec.rest_vertices, dtype=np.float64)
+        mine = (edges[:, 2] >= offset) & (edges[:, 2] < offset + count)
+        inner = mine & (edges[:, 0] >= 0) & (edges[:, 1] >= 0)
+        e = edges[inner] - offset
+        a, c = rest[e[:, 2]], rest[e[:, 3]]
+        axis = (c - a) / np.linalg.norm(c - a, axis=1, keepdims=True)
+        heights = 0.0
+        for o in (e[:, 0], e[:, 1]):
+            d = rest[o] - a
+            heights = heights + np.linalg.norm(
+                d - (d * axis).sum(axis=1, keepdims=True) * axis, axis=1)
+        props[inner, 0] = 1.5 * spec.material.bending / heights
+    model.edge_bending_properties.assign(props)
+
+
 #: the commanded kinematic state at a time: (particle ids, positions (k, 3), velocities (k, 3))
 KinematicFn = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 #: the commanded pusher pose at a time: (position (3,), quaternion xyzw (4,), velocity (3,))
@@ -301,6 +350,9 @@ class ClothSim:
         if not style3d:
             b.color(include_bending=True)
         self.model = model = b.finalize(device=self.device)
+        if not style3d:
+            _set_vbd_bending(model, [(self.offsets[w], self.counts[w], spec)
+                                     for w, spec in enumerate(worlds)])
         model.soft_contact_ke = s.contact_ke
         model.soft_contact_kd = s.contact_kd
         model.soft_contact_mu = s.self_friction
@@ -341,7 +393,10 @@ class ClothSim:
             if s.self_contact:
                 kw = dict(particle_enable_self_contact=True,
                           particle_self_contact_margin=s.self_contact_margin_m,
-                          particle_self_contact_gap=s.self_contact_gap_m)
+                          particle_self_contact_gap=s.self_contact_gap_m,
+                          particle_vertex_contact_buffer_size=s.vbd_contact_buffer,
+                          particle_edge_contact_buffer_size=2 * s.vbd_contact_buffer)
+            kw["dat_conservative_bound_relaxation"] = s.vbd_bound_relaxation
             self.solver = newton.solvers.SolverVBD(
                 model, iterations=s.iterations, collision_pipeline=self.pipeline,
                 integrate_with_external_rigid_solver=True, **kw)
@@ -370,6 +425,20 @@ class ClothSim:
         inv = np.where(mass > 0, 1.0 / np.maximum(mass, 1e-30), 0.0)
         self.model.particle_mass.assign(mass.astype(np.float32))
         self.model.particle_inv_mass.assign(inv.astype(np.float32))
+
+    def self_contact_overflow(self) -> int:
+        """VBD: how many vertices and edges found more self-contact candidates at the last
+        detection than their lists hold (those beyond the capacity are dropped); 0 for
+        Style3D or without self-contact."""
+        info = getattr(self.solver, "trimesh_collision_info", None)
+        if self.settings.solver != "vbd" or info is None:
+            return 0
+        over = 0
+        for kind in ("vertex_colliding_triangles", "edge_colliding_edges"):
+            count = getattr(info, f"{kind}_count").numpy()
+            size = getattr(info, f"{kind}_buffer_sizes").numpy()
+            over += int((count > size).sum())
+        return over
 
     def positions(self) -> np.ndarray:
         """All particle positions [m] in each world's own frame, shape (P, 3), float64."""
