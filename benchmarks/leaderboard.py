@@ -7,14 +7,19 @@
         index.html    # one self-contained page: inline CSS and JS, the data inline
         results.json  # the merged table data that the page shows
 
-The page has one row per results file: the model name, the code link, parameters
-and training data from the model card, the statistic shown, the number of
-scenes, the split hash and the predictions hash (``predictions_sha256``, where
-the results have one), then the four metrics per category and overall in paper
-units (the metric registry, ``benchmarks.metrics.METRICS``). A selector switches
-the statistic; only one statistic is shown and ranked at a time, so statistics of
-different kinds (``benchmarks.stats.KIND``) are never ranked together. Clicking a column header
-sorts by it, ascending first, descending on the next click. The best value of a
+The page has one row per results file: its rank, the model name, the four
+metrics overall and then per category in paper units (the metric registry,
+``benchmarks.metrics.METRICS``), then the code link, parameters and training data
+from the model card, the statistic shown, the number of scenes, the split hash
+and the predictions hash (``predictions_sha256``, where the results have one).
+Rows are ranked by overall MDE (``benchmarks.tables.RANK_COLUMN``) and shown best
+first; the rank, entry and overall columns are pinned (CSS ``position: sticky``
+at fixed widths) while the others scroll sideways, so that a 1,280 px window
+always shows them. A selector switches the statistic; only one statistic is shown
+and ranked at a time, so statistics of different kinds (``benchmarks.stats.KIND``)
+are never ranked together. Clicking a column header sorts by it, best first
+(ascending for lower-is-better metrics and text, descending for higher-is-better
+ones), reversed on the next click; missing values stay last. The best value of a
 column is bold and the second underlined, ranked as printed (two decimals) by
 ``benchmarks.tables.table_data``, the same code as the Markdown and LaTeX tables.
 
@@ -36,7 +41,14 @@ from typing import Any
 
 from benchmarks.metrics import METRICS
 from benchmarks.stats import KIND, STATISTICS
-from benchmarks.tables import table_columns, table_data, units_sentence
+from benchmarks.tables import (
+    RANK_COLUMN,
+    better_sentence,
+    rank_sentence,
+    table_columns,
+    table_data,
+    units_sentence,
+)
 from pz_dataset.files import write_text_atomic
 
 log = logging.getLogger(__name__)
@@ -49,11 +61,13 @@ DEFAULT_STATISTIC = "mean"
 #: hex digits of a hash shown in the table (the full hash is in the cell's title)
 HASH_CHARS = 12
 
-#: the entry columns before the metrics: (key, header, sortable)
-_META = (("model", "Entry", True), ("code", "Code", False), ("parameters", "Parameters", True),
+#: the entry columns after the metrics: (key, header, sortable)
+_META = (("code", "Code", False), ("parameters", "Parameters", True),
          ("training_data", "Training data", True), ("statistic", "Statistic", False),
          ("num_scenes", "Scenes", True), ("split_hash", "Split", True),
          ("predictions_sha256", "Predictions", True))
+#: widths [em] of the pinned columns: rank, entry, and each overall metric
+RANK_EM, ENTRY_EM, METRIC_EM = 3.5, 13.0, 5.2
 
 
 def _results_problem(obj: Any) -> str | None:
@@ -116,19 +130,24 @@ def leaderboard_data(named: list[tuple[str, dict[str, Any]]], *,
     """The merged table data of results dicts: what the page shows, JSON-ready.
 
     Keys: ``leaderboard_version``; ``built`` (ISO 8601, UTC); ``statistics``
-    (statistic -> kind, those any entry has); ``default_statistic``; ``columns``
-    (group, metric, label, unit per metric column); ``split_hashes`` (the distinct
-    ones); ``entries`` (per results file: file, model, code, parameters,
+    (statistic -> kind, those any entry has); ``default_statistic``; ``rank_by``
+    ([group, metric] of the ranking column, or None); ``columns`` (group, metric,
+    label, unit, higher_is_better per metric column; the overall group first);
+    ``split_hashes`` (the distinct ones); ``entries`` (per results file: file,
+    model, code, parameters,
     training_data, num_scenes, samples, split, split_hash, predictions_sha256,
     split_file (the pinned split's name, version and hash, where scored on one)
     and ``summary``, the results' statistics in meters and m^2); ``tables``
     (statistic -> ``kind``, ``values`` per entry and column in paper units as
-    printed, ``marks`` per entry and column: "best", "second" or "").
+    printed, ``marks`` per entry and column: "best", "second" or "", ``ranks`` per
+    entry: 1 = best by ``rank_by``, equal printed values share a rank, None where
+    the entry has no value there).
     """
     built = built or datetime.now(UTC)
     results = [r for _, r in named]
     stats = [s for s in STATISTICS if any(s in r["summary"] for r in results)]
-    columns = table_columns(results, stats)
+    # the overall group first, so that it sits next to the entry names
+    columns = sorted(table_columns(results, stats), key=lambda c: c[0] != "overall")
     entries = []
     for name, r in named:
         card = r.get("card") if isinstance(r.get("card"), dict) else {}
@@ -142,15 +161,18 @@ def leaderboard_data(named: list[tuple[str, dict[str, Any]]], *,
         })
     tables = {}
     for s in stats:
-        t = table_data(results, s, columns)
-        tables[s] = {"kind": KIND[s], "values": t.values, "marks": t.marks}
+        t = table_data(results, s, columns, rank_by=RANK_COLUMN)
+        tables[s] = {"kind": KIND[s], "values": t.values, "marks": t.marks, "ranks": t.ranks}
+    rank_by = list(RANK_COLUMN) if tuple(RANK_COLUMN) in columns else None
     return {
         "leaderboard_version": LEADERBOARD_VERSION,
         "built": built.astimezone(UTC).isoformat(timespec="seconds"),
         "statistics": {s: KIND[s] for s in stats},
         "default_statistic": DEFAULT_STATISTIC if DEFAULT_STATISTIC in stats else stats[0],
+        "rank_by": rank_by,
         "columns": [{"group": g, "metric": m, "label": METRICS[m].label,
-                     "unit": METRICS[m].html_unit}
+                     "unit": METRICS[m].html_unit,
+                     "higher_is_better": METRICS[m].higher_is_better}
                     for g, m in columns],
         "split_hashes": sorted({str(e["split_hash"]) for e in entries if e["split_hash"]}),
         "entries": entries, "tables": tables,
@@ -194,7 +216,9 @@ def _meta_cell(key: str, entry: dict[str, Any], statistic: str) -> str:
     if key == "statistic":
         return f'<td class="stat">{html.escape(statistic)}</td>'
     if key == "model":
-        return f'<td class="model" title="{html.escape(entry["file"])}">{_text(value)}</td>'
+        title = html.escape(f"{value} ({entry['file']})")
+        return (f'<td class="model pin pin-1" title="{title}">'
+                f'<span class="name">{_text(value)}</span></td>')
     if key == "code":
         if isinstance(value, str) and value.startswith(("https://", "http://")):
             return (f'<td><a href="{html.escape(value)}" rel="noopener noreferrer">'
@@ -216,40 +240,87 @@ def _meta_cell(key: str, entry: dict[str, Any], statistic: str) -> str:
     return f"<td{cls}>{_text(value)}</td>"
 
 
+def _pins(cols: list[dict[str, Any]]) -> tuple[list[str], str]:
+    """Per metric column its pin classes ("" for a scrolling one), and the CSS of the
+    pinned columns: rank, entry and the overall group, each at a fixed width and
+    offset so that ``position: sticky`` keeps them in place side by side."""
+    classes, css = [], [f".pin-0 {{ left: 0; width: {RANK_EM}em; min-width: {RANK_EM}em; }}",
+                        f".pin-1 {{ left: {RANK_EM}em; width: {ENTRY_EM}em; "
+                        f"min-width: {ENTRY_EM}em; max-width: {ENTRY_EM}em; }}",
+                        f"td.model .name {{ display: block; max-width: {ENTRY_EM - 1.2}em; "
+                        "overflow: hidden; text-overflow: ellipsis; }"]
+    left = RANK_EM + ENTRY_EM
+    css.append(f"th.pin-g {{ left: {left}em; }}")
+    n, last = 0, -1
+    for i, c in enumerate(cols):
+        if c["group"] != "overall":
+            classes.append("")
+            continue
+        k = 2 + n
+        classes.append(f"pin pin-{k}")
+        last = i
+        css.append(f".pin-{k} {{ left: {left + n * METRIC_EM}em; width: {METRIC_EM}em; "
+                   f"min-width: {METRIC_EM}em; max-width: {METRIC_EM}em; }}")
+        n += 1
+    if last >= 0:
+        classes[last] += " pin-last"
+    return classes, "\n".join(css)
+
+
 def render_page(data: dict[str, Any]) -> str:
-    """The page for :func:`leaderboard_data`'s output, rows at the default statistic."""
+    """The page for :func:`leaderboard_data`'s output, rows at the default statistic,
+    best first."""
     stat = data["default_statistic"]
     table = data["tables"][stat]
     cols = data["columns"]
+    pins, pin_css = _pins(cols)
     groups = list(dict.fromkeys(c["group"] for c in cols))
-    head1 = ["<tr>"]
+    head1 = ['<tr><th rowspan="2" scope="col" data-sort="rank" class="rank pin pin-0" '
+             'aria-sort="ascending"><button type="button" title="rank">#</button></th>'
+             '<th rowspan="2" scope="col" data-sort="model" class="pin pin-1">'
+             '<button type="button">Entry</button></th>']
+    for g in groups:
+        n = sum(c["group"] == g for c in cols)
+        pin = " pin pin-g pin-last" if g == "overall" else ""
+        head1.append(f'<th colspan="{n}" scope="colgroup" class="group{pin}">'
+                     f"{html.escape(g.capitalize())}</th>")
     for key, label, sortable in _META:
         attr = f' data-sort="{key}"' if sortable else ""
         inner = f'<button type="button">{label}</button>' if sortable else label
         head1.append(f'<th rowspan="2" scope="col"{attr}>{inner}</th>')
-    for g in groups:
-        n = sum(c["group"] == g for c in cols)
-        head1.append(f'<th colspan="{n}" scope="colgroup" class="group">'
-                     f"{html.escape(g.capitalize())}</th>")
     head1.append("</tr>")
     head2 = ["<tr>"]
     for i, c in enumerate(cols):
-        head2.append(f'<th scope="col" data-sort="c{i}" class="metric" '
-                     f'title="{html.escape(c["group"])} {c["label"]} [{c["unit"]}]">'
-                     f'<button type="button">{c["label"]}<small>{c["unit"]}</small></button></th>')
+        better = "higher" if c["higher_is_better"] else "lower"
+        cls = f"metric {pins[i]}".strip()
+        head2.append(f'<th scope="col" data-sort="c{i}" class="{cls}" '
+                     f'title="{html.escape(c["group"])} {c["label"]} [{c["unit"]}], '
+                     f'{better} is better">'
+                     f'<button type="button">{c["label"]}<small>{c["unit"]}</small>'
+                     "</button></th>")
     head2.append("</tr>")
     rows = []
-    for i, entry in enumerate(data["entries"]):
-        cells = [_meta_cell(key, entry, stat) for key, _, _ in _META]
-        for v, mark in zip(table["values"][i], table["marks"][i], strict=True):
-            cls = f"metric {mark}".strip()
+    ranks = table["ranks"]
+    order = sorted(range(len(ranks)), key=lambda i: (ranks[i] is None, ranks[i] or 0, i))
+    for i in order:
+        entry = data["entries"][i]
+        rank = "–" if ranks[i] is None else str(ranks[i])
+        cells = [f'<td class="rank num pin pin-0">{rank}</td>',
+                 _meta_cell("model", entry, stat)]
+        for c, (v, mark) in enumerate(zip(table["values"][i], table["marks"][i],
+                                           strict=True)):
+            cls = " ".join(x for x in ("metric", mark, pins[c]) if x)
             cells.append(f'<td class="{cls}">{"–" if v is None else f"{v:.2f}"}</td>')
+        cells += [_meta_cell(key, entry, stat) for key, _, _ in _META]
         rows.append(f'<tr data-entry="{i}">' + "".join(cells) + "</tr>")
     options = "".join(
         f'<option value="{s}"{" selected" if s == stat else ""}>{s} ({kind})</option>'
         for s, kind in data["statistics"].items())
     built = html.escape(data["built"].replace("T", " ").replace("+00:00", " UTC"))
     splits = len(data["split_hashes"])
+    rank_by = data.get("rank_by")
+    rank_by_text = (rank_sentence((rank_by[0], rank_by[1])) if rank_by
+                    else "not ranked (no overall column)")
     notice = (f'<p class="notice">The entries were scored on {splits} different splits '
               "(column Split): their numbers are not comparable.</p>" if splits > 1 else "")
     return f"""<!DOCTYPE html>
@@ -259,14 +330,17 @@ def render_page(data: dict[str, Any]) -> str:
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <title>PointZero benchmark leaderboard</title>
 <link rel="icon" href="data:,">
-<style>{_CSS}</style>
+<style>{_CSS}{pin_css}
+</style>
 </head>
 <body>
 <h1>PointZero benchmark leaderboard</h1>
 <p>3D point-track completion: errors at the final frame, per category and overall.
-{html.escape(units_sentence("html_unit"))} (CD: Chamfer distance); lower is better.
-The best value of a column is <b>bold</b>, the second <u>underlined</u> (ranked as
-printed). Click a column header to sort by it; click again to reverse.</p>
+{html.escape(units_sentence("html_unit"))} (CD: Chamfer distance); {better_sentence()}.
+Entries are {html.escape(rank_by_text)}; equal values as printed share a rank and
+entries without one come last. The best value of a column is <b>bold</b>, the second
+<u>underlined</u> (ranked as printed). Click a column header to sort by it, best
+first; click again to reverse.</p>
 <form id="controls"><label for="statistic">Statistic</label>
 <select id="statistic">{options}</select>
 <span>kind: <span id="kind">{html.escape(table["kind"])}</span>; only one statistic is
@@ -293,7 +367,7 @@ h1 { font-size: 1.4em; margin: 0 0 .4em; }
 #controls { margin: .8em 0; display: flex; gap: .6em; align-items: center; flex-wrap: wrap; }
 .notice { background: #fff3cd; border: 1px solid #e0c36a; padding: .4em .7em; }
 .scroll { overflow-x: auto; }
-table { border-collapse: collapse; white-space: nowrap; }
+table { border-collapse: separate; border-spacing: 0; white-space: nowrap; }
 th, td { padding: .25em .6em; border-bottom: 1px solid #ddd; }
 thead th { background: #f3f4f6; vertical-align: bottom; }
 th.group { text-align: center; border-bottom: 1px solid #999; }
@@ -305,9 +379,11 @@ th button { font: inherit; font-weight: 600; background: none; border: 0; paddin
 th button small { display: block; font-weight: 400; color: #555; }
 th[aria-sort="ascending"] button::after { content: " \\25B2"; }
 th[aria-sort="descending"] button::after { content: " \\25BC"; }
-td.model, th[data-sort="model"] { position: sticky; left: 0; z-index: 1; }
-td.model { background: #fff; font-weight: 600; }
-tbody tr:hover, tbody tr:hover td.model { background: #f8fafc; }
+td.model { font-weight: 600; }
+.pin { position: sticky; z-index: 1; background: #fff; box-sizing: border-box; }
+thead th.pin { background: #f3f4f6; z-index: 2; }
+.pin-last { border-right: 2px solid #999; }
+tbody tr:hover td { background: #f8fafc; }
 code { font-size: .95em; }
 footer { margin-top: 1em; color: #555; }
 """
@@ -319,11 +395,14 @@ _JS = """
   var tbody = document.querySelector("#leaderboard tbody");
   var select = document.getElementById("statistic");
   var headers = document.querySelectorAll("#leaderboard th[data-sort]");
-  var sortKey = null;
+  var sortKey = "rank";   /* the rows come ranked, best first */
   var descending = false;
 
+  function isColumn(key) { return /^c[0-9]+$/.test(key); }
+
   function value(i, key) {
-    if (key.charAt(0) === "c" && /^c[0-9]+$/.test(key)) {
+    if (key === "rank") { return data.tables[select.value].ranks[i]; }
+    if (isColumn(key)) {
       return data.tables[select.value].values[i][Number(key.slice(1))];
     }
     var v = data.entries[i][key];
@@ -336,7 +415,6 @@ _JS = """
   }
 
   function sortRows() {
-    if (sortKey === null) { return; }
     var rows = Array.prototype.slice.call(tbody.rows);
     rows.sort(function (ra, rb) {
       var i = Number(ra.dataset.entry), j = Number(rb.dataset.entry);
@@ -361,12 +439,15 @@ _JS = """
     var table = data.tables[stat];
     Array.prototype.forEach.call(tbody.rows, function (tr) {
       var i = Number(tr.dataset.entry);
+      var rank = table.ranks[i];
       tr.querySelector("td.stat").textContent = stat;
+      tr.querySelector("td.rank").textContent = rank === null ? "\\u2013" : String(rank);
       tr.querySelectorAll("td.metric").forEach(function (td, c) {
         var v = table.values[i][c];
         var mark = table.marks[i][c];
         td.textContent = v === null ? "\\u2013" : v.toFixed(2);
-        td.className = mark ? "metric " + mark : "metric";
+        td.classList.remove("best", "second");
+        if (mark) { td.classList.add(mark); }
       });
     });
     document.getElementById("kind").textContent = table.kind;
@@ -376,7 +457,9 @@ _JS = """
   headers.forEach(function (th) {
     th.addEventListener("click", function () {
       var key = th.dataset.sort;
-      descending = key === sortKey ? !descending : false;
+      /* best first: descending for a higher-is-better metric, ascending otherwise */
+      var highFirst = isColumn(key) && data.columns[Number(key.slice(1))].higher_is_better;
+      descending = key === sortKey ? !descending : highFirst;
       sortKey = key;
       sortRows();
     });

@@ -22,8 +22,9 @@ naming the argument.
 
 :data:`METRICS` is the one registry of the benchmark's metrics: per name (the key
 of results files), the function, its SI unit and how tables show it (display
-scale and unit, short label, LaTeX and HTML units). The harness, the tables and
-the leaderboard read it; none has a table of its own.
+scale and unit, short label, LaTeX and HTML units, whether higher is better).
+The harness, the tables and the leaderboard read it; none has a table of its own.
+:data:`RANK_METRIC` names the metric whose overall column ranks the entries.
 """
 
 from __future__ import annotations
@@ -36,7 +37,8 @@ import numpy as np
 
 from benchmarks.errors import MetricInputError
 
-__all__ = ["METRICS", "Metric", "MetricInputError", "chamfer", "curves", "emd", "mde", "mse"]
+__all__ = ["METRICS", "RANK_METRIC", "Metric", "MetricInputError", "chamfer", "curves", "emd",
+           "mde", "mse"]
 
 
 def _is_torch(a: Any) -> bool:
@@ -192,6 +194,8 @@ class Metric:
         latex_unit: the display unit in LaTeX (``$10^{-2}\\,\\mathrm{m}^2$``).
         default_curves: whether the harness records its per-timestep curve by
             default (EMD's costs an exact matching per frame, so it is opt-in).
+        higher_is_better: whether a larger value is the better one (False for
+            the four error metrics); the tables' marks and ranks follow it.
     """
 
     name: str
@@ -203,6 +207,7 @@ class Metric:
     html_unit: str
     latex_unit: str
     default_curves: bool = True
+    higher_is_better: bool = False
 
     def __call__(self, pred: Any, gt: Any) -> Any:
         return self.fn(pred, gt)
@@ -223,6 +228,10 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     Metric("chamfer", chamfer, "m", label="CD", **_CM),
     Metric("emd", emd, "m", label="EMD", default_curves=False, **_CM),
 )}
+
+#: the metric whose overall column orders the tables and the leaderboard by default
+#: (MDE: the paper's first column and the number its text quotes)
+RANK_METRIC = "mde"
 
 
 def curves(metric: str | Callable[[Any, Any], Any], pred_tracks: Any, gt_tracks: Any) -> Any:

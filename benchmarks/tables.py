@@ -1,9 +1,12 @@
 """Result tables in the paper's layout: per category and overall, paper units.
 
 MDE, CD and EMD in cm and MSE in 1e-2 m^2 (synthetic data), best value of a
-column in bold and the second underlined. Labels, units and display scales are
-the metric registry's (:data:`benchmarks.metrics.METRICS`). Only rows of one statistic kind are
+column in bold and the second underlined. Labels, units, display scales and
+whether lower or higher is better are the metric registry's
+(:data:`benchmarks.metrics.METRICS`). Only rows of one statistic kind are
 ranked together (``benchmarks.stats.KIND``); every table holds one statistic.
+Entries are ranked by :data:`RANK_COLUMN` (overall MDE): equal values as printed
+share a rank, entries without the value get none and come last.
 
 :func:`table_data` computes the values and marks once; :func:`markdown_table`,
 :func:`latex_table` and the HTML leaderboard (``benchmarks.leaderboard``) only
@@ -12,16 +15,21 @@ format them.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from benchmarks.metrics import METRICS
+from benchmarks.metrics import METRICS, RANK_METRIC
 from benchmarks.stats import KIND
 
-__all__ = ["GROUPS", "TableData", "latex_escape", "latex_table", "markdown_table",
-           "rank_marks", "table_columns", "table_data", "units_sentence"]
+__all__ = ["GROUPS", "RANK_COLUMN", "TableData", "better_sentence", "latex_escape", "latex_table",
+           "markdown_table", "rank_marks", "rank_order", "rank_positions", "rank_sentence",
+           "table_columns",
+           "table_data", "units_sentence"]
 
 GROUPS = ("deformable", "articulated", "rigid", "overall")
+#: the (group, metric) column that ranks the entries by default
+RANK_COLUMN = ("overall", RANK_METRIC)
 
 _LATEX_SPECIAL = str.maketrans({
     "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
@@ -40,12 +48,23 @@ class TableData:
         values: per row (results file) and column, the value in paper units rounded
             to two decimals as printed, or None where the results lack it.
         marks: per row and column, "best", "second" or "".
+        rank_by: the (group, metric) column the rows are ranked by, or None when
+            the table has no such column (then every rank is None).
+        ranks: per row, its rank by ``rank_by`` (1 = best; equal values share a
+            rank, the next rank skips: 1, 2, 2, 4), None where the value is missing.
     """
 
     statistic: str
     columns: list[tuple[str, str]]
     values: list[list[float | None]]
     marks: list[list[str]]
+    rank_by: tuple[str, str] | None = None
+    ranks: list[int | None] = dataclasses.field(default_factory=list)
+
+    @property
+    def order(self) -> list[int]:
+        """Row indices best first (see :func:`rank_order`)."""
+        return rank_order(self.ranks)
 
 
 def units_sentence(unit: str = "display_unit") -> str:
@@ -66,6 +85,17 @@ def units_sentence(unit: str = "display_unit") -> str:
     return ", ".join(parts)
 
 
+def better_sentence() -> str:
+    """Which way the metrics improve, as a phrase: ``"lower is better"`` when every
+    metric of the registry is an error, else the metrics higher is better for."""
+    high = [m.label for m in METRICS.values() if m.higher_is_better]
+    if not high:
+        return "lower is better"
+    if len(high) == len(METRICS):
+        return "higher is better"
+    return f"higher is better for {', '.join(high)}, lower for the others"
+
+
 def _summary(result: dict[str, Any], statistic: str) -> dict[str, dict[str, float]]:
     return result.get("summary", {}).get(statistic) or {}
 
@@ -77,15 +107,22 @@ def table_columns(results: list[dict[str, Any]], statistics: list[str]) -> list[
     return [(g, m) for g in GROUPS if g in present for m in METRICS]
 
 
-def rank_marks(values: list[list[float | None]]) -> list[list[str]]:
-    """Per column, "best" for the lowest value and "second" for the next one.
+def rank_marks(values: list[list[float | None]],
+               higher_is_better: list[bool] | None = None) -> list[list[str]]:
+    """Per column, "best" for the best value and "second" for the next one.
+
+    Args:
+        values: per row and column, a value or None.
+        higher_is_better: per column, whether the largest value is the best
+            (default: the lowest is, in every column).
 
     Equal values share their mark (values are compared as given, so round them as
     printed first); None is never marked.
     """
     marks = [[""] * len(row) for row in values]
     for c in range(len(values[0]) if values else 0):
-        ranked = sorted({row[c] for row in values if row[c] is not None})
+        high = bool(higher_is_better[c]) if higher_is_better else False
+        ranked = sorted({row[c] for row in values if row[c] is not None}, reverse=high)
         for r, row in enumerate(values):
             if row[c] is None:
                 continue
@@ -96,20 +133,54 @@ def rank_marks(values: list[list[float | None]]) -> list[list[str]]:
     return marks
 
 
+def rank_positions(values: list[float | None], higher_is_better: bool = False
+                   ) -> list[int | None]:
+    """Competition ranks of values (1 = best): equal values share a rank and the
+    next rank skips (1, 2, 2, 4); None stays unranked.
+
+    Args:
+        values: one value per row, or None where the row lacks it.
+        higher_is_better: whether the largest value ranks first.
+    """
+    present = [v for v in values if v is not None]
+    ranks: list[int | None] = []
+    for v in values:
+        if v is None:
+            ranks.append(None)
+        else:
+            ranks.append(1 + sum((w > v) if higher_is_better else (w < v) for w in present))
+    return ranks
+
+
+def rank_order(ranks: list[int | None]) -> list[int]:
+    """Row indices by rank, best first; rows of equal rank keep their order and
+    unranked rows (None) come last, in their order."""
+    return sorted(range(len(ranks)),
+                  key=lambda i: (ranks[i] is None, ranks[i] or 0, i))
+
+
 def table_data(results: list[dict[str, Any]], statistic: str = "mean",
-               columns: list[tuple[str, str]] | None = None) -> TableData:
-    """Values in paper units and their marks, one row per results dict.
+               columns: list[tuple[str, str]] | None = None, *,
+               rank_by: tuple[str, str] | None = RANK_COLUMN) -> TableData:
+    """Values in paper units, their marks and the rows' ranks, one row per results dict.
 
     Args:
         results: results dicts as ``benchmarks.harness.run_model`` returns them.
         statistic: one of ``benchmarks.stats.KIND``; all rows show it, so only
             values of one statistic kind are ranked together.
         columns: (group, metric) columns; default: the groups present at ``statistic``.
+        rank_by: the (group, metric) column that ranks the rows (default: overall
+            MDE, :data:`RANK_COLUMN`); None, or a column the table does not have,
+            leaves the rows unranked.
     Raises:
-        ValueError: on an unknown statistic.
+        ValueError: on an unknown statistic, or a ``rank_by`` naming an unknown
+            group or metric.
     """
     if statistic not in KIND:
         raise ValueError(f"unknown statistic {statistic!r}; known: {', '.join(KIND)}")
+    if rank_by is not None and (rank_by[0] not in GROUPS or rank_by[1] not in METRICS):
+        raise ValueError(f"rank_by {rank_by!r}: the group must be one of {', '.join(GROUPS)} "
+                         f"and the metric one of {', '.join(METRICS)}")
     cols = table_columns(results, [statistic]) if columns is None else list(columns)
     values = []
     for r in results:
@@ -120,7 +191,24 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
             # ranked as printed (two decimals), so that equal printed values tie
             row.append(None if v is None else round(float(v) * METRICS[m].scale, 2))
         values.append(row)
-    return TableData(statistic, cols, values, rank_marks(values))
+    high = [METRICS[m].higher_is_better for _, m in cols]
+    if rank_by is not None and tuple(rank_by) in cols:
+        c = cols.index(tuple(rank_by))
+        ranks = rank_positions([row[c] for row in values], high[c])
+        rank_col: tuple[str, str] | None = (rank_by[0], rank_by[1])
+    else:
+        ranks, rank_col = [None] * len(values), None
+    return TableData(statistic, cols, values, rank_marks(values, high), rank_col, ranks)
+
+
+def rank_sentence(rank_by: tuple[str, str] | None) -> str:
+    """How rows are ranked, for a table's footer: ``"ranked by overall MDE (lower is
+    better)"``; empty when unranked."""
+    if rank_by is None:
+        return ""
+    metric = METRICS[rank_by[1]]
+    return (f"ranked by {rank_by[0]} {metric.label} "
+            f"({'higher' if metric.higher_is_better else 'lower'} is better)")
 
 
 def _footer(results: list[dict[str, Any]], statistic: str) -> str:
@@ -139,16 +227,27 @@ def _cells(values: list[float | None], marks: list[str], missing: str,
     return out
 
 
-def markdown_table(results: list[dict[str, Any]], statistic: str = "mean") -> str:
-    """One row per results file: each group's four metrics at ``statistic``."""
-    data = table_data(results, statistic)
-    head = ["entry"] + [f"{g} {METRICS[m].column}" for g, m in data.columns]
+def markdown_table(results: list[dict[str, Any]], statistic: str = "mean", *,
+                   rank_by: tuple[str, str] | None = RANK_COLUMN) -> str:
+    """One row per results file: its rank, then each group's four metrics at
+    ``statistic``; rows best first by ``rank_by`` (see :func:`table_data`; None
+    keeps the order of ``results`` and prints no rank column)."""
+    data = table_data(results, statistic, rank_by=rank_by)
+    ranked = data.rank_by is not None
+    head = (["rank"] if ranked else []) + ["entry"] + [
+        f"{g} {METRICS[m].column}" for g, m in data.columns]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
-    for res, values, marks in zip(results, data.values, data.marks, strict=True):
-        cells = [f"{res['model']}-{statistic}",
-                 *_cells(values, marks, "-", {"best": "**{}**", "second": "<u>{}</u>"})]
+    for i in data.order if ranked else range(len(results)):
+        rank = data.ranks[i]
+        cells = ([("-" if rank is None else str(rank))] if ranked else []) + [
+            f"{results[i]['model']}-{statistic}",
+            *_cells(data.values[i], data.marks[i], "-",
+                    {"best": "**{}**", "second": "<u>{}</u>"})]
         lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n\n" + _footer(results, statistic)
+    footer = _footer(results, statistic)
+    if ranked:
+        footer = footer[:-1] + f", {rank_sentence(data.rank_by)}."
+    return "\n".join(lines) + "\n\n" + footer
 
 
 def latex_escape(text: str) -> str:
@@ -171,14 +270,14 @@ def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
             its kind, the units and the numbers of scenes.
         label: a ``\\label`` for the table, if given.
     """
-    data = table_data(results, statistic)
+    data = table_data(results, statistic, rank_by=None)
     groups = list(dict.fromkeys(g for g, _ in data.columns))
     per_group = len(METRICS)
     spec = "l" + "c" * len(data.columns)
     if caption is None:
         scenes = ", ".join(str(n) for n in sorted({res["num_scenes"] for res in results}))
         caption = latex_escape(f"{statistic} ({KIND[statistic]}) over {scenes} scenes") + (
-            f". {units_sentence('latex_unit')}; lower is better; "
+            f". {units_sentence('latex_unit')}; {better_sentence()}; "
             r"best in \textbf{bold}, second \underline{underlined}.")
     lines = [r"% requires \usepackage{booktabs}", r"\begin{table}[t]", r"\centering",
              rf"\caption{{{caption}}}"]

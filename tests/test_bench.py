@@ -152,7 +152,6 @@ def test_table_ties_share_their_mark():
         return {"model": name, "num_scenes": 1, "summary": {"mean": stat}}
 
     text = markdown_table([res("a", 0.010001), res("b", 0.010002), res("c", 0.5)])
-    rows = {line.split(" | ")[0].strip("| "): line for line in text.splitlines()
-            if line.startswith("| a-") or line.startswith("| b-") or line.startswith("| c-")}
+    rows = {line.split(" | ")[1]: line for line in text.splitlines()[2:5]}
     assert "**1.00**" in rows["a-mean"] and "**1.00**" in rows["b-mean"]
     assert "<u>50.00</u>" in rows["c-mean"]

@@ -68,7 +68,7 @@ def test_harness_tables_and_leaderboard_read_the_registry():
     assert res["units"] == {n: m.unit for n, m in METRICS.items()}
     assert set(res["scenes"][0]["curves"]) == {n for n, m in METRICS.items() if m.default_curves}
     md = tables.markdown_table([_results()]).splitlines()[0]
-    assert md == "| entry | " + " | ".join(
+    assert md == "| rank | entry | " + " | ".join(
         f"{g} {m.column}" for g in ("articulated", "rigid", "overall")
         for m in METRICS.values()) + " |"
     data = tables.table_data([_results()], "mean")

@@ -7,6 +7,7 @@ missing, unless ``PZ_REQUIRE_BROWSER`` is set (CI sets it), then they fail.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -104,11 +105,12 @@ def test_build_writes_page_and_data(results_dir, tmp_path, caplog):
     # the marks are the tables' marks: one ranking code for Markdown, LaTeX and HTML
     results = [json.loads((results_dir / e["file"]).read_text()) for e in data["entries"]]
     cols = [(c["group"], c["metric"]) for c in data["columns"]]
-    assert [g for g, _ in cols[::4]] == ["deformable", "articulated", "rigid", "overall"]
+    assert [g for g, _ in cols[::4]] == ["overall", "deformable", "articulated", "rigid"]
+    assert data["rank_by"] == ["overall", "mde"]
     for stat in KIND:
         t = table_data(results, stat, cols)
         assert data["tables"][stat] == {"kind": KIND[stat], "values": t.values,
-                                        "marks": t.marks}
+                                        "marks": t.marks, "ranks": t.ranks}
 
 
 def test_page_is_self_contained_and_escaped(site):
@@ -123,6 +125,106 @@ def test_page_is_self_contained_and_escaped(site):
         "https://example.org/jitter?a=1&amp;b=&lt;2&gt;"]
     assert 'href="javascript' not in page and "<td>javascript:alert(1)</td>" in page  # text
     assert page.count("<script") == 2
+
+
+def _fixed_results(name, overall_mde, oracle_mde=None, groups=("rigid", "deformable")):
+    """Results whose every value is 0.05 m but the overall MDE (None: no overall group)."""
+    def stat(mde):
+        out = {}
+        for m in METRICS:
+            vals = {g: 0.05 for g in groups}
+            if mde is not None:
+                vals["overall"] = mde if m == "mde" else 0.05
+            out[m] = vals
+        return out
+    return {"model": name, "num_scenes": 3, "split_hash": "ab" * 32,
+            "summary": {"mean": stat(overall_mde),
+                        "oracle": stat(overall_mde if oracle_mde is None else oracle_mde)}}
+
+
+@pytest.fixture()
+def ranked_dir(tmp_path):
+    out = tmp_path / "ranked"
+    out.mkdir()
+    # overall MDE as printed: c 1.00 and a 1.00 tie (0.010001 / 0.010004 m), b 3.00, d none
+    for fname, res in (("1-a.json", _fixed_results("a", 0.010004, oracle_mde=0.04)),
+                       ("2-b.json", _fixed_results("b", 0.03, oracle_mde=0.002)),
+                       ("3-d.json", _fixed_results("d", None)),
+                       ("4-c.json", _fixed_results("c", 0.010001))):
+        (out / fname).write_text(json.dumps(res))
+    return out
+
+
+def _body_rows(page):
+    body = page.split("<tbody>", 1)[1].split("</tbody>", 1)[0]
+    return [(re.search(r'<td class="rank[^"]*">([^<]*)</td>', r).group(1),
+             re.search(r'<span class="name">([^<]*)</span>', r).group(1))
+            for r in body.split("</tr>")[:-1]]
+
+
+def test_page_ranks_by_overall_mde_ties_and_missing(ranked_dir, tmp_path):
+    page = build_leaderboard(ranked_dir, tmp_path / "site").read_text()
+    data = json.loads((tmp_path / "site" / "results.json").read_text())
+    assert [e["model"] for e in data["entries"]] == ["a", "b", "d", "c"]  # by file name
+    assert data["tables"]["mean"]["ranks"] == [1, 3, None, 1]
+    assert data["tables"]["oracle"]["ranks"] == [3, 1, None, 2]
+    # rows as rendered at the default statistic: best first, the tie in file order,
+    # the entry without an overall value last and unranked
+    assert _body_rows(page) == [("1", "a"), ("1", "c"), ("3", "b"), ("–", "d")]
+    assert 'data-sort="rank" class="rank pin pin-0" aria-sort="ascending"' in page
+
+
+def test_page_pins_rank_entry_and_overall_columns(ranked_dir, tmp_path):
+    page = build_leaderboard(ranked_dir, tmp_path / "site").read_text()
+    head = page.split("<thead>", 1)[1].split("</thead>", 1)[0]
+    row1, row2 = head.split("</tr>")[:2]
+    ths1 = re.findall(r'<th ([^>]*)>(?:<button[^>]*>)?([^<]*)', row1)
+    assert [t for _, t in ths1] == ["#", "Entry", "Overall", "Deformable", "Rigid", "Code",
+                                    "Parameters", "Training data", "Statistic", "Scenes",
+                                    "Split", "Predictions"]
+    pinned = [t for a, t in ths1 if re.search(r'class="[^"]*\bpin\b', a)]
+    assert pinned == ["#", "Entry", "Overall"]
+    ths2 = re.findall(r'<th ([^>]*)>', row2)
+    assert all(f"pin pin-{2 + k}" in ths2[k] and "overall" in ths2[k] for k in range(4))
+    assert not any("pin" in a for a in ths2[4:])
+    # every body cell of the pinned columns carries the same classes as its header
+    for row in page.split("<tbody>", 1)[1].split("</tr>")[:-1]:
+        cells = re.findall(r"<td ([^>]*)>", row)
+        assert [re.search(r"pin-\d", c).group(0) if "pin-" in c else "" for c in cells][:7] \
+            == ["pin-0", "pin-1", "pin-2", "pin-3", "pin-4", "pin-5", ""]
+    # sticky at offsets that add up the fixed widths before them (em)
+    css = page.split("<style>", 1)[1].split("</style>", 1)[0]
+    assert re.search(r"\.pin \{[^}]*position: sticky", css)
+    assert re.search(r"\.scroll \{[^}]*overflow-x: auto", css)
+    lefts, widths = {}, {}
+    for k, body in re.findall(r"\.pin-(\d) \{([^}]*)\}", css):
+        lefts[int(k)] = float(re.search(r"left: ([\d.]+)(?:em)?;", body).group(1))
+        widths[int(k)] = float(re.search(r" width: ([\d.]+)em", body).group(1))
+    assert sorted(lefts) == list(range(6))
+    for k in range(1, 6):
+        assert lefts[k] == pytest.approx(lefts[k - 1] + widths[k - 1])
+
+
+def test_higher_is_better_metric_ranks_and_sorts_descending(ranked_dir, tmp_path, monkeypatch):
+    from benchmarks import metrics as registry
+
+    acc = dataclasses.replace(registry.METRICS["mde"], name="acc", label="Acc",
+                              higher_is_better=True)
+    monkeypatch.setitem(registry.METRICS, "acc", acc)
+    folder = tmp_path / "acc"
+    folder.mkdir()
+    for name, v in (("low", 0.1), ("high", 0.9), ("mid", 0.5)):
+        res = _fixed_results(name, 0.02)
+        res["summary"]["mean"]["acc"] = {"rigid": v, "deformable": v, "overall": v}
+        (folder / f"{name}.json").write_text(json.dumps(res))
+    data = json.loads((build_leaderboard(folder, tmp_path / "s").parent / "results.json")
+                      .read_text())
+    c = next(i for i, col in enumerate(data["columns"])
+             if (col["group"], col["metric"]) == ("overall", "acc"))
+    assert data["columns"][c]["higher_is_better"] is True
+    marks = {e["model"]: data["tables"]["mean"]["marks"][i][c]
+             for i, e in enumerate(data["entries"])}
+    assert marks == {"high": "best", "mid": "second", "low": ""}
 
 
 def test_build_errors(tmp_path, caplog):
@@ -226,7 +328,8 @@ def _check_cells(rows, data, stat):
         for c, (text, cls, weight, decoration) in enumerate(r["cells"]):
             v, mark = table["values"][r["entry"]][c], table["marks"][r["entry"]][c]
             assert text == ("–" if v is None else f"{v:.2f}")
-            assert cls.split() == ["metric", *([mark] if mark else [])]
+            own = [k for k in cls.split() if not k.startswith("pin")]
+            assert sorted(own) == sorted(["metric", *([mark] if mark else [])])
             assert (weight == "700") == (mark == "best"), (r["model"], c, weight)
             assert ("underline" in decoration) == (mark == "second"), (r["model"], c)
 
@@ -236,7 +339,10 @@ def test_browser_page_loads_and_shows_every_entry(browser, site):
     assert _severe(browser) == []
     assert browser.title == "PointZero benchmark leaderboard"
     rows = browser.execute_script(_READ_TABLE)
-    assert [r["model"] for r in rows] == [e["model"] for e in data["entries"]]
+    ranks = data["tables"]["mean"]["ranks"]
+    best_first = sorted(range(len(ranks)), key=lambda i: (ranks[i] is None, ranks[i] or 0, i))
+    assert [r["entry"] for r in rows] == best_first  # ranked by overall MDE
+    assert sorted(r["model"] for r in rows) == sorted(e["model"] for e in data["entries"])
     assert EVIL in [r["model"] for r in rows]  # shown as text ...
     assert browser.execute_script("return window.pwned === undefined")  # ... never run
     assert browser.execute_script("return document.scripts.length") == 2
@@ -301,4 +407,74 @@ def test_browser_statistic_switch(browser, site):
     assert browser.current_url.endswith("#oracle")
     browser.refresh()  # the statistic in the address is the one shown
     assert {r["stat"] for r in browser.execute_script(_READ_TABLE)} == {"oracle"}
+    assert _severe(browser) == []
+
+
+#: per row: the viewport rectangles of the rank, entry and overall cells, and whether
+#: the point at each one's center hits that cell (nothing drawn over it)
+_PINNED_RECTS = """
+var out = [];
+document.querySelectorAll('#leaderboard tbody tr').forEach(function (tr) {
+  tr.querySelectorAll('td.pin').forEach(function (td) {
+    var r = td.getBoundingClientRect();
+    var hit = document.elementFromPoint((r.left + r.right) / 2, (r.top + r.bottom) / 2);
+    out.push({cls: td.className, left: r.left, right: r.right,
+              hit: hit !== null && (hit === td || td.contains(hit))});
+  });
+});
+return out;
+"""
+
+
+def test_browser_1280_keeps_entry_and_overall_in_view(browser, site):
+    data = _open(browser, site)
+    old = browser.get_window_size()
+    browser.set_window_size(1280, 900)
+    try:
+        browser.get((site / "index.html").as_uri())
+        width = browser.execute_script("return window.innerWidth")
+        assert width <= 1280
+        sizes = browser.execute_script(
+            "var s = document.querySelector('.scroll'); return [s.scrollWidth, s.clientWidth]")
+        assert sizes[0] > sizes[1]  # the per-category columns scroll sideways
+        n_overall = sum(c["group"] == "overall" for c in data["columns"])
+        for scroll in ("0", "s.scrollWidth"):
+            browser.execute_script(f"var s = document.querySelector('.scroll'); "
+                                   f"s.scrollLeft = {scroll};")
+            cells = browser.execute_script(_PINNED_RECTS)
+            assert len(cells) == len(data["entries"]) * (2 + n_overall)
+            for c in cells:
+                assert 0 <= c["left"] < c["right"] <= width and c["hit"], (scroll, c)
+        # scrolled to the end, the first category column has gone under the pinned ones
+        first = browser.execute_script(
+            "return document.querySelector('#leaderboard tbody tr td.metric:not(.pin)')"
+            ".getBoundingClientRect().right")
+        last_pin = max(c["right"] for c in cells)
+        assert first <= last_pin
+    finally:
+        browser.set_window_size(old["width"], old["height"])
+    assert _severe(browser) == []
+
+
+def test_browser_higher_is_better_sorts_best_first(browser, tmp_path, monkeypatch):
+    from benchmarks import metrics as registry
+
+    acc = dataclasses.replace(registry.METRICS["mde"], name="acc", label="Acc",
+                              higher_is_better=True)
+    monkeypatch.setitem(registry.METRICS, "acc", acc)
+    folder = tmp_path / "acc"
+    folder.mkdir()
+    for name, v in (("low", 0.1), ("high", 0.9), ("mid", 0.5)):
+        res = _fixed_results(name, 0.02)
+        for stat in res["summary"].values():
+            stat["acc"] = {"rigid": v, "deformable": v, "overall": v}
+        (folder / f"{name}.json").write_text(json.dumps(res))
+    build_leaderboard(folder, tmp_path / "s")
+    data = _open(browser, tmp_path / "s")
+    th, c = _header(browser, data, "overall", "acc")
+    th.click()
+    assert [r["model"] for r in browser.execute_script(_READ_TABLE)] == ["high", "mid", "low"]
+    assert th.get_attribute("aria-sort") == "descending"
+    th.click()
+    assert [r["model"] for r in browser.execute_script(_READ_TABLE)] == ["low", "mid", "high"]
     assert _severe(browser) == []

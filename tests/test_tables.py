@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import shutil
@@ -9,7 +10,17 @@ import subprocess
 
 import pytest
 
-from benchmarks.tables import latex_escape, latex_table, markdown_table, rank_marks, table_data
+from benchmarks import metrics as registry
+from benchmarks.tables import (
+    RANK_COLUMN,
+    latex_escape,
+    latex_table,
+    markdown_table,
+    rank_marks,
+    rank_order,
+    rank_positions,
+    table_data,
+)
 from pz_dataset.cli import main as pz
 
 METRICS = ("mse", "mde", "chamfer", "emd")
@@ -28,6 +39,58 @@ def test_rank_marks_ties_and_missing():
     assert [m[0] for m in marks] == ["best", "best", "second", ""]
     assert [m[1] for m in marks] == ["", "best", "second", ""]
     assert rank_marks([]) == []
+    # higher is better in the second column: the largest value is the best
+    marks = rank_marks([[1.0, None], [1.0, 2.0], [3.0, 2.5], [4.0, None]], [False, True])
+    assert [m[1] for m in marks] == ["", "second", "best", ""]
+
+
+def test_rank_positions_lower_higher_ties_and_missing():
+    values = [3.0, None, 1.0, 3.0, 2.0]
+    assert rank_positions(values) == [3, None, 1, 3, 2]
+    assert rank_positions(values, higher_is_better=True) == [1, None, 4, 1, 3]
+    assert rank_order(rank_positions(values)) == [2, 4, 0, 3, 1]  # ties keep order, None last
+    assert rank_order(rank_positions(values, True)) == [0, 3, 4, 2, 1]
+    assert rank_positions([]) == [] and rank_positions([None]) == [None]
+
+
+def test_table_data_ranks_by_overall_mde_by_default():
+    rows = [res("a", {"rigid": 0.01, "overall": 0.3}), res("b", {"rigid": 0.02}),
+            res("c", {"rigid": 0.03, "overall": 0.1}), res("d", {"rigid": 0.04, "overall": 0.3})]
+    t = table_data(rows, "mean")
+    assert RANK_COLUMN == ("overall", "mde") and t.rank_by == RANK_COLUMN
+    assert t.ranks == [2, None, 1, 2] and t.order == [2, 0, 3, 1]
+    # the Markdown table prints the rows in that order, with their rank
+    lines = markdown_table(rows).splitlines()
+    assert lines[0].startswith("| rank | entry |")
+    assert [line.split(" | ")[:2] for line in lines[2:6]] == [
+        ["| 1", "c-mean"], ["| 2", "a-mean"], ["| 2", "d-mean"], ["| -", "b-mean"]]
+    assert lines[-1].endswith("ranked by overall MDE (lower is better).")
+    # another column, or none: the given order
+    assert table_data(rows, "mean", rank_by=("rigid", "mse")).ranks == [1, 2, 3, 4]
+    assert table_data(rows, "mean", rank_by=None).ranks == [None] * 4
+    assert markdown_table(rows, rank_by=None).splitlines()[0].startswith("| entry |")
+    assert table_data([res("x", {"rigid": 0.1})], "mean").rank_by is None  # no overall
+    with pytest.raises(ValueError, match="rank_by"):
+        table_data(rows, "mean", rank_by=("overall", "accuracy"))
+
+
+def test_higher_is_better_metric_from_the_registry(monkeypatch):
+    acc = dataclasses.replace(registry.METRICS["mde"], name="acc", label="Acc",
+                              higher_is_better=True)
+    monkeypatch.setitem(registry.METRICS, "acc", acc)
+    rows = []
+    for name, v in (("low", 0.1), ("high", 0.9), ("none", None), ("mid", 0.5)):
+        r = res(name, {"overall": 0.02})
+        if v is not None:
+            r["summary"]["mean"]["acc"] = {"overall": v}
+        rows.append(r)
+    t = table_data(rows, "mean", rank_by=("overall", "acc"))
+    assert t.ranks == [3, 1, None, 2] and t.order == [1, 3, 0, 2]
+    c = t.columns.index(("overall", "acc"))
+    assert [m[c] for m in t.marks] == ["", "best", "", "second"]
+    text = markdown_table(rows, rank_by=("overall", "acc"))
+    assert "ranked by overall Acc (higher is better)" in text
+    assert "higher is better for Acc" in latex_table(rows)
 
 
 def test_table_data_ranks_as_printed_in_paper_units():
@@ -104,13 +167,16 @@ def test_latex_structure_marks_and_escaping():
     assert body["b-mean"][8] == r"\underline{2.00}"
     assert body[name][0] == "--"  # no deformable scenes
     # the marks are the ones of the Markdown table, cell by cell
-    md = [line.split(" | ")[1:] for line in markdown_table(rows).splitlines()[2:5]]
-    for tex_row, md_row in zip(table[3:], md, strict=True):
-        for tex, mdc in zip(tex_row[1:], md_row, strict=True):
+    # markdown rows come ranked: match them to the LaTeX rows (input order) by name
+    md = {line.split(" | ")[1]: line.split(" | ")[2:]
+          for line in markdown_table(rows).splitlines()[2:5]}
+    for tex_row, r in zip(table[3:], rows, strict=True):
+        for tex, mdc in zip(tex_row[1:], md[f"{r['model']}-mean"], strict=True):
             assert tex.startswith(r"\textbf") == mdc.strip(" |").startswith("**")
             assert tex.startswith(r"\underline") == mdc.strip(" |").startswith("<u>")
     scenes = ", ".join(str(n) for n in sorted({r["num_scenes"] for r in rows}))
-    assert markdown_table(rows).rstrip().endswith(f"over {scenes} scenes.")
+    assert markdown_table(rows).rstrip().endswith(
+        f"over {scenes} scenes, ranked by overall MDE (lower is better).")
     assert "[" not in markdown_table(rows).splitlines()[-1]
 
 
