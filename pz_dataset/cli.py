@@ -68,6 +68,8 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
                    help="episodes to read at most (evenly spaced)")
     p.add_argument("--json", action="store_true", help="print one JSON object naming the "
                    "files instead of one path a line")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (off anyway "
+                   "when stderr is not a terminal)")
     p.set_defaults(func=_cmd_stats)
 
     p = sub.add_parser("repair", help="adopt complete unlisted shards, drop unfinished "
@@ -284,7 +286,7 @@ def _cmd_stats(args: argparse.Namespace) -> int:
 
     check_out(args.out, kind="folder")
     paths = write_stats_plots(open_dataset(args.data), args.out,
-                              max_episodes=args.max_episodes)
+                              max_episodes=args.max_episodes, progress=not args.no_progress)
     if args.json:
         print_result(json.dumps({"out": str(args.out), "files": [str(p) for p in paths]}))
     else:

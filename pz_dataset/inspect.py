@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -71,26 +72,35 @@ def _human(n: float) -> str:
     return f"{n:.1f} TB"
 
 
-def write_stats_plots(ds: DatasetView, out: str | os.PathLike[str], *,
-                      max_episodes: int = 2000) -> list[Path]:
-    """Write motion.png, points.png and visibility.png into ``out``; returns the paths.
+def stats_figures(ds: DatasetView, *, max_episodes: int = 2000,
+                  progress: bool = False) -> dict[str, Any]:
+    """The ``pz stats`` plots as matplotlib figures: ``motion``, ``points`` and
+    ``visibility`` (name -> Figure; close them, or let :func:`write_stats_plots`).
 
     Motion is each episode's mean final displacement of its tracked points [m];
-    visibility is the fraction of tracked points visible at each frame.
+    points is each episode's N; visibility is the fraction of tracked points visible
+    at each frame. Count axes (episodes, points, frames) carry integer ticks only.
+
+    Args:
+        ds: the dataset.
+        max_episodes: episodes read at most, evenly spaced over the dataset.
+        progress: show a tqdm bar over the episodes read (on stderr).
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+    from tqdm import tqdm
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if max_episodes < 1:
+        raise ValueError(f"max_episodes must be >= 1, got {max_episodes}")
     n = len(ds)
     picks = np.unique(np.linspace(0, n - 1, min(n, max_episodes)).astype(int)) if n else []
     motion: dict[str, list[float]] = defaultdict(list)
     points: dict[str, list[int]] = defaultdict(list)
     vis: dict[str, list[np.ndarray]] = defaultdict(list)
-    for i in picks:
+    for i in tqdm(picks, desc="stats", unit="ep", disable=not progress):
         entry = ds.entries[int(i)]
         ep = ds[int(i)]
         cat = entry.category
@@ -98,7 +108,7 @@ def write_stats_plots(ds: DatasetView, out: str | os.PathLike[str], *,
         motion[cat].append(float(np.linalg.norm(tracks[-1] - tracks[0], axis=-1).mean()))
         points[cat].append(entry.N)
         vis[cat].append(ep.visible.mean(axis=1))
-    paths = []
+    figures = {}
 
     for name, by_cat, scale, xlabel, title in [
         ("motion", motion, 100.0, "mean final displacement per episode [cm]",
@@ -110,9 +120,13 @@ def write_stats_plots(ds: DatasetView, out: str | os.PathLike[str], *,
             ax.hist(np.asarray(vals) * scale, bins=30, alpha=0.6, label=f"{cat} ({len(vals)})")
         ax.set_xlabel(xlabel)
         ax.set_ylabel("episodes")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # counts of episodes
+        if name == "points":
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # counts of points
         ax.set_title(title)
-        ax.legend()
-        paths.append(_save(fig, out / f"{name}.png"))
+        if by_cat:
+            ax.legend()
+        figures[name] = fig
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for cat, curves in sorted(vis.items()):
@@ -123,12 +137,24 @@ def write_stats_plots(ds: DatasetView, out: str | os.PathLike[str], *,
         ax.fill_between(np.arange(T), np.percentile(stack, 10, axis=0),
                         np.percentile(stack, 90, axis=0), alpha=0.2)
     ax.set_xlabel("frame")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # frame indices
     ax.set_ylabel("fraction of tracked points visible")
     ax.set_ylim(0, 1.02)
     ax.set_title("Visibility over time (mean, 10-90th percentile)")
-    ax.legend()
-    paths.append(_save(fig, out / "visibility.png"))
-    return paths
+    if vis:
+        ax.legend()
+    figures["visibility"] = fig
+    return figures
+
+
+def write_stats_plots(ds: DatasetView, out: str | os.PathLike[str], *,
+                      max_episodes: int = 2000, progress: bool = False) -> list[Path]:
+    """Write motion.png, points.png and visibility.png (:func:`stats_figures`) into
+    ``out``, each atomically; returns the paths."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = stats_figures(ds, max_episodes=max_episodes, progress=progress)
+    return [_save(fig, out / f"{name}.png") for name, fig in figures.items()]
 
 
 def _save(fig, path: Path) -> Path:
