@@ -115,7 +115,7 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
                    flag="--video", suffixes=(".mp4",))
     p.add_argument("--frames", type=int, metavar="K",
                    help="sheet: K evenly spaced frames (default: all)")
-    p.add_argument("--max-tracks", type=int, default=300, metavar="N",
+    p.add_argument("--max-tracks", type=int, default=80, metavar="N",  # show.DEFAULT_MAX_TRACKS
                    help="tracks drawn at most, a seeded subsample")
     p.add_argument("--color-by", choices=("time", "displacement"), default="time",
                    help="track colors along the trail")

@@ -13,11 +13,14 @@ under a title with the episode's facts::
     | frame 4  |  depth 0 | instance | (empty)  |    fill rows)   |
     +----------+----------+----------+----------+-----------------+
 
-Each frame tile ``t`` shows every drawn track as a polyline from frame 0 to
-frame ``t`` with a dot at its position at ``t``. Segments whose both ends are
-visible are drawn solid; segments with an occluded or out-of-view end are
-drawn dimmed (blended at :data:`DIM_ALPHA`), so a trail stays traceable behind
-an occluder. Conditioning tracks are drawn thicker in :data:`HIGHLIGHT`
+Each frame tile ``t`` shows every drawn track (at most :data:`DEFAULT_MAX_TRACKS`
+by default, a seeded subsample) as a thin polyline from frame 0 to frame ``t``,
+blended at :data:`TRAIL_ALPHA` so that the frame stays readable under it, with an
+opaque dot at its position at ``t``. Segments with an occluded or out-of-view end
+are drawn fainter (blended at :data:`DIM_ALPHA`), so a trail stays traceable
+behind an occluder. The depth panel's colormap spans the depths of the objects
+(:func:`depth_range` over the pixels of nonzero instance id), not the room behind
+them. Conditioning tracks are drawn thicker and opaque in :data:`HIGHLIGHT`
 (magenta) over a dark outline, with a disc at frame ``t`` (a diamond for an
 actuator path, ``cond_idx = -1``; an open ring while the point is occluded).
 Actuator paths carry no visibility, so they are always drawn solid.
@@ -53,10 +56,14 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "COLOR_BY",
+    "DEFAULT_MAX_TRACKS",
+    "DEPTH_MARGIN",
+    "DEPTH_PERCENTILES",
     "DIM_ALPHA",
     "HIGHLIGHT",
     "NO_DEPTH",
     "SheetLayout",
+    "TRAIL_ALPHA",
     "contact_sheet",
     "depth_colors",
     "depth_range",
@@ -77,8 +84,18 @@ COLOR_BY = ("time", "displacement")
 HIGHLIGHT = (255, 0, 255)
 #: RGB color of depth pixels without a surface (depth 0).
 NO_DEPTH = (128, 128, 128)
+#: Opacity of track segments whose both ends are visible (the trails stay light).
+TRAIL_ALPHA = 0.6
 #: Opacity of track segments with an occluded end.
-DIM_ALPHA = 0.4
+DIM_ALPHA = 0.25
+#: Tracks drawn at most by default (``max_tracks``, ``pz show --max-tracks``).
+DEFAULT_MAX_TRACKS = 80
+#: Percentiles of the foreground depths that span the depth colormap.
+DEPTH_PERCENTILES = (2.0, 98.0)
+#: How far the depth colormap reaches beyond those percentiles, as fractions of
+#: their span (near side, far side), so that the farthest object is not drawn in
+#: the colormap's black end, where clipped background lies.
+DEPTH_MARGIN = (0.05, 0.25)
 #: Color levels of the track colormaps (segments of one level are drawn in one call).
 LEVELS = 64
 
@@ -198,17 +215,55 @@ def _color_levels(tracks: np.ndarray, color_by: str) -> tuple[np.ndarray, float]
     return np.round(frac * (LEVELS - 1)).astype(np.int64), max_disp
 
 
-def depth_range(depth: np.ndarray) -> tuple[float, float]:
-    """Near and far ends of the depth colormap: 1st and 99th percentile of the
-    valid (> 0, finite) depths [m]; ``(0, 1)`` when there are none."""
+def depth_range(depth: np.ndarray, instance: np.ndarray | None = None, *,
+                percentiles: tuple[float, float] = DEPTH_PERCENTILES,
+                margin: tuple[float, float] = DEPTH_MARGIN) -> tuple[float, float]:
+    """Near and far ends of the depth colormap [m]: robust percentiles of the
+    depths of the foreground, widened by ``margin``.
+
+    The foreground is every valid (> 0, finite) depth pixel whose instance id is
+    nonzero, so that far walls, floor and other background (id 0) do not stretch
+    the map and flatten the objects into one color; where no pixel is
+    foreground (or ``instance`` is None) every valid pixel counts.
+
+    Args:
+        depth: z-depth [m], shape (..., H, W); 0 (or non-finite) where no surface.
+        instance: instance ids of the same shape (uint16), 0 = background; None to
+            use every valid pixel.
+        percentiles: (low, high) percentiles in [0, 100] of those depths.
+        margin: (near, far) fractions of the percentiles' span added beyond them
+            (``near`` stops at 0 m).
+
+    Returns:
+        ``(near, far)`` with ``far > near``; ``(0, 1)`` when no depth is valid.
+
+    Raises:
+        ValueError: ``instance`` does not have the shape of ``depth``, the
+            percentiles are not ``0 <= low < high <= 100``, or a margin is negative.
+    """
     d = np.asarray(depth)
-    valid = d[np.isfinite(d) & (d > 0)]
-    if valid.size == 0:
+    lo, hi = percentiles
+    if not 0.0 <= lo < hi <= 100.0:
+        raise ValueError(f"depth percentiles must satisfy 0 <= low < high <= 100, got "
+                         f"{percentiles}")
+    if min(margin) < 0:
+        raise ValueError(f"depth margins must be >= 0, got {margin}")
+    valid = np.isfinite(d) & (d > 0)
+    if instance is not None:
+        inst = np.asarray(instance)
+        if inst.shape != d.shape:
+            raise ValueError(f"instance shape {inst.shape} differs from depth shape {d.shape}")
+        fg = valid & (inst > 0)
+        if fg.any():
+            valid = fg
+    values = d[valid]
+    if values.size == 0:
         return 0.0, 1.0
-    near, far = np.percentile(valid, [1.0, 99.0])
+    near, far = np.percentile(values, [lo, hi])
     if far <= near:
         far = near + 1e-3
-    return float(near), float(far)
+    span = far - near
+    return float(max(near - margin[0] * span, 0.0)), float(far + margin[1] * span)
 
 
 def depth_colors(depth: np.ndarray, near: float, far: float) -> np.ndarray:
@@ -344,7 +399,8 @@ class _Overlay:
     cond_actuator: np.ndarray  # (Na,) bool, cond_idx == -1
     max_disp: float
     num_drawn: int
-    line_w: int
+    line_w: int  # trail width [px]
+    cond_w: int  # conditioning track width [px]
 
 
 def _prepare(ep: Episode, *, color_by: str, max_tracks: int, seed: int, scale: int) -> _Overlay:
@@ -370,7 +426,8 @@ def _prepare(ep: Episode, *, color_by: str, max_tracks: int, seed: int, scale: i
     return _Overlay(pts=pts, ok=ok, vis=visible[:, sel], level=level,
                     lut=_level_lut(color_by), cond_pts=cond_pts, cond_ok=cond_ok,
                     cond_vis=cond_vis, cond_actuator=~dense, max_disp=max_disp,
-                    num_drawn=len(sel), line_w=max(1, round(ep.dims["W"] * scale / 400)))
+                    num_drawn=len(sel), line_w=max(1, round(ep.dims["W"] * scale / 640)),
+                    cond_w=max(1, round(ep.dims["W"] * scale / 400)) + 2)
 
 
 def _fixed(p: np.ndarray) -> np.ndarray:
@@ -386,20 +443,22 @@ def _polylines(img: np.ndarray, segs: np.ndarray, color, width: int) -> None:
 
 def _draw_segments(img: np.ndarray, segs: np.ndarray, solid: np.ndarray, dim: np.ndarray,
                    colors: list[tuple[np.ndarray, np.ndarray]], width: int,
-                   outline: bool = False) -> None:
-    """Draw segments (M, 2, 2) fixed point: ``dim`` ones blended, ``solid`` ones opaque.
+                   outline: bool = False, alpha: float = 1.0) -> None:
+    """Draw segments (M, 2, 2) fixed point: ``dim`` ones blended at :data:`DIM_ALPHA`,
+    ``solid`` ones at ``alpha`` (1: opaque).
 
     ``colors`` pairs a color with a mask over the M segments.
     """
-    if dim.any():
-        layer = img.copy()
+    for mask, a in ((dim, DIM_ALPHA), (solid, alpha)):
+        if not mask.any():
+            continue
+        layer = img.copy() if a < 1.0 else img
+        if outline and mask is solid:
+            _polylines(layer, segs[mask], _OUTLINE, width + 2)
         for color, m in colors:
-            _polylines(layer, segs[dim & m], color, width)
-        cv2.addWeighted(layer, DIM_ALPHA, img, 1.0 - DIM_ALPHA, 0.0, dst=img)
-    if outline:
-        _polylines(img, segs[solid], _OUTLINE, width + 2)
-    for color, m in colors:
-        _polylines(img, segs[solid & m], color, width)
+            _polylines(layer, segs[mask & m], color, width)
+        if a < 1.0:
+            cv2.addWeighted(layer, a, img, 1.0 - a, 0.0, dst=img)
 
 
 def _segments(pts: np.ndarray, ok: np.ndarray, vis: np.ndarray, t: int):
@@ -418,15 +477,15 @@ def _draw_frame_tracks(img: np.ndarray, ov: _Overlay, t: int) -> None:
         segs, solid, dim = _segments(ov.pts, ov.ok, ov.vis, t)
         lev = ov.level[1:t + 1].reshape(-1)
         colors = [(ov.lut[q], lev == q) for q in np.unique(lev)]
-        _draw_segments(img, segs, solid, dim, colors, lw)
+        _draw_segments(img, segs, solid, dim, colors, lw, alpha=TRAIL_ALPHA)
     heads = np.flatnonzero(ov.ok[t] & ov.vis[t])
     centers = _fixed(ov.pts[t, heads])
-    r = (lw + 1) << _SHIFT
+    r = round((lw + 0.5) * (1 << _SHIFT))
     for i, c in zip(heads, centers, strict=True):
         color = tuple(int(x) for x in ov.lut[ov.level[t, i]])
         cv2.circle(img, (int(c[0]), int(c[1])), r, color, -1, cv2.LINE_AA, _SHIFT)
 
-    cw = lw + 2
+    cw = ov.cond_w
     if t > 0:
         segs, solid, dim = _segments(ov.cond_pts, ov.cond_ok, ov.cond_vis, t)
         _draw_segments(img, segs, solid, dim, [(HIGHLIGHT, np.ones(len(segs), bool))], cw,
@@ -569,7 +628,7 @@ def _depth_cell(img, lay, i, depth_t, t, near, far) -> None:
     h = _bar_height(fs)
     _bar(img, x + 1, y + 4, lay.tile_w - 2, h, _lut("depth"), reverse=True)
     yb = y + 4 + h + _line_height(fs) - 6
-    left, mid, right = f"{near:.2f} m", f"depth {t} (near-far)", f"{far:.2f} m"
+    left, mid, right = f"{near:.2f} m", f"depth {t} (objects)", f"{far:.2f} m"
     fs2 = _fit([[("text", left), ("text", mid), ("text", right)]], fs, lay.tile_w)
     _text(img, left, x, yb, fs2)
     _text(img, mid, x + (lay.tile_w - _text_width(mid, fs2)) // 2, yb, fs2)
@@ -591,7 +650,8 @@ def _instance_cell(img, lay, i, instance_t, t) -> None:
 
 # ---------------------------------------------------------------------------- public API
 
-def contact_sheet(episode: Episode, *, color_by: str = "time", max_tracks: int = 300,
+def contact_sheet(episode: Episode, *, color_by: str = "time",
+                  max_tracks: int = DEFAULT_MAX_TRACKS,
                   frames: int | Sequence[int] | None = None, columns: int | None = None,
                   scale: int | None = None, seed: int = 0) -> np.ndarray:
     """A contact sheet of one episode (see the module docstring for what it shows).
@@ -599,7 +659,8 @@ def contact_sheet(episode: Episode, *, color_by: str = "time", max_tracks: int =
     Args:
         episode: the episode (arrays are read as needed).
         color_by: ``"time"`` or ``"displacement"`` (see :func:`track_colors`).
-        max_tracks: tracks drawn at most, a seeded subsample (:func:`select_tracks`).
+        max_tracks: tracks drawn at most, a seeded subsample (:func:`select_tracks`);
+            the default :data:`DEFAULT_MAX_TRACKS` keeps the frames readable.
         frames: frames to show: all (``None``), K evenly spaced (int) or indices.
         columns: grid columns (default: see :func:`sheet_layout`).
         scale: integer upscale factor (default: longer side >= 256 px).
@@ -620,17 +681,19 @@ def contact_sheet(episode: Episode, *, color_by: str = "time", max_tracks: int =
     rgb, fps = episode.rgb, float(episode.meta["fps"])
     for i, t in enumerate(shown):
         _frame_cell(img, lay, i, episode, ov, int(t), rgb[t], fps)
-    depth0 = episode.depth[0]
-    _depth_cell(img, lay, len(shown), depth0, 0, *depth_range(depth0))
-    _instance_cell(img, lay, len(shown) + 1, episode.instance[0], 0)
+    depth0, instance0 = episode.depth[0], episode.instance[0]
+    _depth_cell(img, lay, len(shown), depth0, 0, *depth_range(depth0, instance0))
+    _instance_cell(img, lay, len(shown) + 1, instance0, 0)
     return img
 
 
-def video_frames(episode: Episode, *, color_by: str = "time", max_tracks: int = 300,
+def video_frames(episode: Episode, *, color_by: str = "time",
+                 max_tracks: int = DEFAULT_MAX_TRACKS,
                  scale: int | None = None, seed: int = 0) -> Iterator[np.ndarray]:
     """The frames of :func:`write_video`: per episode frame t, the frame with the
     tracks drawn up to t, the depth map and the instance mask of frame t side by
-    side, under the sheet's title. The depth colormap spans all frames' depths.
+    side, under the sheet's title. The depth colormap spans the objects' depths over
+    all frames (:func:`depth_range`).
 
     Yields:
         T RGB images of one shape (height, width, 3) uint8, both sizes even.
@@ -642,7 +705,7 @@ def video_frames(episode: Episode, *, color_by: str = "time", max_tracks: int = 
     base = _canvas(lay)
     _header(base, episode, lay, ov, color_by)
     rgb, depth, instance = episode.rgb, episode.depth, episode.instance
-    near, far = depth_range(depth)
+    near, far = depth_range(depth, instance)
     fps = float(episode.meta["fps"])
     h, w = lay.shape[:2]
     for t in range(d["T"]):

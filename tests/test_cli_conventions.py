@@ -139,7 +139,7 @@ def test_every_help_shows_defaults_and_no_markup():
     assert {"pz info", "pz bench run", "pz generate cloth", "pz train"} <= set(helps)
     for prog, text in helps.items():
         assert "``" not in text and ":data:`" not in text and ":func:`" not in text, prog
-    assert "(default: 300)" in helps["pz show"]
+    assert "(default: 80)" in helps["pz show"]
     assert "(default: test)" in helps["pz bench run"]
     assert "(default: 8)" in helps["pz generate test-scene"]
     assert "config keys (--set KEY=VALUE): num_frames = 10" in helps["pz generate cloth"]

@@ -66,7 +66,7 @@ def test_sheet_shape_follows_frames_and_layout(ep, frames, shown):
     assert lay.scale == 4 and (lay.tile_h, lay.tile_w) == (48 * 4, 64 * 4)
     assert lay.rows * lay.columns >= shown + 2 > (lay.rows - 1) * lay.columns
     # the last two cells are frame 0's depth and instance panels
-    near, far = show.depth_range(ep.depth[0])
+    near, far = show.depth_range(ep.depth[0], ep.instance[0])
     depth = np.kron(show.depth_colors(ep.depth[0], near, far), np.ones((4, 4, 1), np.uint8))
     inst = np.kron(show.instance_colors(ep.instance[0]), np.ones((4, 4, 1), np.uint8))
     np.testing.assert_array_equal(_tile(img, lay, shown), depth)
@@ -230,6 +230,88 @@ def test_occluded_tracks_are_dimmed(ep):
         for u, v in np.round(cond[t]).astype(int):
             if 0 <= u < lay.tile_w and 0 <= v < lay.tile_h:
                 assert not (_tile(none, lay, t)[v, u] == HIGHLIGHT).all()
+
+
+def test_depth_range_spans_the_foreground_not_the_room():
+    rng = np.random.default_rng(0)
+    depth = np.zeros((40, 60), np.float32)
+    instance = np.zeros((40, 60), np.uint16)
+    depth[:20] = rng.uniform(6.0, 9.0, size=(20, 60))  # far walls (background)
+    depth[20:] = np.linspace(1.5, 6.0, 20)[:, None]  # the floor, near to far
+    depth[10:30, 20:40] = obj = rng.uniform(2.0, 2.6, size=(20, 20))  # an object
+    instance[10:30, 20:40] = 2
+    depth[35, 5:10] = 0.0  # no surface
+    near, far = show.depth_range(depth, instance, margin=(0, 0))
+    assert (near, far) == pytest.approx(tuple(np.percentile(obj, show.DEPTH_PERCENTILES)))
+    assert 2.0 <= near < far <= 2.6
+    # the default margins: 5 % of the span nearer, 25 % farther
+    lo, hi = show.depth_range(depth, instance)
+    assert (lo, hi) == pytest.approx((near - 0.05 * (far - near), far + 0.25 * (far - near)))
+    assert 1.9 < lo < hi < 2.8
+    everything = show.depth_range(depth)  # without the mask: the walls stretch the map
+    assert everything[0] < 2.0 and everything[1] > 8.0
+    # no foreground pixel: every valid depth counts
+    assert show.depth_range(depth, np.zeros_like(instance)) == everything
+    assert show.depth_range(np.zeros((3, 3)), np.ones((3, 3), np.uint16)) == (0.0, 1.0)
+    assert show.depth_range(depth, instance, percentiles=(0, 100), margin=(0, 0)) == pytest.approx(
+        (float(obj.min()), float(obj.max())))
+    with pytest.raises(ValueError, match="instance shape"):
+        show.depth_range(depth, instance[:, :10])
+    with pytest.raises(ValueError, match="percentiles"):
+        show.depth_range(depth, instance, percentiles=(50, 10))
+    with pytest.raises(ValueError, match="margins"):
+        show.depth_range(depth, instance, margin=(-0.1, 0))
+
+
+def test_trail_count_follows_max_tracks(ep):
+    T = ep.dims["T"]
+    lay = _layout(ep, T)
+    none = _tile(show.contact_sheet(ep, max_tracks=0), lay, T - 1)
+
+    def changed(k):
+        return int((_tile(show.contact_sheet(ep, max_tracks=k), lay, T - 1) != none)
+                   .any(axis=-1).sum())
+
+    counts = [changed(k) for k in (1, 8, 40)]
+    assert 0 < counts[0] < counts[1] < counts[2]
+    assert ep.dims["N"] > show.DEFAULT_MAX_TRACKS  # so that the default subsamples
+    np.testing.assert_array_equal(show.contact_sheet(ep),
+                                  show.contact_sheet(ep, max_tracks=show.DEFAULT_MAX_TRACKS))
+    assert not np.array_equal(show.contact_sheet(ep),
+                              show.contact_sheet(ep, max_tracks=ep.dims["N"]))
+    from pz_dataset.cli import build_parser
+
+    args = build_parser(["show"]).parse_args(["show", "D", "--out", "x.png"])
+    assert args.max_tracks == show.DEFAULT_MAX_TRACKS  # the command's default is the same
+
+
+def test_trails_are_blended_over_the_frame(ep):
+    # the motion exaggerated five times, so that the trail segments are long
+    ep = _with(ep, tracks=(ep.tracks[:1] + 5.0 * (ep.tracks - ep.tracks[:1]))
+               .astype(np.float32))
+    lay = _layout(ep, ep.dims["T"])
+    seed, i, pts = _isolated_track_seed(ep, lay.scale)
+    T = ep.dims["T"]
+    one = _tile(show.contact_sheet(ep, max_tracks=1, seed=seed), lay, T - 1).astype(int)
+    none = _tile(show.contact_sheet(ep, max_tracks=0), lay, T - 1).astype(int)
+    colors, _ = show.track_colors(ep.tracks[:, [i]], "time")
+    checked = 0
+    for k in range(T - 1):  # the middle of each segment, away from the dots
+        a, b = pts[k], pts[k + 1]
+        if np.linalg.norm(b - a) < 8:
+            continue
+        u, v = np.round((a + b) / 2).astype(int)
+        c = colors[k + 1, 0].astype(int)
+        under = none[v, u]
+        if np.abs(c - under).max() < 40:
+            continue
+        got = one[v, u]
+        # between the frame and the track color, and never the opaque track color
+        assert np.all(got >= np.minimum(c, under) - 1) and np.all(got <= np.maximum(c, under) + 1)
+        assert np.abs(got - c).max() >= 0.3 * np.abs(c - under).max() - 1
+        checked += 1
+    if not checked:
+        pytest.skip("no long trail segment over a contrasting background")
 
 
 def test_depth_panel_is_monotonic_with_depth(ep):
