@@ -87,6 +87,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--model", required=True, help="model name (pz bench models lists them)")
     _add_scene_options(run)
     run.add_argument("--emd-curves", action="store_true", help="EMD at every timestep too")
+    run.add_argument("--tapvid3d", action="store_true", help="also TAPVid-3D's metrics (APD, "
+                     "OA, 3D-AJ over whole tracks, camera frame, median scaling; every point "
+                     "counts as predicted visible)")
     run.add_argument("--limit", type=int, help="score only the first N scenes")
     add_out_option(run, kind="file", what="the results JSON to write", suffixes=(".json",))
     _add_workers_option(run, "while the model predicts")
@@ -105,6 +108,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_out_option(board, kind="folder", what="where index.html and results.json go "
                    "(created)")
     board.set_defaults(func=_leaderboard)
+    t3d = sub.add_parser("tapvid3d", help="score a folder of TAPVid-3D predictions (.npz "
+                         "with tracks_XYZ, visibility) on a folder of TAPVid-3D clips "
+                         "(pz convert --to tapvid3d, or TAPVid-3D's own)")
+    t3d.add_argument("gt_dir", metavar="GT_DIR", help="folder of ground-truth clips")
+    t3d.add_argument("pred_dir", metavar="PRED_DIR", help="folder of predictions, the "
+                     "clips' file names")
+    t3d.add_argument("--scaling", default="median",
+                     choices=("median", "mean", "per_trajectory", "none"),
+                     help="scale alignment of the predictions (TAPVid-3D's default: median)")
+    add_out_option(t3d, kind="file", what="the results JSON to write", suffixes=(".json",))
+    t3d.set_defaults(func=_tapvid3d)
     models = sub.add_parser("models", help="list the registered models")
     models.add_argument("--json", action="store_true", help="print one JSON object (name and "
                         "factory of every model) instead of one name a line")
@@ -130,7 +144,7 @@ def _run(args: argparse.Namespace) -> int:
                             num_points=args.num_points,
                             emd_curves=args.emd_curves, limit=args.limit,
                             progress=not args.no_progress, split_file=split_file,
-                            workers=args.workers)
+                            workers=args.workers, tapvid3d=args.tapvid3d)
     except ValueError as exc:  # split file unusable, dataset mismatch, bad predictions
         log.error("%s", exc)
         return 2
@@ -146,6 +160,26 @@ def _report(results: dict, out: str, **extra) -> int:
     print_result(json.dumps({"out": str(path), "model": results["model"],
                              "scenes": results["num_scenes"], "mean_overall_m": overall,
                              **extra}))
+    return 0
+
+
+def _tapvid3d(args: argparse.Namespace) -> int:
+    from benchmarks.harness import write_results
+    from benchmarks.tapvid3d_score import score_clips
+
+    check_out(args.out, kind="file", suffixes=(".json",))
+    try:
+        results = score_clips(args.gt_dir, args.pred_dir, scaling=args.scaling)
+    except ValueError as exc:  # ClipScoringError
+        log.error("%s", exc)
+        return 2
+    path = write_results(results, args.out)
+    mean = results["mean"]
+    print_result(json.dumps({"out": str(path), "clips": results["num_clips"],
+                             "scaling": args.scaling,
+                             "apd": mean["average_pts_within_thresh"],
+                             "oa": mean["occlusion_accuracy"],
+                             "aj": mean["average_jaccard"]}))
     return 0
 
 
@@ -209,6 +243,9 @@ def _register_submissions(sub: argparse._SubParsersAction) -> None:
     score.add_argument("predictions", metavar="PREDICTIONS", nargs="?", default=None,
                        help="the predictions folder (.zarr) or URL to score")
     score.add_argument("--emd-curves", action="store_true", help="EMD at every timestep too")
+    score.add_argument("--tapvid3d", action="store_true", help="also TAPVid-3D's metrics (APD, "
+                     "OA, 3D-AJ over whole tracks, camera frame, median scaling; every point "
+                     "counts as predicted visible)")
     score.add_argument("--max-bytes", type=int, help="refuse larger files (default: 10%% "
                        "over the raw float32 size of S samples of the split's scenes)")
     add_out_option(score, kind="file", what="the results JSON to write", suffixes=(".json",))
@@ -267,7 +304,7 @@ def _score(args: argparse.Namespace) -> int:
                                     num_points=args.num_points, samples=args.samples,
                                     emd_curves=args.emd_curves,
                                     max_bytes=args.max_bytes, progress=not args.no_progress,
-                                    workers=args.workers)
+                                    workers=args.workers, tapvid3d=args.tapvid3d)
     except ValueError as exc:  # SubmissionError, SplitMismatchError, SplitFileError
         log.error("%s", exc)
         return 2

@@ -10,6 +10,11 @@ curves with ``emd_curves``). The results file (JSON, written atomically) holds
 the per-scene errors, the sample statistics per category and overall, the model
 card, and the hash of the split's episode ids and content checksums.
 
+With ``tapvid3d`` the harness also computes TAPVid-3D's metrics
+(:mod:`benchmarks.tapvid3d`: APD, OA, 3D-AJ) over the whole tracks of every
+sample and of the medoid, in the camera frame of each frame; they join the
+results as three more metrics (higher is better).
+
 The same scoring serves predictions files (:mod:`benchmarks.submission`): a
 scene is scored by :func:`score_scene` whether its samples come from a model
 run here or from a submitted file. :class:`ScenePool` scores scenes in worker
@@ -36,6 +41,7 @@ from benchmarks.metrics import METRICS, curves
 from benchmarks.protocol import Model, Scene
 from benchmarks.splits import DEFAULT_NUM_POINTS, benchmark_points, entries_hash, match_dataset
 from benchmarks.stats import KIND, pointwise_medoid, summarize
+from benchmarks.tapvid3d import TrackCamera
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.view import DatasetView
 from pz_dataset.summary import empty_selection_message, split_counts
@@ -92,16 +98,19 @@ def _scene(ep, idx: np.ndarray) -> tuple[Scene, np.ndarray]:
 
 
 def benchmark_scenes(view: DatasetView, entries: list[ManifestEntry], num_points: int, *,
-                     desc: str = "bench", progress: bool = True
-                     ) -> Iterator[tuple[Scene, np.ndarray]]:
-    """Each entry's :class:`Scene` and its ground-truth tracks (T, N, 3) float64 [m].
+                     desc: str = "bench", progress: bool = True, with_camera: bool = False
+                     ) -> Iterator[tuple[Any, ...]]:
+    """Each entry's :class:`Scene` and its ground-truth tracks (T, N, 3) float64 [m]
+    (and, ``with_camera``, the :class:`benchmarks.tapvid3d.TrackCamera` of the
+    scored points, as a third item).
 
     This is what a team iterates over to write a predictions file: predict
     ``scene`` and store the result under ``scene.episode_id``."""
     for entry in tqdm(entries, desc=desc, unit="scene", disable=not progress):
         ep = view[entry.episode_id]
         idx = benchmark_points(ep.episode_id, int(np.asarray(ep.tracks).shape[1]), num_points)
-        yield _scene(ep, idx)
+        scene, gt = _scene(ep, idx)
+        yield (scene, gt, TrackCamera.of_episode(ep, idx)) if with_camera else (scene, gt)
 
 
 def prediction_problems(pred: Any, want: tuple[int, ...], where: str) -> list[str]:
@@ -132,28 +141,40 @@ def model_samples(model: Model, scene: Scene, shape: tuple[int, ...], samples: i
 
 
 def score_scene(pred: np.ndarray, gt: np.ndarray, *, deterministic: bool = False,
-                emd_curves: bool = False) -> dict[str, Any]:
+                emd_curves: bool = False, camera: TrackCamera | None = None) -> dict[str, Any]:
     """Errors of S samples (S, T, N, 3) against ground truth (T, N, 3), both [m].
 
     Returns ``errors`` (metric -> S final-frame values), ``medoid`` (metric ->
     the pointwise medoid's final-frame value) and ``curves`` (metric -> T values,
     the per-timestep metric averaged over samples). ``deterministic`` scores the
-    first sample only and copies its errors (the samples must then be equal)."""
+    first sample only and copies its errors (the samples must then be equal).
+    With ``camera`` the metrics that need one (TAPVid-3D's) are computed too, over
+    all frames (the medoid's per point and frame); without, they are left out."""
     pred = np.asarray(pred, np.float64)
     samples = len(pred)
     scored = pred[:1] if deterministic else pred
+    names = [n for n, m in METRICS.items() if camera is not None or not m.needs_camera]
     errors = {}
-    for name, fn in METRICS.items():
-        e = np.asarray(fn(scored[:, -1], np.broadcast_to(gt[-1], scored[:, -1].shape)))
+    for name in names:
+        metric = METRICS[name]
+        if metric.needs_camera:
+            e = np.asarray(metric(scored, gt, camera))
+        else:
+            e = np.asarray(metric(scored[:, -1], np.broadcast_to(gt[-1], scored[:, -1].shape)))
         errors[name] = np.resize(e, samples).tolist()
     if len(scored) == 1:  # identical samples: the medoid is the prediction itself
-        medoid = {name: errors[name][0] for name in METRICS}
+        medoid = {name: errors[name][0] for name in names}
     else:
         med = pointwise_medoid(pred[:, -1])
-        medoid = {name: float(fn(med, gt[-1])) for name, fn in METRICS.items()}
+        med_tracks = pointwise_medoid(pred) if camera is not None else None
+        medoid = {}
+        for name in names:
+            metric = METRICS[name]
+            medoid[name] = float(metric(med_tracks, gt, camera)
+                                 if metric.needs_camera else metric(med, gt[-1]))
     crv = {}
     for name, metric in METRICS.items():
-        if not (metric.default_curves or emd_curves):
+        if metric.needs_camera or not (metric.default_curves or emd_curves):
             continue
         c = curves(name, scored, np.broadcast_to(gt, scored.shape))
         crv[name] = np.asarray(c).mean(axis=0).tolist()
@@ -161,10 +182,11 @@ def score_scene(pred: np.ndarray, gt: np.ndarray, *, deterministic: bool = False
 
 
 def _score_job(pred: np.ndarray, gt: np.ndarray, samples: int, deterministic: bool,
-               emd_curves: bool) -> dict[str, Any]:
+               emd_curves: bool, camera: TrackCamera | None = None) -> dict[str, Any]:
     """:func:`score_scene` of a job: a deterministic scene travels as its first
     sample only, and its errors are copied to all ``samples`` here."""
-    out = score_scene(pred, gt, deterministic=deterministic, emd_curves=emd_curves)
+    out = score_scene(pred, gt, deterministic=deterministic, emd_curves=emd_curves,
+                      camera=camera)
     if deterministic:
         out["errors"] = {m: v[:1] * samples for m, v in out["errors"].items()}
     return out
@@ -185,7 +207,7 @@ class ScenePool:
     """Scores scenes in order, in this process (``workers`` <= 1) or in ``workers``
     spawned processes, at most ``2 * workers`` scenes in flight.
 
-    ``submit(info, pred, gt, deterministic)`` queues one scene (``info``: the
+    ``submit(info, pred, gt, deterministic, camera=None)`` queues one scene (``info``: the
     scene's fields of the results, e.g. episode id and category) and returns the
     scenes finished meanwhile, in submission order, each ``{**info, **scores}``;
     ``finish()`` returns the rest. Use as a context manager (the workers stop on
@@ -212,10 +234,11 @@ class ScenePool:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
     def submit(self, info: dict[str, Any], pred: np.ndarray, gt: np.ndarray,
-               deterministic: bool) -> list[dict[str, Any]]:
+               deterministic: bool, camera: TrackCamera | None = None
+               ) -> list[dict[str, Any]]:
         samples = len(pred)
         job = (pred[:1] if deterministic else pred, gt, samples, deterministic,
-               self.emd_curves)
+               self.emd_curves, camera)
         if self._pool is None:
             return [{**info, **_score_job(*job)}]
         self._pending.append((info, self._pool.submit(_score_job, *job)))
@@ -233,12 +256,14 @@ class ScenePool:
 
 
 def assemble_results(scenes_out: list[dict[str, Any]], **header: Any) -> dict[str, Any]:
-    """The results dict: ``header`` fields, the sample statistics and the scenes."""
-    errors = {m: np.array([s["errors"][m] for s in scenes_out]).T for m in METRICS}
-    medoid = {m: np.array([s["medoid"][m] for s in scenes_out]) for m in METRICS}
+    """The results dict: ``header`` fields, the sample statistics and the scenes
+    (of the metrics every scene has)."""
+    names = [m for m in METRICS if all(m in s["errors"] for s in scenes_out)]
+    errors = {m: np.array([s["errors"][m] for s in scenes_out]).T for m in names}
+    medoid = {m: np.array([s["medoid"][m] for s in scenes_out]) for m in names}
     summary = summarize(errors, medoid, [s["category"] for s in scenes_out])
     return {"results_version": RESULTS_VERSION, **header, "num_scenes": len(scenes_out),
-            "units": {m: metric.unit for m, metric in METRICS.items()},
+            "units": {m: METRICS[m].unit for m in names},
             "statistic_kinds": KIND, "summary": summary, "scenes": scenes_out}
 
 
@@ -255,8 +280,12 @@ def split_header(split: str, entries: list[ManifestEntry],
 def run_model(model: Model, dataset: DatasetView, *, split: str, samples: int, seed: int = 0,
               num_points: int = DEFAULT_NUM_POINTS, emd_curves: bool = False,
               limit: int | None = None, progress: bool = True,
-              split_file: dict[str, Any] | None = None, workers: int = 1) -> dict[str, Any]:
+              split_file: dict[str, Any] | None = None, workers: int = 1,
+              tapvid3d: bool = False) -> dict[str, Any]:
     """Score ``model`` on the episodes of ``split`` ("all" for every episode).
+
+    ``tapvid3d`` adds TAPVid-3D's metrics (APD, OA, 3D-AJ; the model predicts no
+    occlusion, so every point counts as predicted visible).
 
     With ``split_file`` the episodes and ``num_points`` are the pinned split's.
     ``workers`` > 1 scores scenes in that many processes (:class:`ScenePool`)
@@ -270,12 +299,13 @@ def run_model(model: Model, dataset: DatasetView, *, split: str, samples: int, s
     t0 = time.perf_counter()
     deterministic = bool(getattr(model, "deterministic", False))
     with ScenePool(workers, emd_curves=emd_curves) as pool:
-        for scene, gt in benchmark_scenes(view, entries, num_points,
-                                          desc=f"bench {model.name}", progress=progress):
+        for scene, gt, *camera in benchmark_scenes(view, entries, num_points,
+                                                   desc=f"bench {model.name}",
+                                                   progress=progress, with_camera=tapvid3d):
             pred = model_samples(model, scene, gt.shape, samples, seed)
             info = {"episode_id": scene.episode_id, "category": scene.meta["category"],
                     "subtype": scene.meta["subtype"], "num_points": int(gt.shape[1])}
-            scenes_out += pool.submit(info, pred, gt, deterministic)
+            scenes_out += pool.submit(info, pred, gt, deterministic, *camera)
         scenes_out += pool.finish()
     return assemble_results(
         scenes_out, model=model.name, card=getattr(model, "card", {"name": model.name}),

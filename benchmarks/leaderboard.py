@@ -36,7 +36,7 @@ from typing import Any
 
 from benchmarks.metrics import METRICS
 from benchmarks.stats import KIND, STATISTICS
-from benchmarks.tables import table_columns, table_data, units_sentence
+from benchmarks.tables import better_sentence, table_columns, table_data, units_sentence
 from pz_dataset.files import write_text_atomic
 
 log = logging.getLogger(__name__)
@@ -222,6 +222,7 @@ def render_page(data: dict[str, Any]) -> str:
     table = data["tables"][stat]
     cols = data["columns"]
     groups = list(dict.fromkeys(c["group"] for c in cols))
+    shown = list(dict.fromkeys(c["metric"] for c in cols)) or None
     head1 = ["<tr>"]
     for key, label, sortable in _META:
         attr = f' data-sort="{key}"' if sortable else ""
@@ -264,7 +265,7 @@ def render_page(data: dict[str, Any]) -> str:
 <body>
 <h1>PointZero benchmark leaderboard</h1>
 <p>3D point-track completion: errors at the final frame, per category and overall.
-{html.escape(units_sentence("html_unit"))} (CD: Chamfer distance); lower is better.
+{html.escape(units_sentence("html_unit", shown))} (CD: Chamfer distance); {better_sentence(shown)}.
 The best value of a column is <b>bold</b>, the second <u>underlined</u> (ranked as
 printed). Click a column header to sort by it; click again to reverse.</p>
 <form id="controls"><label for="statistic">Statistic</label>

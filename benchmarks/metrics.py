@@ -24,6 +24,14 @@ naming the argument.
 of results files), the function, its SI unit and how tables show it (display
 scale and unit, short label, LaTeX and HTML units). The harness, the tables and
 the leaderboard read it; none has a table of its own.
+
+After the paper's four, the registry holds TAPVid-3D's metrics
+(:mod:`benchmarks.tapvid3d`): ``tapvid3d_apd``, ``tapvid3d_oa`` and
+``tapvid3d_aj``, fractions where higher is better, computed over whole tracks
+(..., T, N, 3) and needing the scene's camera and visibility
+(``needs_camera``: ``fn(pred, gt, camera)``). The harness computes them only
+when asked (``pz bench run --tapvid3d``); tables show the metrics their results
+hold.
 """
 
 from __future__ import annotations
@@ -35,8 +43,10 @@ from typing import Any
 import numpy as np
 
 from benchmarks.errors import MetricInputError
+from benchmarks.tapvid3d import apd, average_jaccard, occlusion_accuracy
 
-__all__ = ["METRICS", "Metric", "MetricInputError", "chamfer", "curves", "emd", "mde", "mse"]
+__all__ = ["CAMERA_METRICS", "METRICS", "PAPER_METRICS", "Metric", "MetricInputError", "chamfer",
+           "curves", "emd", "mde", "mse"]
 
 
 def _is_torch(a: Any) -> bool:
@@ -192,6 +202,11 @@ class Metric:
         latex_unit: the display unit in LaTeX (``$10^{-2}\\,\\mathrm{m}^2$``).
         default_curves: whether the harness records its per-timestep curve by
             default (EMD's costs an exact matching per frame, so it is opt-in).
+        higher_is_better: True for scores (TAPVid-3D's fractions), False for errors;
+            the oracle statistic and the tables' marks follow it.
+        needs_camera: ``fn(pred, gt, camera)`` of whole tracks (..., T, N, 3) with a
+            :class:`benchmarks.tapvid3d.TrackCamera`, instead of ``fn(pred, gt)`` of
+            final-frame points; no per-timestep curve.
     """
 
     name: str
@@ -203,8 +218,15 @@ class Metric:
     html_unit: str
     latex_unit: str
     default_curves: bool = True
+    higher_is_better: bool = False
+    needs_camera: bool = False
 
-    def __call__(self, pred: Any, gt: Any) -> Any:
+    def __call__(self, pred: Any, gt: Any, camera: Any = None) -> Any:
+        if self.needs_camera:
+            if camera is None:
+                raise MetricInputError(f"{self.name} needs the scene's camera (a "
+                                       "benchmarks.tapvid3d.TrackCamera)")
+            return self.fn(pred, gt, camera)
         return self.fn(pred, gt)
 
     @property
@@ -222,7 +244,16 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
     Metric("mde", mde, "m", label="MDE", **_CM),
     Metric("chamfer", chamfer, "m", label="CD", **_CM),
     Metric("emd", emd, "m", label="EMD", default_curves=False, **_CM),
+    *(Metric(name, fn, "1", 100.0, label, "%", "%", r"\%", default_curves=False,
+             higher_is_better=True, needs_camera=True)
+      for name, fn, label in (("tapvid3d_apd", apd, "APD"),
+                              ("tapvid3d_oa", occlusion_accuracy, "OA"),
+                              ("tapvid3d_aj", average_jaccard, "3D-AJ"))),
 )}
+#: the paper's metrics, computed on every run
+PAPER_METRICS: tuple[str, ...] = tuple(n for n, m in METRICS.items() if not m.needs_camera)
+#: TAPVid-3D's metrics, computed on request (``pz bench run --tapvid3d``)
+CAMERA_METRICS: tuple[str, ...] = tuple(n for n, m in METRICS.items() if m.needs_camera)
 
 
 def curves(metric: str | Callable[[Any, Any], Any], pred_tracks: Any, gt_tracks: Any) -> Any:
@@ -230,6 +261,8 @@ def curves(metric: str | Callable[[Any, Any], Any], pred_tracks: Any, gt_tracks:
 
     ``metric`` is a name of :data:`METRICS` or a function of (pred, gt)."""
     fn = METRICS[metric] if isinstance(metric, str) else metric
+    if getattr(fn, "needs_camera", False):
+        raise MetricInputError(f"{fn.name} scores whole tracks; it has no per-timestep curve")
     if len(tuple(pred_tracks.shape)) < 3:
         raise MetricInputError(f"tracks must have shape (..., T, N, 3), got "
                                f"{tuple(pred_tracks.shape)}")

@@ -7,8 +7,9 @@ Given S predictions of every scene, each metric is summarized five ways:
 - ``medoid``: the error of the pointwise medoid, each point's final position
   chosen among its S samples to minimize the summed distance to the other S - 1,
   without ground truth; points may come from different samples (``scene-mean``);
-- ``oracle``: the lowest of the S errors, per scene and per metric; it chooses
-  with the ground truth (``oracle``);
+- ``oracle``: the best of the S errors (the lowest; the highest for a score
+  such as TAPVid-3D's, ``Metric.higher_is_better``), per scene and per metric;
+  it chooses with the ground truth (``oracle``);
 - ``pooled_median``: the median over all scene-sample pairs of a group, then the
   mean of the group medians (``pooled-median``).
 
@@ -22,6 +23,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+
+from benchmarks.metrics import METRICS
 
 __all__ = ["KIND", "STATISTICS", "pointwise_medoid", "summarize"]
 
@@ -74,8 +77,9 @@ def summarize(errors: dict[str, np.ndarray], medoid_errors: dict[str, np.ndarray
             raise ValueError(f"{metric}: errors must have shape (S, B={len(groups)}), "
                              f"got {e.shape}")
         med = np.asarray(medoid_errors[metric], dtype=np.float64)
+        higher = metric in METRICS and METRICS[metric].higher_is_better
         per_scene = {"first": e[0], "mean": e.mean(axis=0), "medoid": med,
-                     "oracle": e.min(axis=0)}
+                     "oracle": e.max(axis=0) if higher else e.min(axis=0)}
         for stat, v in per_scene.items():
             row = {g: float(v[groups == g].mean()) for g in names}
             row["overall"] = float(v.mean())

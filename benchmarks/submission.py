@@ -318,8 +318,9 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
                       num_points: int = DEFAULT_NUM_POINTS,
                       samples: int | None = None, emd_curves: bool = False,
                       max_bytes: int | None = None, progress: bool = True,
-                      workers: int = 1) -> dict[str, Any]:
-    """Validate a predictions file against a split and score it.
+                      workers: int = 1, tapvid3d: bool = False) -> dict[str, Any]:
+    """Validate a predictions file against a split and score it (``tapvid3d``: with
+    TAPVid-3D's metrics too, every point counted as predicted visible).
 
     The file is untrusted (:mod:`benchmarks.untrusted`): it is read without zarr,
     no link is followed, and every bound comes from the split, never from the
@@ -353,7 +354,7 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
     scenes_out = []
     with ScenePool(workers, emd_curves=emd_curves) as pool:
         _score_checked(store, view, todo, num_points, samples, pool, scenes_out, problems,
-                       progress)
+                       progress, tapvid3d)
     if problems:
         raise SubmissionError(where, problems)
     try:
@@ -370,10 +371,11 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
 
 def _score_checked(store, view, todo, num_points: int, samples: int, pool: ScenePool,
                    scenes_out: list[dict[str, Any]], problems: list[str],
-                   progress: bool) -> None:
+                   progress: bool, tapvid3d: bool = False) -> None:
     """Read, check and queue every scene of ``todo``; after the first problem the
     rest are still read and checked (every problem is listed) but not scored."""
-    for scene, gt in benchmark_scenes(view, todo, num_points, desc="score", progress=progress):
+    for scene, gt, *camera in benchmark_scenes(view, todo, num_points, desc="score",
+                                               progress=progress, with_camera=tapvid3d):
         eid = scene.episode_id
         try:
             pred = store.read_array(f"{_TRACKS}/{eid}", (samples, *gt.shape),
@@ -393,7 +395,7 @@ def _score_checked(store, view, todo, num_points: int, samples: int, pool: Scene
             continue
         info = {"episode_id": eid, "category": scene.meta["category"],
                 "subtype": scene.meta["subtype"], "num_points": int(gt.shape[1])}
-        scenes_out += pool.submit(info, pred, gt, bool((pred == pred[:1]).all()))
+        scenes_out += pool.submit(info, pred, gt, bool((pred == pred[:1]).all()), *camera)
     scenes_out += pool.finish()
 
 

@@ -15,11 +15,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from benchmarks.metrics import METRICS
+from benchmarks.metrics import METRICS, PAPER_METRICS
 from benchmarks.stats import KIND
 
-__all__ = ["GROUPS", "TableData", "latex_escape", "latex_table", "markdown_table",
-           "rank_marks", "table_columns", "table_data", "units_sentence"]
+__all__ = ["GROUPS", "TableData", "better_sentence", "latex_escape", "latex_table",
+           "markdown_table", "rank_marks", "table_columns", "table_data", "units_sentence"]
 
 GROUPS = ("deformable", "articulated", "rigid", "overall")
 
@@ -48,16 +48,17 @@ class TableData:
     marks: list[list[str]]
 
 
-def units_sentence(unit: str = "display_unit") -> str:
+def units_sentence(unit: str = "display_unit", metrics: list[str] | None = None) -> str:
     """The metrics' display units as a phrase, metrics of one unit together:
     ``"MSE in 1e-2 m^2, MDE, CD and EMD in cm"``.
 
     Args:
         unit: which unit of :class:`benchmarks.metrics.Metric` to name:
             ``"display_unit"``, ``"html_unit"`` or ``"latex_unit"``.
+        metrics: the metrics to name; default: the paper's (``PAPER_METRICS``).
     """
     by_unit: dict[str, list[str]] = {}
-    for metric in METRICS.values():
+    for metric in (METRICS[m] for m in (PAPER_METRICS if metrics is None else metrics)):
         by_unit.setdefault(getattr(metric, unit), []).append(metric.label)
     parts = []
     for text, labels in by_unit.items():
@@ -71,21 +72,27 @@ def _summary(result: dict[str, Any], statistic: str) -> dict[str, dict[str, floa
 
 
 def table_columns(results: list[dict[str, Any]], statistics: list[str]) -> list[tuple[str, str]]:
-    """(group, metric) columns: the groups that any result has at any of ``statistics``."""
+    """(group, metric) columns: the groups that any result has at any of ``statistics``,
+    with the paper's metrics and the other metrics (TAPVid-3D's) any result has."""
     present = {g for r in results for s in statistics for m in METRICS
                for g in _summary(r, s).get(m, {})}
-    return [(g, m) for g in GROUPS if g in present for m in METRICS]
+    metrics = [m for m in METRICS if not METRICS[m].needs_camera or any(
+        m in _summary(r, s) for r in results for s in statistics)]
+    return [(g, m) for g in GROUPS if g in present for m in metrics]
 
 
-def rank_marks(values: list[list[float | None]]) -> list[list[str]]:
-    """Per column, "best" for the lowest value and "second" for the next one.
+def rank_marks(values: list[list[float | None]],
+               higher_is_better: list[bool] | None = None) -> list[list[str]]:
+    """Per column, "best" for the lowest value (the highest where
+    ``higher_is_better[c]``) and "second" for the next one.
 
     Equal values share their mark (values are compared as given, so round them as
     printed first); None is never marked.
     """
     marks = [[""] * len(row) for row in values]
     for c in range(len(values[0]) if values else 0):
-        ranked = sorted({row[c] for row in values if row[c] is not None})
+        high = bool(higher_is_better[c]) if higher_is_better else False
+        ranked = sorted({row[c] for row in values if row[c] is not None}, reverse=high)
         for r, row in enumerate(values):
             if row[c] is None:
                 continue
@@ -120,12 +127,28 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
             # ranked as printed (two decimals), so that equal printed values tie
             row.append(None if v is None else round(float(v) * METRICS[m].scale, 2))
         values.append(row)
-    return TableData(statistic, cols, values, rank_marks(values))
+    return TableData(statistic, cols, values,
+                     rank_marks(values, [METRICS[m].higher_is_better for _, m in cols]))
 
 
-def _footer(results: list[dict[str, Any]], statistic: str) -> str:
+def better_sentence(metrics: list[str] | None = None) -> str:
+    """Which way is better, for the metrics shown: ``"lower is better"``, or with
+    scores among them ``"lower is better, except APD, OA and 3D-AJ: higher"``."""
+    metrics = list(PAPER_METRICS) if metrics is None else metrics
+    high = list(dict.fromkeys(METRICS[m].label for m in metrics if METRICS[m].higher_is_better))
+    if not high:
+        return "lower is better"
+    names = high[0] if len(high) == 1 else f"{', '.join(high[:-1])} and {high[-1]}"
+    return f"lower is better, except {names}: higher"
+
+
+def _footer(results: list[dict[str, Any]], statistic: str,
+            metrics: list[str] | None = None) -> str:
     n = ", ".join(str(k) for k in sorted({res["num_scenes"] for res in results}))
-    return f"{statistic} ({KIND[statistic]}) over {n} scenes."
+    extra = ""
+    if metrics and any(METRICS[m].higher_is_better for m in metrics):
+        extra = f" {units_sentence(metrics=metrics)}; {better_sentence(metrics)}."
+    return f"{statistic} ({KIND[statistic]}) over {n} scenes.{extra}"
 
 
 def _cells(values: list[float | None], marks: list[str], missing: str,
@@ -148,7 +171,8 @@ def markdown_table(results: list[dict[str, Any]], statistic: str = "mean") -> st
         cells = [f"{res['model']}-{statistic}",
                  *_cells(values, marks, "-", {"best": "**{}**", "second": "<u>{}</u>"})]
         lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n\n" + _footer(results, statistic)
+    shown = list(dict.fromkeys(m for _, m in data.columns))
+    return "\n".join(lines) + "\n\n" + _footer(results, statistic, shown)
 
 
 def latex_escape(text: str) -> str:
@@ -173,12 +197,13 @@ def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
     """
     data = table_data(results, statistic)
     groups = list(dict.fromkeys(g for g, _ in data.columns))
-    per_group = len(METRICS)
+    shown = list(dict.fromkeys(m for _, m in data.columns))
+    per_group = max(1, len(shown))
     spec = "l" + "c" * len(data.columns)
     if caption is None:
         scenes = ", ".join(str(n) for n in sorted({res["num_scenes"] for res in results}))
         caption = latex_escape(f"{statistic} ({KIND[statistic]}) over {scenes} scenes") + (
-            f". {units_sentence('latex_unit')}; lower is better; "
+            f". {units_sentence('latex_unit', shown or None)}; {better_sentence(shown)}; "
             r"best in \textbf{bold}, second \underline{underlined}.")
     lines = [r"% requires \usepackage{booktabs}", r"\begin{table}[t]", r"\centering",
              rf"\caption{{{caption}}}"]

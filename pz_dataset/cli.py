@@ -77,15 +77,20 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_repair)
 
     p = sub.add_parser("convert", help="convert between zarr datasets and folders of MCAP "
-                       "episodes (lossless)")
+                       "episodes (lossless), or to TAPVid-3D .npz clips")
     add_dataset_argument(p, help="dataset folder, folder of MCAP episodes, or fsspec URL")
-    p.add_argument("--to", required=True, choices=("mcap", "zarr"), help="container to write")
-    add_out_option(p, kind="folder", what="a folder of MCAP episodes (--to mcap) or a zarr "
-                   "dataset folder (--to zarr), created or extended")
+    p.add_argument("--to", required=True, choices=("mcap", "tapvid3d", "zarr"),
+                   help="container to write")
+    add_out_option(p, kind="folder", what="a folder of MCAP episodes (--to mcap), a zarr "
+                   "dataset folder (--to zarr), created or extended, or a folder of "
+                   "TAPVid-3D <episode_id>.npz clips (--to tapvid3d)")
     add_episode_options(p, multiple=True, what="only this episode")
     p.add_argument("--no-viewing", action="store_true",
                    help="MCAP: arrays and metadata only, no Foxglove topics")
     p.add_argument("--episodes-per-shard", type=int, default=64, help="zarr: shard size")
+    p.add_argument("--max-points", type=int, default=None,
+                   help="tapvid3d: keep at most this many points per episode (a uniform "
+                   "random subset; default: all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_convert)
 
@@ -230,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
 _EXTRA_OF = {"s3fs": "s3", "gcsfs": "gcs", "matplotlib": "viz", "cv2": "viz", "mcap": "export",
              "foxglove": "export", "pxr": "export", "warp": "gen", "newton": "gen",
              "mujoco": "gen", "trimesh": "gen", "torch": "torch", "ray": "ray",
-             "numba": "bench", "scipy": "bench", "ot": "bench"}
+             "numba": "bench", "scipy": "bench", "ot": "bench", "PIL": "export"}
 
 
 def install_hint(exc: ImportError) -> str:
@@ -402,8 +407,8 @@ def _cmd_convert(args: argparse.Namespace) -> int:
         counts = convert(args.data, args.out, to=args.to, episodes=episodes,
                          viewing=not args.no_viewing,
                          episodes_per_shard=args.episodes_per_shard,
-                         progress=not args.no_progress)
-    except KeyError as exc:
+                         progress=not args.no_progress, max_points=args.max_points)
+    except (KeyError, ValueError) as exc:
         log.error("%s", exc.args[0])
         return 2
     print_result(json.dumps({"out": args.out, "to": args.to, **counts}))

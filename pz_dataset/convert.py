@@ -1,4 +1,6 @@
-"""``pz convert``: zarr datasets to folders of MCAP episodes and back, losslessly.
+"""``pz convert``: zarr datasets to folders of MCAP episodes and back, losslessly,
+and episodes to TAPVid-3D ``.npz`` clips (:mod:`pz_dataset.tapvid3d`; one way:
+JPEG frames, camera-frame tracks, no depth).
 
 Both directions resume: an MCAP file that already holds the episode with the
 same content checksum is kept, and a zarr dataset skips the episodes it has.
@@ -33,7 +35,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["CONTAINERS", "ConversionError", "convert"]
 
-CONTAINERS = ("mcap", "zarr")
+CONTAINERS = ("mcap", "tapvid3d", "zarr")
 
 
 class ConversionError(RuntimeError):
@@ -52,14 +54,19 @@ def _select(ds, episodes: list[str] | None) -> list[ManifestEntry]:
 
 def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str,
             episodes: list[str] | None = None, viewing: bool = True,
-            episodes_per_shard: int = 64, progress: bool = True) -> dict[str, int]:
+            episodes_per_shard: int = 64, progress: bool = True,
+            max_points: int | None = None) -> dict[str, int]:
     """Convert the dataset at ``src`` into container ``to`` at ``out``.
 
     Args:
         to: ``mcap`` (one ``<episode_id>.mcap`` per episode in folder ``out``) or
-            ``zarr`` (a dataset folder, created or extended).
+            ``zarr`` (a dataset folder, created or extended) or ``tapvid3d`` (one
+            ``<episode_id>.npz`` TAPVid-3D clip per episode in folder ``out``,
+            written again on every run).
         episodes: convert only these episode ids.
         viewing: with ``mcap``, also write the Foxglove viewing topics.
+        max_points: with ``tapvid3d``, keep at most this many points per episode
+            (the first ones, a uniform random subset).
     Returns:
         counts of ``written`` and ``skipped`` (already there) episodes.
     """
@@ -68,7 +75,22 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
     ds = open_dataset(src)
     entries = _select(ds, episodes)
     counts = {"written": 0, "skipped": 0}
+    if max_points is not None and to != "tapvid3d":
+        raise ValueError(f"max_points applies to --to tapvid3d only, not {to!r}")
     bar = tqdm(entries, desc=f"convert to {to}", unit="ep", disable=not progress)
+    if to == "tapvid3d":
+        from pz_dataset.tapvid3d import NPZ_SUFFIX, episode_to_npz, write_npz
+
+        loc = Location(out)
+        if not loc.is_local:
+            raise ValueError(f"{out}: --to tapvid3d writes to a local folder only")
+        for entry in bar:
+            ep = ds.read_whole(entry.episode_id)
+            _check(ep, entry)
+            write_npz(episode_to_npz(ep, max_points=max_points),
+                      os.path.join(loc.root, entry.episode_id + NPZ_SUFFIX))
+            counts["written"] += 1
+        return counts
     if to == "mcap":
         loc = Location(out)
         loc.fs.makedirs(loc.root, exist_ok=True)

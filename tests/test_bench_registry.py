@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from benchmarks import errors, harness, leaderboard, metrics, tables
-from benchmarks.metrics import METRICS, Metric
+from benchmarks.metrics import CAMERA_METRICS, METRICS, PAPER_METRICS, Metric
 from benchmarks.protocol import ENTRY_POINT_GROUP, Scene, available_models, get_model
 from pz_dataset.cli import build_parser
 
@@ -22,17 +22,20 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_every_metric_has_a_unit_a_scale_and_labels():
-    assert list(METRICS) == ["mse", "mde", "chamfer", "emd"]  # the paper's table order
+    # the paper's table order, then TAPVid-3D's scores (computed on request)
+    assert PAPER_METRICS == ("mse", "mde", "chamfer", "emd")
+    assert list(METRICS) == [*PAPER_METRICS, *CAMERA_METRICS]
     for name, m in METRICS.items():
         assert isinstance(m, Metric) and m.name == name and callable(m.fn)
-        assert m.unit in ("m", "m^2") and m.scale > 0
+        assert m.unit in (("1",) if m.needs_camera else ("m", "m^2")) and m.scale > 0
         assert m.label and m.display_unit and m.html_unit and m.latex_unit
         assert m.column == f"{m.label} [{m.display_unit}]"
     # the values the four tables held before the registry
-    assert {n: (m.column, m.scale) for n, m in METRICS.items()} == {
+    paper = {n: METRICS[n] for n in PAPER_METRICS}
+    assert {n: (m.column, m.scale) for n, m in paper.items()} == {
         "mse": ("MSE [1e-2 m^2]", 100.0), "mde": ("MDE [cm]", 100.0),
         "chamfer": ("CD [cm]", 100.0), "emd": ("EMD [cm]", 100.0)}
-    assert {n: (m.label, m.html_unit) for n, m in METRICS.items()} == {
+    assert {n: (m.label, m.html_unit) for n, m in paper.items()} == {
         "mse": ("MSE", "1e-2 m²"), "mde": ("MDE", "cm"), "chamfer": ("CD", "cm"),
         "emd": ("EMD", "cm")}
     assert METRICS["mse"].latex_unit == r"$10^{-2}\,\mathrm{m}^2$"
@@ -45,7 +48,7 @@ def test_every_metric_has_a_unit_a_scale_and_labels():
 def test_a_metric_is_its_function():
     rng = np.random.default_rng(0)
     p, g = rng.normal(size=(2, 5, 3)), rng.normal(size=(2, 5, 3))
-    for m in METRICS.values():
+    for m in (METRICS[n] for n in PAPER_METRICS):
         np.testing.assert_allclose(m(p, g), m.fn(p, g))
     np.testing.assert_allclose(METRICS["mde"](p, g), np.linalg.norm(p - g, axis=-1).mean(-1))
 
@@ -54,7 +57,7 @@ def _results(scale: float = 0.01) -> dict:
     from benchmarks.stats import summarize
 
     rng = np.random.default_rng(1)
-    errors_ = {m: scale * rng.uniform(0.5, 1.5, size=(2, 3)) for m in METRICS}
+    errors_ = {m: scale * rng.uniform(0.5, 1.5, size=(2, 3)) for m in PAPER_METRICS}
     medoid = {m: v[0] for m, v in errors_.items()}
     return {"model": "x", "num_scenes": 3,
             "summary": summarize(errors_, medoid, ["rigid", "rigid", "articulated"])}
@@ -65,22 +68,22 @@ def test_harness_tables_and_leaderboard_read_the_registry():
                **harness.score_scene(np.zeros((1, 2, 4, 3)) + i * 0.01, np.zeros((2, 4, 3)))}
               for i in range(2)]
     res = harness.assemble_results(scenes, model="m")
-    assert res["units"] == {n: m.unit for n, m in METRICS.items()}
+    assert res["units"] == {n: METRICS[n].unit for n in PAPER_METRICS}  # no camera given
     assert set(res["scenes"][0]["curves"]) == {n for n, m in METRICS.items() if m.default_curves}
     md = tables.markdown_table([_results()]).splitlines()[0]
     assert md == "| entry | " + " | ".join(
-        f"{g} {m.column}" for g in ("articulated", "rigid", "overall")
-        for m in METRICS.values()) + " |"
+        f"{g} {METRICS[m].column}" for g in ("articulated", "rigid", "overall")
+        for m in PAPER_METRICS) + " |"
     data = tables.table_data([_results()], "mean")
     raw = _results()["summary"]["mean"]["mse"]["rigid"]
     assert data.values[0][data.columns.index(("rigid", "mse"))] == \
         round(raw * METRICS["mse"].scale, 2)
     tex = tables.latex_table([_results()])
     assert "MSE in $10^{-2}\\,\\mathrm{m}^2$, MDE, CD and EMD in cm" in tex
-    assert all(f"({m.latex_unit})" in tex for m in METRICS.values())
+    assert all(f"({METRICS[m].latex_unit})" in tex for m in PAPER_METRICS)
     board = leaderboard.leaderboard_data([("x.json", _results())])
     assert [(c["label"], c["unit"]) for c in board["columns"][:4]] == [
-        (m.label, m.html_unit) for m in METRICS.values()]
+        (METRICS[m].label, METRICS[m].html_unit) for m in PAPER_METRICS]
     assert "MSE in 1e-2 m², MDE, CD and EMD in cm" in leaderboard.render_page(board)
 
 
