@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from benchmarks.metrics import METRICS, curves
+from benchmarks.metrics import METRICS, PAPER_METRICS, curves
 from benchmarks.protocol import Model, Scene
 from benchmarks.splits import DEFAULT_NUM_POINTS, benchmark_points, entries_hash, match_dataset
 from benchmarks.stats import KIND, pointwise_medoid, summarize
@@ -258,7 +258,8 @@ class ScenePool:
 def assemble_results(scenes_out: list[dict[str, Any]], **header: Any) -> dict[str, Any]:
     """The results dict: ``header`` fields, the sample statistics and the scenes
     (of the metrics every scene has)."""
-    names = [m for m in METRICS if all(m in s["errors"] for s in scenes_out)]
+    names = [m for m in METRICS if all(m in s["errors"] for s in scenes_out)] \
+        if scenes_out else list(PAPER_METRICS)
     errors = {m: np.array([s["errors"][m] for s in scenes_out]).T for m in names}
     medoid = {m: np.array([s["medoid"][m] for s in scenes_out]) for m in names}
     summary = summarize(errors, medoid, [s["category"] for s in scenes_out])

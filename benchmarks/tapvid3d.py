@@ -193,7 +193,7 @@ class TrackCamera:
     def of_episode(cls, ep: Any, idx: np.ndarray) -> TrackCamera:
         """The camera facts of episode ``ep`` for its points ``idx``."""
         K = np.asarray(ep.K, np.float64)
-        hw = np.asarray(ep.depth).shape[1:3]
+        hw = tuple(ep.depth.shape[1:3])  # the shape only, not the frames
         return cls(np.asarray(ep.cam_to_world, np.float64),
                    eval_intrinsics([K[0, 0], K[1, 1], K[0, 2], K[1, 2]], hw),
                    np.asarray(ep.visible)[:, idx].astype(bool))
