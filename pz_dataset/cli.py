@@ -72,7 +72,8 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("repair", help="adopt complete unlisted shards, drop unfinished "
                        "ones and unlisted episode groups, drop repeated manifest lines, "
-                       "rebuild a damaged or stale info.json")
+                       "rebuild a damaged or stale info.json, recompute stats.json and "
+                       "the README.md dataset card")
     add_dataset_argument(p)
     p.set_defaults(func=_cmd_repair)
 

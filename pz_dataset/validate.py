@@ -11,7 +11,9 @@ Checks, each reported with the episode and field it concerns:
   ``cond_idx``, no point is visible outside the image or behind the camera;
 - dataset: info against manifest (counts, and a generator config in
   ``info.json`` for every episode), manifest against shards (a missing
-  manifest beside shards is an error), checksums.
+  manifest beside shards is an error), checksums; ``stats.json`` well formed
+  and agreeing with the manifest, the ``README.md`` card written for the
+  manifest's revision (both without reading arrays).
 """
 
 from __future__ import annotations
@@ -25,12 +27,16 @@ import numpy as np
 
 from pz_dataset.episode import Episode, check_meta
 from pz_dataset.geometry import in_image, project, rotation_error, unproject
-from pz_dataset.io.errors import ShardError
+from pz_dataset.io import stats as feature_stats
+from pz_dataset.io.card import card_revision
+from pz_dataset.io.errors import DatasetFormatError, ShardError
 from pz_dataset.io.layout import (
+    CARD_FILE,
     EPISODES_GROUP,
     MANIFEST_FILE,
     SHARD_SUFFIX,
     SHARDS_DIR,
+    STATS_FILE,
     TMP_PREFIX,
     Location,
     episode_path,
@@ -250,6 +256,7 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
         bad("-", "info", f"info.json describes manifest revision {info.manifest_revision}, "
             f"the manifest is revision {header.get('revision')} (a writer stopped between "
             "the two updates); reopen the writer or run `pz repair` to refresh it", "warning")
+    _check_stats_and_card(loc, header.get("revision"), entries, bad)
     dup = [k for k, n in Counter(e.episode_id for e in entries).items() if n > 1]
     if dup:
         bad("-", "manifest", f"duplicate episode ids: {dup[:5]}")
@@ -300,6 +307,39 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
             "a different config'; `pz repair` restores them from the episodes' meta",
             "warning" if stale else "error")
     return report
+
+
+def _check_stats_and_card(loc: Location, revision: Any, entries: list[ManifestEntry],
+                          bad: Callable[..., None]) -> None:
+    """stats.json: present, LeRobot-shaped (an error if not), agreeing with the
+    manifest (a warning if not: a writer stopped before refreshing it); the card:
+    present and written for the manifest's revision (warnings)."""
+    fix = "reopen the writer or run `pz repair` to rewrite it"
+    if not loc.exists(STATS_FILE):
+        if entries:
+            bad("-", "stats", f"no {STATS_FILE} (datasets written before it was kept have "
+                f"none); {fix}", "warning")
+    else:
+        try:
+            stats = feature_stats.from_json(loc.read_text(STATS_FILE), STATS_FILE)
+        except DatasetFormatError as exc:
+            bad("-", "stats", f"{exc}; `pz repair` rewrites it")
+        else:
+            found = feature_stats.check_against_entries(stats, entries)
+            if found:
+                bad("-", "stats", f"{STATS_FILE} disagrees with the manifest: "
+                    f"{'; '.join(found[:3])} (a writer stopped before refreshing it); {fix}",
+                    "warning")
+    if not loc.exists(CARD_FILE):
+        bad("-", "card", f"no {CARD_FILE} dataset card; {fix}", "warning")
+        return
+    written_for = card_revision(loc.read_text(CARD_FILE))
+    if written_for is None:
+        bad("-", "card", f"{CARD_FILE} is not a pz dataset card (no pz_manifest_revision in "
+            "its front matter); `pz repair` replaces it", "warning")
+    elif written_for != revision:
+        bad("-", "card", f"{CARD_FILE} describes manifest revision {written_for}, the manifest "
+            f"is revision {revision}; {fix}", "warning")
 
 
 def _validate_mcap(loc: Location, check_arrays: bool, progress, bad, report: Report) -> None:

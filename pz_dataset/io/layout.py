@@ -5,9 +5,12 @@ A dataset folder (a local path or any fsspec URL)::
     DATASET/
       info.json                 format version, counts, generator configs, creation facts
       manifest.jsonl            header line, then one JSON line per committed episode
+      stats.json                per-feature min, max, mean, std, count (LeRobot's layout)
+      README.md                 the dataset card (license, features, splits, configs, citation)
       shards/
         w0-000000.zarr/         a zarr v3 group holding many episodes
-          zarr.json             attributes["pz"]: format version, shard name, entries
+          zarr.json             attributes["pz"]: format version, shard name, entries,
+                                episode_stats (each episode's statistics)
           episodes/
             <episode_id>/       one group per episode; attributes["meta"] = episode meta
               rgb/  depth/  instance/  K/  cam_to_world/  track_uv/  tracks/
@@ -35,6 +38,8 @@ from pz_dataset.files import TMP_PREFIX, write_bytes_atomic
 
 INFO_FILE = "info.json"
 MANIFEST_FILE = "manifest.jsonl"
+STATS_FILE = "stats.json"
+CARD_FILE = "README.md"
 SHARDS_DIR = "shards"
 SHARD_SUFFIX = ".zarr"
 EPISODES_GROUP = "episodes"

@@ -130,3 +130,12 @@ def remove_orphan_groups(loc: Location, names: Iterable[str]) -> int:
             loc.fs.rm(loc.join(SHARDS_DIR, name, episode_path(orphan)), recursive=True)
             removed += 1
     return removed
+
+
+def shard_episode_stats(loc: Location, name: str) -> dict[str, Any]:
+    """The per-episode statistics a shard keeps in its attributes
+    (``attrs["pz"]["episode_stats"]``: episode id -> stats.json-shaped object);
+    {} for a shard written before they were kept."""
+    attrs = _attributes(loc, SHARDS_DIR, name).get(SHARD_ATTR)
+    stats = attrs.get("episode_stats") if isinstance(attrs, dict) else None
+    return stats if isinstance(stats, dict) else {}

@@ -10,12 +10,17 @@ import numpy as np
 import zarr
 
 from pz_dataset.episode import Episode
+from pz_dataset.io import stats as feature_stats
+from pz_dataset.io.card import card_revision, render_card
+from pz_dataset.io.errors import DatasetFormatError as _FormatError
 from pz_dataset.io.layout import (
+    CARD_FILE,
     EPISODES_GROUP,
     INFO_FILE,
     MANIFEST_FILE,
     SHARD_SUFFIX,
     SHARDS_DIR,
+    STATS_FILE,
     TMP_PREFIX,
     Location,
     episode_path,
@@ -41,6 +46,7 @@ from pz_dataset.io.recovery import (
     generator_configs,
     remove_orphan_groups,
     shard_entries,
+    shard_episode_stats,
     unique_entries,
 )
 from pz_dataset.io.zarr_store import checksum_codec, compressor_for, store_for
@@ -61,12 +67,18 @@ class DatasetWriter:
     - a shard becomes visible only complete: it is written under a ``.tmp-``
       name and renamed when it holds ``episodes_per_shard`` episodes (or
       ``max_shard_bytes``), or when the writer closes;
-    - ``manifest.jsonl`` and ``info.json`` are replaced whole after each shard;
+    - ``manifest.jsonl`` and ``info.json`` are replaced whole after each shard,
+      then ``stats.json`` and the ``README.md`` card: each episode's statistics
+      are computed once, while it is in memory, kept in its shard's attributes
+      and merged into the totals (:mod:`pz_dataset.io.stats`), so no array is
+      read back;
     - opening a writer on an existing folder resumes it: complete shards that
       a killed writer renamed but did not list are adopted, abandoned ``.tmp-``
       shards are deleted, an ``info.json`` older than the manifest is rebuilt
-      from it (its ``generator_configs`` from the listed episodes' meta), and
-      :meth:`has` reports the committed episode ids so callers skip them.
+      from it (its ``generator_configs`` from the listed episodes' meta), a
+      ``stats.json`` that disagrees with the manifest is recomputed from the
+      shards' per-episode statistics, and :meth:`has` reports the committed
+      episode ids so callers skip them.
 
     Leaving the ``with`` block by an exception (Ctrl-C included) commits the
     episodes already written, then re-raises.
@@ -79,8 +91,9 @@ class DatasetWriter:
         repair: also mend what ``pz repair`` mends: an unreadable or missing
             ``info.json`` (rebuilt from the manifest and the shards), repeated
             manifest lines, unlisted episode groups inside listed shards, and
-            any generator config missing from ``info.json``; :attr:`repairs`
-            counts what was done.
+            any generator config missing from ``info.json``, and ``stats.json``
+            and ``README.md`` (always recomputed from the shards);
+            :attr:`repairs` counts what was done.
 
     One writer at a time per folder: on a local file system a lock file
     (``.pz-writer.lock``, released when the process ends however it ends)
@@ -110,7 +123,13 @@ class DatasetWriter:
                 self._entries, dropped = unique_entries(self._entries)
                 self.repairs["duplicate manifest lines"] = dropped
             self._ids = {e.episode_id for e in self._entries}
-            self._recover(repair)
+            rewrite = self._recover(repair)
+            #: totals of the committed episodes' statistics (stats.json)
+            self._stats, derived_stale = self._load_stats(repair)
+            if rewrite:
+                self._write_manifest_and_info()
+            elif derived_stale:
+                self._write_derived()
         except BaseException:
             if self._lock is not None:
                 self._lock.close()
@@ -119,6 +138,7 @@ class DatasetWriter:
         self._shard_final: str | None = None
         self._shard_root: zarr.Group | None = None
         self._shard_entries: list[ManifestEntry] = []
+        self._shard_stats: dict[str, dict[str, Any]] = {}
         self._shard_bytes = 0
         self._next_index = self._next_shard_index()
         self._closed = False
@@ -180,7 +200,9 @@ class DatasetWriter:
                 self._verify_group(eid, dims, checksum)
             entry = manifest_entry(episode, dims, self._shard_final, checksum,
                                    self.loc.du(SHARDS_DIR, self._shard_tmp, episode_path(eid)))
+            stats = feature_stats.episode_stats(episode)
             self._shard_entries.append(entry)
+            self._shard_stats[eid] = stats
         except BaseException:
             if self.loc.fs.exists(group_path):
                 self.loc.fs.rm(group_path, recursive=True)
@@ -219,19 +241,24 @@ class DatasetWriter:
             self._next_index -= 1
             self._shard_root = None
             self._shard_tmp = self._shard_final = None
+            self._shard_stats = {}
             return
         self._shard_root.attrs[SHARD_ATTR] = {
             "format_version": FORMAT_VERSION,
             "shard": self._shard_final,
             "entries": [e.to_dict() for e in self._shard_entries],
+            "episode_stats": self._shard_stats,
         }
         self.loc.rename_dir(self.loc.join(SHARDS_DIR, self._shard_tmp),
                             self.loc.join(SHARDS_DIR, self._shard_final))
         log.info("committed shard %s (%d episodes)", self._shard_final, len(self._shard_entries))
         self._entries.extend(self._shard_entries)
+        for e in self._shard_entries:
+            feature_stats.merge(self._stats, self._shard_stats[e.episode_id], e.episode_id)
         self._shard_root = None
         self._shard_tmp = self._shard_final = None
         self._shard_entries = []
+        self._shard_stats = {}
         self._shard_bytes = 0
         self._write_manifest_and_info()
 
@@ -275,6 +302,7 @@ class DatasetWriter:
         self._entries.extend(entries)
         self._ids.update(e.episode_id for e in entries)
         self._note_adopted_configs(name, entries)
+        self._merge_shard_stats(name, entries)
         self._write_manifest_and_info()
         log.info("adopted shard %s (%d episodes)", name, len(entries))
         return len(entries)
@@ -308,9 +336,10 @@ class DatasetWriter:
         self.loc.write_text_atomic(info.to_json(), INFO_FILE)
         return info
 
-    def _recover(self, repair: bool = False) -> None:
+    def _recover(self, repair: bool = False) -> bool:
         """Adopt complete but unlisted shards; delete what interrupted writers left;
-        rebuild an info file older than the manifest.
+        rebuild an info file older than the manifest. Returns whether the manifest
+        and the info file must be rewritten.
 
         Only a local file system renames a shard atomically, so only there can an
         unlisted shard be trusted whole; elsewhere (object stores copy file by
@@ -365,8 +394,74 @@ class DatasetWriter:
             self.repairs["unlisted episode groups removed"] = remove_orphan_groups(
                 self.loc, sorted({e.shard for e in self._entries}))
             self.repairs["shards adopted"] = adopted
-        if adopted or stale or (repair and any(self.repairs.values())):
-            self._write_manifest_and_info()
+        return bool(adopted or stale or (repair and any(self.repairs.values())))
+
+    def _load_stats(self, repair: bool) -> tuple[dict[str, feature_stats.Moments], bool]:
+        """The totals of the listed episodes' statistics, and whether stats.json
+        or the card must be rewritten: stats.json is trusted when it agrees with
+        the manifest (the size features and counts; see
+        :func:`pz_dataset.io.stats.check_against_entries`), else (and always
+        with ``repair``) recomputed from the shards."""
+        problem = None
+        loaded: dict[str, feature_stats.Moments] = {}
+        if self.loc.exists(STATS_FILE):
+            try:
+                loaded = feature_stats.from_json(self.loc.read_text(STATS_FILE),
+                                                 f"{self.loc.url}/{STATS_FILE}")
+                found = feature_stats.check_against_entries(loaded, self._entries)
+                problem = found[0] if found else None
+            except _FormatError as exc:
+                problem = str(exc)
+        elif self._entries:
+            problem = "missing"
+        card_stale = (not self.loc.exists(CARD_FILE)
+                      or card_revision(self.loc.read_text(CARD_FILE)) != self._revision)
+        if problem is None and not repair:
+            return loaded, card_stale
+        if problem is not None:
+            log.warning("%s/%s: %s; recomputing it from the shards", self.loc.url, STATS_FILE,
+                        problem)
+            self.repairs["stats.json rebuilt"] = 1
+        total: dict[str, feature_stats.Moments] = {}
+        # shards in the order the manifest lists them (each shard's entries are
+        # contiguous there), so that a rebuild merges as the writer did
+        by_shard: dict[str, list[ManifestEntry]] = {}
+        for e in self._entries:
+            by_shard.setdefault(e.shard, []).append(e)
+        for name, listed in by_shard.items():
+            self._merge_shard_stats(name, listed, total)
+        if problem is not None or card_stale:
+            self.repairs["README.md rewritten"] = 1
+        return self._ordered(total), True
+
+    def _ordered(self, total: dict[str, feature_stats.Moments]
+                 ) -> dict[str, feature_stats.Moments]:
+        return {k: total[k] for k in feature_stats.STATS_FEATURES if k in total}
+
+    def _merge_shard_stats(self, name: str, entries: list[ManifestEntry],
+                           total: dict[str, feature_stats.Moments] | None = None) -> None:
+        """Merge the statistics of ``entries`` of shard ``name`` into ``total``
+        (the writer's totals by default): those the shard keeps, else computed
+        from the episode's arrays (shards written before they were kept)."""
+        from pz_dataset.io.reader import read_group_episode
+
+        total = self._stats if total is None else total
+        try:
+            kept = shard_episode_stats(self.loc, name)
+        except _FormatError as exc:  # validate names a damaged shard
+            log.warning("%s", exc)
+            kept = {}
+        for e in entries:
+            stats = kept.get(e.episode_id)
+            if stats is None:
+                try:
+                    ep = read_group_episode(self.loc, name, e.episode_id, e.dims)
+                    stats = feature_stats.episode_stats(ep)
+                except Exception as exc:  # a damaged episode: validate names it
+                    log.warning("cannot compute the statistics of episode %s: %s",
+                                e.episode_id, exc)
+                    continue
+            feature_stats.merge(total, stats, f"{name}: episode {e.episode_id}")
 
     def _all_listed_same(self, entries: list[ManifestEntry]) -> bool:
         listed = {e.episode_id: e.checksum for e in self._entries}
@@ -402,6 +497,15 @@ class DatasetWriter:
         info.num_episodes = len(self._entries)
         info.updated = now_iso()
         self.loc.write_text_atomic(info.to_json(), INFO_FILE)
+        self._write_derived()
+
+    def _write_derived(self) -> None:
+        """Replace ``stats.json`` and the ``README.md`` card (after the manifest and
+        the info file, which they are derived from)."""
+        self.loc.write_text_atomic(feature_stats.to_json(self._stats), STATS_FILE)
+        name = self.loc.root.rstrip("/").rsplit("/", 1)[-1] or "dataset"
+        self.loc.write_text_atomic(render_card(self._info, self._entries, self._stats,
+                                               name=name, revision=self._revision), CARD_FILE)
 
 
 LOCK_FILE = ".pz-writer.lock"
@@ -442,6 +546,7 @@ class ShardWriter:
         store = store_for(self.loc, SHARDS_DIR, self._tmp, read_only=False)
         self._root = zarr.open_group(store, mode="w", zarr_format=3)
         self.entries: list[ManifestEntry] = []
+        self._stats: dict[str, dict[str, Any]] = {}
 
     def write(self, episode: Episode) -> ManifestEntry:
         """Write one episode into the shard; returns its manifest entry."""
@@ -454,6 +559,7 @@ class ShardWriter:
             entry = manifest_entry(episode, dims, self.name, checksum,
                                    self.loc.du(SHARDS_DIR, self._tmp,
                                                episode_path(episode.episode_id)))
+            self._stats[episode.episode_id] = feature_stats.episode_stats(episode)
         except BaseException:
             if self.loc.fs.exists(group_path):
                 self.loc.fs.rm(group_path, recursive=True)
@@ -468,7 +574,8 @@ class ShardWriter:
             self.abort()
             return None
         self._root.attrs[SHARD_ATTR] = {"format_version": FORMAT_VERSION, "shard": self.name,
-                                        "entries": [e.to_dict() for e in self.entries]}
+                                        "entries": [e.to_dict() for e in self.entries],
+                                        "episode_stats": self._stats}
         self.loc.rename_dir(self.loc.join(SHARDS_DIR, self._tmp),
                             self.loc.join(SHARDS_DIR, self.name))
         return self.name

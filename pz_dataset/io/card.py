@@ -1,0 +1,204 @@
+"""The dataset card: ``README.md`` in every dataset folder.
+
+A Hugging Face Hub style card (YAML front matter, then Markdown), written by the
+writer after every manifest update and by ``pz repair``, from what the folder
+already knows: ``info.json`` (license, counts, generator configs and versions,
+creation facts), the manifest's entries (splits), ``stats.json`` and the schema
+(:data:`pz_dataset.schema.EPISODE_FIELDS`: dtypes, shapes, units). Nothing in it
+is read back by the toolkit except ``pz_manifest_revision`` in the front matter,
+which ``pz validate`` compares with the manifest's revision.
+
+The license is ``info.json``'s ``license`` key (an SPDX id, as the Hub's card
+metadata takes it) if set, else :data:`DEFAULT_LICENSE`, the toolkit's.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections import Counter
+from collections.abc import Mapping
+
+from pz_dataset.io.layout import CARD_FILE
+from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.metadata import DatasetInfo
+from pz_dataset.io.stats import STATS_FEATURES, Moments
+from pz_dataset.schema import DIMENSIONS, EPISODE_FIELDS, FORMAT_VERSION, Split
+
+__all__ = ["CARD_FILE", "CITATION", "DEFAULT_LICENSE", "card_revision", "render_card"]
+
+#: the license of datasets whose info.json names none: the toolkit's (pyproject.toml)
+DEFAULT_LICENSE = "apache-2.0"
+
+#: BibTeX of the paper the dataset belongs to (shared/paper: title and authors)
+CITATION = """\
+@misc{duisterhof2026pointzero,
+  title  = {PointZero: 3D Point Track Completion for Learning Transferable 3D Dynamics},
+  author = {Duisterhof, Bardienus P. and Zhang, Kaifeng and Hung, Adam and Wen, Bowen and
+            Birchfield, Stan and Li, Yunzhu and Ramanan, Deva and Ichnowski, Jeffrey},
+  year   = {2026},
+  note   = {Preprint}
+}"""
+
+_REVISION = re.compile(r"^pz_manifest_revision:\s*(\d+)\s*$", re.MULTILINE)
+
+
+def card_revision(text: str) -> int | None:
+    """The manifest revision a card was written for (None: not one of ours)."""
+    if not text.startswith("---\n"):
+        return None
+    front = text[4:].split("\n---", 1)[0]
+    m = _REVISION.search(front)
+    return int(m.group(1)) if m else None
+
+
+def _size_category(n: int) -> str:
+    for limit, name in ((1_000, "n<1K"), (10_000, "1K<n<10K"), (100_000, "10K<n<100K"),
+                        (1_000_000, "100K<n<1M")):
+        if n < limit:
+            return name
+    return "n>1M"
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.4g}"
+
+
+def _stat_cell(values: list[float]) -> str:
+    return ", ".join(_fmt(v) for v in values)
+
+
+def render_card(info: DatasetInfo, entries: list[ManifestEntry], stats: Mapping[str, Moments],
+                *, name: str, revision: int) -> str:
+    """The text of ``README.md`` for a dataset folder called ``name``."""
+    license_id = str(info.extra.get("license") or DEFAULT_LICENSE)
+    lines = [
+        "---",
+        f"license: {license_id}",
+        f"pretty_name: PointZero {name}",
+        "task_categories:",
+        "- robotics",
+        "tags:",
+        "- pointzero",
+        "- 3d-point-tracking",
+        "- rgb-d",
+        f"size_categories: {_size_category(len(entries))}",
+        f"pz_format_version: '{info.format_version}'",
+        f"pz_manifest_revision: {revision}",
+        "---",
+        "",
+        f"# PointZero dataset `{name}`",
+        "",
+        (f"{len(entries)} episodes, {info.num_frames} frames, of synthetic RGB-D observations "
+         "with exact dense 3D point tracks, for 3D point track completion (PointZero). "
+         f"Episode format {info.format_version} (this toolkit writes {FORMAT_VERSION}); "
+         f"written by pointzero-toolkit {info.created.get('pz_version', '?')}, last updated "
+         f"{info.updated or '?'}. This card and `stats.json` are rewritten by the toolkit "
+         "whenever episodes are added, and by `pz repair`."),
+        "",
+        "## License",
+        "",
+        f"`{license_id}`" + (" (the toolkit's license; set `license` in `info.json` to change "
+                             "it)" if "license" not in info.extra else ""),
+        "",
+        "## How to load",
+        "",
+        "```python",
+        "import pz_dataset",
+        "",
+        'ds = pz_dataset.open("path/to/this/folder")   # or "hf://datasets/<org>/<name>", "s3://..."',
+        'train = ds.filter(split="train")',
+        "ep = train[0]",
+        "ep.tracks          # (T, N, 3) float32, metres, world frame",
+        'ep.meta["config"]  # the generator config that made it',
+        "```",
+        "",
+        "`pip install pointzero-toolkit`; `hf://` needs `huggingface_hub` "
+        "(`pip install 'pointzero-toolkit[hf]'`). Check the folder with `pz validate`, "
+        "summarize it with `pz info`.",
+        "",
+    ]
+    lines += _splits(entries) + _categories(entries) + _features() + _stats(stats)
+    lines += _generators(info) + ["## Citation", "", "```bibtex", CITATION, "```", ""]
+    return "\n".join(lines)
+
+
+def _splits(entries: list[ManifestEntry]) -> list[str]:
+    eps: Counter[str] = Counter(e.split for e in entries)
+    frames: Counter[str] = Counter()
+    for e in entries:
+        frames[e.split] += e.T
+    order = [s.value for s in Split] + sorted(set(eps) - {s.value for s in Split})
+    out = ["## Splits", "", "| split | episodes | frames |", "| --- | ---: | ---: |"]
+    out += [f"| {s} | {eps[s]} | {frames[s]} |" for s in order if eps[s]]
+    if not entries:
+        out.append("| (none yet) | 0 | 0 |")
+    return [*out, ""]
+
+
+def _categories(entries: list[ManifestEntry]) -> list[str]:
+    by: Counter[tuple[str, str]] = Counter((e.category, e.subtype) for e in entries)
+    splits: dict[tuple[str, str], Counter[str]] = {}
+    for e in entries:
+        splits.setdefault((e.category, e.subtype), Counter())[e.split] += 1
+    out = ["## Categories and subtypes", "", "| category | subtype | episodes | by split |",
+           "| --- | --- | ---: | --- |"]
+    for (cat, sub), n in sorted(by.items()):
+        per = ", ".join(f"{s} {k}" for s, k in sorted(splits[(cat, sub)].items()))
+        out.append(f"| {cat} | {sub} | {n} | {per} |")
+    return [*out, ""]
+
+
+def _features() -> list[str]:
+    out = ["## Features", "",
+           "Every episode holds these arrays (shapes in the dimensions below; "
+           "see the toolkit's docs/format.md).", "",
+           "| dimension | meaning |", "| --- | --- |"]
+    out += [f"| `{d}` | {meaning} |" for d, meaning in DIMENSIONS.items()]
+    out += ["", "| feature | dtype | shape | unit | frame | meaning |",
+            "| --- | --- | --- | --- | --- | --- |"]
+    for f in EPISODE_FIELDS:
+        shape = "(" + ", ".join(str(s) for s in f.shape) + ("," if len(f.shape) == 1 else "") + ")"
+        out.append(f"| `{f.name}` | {f.dtype} | {shape} | {f.unit} | {f.frame} | "
+                   f"{f.description} |")
+    out.append("| `meta` | JSON | - | - | - | ids, category, subtype, split, seed, fps, generator "
+               "and version, config, package versions, physics, stats |")
+    return [*out, ""]
+
+
+def _stats(stats: Mapping[str, Moments]) -> list[str]:
+    out = ["## Statistics", "",
+           "From `stats.json` (LeRobot's layout: min, max, mean, std, count per feature).", "",
+           "| feature | unit | over | mean | std | min | max | count |",
+           "| --- | --- | --- | --- | --- | --- | --- | ---: |"]
+    for name, (unit, over) in STATS_FEATURES.items():
+        if name not in stats:
+            continue
+        d = stats[name].to_dict()
+        out.append(f"| `{name}` | {unit} | {over} | {_stat_cell(d['mean'])} | "
+                   f"{_stat_cell(d['std'])} | {_stat_cell(d['min'])} | {_stat_cell(d['max'])} "
+                   f"| {d['count'][0]} |")
+    return [*out, ""]
+
+
+def _generators(info: DatasetInfo) -> list[str]:
+    out = ["## Generators", "",
+           "The generator configs the episodes were made with (`info.json`'s "
+           "`generator_configs`); each episode's `meta` holds its own, with its seed.", "",
+           "| config key | generator | version |", "| --- | --- | --- |"]
+    for key, rec in sorted(info.generator_configs.items()):
+        out.append(f"| `{key}` | {rec.get('generator', '?')} | "
+                   f"{rec.get('generator_version', '?')} |")
+    for key, rec in sorted(info.generator_configs.items()):
+        out += ["", f"<details><summary><code>{key}</code></summary>", "", "```json",
+                json.dumps(rec.get("config", {}), indent=2, sort_keys=True), "```", "",
+                "</details>"]
+    created = info.created
+    out += ["", f"Created {created.get('time', '?')} with pointzero-toolkit "
+            f"{created.get('pz_version', '?')}, Python {created.get('python', '?')} on "
+            f"{created.get('platform', '?')}."]
+    if info.rejections:
+        rej = "; ".join(f"{g}: " + ", ".join(f"{r} {n}" for r, n in sorted(rs.items()))
+                        for g, rs in sorted(info.rejections.items()))
+        out.append(f"Samples rejected by the quality gates: {rej}.")
+    return [*out, ""]

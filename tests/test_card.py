@@ -1,0 +1,228 @@
+"""The dataset card (README.md) and stats.json: written by the writer, kept by
+``pz repair``, checked by ``pz validate``; a dataset read over an fsspec URL
+(memory://, standing in for hf://)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import fsspec
+import numpy as np
+import pytest
+
+import pz_dataset
+from pz_dataset.io import stats as feature_stats
+from pz_dataset.io.card import CITATION, card_revision
+from pz_dataset.io.layout import CARD_FILE, STATS_FILE, Location
+from pz_dataset.io.writer import DatasetWriter
+from pz_dataset.schema import EPISODE_FIELDS
+from pz_dataset.validate import validate_dataset
+
+
+def _stats(path) -> dict:
+    return json.loads((path / STATS_FILE).read_text())
+
+
+def _findings(path, kinds=("stats", "card")) -> list:
+    return [p for p in validate_dataset(str(path), check_arrays=False).problems
+            if p.field in kinds]
+
+
+def _naive(values: np.ndarray) -> dict:
+    return {"min": values.min(0), "max": values.max(0), "mean": values.mean(0, dtype=np.float64),
+            "std": values.astype(np.float64).std(0), "count": len(values)}
+
+
+def _assert_close(got: dict, want: dict, what: str) -> None:
+    assert got["count"] == [want["count"]], what
+    for k in ("min", "max", "mean", "std"):
+        np.testing.assert_allclose(got[k], np.atleast_1d(want[k]), rtol=1e-6, atol=1e-7,
+                                   err_msg=f"{what}.{k}")
+
+
+def test_stats_are_those_of_the_arrays(dataset_dir):
+    stats = _stats(dataset_dir)
+    assert list(stats) == [k for k in feature_stats.STATS_FEATURES if k in stats]
+    assert {"tracks", "cond_tracks", "depth", "rgb", "visible", "T", "N", "H", "W"} <= set(stats)
+    for d in stats.values():  # LeRobot's layout
+        assert list(d) == ["min", "max", "mean", "std", "count"]
+    eps = list(pz_dataset.open(dataset_dir))
+    tracks = np.concatenate([e.tracks.reshape(-1, 3) for e in eps])
+    _assert_close(stats["tracks"], _naive(tracks), "tracks")
+    assert len(stats["tracks"]["mean"]) == 3
+    depth = np.concatenate([e.depth[e.depth > 0] for e in eps])
+    _assert_close(stats["depth"], _naive(depth[:, None]), "depth")
+    assert stats["depth"]["min"][0] > 0  # foreground only
+    rgb = np.concatenate([e.rgb.reshape(-1, 3) for e in eps]).astype(np.float64) / 255
+    _assert_close(stats["rgb"], _naive(rgb), "rgb")
+    vis = np.concatenate([e.visible.reshape(-1) for e in eps]).astype(np.float64)
+    _assert_close(stats["visible"], _naive(vis[:, None]), "visible")
+    for d in ("T", "N", "H", "W"):
+        _assert_close(stats[d], _naive(np.array([[e.dims[d]] for e in eps])), d)
+
+
+def test_card_describes_the_dataset(dataset_dir):
+    text = (dataset_dir / CARD_FILE).read_text()
+    ds = pz_dataset.open(dataset_dir)
+    header = json.loads((dataset_dir / "manifest.jsonl").read_text().splitlines()[0])
+    assert text.startswith("---\nlicense: apache-2.0\n")
+    assert card_revision(text) == header["revision"]
+    for split in {e.split for e in ds.entries}:
+        n = sum(e.split == split for e in ds.entries)
+        frames = sum(e.T for e in ds.entries if e.split == split)
+        assert f"| {split} | {n} | {frames} |" in text
+    for cat, subs in ds.info.counts.items():
+        for sub, n in subs.items():
+            assert f"| {cat} | {sub} | {n} |" in text
+    for f in EPISODE_FIELDS:
+        assert f"| `{f.name}` | {f.dtype} |" in text
+    assert "| `tracks` | float32 | (T, N, 3) | m | world |" in text
+    for key, rec in ds.info.generator_configs.items():
+        assert f"| `{key}` | {rec['generator']} | {rec['generator_version']} |" in text
+    assert CITATION in text and "Duisterhof" in CITATION
+    assert 'pz_dataset.open("' in text
+
+
+def test_validate_finds_nothing_on_a_fresh_dataset(dataset_dir):
+    assert _findings(dataset_dir) == []
+
+
+def test_stats_are_kept_while_writing_and_equal_a_rebuild(dataset_dir, tmp_path):
+    """Incremental totals (shard by shard, then resumed) equal a rebuild by repair."""
+    eps = list(pz_dataset.open(dataset_dir))
+    out = tmp_path / "ds"
+    with DatasetWriter(out, episodes_per_shard=2) as w:
+        for ep in eps[:3]:
+            w.write(ep)
+    first = _stats(out)
+    assert first["T"]["count"] == [3]
+    with DatasetWriter(out, episodes_per_shard=2) as w:  # resumed: totals from stats.json
+        for ep in eps[3:]:
+            w.write(ep)
+    incremental = _stats(out)
+    assert incremental["T"]["count"] == [len(eps)]
+    with DatasetWriter(out, repair=True):
+        pass
+    rebuilt = _stats(out)
+    for name, d in rebuilt.items():
+        _assert_close(incremental[name], {**d, "count": d["count"][0]}, name)
+    assert _findings(out) == []
+
+
+def test_same_episodes_give_the_same_stats_file(dataset_dir, tmp_path):
+    eps = list(pz_dataset.open(dataset_dir))
+    for name in ("a", "b"):
+        with DatasetWriter(tmp_path / name, episodes_per_shard=3) as w:
+            for ep in eps:
+                w.write(ep)
+    assert (tmp_path / "a" / STATS_FILE).read_bytes() == (tmp_path / "b" / STATS_FILE).read_bytes()
+
+
+@pytest.mark.parametrize("damage", ["delete", "stale", "malformed"])
+def test_damaged_stats_are_reported_and_repaired(dataset_copy, damage, capsys):
+    path = dataset_copy / STATS_FILE
+    good = json.loads(path.read_text())
+    if damage == "delete":
+        path.unlink()
+    elif damage == "stale":
+        bad = json.loads(path.read_text())
+        bad["T"]["count"] = [1]
+        path.write_text(json.dumps(bad))
+    else:
+        bad = json.loads(path.read_text())
+        bad["tracks"]["mean"] = [0.0]
+        path.write_text(json.dumps(bad))
+    found = _findings(dataset_copy)
+    assert len(found) == 1 and found[0].field == "stats"
+    assert found[0].severity == ("error" if damage == "malformed" else "warning")
+    assert "pz repair" in found[0].message
+    from pz_dataset.cli import main
+
+    assert main(["repair", str(dataset_copy)]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["repaired"]["stats.json rebuilt"] == 1
+    assert _findings(dataset_copy) == []
+    assert json.loads(path.read_text())["tracks"] == good["tracks"]
+
+
+def test_stale_or_missing_card_is_a_warning_that_reopening_fixes(dataset_copy):
+    card = dataset_copy / CARD_FILE
+    card.write_text(card.read_text().replace("pz_manifest_revision:", "pz_manifest_revision: 9"))
+    assert [p.field for p in _findings(dataset_copy)] == ["card"]
+    card.unlink()
+    found = _findings(dataset_copy)
+    assert [(p.field, p.severity) for p in found] == [("card", "warning")]
+    DatasetWriter(dataset_copy).close()
+    assert _findings(dataset_copy) == []
+
+
+def test_shards_without_episode_stats_are_recomputed_from_arrays(dataset_copy):
+    """A dataset written before stats were kept: the writer computes them from
+    the arrays, and gets what the writer had kept."""
+    good = _stats(dataset_copy)
+    for zj in (dataset_copy / "shards").glob("*.zarr/zarr.json"):
+        node = json.loads(zj.read_text())
+        del node["attributes"]["pz"]["episode_stats"]
+        zj.write_text(json.dumps(node))
+    (dataset_copy / STATS_FILE).unlink()
+    (dataset_copy / CARD_FILE).unlink()
+    DatasetWriter(dataset_copy).close()
+    again = _stats(dataset_copy)
+    assert list(again) == list(good)
+    for name, d in good.items():
+        _assert_close(again[name], {**d, "count": d["count"][0]}, name)
+
+
+def test_malformed_stats_objects_name_the_problem():
+    with pytest.raises(pz_dataset.DatasetFormatError, match="not valid JSON"):
+        feature_stats.from_json("{", "x/stats.json")
+    with pytest.raises(pz_dataset.DatasetFormatError, match="'depth': missing std"):
+        feature_stats.from_json(json.dumps({"depth": {"min": [0], "max": [1], "mean": [0.5],
+                                                      "count": [3]}}), "x")
+    with pytest.raises(pz_dataset.DatasetFormatError, match="count must be"):
+        feature_stats.from_json(json.dumps({"T": {"min": [2], "max": [2], "mean": [2],
+                                                  "std": [0], "count": [0]}}), "x")
+    with pytest.raises(pz_dataset.DatasetFormatError, match="min <= mean <= max"):
+        feature_stats.from_json(json.dumps({"T": {"min": [3], "max": [2], "mean": [2],
+                                                  "std": [0], "count": [1]}}), "x")
+
+
+def test_a_dataset_on_an_fsspec_filesystem(dataset_dir):
+    """Written to memory:// (as an hf:// dataset is read: through fsspec), then
+    opened, validated and loaded, card and stats included."""
+    url = "memory://pz-card-test/ds"
+    fs = fsspec.filesystem("memory")
+    if fs.exists("/pz-card-test"):
+        fs.rm("/pz-card-test", recursive=True)
+    try:
+        local = pz_dataset.open(dataset_dir)
+        with DatasetWriter(url, episodes_per_shard=3) as w:
+            for ep in local:
+                w.write(ep)
+        ds = pz_dataset.open(url)
+        assert [e.checksum for e in ds.entries] == [e.checksum for e in local.entries]
+        np.testing.assert_array_equal(ds[0].tracks, local[0].tracks)
+        report = validate_dataset(url)
+        assert report.problems == [], report.format()
+        loc = Location(url)
+        assert json.loads(loc.read_text(STATS_FILE)) == _stats(dataset_dir)
+        card = loc.read_text(CARD_FILE)
+        assert card_revision(card) is not None and "## Splits" in card
+        # a copy of a local folder (as `huggingface-cli upload` makes) reads the same
+        fs.put(str(dataset_dir), "/pz-card-test/copy", recursive=True)
+        copy = pz_dataset.open("memory://pz-card-test/copy")
+        assert len(copy) == len(local)
+        assert validate_dataset("memory://pz-card-test/copy", check_arrays=False).problems == []
+    finally:
+        fs.rm("/pz-card-test", recursive=True)
+
+
+def test_reopening_rewrites_the_card_for_the_new_revision(dataset_dir, tmp_path):
+    dst = tmp_path / "copy"
+    shutil.copytree(dataset_dir, dst)
+    before = card_revision((dst / CARD_FILE).read_text())
+    DatasetWriter(dst).close()  # close refreshes the manifest: one revision more
+    header = json.loads((dst / "manifest.jsonl").read_text().splitlines()[0])
+    assert card_revision((dst / CARD_FILE).read_text()) == header["revision"] == before + 1
+    assert _findings(dst) == []
