@@ -174,6 +174,12 @@ def test_shards_without_episode_stats_are_recomputed_from_arrays(dataset_copy):
         _assert_close(again[name], {**d, "count": d["count"][0]}, name)
 
 
+def test_dataset_stats_without_a_file_say_how_to_get_one(dataset_copy):
+    (dataset_copy / STATS_FILE).unlink()
+    with pytest.raises(pz_dataset.DatasetFormatError, match="pz repair"):
+        _ = pz_dataset.open(dataset_copy).stats
+
+
 def test_malformed_stats_objects_name_the_problem():
     with pytest.raises(pz_dataset.DatasetFormatError, match="not valid JSON"):
         feature_stats.from_json("{", "x/stats.json")
@@ -209,6 +215,10 @@ def test_a_dataset_on_an_fsspec_filesystem(dataset_dir):
         assert json.loads(loc.read_text(STATS_FILE)) == _stats(dataset_dir)
         card = loc.read_text(CARD_FILE)
         assert card_revision(card) is not None and "## Splits" in card
+        assert ds.card == card
+        assert ds.stats["tracks"]["mean"].shape == (3,)
+        assert ds.stats["rgb"]["std"].shape == (3,)
+        assert ds.stats["T"]["count"].tolist() == [len(local)]
         # a copy of a local folder (as `huggingface-cli upload` makes) reads the same
         fs.put(str(dataset_dir), "/pz-card-test/copy", recursive=True)
         copy = pz_dataset.open("memory://pz-card-test/copy")

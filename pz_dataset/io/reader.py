@@ -24,9 +24,16 @@ import numpy as np
 import zarr
 
 from pz_dataset.episode import Episode
-from pz_dataset.io.errors import ShardError
+from pz_dataset.io.errors import DatasetFormatError, ShardError
 from pz_dataset.io.fastread import ChunkCache, Expect, check_array
-from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR, Location, episode_path
+from pz_dataset.io.layout import (
+    CARD_FILE,
+    EPISODES_GROUP,
+    SHARDS_DIR,
+    STATS_FILE,
+    Location,
+    episode_path,
+)
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import McapDataset, is_mcap_folder
 from pz_dataset.io.metadata import DatasetInfo, read_info, read_manifest
@@ -66,6 +73,34 @@ class Dataset(DatasetView):
         view._shards = self._shards
         view._checked_shards = self._checked_shards
         return view
+
+    @property
+    def stats(self) -> dict[str, dict[str, np.ndarray]]:
+        """The folder's per-feature statistics, from ``stats.json`` (as LeRobot's
+        ``meta.stats``): feature -> ``{"min", "max", "mean", "std", "count"}``
+        float64 arrays (count: int64, shape (1,)); of the whole folder, also for a
+        filtered view. See docs/format.md, "stats.json".
+
+        Raises:
+            DatasetFormatError: no ``stats.json`` (``pz repair`` writes it), or
+                one that is not well formed.
+        """
+        from pz_dataset.io.stats import from_json
+
+        where = f"{self.loc.url}/{STATS_FILE}"
+        if not self.loc.exists(STATS_FILE):
+            raise DatasetFormatError(f"{where}: missing; `pz repair` writes it")
+        out = {}
+        for name, m in from_json(self.loc.read_text(STATS_FILE), where).items():
+            d = m.to_dict()
+            out[name] = {k: np.asarray(v, dtype=np.int64 if k == "count" else np.float64)
+                         for k, v in d.items()}
+        return out
+
+    @property
+    def card(self) -> str:
+        """The folder's ``README.md`` dataset card ("" if it has none)."""
+        return self.loc.read_text(CARD_FILE) if self.loc.exists(CARD_FILE) else ""
 
     def chunk_cache(self) -> ChunkCache:
         """A direct chunk reader of this dataset that checks every array it opens

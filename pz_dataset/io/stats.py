@@ -222,13 +222,13 @@ def _check_feature(d: Any, width: int, where: str) -> dict[str, Any]:
 
 def stats_from_entries(entries: Iterable[ManifestEntry]) -> dict[str, Moments]:
     """The size features (``T``, ``N``, ...) as the manifest's entries give them."""
-    total: dict[str, Moments] = {}
-    for e in entries:
-        for d in DIMENSIONS:
-            v = getattr(e, d)
-            m = Moments(1, [v], [0.0], [v], [v])
-            total[d] = total[d].merged(m) if d in total else m
-    return total
+    rows = [[getattr(e, d) for d in DIMENSIONS] for e in entries]
+    if not rows:
+        return {}
+    values = np.asarray(rows, dtype=np.float64)
+    m = Moments.of(values)
+    return {d: Moments(m.count, m.mean[i:i + 1], m.m2[i:i + 1], m.min[i:i + 1],
+                       m.max[i:i + 1]) for i, d in enumerate(DIMENSIONS)}
 
 
 def check_against_entries(stats: Mapping[str, Moments],
