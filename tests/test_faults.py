@@ -218,5 +218,8 @@ def _writes_per_episode(ds, out: Path) -> int:
 
     outcome = run_forked(write_two, "none:0")
     assert outcome.status == 0, outcome.error
-    at = outcome.trace["writes_at_rename"]  # info.json, then the shard's rename
-    return (at[1] - at[0]) // 2
+    # renames: info.json, stats.json, README.md, then the shard (its two episodes'
+    # writes come between the last of those files and the shard's rename), then the
+    # files again; the largest gap between renames is the shard's writes
+    at = outcome.trace["writes_at_rename"]
+    return max(b - a for a, b in zip(at, at[1:])) // 2
