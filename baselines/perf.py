@@ -385,7 +385,7 @@ def write_doc(paths: list[Path]) -> int:
             f"'board') and, where timed, its GPU-scale config ('GPU-scale': the baselines' "
             f"`*_gpu.toml`, ParticleFormer's `particleformer.toml`, PointZero Small of "
             f"`reference_model/configs/short_gpu.toml`). Data: {data}; not the "
-            f"leaderboard's data (no cloth). Training = {s.get('steps')} optimizer steps of "
+            f"leaderboard's data. Training = {s.get('steps')} optimizer steps of "
             f"the entry's `pz_train.Trainer` after {s.get('warmup')} warm-up steps, the "
             f"loader with {s.get('num_workers')} worker process(es), the trainer's automatic "
             f"precision; inference = the entry built from the trainer's checkpoint saved "

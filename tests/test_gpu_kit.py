@@ -169,8 +169,9 @@ def _dry_env(kit: Path, base: Path, **extra: str) -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def dry_runs(loader_dir, tmp_path_factory):
-    """A kit packing the small loader dataset (no wheels), and both parts run by
-    run.sh's dry mode on this CPU: {"kit": layout, "bench": tgz, "short": tgz, ...}."""
+    """A kit packing the small loader dataset (no wheels), and the three parts run by
+    run.sh's dry mode on this CPU: {"kit": layout, "bench": tgz, "short": tgz,
+    "baselines": tgz, ...}."""
     base = tmp_path_factory.mktemp("gpukit")
     layout = KitLayout(base / "kit")
     manifest = build(layout, wheels=False, data_dirs={"train": loader_dir, "eval": loader_dir},
@@ -178,7 +179,7 @@ def dry_runs(loader_dir, tmp_path_factory):
     out = base / "out"
     env = _dry_env(layout.carry, base)
     runs = {"kit": layout, "manifest": manifest, "out": out}
-    for part in ("bench", "short"):
+    for part in ("bench", "short", "baselines"):
         proc = subprocess.run(["bash", str(RUN_SH), part], env=env, capture_output=True,
                               text=True, timeout=900)
         runs[f"{part}_log"] = proc.stdout + proc.stderr
@@ -198,11 +199,11 @@ def test_dry_bench_writes_one_tarball_with_every_step(dry_runs):
             "perf_eager.json", "perf_eager.profile.txt", "perf_adamw_foreach.json",
             "perf_sdpa_math.json", "logs/preflight.log", "logs/perf_eager.log",
             "logs/emd_gpu.log"} <= names
-    assert sorted(p.name for p in dry_runs["out"].iterdir()) == ["results-bench.tgz",
-                                                                 "results-short.tgz"]
+    assert sorted(p.name for p in dry_runs["out"].iterdir()) == [
+        "results-baselines.tgz", "results-bench.tgz", "results-short.tgz"]
     folder = unpack(dry_runs["bench"], dry_runs["out"].parent / "unpacked")
     steps = {s["name"]: s for s in read_steps(folder)}
-    assert list(steps) == ["verify", "preflight", "perf_eager", "emd_gpu",
+    assert list(steps) == ["verify", "entrypoints", "preflight", "perf_eager", "emd_gpu",
                            "perf_adamw_foreach", "perf_sdpa_math"]
     assert all(s["rc"] == 0 and 0 < s["limit"] <= 200 for s in steps.values())
     env = json.loads((folder / "env.json").read_text())
@@ -223,8 +224,50 @@ def test_dry_short_runs_the_short_run_from_the_packed_data(dry_runs):
     summary = json.loads((folder / "short" / "summary.json").read_text())
     assert summary["step"] == 3 and summary["eval_scenes"] == 5
     assert summary["data_note"] == "the test loader dataset"
-    assert [s["name"] for s in read_steps(folder)] == ["verify", "preflight", "unpack",
-                                                       "short_run"]
+    assert [s["name"] for s in read_steps(folder)] == ["verify", "entrypoints", "preflight",
+                                                       "unpack", "short_run"]
+
+
+def test_dry_baselines_times_the_learned_entries_from_the_packed_data(dry_runs):
+    names = _members(dry_runs["baselines"])
+    assert {"steps.tsv", "env.json", "baselines.json", "baselines_gpu_scale.json",
+            "logs/baselines.log", "logs/baselines_gpu_scale.log"} <= names
+    folder = unpack(dry_runs["baselines"], dry_runs["out"].parent / "unpacked")
+    steps = read_steps(folder)
+    # the short part ran before on the same scratch folder: its unpacked data are reused
+    assert "data already unpacked" in dry_runs["baselines_log"]
+    assert [s["name"] for s in steps] == ["verify", "entrypoints", "preflight", "baselines",
+                                          "baselines_gpu_scale"]
+    assert all(s["rc"] == 0 for s in steps)
+    board = json.loads((folder / "baselines.json").read_text())
+    assert board["data"] == "the test loader dataset" and board["env"]["device_type"] == "cpu"
+    assert [(r["entry"], r["scale"]) for r in board["results"]] == [
+        ("gbnd", "board"), ("pointzero-reg", "board")]
+    gpu = json.loads((folder / "baselines_gpu_scale.json").read_text())["results"]
+    assert [(r["entry"], r["scale"], r["config"]) for r in gpu] == [
+        ("gbnd", "gpu", "baselines/configs/gbnd_gpu.toml")]
+    for r in board["results"] + gpu:
+        assert "error" not in r and r["samples_per_s"] > 0 and r["scenes_per_s"] > 0
+    assert gpu[0]["parameters"] == 2_907_651  # hidden 512 (docs/baselines.md)
+    assert "gbnd (gpu):" in dry_runs["baselines_log"].split("summary")[-1]
+
+
+def test_entry_point_metadata_matches_the_installed_project(tmp_path):
+    """What run.sh puts on PYTHONPATH of a GPU machine (the project is not installed
+    there) names the same tasks and entries as the installed project."""
+    import importlib.metadata as md
+
+    from benchmarks.perf.gpu.results import ENTRY_POINTS, write_entry_points
+
+    folder = write_entry_points(tmp_path)
+    made = md.PathDistribution(folder)
+    installed = md.distribution("pointzero-toolkit")
+    assert made.metadata["Name"] == "pointzero-toolkit"
+    for group in ("pointzero.tasks", "pointzero.models", "pz.commands"):
+        assert {(e.name, e.value) for e in made.entry_points.select(group=group)} == \
+            {(e.name, e.value) for e in installed.entry_points.select(group=group)}, group
+    for group, name in ENTRY_POINTS:
+        assert made.entry_points.select(group=group, name=name)
 
 
 def test_run_sh_refuses_a_broken_kit(dry_runs, tmp_path):
@@ -251,7 +294,8 @@ def test_run_sh_only_runs_the_named_steps(dry_runs, tmp_path):
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:]
     folder = unpack(tmp_path / "out" / "results-bench.tgz", tmp_path / "u")
-    assert [s["name"] for s in read_steps(folder)] == ["verify", "preflight", "perf_sdpa_math"]
+    assert [s["name"] for s in read_steps(folder)] == ["verify", "entrypoints", "preflight",
+                                                       "perf_sdpa_math"]
     assert "perf_eager: not in ONLY" in proc.stdout
 
 
@@ -279,6 +323,7 @@ def test_collect_refuses_a_dry_run_unless_asked(dry_runs, tmp_path):
 def test_collect_writes_the_sections_of_a_dry_run(dry_runs, tmp_path):
     doc = tmp_path / "performance.md"
     assert kit_main(["collect", str(dry_runs["bench"]), str(dry_runs["short"]),
+                     str(dry_runs["baselines"]),
                      "--into", str(tmp_path / "r"), "--doc", str(doc), "--allow-dry"]) == 0
     text = doc.read_text()
     assert "<!-- perf:reference_gpu:begin -->" in text
@@ -288,6 +333,10 @@ def test_collect_writes_the_sections_of_a_dry_run(dry_runs, tmp_path):
     assert "## Reference model: a short CPU training run" in text
     assert "Data: the test loader dataset." in text
     assert "perf:emd_gpu" not in text  # CPU figures: emd_gpu writes no section
+    gpu = text.split("<!-- perf:baselines_gpu:begin -->")[1].split("<!-- perf:")[0]
+    assert "## Learned entries on a GPU" in gpu and "(a CPU check, not a GPU)" in gpu
+    assert "| `gbnd` | board |" in gpu and "| `gbnd` | GPU-scale (`gbnd_gpu.toml`) |" in gpu
+    assert "Data: the test loader dataset; not the leaderboard's data" in gpu
     assert (tmp_path / "r" / "results-short" / "short" / "table.md").is_file()
     assert report.DOC != doc  # the page is the repository's again
 
@@ -356,7 +405,7 @@ def test_collect_refuses_links_and_foreign_tarballs(tmp_path):
 def test_calls_fit_the_device_tool(capsys):
     assert kit_main(["calls"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert [ln.split(":")[0] for ln in lines] == ["bench", "short"]
+    assert [ln.split(":")[0] for ln in lines] == ["bench", "short", "baselines"]
     for ln in lines:
         call = json.loads(ln.split(": ", 1)[1])
         assert len(call["command"]) < 2000 and call["carry"] == [".gpukit/carry"]

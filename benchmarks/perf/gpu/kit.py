@@ -3,9 +3,11 @@
     python -m benchmarks.perf.gpu.kit build            # wheels + short-run data (minutes)
     python -m benchmarks.perf.gpu.kit check            # refuses when a call would be > 64 MiB
     python -m benchmarks.perf.gpu.kit calls            # the device-tool call of each part
-    python -m benchmarks.perf.gpu.kit collect results-bench.tgz results-short.tgz
+    python -m benchmarks.perf.gpu.kit collect results-bench.tgz results-short.tgz \
+        results-baselines.tgz
 
-``preflight`` and ``summary`` are run.sh's helpers on the GPU machine. See docs/gpu.md.
+``preflight``, ``entrypoints`` and ``summary`` are run.sh's helpers on the GPU machine.
+See docs/gpu.md.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 from benchmarks.perf.gpu.layout import DEFAULT_ROOT, REPO, KitLayout
 
 #: the parts run.sh runs, one device call each
-PARTS = ("bench", "short")
+PARTS = ("bench", "short", "baselines")
 #: a device call's longest command [s]; run.sh keeps its budget (540 s) inside it
 CALL_TIMEOUT_S = 600
 
@@ -55,6 +57,9 @@ def main(argv: list[str] | None = None) -> int:
     pf.add_argument("--out", type=Path, required=True)
     pf.add_argument("--kit", type=Path, default=KitLayout().carry)
     pf.add_argument("--dry", action="store_true")
+    ep = sub.add_parser("entrypoints", help="(run.sh) write the project's entry-point "
+                        "metadata into a folder for PYTHONPATH (the project is not installed)")
+    ep.add_argument("--into", type=Path, required=True)
     s = sub.add_parser("summary", help="(run.sh) print a results folder's summary")
     s.add_argument("folder", type=Path)
     co = sub.add_parser("collect", help="unpack fetched results and write the docs sections")
@@ -103,6 +108,11 @@ def main(argv: list[str] | None = None) -> int:
             manifest = {}
         wheels = [w["name"] for w in manifest.get("wheels", [])]
         return preflight(args.out, wheels=wheels, dry=args.dry)
+    if args.cmd == "entrypoints":
+        from benchmarks.perf.gpu.results import write_entry_points
+
+        print(f"entry points of the project in {write_entry_points(args.into)}")
+        return 0
     if args.cmd == "summary":
         from benchmarks.perf.gpu.results import summary
 

@@ -3,8 +3,8 @@
 The data recipe is the one of docs/reference_model.md ("A short training run
 against the analytic entries"; a test keeps the two equal). The wheels are
 computed, not listed: the dependency closure of :data:`RUNTIME_ROOTS` (the
-distributions that ``bench`` and ``short`` import, as a trace of both parts on
-a CPU showed) less :data:`DEVICE_IMAGE` (what the lent machines' image has),
+distributions that ``bench``, ``short`` and ``baselines`` import, as a trace of
+the parts on a CPU showed) less :data:`DEVICE_IMAGE` (what the lent machines' image has),
 each pinned to the version installed here, where the code is tested.
 """
 
@@ -45,8 +45,10 @@ SHORT_RUN_DATA = (
     GenerateStep("eval", "rigid", 8, 201),
 )
 
-#: distributions that ``run.sh bench`` and ``run.sh short`` import (traced on a CPU:
-#: zarr and numcodecs come in through pz_dataset, which the model's config imports)
+#: distributions that ``run.sh bench``, ``short`` and ``baselines`` import (traced on a
+#: CPU: zarr and numcodecs come in through pz_dataset, which the model's config imports;
+#: the baselines import torch, numpy, safetensors and pz_dataset's, nothing more: no
+#: scipy, no trimesh)
 RUNTIME_ROOTS = ("numpy", "zarr", "numcodecs", "fsspec", "tqdm", "torch", "safetensors",
                  "tensorboard", "pillow", "scipy", "numba", "triton")
 

@@ -12,6 +12,8 @@ A results tarball (``results-<part>.tgz``, written by run.sh) holds::
     perf_<variant>.profile.txt   torch.profiler tables, where profiled
     short/               short: reference_model.short_run's OUT folder (summary.json,
                          table.md, the results JSONs, train.log; no weights)
+    baselines.json       baselines: figures of baselines.perf at the board's settings
+    baselines_gpu_scale.json  baselines: the same at each entry's GPU-scale config
 """
 
 from __future__ import annotations
@@ -36,6 +38,37 @@ log = logging.getLogger(__name__)
 TIMED_OUT = {124, 137}
 #: the order of perf_gpu JSONs in the docs table (others follow, sorted)
 PERF_ORDER = ("perf_eager.json", "perf_compile.json")
+#: the baselines.perf JSONs of the ``baselines`` part, in the docs table's order
+BASELINES_JSONS = ("baselines.json", "baselines_gpu_scale.json")
+#: entry points that the parts resolve through importlib.metadata (group, name)
+ENTRY_POINTS = (("pointzero.tasks", "pointzero"), ("pointzero.tasks", "gbnd"),
+                ("pointzero.models", "static"), ("pointzero.models", "pointzero-reg"),
+                ("pointzero.models", "ptv3"))
+
+
+def write_entry_points(into: Path, pyproject: Path | None = None) -> Path:
+    """The project's distribution metadata (``METADATA``, ``entry_points.txt`` of every
+    entry-point group of pyproject.toml) as a ``.dist-info`` folder in ``into``: on
+    PYTHONPATH it lets importlib.metadata find the tasks and entries of a project that
+    is not installed. Returns the folder."""
+    import tomllib
+
+    from benchmarks.perf.gpu.layout import REPO
+    from pz_dataset.files import write_text_atomic
+
+    proj = tomllib.loads((pyproject or REPO / "pyproject.toml").read_text())["project"]
+    name, version = proj["name"], proj["version"]
+    folder = into / f"{name.replace('-', '_')}-{version}.dist-info"
+    folder.mkdir(parents=True, exist_ok=True)
+    groups = dict(proj.get("entry-points", {}))
+    if proj.get("scripts"):
+        groups["console_scripts"] = proj["scripts"]
+    text = "".join(f"[{g}]\n" + "".join(f"{k} = {v}\n" for k, v in eps.items()) + "\n"
+                   for g, eps in groups.items())
+    write_text_atomic(folder / "entry_points.txt", text)
+    write_text_atomic(folder / "METADATA",
+                      f"Metadata-Version: 2.1\nName: {name}\nVersion: {version}\n")
+    return folder
 
 
 # --------------------------------------------------------------------- preflight
@@ -73,11 +106,16 @@ def preflight(out: Path, *, wheels: list[str], dry: bool) -> int:
             if req.specifier and not req.specifier.contains(have, prereleases=True):
                 problems.append(f"{name} needs {req}, installed {req.name} {have}")
     for module in ("zarr", "numcodecs", "pz_dataset", "benchmarks.emd_torch",
-                   "reference_model.perf_gpu", "reference_model.short_run"):
+                   "reference_model.perf_gpu", "reference_model.short_run", "baselines.perf"):
         try:
             __import__(module)
         except Exception as exc:  # report every failing import, not only the first
             problems.append(f"import {module}: {type(exc).__name__}: {exc}")
+    eps = md.entry_points()
+    for group, name in ENTRY_POINTS:
+        if not eps.select(group=group, name=name):
+            problems.append(f"entry point {group}:{name} not found (the project's metadata "
+                            "is not on PYTHONPATH: kit entrypoints)")
     try:
         import torch
 
@@ -152,6 +190,12 @@ def summary(folder: Path) -> str:
         from reference_model.perf_gpu import table
 
         lines.append(table(perf))
+    for name in BASELINES_JSONS:
+        for r in (_load(folder / name) or {}).get("results", []):
+            lines.append(f"{r['entry']} ({r['scale']}): " + (
+                f"FAILED {r['error']}" if r.get("error") else
+                f"{r['samples_per_s']:.1f} training samples/s, "
+                f"{r['scenes_per_s']:.1f} scenes/s"))
     table_md = folder / "short" / "table.md"
     if table_md.is_file():
         lines.append(table_md.read_text().strip())
@@ -236,8 +280,9 @@ def collect(tarballs: list[Path], *, into: Path, doc: Path | None = None,
             allow_dry: bool = False) -> list[str]:
     """Unpack results tarballs and write their docs/performance.md sections with the
     scripts' own writers (``emd_gpu --from-json``, ``perf_gpu --write-doc``,
-    ``short_run --write-doc``). The perf_gpu JSONs of all tarballs make one section
-    (e.g. a second ``bench`` call with ``ONLY=...``); of several EMD figures or short
+    ``short_run --write-doc``, ``baselines.perf --from-json``). The perf_gpu JSONs of
+    all tarballs make one section (e.g. a second ``bench`` call with ``ONLY=...``), and
+    so do the baselines.perf JSONs; of several EMD figures or short
     runs, the last tarball's is written. ``doc`` writes into another file instead of
     the repository's page. Returns the names of the sections written.
 
@@ -253,6 +298,7 @@ def collect(tarballs: list[Path], *, into: Path, doc: Path | None = None,
     emd: Path | None = None
     short: Path | None = None
     perf: list[Path] = []
+    baselines: list[Path] = []
     for t, f in zip(tarballs, folders, strict=True):
         env = _load(f / "env.json") or {}
         if env.get("dry") and not allow_dry:
@@ -265,6 +311,7 @@ def collect(tarballs: list[Path], *, into: Path, doc: Path | None = None,
         if (f / "emd_gpu.json").is_file():
             emd = f / "emd_gpu.json"
         perf += perf_jsons(f)
+        baselines += [f / n for n in BASELINES_JSONS if (f / n).is_file()]
         if (f / "short" / "summary.json").is_file():
             short = f / "short"
     saved = report.DOC
@@ -297,6 +344,13 @@ def collect(tarballs: list[Path], *, into: Path, doc: Path | None = None,
             device = (_load(short / "summary.json") or {}).get("device", "CPU")
             written.append("reference_short_run" if device != "CPU"
                            else "reference_short_run_cpu")
+        if baselines:
+            from baselines import perf as baselines_perf
+
+            if baselines_perf.main(["--from-json", *map(str, baselines)]) != 0:
+                raise CollectError("baselines.perf --from-json refused "
+                                   f"{', '.join(map(str, baselines))}")
+            written.append("baselines_gpu")
     finally:
         report.DOC = saved
     return written
