@@ -275,6 +275,7 @@ def render_page(data: dict[str, Any]) -> str:
     cols = data["columns"]
     pins, pin_css = _pins(cols)
     groups = list(dict.fromkeys(c["group"] for c in cols))
+    shown = list(dict.fromkeys(c["metric"] for c in cols)) or None
     head1 = ['<tr><th rowspan="2" scope="col" data-sort="rank" class="rank pin pin-0" '
              'aria-sort="ascending"><button type="button" title="rank">#</button></th>'
              '<th rowspan="2" scope="col" data-sort="model" class="pin pin-1">'
@@ -336,7 +337,7 @@ def render_page(data: dict[str, Any]) -> str:
 <body>
 <h1>PointZero benchmark leaderboard</h1>
 <p>3D point-track completion: errors at the final frame, per category and overall.
-{html.escape(units_sentence("html_unit"))} (CD: Chamfer distance); {better_sentence()}.
+{html.escape(units_sentence("html_unit", shown))} (CD: Chamfer distance); {better_sentence(shown)}.
 Entries are {html.escape(rank_by_text)}; equal values as printed share a rank and
 entries without one come last. The best value of a column is <b>bold</b>, the second
 <u>underlined</u> (ranked as printed). Click a column header to sort by it, best

@@ -19,13 +19,12 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from benchmarks.metrics import METRICS, RANK_METRIC
+from benchmarks.metrics import METRICS, PAPER_METRICS, RANK_METRIC
 from benchmarks.stats import KIND
 
 __all__ = ["GROUPS", "RANK_COLUMN", "TableData", "better_sentence", "latex_escape", "latex_table",
            "markdown_table", "rank_marks", "rank_order", "rank_positions", "rank_sentence",
-           "table_columns",
-           "table_data", "units_sentence"]
+           "table_columns", "table_data", "units_sentence"]
 
 GROUPS = ("deformable", "articulated", "rigid", "overall")
 #: the (group, metric) column that ranks the entries by default
@@ -67,16 +66,17 @@ class TableData:
         return rank_order(self.ranks)
 
 
-def units_sentence(unit: str = "display_unit") -> str:
+def units_sentence(unit: str = "display_unit", metrics: list[str] | None = None) -> str:
     """The metrics' display units as a phrase, metrics of one unit together:
     ``"MSE in 1e-2 m^2, MDE, CD and EMD in cm"``.
 
     Args:
         unit: which unit of :class:`benchmarks.metrics.Metric` to name:
             ``"display_unit"``, ``"html_unit"`` or ``"latex_unit"``.
+        metrics: the metrics to name; default: the paper's (``PAPER_METRICS``).
     """
     by_unit: dict[str, list[str]] = {}
-    for metric in METRICS.values():
+    for metric in (METRICS[m] for m in (PAPER_METRICS if metrics is None else metrics)):
         by_unit.setdefault(getattr(metric, unit), []).append(metric.label)
     parts = []
     for text, labels in by_unit.items():
@@ -85,26 +85,18 @@ def units_sentence(unit: str = "display_unit") -> str:
     return ", ".join(parts)
 
 
-def better_sentence() -> str:
-    """Which way the metrics improve, as a phrase: ``"lower is better"`` when every
-    metric of the registry is an error, else the metrics higher is better for."""
-    high = [m.label for m in METRICS.values() if m.higher_is_better]
-    if not high:
-        return "lower is better"
-    if len(high) == len(METRICS):
-        return "higher is better"
-    return f"higher is better for {', '.join(high)}, lower for the others"
-
-
 def _summary(result: dict[str, Any], statistic: str) -> dict[str, dict[str, float]]:
     return result.get("summary", {}).get(statistic) or {}
 
 
 def table_columns(results: list[dict[str, Any]], statistics: list[str]) -> list[tuple[str, str]]:
-    """(group, metric) columns: the groups that any result has at any of ``statistics``."""
+    """(group, metric) columns: the groups that any result has at any of ``statistics``,
+    with the paper's metrics and the other metrics (TAPVid-3D's) any result has."""
     present = {g for r in results for s in statistics for m in METRICS
                for g in _summary(r, s).get(m, {})}
-    return [(g, m) for g in GROUPS if g in present for m in METRICS]
+    metrics = [m for m in METRICS if not METRICS[m].needs_camera or any(
+        m in _summary(r, s) for r in results for s in statistics)]
+    return [(g, m) for g in GROUPS if g in present for m in metrics]
 
 
 def rank_marks(values: list[list[float | None]],
@@ -211,9 +203,24 @@ def rank_sentence(rank_by: tuple[str, str] | None) -> str:
             f"({'higher' if metric.higher_is_better else 'lower'} is better)")
 
 
-def _footer(results: list[dict[str, Any]], statistic: str) -> str:
+def better_sentence(metrics: list[str] | None = None) -> str:
+    """Which way is better, for the metrics shown: ``"lower is better"``, or with
+    scores among them ``"lower is better, except APD, OA and 3D-AJ: higher"``."""
+    metrics = list(PAPER_METRICS) if metrics is None else metrics
+    high = list(dict.fromkeys(METRICS[m].label for m in metrics if METRICS[m].higher_is_better))
+    if not high:
+        return "lower is better"
+    names = high[0] if len(high) == 1 else f"{', '.join(high[:-1])} and {high[-1]}"
+    return f"lower is better, except {names}: higher"
+
+
+def _footer(results: list[dict[str, Any]], statistic: str,
+            metrics: list[str] | None = None) -> str:
     n = ", ".join(str(k) for k in sorted({res["num_scenes"] for res in results}))
-    return f"{statistic} ({KIND[statistic]}) over {n} scenes."
+    extra = ""
+    if metrics and any(METRICS[m].higher_is_better for m in metrics):
+        extra = f" {units_sentence(metrics=metrics)}; {better_sentence(metrics)}."
+    return f"{statistic} ({KIND[statistic]}) over {n} scenes.{extra}"
 
 
 def _cells(values: list[float | None], marks: list[str], missing: str,
@@ -244,7 +251,8 @@ def markdown_table(results: list[dict[str, Any]], statistic: str = "mean", *,
             *_cells(data.values[i], data.marks[i], "-",
                     {"best": "**{}**", "second": "<u>{}</u>"})]
         lines.append("| " + " | ".join(cells) + " |")
-    footer = _footer(results, statistic)
+    shown = list(dict.fromkeys(m for _, m in data.columns))
+    footer = _footer(results, statistic, shown)
     if ranked:
         footer = footer[:-1] + f", {rank_sentence(data.rank_by)}."
     return "\n".join(lines) + "\n\n" + footer
@@ -272,12 +280,13 @@ def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
     """
     data = table_data(results, statistic, rank_by=None)
     groups = list(dict.fromkeys(g for g, _ in data.columns))
-    per_group = len(METRICS)
+    shown = list(dict.fromkeys(m for _, m in data.columns))
+    per_group = max(1, len(shown))
     spec = "l" + "c" * len(data.columns)
     if caption is None:
         scenes = ", ".join(str(n) for n in sorted({res["num_scenes"] for res in results}))
         caption = latex_escape(f"{statistic} ({KIND[statistic]}) over {scenes} scenes") + (
-            f". {units_sentence('latex_unit')}; {better_sentence()}; "
+            f". {units_sentence('latex_unit', shown or None)}; {better_sentence(shown)}; "
             r"best in \textbf{bold}, second \underline{underlined}.")
     lines = [r"% requires \usepackage{booktabs}", r"\begin{table}[t]", r"\centering",
              rf"\caption{{{caption}}}"]

@@ -90,7 +90,7 @@ def test_higher_is_better_metric_from_the_registry(monkeypatch):
     assert [m[c] for m in t.marks] == ["", "best", "", "second"]
     text = markdown_table(rows, rank_by=("overall", "acc"))
     assert "ranked by overall Acc (higher is better)" in text
-    assert "higher is better for Acc" in latex_table(rows)
+    assert "lower is better, except Acc: higher" in latex_table(rows)
 
 
 def test_table_data_ranks_as_printed_in_paper_units():
