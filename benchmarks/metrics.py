@@ -22,8 +22,9 @@ naming the argument.
 
 :data:`METRICS` is the one registry of the benchmark's metrics: per name (the key
 of results files), the function, its SI unit and how tables show it (display
-scale and unit, short label, LaTeX and HTML units). The harness, the tables and
-the leaderboard read it; none has a table of its own.
+scale and unit, short label, LaTeX and HTML units, whether higher is better).
+The harness, the tables and the leaderboard read it; none has a table of its own.
+:data:`RANK_METRIC` names the metric whose overall column ranks the entries.
 
 After the paper's four, the registry holds TAPVid-3D's metrics
 (:mod:`benchmarks.tapvid3d`): ``tapvid3d_apd``, ``tapvid3d_oa`` and
@@ -45,8 +46,8 @@ import numpy as np
 from benchmarks.errors import MetricInputError
 from benchmarks.tapvid3d import apd, average_jaccard, occlusion_accuracy
 
-__all__ = ["CAMERA_METRICS", "METRICS", "PAPER_METRICS", "Metric", "MetricInputError", "chamfer",
-           "curves", "emd", "mde", "mse"]
+__all__ = ["CAMERA_METRICS", "METRICS", "PAPER_METRICS", "RANK_METRIC", "Metric",
+           "MetricInputError", "chamfer", "curves", "emd", "mde", "mse"]
 
 
 def _is_torch(a: Any) -> bool:
@@ -203,7 +204,7 @@ class Metric:
         default_curves: whether the harness records its per-timestep curve by
             default (EMD's costs an exact matching per frame, so it is opt-in).
         higher_is_better: True for scores (TAPVid-3D's fractions), False for errors;
-            the oracle statistic and the tables' marks follow it.
+            the oracle statistic and the tables' marks and ranks follow it.
         needs_camera: ``fn(pred, gt, camera)`` of whole tracks (..., T, N, 3) with a
             :class:`benchmarks.tapvid3d.TrackCamera`, instead of ``fn(pred, gt)`` of
             final-frame points; no per-timestep curve.
@@ -254,6 +255,10 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
 PAPER_METRICS: tuple[str, ...] = tuple(n for n, m in METRICS.items() if not m.needs_camera)
 #: TAPVid-3D's metrics, computed on request (``pz bench run --tapvid3d``)
 CAMERA_METRICS: tuple[str, ...] = tuple(n for n, m in METRICS.items() if m.needs_camera)
+
+#: the metric whose overall column orders the tables and the leaderboard by default
+#: (MDE: the paper's first column and the number its text quotes)
+RANK_METRIC = "mde"
 
 
 def curves(metric: str | Callable[[Any, Any], Any], pred_tracks: Any, gt_tracks: Any) -> Any:

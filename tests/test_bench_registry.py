@@ -71,7 +71,7 @@ def test_harness_tables_and_leaderboard_read_the_registry():
     assert res["units"] == {n: METRICS[n].unit for n in PAPER_METRICS}  # no camera given
     assert set(res["scenes"][0]["curves"]) == {n for n, m in METRICS.items() if m.default_curves}
     md = tables.markdown_table([_results()]).splitlines()[0]
-    assert md == "| entry | " + " | ".join(
+    assert md == "| rank | entry | " + " | ".join(
         f"{g} {METRICS[m].column}" for g in ("articulated", "rigid", "overall")
         for m in PAPER_METRICS) + " |"
     data = tables.table_data([_results()], "mean")

@@ -222,4 +222,4 @@ def _writes_per_episode(ds, out: Path) -> int:
     # writes come between the last of those files and the shard's rename), then the
     # files again; the largest gap between renames is the shard's writes
     at = outcome.trace["writes_at_rename"]
-    return max(b - a for a, b in zip(at, at[1:])) // 2
+    return max(b - a for a, b in zip(at, at[1:], strict=False)) // 2
