@@ -77,20 +77,27 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_repair)
 
     p = sub.add_parser("convert", help="convert between zarr datasets and folders of MCAP "
-                       "episodes (lossless), or to TAPVid-3D .npz clips")
+                       "episodes (lossless), or to TAPVid-3D .npz clips or Rerun .rrd "
+                       "recordings")
     add_dataset_argument(p, help="dataset folder, folder of MCAP episodes, or fsspec URL")
-    p.add_argument("--to", required=True, choices=("mcap", "tapvid3d", "zarr"),
+    p.add_argument("--to", required=True, choices=("mcap", "rerun", "tapvid3d", "zarr"),
                    help="container to write")
     add_out_option(p, kind="folder", what="a folder of MCAP episodes (--to mcap), a zarr "
-                   "dataset folder (--to zarr), created or extended, or a folder of "
-                   "TAPVid-3D <episode_id>.npz clips (--to tapvid3d)")
+                   "dataset folder (--to zarr), created or extended, a folder of "
+                   "TAPVid-3D <episode_id>.npz clips (--to tapvid3d) or of Rerun "
+                   "<episode_id>.rrd recordings (--to rerun)")
     add_episode_options(p, multiple=True, what="only this episode")
     p.add_argument("--no-viewing", action="store_true",
                    help="MCAP: arrays and metadata only, no Foxglove topics")
     p.add_argument("--episodes-per-shard", type=int, default=64, help="zarr: shard size")
     p.add_argument("--max-points", type=int, default=None,
-                   help="tapvid3d: keep at most this many points per episode (a uniform "
-                   "random subset; default: all)")
+                   help="tapvid3d, rerun: keep at most this many points per episode (a "
+                   "uniform random subset; default: all)")
+    p.add_argument("--max-tracks", type=int, default=None, metavar="N",
+                   help="rerun: points drawn as trails (line strips), the first N "
+                   "(default: 300)")
+    p.add_argument("--color-by", choices=("instance", "rgb"), default=None,
+                   help="rerun: point and trail colors (default: instance)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_convert)
 
@@ -108,18 +115,23 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
                    help="point diameter [m] (default: median neighbour spacing at frame 0)")
     p.set_defaults(func=_cmd_export_usd)
 
-    p = sub.add_parser("show", help="contact sheet (PNG) or video (MP4) of one episode: "
-                       "frames with tracks, conditioning tracks, depth, instances")
+    p = sub.add_parser("show", help="contact sheet (PNG), video (MP4) or Rerun recording "
+                       "(.rrd) of one episode: frames with tracks, conditioning tracks, "
+                       "depth, instances")
     add_dataset_argument(p)
     add_episode_options(p, what="the episode to draw (default: the first)")
     add_out_option(p, kind="file", what="contact sheet image to write (.png, or any "
                    "format OpenCV encodes)", required=False)
     add_out_option(p, kind="file", what="video to write (opencv, mp4v)", required=False,
                    flag="--video", suffixes=(".mp4",))
+    add_out_option(p, kind="file", what="Rerun recording to write (needs the rerun extra); "
+                   "open it with the rerun viewer", required=False, flag="--rerun",
+                   suffixes=(".rrd",))
     p.add_argument("--frames", type=int, metavar="K",
                    help="sheet: K evenly spaced frames (default: all)")
     p.add_argument("--max-tracks", type=int, default=300, metavar="N",
-                   help="tracks drawn at most, a seeded subsample")
+                   help="tracks drawn at most: a seeded subsample on the sheet and "
+                   "video, the first N points' trails in the Rerun recording")
     p.add_argument("--color-by", choices=("time", "displacement"), default="time",
                    help="track colors along the trail")
     p.add_argument("--video-fps", type=float, metavar="FPS",
@@ -221,7 +233,10 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return 0
     except ImportError as exc:
-        log.error("%s; %s", exc, install_hint(exc))
+        if "pointzero-toolkit[" in str(exc):  # (the message names its extra already)
+            log.error("%s", exc)
+        else:
+            log.error("%s; %s", exc, install_hint(exc))
         return 1
     except OutPathError as exc:  # a usage error, found before anything is written
         log.error("%s", exc)
@@ -235,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
 _EXTRA_OF = {"s3fs": "s3", "gcsfs": "gcs", "matplotlib": "viz", "cv2": "viz", "mcap": "export",
              "foxglove": "export", "pxr": "export", "warp": "gen", "newton": "gen",
              "mujoco": "gen", "trimesh": "gen", "torch": "torch", "ray": "ray",
-             "numba": "bench", "scipy": "bench", "ot": "bench", "PIL": "export"}
+             "numba": "bench", "scipy": "bench", "ot": "bench", "PIL": "export",
+             "rerun": "rerun"}
 
 
 def install_hint(exc: ImportError) -> str:
@@ -370,13 +386,17 @@ def _cmd_export_usd(args: argparse.Namespace) -> int:
 
 def _cmd_show(args: argparse.Namespace) -> int:
     from pz_dataset.io.reader import open_dataset
-    from pz_dataset.show import write_sheet, write_video
 
-    if not (args.out or args.video):
-        log.error("pz show: give --out FILE.png and/or --video FILE.mp4")
+    if not (args.out or args.video or args.rerun):
+        log.error("pz show: give --out FILE.png, --video FILE.mp4 and/or --rerun FILE.rrd")
         return 2
     check_out(args.out, kind="file")
     check_out(args.video, kind="file", flag="--video", suffixes=(".mp4",))
+    check_out(args.rerun, kind="file", flag="--rerun", suffixes=(".rrd",))
+    if args.rerun:
+        from pz_dataset.export.rrd import import_rerun
+
+        import_rerun()  # a missing extra is said before anything is read
     ds = open_dataset(args.data)
     try:
         (eid,) = select_episode_ids(ds, args)
@@ -385,10 +405,16 @@ def _cmd_show(args: argparse.Namespace) -> int:
         return 2
     ep = ds[eid]
     opts = {"color_by": args.color_by, "max_tracks": args.max_tracks, "seed": args.seed}
+    if args.out or args.video:  # (OpenCV, the viz extra; --rerun alone does without)
+        from pz_dataset.show import write_sheet, write_video
     if args.out:
         print_result(write_sheet(ep, args.out, frames=args.frames, **opts))
     if args.video:
         print_result(write_video(ep, args.video, fps=args.video_fps, **opts))
+    if args.rerun:
+        from pz_dataset.export.rrd import export_rerun
+
+        print_result(export_rerun(ep, args.rerun, max_tracks=args.max_tracks))
     return 0
 
 
@@ -407,7 +433,8 @@ def _cmd_convert(args: argparse.Namespace) -> int:
         counts = convert(args.data, args.out, to=args.to, episodes=episodes,
                          viewing=not args.no_viewing,
                          episodes_per_shard=args.episodes_per_shard,
-                         progress=not args.no_progress, max_points=args.max_points)
+                         progress=not args.no_progress, max_points=args.max_points,
+                         max_tracks=args.max_tracks, color_by=args.color_by)
     except (KeyError, ValueError) as exc:
         log.error("%s", exc.args[0])
         return 2

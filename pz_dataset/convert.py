@@ -1,6 +1,7 @@
 """``pz convert``: zarr datasets to folders of MCAP episodes and back, losslessly,
-and episodes to TAPVid-3D ``.npz`` clips (:mod:`pz_dataset.tapvid3d`; one way:
-JPEG frames, camera-frame tracks, no depth).
+episodes to TAPVid-3D ``.npz`` clips (:mod:`pz_dataset.tapvid3d`; one way:
+JPEG frames, camera-frame tracks, no depth) and to Rerun ``.rrd`` recordings
+(:mod:`pz_dataset.export.rrd`; one way, for viewing).
 
 Both directions resume: an MCAP file that already holds the episode with the
 same content checksum is kept, and a zarr dataset skips the episodes it has.
@@ -35,7 +36,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["CONTAINERS", "ConversionError", "convert"]
 
-CONTAINERS = ("mcap", "tapvid3d", "zarr")
+CONTAINERS = ("mcap", "rerun", "tapvid3d", "zarr")
 
 
 class ConversionError(RuntimeError):
@@ -55,18 +56,24 @@ def _select(ds, episodes: list[str] | None) -> list[ManifestEntry]:
 def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str,
             episodes: list[str] | None = None, viewing: bool = True,
             episodes_per_shard: int = 64, progress: bool = True,
-            max_points: int | None = None) -> dict[str, int]:
+            max_points: int | None = None, max_tracks: int | None = None,
+            color_by: str | None = None) -> dict[str, int]:
     """Convert the dataset at ``src`` into container ``to`` at ``out``.
 
     Args:
         to: ``mcap`` (one ``<episode_id>.mcap`` per episode in folder ``out``) or
             ``zarr`` (a dataset folder, created or extended) or ``tapvid3d`` (one
             ``<episode_id>.npz`` TAPVid-3D clip per episode in folder ``out``,
-            written again on every run).
+            written again on every run) or ``rerun`` (one ``<episode_id>.rrd``
+            Rerun recording per episode in folder ``out``, written again on every
+            run; needs the ``rerun`` extra).
         episodes: convert only these episode ids.
         viewing: with ``mcap``, also write the Foxglove viewing topics.
-        max_points: with ``tapvid3d``, keep at most this many points per episode
-            (the first ones, a uniform random subset).
+        max_points: with ``tapvid3d`` and ``rerun``, keep at most this many points
+            per episode (the first ones, a uniform random subset).
+        max_tracks: with ``rerun``, the points drawn as trails (line strips), the
+            first ones (default 300).
+        color_by: with ``rerun``, ``instance`` (default) or ``rgb`` point colors.
     Returns:
         counts of ``written`` and ``skipped`` (already there) episodes.
     """
@@ -75,8 +82,11 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
     ds = open_dataset(src)
     entries = _select(ds, episodes)
     counts = {"written": 0, "skipped": 0}
-    if max_points is not None and to != "tapvid3d":
-        raise ValueError(f"max_points applies to --to tapvid3d only, not {to!r}")
+    if max_points is not None and to not in ("tapvid3d", "rerun"):
+        raise ValueError(f"max_points applies to --to tapvid3d and rerun only, not {to!r}")
+    for name, value in (("max_tracks", max_tracks), ("color_by", color_by)):
+        if value is not None and to != "rerun":
+            raise ValueError(f"{name} applies to --to rerun only, not {to!r}")
     bar = tqdm(entries, desc=f"convert to {to}", unit="ep", disable=not progress)
     if to == "tapvid3d":
         from pz_dataset.tapvid3d import NPZ_SUFFIX, episode_to_npz, write_npz
@@ -89,6 +99,22 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
             _check(ep, entry)
             write_npz(episode_to_npz(ep, max_points=max_points),
                       os.path.join(loc.root, entry.episode_id + NPZ_SUFFIX))
+            counts["written"] += 1
+        return counts
+    if to == "rerun":
+        from pz_dataset.export.rrd import DEFAULT_MAX_TRACKS, SUFFIX, export_rerun, import_rerun
+
+        import_rerun()  # a missing extra is said before anything is read
+        loc = Location(out)
+        if not loc.is_local:
+            raise ValueError(f"{out}: --to rerun writes to a local folder only")
+        opts = {"max_points": max_points,
+                "max_tracks": DEFAULT_MAX_TRACKS if max_tracks is None else max_tracks,
+                "color_by": color_by or "instance"}
+        for entry in bar:
+            ep = ds.read_whole(entry.episode_id)
+            _check(ep, entry)
+            export_rerun(ep, os.path.join(loc.root, entry.episode_id + SUFFIX), **opts)
             counts["written"] += 1
         return counts
     if to == "mcap":
