@@ -102,19 +102,20 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
             counts["written"] += 1
         return counts
     if to == "rerun":
-        from pz_dataset.export.rrd import DEFAULT_MAX_TRACKS, SUFFIX, export_rerun, import_rerun
+        from pz_dataset.export import rrd
 
-        import_rerun()  # a missing extra is said before anything is read
+        rrd.import_rerun()  # a missing extra is said before an episode is read
         loc = Location(out)
         if not loc.is_local:
             raise ValueError(f"{out}: --to rerun writes to a local folder only")
         opts = {"max_points": max_points,
-                "max_tracks": DEFAULT_MAX_TRACKS if max_tracks is None else max_tracks,
-                "color_by": color_by or "instance"}
+                "max_tracks": rrd.DEFAULT_MAX_TRACKS if max_tracks is None else max_tracks,
+                "color_by": color_by or rrd.ColorBy.INSTANCE}
+        rrd.check_options(**opts)
         for entry in bar:
             ep = ds.read_whole(entry.episode_id)
-            _check(ep, entry)
-            export_rerun(ep, os.path.join(loc.root, entry.episode_id + SUFFIX), **opts)
+            rrd.export_rerun(ep, os.path.join(loc.root, entry.episode_id + rrd.SUFFIX),
+                             checksum=_check(ep, entry), **opts)
             counts["written"] += 1
         return counts
     if to == "mcap":

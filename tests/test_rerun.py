@@ -199,6 +199,10 @@ def test_errors_name_the_episode_the_out_path_and_the_extra(dataset_dir, tmp_pat
     assert pz(["convert", str(dataset_dir), "--to", "mcap", "--out", str(tmp_path / "m"),
                "--max-tracks", "3"]) == 2
     assert "max_tracks applies to --to rerun only" in caplog.text
+    caplog.clear()
+    assert pz(["convert", str(dataset_dir), "--to", "rerun", "--out", str(out),
+               "--max-points", "0", "--no-progress"]) == 2
+    assert "max_points must be >= 1" in caplog.text
     ep = open_dataset(str(dataset_dir))[0]
     with pytest.raises(RerunExportError, match="ends in .rrd"):
         export_rerun(ep, tmp_path / "x.rrdx")

@@ -55,8 +55,9 @@ from pz_dataset.episode import Episode
 from pz_dataset.files import atomic_path
 from pz_dataset.io.mcap_episodes import instance_colors
 
-__all__ = ["APPLICATION_ID", "ENTITIES", "FRAME_TIMELINE", "SUFFIX", "TIME_TIMELINE",
-           "ColorBy", "RerunExportError", "export_rerun", "import_rerun", "log_episode"]
+__all__ = ["APPLICATION_ID", "DEFAULT_MAX_TRACKS", "ENTITIES", "FRAME_TIMELINE", "SUFFIX",
+           "TIME_TIMELINE", "ColorBy", "RerunExportError", "check_options", "export_rerun",
+           "import_rerun", "log_episode", "point_colors", "recording_id"]
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +116,12 @@ def import_rerun() -> Any:
     return rerun
 
 
-def _check_options(max_points: int | None, max_tracks: int, color_by: str) -> ColorBy:
+def check_options(max_points: int | None, max_tracks: int, color_by: str) -> ColorBy:
+    """Check the options of :func:`log_episode`; returns ``color_by`` as a :class:`ColorBy`.
+
+    Raises:
+        RerunExportError: a count below its minimum or an unknown ``color_by``.
+    """
     if max_points is not None and max_points < 1:
         raise RerunExportError(f"max_points must be >= 1, got {max_points}")
     if max_tracks < 0:
@@ -138,9 +144,11 @@ def point_colors(ep: Episode, color_by: str | ColorBy, n: int) -> np.ndarray:
     return rgb0[v, u].astype(np.uint8)
 
 
-def recording_id(ep: Episode) -> str:
-    """The recording id of an episode's recording: a UUID from its id and checksum."""
-    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"pointzero:{ep.episode_id}:{ep.checksum()}"))
+def recording_id(ep: Episode, checksum: str | None = None) -> str:
+    """The recording id of an episode's recording: a UUID from its id and content
+    checksum (``checksum``, when the caller has it, saves computing it)."""
+    checksum = checksum or ep.checksum()
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, f"pointzero:{ep.episode_id}:{checksum}"))
 
 
 def log_episode(rec: Any, ep: Episode, *, max_points: int | None = None,
@@ -155,7 +163,7 @@ def log_episode(rec: Any, ep: Episode, *, max_points: int | None = None,
         color_by: ``instance`` or ``rgb`` (:class:`ColorBy`).
     """
     rr = import_rerun()
-    color_by = _check_options(max_points, max_tracks, color_by)
+    color_by = check_options(max_points, max_tracks, color_by)
     fps = float(ep.meta["fps"])
     if not fps > 0:
         raise RerunExportError(f"{ep.episode_id}: meta fps must be > 0, got {fps}")
@@ -216,7 +224,8 @@ def log_episode(rec: Any, ep: Episode, *, max_points: int | None = None,
 
 def export_rerun(episode: Episode, out: str | os.PathLike[str], *,
                  max_points: int | None = None, max_tracks: int = DEFAULT_MAX_TRACKS,
-                 color_by: str | ColorBy = ColorBy.INSTANCE) -> Path:
+                 color_by: str | ColorBy = ColorBy.INSTANCE,
+                 checksum: str | None = None) -> Path:
     """Write one episode as a Rerun recording, atomically; returns the path.
 
     The recording is streamed into a temporary file in the folder of ``out``
@@ -226,6 +235,8 @@ def export_rerun(episode: Episode, out: str | os.PathLike[str], *,
     Args:
         out: a local path ending in ``.rrd``.
         max_points, max_tracks, color_by: see :func:`log_episode`.
+        checksum: the episode's :meth:`~pz_dataset.episode.Episode.checksum`, when
+            the caller has it (it makes the recording id).
 
     Raises:
         RerunExportError: another extension, or a bad option.
@@ -235,8 +246,8 @@ def export_rerun(episode: Episode, out: str | os.PathLike[str], *,
     if final.suffix.lower() != SUFFIX:
         raise RerunExportError(f"{final}: a Rerun recording ends in {SUFFIX}")
     rr = import_rerun()
-    _check_options(max_points, max_tracks, color_by)
-    rid = recording_id(episode)
+    check_options(max_points, max_tracks, color_by)
+    rid = recording_id(episode, checksum)
     with atomic_path(final, fsync=True) as tmp:
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid, send_properties=False)
         rec.set_log_time_enabled(False)
