@@ -125,8 +125,6 @@ def test_convert_writes_recordings_that_read_back_as_the_episode(dataset_dir, tm
         seg = rows[ENTITIES["instance"]][t]["SegmentationImage:buffer"][0]
         np.testing.assert_array_equal(np.frombuffer(bytes(seg), "<u2").reshape(H, W),
                                       np.asarray(ep.instance[t]))
-    logging.getLogger(__name__).info("%s: %d bytes (T %d, %dx%d, N %d)", files[0],
-                                     files[0].stat().st_size, T, W, H, N)
 
 
 def test_show_rerun_options_and_determinism(dataset_dir, tmp_path, capsys):

@@ -31,7 +31,8 @@ either with the Rerun viewer (``rerun FILE.rrd``, the ``rerun`` command that
 Two timelines: ``frame`` (sequence, frame index t) and ``time`` (duration,
 ``t / meta["fps"]`` seconds). Rerun's automatic ``log_time`` and ``log_tick``
 timelines are off and the recording id is derived from the episode id and
-checksum, so the same episode gives the same recording content.
+checksum, so the same episode gives the same recording content (the bytes differ:
+Rerun's row and chunk ids come from the clock).
 
 ``K`` goes in as stored: Rerun's depth cloud unprojects pixel (u, v) at integer
 coordinates, as the episode format does, so the depth image's 3D points meet
