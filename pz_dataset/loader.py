@@ -18,6 +18,7 @@ metres, for scoring.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
@@ -125,8 +126,12 @@ def _affine(x: np.ndarray, A: np.ndarray, b: np.ndarray, *, out: np.ndarray) -> 
     which silently copies a non-contiguous array.
     """
     np.matmul(x, A, out=out)
-    for j in range(3):
-        out[..., j] += b[j]
+    if out.ndim >= 2 and out.flags.c_contiguous:  # one pass over rows, b tiled along them
+        rows = out.reshape(-1, out.shape[-2] * 3)  # a view: out is contiguous
+        rows += np.tile(b, out.shape[-2])
+    else:
+        for j in range(3):
+            out[..., j] += b[j]
     return out
 
 
@@ -265,6 +270,9 @@ class SampleReader:
         self._scratch: tuple[np.ndarray, np.ndarray] | None = None
         #: episode index -> its frame-0 ``to_world`` pose, read once per process
         self._poses: dict[int, np.ndarray] = {}
+        #: for benchmarks (benchmarks/perf/loader.py): called with a step's name at the
+        #: end of each step of :meth:`sample`, or None
+        self.step_clock: Callable[[str], None] | None = None
 
     def __len__(self) -> int:
         return len(self.ds)
@@ -334,6 +342,9 @@ class SampleReader:
         e = self.ds.entries[index]
         rng = np.random.default_rng(
             sample_key(self.seed, epoch, index if draw is None else draw, index))
+        clock = self.step_clock
+        if clock is not None:
+            clock("output arrays, sample key, RNG")
         cache = self._chunks()
         base = f"{SHARDS_DIR}/{e.shard}/{EPISODES_GROUP}/{e.episode_id}"
         N, n = e.N, self.num_points
@@ -348,14 +359,30 @@ class SampleReader:
             pick = np.concatenate([rng.permutation(N), rng.integers(0, N, n - N)])
 
         def window(name: str, *lead: slice) -> np.ndarray:
-            parts = [cache.read(f"{base}/{name}", *lead, slice(a, b)) for a, b in ranges]
-            block = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=len(lead))
-            return block if pick is None else np.take(block, pick, axis=len(lead))
+            key = f"{base}/{name}"
+            if len(ranges) == 1:
+                block = cache.read(key, *lead, slice(*ranges[0]))
+                return block if pick is None else np.take(block, pick, axis=len(lead))
+            # a wrapped run: both pieces straight into one block, no concatenation
+            arr = cache.array(key)
+            head = [len(range(*s.indices(d))) for s, d in zip(lead, arr.shape, strict=False)]
+            block = np.empty((*head, n, *arr.shape[len(lead) + 1:]), arr.dtype)
+            whole = (slice(None),) * len(lead)
+            (a0, b0), (a1, b1) = ranges
+            cache.read(key, *lead, slice(a0, b0), out=block[(*whole, slice(0, b0 - a0))])
+            cache.read(key, *lead, slice(a1, b1), out=block[(*whole, slice(b0 - a0, n))])
+            return block
 
         fs = slice(0, self._need, self._stride)
+        if clock is not None:
+            clock("point choice")
         try:
             tracks = window("tracks", slice(0, self._need))[fs]
+            if clock is not None:
+                clock("read tracks (open, checksum, decompress, copy)")
             visible = window("visible", slice(0, self._need))[fs]
+            if clock is not None:
+                clock("read visible")
             cond = cache.read(f"{base}/cond_tracks", slice(0, self._need))[fs]
             if self.points_from == "depth":
                 uv = window("track_uv")
@@ -368,12 +395,18 @@ class SampleReader:
             else:
                 points = tracks[0]
             to_world = self._pose(index, cache, base)
+            if clock is not None:
+                clock("read cond_tracks, frame pose")
             rgb = cache.read(f"{base}/rgb", slice(0, 1))[0] \
                 if self.image_size or self.sensor else None
+            if clock is not None:
+                clock("read rgb")
             sel = None
             if self.sensor is not None:
                 points, rgb, sel = self._sensed(cache, base, window("track_uv"), rgb, rng)
                 tracks, visible = tracks[:, sel], visible[:, sel]
+                if clock is not None:
+                    clock("sensor noise")
         except Exception as exc:  # name the shard and episode, whatever broke
             raise ShardError(e.shard, e.episode_id,
                              f"cannot read sample ({type(exc).__name__}: {exc})") from exc
@@ -387,6 +420,8 @@ class SampleReader:
                 center = (center - tw) @ Rw
         else:
             center, scale = np.zeros(3), 1.0
+        if clock is not None:
+            clock("normalization (centroid, radius)")
         aug = self.augment
         rot = np.eye(3)
         if aug is not None and aug.rotation == "z":
@@ -400,6 +435,8 @@ class SampleReader:
                 rot = axis_angle_to_matrix(_unit(sight) * a)
         elif aug is not None and aug.rotation == "so3":
             rot = random_rotation(rng)
+        if clock is not None:
+            clock("augmentation rotation")
         # one affine map x -> x A + b from stored world positions: A = Rw R^T / s and
         # b = -(t Rw + c) R^T / s (world frame: Rw = I, t = 0)
         if world:
@@ -417,12 +454,18 @@ class SampleReader:
         cond_out = out["cond_tracks"]
         cond_out[...] = 0.0
         _affine(cond, A, b, out=cond_out[:, :na])
+        if clock is not None:
+            clock("affine map to the frame (tracks, points, cond_tracks)")
         if aug is not None and aug.point_noise_std > 0:
-            out["points"] += rng.standard_normal((n, 3), dtype=np.float32) * np.float32(
-                aug.point_noise_std)
+            z = rng.standard_normal((n, 3), dtype=np.float32)
+            z *= np.float32(aug.point_noise_std)
+            out["points"] += z
         if aug is not None and aug.cond_noise_std > 0:
-            cond_out[:, :na] += rng.standard_normal(cond.shape, dtype=np.float32) * np.float32(
-                aug.cond_noise_std)
+            z = rng.standard_normal(cond.shape, dtype=np.float32)
+            z *= np.float32(aug.cond_noise_std)
+            cond_out[:, :na] += z
+        if clock is not None:
+            clock("point and cond_tracks noise")
         out["visible"][...] = visible
         pidx = np.concatenate([np.arange(a, b) for a, b in ranges]) if pick is None else pick
         out["point_idx"][...] = pidx if sel is None else pidx[sel]
@@ -433,8 +476,12 @@ class SampleReader:
         out["to_world"][...] = to_world
         out["category"][...] = CATEGORY_INDEX[e.category]
         out["index"][...] = index
+        if clock is not None:
+            clock("visible, point_idx and small keys")
         if rgb is not None and self.image_size is not None:
             self._image(rgb, rng, out=out["image"])
+            if clock is not None:
+                clock("image (resize, augmentations, to CHW)")
         return out
 
     def _sensed(self, cache: ChunkCache, base: str, uv: np.ndarray, rgb: np.ndarray,

@@ -147,6 +147,48 @@ def test_image_augmentations(loader_dir):
     assert changed.any() and ((x[:, changed] == 0) | (x[:, changed] == 255)).all()
 
 
+def _reference_image(reader, rgb, rng):
+    """The image augmentations written plainly, (h, w, 3) in float32 with the noise bank
+    as one stream: what SampleReader._image must give, byte for byte."""
+    aug, (h, w) = reader.augment, rgb.shape[:2]
+    u = rng.random(4)
+    gain, offset = 1.0, 0.0
+    if aug.brightness > 0 and u[0] < aug.image_p:
+        offset = 255.0 * rng.uniform(-aug.brightness, aug.brightness)
+    if aug.contrast > 0 and u[1] < aug.image_p:
+        m = float(rgb[::4, ::4].mean())
+        gain = rng.uniform(1 - aug.contrast, 1 + aug.contrast)
+        offset += m * (1.0 - gain)
+    noise = aug.image_noise_std > 0 and u[2] < aug.image_p
+    img = rgb.copy()
+    if gain != 1.0 or offset != 0.0 or noise:
+        f = rgb * np.float32(gain)
+        if noise:
+            bank = reader._noise_bank()
+            start = int(rng.integers(0, len(bank) - f.size))
+            f += bank[start:start + f.size].reshape(f.shape)
+        if offset != 0.0:
+            f += np.float32(offset)
+        img = np.clip(f, 0.0, 255.0).astype(np.uint8)
+    out = img.transpose(2, 0, 1).copy()
+    if aug.salt_pepper > 0 and u[3] < aug.image_p:
+        k = int(rng.uniform(0, aug.salt_pepper) * h * w)
+        rows, cols = np.divmod(rng.integers(0, h * w, k), w)
+        out[:, rows, cols] = rng.integers(0, 2, k).astype(np.uint8) * 255
+    return out
+
+
+@pytest.mark.parametrize("image_p", [0.5, 1.0])
+def test_image_augmentations_equal_the_plain_formula(loader_dir, image_p):
+    reader = _ds(loader_dir, augment=AugmentConfig(image_p=image_p, salt_pepper=0.05)).reader
+    rgb = pz_dataset.open(loader_dir)[0].rgb[0]
+    out = np.empty((3, *rgb.shape[:2]), np.uint8)
+    for seed in range(40):
+        reader._image(rgb, np.random.default_rng(seed), out=out)
+        np.testing.assert_array_equal(
+            out, _reference_image(reader, rgb, np.random.default_rng(seed)), err_msg=seed)
+
+
 def test_image_resize(loader_dir):
     s = _ds(loader_dir, image_size=(40, 30))[(0, 0)]
     assert s["image"].shape == (3, 40, 30)
@@ -226,6 +268,15 @@ def test_fast_reader_equals_zarr(loader_dir, tmp_path):
                     sel.append(slice(a, int(rng.integers(a, n + 1))))
                 np.testing.assert_array_equal(cache.read(f"{base}/{name}", *sel),
                                               ref[tuple(sel)], err_msg=name)
+                # into a given array, a strided view too: the same values, nothing else
+                # written
+                box = np.full((*ref[tuple(sel)].shape[:-1], 2 * ref.shape[-1]), 7, ref.dtype)
+                view = box[..., ::2][..., :ref[tuple(sel)].shape[-1]]
+                assert cache.read(f"{base}/{name}", *sel, out=view) is view
+                np.testing.assert_array_equal(view, ref[tuple(sel)], err_msg=name)
+                assert (box[..., 1::2] == 7).all()
+                with pytest.raises(ValueError, match="out has shape"):
+                    cache.read(f"{base}/{name}", *sel, out=box)
     # the writer writes every chunk, all-zero ones included; a missing chunk is an error
     e = ds.entries[0]
     vis = loader_dir / "shards" / e["shard"] / "episodes" / e["episode_id"] / "visible"

@@ -157,37 +157,51 @@ class ArrayChunks:
             self._kept = out
         return out
 
-    def read(self, selection: tuple[slice, ...]) -> np.ndarray:
+    def read(self, selection: tuple[slice, ...], out: np.ndarray | None = None) -> np.ndarray:
         """Basic slicing (step 1, one slice per dimension, missing ones = all).
 
-        The result may be a read-only view of decoded chunk memory.
+        Without ``out`` the result may be a read-only view of decoded chunk memory;
+        with ``out`` (any writable array of the selection's shape) it is copied there
+        piece by piece and ``out`` is returned.
         """
-        sel = list(selection) + [slice(None)] * (len(self.shape) - len(selection))
-        starts, stops = [], []
-        for s, n in zip(sel, self.shape, strict=True):
-            a, b, step = s.indices(n)
+        nd = len(self.shape)
+        starts, stops = [0] * nd, list(self.shape)
+        for i, s in enumerate(selection):
+            a, b, step = s.indices(self.shape[i])
             if step != 1:
                 raise ValueError("only step-1 slices")
-            starts.append(a)
-            stops.append(max(a, b))
-        if any(b <= a for a, b in zip(starts, stops, strict=True)):
-            return np.empty([b - a for a, b in zip(starts, stops, strict=True)], dtype=self.dtype)
-        ranges = [range(a // c, (b - 1) // c + 1)
-                  for a, b, c in zip(starts, stops, self.chunks, strict=True)]
-        multi = [i for i, r in enumerate(ranges) if len(r) > 1]
-        if len(multi) <= 1:  # the loader's case: chunks along one axis at most
-            axis = multi[0] if multi else 0
-            first = [r[0] for r in ranges]
-            parts = []
-            for ci in ranges[axis]:
-                first[axis] = ci
-                parts.append(self.chunk(tuple(first)))
-            block = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=axis)
-            return block[tuple(slice(a - r[0] * c, b - r[0] * c) for a, b, r, c
-                               in zip(starts, stops, ranges, self.chunks, strict=True))]
-        out = np.empty([b - a for a, b in zip(starts, stops, strict=True)], dtype=self.dtype)
-        for coords in np.ndindex(*[len(r) for r in ranges]):
-            cc = tuple(r[i] for r, i in zip(ranges, coords, strict=True))
+            starts[i], stops[i] = a, max(a, b)
+        shape = [b - a for a, b in zip(starts, stops, strict=True)]
+        if out is not None and tuple(out.shape) != tuple(shape):
+            raise ValueError(f"{self.path}: out has shape {out.shape}, the selection {shape}")
+        if 0 in shape:
+            return np.empty(shape, dtype=self.dtype) if out is None else out
+        first = [a // c for a, c in zip(starts, self.chunks, strict=True)]
+        last = [(b - 1) // c for b, c in zip(stops, self.chunks, strict=True)]
+        multi = [i for i in range(nd) if last[i] > first[i]]
+        # the selection inside each chunk, for axes that stay in one chunk
+        inner = [slice(a - f * c, b - f * c)
+                 for a, b, f, c in zip(starts, stops, first, self.chunks, strict=True)]
+        if not multi:  # one chunk: a view of it, or a copy into out
+            view = self.chunk(tuple(first))[tuple(inner)]
+            if out is None:
+                return view
+            out[...] = view
+            return out
+        if out is None:
+            out = np.empty(shape, dtype=self.dtype)
+        if len(multi) == 1:  # the loader's case: chunks along one axis, copied in turn
+            ax, c = multi[0], self.chunks[multi[0]]
+            coords, src, dst = list(first), list(inner), [slice(None)] * nd
+            for ci in range(first[ax], last[ax] + 1):
+                lo, hi = max(starts[ax], ci * c), min(stops[ax], (ci + 1) * c)
+                coords[ax] = ci
+                src[ax] = slice(lo - ci * c, hi - ci * c)
+                dst[ax] = slice(lo - starts[ax], hi - starts[ax])
+                out[tuple(dst)] = self.chunk(tuple(coords))[tuple(src)]
+            return out
+        for grid in np.ndindex(*[b - a + 1 for a, b in zip(first, last, strict=True)]):
+            cc = tuple(f + i for f, i in zip(first, grid, strict=True))
             src, dst = [], []
             for ci, a, b, c in zip(cc, starts, stops, self.chunks, strict=True):
                 lo, hi = max(a, ci * c), min(b, (ci + 1) * c)
@@ -214,8 +228,12 @@ class _ZarrFallback:
         if found < expected:
             raise ChunkError(f"{path}: {expected - found} of {expected} chunk files missing")
 
-    def read(self, selection: tuple[slice, ...]) -> np.ndarray:
-        return np.asarray(self._arr[selection])
+    def read(self, selection: tuple[slice, ...], out: np.ndarray | None = None) -> np.ndarray:
+        data = np.asarray(self._arr[selection])
+        if out is None:
+            return data
+        out[...] = data
+        return out
 
 
 class ChunkCache:
@@ -254,5 +272,6 @@ class ChunkCache:
             self._readers.move_to_end(path)
         return r
 
-    def read(self, path: str, *selection: slice) -> np.ndarray:
-        return self.array(path).read(tuple(selection))
+    def read(self, path: str, *selection: slice, out: np.ndarray | None = None) -> np.ndarray:
+        """The selection of the array at ``path``; see :meth:`ArrayChunks.read` for ``out``."""
+        return self.array(path).read(tuple(selection), out)
