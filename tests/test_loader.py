@@ -473,3 +473,18 @@ def test_sample_key_rejects_negative_words():
     assert sample_key(1, 2, 3, 4)[:4] == [1, 2, 3, 4]
     with pytest.raises(ValueError, match=">= 0"):
         sample_key(0, 0, -1, 0)
+
+
+def test_step_clock_names_each_step_and_leaves_the_sample(loader_dir):
+    reader = _ds(loader_dir, augment=AugmentConfig()).reader
+    plain = reader.sample(1, 2, 3)
+    steps: list[str] = []
+    reader.step_clock = steps.append
+    timed = reader.sample(1, 2, 3)
+    reader.step_clock = None
+    assert steps[0] == "output arrays, sample key, RNG"
+    assert steps[-1] == "image (resize, augmentations, to CHW)"
+    assert len(steps) == len(set(steps)) >= 10
+    assert sorted(plain) == sorted(timed)
+    for k in plain:
+        np.testing.assert_array_equal(plain[k], timed[k], err_msg=k)

@@ -244,9 +244,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3,
                     help="runs per loader setting; the table shows the best and the median")
     ap.add_argument("--no-write", action="store_true", help="print only")
+    ap.add_argument("--data-note", default=None,
+                    help="what --data holds, for the section (default: its path)")
     ap.add_argument("--load", default=None,
-                    help="what else ran on the machine, for the section (default: the load "
-                         "average at the start)")
+                    help="what else ran on the machine, for the section (the load average "
+                         "at the start is added)")
     ap.add_argument("--one", metavar="FAST,WORKERS,AUGMENT,BATCH,SAMPLER",
                     help="internal: measure one loader setting on --data, print JSON")
     args = ap.parse_args()
@@ -257,13 +259,14 @@ def main() -> None:
                                              bool(int(f)), int(b), kind)
         print(json.dumps({"rate": rate, "peak": peak, "calibration": cal, "cpu_ms": cpu_ms}))
         return
-    load = args.load or ("load average {:.1f} / {:.1f} / {:.1f} (1 / 5 / 15 min) at the "
-                         "start".format(*os.getloadavg()))
+    load = "load average {:.1f} / {:.1f} / {:.1f} (1 / 5 / 15 min) at the start".format(
+        *os.getloadavg())
+    load = f"{args.load}; {load}" if args.load else load
     import pz_dataset
 
     tmp = tempfile.mkdtemp(prefix="pz-loader-")
     if args.data:
-        path, source, gen_rate = args.data, f"`{args.data}`", None
+        path, source, gen_rate = args.data, args.data_note or f"`{args.data}`", None
     else:
         from generators.runner import generate_dataset
         from generators.test_scene import GENERATOR, TestSceneConfig
@@ -293,6 +296,26 @@ def main() -> None:
                       f"{min(r[2] for r in runs):.0f}-{max(r[2] for r in runs):.0f}"])
         print(lrows[-1], flush=True)
     steps, step_total = step_costs(path, 1500)
+    issue = lrows[-1]  # SETTINGS ends with issue 21's setting
+    issue_cpu = float(issue[7])
+    ceiling = 2000 / issue_cpu
+    verdict = (
+        f"**Issue 21's target**, 1,000 samples/s from the plain `DataLoader` (last row of the "
+        f"loader table): {issue[5]} samples/s at best here, under the load above"
+        + (", so not shown on this machine" if float(issue[5]) < 1000 else "")
+        + f". Its {issue_cpu:.2f} CPU ms/sample would allow at most {ceiling:.0f} "
+        "samples/s if the main process and both workers had two idle cores to themselves "
+        + ("(short of 1,000 even then). " if ceiling < 1000 else
+           "(a bound: the three processes never share two cores perfectly). ")
+        + f"The sample itself costs {step_total:.2f} ms (the step table, measured minutes "
+        "apart: the chunk reads and the image augmentations first); the remaining "
+        f"{issue_cpu - step_total:.2f} ms or so is the `DataLoader`'s moving of batches from "
+        "its workers to the main process, which the 0-worker rows do not pay: each batch "
+        "allocated in fresh shared memory per key (by `default_collate`, or by "
+        "`make_loader`'s batch), the page faults of filling it (the workers' system time), "
+        "the file descriptors sent per tensor, the mapping and freeing in the main process. "
+        "On this shared VM the CPU time per sample of one setting varies by up to a third "
+        "between runs (the neighbours' load slows every core), so compare rows of one run.")
     main_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
     body = "\n\n".join([
@@ -330,6 +353,7 @@ def main() -> None:
         "main process maps and frees every batch; the table above has those costs, this "
         "one not:\n\n"
         + table(["step", "CPU ms/sample", "share"], steps),
+        verdict,
         f"**Bytes per episode on disk** at the default resolution: mean "
         f"{nbytes.mean() / 1e6:.2f} MB, median {np.median(nbytes) / 1e6:.2f} MB "
         f"({nbytes.mean() / 10 / 1e3:.0f} kB per frame).",
