@@ -8,7 +8,8 @@ that is meant to alter episodes re-records the file and says so in its commit:
     OMP_NUM_THREADS=1 .venv/bin/python -m tests.generator_checksums --record [--only CASE]
 
 A checksum covers every array of the episode (name, dtype, shape, bytes) and the
-meta as canonical JSON, except the values of ``meta["versions"]`` (only its package
+meta as canonical JSON (with a digest per top-level meta key besides, which names the
+key a failure is in), except the values of ``meta["versions"]`` (only its package
 names count, so that a version bump of pz or of a simulator package alone does not
 re-record the file) and the PartNet fixture's temporary folder (recorded as
 ``<partnet_root>``). The meta holds no wall-clock, timing or host fields. A seed
@@ -56,6 +57,13 @@ def episode_digest(ep: Episode, folders: dict[str, str] | None = None) -> dict[s
     text = text.encode()
     whole.update(text)
     parts["meta"] = hashlib.sha256(text).hexdigest()[:16]
+    # one digest per top-level meta key as well, so that a failure names the key that
+    # changed (config, physics, stats, ...); they are not part of ``sha256``
+    for key in sorted(meta):
+        sub = canonical_json(meta[key])
+        for folder, placeholder in (folders or {}).items():
+            sub = sub.replace(json.dumps(folder)[1:-1], placeholder)
+        parts[f"meta.{key}"] = hashlib.sha256(sub.encode()).hexdigest()[:16]
     return {"sha256": whole.hexdigest(), "parts": parts}
 
 

@@ -43,8 +43,11 @@ def test_board_free_mode_writes_positive_finite_figures(loader_dir, tmp_path, mo
         __import__("os").environ["POINTZERO_ENTRY_CONFIG"] != str(tmp_path)
 
     # the GPU section's writer: a CPU check says so; the CPU section keeps its last line
+    # (on a copy of the page whose CPU section still has no GPU figures, whatever the
+    # committed page says)
     doc = tmp_path / "performance.md"
-    doc.write_text(report.DOC.read_text())
+    doc.write_text(report.DOC.read_text().replace(
+        perf.gpu_pointer(), f"{perf.NO_GPU_LINE}: no GPU machine could be started."))
     monkeypatch.setattr(report, "DOC", doc)
     assert perf.main(["--from-json", str(out)]) == 0
     text = doc.read_text()
