@@ -2,6 +2,16 @@
 
 from __future__ import annotations
 
+import os
+import platform
+
+# numpy's and scipy's OpenBLAS pick their kernels by CPU (Haswell/Zen, SkylakeX, ...), and
+# float64 results (np.dot in the garment mesher, say) can differ in the last bits between
+# CPU types, which the generator checksums see. One kernel set for every x86-64 host with
+# AVX2 keeps them comparable; it must be set before numpy loads OpenBLAS (docs/generators.md).
+if platform.machine().lower() in ("x86_64", "amd64"):
+    os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")
+
 import json
 import shutil
 from pathlib import Path

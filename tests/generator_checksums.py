@@ -5,7 +5,11 @@ recorded; ``tests/test_generator_checksums.py`` makes the same episodes again an
 compares. A refactor of the generators must leave every checksum as it is; a change
 that is meant to alter episodes re-records the file and says so in its commit:
 
-    OMP_NUM_THREADS=1 .venv/bin/python -m tests.generator_checksums --record [--only CASE]
+    OPENBLAS_CORETYPE=Haswell OMP_NUM_THREADS=1 \
+        .venv/bin/python -m tests.generator_checksums --record [--only CASE]
+
+(``OPENBLAS_CORETYPE``: the kernels ``tests/conftest.py`` pins, so that a record made on
+one CPU type holds on another; ``--record`` refuses to run without it on x86-64.)
 
 A checksum covers every array of the episode (name, dtype, shape, bytes) and the
 meta as canonical JSON (with a digest per top-level meta key besides, which names the
@@ -156,6 +160,13 @@ def main() -> None:
     parser.add_argument("--only", action="append", metavar="CASE",
                         help="record only this case (repeatable); the others stay as recorded")
     args = parser.parse_args()
+    import os
+    import platform
+
+    if (args.record and platform.machine().lower() in ("x86_64", "amd64")
+            and os.environ.get("OPENBLAS_CORETYPE") != "Haswell"):
+        raise SystemExit("set OPENBLAS_CORETYPE=Haswell before recording (the kernels the "
+                         "tests pin; see tests/conftest.py)")
     table = record_all(args.only)
     if args.only:
         table = {**json.loads(DATA_FILE.read_text()), **table}
