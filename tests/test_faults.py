@@ -223,3 +223,29 @@ def _writes_per_episode(ds, out: Path) -> int:
     # files again; the largest gap between renames is the shard's writes
     at = outcome.trace["writes_at_rename"]
     return max(b - a for a, b in zip(at, at[1:], strict=False)) // 2
+
+
+def test_a_failed_episode_group_that_a_late_write_recreates_is_removed(tmp_path, monkeypatch):
+    """zarr's concurrent chunk writes can land after the failed episode's group was
+    deleted once; the cleanup deletes again until the group stays gone."""
+    from pz_dataset.io.layout import Location
+    from pz_dataset.io.writer import remove_partial_group
+
+    group = tmp_path / "shards" / ".tmp-x-000000.zarr" / "episodes" / "e1"
+    (group / "tracks" / "c").mkdir(parents=True)
+    (group / "tracks" / "c" / "0").write_bytes(b"x")
+    loc = Location(str(tmp_path))
+    real_rm = loc.fs.rm
+    calls = []
+
+    def rm_then_late_write(path, recursive=False):
+        real_rm(path, recursive=recursive)
+        calls.append(path)
+        if len(calls) <= 2:  # a late chunk write recreates its folder right after
+            (group / "rgb" / "c").mkdir(parents=True)
+            (group / "rgb" / "c" / str(len(calls))).write_bytes(b"late")
+
+    monkeypatch.setattr(loc.fs, "rm", rm_then_late_write)  # fsspec caches the instance
+    remove_partial_group(loc, str(group), settle_s=0.0)
+    assert not group.exists() and len(calls) == 3
+    assert (tmp_path / "shards" / ".tmp-x-000000.zarr" / "episodes").is_dir()

@@ -204,8 +204,7 @@ class DatasetWriter:
             self._shard_entries.append(entry)
             self._shard_stats[eid] = stats
         except BaseException:
-            if self.loc.fs.exists(group_path):
-                self.loc.fs.rm(group_path, recursive=True)
+            remove_partial_group(self.loc, group_path)
             raise
         self._ids.add(eid)
         self._shard_bytes += entry.nbytes
@@ -561,8 +560,7 @@ class ShardWriter:
                                                episode_path(episode.episode_id)))
             self._stats[episode.episode_id] = feature_stats.episode_stats(episode)
         except BaseException:
-            if self.loc.fs.exists(group_path):
-                self.loc.fs.rm(group_path, recursive=True)
+            remove_partial_group(self.loc, group_path)
             raise
         self.entries.append(entry)
         return entry
@@ -585,6 +583,34 @@ class ShardWriter:
         path = self.loc.join(SHARDS_DIR, self._tmp)
         if self.loc.fs.exists(path):
             self.loc.fs.rm(path, recursive=True)
+
+
+def remove_partial_group(loc: Location, group_path: str, *, settle_s: float = 0.05,
+                         quiet_checks: int = 3, max_checks: int = 100) -> None:
+    """Delete the group of an episode whose write failed, and keep deleting it until it
+    stays gone for ``quiet_checks`` checks ``settle_s`` apart.
+
+    zarr writes an array's chunks concurrently on its own event loop: when one chunk
+    write fails, the error reaches the caller while the others may still be running,
+    and a late one recreates its folder after a single delete (a shard then holds an
+    unlisted episode group). Only the failure path pays the wait (about 0.15 s)."""
+    import time
+
+    quiet = 0
+    for _ in range(max_checks):
+        try:
+            if loc.fs.exists(group_path):
+                loc.fs.rm(group_path, recursive=True)
+                quiet = 0
+            else:
+                quiet += 1
+        except FileNotFoundError:  # a late write's temporary file vanished under rm
+            quiet = 0
+        if quiet >= quiet_checks:
+            return
+        time.sleep(settle_s)
+    log.warning("the failed episode's group %s kept reappearing; validate will name it",
+                group_path)
 
 
 def write_episode_group(root: zarr.Group, episode: Episode, dims: dict[str, int]) -> None:
