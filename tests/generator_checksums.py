@@ -55,19 +55,19 @@ def episode_digest(ep: Episode, folders: dict[str, str] | None = None) -> dict[s
         parts[name] = hashlib.sha256(head + a.tobytes()).hexdigest()[:16]
     meta = dict(ep.meta)
     meta["versions"] = sorted(meta.get("versions", {}))
-    text = canonical_json(meta)
-    for folder, placeholder in (folders or {}).items():
-        text = text.replace(json.dumps(folder)[1:-1], placeholder)
-    text = text.encode()
+    def placed(obj: Any) -> bytes:
+        text = canonical_json(obj)
+        for folder, placeholder in (folders or {}).items():
+            text = text.replace(json.dumps(folder)[1:-1], placeholder)
+        return text.encode()
+
+    text = placed(meta)
     whole.update(text)
     parts["meta"] = hashlib.sha256(text).hexdigest()[:16]
     # one digest per top-level meta key as well, so that a failure names the key that
     # changed (config, physics, stats, ...); they are not part of ``sha256``
     for key in sorted(meta):
-        sub = canonical_json(meta[key])
-        for folder, placeholder in (folders or {}).items():
-            sub = sub.replace(json.dumps(folder)[1:-1], placeholder)
-        parts[f"meta.{key}"] = hashlib.sha256(sub.encode()).hexdigest()[:16]
+        parts[f"meta.{key}"] = hashlib.sha256(placed(meta[key])).hexdigest()[:16]
     return {"sha256": whole.hexdigest(), "parts": parts}
 
 
@@ -163,6 +163,7 @@ def main() -> None:
     import os
     import platform
 
+    # the same pin as tests/conftest.py's (which must set it before numpy loads)
     if (args.record and platform.machine().lower() in ("x86_64", "amd64")
             and os.environ.get("OPENBLAS_CORETYPE") != "Haswell"):
         raise SystemExit("set OPENBLAS_CORETYPE=Haswell before recording (the kernels the "

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from typing import Any
 
 import numpy as np
@@ -594,8 +595,6 @@ def remove_partial_group(loc: Location, group_path: str, *, settle_s: float = 0.
     write fails, the error reaches the caller while the others may still be running,
     and a late one recreates its folder after a single delete (a shard then holds an
     unlisted episode group). Only the failure path pays the wait (about 0.15 s)."""
-    import time
-
     quiet = 0
     for _ in range(max_checks):
         try:
