@@ -26,29 +26,22 @@ Nothing in a store is executed: JSON and raw array bytes only.
 
 from __future__ import annotations
 
-import errno
 import hashlib
-import json
 import math
 import os
 import stat
-import struct
-import zlib
 from collections.abc import Iterator
 from typing import Any
 
-import numcodecs.blosc
-import numcodecs.zstd
 import numpy as np
 
 from pz_dataset.io.layout import Location
+from pz_dataset.untrusted import ALLOWED_COMPRESSORS as ALLOWED_CODECS
+from pz_dataset.untrusted import UntrustedInputError, load_json, read_no_follow
+from pz_dataset.untrusted import decode_chunk as _decode_chunk
 
 __all__ = ["ALLOWED_CODECS", "StoreError", "UntrustedStore", "check_array_meta", "decode_chunk"]
 
-#: bytes-to-bytes compressors accepted (at most one, after ``bytes``)
-ALLOWED_CODECS = ("blosc", "zstd", "gzip")
-_ZSTD_MAGIC = 0xFD2FB528
-_BLOSC_HEADER = 16
 
 
 class StoreError(ValueError):
@@ -166,11 +159,9 @@ class UntrustedStore:
     def read_json(self, rel: str, max_bytes: int) -> dict[str, Any]:
         raw = self.read(rel, max_bytes)
         try:
-            data = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError, digit limits
-            raise StoreError(f"{rel}: not valid JSON ({exc})") from None
-        except RecursionError:  # nesting deeper than the parser's stack
-            raise StoreError(f"{rel}: JSON nested too deeply") from None
+            data = load_json(raw, rel)
+        except UntrustedInputError as exc:
+            raise StoreError(str(exc)) from None
         if not isinstance(data, dict):
             raise StoreError(f"{rel}: not a JSON object")
         return data
@@ -219,38 +210,13 @@ class UntrustedStore:
 
 
 def _read_no_follow(root: str, rel: str, max_bytes: int) -> bytes:
-    """Read ``root/rel``, opening every component below ``root`` with ``O_NOFOLLOW``."""
-    parts = rel.split("/")
-    flags_dir = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0)
-    fds = []
+    """Read ``root/rel`` with :func:`pz_dataset.untrusted.read_no_follow`'s rules."""
     try:
-        fds.append(os.open(root, flags_dir))
-        for p in parts[:-1]:
-            fds.append(os.open(p, flags_dir, dir_fd=fds[-1]))
-        fd = os.open(parts[-1], os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK
-                     | getattr(os, "O_CLOEXEC", 0), dir_fd=fds[-1])
-        fds.append(fd)
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise StoreError(f"{rel}: not a regular file")
-        if st.st_size > max_bytes:
-            raise StoreError(f"{rel}: {st.st_size:,} bytes, at most {max_bytes:,} expected")
-        chunks, left = [], max_bytes + 1
-        while left > 0:
-            b = os.read(fd, min(left, 1 << 20))
-            if not b:
-                break
-            chunks.append(b)
-            left -= len(b)
-        return b"".join(chunks)
-    except OSError as exc:
-        if exc.errno in (errno.ELOOP, errno.ENOTDIR):
-            raise StoreError(f"{rel}: a symbolic link on the way (links are not "
-                             "followed)") from None
-        raise StoreError(f"{rel}: cannot read ({exc.strerror})") from None
-    finally:
-        for fd in reversed(fds):
-            os.close(fd)
+        return read_no_follow(root, rel, max_bytes)
+    except FileNotFoundError:
+        raise StoreError(f"{rel}: missing") from None
+    except UntrustedInputError as exc:
+        raise StoreError(str(exc)) from None
 
 
 def check_array_meta(meta: dict[str, Any], shape: tuple[int, ...], max_chunks: int
@@ -301,82 +267,9 @@ def check_array_meta(meta: dict[str, Any], shape: tuple[int, ...], max_chunks: i
 
 def decode_chunk(raw: bytes, decoders: list[str], nbytes: int, where: str) -> bytes:
     """Undo the codecs ``decoders`` (in encoding order) of one chunk whose decoded size
-    must be ``nbytes``; the size is known before anything is decompressed."""
-    data = raw
-    for name in reversed(decoders):
-        if name == "crc32c":
-            data = _check_crc32c(data, where)
-        elif name == "blosc":
-            data = _blosc(data, nbytes, where)
-        elif name == "zstd":
-            data = _zstd(data, nbytes, where)
-        elif name == "gzip":
-            data = _gzip(data, nbytes, where)
-    if len(data) != nbytes:
-        raise StoreError(f"{where}: {len(data):,} bytes, expected {nbytes:,}")
-    return bytes(data)
-
-
-def _check_crc32c(data: bytes, where: str) -> bytes:
-    import google_crc32c  # a dependency of zarr's crc32c codec
-
-    if len(data) < 4:
-        raise StoreError(f"{where}: too short for its crc32c checksum")
-    body, stored = data[:-4], data[-4:]
-    if struct.pack("<I", google_crc32c.value(body)) != stored:
-        raise StoreError(f"{where}: crc32c checksum mismatch")
-    return body
-
-
-def _blosc(data: bytes, nbytes: int, where: str) -> bytes:
-    if len(data) < _BLOSC_HEADER:
-        raise StoreError(f"{where}: not a Blosc chunk (shorter than its header)")
-    declared, _, cbytes = struct.unpack_from("<III", data, 4)
-    if declared != nbytes or cbytes != len(data):
-        raise StoreError(f"{where}: Blosc header declares {declared:,} bytes ({cbytes:,} "
-                         f"compressed); the chunk holds {nbytes:,} ({len(data):,} stored)")
-    out = bytearray(nbytes)
+    must be ``nbytes``; the size is known before anything is decompressed
+    (:func:`pz_dataset.untrusted.decode_chunk`)."""
     try:
-        numcodecs.blosc.decompress(data, out)
-    except Exception as exc:  # noqa: BLE001 - a corrupt stream, whatever the error type
-        raise StoreError(f"{where}: Blosc data corrupt ({exc})") from None
-    return bytes(out)
-
-
-def _zstd_content_size(data: bytes) -> int | None:
-    """Decoded size declared in a Zstandard frame header (RFC 8878 3.1.1.1), or None."""
-    if len(data) < 6 or struct.unpack_from("<I", data)[0] != _ZSTD_MAGIC:
-        return None
-    fhd = data[4]
-    fcs_flag, single, dict_flag = fhd >> 6, (fhd >> 5) & 1, fhd & 3
-    pos = 5 + (0 if single else 1) + (0, 1, 2, 4)[dict_flag]
-    size = (1 if single else 0, 2, 4, 8)[fcs_flag]
-    if size == 0 or len(data) < pos + size:
-        return None
-    value = int.from_bytes(data[pos:pos + size], "little")
-    return value + 256 if size == 2 else value
-
-
-def _zstd(data: bytes, nbytes: int, where: str) -> bytes:
-    declared = _zstd_content_size(data)
-    if declared != nbytes:
-        raise StoreError(f"{where}: Zstandard frame declares "
-                         f"{'no' if declared is None else f'{declared:,}'} content size; "
-                         f"the chunk holds {nbytes:,} bytes")
-    out = bytearray(nbytes)
-    try:
-        numcodecs.zstd.decompress(data, out)
-    except Exception as exc:  # noqa: BLE001
-        raise StoreError(f"{where}: Zstandard data corrupt ({exc})") from None
-    return bytes(out)
-
-
-def _gzip(data: bytes, nbytes: int, where: str) -> bytes:
-    d = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)
-    try:
-        out = d.decompress(data, nbytes + 1)
-    except zlib.error as exc:
-        raise StoreError(f"{where}: gzip data corrupt ({exc})") from None
-    if len(out) != nbytes or not d.eof:
-        raise StoreError(f"{where}: gzip stream does not hold exactly {nbytes:,} bytes")
-    return out
+        return _decode_chunk(raw, decoders, nbytes, where)
+    except UntrustedInputError as exc:
+        raise StoreError(str(exc)) from None

@@ -234,4 +234,4 @@ def test_hostile_json_is_a_problem_not_a_crash(ds, bad, text):  # noqa: F811
     (arr / "zarr.json").write_text(text)
     found = _problems(bad, ds)
     assert f"episode {arr.name}:" in found
-    assert "nested too deeply" in found or "not valid JSON" in found
+    assert "nested too deeply" in found or "out of range" in found
