@@ -60,13 +60,13 @@ class GenerationReport:
 
 class EpisodeSink(Protocol):
     """Where the loops put episodes: a :class:`~pz_dataset.io.writer.DatasetWriter`,
-    or a parallel task's shard. ``info.rejections`` counts rejections per generator."""
-
-    info: Any
+    or a parallel task's shard. ``rejections`` are those of the attempts before the
+    episode's accepted one (reason -> count): a function of the run seed and the
+    episode index, so the dataset's counts do not depend on how the run was cut."""
 
     def has(self, episode_id: str) -> bool: ...
 
-    def write(self, episode: Episode) -> None: ...
+    def write(self, episode: Episode, *, rejections: dict[str, int] | None = None) -> Any: ...
 
 
 @runtime_checkable
@@ -95,11 +95,12 @@ def make_indices(generator: Generator, config: Any, sink: EpisodeSink,
                          max_attempts=max_attempts, progress=progress)
 
 
-def _count_rejection(sink: EpisodeSink, report: GenerationReport, name: str,
-                     rej: Rejected) -> None:
+def _count_rejection(sink: EpisodeSink, report: GenerationReport, rej: Rejected,
+                     counts: Counter[str]) -> None:
+    """Count one rejection in the run's report and in the episode's own ``counts``
+    (written with the episode)."""
     report.rejections[rej.reason] += 1
-    counts = sink.info.rejections.setdefault(name, {})
-    counts[rej.reason] = counts.get(rej.reason, 0) + 1  # saved at each commit
+    counts[rej.reason] += 1
     if isinstance(sink, RejectionListener):
         sink.on_rejection(rej.reason)
 
@@ -119,16 +120,17 @@ def _make_one_by_one(generator: Generator, config: Any, sink: EpisodeSink,
         if sink.has(eid):
             report.skipped += 1
             continue
+        rejected: Counter[str] = Counter()
         for attempt in range(max_attempts):
             try:
                 made = make_episode(
                     generator, config, episode_id=eid,
                     seed=derive_seed(seed, index, attempt, generator=generator.name))
             except Rejected as rej:
-                _count_rejection(sink, report, generator.name, rej)
+                _count_rejection(sink, report, rej, rejected)
                 log.debug("%s attempt %d rejected: %s", eid, attempt, rej)
                 continue
-            sink.write(made.episode)
+            sink.write(made.episode, rejections=dict(rejected))
             report.written += 1
             break
         else:
@@ -153,6 +155,7 @@ def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
             pending.append((index, 0))
     bar = tqdm(total=len(pending), desc=f"generate {generator.name} x{worlds}", unit="ep",
                disable=not progress)
+    rejected: dict[int, Counter[str]] = {}  # episode index -> its attempts' rejections
     while pending:
         batch, pending = pending[:worlds], pending[worlds:]
         ids = [episode_id_for(generator.name, seed, i) for i, _ in batch]
@@ -161,7 +164,7 @@ def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
         retry = []
         for (index, attempt), eid, res in zip(batch, ids, results, strict=True):
             if isinstance(res, Rejected):
-                _count_rejection(sink, report, generator.name, res)
+                _count_rejection(sink, report, res, rejected.setdefault(index, Counter()))
                 if attempt + 1 < max_attempts:
                     retry.append((index, attempt + 1))
                 else:
@@ -169,7 +172,7 @@ def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
                     bar.update(1)
                     log.error("%s: every one of %d attempts was rejected", eid, max_attempts)
                 continue
-            sink.write(res.episode)
+            sink.write(res.episode, rejections=dict(rejected.pop(index, {})))
             report.written += 1
             bar.update(1)
         pending = retry + pending

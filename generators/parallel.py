@@ -29,7 +29,6 @@ import threading
 import time
 import uuid
 from collections import Counter
-from types import SimpleNamespace
 from typing import Any
 
 from tqdm import tqdm
@@ -86,15 +85,14 @@ class _TaskSink:
         self._events = events
         self._task = task_id
         self._parent = parent_pid
-        self.info = SimpleNamespace(rejections={})
 
     def has(self, episode_id: str) -> bool:
         return False
 
-    def write(self, episode) -> None:
+    def write(self, episode, *, rejections: dict[str, int] | None = None) -> None:
         if _parent_gone(self._parent):  # orphaned: a new run may be making these episodes
             raise ParentGone(f"parent {self._parent} is gone")
-        self._shard.write(episode)
+        self._shard.write(episode, rejections=rejections)
         self._emit("written", None)
 
     def on_rejection(self, reason: str) -> None:
@@ -187,14 +185,13 @@ def _run_in_pool(*args, **kwargs) -> dict[str, Any]:
 
 
 def _absorb(writer, report, name: str, result: dict[str, Any]) -> None:
-    """List a finished task's shard and add its rejections (written and failed are
-    counted from the manifest when the run ends: :func:`generators.runner.generate_dataset`)."""
+    """List a finished task's shard (its episodes' rejections come with it) and add
+    the task's rejections to the run's report (written and failed are counted from
+    the manifest when the run ends: :func:`generators.runner.generate_dataset`)."""
     if result["shard"]:
         writer.adopt_shard(result["shard"])
-    counts = writer.info.rejections.setdefault(name, {})
     for reason, n in result["rejections"].items():
         report.rejections[reason] += n
-        counts[reason] = counts.get(reason, 0) + n
 
 
 def run_local(generator, config: dict[str, Any], writer, report, *, pending: list[int],

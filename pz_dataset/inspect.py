@@ -11,6 +11,7 @@ import numpy as np
 
 from pz_dataset.files import atomic_path
 from pz_dataset.io.manifest import ManifestEntry
+from pz_dataset.io.metadata import fingerprint
 from pz_dataset.io.view import DatasetView
 from pz_dataset.summary import split_counts
 
@@ -39,6 +40,7 @@ def info_table(ds: DatasetView) -> str:
                               for i, (c, w) in enumerate(zip(r, widths, strict=True)))
     splits = ", ".join(f"{s} {n}" for s, n in split_counts(ds.entries).items()) or "none"
     lines = [f"{ds.url}  (format {ds.info.format_version}, {len(ds)} episodes)",
+             f"fingerprint: {fingerprint(ds.entries)}",
              f"splits: {splits}", fmt(header), fmt(tuple("-" * w for w in widths))]
     lines += [fmt(r) for r in rows[:-1]] + [fmt(tuple("-" * w for w in widths)), fmt(rows[-1])]
     return "\n".join(lines)
@@ -46,7 +48,8 @@ def info_table(ds: DatasetView) -> str:
 
 def info_summary(ds: DatasetView) -> dict:
     """What :func:`info_table` shows, as one JSON-ready dict: ``url``,
-    ``format_version``, ``episodes``, ``splits`` (episodes per split), ``groups`` (one
+    ``format_version``, ``episodes``, ``fingerprint`` (of the listed episodes:
+    :func:`~pz_dataset.io.metadata.fingerprint`), ``splits`` (episodes per split), ``groups`` (one
     per category and subtype: ``category``, ``subtype``, ``episodes``, ``frames``,
     ``points``, ``bytes``) and ``total`` (the same counts over every episode)."""
     groups: dict[tuple[str, str], list[ManifestEntry]] = defaultdict(list)
@@ -58,7 +61,7 @@ def info_summary(ds: DatasetView) -> dict:
                 "points": sum(e.N for e in es), "bytes": sum(e.nbytes for e in es)}
 
     return {"url": ds.url, "format_version": ds.info.format_version, "episodes": len(ds),
-            "splits": split_counts(ds.entries),
+            "fingerprint": fingerprint(ds.entries), "splits": split_counts(ds.entries),
             "groups": [{"category": c, "subtype": s, **counts(es)}
                        for (c, s), es in sorted(groups.items())],
             "total": counts(list(ds.entries))}

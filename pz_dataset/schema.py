@@ -25,8 +25,10 @@ from pz_dataset.files import write_text_atomic
 
 #: Version of the on-disk episode format. The major number changes when a reader
 #: of the previous major version could not read the data correctly; the minor number
-#: when data gain something older readers may ignore (1.1: a crc32c checksum per chunk).
-FORMAT_VERSION = "1.1"
+#: when data gain something older readers may ignore (1.1: a crc32c checksum per chunk;
+#: 1.2: the manifest in episode-id order, info.json's dataset fingerprint instead of a
+#: revision counter, each episode's rejections kept in its shard).
+FORMAT_VERSION = "1.2"
 
 #: Dimension names and their meaning, in the order the docs list them.
 DIMENSIONS: dict[str, str] = {

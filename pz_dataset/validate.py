@@ -28,7 +28,7 @@ import numpy as np
 from pz_dataset.episode import Episode, check_meta
 from pz_dataset.geometry import in_image, project, rotation_error, unproject
 from pz_dataset.io import stats as feature_stats
-from pz_dataset.io.card import card_revision
+from pz_dataset.io.card import card_fingerprint
 from pz_dataset.io.errors import DatasetFormatError, ShardError
 from pz_dataset.io.layout import (
     CARD_FILE,
@@ -49,8 +49,9 @@ from pz_dataset.io.mcap_episodes import (
     read_record,
     verify_file,
 )
-from pz_dataset.io.metadata import config_key, read_info, read_manifest, summarize
+from pz_dataset.io.metadata import config_key, fingerprint, read_info, read_manifest, summarize
 from pz_dataset.io.reader import Dataset
+from pz_dataset.io.recovery import shard_pz_attributes
 from pz_dataset.schema import EPISODE_FIELDS, FIELD_NAMES, SchemaError, infer_dims
 
 #: Largest allowed distance between frame-0 tracks and unprojected depth [m].
@@ -234,8 +235,8 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
         return report
 
     on_disk = set(loc.listdir(SHARDS_DIR))
-    if not loc.exists(MANIFEST_FILE) and info.manifest_revision > 0:
-        # info.json describes a manifest that existed; revision 0 is a writer that
+    if not loc.exists(MANIFEST_FILE) and info.num_episodes > 0:
+        # info.json describes a manifest that existed; an empty one is a writer that
         # stopped before its first manifest (its shards are adopted on resume)
         shards = sorted(n for n in on_disk if n.endswith(SHARD_SUFFIX)
                         and not n.startswith(TMP_PREFIX))
@@ -246,17 +247,28 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
 
     # -- info against manifest
     counts, frames = summarize(entries)
-    stale = info.manifest_revision != header.get("revision")
+    found_print = fingerprint(entries)
+    stale = info.fingerprint != found_print and bool(entries or info.fingerprint)
     if not stale:
         if info.counts != counts or info.num_episodes != len(entries) or info.num_frames != frames:
             bad("-", "info", f"counts {info.counts} / {info.num_episodes} episodes / "
                 f"{info.num_frames} frames disagree with the manifest's {counts} / "
                 f"{len(entries)} / {frames}")
+    elif not info.fingerprint:
+        bad("-", "info", "info.json has no dataset fingerprint (written by an older toolkit, "
+            "or a writer stopped before its first manifest); reopen the writer or run "
+            "`pz repair` to add it", "warning")
     else:
-        bad("-", "info", f"info.json describes manifest revision {info.manifest_revision}, "
-            f"the manifest is revision {header.get('revision')} (a writer stopped between "
-            "the two updates); reopen the writer or run `pz repair` to refresh it", "warning")
-    _check_stats_and_card(loc, header.get("revision"), entries, bad)
+        bad("-", "info", f"info.json's fingerprint {info.fingerprint[:19]}... is not the "
+            f"manifest's {found_print[:19]}... (a writer stopped between the two updates, "
+            "or either file was edited); reopen the writer or run `pz repair` to refresh it",
+            "warning")
+    ids = [e.episode_id for e in entries]
+    if ids != sorted(ids):
+        bad("-", "manifest", "episodes are not listed in episode-id order (an older toolkit "
+            "listed them as they were committed, which differs between runs); reopen the "
+            "writer or run `pz repair` to sort them", "warning")
+    _check_stats_and_card(loc, found_print, entries, bad)
     dup = [k for k, n in Counter(e.episode_id for e in entries).items() if n > 1]
     if dup:
         bad("-", "manifest", f"duplicate episode ids: {dup[:5]}")
@@ -275,7 +287,7 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
 
     ds = Dataset(loc, info, entries)
     for name in sorted(listed & on_disk):
-        _check_shard(ds, name, [e for e in entries if e.shard == name], bad)
+        _check_shard(loc, name, [e for e in entries if e.shard == name], bad)
     if not check_arrays:
         return report
     items: Iterable[int] = range(len(entries))
@@ -309,11 +321,11 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
     return report
 
 
-def _check_stats_and_card(loc: Location, revision: Any, entries: list[ManifestEntry],
+def _check_stats_and_card(loc: Location, found_print: str, entries: list[ManifestEntry],
                           bad: Callable[..., None]) -> None:
     """stats.json: present, LeRobot-shaped (an error if not), agreeing with the
     manifest (a warning if not: a writer stopped before refreshing it); the card:
-    present and written for the manifest's revision (warnings)."""
+    present and written for the manifest's fingerprint (warnings)."""
     fix = "reopen the writer or run `pz repair` to rewrite it"
     if not loc.exists(STATS_FILE):
         if entries:
@@ -321,7 +333,7 @@ def _check_stats_and_card(loc: Location, revision: Any, entries: list[ManifestEn
                 f"none); {fix}", "warning")
     else:
         try:
-            stats = feature_stats.from_json(loc.read_text(STATS_FILE), STATS_FILE)
+            stats = feature_stats.from_json(loc.read_bytes(STATS_FILE), STATS_FILE)
         except DatasetFormatError as exc:
             bad("-", "stats", f"{exc}; `pz repair` rewrites it")
         else:
@@ -333,13 +345,17 @@ def _check_stats_and_card(loc: Location, revision: Any, entries: list[ManifestEn
     if not loc.exists(CARD_FILE):
         bad("-", "card", f"no {CARD_FILE} dataset card; {fix}", "warning")
         return
-    written_for = card_revision(loc.read_text(CARD_FILE))
+    try:
+        written_for = card_fingerprint(loc.read_text(CARD_FILE))
+    except DatasetFormatError as exc:
+        bad("-", "card", f"{exc}; `pz repair` replaces it", "warning")
+        return
     if written_for is None:
-        bad("-", "card", f"{CARD_FILE} is not a pz dataset card (no pz_manifest_revision in "
-            "its front matter); `pz repair` replaces it", "warning")
-    elif written_for != revision:
-        bad("-", "card", f"{CARD_FILE} describes manifest revision {written_for}, the manifest "
-            f"is revision {revision}; {fix}", "warning")
+        bad("-", "card", f"{CARD_FILE} is not a pz dataset card of this toolkit (no "
+            "pz_fingerprint in its front matter); `pz repair` replaces it", "warning")
+    elif written_for != found_print:
+        bad("-", "card", f"{CARD_FILE} describes dataset fingerprint {written_for[:19]}..., "
+            f"the manifest's is {found_print[:19]}...; {fix}", "warning")
 
 
 def _validate_mcap(loc: Location, check_arrays: bool, progress, bad, report: Report) -> None:
@@ -376,15 +392,22 @@ def _validate_mcap(loc: Location, check_arrays: bool, progress, bad, report: Rep
         report.episodes_checked += 1
 
 
-def _check_shard(ds: Dataset, name: str, entries: list[ManifestEntry],
+def _check_shard(loc: Location, name: str, entries: list[ManifestEntry],
                  bad: Callable[..., None]) -> None:
-    """The shard's own entry list and episode groups against the manifest."""
+    """The shard's own entry list and episode groups against the manifest (read as
+    untrusted JSON; no link followed)."""
+    if loc.is_link(SHARDS_DIR, name) or loc.is_link(SHARDS_DIR, name, EPISODES_GROUP):
+        bad("-", "shard", f"shard {name}: a symbolic link on the way to its episodes (links "
+            "in a dataset are not followed; its episodes cannot be read)")
+        return
     try:
-        group = ds.shard_group(name)
-        attrs = group.attrs.get("pz") or {}
-        own = {e["episode_id"]: e for e in attrs.get("entries", [])}
-        groups = set(group[EPISODES_GROUP].group_keys()) if EPISODES_GROUP in group else set()
-    except (ShardError, KeyError, TypeError) as exc:
+        attrs = shard_pz_attributes(loc, name)
+        listed = attrs.get("entries", [])
+        if not isinstance(listed, list):
+            raise DatasetFormatError("its 'entries' are not a list")
+        own = {e.get("episode_id"): e for e in listed if isinstance(e, dict)}
+        groups = set(loc.listdir(SHARDS_DIR, name, EPISODES_GROUP)) - {"zarr.json"}
+    except (DatasetFormatError, OSError) as exc:
         bad("-", "shard", f"shard {name}: cannot read its attributes ({exc})")
         return
     for e in entries:
@@ -395,6 +418,9 @@ def _check_shard(ds: Dataset, name: str, entries: list[ManifestEntry],
             bad(eid, "shard", f"shard {name}'s entry disagrees with the manifest's checksum")
         if eid not in groups:
             bad(eid, "shard", f"shard {name} has no group for this episode")
+        elif loc.is_link(SHARDS_DIR, name, EPISODES_GROUP, eid):
+            bad(eid, "shard", f"shard {name}: its episode group is a symbolic link (links in "
+                "a dataset are not followed)")
     orphans = sorted(groups - set(own))
     if orphans:
         bad("-", "shard", f"shard {name} holds {len(orphans)} unlisted episode groups "

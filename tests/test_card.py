@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import fsspec
@@ -13,8 +14,9 @@ import pytest
 
 import pz_dataset
 from pz_dataset.io import stats as feature_stats
-from pz_dataset.io.card import CITATION, card_revision
+from pz_dataset.io.card import CITATION, card_fingerprint
 from pz_dataset.io.layout import CARD_FILE, STATS_FILE, Location
+from pz_dataset.io.metadata import fingerprint
 from pz_dataset.io.writer import DatasetWriter
 from pz_dataset.schema import EPISODE_FIELDS
 from pz_dataset.validate import validate_dataset
@@ -65,9 +67,8 @@ def test_stats_are_those_of_the_arrays(dataset_dir):
 def test_card_describes_the_dataset(dataset_dir):
     text = (dataset_dir / CARD_FILE).read_text()
     ds = pz_dataset.open(dataset_dir)
-    header = json.loads((dataset_dir / "manifest.jsonl").read_text().splitlines()[0])
     assert text.startswith("---\nlicense: apache-2.0\n")
-    assert card_revision(text) == header["revision"]
+    assert card_fingerprint(text) == ds.info.fingerprint == fingerprint(ds.entries)
     for split in {e.split for e in ds.entries}:
         n = sum(e.split == split for e in ds.entries)
         frames = sum(e.T for e in ds.entries if e.split == split)
@@ -148,7 +149,8 @@ def test_damaged_stats_are_reported_and_repaired(dataset_copy, damage, capsys):
 
 def test_stale_or_missing_card_is_a_warning_that_reopening_fixes(dataset_copy):
     card = dataset_copy / CARD_FILE
-    card.write_text(card.read_text().replace("pz_manifest_revision:", "pz_manifest_revision: 9"))
+    card.write_text(re.sub(r"pz_fingerprint: 'sha256:[0-9a-f]+'",
+                           "pz_fingerprint: 'sha256:" + "0" * 64 + "'", card.read_text()))
     assert [p.field for p in _findings(dataset_copy)] == ["card"]
     card.unlink()
     found = _findings(dataset_copy)
@@ -214,7 +216,7 @@ def test_a_dataset_on_an_fsspec_filesystem(dataset_dir):
         loc = Location(url)
         assert json.loads(loc.read_text(STATS_FILE)) == _stats(dataset_dir)
         card = loc.read_text(CARD_FILE)
-        assert card_revision(card) is not None and "## Splits" in card
+        assert card_fingerprint(card) == ds.info.fingerprint and "## Splits" in card
         assert ds.card == card
         assert ds.stats["tracks"]["mean"].shape == (3,)
         assert ds.stats["rgb"]["std"].shape == (3,)
@@ -228,11 +230,13 @@ def test_a_dataset_on_an_fsspec_filesystem(dataset_dir):
         fs.rm("/pz-card-test", recursive=True)
 
 
-def test_reopening_rewrites_the_card_for_the_new_revision(dataset_dir, tmp_path):
-    dst = tmp_path / "copy"
+def test_reopening_keeps_the_card_of_the_same_episodes(dataset_dir, tmp_path):
+    """The card names the dataset's fingerprint, not a revision: reopening a writer
+    (which refreshes the manifest) gives the same card, byte for byte."""
+    dst = tmp_path / dataset_dir.name  # the card names the folder
     shutil.copytree(dataset_dir, dst)
-    before = card_revision((dst / CARD_FILE).read_text())
+    before = (dst / CARD_FILE).read_bytes()
     DatasetWriter(dst).close()  # close refreshes the manifest: one revision more
-    header = json.loads((dst / "manifest.jsonl").read_text().splitlines()[0])
-    assert card_revision((dst / CARD_FILE).read_text()) == header["revision"] == before + 1
+    assert (dst / CARD_FILE).read_bytes() == before
+    assert card_fingerprint(before.decode()) == pz_dataset.open(dst).info.fingerprint
     assert _findings(dst) == []

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from generators.parallel import plan_tasks, run_task
 from generators.runner import generate_dataset
 from generators.test_scene import GENERATOR
 from pz_dataset.config import to_dict
-from pz_dataset.io.metadata import DatasetFormatError
+from pz_dataset.io.metadata import DatasetFormatError, fingerprint
 from pz_dataset.io.writer import DatasetWriter, ShardWriter
 from pz_dataset.validate import validate_dataset
 from tests.conftest import SMALL, small_config
@@ -34,12 +35,22 @@ def reference(tmp_path_factory):
     return pz_dataset.open(str(out))
 
 
+#: the files that must be byte-identical between two runs of one command (issue 28 item 7)
+DERIVED = ("info.json", "stats.json", "README.md")
+
+
 def _same(a, b) -> None:
-    assert sorted(a.episode_ids) == sorted(b.episode_ids)
-    checks = {e["episode_id"]: e["checksum"] for e in a.entries}
-    assert {e["episode_id"]: e["checksum"] for e in b.entries} == checks
+    """The same episodes, in the same (episode-id) order, and the same derived files
+    byte for byte when both folders have the same name (the card names the folder)."""
+    assert a.episode_ids == b.episode_ids == sorted(a.episode_ids)
+    assert [e.checksum for e in a.entries] == [e.checksum for e in b.entries]
     ep_a, ep_b = a[a.episode_ids[-1]], b[a.episode_ids[-1]]
     assert ep_a.equals(ep_b)
+    assert a.info.fingerprint == b.info.fingerprint == fingerprint(a.entries)
+    dir_a, dir_b = Path(a.loc.url), Path(b.loc.url)
+    if dir_a.name == dir_b.name:
+        for name in DERIVED:
+            assert (dir_a / name).read_bytes() == (dir_b / name).read_bytes(), name
 
 
 def test_plan_tasks_balances_and_caps():
@@ -51,7 +62,7 @@ def test_plan_tasks_balances_and_caps():
 
 
 def test_workers_give_the_same_episodes(reference, tmp_path):
-    out = tmp_path / "par"
+    out = tmp_path / "data"
     report = generate_dataset(GENERATOR, small_config(), str(out), num_episodes=N, seed=5,
                               episodes_per_shard=3, progress=False, workers=2)
     assert report.written == N and report.failed == 0
@@ -103,7 +114,7 @@ def test_interrupted_parallel_run_resumes_without_loss_or_duplicates(reference, 
 
 def test_ray_local_cluster(reference, tmp_path):
     pytest.importorskip("ray")
-    out = tmp_path / "ray"
+    out = tmp_path / "data"
     report = generate_dataset(GENERATOR, small_config(), str(out), num_episodes=N, seed=5,
                               episodes_per_shard=3, progress=False, ray=True)
     assert report.written == N and report.failed == 0

@@ -13,6 +13,7 @@ from generators.runner import generate_dataset
 from generators.test_scene import GENERATOR
 from pz_dataset.cli import main as pz
 from pz_dataset.io import writer as writer_mod
+from pz_dataset.io.metadata import fingerprint
 from pz_dataset.io.writer import ShardWriter
 from pz_dataset.validate import validate_dataset
 from tests.conftest import make_dataset, small_config
@@ -48,16 +49,17 @@ def test_missing_manifest_fails_validation_and_repair_recovers_it(dataset_copy, 
 
 def test_manifest_to_info_window_resumes(tmp_path):
     """Killed after the first manifest rename, before the info rename: info.json is the
-    empty one of revision 0. Resuming once failed with 'made with a different config'."""
+    empty one of a new folder. Resuming once failed with 'made with a different config'."""
     out = make_dataset(tmp_path / "d", num_episodes=2, seed=5, episodes_per_shard=2)
     info = _info(out)
     assert info["generator_configs"]
-    info.update(generator_configs={}, manifest_revision=0, num_episodes=0, counts={},
+    info.update(generator_configs={}, fingerprint=fingerprint([]), num_episodes=0, counts={},
                 num_frames=0)
     (out / "info.json").write_text(json.dumps(info))
     report = validate_dataset(str(out))
     assert report.ok  # listed content is intact; the stale info is a warning
-    assert any("describes manifest revision 0" in p.message for p in report.warnings)
+    assert any("fingerprint" in p.message and "is not the manifest's" in p.message
+               for p in report.warnings)
     assert any("lacks the generator config of 2 listed episodes" in p.message
                for p in report.warnings)
     generate_dataset(GENERATOR, small_config(), str(out), num_episodes=3, seed=5,
@@ -67,7 +69,7 @@ def test_manifest_to_info_window_resumes(tmp_path):
 
 
 def test_lost_configs_are_an_error_that_repair_fixes(tmp_path, capsys):
-    """What the old `pz repair` left after that window: revisions agree, configs empty."""
+    """What the old `pz repair` left after that window: fingerprints agree, configs empty."""
     out = make_dataset(tmp_path / "d", num_episodes=2, seed=5, episodes_per_shard=2)
     keys = set(_info(out)["generator_configs"])
     info = _info(out)

@@ -5,8 +5,10 @@ writer after every manifest update and by ``pz repair``, from what the folder
 already knows: ``info.json`` (license, counts, generator configs and versions,
 creation facts), the manifest's entries (splits), ``stats.json`` and the schema
 (:data:`pz_dataset.schema.EPISODE_FIELDS`: dtypes, shapes, units). Nothing in it
-is read back by the toolkit except ``pz_manifest_revision`` in the front matter,
-which ``pz validate`` compares with the manifest's revision.
+is read back by the toolkit except ``pz_fingerprint`` in the front matter, which
+``pz validate`` compares with the manifest's fingerprint. The card depends on the
+listed episodes only (no dates, no revision counters), so the same episodes give the
+same card, byte for byte.
 
 The license is ``info.json``'s ``license`` key (an SPDX id, as the Hub's card
 metadata takes it) if set, else :data:`DEFAULT_LICENSE`, the toolkit's.
@@ -25,7 +27,7 @@ from pz_dataset.io.metadata import DatasetInfo
 from pz_dataset.io.stats import STATS_FEATURES, Moments
 from pz_dataset.schema import DIMENSIONS, EPISODE_FIELDS, FORMAT_VERSION, Split
 
-__all__ = ["CARD_FILE", "CITATION", "DEFAULT_LICENSE", "card_revision", "render_card"]
+__all__ = ["CARD_FILE", "CITATION", "DEFAULT_LICENSE", "card_fingerprint", "render_card"]
 
 #: the license of datasets whose info.json names none: the toolkit's (pyproject.toml)
 DEFAULT_LICENSE = "apache-2.0"
@@ -40,16 +42,17 @@ CITATION = """\
   note   = {Preprint}
 }"""
 
-_REVISION = re.compile(r"^pz_manifest_revision:\s*(\d+)\s*$", re.MULTILINE)
+_FINGERPRINT = re.compile(r"^pz_fingerprint:\s*'?(sha256:[0-9a-f]{64})'?\s*$", re.MULTILINE)
 
 
-def card_revision(text: str) -> int | None:
-    """The manifest revision a card was written for (None: not one of ours)."""
+def card_fingerprint(text: str) -> str | None:
+    """The dataset fingerprint a card was written for (None: not one of ours, or one
+    written before cards named it)."""
     if not text.startswith("---\n"):
         return None
     front = text[4:].split("\n---", 1)[0]
-    m = _REVISION.search(front)
-    return int(m.group(1)) if m else None
+    m = _FINGERPRINT.search(front)
+    return m.group(1) if m else None
 
 
 def _size_category(n: int) -> str:
@@ -69,7 +72,7 @@ def _stat_cell(values: list[float]) -> str:
 
 
 def render_card(info: DatasetInfo, entries: list[ManifestEntry], stats: Mapping[str, Moments],
-                *, name: str, revision: int) -> str:
+                *, name: str, fingerprint: str) -> str:
     """The text of ``README.md`` for a dataset folder called ``name``."""
     license_id = str(info.extra.get("license") or DEFAULT_LICENSE)
     lines = [
@@ -84,7 +87,7 @@ def render_card(info: DatasetInfo, entries: list[ManifestEntry], stats: Mapping[
         "- rgb-d",
         f"size_categories: {_size_category(len(entries))}",
         f"pz_format_version: '{info.format_version}'",
-        f"pz_manifest_revision: {revision}",
+        f"pz_fingerprint: '{fingerprint}'",
         "---",
         "",
         f"# PointZero dataset `{name}`",
@@ -92,8 +95,8 @@ def render_card(info: DatasetInfo, entries: list[ManifestEntry], stats: Mapping[
         (f"{len(entries)} episodes, {info.num_frames} frames, of synthetic RGB-D observations "
          "with exact dense 3D point tracks, for 3D point track completion (PointZero). "
          f"Episode format {info.format_version} (this toolkit writes {FORMAT_VERSION}); "
-         f"written by pointzero-toolkit {info.created.get('pz_version', '?')}, last updated "
-         f"{info.updated or '?'}. This card and `stats.json` are rewritten by the toolkit "
+         f"written by pointzero-toolkit {info.created.get('pz_version', '?')}; fingerprint "
+         f"`{fingerprint}`. This card and `stats.json` are rewritten by the toolkit "
          "whenever episodes are added, and by `pz repair`."),
         "",
         "## License",
@@ -194,7 +197,7 @@ def _generators(info: DatasetInfo) -> list[str]:
                 json.dumps(rec.get("config", {}), indent=2, sort_keys=True), "```", "",
                 "</details>"]
     created = info.created
-    out += ["", f"Created {created.get('time', '?')} with pointzero-toolkit "
+    out += ["", f"Created with pointzero-toolkit "
             f"{created.get('pz_version', '?')}, Python {created.get('python', '?')} on "
             f"{created.get('platform', '?')}."]
     if info.rejections:

@@ -1,52 +1,71 @@
-"""Direct chunk reads of the zarr v3 arrays this package writes, for the loader.
+"""Direct chunk reads of the zarr v3 arrays this package writes, for every reader.
 
 zarr-python 3 answers every synchronous read through its event-loop thread,
 about 2 ms per call on this project's 2-core reference machine whatever the
 size (benchmarks/perf/loader.py measures it). A training sample reads four
-arrays, so that alone caps a worker near 125 samples/s. The loader therefore
-reads chunk files itself for the layout the writer produces and that
+arrays, so that alone caps a worker near 125 samples/s. The readers therefore
+read chunk files themselves for the layout the writer produces and that
 docs/format.md specifies: a regular chunk grid, the default ``/`` chunk key
-encoding, little-endian ``bytes``, one Blosc or Zstd compressor and the
-``crc32c`` checksum codec (format 1.1). Each array's ``zarr.json`` is parsed
-and checked; an array outside that subset falls back to zarr-python, so the
-result is always what zarr would return (tests compare the two).
+encoding, little-endian ``bytes``, at most one Blosc, Zstd or gzip compressor
+and the ``crc32c`` checksum codec (format 1.1).
 
-Every read is checked, in both paths: an array whose dtype or shape is not the
-one the caller expects (the schema's, at the manifest's dimensions) raises
-:class:`ArrayMismatch` when it is opened; a chunk file that is missing raises
-instead of reading as the fill value; a chunk whose CRC-32C does not match, or
-whose decoded size is not the chunk's, raises. The checksum costs one pass of
-``google_crc32c`` (hardware CRC) over the compressed bytes.
+A dataset is untrusted input (docs/format.md, "Datasets from strangers"), so this
+is also the only way the toolkit reads a dataset's arrays, and everything is
+checked, never assumed:
+
+- each array's ``zarr.json`` is read with a size bound and parsed by
+  :func:`pz_dataset.untrusted.load_json`; a layout outside the subset above (another
+  codec, grid, key encoding or data type) is refused by name
+  (:class:`UnsupportedLayout`), never handed to zarr-python's codecs;
+- an array whose dtype or shape is not the one the caller expects (the schema's,
+  at the manifest's dimensions) raises :class:`ArrayMismatch` when it is opened,
+  and no chunk may be larger than the array;
+- a chunk's decoded size is the chunk shape times the item size, and it is
+  enforced before anything is decompressed (:func:`pz_dataset.untrusted.decode_chunk`:
+  the Blosc header, the Zstandard frame's content size, zlib's bound), so a
+  compression bomb is an error after its header is read, and a read allocates at
+  most one chunk of the expected size;
+- a chunk file that is missing raises instead of reading as the fill value; one
+  whose CRC-32C does not match raises; on a local disk a chunk that is a symbolic
+  link, or sits in a folder reached through one, is refused (the array's folders
+  are resolved once per reader, the chunk is opened with ``O_NOFOLLOW``).
+
+The checksum costs one pass of ``google_crc32c`` (hardware CRC) over the
+compressed bytes.
 """
 
 from __future__ import annotations
 
-import json
+import errno
 import math
-import struct
+import os
 from collections import OrderedDict
 from collections.abc import Callable
 from typing import Any
 
-import google_crc32c
-import numcodecs
-import numcodecs.blosc
-import numcodecs.zstd
 import numpy as np
-import zarr
 
 from pz_dataset.io.layout import Location
-from pz_dataset.io.zarr_store import store_for
+from pz_dataset.untrusted import (
+    ALLOWED_COMPRESSORS,
+    UntrustedInputError,
+    decode_chunk,
+    load_json,
+    read_no_follow,
+)
 
 #: Arrays up to this size in one chunk stay decoded in the reader cache [bytes].
 SMALL_ARRAY_BYTES = 4096
+#: the largest array ``zarr.json`` read [bytes] (the writer's are under 2 kB)
+MAX_ARRAY_META_BYTES = 1 << 16
 
 _DTYPES = {"bool": "|b1", "uint8": "|u1", "uint16": "<u2", "int32": "<i4", "float32": "<f4",
            "int64": "<i8", "float64": "<f8", "uint32": "<u4", "int16": "<i2", "int8": "|i1"}
 
 
-class UnsupportedLayout(Exception):
-    """The array uses a zarr feature the direct reader does not implement."""
+class UnsupportedLayout(ValueError):
+    """The array's ``zarr.json`` is unreadable or uses a zarr feature outside the
+    subset the toolkit writes and reads (another codec, grid or key encoding)."""
 
 
 class ArrayMismatch(ValueError):
@@ -56,6 +75,10 @@ class ArrayMismatch(ValueError):
 class ChunkError(ValueError):
     """A chunk file is missing, fails its checksum or decodes to the wrong size."""
 
+
+#: bytes a compressed chunk may hold beyond its decoded size and 1/64 of it (headers)
+_MAX_OVERHEAD = 1024
+_CLOEXEC = getattr(os, "O_CLOEXEC", 0)
 
 #: what a caller expects of an array: (dtype, shape)
 Expect = tuple[np.dtype, tuple[int, ...]]
@@ -72,60 +95,38 @@ def check_array(path: str, dtype: np.dtype, shape: tuple[int, ...],
                             f"schema say {np.dtype(want_dtype)} {tuple(want_shape)}")
 
 
-def _strip_crc32c(raw: Any) -> memoryview:
-    """The payload of a chunk that ends with its CRC-32C (little-endian), checked."""
-    view = memoryview(raw)
-    if len(view) < 4:
-        raise ChunkError("chunk shorter than its crc32c checksum")
-    body = view[:-4]
-    if google_crc32c.value(body) != struct.unpack("<I", view[-4:])[0]:
-        raise ChunkError("crc32c checksum mismatch (the chunk's bytes are damaged)")
-    return body
-
-
 class ArrayChunks:
     """One zarr v3 array read chunk by chunk through fsspec."""
 
     def __init__(self, loc: Location, path: str, expect: Expect | None = None):
         self.loc = loc
         self.path = path  # relative to the dataset root
-        meta = json.loads(loc.fs.cat_file(loc.join(path, "zarr.json")))
-        if meta.get("zarr_format") != 3 or meta.get("node_type") != "array":
-            raise UnsupportedLayout(f"{path}: not a zarr v3 array")
-        grid = meta["chunk_grid"]
-        if grid.get("name") != "regular":
-            raise UnsupportedLayout(f"{path}: chunk grid {grid.get('name')}")
-        enc = meta["chunk_key_encoding"]
-        separator = enc.get("configuration", {}).get("separator", "/")
-        if enc.get("name") != "default" or separator != "/":
-            raise UnsupportedLayout(f"{path}: chunk key encoding {enc}")
-        if meta["data_type"] not in _DTYPES:
-            raise UnsupportedLayout(f"{path}: data type {meta['data_type']}")
-        self.dtype = np.dtype(_DTYPES[meta["data_type"]])
-        self.shape = tuple(meta["shape"])
-        check_array(path, self.dtype, self.shape, expect)
-        self.chunks = tuple(grid["configuration"]["chunk_shape"])
-        codecs = meta["codecs"]
-        if not codecs or codecs[0]["name"] != "bytes":
-            raise UnsupportedLayout(f"{path}: first codec is not 'bytes'")
-        endian = codecs[0].get("configuration", {}).get("endian", "little")
-        if endian != "little" and self.dtype.itemsize > 1:
-            raise UnsupportedLayout(f"{path}: big-endian data")
-        self._decoders = []  # plain functions: the codec classes add per-call checks
-        for c in codecs[1:]:
-            if c["name"] == "blosc":
-                self._decoders.append(numcodecs.blosc.decompress)
-            elif c["name"] == "zstd":
-                self._decoders.append(numcodecs.zstd.decompress)
-            elif c["name"] == "gzip":
-                self._decoders.append(numcodecs.GZip().decode)
-            elif c["name"] == "crc32c" and c is codecs[-1]:
-                self._decoders.append(_strip_crc32c)
+        where = f"{path}/zarr.json"
+        try:
+            if loc.is_local:
+                raw = read_no_follow(loc.root, where, MAX_ARRAY_META_BYTES)
             else:
-                raise UnsupportedLayout(f"{path}: codec {c['name']}")
-        self._decoders.reverse()
+                raw = loc.fs.cat_file(loc.join(where), start=0, end=MAX_ARRAY_META_BYTES + 1)
+                if len(raw) > MAX_ARRAY_META_BYTES:
+                    raise UnsupportedLayout(f"{where}: more than {MAX_ARRAY_META_BYTES:,} "
+                                            "bytes")
+            meta = load_json(raw, where)
+        except FileNotFoundError:
+            raise ChunkError(f"{where} is missing") from None
+        except UntrustedInputError as exc:
+            raise UnsupportedLayout(str(exc)) from None
+        if not isinstance(meta, dict) or meta.get("zarr_format") != 3 \
+                or meta.get("node_type") != "array":
+            raise UnsupportedLayout(f"{path}: not a zarr v3 array")
+        self.dtype, self.shape, self.chunks, names = _layout(path, meta)
+        check_array(path, self.dtype, self.shape, expect)
+        self._codecs = names
         self._nbytes = math.prod(self.chunks) * self.dtype.itemsize
+        # what a compressed chunk may store at most: raw blocks plus headers
+        self._max_stored = self._nbytes + self._nbytes // 64 + _MAX_OVERHEAD
         self._prefix = loc.join(path, "c") + "/"
+        self._root_real = os.path.realpath(loc.root) if loc.is_local else ""
+        self._checked_dirs: set[str] = set()
         # a tiny single-chunk array (K, cond_tracks, ...) is kept once decoded
         self._keep = self._nbytes <= SMALL_ARRAY_BYTES and self.chunks == self.shape
         self._kept: np.ndarray | None = None
@@ -137,25 +138,41 @@ class ArrayChunks:
         key = self._prefix + "/".join(map(str, coords))
         try:
             if self.loc.is_local:  # plain open(): a tenth of fsspec's per-call cost
-                with open(key, "rb") as f:
-                    raw: Any = f.read()
+                self._check_dir(key.rsplit("/", 1)[0])
+                fd = os.open(key, os.O_RDONLY | os.O_NOFOLLOW | _CLOEXEC)
+                with open(fd, "rb") as f:
+                    raw: Any = f.read(self._max_stored + 1)
             else:
-                raw = self.loc.fs.cat_file(key)
+                raw = self.loc.fs.cat_file(key, start=0, end=self._max_stored + 1)
         except FileNotFoundError:  # the writer writes every chunk: a missing one is damage
             raise ChunkError(f"chunk {key} is missing") from None
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise ChunkError(f"chunk {key} is a symbolic link (links are not "
+                                 "followed)") from None
+            raise
+        if len(raw) > self._max_stored:
+            raise ChunkError(f"{key}: more than {self._max_stored:,} bytes stored for a "
+                             f"chunk of {self._nbytes:,}")
         try:
-            for decode in self._decoders:
-                raw = decode(raw)
-        except ChunkError as exc:
-            raise ChunkError(f"{key}: {exc}") from None
-        except Exception as exc:  # a damaged compressed stream, whatever the codec says
-            raise ChunkError(f"{key}: cannot decode ({type(exc).__name__}: {exc})") from exc
-        if len(raw) != self._nbytes:
-            raise ChunkError(f"{key}: decoded {len(raw)} bytes, expected {self._nbytes}")
-        out = np.frombuffer(raw, dtype=self.dtype).reshape(self.chunks)
+            data = decode_chunk(raw, self._codecs, self._nbytes, key)
+        except UntrustedInputError as exc:
+            raise ChunkError(str(exc)) from None
+        out = np.frombuffer(data, dtype=self.dtype).reshape(self.chunks)
+        out.flags.writeable = False  # may be the kept chunk: shared, never written
         if self._keep:
             self._kept = out
         return out
+
+    def _check_dir(self, folder: str) -> None:
+        """Refuse a chunk folder reached through a symbolic link (once per folder)."""
+        if folder in self._checked_dirs:
+            return
+        rel = folder[len(self.loc.root):].lstrip("/")
+        if os.path.realpath(folder) != os.path.join(self._root_real, rel):
+            raise ChunkError(f"{rel}: reached through a symbolic link (links in a dataset "
+                             "are not followed)")
+        self._checked_dirs.add(folder)
 
     def read(self, selection: tuple[slice, ...], out: np.ndarray | None = None) -> np.ndarray:
         """Basic slicing (step 1, one slice per dimension, missing ones = all).
@@ -211,29 +228,52 @@ class ArrayChunks:
         return out
 
 
-class _ZarrFallback:
-    """zarr-python for a layout the direct reader does not implement, with the same
-    checks: the expected dtype and shape, and every chunk file present."""
+def _layout(path: str, meta: dict[str, Any]
+            ) -> tuple[np.dtype, tuple[int, ...], tuple[int, ...], list[str]]:
+    """dtype, shape, chunk shape and codec names of an array's ``zarr.json``, or
+    :class:`UnsupportedLayout` naming what is outside the subset read."""
+    dtype_name = meta.get("data_type")
+    if not isinstance(dtype_name, str) or dtype_name not in _DTYPES:
+        raise UnsupportedLayout(f"{path}: data type {dtype_name!r}")
+    dtype = np.dtype(_DTYPES[dtype_name])
+    shape, grid = meta.get("shape"), meta.get("chunk_grid")
+    if not _ints(shape):
+        raise UnsupportedLayout(f"{path}: shape {shape!r} is not a list of sizes")
+    chunks = (grid.get("configuration") or {}).get("chunk_shape") \
+        if isinstance(grid, dict) and isinstance(grid.get("configuration"), dict) else None
+    if not isinstance(grid, dict) or grid.get("name") != "regular" or not _ints(chunks) \
+            or len(chunks) != len(shape):
+        raise UnsupportedLayout(f"{path}: chunk grid {grid!r} (a regular grid is read)")
+    if not all(1 <= c <= max(s, 1) for c, s in zip(chunks, shape, strict=True)):
+        raise UnsupportedLayout(f"{path}: chunk shape {chunks} is not 1..the array's "
+                                f"extent {shape}")
+    if meta.get("storage_transformers"):
+        raise UnsupportedLayout(f"{path}: storage transformers")
+    enc = meta.get("chunk_key_encoding")
+    conf = enc.get("configuration") if isinstance(enc, dict) else None
+    separator = conf.get("separator", "/") if isinstance(conf, dict) else "/"
+    if not isinstance(enc, dict) or enc.get("name") != "default" or separator != "/":
+        raise UnsupportedLayout(f"{path}: chunk key encoding {enc!r}")
+    codecs = meta.get("codecs")
+    if not isinstance(codecs, list) or not codecs \
+            or not all(isinstance(c, dict) for c in codecs) or codecs[0].get("name") != "bytes":
+        raise UnsupportedLayout(f"{path}: first codec is not 'bytes'")
+    first = codecs[0].get("configuration")
+    endian = first.get("endian", "little") if isinstance(first, dict) else "little"
+    if endian != "little" and dtype.itemsize > 1:
+        raise UnsupportedLayout(f"{path}: big-endian data")
+    names = [c.get("name") for c in codecs[1:]]
+    body = names[:-1] if names and names[-1] == "crc32c" else names
+    if len(body) > 1 or any(n not in ALLOWED_COMPRESSORS for n in body):
+        raise UnsupportedLayout(f"{path}: codecs {['bytes', *names]} (read: 'bytes', then at "
+                                f"most one of {', '.join(ALLOWED_COMPRESSORS)}, then "
+                                "optionally 'crc32c')")
+    return dtype, tuple(shape), tuple(chunks), names
 
-    def __init__(self, loc: Location, path: str, expect: Expect | None = None):
-        shard, rest = path.split("/", 1)[1].split("/", 1)
-        group = zarr.open_group(store_for(loc, "shards", shard, read_only=True), mode="r")
-        self._arr = group[rest]
-        self.shape = self._arr.shape
-        self.dtype = self._arr.dtype
-        check_array(path, self._arr.dtype, self.shape, expect)
-        expected = self._arr.nchunks
-        found = sum(1 for p in loc.fs.find(loc.join(path))
-                    if not p.rstrip("/").endswith("zarr.json"))
-        if found < expected:
-            raise ChunkError(f"{path}: {expected - found} of {expected} chunk files missing")
 
-    def read(self, selection: tuple[slice, ...], out: np.ndarray | None = None) -> np.ndarray:
-        data = np.asarray(self._arr[selection])
-        if out is None:
-            return data
-        out[...] = data
-        return out
+def _ints(value: Any) -> bool:
+    return isinstance(value, list) and all(
+        isinstance(v, int) and not isinstance(v, bool) and 0 <= v < (1 << 40) for v in value)
 
 
 class ChunkCache:
@@ -255,16 +295,13 @@ class ChunkCache:
         self.loc = loc
         self.max_arrays = max_arrays
         self._expect = expect
-        self._readers: OrderedDict[str, ArrayChunks | _ZarrFallback] = OrderedDict()
+        self._readers: OrderedDict[str, ArrayChunks] = OrderedDict()
 
-    def array(self, path: str) -> ArrayChunks | _ZarrFallback:
+    def array(self, path: str) -> ArrayChunks:
         r = self._readers.get(path)
         if r is None:
             expect = self._expect(path) if self._expect is not None else None
-            try:
-                r = ArrayChunks(self.loc, path, expect)
-            except UnsupportedLayout:
-                r = _ZarrFallback(self.loc, path, expect)
+            r = ArrayChunks(self.loc, path, expect)
             self._readers[path] = r
             if len(self._readers) > self.max_arrays:
                 self._readers.popitem(last=False)

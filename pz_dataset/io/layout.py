@@ -35,6 +35,8 @@ import fsspec
 from fsspec.implementations.local import LocalFileSystem
 
 from pz_dataset.files import TMP_PREFIX, write_bytes_atomic
+from pz_dataset.io.errors import DatasetFormatError
+from pz_dataset.untrusted import UntrustedInputError, read_no_follow
 
 INFO_FILE = "info.json"
 MANIFEST_FILE = "manifest.jsonl"
@@ -43,6 +45,8 @@ CARD_FILE = "README.md"
 SHARDS_DIR = "shards"
 SHARD_SUFFIX = ".zarr"
 EPISODES_GROUP = "episodes"
+#: the largest metadata file read whole (manifest, info, stats, a shard's zarr.json)
+MAX_METADATA_BYTES = 1 << 30
 
 def shard_name(writer_tag: str, index: int) -> str:
     """Final name of a shard, e.g. ``w0-000003.zarr``."""
@@ -81,9 +85,49 @@ class Location:
     def exists(self, *parts: str) -> bool:
         return self.fs.exists(self.join(*parts))
 
-    def read_text(self, *parts: str) -> str:
+    def read_bytes(self, *parts: str, max_bytes: int = MAX_METADATA_BYTES) -> bytes:
+        """A metadata file's bytes, at most ``max_bytes``. On a local disk the file
+        must be a regular file reached without a symbolic link below the root
+        (:func:`pz_dataset.untrusted.read_no_follow`).
+
+        Raises:
+            FileNotFoundError: nothing there. DatasetFormatError: a link, not a
+                regular file, or larger than ``max_bytes``.
+        """
+        rel = "/".join(parts)
+        if self.is_local:
+            try:
+                return read_no_follow(self.root, rel, max_bytes)
+            except UntrustedInputError as exc:
+                raise DatasetFormatError(f"{self.url}/{exc}") from None
         with self.fs.open(self.join(*parts), "rb") as f:
-            return f.read().decode("utf-8")
+            data = f.read(max_bytes + 1)
+        if len(data) > max_bytes:
+            raise DatasetFormatError(f"{self.url}/{rel}: more than {max_bytes:,} bytes")
+        return data
+
+    def read_text(self, *parts: str) -> str:
+        """A metadata file as UTF-8 text (:meth:`read_bytes`'s rules)."""
+        data = self.read_bytes(*parts)
+        try:
+            return data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise DatasetFormatError(f"{self.url}/{'/'.join(parts)}: not UTF-8 text "
+                                     f"({exc.reason} at byte {exc.start})") from None
+
+    def is_link(self, *parts: str) -> bool:
+        """Whether a local path under the root is a symbolic link (never on object
+        stores, which have none)."""
+        return self.is_local and os.path.islink(self.join(*parts))
+
+    def remove(self, *parts: str) -> None:
+        """Delete a file or folder under the root; a symbolic link is removed itself,
+        never what it points to."""
+        path = self.join(*parts)
+        if self.is_link(*parts):
+            os.unlink(path)
+        else:
+            self.fs.rm(path, recursive=True)
 
     def write_text_atomic(self, text: str, *parts: str) -> None:
         """Write a file so that readers see the old or the new content, never half."""

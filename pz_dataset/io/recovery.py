@@ -8,7 +8,6 @@ when a writer stopped before it refreshed them, or when they were damaged.
 
 from __future__ import annotations
 
-import json
 import logging
 from collections.abc import Iterable
 from typing import Any
@@ -17,6 +16,7 @@ from pz_dataset.io.errors import DatasetFormatError
 from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR, Location, episode_path
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.metadata import check_format_version, config_key
+from pz_dataset.untrusted import MalformedJSON, load_json
 
 log = logging.getLogger(__name__)
 
@@ -27,10 +27,12 @@ def _attributes(loc: Location, *parts: str) -> dict[str, Any]:
     """The ``attributes`` of a zarr v3 node's ``zarr.json`` (read as plain JSON)."""
     where = loc.join(*parts, "zarr.json")
     try:
-        node = json.loads(loc.fs.cat_file(where))
+        node = load_json(loc.read_bytes(*parts, "zarr.json"), where)
     except FileNotFoundError:
         raise DatasetFormatError(f"{where}: missing") from None
-    except (OSError, ValueError) as exc:
+    except MalformedJSON as exc:
+        raise DatasetFormatError(str(exc)) from None
+    except OSError as exc:
         raise DatasetFormatError(f"{where}: unreadable ({exc})") from exc
     attrs = node.get("attributes") if isinstance(node, dict) else None
     return attrs if isinstance(attrs, dict) else {}
@@ -119,23 +121,37 @@ def remove_orphan_groups(loc: Location, names: Iterable[str]) -> int:
     """Delete the unlisted episode groups of the given shards; returns how many."""
     removed = 0
     for name in names:
+        if loc.is_link(SHARDS_DIR, name) or loc.is_link(SHARDS_DIR, name, EPISODES_GROUP):
+            log.warning("shard %s: a symbolic link on the way to its episode groups; "
+                        "nothing removed from it (links are not followed)", name)
+            continue
         try:
             listed = {e.episode_id for e in shard_entries(loc, name)}
         except DatasetFormatError as exc:
             log.warning("%s", exc)
             continue
         for orphan in orphan_groups(loc, name, listed):
+            link = loc.is_link(SHARDS_DIR, name, episode_path(orphan))
             log.warning("removing unlisted episode group %s of shard %s (an interrupted "
-                        "write)", orphan, name)
-            loc.fs.rm(loc.join(SHARDS_DIR, name, episode_path(orphan)), recursive=True)
+                        "write)%s", orphan, name, "; a symbolic link: only the link" if link
+                        else "")
+            loc.remove(SHARDS_DIR, name, episode_path(orphan))
             removed += 1
     return removed
+
+
+def shard_pz_attributes(loc: Location, name: str) -> dict[str, Any]:
+    """A shard's ``attrs["pz"]`` ({} when it has none): its entries, and the
+    per-episode ``episode_stats`` and ``episode_rejections`` it keeps (episode id ->
+    stats.json-shaped object / generator -> reason -> count; absent in shards
+    written before they were kept)."""
+    attrs = _attributes(loc, SHARDS_DIR, name).get(SHARD_ATTR)
+    return attrs if isinstance(attrs, dict) else {}
 
 
 def shard_episode_stats(loc: Location, name: str) -> dict[str, Any]:
     """The per-episode statistics a shard keeps in its attributes
     (``attrs["pz"]["episode_stats"]``: episode id -> stats.json-shaped object);
     {} for a shard written before they were kept."""
-    attrs = _attributes(loc, SHARDS_DIR, name).get(SHARD_ATTR)
-    stats = attrs.get("episode_stats") if isinstance(attrs, dict) else None
+    stats = shard_pz_attributes(loc, name).get("episode_stats")
     return stats if isinstance(stats, dict) else {}

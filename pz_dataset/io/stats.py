@@ -16,11 +16,18 @@ episode sizes ``T``, ``N``, ``H``, ``W``, ``Na``, ``G`` (one value per episode).
 
 How it stays cheap: the writer reduces each episode to its own statistics while
 the episode is in memory (:func:`episode_stats`), keeps them in the shard's
-attributes (``attrs["pz"]["episode_stats"]``, next to the entries) and merges them
-into the dataset's totals (:func:`merge`, the parallel mean and variance formula
-that LeRobot's ``aggregate_stats`` uses), so ``stats.json`` is rewritten at every
+attributes (``attrs["pz"]["episode_stats"]``, next to the entries) and adds them
+to the dataset's totals (:class:`Totals`), so ``stats.json`` is rewritten at every
 commit without reading any array. ``pz repair`` recomputes it from the shards'
 per-episode statistics (from the arrays, for episodes whose shard has none).
+
+How it stays reproducible: :class:`Totals` adds the episodes' statistics in exact
+arithmetic (every float is a dyadic rational; sums of them are kept as integers
+scaled by 2**:data:`SCALE_BITS`), so the totals, and the bytes of ``stats.json``,
+do not depend on the order in which episodes were committed: one process or many,
+interrupted and resumed or not. Means and variances are rounded to float64 once,
+when the file is written. (The pairwise formula of Chan et al., which LeRobot's
+``aggregate_stats`` uses, rounds at every merge, so its last bits follow the order.)
 
 The size features can be checked against the manifest without reading anything
 else (:func:`check_against_entries`): that is what ``pz validate`` does.
@@ -31,6 +38,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Iterable, Mapping
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -38,10 +46,15 @@ import numpy as np
 from pz_dataset.episode import Episode
 from pz_dataset.io.errors import DatasetFormatError
 from pz_dataset.io.manifest import DIMENSIONS, ManifestEntry
+from pz_dataset.untrusted import MalformedJSON, load_json
 
-__all__ = ["STATS_FEATURES", "STAT_KEYS", "Moments", "aggregate", "check_against_entries",
-           "episode_stats", "from_json", "merge", "parse_stats", "stats_from_entries",
-           "to_json"]
+__all__ = ["SCALE_BITS", "STATS_FEATURES", "STAT_KEYS", "Moments", "Totals", "aggregate",
+           "check_against_entries", "episode_stats", "from_json", "merge", "parse_stats",
+           "stats_from_entries", "to_json"]
+
+#: exact sums are integers in units of 2**-SCALE_BITS: the square of the smallest
+#: float64 (2**-1074) is 2**-2148, so every sum of values and of squares is exact
+SCALE_BITS = 2200
 
 #: the keys of every feature's statistics, in LeRobot's order
 STAT_KEYS = ("min", "max", "mean", "std", "count")
@@ -160,11 +173,81 @@ def merge(total: dict[str, Moments], stats: Mapping[str, Mapping[str, Any]],
 
 
 def aggregate(stats: Iterable[Mapping[str, Mapping[str, Any]]]) -> dict[str, Moments]:
-    """The totals of many episodes' statistics."""
-    total: dict[str, Moments] = {}
+    """The totals of many episodes' statistics, in any order (:class:`Totals`)."""
+    total = Totals()
     for s in stats:
-        merge(total, s)
-    return total
+        total.add(s)
+    return total.moments()
+
+
+def _scaled(x: float) -> tuple[int, int]:
+    """``x`` and ``x**2`` exactly, as integers in units of 2**-SCALE_BITS."""
+    num, den = float(x).as_integer_ratio()  # den is a power of two
+    k = den.bit_length() - 1
+    return num << (SCALE_BITS - k), (num * num) << (SCALE_BITS - 2 * k)
+
+
+class _Exact:
+    """Exact sums of one feature: count, sum of values and of squares per component
+    (scaled integers), min and max."""
+
+    __slots__ = ("count", "hi", "lo", "s1", "s2")
+
+    def __init__(self, width: int):
+        self.count = 0
+        self.s1 = [0] * width
+        self.s2 = [0] * width
+        self.lo = [math.inf] * width
+        self.hi = [-math.inf] * width
+
+    def add(self, parsed: Mapping[str, Any]) -> None:
+        n = parsed["count"]
+        self.count += n
+        for c, (mean, std, lo, hi) in enumerate(zip(parsed["mean"], parsed["std"],
+                                                     parsed["min"], parsed["max"], strict=True)):
+            m1, m2 = _scaled(mean)
+            _, v = _scaled(std)
+            self.s1[c] += n * m1
+            self.s2[c] += n * (m2 + v)  # n (mean^2 + std^2) = the sum of squares
+            self.lo[c] = min(self.lo[c], float(lo))
+            self.hi[c] = max(self.hi[c], float(hi))
+
+    def moments(self) -> Moments:
+        n, scale = self.count, 1 << SCALE_BITS
+        mean = [float(Fraction(s1, n * scale)) for s1 in self.s1]
+        # M2 = S2 - S1^2 / n, exactly (>= 0: it is the sum of squared deviations)
+        m2 = [float(Fraction(s2 * n * scale - s1 * s1, n * scale * scale))
+              for s1, s2 in zip(self.s1, self.s2, strict=True)]
+        return Moments(n, mean, m2, self.lo, self.hi)
+
+
+class Totals:
+    """The statistics of many episodes, added in exact arithmetic: the result does
+    not depend on the order of :meth:`add` calls (see the module's docstring)."""
+
+    def __init__(self) -> None:
+        self._features: dict[str, _Exact] = {}
+
+    def add(self, stats: Mapping[str, Mapping[str, Any]], where: str = "episode stats") -> None:
+        """Add one episode's statistics (stats.json's shape); unknown features are
+        ignored.
+
+        Raises:
+            DatasetFormatError: a feature that is not well formed (``where`` named).
+        """
+        if not isinstance(stats, Mapping):
+            raise DatasetFormatError(f"{where}: not a JSON object")
+        parsed = {name: _check_feature(d, WIDTHS[name], f"{where}: {name}")
+                  for name, d in stats.items() if name in WIDTHS}
+        for name, p in parsed.items():  # all checked first: a bad one adds nothing
+            self._features.setdefault(name, _Exact(WIDTHS[name])).add(p)
+
+    def moments(self) -> dict[str, Moments]:
+        """Each feature's moments, rounded to float64, in :data:`STATS_FEATURES` order."""
+        return {k: self._features[k].moments() for k in STATS_FEATURES if k in self._features}
+
+    def __bool__(self) -> bool:
+        return bool(self._features)
 
 
 def to_json(total: Mapping[str, Moments]) -> str:
@@ -173,16 +256,14 @@ def to_json(total: Mapping[str, Moments]) -> str:
     return json.dumps(body, indent=2, allow_nan=False) + "\n"
 
 
-def from_json(text: str, where: str) -> dict[str, Moments]:
-    """Parse ``stats.json``; raises :class:`DatasetFormatError` naming what is wrong."""
-    return parse_stats(_loads(text, where), where)
-
-
-def _loads(text: str, where: str) -> Any:
+def from_json(text: str | bytes, where: str) -> dict[str, Moments]:
+    """Parse ``stats.json`` (untrusted: :func:`pz_dataset.untrusted.load_json`);
+    raises :class:`DatasetFormatError` naming what is wrong."""
     try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise DatasetFormatError(f"{where}: not valid JSON ({exc})") from exc
+        raw = load_json(text, where)
+    except MalformedJSON as exc:
+        raise DatasetFormatError(str(exc)) from None
+    return parse_stats(raw, where)
 
 
 def parse_stats(raw: Any, where: str) -> dict[str, Moments]:

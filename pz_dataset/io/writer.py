@@ -1,10 +1,14 @@
-"""Crash-safe, resumable writer of zarr v3 shards and the dataset manifest."""
+"""Crash-safe, resumable, reproducible writer of zarr v3 shards and the dataset manifest."""
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
+import re
+import stat
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -12,7 +16,7 @@ import zarr
 
 from pz_dataset.episode import Episode
 from pz_dataset.io import stats as feature_stats
-from pz_dataset.io.card import card_revision, render_card
+from pz_dataset.io.card import card_fingerprint, render_card
 from pz_dataset.io.errors import DatasetFormatError as _FormatError
 from pz_dataset.io.layout import (
     CARD_FILE,
@@ -34,8 +38,8 @@ from pz_dataset.io.metadata import (
     DatasetInfo,
     FormatVersionError,
     creation_facts,
+    fingerprint,
     manifest_text,
-    now_iso,
     read_info,
     read_manifest,
     summarize,
@@ -47,7 +51,7 @@ from pz_dataset.io.recovery import (
     generator_configs,
     remove_orphan_groups,
     shard_entries,
-    shard_episode_stats,
+    shard_pz_attributes,
     unique_entries,
 )
 from pz_dataset.io.zarr_store import checksum_codec, compressor_for, store_for
@@ -58,6 +62,15 @@ log = logging.getLogger(__name__)
 
 class ChecksumMismatchError(RuntimeError):
     """An episode's content is not the content its checksum says (nothing was committed)."""
+
+
+class UnsafeFolderError(DatasetFormatError):
+    """A dataset folder holds a symbolic link (or a special file) where a writer would
+    follow it: the lock file, ``shards/``, a shard or an episode group."""
+
+
+#: generator -> quality-gate reason -> count (``info.json``'s ``rejections``)
+Rejections = dict[str, dict[str, int]]
 
 
 class DatasetWriter:
@@ -71,8 +84,18 @@ class DatasetWriter:
     - ``manifest.jsonl`` and ``info.json`` are replaced whole after each shard,
       then ``stats.json`` and the ``README.md`` card: each episode's statistics
       are computed once, while it is in memory, kept in its shard's attributes
-      and merged into the totals (:mod:`pz_dataset.io.stats`), so no array is
+      and added to the totals (:mod:`pz_dataset.io.stats`), so no array is
       read back;
+    - the same episodes give the same dataset: the manifest lists them in
+      episode-id order, and ``info.json``, ``stats.json`` and the card depend on
+      the listed episodes only (exact statistics, no times, no revision counters,
+      rejections counted per episode and kept in the shards), whatever the number
+      of worker processes, shards and interruptions; ``info.json``'s
+      ``fingerprint`` (:func:`~pz_dataset.io.metadata.fingerprint`) names them;
+    - no link is followed: the lock file, ``shards/`` and the shards and episode
+      groups a writer would enter or delete must not be symbolic links
+      (:class:`UnsafeFolderError`); a ``.tmp-`` entry that is a link is removed
+      itself, never its target;
     - opening a writer on an existing folder resumes it: complete shards that
       a killed writer renamed but did not list are adopted, abandoned ``.tmp-``
       shards are deleted, an ``info.json`` older than the manifest is rebuilt
@@ -112,22 +135,27 @@ class DatasetWriter:
         self.episodes_per_shard = episodes_per_shard
         self.max_shard_bytes = max_shard_bytes
         self.writer_tag = writer_tag
+        _refuse_links(self.loc, SHARDS_DIR, LOCK_FILE)
         self.loc.fs.makedirs(self.loc.join(SHARDS_DIR), exist_ok=True)
         self._lock = _acquire_lock(self.loc)
         #: what opening the folder mended, by kind (``repair=True``)
         self.repairs: dict[str, int] = {}
+        #: exact totals of the listed episodes' statistics (stats.json), built from
+        #: the shards when first needed (:meth:`_ensure_totals`)
+        self._totals: feature_stats.Totals | None = None
         try:
             self._info = self._load_or_create_info(repair)
-            header, self._entries = read_manifest(self.loc)
-            self._revision = int(header.get("revision", 0))
+            header, entries = read_manifest(self.loc)
+            revision = header.get("revision", 0)
+            self._revision = revision if isinstance(revision, int) and revision >= 0 else 0
             if repair:
-                self._entries, dropped = unique_entries(self._entries)
+                entries, dropped = unique_entries(entries)
                 self.repairs["duplicate manifest lines"] = dropped
+            self._entries = sorted(entries, key=lambda e: e.episode_id)
             self._ids = {e.episode_id for e in self._entries}
             rewrite = self._recover(repair)
-            #: totals of the committed episodes' statistics (stats.json)
-            self._stats, derived_stale = self._load_stats(repair)
-            if rewrite:
+            derived_stale = self._derived_stale(repair)
+            if rewrite or entries != self._entries:
                 self._write_manifest_and_info()
             elif derived_stale:
                 self._write_derived()
@@ -140,6 +168,7 @@ class DatasetWriter:
         self._shard_root: zarr.Group | None = None
         self._shard_entries: list[ManifestEntry] = []
         self._shard_stats: dict[str, dict[str, Any]] = {}
+        self._shard_rejections: dict[str, Rejections] = {}
         self._shard_bytes = 0
         self._next_index = self._next_shard_index()
         self._closed = False
@@ -164,7 +193,8 @@ class DatasetWriter:
         return self._info
 
     def write(self, episode: Episode, *, checksum: str | None = None,
-              verify: bool = False) -> ManifestEntry:
+              verify: bool = False, rejections: Mapping[str, int] | None = None
+              ) -> ManifestEntry:
         """Write one episode into the open shard; returns its manifest entry.
 
         Args:
@@ -172,6 +202,9 @@ class DatasetWriter:
                 source's); checked before anything is written.
             verify: read the written group back and compare its checksum
                 before the episode is recorded (copies do).
+            rejections: the quality-gate rejections (reason -> count) of the
+                attempts that preceded this episode's accepted one; kept in the
+                shard and summed into ``info.json``'s ``rejections``.
 
         Raises:
             ValueError: the episode id is already in the dataset.
@@ -204,6 +237,8 @@ class DatasetWriter:
             stats = feature_stats.episode_stats(episode)
             self._shard_entries.append(entry)
             self._shard_stats[eid] = stats
+            if rejections:
+                self._shard_rejections[eid] = _episode_rejections(episode, rejections)
         except BaseException:
             remove_partial_group(self.loc, group_path)
             raise
@@ -242,23 +277,23 @@ class DatasetWriter:
             self._shard_root = None
             self._shard_tmp = self._shard_final = None
             self._shard_stats = {}
+            self._shard_rejections = {}
             return
-        self._shard_root.attrs[SHARD_ATTR] = {
-            "format_version": FORMAT_VERSION,
-            "shard": self._shard_final,
-            "entries": [e.to_dict() for e in self._shard_entries],
-            "episode_stats": self._shard_stats,
-        }
+        self._shard_root.attrs[SHARD_ATTR] = shard_attributes(
+            self._shard_final, self._shard_entries, self._shard_stats, self._shard_rejections)
         self.loc.rename_dir(self.loc.join(SHARDS_DIR, self._shard_tmp),
                             self.loc.join(SHARDS_DIR, self._shard_final))
         log.info("committed shard %s (%d episodes)", self._shard_final, len(self._shard_entries))
+        totals = self._ensure_totals()  # of the episodes listed before this shard
         self._entries.extend(self._shard_entries)
         for e in self._shard_entries:
-            feature_stats.merge(self._stats, self._shard_stats[e.episode_id], e.episode_id)
+            totals.add(self._shard_stats[e.episode_id], f"episode {e.episode_id}")
+            _add_rejections(self._info.rejections, self._shard_rejections.get(e.episode_id, {}))
         self._shard_root = None
         self._shard_tmp = self._shard_final = None
         self._shard_entries = []
         self._shard_stats = {}
+        self._shard_rejections = {}
         self._shard_bytes = 0
         self._write_manifest_and_info()
 
@@ -299,10 +334,11 @@ class DatasetWriter:
         if dup:
             raise DatasetFormatError(f"{self.loc.url}/{SHARDS_DIR}/{name}: holds episodes "
                                      f"already listed ({dup[0]}, ...)")
+        totals = self._ensure_totals()
         self._entries.extend(entries)
         self._ids.update(e.episode_id for e in entries)
         self._note_adopted_configs(name, entries)
-        self._merge_shard_stats(name, entries)
+        self._add_shard(name, entries, totals, self._info.rejections)
         self._write_manifest_and_info()
         log.info("adopted shard %s (%d episodes)", name, len(entries))
         return len(entries)
@@ -316,8 +352,8 @@ class DatasetWriter:
                     raise
                 log.warning("%s; rebuilding it from the manifest and the shards", exc)
                 self.repairs["info.json rebuilt"] = 1
+                # its fingerprint matches no manifest: rebuilt in _recover
                 info = DatasetInfo(created={**creation_facts(), "rebuilt_by_repair": True})
-                info.manifest_revision = -1  # stale: rebuilt in _recover
                 self.loc.write_text_atomic(info.to_json(), INFO_FILE)
                 return info
             if _minor(info.format_version) > _minor(FORMAT_VERSION):
@@ -332,7 +368,8 @@ class DatasetWriter:
         info = DatasetInfo(created=creation_facts())
         if self.loc.exists(MANIFEST_FILE):
             self.repairs["info.json rebuilt"] = 1
-            info.manifest_revision = -1
+        else:
+            info.fingerprint = fingerprint([])
         self.loc.write_text_atomic(info.to_json(), INFO_FILE)
         return info
 
@@ -347,14 +384,20 @@ class DatasetWriter:
         """
         for name in self.loc.listdir():
             if name.startswith(TMP_PREFIX):  # half-written manifest or info file
-                self.loc.fs.rm(self.loc.join(name))
+                self.loc.remove(name)
         listed = {e.shard for e in self._entries}
         adopted = 0
         for name in self.loc.listdir(SHARDS_DIR):
             path = self.loc.join(SHARDS_DIR, name)
             if name.startswith(TMP_PREFIX):
-                log.warning("removing unfinished shard %s", path)
-                self.loc.fs.rm(path, recursive=True)
+                log.warning("removing unfinished shard %s%s", path,
+                            " (a symbolic link: only the link)" if self.loc.is_link(
+                                SHARDS_DIR, name) else "")
+                self.loc.remove(SHARDS_DIR, name)
+            elif name.endswith(SHARD_SUFFIX) and name not in listed and self.loc.is_link(
+                    SHARDS_DIR, name):
+                log.warning("ignoring unlisted shard %s: a symbolic link (links in a dataset "
+                            "are not followed; pz validate names it)", path)
             elif name.endswith(SHARD_SUFFIX) and name not in listed and not self.loc.is_local:
                 log.warning("removing unlisted shard %s (not renamed atomically here)", path)
                 self.loc.fs.rm(path, recursive=True)
@@ -365,19 +408,23 @@ class DatasetWriter:
                     # a retried parallel task's first copy: the same episodes, listed
                     log.warning("removing unlisted shard %s: its %d episodes are listed in "
                                 "other shards with the same checksums", path, len(entries))
-                    self.loc.fs.rm(path, recursive=True)
+                    self.loc.remove(SHARDS_DIR, name)
                     continue
                 if len(new) != len(entries):
                     raise DatasetFormatError(
                         f"{path}: holds episodes already listed in another shard")
+                totals = self._ensure_totals()
                 self._entries.extend(new)
+                self._entries.sort(key=lambda e: e.episode_id)
                 self._ids.update(e.episode_id for e in new)
                 self._note_adopted_configs(name, new)
+                self._add_shard(name, new, totals, self._info.rejections)
                 adopted += len(new)
                 log.warning("adopted shard %s (%d episodes) missing from the manifest",
                             name, len(new))
-        stale = self._info.manifest_revision != self._revision
+        stale = not self._info_current()
         if stale or repair:
+            self._ensure_totals(rebuild=True)  # rejections too, from the shards
             # a writer stopped between the manifest and the info file (or the info
             # file was rebuilt): the configs of the episodes listed since are missing
             known = self._info.generator_configs
@@ -396,17 +443,22 @@ class DatasetWriter:
             self.repairs["shards adopted"] = adopted
         return bool(adopted or stale or (repair and any(self.repairs.values())))
 
-    def _load_stats(self, repair: bool) -> tuple[dict[str, feature_stats.Moments], bool]:
-        """The totals of the listed episodes' statistics, and whether stats.json
-        or the card must be rewritten: stats.json is trusted when it agrees with
-        the manifest (the size features and counts; see
-        :func:`pz_dataset.io.stats.check_against_entries`), else (and always
-        with ``repair``) recomputed from the shards."""
+    def _info_current(self) -> bool:
+        """Whether ``info.json`` describes the manifest as it is (its fingerprint)."""
+        if not self._entries and not self._info.fingerprint:
+            return True
+        return self._info.fingerprint == fingerprint(self._entries)
+
+    def _derived_stale(self, repair: bool) -> bool:
+        """Whether stats.json or the card must be rewritten: stats.json is trusted
+        when it agrees with the manifest (the size features and counts; see
+        :func:`pz_dataset.io.stats.check_against_entries`), the card when it names
+        the manifest's fingerprint; with ``repair`` both are always rewritten from
+        the shards, whatever the files hold."""
         problem = None
-        loaded: dict[str, feature_stats.Moments] = {}
         if self.loc.exists(STATS_FILE):
             try:
-                loaded = feature_stats.from_json(self.loc.read_text(STATS_FILE),
+                loaded = feature_stats.from_json(self.loc.read_bytes(STATS_FILE),
                                                  f"{self.loc.url}/{STATS_FILE}")
                 found = feature_stats.check_against_entries(loaded, self._entries)
                 problem = found[0] if found else None
@@ -414,44 +466,58 @@ class DatasetWriter:
                 problem = str(exc)
         elif self._entries:
             problem = "missing"
-        card_stale = (not self.loc.exists(CARD_FILE)
-                      or card_revision(self.loc.read_text(CARD_FILE)) != self._revision)
-        if problem is None and not repair:
-            return loaded, card_stale
+        try:
+            card = card_fingerprint(self.loc.read_text(CARD_FILE)) \
+                if self.loc.exists(CARD_FILE) else None
+        except _FormatError:
+            card = None
+        card_stale = card != fingerprint(self._entries)
         if problem is not None:
             log.warning("%s/%s: %s; recomputing it from the shards", self.loc.url, STATS_FILE,
                         problem)
             self.repairs["stats.json rebuilt"] = 1
-        total: dict[str, feature_stats.Moments] = {}
-        # shards in the order the manifest lists them (each shard's entries are
-        # contiguous there), so that a rebuild merges as the writer did
+        if problem is not None or (repair and card_stale):
+            self.repairs["README.md rewritten"] = 1
+        return repair or problem is not None or card_stale
+
+    def _ensure_totals(self, *, rebuild: bool = False) -> feature_stats.Totals:
+        """The exact totals of the listed episodes' statistics, read from their shards
+        once (and ``info.json``'s ``rejections`` recounted from the shards with them);
+        ``rebuild`` reads them again."""
+        if self._totals is not None and not rebuild:
+            return self._totals
+        totals = feature_stats.Totals()
+        rejections: Rejections = {}
         by_shard: dict[str, list[ManifestEntry]] = {}
         for e in self._entries:
             by_shard.setdefault(e.shard, []).append(e)
-        for name, listed in by_shard.items():
-            self._merge_shard_stats(name, listed, total)
-        if problem is not None or card_stale:
-            self.repairs["README.md rewritten"] = 1
-        return self._ordered(total), True
+        for name, listed in sorted(by_shard.items()):
+            self._add_shard(name, listed, totals, rejections)
+        if self._info.rejections and not rejections:
+            log.warning("%s: info.json's rejection counts were summed over runs by an older "
+                        "toolkit and cannot be recounted per episode; they are dropped",
+                        self.loc.url)
+        self._info.rejections = rejections
+        self._totals = totals
+        return totals
 
-    def _ordered(self, total: dict[str, feature_stats.Moments]
-                 ) -> dict[str, feature_stats.Moments]:
-        return {k: total[k] for k in feature_stats.STATS_FEATURES if k in total}
-
-    def _merge_shard_stats(self, name: str, entries: list[ManifestEntry],
-                           total: dict[str, feature_stats.Moments] | None = None) -> None:
-        """Merge the statistics of ``entries`` of shard ``name`` into ``total``
-        (the writer's totals by default): those the shard keeps, else computed
-        from the episode's arrays (shards written before they were kept)."""
+    def _add_shard(self, name: str, entries: list[ManifestEntry],
+                   totals: feature_stats.Totals, rejections: Rejections) -> None:
+        """Add the statistics and rejections of ``entries`` of shard ``name``: those the
+        shard keeps, else the statistics computed from the episode's arrays (shards
+        written before they were kept)."""
         from pz_dataset.io.reader import read_group_episode
 
-        total = self._stats if total is None else total
         try:
-            kept = shard_episode_stats(self.loc, name)
+            attrs = shard_pz_attributes(self.loc, name)
         except _FormatError as exc:  # validate names a damaged shard
             log.warning("%s", exc)
-            kept = {}
+            attrs = {}
+        kept = attrs.get("episode_stats") if isinstance(attrs.get("episode_stats"), dict) else {}
+        rejected = attrs.get("episode_rejections")
+        rejected = rejected if isinstance(rejected, dict) else {}
         for e in entries:
+            where = f"{name}: episode {e.episode_id}"
             stats = kept.get(e.episode_id)
             if stats is None:
                 try:
@@ -461,7 +527,11 @@ class DatasetWriter:
                     log.warning("cannot compute the statistics of episode %s: %s",
                                 e.episode_id, exc)
                     continue
-            feature_stats.merge(total, stats, f"{name}: episode {e.episode_id}")
+            try:
+                totals.add(stats, where)
+                _add_rejections(rejections, rejected.get(e.episode_id, {}), where)
+            except _FormatError as exc:  # damaged attributes: validate names them
+                log.warning("%s", exc)
 
     def _all_listed_same(self, entries: list[ManifestEntry]) -> bool:
         listed = {e.episode_id: e.checksum for e in self._entries}
@@ -475,9 +545,9 @@ class DatasetWriter:
         return shard_entries(self.loc, name)
 
     def _next_shard_index(self) -> int:
-        prefix = f"{self.writer_tag}-"
-        used = [int(n[len(prefix):len(prefix) + 6]) for n in self.loc.listdir(SHARDS_DIR)
-                if n.startswith(prefix) and n.endswith(SHARD_SUFFIX)]
+        pattern = re.compile(re.escape(self.writer_tag) + r"-(\d{6})" + re.escape(SHARD_SUFFIX))
+        used = [int(m.group(1)) for n in self.loc.listdir(SHARDS_DIR)
+                if (m := pattern.fullmatch(n))]
         return max(used, default=-1) + 1
 
     def _open_shard(self) -> None:
@@ -489,26 +559,76 @@ class DatasetWriter:
 
     def _write_manifest_and_info(self) -> None:
         self._revision += 1
+        self._entries.sort(key=lambda e: e.episode_id)
         self.loc.write_text_atomic(manifest_text(self._revision, self._entries), MANIFEST_FILE)
         info = self._info
         info.format_version = FORMAT_VERSION  # new episodes are written in this version
-        info.manifest_revision = self._revision
+        info.fingerprint = fingerprint(self._entries)
         info.counts, info.num_frames = summarize(self._entries)
         info.num_episodes = len(self._entries)
-        info.updated = now_iso()
         self.loc.write_text_atomic(info.to_json(), INFO_FILE)
         self._write_derived()
 
     def _write_derived(self) -> None:
         """Replace ``stats.json`` and the ``README.md`` card (after the manifest and
         the info file, which they are derived from)."""
-        self.loc.write_text_atomic(feature_stats.to_json(self._stats), STATS_FILE)
+        stats = self._ensure_totals().moments()
+        self.loc.write_text_atomic(feature_stats.to_json(stats), STATS_FILE)
         name = self.loc.root.rstrip("/").rsplit("/", 1)[-1] or "dataset"
-        self.loc.write_text_atomic(render_card(self._info, self._entries, self._stats,
-                                               name=name, revision=self._revision), CARD_FILE)
+        self.loc.write_text_atomic(
+            render_card(self._info, self._entries, stats, name=name,
+                        fingerprint=self._info.fingerprint or fingerprint(self._entries)),
+            CARD_FILE)
 
 
 LOCK_FILE = ".pz-writer.lock"
+
+
+def shard_attributes(name: str, entries: list[ManifestEntry], stats: dict[str, Any],
+                     rejections: dict[str, Rejections]) -> dict[str, Any]:
+    """A shard's ``attrs["pz"]``: its entries, and each episode's statistics and
+    rejections (docs/format.md, "Shards")."""
+    return {"format_version": FORMAT_VERSION, "shard": name,
+            "entries": [e.to_dict() for e in entries], "episode_stats": stats,
+            "episode_rejections": rejections}
+
+
+def _episode_rejections(episode: Episode, rejections: Mapping[str, int]) -> Rejections:
+    """One episode's rejections as kept in its shard: generator -> reason -> count."""
+    return {str(episode.meta["generator"]): {str(r): int(n) for r, n in
+                                              sorted(rejections.items()) if n}}
+
+
+def _add_rejections(total: Rejections, more: Any, where: str = "rejections") -> None:
+    """Add ``more`` (generator -> reason -> count, as read from a shard) to ``total``.
+
+    Raises:
+        DatasetFormatError: ``more`` is not of that shape (checked before adding).
+    """
+    if not isinstance(more, dict) or not all(
+            isinstance(g, str) and isinstance(rs, dict) and all(
+                isinstance(r, str) and isinstance(n, int) and not isinstance(n, bool)
+                and 0 <= n < (1 << 62) for r, n in rs.items())
+            for g, rs in more.items()):
+        raise DatasetFormatError(f"{where}: episode_rejections must map generator -> reason "
+                                 "-> count")
+    for g, rs in more.items():
+        counts = total.setdefault(g, {})
+        for r, n in rs.items():
+            counts[r] = counts.get(r, 0) + n
+
+
+def _refuse_links(loc: Location, *names: str) -> None:
+    """Raise :class:`UnsafeFolderError` if an entry of the dataset root a writer would
+    open or enter is a symbolic link (local folders; object stores have none)."""
+    for name in names:
+        if loc.is_link(name):
+            raise UnsafeFolderError(
+                f"{loc.join(name)} is a symbolic link; a writer follows no link inside a "
+                "dataset folder (remove the link, or give the real folder)")
+    shards = loc.join(SHARDS_DIR)
+    if loc.is_local and os.path.lexists(shards) and not os.path.isdir(shards):
+        raise UnsafeFolderError(f"{shards} is not a folder")
 
 
 def manifest_entry(episode: Episode, dims: dict[str, int], shard: str, checksum: str,
@@ -542,14 +662,18 @@ class ShardWriter:
         self.loc = Location(path)
         self.name = shard_name(tag, 0)
         self._tmp = tmp_shard_name(tag, 0)
+        _refuse_links(self.loc, SHARDS_DIR)
         self.loc.fs.makedirs(self.loc.join(SHARDS_DIR), exist_ok=True)
         store = store_for(self.loc, SHARDS_DIR, self._tmp, read_only=False)
         self._root = zarr.open_group(store, mode="w", zarr_format=3)
         self.entries: list[ManifestEntry] = []
         self._stats: dict[str, dict[str, Any]] = {}
+        self._rejections: dict[str, Rejections] = {}
 
-    def write(self, episode: Episode) -> ManifestEntry:
-        """Write one episode into the shard; returns its manifest entry."""
+    def write(self, episode: Episode, *, rejections: Mapping[str, int] | None = None
+              ) -> ManifestEntry:
+        """Write one episode into the shard; returns its manifest entry
+        (``rejections``: as :meth:`DatasetWriter.write`'s)."""
         episode.check_structure()
         dims = episode.dims
         checksum = episode.checksum()
@@ -560,6 +684,8 @@ class ShardWriter:
                                    self.loc.du(SHARDS_DIR, self._tmp,
                                                episode_path(episode.episode_id)))
             self._stats[episode.episode_id] = feature_stats.episode_stats(episode)
+            if rejections:
+                self._rejections[episode.episode_id] = _episode_rejections(episode, rejections)
         except BaseException:
             remove_partial_group(self.loc, group_path)
             raise
@@ -572,9 +698,8 @@ class ShardWriter:
         if not self.entries:
             self.abort()
             return None
-        self._root.attrs[SHARD_ATTR] = {"format_version": FORMAT_VERSION, "shard": self.name,
-                                        "entries": [e.to_dict() for e in self.entries],
-                                        "episode_stats": self._stats}
+        self._root.attrs[SHARD_ATTR] = shard_attributes(self.name, self.entries, self._stats,
+                                                        self._rejections)
         self.loc.rename_dir(self.loc.join(SHARDS_DIR, self._tmp),
                             self.loc.join(SHARDS_DIR, self.name))
         return self.name
@@ -645,7 +770,19 @@ def _acquire_lock(loc: Location):
         return None
     import fcntl
 
-    f = open(os.path.join(loc.root, LOCK_FILE), "a+")  # noqa: SIM115 (held until close)
+    path = os.path.join(loc.root, LOCK_FILE)
+    try:  # never through a link: O_NOFOLLOW, and it must be a regular file
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | getattr(os, "O_CLOEXEC", 0),
+                     0o644)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise UnsafeFolderError(f"{path} is a symbolic link; a writer follows no link "
+                                    "inside a dataset folder (remove it)") from None
+        raise
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise UnsafeFolderError(f"{path} is not a regular file (remove it)")
+    f = open(fd, "a+")  # noqa: SIM115 (held until close)
     try:
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
