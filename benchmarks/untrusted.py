@@ -270,6 +270,6 @@ def decode_chunk(raw: bytes, decoders: list[str], nbytes: int, where: str) -> by
     must be ``nbytes``; the size is known before anything is decompressed
     (:func:`pz_dataset.untrusted.decode_chunk`)."""
     try:
-        return _decode_chunk(raw, decoders, nbytes, where)
+        return bytes(_decode_chunk(raw, decoders, nbytes, where))
     except UntrustedInputError as exc:
         raise StoreError(str(exc)) from None

@@ -274,10 +274,11 @@ def read_no_follow(root: str | os.PathLike[str], rel: str, max_bytes: int) -> by
 # -- chunks --------------------------------------------------------------------------------
 
 def decode_chunk(raw: bytes | memoryview, decoders: list[str], nbytes: int,
-                 where: str) -> bytes:
+                 where: str) -> bytes | bytearray | memoryview:
     """Undo the codecs ``decoders`` (names in encoding order, after ``bytes``) of one
     chunk whose decoded size must be ``nbytes``; the size is checked before anything
-    is decompressed, so at most ``nbytes`` are ever allocated for the result.
+    is decompressed, so at most ``nbytes`` are ever allocated for the result. The
+    result is a buffer (``bytes``, ``bytearray`` or a ``memoryview`` of ``raw``).
 
     Raises:
         ChunkDecodeError: an unknown codec, a declared size other than ``nbytes``, a
@@ -298,7 +299,7 @@ def decode_chunk(raw: bytes | memoryview, decoders: list[str], nbytes: int,
                                    f"{', '.join(ALLOWED_COMPRESSORS)}, crc32c)")
     if len(data) != nbytes:
         raise ChunkDecodeError(f"{where}: decoded {len(data):,} bytes, expected {nbytes:,}")
-    return bytes(data)
+    return data  # a fresh buffer (or a view of ``raw`` when nothing was compressed)
 
 
 def _check_crc32c(data: bytes | memoryview, where: str) -> memoryview:
@@ -314,7 +315,7 @@ def _check_crc32c(data: bytes | memoryview, where: str) -> memoryview:
     return body
 
 
-def _blosc(data: bytes | memoryview, nbytes: int, where: str) -> bytearray:
+def _blosc(data: bytes | memoryview, nbytes: int, where: str) -> bytes:
     import numcodecs.blosc
 
     if len(data) < _BLOSC_HEADER:
@@ -324,12 +325,10 @@ def _blosc(data: bytes | memoryview, nbytes: int, where: str) -> bytearray:
         raise ChunkDecodeError(f"{where}: Blosc header declares {declared:,} bytes "
                                f"({cbytes:,} compressed); the chunk holds {nbytes:,} "
                                f"({len(data):,} stored)")
-    out = bytearray(nbytes)
-    try:
-        numcodecs.blosc.decompress(bytes(data), out)
+    try:  # Blosc allocates the header's size, checked above, and writes no more
+        return numcodecs.blosc.decompress(data)
     except Exception as exc:  # noqa: BLE001 - a corrupt stream, whatever the error type
         raise ChunkDecodeError(f"{where}: Blosc data corrupt ({exc})") from None
-    return out
 
 
 def zstd_content_size(data: bytes | memoryview) -> int | None:
@@ -354,9 +353,9 @@ def _zstd(data: bytes | memoryview, nbytes: int, where: str) -> bytearray:
         raise ChunkDecodeError(f"{where}: Zstandard frame declares "
                                f"{'no' if declared is None else f'{declared:,}'} content "
                                f"size; the chunk holds {nbytes:,} bytes")
-    out = bytearray(nbytes)
+    out = bytearray(nbytes)  # the destination bounds the output whatever the frames say
     try:
-        numcodecs.zstd.decompress(bytes(data), out)
+        numcodecs.zstd.decompress(data, out)
     except Exception as exc:  # noqa: BLE001
         raise ChunkDecodeError(f"{where}: Zstandard data corrupt ({exc})") from None
     return out

@@ -139,9 +139,7 @@ class ArrayChunks:
         try:
             if self.loc.is_local:  # plain open(): a tenth of fsspec's per-call cost
                 self._check_dir(key.rsplit("/", 1)[0])
-                fd = os.open(key, os.O_RDONLY | os.O_NOFOLLOW | _CLOEXEC)
-                with open(fd, "rb") as f:
-                    raw: Any = f.read(self._max_stored + 1)
+                raw: Any = _read_local(key, self._max_stored + 1)
             else:
                 raw = self.loc.fs.cat_file(key, start=0, end=self._max_stored + 1)
         except FileNotFoundError:  # the writer writes every chunk: a missing one is damage
@@ -226,6 +224,19 @@ class ArrayChunks:
                 dst.append(slice(lo - a, hi - a))
             out[tuple(dst)] = self.chunk(cc)[tuple(src)]
         return out
+
+
+def _read_local(path: str, limit: int) -> bytes:
+    """At most ``limit`` bytes of a local file, opened with ``O_NOFOLLOW`` (raw
+    ``os`` calls: a third of ``open()``'s cost for a small chunk)."""
+    fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | _CLOEXEC)
+    try:
+        data = os.read(fd, limit)
+        while len(data) < limit and (more := os.read(fd, limit - len(data))):
+            data += more
+        return data
+    finally:
+        os.close(fd)
 
 
 def _layout(path: str, meta: dict[str, Any]
