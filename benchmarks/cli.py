@@ -184,13 +184,12 @@ def _tapvid3d(args: argparse.Namespace) -> int:
 
 
 def _table(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
+    from benchmarks.results import load_results
     from benchmarks.tables import latex_table, markdown_table
 
-    results = [json.loads(Path(p).read_text()) for p in args.results]
     fmt = latex_table if args.format == "latex" else markdown_table
-    try:
+    try:  # every file checked before any is used (a bad one: its name and the key)
+        results = [load_results(p) for p in args.results]
         print_result(fmt(results, args.statistic))
     except ValueError as exc:
         log.error("%s", exc)

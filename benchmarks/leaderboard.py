@@ -1,7 +1,9 @@
 """A static HTML leaderboard of results files: ``pz bench leaderboard``.
 
 :func:`build_leaderboard` reads every results JSON of a folder (as
-``benchmarks.harness.run_model`` writes them) and writes, atomically::
+``benchmarks.harness.run_model`` writes them; each checked by
+:func:`benchmarks.results.load_results`, a bad one skipped with a warning) and
+writes, both or neither (see :func:`build_leaderboard`)::
 
     out_dir/
         index.html    # one self-contained page: inline CSS and JS, the data inline
@@ -33,13 +35,15 @@ from __future__ import annotations
 import html
 import json
 import logging
-import math
 import os
+import secrets
+import shutil
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from benchmarks.metrics import METRICS
+from benchmarks.results import ResultsFileError, load_results
 from benchmarks.stats import KIND, STATISTICS
 from benchmarks.tables import (
     RANK_COLUMN,
@@ -49,7 +53,7 @@ from benchmarks.tables import (
     table_data,
     units_sentence,
 )
-from pz_dataset.files import write_text_atomic
+from pz_dataset.files import TMP_PREFIX, atomic_path
 
 log = logging.getLogger(__name__)
 
@@ -70,35 +74,14 @@ _META = (("code", "Code", False), ("parameters", "Parameters", True),
 RANK_EM, ENTRY_EM, METRIC_EM = 3.5, 13.0, 5.2
 
 
-def _results_problem(obj: Any) -> str | None:
-    """Why ``obj`` is not a results dict, or None if it is one."""
-    if not isinstance(obj, dict):
-        return f"top level is {type(obj).__name__}, not an object"
-    for key in ("model", "summary", "num_scenes"):
-        if key not in obj:
-            return f"no {key!r} key"
-    if not isinstance(obj["model"], str):
-        return "'model' is not a string"
-    summary = obj["summary"]
-    if not isinstance(summary, dict) or not any(s in summary for s in STATISTICS):
-        return "'summary' holds none of the statistics " + ", ".join(STATISTICS)
-    for stat, metrics in summary.items():
-        if not isinstance(metrics, dict):
-            return f"summary[{stat!r}] is not an object"
-        for metric, groups in metrics.items():
-            if not isinstance(groups, dict):
-                return f"summary[{stat!r}][{metric!r}] is not an object"
-            for group, v in groups.items():
-                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                    return f"summary[{stat!r}][{metric!r}][{group!r}] is not a finite number"
-    return None
-
-
 def load_results_dir(results_dir: str | os.PathLike[str]) -> list[tuple[str, dict[str, Any]]]:
     """(file name, results dict) of every results JSON in a folder, by file name.
 
-    Files that are not JSON, or JSON that is not a results dict, are skipped with
-    a logged warning.
+    Each ``*.json`` is read by :func:`benchmarks.results.load_results`: a file that
+    is not JSON, not a results file, or holds a field of the wrong type or range
+    (a list where a number belongs, ``NaN``, nesting too deep, an integer beyond
+    64 bits), a link or a special file is skipped with a logged warning that names
+    it and the key. Temporary files of a writer (``.tmp-*``) are not read.
 
     Raises:
         FileNotFoundError: if ``results_dir`` is not a folder.
@@ -109,16 +92,12 @@ def load_results_dir(results_dir: str | os.PathLike[str]) -> list[tuple[str, dic
         raise FileNotFoundError(f"{folder}: no such folder")
     found = []
     for path in sorted(folder.glob("*.json")):
+        if path.name.startswith(TMP_PREFIX):  # a results file being written
+            continue
         try:
-            obj = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            log.warning("skipping %s: not readable as JSON (%s)", path, exc)
-            continue
-        problem = _results_problem(obj)
-        if problem:
-            log.warning("skipping %s: not a results JSON (%s)", path, problem)
-            continue
-        found.append((path.name, obj))
+            found.append((path.name, load_results(path)))
+        except ResultsFileError as exc:
+            log.warning("skipping %s", exc)
     if not found:
         raise ValueError(f"{folder}: no results JSON files (*.json with 'model', 'summary' and "
                          "'num_scenes', as pz bench run writes them)")
@@ -183,6 +162,14 @@ def build_leaderboard(results_dir: str | os.PathLike[str], out_dir: str | os.Pat
                       built: datetime | None = None) -> Path:
     """Write ``out_dir/index.html`` and ``out_dir/results.json``; returns the page's path.
 
+    Both files are rendered before either is written, so a build that fails
+    (no results, a value JSON cannot hold) writes nothing and leaves an earlier
+    site as it was. A new ``out_dir`` is written whole under a temporary name
+    beside it and renamed into place, so it appears with both files or not at
+    all; in an existing one each file goes to a temporary name and the two are
+    renamed last, the page first, so a ``results.json`` never stands without the
+    page of its build.
+
     Args:
         results_dir: a folder of results JSON files (``pz bench run --out``).
         out_dir: where to write the site (created if missing).
@@ -195,10 +182,40 @@ def build_leaderboard(results_dir: str | os.PathLike[str], out_dir: str | os.Pat
         log.warning("%s: entries were scored on %d different splits", results_dir,
                     len(data["split_hashes"]))
     out = Path(out_dir)
-    write_text_atomic(out / "results.json", json.dumps(data, indent=1))
-    write_text_atomic(out / "index.html", render_page(data))
+    files = {"index.html": render_page(data),
+             "results.json": json.dumps(data, indent=1, allow_nan=False)}
+    _write_site(out, files)
     log.info("leaderboard of %d entries written to %s", len(data["entries"]), out / "index.html")
     return out / "index.html"
+
+
+def _write_site(out: Path, files: dict[str, str]) -> None:
+    """Write ``files`` (name -> text) into ``out`` so that they appear together, from
+    one build, or not at all; the last name is renamed into place last."""
+    if not os.path.lexists(out):
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.parent / f"{TMP_PREFIX}{secrets.token_hex(4)}-{out.name}"
+        tmp.mkdir()
+        try:
+            for name, text in files.items():
+                (tmp / name).write_text(text, encoding="utf-8")
+            os.rename(tmp, out)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return
+    _replace_together(out, list(files.items()))
+
+
+def _replace_together(out: Path, files: list[tuple[str, str]]) -> None:
+    """Each file to a temporary name in ``out``, then every rename, in order (nested
+    :func:`pz_dataset.files.atomic_path` blocks, the last file's outermost: a failure
+    anywhere removes the temporary files not yet renamed)."""
+    (name, text), rest = files[-1], files[:-1]
+    with atomic_path(out / name, fsync=True) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+        if rest:
+            _replace_together(out, rest)
 
 
 def _script_json(data: dict[str, Any]) -> str:

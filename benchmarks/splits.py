@@ -30,13 +30,15 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.jsonfile import load_json_naming_key, read_json_file
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.view import DatasetView
 from pz_dataset.summary import empty_selection_message
+from pz_dataset.untrusted import MAX_ID_LENGTH, UntrustedInputError, check_id
 
-__all__ = ["DEFAULT_NUM_POINTS", "DEFAULT_SAMPLES", "POINTS_RULE", "SPLIT_FILE_VERSION",
-           "SplitFileError", "SplitMismatchError", "benchmark_points", "entries_hash",
-           "load_split_file", "make_split_file", "match_dataset", "split_hash",
+__all__ = ["DEFAULT_NUM_POINTS", "DEFAULT_SAMPLES", "MAX_SPLIT_FILE_BYTES", "POINTS_RULE",
+           "SPLIT_FILE_VERSION", "SplitFileError", "SplitMismatchError", "benchmark_points",
+           "entries_hash", "load_split_file", "make_split_file", "match_dataset", "split_hash",
            "write_split_file"]
 
 SPLIT_FILE_VERSION = "1"
@@ -46,6 +48,8 @@ POINTS_RULE = "crc32-episode-id-v1"
 DEFAULT_SAMPLES = 10
 #: benchmark points per scene, unless a split file pins another count
 DEFAULT_NUM_POINTS = 2048
+#: largest split file read [bytes] (about 150 bytes per pinned episode)
+MAX_SPLIT_FILE_BYTES = 64 << 20
 
 
 class SplitFileError(ValueError):
@@ -120,40 +124,85 @@ def write_split_file(split_file: dict[str, Any], out: str | os.PathLike[str]) ->
     return text
 
 
-def load_split_file(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read and check a split file: version, fields, duplicate ids and its own hash."""
-    import fsspec
-
-    where = os.fspath(path)
+def _read_split_json(where: str) -> Any:
+    """The parsed JSON of a split file, a local path (no link followed, no special
+    file) or an fsspec URL, read up to :data:`MAX_SPLIT_FILE_BYTES`."""
     try:
+        if "://" not in where or where.startswith("file://"):
+            return read_json_file(where.removeprefix("file://"), MAX_SPLIT_FILE_BYTES,
+                                  "split file")
+        import fsspec
+
         with fsspec.open(where, "rb") as f:
-            data = json.loads(f.read().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise SplitFileError(f"{where}: cannot read split file ({exc})") from exc
+            raw = f.read(MAX_SPLIT_FILE_BYTES + 1)
+    except UntrustedInputError as exc:
+        raise SplitFileError(str(exc)) from None
+    except OSError as exc:
+        raise SplitFileError(f"{where}: cannot read split file ({exc})") from None
+    if len(raw) > MAX_SPLIT_FILE_BYTES:
+        raise SplitFileError(f"{where}: more than {MAX_SPLIT_FILE_BYTES:,} bytes; not a "
+                             "split file")
+    try:
+        return load_json_naming_key(raw, where)
+    except UntrustedInputError as exc:
+        raise SplitFileError(str(exc)) from None
+
+
+def _count(data: dict[str, Any], key: str, where: str) -> int:
+    value = data[key]
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise SplitFileError(f"{where}: {key} must be a positive integer, not {value!r:.40}")
+    return value
+
+
+def load_split_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read and check a split file: version, every field's type, the episode ids (the
+    id rule of :func:`pz_dataset.untrusted.check_id`), duplicates and its own hash.
+
+    The file is untrusted: JSON through :func:`pz_dataset.untrusted.load_json`
+    (bounded nesting, 64-bit integers, no NaN), at most
+    :data:`MAX_SPLIT_FILE_BYTES`, a local file read without following a link.
+
+    Raises:
+        SplitFileError: unreadable, or a field missing or of the wrong type or
+            range; the message names the file and the field.
+    """
+    where = os.fspath(path)
+    data = _read_split_json(where)
     if not isinstance(data, dict):
         raise SplitFileError(f"{where}: not a split file (a JSON object is expected)")
     version = data.get("split_version")
     if version != SPLIT_FILE_VERSION:
-        raise SplitFileError(f"{where}: split_version {version!r} is not supported "
+        raise SplitFileError(f"{where}: split_version {version!r:.40} is not supported "
                              f"(this toolkit reads {SPLIT_FILE_VERSION!r})")
     for key in ("name", "split", "num_points", "points_rule", "hash", "episodes"):
         if key not in data:
             raise SplitFileError(f"{where}: missing field {key!r}")
+    for key in ("name", "split", "hash"):
+        value = data[key]
+        if not isinstance(value, str) or not value or len(value) > MAX_ID_LENGTH \
+                or not value.isprintable():
+            raise SplitFileError(f"{where}: {key} must be a string of 1 to {MAX_ID_LENGTH} "
+                                 f"printable characters, not {value!r:.40}")
     if data["points_rule"] != POINTS_RULE:
-        raise SplitFileError(f"{where}: points_rule {data['points_rule']!r} is not "
+        raise SplitFileError(f"{where}: points_rule {data['points_rule']!r:.40} is not "
                              f"{POINTS_RULE!r}; scenes would not match")
-    if not isinstance(data["num_points"], int) or data["num_points"] < 1:
-        raise SplitFileError(f"{where}: num_points must be a positive integer")
+    _count(data, "num_points", where)
     data.setdefault("samples", DEFAULT_SAMPLES)
-    if (not isinstance(data["samples"], int) or isinstance(data["samples"], bool)
-            or data["samples"] < 1):
-        raise SplitFileError(f"{where}: samples must be a positive integer")
+    _count(data, "samples", where)
     eps = data["episodes"]
-    if not isinstance(eps, list) or not eps or not all(
-            isinstance(e, dict) and isinstance(e.get("episode_id"), str)
-            and isinstance(e.get("checksum"), str) for e in eps):
+    if not isinstance(eps, list) or not eps:
         raise SplitFileError(f"{where}: episodes must be a non-empty list of "
                              f"{{episode_id, checksum}} objects")
+    for i, e in enumerate(eps):
+        if not (isinstance(e, dict) and isinstance(e.get("checksum"), str)
+                and isinstance(e.get("category", ""), str)):
+            raise SplitFileError(f"{where}: episodes[{i}] must be an object with a string "
+                                 "episode_id and checksum (and category)")
+        try:
+            check_id(e.get("episode_id"), f"{where}: episodes[{i}]")
+        except UntrustedInputError as exc:
+            raise SplitFileError(str(exc)) from None
     ids = [e["episode_id"] for e in eps]
     if len(set(ids)) != len(ids):
         raise SplitFileError(f"{where}: duplicate episode ids")

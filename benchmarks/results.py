@@ -1,0 +1,220 @@
+"""Reading results files, the JSON ``pz bench run`` and ``pz bench score`` write.
+
+A results file is untrusted input: it may come from another machine, another
+team or an editor. :func:`load_results` is the one reader of a results file, used
+by ``pz bench table`` and ``pz bench leaderboard``; it parses the file with
+:func:`pz_dataset.untrusted.load_json` (bounded nesting, 64-bit integers, no
+``NaN`` or ``Infinity``) and checks every field the tables and the leaderboard
+read before any of it is used (:func:`check_results`):
+
+- ``model``: a non-empty string; ``num_scenes``: an integer >= 1;
+- ``summary``: statistic -> metric -> group -> number, holding at least one of
+  :data:`benchmarks.stats.STATISTICS`; every number finite, within
+  :data:`MAX_VALUE` in magnitude, not negative for a metric of the registry and
+  at most 1 for a fraction (unit ``"1"``, TAPVid-3D's scores);
+- ``results_version`` (when present) one this toolkit reads; ``card`` an object
+  whose ``code`` and ``training_data`` are strings and ``parameters`` a count or
+  a string; ``samples`` and ``num_points`` integers >= 1; ``split``, ``data`` and
+  ``predictions`` strings; ``split_hash`` and ``predictions_sha256`` sha256 hex
+  digests; ``split_file`` an object with a string ``name`` and ``split_version``
+  and a digest ``hash``; ``seed`` an integer; ``seconds`` a number >= 0;
+  ``scenes`` a list of objects; ``units`` and ``statistic_kinds`` objects. Each
+  may be absent or null; other keys are ignored.
+
+A problem is a :class:`ResultsFileError` (a ``ValueError``) of one line that names
+the file and the key: ``results/a.json: summary['mean']['mde']['overall'] is not
+a finite number (a list)``. The file itself is read without following a link
+(a link, a FIFO or a device is refused, never opened) and only up to
+:data:`MAX_RESULTS_BYTES`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+from benchmarks.jsonfile import key_path, read_json_file, shown
+from benchmarks.metrics import METRICS
+from benchmarks.stats import STATISTICS
+from pz_dataset.untrusted import UntrustedInputError
+
+__all__ = ["MAX_RESULTS_BYTES", "MAX_VALUE", "READABLE_VERSIONS", "ResultsFileError",
+           "check_results", "load_results"]
+
+#: the ``results_version`` values this toolkit reads (``benchmarks.harness`` writes "1")
+READABLE_VERSIONS = ("1",)
+#: largest results file read [bytes]: a scene takes about 1.4 kB plus 70 bytes per frame
+#: (S = 10; 8.4 kB at T = 100), so some 100,000 scenes of 100 frames
+MAX_RESULTS_BYTES = 1 << 30
+#: largest magnitude of a statistic accepted [SI units: m, m^2]
+MAX_VALUE = 1e9
+
+_HEX = frozenset("0123456789abcdef")
+
+
+class ResultsFileError(UntrustedInputError):
+    """A results file that cannot be read or holds a field of the wrong type or range."""
+
+
+def load_results(path: str | os.PathLike[str], *,
+                 max_bytes: int = MAX_RESULTS_BYTES) -> dict[str, Any]:
+    """Read and check a results file (see the module's docstring for the rules).
+
+    Args:
+        path: a local results JSON.
+        max_bytes: larger files are refused unread.
+
+    Returns:
+        the results dict, as ``benchmarks.harness.run_model`` returned it.
+
+    Raises:
+        ResultsFileError: unreadable, not JSON, or a field of the wrong type or
+            range; one line naming the file and the key.
+    """
+    where = os.fspath(path)
+    try:
+        obj = read_json_file(where, max_bytes, "results file")
+    except UntrustedInputError as exc:
+        raise ResultsFileError(str(exc)) from None
+    return check_results(obj, where)
+
+
+def _what(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, int | float):
+        return repr(value)
+    return {dict: "an object", list: "a list", str: "a string"}.get(type(value), "a value")
+
+
+class _Checker:
+    """Raises :class:`ResultsFileError` naming ``where`` and the key at the first problem."""
+
+    def __init__(self, where: str):
+        self.where = where
+
+    def fail(self, path: tuple[str | int, ...], problem: str) -> None:
+        raise ResultsFileError(f"{self.where}: {key_path(path)} {problem}")
+
+    def typed(self, value: Any, path: tuple[str | int, ...], kinds: tuple[type, ...],
+              expected: str) -> None:
+        if isinstance(value, bool) and bool not in kinds or not isinstance(value, kinds):
+            self.fail(path, f"is not {expected} ({_what(value)})")
+
+    def count(self, value: Any, path: tuple[str | int, ...], low: int) -> None:
+        self.typed(value, path, (int,), "an integer")
+        if value < low:
+            self.fail(path, f"is {value}, not an integer >= {low}")
+
+    def digest(self, value: Any, path: tuple[str | int, ...]) -> None:
+        self.typed(value, path, (str,), "a sha256 hex digest")
+        if len(value) != 64 or not _HEX.issuperset(value):
+            self.fail(path, "is not a sha256 hex digest (64 lowercase hex digits)")
+
+    def number(self, value: Any, path: tuple[str | int, ...], metric: str) -> None:
+        if (isinstance(value, bool) or not isinstance(value, int | float)
+                or not math.isfinite(value)):
+            self.fail(path, f"is not a finite number ({_what(value)})")
+        if abs(value) > MAX_VALUE:
+            self.fail(path, f"is {value!r}, out of range (at most {MAX_VALUE:g} in magnitude)")
+        known = METRICS.get(metric)
+        if known is not None and value < 0:
+            self.fail(path, f"is {value!r}; {metric} is never negative")
+        if known is not None and known.unit == "1" and value > 1:
+            self.fail(path, f"is {value!r}; {metric} is a fraction, at most 1")
+
+
+#: optional top-level fields: key -> (check, its argument)
+_OPTIONAL = {
+    "samples": ("count", 1), "num_points": ("count", 1), "seed": ("count", -(1 << 63)),
+    "split": ("str", None), "data": ("str", None), "predictions": ("str", None),
+    "split_hash": ("digest", None), "predictions_sha256": ("digest", None),
+    "units": ("object", None), "statistic_kinds": ("object", None),
+}
+
+
+def check_results(obj: Any, where: str) -> dict[str, Any]:
+    """``obj`` if it is a results dict whose every field the tables and the
+    leaderboard read has the right type and range, else :class:`ResultsFileError`.
+
+    Args:
+        obj: parsed JSON.
+        where: the file it came from, named in the message.
+    """
+    c = _Checker(where)
+    if not isinstance(obj, dict):
+        raise ResultsFileError(f"{where}: top level is {_what(obj)}, not an object")
+    for key in ("model", "summary", "num_scenes"):
+        if key not in obj:
+            raise ResultsFileError(f"{where}: no {key!r} key (not a results file of "
+                                   "pz bench run or pz bench score)")
+    version = obj.get("results_version")
+    if version is not None and version not in READABLE_VERSIONS:
+        c.fail(("results_version",), f"{shown(version)} is not one this toolkit reads "
+               f"({', '.join(map(repr, READABLE_VERSIONS))})")
+    c.typed(obj["model"], ("model",), (str,), "a string")
+    if not obj["model"]:
+        c.fail(("model",), "is empty")
+    c.count(obj["num_scenes"], ("num_scenes",), 1)
+    for key, (kind, arg) in _OPTIONAL.items():
+        value = obj.get(key)
+        if value is None:
+            continue
+        if kind == "count":
+            c.count(value, (key,), arg)
+        elif kind == "digest":
+            c.digest(value, (key,))
+        elif kind == "str":
+            c.typed(value, (key,), (str,), "a string")
+        else:
+            c.typed(value, (key,), (dict,), "an object")
+    if obj.get("seconds") is not None:
+        c.number(obj["seconds"], ("seconds",), "")
+        if obj["seconds"] < 0:
+            c.fail(("seconds",), f"is {obj['seconds']!r}, not a time >= 0")
+    if obj.get("scenes") is not None:
+        c.typed(obj["scenes"], ("scenes",), (list,), "a list")
+        for i, scene in enumerate(obj["scenes"]):
+            c.typed(scene, ("scenes", i), (dict,), "an object")
+    _check_card(c, obj.get("card"))
+    _check_split_file(c, obj.get("split_file"))
+    _check_summary(c, obj["summary"])
+    return obj
+
+
+def _check_card(c: _Checker, card: Any) -> None:
+    if card is None:
+        return
+    c.typed(card, ("card",), (dict,), "an object")
+    for key in ("name", "code", "training_data"):
+        if card.get(key) is not None:
+            c.typed(card[key], ("card", key), (str,), "a string")
+    params = card.get("parameters")
+    if isinstance(params, int) and not isinstance(params, bool):
+        c.count(params, ("card", "parameters"), 0)
+    elif params is not None:
+        c.typed(params, ("card", "parameters"), (str,), "a count or a string")
+
+
+def _check_split_file(c: _Checker, pinned: Any) -> None:
+    if pinned is None:
+        return
+    c.typed(pinned, ("split_file",), (dict,), "an object")
+    for key in ("name", "split_version"):
+        c.typed(pinned.get(key), ("split_file", key), (str,), "a string")
+    c.digest(pinned.get("hash"), ("split_file", "hash"))
+
+
+def _check_summary(c: _Checker, summary: Any) -> None:
+    c.typed(summary, ("summary",), (dict,), "an object")
+    if not any(s in summary for s in STATISTICS):
+        c.fail(("summary",), "holds none of the statistics " + ", ".join(STATISTICS))
+    for stat, metrics in summary.items():
+        c.typed(metrics, ("summary", stat), (dict,), "an object")
+        for metric, groups in metrics.items():
+            c.typed(groups, ("summary", stat, metric), (dict,), "an object")
+            for group, value in groups.items():
+                c.number(value, ("summary", stat, metric, group), metric)

@@ -1,0 +1,285 @@
+"""Hostile results files and split files (issue 28, item 6).
+
+Results files are real ``pz bench run`` output on the session's small dataset, then
+damaged: lists where numbers belong, NaN, 10**400, nesting 50,000 deep, wrong types.
+``pz bench table`` refuses each with exit code 2 and one line naming the file and
+the key; ``pz bench leaderboard`` skips each with a warning and builds its page from
+the good files; a failed or interrupted build leaves no partial site. A split file
+gets the same rules.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from benchmarks.leaderboard import build_leaderboard
+from benchmarks.results import READABLE_VERSIONS, ResultsFileError, load_results
+from benchmarks.splits import SplitFileError, load_split_file, make_split_file, split_hash
+from pz_dataset.cli import main as pz
+from pz_dataset.io.reader import open_dataset
+from pz_dataset.untrusted import load_json
+
+ROOT = Path(__file__).resolve().parents[1]
+DEEP = "[" * 50_000 + "]" * 50_000
+
+
+@pytest.fixture(scope="module")
+def good_dir(dataset_dir, tmp_path_factory) -> Path:
+    """Two results files written by ``pz bench run`` (the static and nearest-track entries)."""
+    out = tmp_path_factory.mktemp("good")
+    for model in ("static", "nearest-track"):
+        assert pz(["bench", "run", str(dataset_dir), "--model", model, "--split", "all",
+                   "--samples", "2", "--num-points", "32", "--no-progress",
+                   "--out", str(out / f"{model}.json")]) == 0
+    return out
+
+
+def _set(obj: dict, path: tuple, value) -> dict:
+    obj = json.loads(json.dumps(obj))
+    node = obj
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    return obj
+
+
+def _text_with(good: dict, path: tuple, raw: str) -> str:
+    """The results' JSON with the value at ``path`` replaced by the JSON text ``raw``."""
+    marker = "__RAW__"
+    return json.dumps(_set(good, path, marker)).replace(f'"{marker}"', raw)
+
+
+S = ("summary", "mean", "mde", "overall")
+#: name -> (damage: good results dict -> file text, what the message must hold)
+DAMAGE = {
+    "list-for-number": (lambda g: json.dumps(_set(g, S, [1, 2])),
+                        "summary['mean']['mde']['overall'] is not a finite number (a list)"),
+    "nan-num-scenes": (lambda g: _text_with(g, ("num_scenes",), "NaN"),
+                       "num_scenes is not a finite number (nan)"),
+    "nan-value": (lambda g: _text_with(g, S, "NaN"),
+                  "summary['mean']['mde']['overall'] is not a finite number (nan)"),
+    "infinity": (lambda g: _text_with(g, ("summary", "first", "emd", "rigid"), "-Infinity"),
+                 "summary['first']['emd']['rigid'] is not a finite number (-inf)"),
+    "float-overflow": (lambda g: _text_with(g, S, "1e999"),
+                       "summary['mean']['mde']['overall'] is not a finite number (inf)"),
+    "huge-int": (lambda g: _text_with(g, ("num_scenes",), "1" + "0" * 400),
+                 "num_scenes is an integer of 401 digits, out of range (64-bit at most)"),
+    "deep": (lambda g: _text_with(g, ("card",), DEEP), "JSON nested too deeply"),
+    "string-scenes": (lambda g: json.dumps(_set(g, ("num_scenes",), "3")),
+                      "num_scenes is not an integer (a string)"),
+    "zero-scenes": (lambda g: json.dumps(_set(g, ("num_scenes",), 0)),
+                    "num_scenes is 0, not an integer >= 1"),
+    "model-number": (lambda g: json.dumps(_set(g, ("model",), 5)),
+                     "model is not a string (5)"),
+    "summary-list": (lambda g: json.dumps(_set(g, ("summary",), [])),
+                     "summary is not an object (a list)"),
+    "metric-number": (lambda g: json.dumps(_set(g, ("summary", "mean", "mde"), 0.1)),
+                      "summary['mean']['mde'] is not an object (0.1)"),
+    "negative": (lambda g: json.dumps(_set(g, S, -0.5)), "mde is never negative"),
+    "fraction": (lambda g: json.dumps(_set(g, ("summary", "mean", "tapvid3d_apd"),
+                                           {"overall": 1.5})),
+                 "summary['mean']['tapvid3d_apd']['overall'] is 1.5; tapvid3d_apd is a "
+                 "fraction, at most 1"),
+    "bool-samples": (lambda g: json.dumps(_set(g, ("samples",), True)),
+                     "samples is not an integer (a boolean)"),
+    "bad-hash": (lambda g: json.dumps(_set(g, ("split_hash",), ["ab"])),
+                 "split_hash is not a sha256 hex digest (a list)"),
+    "card-list": (lambda g: json.dumps(_set(g, ("card",), [1])), "card is not an object"),
+    "parameters": (lambda g: json.dumps(_set(g, ("card", "parameters"), {"n": 1})),
+                   "card['parameters'] is not a count or a string (an object)"),
+    "version": (lambda g: json.dumps(_set(g, ("results_version",), "2")),
+                "results_version '2' is not one this toolkit reads"),
+    "top-list": (lambda g: "[1, 2, 3]", "top level is a list, not an object"),
+    "not-json": (lambda g: '{"model": ', "not valid JSON"),
+}
+
+
+def _good(good_dir: Path) -> dict:
+    return json.loads((good_dir / "static.json").read_text())
+
+
+@pytest.mark.parametrize("name", list(DAMAGE))
+def test_table_refuses_a_damaged_results_file(name, good_dir, tmp_path, caplog, capsys):
+    damage, message = DAMAGE[name]
+    bad = tmp_path / f"{name}.json"
+    bad.write_text(damage(_good(good_dir)))
+    caplog.set_level(logging.ERROR)
+    assert pz(["bench", "table", str(good_dir / "static.json"), str(bad)]) == 2
+    errors = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
+    assert len(errors) == 1 and "\n" not in errors[0]
+    assert errors[0].startswith(f"{bad}: ") and message in errors[0], errors[0]
+    assert capsys.readouterr().out == ""  # no table printed from the good file alone
+    with pytest.raises(ResultsFileError, match=re.escape(message)):
+        load_results(bad)
+
+
+def test_table_reads_real_results_and_refuses_missing_links_and_large(good_dir, tmp_path,
+                                                                       caplog, capsys):
+    files = [str(good_dir / "static.json"), str(good_dir / "nearest-track.json")]
+    assert pz(["bench", "table", *files]) == 0
+    assert "| static-mean |" in capsys.readouterr().out
+    assert load_results(files[0]) == json.loads(Path(files[0]).read_text())
+    assert pz(["bench", "table", str(tmp_path / "missing.json")]) == 2
+    assert f"{tmp_path / 'missing.json'}: no such results file" in caplog.text
+    link = tmp_path / "link.json"
+    link.symlink_to(files[0])
+    assert pz(["bench", "table", str(link)]) == 2
+    assert f"{link}: a symbolic link" in caplog.text
+    with pytest.raises(ResultsFileError, match="bytes, at most 100 expected"):
+        load_results(files[0], max_bytes=100)
+
+
+def test_table_on_a_fifo_is_refused_at_once(good_dir, tmp_path):
+    """Opening a FIFO for reading waits for a writer: the old reader hung here."""
+    fifo = tmp_path / "results.json"
+    os.mkfifo(fifo)
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-m", "pz_dataset", "bench", "table", str(fifo)],
+                          capture_output=True, text=True, timeout=60, env=env)
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and f"{fifo}: not a regular file" in proc.stderr
+
+
+def test_readable_versions_include_what_the_harness_writes():
+    from benchmarks.harness import RESULTS_VERSION
+
+    assert RESULTS_VERSION in READABLE_VERSIONS
+
+
+def test_leaderboard_skips_damaged_files_with_a_warning(good_dir, tmp_path, caplog):
+    folder = tmp_path / "results"
+    folder.mkdir()
+    for name in ("static", "nearest-track"):
+        (folder / f"{name}.json").write_text((good_dir / f"{name}.json").read_text())
+    for name, (damage, _) in DAMAGE.items():
+        (folder / f"bad-{name}.json").write_text(damage(_good(good_dir)))
+    (folder / ".tmp-1234abcd-half.json").write_text('{"model": "half", "summ')  # being written
+    caplog.set_level(logging.WARNING)
+    site = tmp_path / "site"
+    assert pz(["bench", "leaderboard", str(folder), "--out", str(site)]) == 0
+    for name, (_, message) in DAMAGE.items():
+        line = next(r.getMessage() for r in caplog.records if f"bad-{name}.json" in
+                    r.getMessage())
+        assert line.startswith("skipping ") and message in line, line
+    assert ".tmp-" not in caplog.text
+    assert sorted(os.listdir(site)) == ["index.html", "results.json"]
+    data = load_json((site / "results.json").read_bytes(), "results.json")  # no NaN in it
+    assert [e["file"] for e in data["entries"]] == ["nearest-track.json", "static.json"]
+    page = (site / "index.html").read_text()
+    embedded = re.search(r'id="leaderboard-data">(.*?)</script>', page, re.S).group(1)
+    assert load_json(embedded, "page") == data
+
+
+def _site_files(site: Path) -> dict[str, str]:
+    return {p.name: p.read_text() for p in sorted(site.iterdir())}
+
+
+def test_failed_build_writes_nothing(good_dir, tmp_path, monkeypatch):
+    """The page was rendered after results.json was written: a failure while
+    rendering left a results.json without its page."""
+    import benchmarks.leaderboard as board
+
+    def broken(data):
+        raise RuntimeError("renderer failed")
+
+    monkeypatch.setattr(board, "render_page", broken)
+    with pytest.raises(RuntimeError, match="renderer failed"):
+        build_leaderboard(good_dir, tmp_path / "site")
+    assert os.listdir(tmp_path) == []  # no site, no temporary folder
+    # an existing site is left as it was
+    monkeypatch.undo()
+    build_leaderboard(good_dir, tmp_path / "site")
+    before = _site_files(tmp_path / "site")
+    monkeypatch.setattr(board, "render_page", broken)
+    with pytest.raises(RuntimeError):
+        build_leaderboard(good_dir, tmp_path / "site")
+    assert _site_files(tmp_path / "site") == before
+
+
+@pytest.mark.parametrize("point", [0, 1])
+def test_interrupted_build_leaves_no_partial_site(point, good_dir, tmp_path, monkeypatch):
+    """Interrupted at each rename of a rebuild: the site is the old one, or the new
+    page beside the old results.json; never a new results.json without its page and
+    never a temporary file. A new site appears whole or not at all."""
+    from datetime import UTC, datetime
+
+    site = tmp_path / "site"
+    build_leaderboard(good_dir, site, built=datetime(2020, 1, 1, tzinfo=UTC))
+    old = _site_files(site)
+    real_replace, calls = os.replace, []
+
+    def interrupting(src, dst):
+        calls.append(Path(dst).name)
+        if len(calls) - 1 == point:
+            raise KeyboardInterrupt
+        real_replace(src, dst)
+
+    monkeypatch.setattr(os, "replace", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        build_leaderboard(good_dir, site, built=datetime(2021, 1, 1, tzinfo=UTC))
+    monkeypatch.undo()
+    now = _site_files(site)
+    assert sorted(now) == ["index.html", "results.json"]  # and no temporary file
+    assert now["results.json"] == old["results.json"]  # results.json is renamed last
+    assert calls[-1] == ("index.html", "results.json")[point]
+    if point == 0:
+        assert now == old
+
+    def no_rename(src, dst):
+        raise KeyboardInterrupt
+
+    # a new folder: renamed into place whole, or absent
+    monkeypatch.setattr(os, "rename", no_rename)
+    with pytest.raises(KeyboardInterrupt):
+        build_leaderboard(good_dir, tmp_path / "fresh")
+    monkeypatch.undo()
+    assert sorted(os.listdir(tmp_path)) == ["site"]
+
+
+# --- split files ---------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def pinned(dataset_dir) -> dict:
+    return make_split_file(open_dataset(str(dataset_dir)), split="all", num_points=32,
+                           samples=2)
+
+
+def _rehash(split: dict) -> dict:
+    split["hash"] = split_hash((e["episode_id"], e["checksum"]) for e in split["episodes"])
+    return split
+
+
+@pytest.mark.parametrize("damage, message", [
+    (lambda s: _text_with(s, ("num_points",), "NaN"), "num_points is not a finite number"),
+    (lambda s: _text_with(s, ("samples",), "1" + "0" * 400), "samples is an integer of 401"),
+    (lambda s: _text_with(s, ("name",), DEEP), "JSON nested too deeply"),
+    (lambda s: json.dumps(_set(s, ("num_points",), True)), "num_points must be a positive "
+     "integer, not True"),
+    (lambda s: json.dumps(_set(s, ("name",), ["x"])), "name must be a string of 1 to 200"),
+    (lambda s: json.dumps(_rehash(_set(s, ("episodes", 0, "episode_id"), "../../x"))),
+     "episodes[0]: episode id '../../x' must be"),
+    (lambda s: json.dumps(_set(s, ("episodes", 0), "ep")), "episodes[0] must be an object"),
+])
+def test_split_file_values_are_checked(damage, message, pinned, tmp_path):
+    path = tmp_path / "split.json"
+    path.write_text(damage(pinned))
+    with pytest.raises(SplitFileError) as err:
+        load_split_file(path)
+    assert str(err.value).startswith(f"{path}: ") and message in str(err.value), str(err.value)
+
+
+def test_split_file_link_is_refused(pinned, tmp_path):
+    real = tmp_path / "real.json"
+    real.write_text(json.dumps(pinned))
+    assert load_split_file(real) == pinned
+    (tmp_path / "link.json").symlink_to(real)
+    with pytest.raises(SplitFileError, match="a symbolic link"):
+        load_split_file(tmp_path / "link.json")
