@@ -1,11 +1,11 @@
-"""Hostile results files and split files (issue 28, item 6).
+"""Hostile results files, split files, checkpoints and entries files (issue 28, item 6).
 
 Results files are real ``pz bench run`` output on the session's small dataset, then
 damaged: lists where numbers belong, NaN, 10**400, nesting 50,000 deep, wrong types.
 ``pz bench table`` refuses each with exit code 2 and one line naming the file and
 the key; ``pz bench leaderboard`` skips each with a warning and builds its page from
-the good files; a failed or interrupted build leaves no partial site. A split file
-gets the same rules.
+the good files; a failed or interrupted build leaves no partial site. A checkpoint's
+JSON, its safetensors headers, an entries file and a split file get the same rules.
 """
 
 from __future__ import annotations
@@ -14,11 +14,14 @@ import json
 import logging
 import os
 import re
+import resource
+import struct
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from benchmarks.leaderboard import build_leaderboard
 from benchmarks.results import READABLE_VERSIONS, ResultsFileError, load_results
@@ -26,6 +29,8 @@ from benchmarks.splits import SplitFileError, load_split_file, make_split_file, 
 from pz_dataset.cli import main as pz
 from pz_dataset.io.reader import open_dataset
 from pz_dataset.untrusted import load_json
+from pz_train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from pz_train.entries import ENTRY_CONFIG_ENV, entry_config
 
 ROOT = Path(__file__).resolve().parents[1]
 DEEP = "[" * 50_000 + "]" * 50_000
@@ -242,6 +247,160 @@ def test_interrupted_build_leaves_no_partial_site(point, good_dir, tmp_path, mon
         build_leaderboard(good_dir, tmp_path / "fresh")
     monkeypatch.undo()
     assert sorted(os.listdir(tmp_path)) == ["site"]
+
+
+# --- checkpoints and entries files -------------------------------------------------------
+
+@pytest.fixture()
+def ckpt(tmp_path) -> Path:
+    """A real checkpoint (save_checkpoint) of a two-tensor model with an optimizer state."""
+    model = torch.nn.Linear(3, 2)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    model(torch.ones(1, 3)).sum().backward()
+    opt.step()
+    info = {"task": "pointzero", "config": {"data": {"frame": "world"}},
+            "metrics": {"loss": float("nan")}, "world_size": 1}
+    return save_checkpoint(tmp_path / "run", 5, model_state=model.state_dict(), info=info,
+                           optimizer_state=opt.state_dict())
+
+
+def test_checkpoint_round_trip_writes_nan_as_null(ckpt):
+    loaded = load_checkpoint(ckpt)
+    assert loaded.step == 5 and loaded.info["metrics"] == {"loss": None}
+    assert loaded.optimizer_state()["param_groups"][0]["lr"] == 1e-3
+
+
+@pytest.mark.parametrize("key, raw, message", [
+    ("step", '"five"', "step must be an integer >= 0, not 'five'"),
+    ("step", "1" + "0" * 400, "step is an integer of 401 digits, out of range"),
+    ("version", "[1]", "version must be an integer >= 0, not [1]"),
+    ("version", "2", "checkpoint version 2 is newer than this code"),
+    ("task", "7", "task must be a string, not 7"),
+    ("config", "[]", "config must be an object, not []"),
+    ("config", '{"data": {"frame": ["world"]}}', "config.data.frame must be a string"),
+    ("world_size", "0", "world_size must be an integer >= 1, not 0"),
+    ("init", '{"new": "head"}', "init.new must be a list of parameter names"),
+    ("metrics", "NaN", "metrics is not a finite number (nan)"),
+    ("model", DEEP, "JSON nested too deeply"),
+])
+def test_checkpoint_json_with_wrong_values_is_a_clear_error(ckpt, key, raw, message):
+    cfg = ckpt / "config.json"
+    cfg.write_text(_text_with(json.loads(cfg.read_text()), (key,), raw))
+    with pytest.raises(CheckpointError) as err:
+        load_checkpoint(ckpt)
+    text = str(err.value)
+    assert text.startswith(f"{cfg}: ") and message in text and "\n" not in text, text
+
+
+def test_checkpoint_latest_cannot_name_a_path(ckpt):
+    (ckpt.parent / "latest").write_text("../../elsewhere\n")
+    with pytest.raises(CheckpointError, match="does not name a checkpoint folder"):
+        load_checkpoint(ckpt.parent.parent)
+
+
+def _header(path: Path) -> tuple[dict, bytes]:
+    raw = path.read_bytes()
+    n = struct.unpack("<Q", raw[:8])[0]
+    return json.loads(raw[8:8 + n]), raw[8 + n:]
+
+
+def _with_header(header: dict, data: bytes) -> bytes:
+    text = json.dumps(header).encode()
+    return struct.pack("<Q", len(text)) + text + data
+
+
+def test_truncated_or_lying_safetensors_is_refused_without_allocating(ckpt):
+    """safetensors checks the header (its length, each tensor's offsets against the
+    file, shape times dtype against the offsets) before it maps a tensor."""
+    f = ckpt / "model.safetensors"
+    original = f.read_bytes()
+    header, data = _header(f)
+    name = next(k for k in header if k != "__metadata__")
+    big = {**header, name: {**header[name], "shape": [1 << 28],
+                            "data_offsets": [0, 4 << 28]}}  # claims 1 GiB in a tiny file
+    cases = {
+        "truncated data": original[:-4],
+        "truncated header": original[:20],
+        "empty": b"",
+        "header length 2**62": struct.pack("<Q", 1 << 62) + original[8:],
+        "1 GiB tensor": _with_header(big, data),
+        "shape overflow": _with_header({**header, name: {**header[name],
+                                                          "shape": [1 << 40, 1 << 40]}}, data),
+        "deep header": struct.pack("<Q", len(DEEP)) + DEEP.encode() + data,
+    }
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    for what, raw in cases.items():
+        f.write_bytes(raw)
+        with pytest.raises(CheckpointError) as err:
+            load_checkpoint(ckpt)
+        assert str(err.value).startswith(f"{f}: not a readable safetensors file ("), what
+    grown = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - peak
+    assert grown < 200 * 1024, f"peak memory grew by {grown} KiB"
+
+
+def test_optimizer_metadata_is_checked(ckpt):
+    from safetensors.torch import load_file, save_file
+
+    f = ckpt / "optimizer.safetensors"
+    tensors = load_file(str(f))
+    for meta, message in (({"param_groups": "NaN"}, "param_groups: the top level is not a "
+                           "finite number (nan)"),
+                          ({"param_groups": DEEP}, "nested too deeply"),
+                          ({"param_groups": '{"lr": 1}'}, "must be a list of objects"),
+                          ({"param_groups": "[]", "scalars": "[1]"}, "an object of objects")):
+        save_file(tensors, str(f), metadata=meta)
+        with pytest.raises(CheckpointError, match=re.escape(message)):
+            load_checkpoint(ckpt).optimizer_state()
+    save_file({"junk": tensors[next(iter(tensors))]}, str(f), metadata={"param_groups": "[]"})
+    with pytest.raises(CheckpointError, match="is not named state.<index>.<key>"):
+        load_checkpoint(ckpt).optimizer_state()
+
+
+@pytest.mark.parametrize("suffix, text, message", [
+    (".toml", '[e]\nema = "no"\n', "[e]: ema must be true or false, not 'no'"),
+    (".toml", "[e]\ncheckpoint = 5\n", "[e]: checkpoint must be a non-empty string, not 5"),
+    (".toml", "[e]\nbatch_samples = 1" + "0" * 40 + "\n", "[e]: batch_samples must be an "
+     "integer >= 1"),
+    (".toml", "[e]\nbatch_samples = nan\n", "batch_samples must be an integer >= 1, not nan"),
+    (".toml", "[e]\nx = " + "[" * 50_000 + "]" * 50_000 + "\n", "TOML nested too deeply"),
+    (".json", '{"e": {"device": NaN}}', "e['device'] is not a finite number (nan)"),
+    (".json", '{"e": ' + DEEP + "}", "JSON nested too deeply"),
+    (".json", '{"e": [1]}', "[e] must be a table"),
+])
+def test_entries_file_values_are_checked(suffix, text, message, tmp_path, monkeypatch):
+    path = tmp_path / f"entries{suffix}"
+    path.write_text(text)
+    monkeypatch.setenv(ENTRY_CONFIG_ENV, str(path))
+    with pytest.raises(ValueError) as err:
+        entry_config("e")
+    assert message in str(err.value) and str(path) in str(err.value), str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_entries_file_good_values_pass(tmp_path, monkeypatch):
+    path = tmp_path / "entries.toml"
+    path.write_text('[e]\ncheckpoint = "runs/e"\nema = false\nbatch_samples = 4\nnote = 1.5\n')
+    monkeypatch.setenv(ENTRY_CONFIG_ENV, str(path))
+    assert entry_config("e") == {"checkpoint": "runs/e", "ema": False, "batch_samples": 4,
+                                 "note": 1.5}
+
+
+def test_bench_run_with_a_damaged_checkpoint_is_one_line(dataset_dir, ckpt, tmp_path,
+                                                         monkeypatch, caplog):
+    """A trained entry whose checkpoint's config.json holds a wrong type: exit 1, one
+    line naming the file and the key (an int() of a list raised TypeError before)."""
+    cfg = ckpt / "config.json"
+    cfg.write_text(json.dumps({**json.loads(cfg.read_text()), "version": [1]}))
+    entries = tmp_path / "entries.toml"
+    entries.write_text(f'[pointzero-reg]\ncheckpoint = "{ckpt}"\ndevice = "cpu"\n')
+    for var in ("PZ_CHECKPOINT_REG", "POINTZERO_CHECKPOINT"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv(ENTRY_CONFIG_ENV, str(entries))
+    caplog.set_level(logging.ERROR)
+    assert pz(["bench", "run", str(dataset_dir), "--model", "pointzero-reg", "--split", "all",
+               "--no-progress", "--out", str(tmp_path / "r.json")]) == 1
+    assert f"{cfg}: version must be an integer >= 0, not [1]" in caplog.text
+    assert not (tmp_path / "r.json").exists()
 
 
 # --- split files ---------------------------------------------------------------------------
