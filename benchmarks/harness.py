@@ -319,6 +319,11 @@ def write_results(results: dict[str, Any], out: str | os.PathLike[str]) -> str:
     from pz_dataset.io.layout import Location
 
     text = os.fspath(out)
+    try:  # a NaN would make a file no reader accepts: refuse it before writing
+        body = json.dumps(results, indent=1, allow_nan=False)
+    except ValueError as exc:
+        raise ValueError(f"{text}: the results hold a NaN or infinite number ({exc}); "
+                         "nothing written") from None
     parent, _, name = text.rpartition("/")
-    Location(parent or ".").write_text_atomic(json.dumps(results, indent=1), name)
+    Location(parent or ".").write_text_atomic(body, name)
     return text

@@ -442,3 +442,12 @@ def test_split_file_link_is_refused(pinned, tmp_path):
     (tmp_path / "link.json").symlink_to(real)
     with pytest.raises(SplitFileError, match="a symbolic link"):
         load_split_file(tmp_path / "link.json")
+
+
+def test_write_results_refuses_nan_and_writes_nothing(tmp_path):
+    from benchmarks.harness import write_results
+
+    out = tmp_path / "r.json"
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        write_results({"summary": {"mde": float("nan")}}, out)
+    assert not out.exists() and list(tmp_path.iterdir()) == []
