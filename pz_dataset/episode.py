@@ -20,6 +20,7 @@ from pz_dataset.schema import (
     Split,
     infer_dims,
 )
+from pz_dataset.untrusted import MAX_ID_LENGTH, is_valid_id
 
 _REQUIRED_META = tuple(META_KEYS)
 
@@ -142,9 +143,10 @@ def check_meta(meta: Mapping[str, Any]) -> None:
     if meta["split"] not in {s.value for s in Split}:
         raise SchemaError("meta", f"split {meta['split']!r} is not one of "
                           f"{[s.value for s in Split]}")
-    if not isinstance(meta["episode_id"], str) or not _valid_id(meta["episode_id"]):
-        raise SchemaError("meta", f"episode_id {meta['episode_id']!r} must be a non-empty "
-                          "string of letters, digits, '-', '_' and '.'")
+    if not is_valid_id(meta["episode_id"]):  # the rule every reader checks again
+        raise SchemaError("meta", f"episode_id {meta['episode_id']!r} must be 1 to "
+                          f"{MAX_ID_LENGTH} ASCII letters, digits, '-', '_' and '.', not "
+                          "starting with '.'")
     for key in ("config", "versions", "physics", "stats"):
         if not isinstance(meta[key], dict):
             raise SchemaError("meta", f"{key} must be a JSON object")
@@ -157,10 +159,6 @@ def check_meta(meta: Mapping[str, Any]) -> None:
 def canonical_json(obj: Any) -> str:
     """JSON with sorted keys and no NaN, the form checksums are taken over."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
-def _valid_id(s: str) -> bool:
-    return bool(s) and s[0] != "." and all(c.isalnum() or c in "-_." for c in s)
 
 
 def _convert(name: str, value: Any) -> np.ndarray:

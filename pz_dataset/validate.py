@@ -51,6 +51,7 @@ from pz_dataset.io.mcap_episodes import (
 )
 from pz_dataset.io.metadata import config_key, read_info, read_manifest, summarize
 from pz_dataset.io.reader import Dataset
+from pz_dataset.io.recovery import shard_entries
 from pz_dataset.schema import EPISODE_FIELDS, FIELD_NAMES, SchemaError, infer_dims
 
 #: Largest allowed distance between frame-0 tracks and unprojected depth [m].
@@ -228,9 +229,13 @@ def validate_dataset(path_or_url: str, *, check_arrays: bool = True,
         return report
     try:
         info = read_info(loc)
-        header, entries = read_manifest(loc)
     except Exception as exc:  # version errors and format errors alike
         bad("-", "info", str(exc))
+        return report
+    try:  # an entry with an id that could be a path, an integer beyond 64 bits, ...
+        header, entries = read_manifest(loc)
+    except Exception as exc:  # noqa: BLE001 - whatever the line holds, a listed problem
+        bad("-", "manifest", str(exc))
         return report
 
     on_disk = set(loc.listdir(SHARDS_DIR))
@@ -381,17 +386,20 @@ def _check_shard(ds: Dataset, name: str, entries: list[ManifestEntry],
     """The shard's own entry list and episode groups against the manifest."""
     try:
         group = ds.shard_group(name)
-        attrs = group.attrs.get("pz") or {}
-        own = {e["episode_id"]: e for e in attrs.get("entries", [])}
         groups = set(group[EPISODES_GROUP].group_keys()) if EPISODES_GROUP in group else set()
     except (ShardError, KeyError, TypeError) as exc:
         bad("-", "shard", f"shard {name}: cannot read its attributes ({exc})")
+        return
+    try:  # each entry checked as a manifest line is (ids, shard names, integers)
+        own = {e.episode_id: e for e in shard_entries(ds.loc, name)}
+    except Exception as exc:  # noqa: BLE001 - version and format errors alike
+        bad("-", "shard", f"shard {name}: its own entries are not readable ({exc})")
         return
     for e in entries:
         eid = e.episode_id
         if eid not in own:
             bad(eid, "shard", f"listed in the manifest but not in shard {name}'s own entries")
-        elif own[eid].get("checksum") != e.checksum:
+        elif own[eid].checksum != e.checksum:
             bad(eid, "shard", f"shard {name}'s entry disagrees with the manifest's checksum")
         if eid not in groups:
             bad(eid, "shard", f"shard {name} has no group for this episode")

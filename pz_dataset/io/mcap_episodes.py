@@ -27,6 +27,7 @@ Message log times are the frame times, ``t * 1e9 / fps`` nanoseconds.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import logging
@@ -46,6 +47,7 @@ from pz_dataset.io.manifest import DIMENSIONS, ManifestEntry
 from pz_dataset.io.metadata import DatasetInfo, check_format_version
 from pz_dataset.io.view import DatasetView
 from pz_dataset.schema import EPISODE_FIELDS, FIELD_NAMES, FIELDS, FORMAT_VERSION
+from pz_dataset.untrusted import InvalidName, check_shard_name, load_json
 
 log = logging.getLogger(__name__)
 
@@ -285,23 +287,25 @@ def write_episode_mcap(episode: Episode, out: str | os.PathLike[str], *,
         with atomic_path(loc.join(name)) as tmp:
             _write_local(episode, str(tmp), viewing, checksum)
             if verify:
-                _verify_written(loc, tmp.name, checksum)
+                _verify_written(loc, tmp.name, name, checksum)
         return text
     tmp_name = f"{TMP_PREFIX}{uuid.uuid4().hex[:8]}-{name}"
     with tempfile.TemporaryDirectory() as d:
         local = os.path.join(d, name)
         _write_local(episode, local, viewing, checksum)
         if verify:
-            _verify_written(Location(d), name, checksum)
+            _verify_written(Location(d), name, name, checksum)
         loc.fs.put_file(local, loc.join(tmp_name))
         loc.fs.mv(loc.join(tmp_name), loc.join(name))
     return text
 
 
-def _verify_written(loc: Location, name: str, checksum: str) -> None:
-    """Raise unless the MCAP file ``name`` reads back with content checksum ``checksum``."""
-    entry, meta = read_record(loc, name)
-    back = load_all(loc, entry, meta).checksum()
+def _verify_written(loc: Location, name: str, final: str, checksum: str) -> None:
+    """Raise unless the MCAP file ``name`` (to be renamed ``final``) reads back with
+    content checksum ``checksum``."""
+    entry, meta = _read_record(loc, name, final)
+    # the file is still under its temporary name, which no entry read from a folder has
+    back = load_all(loc, dataclasses.replace(entry, shard=name), meta).checksum()
     if back != checksum or entry.checksum != checksum:
         raise McapEpisodeError(loc.join(name), f"read back with checksum {back[:19]}..., "
                                f"written as {checksum[:19]}...; not renamed into place")
@@ -334,23 +338,43 @@ def read_record(loc: Location, name: str) -> tuple[ManifestEntry, dict[str, Any]
     """The manifest entry and the meta of one MCAP episode file (reads only its
     metadata record); the entry's ``shard`` is the file name.
 
+    The file is untrusted: its name and the meta's ``episode_id`` must follow the id
+    rule (:func:`pz_dataset.untrusted.check_id`; exporters name files after the id),
+    the record's ``episode_id`` must be the meta's, and the record's JSON is read
+    bounded (:func:`pz_dataset.untrusted.load_json`).
+
     Raises:
-        McapEpisodeError: not a readable PointZero episode, or a malformed record.
+        McapEpisodeError: not a readable PointZero episode, a malformed record, or an
+            id or file name that could be a path (one line naming the file).
         FormatVersionError: another format major version.
     """
+    try:  # the file name becomes a path and the entry's shard: the id rule applies
+        check_shard_name(name, loc.url, (MCAP_SUFFIX,))
+    except InvalidName as exc:
+        raise McapEpisodeError(loc.join(name), str(exc)) from None
+    return _read_record(loc, name, name)
+
+
+def _read_record(loc: Location, name: str, shard: str) -> tuple[ManifestEntry, dict[str, Any]]:
+    """:func:`read_record` of the file ``name``, whose entry gets the shard name ``shard``
+    (checked as every entry is)."""
     path = loc.join(name)
     with loc.fs.open(path, "rb") as f:
         rec = _episode_record(path, f)
     check_format_version(rec.get("format_version", "?"), path)
-    try:
-        meta = json.loads(rec["meta"])
-        dims = json.loads(rec["dims"])
-        row = {"episode_id": meta["episode_id"], "shard": name, "category": meta["category"],
+    try:  # bounded JSON: no NaN, no integer beyond 64 bits, no deep nesting
+        meta = load_json(rec["meta"], f"record {METADATA_NAME!r} meta")
+        dims = load_json(rec["dims"], f"record {METADATA_NAME!r} dims")
+        row = {"episode_id": meta["episode_id"], "shard": shard, "category": meta["category"],
                "subtype": meta["subtype"], "split": meta["split"], "seed": int(meta["seed"]),
                **{k: int(dims[k]) for k in DIMENSIONS},
                "nbytes": int(loc.fs.size(path)), "checksum": rec.get("checksum", "")}
-    except (KeyError, TypeError, ValueError) as exc:  # JSONDecodeError is a ValueError
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:  # MalformedJSON too
         raise McapEpisodeError(path, f"metadata record is malformed ({exc})") from exc
+    if "episode_id" in rec and rec["episode_id"] != row["episode_id"]:
+        raise McapEpisodeError(path, f"metadata record {METADATA_NAME!r} says episode_id "
+                               f"{rec['episode_id'][:80]!r}, its meta "
+                               f"{str(row['episode_id'])[:80]!r}")
     try:
         return ManifestEntry.from_dict(row, f"{path}: record {METADATA_NAME!r}"), meta
     except RuntimeError as exc:  # DatasetFormatError naming the field

@@ -17,6 +17,7 @@ from pz_dataset.io.errors import DatasetFormatError
 from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR, Location, episode_path
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.metadata import check_format_version, config_key
+from pz_dataset.untrusted import InvalidName, check_id
 
 log = logging.getLogger(__name__)
 
@@ -55,11 +56,28 @@ def shard_entries(loc: Location, name: str) -> list[ManifestEntry]:
 
 def episode_meta(loc: Location, shard: str, episode_id: str) -> dict[str, Any]:
     """The meta of episode ``episode_id`` of shard folder ``shard``, from its group's
-    attributes."""
+    attributes.
+
+    ``episode_id`` must be a valid id (it becomes a path) and the meta's own
+    ``episode_id`` must be that id: an episode's id is what exporters name files
+    after, so a meta that says another id (a path, say) is refused.
+
+    Raises:
+        DatasetFormatError: an invalid id, no meta, or a meta naming another id.
+    """
+    where = f"{loc.url}/{SHARDS_DIR}/{shard}"
+    try:
+        check_id(episode_id, where)
+    except InvalidName as exc:
+        raise DatasetFormatError(str(exc)) from None
     meta = _attributes(loc, SHARDS_DIR, shard, episode_path(episode_id)).get("meta")
     if not isinstance(meta, dict):
-        raise DatasetFormatError(f"{loc.url}/{SHARDS_DIR}/{shard}: episode "
-                                 f"{episode_id} has no meta")
+        raise DatasetFormatError(f"{where}: episode {episode_id} has no meta")
+    found = meta.get("episode_id")
+    if found != episode_id:
+        shown = repr(found) if len(repr(found)) <= 80 else repr(found)[:77] + "..."
+        raise DatasetFormatError(f"{where}: episode {episode_id}: its meta's episode_id is "
+                                 f"{shown}, not the id it is listed under")
     return meta
 
 
