@@ -13,15 +13,23 @@ from generators.contract import Generator, Rejected, SheetVariants
 from generators.episodes import make_episode
 from generators.loops import derive_seed
 from pz_dataset.files import atomic_path
+from pz_dataset.untrusted import path_inside
 
 
 def contact_sheet(generator: Generator, config: Any, out: str | os.PathLike[str], *,
                   seed: int = 0, columns: int = 4, max_attempts: int = 40) -> Path:
     """Render each variant of a generator into a labeled PNG grid: the pairs of
     ``generator.sheet_variants(config)`` (label, config) when it has one, else each
-    family of ``config.families``, else one episode."""
+    family of ``config.families``, else one episode.
+
+    Raises:
+        InvalidName: ``out`` is a symbolic link (it is never written through); said
+            before any episode is made.
+    """
     from PIL import Image, ImageDraw
 
+    path = Path(out)
+    path = path_inside(path.parent, path.name)  # never written through a link
     if isinstance(generator, SheetVariants):
         variants = generator.sheet_variants(config)
     else:
@@ -50,7 +58,6 @@ def contact_sheet(generator: Generator, config: Any, out: str | os.PathLike[str]
     for i, t in enumerate(tiles):
         r, c = divmod(i, columns)
         sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = t
-    path = Path(out)
     with atomic_path(path) as tmp:
         Image.fromarray(sheet).save(tmp, format="PNG")
     return path

@@ -366,11 +366,20 @@ def select_episode_ids(ds, args: argparse.Namespace, *, default_first: bool = Tr
     return out
 
 
+def _check_not_link(path: str | None, flag: str = "--out") -> None:
+    """Refuse an output file that is a symbolic link, before anything is read: no file
+    is written through a link (the writers check it again; docs/cli.md)."""
+    if path is not None and "://" not in path and os.path.islink(path):
+        raise OutPathError(f"{flag} {path}: is a symbolic link; pz writes no file through "
+                           "a link (give the path of its target, or remove the link)")
+
+
 def _cmd_export_usd(args: argparse.Namespace) -> int:
     from pz_dataset.export.usd import UsdExportError, export_usd
     from pz_dataset.io.reader import open_dataset
 
     check_out(args.out, kind="file")  # (export_usd names the extensions it writes)
+    _check_not_link(args.out)
     ds = open_dataset(args.data)
     try:
         (eid,) = select_episode_ids(ds, args)
@@ -396,6 +405,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
     check_out(args.out, kind="file")
     check_out(args.video, kind="file", flag="--video", suffixes=(".mp4",))
     check_out(args.rerun, kind="file", flag="--rerun", suffixes=(".rrd",))
+    for flag, path in (("--out", args.out), ("--video", args.video), ("--rerun", args.rerun)):
+        _check_not_link(path, flag)
     if args.rerun:
         from pz_dataset.export.rrd import import_rerun
 

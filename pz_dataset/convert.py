@@ -11,6 +11,12 @@ before anything is written, and the written copy, read back, before it is
 committed (the zarr shard's entry is recorded, the MCAP file renamed into
 place). A damaged source therefore stops the conversion on every run instead
 of being copied with a checksum recomputed from the damage.
+
+The source is untrusted (a downloaded dataset can hold anything): its readers
+refuse an episode id that could be a path, and every file written into ``out``
+(``<episode_id>.npz``, ``.rrd``, ``.mcap``) is checked to stay inside ``out``
+and not to be a symbolic link before the first one is written
+(:func:`output_paths`).
 """
 
 from __future__ import annotations
@@ -31,10 +37,11 @@ from pz_dataset.io.mcap_episodes import (
 )
 from pz_dataset.io.reader import open_dataset
 from pz_dataset.io.writer import ChecksumMismatchError, DatasetWriter
+from pz_dataset.untrusted import check_id, path_inside
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CONTAINERS", "ConversionError", "convert"]
+__all__ = ["CONTAINERS", "ConversionError", "convert", "output_paths"]
 
 CONTAINERS = ("mcap", "rerun", "tapvid3d", "zarr")
 
@@ -94,11 +101,11 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
         loc = Location(out)
         if not loc.is_local:
             raise ValueError(f"{out}: --to tapvid3d writes to a local folder only")
+        targets = output_paths(loc, entries, NPZ_SUFFIX)
         for entry in bar:
             ep = ds.read_whole(entry.episode_id)
             _check(ep, entry)
-            write_npz(episode_to_npz(ep, max_points=max_points),
-                      os.path.join(loc.root, entry.episode_id + NPZ_SUFFIX))
+            write_npz(episode_to_npz(ep, max_points=max_points), targets[entry.episode_id])
             counts["written"] += 1
         return counts
     if to == "rerun":
@@ -112,14 +119,16 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
                 "max_tracks": rrd.DEFAULT_MAX_TRACKS if max_tracks is None else max_tracks,
                 "color_by": color_by or rrd.ColorBy.INSTANCE}
         rrd.check_options(**opts)
+        targets = output_paths(loc, entries, rrd.SUFFIX)
         for entry in bar:
             ep = ds.read_whole(entry.episode_id)
-            rrd.export_rerun(ep, os.path.join(loc.root, entry.episode_id + rrd.SUFFIX),
-                             checksum=_check(ep, entry), **opts)
+            rrd.export_rerun(ep, targets[entry.episode_id], checksum=_check(ep, entry),
+                             **opts)
             counts["written"] += 1
         return counts
     if to == "mcap":
         loc = Location(out)
+        targets = output_paths(loc, entries, MCAP_SUFFIX)
         loc.fs.makedirs(loc.root, exist_ok=True)
         for entry in bar:
             name = entry.episode_id + MCAP_SUFFIX
@@ -131,8 +140,8 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
                 except McapEpisodeError:
                     log.warning("%s: unreadable, writing it again", loc.join(name))
             ep = ds.read_whole(entry.episode_id)
-            write_episode_mcap(ep, loc.url_of(name) if loc.is_local else loc.join(name),
-                               viewing=viewing, checksum=_check(ep, entry), verify=True)
+            write_episode_mcap(ep, targets[entry.episode_id], viewing=viewing,
+                               checksum=_check(ep, entry), verify=True)
             counts["written"] += 1
         return counts
     with DatasetWriter(out, episodes_per_shard=episodes_per_shard) as writer:
@@ -147,6 +156,29 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
                 raise ConversionError(f"{entry.episode_id}: {exc}") from exc
             counts["written"] += 1
     return counts
+
+
+def output_paths(loc: Location, entries: list[ManifestEntry], suffix: str
+                 ) -> dict[str, str]:
+    """Where each episode's file goes in the output folder ``loc`` (episode id ->
+    path of ``<episode_id><suffix>``), every one checked before anything is written.
+
+    Ids come from the source dataset, which is untrusted: each must follow the id
+    rule (no separator, no ``..``, not absolute), and on a local disk each path must
+    resolve into the folder and an existing file there must not be a symbolic link
+    (:func:`pz_dataset.untrusted.path_inside`).
+
+    Raises:
+        InvalidName: an id that could be a path, or an output that is a link (one
+            line naming ``--out`` and the id).
+    """
+    out = {}
+    for e in entries:
+        name = check_id(e.episode_id, f"--out {loc.url}") + suffix
+        # an object store has no links, and a valid id is a plain key there
+        out[e.episode_id] = str(path_inside(loc.root, name)) if loc.is_local \
+            else loc.join(name)
+    return out
 
 
 def _check(ep: Episode, entry: ManifestEntry) -> str:

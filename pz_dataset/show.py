@@ -51,6 +51,7 @@ import numpy as np
 from pz_dataset.episode import Episode
 from pz_dataset.files import atomic_path
 from pz_dataset.geometry import project
+from pz_dataset.untrusted import path_inside
 
 log = logging.getLogger(__name__)
 
@@ -729,8 +730,12 @@ def write_sheet(episode: Episode, out: str | os.PathLike[str], **kw) -> Path:
 
     Returns:
         The written path.
+
+    Raises:
+        InvalidName: ``out`` is a symbolic link (it is never written through).
     """
     out = Path(out)
+    out = path_inside(out.parent, out.name)
     img = contact_sheet(episode, **kw)
     params = [cv2.IMWRITE_PNG_COMPRESSION, 6] if out.suffix.lower() == ".png" else []
     try:
@@ -761,8 +766,10 @@ def write_video(episode: Episode, out: str | os.PathLike[str], *, fps: float | N
     Raises:
         RuntimeError: OpenCV cannot write this container or codec, or the
             written file does not hold T frames.
+        InvalidName: ``out`` is a symbolic link (it is never written through).
     """
     out = Path(out)
+    out = path_inside(out.parent, out.name)
     fps = float(episode.meta["fps"] if fps is None else fps)
     if not fps > 0:
         raise ValueError(f"video fps must be > 0, got {fps}")

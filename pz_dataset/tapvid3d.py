@@ -48,6 +48,7 @@ import numpy as np
 
 from pz_dataset.episode import Episode
 from pz_dataset.files import atomic_path
+from pz_dataset.untrusted import path_inside
 
 __all__ = ["NPZ_SUFFIX", "Clip", "TapVid3DFormatError", "episode_to_npz", "read_npz",
            "world_to_camera", "write_npz"]
@@ -172,8 +173,13 @@ def episode_to_npz(ep: Episode, *, max_points: int | None = None,
 
 def write_npz(arrays: dict[str, np.ndarray], path: str | os.PathLike[str]) -> Path:
     """Write TAPVid-3D arrays to ``path`` atomically (uncompressed, as TAPVid-3D's
-    scripts write them); returns the path."""
+    scripts write them); returns the path.
+
+    Raises:
+        InvalidName: ``path`` is a symbolic link (it is never written through).
+    """
     final = Path(path)
+    final = path_inside(final.parent, final.name)
     with atomic_path(final, fsync=True) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **arrays)

@@ -1,5 +1,6 @@
 """Hostile datasets, part ids (issue 28, item 1): an id or name read from a dataset is
-untrusted on every read path.
+untrusted on every read path, and no exporter writes outside ``--out`` or through a
+link.
 
 The datasets are real ones (the test-scene generator), edited by hand as a stranger
 would: a manifest line, a shard's own entries, an episode's meta or an MCAP file's
@@ -12,6 +13,8 @@ import json
 import logging
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -23,6 +26,7 @@ from pz_dataset.io.errors import DatasetFormatError, ShardError
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import McapEpisodeError
 from pz_dataset.validate import validate_dataset
+from tests.conftest import small_config
 
 BAD_IDS = ["../../x", "/abs/target", "a/b", "..", ".hidden", "", "x" * 201, "caf\u00e9",
            "new\nline", "back\\slash", "nul\0byte"]
@@ -280,3 +284,131 @@ def test_mcap_record_with_huge_integers_is_malformed(dataset_dir, tmp_path):
     _write_local(forged, str(folder / "big.mcap"), False, forged.checksum())
     with pytest.raises(McapEpisodeError, match="big.mcap.*integer of 401 digits"):
         pz_dataset.open(folder)
+
+
+# -- exporters: nothing outside --out, nothing through a link ----------------------------
+
+@pytest.mark.parametrize("to", ["tapvid3d", "rerun"])
+def test_convert_of_path_ids_writes_nothing_outside_out(dataset_copy, tmp_path, to):
+    """The attack of the issue, run as a user runs ``pz``: these wrote <id>.npz /
+    <id>.rrd where the id pointed (``../../x``, an absolute path), overwriting what
+    was there."""
+    if to == "rerun":
+        pytest.importorskip("rerun")
+    _forge_ids(dataset_copy, {0: "../../x", 1: str(tmp_path / "abs" / "target")})
+    out = tmp_path / "a" / "b" / "out"
+    out.parent.mkdir(parents=True)
+    before = _files(tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "pz_dataset", "convert", str(dataset_copy),
+                           "--to", to, "--out", str(out), "--no-progress"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 1 and proc.stdout == ""
+    assert proc.stderr.startswith("ERROR pz: ") and proc.stderr.count("\n") == 1, proc.stderr
+    assert "line 2: field 'episode_id': episode id '../../x'" in proc.stderr
+    assert _files(tmp_path) == before  # nothing anywhere, --out included
+
+
+def test_output_paths_refuse_ids_that_leave_out(tmp_path):
+    """Entries made in code skip the manifest's checks: the exporter checks again."""
+    from pz_dataset.convert import output_paths
+    from pz_dataset.io.layout import Location
+    from pz_dataset.untrusted import InvalidName
+
+    good = ManifestEntry.from_dict(_row())
+    assert output_paths(Location(tmp_path), [good], ".npz") == {
+        "ep-0": str(tmp_path / "ep-0.npz")}
+    for bad in ("../../x", "/abs/target", "a/b", ".."):
+        entry = ManifestEntry(**{**_row(), "episode_id": bad})
+        with pytest.raises(InvalidName, match="--out"):
+            output_paths(Location(tmp_path), [good, entry], ".npz")
+
+
+@pytest.mark.parametrize("to, suffix", [("tapvid3d", ".npz"), ("mcap", ".mcap"),
+                                        ("rerun", ".rrd")])
+def test_convert_refuses_an_output_that_is_a_link(dataset_dir, tmp_path, caplog, to, suffix):
+    if to == "rerun":
+        pytest.importorskip("rerun")
+    ids = pz_dataset.open(dataset_dir).episode_ids
+    victim = tmp_path / "victim"
+    victim.write_bytes(b"keep")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / f"{ids[-1]}{suffix}").symlink_to(victim)
+    rc = cli.main(["convert", str(dataset_dir), "--to", to, "--out", str(out),
+                   "--no-progress"])
+    _one_error(caplog, "symbolic link", ids[-1])
+    assert rc == 2
+    assert victim.read_bytes() == b"keep"
+    assert [p.name for p in out.iterdir()] == [f"{ids[-1]}{suffix}"]  # checked up front
+    assert (out / f"{ids[-1]}{suffix}").is_symlink()
+
+
+def _writers():
+    """Every exporter that writes one file: (name, suffix, write(episode, path))."""
+    from pz_dataset.tapvid3d import episode_to_npz, write_npz
+
+    out = [("tapvid3d", ".npz", lambda ep, p: write_npz(episode_to_npz(ep), p))]
+    try:
+        from pz_dataset.show import write_sheet, write_video
+
+        out += [("sheet", ".png", write_sheet), ("video", ".mp4", write_video)]
+    except ImportError:
+        pass
+    try:
+        from pz_dataset.export.usd import export_usd
+
+        out.append(("usd", ".usda", export_usd))
+    except ImportError:
+        pass
+    try:
+        import rerun  # noqa: F401
+
+        from pz_dataset.export.rrd import export_rerun
+
+        out.append(("rerun", ".rrd", export_rerun))
+    except ImportError:
+        pass
+    return out
+
+
+def test_exporters_never_write_through_a_link(dataset_dir, tmp_path):
+    from pz_dataset.untrusted import InvalidName
+
+    ep = pz_dataset.open(dataset_dir).read_whole(0)
+    victim = tmp_path / "victim"
+    victim.write_bytes(b"keep")
+    for name, suffix, write in _writers():  # (their plain writes: test_show, test_usd, ...)
+        link = tmp_path / f"{name}{suffix}"
+        link.symlink_to(victim)
+        with pytest.raises(InvalidName, match="symbolic link"):
+            write(ep, link)
+        assert link.is_symlink() and victim.read_bytes() == b"keep", name
+
+
+def test_contact_sheet_never_writes_through_a_link(tmp_path):
+    from generators.sheet import contact_sheet
+    from generators.test_scene import GENERATOR
+    from pz_dataset.untrusted import InvalidName
+
+    victim = tmp_path / "victim.png"
+    victim.write_bytes(b"keep")
+    link = tmp_path / "sheet.png"
+    link.symlink_to(victim)
+    with pytest.raises(InvalidName, match="symbolic link"):
+        contact_sheet(GENERATOR, small_config(), link)
+    assert link.is_symlink() and victim.read_bytes() == b"keep"
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["show", "{d}", "--out", "{link}.png"], "--out"),
+    (["show", "{d}", "--out", "{tmp}/fine.png", "--video", "{link}.mp4"], "--video"),
+    (["export", "usd", "{d}", "--out", "{link}.usda"], "--out")])
+def test_show_and_export_refuse_a_link_before_writing(dataset_dir, tmp_path, caplog, argv,
+                                                      flag):
+    victim = tmp_path / "victim"
+    victim.write_bytes(b"keep")
+    args = [a.format(d=dataset_dir, link=tmp_path / "link", tmp=tmp_path) for a in argv]
+    Path(next(a for a in args if a.startswith(str(tmp_path / "link")))).symlink_to(victim)
+    assert cli.main(args) == 2
+    _one_error(caplog, flag, "symbolic link")
+    assert victim.read_bytes() == b"keep" and not (tmp_path / "fine.png").exists()

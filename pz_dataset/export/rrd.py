@@ -55,6 +55,7 @@ import numpy as np
 from pz_dataset.episode import Episode
 from pz_dataset.files import atomic_path
 from pz_dataset.io.mcap_episodes import instance_colors
+from pz_dataset.untrusted import path_inside
 
 __all__ = ["APPLICATION_ID", "DEFAULT_MAX_TRACKS", "ENTITIES", "FRAME_TIMELINE", "SUFFIX",
            "TIME_TIMELINE", "ColorBy", "RerunExportError", "check_options", "export_rerun",
@@ -241,9 +242,11 @@ def export_rerun(episode: Episode, out: str | os.PathLike[str], *,
 
     Raises:
         RerunExportError: another extension, or a bad option.
+        InvalidName: ``out`` is a symbolic link (it is never written through).
         ImportError: rerun-sdk is not installed (the ``rerun`` extra).
     """
     final = Path(out)
+    final = path_inside(final.parent, final.name)
     if final.suffix.lower() != SUFFIX:
         raise RerunExportError(f"{final}: a Rerun recording ends in {SUFFIX}")
     rr = import_rerun()

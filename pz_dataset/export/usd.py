@@ -63,6 +63,7 @@ except ImportError as exc:  # usd-core is an optional extra
 from pz_dataset.episode import Episode, canonical_json
 from pz_dataset.files import TMP_PREFIX, atomic_path
 from pz_dataset.schema import FORMAT_VERSION
+from pz_dataset.untrusted import path_inside
 from pz_dataset.version import __version__
 
 __all__ = [
@@ -140,9 +141,11 @@ def export_usd(episode: Episode, out: str | os.PathLike[str], *,
 
     Raises:
         UsdExportError: unknown extension, ``color_by`` or a non-positive width.
+        InvalidName: ``out`` is a symbolic link (it is never written through).
         OSError: the file cannot be written.
     """
     out = Path(out)
+    out = path_inside(out.parent, out.name)
     suffix = out.suffix.lower()
     if suffix not in SUFFIXES:
         raise UsdExportError(f"{out}: unknown USD extension {out.suffix!r}; use one of "
