@@ -16,18 +16,21 @@ The source is untrusted (a downloaded dataset can hold anything): its readers
 refuse an episode id that could be a path, and every file written into ``out``
 (``<episode_id>.npz``, ``.rrd``, ``.mcap``) is checked to stay inside ``out``
 and not to be a symbolic link before the first one is written
-(:func:`output_paths`).
+(:func:`output_paths`). A zarr target appears only once it holds a converted
+episode: a conversion that fails before the first one leaves no new folder.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import shutil
+from collections.abc import Iterable
 
 from tqdm import tqdm
 
 from pz_dataset.episode import Episode
-from pz_dataset.io.layout import Location
+from pz_dataset.io.layout import INFO_FILE, Location
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import (
     MCAP_SUFFIX,
@@ -35,7 +38,9 @@ from pz_dataset.io.mcap_episodes import (
     read_entry,
     write_episode_mcap,
 )
+from pz_dataset.io.metadata import read_manifest
 from pz_dataset.io.reader import open_dataset
+from pz_dataset.io.view import DatasetView
 from pz_dataset.io.writer import ChecksumMismatchError, DatasetWriter
 from pz_dataset.untrusted import check_id, path_inside
 
@@ -86,6 +91,8 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
     """
     if to not in CONTAINERS:
         raise ValueError(f"unknown container {to!r}; choose one of {', '.join(CONTAINERS)}")
+    if episodes_per_shard < 1:
+        raise ValueError(f"episodes_per_shard must be >= 1, got {episodes_per_shard}")
     ds = open_dataset(src)
     entries = _select(ds, episodes)
     counts = {"written": 0, "skipped": 0}
@@ -144,18 +151,82 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
                                checksum=_check(ep, entry), verify=True)
             counts["written"] += 1
         return counts
-    with DatasetWriter(out, episodes_per_shard=episodes_per_shard) as writer:
-        for entry in bar:
-            if writer.has(entry.episode_id):
+    _to_zarr(ds, bar, out, episodes_per_shard, counts)
+    return counts
+
+
+def _to_zarr(ds: DatasetView, entries: Iterable[ManifestEntry], out: str | os.PathLike[str],
+             episodes_per_shard: int, counts: dict[str, int]) -> None:
+    """Copy ``entries`` of ``ds`` into the zarr dataset at ``out``, created or extended.
+
+    The target appears only holding at least one converted episode: its writer is
+    opened once the first episode to copy has been read and checked (a damaged or
+    malformed source touches nothing), and when the conversion fails before any
+    episode was committed, a target that did not exist before is removed whole,
+    with the parent folders the writer made (an existing one keeps its episodes).
+    Episodes the target lists already are skipped.
+    """
+    loc = Location(out)
+    new_top = _first_missing(loc)  # what to remove if nothing gets converted
+    have = {e.episode_id for e in read_manifest(loc)[1]} if new_top is None \
+        and loc.exists(INFO_FILE) else set()
+    writer: DatasetWriter | None = None
+    try:
+        for entry in entries:
+            if entry.episode_id in have or (writer is not None and writer.has(entry.episode_id)):
                 counts["skipped"] += 1
                 continue
             ep = ds.read_whole(entry.episode_id)
+            checksum = _check(ep, entry)
+            if writer is None:
+                ep.check_structure()  # a malformed source episode creates nothing
+                writer = DatasetWriter(out, episodes_per_shard=episodes_per_shard)
+                if writer.has(entry.episode_id):  # in a shard it adopted on opening
+                    counts["skipped"] += 1
+                    continue
             try:
-                writer.write(ep, checksum=_check(ep, entry), verify=True)
+                writer.write(ep, checksum=checksum, verify=True)
             except ChecksumMismatchError as exc:
                 raise ConversionError(f"{entry.episode_id}: {exc}") from exc
             counts["written"] += 1
-    return counts
+        if writer is not None:
+            writer.close()
+    except BaseException:
+        try:
+            if writer is not None:  # commits the episodes already written (if not closed)
+                writer.close()
+        finally:
+            if new_top is not None and (writer is None or writer.num_committed == 0):
+                _remove_new(loc, new_top)
+        raise
+
+
+def _first_missing(loc: Location) -> str | None:
+    """The outermost folder of ``loc``'s root (the root, or a parent of it) that does
+    not exist yet, which a writer would create; None if the root exists (a link
+    counts as existing, even dangling)."""
+    if not loc.is_local:
+        return None if loc.fs.exists(loc.root) else loc.root
+    path = os.path.abspath(loc.root)
+    if os.path.lexists(path):
+        return None
+    while not os.path.lexists(os.path.dirname(path)):
+        path = os.path.dirname(path)
+    return path
+
+
+def _remove_new(loc: Location, top: str) -> None:
+    """Remove ``top``, a folder this conversion created, with what it holds."""
+    log.info("nothing was converted: removing %s, which this conversion created", top)
+    try:
+        if loc.is_local:
+            shutil.rmtree(top)
+        elif loc.fs.exists(top):
+            loc.fs.rm(top, recursive=True)
+    except FileNotFoundError:
+        pass
+    except OSError as exc:  # the conversion's own error is the one to report
+        log.warning("cannot remove %s, which this conversion created: %s", top, exc)
 
 
 def output_paths(loc: Location, entries: list[ManifestEntry], suffix: str

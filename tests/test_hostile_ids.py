@@ -1,6 +1,6 @@
 """Hostile datasets, part ids (issue 28, item 1): an id or name read from a dataset is
-untrusted on every read path, and no exporter writes outside ``--out`` or through a
-link.
+untrusted on every read path, no exporter writes outside ``--out`` or through a link,
+and a failed ``pz convert --to zarr`` leaves no dataset behind.
 
 The datasets are real ones (the test-scene generator), edited by hand as a stranger
 would: a manifest line, a shard's own entries, an episode's meta or an MCAP file's
@@ -21,12 +21,14 @@ import pytest
 
 import pz_dataset
 from pz_dataset import cli
+from pz_dataset.convert import ConversionError, convert
 from pz_dataset.episode import Episode
 from pz_dataset.io.errors import DatasetFormatError, ShardError
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import McapEpisodeError
 from pz_dataset.validate import validate_dataset
 from tests.conftest import small_config
+from tests.faults import run_forked
 
 BAD_IDS = ["../../x", "/abs/target", "a/b", "..", ".hidden", "", "x" * 201, "caf\u00e9",
            "new\nline", "back\\slash", "nul\0byte"]
@@ -412,3 +414,57 @@ def test_show_and_export_refuse_a_link_before_writing(dataset_dir, tmp_path, cap
     assert cli.main(args) == 2
     _one_error(caplog, flag, "symbolic link")
     assert victim.read_bytes() == b"keep" and not (tmp_path / "fine.png").exists()
+
+
+# -- a failed pz convert --to zarr leaves nothing -----------------------------------------
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in _files(root)}
+
+
+def test_failed_convert_to_zarr_leaves_no_new_folder(dataset_copy, tmp_path, caplog):
+    _set_manifest(dataset_copy, 0, checksum="sha256:" + "0" * 64)  # a damaged source
+    out = tmp_path / "new" / "deeper" / "ds"
+    assert cli.main(["convert", str(dataset_copy), "--to", "zarr", "--out", str(out),
+                     "--no-progress"]) == 1
+    _one_error(caplog, "checksum")
+    assert not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("fault", ["interrupt:1", "full:2"])
+def test_convert_to_zarr_failing_in_the_writer_leaves_no_new_folder(dataset_dir, tmp_path,
+                                                                   fault):
+    """The writer fails before its first episode is committed (Ctrl-C at its first
+    rename, a disk that fills at its second write): the folder it created goes."""
+    out = tmp_path / "new" / "ds"
+    outcome = run_forked(lambda: convert(dataset_dir, out, to="zarr", progress=False), fault)
+    assert outcome.status == 1 and outcome.error
+    assert outcome.trace["renames"] or outcome.trace["writes"]  # the writer did start
+    assert not (tmp_path / "new").exists()
+
+
+def test_failed_convert_leaves_an_existing_target_as_it_was(dataset_dir, dataset_copy,
+                                                            tmp_path):
+    ids = pz_dataset.open(dataset_dir).episode_ids
+    target = tmp_path / "target"
+    assert convert(dataset_dir, target, to="zarr", episodes=ids[:2],
+                   progress=False)["written"] == 2
+    before = _tree(target)
+    _set_manifest(dataset_copy, 2, checksum="sha256:" + "0" * 64)
+    with pytest.raises(ConversionError, match=ids[2]):
+        convert(dataset_copy, target, to="zarr", progress=False)
+    assert _tree(target) == before
+    # nothing to convert: nothing written either (not even a new manifest revision)
+    assert convert(dataset_dir, target, to="zarr", episodes=ids[:2], progress=False) == {
+        "written": 0, "skipped": 2}
+    assert _tree(target) == before
+
+
+def test_convert_to_zarr_failing_after_an_episode_keeps_it(dataset_copy, tmp_path):
+    ids = pz_dataset.open(dataset_copy).episode_ids
+    _set_manifest(dataset_copy, 1, checksum="sha256:" + "0" * 64)
+    out = tmp_path / "ds"
+    with pytest.raises(ConversionError, match=ids[1]):
+        convert(dataset_copy, out, to="zarr", progress=False)
+    assert pz_dataset.open(out).episode_ids == ids[:1]
+    assert validate_dataset(str(out)).ok

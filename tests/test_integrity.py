@@ -189,8 +189,8 @@ def test_convert_refuses_a_source_with_a_missing_chunk(dataset_copy, tmp_path):
         out = tmp_path / to
         with pytest.raises(ShardError, match="missing"):
             convert(dataset_copy, out, to=to, progress=False)
-        assert not list(out.glob("*.mcap")) and e["episode_id"] not in (
-            pz_dataset.open(out) if to == "zarr" else [])
+        # (a zarr target that would hold no converted episode is not created at all)
+        assert not list(out.glob("*.mcap")) and (to == "mcap" or not out.exists())
 
 
 def test_mcap_to_zarr_checks_the_record_before_writing(dataset_dir, tmp_path):
@@ -201,7 +201,7 @@ def test_mcap_to_zarr_checks_the_record_before_writing(dataset_dir, tmp_path):
     out = tmp_path / "zarr"
     with pytest.raises(ConversionError, match="source arrays do not match"):
         convert(src, out, to="zarr", progress=False)
-    assert len(pz_dataset.open(out)) == 0
+    assert not out.exists()
 
 
 def test_copies_are_read_back_before_commit(dataset_dir, tmp_path, monkeypatch):
@@ -218,8 +218,7 @@ def test_copies_are_read_back_before_commit(dataset_dir, tmp_path, monkeypatch):
     out = tmp_path / "zarr"
     with pytest.raises(ConversionError, match="read back from shard"):
         convert(dataset_dir, out, to="zarr", progress=False)
-    assert len(pz_dataset.open(out)) == 0
-    assert validate_dataset(str(out)).problems == []
+    assert not out.exists()  # nothing was committed, so the new dataset is gone whole
 
     real_write = mcap_episodes._write_local
 
