@@ -42,7 +42,7 @@ def _first_shard(path) -> str:
 
 # -- item 2: no link followed by writers or repair -----------------------------------------
 
-@pytest.mark.parametrize("command", [["repair"], ["convert-zarr"]])
+@pytest.mark.parametrize("command", [["repair"], ["generate"]])
 def test_a_lock_that_is_a_link_is_refused_and_its_target_kept(dataset_copy, tmp_path, capsys,
                                                                caplog, command):
     victim = tmp_path / "victim.txt"
@@ -53,9 +53,9 @@ def test_a_lock_that_is_a_link_is_refused_and_its_target_kept(dataset_copy, tmp_
         DatasetWriter(dataset_copy)
     if command == ["repair"]:
         rc = pz(["repair", str(dataset_copy)])
-    else:  # the same folder as a conversion target
-        rc = pz(["convert", str(dataset_copy), "--to", "zarr", "--out", str(dataset_copy),
-                 "--no-progress"])
+    else:  # the same folder as a generator's --out
+        rc = pz(["generate", "test-scene", "--out", str(dataset_copy), "--num-episodes", "1",
+                 "--seed", "9", "--set", "num_frames=6", "--no-progress"])
     _one_line_error(caplog, capsys, 1, rc, LOCK_FILE, "symbolic link")
     assert victim.read_text() == "precious\n"
 
