@@ -44,6 +44,7 @@ from benchmarks.harness import (
     select_entries,
     split_header,
 )
+from benchmarks.names import entry_name_problem
 from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES, POINTS_RULE
 from benchmarks.untrusted import StoreError, UntrustedStore, check_array_meta
 from pz_dataset.io.layout import TMP_PREFIX, Location
@@ -83,7 +84,9 @@ class SubmissionError(ValueError):
 
 
 def check_card(card: Any) -> list[str]:
-    """Problems with a model card; [] when it has every field with the right type."""
+    """Problems with a model card; [] when it has every field with the right type and
+    its ``name`` is an acceptable entry name (:mod:`benchmarks.names`: at most
+    :data:`benchmarks.names.MAX_NAME_LENGTH` characters, no control characters)."""
     if card is None:
         return ["card: missing"]
     if not isinstance(card, dict):
@@ -101,6 +104,8 @@ def check_card(card: Any) -> list[str]:
             out.append(f"card: {key!r} is empty")
         elif typ is int and value < 0:
             out.append(f"card: {key!r} is negative")
+        elif key == "name" and (problem := entry_name_problem(value)):
+            out.append(f"card: 'name' {problem}")
     return out
 
 

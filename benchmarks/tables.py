@@ -20,7 +20,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from benchmarks.metrics import METRICS, PAPER_METRICS, RANK_METRIC
+from benchmarks.names import check_entry_name
 from benchmarks.stats import KIND
+from pz_dataset.markdown import escape_markdown
 
 __all__ = ["GROUPS", "RANK_COLUMN", "TableData", "better_sentence", "latex_escape", "latex_table",
            "markdown_table", "rank_marks", "rank_order", "rank_positions", "rank_sentence",
@@ -165,14 +167,17 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
             MDE, :data:`RANK_COLUMN`); None, or a column the table does not have,
             leaves the rows unranked.
     Raises:
-        ValueError: on an unknown statistic, or a ``rank_by`` naming an unknown
-            group or metric.
+        ValueError: on an unknown statistic, a ``rank_by`` naming an unknown group
+            or metric, or a results dict whose ``model`` is not an acceptable entry
+            name (:mod:`benchmarks.names`).
     """
     if statistic not in KIND:
         raise ValueError(f"unknown statistic {statistic!r}; known: {', '.join(KIND)}")
     if rank_by is not None and (rank_by[0] not in GROUPS or rank_by[1] not in METRICS):
         raise ValueError(f"rank_by {rank_by!r}: the group must be one of {', '.join(GROUPS)} "
                          f"and the metric one of {', '.join(METRICS)}")
+    for i, r in enumerate(results):
+        check_entry_name(r.get("model"), f"results {i + 1} of {len(results)} ('model')")
     cols = table_columns(results, [statistic]) if columns is None else list(columns)
     values = []
     for r in results:
@@ -238,7 +243,8 @@ def markdown_table(results: list[dict[str, Any]], statistic: str = "mean", *,
                    rank_by: tuple[str, str] | None = RANK_COLUMN) -> str:
     """One row per results file: its rank, then each group's four metrics at
     ``statistic``; rows best first by ``rank_by`` (see :func:`table_data`; None
-    keeps the order of ``results`` and prints no rank column)."""
+    keeps the order of ``results`` and prints no rank column). Entry names are
+    Markdown-escaped (:func:`pz_dataset.markdown.escape_markdown`)."""
     data = table_data(results, statistic, rank_by=rank_by)
     ranked = data.rank_by is not None
     head = (["rank"] if ranked else []) + ["entry"] + [
@@ -247,7 +253,7 @@ def markdown_table(results: list[dict[str, Any]], statistic: str = "mean", *,
     for i in data.order if ranked else range(len(results)):
         rank = data.ranks[i]
         cells = ([("-" if rank is None else str(rank))] if ranked else []) + [
-            f"{results[i]['model']}-{statistic}",
+            escape_markdown(f"{results[i]['model']}-{statistic}"),
             *_cells(data.values[i], data.marks[i], "-",
                     {"best": "**{}**", "second": "<u>{}</u>"})]
         lines.append("| " + " | ".join(cells) + " |")

@@ -22,6 +22,7 @@ from benchmarks.tables import (
     table_data,
 )
 from pz_dataset.cli import main as pz
+from pz_dataset.markdown import escape_markdown
 
 METRICS = ("mse", "mde", "chamfer", "emd")
 #: a name with every character that LaTeX treats specially
@@ -171,7 +172,8 @@ def test_latex_structure_marks_and_escaping():
     md = {line.split(" | ")[1]: line.split(" | ")[2:]
           for line in markdown_table(rows).splitlines()[2:5]}
     for tex_row, r in zip(table[3:], rows, strict=True):
-        for tex, mdc in zip(tex_row[1:], md[f"{r['model']}-mean"], strict=True):
+        for tex, mdc in zip(tex_row[1:], md[escape_markdown(f"{r['model']}-mean")],
+                            strict=True):
             assert tex.startswith(r"\textbf") == mdc.strip(" |").startswith("**")
             assert tex.startswith(r"\underline") == mdc.strip(" |").startswith("<u>")
     scenes = ", ".join(str(n) for n in sorted({r["num_scenes"] for r in rows}))

@@ -10,10 +10,17 @@ which ``pz validate`` compares with the manifest's revision.
 
 The license is ``info.json``'s ``license`` key (an SPDX id, as the Hub's card
 metadata takes it) if set, else :data:`DEFAULT_LICENSE`, the toolkit's.
+
+Every string that comes from the folder (its name, ``info.json``, the manifest) is
+data and is escaped for where it goes (:mod:`pz_dataset.markdown`): a YAML scalar in
+the front matter, a code span, Markdown text or a table cell, HTML text, or a JSON
+block in a fence it cannot close; so a subtype, a config key or a license cannot add
+a row, a key, a heading, a link or HTML.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from collections import Counter
@@ -23,6 +30,13 @@ from pz_dataset.io.layout import CARD_FILE
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.metadata import DatasetInfo
 from pz_dataset.io.stats import STATS_FEATURES, Moments
+from pz_dataset.markdown import (
+    code_fence,
+    code_span,
+    escape_html_text,
+    escape_markdown,
+    yaml_scalar,
+)
 from pz_dataset.schema import DIMENSIONS, EPISODE_FIELDS, FORMAT_VERSION, Split
 
 __all__ = ["CARD_FILE", "CITATION", "DEFAULT_LICENSE", "card_revision", "render_card"]
@@ -52,6 +66,16 @@ def card_revision(text: str) -> int | None:
     return int(m.group(1)) if m else None
 
 
+def _escaped_facts(info: DatasetInfo) -> DatasetInfo:
+    """A copy of ``info`` whose facts shown as text (format version, frame count,
+    update time, creation facts) are Markdown-escaped, each on one line."""
+    md = escape_markdown
+    created = info.created if isinstance(info.created, dict) else {}
+    return dataclasses.replace(
+        info, format_version=md(info.format_version), num_frames=md(info.num_frames),
+        updated=md(info.updated), created={k: md(v) for k, v in created.items()})
+
+
 def _size_category(n: int) -> str:
     for limit, name in ((1_000, "n<1K"), (10_000, "1K<n<10K"), (100_000, "10K<n<100K"),
                         (1_000_000, "100K<n<1M")):
@@ -72,10 +96,11 @@ def render_card(info: DatasetInfo, entries: list[ManifestEntry], stats: Mapping[
                 *, name: str, revision: int) -> str:
     """The text of ``README.md`` for a dataset folder called ``name``."""
     license_id = str(info.extra.get("license") or DEFAULT_LICENSE)
+    info = _escaped_facts(info)
     lines = [
         "---",
-        f"license: {license_id}",
-        f"pretty_name: PointZero {name}",
+        f"license: {yaml_scalar(license_id)}",
+        f"pretty_name: {yaml_scalar(f'PointZero {name}')}",
         "task_categories:",
         "- robotics",
         "tags:",
@@ -87,7 +112,7 @@ def render_card(info: DatasetInfo, entries: list[ManifestEntry], stats: Mapping[
         f"pz_manifest_revision: {revision}",
         "---",
         "",
-        f"# PointZero dataset `{name}`",
+        f"# PointZero dataset {code_span(name)}",
         "",
         (f"{len(entries)} episodes, {info.num_frames} frames, of synthetic RGB-D observations "
          "with exact dense 3D point tracks, for 3D point track completion (PointZero). "
@@ -98,8 +123,8 @@ def render_card(info: DatasetInfo, entries: list[ManifestEntry], stats: Mapping[
         "",
         "## License",
         "",
-        f"`{license_id}`" + (" (the toolkit's license; set `license` in `info.json` to change "
-                             "it)" if "license" not in info.extra else ""),
+        code_span(license_id) + (" (the toolkit's license; set `license` in `info.json` "
+                                 "to change it)" if "license" not in info.extra else ""),
         "",
         "## How to load",
         "",
@@ -130,7 +155,7 @@ def _splits(entries: list[ManifestEntry]) -> list[str]:
         frames[e.split] += e.T
     order = [s.value for s in Split] + sorted(set(eps) - {s.value for s in Split})
     out = ["## Splits", "", "| split | episodes | frames |", "| --- | ---: | ---: |"]
-    out += [f"| {s} | {eps[s]} | {frames[s]} |" for s in order if eps[s]]
+    out += [f"| {escape_markdown(s)} | {eps[s]} | {frames[s]} |" for s in order if eps[s]]
     if not entries:
         out.append("| (none yet) | 0 | 0 |")
     return [*out, ""]
@@ -144,8 +169,9 @@ def _categories(entries: list[ManifestEntry]) -> list[str]:
     out = ["## Categories and subtypes", "", "| category | subtype | episodes | by split |",
            "| --- | --- | ---: | --- |"]
     for (cat, sub), n in sorted(by.items()):
-        per = ", ".join(f"{s} {k}" for s, k in sorted(splits[(cat, sub)].items()))
-        out.append(f"| {cat} | {sub} | {n} | {per} |")
+        per = ", ".join(f"{escape_markdown(s)} {k}"
+                        for s, k in sorted(splits[(cat, sub)].items()))
+        out.append(f"| {escape_markdown(cat)} | {escape_markdown(sub)} | {n} | {per} |")
     return [*out, ""]
 
 
@@ -186,19 +212,22 @@ def _generators(info: DatasetInfo) -> list[str]:
            "The generator configs the episodes were made with (`info.json`'s "
            "`generator_configs`); each episode's `meta` holds its own, with its seed.", "",
            "| config key | generator | version |", "| --- | --- | --- |"]
+    md = escape_markdown
     for key, rec in sorted(info.generator_configs.items()):
-        out.append(f"| `{key}` | {rec.get('generator', '?')} | "
-                   f"{rec.get('generator_version', '?')} |")
+        out.append(f"| {code_span(key, in_table=True)} | {md(rec.get('generator', '?'))} | "
+                   f"{md(rec.get('generator_version', '?'))} |")
     for key, rec in sorted(info.generator_configs.items()):
-        out += ["", f"<details><summary><code>{key}</code></summary>", "", "```json",
-                json.dumps(rec.get("config", {}), indent=2, sort_keys=True), "```", "",
-                "</details>"]
+        # JSON escapes every control character, and the fence outgrows any backtick run
+        config = json.dumps(rec.get("config", {}), indent=2, sort_keys=True)
+        out += ["", f"<details><summary><code>{escape_html_text(key)}</code></summary>", "",
+                *code_fence(config, "json"), "", "</details>"]
     created = info.created
     out += ["", f"Created {created.get('time', '?')} with pointzero-toolkit "
             f"{created.get('pz_version', '?')}, Python {created.get('python', '?')} on "
             f"{created.get('platform', '?')}."]
     if info.rejections:
-        rej = "; ".join(f"{g}: " + ", ".join(f"{r} {n}" for r, n in sorted(rs.items()))
+        rej = "; ".join(f"{md(g)}: " + ", ".join(f"{md(r)} {md(n)}"
+                                                 for r, n in sorted(rs.items()))
                         for g, rs in sorted(info.rejections.items()))
         out.append(f"Samples rejected by the quality gates: {rej}.")
     return [*out, ""]
