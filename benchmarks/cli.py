@@ -179,7 +179,8 @@ def _tapvid3d(args: argparse.Namespace) -> int:
                              "scaling": args.scaling,
                              "apd": mean["average_pts_within_thresh"],
                              "oa": mean["occlusion_accuracy"],
-                             "aj": mean["average_jaccard"]}))
+                             "aj": mean["average_jaccard"],
+                             "predictions_sha256": results["predictions_sha256"]}))
     return 0
 
 

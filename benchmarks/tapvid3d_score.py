@@ -11,6 +11,12 @@ metrics and their mean over clips (TAPVid-3D averages over clips too).
 
 Unlike TAPVid-3D's script, a missing or malformed prediction is not scored as
 zero: :class:`ClipScoringError` lists every such problem and no result is made.
+Clips and predictions are untrusted files, read by
+:func:`pz_dataset.untrusted_npz.read_npz_bounded` as ``pz bench score`` reads a
+submission: no link or special file opened, each member's shape and dtype checked
+from its ``.npy`` header against the clip before anything is decompressed, every
+size bounded by the clip, members other than the expected ones ignored; the
+results carry a sha256 of the prediction files read (``predictions_sha256``).
 PointZero's models cannot be run on TAPVid-3D clips, because a clip has no depth
 image and our models observe RGB-D; score their predictions on our episodes with
 ``pz bench run --tapvid3d`` instead.
@@ -18,8 +24,8 @@ image and our models observe RGB-D; score their predictions on our episodes with
 
 from __future__ import annotations
 
+import hashlib
 import os
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -28,8 +34,10 @@ import numpy as np
 from benchmarks.errors import MetricInputError
 from benchmarks.tapvid3d import SCALINGS, eval_intrinsics, tapvid3d_metrics
 from pz_dataset.tapvid3d import NPZ_SUFFIX, TapVid3DFormatError, read_npz
+from pz_dataset.untrusted import UntrustedInputError, read_no_follow, regular_file
+from pz_dataset.untrusted_npz import read_npz_bounded
 
-__all__ = ["ClipScoringError", "score_clips"]
+__all__ = ["ClipScoringError", "prediction_max_bytes", "score_clips"]
 
 
 class ClipScoringError(ValueError):
@@ -42,19 +50,40 @@ class ClipScoringError(ValueError):
         super().__init__(f"{where}: {len(problems)} problem(s): {shown}")
 
 
-def _prediction(path: Path, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+def _prediction_headers(shape: tuple[int, int]):
+    """The header check of a prediction for a clip of (T, N) = ``shape``."""
+    def check(headers) -> None:
+        xyz, vis = headers["tracks_XYZ"], headers["visibility"]
+        if xyz.shape != (*shape, 3):
+            raise ValueError(f"tracks_XYZ has shape {xyz.shape}, the clip {(*shape, 3)}")
+        if vis.shape != shape:
+            raise ValueError(f"visibility has shape {vis.shape}, the clip {shape}")
+        if xyz.dtype.kind not in "iuf" or xyz.dtype.itemsize > 8:
+            raise ValueError(f"tracks_XYZ must be floats of at most 64 bits, got {xyz.dtype}")
+        if vis.dtype.kind not in "biuf" or vis.dtype.itemsize > 8:
+            raise ValueError(f"visibility must be boolean, got {vis.dtype}")
+    return check
+
+
+def prediction_max_bytes(shape: tuple[int, int]) -> int:
+    """The most bytes a prediction file for a clip of (T, N) = ``shape`` may hold:
+    twice its two arrays at 8 bytes per value, plus 1 MiB (zip and ``.npy`` headers,
+    a few small extra members)."""
+    return 2 * 8 * 4 * shape[0] * shape[1] + (1 << 20)
+
+
+def _prediction(data: bytes, where: str, shape: tuple[int, int]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """tracks_XYZ (float64) and visibility (bool) of a prediction file's bytes, read
+    with :func:`pz_dataset.untrusted_npz.read_npz_bounded` against the clip's shape."""
+    T, N = shape
     try:
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in ("tracks_XYZ", "visibility") if k not in z.files]
-            if missing:
-                raise ValueError(f"no key {missing[0]!r} (has {', '.join(sorted(z.files))})")
-            xyz, vis = np.asarray(z["tracks_XYZ"], np.float64), np.asarray(z["visibility"])
-    except (OSError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"unreadable ({exc})") from None
-    if xyz.shape != (*shape, 3):
-        raise ValueError(f"tracks_XYZ has shape {xyz.shape}, the clip {(*shape, 3)}")
-    if vis.shape != shape:
-        raise ValueError(f"visibility has shape {vis.shape}, the clip {shape}")
+        z = read_npz_bounded(data, where, ("tracks_XYZ", "visibility"),
+                             required=("tracks_XYZ", "visibility"),
+                             check=_prediction_headers(shape), max_bytes=8 * 4 * T * N)
+    except UntrustedInputError as exc:
+        raise ValueError(str(exc).removeprefix(f"{where}: ")) from None
+    xyz, vis = np.asarray(z["tracks_XYZ"], np.float64), z["visibility"]
     if vis.dtype != bool:
         if not np.isin(vis, (0, 1)).all():
             raise ValueError(f"visibility must be boolean, got {vis.dtype} values")
@@ -64,13 +93,37 @@ def _prediction(path: Path, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndar
     return xyz, vis
 
 
+def _read_prediction(pred_root: Path, name: str, shape: tuple[int, int]) -> bytes:
+    """The bytes of ``pred_root/name``, no link followed, at most
+    :func:`prediction_max_bytes`."""
+    try:
+        regular_file(pred_root / name, name)  # names a link as one; the read refuses it too
+        return read_no_follow(pred_root, name, prediction_max_bytes(shape))
+    except FileNotFoundError:
+        raise ValueError(f"no prediction {pred_root / name}") from None
+    except UntrustedInputError as exc:
+        raise ValueError(f"prediction {exc}") from None
+    except OSError as exc:  # permissions, say
+        raise ValueError(f"prediction {name}: cannot read ({exc.strerror})") from None
+
+
 def score_clips(gt_dir: str | os.PathLike[str], pred_dir: str | os.PathLike[str], *,
                 scaling: str = "median", resolution: int = 256) -> dict[str, Any]:
     """TAPVid-3D metrics of the predictions in ``pred_dir`` on the clips of ``gt_dir``.
 
-    Returns ``{"scaling", "resolution", "num_clips", "mean": {metric: value},
-    "clips": [{"name", "num_frames", "num_points", metric: value, ...}]}`` with
-    the metric keys of :func:`benchmarks.tapvid3d.tapvid3d_metrics`.
+    Both folders are untrusted: clips are read by
+    :func:`pz_dataset.tapvid3d.read_npz`; each prediction is read once, without
+    following a link (the predictions folder itself included) and up to
+    :func:`prediction_max_bytes`, and its ``tracks_XYZ`` and ``visibility`` are
+    checked against the clip from their ``.npy`` headers before they are
+    decompressed (:func:`pz_dataset.untrusted_npz.read_npz_bounded`); other members
+    are ignored. The bytes scored are the bytes hashed.
+
+    Returns ``{"scaling", "resolution", "num_clips", "predictions",
+    "predictions_sha256", "mean": {metric: value}, "clips": [{"name", "num_frames",
+    "num_points", metric: value, ...}]}`` with the metric keys of
+    :func:`benchmarks.tapvid3d.tapvid3d_metrics`; ``predictions_sha256`` is a sha256
+    over every prediction file read, in clip order: its file name, size and bytes.
 
     Raises:
         ClipScoringError: no clips, or any prediction missing or malformed, or a
@@ -79,6 +132,9 @@ def score_clips(gt_dir: str | os.PathLike[str], pred_dir: str | os.PathLike[str]
     if scaling not in SCALINGS:
         raise ValueError(f"unknown scaling {scaling!r}; choose one of {', '.join(SCALINGS)}")
     gt_root, pred_root = Path(gt_dir), Path(pred_dir)
+    if pred_root.is_symlink():
+        raise ClipScoringError(os.fspath(pred_root), ["the predictions folder is a symbolic "
+                                                      "link (links are not followed)"])
     for name, root in (("ground truth", gt_root), ("predictions", pred_root)):
         if not root.is_dir():
             raise ClipScoringError(os.fspath(root), [f"the {name} folder does not exist"])
@@ -88,23 +144,27 @@ def score_clips(gt_dir: str | os.PathLike[str], pred_dir: str | os.PathLike[str]
         raise ClipScoringError(os.fspath(gt_root), [f"no {NPZ_SUFFIX} clips in the folder"])
     problems: list[str] = []
     clips = []
+    digest = hashlib.sha256()
     for path in files:
         try:
             clip = read_npz(path)
         except TapVid3DFormatError as exc:
             problems.append(str(exc))
             continue
-        pred_path = pred_root / path.name
-        if not pred_path.is_file():
-            problems.append(f"{clip.name}: no prediction {pred_path}")
-            continue
+        shape = clip.visibility.shape
         try:
-            xyz, vis = _prediction(pred_path, clip.visibility.shape)
+            data = _read_prediction(pred_root, path.name, shape)
+            digest.update(f"{path.name}\0{len(data)}\0".encode())
+            digest.update(data)
+            xyz, vis = _prediction(data, path.name, shape)
             intr = eval_intrinsics(clip.fx_fy_cx_cy, clip.image_hw(), resolution)
             q = np.rint(clip.queries_xyt[:, 2]).astype(np.int64)
             m = tapvid3d_metrics(clip.tracks_xyz, clip.visibility, xyz, vis, intr,
                                  scaling=scaling,
                                  query_t=q if scaling == "per_trajectory" else None)
+        except TapVid3DFormatError as exc:  # the clip's frames, named by the clip
+            problems.append(str(exc))
+            continue
         except (ValueError, MetricInputError) as exc:
             problems.append(f"{clip.name}: {exc}")
             continue
@@ -114,4 +174,5 @@ def score_clips(gt_dir: str | os.PathLike[str], pred_dir: str | os.PathLike[str]
         raise ClipScoringError(os.fspath(pred_root), problems)
     keys = [k for k in clips[0] if k not in ("name", "num_frames", "num_points")]
     return {"scaling": scaling, "resolution": resolution, "num_clips": len(clips),
+            "predictions": os.fspath(pred_root), "predictions_sha256": digest.hexdigest(),
             "mean": {k: float(np.mean([c[k] for c in clips])) for k in keys}, "clips": clips}

@@ -31,16 +31,20 @@ Pixel coordinates keep our convention (pixel centers at integer coordinates);
 
 Reading (:func:`read_npz`) gives a :class:`Clip` with every key checked for
 shape and dtype; JPEG frames are decoded on demand (:meth:`Clip.frames`).
-Files are read without unpickling: TAPVid-3D's scripts save the JPEGs as a
-list of ``bytes``, which numpy stores as a fixed-width bytes array, so their
-clips read as they are; an object array is refused with a clear error.
+A clip is an untrusted file: it is read by
+:func:`pz_dataset.untrusted_npz.read_npz_bounded` (no link followed, shapes and
+dtypes checked from the ``.npy`` headers before anything is decompressed, at
+most :data:`MAX_CLIP_BYTES`, other members ignored) and without unpickling:
+TAPVid-3D's scripts save the JPEGs as a list of ``bytes``, which numpy stores
+as a fixed-width bytes array, so their clips read as they are; an object array
+is refused with a clear error.
 """
 
 from __future__ import annotations
 
 import io
+import math
 import os
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,11 +95,19 @@ class Clip:
         return int(self.tracks_xyz.shape[1])
 
     def image_hw(self) -> tuple[int, int]:
-        """(height, width) of the frames, from the first JPEG's header."""
+        """(height, width) of the frames, from the first JPEG's header.
+
+        Raises:
+            TapVid3DFormatError: the first frame is not a readable image.
+        """
         from PIL import Image
 
-        with Image.open(io.BytesIO(self.images_jpeg_bytes[0])) as im:
-            return int(im.height), int(im.width)
+        try:
+            with Image.open(io.BytesIO(self.images_jpeg_bytes[0])) as im:
+                return int(im.height), int(im.width)
+        except (OSError, ValueError, Image.DecompressionBombError) as exc:
+            raise TapVid3DFormatError(f"{self.name}: frame 0 is not a readable JPEG "
+                                      f"({exc})") from None
 
     def frames(self) -> np.ndarray:
         """The decoded frames, (T, H, W, 3) uint8 RGB."""
@@ -180,67 +192,92 @@ def write_npz(arrays: dict[str, np.ndarray], path: str | os.PathLike[str]) -> Pa
     return final
 
 
-def _need(z, key: str, where: str) -> np.ndarray:
-    if key not in z.files:
-        raise TapVid3DFormatError(f"{where}: no key {key!r} (has {', '.join(sorted(z.files))})")
-    try:
-        return z[key]
-    except ValueError as exc:  # an object array: reading it would unpickle
-        raise TapVid3DFormatError(f"{where}: {key} holds pickled Python objects, which are "
-                                  "not read (unpickling runs code); save it as a plain "
-                                  "array (fixed-width bytes for the JPEGs)") from exc
+#: bytes a clip's arrays may declare at most (TAPVid-3D's largest clips hold far less)
+MAX_CLIP_BYTES = 1 << 30
+_CLIP_KEYS = ("tracks_XYZ", "tracks_xyz", "visibility", "queries_xyt", "fx_fy_cx_cy",
+              "intrinsics", "images_jpeg_bytes", "extrinsics_w2c")
+_NUMBERS = "iuf"
 
 
-def read_npz(path: str | os.PathLike[str]) -> Clip:
-    """Read and check one TAPVid-3D ``.npz`` clip.
+def _clip_keys(headers) -> tuple[str, str]:
+    """The spellings of the tracks and intrinsics keys a clip uses."""
+    xyz = "tracks_XYZ" if "tracks_XYZ" in headers or "tracks_xyz" not in headers \
+        else "tracks_xyz"
+    intr = "fx_fy_cx_cy" if "fx_fy_cx_cy" in headers or "intrinsics" not in headers \
+        else "intrinsics"
+    return xyz, intr
+
+
+def _check_clip_headers(headers) -> None:
+    """Refuse a clip whose shapes and dtypes do not fit together, from the headers."""
+    xyz_key, k_key = _clip_keys(headers)
+    for key in (xyz_key, k_key):
+        if key not in headers:
+            raise TapVid3DFormatError(f"no key {key!r} (has {', '.join(sorted(headers))})")
+    for key, h in headers.items():
+        if key == "images_jpeg_bytes" and h.dtype.kind != "S":
+            raise TapVid3DFormatError(f"{key} must be fixed-width bytes (one JPEG per frame), "
+                                      f"got {h.dtype}")
+        if key != "images_jpeg_bytes" and h.dtype.kind not in (
+                "b" + _NUMBERS if key == "visibility" else _NUMBERS):
+            raise TapVid3DFormatError(f"{key} must hold numbers, got {h.dtype}")
+    xyz = headers[xyz_key].shape
+    if len(xyz) != 3 or xyz[-1] != 3:
+        raise TapVid3DFormatError(f"{xyz_key} must be (T, N, 3), got {xyz}")
+    T, N = xyz[:2]
+    if T < 1 or N < 1:
+        raise TapVid3DFormatError(f"{xyz_key} has shape {xyz}: a clip needs at least one "
+                                  "frame and one point")
+    for key, shape, dims in (("visibility", (T, N), "(T, N)"), ("queries_xyt", (N, 3), "(N, 3)"),
+                             ("extrinsics_w2c", (T, 4, 4), "(T, 4, 4)")):
+        if key in headers and headers[key].shape != shape:
+            raise TapVid3DFormatError(f"{key} must be {dims} = {shape}, got "
+                                      f"{headers[key].shape}")
+    if math.prod(headers[k_key].shape) != 4:
+        raise TapVid3DFormatError(f"{k_key} must hold fx, fy, cx, cy, got "
+                                  f"{headers[k_key].shape}")
+    if headers["images_jpeg_bytes"].shape != (T,):
+        raise TapVid3DFormatError(f"images_jpeg_bytes must be (T,) = ({T},), one JPEG per "
+                                  f"frame of the tracks, got {headers['images_jpeg_bytes'].shape}")
+
+
+def read_npz(path: str | os.PathLike[str], *, max_bytes: int = MAX_CLIP_BYTES) -> Clip:
+    """Read and check one TAPVid-3D ``.npz`` clip, an untrusted file.
 
     Accepts the key spellings of TAPVid-3D's README as well (``tracks_xyz``,
-    ``intrinsics``) where the files lack the ones its code reads.
+    ``intrinsics``) where the files lack the ones its code reads. The file is read
+    with :func:`pz_dataset.untrusted_npz.read_npz_bounded`: a link or special file is
+    refused, members other than the clip's keys are ignored, and every shape and
+    dtype is checked from the ``.npy`` headers before anything is decompressed.
+
+    Args:
+        path: the clip.
+        max_bytes: the most bytes the clip's arrays may declare together.
 
     Raises:
-        TapVid3DFormatError: a key is missing or has the wrong shape or dtype.
+        TapVid3DFormatError: not a readable file, a key missing, a shape or dtype
+            wrong, more than ``max_bytes``, or values out of range; the file named.
     """
+    from pz_dataset.untrusted import UntrustedInputError
+    from pz_dataset.untrusted_npz import read_npz_bounded
+
     where = os.fspath(path)
     try:
-        z = np.load(where, allow_pickle=False)
-        if not hasattr(z, "files"):
-            raise ValueError("a single .npy array, not an .npz archive")
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise TapVid3DFormatError(f"{where}: not a readable .npz file ({exc})") from exc
-    with z:
-        xyz_key = "tracks_XYZ" if "tracks_XYZ" in z.files or "tracks_xyz" not in z.files \
-            else "tracks_xyz"
-        k_key = "fx_fy_cx_cy" if "fx_fy_cx_cy" in z.files or "intrinsics" not in z.files \
-            else "intrinsics"
-        xyz = np.asarray(_need(z, xyz_key, where), np.float64)
-        vis = _need(z, "visibility", where)
-        queries = np.asarray(_need(z, "queries_xyt", where), np.float64)
-        intr = np.asarray(_need(z, k_key, where), np.float64).reshape(-1)
-        images = _need(z, "images_jpeg_bytes", where)
-        w2c = np.asarray(_need(z, "extrinsics_w2c", where), np.float64) \
-            if "extrinsics_w2c" in z.files else None
-    if xyz.ndim != 3 or xyz.shape[-1] != 3:
-        raise TapVid3DFormatError(f"{where}: {xyz_key} must be (T, N, 3), got {xyz.shape}")
-    T, N = xyz.shape[:2]
-    if vis.shape != (T, N):
-        raise TapVid3DFormatError(f"{where}: visibility must be (T, N) = {(T, N)}, "
-                                  f"got {vis.shape}")
+        z = read_npz_bounded(path, where, _CLIP_KEYS, max_bytes=max_bytes,
+                             required=("visibility", "queries_xyt", "images_jpeg_bytes"),
+                             check=_check_clip_headers)
+    except UntrustedInputError as exc:  # the header check's errors too, with the file
+        raise TapVid3DFormatError(str(exc)) from None
+    xyz_key, k_key = _clip_keys(z)
+    xyz = np.asarray(z[xyz_key], np.float64)
+    vis = z["visibility"]
+    queries = np.asarray(z["queries_xyt"], np.float64)
+    intr = np.asarray(z[k_key], np.float64).reshape(-1)
+    w2c = np.asarray(z["extrinsics_w2c"], np.float64) if "extrinsics_w2c" in z else None
     if vis.dtype != bool and not np.isin(vis, (0, 1)).all():
         raise TapVid3DFormatError(f"{where}: visibility must be boolean, got {vis.dtype} "
                                   "values other than 0 and 1")
-    if queries.shape != (N, 3):
-        raise TapVid3DFormatError(f"{where}: queries_xyt must be (N, 3) = {(N, 3)}, "
-                                  f"got {queries.shape}")
-    if intr.shape != (4,):
-        raise TapVid3DFormatError(f"{where}: {k_key} must hold fx, fy, cx, cy, got "
-                                  f"{intr.shape}")
-    if len(images) != T:
-        raise TapVid3DFormatError(f"{where}: images_jpeg_bytes holds {len(images)} frames, "
-                                  f"the tracks {T}")
-    if w2c is not None and w2c.shape != (T, 4, 4):
-        raise TapVid3DFormatError(f"{where}: extrinsics_w2c must be (T, 4, 4), got "
-                                  f"{w2c.shape}")
     if not np.isfinite(xyz).all():
         raise TapVid3DFormatError(f"{where}: {xyz_key} holds NaN or infinite values")
-    frames = tuple(bytes(b) for b in images)
+    frames = tuple(bytes(b) for b in z["images_jpeg_bytes"])
     return Clip(Path(where).stem, xyz, vis.astype(bool), queries, intr, frames, w2c)
