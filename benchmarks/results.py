@@ -7,7 +7,8 @@ by ``pz bench table`` and ``pz bench leaderboard``; it parses the file with
 ``NaN`` or ``Infinity``) and checks every field the tables and the leaderboard
 read before any of it is used (:func:`check_results`):
 
-- ``model``: a non-empty string; ``num_scenes``: an integer >= 1;
+- ``model``: an entry name (:func:`benchmarks.names.entry_name_problem`: 1 to 64
+  visible characters, no control characters); ``num_scenes``: an integer >= 1;
 - ``summary``: statistic -> metric -> group -> number, holding at least one of
   :data:`benchmarks.stats.STATISTICS`; every number finite, within
   :data:`MAX_VALUE` in magnitude, not negative for a metric of the registry and
@@ -36,6 +37,7 @@ from typing import Any
 
 from benchmarks.jsonfile import key_path, read_json_file, shown
 from benchmarks.metrics import METRICS
+from benchmarks.names import entry_name_problem
 from benchmarks.stats import STATISTICS
 from pz_dataset.untrusted import UntrustedInputError
 
@@ -156,8 +158,9 @@ def check_results(obj: Any, where: str) -> dict[str, Any]:
         c.fail(("results_version",), f"{shown(version)} is not one this toolkit reads "
                f"({', '.join(map(repr, READABLE_VERSIONS))})")
     c.typed(obj["model"], ("model",), (str,), "a string")
-    if not obj["model"]:
-        c.fail(("model",), "is empty")
+    problem = entry_name_problem(obj["model"])
+    if problem:  # it becomes a table row, a page row and a rank: one line of visible text
+        c.fail(("model",), problem)
     c.count(obj["num_scenes"], ("num_scenes",), 1)
     for key, (kind, arg) in _OPTIONAL.items():
         value = obj.get(key)

@@ -119,7 +119,7 @@ def test_a_name_with_a_newline_control_character_or_too_long_is_refused(
         tmp_path, capsys, caplog, name, message):
     rc, err = _table(tmp_path, capsys, caplog, ("honest", 0.01), (name, 0.02))
     assert rc == 2
-    assert "results 2 of 2 ('model'): entry name" in err and message in err
+    assert "r1.json: model" in err and message in err  # the results file is refused
     assert "forged" not in capsys.readouterr().out
     assert any(message in p for p in check_card(
         {"name": name, "parameters": 1, "training_data": "x", "code": "https://x"}))

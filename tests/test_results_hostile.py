@@ -104,6 +104,8 @@ DAMAGE = {
                 "results_version '2' is not one this toolkit reads"),
     "top-list": (lambda g: "[1, 2, 3]", "top level is a list, not an object"),
     "not-json": (lambda g: '{"model": ', "not valid JSON"),
+    "forged-name": (lambda g: json.dumps(_set(g, ("model",), "x |\n| 1 | forged |")),
+                    "model 'x |\\n| 1 | forged |' holds a control or format character"),
 }
 
 

@@ -71,12 +71,12 @@ def card_fingerprint(text: str) -> str | None:
 
 def _escaped_facts(info: DatasetInfo) -> DatasetInfo:
     """A copy of ``info`` whose facts shown as text (format version, frame count,
-    update time, creation facts) are Markdown-escaped, each on one line."""
+    creation facts) are Markdown-escaped, each on one line."""
     md = escape_markdown
     created = info.created if isinstance(info.created, dict) else {}
     return dataclasses.replace(
         info, format_version=md(info.format_version), num_frames=md(info.num_frames),
-        updated=md(info.updated), created={k: md(v) for k, v in created.items()})
+        created={k: md(v) for k, v in created.items()})
 
 
 def _size_category(n: int) -> str:
