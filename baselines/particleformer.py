@@ -25,6 +25,7 @@ Chamfer plus a soft Hausdorff distance, on every frame of the rollout.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import torch
 from torch import nn
@@ -33,6 +34,7 @@ from baselines.entry import BaselineEntry, make_baseline_entry
 from baselines.losses import chamfer, position_mse, soft_hausdorff
 from baselines.rollout import ParticleConfig, ParticleDynamics, StepInput
 from baselines.task import BaselineRunConfig, BaselineTask
+from pz_dataset.config import Positive, PositiveInt, between
 from pz_dataset.loader import CATEGORY_INDEX
 
 __all__ = ["ParticleFormer", "ParticleFormerConfig", "ParticleFormerRunConfig",
@@ -46,15 +48,15 @@ class ParticleFormerConfig(ParticleConfig):
     #: object particles P (the paper: the same input as GBND, about 100)
     num_particles: int = 100
     #: token width
-    width: int = 256
+    width: PositiveInt = 256
     #: attention heads
-    heads: int = 8
+    heads: PositiveInt = 8
     #: Transformer encoder layers
     depth: int = 3
     #: MLP hidden size as a multiple of the width
-    mlp_ratio: float = 4.0
+    mlp_ratio: Positive = 4.0
     #: dropout in the encoder layers
-    dropout: float = 0.0
+    dropout: Annotated[float, between(0, 1, high_open=True)] = 0.0
     #: typical per-step displacement [normalized units]: motion inputs are divided by it,
     #: the head's output multiplied
     motion_scale: float = 0.05

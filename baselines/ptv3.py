@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -64,6 +64,7 @@ from baselines.curves import MAX_DEPTH, ORDERS, encode
 from baselines.entry import BaselineEntry, make_baseline_entry
 from baselines.rollout import ParticleConfig, ParticleDynamics, StepInput
 from baselines.task import BaselineRunConfig, BaselineTask
+from pz_dataset.config import POSITIVE
 from pz_dataset.loader import CATEGORY_INDEX
 
 __all__ = ["ConvTable", "PTv3", "PTv3Config", "PTv3RunConfig", "PTv3Task", "SerializedLevel",
@@ -86,7 +87,7 @@ class PTv3Config(ParticleConfig):
     #: blocks per encoder stage (the original: 2, 2, 2, 6, 2)
     enc_depths: tuple[int, ...] = (1, 1, 1, 2, 1)
     #: channels per encoder stage (the original: 32, 64, 128, 256, 512)
-    enc_channels: tuple[int, ...] = (16, 32, 64, 128, 256)
+    enc_channels: Annotated[tuple[int, ...], POSITIVE] = (16, 32, 64, 128, 256)
     #: attention heads per encoder stage (the original: 2, 4, 8, 16, 32)
     enc_heads: tuple[int, ...] = (1, 2, 4, 8, 16)
     #: points per attention patch per encoder stage (the original: 1024)
@@ -94,7 +95,7 @@ class PTv3Config(ParticleConfig):
     #: blocks per decoder stage, finest first (the original: 2, 2, 2, 2)
     dec_depths: tuple[int, ...] = (1, 1, 1, 1)
     #: channels per decoder stage, finest first (the original: 64, 64, 128, 256)
-    dec_channels: tuple[int, ...] = (32, 32, 64, 128)
+    dec_channels: Annotated[tuple[int, ...], POSITIVE] = (32, 32, 64, 128)
     #: attention heads per decoder stage (the original: 4, 4, 8, 16)
     dec_heads: tuple[int, ...] = (2, 2, 4, 8)
     #: points per attention patch per decoder stage (the original: 1024)

@@ -16,16 +16,21 @@ moving part must be seen to move) is declared in ``Simulated.gates``
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Annotated, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from pz_dataset.config import DISTRIBUTION, check_values, keys_in
 from pz_dataset.observe.observer import ObserverConfig, Rejected
 from pz_dataset.observe.scene import SceneTrajectory
 from pz_dataset.observe.splits import DEFAULT_SPLIT_FRACTIONS
+from pz_dataset.schema import Split
 
 __all__ = ["BatchGenerator", "Gate", "Generator", "GeneratorConfig", "Rejected",
            "SheetVariants", "Simulated"]
+
+#: split name -> fraction of the episodes: splits of the schema, fractions summing to 1
+SplitFractions = Annotated[dict[str, float], keys_in(s.value for s in Split), DISTRIBUTION]
 
 
 @dataclass
@@ -45,10 +50,13 @@ class GeneratorConfig:
     #: camera, lighting, quality gates and conditioning (shared by all generators)
     observer: ObserverConfig = field(default_factory=ObserverConfig)
     #: split fractions, assigned from the episode seed
-    split_fractions: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_SPLIT_FRACTIONS))
+    split_fractions: SplitFractions = field(default_factory=lambda: dict(DEFAULT_SPLIT_FRACTIONS))
 
     def validate(self) -> None:
-        """Raise ``ValueError`` naming the first bad field."""
+        """Raise ``ValueError`` naming the first bad field: the rules of the fields' types
+        first (:func:`pz_dataset.config.check_values`, nested configs too), then the
+        checks across fields."""
+        check_values(self)
         if self.num_frames < 2:
             raise ValueError(f"num_frames must be >= 2, got {self.num_frames}")
         if not self.fps > 0:

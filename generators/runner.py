@@ -15,8 +15,10 @@ from generators.loops import (
     make_indices,
     run_prefix,
 )
-from pz_dataset.config import to_dict
+from pz_dataset.config import config_diff, to_dict
+from pz_dataset.io.errors import DatasetFormatError
 from pz_dataset.io.metadata import config_key
+from pz_dataset.io.recovery import episode_meta
 from pz_dataset.io.writer import DatasetWriter
 
 log = logging.getLogger(__name__)
@@ -58,8 +60,14 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
     ``workers`` > 1 makes the episodes in that many local processes; ``ray``
     (True for a local Ray, or a cluster address) makes them as Ray tasks
     (:mod:`generators.parallel`). The episodes are the same either way.
+
+    Raises:
+        ValueError: a bad count, seed or config value (the config's ``validate()``:
+            :class:`pz_dataset.config.ConfigError` names the key), before ``out`` is
+            created; :class:`ConfigMismatchError` for a resume with another config.
     """
     check_run_size(num_episodes, seed)
+    config.validate()  # (a config built in Python: its values, before the folder is made)
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if (workers > 1 or ray) and str(out).startswith("memory://"):
@@ -100,19 +108,50 @@ class ConfigMismatchError(ValueError):
     """A resumed run would mix episodes of different configs under one run's ids."""
 
 
+#: differing config keys a refused resume names at most
+DIFF_KEYS_SHOWN = 3
+
+
 def check_same_run(writer: DatasetWriter, generator: Generator, config: Any, seed: int) -> None:
-    """Refuse to resume a run whose ids exist but were made by another config or version."""
+    """Refuse to resume a run whose ids exist but were made by another config or version.
+
+    Raises:
+        ConfigMismatchError: naming the config keys that differ (``fps: 10.0 -> 5.0``,
+            a few at most), or the two versions.
+    """
     prefix = run_prefix(generator.name, seed)
-    if not any(e["episode_id"].startswith(prefix) for e in writer.entries):
+    listed = [e for e in writer.entries if e.episode_id.startswith(prefix)]
+    if not listed:
         return
-    key = config_key(generator.name, to_dict(config))
+    new = to_dict(config)
+    key = config_key(generator.name, new)
     known = writer.info.generator_configs.get(key)
     if known is None:
+        old = _stored_config(writer, generator.name, listed[0])
+        diff = [] if old is None else config_diff(old, new, limit=DIFF_KEYS_SHOWN + 1)
+        said = "; ".join(diff[:DIFF_KEYS_SHOWN]) + ("; ..." if len(diff) > DIFF_KEYS_SHOWN
+                                                     else "")
         raise ConfigMismatchError(
             f"{writer.loc.url} already holds episodes of {generator.name} with seed {seed} "
-            "made with a different config; resuming would mix the two under one run's ids. "
-            "Use the same config, another --seed, or another --out.")
+            f"made with a different config{f' ({said})' if said else ''}; resuming would "
+            "mix the two under one run's ids. Use the same config, another --seed, or "
+            "another --out.")
     if known["generator_version"] != generator.version:
         raise ConfigMismatchError(
             f"{writer.loc.url} holds {generator.name} {known['generator_version']} episodes of "
             f"seed {seed}; this is version {generator.version}. Use another --seed or --out.")
+
+
+def _stored_config(writer: DatasetWriter, generator_name: str,
+                   entry: Any) -> dict[str, Any] | None:
+    """The config a listed episode of a run was made with: its meta's, else the one config
+    of the generator that ``info.json`` records (None when neither is known)."""
+    try:
+        stored = episode_meta(writer.loc, entry.shard, entry.episode_id).get("config")
+    except (DatasetFormatError, OSError, ValueError):
+        stored = None
+    if isinstance(stored, dict):
+        return stored
+    records = [r.get("config") for r in writer.info.generator_configs.values()
+               if isinstance(r, dict) and r.get("generator") == generator_name]
+    return records[0] if len(records) == 1 and isinstance(records[0], dict) else None

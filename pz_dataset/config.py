@@ -1,41 +1,276 @@
 """Dataclass configs: from files and ``key=value`` overrides, to JSON, with clear errors.
 
-Every generator (and later every trainer) has one dataclass config. Field
-docstrings are the comment line above each field (``#: ...``); they become CLI
-help via :func:`describe`.
+Every generator and every trainer has one dataclass config. Field docstrings are
+the comment line above each field (``#: ...``); they become CLI help via
+:func:`describe`.
+
+A field's rules ride on its type, with ``Annotated`` (:class:`Rule`):
+``throw_probability: Probability = 0.5``, ``size_m: PositiveRange = (0.1, 0.3)``.
+:func:`from_dict`, so :func:`load_config`, checks them for every config it builds,
+before the config's own ``validate()`` (the checks across fields), and
+:func:`check_values` checks a config built in Python (each ``validate()`` of a
+top-level config calls it). A broken rule is a :class:`ConfigError` naming the
+dotted key and the value: ``rigid.throw_probability: 1.5 is not a probability in
+[0, 1]``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import functools
 import inspect
 import json
 import math
 import tomllib
 import types
 import typing
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 C = TypeVar("C")
+
+__all__ = ["DISTRIBUTION", "DISTRIBUTION_TOLERANCE", "FRACTION", "NON_NEGATIVE", "ORDERED",
+           "POSITIVE", "PROBABILITY", "ConfigError", "Fraction", "FractionRange", "NonNegative",
+           "NonNegativeInt", "NonNegativeRange", "Positive", "PositiveInt", "PositiveRange",
+           "Probability", "ProbabilityRange", "Range", "Rule", "at_least", "between",
+           "check_values", "config_diff", "describe", "did_you_mean", "from_dict", "keys_in",
+           "load_config", "load_config_data", "read_config_file", "to_dict"]
 
 
 class ConfigError(ValueError):
     """A config file or override is wrong; the message says which key and why."""
 
 
+# -- the rules a value follows ----------------------------------------------------------------
+
+#: how far the entries of a probability list may sum from 1
+DISTRIBUTION_TOLERANCE = 1e-6
+
+
+@dataclasses.dataclass(frozen=True)
+class Rule:
+    """A rule a config value follows, attached to its field's type with ``Annotated``
+    (``Annotated[float, PROBABILITY]``, or an alias such as :data:`Probability`).
+
+    Attributes:
+        text: the rule in words (``"a probability in [0, 1]"``).
+        problem: what is wrong with a value, in the words that follow its key in an
+            error (``"1.5 is not a probability in [0, 1]"``); None when it is fine.
+    """
+
+    text: str
+    problem: Callable[[Any], str | None]
+
+
+def _show(value: Any) -> str:
+    """A value as the user wrote it: JSON (tuples as lists), else its repr."""
+    try:
+        return json.dumps(value)
+    except (TypeError, ValueError):
+        return repr(value)
+
+
+def _entries(value: Any) -> list[Any]:
+    """The numbers a rule looks at: a dict's values, a list's entries, or the value."""
+    if isinstance(value, dict):
+        return list(value.values())
+    return list(value) if isinstance(value, list | tuple) else [value]
+
+
+def _each(text: str, ok: Callable[[Any], bool]) -> Rule:
+    """A rule every number of a value follows (a scalar, each end of a range, each entry)."""
+
+    def problem(value: Any) -> str | None:
+        for x in _entries(value):
+            try:
+                good = not isinstance(x, bool) and bool(ok(x))
+            except TypeError:  # (a value built in Python, of the wrong type)
+                good = False
+            if not good:
+                if isinstance(value, dict | list | tuple):
+                    return f"{_show(value)} has an entry that is not {text}: {_show(x)}"
+                return f"{_show(value)} is not {text}"
+        return None
+
+    return Rule(text, problem)
+
+
+def at_least(low: float) -> Rule:
+    """The rule ``>= low`` (for a count: ``at_least(1)``)."""
+    return _each(f">= {low:g}", lambda x: x >= low)
+
+
+def between(low: float, high: float, *, high_open: bool = False) -> Rule:
+    """The rule ``low <= x <= high`` (``high_open``: ``x < high``)."""
+    if high_open:
+        return _each(f"in [{low:g}, {high:g})", lambda x: low <= x < high)
+    return _each(f"in [{low:g}, {high:g}]", lambda x: low <= x <= high)
+
+
+def keys_in(names: Iterable[str]) -> Rule:
+    """The rule that a dict's keys are among ``names``."""
+    known = tuple(names)
+
+    def problem(value: Any) -> str | None:
+        bad = [k for k in value if k not in known] if isinstance(value, dict) else []
+        if not bad:
+            return None
+        hint = did_you_mean(str(bad[0]), known)
+        return f"unknown key {bad[0]!r} in {_show(value)}{hint}; known: {', '.join(known)}"
+
+    return Rule(f"keys among {', '.join(known)}", problem)
+
+
+def _ordered(value: Any) -> str | None:
+    try:
+        lo, hi = value
+        if lo <= hi:
+            return None
+    except (TypeError, ValueError):
+        return f"{_show(value)} is not a range [low, high]"
+    return f"low {_show(lo)} > high {_show(hi)} (a range is [low, high])"
+
+
+def _distribution(value: Any) -> str | None:
+    entries = _entries(value)
+    try:
+        negative = [x for x in entries if x < 0]
+        total = math.fsum(entries)
+    except TypeError:
+        return f"{_show(value)} is not a list of probabilities"
+    if negative:
+        return f"{_show(value)} has a negative entry: {_show(negative[0])} (probabilities are " \
+            ">= 0)"
+    if not abs(total - 1) <= DISTRIBUTION_TOLERANCE:
+        return f"{_show(value)} must sum to 1, not {total:.6g} (the probability of each choice)"
+    return None
+
+
+#: > 0 (a size, a count, a step); for a range or a list: each entry
+POSITIVE = _each("> 0", lambda x: x > 0)
+#: >= 0
+NON_NEGATIVE = at_least(0)
+#: in [0, 1], a probability
+PROBABILITY = _each("a probability in [0, 1]", lambda x: 0 <= x <= 1)
+#: in [0, 1], a fraction of something
+FRACTION = between(0, 1)
+#: ``[low, high]`` with low <= high
+ORDERED = Rule("a range [low, high] with low <= high", _ordered)
+#: entries >= 0 that sum to 1 (within :data:`DISTRIBUTION_TOLERANCE`): the probability of
+#: each choice (a list) or of each name (a dict's values)
+DISTRIBUTION = Rule("probabilities >= 0 that sum to 1", _distribution)
+
+#: a probability, in [0, 1]
+Probability = Annotated[float, PROBABILITY]
+#: a number > 0
+Positive = Annotated[float, POSITIVE]
+#: an integer >= 1
+PositiveInt = Annotated[int, POSITIVE]
+#: a number >= 0
+NonNegative = Annotated[float, NON_NEGATIVE]
+#: an integer >= 0
+NonNegativeInt = Annotated[int, NON_NEGATIVE]
+#: a range ``[low, high]``, low <= high
+Range = Annotated[tuple[float, float], ORDERED]
+#: a range of numbers > 0
+PositiveRange = Annotated[tuple[float, float], ORDERED, POSITIVE]
+#: a range of numbers >= 0
+NonNegativeRange = Annotated[tuple[float, float], ORDERED, NON_NEGATIVE]
+#: a range of probabilities, within [0, 1]
+ProbabilityRange = Annotated[tuple[float, float], ORDERED, PROBABILITY]
+#: a fraction, in [0, 1]
+Fraction = Annotated[float, FRACTION]
+#: a range of fractions, within [0, 1]
+FractionRange = Annotated[tuple[float, float], ORDERED, FRACTION]
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """The type hints of a dataclass, ``Annotated`` rules kept (once per class)."""
+    return typing.get_type_hints(cls, include_extras=True)
+
+
+def _rules(tp: Any, value: Any) -> list[Rule]:
+    """The rules of type ``tp`` that apply to ``value`` (none for None of an optional)."""
+    origin = typing.get_origin(tp)
+    if origin is Annotated:
+        return [m for m in tp.__metadata__ if isinstance(m, Rule)]
+    if origin in (typing.Union, types.UnionType) and value is not None:
+        return [r for a in typing.get_args(tp) for r in _rules(a, value)]
+    return []
+
+
+def check_values(config: Any, *, where: str = "") -> None:
+    """Check every value of a config dataclass, nested ones too, against its type's rules.
+
+    Args:
+        config: a config dataclass instance.
+        where: the dotted key of ``config`` itself ("" for a top-level config).
+
+    Raises:
+        ConfigError: ``<dotted key>: <what is wrong>``, for the first value that breaks
+            a rule.
+    """
+    hints = _hints(type(config))
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        key = _join(where, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            check_values(value, where=key)
+            continue
+        for rule in _rules(hints.get(f.name), value):
+            problem = rule.problem(value)
+            if problem is not None:
+                raise ConfigError(f"{key}: {problem}")
+
+
+def did_you_mean(name: str, known: Iterable[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the known name closest to ``name``, else ``""``."""
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def config_diff(old: Any, new: Any, *, limit: int = 3, where: str = "") -> list[str]:
+    """The dotted keys whose values differ between two config dicts, as ``key: old ->
+    new`` (at most ``limit``, in key order; a key one side lacks shows as ``(none)``)."""
+    out: list[str] = []
+    missing = object()
+    if isinstance(old, dict) and isinstance(new, dict):
+        for k in sorted(set(old) | set(new), key=str):
+            if len(out) >= limit:
+                break
+            a, b = old.get(k, missing), new.get(k, missing)
+            if isinstance(a, dict) and isinstance(b, dict):
+                out += config_diff(a, b, limit=limit - len(out), where=_join(where, str(k)))
+            elif a != b:
+                shown = ["(none)" if v is missing else _show(v) for v in (a, b)]
+                out.append(f"{_join(where, str(k))}: {shown[0]} -> {shown[1]}")
+    elif old != new:
+        out.append(f"{where or '(config)'}: {_show(old)} -> {_show(new)}")
+    return out[:limit]
+
+
 def load_config(cls: type[C], *, file: str | Path | None = None,
-                overrides: list[str] | None = None, base: dict[str, Any] | None = None) -> C:
+                overrides: list[str] | None = None, base: dict[str, Any] | None = None,
+                where: str = "") -> C:
     """Build a config dataclass from defaults, a JSON/TOML file and ``key=value`` overrides.
 
     Later sources win: defaults < ``base`` < ``file`` < ``overrides``. Nested
     dataclasses are addressed with dots (``camera.fov_deg=[40, 60]``). Values
     of overrides are parsed as JSON when they parse, else taken as strings.
 
+    Args:
+        where: the dotted key of the whole config where it is part of a larger one
+            (``pz generate mix``'s ``rigid``), named in every error.
+
     Raises:
-        ConfigError: unknown key, wrong type, unreadable file.
+        ConfigError: unknown key, wrong type, a value that breaks its rule (a
+            probability outside [0, 1], ...), unreadable file.
     """
-    return from_dict(cls, load_config_data(file=file, overrides=overrides, base=base))
+    return from_dict(cls, load_config_data(file=file, overrides=overrides, base=base),
+                     where=where)
 
 
 def load_config_data(*, file: str | Path | None = None, overrides: list[str] | None = None,
@@ -68,20 +303,28 @@ def load_config_data(*, file: str | Path | None = None, overrides: list[str] | N
 
 
 def from_dict(cls: type[C], data: dict[str, Any], *, where: str = "") -> C:
-    """Build ``cls`` from a dict, checking keys and types."""
+    """Build ``cls`` from a dict, checking keys, types and the rules of the values
+    (:func:`check_values`), then the config's own ``validate()``.
+
+    Raises:
+        ConfigError: naming the dotted key (``where`` + the key) and what is wrong.
+    """
     if not isinstance(data, dict):
         raise ConfigError(f"{where or cls.__name__}: expected a table/object, got {data!r}")
-    hints = typing.get_type_hints(cls)
+    hints = _hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - names)
+    unknown = sorted(set(data) - names, key=str)
     if unknown:
-        raise ConfigError(f"unknown config key {_join(where, unknown[0])!r} for "
-                          f"{cls.__name__}; known keys: {', '.join(sorted(names))}")
+        hint = did_you_mean(str(unknown[0]), names)
+        raise ConfigError(f"unknown config key {_join(where, str(unknown[0]))!r} for "
+                          f"{cls.__name__}{hint}" + ("" if hint else
+                                                    f"; known keys: {', '.join(sorted(names))}"))
     kwargs = {k: _coerce(hints[k], v, _join(where, k)) for k, v in data.items()}
     try:
         obj = cls(**kwargs)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
+    check_values(obj, where=where)
     validate = getattr(obj, "validate", None)
     if callable(validate):
         try:
@@ -89,14 +332,6 @@ def from_dict(cls: type[C], data: dict[str, Any], *, where: str = "") -> C:
         except ValueError as exc:
             raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
     return obj
-
-
-def check_ranges(config: Any, *names: str) -> None:
-    """Raise ``ValueError`` naming the first ``[low, high]`` field with low > high."""
-    for name in names:
-        lo, hi = getattr(config, name)
-        if lo > hi:
-            raise ValueError(f"{name}: low {lo} > high {hi}")
 
 
 def to_dict(config: Any) -> dict[str, Any]:
@@ -187,6 +422,8 @@ def _join(where: str, key: str) -> str:
 def _coerce(tp: Any, value: Any, key: str) -> Any:
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
+    if origin is Annotated:  # (its rules are checked on the whole config: check_values)
+        return _coerce(args[0], value, key)
     if dataclasses.is_dataclass(tp):
         return from_dict(tp, value, where=key)
     if origin in (typing.Union, types.UnionType):
@@ -220,6 +457,8 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
     if origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: expected an object, got {value!r}")
+        if len(args) == 2:  # (each value checked and coerced as the type says)
+            return {k: _coerce(args[1], v, f"{key}.{k}") for k, v in value.items()}
         return dict(value)
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from pz_dataset.config import Fraction, NonNegative, Probability, check_values
 from pz_dataset.frames import (
     DEFAULT_FRAME,
     Frame,
@@ -84,19 +85,24 @@ class AugmentConfig:
     #: line of sight to the centroid, a camera roll), "so3" (any rotation) or "none"
     rotation: Literal["none", "z", "so3"] = "z"
     #: std of Gaussian noise on the observed points [normalized units]
-    point_noise_std: float = 0.01
+    point_noise_std: NonNegative = 0.01
     #: std of Gaussian noise on the conditioning tracks [normalized units]
-    cond_noise_std: float = 0.01
+    cond_noise_std: NonNegative = 0.01
     #: probability of applying each image augmentation below
-    image_p: float = 0.5
+    image_p: Probability = 0.5
     #: brightness offset drawn from U(-b, b), image in [0, 1]
-    brightness: float = 0.2
+    brightness: NonNegative = 0.2
     #: contrast factor drawn from U(1 - c, 1 + c) about the image mean
-    contrast: float = 0.2
+    contrast: Fraction = 0.2
     #: fraction of pixels set to 0 or 1 is drawn from U(0, s)
-    salt_pepper: float = 0.01
+    salt_pepper: Fraction = 0.01
     #: std of additive Gaussian image noise
-    image_noise_std: float = 0.03
+    image_noise_std: NonNegative = 0.03
+
+    def validate(self) -> None:
+        """Raise :class:`pz_dataset.config.ConfigError` (a ValueError) naming the first
+        value that breaks its rule (a negative noise std, a probability outside [0, 1])."""
+        check_values(self, where="augment")
 
     @classmethod
     def off(cls) -> AugmentConfig:
@@ -251,6 +257,8 @@ class SampleReader:
         self.frames = np.arange(num_frames) * frame_stride
         self.image_size = (image_size, image_size) if isinstance(image_size, int) else image_size
         self.normalize = normalize
+        if augment is not None:
+            augment.validate()
         self.augment = augment
         self.points_from = points_from
         if sensor is not None:

@@ -11,8 +11,17 @@ with every checkpoint. Nothing here imports torch.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Annotated, Literal
 
+from pz_dataset.config import (
+    NON_NEGATIVE,
+    Fraction,
+    NonNegative,
+    NonNegativeInt,
+    PositiveInt,
+    between,
+    check_values,
+)
 from pz_dataset.frames import DEFAULT_FRAME, Frame
 from pz_dataset.loader import AugmentConfig
 from pz_dataset.observe.sensor import SensorConfig
@@ -39,16 +48,16 @@ class DataConfig:
     #: only these subtypes (None: all)
     subtype: list[str] | None = None
     #: points per sample
-    num_points: int = 2048
+    num_points: PositiveInt = 2048
     #: step between stored frames
-    frame_stride: int = 1
+    frame_stride: PositiveInt = 1
     #: coordinates the model sees: camera (frame-0 camera, as in the paper) or world (z up);
     #: saved with every checkpoint, whose entries and resumes then use the same frame
     frame: Frame = DEFAULT_FRAME
     #: category mix weights (None: the paper's, pz_dataset.loader.PAPER_MIX_WEIGHTS)
-    mix_weights: dict[str, float] | None = None
+    mix_weights: Annotated[dict[str, float], NON_NEGATIVE] | None = None
     #: draws per epoch over all processes (None: the dataset's length)
-    samples_per_epoch: int | None = None
+    samples_per_epoch: PositiveInt | None = None
     #: augmentations (augment_enabled=false switches all of them off)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     #: apply the augmentations
@@ -59,7 +68,7 @@ class DataConfig:
     #: the sensor's noise levels, used with sensor_noise
     sensor: SensorConfig = field(default_factory=SensorConfig)
     #: DataLoader worker processes per training process
-    num_workers: int = 4
+    num_workers: NonNegativeInt = 4
 
 
 @dataclass
@@ -67,17 +76,17 @@ class OptimConfig:
     """AdamW with linear warm-up and cosine decay."""
 
     #: peak learning rate (per run, not scaled by the number of GPUs)
-    lr: float = 1e-4
+    lr: NonNegative = 1e-4
     #: decoupled weight decay (not applied to biases, norms and embeddings)
-    weight_decay: float = 0.05
+    weight_decay: NonNegative = 0.05
     #: AdamW betas
-    betas: tuple[float, float] = (0.9, 0.95)
+    betas: Annotated[tuple[float, float], between(0, 1, high_open=True)] = (0.9, 0.95)
     #: linear warm-up steps
-    warmup_steps: int = 1000
+    warmup_steps: NonNegativeInt = 1000
     #: final learning rate as a fraction of lr at the end of the cosine
-    min_lr_ratio: float = 0.01
+    min_lr_ratio: Fraction = 0.01
     #: clip the global gradient norm to this (0: off)
-    grad_clip: float = 1.0
+    grad_clip: NonNegative = 1.0
 
 
 @dataclass
@@ -93,23 +102,23 @@ class RunConfig:
     #: optimizer and schedule
     optim: OptimConfig = field(default_factory=OptimConfig)
     #: optimizer steps
-    steps: int = 100_000
+    steps: PositiveInt = 100_000
     #: samples per step and process (global batch = batch_size x processes)
-    batch_size: int = 32
+    batch_size: PositiveInt = 32
     #: base seed of data order, augmentations, noise and initialization
-    seed: int = 0
+    seed: NonNegativeInt = 0
     #: EMA decay of the weights (0: no EMA)
-    ema_decay: float = 0.9999
+    ema_decay: Annotated[float, between(0, 1, high_open=True)] = 0.9999
     #: auto (bf16 autocast on GPUs that support it, else fp32), bf16 or fp32
     precision: Literal["auto", "bf16", "fp32"] = "auto"
     #: device: auto (cuda:LOCAL_RANK when available, else cpu), cpu, cuda
     device: str = "auto"
     #: log every this many steps
-    log_every: int = 50
+    log_every: PositiveInt = 50
     #: write a checkpoint every this many steps (and at the end)
-    checkpoint_every: int = 5000
+    checkpoint_every: PositiveInt = 5000
     #: checkpoints to keep (oldest removed first; 0: keep all)
-    keep_checkpoints: int = 3
+    keep_checkpoints: NonNegativeInt = 3
     #: resume from this checkpoint ("auto": the run folder's latest, if any)
     resume: str | None = "auto"
     #: write TensorBoard logs (skipped with a warning when tensorboard is missing)
@@ -118,18 +127,14 @@ class RunConfig:
     compile: bool = False
     #: stop after this many seconds of training (0: no limit), with a checkpoint;
     #: the schedule stays the one of ``steps``, so a resumed run finishes it
-    time_limit_s: float = 0.0
+    time_limit_s: NonNegative = 0.0
 
     def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad value: the rules of the fields' types
+        (:func:`pz_dataset.config.check_values`: counts >= 1, noise levels >= 0,
+        probabilities in [0, 1], ... in every section), then the task."""
+        check_values(self)
         own = type(self).__dataclass_fields__["task"].default
         if self.task != own:
             raise ValueError(f"task is {self.task!r}, but {type(self).__name__} is the config of "
                              f"task {own!r}")
-        if self.steps < 1 or self.batch_size < 1:
-            raise ValueError("steps and batch_size must be >= 1")
-        if not 0.0 <= self.ema_decay < 1.0:
-            raise ValueError(f"ema_decay must lie in [0, 1), got {self.ema_decay}")
-        if self.log_every < 1 or self.checkpoint_every < 1:
-            raise ValueError("log_every and checkpoint_every must be >= 1")
-        if self.time_limit_s < 0:
-            raise ValueError(f"time_limit_s must be >= 0, got {self.time_limit_s}")

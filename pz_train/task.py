@@ -29,7 +29,7 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
-from pz_dataset.config import ConfigError, from_dict, load_config_data
+from pz_dataset.config import ConfigError, did_you_mean, from_dict, load_config_data
 from pz_train.checkpoint import Checkpoint, load_checkpoint
 from pz_train.config import DEFAULT_TASK, TASK_GROUP, RunConfig
 
@@ -196,8 +196,9 @@ def get_task(name: str) -> type[TrainTask]:
                 raise TypeError(f"entry point {ep.value} ({TASK_GROUP}) is not a TrainTask "
                                 "subclass; see pz_train.task")
             return cls
-    known = ", ".join(available_tasks()) or "none (is the package installed?)"
-    raise KeyError(f"unknown task {name!r}; installed tasks: {known}")
+    tasks = available_tasks()
+    known = ", ".join(tasks) or "none (is the package installed?)"
+    raise KeyError(f"unknown task {name!r}{did_you_mean(name, tasks)}; installed tasks: {known}")
 
 
 def load_run_config(*, file: str | Path | None = None,

@@ -14,8 +14,16 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Annotated, Literal
 
+from pz_dataset.config import (
+    NonNegative,
+    NonNegativeInt,
+    Positive,
+    PositiveInt,
+    Probability,
+    between,
+)
 from pz_dataset.loader import MAX_COND_TRACKS
 from pz_train.config import DataConfig, OptimConfig, RunConfig
 
@@ -38,13 +46,13 @@ class ModelConfig:
     #: size preset: tiny (tests), small (384 dims, 6 heads, 6 layers) or base (768, 12, 12)
     size: Literal["tiny", "small", "base"] = "small"
     #: token dimension d (None: from size)
-    width: int | None = None
+    width: PositiveInt | None = None
     #: attention heads (None: from size)
-    heads: int | None = None
+    heads: PositiveInt | None = None
     #: DiT layers, each self-attention + cross-attention + MLP (None: from size)
-    depth: int | None = None
+    depth: PositiveInt | None = None
     #: MLP hidden size as a multiple of the width
-    mlp_ratio: float = 4.0
+    mlp_ratio: Positive = 4.0
     #: frames T per sample, frame 0 included; the model predicts T - 1
     num_frames: int = 10
     #: conditioning slots N_a (trajectories or grippers)
@@ -58,25 +66,25 @@ class ModelConfig:
     #: square image side the encoder sees [px]; a multiple of 14 for DINOv2
     image_size: int = 224
     #: visual tokens N_V from the Perceiver-IO (None: from size)
-    visual_tokens: int | None = None
+    visual_tokens: PositiveInt | None = None
     #: Perceiver-IO layers L (None: from size)
-    perceiver_layers: int | None = None
+    perceiver_layers: PositiveInt | None = None
     #: DINOv2 architecture: vits14, vitb14, test (a 2-layer toy for tests) or auto
     #: (test for widths up to 64, vits14 up to 384, else vitb14)
     dinov2_variant: Literal["auto", "vits14", "vitb14", "test"] = "auto"
     #: DINOv2 register tokens (4 for the *_reg4 checkpoints)
-    dinov2_registers: int = 0
+    dinov2_registers: NonNegativeInt = 0
     #: local DINOv2 weights (.pth / .pt / .safetensors; timm or official hub layout);
     #: read when a run starts from scratch, never downloaded
     dinov2_weights: str | None = None
     #: keep the DINOv2 encoder frozen (the scratch CNN always trains)
     freeze_encoder: bool = True
     #: channels of the scratch CNN's last stage
-    scratch_channels: int = 128
+    scratch_channels: PositiveInt = 128
     #: imitation-learning action head (learned queries -> end-effector trajectory)
     action_head: bool = False
     #: layers of the action head
-    action_layers: int = 2
+    action_layers: PositiveInt = 2
 
     def validate(self) -> None:
         if self.num_frames < 2:
@@ -119,13 +127,13 @@ class ObjectiveConfig:
     #: logit-normal sigma (JiT's P_std)
     t_sigma: float = 0.8
     #: probability of t = 0 during training (the paper: 0.2)
-    p_t0: float = 0.2
+    p_t0: Probability = 0.2
     #: lower clip of 1 - t in JiT velocities (the paper: 0.05)
     clip: float = 0.05
     #: reg and jit: the trajectory output is r_i + head, so zero init predicts no motion
     x_offset: bool = True
     #: forward-Euler steps of the sampler (the paper: 4)
-    sample_steps: int = 4
+    sample_steps: PositiveInt = 4
     #: logit-normal quantile time grid of the sampler: mu (the paper: -3)
     sample_mu: float = -3.0
     #: sampler grid sigma (the paper: 1)
@@ -134,12 +142,8 @@ class ObjectiveConfig:
     def validate(self) -> None:
         if self.noise_std <= 0 or self.t_sigma <= 0 or self.sample_sigma <= 0:
             raise ValueError("noise_std, t_sigma and sample_sigma must be > 0")
-        if not 0.0 <= self.p_t0 <= 1.0:
-            raise ValueError(f"p_t0 must lie in [0, 1], got {self.p_t0}")
         if not 0.0 < self.clip <= 1.0:
             raise ValueError(f"clip must lie in (0, 1], got {self.clip}")
-        if self.sample_steps < 1:
-            raise ValueError(f"sample_steps must be >= 1, got {self.sample_steps}")
 
 
 @dataclass
@@ -153,11 +157,11 @@ class PostTrainConfig:
     #: weights initialize the model; new modules keep their fresh initialization
     init_from: str | None = None
     #: LoRA rank (0: fine-tune all trainable parameters)
-    lora_rank: int = 0
+    lora_rank: NonNegativeInt = 0
     #: LoRA scale alpha (the update is scaled by alpha / rank)
-    lora_alpha: float = 16.0
+    lora_alpha: Positive = 16.0
     #: dropout on the LoRA branch input
-    lora_dropout: float = 0.0
+    lora_dropout: Annotated[float, between(0, 1, high_open=True)] = 0.0
     #: which Linear layers get adapters: attn (self-attention), cross, mlp, perceiver
     lora_targets: list[str] = field(default_factory=lambda: ["attn", "cross", "mlp"])
     #: with LoRA, also train modules that the pre-trained checkpoint lacks (e.g. the
@@ -166,15 +170,13 @@ class PostTrainConfig:
     #: imitation: freeze the pre-trained point stream; train the action head only
     freeze_point_stream: bool = False
     #: imitation: weight of the point-track regression loss (0: actions only)
-    track_loss_weight: float = 1.0
+    track_loss_weight: NonNegative = 1.0
     #: imitation: weight of the l2,1 action loss
-    action_loss_weight: float = 1.0
+    action_loss_weight: NonNegative = 1.0
     #: imitation: feed the frame-0 end-effector pose as proprioception tokens
     proprio: bool = True
 
     def validate(self) -> None:
-        if self.lora_rank < 0:
-            raise ValueError(f"lora_rank must be >= 0, got {self.lora_rank}")
         bad = set(self.lora_targets) - {"attn", "cross", "mlp", "perceiver"}
         if bad:
             raise ValueError(f"unknown lora_targets {sorted(bad)}; known: attn, cross, mlp, "

@@ -33,7 +33,13 @@ from generators.episodes import EpisodeGenerator
 from generators.gates import PartMovesGate, PartSeenGate
 from generators.mathutil import fmt_floats as _fmt
 from generators.mathutil import matrix_to_quat, smoothstep
-from pz_dataset.config import check_ranges
+from pz_dataset.config import (
+    Fraction,
+    NonNegative,
+    NonNegativeInt,
+    PositiveRange,
+    Probability,
+)
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.camera import CameraConfig
 from pz_dataset.observe.observer import Rejected
@@ -54,28 +60,28 @@ class ArticulatedConfig(GeneratorConfig):
     #: families to draw from
     families: tuple[str, ...] = tuple(FAMILIES)
     #: uniform scale of the whole object
-    scale: tuple[float, float] = (0.85, 1.15)
+    scale: PositiveRange = (0.85, 1.15)
     #: smallest joint motion, as a fraction of the joint's range
-    min_motion_fraction: float = 0.3
+    min_motion_fraction: Fraction = 0.3
     #: camera distance as multiples of the object's bounding radius
-    camera_distance_radii: tuple[float, float] = (2.2, 3.4)
+    camera_distance_radii: PositiveRange = (2.2, 3.4)
     #: the camera's azimuth stays within this angle of the object's front (+x) [deg]
     view_cone_deg: float = 75.0
     #: PartNet-Mobility folder (<id>/mobility.urdf); "" = procedural families only
     partnet_root: str = ""
     #: probability of a PartNet-Mobility object instead of a family, when partnet_root is set
-    partnet_probability: float = 1.0
+    partnet_probability: Probability = 1.0
     #: up axis of the PartNet-Mobility files ("y" or "z")
     partnet_up: str = "y"
     #: height PartNet-Mobility objects are scaled to [m]
-    partnet_height_m: tuple[float, float] = (0.4, 1.6)
+    partnet_height_m: PositiveRange = (0.4, 1.6)
     #: fewest tracked points on the moving part (else rejected: moving_part_hidden)
-    min_moving_points: int = 100
+    min_moving_points: NonNegativeInt = 100
     #: smallest mean 2D motion of the moving part's points [px] (else: invisible_motion)
-    min_moving_flow_px: float = 3.0
+    min_moving_flow_px: NonNegative = 3.0
     #: deepest overlap of two parts' collision geometry, or of a part's and the floor's,
     #: at any frame [m] (else rejected: parts_collide)
-    max_penetration_m: float = 0.002
+    max_penetration_m: NonNegative = 0.002
 
     def validate(self) -> None:
         super().validate()
@@ -83,17 +89,10 @@ class ArticulatedConfig(GeneratorConfig):
         if bad or not self.families:
             raise ValueError(f"families must be a non-empty subset of {sorted(FAMILIES)}, got "
                              f"{list(self.families)}")
-        check_ranges(self, "scale", "camera_distance_radii", "partnet_height_m")
-        if min(self.scale[0], self.camera_distance_radii[0], self.partnet_height_m[0]) <= 0:
-            raise ValueError("scale, camera_distance_radii and partnet_height_m must be > 0")
         if not 0 <= self.view_cone_deg <= 180:
             raise ValueError(f"view_cone_deg must lie in [0, 180], got {self.view_cone_deg}")
         if self.partnet_up not in ("y", "z"):
             raise ValueError(f"partnet_up must be 'y' or 'z', got {self.partnet_up!r}")
-        if not self.max_penetration_m >= 0:
-            raise ValueError(f"max_penetration_m must be >= 0, got {self.max_penetration_m}")
-        if not 0 <= self.min_motion_fraction <= 1:
-            raise ValueError("min_motion_fraction must lie in [0, 1]")
 
 
 

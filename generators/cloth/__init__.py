@@ -20,6 +20,7 @@ import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
+from typing import Annotated
 
 import numpy as np
 
@@ -37,7 +38,20 @@ from generators.common import floor_object
 from generators.contract import GeneratorConfig, Simulated
 from generators.episodes import EpisodeGenerator
 from generators.mathutil import log_uniform, uniform
-from pz_dataset.config import check_ranges
+from pz_dataset.config import (
+    FRACTION,
+    ORDERED,
+    POSITIVE,
+    FractionRange,
+    NonNegative,
+    NonNegativeInt,
+    NonNegativeRange,
+    Positive,
+    PositiveInt,
+    PositiveRange,
+    Probability,
+    Range,
+)
 from pz_dataset.geometry import axis_angle_to_matrix
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.observer import Rejected
@@ -66,11 +80,11 @@ class ClothConfig(GeneratorConfig):
     #: where grippers grasp (corner, edge, keypoint, random)
     grasp_modes: tuple[str, ...] = ("corner", "keypoint", "edge", "random")
     #: probability of two grippers instead of one (fold, lift, drop)
-    two_grasp_probability: float = 0.5
+    two_grasp_probability: Probability = 0.5
     #: the gripper holds the particles within this distance of the grasped vertex [m]
-    grasp_radius_m: float = 0.02
+    grasp_radius_m: NonNegative = 0.02
     #: the motion lasts this fraction of the recording ((T - 1) / fps)
-    action_fraction: tuple[float, float] = (0.7, 0.9)
+    action_fraction: Annotated[tuple[float, float], ORDERED, POSITIVE, FRACTION] = (0.7, 0.9)
     #: dynamic: the cloth moves with the grippers in real time; quasi_static: every
     #: stored frame is the cloth's static equilibrium with the grippers (or pusher) held
     #: at that frame's pose (the paper's actions; docs/generators.md)
@@ -78,62 +92,62 @@ class ClothConfig(GeneratorConfig):
     #: quasi_static: at each stored frame the cloth settles, its velocities damped at
     #: this rate [1/s], until no particle is faster than quasi_static_rest_mps [m/s] or
     #: for at most quasi_static_settle_s [s]
-    quasi_static_damping: float = 30.0
-    quasi_static_rest_mps: float = 0.01
-    quasi_static_settle_s: float = 0.3
+    quasi_static_damping: Positive = 30.0
+    quasi_static_rest_mps: Positive = 0.01
+    quasi_static_settle_s: NonNegative = 0.3
     #: fold: arc height over half the fold distance; fold position along the garment
-    fold_arc_height: tuple[float, float] = (0.6, 1.0)
-    fold_ratio: tuple[float, float] = (0.35, 0.65)
+    fold_arc_height: NonNegativeRange = (0.6, 1.0)
+    fold_ratio: FractionRange = (0.35, 0.65)
     #: lift and drop: height gained [m] and horizontal drift [m]
-    lift_height_m: tuple[float, float] = (0.12, 0.35)
-    lift_drift_m: tuple[float, float] = (0.0, 0.15)
+    lift_height_m: NonNegativeRange = (0.12, 0.35)
+    lift_drift_m: NonNegativeRange = (0.0, 0.15)
     #: drop: the lift ends and the grippers open at this fraction of the motion time
-    release_fraction: tuple[float, float] = (0.45, 0.65)
+    release_fraction: FractionRange = (0.45, 0.65)
     #: push: pusher radius, half length and push distance [m]
-    pusher_radius_m: tuple[float, float] = (0.015, 0.03)
-    pusher_half_length_m: tuple[float, float] = (0.08, 0.18)
-    push_distance_m: tuple[float, float] = (0.08, 0.2)
+    pusher_radius_m: PositiveRange = (0.015, 0.03)
+    pusher_half_length_m: PositiveRange = (0.08, 0.18)
+    push_distance_m: NonNegativeRange = (0.08, 0.2)
     #: material: areal density [kg/m^2]
-    density: tuple[float, float] = (0.1, 0.4)
+    density: PositiveRange = (0.1, 0.4)
     #: membrane stretch stiffness [N/m], log-uniform; shear stiffness as a fraction of it
-    stretch: tuple[float, float] = (3.0e2, 3.0e3)
-    shear_ratio: tuple[float, float] = (0.05, 0.5)
+    stretch: PositiveRange = (3.0e2, 3.0e3)
+    shear_ratio: PositiveRange = (0.05, 0.5)
     #: plate bending stiffness B [N m] (Style3D edge_aniso_ke; VBD hinges get
     #: 1.5 B / (h1 + h2), docs/generators.md), log-uniform
-    bending: tuple[float, float] = (1.0e-6, 5.0e-5)
+    bending: PositiveRange = (1.0e-6, 5.0e-5)
     #: internal damping: velocity relaxation towards the neighbours' mean [1/s], log-uniform
-    damping: tuple[float, float] = (1.0, 30.0)
+    damping: PositiveRange = (1.0, 30.0)
     #: air drag 0.5 rho_air C_d [N s^2/m^4] on the velocity normal to the cloth, relative
     #: to still air (0.2 to 1.2: C_d 0.33 to 2 at 1.2 kg/m^3)
-    drag: tuple[float, float] = (0.2, 1.2)
+    drag: NonNegativeRange = (0.2, 1.2)
     #: cloth-table friction coefficient
-    friction: tuple[float, float] = (0.3, 1.0)
+    friction: NonNegativeRange = (0.3, 1.0)
     #: initial pose: height of the lowest point above the table [m], tilt [deg]
-    drop_height_m: tuple[float, float] = (0.02, 0.12)
-    tilt_deg: tuple[float, float] = (0.0, 15.0)
+    drop_height_m: NonNegativeRange = (0.02, 0.12)
+    tilt_deg: Range = (0.0, 15.0)
     #: probability of a crumpled start (large wrinkles) instead of a nearly flat one
-    crumple_probability: float = 0.4
+    crumple_probability: Probability = 0.4
     #: wrinkle amplitude [m] of flat and of crumpled starts
-    wrinkle_flat_m: tuple[float, float] = (0.0, 0.01)
-    wrinkle_crumpled_m: tuple[float, float] = (0.03, 0.08)
+    wrinkle_flat_m: NonNegativeRange = (0.0, 0.01)
+    wrinkle_crumpled_m: NonNegativeRange = (0.03, 0.08)
     #: probability of folding the garment once (unrecorded) before the recording
-    prefold_probability: float = 0.2
+    prefold_probability: Probability = 0.2
     #: settling time before the recording (and again after a pre-fold) [s]
-    settle_s: float = 0.6
+    settle_s: NonNegative = 0.6
     #: quality gates: deepest particle under the table [m]; 99th-percentile edge strain;
     #: self-intersecting edge-triangle pairs at the last frame; grasp deviation [m]
-    max_below_table_m: float = 0.002
-    max_strain: float = 0.15
-    max_self_intersections: int = 40
-    max_grasp_error_m: float = 1.0e-4
+    max_below_table_m: NonNegative = 0.002
+    max_strain: Positive = 0.15
+    max_self_intersections: NonNegativeInt = 40
+    max_grasp_error_m: NonNegative = 1.0e-4
     #: largest particle speed during the simulation [m/s] (explosion)
-    max_speed_mps: float = 15.0
+    max_speed_mps: Positive = 15.0
     #: episodes simulated together as separate worlds of one Newton model
-    worlds: int = 1
+    worlds: PositiveInt = 1
     #: solver settings (substep, iterations, self-contact, device)
     sim: SimSettings = field(default_factory=SimSettings)
     #: half side of the table square [m]
-    table_half_m: float = 1.5
+    table_half_m: Positive = 1.5
 
     def validate(self) -> None:
         super().validate()
@@ -143,28 +157,9 @@ class ClothConfig(GeneratorConfig):
             if not value or set(value) - set(known):
                 raise ValueError(f"{name} must be a non-empty subset of {list(known)}, "
                                  f"got {list(value)}")
-        check_ranges(self, "action_fraction", "fold_arc_height", "fold_ratio", "lift_height_m",
-                     "lift_drift_m", "release_fraction", "pusher_radius_m",
-                     "pusher_half_length_m", "push_distance_m", "density", "stretch",
-                     "shear_ratio", "bending", "damping", "drag", "friction", "drop_height_m",
-                     "tilt_deg", "wrinkle_flat_m", "wrinkle_crumpled_m")
-        if min(self.density[0], self.stretch[0], self.bending[0], self.damping[0],
-               self.shear_ratio[0]) <= 0:
-            raise ValueError("density, stretch, shear_ratio, bending and damping must be > 0")
-        if not 0 < self.action_fraction[1] <= 1:
-            raise ValueError("action_fraction must lie in (0, 1]")
-        for name in ("two_grasp_probability", "crumple_probability", "prefold_probability"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, "
                              f"got {self.action_mode!r}")
-        if (self.quasi_static_damping <= 0 or self.quasi_static_rest_mps <= 0
-                or self.quasi_static_settle_s < 0):
-            raise ValueError("quasi_static_damping and quasi_static_rest_mps must be > 0, "
-                             "quasi_static_settle_s >= 0")
-        if self.grasp_radius_m < 0 or self.settle_s < 0 or self.worlds < 1:
-            raise ValueError("grasp_radius_m and settle_s must be >= 0, worlds >= 1")
         steps = 1.0 / (self.fps * self.sim.substep_s)
         if abs(steps - round(steps)) > 1e-6:
             raise ValueError(f"1 / (fps * sim.substep_s) = {steps:.4f} must be a whole number")

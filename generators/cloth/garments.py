@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from generators.mathutil import uniform
+from pz_dataset.config import NonNegativeInt, PositiveRange, Range
 
 KINDS = ("towel", "tshirt", "shorts")
 
@@ -32,40 +33,37 @@ class GarmentConfig:
     #: vertices (simulation cost grows with the vertex count, not the garment size)
     target_vertices: int = 0
     #: towel width and length
-    towel_width_m: tuple[float, float] = (0.3, 0.7)
-    towel_aspect: tuple[float, float] = (1.0, 2.0)
+    towel_width_m: PositiveRange = (0.3, 0.7)
+    towel_aspect: PositiveRange = (1.0, 2.0)
     #: t-shirt: body width at the waist and at the chest, body length
-    tshirt_waist_m: tuple[float, float] = (0.4, 0.55)
-    tshirt_chest_m: tuple[float, float] = (0.42, 0.6)
-    tshirt_length_m: tuple[float, float] = (0.55, 0.75)
+    tshirt_waist_m: PositiveRange = (0.4, 0.55)
+    tshirt_chest_m: PositiveRange = (0.42, 0.6)
+    tshirt_length_m: PositiveRange = (0.55, 0.75)
     #: t-shirt: shoulder width, neck width and depth
-    tshirt_shoulder_m: tuple[float, float] = (0.36, 0.5)
-    tshirt_neck_m: tuple[float, float] = (0.14, 0.2)
-    tshirt_neck_depth_m: tuple[float, float] = (0.04, 0.1)
+    tshirt_shoulder_m: PositiveRange = (0.36, 0.5)
+    tshirt_neck_m: PositiveRange = (0.14, 0.2)
+    tshirt_neck_depth_m: PositiveRange = (0.04, 0.1)
     #: t-shirt: sleeve length and width, and sleeve angle below horizontal [deg]
-    tshirt_sleeve_length_m: tuple[float, float] = (0.12, 0.25)
-    tshirt_sleeve_width_m: tuple[float, float] = (0.12, 0.18)
-    tshirt_sleeve_angle_deg: tuple[float, float] = (10.0, 45.0)
+    tshirt_sleeve_length_m: PositiveRange = (0.12, 0.25)
+    tshirt_sleeve_width_m: PositiveRange = (0.12, 0.18)
+    tshirt_sleeve_angle_deg: Range = (10.0, 45.0)
     #: shorts: waist width, crotch height, leg length and leg width at the hem
-    shorts_waist_m: tuple[float, float] = (0.35, 0.5)
-    shorts_crotch_m: tuple[float, float] = (0.2, 0.3)
-    shorts_leg_length_m: tuple[float, float] = (0.1, 0.3)
-    shorts_leg_width_m: tuple[float, float] = (0.18, 0.3)
+    shorts_waist_m: PositiveRange = (0.35, 0.5)
+    shorts_crotch_m: PositiveRange = (0.2, 0.3)
+    shorts_leg_length_m: PositiveRange = (0.1, 0.3)
+    shorts_leg_width_m: PositiveRange = (0.18, 0.3)
     #: shorts: outward angle of the legs [deg]
-    shorts_leg_angle_deg: tuple[float, float] = (0.0, 12.0)
+    shorts_leg_angle_deg: Range = (0.0, 12.0)
     #: corner radius: the outline is cut into pieces this long, then rounded [m]
-    corner_radius_m: tuple[float, float] = (0.01, 0.04)
+    corner_radius_m: PositiveRange = (0.01, 0.04)
     #: corner rounding passes (Chaikin)
-    rounding: int = 3
+    rounding: NonNegativeInt = 3
 
     def validate(self) -> None:
         if not 0.003 <= self.edge_length_m <= 0.1:
             raise ValueError(f"edge_length_m must lie in [0.003, 0.1], got {self.edge_length_m}")
         if self.target_vertices < 0 or 0 < self.target_vertices < 20:
             raise ValueError(f"target_vertices must be 0 or >= 20, got {self.target_vertices}")
-        for name, value in vars(self).items():
-            if isinstance(value, tuple) and value[0] > value[1]:
-                raise ValueError(f"{name}: low {value[0]} > high {value[1]}")
 
 
 @dataclass

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from pz_dataset.config import Positive
 from pz_dataset.observe.warp_init import quiet_warp
 
 wp = quiet_warp()  # Warp, initialized without its banner (in worker processes too)
@@ -115,7 +116,7 @@ class SimSettings:
     #: Warp device ("cpu", "cuda:0", ...)
     device: str = "cpu"
     #: distance between neighbouring worlds along x [m]
-    world_spacing_m: float = 5.0
+    world_spacing_m: Positive = 5.0
     #: Style3D: recompute the velocity as (x - x_prev) / dt after every substep, undoing
     #: the solver's hard-coded 0.998 velocity scaling (free fall then reaches g t)
     exact_velocity: bool = True

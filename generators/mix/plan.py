@@ -23,7 +23,7 @@ from generators.runner import (
     generate_dataset,
     run_prefix,
 )
-from pz_dataset.config import ConfigError, load_config
+from pz_dataset.config import ConfigError, did_you_mean, load_config
 from pz_dataset.io.writer import DatasetWriter
 from pz_dataset.loader import PAPER_MIX_WEIGHTS
 from pz_dataset.schema import Category
@@ -101,7 +101,7 @@ class MixRecipe:
         for gen in (*self.configs, *self.overrides):
             if gen not in known:
                 raise ConfigError(f"config for {gen!r}, which is no part of the recipe "
-                                  f"({', '.join(sorted(known))})")
+                                  f"({', '.join(sorted(known))}){did_you_mean(gen, known)}")
 
     def with_weights(self, weights: dict[str, float]) -> MixRecipe:
         """The recipe with some weights replaced; a key is a part name (``cloth/shorts``)
@@ -110,8 +110,9 @@ class MixRecipe:
         for key, w in weights.items():
             hits = [i for i, p in enumerate(parts) if key in (p.name, p.generator)]
             if not hits:
-                raise ValueError(f"no recipe part {key!r}; parts: "
-                                 f"{', '.join(p.name for p in parts)}")
+                names = [p.name for p in parts]
+                raise ValueError(f"no recipe part {key!r}{did_you_mean(key, names)}; parts: "
+                                 f"{', '.join(names)}")
             for i in hits:
                 parts[i] = dataclasses.replace(parts[i], weight=float(w))
         return dataclasses.replace(self, parts=tuple(parts))
@@ -121,7 +122,8 @@ class MixRecipe:
         part's subtype (``subtypes`` or ``families`` restricted to it)."""
         gen = get_generator(part.generator)
         config = load_config(gen.config_cls, base=json.loads(json.dumps(
-            self.configs.get(part.generator, {}))), overrides=self.overrides.get(part.generator))
+            self.configs.get(part.generator, {}))), overrides=self.overrides.get(part.generator),
+            where=part.generator)  # (errors name rigid.throw_probability, as --set does)
         if part.subtype:
             name = family_field(config)
             if name is None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 
@@ -19,7 +20,14 @@ from generators.mathutil import matrix_to_quat, uniform
 from generators.rigid.shapes import FAMILIES, load_user_meshes, make_shape, user_shape
 from generators.rigid.sim import Body
 from generators.rigid.sim import simulate as simulate_bodies
-from pz_dataset.config import check_ranges
+from pz_dataset.config import (
+    DISTRIBUTION,
+    NonNegative,
+    NonNegativeRange,
+    Positive,
+    PositiveRange,
+    Probability,
+)
 from pz_dataset.geometry import random_rotation
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.observer import Rejected
@@ -36,57 +44,50 @@ class RigidConfig(GeneratorConfig):
     """
 
     #: probability of 1, 2 and 3 objects
-    num_objects_probs: tuple[float, float, float] = (0.4, 0.35, 0.25)
+    num_objects_probs: Annotated[tuple[float, float, float], DISTRIBUTION] = (0.4, 0.35, 0.25)
     #: shape families to draw from (box, cylinder, capsule, ellipsoid, hull, superquadric,
     #: compound)
     families: tuple[str, ...] = FAMILIES
     #: folder of OBJ/STL/GLB meshes to draw from as well ("" = none)
     mesh_folder: str = ""
     #: probability of a user mesh instead of a procedural shape, when mesh_folder is set
-    mesh_probability: float = 0.5
+    mesh_probability: Probability = 0.5
     #: object extent [m]
-    size_m: tuple[float, float] = (0.12, 0.35)
+    size_m: PositiveRange = (0.12, 0.35)
     #: density [kg/m^3]
-    density: tuple[float, float] = (200.0, 2000.0)
+    density: PositiveRange = (200.0, 2000.0)
     #: sliding friction coefficient (objects)
-    friction: tuple[float, float] = (0.3, 1.0)
+    friction: NonNegativeRange = (0.3, 1.0)
     #: sliding friction coefficient (floor)
-    floor_friction: tuple[float, float] = (0.4, 1.0)
+    floor_friction: NonNegativeRange = (0.4, 1.0)
     #: contact damping ratio (MuJoCo solref); lower bounces more (restitution)
-    damping_ratio: tuple[float, float] = (0.3, 1.0)
+    damping_ratio: PositiveRange = (0.3, 1.0)
     #: height of the lowest point above the floor at release [m]
-    drop_height_m: tuple[float, float] = (0.05, 0.5)
+    drop_height_m: NonNegativeRange = (0.05, 0.5)
     #: probability that an object is thrown rather than dropped
-    throw_probability: float = 0.5
+    throw_probability: Probability = 0.5
     #: horizontal throw speed towards the scene center [m/s]
-    throw_speed_mps: tuple[float, float] = (0.3, 1.5)
+    throw_speed_mps: NonNegativeRange = (0.3, 1.5)
     #: upward throw speed [m/s]
-    throw_up_mps: tuple[float, float] = (0.0, 1.5)
+    throw_up_mps: NonNegativeRange = (0.0, 1.5)
     #: spin of thrown objects [rad/s]
-    spin_radps: tuple[float, float] = (0.0, 8.0)
+    spin_radps: NonNegativeRange = (0.0, 8.0)
     #: release positions lie within this radius of the center, horizontally [m]
-    spawn_radius_m: float = 0.3
+    spawn_radius_m: NonNegative = 0.3
     #: MuJoCo time step [s]; contacts use a time constant of two steps
     timestep_s: float = 0.001
     #: deepest interpenetration allowed at a recorded frame [m] (soft contacts dip about
     #: impact speed x two time constants during an impact)
-    max_penetration_m: float = 0.01
+    max_penetration_m: NonNegative = 0.01
     #: half side of the floor square [m]
-    floor_half_m: float = 3.0
+    floor_half_m: Positive = 3.0
 
     def validate(self) -> None:
         super().validate()
-        p = np.asarray(self.num_objects_probs, dtype=float)
-        if (p < 0).any() or p.sum() <= 0:
-            raise ValueError(f"num_objects_probs must be >= 0, not all 0: {list(p)}")
         bad = set(self.families) - set(FAMILIES)
         if bad or (not self.families and not self.mesh_folder):
             raise ValueError(f"families must be a subset of {list(FAMILIES)}, got "
                              f"{list(self.families)}")
-        check_ranges(self, "size_m", "density", "friction", "floor_friction", "damping_ratio",
-                     "drop_height_m", "throw_speed_mps", "throw_up_mps", "spin_radps")
-        if self.size_m[0] <= 0 or self.density[0] <= 0 or self.damping_ratio[0] <= 0:
-            raise ValueError("size_m, density and damping_ratio must be positive")
         if not 0 < self.timestep_s <= 0.01:
             raise ValueError(f"timestep_s must lie in (0, 0.01], got {self.timestep_s}")
         if abs(round(1 / (self.fps * self.timestep_s)) * self.fps * self.timestep_s - 1) > 1e-6:

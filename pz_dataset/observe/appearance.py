@@ -20,10 +20,19 @@ AO of still surfaces far from moving geometry is reused across frames.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Annotated
 
 import numpy as np
 
-from pz_dataset.config import check_ranges
+from pz_dataset.config import (
+    DISTRIBUTION,
+    NonNegativeRange,
+    PositiveInt,
+    PositiveRange,
+    Probability,
+    ProbabilityRange,
+    Range,
+)
 from pz_dataset.observe.render import Hits, SceneMesh
 from pz_dataset.observe.scene import SceneTrajectory
 from pz_dataset.observe.textures import (
@@ -49,45 +58,35 @@ class LightingConfig:
     sampled uniformly per episode."""
 
     #: probability of one and of two point lights
-    num_lights_probs: tuple[float, float] = (0.5, 0.5)
+    num_lights_probs: Annotated[tuple[float, float], DISTRIBUTION] = (0.5, 0.5)
     #: light elevation above the horizon, seen from the scene center [deg]
-    elevation_deg: tuple[float, float] = (25.0, 85.0)
+    elevation_deg: Range = (25.0, 85.0)
     #: light distance from the scene center [m]
-    distance_m: tuple[float, float] = (1.2, 2.2)
+    distance_m: PositiveRange = (1.2, 2.2)
     #: irradiance of the key light at the scene center (1 = the albedo at normal incidence)
-    intensity: tuple[float, float] = (0.6, 1.1)
+    intensity: NonNegativeRange = (0.6, 1.1)
     #: the second light's irradiance as a fraction of the key light's
-    fill_fraction: tuple[float, float] = (0.2, 0.6)
+    fill_fraction: NonNegativeRange = (0.2, 0.6)
     #: saturation of each light's color (0 = white)
-    light_saturation: tuple[float, float] = (0.0, 0.15)
+    light_saturation: ProbabilityRange = (0.0, 0.15)
     #: angular radius of each light seen from the scene center (soft shadows) [deg]
-    light_radius_deg: tuple[float, float] = (0.5, 4.0)
+    light_radius_deg: NonNegativeRange = (0.5, 4.0)
     #: cast shadow rays (off: every light reaches every surface facing it)
     shadows: bool = True
     #: ambient (sky) fraction of the lighting
-    ambient: tuple[float, float] = (0.2, 0.5)
+    ambient: ProbabilityRange = (0.2, 0.5)
     #: saturation of the sky's tint on the ambient term (0 = white)
-    sky_saturation: tuple[float, float] = (0.0, 0.2)
+    sky_saturation: ProbabilityRange = (0.0, 0.2)
     #: ambient from below (ground bounce) relative to ambient from above
-    ground_ambient: tuple[float, float] = (0.5, 0.8)
+    ground_ambient: NonNegativeRange = (0.5, 0.8)
     #: ambient-occlusion rays per pixel (0 = no AO); the main cost of shading
     ao_rays: int = 4
     #: how far an occluder darkens a surface by ambient occlusion [m]
-    ao_radius_m: tuple[float, float] = (0.04, 0.15)
+    ao_radius_m: PositiveRange = (0.04, 0.15)
     #: exposure multiplier of the linear image before sRGB encoding
-    exposure: tuple[float, float] = (0.9, 1.15)
+    exposure: PositiveRange = (0.9, 1.15)
 
     def validate(self) -> None:
-        check_ranges(self, "elevation_deg", "distance_m", "intensity", "fill_fraction",
-                     "light_saturation", "light_radius_deg", "ambient", "sky_saturation",
-                     "ground_ambient", "ao_radius_m", "exposure")
-        p = np.asarray(self.num_lights_probs, dtype=float)
-        if (p < 0).any() or p.sum() <= 0:
-            raise ValueError(f"lighting.num_lights_probs must be >= 0 and not all 0: {list(p)}")
-        if not 0 <= self.ambient[0] <= self.ambient[1] <= 1:
-            raise ValueError(f"lighting.ambient must lie in [0, 1], got {list(self.ambient)}")
-        if self.distance_m[0] <= 0 or self.ao_radius_m[0] <= 0:
-            raise ValueError("lighting.distance_m and lighting.ao_radius_m must be positive")
         if not 0 <= self.ao_rays <= 64:
             raise ValueError(f"lighting.ao_rays must lie in 0..64, got {self.ao_rays}")
 
@@ -100,25 +99,18 @@ class AppearanceConfig:
     texture_dir: str | None = None
     #: probability that a textured object (support and surroundings included) gets an
     #: image from texture_dir instead of its procedural texture
-    texture_prob: float = 0.5
+    texture_prob: Probability = 0.5
     #: side of the square an image is resized to [px]
-    texture_size: int = 256
+    texture_size: PositiveInt = 256
     #: roughness of an object without its own (0 = mirror-like highlight, 1 = matte)
-    roughness: tuple[float, float] = (0.3, 0.9)
+    roughness: Range = (0.3, 0.9)
     #: specular reflectance of an object without its own
-    specular: tuple[float, float] = (0.02, 0.25)
+    specular: ProbabilityRange = (0.02, 0.25)
 
     def validate(self) -> None:
-        check_ranges(self, "roughness", "specular")
-        if not 0 <= self.texture_prob <= 1:
-            raise ValueError(f"appearance.texture_prob must lie in [0, 1], got "
-                             f"{self.texture_prob}")
         if not (0.02 <= self.roughness[0] and self.roughness[1] <= 1):
             raise ValueError(f"appearance.roughness must lie in [0.02, 1], got "
                              f"{list(self.roughness)}")
-        if not (0 <= self.specular[0] and self.specular[1] <= 1):
-            raise ValueError(f"appearance.specular must lie in [0, 1], got "
-                             f"{list(self.specular)}")
         if self.texture_size < 4:
             raise ValueError(f"appearance.texture_size must be >= 4, got {self.texture_size}")
         if self.texture_dir is not None:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pz_dataset.config import check_ranges
+from pz_dataset.config import NonNegative, PositiveRange, Range
 from pz_dataset.geometry import intrinsics_from_fov, look_at
 
 
@@ -22,24 +22,21 @@ class CameraConfig:
     #: image width [px]
     width: int = 224
     #: distance from the look-at point [m]
-    distance_m: tuple[float, float] = (0.9, 1.5)
+    distance_m: PositiveRange = (0.9, 1.5)
     #: elevation above the floor plane [deg]
-    elevation_deg: tuple[float, float] = (20.0, 60.0)
+    elevation_deg: Range = (20.0, 60.0)
     #: azimuth around the vertical axis [deg]
-    azimuth_deg: tuple[float, float] = (0.0, 360.0)
+    azimuth_deg: Range = (0.0, 360.0)
     #: look-at point jitter around the scene center, per axis [m]
-    look_at_jitter_m: float = 0.05
+    look_at_jitter_m: NonNegative = 0.05
     #: vertical field of view [deg]
-    fov_deg: tuple[float, float] = (40.0, 60.0)
+    fov_deg: Range = (40.0, 60.0)
     #: principal point offset from the image center, per axis [px]
-    principal_jitter_px: float = 4.0
+    principal_jitter_px: NonNegative = 4.0
 
     def validate(self) -> None:
         if self.height < 8 or self.width < 8:
             raise ValueError(f"image must be at least 8x8, got {self.height}x{self.width}")
-        check_ranges(self, "distance_m", "elevation_deg", "azimuth_deg", "fov_deg")
-        if self.distance_m[0] <= 0:
-            raise ValueError("distance_m must be positive")
         if not (0 < self.fov_deg[0] and self.fov_deg[1] < 170):
             raise ValueError(f"fov_deg must lie in (0, 170), got {list(self.fov_deg)}")
         if not -90 <= self.elevation_deg[0] <= self.elevation_deg[1] <= 90:

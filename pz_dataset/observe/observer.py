@@ -13,10 +13,18 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 
+from pz_dataset.config import (
+    DISTRIBUTION,
+    NonNegative,
+    Positive,
+    PositiveInt,
+    Probability,
+    check_values,
+)
 from pz_dataset.geometry import project, unproject
 from pz_dataset.observe.appearance import (
     AppearanceConfig,
@@ -50,22 +58,14 @@ class GateConfig:
     """Quality gates; a sample failing one is rejected, never written."""
 
     #: fewest tracked (foreground) pixels in frame 0
-    min_points: int = 200
+    min_points: PositiveInt = 200
     #: fewest visible tracked points at the last frame, as a fraction of N
-    min_visible_last: float = 0.05
+    min_visible_last: Probability = 0.05
     #: smallest 2D motion from frame 0 to the last of the 1 % fastest tracked points [px]
     #: (the 99th percentile, so that a small moving part on a still body counts)
-    min_flow_px: float = 1.0
+    min_flow_px: NonNegative = 1.0
     #: largest vertex speed between frames [m/s] (explosion)
-    max_speed_mps: float = 20.0
-
-    def validate(self) -> None:
-        if self.min_points < 1:
-            raise ValueError(f"min_points must be >= 1, got {self.min_points}")
-        if not 0 <= self.min_visible_last <= 1:
-            raise ValueError(f"min_visible_last must lie in [0, 1], got {self.min_visible_last}")
-        if self.min_flow_px < 0 or self.max_speed_mps <= 0:
-            raise ValueError("min_flow_px must be >= 0 and max_speed_mps > 0")
+    max_speed_mps: Positive = 20.0
 
 
 @dataclass
@@ -79,21 +79,19 @@ class ObserverConfig:
     #: in linear light); depth, instance ids and tracks always come from the center ray
     supersample: int = 1
     #: probability of 1, 2 and 3 conditioning tracks (largest-displacement selection)
-    num_cond_probs: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
+    num_cond_probs: Annotated[tuple[float, float, float], DISTRIBUTION] = (1 / 3, 1 / 3, 1 / 3)
     #: keep conditioning points apart on the object
     cond_spread: bool = True
 
     def validate(self) -> None:
+        """Raise ``ValueError`` naming the first bad value (:func:`check_values` first: the
+        rules of each field's type)."""
+        check_values(self, where="observer")
         self.camera.validate()
         self.lighting.validate()
         self.appearance.validate()
-        self.surroundings.validate()
-        self.gates.validate()
         if not 1 <= self.supersample <= 8:
             raise ValueError(f"supersample must lie in 1..8, got {self.supersample}")
-        p = np.asarray(self.num_cond_probs, dtype=float)
-        if (p < 0).any() or p.sum() <= 0:
-            raise ValueError(f"num_cond_probs must be >= 0 and not all 0: {list(p)}")
 
 
 @dataclass

@@ -21,10 +21,21 @@ docs/loading.md, "Sensor noise").
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 
-from pz_dataset.config import check_ranges
+from pz_dataset.config import (
+    NON_NEGATIVE,
+    ORDERED,
+    NonNegative,
+    NonNegativeRange,
+    Positive,
+    PositiveRange,
+    Probability,
+    ProbabilityRange,
+    check_values,
+)
 from pz_dataset.observe.appearance import encode_srgb8, srgb_to_linear
 
 
@@ -33,44 +44,37 @@ class SensorConfig:
     """A commodity RGB-D camera's imperfections; ranges ``[low, high]`` are drawn per call."""
 
     #: stereo baseline of the depth camera [m]
-    baseline_m: tuple[float, float] = (0.04, 0.06)
+    baseline_m: PositiveRange = (0.04, 0.06)
     #: standard deviation of the disparity error [px]
-    disparity_noise_px: tuple[float, float] = (0.05, 0.2)
+    disparity_noise_px: NonNegativeRange = (0.05, 0.2)
     #: disparity quantization step [px] (0 = none)
-    disparity_step_px: float = 0.125
+    disparity_step_px: NonNegative = 0.125
     #: nearest and farthest measured depth [m]; outside is missing (0)
-    depth_range_m: tuple[float, float] = (0.2, 6.0)
+    depth_range_m: NonNegativeRange = (0.2, 6.0)
     #: relative depth jump between neighbouring pixels that makes a depth edge
-    edge_jump: float = 0.04
+    edge_jump: Positive = 0.04
     #: width of the missing band around depth edges [px] (low, high)
-    edge_width_px: tuple[int, int] = (1, 2)
+    edge_width_px: Annotated[tuple[int, int], ORDERED, NON_NEGATIVE] = (1, 2)
     #: luminance (linear) below which a pixel is dark, and its chance to lose depth
-    dark_threshold: float = 0.01
-    dark_dropout: float = 0.7
+    dark_threshold: NonNegative = 0.01
+    dark_dropout: Probability = 0.7
     #: luminance (linear) above which a pixel is saturated, and its chance to lose depth
-    bright_threshold: float = 0.9
-    bright_dropout: float = 0.8
+    bright_threshold: NonNegative = 0.9
+    bright_dropout: Probability = 0.8
     #: fraction of pixels lost in random speckles
-    speckle_fraction: tuple[float, float] = (0.0, 0.01)
+    speckle_fraction: ProbabilityRange = (0.0, 0.01)
     #: standard deviation of the RGB blur [px]
-    blur_px: tuple[float, float] = (0.0, 0.8)
+    blur_px: NonNegativeRange = (0.0, 0.8)
     #: RGB read noise, standard deviation in linear light
-    read_noise: tuple[float, float] = (0.001, 0.006)
+    read_noise: NonNegativeRange = (0.001, 0.006)
     #: RGB shot noise: variance per unit of linear light
-    shot_noise: tuple[float, float] = (0.0, 0.004)
+    shot_noise: NonNegativeRange = (0.0, 0.004)
 
     def validate(self) -> None:
-        check_ranges(self, "baseline_m", "disparity_noise_px", "depth_range_m", "edge_width_px",
-                     "speckle_fraction", "blur_px", "read_noise", "shot_noise")
-        if self.baseline_m[0] <= 0 or self.depth_range_m[0] < 0:
-            raise ValueError("sensor.baseline_m must be positive and depth_range_m >= 0")
-        for name in ("dark_dropout", "bright_dropout"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f"sensor.{name} must lie in [0, 1], got {getattr(self, name)}")
-        if min(self.disparity_noise_px[0], self.blur_px[0], self.read_noise[0],
-               self.shot_noise[0], self.speckle_fraction[0], self.disparity_step_px,
-               self.edge_width_px[0]) < 0:
-            raise ValueError("sensor noise levels must be >= 0")
+        """Raise :class:`pz_dataset.config.ConfigError` (a ValueError) naming the first
+        value that breaks the rule of its type (a negative noise level, a dropout outside
+        [0, 1], a range with low > high)."""
+        check_values(self, where="sensor")
 
 
 def apply_sensor_noise(rgb: np.ndarray, depth: np.ndarray, K: np.ndarray,

@@ -21,11 +21,11 @@ table's edge) always becomes a table of its own size.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 
-from pz_dataset.config import check_ranges
+from pz_dataset.config import NON_NEGATIVE, ORDERED, NonNegativeRange, PositiveRange, Probability
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
 from pz_dataset.observe.textures import procedural_texture
 
@@ -43,36 +43,23 @@ class SurroundingsConfig:
     #: support alone under a gradient backdrop (the look before issue 20)
     mode: Literal["room", "none"] = "room"
     #: probability that the support becomes a table top (else it is the room's floor)
-    table_prob: float = 0.5
+    table_prob: Probability = 0.5
     #: height of the table top above the room floor [m]
-    table_height_m: tuple[float, float] = (0.65, 0.8)
+    table_height_m: PositiveRange = (0.65, 0.8)
     #: margin of the table top around the moving geometry's footprint [m]
-    table_margin_m: tuple[float, float] = (0.2, 0.6)
+    table_margin_m: NonNegativeRange = (0.2, 0.6)
     #: thickness of the table top [m]
-    table_thickness_m: tuple[float, float] = (0.02, 0.05)
+    table_thickness_m: PositiveRange = (0.02, 0.05)
     #: gap between each wall and the farthest of camera, lights and table on its side [m]
-    wall_gap_m: tuple[float, float] = (0.2, 2.0)
+    wall_gap_m: PositiveRange = (0.2, 2.0)
     #: ceiling height above the room floor [m] (raised above the camera and lights if needed)
-    room_height_m: tuple[float, float] = (2.4, 3.2)
+    room_height_m: PositiveRange = (2.4, 3.2)
     #: repeat length of wall, floor and ceiling textures [m]
-    texture_tile_m: tuple[float, float] = (0.3, 1.5)
+    texture_tile_m: PositiveRange = (0.3, 1.5)
     #: number of static distractor objects on the support (background, never tracked)
-    num_distractors: tuple[int, int] = (0, 3)
+    num_distractors: Annotated[tuple[int, int], ORDERED, NON_NEGATIVE] = (0, 3)
     #: distractor size: side of its bounding box [m]
-    distractor_size_m: tuple[float, float] = (0.05, 0.2)
-
-    def validate(self) -> None:
-        check_ranges(self, "table_height_m", "table_margin_m", "table_thickness_m",
-                     "wall_gap_m", "room_height_m", "texture_tile_m", "num_distractors",
-                     "distractor_size_m")
-        if not 0 <= self.table_prob <= 1:
-            raise ValueError(f"surroundings.table_prob must lie in [0, 1], got {self.table_prob}")
-        for name in ("table_height_m", "table_thickness_m", "wall_gap_m", "room_height_m",
-                     "texture_tile_m", "distractor_size_m"):
-            if getattr(self, name)[0] <= 0:
-                raise ValueError(f"surroundings.{name} must be positive")
-        if self.num_distractors[0] < 0:
-            raise ValueError("surroundings.num_distractors must be >= 0")
+    distractor_size_m: PositiveRange = (0.05, 0.2)
 
 
 # -- small static meshes ------------------------------------------------------------------
