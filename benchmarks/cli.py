@@ -13,7 +13,14 @@ import json
 import logging
 
 from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES
-from pz_dataset.cli_common import add_dataset_argument, add_out_option, check_out, print_result
+from pz_dataset.cli_common import (
+    COUNT,
+    NON_NEGATIVE_INT,
+    add_dataset_argument,
+    add_out_option,
+    check_out,
+    print_result,
+)
 
 log = logging.getLogger(__name__)
 
@@ -40,18 +47,18 @@ def add_split_options(parser: argparse.ArgumentParser, *, split_file: bool = Tru
 def add_samples_option(parser: argparse.ArgumentParser, *, default: int | None = None,
                        help: str | None = None) -> None:
     """``--samples``, S: by default None (the split file's, else the benchmark's)."""
-    parser.add_argument("--samples", type=int, default=default, help=help or (
+    parser.add_argument("--samples", type=COUNT, default=default, help=help or (
         f"seeded samples per scene (default: the split file's, else {DEFAULT_SAMPLES})"))
 
 
 def add_seed_option(parser: argparse.ArgumentParser) -> None:
     """``--seed`` of the models' samples (default 0)."""
-    parser.add_argument("--seed", type=int, default=0, help="seed of the samples")
+    parser.add_argument("--seed", type=NON_NEGATIVE_INT, default=0, help="seed of the samples")
 
 
 def add_num_points_option(parser: argparse.ArgumentParser) -> None:
     """``--num-points``, benchmark points per scene (default :data:`DEFAULT_NUM_POINTS`)."""
-    parser.add_argument("--num-points", type=int, default=DEFAULT_NUM_POINTS,
+    parser.add_argument("--num-points", type=COUNT, default=DEFAULT_NUM_POINTS,
                         help="benchmark points per scene")
 
 
@@ -74,7 +81,7 @@ def _add_scene_options(parser: argparse.ArgumentParser, *, seed: bool = True,
 
 
 def _add_workers_option(parser: argparse.ArgumentParser, what: str) -> None:
-    parser.add_argument("--workers", type=int, default=1,
+    parser.add_argument("--workers", type=COUNT, default=1,
                         help=f"processes that score scenes {what} (1: all in this "
                              "process); the results are the same")
 
@@ -90,7 +97,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--tapvid3d", action="store_true", help="also TAPVid-3D's metrics (APD, "
                      "OA, 3D-AJ over whole tracks, camera frame, median scaling; every point "
                      "counts as predicted visible)")
-    run.add_argument("--limit", type=int, help="score only the first N scenes")
+    run.add_argument("--limit", type=COUNT, help="score only the first N scenes")
     add_out_option(run, kind="file", what="the results JSON to write", suffixes=(".json",))
     _add_workers_option(run, "while the model predicts")
     run.set_defaults(func=_run)
@@ -231,7 +238,7 @@ def _register_submissions(sub: argparse._SubParsersAction) -> None:
                           "file (a leaderboard submission)")
     pred.add_argument("--model", required=True, help="model name (pz bench models lists them)")
     _add_scene_options(pred)
-    pred.add_argument("--limit", type=int, help="only the first N scenes")
+    pred.add_argument("--limit", type=COUNT, help="only the first N scenes")
     add_out_option(pred, kind="folder", what="the predictions folder to write",
                    suffixes=(".zarr",))
     pred.set_defaults(func=_predict)
@@ -246,7 +253,7 @@ def _register_submissions(sub: argparse._SubParsersAction) -> None:
     score.add_argument("--tapvid3d", action="store_true", help="also TAPVid-3D's metrics (APD, "
                      "OA, 3D-AJ over whole tracks, camera frame, median scaling; every point "
                      "counts as predicted visible)")
-    score.add_argument("--max-bytes", type=int, help="refuse larger files (default: 10%% "
+    score.add_argument("--max-bytes", type=COUNT, help="refuse larger files (default: 10%% "
                        "over the raw float32 size of S samples of the split's scenes)")
     add_out_option(score, kind="file", what="the results JSON to write", suffixes=(".json",))
     _add_workers_option(score, "once checked")

@@ -14,7 +14,14 @@ import logging
 
 from generators.cli_options import add_generator_options, check_run_options
 from generators.registry import GENERATORS
-from pz_dataset.cli_common import add_out_option, check_out, help_line, print_result
+from pz_dataset.cli_common import (
+    COUNT,
+    NON_NEGATIVE_INT,
+    add_out_option,
+    check_out,
+    help_line,
+    print_result,
+)
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +68,7 @@ def _subtypes(config_cls: type) -> tuple[str, ...]:
 
 def run(args: argparse.Namespace) -> int:
     from generators.registry import get_generator
-    from generators.runner import check_run_size, generate_dataset
+    from generators.runner import ConfigMismatchError, check_run_size, generate_dataset
     from pz_dataset.config import ConfigError, load_config, to_dict
 
     g = get_generator(args.generator)
@@ -92,9 +99,13 @@ def run(args: argparse.Namespace) -> int:
     workers = check_run_options(args)
     if workers is None:
         return 2
-    report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
-                              seed=args.seed, episodes_per_shard=args.episodes_per_shard,
-                              progress=not args.no_progress, workers=workers, ray=args.ray)
+    try:
+        report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
+                                  seed=args.seed, episodes_per_shard=args.episodes_per_shard,
+                                  progress=not args.no_progress, workers=workers, ray=args.ray)
+    except ConfigMismatchError as exc:  # a resume with another config: refused before a run
+        log.error("%s", exc)
+        return 2
     print_result(json.dumps({"out": args.out, **report.as_dict()}))
     return 1 if report.failed else 0
 
@@ -104,10 +115,10 @@ def register_sheet(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("sheet", help=_doc_line(register_sheet))
     p.add_argument("generator", choices=sorted(GENERATORS), help="the generator")
     add_out_option(p, kind="file", what="the PNG image to write", suffixes=(".png",))
-    p.add_argument("--seed", type=int, default=0, help="run seed")
+    p.add_argument("--seed", type=NON_NEGATIVE_INT, default=0, help="run seed")
     p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
                    help="override one config value (JSON value; repeatable)")
-    p.add_argument("--columns", type=int, default=4, help="episodes per row")
+    p.add_argument("--columns", type=COUNT, default=4, help="episodes per row")
     p.set_defaults(func=run_sheet)
 
 

@@ -8,25 +8,39 @@ import logging
 from collections.abc import Mapping
 from typing import Any
 
+from pz_dataset.cli_common import COUNT
+
 log = logging.getLogger("generators.cli")  # the name its messages have always carried
 
-__all__ = ["add_generator_options", "check_run_options"]
+__all__ = ["add_generator_options", "check_run_options", "num_episodes"]
+
+
+def num_episodes(text: str) -> int:
+    """``--num-episodes``: an integer in 1..:data:`generators.runner.MAX_EPISODES_PER_RUN`
+    (an argparse ``type``: anything else is a usage error, before anything is created)."""
+    from generators.runner import MAX_EPISODES_PER_RUN
+    from pz_dataset.cli_common import int_in
+
+    return int_in(1, MAX_EPISODES_PER_RUN, why=" (episode ids have a 6-digit index; use "
+                  "several seeds for more)")(text)
 
 #: (flags, argparse keywords) of the shared options, in --help order
 _OPTIONS: tuple[tuple[tuple[str, ...], dict[str, Any]], ...] = (
     (("--out",), {"required": False, "metavar": "DIR",
                   "help": "folder: the dataset folder to create or extend (path or fsspec "
                   "URL)"}),
-    (("--num-episodes",), {"type": int, "default": 8, "help": "episodes to generate"}),
+    (("--num-episodes",), {"type": num_episodes, "default": 8,
+                           "help": "episodes to generate (1 to 1,000,000)"}),
     (("--seed",), {"type": int, "default": 0,
                    "help": "run seed; episode seeds derive from it"}),
     (("--config",), {"metavar": "FILE", "help": "JSON or TOML file of config values"}),
     (("--set",), {"metavar": "KEY=VALUE", "action": "append", "default": [],
                   "help": "override one config value (JSON value; repeatable)"}),
-    (("--episodes-per-shard",), {"type": int, "default": 64, "help": "episodes per zarr shard"}),
+    (("--episodes-per-shard",), {"type": COUNT, "default": 64,
+                                 "help": "episodes per zarr shard"}),
     (("--show-config",), {"action": "store_true",
                           "help": "print the resolved config as JSON and exit"}),
-    (("--workers",), {"type": int, "default": None,
+    (("--workers",), {"type": COUNT, "default": None,
                       "help": "worker processes (default: every core this process may use; "
                       "1 = in this process)"}),
     (("--ray",), {"nargs": "?", "const": True, "default": None, "metavar": "ADDRESS",

@@ -23,6 +23,8 @@ from collections.abc import Sequence
 from importlib.metadata import EntryPoint, entry_points
 
 from pz_dataset.cli_common import (
+    COUNT,
+    NON_NEGATIVE_INT,
     OutPathError,
     PzParser,
     add_dataset_argument,
@@ -32,6 +34,7 @@ from pz_dataset.cli_common import (
     configure_logging,
     episode_keys,
     help_line,
+    positive_number,
     print_result,
     progress_allowed,
     results_to_stdout_only,
@@ -55,7 +58,8 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
     add_dataset_argument(p)
     p.add_argument("--no-arrays", action="store_true",
                    help="check info, manifest and shards only, not episode arrays")
-    p.add_argument("--max-rows", type=int, default=200, help="findings to print at most")
+    p.add_argument("--max-rows", type=NON_NEGATIVE_INT, default=200,
+                   help="findings to print at most")
     p.add_argument("--json", action="store_true", help="print one JSON object (counts and "
                    "every finding) instead of the report")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -64,7 +68,7 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("stats", help="PNG plots of motion, points and visibility")
     add_dataset_argument(p)
     add_out_option(p, kind="folder", what="where the PNG files go (created)")
-    p.add_argument("--max-episodes", type=int, default=2000,
+    p.add_argument("--max-episodes", type=COUNT, default=2000,
                    help="episodes to read at most (evenly spaced)")
     p.add_argument("--json", action="store_true", help="print one JSON object naming the "
                    "files instead of one path a line")
@@ -130,16 +134,18 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
     add_out_option(p, kind="file", what="Rerun recording to write (needs the rerun extra); "
                    "open it with the rerun viewer", required=False, flag="--rerun",
                    suffixes=(".rrd",))
-    p.add_argument("--frames", type=int, metavar="K",
+    p.add_argument("--frames", type=COUNT, metavar="K",
                    help="sheet: K evenly spaced frames (default: all)")
-    p.add_argument("--max-tracks", type=int, default=80, metavar="N",  # show.DEFAULT_MAX_TRACKS
+    p.add_argument("--max-tracks", type=NON_NEGATIVE_INT, default=80,  # show.DEFAULT_MAX_TRACKS
+                   metavar="N",
                    help="tracks drawn at most: a seeded subsample on the sheet and "
                    "video, the first N points' trails in the Rerun recording")
     p.add_argument("--color-by", choices=("time", "displacement"), default="time",
                    help="track colors along the trail")
-    p.add_argument("--video-fps", type=float, metavar="FPS",
+    p.add_argument("--video-fps", type=positive_number, metavar="FPS",
                    help="video frame rate (default: the episode's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the track subsample")
+    p.add_argument("--seed", type=NON_NEGATIVE_INT, default=0,
+                   help="seed of the track subsample")
     p.set_defaults(func=_cmd_show)
 
 

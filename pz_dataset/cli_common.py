@@ -17,10 +17,11 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
-__all__ = ["OutPathError", "PzHelpFormatter", "PzParser", "PzRawHelpFormatter",
-           "add_dataset_argument", "add_episode_options", "add_out_option", "check_out",
-           "configure_logging", "episode_keys", "help_line", "plain_text", "print_result",
-           "progress_allowed", "results_stream", "results_to_stdout_only"]
+__all__ = ["COUNT", "NON_NEGATIVE_INT", "OutPathError", "PzHelpFormatter",
+           "PzParser", "PzRawHelpFormatter", "add_dataset_argument", "add_episode_options",
+           "add_out_option", "check_out", "configure_logging", "episode_keys", "help_line",
+           "int_in", "plain_text", "positive_number", "print_result", "progress_allowed",
+           "results_stream", "results_to_stdout_only"]
 
 log = logging.getLogger("pz")
 
@@ -175,6 +176,47 @@ def _resolve_dataset(parser: argparse.ArgumentParser, ns: argparse.Namespace, *,
     if shift_to is not None and getattr(ns, shift_to) is None:
         parser.error(f"{shift_to.upper()} is required")
 
+
+def int_in(low: int, high: int | None = None, *, why: str = "") -> Callable[[str], int]:
+    """An argparse ``type``: an integer ``>= low`` (and ``<= high``), else a usage error
+    (exit 2, before the command runs) that says the range and the value given.
+
+    Args:
+        low, high: the smallest and largest value allowed (``high`` None: no largest).
+        why: words after the range in the error (``" (episode ids have ...)"``).
+    """
+    rule = f">= {low}" if high is None else f"in {low}..{high}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer {rule}, got {text!r}") \
+                from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"must be an integer {rule}{why}, got {value}")
+        return value
+
+    parse.__name__ = f"integer {rule}"
+    return parse
+
+
+def positive_number(text: str) -> float:
+    """An argparse ``type``: a finite number > 0 (a frame rate, a width), else a usage
+    error."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+#: argparse ``type`` of a count (``--limit``, ``--num-points``, ``--workers``): >= 1
+COUNT = int_in(1)
+#: argparse ``type`` of a seed or a row count: >= 0
+NON_NEGATIVE_INT = int_in(0)
 
 def add_episode_options(parser: argparse.ArgumentParser, *, multiple: bool = False,
                         what: str = "the episode") -> None:

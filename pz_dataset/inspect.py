@@ -152,8 +152,8 @@ def write_stats_plots(ds: DatasetView, out: str | os.PathLike[str], *,
     """Write motion.png, points.png and visibility.png (:func:`stats_figures`) into
     ``out``, each atomically; returns the paths."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     figures = stats_figures(ds, max_episodes=max_episodes, progress=progress)
+    out.mkdir(parents=True, exist_ok=True)  # (after the figures: a refused run makes no folder)
     return [_save(fig, out / f"{name}.png") for name, fig in figures.items()]
 
 

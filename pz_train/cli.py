@@ -18,6 +18,7 @@ import logging
 import sys
 
 from pz_dataset.cli_common import (
+    COUNT,
     PzParser,
     add_dataset_argument,
     add_out_option,
@@ -43,7 +44,7 @@ def add_train_options(p: argparse.ArgumentParser) -> None:
                    help="override one config value (JSON value; dotted keys; repeatable)")
     add_out_option(p, kind="folder", what="the run folder: checkpoints, logs, config (sets "
                    "out_dir; else the config's)", required=False)
-    p.add_argument("--steps", type=int, help="optimizer steps (sets steps)")
+    p.add_argument("--steps", type=COUNT, help="optimizer steps (sets steps)")
     p.add_argument("--resume", metavar="PATH",
                    help="checkpoint or run folder to resume from; 'auto' (default) resumes "
                    "the run folder's latest checkpoint if there is one, 'none' starts fresh")

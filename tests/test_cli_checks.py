@@ -37,19 +37,24 @@ def test_non_finite_config_numbers_are_refused(value, tmp_path, caplog):
 
 @pytest.mark.parametrize("args, message", [
     (["--seed", "-5"], "--seed must be an integer >= 0, got -5"),
-    (["--num-episodes", "-1"], "--num-episodes must be an integer in 0..1000000"),
-    (["--num-episodes", "1000000000"], "--num-episodes must be an integer in 0..1000000 "
+    (["--num-episodes", "-1"], "--num-episodes: must be an integer in 1..1000000"),
+    (["--num-episodes", "1000000000"], "--num-episodes: must be an integer in 1..1000000 "
      "(episode ids have a 6-digit index; use several seeds for more), got 1000000000"),
 ])
-def test_bad_run_options_create_nothing(args, message, tmp_path, caplog):
+def test_bad_run_options_create_nothing(args, message, tmp_path, caplog, capsys):
     """``--seed -5`` failed after creating the folder; ``--num-episodes 1000000000``
-    built a list of every pending index (3.5 GB) before failing with MemoryError."""
+    built a list of every pending index (3.5 GB) before failing with MemoryError.
+    (``--num-episodes`` is refused by its argparse type since issue 28.)"""
     out = tmp_path / "d"
     caplog.set_level(logging.ERROR)
     start = time.monotonic()
-    assert pz(["generate", "test-scene", "--out", str(out), *args, "--no-progress"]) == 2
+    try:
+        code = pz(["generate", "test-scene", "--out", str(out), *args, "--no-progress"])
+    except SystemExit as exc:  # (argparse's usage error)
+        code = exc.code
+    assert code == 2
     assert time.monotonic() - start < 10
-    assert message in caplog.text
+    assert message in caplog.text + capsys.readouterr().err
     assert not out.exists()
 
 

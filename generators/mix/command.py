@@ -11,8 +11,9 @@ from typing import Any
 from generators.cli_options import add_generator_options, check_run_options
 from generators.mix.costs import COSTS_FILE, format_plan, load_costs
 from generators.mix.plan import PAPER_PARTS, MixRecipe, parse_frames, plan_mix, run_mix
+from generators.runner import ConfigMismatchError
 from pz_dataset.cli_common import print_result
-from pz_dataset.config import ConfigError, read_config_file, to_dict
+from pz_dataset.config import ConfigError, did_you_mean, read_config_file, to_dict
 
 log = logging.getLogger("generators.mix")  # the name its messages have always carried
 
@@ -79,8 +80,9 @@ def recipe_from_args(args: argparse.Namespace) -> MixRecipe:
     for item in args.set:
         gen, dot, rest = item.partition(".")
         if not dot or "=" not in rest or "=" in gen or gen not in known:
+            hint = did_you_mean(gen, known) if dot and "=" not in gen else ""
             raise ConfigError(f"--set {item!r}: the mix needs GENERATOR.KEY=VALUE with a "
-                              f"generator of the mix ({', '.join(known)}), e.g. "
+                              f"generator of the mix ({', '.join(known)}){hint}, e.g. "
                               "cloth.garment.target_vertices=300")
         overrides.setdefault(gen, []).append(rest)
     hold = tuple(f.strip() for item in args.hold_out for f in item.split(",") if f.strip())
@@ -121,8 +123,13 @@ def run_command(args: argparse.Namespace) -> int:
         return 2
     if not getattr(args, "quiet", False):  # the plan, before the run: on stderr
         print(text, file=sys.stderr, flush=True)
-    reports = run_mix(plan, args.out, workers=workers, ray=args.ray,
-                      progress=not args.no_progress, episodes_per_shard=args.episodes_per_shard)
+    try:
+        reports = run_mix(plan, args.out, workers=workers, ray=args.ray,
+                          progress=not args.no_progress,
+                          episodes_per_shard=args.episodes_per_shard)
+    except ConfigMismatchError as exc:  # a resume with other configs: refused before any part
+        log.error("%s", exc)
+        return 2
     totals = {k: sum(getattr(r, k) for r in reports.values())
               for k in ("written", "skipped", "failed")}
     print_result(json.dumps({"out": args.out, **totals,
