@@ -81,7 +81,8 @@ _FORMATTERS = {argparse.HelpFormatter: PzHelpFormatter,
 class PzParser(argparse.ArgumentParser):
     """An :class:`argparse.ArgumentParser` for the ``pz`` tree.
 
-    Differences: the help shows defaults; ``-v``/``--verbose`` and ``-q``/``--quiet``
+    Differences: a usage error is one line on stderr (exit 2); the help shows
+    defaults; ``-v``/``--verbose`` and ``-q``/``--quiet``
     are accepted by every (sub)command (``log_options=False`` leaves them out; only
     the ``top_level`` parser gives them defaults, 0 and False);
     ``epilog`` may be a callable, called when the help is printed (a subcommand
@@ -104,6 +105,11 @@ class PzParser(argparse.ArgumentParser):
             self.add_argument("-q", "--quiet", action="store_true",
                               default=False if top else argparse.SUPPRESS,
                               help="errors only on stderr, no progress bars")
+
+    def error(self, message: str):  # type: ignore[override]
+        """A usage error: one line on stderr (no usage block; ``--help`` has it), exit 2."""
+        one_line = " ".join(str(message).split())
+        self.exit(2, f"{self.prog}: error: {one_line} (see `{self.prog} --help`)\n")
 
     def format_help(self) -> str:
         if self._epilog_fn is not None:

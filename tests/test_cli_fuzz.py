@@ -178,7 +178,7 @@ def _build(kind: str, good: Path, root: Path) -> tuple[Path, Path]:
     return data, outside
 
 
-def _run(argv: list[str], caplog, capsys) -> tuple[int, list[str], str]:
+def _run(argv: list[str], caplog, capsys) -> tuple[int, list[str], str, str]:
     caplog.clear()
     capsys.readouterr()
     try:
@@ -191,7 +191,7 @@ def _run(argv: list[str], caplog, capsys) -> tuple[int, list[str], str]:
     assert not any(r.exc_info for r in records), [r.getMessage() for r in records]
     errors = [r.getMessage() for r in records]
     errors += [ln for ln in captured.err.splitlines() if ": error: " in ln]
-    return rc, errors, captured.out
+    return rc, errors, captured.out, captured.err
 
 
 def _check_failure(name: str, rc: int, errors: list[str], out: str) -> None:
@@ -215,7 +215,7 @@ def test_every_command_on_every_hostile_folder(dataset_dir, tmp_path, caplog, ca
     before = _snapshot(tmp_path, [out] + ([data] if writes_data else []))
     template = (WRITERS | READERS)[name]
     argv = [a.format(data=data, out=out) for a in template]
-    rc, errors, stdout = _run(argv, caplog, capsys)
+    rc, errors, stdout, _ = _run(argv, caplog, capsys)
     after = _snapshot(tmp_path, [out] + ([data] if writes_data else []))
     assert after == before, {k: (before.get(k), after.get(k))
                              for k in set(before) | set(after) if before.get(k) != after.get(k)}
@@ -272,7 +272,8 @@ def test_bad_arguments_are_usage_errors_that_write_nothing(dataset_dir, tmp_path
     out.mkdir()
     before = _snapshot(tmp_path, [])
     argv = [a.format(data=dataset_dir, out=out) for a in BAD_ARGUMENTS[name]]
-    rc, errors, _ = _run(argv, caplog, capsys)
+    rc, errors, _, stderr = _run(argv, caplog, capsys)
     assert rc == 2, (argv, rc, errors)
     assert len(errors) == 1 and "\n" not in errors[0], errors
+    assert "usage:" not in stderr  # one line, not argparse's usage block
     assert _snapshot(tmp_path, []) == before
