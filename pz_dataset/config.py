@@ -392,19 +392,57 @@ def _own_field_comments(cls: type) -> dict[str, str]:
 
 def read_config_file(path: str | Path) -> dict[str, Any]:
     """Read a TOML (``.toml``) or JSON (any other suffix) file into a dict; the one
-    config-file reader of the toolkit (ConfigError names the file)."""
+    config-file reader of the toolkit (ConfigError names the file).
+
+    A config file may come from anyone: at most 16 MiB, JSON parsed by
+    :func:`pz_dataset.untrusted.load_json` (no NaN, 64-bit integers, bounded nesting)
+    and TOML held to the same nesting bound and to finite numbers."""
+    from pz_dataset.untrusted import MAX_JSON_DEPTH, MalformedJSON, json_depth_ok, load_json
+
     path = Path(path)
     try:
-        text = path.read_text()
+        with open(path, "rb") as f:
+            raw = f.read(_MAX_CONFIG_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"cannot read config file {path}: {exc}") from exc
+    if len(raw) > _MAX_CONFIG_BYTES:
+        raise ConfigError(f"config file {path} is larger than {_MAX_CONFIG_BYTES:,} bytes")
+    kind = path.suffix[1:] or "JSON"
     try:
-        if path.suffix == ".toml":
-            return tomllib.loads(text)
-        return json.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-        kind = path.suffix[1:] or "JSON"
+        if path.suffix != ".toml":
+            data = load_json(raw, f"config file {path}")
+        else:
+            data = tomllib.loads(raw.decode("utf-8"))
+            if not json_depth_ok(data):
+                raise ConfigError(f"config file {path}: nested more than {MAX_JSON_DEPTH} "
+                                  "levels deep")
+            _check_finite(data, str(path))
+    except MalformedJSON as exc:
+        raise ConfigError(str(exc)) from None
+    except RecursionError:
+        raise ConfigError(f"config file {path}: nested too deeply") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"config file {path} is not valid {kind}: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path}: the top level must be a table/object")
+    return data
+
+
+#: the largest config file read [bytes]
+_MAX_CONFIG_BYTES = 16 << 20
+
+
+def _check_finite(value: Any, where: str) -> None:
+    """Refuse NaN and infinities anywhere in a parsed TOML document."""
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, dict):
+            stack.extend(v.values())
+        elif isinstance(v, list):
+            stack.extend(v)
+        elif isinstance(v, float) and not math.isfinite(v):
+            raise ConfigError(f"config file {where}: {v} is not a finite number")
 
 
 def _deep_update(dst: dict[str, Any], src: dict[str, Any]) -> None:

@@ -13,7 +13,7 @@ from generators.registry import get_generator
 from generators.runner import generate_dataset
 from generators.test_scene import GENERATOR, TestSceneConfig
 from pz_dataset.cli import main as pz
-from pz_dataset.config import ConfigError, from_dict, load_config
+from pz_dataset.config import ConfigError, from_dict, load_config, read_config_file
 from tests.conftest import SMALL, make_dataset, small_config
 
 #: the small test-scene config of tests/conftest.py, as ``--set`` arguments
@@ -315,3 +315,20 @@ def test_pz_generate_mix_refuses_a_resume_with_another_config_with_exit_2(tmp_pa
     assert ("made with a different config (scale: [0.85, 1.15] -> [0.9, 1.1])"
             in caplog.text)
     assert len(open_dataset(str(out))) == 2
+
+
+@pytest.mark.parametrize(("suffix", "text", "message"), [
+    (".json", '{"fps": NaN}', "NaN and Infinity are refused"),
+    (".json", '{"fps": 1' + "0" * 400 + "}", "out of range"),
+    (".json", "[" * 50_000 + "]" * 50_000, "nested too deeply"),
+    (".json", "[1, 2]", "the top level must be a table/object"),
+    (".toml", "fps = nan", "nan is not a finite number"),
+    (".toml", "a = " + "[" * 5_000 + "]" * 5_000, "nested"),
+    (".toml", "fps = ", "is not valid toml"),
+])
+def test_hostile_config_files_are_config_errors(tmp_path, suffix, text, message):
+    path = tmp_path / f"c{suffix}"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=message) as info:
+        read_config_file(path)
+    assert str(path) in str(info.value)
