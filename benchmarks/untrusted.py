@@ -37,7 +37,7 @@ import numpy as np
 
 from pz_dataset.io.layout import Location
 from pz_dataset.untrusted import ALLOWED_COMPRESSORS as ALLOWED_CODECS
-from pz_dataset.untrusted import UntrustedInputError, load_json, read_no_follow
+from pz_dataset.untrusted import UntrustedInputError, check_codecs, load_json, read_no_follow
 from pz_dataset.untrusted import decode_chunk as _decode_chunk
 
 __all__ = ["ALLOWED_CODECS", "StoreError", "UntrustedStore", "check_array_meta", "decode_chunk"]
@@ -247,21 +247,10 @@ def check_array_meta(meta: dict[str, Any], shape: tuple[int, ...], max_chunks: i
     if enc.get("name") != "default" or (enc.get("configuration") or {}).get(
             "separator", "/") != "/":
         raise StoreError(f"chunk key encoding {enc}: only 'default' with '/' is accepted")
-    codecs = meta.get("codecs")
-    if not isinstance(codecs, list) or not codecs or not all(isinstance(c, dict)
-                                                             for c in codecs):
-        raise StoreError("no codecs")
-    first = codecs[0]
-    if first.get("name") != "bytes" or (first.get("configuration") or {}).get(
-            "endian", "little") != "little":
-        raise StoreError(f"first codec {first.get('name')!r}: 'bytes' (little-endian) "
-                         "expected")
-    names = [c.get("name") for c in codecs[1:]]
-    body = names[:-1] if names and names[-1] == "crc32c" else names
-    if len(body) > 1 or any(n not in ALLOWED_CODECS for n in body):
-        raise StoreError(f"codecs {[c.get('name') for c in codecs]}: accepted are 'bytes', "
-                         f"then at most one of {', '.join(ALLOWED_CODECS)}, then optionally "
-                         "'crc32c'")
+    try:
+        names = check_codecs(meta.get("codecs"), 4)
+    except UntrustedInputError as exc:
+        raise StoreError(str(exc)) from None
     return tuple(chunks), names
 
 

@@ -42,7 +42,8 @@ from typing import Any
 
 __all__ = [
     "ALLOWED_COMPRESSORS", "MAX_ID_LENGTH", "MAX_JSON_DEPTH", "ChunkDecodeError",
-    "InvalidName", "LinkRefused", "MalformedJSON", "UntrustedInputError", "check_id",
+    "InvalidName", "LinkRefused", "MalformedJSON", "UntrustedInputError", "check_codecs",
+    "check_id",
     "check_shard_name", "decode_chunk", "is_valid_id", "json_depth_ok", "load_json",
     "path_inside", "read_no_follow", "regular_file",
 ]
@@ -272,6 +273,32 @@ def read_no_follow(root: str | os.PathLike[str], rel: str, max_bytes: int) -> by
 
 
 # -- chunks --------------------------------------------------------------------------------
+
+def check_codecs(codecs: Any, itemsize: int) -> list[str]:
+    """The names of the codecs after ``bytes`` in a zarr v3 array's ``codecs`` list, if
+    the chain is one the toolkit reads: ``bytes`` (little-endian, or any order for
+    one-byte items), then at most one of :data:`ALLOWED_COMPRESSORS`, then optionally
+    ``crc32c``.
+
+    Raises:
+        ChunkDecodeError: any other chain, naming its codecs.
+    """
+    if not isinstance(codecs, list) or not codecs or not all(isinstance(c, dict)
+                                                             for c in codecs):
+        raise ChunkDecodeError("no codecs")
+    first = codecs[0].get("configuration")
+    endian = first.get("endian", "little") if isinstance(first, dict) else "little"
+    if codecs[0].get("name") != "bytes" or (endian != "little" and itemsize > 1):
+        raise ChunkDecodeError(f"first codec {codecs[0].get('name')!r} ({endian}): 'bytes' "
+                               "(little-endian) expected")
+    names = [c.get("name") for c in codecs[1:]]
+    body = names[:-1] if names and names[-1] == "crc32c" else names
+    if len(body) > 1 or any(n not in ALLOWED_COMPRESSORS for n in body):
+        raise ChunkDecodeError(f"codecs {['bytes', *names]}: accepted are 'bytes', then at "
+                               f"most one of {', '.join(ALLOWED_COMPRESSORS)}, then "
+                               "optionally 'crc32c'")
+    return names
+
 
 def decode_chunk(raw: bytes | memoryview, decoders: list[str], nbytes: int,
                  where: str) -> bytes | bytearray | memoryview:

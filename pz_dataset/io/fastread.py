@@ -47,8 +47,8 @@ import numpy as np
 
 from pz_dataset.io.layout import Location
 from pz_dataset.untrusted import (
-    ALLOWED_COMPRESSORS,
     UntrustedInputError,
+    check_codecs,
     decode_chunk,
     load_json,
     read_no_follow,
@@ -265,20 +265,10 @@ def _layout(path: str, meta: dict[str, Any]
     separator = conf.get("separator", "/") if isinstance(conf, dict) else "/"
     if not isinstance(enc, dict) or enc.get("name") != "default" or separator != "/":
         raise UnsupportedLayout(f"{path}: chunk key encoding {enc!r}")
-    codecs = meta.get("codecs")
-    if not isinstance(codecs, list) or not codecs \
-            or not all(isinstance(c, dict) for c in codecs) or codecs[0].get("name") != "bytes":
-        raise UnsupportedLayout(f"{path}: first codec is not 'bytes'")
-    first = codecs[0].get("configuration")
-    endian = first.get("endian", "little") if isinstance(first, dict) else "little"
-    if endian != "little" and dtype.itemsize > 1:
-        raise UnsupportedLayout(f"{path}: big-endian data")
-    names = [c.get("name") for c in codecs[1:]]
-    body = names[:-1] if names and names[-1] == "crc32c" else names
-    if len(body) > 1 or any(n not in ALLOWED_COMPRESSORS for n in body):
-        raise UnsupportedLayout(f"{path}: codecs {['bytes', *names]} (read: 'bytes', then at "
-                                f"most one of {', '.join(ALLOWED_COMPRESSORS)}, then "
-                                "optionally 'crc32c')")
+    try:
+        names = check_codecs(meta.get("codecs"), dtype.itemsize)
+    except UntrustedInputError as exc:
+        raise UnsupportedLayout(f"{path}: {exc}") from None
     return dtype, tuple(shape), tuple(chunks), names
 
 
