@@ -55,11 +55,13 @@ class SensorConfig:
     edge_jump: Positive = 0.04
     #: width of the missing band around depth edges [px] (low, high)
     edge_width_px: Annotated[tuple[int, int], ORDERED, NON_NEGATIVE] = (1, 2)
-    #: luminance (linear) below which a pixel is dark, and its chance to lose depth
+    #: luminance (linear) below which a pixel is dark
     dark_threshold: NonNegative = 0.01
+    #: chance that a dark pixel loses its depth
     dark_dropout: Probability = 0.7
-    #: luminance (linear) above which a pixel is saturated, and its chance to lose depth
+    #: luminance (linear) above which a pixel is saturated
     bright_threshold: NonNegative = 0.9
+    #: chance that a saturated pixel loses its depth
     bright_dropout: Probability = 0.8
     #: fraction of pixels lost in random speckles
     speckle_fraction: ProbabilityRange = (0.0, 0.01)
