@@ -62,7 +62,11 @@ def select_entries(dataset: DatasetView, split: str, *, limit: int | None = None
 
     With a pinned ``split_file`` (:func:`benchmarks.splits.load_split_file`) the
     episodes are the file's, and a dataset that does not hold them with the same
-    content checksums raises :class:`benchmarks.splits.SplitMismatchError`."""
+    content checksums raises :class:`benchmarks.splits.SplitMismatchError`; a
+    ``limit`` below 1 raises ``ValueError`` (a negative slice once scored 2 of 3)."""
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int)
+                              or limit < 1):
+        raise ValueError(f"limit must be an integer >= 1 (or None: every scene), got {limit!r}")
     if split_file is not None:
         entries = match_dataset(split_file, dataset)
         view = dataset

@@ -96,6 +96,8 @@ def make_split_file(dataset: DatasetView, *, split: str = "test", name: str | No
     the benchmark points per scene and S, the samples per scene."""
     if samples < 1:
         raise ValueError(f"samples must be >= 1, got {samples}")
+    if num_points < 1:  # 0 once pinned a split that scores no point
+        raise ValueError(f"num_points must be >= 1, got {num_points}")
     view = dataset if split == "all" else dataset.filter(split=split)
     entries = sorted(view.entries, key=lambda e: e.episode_id)
     if not entries:

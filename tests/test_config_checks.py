@@ -332,3 +332,18 @@ def test_hostile_config_files_are_config_errors(tmp_path, suffix, text, message)
     with pytest.raises(ConfigError, match=message) as info:
         read_config_file(path)
     assert str(path) in str(info.value)
+
+
+def test_the_python_api_refuses_counts_below_one_too(dataset_dir):
+    """The CLI checks them in argparse; the functions behind it check them as well."""
+    import pz_dataset
+    from benchmarks.harness import select_entries
+    from benchmarks.splits import make_split_file
+
+    ds = pz_dataset.open(dataset_dir)
+    for limit in (-1, 0, True):
+        with pytest.raises(ValueError, match="limit must be an integer >= 1"):
+            select_entries(ds, "all", limit=limit)
+    assert len(select_entries(ds, "all", limit=2)[1]) == 2
+    with pytest.raises(ValueError, match="num_points must be >= 1"):
+        make_split_file(ds, split="all", num_points=0)
