@@ -116,7 +116,7 @@ def test_config_errors_say_what_is_wrong(override, message):
 def test_bad_config_file(tmp_path):
     f = tmp_path / "c.json"
     f.write_text("{nope")
-    with pytest.raises(ConfigError, match="not valid json"):
+    with pytest.raises(ConfigError, match="(?i)not valid json"):
         load_config(TestSceneConfig, file=f)
 
 
