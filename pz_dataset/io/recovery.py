@@ -164,11 +164,3 @@ def shard_pz_attributes(loc: Location, name: str) -> dict[str, Any]:
     written before they were kept)."""
     attrs = _attributes(loc, SHARDS_DIR, name).get(SHARD_ATTR)
     return attrs if isinstance(attrs, dict) else {}
-
-
-def shard_episode_stats(loc: Location, name: str) -> dict[str, Any]:
-    """The per-episode statistics a shard keeps in its attributes
-    (``attrs["pz"]["episode_stats"]``: episode id -> stats.json-shaped object);
-    {} for a shard written before they were kept."""
-    stats = shard_pz_attributes(loc, name).get("episode_stats")
-    return stats if isinstance(stats, dict) else {}

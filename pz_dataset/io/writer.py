@@ -413,18 +413,16 @@ class DatasetWriter:
                 if len(new) != len(entries):
                     raise DatasetFormatError(
                         f"{path}: holds episodes already listed in another shard")
-                totals = self._ensure_totals()
-                self._entries.extend(new)
+                self._entries.extend(new)  # their statistics: the rebuild below
                 self._entries.sort(key=lambda e: e.episode_id)
                 self._ids.update(e.episode_id for e in new)
                 self._note_adopted_configs(name, new)
-                self._add_shard(name, new, totals, self._info.rejections)
                 adopted += len(new)
                 log.warning("adopted shard %s (%d episodes) missing from the manifest",
                             name, len(new))
         stale = not self._info_current()
-        if stale or repair:
-            self._ensure_totals(rebuild=True)  # rejections too, from the shards
+        if stale or repair or adopted:
+            self._ensure_totals(rebuild=True)  # rejections too, from the shards (read once)
             # a writer stopped between the manifest and the info file (or the info
             # file was rebuilt): the configs of the episodes listed since are missing
             known = self._info.generator_configs
