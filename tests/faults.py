@@ -1,4 +1,4 @@
-"""Fault injection for the dataset writer (tests/test_faults.py runs it at every point).
+"""Fault injection for the dataset writer (tests/pz_dataset/test_faults.py runs it at every point).
 
 Every rename the writer makes on a local file system goes through the ``os``
 module: shards, ``manifest.jsonl`` and ``info.json`` through ``os.replace``,

@@ -1,7 +1,7 @@
 """Checksums of episodes made by every generator for fixed seeds (tests only).
 
 ``tests/data/generator_checksums.json`` holds what the generators made when it was
-recorded; ``tests/test_generator_checksums.py`` makes the same episodes again and
+recorded; ``tests/generators/test_generator_checksums.py`` makes the same episodes again and
 compares. A refactor of the generators must leave every checksum as it is; a change
 that is meant to alter episodes re-records the file and says so in its commit:
 

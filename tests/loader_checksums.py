@@ -3,7 +3,7 @@
 ``tests/data/loader_checksums.json`` holds what :class:`pz_dataset.loader.SampleReader`
 gave, for a few reader settings and sample keys, on the episodes of the ``loader_dir``
 fixture (``tests.conftest.LOADER_DATASET``, made by the test-scene generator, whose
-episodes tests/data/generator_checksums.json pins). ``tests/test_loader_checksums.py``
+episodes tests/data/generator_checksums.json pins). ``tests/pz_dataset/test_loader_checksums.py``
 draws the same samples again and compares: a speed-up of the loader must leave every
 checksum as it is; a change meant to alter samples re-records the file and says so in
 its commit:

@@ -22,7 +22,7 @@ from pz_dataset.io.recovery import shard_entries
 from pz_dataset.io.view import DatasetView
 from pz_dataset.loader import SampleReader
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_entries_round_trip_every_manifest_line_byte_for_byte(dataset_dir):

@@ -294,7 +294,7 @@ def test_example_script_runs(loader_dir):
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "examples" / "load_batches.py"
+    path = Path(__file__).resolve().parents[2] / "examples" / "load_batches.py"
     spec = importlib.util.spec_from_file_location("load_batches", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

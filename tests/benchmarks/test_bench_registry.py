@@ -18,7 +18,7 @@ from benchmarks.metrics import CAMERA_METRICS, METRICS, PAPER_METRICS, Metric
 from benchmarks.protocol import ENTRY_POINT_GROUP, Scene, available_models, get_model
 from pz_dataset.cli import build_parser
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_every_metric_has_a_unit_a_scale_and_labels():

@@ -19,7 +19,7 @@ from pz_dataset.cli import main as pz
 from pz_dataset.config import ConfigError, load_config
 from tests.conftest import small_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("value", ["NaN", "Infinity", "-Infinity"])

@@ -32,7 +32,7 @@ from pz_dataset.untrusted import load_json
 from pz_train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from pz_train.entries import ENTRY_CONFIG_ENV, entry_config
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEEP = "[" * 50_000 + "]" * 50_000
 
 

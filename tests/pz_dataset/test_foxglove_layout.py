@@ -10,7 +10,7 @@ import pytest
 
 from pz_dataset.io.mcap_episodes import VIEW_TOPICS
 
-LAYOUT = Path(__file__).resolve().parents[1] / "docs" / "foxglove" / "pointzero-layout.json"
+LAYOUT = Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "pointzero-layout.json"
 
 
 def _strings(node) -> list[str]:

@@ -538,7 +538,7 @@ def test_example_configs_parse():
 
     from pz_dataset.config import load_config
 
-    files = sorted((Path(__file__).parents[1] / "reference_model" / "configs").glob("*.toml"))
+    files = sorted((Path(__file__).parents[2] / "reference_model" / "configs").glob("*.toml"))
     assert len(files) >= 5
     for f in files:
         cfg = load_config(TrainConfig, file=f)

@@ -36,7 +36,7 @@ from pz_dataset.io.writer import DatasetWriter
 from pz_dataset.validate import validate_dataset
 from tests.faults import KILLED, run_forked, scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

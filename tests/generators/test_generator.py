@@ -141,7 +141,7 @@ def test_the_config_tables_of_the_docs_are_fresh():
 
     from generators.docs import main, update_doc
 
-    doc = Path(__file__).resolve().parents[1] / "docs" / "generators.md"
+    doc = Path(__file__).resolve().parents[2] / "docs" / "generators.md"
     assert main([str(doc), "--check"]) == 0, \
         "run: python -m generators.docs docs/generators.md --write"
     with pytest.raises(ValueError, match="config:rigid"):

@@ -23,7 +23,7 @@ from benchmarks.submission import (
     write_model_predictions,
 )
 from benchmarks.untrusted import StoreError, decode_chunk
-from tests.test_submission import CARD, NPTS, _score, bad, ds, good  # noqa: F401 (fixtures)
+from tests.benchmarks.test_submission import CARD, NPTS, _score, bad, ds, good  # noqa: F401 (fixtures)
 
 
 def _arrays(path: Path) -> list[Path]:

@@ -12,7 +12,7 @@ from pz_dataset.schema import (
     markdown_table,
 )
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "format.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "format.md"
 
 
 def test_docs_embed_the_schema_table():

@@ -290,7 +290,7 @@ def test_checkpoints_know_their_task(loader_dir, tmp_path):
                     reason="torchrun is not installed beside this Python")
 def test_baseline_trains_with_torchrun_two_processes(loader_dir, tmp_path):
     """DDP over gloo: the whole rollout is one forward call, so gradients reduce once."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     torchrun = str(Path(sys.executable).parent / "torchrun")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(root), os.environ.get(
         "PYTHONPATH", "")]), "OMP_NUM_THREADS": "1"}

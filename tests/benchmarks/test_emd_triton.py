@@ -23,7 +23,7 @@ if importlib.util.find_spec("triton") is None:
     pytest.skip("triton is not installed (the dev extra installs it on Linux x86-64)",
                 allow_module_level=True)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 SCRIPT = r"""
 import json, sys

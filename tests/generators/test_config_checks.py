@@ -98,7 +98,7 @@ def test_the_paper_defaults_and_every_shipped_config_pass():
 
     for name in ("articulated", "cloth", "rigid", "test-scene"):
         load_config(get_generator(name).config_cls).validate()
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     files = sorted(root.glob("baselines/configs/*.toml")) + sorted(
         root.glob("reference_model/configs/*.toml"))
     assert len(files) >= 10

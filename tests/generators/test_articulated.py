@@ -140,7 +140,7 @@ def test_many_seeds_build_compile_and_render(family):
 def test_at_least_18_families_each_listed_in_the_docs_with_its_joints():
     from pathlib import Path
 
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "generators.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "generators.md").read_text()
     assert len(FAMILIES) >= 18
     for name in FAMILIES:
         assert f"| `{name}` |" in doc, name
