@@ -20,7 +20,7 @@ A dataset folder (a local path or any fsspec URL)::
 The manifest is authoritative: an episode exists when its line is in
 ``manifest.jsonl``. Shards appear only complete (written under a ``.tmp-`` name,
 then renamed), and the manifest and info files are replaced whole. Every rename
-of a local folder goes through ``os.replace`` (tests/test_faults.py stops a
+of a local folder goes through ``os.replace`` (tests/pz_dataset/test_faults.py stops a
 writer at each one).
 """
 
