@@ -225,19 +225,20 @@ def _slider(direction: float):
 
 
 def test_parts_that_pass_through_each_other_are_rejected():
-    from generators.articulated import _Object
+    from generators.articulated.kinematics import record_kinematics
+    from generators.articulated.sampling import ArticulatedObject
 
     cfg = from_dict(ArticulatedConfig, SMALL)
-    kin = GENERATOR.kinematics(cfg, _Object(_slider(+1.0), "slider", 1.0, 0.0),
-                               np.random.default_rng(0))
+    kin = record_kinematics(cfg, ArticulatedObject(_slider(+1.0), "slider", 1.0, 0.0),
+                            np.random.default_rng(0))
     assert kin.q_target != kin.q_start
     with pytest.raises(Rejected) as err:
-        GENERATOR.kinematics(cfg, _Object(_slider(-1.0), "slider", 1.0, 0.0),
-                             np.random.default_rng(0))
+        record_kinematics(cfg, ArticulatedObject(_slider(-1.0), "slider", 1.0, 0.0),
+                          np.random.default_rng(0))
     assert err.value.reason == "parts_collide" and "base and block" in str(err.value)
     loose = from_dict(ArticulatedConfig, {**SMALL, "max_penetration_m": 0.1})
-    GENERATOR.kinematics(loose, _Object(_slider(-1.0), "slider", 1.0, 0.0),
-                         np.random.default_rng(0))
+    record_kinematics(loose, ArticulatedObject(_slider(-1.0), "slider", 1.0, 0.0),
+                      np.random.default_rng(0))
 
 
 def test_nested_parts_move_with_their_parent():

@@ -1,0 +1,102 @@
+"""Running MuJoCo on the object's MJCF: forward kinematics of every frame.
+
+Frames are kinematic: each frame's joint values place the parts exactly (a
+position-controlled joint would only add settling error), and collision detection
+on the posed model rejects poses whose parts overlap (``gates.check_parts_apart``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from generators.articulated.config import ArticulatedConfig
+from generators.articulated.gates import check_parts_apart
+from generators.articulated.mjcf import build_mjcf
+from generators.articulated.sampling import (
+    ArticulatedObject,
+    JointPlan,
+    sample_joint_plan,
+    sample_mover,
+)
+from pz_dataset.observe.observer import Rejected
+
+__all__ = ["POSE_ATTEMPTS", "Kinematics", "record_kinematics", "record_poses"]
+
+#: draws of the fixed joints and the moving joint's start and target before a scene
+#: whose parts collide is rejected (``parts_collide``)
+POSE_ATTEMPTS = 8
+
+
+@dataclass(frozen=True)
+class Kinematics:
+    """The MuJoCo model of the object and the recorded motion of its one moving joint."""
+
+    model: Any  # mujoco.MjModel
+    #: the moving joint, its range and its start and target values
+    mover: int
+    joint_range: tuple[float, float]
+    q_start: float
+    q_target: float
+    #: body ids of the parts (the base first), their poses (T, parts, 4, 4)
+    bodies: tuple[int, ...]
+    poses: np.ndarray
+    #: the moving joint's axis and anchor in the world at the last frame
+    axis_world: np.ndarray
+    anchor_world: np.ndarray
+
+    def body_name(self, part: int) -> str:
+        """The MJCF name of part ``part`` (0 = ``base``)."""
+        import mujoco
+
+        return mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, self.bodies[part])
+
+
+def record_poses(model, data, plan: JointPlan, mover: int, bodies: tuple[int, ...],
+                 max_penetration_m: float) -> np.ndarray:
+    """Poses (T, parts, 4, 4) of ``bodies`` with the joints at ``plan.q_fixed`` and
+    the mover along ``plan.path``, by MuJoCo's forward kinematics.
+
+    Raises:
+        Rejected: ``parts_collide``, when two bodies' collision geoms (or a part's
+            and the floor) overlap by more than ``max_penetration_m`` at a frame.
+    """
+    import mujoco
+
+    poses = np.tile(np.eye(4), (len(plan.path), len(bodies), 1, 1))
+    for t, q in enumerate(plan.path):
+        data.qpos[:] = plan.q_fixed
+        data.qpos[model.jnt_qposadr[mover]] = q
+        mujoco.mj_fwdPosition(model, data)  # kinematics and collision detection
+        check_parts_apart(model, data, t, max_penetration_m)
+        for k, b in enumerate(bodies):
+            poses[t, k, :3, :3] = data.xmat[b].reshape(3, 3)
+            poses[t, k, :3, 3] = data.xpos[b]
+    return poses
+
+
+def record_kinematics(config: ArticulatedConfig, obj: ArticulatedObject,
+                      rng: np.random.Generator) -> Kinematics:
+    """The MJCF model; the moving joint from start to target along a smoothstep, the
+    others at fixed values; the parts' poses by MuJoCo's forward kinematics. Values
+    are drawn again (up to ``POSE_ATTEMPTS`` times) while parts collide."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(build_mjcf(obj.spec, obj.scale, obj.yaw))
+    data = mujoco.MjData(model)
+    mover = sample_mover(model.njnt, rng)
+    lo, hi = model.jnt_range[mover]
+    bodies = tuple(range(1, model.nbody))
+    for attempt in range(POSE_ATTEMPTS):
+        plan = sample_joint_plan(model.jnt_range, mover, config.num_frames,
+                                 config.min_motion_fraction, rng)
+        try:
+            poses = record_poses(model, data, plan, mover, bodies, config.max_penetration_m)
+            break
+        except Rejected:
+            if attempt == POSE_ATTEMPTS - 1:
+                raise
+    return Kinematics(model, mover, (float(lo), float(hi)), plan.q_start, plan.q_target,
+                      bodies, poses, data.xaxis[mover].copy(), data.xanchor[mover].copy())
