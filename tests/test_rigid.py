@@ -5,8 +5,9 @@ import pytest
 
 from generators.registry import Rejected
 from generators.rigid import GENERATOR, RigidConfig
+from generators.rigid.sampling import Body
 from generators.rigid.shapes import FAMILIES, make_shape, user_shape
-from generators.rigid.sim import Body, simulate
+from generators.rigid.sim import simulate
 from pz_dataset.config import ConfigError, from_dict, load_config
 from pz_dataset.validate import check_episode
 

@@ -1,31 +1,21 @@
-"""MuJoCo simulation of rigid bodies dropped or thrown onto a floor."""
+"""MuJoCo simulation of rigid bodies dropped or thrown onto a floor: the model built
+from ``mjcf.py``, stepped at a fixed step, the poses recorded at the frame times."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from generators.mathutil import fmt_floats as _fmt
-from generators.rigid.shapes import Geom, RigidShape
+from generators.rigid.mjcf import build_mjcf
+from generators.rigid.sampling import Body
 
 
-@dataclass
-class Body:
-    """One free body: its shape, material and initial state."""
-
-    shape: RigidShape
-    position: np.ndarray  # (3,) [m]
-    quat: np.ndarray  # (4,) w, x, y, z
-    velocity: np.ndarray  # (3,) [m/s]
-    angular_velocity: np.ndarray  # (3,) [rad/s], world frame
-    density: float  # [kg/m^3]
-    friction: float
-    damping_ratio: float  # MuJoCo contact solref damping ratio: < 1 bounces
-
-
-@dataclass
+@dataclass(frozen=True)
 class SimResult:
+    """What a run of :func:`simulate` recorded."""
+
     poses: np.ndarray  # (T, n, 4, 4) body -> world at the frame times
     masses: np.ndarray  # (n,) [kg]
     max_penetration: float  # deepest contact at the recorded frames [m], >= 0
@@ -34,31 +24,7 @@ class SimResult:
     finite: bool
 
 
-
-def build_mjcf(bodies: list[Body], *, timestep: float, floor_friction: float) -> str:
-    """An MJCF model: a floor plane and one free body per ``Body``."""
-    assets, world = [], []
-    for i, b in enumerate(bodies):
-        geoms = []
-        for j, g in enumerate(b.shape.geoms):
-            common = (f'pos="{_fmt(g.pos)}" quat="{_fmt(g.quat)}" density="{b.density:.6g}" '
-                      f'friction="{b.friction:.6g} 0.005 0.0001" '
-                      f'solref="{2 * timestep:.6g} {b.damping_ratio:.6g}" condim="4"')
-            if g.type == "mesh":
-                name = f"m{i}_{j}"
-                assets.append(f'<mesh name="{name}" vertex="{_fmt(g.vertices)}"/>')
-                geoms.append(f'<geom type="mesh" mesh="{name}" {common}/>')
-            else:
-                geoms.append(f'<geom type="{g.type}" size="{_fmt(g.size)}" {common}/>')
-        world.append(f'<body name="b{i}" pos="{_fmt(b.position)}" quat="{_fmt(b.quat)}">'
-                     f'<freejoint/>{"".join(geoms)}</body>')
-    return (f'<mujoco model="pz-rigid"><option timestep="{timestep}" integrator="implicitfast"/>'
-            f'<asset>{"".join(assets)}</asset><worldbody>'
-            f'<geom name="floor" type="plane" size="0 0 1" friction="{floor_friction:.6g} 0.005 '
-            f'0.0001" condim="4"/>{"".join(world)}</worldbody></mujoco>')
-
-
-def simulate(bodies: list[Body], *, num_frames: int, fps: float, timestep: float = 0.002,
+def simulate(bodies: Sequence[Body], *, num_frames: int, fps: float, timestep: float = 0.002,
              floor_friction: float = 0.8) -> SimResult:
     """Step MuJoCo and record every body's pose at ``t = k / fps``, k < num_frames."""
     import mujoco
@@ -101,4 +67,4 @@ def simulate(bodies: list[Body], *, num_frames: int, fps: float, timestep: float
                      first_contact, finite)
 
 
-__all__ = ["Body", "Geom", "SimResult", "build_mjcf", "simulate"]
+__all__ = ["SimResult", "simulate"]
