@@ -277,3 +277,16 @@ def test_bad_pieces_say_what_is_wrong():
         pc.Piece("hull")
     big = pc.capsule(0.01, [0, 0, 0], [0, 0, 0.2]).scaled(2.0)
     assert big.size == pytest.approx((0.02, 0.2)) and big.pos == pytest.approx((0, 0, 0.2))
+
+
+def test_a_joint_plan_moves_the_mover_far_enough_from_start_to_target():
+    from generators.articulated.sampling import sample_joint_plan
+
+    ranges = np.array([[0.0, 1.5], [-0.2, 0.3], [0.0, 0.4]])
+    for seed in range(20):
+        plan = sample_joint_plan(ranges, 1, 7, 0.6, np.random.default_rng(seed))
+        assert plan.path.shape == (7,) and plan.q_fixed.shape == (3,)
+        assert plan.path[0] == plan.q_start and plan.path[-1] == pytest.approx(plan.q_target)
+        assert abs(plan.q_target - plan.q_start) >= 0.6 * 0.5
+        assert np.all(np.diff(plan.path) * np.sign(plan.q_target - plan.q_start) >= 0)
+        assert ((ranges[:, 0] <= plan.q_fixed) & (plan.q_fixed <= ranges[:, 1])).all()

@@ -135,3 +135,41 @@ def test_cli_generates_rigid_and_counts_rejections(tmp_path):
     assert info["counts"] == {"rigid": {"drop": 2}}
     assert info["rejections"].get("rigid", {}) == report["rejections"]
     assert sum(report["rejections"].values()) > 0  # a 15 px motion gate rejects some drops
+
+
+def test_the_sampled_world_is_frozen_and_its_bodies_are_released_apart():
+    import dataclasses
+
+    from generators.rigid.sampling import sample_world
+
+    cfg = small(num_objects_probs=[0.0, 0.0, 1.0])
+    world = sample_world(cfg, np.random.default_rng(3))
+    assert len(world.bodies) == 3
+    lo, hi = cfg.floor_friction
+    assert lo <= world.floor_friction <= hi
+    for i, a in enumerate(world.bodies):
+        for b in world.bodies[i + 1:]:
+            assert np.linalg.norm(a.position - b.position) > a.shape.radius + b.shape.radius
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        world.bodies[0].density = 1.0  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        world.floor_friction = 0.0  # type: ignore[misc]
+
+
+def test_the_physics_gates_reject_a_non_finite_or_too_deep_run():
+    from generators.rigid.gates import check_simulation
+    from generators.rigid.sim import SimResult
+
+    cfg = small(max_penetration_m=0.01)
+    poses = np.tile(np.eye(4), (2, 1, 1, 1))
+
+    def run(pen: float, finite: bool = True) -> SimResult:
+        return SimResult(poses, np.ones(1), pen, pen, 0.1, finite)
+
+    check_simulation(cfg, run(0.01))
+    with pytest.raises(Rejected) as err:
+        check_simulation(cfg, run(0.0101))
+    assert err.value.reason == "penetration" and "10.1 mm" in str(err.value)
+    with pytest.raises(Rejected) as err:
+        check_simulation(cfg, run(0.0, finite=False))
+    assert err.value.reason == "nan"
