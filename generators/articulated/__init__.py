@@ -11,8 +11,9 @@ every frame is in static equilibrium by construction and the commanded path is
 followed exactly. Parts are drawn from their pieces' triangles and collide
 through their convex pieces (``pieces.py``): poses in which two bodies, or a part
 and the floor, overlap are drawn again and in the end rejected (``parts_collide``,
-``gates.py``). A virtual gripper holds the moving part's handle (``actuators``);
-conditioning tracks are the largest displacements (``generator.py``).
+``gates.py``). A virtual gripper holds the moving part's handle (``actuators``,
+``generator.py``); the observer takes the largest displacements as conditioning
+tracks.
 """
 
 from generators.articulated.config import ArticulatedConfig
