@@ -14,6 +14,8 @@ from generators.cloth import GENERATOR, ClothConfig  # noqa: E402
 from generators.cloth.actions import boundary_loop, grasp_candidates  # noqa: E402
 from generators.cloth.garments import GarmentConfig, make_garment  # noqa: E402
 from generators.cloth.quality import edge_strain, mesh_edges, self_intersections  # noqa: E402
+from generators.cloth.recording import record_worlds  # noqa: E402
+from generators.cloth.sampling import sample_world  # noqa: E402
 from generators.cloth.sim import ClothMaterial, ClothSim, SimSettings, WorldSpec  # noqa: E402
 from generators.registry import Rejected  # noqa: E402
 from pz_dataset.geometry import unproject  # noqa: E402
@@ -177,15 +179,15 @@ def test_grasped_particles_follow_the_commanded_path_and_strain_is_bounded(solve
     cfg = small_config(actions=("lift",), two_grasp_probability=1.0,
                        sim=SimSettings(solver=solver))
     cfg.num_frames = 10  # the default speed of the motion
-    w = GENERATOR.sample_world(cfg, np.random.default_rng(5))
-    GENERATOR.run_worlds(cfg, [w])
-    frames = np.stack(w.frames)
-    plan = w.plan
+    w = sample_world(cfg, np.random.default_rng(5))
+    rec = record_worlds(cfg, [w])[0][0]
+    frames = rec.frames
+    plan = rec.plan
     times = np.arange(cfg.num_frames) / cfg.fps
     commanded = plan.grasp_points(times)
     assert len(plan.grasp_vertices) == 2
     np.testing.assert_allclose(frames[:, plan.grasp_vertices], commanded, atol=1e-5)
-    assert w.grasp_error < 1e-5
+    assert rec.grasp_error < 1e-5
     lift = plan.params["lift_offset"][2]
     assert frames[-1, plan.grasp_vertices, 2].min() > frames[0, plan.grasp_vertices, 2].max() \
         + 0.5 * lift
@@ -243,19 +245,18 @@ def test_quasi_static_mode_stores_equilibria_and_is_deterministic():
         cfg.num_frames = 6
         runs = []
         for _ in range(2):
-            w = GENERATOR.sample_world(cfg, np.random.default_rng(21))
-            GENERATOR.run_worlds(cfg, [w])
-            runs.append(w)
-        np.testing.assert_array_equal(np.stack(runs[0].frames), np.stack(runs[1].frames))
+            w = sample_world(cfg, np.random.default_rng(21))
+            runs.append((w, record_worlds(cfg, [w])[0][0]))
+        np.testing.assert_array_equal(runs[0][1].frames, runs[1][1].frames)
         out[mode] = runs[0]
-    dyn, qs = out["dynamic"], out["quasi_static"]
-    assert qs.physics["action_mode"] == "quasi_static"
+    (dyn_world, dyn), (qs_world, qs) = out["dynamic"], out["quasi_static"]
+    assert qs_world.physics["action_mode"] == "quasi_static"
     # the same scene and the same commanded grasp path, frame for frame
-    np.testing.assert_array_equal(dyn.initial, qs.initial)
+    np.testing.assert_array_equal(dyn_world.initial, qs_world.initial)
     times = np.arange(6) / 10.0
-    for w in (dyn, qs):
-        np.testing.assert_allclose(np.stack(w.frames)[:, w.plan.grasp_vertices],
-                                   w.plan.grasp_points(times), atol=1e-5)
+    for rec in (dyn, qs):
+        np.testing.assert_allclose(rec.frames[:, rec.plan.grasp_vertices],
+                                   rec.plan.grasp_points(times), atol=1e-5)
     # the stored quasi-static frames are much nearer rest than the dynamic ones (not
     # fully: the settle budget ends first, docs/generators.md)
     assert qs.max_speed < 0.5 * dyn.max_speed
@@ -266,30 +267,28 @@ def test_two_worlds_in_one_model_match_single_worlds():
     seeds = [11, 12]
     singles = []
     for s in seeds:
-        w = GENERATOR.sample_world(cfg, np.random.default_rng(s))
-        GENERATOR.run_worlds(cfg, [w])
-        singles.append(np.stack(w.frames))
+        w = sample_world(cfg, np.random.default_rng(s))
+        singles.append(record_worlds(cfg, [w])[0][0].frames)
 
     def batched():
-        worlds = [GENERATOR.sample_world(cfg, np.random.default_rng(s)) for s in seeds]
-        GENERATOR.run_worlds(cfg, worlds)
-        return worlds
+        worlds = [sample_world(cfg, np.random.default_rng(s)) for s in seeds]
+        return list(zip(worlds, record_worlds(cfg, worlds)[0], strict=True))
 
-    worlds = batched()
+    runs = batched()
     times = np.arange(cfg.num_frames) / cfg.fps
-    for w, again, single in zip(worlds, batched(), singles, strict=True):
-        frames = np.stack(w.frames)
+    for (w, rec), (_, again), single in zip(runs, batched(), singles, strict=True):
+        frames = rec.frames
         # a batched run is reproducible
-        np.testing.assert_array_equal(frames, np.stack(again.frames))
+        np.testing.assert_array_equal(frames, again.frames)
         # worlds do not interact, but a batched world need not be bit-identical to its
         # single-world run (Style3D's conjugate-gradient step sizes are sums over the whole
         # model; VBD colours the whole model's graph at once): it stays close
         # (docs/generators.md)
         assert np.abs(frames - single).mean() < 0.01
         assert np.abs(frames - single).max() < 0.1
-        if w.plan.kind != "push":
-            np.testing.assert_allclose(frames[:, w.plan.grasp_vertices],
-                                       w.plan.grasp_points(times), atol=1e-5)
+        if rec.plan.kind != "push":
+            np.testing.assert_allclose(frames[:, rec.plan.grasp_vertices],
+                                       rec.plan.grasp_points(times), atol=1e-5)
         g = w.garment
         edges = mesh_edges(g.faces)
         rest = np.linalg.norm(g.vertices[edges[:, 0]] - g.vertices[edges[:, 1]], axis=1)

@@ -95,7 +95,26 @@ def _dedupe(ids: np.ndarray, p2: np.ndarray, min_dist: float) -> np.ndarray:
     return np.asarray(keep, dtype=np.int64)
 
 
-@dataclass
+@dataclass(frozen=True)
+class Pusher:
+    """The kinematic capsule of a push: it slides ``distance_m`` along ``direction``.
+
+    Attributes:
+        start: the capsule's center at t = 0 [m], shape (3,).
+        direction: the horizontal unit push direction, shape (3,).
+        distance_m: how far the center travels [m].
+        radius_m: the capsule's radius [m].
+        half_length_m: half the length of its cylinder part [m].
+    """
+
+    start: np.ndarray
+    direction: np.ndarray
+    distance_m: float
+    radius_m: float
+    half_length_m: float
+
+
+@dataclass(frozen=True)
 class ActionPlan:
     """A scripted action, from ``t = 0`` (first recorded frame) to ``duration_s``.
 
@@ -104,23 +123,24 @@ class ActionPlan:
         grasp_vertices: the grasped vertex of each gripper (cloth-local ids), shape (G,).
         held: per gripper, the held particle ids (cloth-local).
         start: per gripper, the grasp point at t = 0 [m], shape (G, 3).
-        path: per gripper, a function of the normalized time sigma in [0, 1] giving
-            the grasp point's offset from ``start`` [m]; vectorized over sigma.
+        held_start: per gripper, the held particles' positions at t = 0 [m].
         duration_s: the motion lasts this long.
         release_s: the grippers open at this time (drop), else infinity.
-        pusher: (start (3,), direction (3,), distance, radius, half length) for push.
+        params: the action's parameters: ``lift_offset`` (lift, drop), ``fold_mid``,
+            ``arc_height_ratio`` and ``end_lift_m`` (fold), ``direction`` and
+            ``distance_m`` (push), and the ``grasp_mode``.
+        pusher: the pusher of a push, else None.
     """
 
     kind: str
     grasp_vertices: np.ndarray
-    held: list[np.ndarray]
+    held: tuple[np.ndarray, ...]
     start: np.ndarray
+    held_start: tuple[np.ndarray, ...]
     duration_s: float
     release_s: float = np.inf
     params: dict = field(default_factory=dict)
-    pusher: tuple | None = None
-    #: per gripper, the held particles' positions at t = 0 (set by the generator)
-    held_start: list = field(default_factory=list)
+    pusher: Pusher | None = None
 
     def sigma(self, t: float | np.ndarray) -> np.ndarray:
         return np.clip(np.asarray(t, dtype=np.float64) / self.duration_s, 0.0, 1.0)
@@ -130,9 +150,9 @@ class ActionPlan:
         t = np.asarray(t, dtype=np.float64)
         s = self.sigma(t)
         if self.kind == "push":
-            start, d, dist, r, _ = self.pusher
-            c = start + d * dist * smoothstep(s)[..., None]
-            return (c + d * r)[..., None, :]
+            p = self.pusher
+            c = p.start + p.direction * p.distance_m * smoothstep(s)[..., None]
+            return (c + p.direction * p.radius_m)[..., None, :]
         return self.start + self._offset(s)
 
     def grasp_velocities(self, t: float) -> np.ndarray:
@@ -160,17 +180,17 @@ class ActionPlan:
 
     def pusher_pose(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pusher center [m], quaternion (x, y, z, w) and velocity [m/s] at time t."""
-        start, d, dist, r, _ = self.pusher
+        p = self.pusher
         s = float(self.sigma(t))
-        c = start + d * dist * float(smoothstep(s))
-        v = d * dist * float(smoothstep_rate(s)) / self.duration_s
+        c = p.start + p.direction * p.distance_m * float(smoothstep(s))
+        v = p.direction * p.distance_m * float(smoothstep_rate(s)) / self.duration_s
         if s >= 1.0:
             v = np.zeros(3)
         return c, self._pusher_quat_xyzw(), v
 
     def _pusher_quat_xyzw(self) -> np.ndarray:
         # the capsule's axis (its local z) lies horizontal, across the push direction
-        d = self.pusher[1]
+        d = self.pusher.direction
         axis_dir = np.array([-d[1], d[0], 0.0])
         return quat_z_to(axis_dir)[[1, 2, 3, 0]]  # Newton's (x, y, z, w)
 

@@ -1,16 +1,27 @@
-"""Cloth quality measures: edge strain and self-intersections.
+"""The cloth generator's quality gates (:func:`check_gates`) and the measures they use,
+edge strain and self-intersections.
 
-Used by the cloth generator's quality gates and by the solver comparison in
-``benchmarks/perf/cloth.py``. Self-intersections are counted with a Warp BVH
-(``wp.Mesh``): every mesh edge is tested against the triangles its bounding box
-overlaps, skipping triangles that share a vertex with it.
+The measures are also used by the cloth solver comparison (the ``cloth_solvers`` perf
+script). Self-intersections are counted with a Warp BVH (``wp.Mesh``): every mesh edge
+is tested against the triangles its bounding box overlaps, skipping triangles that
+share a vertex with it.
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+from pz_dataset.observe.observer import Rejected
 from pz_dataset.observe.warp_init import quiet_warp
+
+if TYPE_CHECKING:
+    from generators.cloth.config import ClothConfig
+    from generators.cloth.garments import Garment
+    from generators.cloth.recording import ClothRecording
+
+__all__ = ["check_gates", "edge_strain", "mesh_edges", "self_intersections"]
 
 wp = quiet_warp()  # Warp, initialized without its banner (in worker processes too)
 
@@ -93,3 +104,34 @@ def self_intersections(points: np.ndarray, faces: np.ndarray,
                                                   device="cpu")],
               outputs=[out], device="cpu")
     return int(out.numpy().sum())
+
+
+def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording) -> dict:
+    """The cloth's physics gates on a recording, in order: finite positions, no
+    explosion, nothing through the table, bounded edge strain, the grasp held, few
+    self-intersections at the end. Raises :class:`Rejected` with the first that fails;
+    returns the figures (``meta["physics"]["quality"]``)."""
+    frames = rec.frames
+    if not np.isfinite(frames).all():
+        raise Rejected("nan", "cloth positions became non-finite")
+    if rec.max_speed > config.max_speed_mps:
+        raise Rejected("explosion", f"particle speed {rec.max_speed:.1f} m/s")
+    below = float(max(0.0, -frames[..., 2].min()))
+    if below > config.max_below_table_m:
+        raise Rejected("through_table", f"a particle {below * 1e3:.1f} mm under the table")
+    edges = mesh_edges(garment.faces)
+    rest = np.linalg.norm(garment.vertices[edges[:, 0]] - garment.vertices[edges[:, 1]], axis=1)
+    strain = np.abs(edge_strain(frames, edges, rest))
+    p99 = float(np.percentile(strain, 99, axis=1).max())
+    if p99 > config.max_strain:
+        raise Rejected("strain", f"99th-percentile edge strain {p99:.2f} > "
+                       f"{config.max_strain}")
+    if rec.grasp_error > config.max_grasp_error_m:
+        raise Rejected("grasp_lost", f"a held particle is {rec.grasp_error * 1e3:.2f} mm off "
+                       "its commanded path")
+    si = self_intersections(frames[-1], garment.faces, edges)
+    if si > config.max_self_intersections:
+        raise Rejected("self_intersection", f"{si} edge-triangle crossings at the end")
+    return {"strain_p99": p99, "strain_max": float(strain.max()),
+            "below_table_m": below, "self_intersections": si,
+            "grasp_error_m": rec.grasp_error, "max_speed_mps": rec.max_speed}

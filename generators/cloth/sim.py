@@ -53,7 +53,7 @@ log = logging.getLogger(__name__)
 __all__ = ["ClothMaterial", "ClothSim", "SimSettings", "WorldSpec"]
 
 
-@dataclass
+@dataclass(frozen=True)
 class ClothMaterial:
     """Physical parameters of one garment.
 

@@ -1,0 +1,113 @@
+"""The cloth generator registered as ``cloth``: sample worlds, record them in one Newton
+model, pass the recordings through the gates and hand them on as scenes to observe."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from generators.cloth.config import ClothConfig
+from generators.cloth.quality import check_gates
+from generators.cloth.recording import ClothRecording, record_worlds
+from generators.cloth.sampling import ClothWorld, sample_world
+from generators.common import floor_object
+from generators.contract import Simulated
+from generators.episodes import EpisodeGenerator
+from pz_dataset.observe.appearance import procedural_texture
+from pz_dataset.observe.observer import Rejected
+from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
+
+__all__ = ["GENERATOR", "ClothGenerator"]
+
+
+
+class ClothGenerator(EpisodeGenerator):
+    """Generator object registered as ``cloth``."""
+
+    __test__ = False
+    name = "cloth"
+    version = "1.0.0"
+    category = "deformable"
+    config_cls = ClothConfig
+    packages = ("newton", "warp", "scipy")
+
+    def simulate(self, config: ClothConfig, rng: np.random.Generator) -> Simulated:
+        """One episode: :meth:`simulate_batch` with one world."""
+        result = self.simulate_batch(config, [rng])[0]
+        if isinstance(result, Rejected):
+            raise result
+        return result
+
+    def simulate_batch(self, config: ClothConfig,
+                       rngs: list[np.random.Generator]) -> list[Simulated | Rejected]:
+        """Simulate one episode per rng together, one world each, in one Newton model.
+        Returns the Simulated or the Rejected of each, in order; the timings are the
+        batch's divided by its size."""
+        worlds = [sample_world(config, rng) for rng in rngs]
+        recordings, timings = record_worlds(config, worlds)
+        timings = {k: v / len(worlds) for k, v in timings.items()}
+        out: list[Simulated | Rejected] = []
+        for w, rec in zip(worlds, recordings, strict=True):
+            try:
+                out.append(simulated(config, w, rec, timings))
+            except Rejected as r:
+                out.append(r)
+        return out
+
+    def sheet_variants(self, config: ClothConfig) -> list[tuple[str, ClothConfig]]:
+        """One contact-sheet tile per garment kind and action (``pz sheet cloth``)."""
+        return [(f"{kind} {action}", dataclasses.replace(config, subtypes=(kind,),
+                                                         actions=(action,)))
+                for kind in config.subtypes for action in config.actions]
+
+
+def simulated(config: ClothConfig, w: ClothWorld, rec: ClothRecording,
+              timings: dict) -> Simulated:
+    """A recorded world past the physics gates, as a scene to observe (raises
+    :class:`Rejected` from the first gate that fails)."""
+    import newton
+    import warp
+
+    frames = rec.frames
+    quality = check_gates(config, w.garment, rec)
+    rng, g, plan = w.rng, w.garment, rec.plan
+    times = np.arange(config.num_frames) / config.fps
+    if plan.kind == "push":
+        cond = plan.grasp_points(times)
+    else:
+        # the grasped points: on the commanded path while held, then on the cloth
+        cond = frames[:, plan.grasp_vertices]
+    front = procedural_texture(rng)
+    back = procedural_texture(rng) if rng.random() < 0.5 else None
+    cloth = MeshObject(g.kind, g.faces, frames, None, instance=1,
+                       appearance=Appearance(texture=front, uv=g.uv, back_texture=back))
+    objects = [cloth, floor_object(config.table_half_m, config.num_frames, rng,
+                                   tiles=(2.0, 8.0))]
+    center = 0.5 * (frames[0].mean(axis=0) + frames[-1].mean(axis=0))
+    center[2] = 0.05
+    physics = {**w.physics, **({"prefold": True} if rec.prefold is not None else {}),
+               "action_params": _jsonable(plan.params),
+               "num_grasps": len(plan.grasp_vertices),
+               "grasp_vertices": plan.grasp_vertices.tolist(),
+               "held_particles": [len(h) for h in plan.held],
+               "action_duration_s": plan.duration_s,
+               "release_s": None if np.isinf(plan.release_s) else plan.release_s,
+               "pusher": None if plan.pusher is None else
+               {"radius_m": plan.pusher.radius_m, "half_length_m": plan.pusher.half_length_m},
+               "quality": quality}
+    scene = SceneTrajectory(
+        config.fps, objects, actuators=plan.actuators(times), cond_paths=cond,
+        center=center, physics=physics,
+        simulator={"name": f"newton ({config.sim.solver})", "version": newton.__version__,
+                   "warp": warp.__version__, "substep_s": config.sim.substep_s,
+                   "iterations": config.sim.iterations,
+                   "self_contact": config.sim.self_contact, "device": config.sim.device})
+    return Simulated(scene, w.kind, stats={"action": plan.kind}, timings=timings)
+
+
+def _jsonable(d: dict) -> dict:
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
+
+
+GENERATOR = ClothGenerator()
