@@ -40,6 +40,7 @@ import io
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -50,7 +51,8 @@ wp = quiet_warp()  # Warp, initialized without its banner (in worker processes t
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ClothMaterial", "ClothSim", "SimSettings", "WorldSpec"]
+__all__ = ["SOLVERS", "ClothMaterial", "ClothModel", "ClothSim", "SimSettings",
+           "SolverKind", "WorldSpec", "build_model", "make_style3d_solver", "make_vbd_solver"]
 
 
 @dataclass(frozen=True)
@@ -127,8 +129,8 @@ class SimSettings:
     vbd_contact_buffer: int = 64
 
     def validate(self) -> None:
-        if self.solver not in ("style3d", "vbd"):
-            raise ValueError(f"solver must be style3d or vbd, got {self.solver!r}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be {' or '.join(SOLVERS)}, got {self.solver!r}")
         if not 0 < self.substep_s <= 0.02:
             raise ValueError(f"substep_s must lie in (0, 0.02], got {self.substep_s}")
         if self.iterations < 1:
@@ -283,6 +285,197 @@ KinematicFn = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 PusherFn = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
+@dataclass(frozen=True)
+class ClothModel:
+    """A finalized Newton model of one garment (and maybe a pusher) per world, with the
+    per-element data the substep's drag and damping kernels read (host arrays).
+
+    Attributes:
+        model: the ``newton.Model``.
+        offsets: each world's first particle id.
+        counts: each world's particle count.
+        pusher_bodies: each world's pusher body id, -1 for none.
+        shift: each world's placement along x [m], shape (W, 3).
+        tris: every triangle's global particle ids, shape (F, 3).
+        drag, density: per triangle, the material's drag and areal density, shape (F,).
+        rate: per particle, the material's damping rate [1/s], shape (P,).
+        neighbours: per world, CSR lists of each particle's mesh neighbours (starts,
+            global ids).
+    """
+
+    model: Any
+    offsets: tuple[int, ...]
+    counts: tuple[int, ...]
+    pusher_bodies: tuple[int, ...]
+    shift: np.ndarray
+    tris: np.ndarray
+    drag: np.ndarray
+    density: np.ndarray
+    rate: np.ndarray
+    neighbours: tuple[tuple[np.ndarray, np.ndarray], ...]
+
+
+@dataclass(frozen=True)
+class SolverKind:
+    """What one Newton solver needs of the model and how it is made.
+
+    Attributes:
+        prepare: registers the solver's attributes on a fresh ``ModelBuilder``.
+        add_cloth: adds one garment's mesh to the builder (builder, the mesh's common
+            keyword arguments, its material).
+        finish: last touches to the builder before it is finalized.
+        tune: sets the finalized model's per-element parameters (model, the worlds as
+            (first particle, particle count, spec)).
+        make: the solver and its contacts (None where it detects its own) for a model,
+            its collision pipeline and the settings.
+        start: readies the solver for the first substep from the initial state.
+    """
+
+    prepare: Callable[[Any], None]
+    add_cloth: Callable[[Any, dict, ClothMaterial], None]
+    finish: Callable[[Any], None]
+    tune: Callable[[Any, list[tuple[int, int, WorldSpec]]], None]
+    make: Callable[[Any, Any, SimSettings], tuple[Any, Any]]
+    start: Callable[[Any, Any, SimSettings], None]
+
+
+def _nothing(*_args) -> None:
+    return None
+
+
+def _style3d_prepare(builder) -> None:
+    import newton
+
+    newton.solvers.SolverStyle3D.register_custom_attributes(builder)
+
+
+def _style3d_add_cloth(builder, common: dict, m: ClothMaterial) -> None:
+    from newton.solvers import style3d as s3d
+
+    s3d.add_cloth_mesh(builder, **common,
+                       tri_aniso_ke=wp.vec3(m.stretch, m.stretch, m.shear),
+                       edge_aniso_ke=wp.vec3(m.bending, m.bending, m.bending))
+
+
+def make_style3d_solver(model, pipeline, s: SimSettings) -> tuple[Any, Any]:
+    """Newton's Style3D solver; the table and pusher contacts come from ``pipeline``."""
+    import newton
+
+    contacts = pipeline.contacts()
+    with contextlib.redirect_stdout(io.StringIO()):  # its set-up timer prints
+        solver = newton.solvers.SolverStyle3D(
+            model, config=newton.solvers.SolverStyle3D.Config(
+                iterations=s.iterations, linear_iterations=s.linear_iterations))
+    if s.self_contact:
+        solver.collision.radius = s.self_contact_margin_m
+    else:
+        # keep the collision object: it also handles the table and the pusher
+        c = solver.collision
+        c.stiff_vf = c.stiff_ee = c.stiff_ef = 0.0
+    return solver, contacts
+
+
+def _style3d_start(solver, state, s: SimSettings) -> None:
+    if s.self_contact:
+        solver.rebuild_bvh(state)
+
+
+def _vbd_add_cloth(builder, common: dict, m: ClothMaterial) -> None:
+    builder.add_cloth_mesh(**common, scale=1.0, tri_ke=m.stretch, tri_ka=m.shear,
+                           tri_kd=1e-4, edge_ke=m.bending, edge_kd=1e-5)
+
+
+def _vbd_finish(builder) -> None:
+    builder.color(include_bending=True)
+
+
+def make_vbd_solver(model, pipeline, s: SimSettings) -> tuple[Any, Any]:
+    """Newton's VBD solver, detecting contacts through ``pipeline`` itself."""
+    import newton
+
+    kw = {}
+    if s.self_contact:
+        kw = dict(particle_enable_self_contact=True,
+                  particle_self_contact_margin=s.self_contact_margin_m,
+                  particle_self_contact_gap=s.self_contact_gap_m,
+                  particle_vertex_contact_buffer_size=s.vbd_contact_buffer,
+                  particle_edge_contact_buffer_size=2 * s.vbd_contact_buffer)
+    kw["dat_conservative_bound_relaxation"] = s.vbd_bound_relaxation
+    solver = newton.solvers.SolverVBD(
+        model, iterations=s.iterations, collision_pipeline=pipeline,
+        integrate_with_external_rigid_solver=True, **kw)
+    return solver, None
+
+
+#: the solvers ``SimSettings.solver`` names
+SOLVERS: dict[str, SolverKind] = {
+    "style3d": SolverKind(prepare=_style3d_prepare, add_cloth=_style3d_add_cloth,
+                          finish=_nothing, tune=_nothing, make=make_style3d_solver,
+                          start=_style3d_start),
+    "vbd": SolverKind(prepare=_nothing, add_cloth=_vbd_add_cloth, finish=_vbd_finish,
+                      tune=_set_vbd_bending, make=make_vbd_solver, start=_nothing),
+}
+
+
+def build_model(worlds: list[WorldSpec], s: SimSettings, device) -> ClothModel:
+    """One Newton model with a world per spec: the table, the pusher (where the spec has
+    one) and the garment's rest mesh, on ``device``, with ``s.solver``'s elements."""
+    import newton
+
+    kind = SOLVERS[s.solver]
+    b = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=(0.0, 0.0, -9.81))
+    kind.prepare(b)
+    offsets, counts, pusher_bodies = [], [], []
+    shift = np.zeros((len(worlds), 3))
+    tris, drags, densities, rates, neighbours = [], [], [], [], []
+    for w, spec in enumerate(worlds):
+        m = spec.material
+        shift[w, 0] = w * s.world_spacing_m
+        b.begin_world(label=f"cloth_{w}")
+        cfg = b.default_shape_cfg.copy()
+        cfg.ke, cfg.kd = s.contact_ke, s.contact_kd
+        # both solvers mix friction as sqrt(soft_contact_mu * shape_mu)
+        cfg.mu = m.friction ** 2 / max(s.self_friction, 1e-6)
+        b.add_ground_plane(cfg=cfg)
+        pusher_bodies.append(_add_pusher(b, spec, s, w) if spec.pusher_radius_m > 0 else -1)
+        rest = np.asarray(spec.rest_vertices, dtype=np.float64)
+        faces = np.asarray(spec.faces, dtype=np.int64)
+        offset = b.particle_count
+        offsets.append(offset)
+        counts.append(len(rest))
+        common = dict(pos=wp.vec3(0.0, 0.0, 0.0), rot=wp.quat_identity(),
+                      vel=wp.vec3(0.0, 0.0, 0.0), vertices=[wp.vec3(*p) for p in rest],
+                      indices=faces.astype(np.int32).ravel().tolist(), density=m.density,
+                      particle_radius=s.particle_radius_m)
+        kind.add_cloth(b, common, m)
+        b.end_world()
+        tris.append(faces + offset)
+        drags.append(np.full(len(faces), m.drag))
+        densities.append(np.full(len(faces), m.density))
+        rates.append(np.full(len(rest), m.damping))
+        neighbours.append(_neighbour_lists(faces, len(rest), offset))
+    kind.finish(b)
+    model = b.finalize(device=device)
+    kind.tune(model, [(offsets[w], counts[w], spec) for w, spec in enumerate(worlds)])
+    model.soft_contact_ke = s.contact_ke
+    model.soft_contact_kd = s.contact_kd
+    model.soft_contact_mu = s.self_friction
+    return ClothModel(model, tuple(offsets), tuple(counts), tuple(pusher_bodies), shift,
+                      np.concatenate(tris), np.concatenate(drags), np.concatenate(densities),
+                      np.concatenate(rates), tuple(neighbours))
+
+
+def _add_pusher(b, spec: WorldSpec, s: SimSettings, w: int) -> int:
+    """A kinematic capsule body, parked under the table until the push moves it."""
+    body = b.add_body(xform=wp.transform(wp.vec3(0.0, 0.0, -10.0), wp.quat_identity()),
+                      mass=1.0, is_kinematic=True, label=f"pusher_{w}")
+    pcfg = b.default_shape_cfg.copy()
+    pcfg.ke, pcfg.kd, pcfg.mu = s.contact_ke, s.contact_kd, 0.1
+    b.add_shape_capsule(body, radius=spec.pusher_radius_m,
+                        half_height=spec.pusher_half_length_m, cfg=pcfg)
+    return body
+
+
 class ClothSim:
     """A Newton model of one or more garments on a table, stepped with Style3D or VBD."""
 
@@ -295,112 +488,32 @@ class ClothSim:
             raise ValueError("ClothSim needs at least one world")
         s = self.settings
         self.device = wp.get_device(s.device)
-        b = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=(0.0, 0.0, -9.81))
-        style3d = s.solver == "style3d"
-        if style3d:
-            from newton.solvers import style3d as s3d
-
-            newton.solvers.SolverStyle3D.register_custom_attributes(b)
-        self.offsets: list[int] = []
-        self.counts: list[int] = []
-        self.pusher_bodies: list[int] = []
-        self.shift = np.zeros((len(worlds), 3))
-        tris, drags, densities, rates, neighbours = [], [], [], [], []
-        for w, spec in enumerate(worlds):
-            m = spec.material
-            self.shift[w, 0] = w * s.world_spacing_m
-            b.begin_world(label=f"cloth_{w}")
-            cfg = b.default_shape_cfg.copy()
-            cfg.ke, cfg.kd = s.contact_ke, s.contact_kd
-            # both solvers mix friction as sqrt(soft_contact_mu * shape_mu)
-            cfg.mu = m.friction ** 2 / max(s.self_friction, 1e-6)
-            b.add_ground_plane(cfg=cfg)
-            if spec.pusher_radius_m > 0:
-                body = b.add_body(xform=wp.transform(wp.vec3(0.0, 0.0, -10.0),
-                                                     wp.quat_identity()),
-                                  mass=1.0, is_kinematic=True, label=f"pusher_{w}")
-                pcfg = b.default_shape_cfg.copy()
-                pcfg.ke, pcfg.kd, pcfg.mu = s.contact_ke, s.contact_kd, 0.1
-                b.add_shape_capsule(body, radius=spec.pusher_radius_m,
-                                    half_height=spec.pusher_half_length_m, cfg=pcfg)
-                self.pusher_bodies.append(body)
-            else:
-                self.pusher_bodies.append(-1)
-            rest = np.asarray(spec.rest_vertices, dtype=np.float64)
-            faces = np.asarray(spec.faces, dtype=np.int64)
-            offset = b.particle_count
-            self.offsets.append(offset)
-            self.counts.append(len(rest))
-            common = dict(pos=wp.vec3(0.0, 0.0, 0.0), rot=wp.quat_identity(),
-                          vel=wp.vec3(0.0, 0.0, 0.0), vertices=[wp.vec3(*p) for p in rest],
-                          indices=faces.astype(np.int32).ravel().tolist(), density=m.density,
-                          particle_radius=s.particle_radius_m)
-            if style3d:
-                s3d.add_cloth_mesh(b, **common,
-                                   tri_aniso_ke=wp.vec3(m.stretch, m.stretch, m.shear),
-                                   edge_aniso_ke=wp.vec3(m.bending, m.bending, m.bending))
-            else:
-                b.add_cloth_mesh(**common, scale=1.0, tri_ke=m.stretch, tri_ka=m.shear,
-                                 tri_kd=1e-4, edge_ke=m.bending, edge_kd=1e-5)
-            b.end_world()
-            tris.append(faces + offset)
-            drags.append(np.full(len(faces), m.drag))
-            densities.append(np.full(len(faces), m.density))
-            rates.append(np.full(len(rest), m.damping))
-            neighbours.append(_neighbour_lists(faces, len(rest), offset))
-        if not style3d:
-            b.color(include_bending=True)
-        self.model = model = b.finalize(device=self.device)
-        if not style3d:
-            _set_vbd_bending(model, [(self.offsets[w], self.counts[w], spec)
-                                     for w, spec in enumerate(worlds)])
-        model.soft_contact_ke = s.contact_ke
-        model.soft_contact_kd = s.contact_kd
-        model.soft_contact_mu = s.self_friction
+        built = build_model(worlds, s, self.device)
+        self.model = model = built.model
+        self.offsets, self.counts = list(built.offsets), list(built.counts)
+        self.pusher_bodies = list(built.pusher_bodies)
+        self.shift = built.shift
         self.mass = model.particle_mass.numpy().copy()
         self._mass_now = self.mass.copy()
 
         def arr(x, dtype=float):
             return wp.array(x, dtype=dtype, device=self.device)
 
-        self.tris = arr(np.concatenate(tris).astype(np.int32).ravel(), wp.int32)
-        self.num_tris = int(sum(len(t) for t in tris))
-        self.drag = arr(np.concatenate(drags).astype(np.float32))
-        self.density = arr(np.concatenate(densities).astype(np.float32))
-        self.rate = arr(np.concatenate(rates).astype(np.float32))
+        self.tris = arr(built.tris.astype(np.int32).ravel(), wp.int32)
+        self.num_tris = len(built.tris)
+        self.drag = arr(built.drag.astype(np.float32))
+        self.density = arr(built.density.astype(np.float32))
+        self.rate = arr(built.rate.astype(np.float32))
         starts, nbrs, base = [np.zeros(1, np.int32)], [], 0
-        for st, nb in neighbours:
+        for st, nb in built.neighbours:
             starts.append((st[1:] + base).astype(np.int32))
             nbrs.append(nb.astype(np.int32))
             base += len(nb)
         self.nbr_start = arr(np.concatenate(starts), wp.int32)
         self.nbr = arr(np.concatenate(nbrs), wp.int32)
         self.pipeline = newton.CollisionPipeline(model, soft_contact_gap=s.particle_radius_m)
-        if style3d:
-            self.contacts = self.pipeline.contacts()
-            with contextlib.redirect_stdout(io.StringIO()):  # its set-up timer prints
-                self.solver = newton.solvers.SolverStyle3D(
-                    model, config=newton.solvers.SolverStyle3D.Config(
-                        iterations=s.iterations, linear_iterations=s.linear_iterations))
-            if s.self_contact:
-                self.solver.collision.radius = s.self_contact_margin_m
-            else:
-                # keep the collision object: it also handles the table and the pusher
-                c = self.solver.collision
-                c.stiff_vf = c.stiff_ee = c.stiff_ef = 0.0
-        else:
-            self.contacts = None
-            kw = {}
-            if s.self_contact:
-                kw = dict(particle_enable_self_contact=True,
-                          particle_self_contact_margin=s.self_contact_margin_m,
-                          particle_self_contact_gap=s.self_contact_gap_m,
-                          particle_vertex_contact_buffer_size=s.vbd_contact_buffer,
-                          particle_edge_contact_buffer_size=2 * s.vbd_contact_buffer)
-            kw["dat_conservative_bound_relaxation"] = s.vbd_bound_relaxation
-            self.solver = newton.solvers.SolverVBD(
-                model, iterations=s.iterations, collision_pipeline=self.pipeline,
-                integrate_with_external_rigid_solver=True, **kw)
+        kind = SOLVERS[s.solver]
+        self.solver, self.contacts = kind.make(model, self.pipeline, s)
         self.state0, self.state1 = model.state(), model.state()
         self.control = model.control()
         # initial positions (the rest shape was used only to build the elements)
@@ -410,8 +523,7 @@ class ClothSim:
         self.state1.particle_q.assign(q)
         self._particle_shift = np.concatenate(
             [np.tile(self.shift[w], (n, 1)) for w, n in enumerate(self.counts)])
-        if style3d and s.self_contact:
-            self.solver.rebuild_bvh(self.state0)
+        kind.start(self.solver, self.state0, s)
         self.time = 0.0
         self.steps = 0
 
