@@ -15,7 +15,7 @@ from generators.cloth.actions import boundary_loop, grasp_candidates  # noqa: E4
 from generators.cloth.garments import GarmentConfig, make_garment  # noqa: E402
 from generators.cloth.quality import edge_strain, mesh_edges, self_intersections  # noqa: E402
 from generators.cloth.recording import record_worlds  # noqa: E402
-from generators.cloth.sampling import sample_world  # noqa: E402
+from generators.cloth.sampling import sample_plan, sample_world  # noqa: E402
 from generators.cloth.sim import ClothMaterial, ClothSim, SimSettings, WorldSpec  # noqa: E402
 from generators.registry import Rejected  # noqa: E402
 from pz_dataset.geometry import unproject  # noqa: E402
@@ -293,6 +293,44 @@ def test_two_worlds_in_one_model_match_single_worlds():
         edges = mesh_edges(g.faces)
         rest = np.linalg.norm(g.vertices[edges[:, 0]] - g.vertices[edges[:, 1]], axis=1)
         assert np.percentile(np.abs(edge_strain(frames, edges, rest)), 99) < cfg.max_strain
+
+
+def test_sampled_worlds_and_plans_are_frozen_and_a_push_has_a_pusher():
+    cfg = small_config(actions=("push",))
+    w = sample_world(cfg, np.random.default_rng(0))
+    assert w.action == "push" and w.pusher_radius_m > 0 and w.pusher_half_length_m > 0
+    push = sample_plan(cfg, w, w.initial, "push", 1.0)
+    p = push.pusher
+    assert (p.radius_m, p.half_length_m) == (w.pusher_radius_m, w.pusher_half_length_m)
+    assert abs(np.linalg.norm(p.direction) - 1.0) < 1e-12 and p.direction[2] == 0.0
+    # the front point (the conditioning track) slides distance_m along the direction
+    np.testing.assert_allclose(push.grasp_points(0.0)[0], p.start + p.direction * p.radius_m)
+    np.testing.assert_allclose(push.grasp_points(1.0)[0],
+                               p.start + p.direction * (p.distance_m + p.radius_m))
+    # the capsule starts behind every cloth point along the push
+    assert ((w.initial - p.start) @ p.direction).min() > p.radius_m
+    # a grasp plan's held particles start where they are in the positions it is drawn from
+    lift = sample_plan(cfg, w, w.initial, "lift", 1.0)
+    assert lift.pusher is None and len(lift.held) == len(lift.held_start) >= 1
+    for held, start in zip(lift.held, lift.held_start, strict=True):
+        np.testing.assert_array_equal(start, w.initial[held])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        w.action = "fold"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        lift.held_start = ()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        w.material.shear = 1.0
+
+
+def test_a_prefold_goes_into_the_recording_not_the_world():
+    cfg = small_config(actions=("lift",))
+    cfg.num_frames, cfg.prefold_probability = 2, 1.0
+    w = sample_world(cfg, np.random.default_rng(4))
+    physics = dict(w.physics)
+    rec = record_worlds(cfg, [w])[0][0]
+    assert rec.prefold is not None and rec.prefold.kind == "fold"
+    assert rec.plan.kind == "lift" and rec.frames.shape == (2, len(w.initial), 3)
+    assert w.physics == physics and "prefold" not in w.physics
 
 
 def test_config_errors_are_clear():
