@@ -14,6 +14,8 @@ from generators.cloth import GENERATOR, ClothConfig  # noqa: E402
 from generators.cloth.actions import boundary_loop, grasp_candidates  # noqa: E402
 from generators.cloth.garments import GarmentConfig, make_garment  # noqa: E402
 from generators.cloth.quality import edge_strain, mesh_edges, self_intersections  # noqa: E402
+from generators.cloth.recording import record_worlds  # noqa: E402
+from generators.cloth.sampling import sample_plan, sample_world  # noqa: E402
 from generators.cloth.sim import ClothMaterial, ClothSim, SimSettings, WorldSpec  # noqa: E402
 from generators.registry import Rejected  # noqa: E402
 from pz_dataset.geometry import unproject  # noqa: E402
@@ -177,15 +179,15 @@ def test_grasped_particles_follow_the_commanded_path_and_strain_is_bounded(solve
     cfg = small_config(actions=("lift",), two_grasp_probability=1.0,
                        sim=SimSettings(solver=solver))
     cfg.num_frames = 10  # the default speed of the motion
-    w = GENERATOR.sample_world(cfg, np.random.default_rng(5))
-    GENERATOR.run_worlds(cfg, [w])
-    frames = np.stack(w.frames)
-    plan = w.plan
+    w = sample_world(cfg, np.random.default_rng(5))
+    rec = record_worlds(cfg, [w])[0][0]
+    frames = rec.frames
+    plan = rec.plan
     times = np.arange(cfg.num_frames) / cfg.fps
     commanded = plan.grasp_points(times)
     assert len(plan.grasp_vertices) == 2
     np.testing.assert_allclose(frames[:, plan.grasp_vertices], commanded, atol=1e-5)
-    assert w.grasp_error < 1e-5
+    assert rec.grasp_error < 1e-5
     lift = plan.params["lift_offset"][2]
     assert frames[-1, plan.grasp_vertices, 2].min() > frames[0, plan.grasp_vertices, 2].max() \
         + 0.5 * lift
@@ -243,19 +245,18 @@ def test_quasi_static_mode_stores_equilibria_and_is_deterministic():
         cfg.num_frames = 6
         runs = []
         for _ in range(2):
-            w = GENERATOR.sample_world(cfg, np.random.default_rng(21))
-            GENERATOR.run_worlds(cfg, [w])
-            runs.append(w)
-        np.testing.assert_array_equal(np.stack(runs[0].frames), np.stack(runs[1].frames))
+            w = sample_world(cfg, np.random.default_rng(21))
+            runs.append((w, record_worlds(cfg, [w])[0][0]))
+        np.testing.assert_array_equal(runs[0][1].frames, runs[1][1].frames)
         out[mode] = runs[0]
-    dyn, qs = out["dynamic"], out["quasi_static"]
-    assert qs.physics["action_mode"] == "quasi_static"
+    (dyn_world, dyn), (qs_world, qs) = out["dynamic"], out["quasi_static"]
+    assert qs_world.physics["action_mode"] == "quasi_static"
     # the same scene and the same commanded grasp path, frame for frame
-    np.testing.assert_array_equal(dyn.initial, qs.initial)
+    np.testing.assert_array_equal(dyn_world.initial, qs_world.initial)
     times = np.arange(6) / 10.0
-    for w in (dyn, qs):
-        np.testing.assert_allclose(np.stack(w.frames)[:, w.plan.grasp_vertices],
-                                   w.plan.grasp_points(times), atol=1e-5)
+    for rec in (dyn, qs):
+        np.testing.assert_allclose(rec.frames[:, rec.plan.grasp_vertices],
+                                   rec.plan.grasp_points(times), atol=1e-5)
     # the stored quasi-static frames are much nearer rest than the dynamic ones (not
     # fully: the settle budget ends first, docs/generators.md)
     assert qs.max_speed < 0.5 * dyn.max_speed
@@ -266,34 +267,70 @@ def test_two_worlds_in_one_model_match_single_worlds():
     seeds = [11, 12]
     singles = []
     for s in seeds:
-        w = GENERATOR.sample_world(cfg, np.random.default_rng(s))
-        GENERATOR.run_worlds(cfg, [w])
-        singles.append(np.stack(w.frames))
+        w = sample_world(cfg, np.random.default_rng(s))
+        singles.append(record_worlds(cfg, [w])[0][0].frames)
 
     def batched():
-        worlds = [GENERATOR.sample_world(cfg, np.random.default_rng(s)) for s in seeds]
-        GENERATOR.run_worlds(cfg, worlds)
-        return worlds
+        worlds = [sample_world(cfg, np.random.default_rng(s)) for s in seeds]
+        return list(zip(worlds, record_worlds(cfg, worlds)[0], strict=True))
 
-    worlds = batched()
+    runs = batched()
     times = np.arange(cfg.num_frames) / cfg.fps
-    for w, again, single in zip(worlds, batched(), singles, strict=True):
-        frames = np.stack(w.frames)
+    for (w, rec), (_, again), single in zip(runs, batched(), singles, strict=True):
+        frames = rec.frames
         # a batched run is reproducible
-        np.testing.assert_array_equal(frames, np.stack(again.frames))
+        np.testing.assert_array_equal(frames, again.frames)
         # worlds do not interact, but a batched world need not be bit-identical to its
         # single-world run (Style3D's conjugate-gradient step sizes are sums over the whole
         # model; VBD colours the whole model's graph at once): it stays close
         # (docs/generators.md)
         assert np.abs(frames - single).mean() < 0.01
         assert np.abs(frames - single).max() < 0.1
-        if w.plan.kind != "push":
-            np.testing.assert_allclose(frames[:, w.plan.grasp_vertices],
-                                       w.plan.grasp_points(times), atol=1e-5)
+        if rec.plan.kind != "push":
+            np.testing.assert_allclose(frames[:, rec.plan.grasp_vertices],
+                                       rec.plan.grasp_points(times), atol=1e-5)
         g = w.garment
         edges = mesh_edges(g.faces)
         rest = np.linalg.norm(g.vertices[edges[:, 0]] - g.vertices[edges[:, 1]], axis=1)
         assert np.percentile(np.abs(edge_strain(frames, edges, rest)), 99) < cfg.max_strain
+
+
+def test_sampled_worlds_and_plans_are_frozen_and_a_push_has_a_pusher():
+    cfg = small_config(actions=("push",))
+    w = sample_world(cfg, np.random.default_rng(0))
+    assert w.action == "push" and w.pusher_radius_m > 0 and w.pusher_half_length_m > 0
+    push = sample_plan(cfg, w, w.initial, "push", 1.0)
+    p = push.pusher
+    assert (p.radius_m, p.half_length_m) == (w.pusher_radius_m, w.pusher_half_length_m)
+    assert abs(np.linalg.norm(p.direction) - 1.0) < 1e-12 and p.direction[2] == 0.0
+    # the front point (the conditioning track) slides distance_m along the direction
+    np.testing.assert_allclose(push.grasp_points(0.0)[0], p.start + p.direction * p.radius_m)
+    np.testing.assert_allclose(push.grasp_points(1.0)[0],
+                               p.start + p.direction * (p.distance_m + p.radius_m))
+    # the capsule starts behind every cloth point along the push
+    assert ((w.initial - p.start) @ p.direction).min() > p.radius_m
+    # a grasp plan's held particles start where they are in the positions it is drawn from
+    lift = sample_plan(cfg, w, w.initial, "lift", 1.0)
+    assert lift.pusher is None and len(lift.held) == len(lift.held_start) >= 1
+    for held, start in zip(lift.held, lift.held_start, strict=True):
+        np.testing.assert_array_equal(start, w.initial[held])
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        w.action = "fold"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        lift.held_start = ()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        w.material.shear = 1.0
+
+
+def test_a_prefold_goes_into_the_recording_not_the_world():
+    cfg = small_config(actions=("lift",))
+    cfg.num_frames, cfg.prefold_probability = 2, 1.0
+    w = sample_world(cfg, np.random.default_rng(4))
+    physics = dict(w.physics)
+    rec = record_worlds(cfg, [w])[0][0]
+    assert rec.prefold is not None and rec.prefold.kind == "fold"
+    assert rec.plan.kind == "lift" and rec.frames.shape == (2, len(w.initial), 3)
+    assert w.physics == physics and "prefold" not in w.physics
 
 
 def test_config_errors_are_clear():
