@@ -18,8 +18,7 @@ metres, for scoring.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -205,6 +204,82 @@ class InputMap:
                           self.to_world)
 
 
+#: The steps of :meth:`SampleReader.sample`, in their order, by method name: each takes
+#: and returns explicit values (the sensor step runs only with a sensor, the image step
+#: only with an image). A profiler times a step by wrapping the method of that name on a
+#: reader (``benchmarks/perf/loader.py`` does); the reader itself holds no timing code.
+SAMPLE_STEPS: tuple[str, ...] = ("_choose_points", "_read", "_sense", "_frame_map", "_fill",
+                                 "_image")
+
+
+@dataclass(frozen=True)
+class PointChoice:
+    """The stored points a sample takes, from :meth:`SampleReader._choose_points`.
+
+    Attributes:
+        ranges: one or two ``(start, stop)`` runs of stored point indices, read in
+            this order (two when a run wraps past the end).
+        pick: None (the runs are the sample's points), or the indices (num_points,)
+            int64 into the one run ``(0, N)`` when the episode has fewer points.
+    """
+
+    ranges: tuple[tuple[int, int], ...]
+    pick: np.ndarray | None
+
+    def point_idx(self) -> np.ndarray:
+        """The stored index of each sampled point, (num_points,) int64."""
+        if self.pick is not None:
+            return self.pick
+        return np.concatenate([np.arange(a, b) for a, b in self.ranges])
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What :meth:`SampleReader._read` (and the sensor step) gives of one episode, world
+    metres, F sampled frames, n sampled points.
+
+    Attributes:
+        tracks: (F, n, 3) float32 target tracks.
+        visible: (F, n) bool visibility.
+        cond: (F, Na, 3) float32 conditioning tracks.
+        points: (n, 3) float32 observed frame-0 points.
+        to_world: (4, 4) float64 map of the sample's frame to world.
+        rgb: the frame-0 image (H, W, 3) uint8, or None when the sample has no image
+            and no sensor.
+        sel: None, or the sensor step's order of the sampled points (n,) int64
+            (indices into the chosen points).
+    """
+
+    tracks: np.ndarray
+    visible: np.ndarray
+    cond: np.ndarray
+    points: np.ndarray
+    to_world: np.ndarray
+    rgb: np.ndarray | None
+    sel: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class FrameMap:
+    """Stored world positions -> the sample's normalized, rotated frame, from
+    :meth:`SampleReader._frame_map`: ``x -> x @ A + b``.
+
+    Attributes:
+        center: centroid [m] in the sample's frame (3,) float64 (zeros without
+            normalization).
+        scale: 99th-percentile radius [m] (1.0 without normalization).
+        rotation: augmentation rotation (3, 3) float64 (identity without).
+        A: (3, 3) float32, ``Rw R^T / scale``.
+        b: (3,) float32, ``-(t Rw + center) R^T / scale``.
+    """
+
+    center: np.ndarray
+    scale: float
+    rotation: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+
+
 class SampleReader:
     """Reads training samples from a dataset folder.
 
@@ -278,9 +353,6 @@ class SampleReader:
         self._scratch: tuple[np.ndarray, np.ndarray] | None = None
         #: episode index -> its frame-0 ``to_world`` pose, read once per process
         self._poses: dict[int, np.ndarray] = {}
-        #: for benchmarks (benchmarks/perf/loader.py): called with a step's name at the
-        #: end of each step of :meth:`sample`, or None
-        self.step_clock: Callable[[str], None] | None = None
 
     def __len__(self) -> int:
         return len(self.ds)
@@ -338,7 +410,8 @@ class SampleReader:
         """The sample of episode ``index`` drawn at position ``draw`` of ``epoch``.
 
         Every random choice (points, rotation, noise, image augmentations) comes
-        from ``numpy.random.default_rng(sample_key(seed, epoch, draw, index))``.
+        from ``numpy.random.default_rng(sample_key(seed, epoch, draw, index))``, drawn
+        by the steps of :data:`SAMPLE_STEPS` in their order.
         ``draw`` None stands for ``draw = index``, the right key when each episode
         is drawn at most once per epoch (a plain or shuffled pass over the dataset).
 
@@ -350,160 +423,99 @@ class SampleReader:
         e = self.ds.entries[index]
         rng = np.random.default_rng(
             sample_key(self.seed, epoch, index if draw is None else draw, index))
-        clock = self.step_clock
-        if clock is not None:
-            clock("output arrays, sample key, RNG")
-        cache = self._chunks()
-        base = f"{SHARDS_DIR}/{e.shard}/{EPISODES_GROUP}/{e.episode_id}"
-        N, n = e.N, self.num_points
-        if N >= n:
-            # n consecutive stored points from a uniform start, wrapping past the end:
-            # every point is in a sample with probability n / N
-            off = int(rng.integers(0, N))
-            ranges = [(off, min(off + n, N))] + ([(0, off + n - N)] if off + n > N else [])
-            pick = None
-        else:
-            ranges = [(0, N)]
-            pick = np.concatenate([rng.permutation(N), rng.integers(0, N, n - N)])
-
-        def window(name: str, *lead: slice) -> np.ndarray:
-            key = f"{base}/{name}"
-            if len(ranges) == 1:
-                block = cache.read(key, *lead, slice(*ranges[0]))
-                return block if pick is None else np.take(block, pick, axis=len(lead))
-            # a wrapped run: both pieces straight into one block, no concatenation
-            arr = cache.array(key)
-            head = [len(range(*s.indices(d))) for s, d in zip(lead, arr.shape, strict=False)]
-            block = np.empty((*head, n, *arr.shape[len(lead) + 1:]), arr.dtype)
-            whole = (slice(None),) * len(lead)
-            (a0, b0), (a1, b1) = ranges
-            cache.read(key, *lead, slice(a0, b0), out=block[(*whole, slice(0, b0 - a0))])
-            cache.read(key, *lead, slice(a1, b1), out=block[(*whole, slice(b0 - a0, n))])
-            return block
-
-        fs = slice(0, self._need, self._stride)
-        if clock is not None:
-            clock("point choice")
+        choice = self._choose_points(e.N, rng)
         try:
-            tracks = window("tracks", slice(0, self._need))[fs]
-            if clock is not None:
-                clock("read tracks (open, checksum, decompress, copy)")
-            visible = window("visible", slice(0, self._need))[fs]
-            if clock is not None:
-                clock("read visible")
-            cond = cache.read(f"{base}/cond_tracks", slice(0, self._need))[fs]
-            if self.points_from == "depth":
-                uv = window("track_uv")
-                d0 = cache.read(f"{base}/depth", slice(0, 1))[0]
-                col = np.rint(uv[:, 0]).astype(np.int64)
-                row = np.rint(uv[:, 1]).astype(np.int64)
-                K = cache.read(f"{base}/K")
-                cam0 = cache.read(f"{base}/cam_to_world", slice(0, 1))[0]
-                points = unproject(uv, d0[row, col], K, cam0).astype(np.float32)
-            else:
-                points = tracks[0]
-            to_world = self._pose(index, cache, base)
-            if clock is not None:
-                clock("read cond_tracks, frame pose")
-            rgb = cache.read(f"{base}/rgb", slice(0, 1))[0] \
-                if self.image_size or self.sensor else None
-            if clock is not None:
-                clock("read rgb")
-            sel = None
+            obs = self._read(index, choice)
             if self.sensor is not None:
-                points, rgb, sel = self._sensed(cache, base, window("track_uv"), rgb, rng)
-                tracks, visible = tracks[:, sel], visible[:, sel]
-                if clock is not None:
-                    clock("sensor noise")
+                obs = self._sense(index, choice, obs, rng)
         except Exception as exc:  # name the shard and episode, whatever broke
             raise ShardError(e.shard, e.episode_id,
                              f"cannot read sample ({type(exc).__name__}: {exc})") from exc
-
-        # stored positions are world; the sample's frame is x_f = (x - t) @ Rw
-        Rw, tw = to_world[:3, :3], to_world[:3, 3]
-        world = self.frame == "world"
-        if self.normalize:
-            center, scale = normalization(points)  # the radius is the same in any frame
-            if not world:
-                center = (center - tw) @ Rw
-        else:
-            center, scale = np.zeros(3), 1.0
-        if clock is not None:
-            clock("normalization (centroid, radius)")
-        aug = self.augment
-        rot = np.eye(3)
-        if aug is not None and aug.rotation == "z":
-            a = rng.uniform(0, 2 * np.pi)
-            if world:  # about gravity
-                c, s = np.cos(a), np.sin(a)
-                rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            else:  # about the line of sight to the centroid: a roll of the camera
-                sight = center if self.normalize else (
-                    points.mean(axis=0, dtype=np.float64) - tw) @ Rw
-                rot = axis_angle_to_matrix(_unit(sight) * a)
-        elif aug is not None and aug.rotation == "so3":
-            rot = random_rotation(rng)
-        if clock is not None:
-            clock("augmentation rotation")
-        # one affine map x -> x A + b from stored world positions: A = Rw R^T / s and
-        # b = -(t Rw + c) R^T / s (world frame: Rw = I, t = 0)
-        if world:
-            A = (rot.T / scale).astype(np.float32)
-            b = (-center @ rot.T / scale).astype(np.float32)
-        else:
-            A = (Rw @ rot.T / scale).astype(np.float32)
-            b = (-(tw @ Rw + center) @ rot.T / scale).astype(np.float32)
-        _affine(tracks, A, b, out=out["tracks"])
-        if self.points_from == "tracks" and self.sensor is None:
-            out["points"][...] = out["tracks"][0]
-        else:
-            _affine(points, A, b, out=out["points"])
-        na = cond.shape[1]
-        cond_out = out["cond_tracks"]
-        cond_out[...] = 0.0
-        _affine(cond, A, b, out=cond_out[:, :na])
-        if clock is not None:
-            clock("affine map to the frame (tracks, points, cond_tracks)")
-        if aug is not None and aug.point_noise_std > 0:
-            z = rng.standard_normal((n, 3), dtype=np.float32)
-            z *= np.float32(aug.point_noise_std)
-            out["points"] += z
-        if aug is not None and aug.cond_noise_std > 0:
-            z = rng.standard_normal(cond.shape, dtype=np.float32)
-            z *= np.float32(aug.cond_noise_std)
-            cond_out[:, :na] += z
-        if clock is not None:
-            clock("point and cond_tracks noise")
-        out["visible"][...] = visible
-        pidx = np.concatenate([np.arange(a, b) for a, b in ranges]) if pick is None else pick
-        out["point_idx"][...] = pidx if sel is None else pidx[sel]
-        out["cond_mask"][...] = np.arange(MAX_COND_TRACKS) < na
-        out["center"][...] = center
-        out["scale"][...] = scale
-        out["rotation"][...] = rot
-        out["to_world"][...] = to_world
-        out["category"][...] = CATEGORY_INDEX[e.category]
-        out["index"][...] = index
-        if clock is not None:
-            clock("visible, point_idx and small keys")
-        if rgb is not None and self.image_size is not None:
-            self._image(rgb, rng, out=out["image"])
-            if clock is not None:
-                clock("image (resize, augmentations, to CHW)")
+        fmap = self._frame_map(obs, rng)
+        self._fill(index, choice, obs, fmap, rng, out=out)
+        if obs.rgb is not None and self.image_size is not None:
+            self._image(obs.rgb, rng, out=out["image"])
         return out
 
-    def _sensed(self, cache: ChunkCache, base: str, uv: np.ndarray, rgb: np.ndarray,
-                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """What a commodity RGB-D camera would have given of frame 0: the observed
-        points [m, world] unprojected from the noisy depth, the noisy image, and the
-        sample's point order ``sel`` (points with lost depth replaced by repeats of
-        measured ones; all of them kept when the sensor lost every one)."""
+    def _base(self, index: int) -> str:
+        """The store path of episode ``index``'s arrays."""
+        e = self.ds.entries[index]
+        return f"{SHARDS_DIR}/{e.shard}/{EPISODES_GROUP}/{e.episode_id}"
+
+    def _choose_points(self, N: int, rng: np.random.Generator) -> PointChoice:
+        """Step 1: which of an episode's ``N`` stored points the sample takes.
+
+        With ``N >= num_points``, a run of consecutive stored points from a uniform
+        start, wrapping past the end (every point is in a sample with probability
+        ``num_points / N``); else every point once in random order, then random
+        repeats.
+        """
+        n = self.num_points
+        if N >= n:
+            off = int(rng.integers(0, N))
+            ranges = [(off, min(off + n, N))] + ([(0, off + n - N)] if off + n > N else [])
+            return PointChoice(tuple(ranges), None)
+        pick = np.concatenate([rng.permutation(N), rng.integers(0, N, n - N)])
+        return PointChoice(((0, N),), pick)
+
+    def _window(self, cache: ChunkCache, key: str, choice: PointChoice,
+                *lead: slice) -> np.ndarray:
+        """Array ``key`` at the chosen points (its axis after the ``lead`` slices)."""
+        ranges, pick = choice.ranges, choice.pick
+        if len(ranges) == 1:
+            block = cache.read(key, *lead, slice(*ranges[0]))
+            return block if pick is None else np.take(block, pick, axis=len(lead))
+        # a wrapped run: both pieces straight into one block, no concatenation
+        n = self.num_points
+        arr = cache.array(key)
+        head = [len(range(*s.indices(d))) for s, d in zip(lead, arr.shape, strict=False)]
+        block = np.empty((*head, n, *arr.shape[len(lead) + 1:]), arr.dtype)
+        whole = (slice(None),) * len(lead)
+        (a0, b0), (a1, b1) = ranges
+        cache.read(key, *lead, slice(a0, b0), out=block[(*whole, slice(0, b0 - a0))])
+        cache.read(key, *lead, slice(a1, b1), out=block[(*whole, slice(b0 - a0, n))])
+        return block
+
+    def _read(self, index: int, choice: PointChoice) -> Observation:
+        """Step 2: the stored arrays of episode ``index`` at the chosen points and frames
+        (wrapped-window reads), the observed points and the frame-0 image."""
+        cache = self._chunks()
+        base = self._base(index)
+        frames, fs = slice(0, self._need), slice(0, self._need, self._stride)
+        tracks = self._window(cache, f"{base}/tracks", choice, frames)[fs]
+        visible = self._window(cache, f"{base}/visible", choice, frames)[fs]
+        cond = cache.read(f"{base}/cond_tracks", frames)[fs]
+        if self.points_from == "depth":
+            uv = self._window(cache, f"{base}/track_uv", choice)
+            d0 = cache.read(f"{base}/depth", slice(0, 1))[0]
+            col = np.rint(uv[:, 0]).astype(np.int64)
+            row = np.rint(uv[:, 1]).astype(np.int64)
+            K = cache.read(f"{base}/K")
+            cam0 = cache.read(f"{base}/cam_to_world", slice(0, 1))[0]
+            points = unproject(uv, d0[row, col], K, cam0).astype(np.float32)
+        else:
+            points = tracks[0]
+        to_world = self._pose(index, cache, base)
+        rgb = cache.read(f"{base}/rgb", slice(0, 1))[0] \
+            if self.image_size or self.sensor else None
+        return Observation(tracks, visible, cond, points, to_world, rgb)
+
+    def _sense(self, index: int, choice: PointChoice, obs: Observation,
+               rng: np.random.Generator) -> Observation:
+        """Step 3, with a sensor only: what a commodity RGB-D camera would have given of
+        frame 0. The observed points [m, world] unprojected from the noisy depth, the
+        noisy image, and the sample's point order ``sel`` (points with lost depth
+        replaced by repeats of measured ones, with their tracks and visibility; all of
+        them kept when the sensor lost every one)."""
         from pz_dataset.observe.sensor import apply_sensor_noise
 
+        cache = self._chunks()
+        base = self._base(index)
+        uv = self._window(cache, f"{base}/track_uv", choice)
         d0 = cache.read(f"{base}/depth", slice(0, 1))[0]
         K = cache.read(f"{base}/K")
         cam0 = cache.read(f"{base}/cam_to_world", slice(0, 1))[0]
-        noisy_rgb, noisy_d = apply_sensor_noise(rgb, d0, K, rng, self.sensor)
+        noisy_rgb, noisy_d = apply_sensor_noise(obs.rgb, d0, K, rng, self.sensor)
         col = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, d0.shape[1] - 1)
         row = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, d0.shape[0] - 1)
         z = noisy_d[row, col]
@@ -515,7 +527,78 @@ class SampleReader:
         elif len(measured) == 0:
             z = d0[row, col]
         points = unproject(uv[sel], z[sel], K, cam0).astype(np.float32)
-        return points, noisy_rgb, sel
+        return replace(obs, tracks=obs.tracks[:, sel], visible=obs.visible[:, sel],
+                       points=points, rgb=noisy_rgb, sel=sel)
+
+    def _frame_map(self, obs: Observation, rng: np.random.Generator) -> FrameMap:
+        """Step 4: the map of stored world positions to the sample's normalized,
+        rotated frame: the normalization (centroid, radius) and the augmentation
+        rotation, as one affine map."""
+        # stored positions are world; the sample's frame is x_f = (x - t) @ Rw
+        Rw, tw = obs.to_world[:3, :3], obs.to_world[:3, 3]
+        world = self.frame == "world"
+        if self.normalize:
+            center, scale = normalization(obs.points)  # the radius is the same in any frame
+            if not world:
+                center = (center - tw) @ Rw
+        else:
+            center, scale = np.zeros(3), 1.0
+        aug = self.augment
+        rot = np.eye(3)
+        if aug is not None and aug.rotation == "z":
+            a = rng.uniform(0, 2 * np.pi)
+            if world:  # about gravity
+                c, s = np.cos(a), np.sin(a)
+                rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            else:  # about the line of sight to the centroid: a roll of the camera
+                sight = center if self.normalize else (
+                    obs.points.mean(axis=0, dtype=np.float64) - tw) @ Rw
+                rot = axis_angle_to_matrix(_unit(sight) * a)
+        elif aug is not None and aug.rotation == "so3":
+            rot = random_rotation(rng)
+        # one affine map x -> x A + b from stored world positions: A = Rw R^T / s and
+        # b = -(t Rw + c) R^T / s (world frame: Rw = I, t = 0)
+        if world:
+            A = (rot.T / scale).astype(np.float32)
+            b = (-center @ rot.T / scale).astype(np.float32)
+        else:
+            A = (Rw @ rot.T / scale).astype(np.float32)
+            b = (-(tw @ Rw + center) @ rot.T / scale).astype(np.float32)
+        return FrameMap(center, scale, rot, A, b)
+
+    def _fill(self, index: int, choice: PointChoice, obs: Observation, fmap: FrameMap,
+              rng: np.random.Generator, *, out: dict[str, np.ndarray]) -> None:
+        """Step 5: every key of ``out`` but the image: positions through the frame map,
+        point and conditioning-track noise, visibility, point indices, small keys."""
+        A, b = fmap.A, fmap.b
+        _affine(obs.tracks, A, b, out=out["tracks"])
+        if self.points_from == "tracks" and self.sensor is None:
+            out["points"][...] = out["tracks"][0]
+        else:
+            _affine(obs.points, A, b, out=out["points"])
+        na = obs.cond.shape[1]
+        cond_out = out["cond_tracks"]
+        cond_out[...] = 0.0
+        _affine(obs.cond, A, b, out=cond_out[:, :na])
+        aug = self.augment
+        if aug is not None and aug.point_noise_std > 0:
+            z = rng.standard_normal((self.num_points, 3), dtype=np.float32)
+            z *= np.float32(aug.point_noise_std)
+            out["points"] += z
+        if aug is not None and aug.cond_noise_std > 0:
+            z = rng.standard_normal(obs.cond.shape, dtype=np.float32)
+            z *= np.float32(aug.cond_noise_std)
+            cond_out[:, :na] += z
+        out["visible"][...] = obs.visible
+        pidx = choice.point_idx()
+        out["point_idx"][...] = pidx if obs.sel is None else pidx[obs.sel]
+        out["cond_mask"][...] = np.arange(MAX_COND_TRACKS) < na
+        out["center"][...] = fmap.center
+        out["scale"][...] = fmap.scale
+        out["rotation"][...] = fmap.rotation
+        out["to_world"][...] = obs.to_world
+        out["category"][...] = CATEGORY_INDEX[self.ds.entries[index].category]
+        out["index"][...] = index
 
     def _pose(self, index: int, cache: ChunkCache, base: str) -> np.ndarray:
         """The 4x4 float64 map of episode ``index``'s sample frame to world [m]."""

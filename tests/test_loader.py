@@ -475,16 +475,29 @@ def test_sample_key_rejects_negative_words():
         sample_key(0, 0, -1, 0)
 
 
-def test_step_clock_names_each_step_and_leaves_the_sample(loader_dir):
-    reader = _ds(loader_dir, augment=AugmentConfig()).reader
+@pytest.mark.parametrize("points_from", ["tracks", "depth"])
+def test_sample_is_its_steps_in_order(loader_dir, points_from):
+    """Each step of SAMPLE_STEPS runs once, in order, and wrapping them from outside (as the
+    perf script does) leaves the sample byte-identical."""
+    from pz_dataset.loader import SAMPLE_STEPS
+
+    reader = _ds(loader_dir, augment=AugmentConfig(), points_from=points_from).reader
     plain = reader.sample(1, 2, 3)
-    steps: list[str] = []
-    reader.step_clock = steps.append
+    called: list[str] = []
+
+    def wrapped(name):
+        step = getattr(reader, name)
+
+        def call(*args, **kwargs):
+            called.append(name)
+            return step(*args, **kwargs)
+        return call
+
+    for name in SAMPLE_STEPS:
+        setattr(reader, name, wrapped(name))
     timed = reader.sample(1, 2, 3)
-    reader.step_clock = None
-    assert steps[0] == "output arrays, sample key, RNG"
-    assert steps[-1] == "image (resize, augmentations, to CHW)"
-    assert len(steps) == len(set(steps)) >= 10
+    assert called == [s for s in SAMPLE_STEPS if s != "_sense"]  # no sensor here
     assert sorted(plain) == sorted(timed)
     for k in plain:
         np.testing.assert_array_equal(plain[k], timed[k], err_msg=k)
+    assert not hasattr(reader, "step_clock")
