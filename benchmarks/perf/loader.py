@@ -166,11 +166,50 @@ def dataloader_rate(path: str, workers: int, augment: bool, batches: int, fast: 
     return rate, peak_children, cpu_ms
 
 
+#: the table's row of each step of ``SampleReader.sample`` (``pz_dataset.loader.SAMPLE_STEPS``)
+STEP_ROWS: dict[str, str] = {
+    "_choose_points": "point choice",
+    "_read": "read tracks, visible, cond_tracks, frame pose, rgb (open, checksum, "
+             "decompress, copy)",
+    "_sense": "sensor noise",
+    "_frame_map": "frame map (normalization, augmentation rotation)",
+    "_fill": "fill (affine map to the frame, point and cond_tracks noise, small keys)",
+    "_image": "image (resize, augmentations, to CHW)",
+}
+
+
+def _time_steps(reader, clock: dict[str, float]) -> None:
+    """Wrap each step method of ``reader`` (on the instance) so that it adds its CPU
+    seconds to ``clock`` under its row's name; :func:`_untime_steps` undoes it."""
+    from pz_dataset.loader import SAMPLE_STEPS
+
+    for name in SAMPLE_STEPS:
+        step, row = getattr(reader, name), STEP_ROWS[name]
+
+        def timed(*args, _step=step, _row=row, **kwargs):
+            t = time.process_time()
+            try:
+                return _step(*args, **kwargs)
+            finally:
+                clock[_row] = clock.get(_row, 0.0) + time.process_time() - t
+        setattr(reader, name, timed)
+
+
+def _untime_steps(reader) -> None:
+    from pz_dataset.loader import SAMPLE_STEPS
+
+    for name in SAMPLE_STEPS:
+        reader.__dict__.pop(name, None)
+
+
 def step_costs(path: str, n: int, repeats: int = 3) -> tuple[list[list[str]], float]:
     """CPU ms per sample of each step of ``SampleReader.sample`` and of the plain
     ``DataLoader``'s per-sample work (tensors, collation), in one process, for the
     issue-21 setting (default augmentations, batch 32): the rows, and the total
-    measured without the step clock. The best of ``repeats`` passes of ``n`` samples."""
+    measured with no step wrapped. The best of ``repeats`` passes of ``n`` samples.
+
+    Each step is timed by wrapping its method on the reader (:func:`_time_steps`);
+    the rest of ``sample`` (output arrays, sample key, RNG) is its time less its steps'."""
     import torch
     from torch.utils.data import default_collate
 
@@ -180,21 +219,16 @@ def step_costs(path: str, n: int, repeats: int = 3) -> tuple[list[list[str]], fl
     ds = PointTrackDataset(path, num_points=2048, num_frames=10, image_size=224,
                            augment=AugmentConfig())
     keys = np.random.default_rng(0).integers(0, len(ds), n).tolist()
+    rest = "output arrays, sample key, RNG"
 
     def run(epoch: int, clock: dict[str, float] | None) -> float:
-        last = [0.0]
-
-        def tick(step: str) -> None:
-            now = time.process_time()
-            assert clock is not None
-            clock[step] = clock.get(step, 0.0) + now - last[0]
-            last[0] = now
-
-        ds.reader.step_clock = tick if clock is not None else None
+        if clock is not None:
+            clock[rest] = 0.0
+            _time_steps(ds.reader, clock)
         batch: list = []
         t0 = time.process_time()
         for draw, i in enumerate(keys):
-            last[0] = time.process_time()
+            s0 = time.process_time()
             arrays = ds.reader.sample(i, epoch, draw)
             a = time.process_time()
             batch.append({k: torch.from_numpy(v) for k, v in arrays.items()})
@@ -203,10 +237,13 @@ def step_costs(path: str, n: int, repeats: int = 3) -> tuple[list[list[str]], fl
                 default_collate(batch)
                 batch = []
             if clock is not None:
+                clock[rest] += a - s0
                 clock["tensors (from_numpy)"] = clock.get("tensors (from_numpy)", 0.0) + b - a
                 clock["collation (default_collate)"] = (
                     clock.get("collation (default_collate)", 0.0) + time.process_time() - b)
-        ds.reader.step_clock = None
+        _untime_steps(ds.reader)
+        if clock is not None:  # the sample's time less its steps'
+            clock[rest] -= sum(clock.get(row, 0.0) for row in STEP_ROWS.values())
         return time.process_time() - t0
 
     run(0, None)
@@ -220,7 +257,7 @@ def step_costs(path: str, n: int, repeats: int = 3) -> tuple[list[list[str]], fl
     assert best is not None
     s = sum(best.values())
     rows = [[name, f"{v / n * 1e3:.3f}", f"{100 * v / s:.0f}%"] for name, v in best.items()]
-    rows.append(["sum (with the step clock)", f"{s / n * 1e3:.3f}", "100%"])
+    rows.append(["sum (with the steps timed)", f"{s / n * 1e3:.3f}", "100%"])
     return rows, total
 
 
@@ -346,9 +383,10 @@ def main() -> None:
                  "calibration ms"], lrows),
         "**Where a sample's CPU time goes** (one process, no workers, default "
         "augmentations, batch 32 through `default_collate`; the steps of "
-        "`SampleReader.sample` timed with `time.process_time` through its `step_clock` "
-        f"hook, best of 3 passes of 1500 samples; {step_total:.3f} ms/sample without the "
-        "clock). In a 2-worker `DataLoader` the collation also writes each batch into "
+        "`SampleReader.sample` (`pz_dataset.loader.SAMPLE_STEPS`) timed with "
+        "`time.process_time` by wrapping each step's method, best of 3 passes of 1500 "
+        f"samples; {step_total:.3f} ms/sample with no step wrapped). In a 2-worker "
+        "`DataLoader` the collation also writes each batch into "
         "fresh shared memory, whose page faults count as the workers' system time, and the "
         "main process maps and frees every batch; the table above has those costs, this "
         "one not:\n\n"
