@@ -30,6 +30,7 @@ from functools import partial
 import numpy as np
 
 from benchmarks.protocol import Scene
+from pz_dataset.geometry import rotation_between
 
 __all__ = ["BASELINES", "AnalyticModel", "make_nearest_track", "make_rigid_fit", "make_static",
            "nearest_track", "rigid_fit", "static"]
@@ -68,23 +69,6 @@ def nearest_track(points: np.ndarray, cond: np.ndarray, *, mode: str = "nearest"
     return p[None] + np.einsum("nk,tkd->tnd", w, disp)
 
 
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation taking unit vector a to unit vector b."""
-    v = np.cross(a, b)
-    s, cos = np.linalg.norm(v), float(np.dot(a, b))
-    if s < 1e-12:
-        if cos > 0:
-            return np.eye(3)
-        # half turn about any axis perpendicular to a
-        axis = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
-        axis /= np.linalg.norm(axis)
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    k = v / s
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    ang = np.arctan2(s, cos)
-    return np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K
-
-
 def _kabsch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     cs, cd = src.mean(axis=0), dst.mean(axis=0)
     H = (src - cs).T @ (dst - cd)
@@ -115,7 +99,7 @@ def rigid_fit(points: np.ndarray, cond: np.ndarray) -> np.ndarray:
             if np.linalg.norm(u0) < 1e-12 or np.linalg.norm(ut) < 1e-12:
                 R = np.eye(3)
             else:
-                R = _rotation_between(u0 / np.linalg.norm(u0), ut / np.linalg.norm(ut))
+                R = rotation_between(u0 / np.linalg.norm(u0), ut / np.linalg.norm(ut))
             m0, mt = 0.5 * (src[a] + src[b]), 0.5 * (c[t, a] + c[t, b])
             tr = mt - R @ m0
         else:

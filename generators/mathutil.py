@@ -1,15 +1,13 @@
-"""Small math the generators share: range draws, smooth paths, rotations.
+"""Small math the generators share: range draws, smooth paths, MJCF number strings.
 
-Quaternions are (w, x, y, z), MuJoCo's and the schema's order (``actuators``);
-Newton's and Warp's transforms take (x, y, z, w), so cloth reorders at its boundary.
+Rotations and quaternions live in :mod:`pz_dataset.geometry`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["fmt_floats", "log_uniform", "matrix_to_quat", "quat_to_matrix", "quat_z_to",
-           "smoothstep", "smoothstep_rate", "uniform"]
+__all__ = ["fmt_floats", "log_uniform", "smoothstep", "smoothstep_rate", "uniform"]
 
 
 def uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
@@ -32,36 +30,6 @@ def smoothstep_rate(s: np.ndarray | float) -> np.ndarray:
     """d smoothstep / ds, 0 outside [0, 1]'s interior."""
     s = np.clip(s, 0.0, 1.0)
     return 6.0 * s * (1.0 - s)
-
-
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of the rotation matrix ``R`` (3, 3), by MuJoCo."""
-    import mujoco  # the simulator of the generators that need it, imported on first use
-
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.asarray(R, dtype=np.float64).ravel())
-    return q
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3) of the quaternion ``q`` (w, x, y, z), by MuJoCo."""
-    import mujoco
-
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, np.asarray(q, dtype=np.float64))
-    return R.reshape(3, 3)
-
-
-def quat_z_to(v: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) turning +z onto the direction of ``v``."""
-    z = np.array([0.0, 0.0, 1.0])
-    v = np.asarray(v, dtype=np.float64) / np.linalg.norm(v)
-    c = float(np.dot(z, v))
-    if c < -0.999999:  # opposite: half a turn about x
-        return np.array([0.0, 1.0, 0.0, 0.0])
-    q = np.array([*np.cross(z, v), 1.0 + c])  # (x, y, z, w), normalized in this order
-    q = q / np.linalg.norm(q)
-    return q[[3, 0, 1, 2]]
 
 
 def fmt_floats(x) -> str:

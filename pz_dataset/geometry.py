@@ -1,4 +1,5 @@
-"""Camera geometry shared by generators, the validator and the loader.
+"""Camera geometry and rotations shared by generators, the validator, the loader, the
+exporters and the models.
 
 Conventions (docs/format.md): OpenCV pinhole camera, x right, y down, z forward;
 pixel centers sit at integer (u, v), so pixel (row i, column j) is (u, v) = (j, i)
@@ -135,3 +136,91 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
     ])
+
+
+# Quaternions. The schema's order is (w, x, y, z) (``actuators``, MuJoCo); Newton, Warp
+# and Foxglove take (x, y, z, w). Each function says its order in its name or docstring.
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of quaternions (..., 4) in (w, x, y, z) order,
+    normalized first, in numpy (batched)."""
+    q = q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def matrix_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion in (x, y, z, w) order, w >= 0, of a rotation matrix (3, 3), in
+    numpy (Foxglove's order)."""
+    R = np.asarray(R, np.float64)
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300))
+        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
+        q[i] = s / 4
+        q[j] = (R[j, i] + R[i, j]) / s
+        q[k] = (R[k, i] + R[i, k]) / s
+    q = np.asarray(q)
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def mujoco_matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of the rotation matrix ``R`` (3, 3), by MuJoCo's
+    ``mju_mat2Quat``: the generators' MJCF and actuator poses depend on its arithmetic bit
+    for bit (MuJoCo, of the ``gen`` extra, is imported on first use)."""
+    import mujoco
+
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.asarray(R, dtype=np.float64).ravel())
+    return q
+
+
+def mujoco_quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of the quaternion ``q`` (w, x, y, z), by MuJoCo's
+    ``mju_quat2Mat`` (the generators' arithmetic; :func:`quat_to_matrix` is the batched
+    numpy one for everything else)."""
+    import mujoco
+
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, np.asarray(q, dtype=np.float64))
+    return R.reshape(3, 3)
+
+
+def quat_z_to(v: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) turning +z onto the direction of ``v`` (3,)."""
+    z = np.array([0.0, 0.0, 1.0])
+    v = np.asarray(v, dtype=np.float64) / np.linalg.norm(v)
+    c = float(np.dot(z, v))
+    if c < -0.999999:  # opposite: half a turn about x
+        return np.array([0.0, 1.0, 0.0, 0.0])
+    q = np.array([*np.cross(z, v), 1.0 + c])  # (x, y, z, w), normalized in this order
+    q = q / np.linalg.norm(q)
+    return q[[3, 0, 1, 2]]
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation matrix (3, 3) taking unit vector ``a`` (3,) to unit vector
+    ``b`` (3,); half a turn about an axis perpendicular to ``a`` when they are opposite."""
+    v = np.cross(a, b)
+    s, cos = np.linalg.norm(v), float(np.dot(a, b))
+    if s < 1e-12:
+        if cos > 0:
+            return np.eye(3)
+        axis = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        axis /= np.linalg.norm(axis)
+        return 2 * np.outer(axis, axis) - np.eye(3)
+    k = v / s
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    ang = np.arctan2(s, cos)
+    return np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K

@@ -24,21 +24,11 @@ import numpy as np
 import torch
 
 from pz_dataset.frames import to_frame
+from pz_dataset.geometry import quat_to_matrix
 from pz_dataset.torch import PointTrackDataset
 from reference_model.model import EEF_DIM
 
-__all__ = ["ActuatorTrackDataset", "action_loss", "eef_features", "quat_to_matrix"]
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4), w x y z."""
-    q = q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
+__all__ = ["ActuatorTrackDataset", "action_loss", "eef_features"]
 
 
 def eef_features(actuators: np.ndarray, center: np.ndarray, scale: float,

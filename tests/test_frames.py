@@ -342,7 +342,8 @@ def test_eef_features_in_the_camera_frame(loader_dir, tmp_path):
     """Post-training end-effector states go through the same frame map as the points:
     an actuator that follows the first conditioning track sits on it, in any frame."""
     from pz_dataset import DatasetWriter, Episode
-    from reference_model.posttrain import ActuatorTrackDataset, quat_to_matrix
+    from pz_dataset.geometry import quat_to_matrix
+    from reference_model.posttrain import ActuatorTrackDataset
 
     out = tmp_path / "act"
     with DatasetWriter(str(out)) as w:

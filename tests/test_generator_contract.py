@@ -13,18 +13,9 @@ from generators.cli_options import add_generator_options
 from generators.contract import BatchGenerator, GeneratorConfig, SheetVariants, Simulated
 from generators.episodes import Made, make_episode, make_episodes
 from generators.gates import PartMovesGate, PartSeenGate
-from generators.mathutil import (
-    log_uniform,
-    matrix_to_quat,
-    quat_to_matrix,
-    quat_z_to,
-    smoothstep,
-    smoothstep_rate,
-    uniform,
-)
+from generators.mathutil import log_uniform, smoothstep, smoothstep_rate, uniform
 from generators.mix import PAPER_PARTS
 from generators.registry import GENERATORS, Rejected, get_generator
-from pz_dataset.geometry import random_rotation
 from pz_dataset.loader import PAPER_MIX_WEIGHTS
 from tests.conftest import small_config
 
@@ -118,16 +109,6 @@ def test_part_gates_reject_a_hidden_or_still_part_and_report_figures():
 
 def test_math_helpers():
     rng = np.random.default_rng(0)
-    for _ in range(20):
-        R = random_rotation(rng)
-        q = matrix_to_quat(R)
-        assert abs(np.linalg.norm(q) - 1) < 1e-12
-        np.testing.assert_allclose(quat_to_matrix(q), R, atol=1e-12)
-        v = rng.normal(size=3)
-        turned = quat_to_matrix(quat_z_to(v)) @ np.array([0.0, 0.0, 1.0])
-        np.testing.assert_allclose(turned, v / np.linalg.norm(v), atol=1e-12)
-    np.testing.assert_allclose(quat_to_matrix(quat_z_to(np.array([0, 0, -2.0]))) @ [0, 0, 1],
-                               [0, 0, -1], atol=1e-12)
     np.testing.assert_array_equal(smoothstep(np.array([-1.0, 0.0, 0.5, 1.0, 2.0])),
                                   [0.0, 0.0, 0.5, 1.0, 1.0])
     np.testing.assert_array_equal(smoothstep_rate(np.array([0.0, 0.5, 1.0])), [0.0, 1.5, 0.0])

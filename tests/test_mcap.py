@@ -13,6 +13,7 @@ import pz_dataset
 from pz_dataset.cli import main as pz
 from pz_dataset.convert import convert
 from pz_dataset.episode import Episode
+from pz_dataset.geometry import quat_to_matrix
 from pz_dataset.io import mcap_episodes
 from pz_dataset.io.mcap_episodes import (
     ARRAY_TOPIC,
@@ -20,7 +21,6 @@ from pz_dataset.io.mcap_episodes import (
     VIEW_TOPICS,
     McapDataset,
     point_cloud_layout,
-    quaternion_xyzw,
     write_episode_mcap,
 )
 from pz_dataset.validate import validate_dataset
@@ -151,7 +151,7 @@ def test_foxglove_topics_decode_to_the_episode(dataset_dir, tmp_path):
         (x,) = tf.transforms
         assert (x.parent_frame_id, x.child_frame_id) == ("world", "camera")
         q = np.array([x.rotation.w, x.rotation.x, x.rotation.y, x.rotation.z])
-        np.testing.assert_allclose(_rotation(q), ep.cam_to_world[t, :3, :3], atol=1e-6)
+        np.testing.assert_allclose(quat_to_matrix(q), ep.cam_to_world[t, :3, :3], atol=1e-6)
         np.testing.assert_allclose([x.translation.x, x.translation.y, x.translation.z],
                                    ep.cam_to_world[t, :3, 3], atol=1e-6)
     for t, (_, update) in enumerate(seen["/conditioning"]):
@@ -163,25 +163,6 @@ def test_foxglove_topics_decode_to_the_episode(dataset_dir, tmp_path):
         cube = update.entities[-1].cubes[0]
         np.testing.assert_allclose([cube.pose.position.x, cube.pose.position.y,
                                     cube.pose.position.z], ep.actuators[t, 0, :3], atol=1e-6)
-
-
-def _rotation(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
-def test_quaternion_of_rotations():
-    rng = np.random.default_rng(0)
-    mats = [np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])]
-    for _ in range(200):
-        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-        mats.append(q * np.sign(np.linalg.det(q)))
-    for R in mats:
-        x, y, z, w = quaternion_xyzw(R)
-        np.testing.assert_allclose(_rotation(np.array([w, x, y, z])), R, atol=1e-9)
-        assert w >= 0
 
 
 def test_viewing_topics_are_optional_and_writes_are_atomic(dataset_dir, tmp_path,

@@ -14,7 +14,7 @@ import pz_dataset  # noqa: E402
 from pz_dataset import cli  # noqa: E402
 from pz_dataset.episode import Episode, canonical_json  # noqa: E402
 from pz_dataset.export import usd  # noqa: E402
-from pz_dataset.geometry import project  # noqa: E402
+from pz_dataset.geometry import project, quat_to_matrix  # noqa: E402
 from pz_dataset.io.layout import TMP_PREFIX  # noqa: E402
 
 
@@ -52,15 +52,6 @@ def _moving_episode(ep: Episode, num_actuators: int = 2) -> Episode:
     act[..., 7] = np.linspace(0, 1, T)[:, None]
     arrays.update(cam_to_world=c2w, actuators=act)
     return Episode.from_arrays(ep.meta, **arrays)
-
-
-def _quat_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix (column vectors) of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def _project_usd(stage: Usd.Stage, points: np.ndarray, time: float) -> np.ndarray:
@@ -202,7 +193,7 @@ def test_moving_camera_and_actuators(ep):
         for t in range(T):
             m = np.array(xf.ComputeLocalToWorldTransform(t))
             np.testing.assert_allclose(m[3, :3], act[t, g, :3], atol=1e-6)
-            np.testing.assert_allclose(m[:3, :3].T, _quat_matrix(act[t, g, 3:7]), atol=1e-5)
+            np.testing.assert_allclose(m[:3, :3].T, quat_to_matrix(act[t, g, 3:7]), atol=1e-5)
             assert closure.Get(t) == pytest.approx(act[t, g, 7])
 
 

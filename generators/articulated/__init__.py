@@ -32,7 +32,7 @@ from generators.contract import GeneratorConfig, Simulated
 from generators.episodes import EpisodeGenerator
 from generators.gates import PartMovesGate, PartSeenGate
 from generators.mathutil import fmt_floats as _fmt
-from generators.mathutil import matrix_to_quat, smoothstep
+from generators.mathutil import smoothstep
 from pz_dataset.config import (
     Fraction,
     NonNegative,
@@ -40,6 +40,7 @@ from pz_dataset.config import (
     PositiveRange,
     Probability,
 )
+from pz_dataset.geometry import mujoco_matrix_to_quat as matrix_to_quat
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.camera import CameraConfig
 from pz_dataset.observe.observer import Rejected

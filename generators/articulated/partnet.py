@@ -24,8 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from generators.articulated.spec import ArticulatedSpec, PartSpec
-from generators.mathutil import matrix_to_quat, quat_to_matrix
 from generators.rigid.shapes import planar_uv
+from pz_dataset.geometry import mujoco_matrix_to_quat as matrix_to_quat
+from pz_dataset.geometry import mujoco_quat_to_matrix as quat_to_matrix
 
 
 def find_objects(root: str | Path) -> list[Path]:

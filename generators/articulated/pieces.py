@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from generators.mathutil import fmt_floats as _fmt
-from generators.mathutil import quat_to_matrix, quat_z_to
+from pz_dataset.geometry import mujoco_quat_to_matrix as quat_to_matrix
+from pz_dataset.geometry import quat_z_to
 
 __all__ = ["KINDS", "Piece", "arc", "box", "capsule", "cylinder", "frustum", "hull",
            "mjcf_geoms", "part_mesh", "ring", "rounded_box", "sphere", "tube"]

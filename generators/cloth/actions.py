@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from generators.mathutil import quat_z_to, smoothstep, smoothstep_rate
+from generators.mathutil import smoothstep, smoothstep_rate
+from pz_dataset.geometry import quat_z_to
 
 ACTIONS = ("fold", "lift", "drop", "push")
 GRASP_MODES = ("corner", "edge", "keypoint", "random")

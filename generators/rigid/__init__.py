@@ -16,7 +16,7 @@ import numpy as np
 from generators.common import floor_object
 from generators.contract import GeneratorConfig, Simulated
 from generators.episodes import EpisodeGenerator
-from generators.mathutil import matrix_to_quat, uniform
+from generators.mathutil import uniform
 from generators.rigid.shapes import FAMILIES, load_user_meshes, make_shape, user_shape
 from generators.rigid.sim import Body
 from generators.rigid.sim import simulate as simulate_bodies
@@ -28,6 +28,7 @@ from pz_dataset.config import (
     PositiveRange,
     Probability,
 )
+from pz_dataset.geometry import mujoco_matrix_to_quat as matrix_to_quat
 from pz_dataset.geometry import random_rotation
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.observer import Rejected

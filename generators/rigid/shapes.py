@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from generators.mathutil import quat_z_to
 from generators.meshes import box
+from pz_dataset.geometry import quat_z_to
 
 FAMILIES = ("box", "cylinder", "capsule", "ellipsoid", "hull", "superquadric", "compound")
 MESH_SUFFIXES = (".obj", ".stl", ".glb", ".gltf", ".ply", ".off")

@@ -41,6 +41,7 @@ import numpy as np
 
 from pz_dataset.episode import Episode, canonical_json
 from pz_dataset.files import atomic_path
+from pz_dataset.geometry import matrix_to_quat_xyzw
 from pz_dataset.io.errors import ShardError
 from pz_dataset.io.layout import INFO_FILE, TMP_PREFIX, Location
 from pz_dataset.io.manifest import DIMENSIONS, ManifestEntry
@@ -96,26 +97,6 @@ def _npy(a: np.ndarray) -> bytes:
 
 def _frame_ns(t: int, fps: float) -> int:
     return int(round(t * 1e9 / fps))
-
-
-def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a rotation matrix (3, 3), w >= 0."""
-    R = np.asarray(R, np.float64)
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300))
-        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
-        q[i] = s / 4
-        q[j] = (R[j, i] + R[i, j]) / s
-        q[k] = (R[k, i] + R[i, k]) / s
-    q = np.asarray(q)
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
 
 
 def point_cloud_layout() -> np.dtype:
@@ -188,7 +169,7 @@ def _viewing_topics(ctx: Any, ep: Episode) -> None:
                                        K=K.ravel().tolist(), R=np.eye(3).ravel().tolist(),
                                        P=P.ravel().tolist()), log_time=ns)
         pose = np.asarray(ep.cam_to_world[t], np.float64)
-        q = quaternion_xyzw(pose[:3, :3])
+        q = matrix_to_quat_xyzw(pose[:3, :3])
         tf.log(fm.FrameTransforms(transforms=[fm.FrameTransform(
             timestamp=stamp, parent_frame_id="world", child_frame_id="camera",
             translation=fm.Vector3(x=pose[0, 3], y=pose[1, 3], z=pose[2, 3]),
