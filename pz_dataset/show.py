@@ -51,6 +51,7 @@ import numpy as np
 from pz_dataset.episode import Episode
 from pz_dataset.files import atomic_path
 from pz_dataset.geometry import project
+from pz_dataset.palette import instance_color, instance_colors
 from pz_dataset.untrusted import path_inside
 
 log = logging.getLogger(__name__)
@@ -68,7 +69,6 @@ __all__ = [
     "contact_sheet",
     "depth_colors",
     "depth_range",
-    "instance_colors",
     "project",
     "select_frames",
     "select_tracks",
@@ -108,11 +108,6 @@ _SHIFT = 4  # fractional bits of OpenCV drawing coordinates (1/16 px)
 _NEAR_Z = 1e-3  # points closer to the camera plane than this [m] are not drawn
 _TARGET_PX = 256  # small images are upscaled until their longer side reaches this
 _PAD = 6
-# Instance palette: id 0 (background, support) is black, id k >= 1 takes entry (k - 1) % 12.
-_PALETTE = np.array([
-    (230, 159, 0), (86, 180, 233), (0, 158, 115), (240, 228, 66), (0, 114, 178),
-    (213, 94, 0), (204, 121, 167), (120, 190, 70), (160, 110, 60), (150, 150, 230),
-    (250, 190, 150), (70, 70, 160)], dtype=np.uint8)
 _CMAPS = {"time": cv2.COLORMAP_VIRIDIS, "displacement": cv2.COLORMAP_TURBO,
           "depth": cv2.COLORMAP_INFERNO}
 
@@ -284,21 +279,6 @@ def depth_colors(depth: np.ndarray, near: float, far: float) -> np.ndarray:
     idx = np.round(np.clip(frac, 0.0, 1.0) * 255).astype(np.uint8)
     out = _lut("depth")[idx]
     out[~valid] = NO_DEPTH
-    return out
-
-
-def instance_colors(instance: np.ndarray) -> np.ndarray:
-    """Instance mask in a fixed palette: 0 black, id k >= 1 a fixed color per k.
-
-    Args:
-        instance: instance ids, shape (H, W) uint16.
-
-    Returns:
-        RGB image, shape (H, W, 3) uint8.
-    """
-    ids = np.asarray(instance).astype(np.int64)
-    out = _PALETTE[(ids - 1) % len(_PALETTE)]
-    out[ids == 0] = 0
     return out
 
 
@@ -637,12 +617,12 @@ def _depth_cell(img, lay, i, depth_t, t, near, far) -> None:
 
 
 def _instance_cell(img, lay, i, instance_t, t) -> None:
-    y, x = _place(img, lay, i, _upscale(instance_colors(instance_t), lay.scale))
+    y, x = _place(img, lay, i, _upscale(instance_colors(instance_t, background=0), lay.scale))
     fs = lay.font_scale
     ids = [int(k) for k in np.unique(instance_t) if k > 0]
     items = [("text", f"instance {t}:")]
     for k in ids[:12]:
-        items += [("line", tuple(int(c) for c in _PALETTE[(k - 1) % len(_PALETTE)]), 14),
+        items += [("line", instance_color(k), 14),
                   ("text", str(k))]
     if len(ids) > 12:
         items.append(("text", "..."))

@@ -23,6 +23,7 @@ from pz_dataset.io.mcap_episodes import (
     point_cloud_layout,
     write_episode_mcap,
 )
+from pz_dataset.palette import instance_colors
 from pz_dataset.validate import validate_dataset
 
 
@@ -134,6 +135,8 @@ def test_foxglove_topics_decode_to_the_episode(dataset_dir, tmp_path):
                                       ep.tracks[t])
         np.testing.assert_array_equal(pts["visible"].astype(bool), ep.visible[t])
         np.testing.assert_array_equal(pts["instance"], ep.point_instance)
+        np.testing.assert_array_equal(np.stack([pts["red"], pts["green"], pts["blue"]], -1),
+                                      instance_colors(ep.point_instance))  # the shared palette
         np.testing.assert_allclose(pts["displacement"],
                                    np.linalg.norm(ep.tracks[t] - ep.tracks[0], axis=-1),
                                    atol=1e-6)

@@ -15,8 +15,8 @@ import pytest
 
 from pz_dataset.cli import main as pz
 from pz_dataset.episode import Episode
-from pz_dataset.io.mcap_episodes import instance_colors
 from pz_dataset.io.reader import open_dataset
+from pz_dataset.palette import instance_colors
 
 rerun = pytest.importorskip("rerun", reason="the rerun extra (rerun-sdk) is not installed")
 from rerun.chunk import RrdReader  # noqa: E402

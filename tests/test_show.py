@@ -12,6 +12,7 @@ import pz_dataset
 from pz_dataset import Episode, show
 from pz_dataset.cli import main
 from pz_dataset.geometry import look_at
+from pz_dataset.palette import instance_colors
 from pz_dataset.show import HIGHLIGHT, NO_DEPTH
 
 
@@ -68,7 +69,8 @@ def test_sheet_shape_follows_frames_and_layout(ep, frames, shown):
     # the last two cells are frame 0's depth and instance panels
     near, far = show.depth_range(ep.depth[0], ep.instance[0])
     depth = np.kron(show.depth_colors(ep.depth[0], near, far), np.ones((4, 4, 1), np.uint8))
-    inst = np.kron(show.instance_colors(ep.instance[0]), np.ones((4, 4, 1), np.uint8))
+    # the shared palette, background black
+    inst = np.kron(instance_colors(ep.instance[0], background=0), np.ones((4, 4, 1), np.uint8))
     np.testing.assert_array_equal(_tile(img, lay, shown), depth)
     np.testing.assert_array_equal(_tile(img, lay, shown + 1), inst)
 

@@ -16,6 +16,7 @@ from pz_dataset.episode import Episode, canonical_json  # noqa: E402
 from pz_dataset.export import usd  # noqa: E402
 from pz_dataset.geometry import project, quat_to_matrix  # noqa: E402
 from pz_dataset.io.layout import TMP_PREFIX  # noqa: E402
+from pz_dataset.palette import instance_colors  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -247,6 +248,9 @@ def test_color_by(ep):
     for k in np.unique(ep.point_instance):
         assert len(np.unique(inst[ep.point_instance == k], axis=0)) == 1
     assert len(np.unique(inst, axis=0)) == len(np.unique(ep.point_instance))
+    srgb = instance_colors(ep.point_instance) / 255.0  # the shared palette, linearized
+    linear = np.where(srgb <= 0.04045, srgb / 12.92, ((srgb + 0.055) / 1.055) ** 2.4)
+    np.testing.assert_allclose(inst, linear, rtol=1e-6)
 
     disp = colors(color_by=usd.ColorBy.DISPLACEMENT)
     moved = np.linalg.norm(ep.tracks - ep.tracks[:1], axis=2).max(axis=0)

@@ -54,7 +54,7 @@ import numpy as np
 
 from pz_dataset.episode import Episode
 from pz_dataset.files import atomic_path
-from pz_dataset.io.mcap_episodes import instance_colors
+from pz_dataset.palette import instance_colors
 from pz_dataset.untrusted import path_inside
 
 __all__ = ["APPLICATION_ID", "DEFAULT_MAX_TRACKS", "ENTITIES", "FRAME_TIMELINE", "SUFFIX",
@@ -100,7 +100,7 @@ ACTUATOR_HALF_SIZE_M = 0.015
 class ColorBy(StrEnum):
     """Colors of the tracked points and their trails."""
 
-    INSTANCE = "instance"  # a fixed palette by point_instance (the MCAP export's)
+    INSTANCE = "instance"  # pz_dataset.palette by point_instance
     RGB = "rgb"            # the frame-0 pixel color at track_uv
 
 

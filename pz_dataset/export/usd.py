@@ -62,6 +62,7 @@ except ImportError as exc:  # usd-core is an optional extra
 
 from pz_dataset.episode import Episode, canonical_json
 from pz_dataset.files import TMP_PREFIX, atomic_path
+from pz_dataset.palette import instance_colors
 from pz_dataset.schema import FORMAT_VERSION
 from pz_dataset.untrusted import path_inside
 from pz_dataset.version import __version__
@@ -94,11 +95,6 @@ FALLBACK_WIDTH_M = 0.005
 #: Near clipping distance of the camera [m] (USD's fallback, 1 unit, would clip at 1 m).
 NEAR_CLIP_M = 0.01
 
-# Instance palette, sRGB in [0, 1]: instance k gets entry (k - 1) mod 10.
-_INSTANCE_SRGB = np.array([
-    [0.90, 0.37, 0.00], [0.00, 0.45, 0.70], [0.00, 0.62, 0.45], [0.94, 0.89, 0.26],
-    [0.80, 0.47, 0.65], [0.34, 0.71, 0.91], [0.84, 0.15, 0.16], [0.55, 0.34, 0.29],
-    [0.50, 0.50, 0.50], [0.58, 0.40, 0.74]])
 # Displacement ramp, sRGB anchors from no motion (first) to the largest motion (last).
 _RAMP_SRGB = np.array([[0.17, 0.19, 0.55], [0.10, 0.58, 0.62], [0.96, 0.84, 0.22],
                        [0.86, 0.20, 0.12]])
@@ -109,7 +105,7 @@ _ACTUATOR_SRGB = (0.15, 0.15, 0.15)
 class ColorBy(StrEnum):
     """What ``displayColor`` of ``/World/Points`` shows."""
 
-    INSTANCE = "instance"          # a fixed palette by point_instance
+    INSTANCE = "instance"          # pz_dataset.palette by point_instance
     DISPLACEMENT = "displacement"  # largest distance from the frame-0 position, blue -> red
     RGB = "rgb"                    # the frame-0 pixel color at track_uv
 
@@ -315,7 +311,7 @@ def _define_points(stage: Usd.Stage, episode: Episode, tracks: np.ndarray, width
     displacement = np.linalg.norm(tracks - tracks[:1], axis=2).max(axis=0)  # (N,) m
     point_instance = np.asarray(episode.point_instance)
     if color_by is ColorBy.INSTANCE:
-        srgb = _INSTANCE_SRGB[(point_instance.astype(np.int64) - 1) % len(_INSTANCE_SRGB)]
+        srgb = instance_colors(point_instance) / 255.0  # pz_dataset.palette
     elif color_by is ColorBy.DISPLACEMENT:
         top = float(displacement.max())
         srgb = _ramp(displacement / top if top > 0 else np.zeros(N))

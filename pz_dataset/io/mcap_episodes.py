@@ -47,6 +47,7 @@ from pz_dataset.io.layout import INFO_FILE, TMP_PREFIX, Location
 from pz_dataset.io.manifest import DIMENSIONS, ManifestEntry
 from pz_dataset.io.metadata import DatasetInfo, check_format_version
 from pz_dataset.io.view import DatasetView
+from pz_dataset.palette import instance_color, instance_colors
 from pz_dataset.schema import EPISODE_FIELDS, FIELD_NAMES, FIELDS, FORMAT_VERSION
 from pz_dataset.untrusted import InvalidName, check_shard_name, load_json
 
@@ -71,10 +72,6 @@ VIEW_TOPICS = ("/camera/rgb", "/camera/depth", "/camera/instance", "/camera/cali
                "/tracks", "/conditioning")
 #: arrays stored one message per frame (their first axis is T)
 PER_FRAME = tuple(f.name for f in EPISODE_FIELDS if f.shape and f.shape[0] == "T")
-_PALETTE = np.array([[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200],
-                     [245, 130, 48], [145, 30, 180], [70, 240, 240], [240, 50, 230],
-                     [210, 245, 60], [250, 190, 212], [0, 128, 128], [220, 190, 255]],
-                    np.uint8)
 
 
 class McapEpisodeError(ShardError):
@@ -106,14 +103,6 @@ def point_cloud_layout() -> np.dtype:
                      "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "u1", "u1", "u1", "u1",
                                  "u1"],
                      "offsets": [0, 4, 8, 12, 16, 18, 19, 20, 21, 22], "itemsize": 24})
-
-
-def instance_colors(instance: np.ndarray) -> np.ndarray:
-    """RGB (..., 3) uint8 of instance ids from a fixed palette (0 is grey)."""
-    inst = np.asarray(instance).astype(np.int64)
-    out = _PALETTE[(inst - 1) % len(_PALETTE)]
-    out[inst == 0] = 128
-    return out
 
 
 def _viewing_topics(ctx: Any, ep: Episode) -> None:
@@ -186,7 +175,7 @@ def _viewing_topics(ctx: Any, ep: Episode) -> None:
                                 data=pts.tobytes()), log_time=ns)
         entities = []
         for j in range(cond.shape[1]):
-            c = _PALETTE[j % len(_PALETTE)] / 255.0
+            c = [v / 255.0 for v in instance_color(j + 1)]
             color = fm.Color(r=c[0], g=c[1], b=c[2], a=1.0)
             line = [fm.Point3(x=p[0], y=p[1], z=p[2]) for p in cond[: t + 1, j].tolist()]
             now = cond[t, j].tolist()
