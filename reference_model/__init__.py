@@ -20,8 +20,7 @@ from reference_model.config import (
     TrainConfig,
     resolve_model_config,
 )
-from reference_model.model import Context, PointZero, count_parameters
+from reference_model.model import Context, PointZero
 
 __all__ = ["SIZES", "Context", "DataConfig", "ModelConfig", "ObjectiveConfig", "OptimConfig",
-           "PointZero", "PostTrainConfig", "TrainConfig", "count_parameters",
-           "resolve_model_config"]
+           "PointZero", "PostTrainConfig", "TrainConfig", "resolve_model_config"]

@@ -36,8 +36,8 @@ import torch
 from benchmarks.protocol import Scene
 from pz_dataset.loader import MAX_COND_TRACKS, InputMap
 from pz_train.entries import ENTRY_CONFIG_ENV, entry_config
+from pz_train.trainer import count_parameters
 from reference_model.build import model_from_checkpoint
-from reference_model.model import count_parameters
 from reference_model.objectives import sample, trajectory_from_output
 
 log = logging.getLogger(__name__)

@@ -32,7 +32,7 @@ from reference_model.config import ModelConfig, resolve_model_config
 from reference_model.layers import MLP, Block, TimestepEmbedder, init_weights
 from reference_model.vision import VisualTokenizer
 
-__all__ = ["EEF_DIM", "ActionHead", "CondTokenizer", "Context", "PointZero", "count_parameters"]
+__all__ = ["EEF_DIM", "ActionHead", "CondTokenizer", "Context", "PointZero"]
 
 #: end-effector state per gripper and frame: position (3), rotation as the first two
 #: columns of its matrix (6), closure (1)
@@ -210,8 +210,3 @@ class PointZero(nn.Module):
                                   ctx.mask], dim=1)
             result["action"] = self.action(memory, mask)  # (B, F, N_a, 10)
         return result
-
-
-def count_parameters(module: nn.Module, *, trainable_only: bool = False) -> int:
-    """Number of parameters (optionally only those with requires_grad)."""
-    return sum(p.numel() for p in module.parameters() if p.requires_grad or not trainable_only)

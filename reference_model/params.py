@@ -17,8 +17,9 @@ from pathlib import Path
 
 import torch
 
+from pz_train.trainer import count_parameters
 from reference_model.config import ModelConfig, resolve_model_config
-from reference_model.model import PointZero, count_parameters
+from reference_model.model import PointZero
 
 __all__ = ["config_table", "parameter_breakdown", "parameter_table"]
 

@@ -50,8 +50,9 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from pz_dataset.files import write_text_atomic
+from pz_train.trainer import count_parameters
 from reference_model.config import SIZES, ModelConfig, ObjectiveConfig
-from reference_model.model import PointZero, count_parameters
+from reference_model.model import PointZero
 from reference_model.objectives import sample, training_loss
 
 __all__ = ["measure", "synthetic_batch", "table"]
