@@ -35,8 +35,8 @@ __all__ = ["DISTRIBUTION", "DISTRIBUTION_TOLERANCE", "FRACTION", "NON_NEGATIVE",
            "POSITIVE", "PROBABILITY", "ConfigError", "Fraction", "FractionRange", "NonNegative",
            "NonNegativeInt", "NonNegativeRange", "Positive", "PositiveInt", "PositiveRange",
            "Probability", "ProbabilityRange", "Range", "Rule", "at_least", "between",
-           "check_values", "config_diff", "describe", "did_you_mean", "from_dict", "keys_in",
-           "load_config", "load_config_data", "read_config_file", "to_dict"]
+           "check_values", "config_diff", "deep_merge", "describe", "did_you_mean", "from_dict",
+           "keys_in", "load_config", "load_config_data", "read_config_file", "to_dict"]
 
 
 class ConfigError(ValueError):
@@ -283,7 +283,7 @@ def load_config_data(*, file: str | Path | None = None, overrides: list[str] | N
     """
     data: dict[str, Any] = dict(base or {})
     if file is not None:
-        _deep_update(data, read_config_file(file))
+        deep_merge(data, read_config_file(file))
     for item in overrides or []:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}: expected key=value")
@@ -445,12 +445,16 @@ def _check_finite(value: Any, where: str) -> None:
             raise ConfigError(f"config file {where}: {v} is not a finite number")
 
 
-def _deep_update(dst: dict[str, Any], src: dict[str, Any]) -> None:
+def deep_merge(dst: dict[str, Any], src: dict[str, Any]) -> dict[str, Any]:
+    """Merge ``src`` into ``dst`` in place, key by key: a table in both merges recursively,
+    any other value of ``src`` replaces ``dst``'s; returns ``dst``. The one config merge
+    (config files onto defaults, test overrides onto small configs)."""
     for k, v in src.items():
         if isinstance(v, dict) and isinstance(dst.get(k), dict):
-            _deep_update(dst[k], v)
+            deep_merge(dst[k], v)
         else:
             dst[k] = v
+    return dst
 
 
 def _join(where: str, key: str) -> str:

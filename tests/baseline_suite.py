@@ -30,7 +30,7 @@ from baselines.rollout import ParticleDynamics, StepInput, predict_dense, rollou
 from baselines.task import BaselineTask
 from benchmarks.harness import run_model
 from benchmarks.protocol import Scene, get_model
-from pz_dataset.config import from_dict
+from pz_dataset.config import deep_merge, from_dict
 from pz_dataset.io.reader import open_dataset
 from pz_train.entries import checkpoint_env
 from pz_train.task import StepContext, model_from_checkpoint
@@ -94,12 +94,7 @@ class BaselineSuite:
             "data": {"split": "all", "num_points": 64, "num_workers": 0},
             "steps": 2, "batch_size": 2, "checkpoint_every": 100, "log_every": 1,
             "resume": None, "tensorboard": False, "optim": {"lr": 1e-3, "warmup_steps": 1}}
-        for k, v in kw.items():
-            if isinstance(v, dict):
-                base.setdefault(k, {}).update(v)
-            else:
-                base[k] = v
-        return from_dict(self.task.config_cls, base)
+        return from_dict(self.task.config_cls, deep_merge(base, kw))
 
     def model(self, seed: int = 0) -> ParticleDynamics:
         torch.manual_seed(seed)

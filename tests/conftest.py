@@ -20,7 +20,7 @@ import pytest
 
 from generators.runner import generate_dataset
 from generators.test_scene import GENERATOR, TestSceneConfig
-from pz_dataset.config import from_dict
+from pz_dataset.config import deep_merge, from_dict
 
 #: A small, fast test-scene config (real rendering, tiny images).
 SMALL = {"num_frames": 6,
@@ -30,16 +30,7 @@ SMALL = {"num_frames": 6,
 def small_config(**overrides) -> TestSceneConfig:
     """SMALL with overrides; nested sections (``observer``) merge key by key."""
     data = json.loads(json.dumps(SMALL))
-    _merge(data, overrides)
-    return from_dict(TestSceneConfig, data)
-
-
-def _merge(dst: dict, src: dict) -> None:
-    for k, v in src.items():
-        if isinstance(v, dict) and isinstance(dst.get(k), dict):
-            _merge(dst[k], v)
-        else:
-            dst[k] = v
+    return from_dict(TestSceneConfig, deep_merge(data, overrides))
 
 
 def camera(**kw) -> dict:

@@ -13,7 +13,7 @@ from generators.registry import get_generator
 from generators.runner import generate_dataset
 from generators.test_scene import GENERATOR, TestSceneConfig
 from pz_dataset.cli import main as pz
-from pz_dataset.config import ConfigError, from_dict, load_config, read_config_file
+from pz_dataset.config import ConfigError, deep_merge, from_dict, load_config, read_config_file
 from tests.conftest import SMALL, make_dataset, small_config
 
 #: the small test-scene config of tests/conftest.py, as ``--set`` arguments
@@ -347,3 +347,13 @@ def test_the_python_api_refuses_counts_below_one_too(dataset_dir):
     assert len(select_entries(ds, "all", limit=2)[1]) == 2
     with pytest.raises(ValueError, match="num_points must be >= 1"):
         make_split_file(ds, split="all", num_points=0)
+
+
+def test_deep_merge_merges_tables_and_replaces_the_rest():
+    dst = {"a": 1, "t": {"x": 1, "u": {"p": 1, "q": 2}}, "s": {"k": 1}, "n": None}
+    src = {"a": 2, "t": {"u": {"q": 3}, "y": 4}, "s": 5, "n": {"m": 1}, "new": {"z": 0}}
+    out = deep_merge(dst, src)
+    assert out is dst
+    assert dst == {"a": 2, "t": {"x": 1, "u": {"p": 1, "q": 3}, "y": 4}, "s": 5,
+                   "n": {"m": 1}, "new": {"z": 0}}
+    assert deep_merge({"t": {"x": 1}}, {"t": {}}) == {"t": {"x": 1}}

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from benchmarks.harness import run_model
-from pz_dataset.config import from_dict
+from pz_dataset.config import deep_merge, from_dict
 from pz_dataset.io.reader import open_dataset
 from reference_model import ModelConfig, ObjectiveConfig, PointZero, TrainConfig
 from reference_model.build import model_from_checkpoint
@@ -275,12 +275,7 @@ def train_config(data, out, **kw) -> TrainConfig:
             "data": {"path": str(data), "split": "all", "num_points": 64, "num_workers": 0},
             "steps": 3, "batch_size": 2, "checkpoint_every": 100, "log_every": 1,
             "resume": None, "tensorboard": False, "optim": {"lr": 1e-3, "warmup_steps": 1}}
-    for k, v in kw.items():
-        if isinstance(v, dict):
-            base.setdefault(k, {}).update(v)
-        else:
-            base[k] = v
-    return from_dict(TrainConfig, base)
+    return from_dict(TrainConfig, deep_merge(base, kw))
 
 
 def pz_train(argv: list[str]) -> int:
