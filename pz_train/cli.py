@@ -6,8 +6,8 @@
 
 The config's ``task`` key (default ``pointzero``) says which model it trains
 (:func:`pz_train.task.load_run_config`). ``register(subparsers)`` is the
-``pz.commands`` entry point; ``python -m pz_train.cli`` (or ``python -m
-reference_model.cli``) runs the same command without ``pz`` (for torchrun).
+``pz.commands`` entry point; ``python -m pz_train.cli`` runs the same command
+without ``pz`` (for torchrun).
 """
 
 from __future__ import annotations

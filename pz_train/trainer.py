@@ -15,8 +15,8 @@ world_size-th draw from the k-th. A resumed run therefore sees the same batches,
 and with its noise generator and optimizer restored, the same next-step loss.
 
 Multi-GPU: ``torchrun --nproc_per_node 8 -m pz_train.cli --config ...`` (or
-``pz train``; ``-m reference_model.cli`` is the same command); with WORLD_SIZE
-> 1 the process group starts from the environment (NCCL on GPUs, gloo on CPUs).
+``pz train``, the same command); with WORLD_SIZE > 1 the process group starts from the
+environment (NCCL on GPUs, gloo on CPUs).
 """
 
 from __future__ import annotations

@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     from benchmarks.protocol import get_model
     from benchmarks.tables import markdown_table
     from pz_dataset.io.reader import open_dataset
-    from reference_model.cli import main as train_main
+    from pz_train.cli import main as train_main
     from reference_model.entry import PointZeroEntry
 
     out = Path(args.out)

@@ -26,7 +26,7 @@ def test_torchrun_two_processes(loader_dir, tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get(
         "PYTHONPATH", "")]), "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([torchrun, "--standalone", "--nproc_per_node", "2", "-m",
-                           "reference_model.cli", "--config", str(cfg), "--data",
+                           "pz_train.cli", "--config", str(cfg), "--data",
                            str(loader_dir), "--out", str(tmp_path / "run"), "--no-progress"],
                           capture_output=True, text=True, env=env, timeout=240, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]

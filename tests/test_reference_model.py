@@ -14,14 +14,14 @@ import torch
 from benchmarks.harness import run_model
 from pz_dataset.config import deep_merge, from_dict
 from pz_dataset.io.reader import open_dataset
-from reference_model import ModelConfig, ObjectiveConfig, PointZero, TrainConfig
-from reference_model.build import model_from_checkpoint
-from reference_model.checkpoint import (
+from pz_train.checkpoint import (
     flatten_optimizer_state,
     load_checkpoint,
     resolve_checkpoint,
     unflatten_optimizer_state,
 )
+from reference_model import ModelConfig, ObjectiveConfig, PointZero, TrainConfig
+from reference_model.build import model_from_checkpoint
 from reference_model.config import MAX_COND_TRACKS, resolve_model_config
 from reference_model.lora import apply_lora, lora_parameters, lora_trainable, merge_lora
 from reference_model.objectives import (
@@ -280,7 +280,7 @@ def train_config(data, out, **kw) -> TrainConfig:
 
 def pz_train(argv: list[str]) -> int:
     """``pz train ...`` through the subcommand this package registers."""
-    from reference_model.cli import register
+    from pz_train.cli import register
 
     parser = argparse.ArgumentParser(prog="pz")
     register(parser.add_subparsers(dest="command"))
