@@ -21,7 +21,7 @@ from generators.articulated.sampling import ArticulatedObject, sample_object
 from generators.common import floor_object
 from generators.contract import Simulated
 from generators.episodes import EpisodeGenerator
-from generators.mathutil import matrix_to_quat
+from pz_dataset.geometry import mujoco_matrix_to_quat
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.camera import CameraConfig
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
@@ -60,7 +60,7 @@ def gripper_track(obj: ArticulatedObject, kin: Kinematics) -> tuple[int, np.ndar
     act = np.zeros((len(kin.poses), 1, 8))
     for t, P in enumerate(kin.poses[:, part]):
         act[t, 0, :3] = P[:3, :3] @ handle + P[:3, 3]
-        act[t, 0, 3:7] = matrix_to_quat(P[:3, :3])
+        act[t, 0, 3:7] = mujoco_matrix_to_quat(P[:3, :3])
         act[t, 0, 7] = 1.0
     return part, act
 

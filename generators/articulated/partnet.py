@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from generators.articulated.spec import ArticulatedSpec, PartSpec
-from generators.mathutil import matrix_to_quat, quat_to_matrix
 from generators.rigid.shapes import planar_uv
+from pz_dataset.geometry import mujoco_matrix_to_quat, mujoco_quat_to_matrix
 
 
 def find_objects(root: str | Path) -> list[Path]:
@@ -150,7 +150,8 @@ def load_partnet(folder: str | Path, *, up: str = "y") -> ArticulatedSpec:
             far = mesh[0][np.argmax(np.linalg.norm(mesh[0], axis=1))]
             parts.append(PartSpec(name, [], "slide" if kind == "prismatic" else "hinge",
                                   anchor, axis / np.linalg.norm(axis), rng, far,
-                                  parent=part_name, quat=matrix_to_quat(O[:3, :3]), mesh=mesh))
+                                  parent=part_name, quat=mujoco_matrix_to_quat(O[:3, :3]),
+                                  mesh=mesh))
 
     attach(roots[0], base, np.eye(4), "base")
     if not parts:
@@ -170,7 +171,7 @@ def load_partnet(folder: str | Path, *, up: str = "y") -> ArticulatedSpec:
             p.range = (p.range[0] * s, p.range[1] * s)
         if p.parent == "base":
             p.joint_pos = (up_R @ p.joint_pos + shift) * s
-            p.quat = matrix_to_quat(up_R @ quat_to_matrix(p.quat))
+            p.quat = mujoco_matrix_to_quat(up_R @ mujoco_quat_to_matrix(p.quat))
         else:
             p.joint_pos = p.joint_pos * s
     bm = ((bm[0] @ up_R.T + shift) * s, bm[1], bm[2])

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from generators.mathutil import fmt_floats as _fmt
-from generators.mathutil import quat_to_matrix, quat_z_to
+from pz_dataset.geometry import mujoco_quat_to_matrix, quat_z_to
 
 __all__ = ["KINDS", "Piece", "arc", "box", "capsule", "cylinder", "frustum", "hull",
            "mjcf_geoms", "part_mesh", "ring", "rounded_box", "sphere", "tube"]
@@ -63,7 +63,7 @@ class Piece:
 
     @property
     def rotation(self) -> np.ndarray:
-        return quat_to_matrix(np.asarray(self.quat, dtype=np.float64))
+        return mujoco_quat_to_matrix(np.asarray(self.quat, dtype=np.float64))
 
     def mesh(self) -> tuple[np.ndarray, np.ndarray]:
         """Triangles of the piece in the part frame: vertices (V, 3) [m], faces (F, 3)."""
@@ -204,7 +204,7 @@ def rounded_box(half, center, radius: float) -> Piece:
 def frustum(r0: float, r1: float, p0, p1, sections: int = 24) -> Piece:
     """A truncated cone from radius ``r0`` at ``p0`` to ``r1`` at ``p1`` (a cone when one is ~0)."""
     p0, p1 = np.asarray(p0, dtype=np.float64), np.asarray(p1, dtype=np.float64)
-    R = quat_to_matrix(np.asarray(_axis_quat(p1 - p0)))
+    R = mujoco_quat_to_matrix(np.asarray(_axis_quat(p1 - p0)))
     a = np.linspace(0, 2 * np.pi, sections, endpoint=False)
     c = np.stack([np.cos(a), np.sin(a), 0 * a], 1)
     ring0 = p0 + max(r0, 1e-4) * c @ R.T

@@ -7,10 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from generators.mathutil import matrix_to_quat, uniform
+from generators.mathutil import uniform
 from generators.rigid.config import RigidConfig
 from generators.rigid.shapes import RigidShape, load_user_meshes, make_shape, user_shape
-from pz_dataset.geometry import random_rotation
+from pz_dataset.geometry import mujoco_matrix_to_quat, random_rotation
 
 __all__ = ["Body", "RigidWorld", "sample_bodies", "sample_world"]
 
@@ -71,7 +71,7 @@ def _sample_body(config: RigidConfig, user: list, placed: list[Body],
                         uniform(rng, config.throw_up_mps)])
         axis = rng.standard_normal(3)
         omega = axis / np.linalg.norm(axis) * uniform(rng, config.spin_radps)
-    q = matrix_to_quat(R)
+    q = mujoco_matrix_to_quat(R)
     return Body(shape, pos, q, vel, omega, uniform(rng, config.density),
                 uniform(rng, config.friction), uniform(rng, config.damping_ratio))
 

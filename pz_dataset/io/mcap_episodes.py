@@ -41,11 +41,13 @@ import numpy as np
 
 from pz_dataset.episode import Episode, canonical_json
 from pz_dataset.files import atomic_path
+from pz_dataset.geometry import matrix_to_quat_xyzw
 from pz_dataset.io.errors import ShardError
 from pz_dataset.io.layout import INFO_FILE, TMP_PREFIX, Location
 from pz_dataset.io.manifest import DIMENSIONS, ManifestEntry
 from pz_dataset.io.metadata import DatasetInfo, check_format_version
 from pz_dataset.io.view import DatasetView
+from pz_dataset.palette import instance_color, instance_colors
 from pz_dataset.schema import EPISODE_FIELDS, FIELD_NAMES, FIELDS, FORMAT_VERSION
 from pz_dataset.untrusted import InvalidName, check_shard_name, load_json
 
@@ -70,10 +72,6 @@ VIEW_TOPICS = ("/camera/rgb", "/camera/depth", "/camera/instance", "/camera/cali
                "/tracks", "/conditioning")
 #: arrays stored one message per frame (their first axis is T)
 PER_FRAME = tuple(f.name for f in EPISODE_FIELDS if f.shape and f.shape[0] == "T")
-_PALETTE = np.array([[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200],
-                     [245, 130, 48], [145, 30, 180], [70, 240, 240], [240, 50, 230],
-                     [210, 245, 60], [250, 190, 212], [0, 128, 128], [220, 190, 255]],
-                    np.uint8)
 
 
 class McapEpisodeError(ShardError):
@@ -98,26 +96,6 @@ def _frame_ns(t: int, fps: float) -> int:
     return int(round(t * 1e9 / fps))
 
 
-def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a rotation matrix (3, 3), w >= 0."""
-    R = np.asarray(R, np.float64)
-    tr = np.trace(R)
-    if tr > 0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, s / 4]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300))
-        q = [0.0, 0.0, 0.0, (R[k, j] - R[j, k]) / s]
-        q[i] = s / 4
-        q[j] = (R[j, i] + R[i, j]) / s
-        q[k] = (R[k, i] + R[i, k]) / s
-    q = np.asarray(q)
-    q /= np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
 def point_cloud_layout() -> np.dtype:
     """The packed element layout of ``/tracks`` messages (24 bytes per point)."""
     return np.dtype({"names": ["x", "y", "z", "displacement", "instance", "visible", "red",
@@ -125,14 +103,6 @@ def point_cloud_layout() -> np.dtype:
                      "formats": ["<f4", "<f4", "<f4", "<f4", "<u2", "u1", "u1", "u1", "u1",
                                  "u1"],
                      "offsets": [0, 4, 8, 12, 16, 18, 19, 20, 21, 22], "itemsize": 24})
-
-
-def instance_colors(instance: np.ndarray) -> np.ndarray:
-    """RGB (..., 3) uint8 of instance ids from a fixed palette (0 is grey)."""
-    inst = np.asarray(instance).astype(np.int64)
-    out = _PALETTE[(inst - 1) % len(_PALETTE)]
-    out[inst == 0] = 128
-    return out
 
 
 def _viewing_topics(ctx: Any, ep: Episode) -> None:
@@ -188,7 +158,7 @@ def _viewing_topics(ctx: Any, ep: Episode) -> None:
                                        K=K.ravel().tolist(), R=np.eye(3).ravel().tolist(),
                                        P=P.ravel().tolist()), log_time=ns)
         pose = np.asarray(ep.cam_to_world[t], np.float64)
-        q = quaternion_xyzw(pose[:3, :3])
+        q = matrix_to_quat_xyzw(pose[:3, :3])
         tf.log(fm.FrameTransforms(transforms=[fm.FrameTransform(
             timestamp=stamp, parent_frame_id="world", child_frame_id="camera",
             translation=fm.Vector3(x=pose[0, 3], y=pose[1, 3], z=pose[2, 3]),
@@ -205,7 +175,7 @@ def _viewing_topics(ctx: Any, ep: Episode) -> None:
                                 data=pts.tobytes()), log_time=ns)
         entities = []
         for j in range(cond.shape[1]):
-            c = _PALETTE[j % len(_PALETTE)] / 255.0
+            c = [v / 255.0 for v in instance_color(j + 1)]
             color = fm.Color(r=c[0], g=c[1], b=c[2], a=1.0)
             line = [fm.Point3(x=p[0], y=p[1], z=p[2]) for p in cond[: t + 1, j].tolist()]
             now = cond[t, j].tolist()
