@@ -1,4 +1,4 @@
-"""Session fixtures: small real datasets made by the test-scene generator."""
+"""Session fixtures: small real datasets, made by :mod:`tests.factories`."""
 
 from __future__ import annotations
 
@@ -12,37 +12,12 @@ import platform
 if platform.machine().lower() in ("x86_64", "amd64"):
     os.environ.setdefault("OPENBLAS_CORETYPE", "Haswell")
 
-import json
 import shutil
 from pathlib import Path
 
 import pytest
 
-from generators.runner import generate_dataset
-from generators.test_scene import GENERATOR, TestSceneConfig
-from pz_dataset.config import deep_merge, from_dict
-
-#: A small, fast test-scene config (real rendering, tiny images).
-SMALL = {"num_frames": 6,
-         "observer": {"camera": {"height": 48, "width": 64}, "gates": {"min_points": 50}}}
-
-
-def small_config(**overrides) -> TestSceneConfig:
-    """SMALL with overrides; nested sections (``observer``) merge key by key."""
-    data = json.loads(json.dumps(SMALL))
-    return from_dict(TestSceneConfig, deep_merge(data, overrides))
-
-
-def camera(**kw) -> dict:
-    """Observer overrides for the camera section."""
-    return {"observer": {"camera": kw}}
-
-
-def make_dataset(path: Path, *, num_episodes: int = 6, seed: int = 0,
-                 episodes_per_shard: int = 3, **config) -> Path:
-    generate_dataset(GENERATOR, small_config(**config), str(path), num_episodes=num_episodes,
-                     seed=seed, episodes_per_shard=episodes_per_shard, progress=False)
-    return path
+from tests.factories import LOADER_DATASET, make_dataset
 
 
 @pytest.fixture(scope="session")
@@ -57,12 +32,6 @@ def dataset_copy(dataset_dir, tmp_path) -> Path:
     dst = tmp_path / "data"
     shutil.copytree(dataset_dir, dst)
     return dst
-
-
-#: make_dataset's arguments for :func:`loader_dir` (tests/loader_checksums.py makes it too)
-LOADER_DATASET = dict(num_episodes=5, seed=3, num_frames=10, size_m=[0.35, 0.45],
-                      observer={"camera": {"height": 64, "width": 64, "distance_m": [0.8, 1.0]},
-                                "gates": {"min_points": 300}})
 
 
 @pytest.fixture(scope="session")

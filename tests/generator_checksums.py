@@ -141,7 +141,7 @@ def _make(gen: Any, config: Any, seeds: list[int], ids: list[str],
 
 def record_all(only: list[str] | None = None) -> dict[str, Any]:
     """Digests of every case, or of the cases named in ``only``."""
-    from tests.partnet_fixture import write_partnet_fixture
+    from tests.factories import write_partnet_fixture
 
     names = {c.name for c in CASES}
     unknown = sorted(set(only or ()) - names)

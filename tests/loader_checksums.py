@@ -76,7 +76,7 @@ def main() -> None:
     parser.add_argument("--record", action="store_true",
                         help=f"write {DATA_FILE.relative_to(Path.cwd())}")
     args = parser.parse_args()
-    from tests.conftest import LOADER_DATASET, make_dataset
+    from tests.factories import LOADER_DATASET, make_dataset
 
     with tempfile.TemporaryDirectory() as tmp:
         path = str(make_dataset(Path(tmp) / "data", **LOADER_DATASET))

@@ -14,9 +14,9 @@ from generators.runner import generate_dataset
 from generators.test_scene import GENERATOR, TestSceneConfig
 from pz_dataset.cli import main as pz
 from pz_dataset.config import ConfigError, deep_merge, from_dict, load_config, read_config_file
-from tests.conftest import SMALL, make_dataset, small_config
+from tests.factories import SMALL, make_dataset, small_config
 
-#: the small test-scene config of tests/conftest.py, as ``--set`` arguments
+#: the small test-scene config of tests/factories.py, as ``--set`` arguments
 SMALL_SETS = [a for k, v in (("num_frames", 6), ("observer.camera.height", 48),
                              ("observer.camera.width", 64),
                              ("observer.gates.min_points", 50))

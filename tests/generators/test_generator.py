@@ -10,7 +10,7 @@ from generators.runner import derive_seed
 from generators.test_scene import GENERATOR, TestSceneConfig
 from pz_dataset.config import ConfigError, load_config
 from pz_dataset.geometry import project, unproject
-from tests.conftest import small_config
+from tests.factories import small_config
 
 
 @pytest.fixture(scope="module")

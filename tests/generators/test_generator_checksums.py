@@ -7,8 +7,8 @@ import json
 
 import pytest
 
+from tests.factories import write_partnet_fixture
 from tests.generator_checksums import CASES, DATA_FILE, Case, run_case
-from tests.partnet_fixture import write_partnet_fixture
 
 RECORDED = json.loads(DATA_FILE.read_text())
 

@@ -17,7 +17,7 @@ from generators.mathutil import log_uniform, smoothstep, smoothstep_rate, unifor
 from generators.mix import PAPER_PARTS
 from generators.registry import GENERATORS, Rejected, get_generator
 from pz_dataset.loader import PAPER_MIX_WEIGHTS
-from tests.conftest import small_config
+from tests.factories import small_config
 
 
 @pytest.mark.parametrize("name", sorted(GENERATORS))

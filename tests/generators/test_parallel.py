@@ -21,7 +21,7 @@ from pz_dataset.config import to_dict
 from pz_dataset.io.metadata import DatasetFormatError, fingerprint
 from pz_dataset.io.writer import DatasetWriter, ShardWriter
 from pz_dataset.validate import validate_dataset
-from tests.conftest import SMALL, small_config
+from tests.factories import SMALL, small_config
 
 N = 8
 

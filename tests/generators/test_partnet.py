@@ -1,5 +1,5 @@
 """PartNet-Mobility loading, on a fixture in the dataset's folder layout
-(tests/partnet_fixture.py)."""
+(tests/factories.py)."""
 
 import numpy as np
 import pytest
@@ -9,7 +9,7 @@ from generators.articulated.partnet import find_objects, load_partnet
 from generators.registry import Rejected
 from pz_dataset.config import from_dict
 from pz_dataset.validate import check_episode
-from tests.partnet_fixture import write_partnet_fixture
+from tests.factories import write_partnet_fixture
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +75,7 @@ def test_broken_partnet_folder_says_what_is_wrong(partnet_root, tmp_path):
 
 @pytest.fixture(scope="module")
 def nonconvex_root(tmp_path_factory):
-    from tests.partnet_fixture import write_partnet_nonconvex_fixture
+    from tests.factories import write_partnet_nonconvex_fixture
 
     return write_partnet_nonconvex_fixture(tmp_path_factory.mktemp("partnet-nc"))
 
@@ -96,7 +96,7 @@ def _rpy(r: float, p: float, y: float) -> np.ndarray:
 def test_links_with_several_nonconvex_meshes_load_whole(nonconvex_root):
     import trimesh
 
-    from tests.partnet_fixture import NONCONVEX_LINKS
+    from tests.factories import NONCONVEX_LINKS
 
     spec = load_partnet(nonconvex_root / "7310", up="z")
     parts = {p.name: p for p in spec.parts}

@@ -17,7 +17,7 @@ from generators.test_scene import GENERATOR, TestSceneConfig
 from pz_dataset.cli import _EXTRA_OF, install_hint
 from pz_dataset.cli import main as pz
 from pz_dataset.config import ConfigError, load_config
-from tests.conftest import small_config
+from tests.factories import small_config
 
 ROOT = Path(__file__).resolve().parents[2]
 

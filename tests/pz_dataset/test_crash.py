@@ -8,7 +8,7 @@ import time
 
 import pz_dataset
 from pz_dataset.validate import validate_dataset
-from tests.conftest import make_dataset
+from tests.factories import make_dataset
 
 ARGS = ["--set", "observer.camera.height=64", "--set", "observer.camera.width=64",
         "--set", "num_frames=6", "--set", "observer.gates.min_points=50",

@@ -25,7 +25,7 @@ from pz_dataset.io import stats as feature_stats
 from pz_dataset.io.metadata import fingerprint
 from pz_dataset.io.writer import DatasetWriter
 from pz_dataset.validate import validate_dataset
-from tests.conftest import SMALL, small_config
+from tests.factories import SMALL, small_config
 
 N = 8
 #: a gate that rejects about a third of the first attempts (so rejections are counted)

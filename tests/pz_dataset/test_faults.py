@@ -177,7 +177,7 @@ def test_disk_full_in_two_workers_is_counted(tmp_path, monkeypatch):
     calls failed is exactly what the next run makes."""
     from generators.runner import generate_dataset
     from generators.test_scene import GENERATOR
-    from tests.conftest import small_config
+    from tests.factories import small_config
 
     n = 8
     ref = tmp_path / "ref"

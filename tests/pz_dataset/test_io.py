@@ -8,13 +8,13 @@ import zarr
 import pz_dataset
 from pz_dataset import DatasetWriter, FormatVersionError, ShardError
 from pz_dataset.schema import FIELD_NAMES
-from tests.conftest import make_dataset
+from tests.factories import make_dataset
 
 
 def test_round_trip_equals_generated(dataset_dir):
     from generators.runner import derive_seed
     from generators.test_scene import GENERATOR
-    from tests.conftest import small_config
+    from tests.factories import small_config
 
     ds = pz_dataset.open(dataset_dir)
     assert len(ds) == 6

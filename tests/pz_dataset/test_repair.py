@@ -16,7 +16,7 @@ from pz_dataset.io import writer as writer_mod
 from pz_dataset.io.metadata import fingerprint
 from pz_dataset.io.writer import ShardWriter
 from pz_dataset.validate import validate_dataset
-from tests.conftest import make_dataset, small_config
+from tests.factories import make_dataset, small_config
 
 
 def _ids(path) -> list[str]:

@@ -1,9 +1,48 @@
-"""A PartNet-Mobility object written in the dataset's folder layout (tests only)."""
+"""The one factory of test inputs: small real datasets and PartNet-Mobility objects.
+
+Every test that needs a dataset makes it here (``make_dataset``, ``small_config``, the
+session fixtures of ``tests/conftest.py`` call them) with the test-scene generator: real
+rendering, tiny images. ``write_partnet_fixture`` and ``write_partnet_nonconvex_fixture``
+write PartNet-Mobility objects in the dataset's folder layout.
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+
+from generators.runner import generate_dataset
+from generators.test_scene import GENERATOR, TestSceneConfig
+from pz_dataset.config import deep_merge, from_dict
+
+#: A small, fast test-scene config (real rendering, tiny images).
+SMALL = {"num_frames": 6,
+         "observer": {"camera": {"height": 48, "width": 64}, "gates": {"min_points": 50}}}
+
+
+def small_config(**overrides) -> TestSceneConfig:
+    """SMALL with overrides; nested sections (``observer``) merge key by key."""
+    data = json.loads(json.dumps(SMALL))
+    return from_dict(TestSceneConfig, deep_merge(data, overrides))
+
+
+def camera(**kw) -> dict:
+    """Observer overrides for the camera section."""
+    return {"observer": {"camera": kw}}
+
+
+def make_dataset(path: Path, *, num_episodes: int = 6, seed: int = 0,
+                 episodes_per_shard: int = 3, **config) -> Path:
+    generate_dataset(GENERATOR, small_config(**config), str(path), num_episodes=num_episodes,
+                     seed=seed, episodes_per_shard=episodes_per_shard, progress=False)
+    return path
+
+
+#: make_dataset's arguments for :func:`loader_dir` (the loader checksum recorder makes it too)
+LOADER_DATASET = dict(num_episodes=5, seed=3, num_frames=10, size_m=[0.35, 0.45],
+                      observer={"camera": {"height": 64, "width": 64, "distance_m": [0.8, 1.0]},
+                                "gates": {"min_points": 300}})
+
 
 URDF = """<?xml version="1.0"?>
 <robot name="fixture">
