@@ -65,27 +65,28 @@ test: install
 lint: install
 	$(BIN)/ruff check .
 
-# Refresh the schema tables in docs/format.md from pz_dataset/schema.py.
+# Refresh the tables that docs/format.md, reference_model.md and generators.md embed from the
+# code (the writers are in tools/docs).
 docs: install
-	$(BIN)/python -m pz_dataset.schema --write docs/format.md
-	$(BIN)/python -m reference_model.params --write docs/reference_model.md
-	$(BIN)/python -m generators.docs docs/generators.md --write
+	$(BIN)/python -m tools.docs.format --write docs/format.md
+	$(BIN)/python -m tools.docs.reference_model --write docs/reference_model.md
+	$(BIN)/python -m tools.docs.generators docs/generators.md --write
 
 # Measure and rewrite docs/performance.md (minutes; not part of the tests).
 perf: install
-	$(BIN)/python -m benchmarks.perf.compression
-	$(BIN)/python -m benchmarks.perf.loader
-	$(BIN)/python -m benchmarks.perf.cli
+	$(BIN)/python -m tools.perf.compression
+	$(BIN)/python -m tools.perf.loader
+	$(BIN)/python -m tools.perf.cli
 
 # On a GPU machine: training and sampling throughput of the reference model.
 perf-gpu: install
-	$(BIN)/python -m reference_model.perf_gpu --out perf_gpu.json
+	$(BIN)/python -m tools.perf.reference_gpu --out reference_gpu.json
 
 # The kit a bare GPU machine takes (docs/gpu.md): wheels it lacks and the short run's data,
 # into .gpukit/ (ignored; about 6 minutes on 2 cores, resumable), then its travel-size check.
 gpu-kit: install
-	$(BIN)/python -m benchmarks.perf.gpu.kit build
-	$(BIN)/python -m benchmarks.perf.gpu.kit check
+	$(BIN)/python -m tools.gpu.kit build
+	$(BIN)/python -m tools.gpu.kit check
 
 # The first learned leaderboard (docs/leaderboard.md): data, a pinned held-out split, PointZero
 # and the four learned baselines trained for LEADERBOARD_STEPS steps each, every entry scored.
@@ -93,7 +94,7 @@ gpu-kit: install
 LEADERBOARD_STEPS ?= 1000
 leaderboard: install
 	@echo "make leaderboard: two to three hours on 2 cores; progress below; resumable"
-	$(BIN)/python -m baselines.leaderboard --steps $(LEADERBOARD_STEPS) --write-doc
+	$(BIN)/python -m tools.leaderboard_run --steps $(LEADERBOARD_STEPS) --write-doc
 
 clean:
 	rm -rf $(VENV) $(DEMO) .pytest_cache .ruff_cache *.egg-info

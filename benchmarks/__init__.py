@@ -6,6 +6,6 @@ Modules, lowest first: ``errors`` (``MetricInputError``), ``emd`` and ``emd_torc
 files), ``protocol`` (the model protocol; entries come from the ``pointzero.models``
 entry points), ``harness`` (``pz bench run``), ``untrusted`` and ``submission``
 (predictions files), ``tables`` and ``leaderboard``, ``cli`` (``pz bench``). Each
-imports only modules before it and ``pz_dataset``; ``perf`` holds the performance
-scripts.
+imports only modules before it and ``pz_dataset``. The performance scripts are
+tooling, in ``tools/perf`` outside the package.
 """

@@ -278,7 +278,7 @@ class SampleReader:
         self._scratch: tuple[np.ndarray, np.ndarray] | None = None
         #: episode index -> its frame-0 ``to_world`` pose, read once per process
         self._poses: dict[int, np.ndarray] = {}
-        #: for benchmarks (benchmarks/perf/loader.py): called with a step's name at the
+        #: for benchmarks (tools/perf/loader.py): called with a step's name at the
         #: end of each step of :meth:`sample`, or None
         self.step_clock: Callable[[str], None] | None = None
 

@@ -2,8 +2,8 @@
 
 The writer, the reader, the validator, the loader and ``docs/format.md`` all derive
 from :data:`EPISODE_FIELDS`; the list of fields is written here and nowhere else.
-Run ``python -m pz_dataset.schema`` to print the Markdown table that
-``docs/format.md`` embeds (a test checks the two agree).
+``python -m tools.docs.format`` prints the Markdown table that ``docs/format.md``
+embeds (:func:`markdown_table`; a test checks the two agree).
 
 Shapes use symbolic dimensions:
 
@@ -20,8 +20,6 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
-
-from pz_dataset.files import write_text_atomic
 
 #: Version of the on-disk episode format. The major number changes when a reader
 #: of the previous major version could not read the data correctly; the minor number
@@ -252,24 +250,3 @@ def markdown_table() -> str:
     for key, meaning in META_KEYS.items():
         lines.append(f"| `{key}` | {meaning} |")
     return "\n".join(lines) + "\n"
-
-
-def write_docs(path: str) -> None:
-    """Replace the schema tables between the markers of a Markdown file."""
-    begin, end = "<!-- schema:begin -->\n", "<!-- schema:end -->"
-    with open(path) as f:
-        text = f.read()
-    if begin not in text or end not in text:
-        raise SystemExit(f"{path}: no {begin.strip()} ... {end} markers")
-    head, rest = text.split(begin, 1)
-    tail = rest.split(end, 1)[1]
-    write_text_atomic(path, head + begin + markdown_table() + end + tail)
-
-
-if __name__ == "__main__":
-    import sys
-
-    if len(sys.argv) == 3 and sys.argv[1] == "--write":
-        write_docs(sys.argv[2])
-    else:
-        print(markdown_table(), end="")

@@ -68,7 +68,7 @@ def dataset_copy(dataset_dir, tmp_path) -> Path:
     return dst
 
 
-#: make_dataset's arguments for :func:`loader_dir` (tests/loader_checksums.py makes it too)
+#: make_dataset's arguments for :func:`loader_dir` (tools/checksums/loader.py makes it too)
 LOADER_DATASET = dict(num_episodes=5, seed=3, num_frames=10, size_m=[0.35, 0.45],
                       observer={"camera": {"height": 64, "width": 64, "distance_m": [0.8, 1.0]},
                                 "gates": {"min_points": 300}})

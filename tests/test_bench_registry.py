@@ -120,7 +120,7 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_benchmarks_and_pz_dataset_import_nothing_above_them():
-    for path in (ROOT / "benchmarks").glob("*.py"):  # benchmarks/perf is tooling
+    for path in (ROOT / "benchmarks").rglob("*.py"):
         bad = {m for m in _imports(path) if m.split(".")[0] in ("baselines", "reference_model",
                                                                 "generators", "pz_train")}
         assert not bad, f"{path.name} imports {bad}"

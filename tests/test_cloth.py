@@ -127,8 +127,8 @@ def test_vbd_self_contact_caps_the_speed_per_substep():
 def test_a_leaning_towel_collapses_faster_than_a_rigid_plank():
     """A 0.4 m towel standing on the table, tilted 10 degrees, is limp: its top comes down
     faster than a rigid plank pivoting about its foot would (the default solver with
-    self-contact; benchmarks/perf/cloth_collapse.py measures the times)."""
-    from benchmarks.perf.cloth_collapse import plank_times, standing_towel
+    self-contact; tools/perf/cloth_collapse.py measures the times)."""
+    from tools.perf.cloth_collapse import plank_times, standing_towel
 
     g, v = standing_towel(120)
     s = SimSettings()

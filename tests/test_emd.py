@@ -118,7 +118,7 @@ def _far_pairs(n):
     """Structured clouds moved far (the benchmark's weak-entry case): an ellipsoid
     surface rotated and translated by 20-50 cm, and a sheet folded over its middle
     and lifted."""
-    from benchmarks.perf.emd_gpu import clouds
+    from tools.perf.emd_gpu import clouds
 
     rng = np.random.default_rng(n)
     x, y = clouds("far", n, rng)

@@ -239,7 +239,7 @@ def _torch_row_min(orig):
 def test_far_pairs_are_certified_against_scipy(n):
     """Structured clouds moved far as a whole (what ``static`` and weak entries are
     scored on), batched with a close pair: every problem certified, none stalls."""
-    from benchmarks.perf.emd_gpu import clouds
+    from tools.perf.emd_gpu import clouds
 
     rng = np.random.default_rng(30 + n)
     pairs = [clouds("far", n, rng) for _ in range(3)] + [clouds("close", n, rng)]

@@ -30,7 +30,7 @@ import json, sys
 import numpy as np, torch
 from scipy.optimize import linear_sum_assignment
 import benchmarks.emd_torch as et
-from benchmarks.perf.emd_gpu import clouds
+from tools.perf.emd_gpu import clouds
 
 assert et._interpreting() and et.triton_available("cpu")
 rng = np.random.default_rng(5)

@@ -132,20 +132,3 @@ def test_resume_refuses_a_different_config(tmp_path):
     r = generate_dataset(GENERATOR, small_config(fps=5.0), out, num_episodes=1, seed=1,
                          progress=False)
     assert r.written == 1
-
-
-def test_the_config_tables_of_the_docs_are_fresh():
-    """docs/generators.md documents every config key of every generator, with its default:
-    its tables are what `python -m generators.docs --write` makes from the config classes."""
-    from pathlib import Path
-
-    from generators.docs import main, update_doc
-
-    doc = Path(__file__).resolve().parents[1] / "docs" / "generators.md"
-    assert main([str(doc), "--check"]) == 0, \
-        "run: python -m generators.docs docs/generators.md --write"
-    with pytest.raises(ValueError, match="config:rigid"):
-        update_doc("no markers here", {"rigid": "| key |"})
-    text = "a\n<!-- config:x:begin -->\nold\n<!-- config:x:end -->\nb"
-    want = "a\n<!-- config:x:begin -->\nnew\n<!-- config:x:end -->\nb"
-    assert update_doc(text, {"x": "new"}) == want

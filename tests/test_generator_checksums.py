@@ -1,5 +1,5 @@
 """Every generator makes, for fixed seeds, the episodes recorded in
-tests/data/generator_checksums.json (see tests/generator_checksums.py)."""
+tests/data/generator_checksums.json (see tools/checksums/generators.py)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from tests.generator_checksums import CASES, DATA_FILE, Case, run_case
 from tests.partnet_fixture import write_partnet_fixture
+from tools.checksums.generators import CASES, DATA_FILE, Case, run_case
 
 RECORDED = json.loads(DATA_FILE.read_text())
 

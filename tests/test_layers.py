@@ -1,25 +1,29 @@
 """The import layers of docs/architecture.md, checked on the source (no import runs).
 
-Every ``import`` and ``from ... import`` statement of the project's packages is
-read with ``ast``, at module top and inside functions alike (an import inside a
-function is still a dependency; it only hides a cycle from Python). Two rules:
+Every ``import`` and ``from ... import`` statement of the project's packages and of
+``tools/`` is read with ``ast``, at module top and inside functions alike (an import
+inside a function is still a dependency; it only hides a cycle from Python). Three rules:
 
 1. **No upward import.** A package imports only the packages below it:
    ``pz_dataset`` nothing of ours; ``generators`` and ``benchmarks`` only
    ``pz_dataset`` (never each other); ``pz_train`` ``pz_dataset`` and
    ``benchmarks``; ``baselines`` and ``reference_model`` everything below them,
-   not each other. Tooling that measures the packages above it
-   (``benchmarks.perf``) is outside the layers.
+   not each other. No library package imports ``tools`` (the measurement and
+   orchestration scripts, which may import any package).
 2. **No cycle between modules**: the graph of explicit module imports has no
    strongly connected component larger than one module.
+3. **The wheel is the library**: pyproject's package list finds the library packages
+   and neither ``tools`` nor ``tests``; every declared package-data pattern matches a file.
 """
 from __future__ import annotations
 
 import ast
+import tomllib
 from collections import defaultdict
 from pathlib import Path
 
 import pytest
+import setuptools
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,8 +36,8 @@ ALLOWED: dict[str, set[str]] = {
     "baselines": {"pz_dataset", "benchmarks", "pz_train"},
     "reference_model": {"pz_dataset", "benchmarks", "pz_train"},
 }
-#: modules outside the layers: tools that measure or drive the packages above them
-TOOLING = ("benchmarks.perf",)
+#: the top-level tooling package: outside the layers, imports anything, never imported by them
+TOOLS = "tools"
 
 
 def _module_name(path: Path) -> str:
@@ -45,7 +49,7 @@ def _module_name(path: Path) -> str:
 
 def project_modules() -> dict[str, Path]:
     mods = {}
-    for pkg in ALLOWED:
+    for pkg in (*ALLOWED, TOOLS):
         for p in sorted((ROOT / pkg).rglob("*.py")):
             if "__pycache__" not in p.parts:
                 mods[_module_name(p)] = p
@@ -111,9 +115,9 @@ def _top(module: str) -> str:
 def upward_imports(graph: dict[str, list[tuple[str, int]]]) -> list[str]:
     bad = []
     for m, deps in graph.items():
-        if m.startswith(TOOLING):
-            continue
         pkg = _top(m)
+        if pkg == TOOLS:
+            continue
         for d, line in deps:
             if _top(d) != pkg and _top(d) not in ALLOWED[pkg]:
                 bad.append(f"{m}:{line} imports {d} ({pkg} may import "
@@ -165,7 +169,8 @@ def graph():
 
 
 def test_the_graph_sees_the_project(graph):
-    assert len(graph) > 100 and {"pz_dataset.files", "generators.runner"} <= set(graph)
+    assert len(graph) > 100 and {"pz_dataset.files", "generators.runner",
+                                 "tools.gpu.kit", "tools.perf.report"} <= set(graph)
     assert "pz_dataset.files" in {d for d, _ in graph["pz_dataset.io.layout"]}
 
 
@@ -188,11 +193,12 @@ def test_no_import_cycles(graph):
 def test_the_checks_catch_what_they_should(tmp_path):
     """The rules themselves: an upward import and a two-module cycle are reported."""
     g = {"pz_dataset.a": [("generators.b", 3)], "generators.b": [("pz_dataset.a", 1)],
-         "benchmarks.perf.x": [("generators.b", 2)], "benchmarks.c": [("baselines.d", 9)],
-         "baselines.d": []}
+         "tools.x": [("generators.b", 2)], "benchmarks.c": [("baselines.d", 9)],
+         "baselines.d": [("tools.x", 4)]}
     bad = upward_imports(g)
-    assert len(bad) == 2 and bad[0].startswith("pz_dataset.a:3 imports generators.b")
+    assert len(bad) == 3 and bad[0].startswith("pz_dataset.a:3 imports generators.b")
     assert bad[1].startswith("benchmarks.c:9 imports baselines.d")
+    assert bad[2].startswith("baselines.d:4 imports tools.x")
     assert cycles(g) == [["generators.b", "pz_dataset.a"]]
     # the AST reader: function-local and relative imports count, TYPE_CHECKING ones do not
     pkg = tmp_path / "p"
@@ -202,3 +208,17 @@ def test_the_checks_catch_what_they_should(tmp_path):
     (pkg / "a.py").write_text(src)
     mods = {"p.a": pkg / "a.py", "p.b": pkg / "b.py", "p.c": pkg / "c.py"}
     assert imports_of("p.a", pkg / "a.py", mods) == [("p.b", 5)]
+
+
+def test_the_wheel_ships_the_library_and_declared_data_only():
+    """pyproject's package list (what ``pip install`` ships) is the library packages and
+    their sub-packages, never ``tools`` or ``tests``; every package-data pattern matches."""
+    setup = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    found = setuptools.find_packages(where=str(ROOT), **setup["packages"]["find"])
+    assert {_top(p) for p in found} == set(ALLOWED)
+    assert "generators.mix" in found and "tools" not in found and "tests" not in found
+    for pkg, patterns in setup["package-data"].items():
+        folder = ROOT.joinpath(*pkg.split("."))
+        assert pkg in found, f"package data of {pkg}, which is not shipped"
+        for pattern in patterns:
+            assert list(folder.glob(pattern)), f"{pkg}: {pattern} matches no file"

@@ -1,5 +1,5 @@
 """Training samples for fixed seeds are the ones recorded in
-tests/data/loader_checksums.json (see tests/loader_checksums.py)."""
+tests/data/loader_checksums.json (see tools/checksums/loader.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from tests.loader_checksums import DATA_FILE, KEYS, cases, run_case
+from tools.checksums.loader import DATA_FILE, KEYS, cases, run_case
 
 RECORDED = json.loads(DATA_FILE.read_text())
 

@@ -519,20 +519,6 @@ def test_imitation_head_with_frozen_point_stream(fm_run, actuator_dir, tmp_path)
     assert out["action"].shape == (2, T - 1, MAX_COND_TRACKS, 10)
 
 
-# ---------------------------------------------------------------- perf script
-
-
-def test_perf_gpu_runs_on_cpu(tmp_path):
-    from reference_model.perf_gpu import main
-
-    out = tmp_path / "perf.json"
-    assert main(["--device", "cpu", "--size", "tiny", "--batch-size", "2", "--num-points", "64",
-                 "--train-steps", "2", "--warmup", "1", "--scenes", "1", "--samples", "2",
-                 "--out", str(out)]) == 0
-    res = json.loads(out.read_text())["results"][0]
-    assert res["train"]["steps_per_s"] > 0 and res["sampling"][0]["finite"]
-
-
 def test_example_configs_parse():
     from pathlib import Path
 
@@ -543,32 +529,3 @@ def test_example_configs_parse():
     for f in files:
         cfg = load_config(TrainConfig, file=f)
         assert cfg.model.size in ("small", "base")
-
-
-def test_short_run_trains_and_scores_against_the_analytic_entries(loader_dir, tmp_path,
-                                                                  monkeypatch):
-    from reference_model.short_run import main as short_run
-
-    out = tmp_path / "short"
-    rc = short_run(["--train", str(loader_dir), "--eval", str(loader_dir), "--out", str(out),
-                    "--set", "steps=3", "--set", 'model.size="tiny"', "--set",
-                    "data.num_workers=0", "--set", "batch_size=2", "--set",
-                    "model.image_size=32", "--samples", "2", "--num-points", "64"])
-    assert rc == 0
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["step"] == 3 and summary["config"]["steps"] == 3
-    assert set(summary["emd_overall_cm"]) == {"pointzero-reg", "static", "nearest-track",
-                                              "rigid-fit"}
-    assert all(np.isfinite(v) for v in summary["emd_overall_cm"].values())
-    table = (out / "table.md").read_text()
-    assert "pointzero-reg-mean" in table and "static-mean" in table
-    # the docs section: named after the device, with the run's figures and table
-    from benchmarks.perf import report
-
-    doc = tmp_path / "performance.md"
-    monkeypatch.setattr(report, "DOC", doc)
-    assert short_run(["--write-doc", str(out)]) == 0
-    text = doc.read_text()
-    assert "## Reference model: a short CPU training run" in text
-    assert "<!-- perf:reference_short_run_cpu:begin -->" in text
-    assert "3 steps in" in text and "with `--set steps=3" in text and table.strip() in text

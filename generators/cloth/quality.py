@@ -1,7 +1,7 @@
 """Cloth quality measures: edge strain and self-intersections.
 
 Used by the cloth generator's quality gates and by the solver comparison in
-``benchmarks/perf/cloth.py``. Self-intersections are counted with a Warp BVH
+``tools/perf/cloth.py``. Self-intersections are counted with a Warp BVH
 (``wp.Mesh``): every mesh edge is tested against the triangles its bounding box
 overlaps, skipping triangles that share a vertex with it.
 """

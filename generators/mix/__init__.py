@@ -13,7 +13,7 @@ zero-shot evaluation. :func:`plan_mix` turns a frame budget into episode counts
 per part (largest remainder, deterministic); :func:`run_mix` makes every part
 with :func:`generators.runner.generate_dataset` into one dataset folder;
 :func:`estimate` prices a plan from the measured costs in
-``generators/mix_costs.json`` (written by ``python -m benchmarks.perf.scaling``).
+``generators/mix/costs.json`` (written by ``python -m tools.perf.scaling``).
 
 Each part is a run of its own with a run seed derived from the mix seed and
 the part's name, so its episode ids (``<generator>-s<run seed>-<index>``) differ

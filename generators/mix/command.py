@@ -58,7 +58,8 @@ def add_mix_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
     p.add_argument("--dry-run", action="store_true",
                    help="print the plan, expected core-hours and bytes; write nothing")
     p.add_argument("--costs", metavar="FILE", default=None,
-                   help=f"measured costs for the dry run (default {COSTS_FILE.name})")
+                   help="measured costs for the dry run (default: the package's "
+                   f"generators/mix/{COSTS_FILE.name})")
     p.set_defaults(func=run_command)
     return p
 

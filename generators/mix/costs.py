@@ -1,7 +1,7 @@
 """What a mix plan costs: core-hours, bytes and wall time from measured figures.
 
-The figures are in ``generators/mix_costs.json``, written by
-``python -m benchmarks.perf.scaling``; :func:`format_plan` is the dry run's text.
+The figures are in ``generators/mix/costs.json``, written by
+``python -m tools.perf.scaling``; :func:`format_plan` is the dry run's text.
 """
 
 from __future__ import annotations
@@ -16,14 +16,15 @@ from pz_dataset.config import to_dict
 
 __all__ = ["CLUSTERS", "COSTS_FILE", "estimate", "format_plan", "load_costs"]
 
-#: Measured costs per part, written by ``python -m benchmarks.perf.scaling``.
-COSTS_FILE = Path(__file__).parent.parent / "mix_costs.json"
+#: Measured costs per part: package data of ``generators.mix``, read here and written (through
+#: this path) by ``python -m tools.perf.scaling``.
+COSTS_FILE = Path(__file__).parent / "costs.json"
 #: Machines the plan's wall time is given for: (label, cores).
 CLUSTERS = (("2 local cores", 2), ("one 64-core node", 64), ("16 nodes x 64 cores", 16 * 64))
 
 
 def load_costs(path: str | Path | None = None) -> dict[str, Any] | None:
-    """The measured costs (``mix_costs.json``), or None when there is no such file."""
+    """The measured costs (:data:`COSTS_FILE`), or None when there is no such file."""
     path = Path(path) if path else COSTS_FILE
     if not path.exists():
         return None
@@ -122,7 +123,7 @@ def format_plan(plan: list[MixPart], costs: dict[str, Any] | None, *,
                          "with config changes")
     else:
         lines.append(f"costs: no measurements ({where} is missing); run "
-                     "`python -m benchmarks.perf.scaling` to measure them")
+                     "`python -m tools.perf.scaling` to measure them")
     return "\n".join(lines)
 
 

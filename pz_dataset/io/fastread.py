@@ -2,7 +2,7 @@
 
 zarr-python 3 answers every synchronous read through its event-loop thread,
 about 2 ms per call on this project's 2-core reference machine whatever the
-size (benchmarks/perf/loader.py measures it). A training sample reads four
+size (tools/perf/loader.py measures it). A training sample reads four
 arrays, so that alone caps a worker near 125 samples/s. The readers therefore
 read chunk files themselves for the layout the writer produces and that
 docs/format.md specifies: a regular chunk grid, the default ``/`` chunk key

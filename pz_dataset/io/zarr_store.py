@@ -10,7 +10,7 @@ from zarr.codecs import BloscCodec, Crc32cCodec
 from pz_dataset.io.layout import Location
 from pz_dataset.schema import Codec
 
-#: zarr compressor for each schema codec. Chosen by benchmarks/perf/compression.py
+#: zarr compressor for each schema codec. Chosen by tools/perf/compression.py
 #: (figures in docs/performance.md).
 CODEC_SETTINGS: dict[Codec, dict[str, Any]] = {
     Codec.LZ4HC: {"cname": "lz4hc", "clevel": 9, "shuffle": "shuffle"},

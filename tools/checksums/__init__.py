@@ -1,0 +1,1 @@
+"""Recorders of the checksum tests' data (``tests/data/*_checksums.json``)."""
