@@ -29,7 +29,7 @@ case "$PART" in
   bench|short|baselines) ;;
   *) echo "usage: bash tools/gpu/run.sh bench|short|baselines" >&2; exit 2 ;;
 esac
-ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../../.." && pwd)
+ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT" || exit 2
 DRY=${PZ_GPU_KIT_DRY:-0}
 LEAN=${LEAN:-0}
