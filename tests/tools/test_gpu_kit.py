@@ -20,7 +20,7 @@ from tools.gpu.layout import REPO, KitLayout
 from tools.gpu.results import CollectError, collect, read_steps, unpack
 from tools.perf import report
 
-RUN_SH = REPO / "benchmarks" / "perf" / "gpu" / "run.sh"
+RUN_SH = REPO / "tools" / "gpu" / "run.sh"
 
 
 # ------------------------------------------------------------------ travel size
