@@ -38,7 +38,7 @@ def make_dataset(path: Path, *, num_episodes: int = 6, seed: int = 0,
     return path
 
 
-#: make_dataset's arguments for :func:`loader_dir` (the loader checksum recorder makes it too)
+#: make_dataset's arguments for :func:`loader_dir` (tools/checksums/loader.py makes it too)
 LOADER_DATASET = dict(num_episodes=5, seed=3, num_frames=10, size_m=[0.35, 0.45],
                       observer={"camera": {"height": 64, "width": 64, "distance_m": [0.8, 1.0]},
                                 "gates": {"min_points": 300}})

@@ -1,10 +1,10 @@
 """The cloth generator's quality gates (:func:`check_gates`) and the measures they use,
 edge strain and self-intersections.
 
-The measures are also used by the cloth solver comparison (the ``cloth_solvers`` perf
-script). Self-intersections are counted with a Warp BVH (``wp.Mesh``): every mesh edge
-is tested against the triangles its bounding box overlaps, skipping triangles that
-share a vertex with it.
+Used by the cloth generator's quality gates (``check_gates``, below) and by the solver
+comparison of ``tools/perf/cloth_solvers.py``. Self-intersections are counted with a Warp
+BVH (``wp.Mesh``): every mesh edge is tested against the triangles its bounding box
+overlaps, skipping triangles that share a vertex with it.
 """
 
 from __future__ import annotations
