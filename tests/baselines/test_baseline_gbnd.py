@@ -1,4 +1,4 @@
-"""GBND: the shared baseline suite (tests/baseline_suite.py) plus its graph, loss and
+"""GBND: the shared baseline suite (tests/baselines/suite.py) plus its graph, loss and
 rigid-blend dense output."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from baselines.gbnd import (
 from baselines.rollout import ParticleDynamics
 from pz_dataset.config import ConfigError, from_dict
 from pz_train.task import load_run_config
-from tests.baseline_suite import ROOT, BaselineSuite, fake_batch
+from tests.baselines.suite import ROOT, BaselineSuite, fake_batch
 
 
 class TestGBND(BaselineSuite):

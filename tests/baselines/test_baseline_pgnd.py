@@ -1,4 +1,4 @@
-"""PGND: the shared baseline suite (tests/baseline_suite.py) plus its grid pieces against
+"""PGND: the shared baseline suite (tests/baselines/suite.py) plus its grid pieces against
 naive references."""
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from baselines.pgnd import (
 from baselines.rollout import ROLE_CONDITIONING, ROLE_OBJECT, StepInput
 from pz_dataset.config import ConfigError, from_dict
 from pz_train.task import load_run_config
-from tests.baseline_suite import ROOT, BaselineSuite, fake_batch
+from tests.baselines.suite import ROOT, BaselineSuite, fake_batch
 
 TINY = {"num_particles": 16, "stn_width": 32, "feature_dim": 16, "hidden": 16}
 

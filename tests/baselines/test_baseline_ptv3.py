@@ -1,4 +1,4 @@
-"""PTv3: the shared baseline suite (tests/baseline_suite.py), its space-filling curves,
+"""PTv3: the shared baseline suite (tests/baselines/suite.py), its space-filling curves,
 serialization, pooling, patch attention and voxel-hash convolution."""
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from baselines.ptv3 import (
 from baselines.rollout import ROLE_CONDITIONING, StepInput
 from pz_dataset.config import ConfigError, from_dict
 from pz_train.task import load_run_config
-from tests.baseline_suite import ROOT, BaselineSuite, fake_batch
+from tests.baselines.suite import ROOT, BaselineSuite, fake_batch
 
 TINY = {"num_particles": 16, "grid_size": 0.2, "stem_kernel": 3,
         "enc_depths": [1, 1, 1], "enc_channels": [8, 16, 16], "enc_heads": [1, 2, 2],

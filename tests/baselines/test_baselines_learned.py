@@ -1,4 +1,4 @@
-"""ParticleFormer: the shared baseline suite (tests/baseline_suite.py) plus its own checks."""
+"""ParticleFormer: the shared baseline suite (tests/baselines/suite.py) plus its own checks."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from baselines.particleformer import (
 from baselines.rollout import ROLE_CONDITIONING, ROLE_OBJECT, StepInput
 from pz_dataset.config import ConfigError, from_dict
 from pz_train.task import load_run_config
-from tests.baseline_suite import ROOT, BaselineSuite, fake_batch
+from tests.baselines.suite import ROOT, BaselineSuite, fake_batch
 
 
 class TestParticleFormer(BaselineSuite):

@@ -1,4 +1,4 @@
-"""Fault injection at every rename of the writer, and at a full disk (tests/faults.py).
+"""Fault injection at every rename of the writer, and at a full disk (tests/pz_dataset/faults.py).
 
 A clean run of the writing scenario records its points: every rename the writer
 makes (shards, ``manifest.jsonl``, ``info.json``) and every file it puts in
@@ -34,7 +34,7 @@ from pz_dataset.io.layout import TMP_PREFIX
 from pz_dataset.io.metadata import config_key
 from pz_dataset.io.writer import DatasetWriter
 from pz_dataset.validate import validate_dataset
-from tests.faults import KILLED, run_forked, scenario
+from tests.pz_dataset.faults import KILLED, run_forked, scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -165,7 +165,7 @@ SITECUSTOMIZE = f"""
 import os, sys
 if os.environ.get("PZ_TEST_FAULTS"):  # a worker process of the test: arm its faults
     sys.path.insert(0, {str(ROOT)!r})
-    from tests.faults import install
+    from tests.pz_dataset.faults import install
     install(os.environ["PZ_TEST_FAULTS"], under=os.environ.get("PZ_TEST_FAULTS_UNDER"))
 """
 

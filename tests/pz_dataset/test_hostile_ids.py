@@ -28,7 +28,7 @@ from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import McapEpisodeError
 from pz_dataset.validate import validate_dataset
 from tests.factories import small_config
-from tests.faults import run_forked
+from tests.pz_dataset.faults import run_forked
 
 BAD_IDS = ["../../x", "/abs/target", "a/b", "..", ".hidden", "", "x" * 201, "caf\u00e9",
            "new\nline", "back\\slash", "nul\0byte"]

@@ -1,7 +1,7 @@
 """The tests every learned baseline passes; a baseline's test file subclasses the suite.
 
     from baselines.pgnd import PGNDTask
-    from tests.baseline_suite import BaselineSuite
+    from tests.baselines.suite import BaselineSuite
 
     class TestPGND(BaselineSuite):
         task = PGNDTask
@@ -36,7 +36,7 @@ from pz_train.entries import checkpoint_env
 from pz_train.task import StepContext, model_from_checkpoint
 from pz_train.trainer import Trainer
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 T = 10
 
 
