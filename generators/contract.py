@@ -21,7 +21,8 @@ from typing import Annotated, Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from pz_dataset.config import DISTRIBUTION, check_values, keys_in
-from pz_dataset.observe.observer import ObserverConfig, Rejected
+from pz_dataset.errors import Rejected
+from pz_dataset.observe.observer import ObserverConfig
 from pz_dataset.observe.scene import SceneTrajectory
 from pz_dataset.observe.splits import DEFAULT_SPLIT_FRACTIONS
 from pz_dataset.schema import Split

@@ -17,7 +17,8 @@ import numpy as np
 from generators.common import episode_meta, package_versions
 from generators.contract import BatchGenerator, Generator, Simulated
 from pz_dataset.episode import Episode
-from pz_dataset.observe.observer import Rejected, observe
+from pz_dataset.errors import Rejected
+from pz_dataset.observe.observer import observe
 
 __all__ = ["EpisodeGenerator", "Made", "finish_episode", "make_episode", "make_episodes"]
 

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from pz_dataset.errors import Rejected
 from pz_dataset.geometry import project
-from pz_dataset.observe.observer import Rejected
 
 __all__ = ["PartMovesGate", "PartSeenGate"]
 

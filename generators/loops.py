@@ -20,7 +20,7 @@ from tqdm import tqdm
 from generators.contract import BatchGenerator, Generator
 from generators.episodes import make_episode, make_episodes
 from pz_dataset.episode import Episode
-from pz_dataset.observe.observer import Rejected
+from pz_dataset.errors import Rejected
 
 log = logging.getLogger(__name__)
 

@@ -6,7 +6,7 @@ import importlib
 from dataclasses import dataclass
 
 from generators.contract import Generator
-from pz_dataset.observe.observer import Rejected
+from pz_dataset.errors import Rejected
 
 __all__ = ["GENERATORS", "Generator", "Rejected", "get_generator"]
 

@@ -15,7 +15,7 @@ from pz_dataset.version import __version__
 
 if TYPE_CHECKING:  # what type checkers and IDEs see; at run time, _LAZY below
     from pz_dataset.episode import Episode
-    from pz_dataset.io.errors import DatasetFormatError, FormatVersionError, ShardError
+    from pz_dataset.errors import DatasetFormatError, FormatVersionError, ShardError
     from pz_dataset.io.manifest import ManifestEntry
     from pz_dataset.io.mcap_episodes import McapDataset
     from pz_dataset.io.reader import Dataset, open_dataset
@@ -29,9 +29,9 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; at run time, _LAZY below
 #: that ``import pz_dataset.cli`` (the ``pz`` command) does not import zarr and numpy
 _LAZY = {
     "Episode": "pz_dataset.episode",
-    "DatasetFormatError": "pz_dataset.io.errors",
-    "FormatVersionError": "pz_dataset.io.errors",
-    "ShardError": "pz_dataset.io.errors",
+    "DatasetFormatError": "pz_dataset.errors",
+    "FormatVersionError": "pz_dataset.errors",
+    "ShardError": "pz_dataset.errors",
     "ManifestEntry": "pz_dataset.io.manifest",
     "McapDataset": "pz_dataset.io.mcap_episodes",
     "Dataset": "pz_dataset.io.reader",

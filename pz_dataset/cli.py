@@ -326,18 +326,17 @@ def _cmd_stats(args: argparse.Namespace) -> int:
 def _cmd_repair(args: argparse.Namespace) -> int:
     import json
 
+    from pz_dataset.io.folder import repair_folder
     from pz_dataset.io.layout import INFO_FILE, MANIFEST_FILE, SHARDS_DIR, Location
-    from pz_dataset.io.writer import DatasetWriter
 
     loc = Location(args.data)
     if not any(loc.exists(n) for n in (INFO_FILE, MANIFEST_FILE, SHARDS_DIR)):
         log.error("%s: not a dataset folder (no %s, %s or %s/); nothing to repair",
                   args.data, INFO_FILE, MANIFEST_FILE, SHARDS_DIR)
         return 2
-    with DatasetWriter(args.data, repair=True) as w:
-        done = {k: v for k, v in w.repairs.items() if v}
-        print_result(json.dumps({"path": args.data, "episodes": w.num_committed,
-                                 "repaired": done}))
+    report = repair_folder(loc)
+    print_result(json.dumps({"path": args.data, "episodes": report.episodes,
+                             "repaired": report.repaired()}))
     return 0
 
 

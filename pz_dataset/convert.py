@@ -30,6 +30,7 @@ from collections.abc import Iterable
 from tqdm import tqdm
 
 from pz_dataset.episode import Episode
+from pz_dataset.errors import ChecksumMismatchError
 from pz_dataset.io.layout import INFO_FILE, Location
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import (
@@ -41,7 +42,7 @@ from pz_dataset.io.mcap_episodes import (
 from pz_dataset.io.metadata import read_manifest
 from pz_dataset.io.reader import open_dataset
 from pz_dataset.io.view import DatasetView
-from pz_dataset.io.writer import ChecksumMismatchError, DatasetWriter
+from pz_dataset.io.writer import DatasetWriter
 from pz_dataset.untrusted import check_id, path_inside
 
 log = logging.getLogger(__name__)

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from pz_dataset.config import Fraction, NonNegative, Probability, check_values
+from pz_dataset.errors import ShardError
 from pz_dataset.frames import (
     DEFAULT_FRAME,
     Frame,
@@ -34,7 +35,6 @@ from pz_dataset.frames import (
     to_frame,
 )
 from pz_dataset.geometry import axis_angle_to_matrix, random_rotation, unproject
-from pz_dataset.io.errors import ShardError
 from pz_dataset.io.fastread import ChunkCache
 from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR
 from pz_dataset.io.manifest import ManifestEntry

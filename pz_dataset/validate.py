@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 
 from pz_dataset.episode import Episode, check_meta
+from pz_dataset.errors import DatasetFormatError, ShardError
 from pz_dataset.geometry import in_image, project, rotation_error, unproject
 from pz_dataset.io import stats as feature_stats
 from pz_dataset.io.card import card_fingerprint
-from pz_dataset.io.errors import DatasetFormatError, ShardError
 from pz_dataset.io.layout import (
     CARD_FILE,
     EPISODES_GROUP,

@@ -15,6 +15,7 @@ import pytest
 import pz_dataset
 from pz_dataset.io import stats as feature_stats
 from pz_dataset.io.card import CITATION, card_fingerprint
+from pz_dataset.io.folder import repair_folder
 from pz_dataset.io.layout import CARD_FILE, STATS_FILE, Location
 from pz_dataset.io.metadata import fingerprint
 from pz_dataset.io.writer import DatasetWriter
@@ -103,8 +104,7 @@ def test_stats_are_kept_while_writing_and_equal_a_rebuild(dataset_dir, tmp_path)
             w.write(ep)
     incremental = _stats(out)
     assert incremental["T"]["count"] == [len(eps)]
-    with DatasetWriter(out, repair=True):
-        pass
+    repair_folder(out)
     rebuilt = _stats(out)
     for name, d in rebuilt.items():
         _assert_close(incremental[name], {**d, "count": d["count"][0]}, name)

@@ -23,8 +23,7 @@ import google_crc32c
 import pytest
 
 from pz_dataset.cli import main as pz
-from pz_dataset.io.layout import SHARDS_DIR
-from pz_dataset.io.writer import LOCK_FILE
+from pz_dataset.io.layout import LOCK_FILE, SHARDS_DIR
 
 DEEP = "[" * 50_000 + "]" * 50_000
 

@@ -30,6 +30,7 @@ from pathlib import Path
 import pytest
 
 import pz_dataset
+from pz_dataset.io.folder import repair_folder
 from pz_dataset.io.layout import TMP_PREFIX
 from pz_dataset.io.metadata import config_key
 from pz_dataset.io.writer import DatasetWriter
@@ -82,8 +83,7 @@ def _check_after_fault(out: Path, source: list, points: dict, what: str) -> None
             assert _leftovers(out / "shards" / shard) == [], f"{what}: half-written files"
     repaired = out.parent / f"{out.name}-repaired"
     shutil.copytree(out, repaired)
-    with DatasetWriter(repaired, repair=True):
-        pass
+    repair_folder(repaired)
     # repair moves no array data: the listing, the shards and the info suffice
     report = validate_dataset(str(repaired), check_arrays=False)
     assert report.problems == [], f"{what}: after repair\n{report.format()}"

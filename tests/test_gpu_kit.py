@@ -134,7 +134,7 @@ def test_wheels_cover_what_the_gpu_image_lacks():
 
 
 def test_pack_data_is_reproducible_and_complete(loader_dir, tmp_path):
-    from pz_dataset.io.writer import LOCK_FILE
+    from pz_dataset.io.layout import LOCK_FILE
 
     assert (loader_dir / LOCK_FILE).exists()  # the writer's lock file: it stays out
     a = pack_data({"train": loader_dir, "eval": loader_dir}, tmp_path / "a.tgz")

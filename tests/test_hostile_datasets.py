@@ -17,9 +17,9 @@ import pytest
 
 import pz_dataset
 from pz_dataset.cli import main as pz
-from pz_dataset.io.errors import DatasetFormatError, ShardError
-from pz_dataset.io.layout import SHARDS_DIR
-from pz_dataset.io.writer import LOCK_FILE, DatasetWriter, UnsafeFolderError
+from pz_dataset.errors import DatasetFormatError, ShardError, UnsafeFolderError
+from pz_dataset.io.layout import LOCK_FILE, SHARDS_DIR
+from pz_dataset.io.writer import DatasetWriter
 from pz_dataset.validate import validate_dataset
 
 

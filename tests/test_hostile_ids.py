@@ -23,7 +23,7 @@ import pz_dataset
 from pz_dataset import cli
 from pz_dataset.convert import ConversionError, convert
 from pz_dataset.episode import Episode
-from pz_dataset.io.errors import DatasetFormatError, ShardError
+from pz_dataset.errors import DatasetFormatError, ShardError
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import McapEpisodeError
 from pz_dataset.validate import validate_dataset

@@ -14,7 +14,7 @@ import pytest
 import pz_dataset
 from pz_dataset.cli import main as pz
 from pz_dataset.convert import ConversionError, convert
-from pz_dataset.io.errors import ShardError
+from pz_dataset.errors import ShardError
 from pz_dataset.io.mcap_episodes import write_episode_mcap
 from pz_dataset.loader import SampleReader
 from pz_dataset.validate import validate_dataset

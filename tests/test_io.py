@@ -209,7 +209,7 @@ def test_interrupt_mid_episode_leaves_no_partial_group(dataset_dir, tmp_path, mo
 
 
 def test_one_writer_at_a_time(dataset_copy):
-    from pz_dataset.io.writer import WriterLockedError
+    from pz_dataset.errors import WriterLockedError
 
     w = DatasetWriter(dataset_copy)
     with pytest.raises(WriterLockedError, match="being written by pid"):

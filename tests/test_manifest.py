@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 import pz_dataset
-from pz_dataset.io.errors import DatasetFormatError, ShardError
+from pz_dataset.errors import DatasetFormatError, ShardError
 from pz_dataset.io.layout import Location, dumps_line
 from pz_dataset.io.manifest import MANIFEST_COLUMNS, ManifestEntry
 from pz_dataset.io.mcap_episodes import McapDataset, McapEpisodeError

@@ -5,9 +5,10 @@ import pytest
 
 from generators.meshes import box, floor_quad
 from pz_dataset.episode import Episode
+from pz_dataset.errors import Rejected
 from pz_dataset.observe.appearance import AppearanceConfig, LightingConfig
 from pz_dataset.observe.camera import CameraConfig
-from pz_dataset.observe.observer import GateConfig, ObserverConfig, Rejected, observe
+from pz_dataset.observe.observer import GateConfig, ObserverConfig, observe
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
 from pz_dataset.observe.surroundings import SurroundingsConfig
 from pz_dataset.validate import check_episode

@@ -40,9 +40,9 @@ from pz_dataset.config import (
     PositiveRange,
     Probability,
 )
+from pz_dataset.errors import Rejected
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.camera import CameraConfig
-from pz_dataset.observe.observer import Rejected
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
 
 __all__ = ["GENERATOR", "POSE_ATTEMPTS", "ArticulatedConfig", "ArticulatedGenerator",

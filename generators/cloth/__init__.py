@@ -52,9 +52,9 @@ from pz_dataset.config import (
     Probability,
     Range,
 )
+from pz_dataset.errors import Rejected
 from pz_dataset.geometry import axis_angle_to_matrix
 from pz_dataset.observe.appearance import procedural_texture
-from pz_dataset.observe.observer import Rejected
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
 
 __all__ = ["GENERATOR", "ClothConfig", "ClothGenerator"]

@@ -28,9 +28,9 @@ from pz_dataset.config import (
     PositiveRange,
     Probability,
 )
+from pz_dataset.errors import Rejected
 from pz_dataset.geometry import random_rotation
 from pz_dataset.observe.appearance import procedural_texture
-from pz_dataset.observe.observer import Rejected
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
 
 __all__ = ["GENERATOR", "RigidConfig", "RigidGenerator"]

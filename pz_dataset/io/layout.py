@@ -34,8 +34,8 @@ from typing import Any
 import fsspec
 from fsspec.implementations.local import LocalFileSystem
 
+from pz_dataset.errors import DatasetFormatError
 from pz_dataset.files import TMP_PREFIX, write_bytes_atomic
-from pz_dataset.io.errors import DatasetFormatError
 from pz_dataset.untrusted import UntrustedInputError, read_no_follow
 
 INFO_FILE = "info.json"
@@ -45,6 +45,8 @@ CARD_FILE = "README.md"
 SHARDS_DIR = "shards"
 SHARD_SUFFIX = ".zarr"
 EPISODES_GROUP = "episodes"
+#: the writers' lock file (pz_dataset.io.folder.acquire_lock)
+LOCK_FILE = ".pz-writer.lock"
 #: the largest metadata file read whole (manifest, info, stats, a shard's zarr.json)
 MAX_METADATA_BYTES = 1 << 30
 

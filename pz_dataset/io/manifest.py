@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
-from pz_dataset.io.errors import DatasetFormatError
+from pz_dataset.errors import DatasetFormatError
 from pz_dataset.untrusted import InvalidName, check_id, check_shard_name
 
 __all__ = ["DIMENSIONS", "MANIFEST_COLUMNS", "MAX_INT", "SHARD_SUFFIXES", "ManifestEntry"]

@@ -40,8 +40,8 @@ from typing import Any, Literal
 import numpy as np
 
 from pz_dataset.episode import Episode, canonical_json
+from pz_dataset.errors import ShardError
 from pz_dataset.files import atomic_path
-from pz_dataset.io.errors import ShardError
 from pz_dataset.io.layout import INFO_FILE, TMP_PREFIX, Location
 from pz_dataset.io.manifest import DIMENSIONS, ManifestEntry
 from pz_dataset.io.metadata import DatasetInfo, check_format_version

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from pz_dataset.episode import canonical_json
-from pz_dataset.io.errors import DatasetFormatError, FormatVersionError
+from pz_dataset.errors import DatasetFormatError, FormatVersionError
 from pz_dataset.io.layout import INFO_FILE, MANIFEST_FILE, Location, dumps_line
 from pz_dataset.io.manifest import MANIFEST_COLUMNS, ManifestEntry
 from pz_dataset.schema import FORMAT_VERSION

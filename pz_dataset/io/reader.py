@@ -24,7 +24,7 @@ import numpy as np
 import zarr
 
 from pz_dataset.episode import Episode
-from pz_dataset.io.errors import DatasetFormatError, ShardError
+from pz_dataset.errors import DatasetFormatError, ShardError
 from pz_dataset.io.fastread import ChunkCache, Expect, check_array
 from pz_dataset.io.layout import (
     CARD_FILE,

@@ -12,7 +12,7 @@ import logging
 from collections.abc import Iterable
 from typing import Any
 
-from pz_dataset.io.errors import DatasetFormatError
+from pz_dataset.errors import DatasetFormatError
 from pz_dataset.io.layout import EPISODES_GROUP, SHARDS_DIR, Location, episode_path
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.metadata import check_format_version, config_key

@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from pz_dataset.episode import Episode
-from pz_dataset.io.errors import DatasetFormatError
+from pz_dataset.errors import DatasetFormatError
 from pz_dataset.io.manifest import DIMENSIONS, ManifestEntry
 from pz_dataset.untrusted import MalformedJSON, load_json
 

@@ -9,7 +9,7 @@ on their own. Nothing here imports a simulator.
 from pz_dataset.observe.appearance import LightingConfig, procedural_texture
 from pz_dataset.observe.camera import CameraConfig, sample_camera
 from pz_dataset.observe.conditioning import select_largest_displacement
-from pz_dataset.observe.observer import GateConfig, Observation, ObserverConfig, Rejected, observe
+from pz_dataset.observe.observer import GateConfig, Observation, ObserverConfig, observe
 from pz_dataset.observe.points import shuffle_points
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
 from pz_dataset.observe.splits import DEFAULT_SPLIT_FRACTIONS, split_for_seed
@@ -24,7 +24,6 @@ __all__ = [
     "MeshObject",
     "Observation",
     "ObserverConfig",
-    "Rejected",
     "SceneTrajectory",
     "depth_test_visibility",
     "observe",

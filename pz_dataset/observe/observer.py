@@ -25,6 +25,7 @@ from pz_dataset.config import (
     Probability,
     check_values,
 )
+from pz_dataset.errors import Rejected
 from pz_dataset.geometry import project, unproject
 from pz_dataset.observe.appearance import (
     AppearanceConfig,
@@ -43,14 +44,6 @@ from pz_dataset.observe.render import SceneMesh, pixel_directions
 from pz_dataset.observe.scene import SceneTrajectory
 from pz_dataset.observe.surroundings import SurroundingsConfig, add_surroundings
 from pz_dataset.observe.visibility import depth_test_visibility
-
-
-class Rejected(Exception):
-    """A sample failed a quality gate; ``reason`` is a short key counted in logs and info."""
-
-    def __init__(self, reason: str, detail: str = ""):
-        self.reason = reason
-        super().__init__(f"{reason}: {detail}" if detail else reason)
 
 
 @dataclass

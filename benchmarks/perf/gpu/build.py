@@ -136,8 +136,8 @@ def pack_data(folders: dict[str, Path], dest: Path, *, progress: bool = False
     the same bytes. Writer lock files stay out. Returns counts of what went in."""
     from tqdm import tqdm
 
+    from pz_dataset.io.layout import LOCK_FILE
     from pz_dataset.io.reader import open_dataset
-    from pz_dataset.io.writer import LOCK_FILE
 
     files = dirs = raw = 0
     episodes = {}
