@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 
 from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES
 from pz_dataset.cli_common import (
@@ -21,8 +20,7 @@ from pz_dataset.cli_common import (
     check_out,
     print_result,
 )
-
-log = logging.getLogger(__name__)
+from pz_dataset.errors import UsageError
 
 __all__ = ["add_data_option", "add_num_points_option", "add_progress_option",
            "add_samples_option", "add_seed_option", "add_split_options", "register"]
@@ -142,8 +140,7 @@ def _run(args: argparse.Namespace) -> int:
     try:
         model = get_model(args.model)
     except KeyError as exc:
-        log.error("%s", exc.args[0])
-        return 2
+        raise UsageError(exc.args[0]) from None
     try:
         split_file = _split_file(args)
         results = run_model(model, open_dataset(args.data), split=args.split,
@@ -153,8 +150,7 @@ def _run(args: argparse.Namespace) -> int:
                             progress=not args.no_progress, split_file=split_file,
                             workers=args.workers, tapvid3d=args.tapvid3d)
     except ValueError as exc:  # split file unusable, dataset mismatch, bad predictions
-        log.error("%s", exc)
-        return 2
+        raise UsageError(str(exc)) from exc
     return _report(results, args.out, seconds=round(results["seconds"], 2))
 
 
@@ -178,8 +174,7 @@ def _tapvid3d(args: argparse.Namespace) -> int:
     try:
         results = score_clips(args.gt_dir, args.pred_dir, scaling=args.scaling)
     except ValueError as exc:  # ClipScoringError
-        log.error("%s", exc)
-        return 2
+        raise UsageError(str(exc)) from exc
     path = write_results(results, args.out)
     mean = results["mean"]
     print_result(json.dumps({"out": str(path), "clips": results["num_clips"],
@@ -200,8 +195,7 @@ def _table(args: argparse.Namespace) -> int:
         results = [load_results(p) for p in args.results]
         print_result(fmt(results, args.statistic))
     except ValueError as exc:
-        log.error("%s", exc)
-        return 2
+        raise UsageError(str(exc)) from exc
     return 0
 
 
@@ -212,8 +206,7 @@ def _leaderboard(args: argparse.Namespace) -> int:
     try:
         page = build_leaderboard(args.results_dir, args.out)
     except (FileNotFoundError, ValueError) as exc:
-        log.error("%s", exc)
-        return 2
+        raise UsageError(str(exc)) from exc
     print_result(json.dumps({"out": str(page)}))
     return 0
 
@@ -291,11 +284,9 @@ def _predict(args: argparse.Namespace) -> int:
                                       split_file=_split_file(args),
                                       progress=not args.no_progress)
     except KeyError as exc:
-        log.error("%s", exc.args[0])
-        return 2
+        raise UsageError(exc.args[0]) from None
     except ValueError as exc:
-        log.error("%s", exc)
-        return 2
+        raise UsageError(str(exc)) from exc
     print_result(json.dumps({"out": out, "model": args.model}))
     return 0
 
@@ -313,8 +304,7 @@ def _score(args: argparse.Namespace) -> int:
                                     max_bytes=args.max_bytes, progress=not args.no_progress,
                                     workers=args.workers, tapvid3d=args.tapvid3d)
     except ValueError as exc:  # SubmissionError, SplitMismatchError, SplitFileError
-        log.error("%s", exc)
-        return 2
+        raise UsageError(str(exc)) from exc
     return _report(results, args.out, predictions_sha256=results["predictions_sha256"])
 
 
@@ -327,8 +317,7 @@ def _split(args: argparse.Namespace) -> int:
         pinned = make_split_file(open_dataset(args.data), split=args.split, name=args.name,
                                  num_points=args.num_points, samples=args.samples)
     except ValueError as exc:
-        log.error("%s", exc)
-        return 2
+        raise UsageError(str(exc)) from exc
     out = write_split_file(pinned, args.out)
     print_result(json.dumps({"out": out, "name": pinned["name"],
                              "episodes": len(pinned["episodes"]), "hash": pinned["hash"]}))

@@ -7,8 +7,10 @@ solvers need not import the metrics that import them.
 
 from __future__ import annotations
 
+from pz_dataset.errors import UsageError
+
 __all__ = ["MetricInputError"]
 
 
-class MetricInputError(ValueError):
+class MetricInputError(UsageError, ValueError):
     """The arrays given to a metric cannot be scored; the message says why."""

@@ -39,7 +39,7 @@ from benchmarks.jsonfile import key_path, read_json_file, shown
 from benchmarks.metrics import METRICS
 from benchmarks.names import entry_name_problem
 from benchmarks.stats import STATISTICS
-from pz_dataset.untrusted import UntrustedInputError
+from pz_dataset.errors import UntrustedInputError
 
 __all__ = ["MAX_RESULTS_BYTES", "MAX_VALUE", "READABLE_VERSIONS", "ResultsFileError",
            "check_results", "load_results"]

@@ -31,10 +31,11 @@ from typing import Any
 import numpy as np
 
 from benchmarks.jsonfile import load_json_naming_key, read_json_file
+from pz_dataset.errors import FormatError, UntrustedInputError, UsageError
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.view import DatasetView
 from pz_dataset.summary import empty_selection_message
-from pz_dataset.untrusted import MAX_ID_LENGTH, UntrustedInputError, check_id
+from pz_dataset.untrusted import MAX_ID_LENGTH, check_id
 
 __all__ = ["DEFAULT_NUM_POINTS", "DEFAULT_SAMPLES", "MAX_SPLIT_FILE_BYTES", "POINTS_RULE",
            "SPLIT_FILE_VERSION", "SplitFileError", "SplitMismatchError", "benchmark_points",
@@ -52,11 +53,11 @@ DEFAULT_NUM_POINTS = 2048
 MAX_SPLIT_FILE_BYTES = 64 << 20
 
 
-class SplitFileError(ValueError):
+class SplitFileError(FormatError, ValueError):
     """A split file that cannot be used (unreadable, wrong version, inconsistent)."""
 
 
-class SplitMismatchError(ValueError):
+class SplitMismatchError(UsageError, ValueError):
     """A dataset that does not hold the pinned split; ``problems`` lists every difference."""
 
     def __init__(self, where: str, problems: list[str]):

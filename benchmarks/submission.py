@@ -47,6 +47,7 @@ from benchmarks.harness import (
 from benchmarks.names import entry_name_problem
 from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES, POINTS_RULE
 from benchmarks.untrusted import StoreError, UntrustedStore, check_array_meta
+from pz_dataset.errors import UntrustedInputError
 from pz_dataset.io.layout import TMP_PREFIX, Location
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.zarr_store import store_for
@@ -72,7 +73,7 @@ _TRACKS = "tracks"
 _ARRAY_META_BYTES = 1 << 16
 
 
-class SubmissionError(ValueError):
+class SubmissionError(UntrustedInputError):
     """A malformed predictions file; ``problems`` lists every problem found."""
 
     def __init__(self, where: str, problems: list[str]):

@@ -33,14 +33,15 @@ import numpy as np
 
 from benchmarks.errors import MetricInputError
 from benchmarks.tapvid3d import SCALINGS, eval_intrinsics, tapvid3d_metrics
+from pz_dataset.errors import UntrustedInputError
 from pz_dataset.tapvid3d import NPZ_SUFFIX, TapVid3DFormatError, read_npz
-from pz_dataset.untrusted import UntrustedInputError, read_no_follow, regular_file
+from pz_dataset.untrusted import read_no_follow, regular_file
 from pz_dataset.untrusted_npz import read_npz_bounded
 
 __all__ = ["ClipScoringError", "prediction_max_bytes", "score_clips"]
 
 
-class ClipScoringError(ValueError):
+class ClipScoringError(UntrustedInputError):
     """Predictions that cannot be scored; ``problems`` lists why."""
 
     def __init__(self, where: str, problems: list[str]):

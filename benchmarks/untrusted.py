@@ -35,16 +35,17 @@ from typing import Any
 
 import numpy as np
 
+from pz_dataset.errors import UntrustedInputError
 from pz_dataset.io.layout import Location
 from pz_dataset.untrusted import ALLOWED_COMPRESSORS as ALLOWED_CODECS
-from pz_dataset.untrusted import UntrustedInputError, check_codecs, load_json, read_no_follow
+from pz_dataset.untrusted import check_codecs, load_json, read_no_follow
 from pz_dataset.untrusted import decode_chunk as _decode_chunk
 
 __all__ = ["ALLOWED_CODECS", "StoreError", "UntrustedStore", "check_array_meta", "decode_chunk"]
 
 
 
-class StoreError(ValueError):
+class StoreError(UntrustedInputError):
     """Something in the store is outside what the reader accepts; the message says what."""
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import logging
 
 from generators.cli_options import add_generator_options, check_run_options
 from generators.registry import GENERATORS
@@ -22,8 +21,7 @@ from pz_dataset.cli_common import (
     help_line,
     print_result,
 )
-
-log = logging.getLogger(__name__)
+from pz_dataset.errors import UsageError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -68,25 +66,20 @@ def _subtypes(config_cls: type) -> tuple[str, ...]:
 
 def run(args: argparse.Namespace) -> int:
     from generators.registry import get_generator
-    from generators.runner import ConfigMismatchError, check_run_size, generate_dataset
-    from pz_dataset.config import ConfigError, load_config, to_dict
+    from generators.runner import check_run_size, generate_dataset
+    from pz_dataset.config import load_config, to_dict
 
     g = get_generator(args.generator)
-    try:
-        config = load_config(g.config_cls, file=args.config, overrides=args.set)
-    except ConfigError as exc:
-        log.error("%s", exc)
-        return 2
+    config = load_config(g.config_cls, file=args.config, overrides=args.set)  # ConfigError
     if getattr(args, "subtype", None):
         default = _subtypes(g.config_cls)
         if not default:
-            log.error("generator %s has no subtypes; leave out --subtype", args.generator)
-            return 2
+            raise UsageError(f"generator {args.generator} has no subtypes; leave out --subtype")
         chosen = default if "all" in args.subtype else tuple(args.subtype)
         bad = sorted(set(chosen) - set(default))
         if bad:
-            log.error("unknown --subtype %s; known: %s, all", ", ".join(bad), ", ".join(default))
-            return 2
+            raise UsageError(f"unknown --subtype {', '.join(bad)}; known: "
+                             f"{', '.join(default)}, all")
         config.subtypes = chosen
     if args.show_config:
         print_result(json.dumps(to_dict(config), indent=2))
@@ -94,18 +87,12 @@ def run(args: argparse.Namespace) -> int:
     try:  # before anything is created
         check_run_size(args.num_episodes, args.seed)
     except ValueError as exc:
-        log.error("--%s", str(exc).replace("_", "-", 1))
-        return 2
+        raise UsageError("--" + str(exc).replace("_", "-", 1)) from exc
     workers = check_run_options(args)
-    if workers is None:
-        return 2
-    try:
-        report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
-                                  seed=args.seed, episodes_per_shard=args.episodes_per_shard,
-                                  progress=not args.no_progress, workers=workers, ray=args.ray)
-    except ConfigMismatchError as exc:  # a resume with another config: refused before a run
-        log.error("%s", exc)
-        return 2
+    # a resume with another config: ConfigMismatchError (a UsageError), before a run
+    report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
+                              seed=args.seed, episodes_per_shard=args.episodes_per_shard,
+                              progress=not args.no_progress, workers=workers, ray=args.ray)
     print_result(json.dumps({"out": args.out, **report.as_dict()}))
     return 1 if report.failed else 0
 
@@ -125,15 +112,11 @@ def register_sheet(subparsers: argparse._SubParsersAction) -> None:
 def run_sheet(args: argparse.Namespace) -> int:
     from generators.registry import get_generator
     from generators.sheet import contact_sheet
-    from pz_dataset.config import ConfigError, load_config
+    from pz_dataset.config import load_config
 
     check_out(args.out, kind="file", suffixes=(".png",))
     g = get_generator(args.generator)
-    try:
-        config = load_config(g.config_cls, overrides=args.set)
-    except ConfigError as exc:
-        log.error("%s", exc)
-        return 2
+    config = load_config(g.config_cls, overrides=args.set)  # ConfigError: exit 2
     path = contact_sheet(g, config, args.out, seed=args.seed, columns=args.columns)
     print_result(path)
     return 0

@@ -4,13 +4,11 @@
 from __future__ import annotations
 
 import argparse
-import logging
 from collections.abc import Mapping
 from typing import Any
 
 from pz_dataset.cli_common import COUNT
-
-log = logging.getLogger("generators.cli")  # the name its messages have always carried
+from pz_dataset.errors import UsageError
 
 __all__ = ["add_generator_options", "check_run_options", "num_episodes"]
 
@@ -64,24 +62,25 @@ def add_generator_options(p: argparse.ArgumentParser, *,
         raise ValueError(f"no shared option {', '.join(sorted(changes))}")
 
 
-def check_run_options(args: argparse.Namespace, *, out_hint: str = "") -> int | None:
+def check_run_options(args: argparse.Namespace, *, out_hint: str = "") -> int:
     """The options every generating command shares (``--out``, ``--episodes-per-shard``,
-    ``--workers``): the worker count, or None after logging what is wrong."""
+    ``--workers``): the worker count.
+
+    Raises:
+        UsageError: naming the option that is wrong.
+    """
     from generators.parallel import workers_option
     from pz_dataset.cli_common import check_out
 
     if not args.out:
-        log.error("--out is required%s", out_hint)
-        return None
+        raise UsageError(f"--out is required{out_hint}")
     try:
         check_out(args.out, kind="folder")
     except ValueError as exc:
-        log.error("%s", exc)
-        return None
+        raise UsageError(str(exc)) from exc
     if args.episodes_per_shard < 1:
-        log.error("--episodes-per-shard must be >= 1")
-        return None
+        raise UsageError("--episodes-per-shard must be >= 1")
     workers = workers_option(args.workers)
     if workers is None:
-        log.error("--workers must be >= 1")
+        raise UsageError("--workers must be >= 1")
     return workers

@@ -36,6 +36,7 @@ from tqdm import tqdm
 from generators.loops import GenerationReport, make_indices
 from generators.registry import get_generator
 from pz_dataset.config import from_dict
+from pz_dataset.errors import RunError
 from pz_dataset.io.writer import ShardWriter
 
 log = logging.getLogger(__name__)
@@ -68,7 +69,7 @@ def plan_tasks(pending: list[int], workers: int, episodes_per_shard: int) -> lis
     return [pending[i:i + size] for i in range(0, len(pending), size)]
 
 
-class ParentGone(RuntimeError):
+class ParentGone(RunError, RuntimeError):
     """The process that would list this task's shard has died."""
 
 
@@ -136,7 +137,7 @@ def run_task(generator_name: str, config: dict[str, Any], out: str, seed: int,
     return {"task": task_id, "shard": name, **report.as_dict()}
 
 
-class TaskFailed(RuntimeError):
+class TaskFailed(RunError, RuntimeError):
     """A task stopped by an error after committing the episodes it made.
 
     ``args``: the message and the task's result (:func:`run_task`'s dict, its

@@ -16,7 +16,7 @@ from generators.loops import (
     run_prefix,
 )
 from pz_dataset.config import config_diff, to_dict
-from pz_dataset.errors import DatasetFormatError
+from pz_dataset.errors import DatasetFormatError, UsageError
 from pz_dataset.io.metadata import config_key
 from pz_dataset.io.recovery import episode_meta
 from pz_dataset.io.writer import DatasetWriter
@@ -104,7 +104,7 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
     return report
 
 
-class ConfigMismatchError(ValueError):
+class ConfigMismatchError(UsageError, ValueError):
     """A resumed run would mix episodes of different configs under one run's ids."""
 
 

@@ -19,7 +19,7 @@ import argparse
 import logging
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from importlib.metadata import EntryPoint, entry_points
 
 from pz_dataset.cli_common import (
@@ -39,6 +39,7 @@ from pz_dataset.cli_common import (
     progress_allowed,
     results_to_stdout_only,
 )
+from pz_dataset.errors import EXIT_OK, UsageError, exit_code
 
 log = logging.getLogger("pz")
 
@@ -231,28 +232,34 @@ def main(argv: list[str] | None = None) -> int:
     configure_logging(args.verbose, args.quiet)
     if hasattr(args, "no_progress") and (args.quiet or not progress_allowed()):
         args.no_progress = True
+    return run_command(args.func, args)
+
+
+def run_command(func: Callable[[argparse.Namespace], int | None],
+                args: argparse.Namespace) -> int:
+    """Run a parsed subcommand and return its exit status: what it returns, or for an
+    exception :func:`pz_dataset.errors.exit_code`'s code, the error logged as one line
+    (``pz`` and ``python -m pz_train.cli`` run every command through this)."""
     try:
         with results_to_stdout_only():
-            return int(args.func(args) or 0)
-    except KeyboardInterrupt:
-        log.error("interrupted")
-        return 130
+            return int(func(args) or EXIT_OK)
     except BrokenPipeError:  # stdout closed early (pz info DATA | head): not an error
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
-        return 0
-    except ImportError as exc:
-        if "pointzero-toolkit[" in str(exc):  # (the message names its extra already)
-            log.error("%s", exc)
-        else:
+        return EXIT_OK
+    except BaseException as exc:
+        code = exit_code(exc)
+        if code is None:  # a bug, or SystemExit: let it through
+            raise
+        if isinstance(exc, KeyboardInterrupt):
+            log.error("interrupted")
+        elif isinstance(exc, ImportError) and "pointzero-toolkit[" not in str(exc):
             log.error("%s; %s", exc, install_hint(exc))
-        return 1
-    except OutPathError as exc:  # a usage error, found before anything is written
-        log.error("%s", exc)
-        return 2
-    except (OSError, RuntimeError, ValueError, KeyError) as exc:
-        log.error("%s", exc.args[0] if isinstance(exc, KeyError) and exc.args else exc)
-        return 1
+        elif isinstance(exc, KeyError) and exc.args:
+            log.error("%s", exc.args[0])
+        else:  # (an ImportError's message names its extra already)
+            log.error("%s", exc)
+        return code
 
 
 #: the extra of pyproject.toml that installs a missing module
@@ -331,9 +338,8 @@ def _cmd_repair(args: argparse.Namespace) -> int:
 
     loc = Location(args.data)
     if not any(loc.exists(n) for n in (INFO_FILE, MANIFEST_FILE, SHARDS_DIR)):
-        log.error("%s: not a dataset folder (no %s, %s or %s/); nothing to repair",
-                  args.data, INFO_FILE, MANIFEST_FILE, SHARDS_DIR)
-        return 2
+        raise UsageError(f"{args.data}: not a dataset folder (no {INFO_FILE}, {MANIFEST_FILE} "
+                         f"or {SHARDS_DIR}/); nothing to repair")
     report = repair_folder(loc)
     print_result(json.dumps({"path": args.data, "episodes": report.episodes,
                              "repaired": report.repaired()}))
@@ -389,14 +395,12 @@ def _cmd_export_usd(args: argparse.Namespace) -> int:
     try:
         (eid,) = select_episode_ids(ds, args)
     except KeyError as exc:
-        log.error("%s", exc.args[0])
-        return 2
+        raise UsageError(exc.args[0]) from None
     try:
         out = export_usd(ds[eid], args.out, color_by=args.color_by,
                          point_width=args.point_width)
     except UsdExportError as exc:
-        log.error("%s", exc)
-        return 2
+        raise UsageError(str(exc)) from exc
     print_result(out)
     return 0
 
@@ -405,8 +409,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from pz_dataset.io.reader import open_dataset
 
     if not (args.out or args.video or args.rerun):
-        log.error("pz show: give --out FILE.png, --video FILE.mp4 and/or --rerun FILE.rrd")
-        return 2
+        raise UsageError("pz show: give --out FILE.png, --video FILE.mp4 and/or --rerun FILE.rrd")
     check_out(args.out, kind="file")
     check_out(args.video, kind="file", flag="--video", suffixes=(".mp4",))
     check_out(args.rerun, kind="file", flag="--rerun", suffixes=(".rrd",))
@@ -420,8 +423,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     try:
         (eid,) = select_episode_ids(ds, args)
     except KeyError as exc:
-        log.error("%s", exc.args[0])
-        return 2
+        raise UsageError(exc.args[0]) from None
     ep = ds[eid]
     opts = {"color_by": args.color_by, "max_tracks": args.max_tracks, "seed": args.seed}
     if args.out or args.video:  # (OpenCV, the viz extra; --rerun alone does without)
@@ -455,8 +457,7 @@ def _cmd_convert(args: argparse.Namespace) -> int:
                          progress=not args.no_progress, max_points=args.max_points,
                          max_tracks=args.max_tracks, color_by=args.color_by)
     except (KeyError, ValueError) as exc:
-        log.error("%s", exc.args[0])
-        return 2
+        raise UsageError(exc.args[0]) from exc
     print_result(json.dumps({"out": args.out, "to": args.to, **counts}))
     return 0
 

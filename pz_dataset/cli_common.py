@@ -17,6 +17,8 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
+from pz_dataset.errors import UsageError
+
 __all__ = ["COUNT", "NON_NEGATIVE_INT", "OutPathError", "PzHelpFormatter",
            "PzParser", "PzRawHelpFormatter", "add_dataset_argument", "add_episode_options",
            "add_out_option", "check_out", "configure_logging", "episode_keys", "help_line",
@@ -258,7 +260,7 @@ def add_out_option(parser: argparse.ArgumentParser, *, kind: str, what: str,
                         help=f"{kind}: {what}{ends}")
 
 
-class OutPathError(ValueError):
+class OutPathError(UsageError, ValueError):
     """An output path of the wrong kind (a file for a folder, a folder for a file) or
     suffix; the ``pz`` command exits with code 2 on it, as on any usage error."""
 

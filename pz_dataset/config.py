@@ -29,6 +29,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
+from pz_dataset.errors import UsageError
+
 C = TypeVar("C")
 
 __all__ = ["DISTRIBUTION", "DISTRIBUTION_TOLERANCE", "FRACTION", "NON_NEGATIVE", "ORDERED",
@@ -39,7 +41,7 @@ __all__ = ["DISTRIBUTION", "DISTRIBUTION_TOLERANCE", "FRACTION", "NON_NEGATIVE",
            "load_config", "load_config_data", "read_config_file", "to_dict"]
 
 
-class ConfigError(ValueError):
+class ConfigError(UsageError, ValueError):
     """A config file or override is wrong; the message says which key and why."""
 
 

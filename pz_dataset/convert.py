@@ -30,7 +30,7 @@ from collections.abc import Iterable
 from tqdm import tqdm
 
 from pz_dataset.episode import Episode
-from pz_dataset.errors import ChecksumMismatchError
+from pz_dataset.errors import ChecksumMismatchError, FormatError
 from pz_dataset.io.layout import INFO_FILE, Location
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import (
@@ -52,7 +52,7 @@ __all__ = ["CONTAINERS", "ConversionError", "convert", "output_paths"]
 CONTAINERS = ("mcap", "rerun", "tapvid3d", "zarr")
 
 
-class ConversionError(RuntimeError):
+class ConversionError(FormatError, RuntimeError):
     """A converted episode differs from its source."""
 
 

@@ -21,6 +21,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from pz_dataset.errors import FormatError
 from pz_dataset.files import write_text_atomic
 
 #: Version of the on-disk episode format. The major number changes when a reader
@@ -214,7 +215,7 @@ def infer_dims(shapes: dict[str, tuple[int, ...]]) -> dict[str, int]:
     return dims
 
 
-class SchemaError(ValueError):
+class SchemaError(FormatError, ValueError):
     """An array does not match the schema."""
 
     def __init__(self, field: str, message: str):

@@ -51,6 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from pz_dataset.episode import Episode
+from pz_dataset.errors import FormatError
 from pz_dataset.files import atomic_path
 from pz_dataset.untrusted import path_inside
 
@@ -60,7 +61,7 @@ __all__ = ["NPZ_SUFFIX", "Clip", "TapVid3DFormatError", "episode_to_npz", "read_
 NPZ_SUFFIX = ".npz"
 
 
-class TapVid3DFormatError(ValueError):
+class TapVid3DFormatError(FormatError, ValueError):
     """A ``.npz`` file is not a valid TAPVid-3D clip."""
 
 
@@ -264,7 +265,7 @@ def read_npz(path: str | os.PathLike[str], *, max_bytes: int = MAX_CLIP_BYTES) -
         TapVid3DFormatError: not a readable file, a key missing, a shape or dtype
             wrong, more than ``max_bytes``, or values out of range; the file named.
     """
-    from pz_dataset.untrusted import UntrustedInputError
+    from pz_dataset.errors import UntrustedInputError
     from pz_dataset.untrusted_npz import read_npz_bounded
 
     where = os.fspath(path)

@@ -40,6 +40,8 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+from pz_dataset.errors import UntrustedInputError
+
 __all__ = [
     "ALLOWED_COMPRESSORS", "MAX_ID_LENGTH", "MAX_JSON_DEPTH", "ChunkDecodeError",
     "InvalidName", "LinkRefused", "MalformedJSON", "UntrustedInputError", "check_codecs",
@@ -60,10 +62,6 @@ ALLOWED_COMPRESSORS = ("blosc", "zstd", "gzip")
 _ID_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 _ZSTD_MAGIC = 0xFD2FB528
 _BLOSC_HEADER = 16
-
-
-class UntrustedInputError(ValueError):
-    """Something read from an untrusted file is outside what the toolkit accepts."""
 
 
 class MalformedJSON(UntrustedInputError):

@@ -25,7 +25,7 @@ the zip-of-``.npy`` layout that ``np.savez`` and ``np.savez_compressed`` write:
    then inflated into a buffer of exactly its declared size, in pieces, and the
    member's CRC-32 must match.
 
-Every refusal is an :class:`NpzError` (an :class:`pz_dataset.untrusted.UntrustedInputError`)
+Every refusal is an :class:`NpzError` (an :class:`pz_dataset.errors.UntrustedInputError`)
 naming the file and, where it is one, the key.
 """
 
@@ -45,7 +45,8 @@ from typing import BinaryIO
 import numpy as np
 from numpy.lib import format as npy_format
 
-from pz_dataset.untrusted import LinkRefused, UntrustedInputError
+from pz_dataset.errors import UntrustedInputError
+from pz_dataset.untrusted import LinkRefused
 
 __all__ = ["ACCEPTED_KINDS", "MAX_NPY_HEADER", "MAX_NPZ_MEMBERS", "NpyHeader", "NpzError",
            "read_npz_bounded"]

@@ -49,9 +49,10 @@ from typing import Any
 import torch
 
 from benchmarks.jsonfile import load_json_naming_key, read_json_file
+from pz_dataset.errors import FormatError, UntrustedInputError
 from pz_dataset.files import write_text_atomic
 from pz_dataset.frames import LEGACY_FRAME, Frame, check_frame
-from pz_dataset.untrusted import UntrustedInputError, is_valid_id
+from pz_dataset.untrusted import is_valid_id
 from pz_train.config import DEFAULT_TASK
 
 log = logging.getLogger(__name__)
@@ -69,7 +70,7 @@ LATEST = "latest"
 MAX_CONFIG_BYTES = 16 << 20
 
 
-class CheckpointError(ValueError):
+class CheckpointError(FormatError, ValueError):
     """A checkpoint file that is unreadable or holds a value of the wrong type."""
 
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 
+from pz_dataset.cli import run_command
 from pz_dataset.cli_common import (
     COUNT,
     PzParser,
@@ -26,10 +26,8 @@ from pz_dataset.cli_common import (
     configure_logging,
     print_result,
     progress_allowed,
-    results_to_stdout_only,
 )
-
-log = logging.getLogger(__name__)
+from pz_dataset.errors import UsageError
 
 __all__ = ["add_train_options", "main", "register", "run"]
 
@@ -83,7 +81,7 @@ def _epilog() -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``pz train`` with parsed arguments; returns the exit status."""
-    from pz_dataset.config import ConfigError, to_dict
+    from pz_dataset.config import to_dict
     from pz_train.task import load_run_config
 
     check_out(args.out, kind="folder")
@@ -96,18 +94,13 @@ def run(args: argparse.Namespace) -> int:
     if args.resume is not None:
         overrides.append("resume=null" if args.resume.lower() == "none"
                          else f"resume={json.dumps(args.resume)}")
-    try:
-        cfg = load_run_config(file=args.config, overrides=overrides)
-    except ConfigError as exc:
-        log.error("%s", exc)
-        return 2
+    cfg = load_run_config(file=args.config, overrides=overrides)  # ConfigError: exit 2
     if args.show_config:
         print_result(json.dumps(to_dict(cfg), indent=2))
         return 0
     if not cfg.data.path:
-        log.error("no training data: pass the dataset (pz train DATA ...) or set data.path "
-                  "in the config")
-        return 2
+        raise UsageError("no training data: pass the dataset (pz train DATA ...) or set "
+                         "data.path in the config")
     from pz_train.trainer import Trainer
 
     trainer = Trainer(cfg, progress=not args.no_progress)
@@ -134,8 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     configure_logging(args.verbose + 1, args.quiet)  # INFO unless --quiet (as before)
     if args.quiet or not progress_allowed():  # no bar into a log file
         args.no_progress = True
-    with results_to_stdout_only():
-        return run(args)
+    return run_command(run, args)
 
 
 if __name__ == "__main__":

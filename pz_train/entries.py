@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.jsonfile import read_file_bytes, read_json_file, shown
-from pz_dataset.untrusted import MAX_JSON_INT, UntrustedInputError
+from pz_dataset.errors import UntrustedInputError
+from pz_dataset.untrusted import MAX_JSON_INT
 
 __all__ = ["DEVICE_ENV", "ENTRY_CONFIG_ENV", "ENTRY_OPTIONS", "MAX_ENTRY_CONFIG_BYTES",
            "checkpoint_env", "entry_config"]

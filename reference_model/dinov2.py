@@ -33,6 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from pz_dataset.errors import FormatError
 from reference_model.layers import MLP, SelfAttention
 
 log = logging.getLogger(__name__)
@@ -49,7 +50,7 @@ DINOV2_VARIANTS: dict[str, dict[str, int]] = {
 PATCH = 14
 
 
-class DinoV2WeightsError(ValueError):
+class DinoV2WeightsError(FormatError, ValueError):
     """A DINOv2 weights file does not fit the model; the message lists every key."""
 
 

@@ -4,18 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import sys
 from typing import Any
 
 from generators.cli_options import add_generator_options, check_run_options
 from generators.mix.costs import COSTS_FILE, format_plan, load_costs
 from generators.mix.plan import PAPER_PARTS, MixRecipe, parse_frames, plan_mix, run_mix
-from generators.runner import ConfigMismatchError
 from pz_dataset.cli_common import print_result
 from pz_dataset.config import ConfigError, did_you_mean, read_config_file, to_dict
-
-log = logging.getLogger("generators.mix")  # the name its messages have always carried
+from pz_dataset.errors import UsageError
 
 __all__ = ["add_mix_parser", "recipe_from_args", "run_command"]
 
@@ -101,15 +98,13 @@ def _read_sections(path: str) -> dict[str, Any]:
 def run_command(args: argparse.Namespace) -> int:
     """``pz generate mix``."""
     if args.num_episodes is not None:
-        log.error("the mix counts frames: use --frames instead of --num-episodes")
-        return 2
+        raise UsageError("the mix counts frames: use --frames instead of --num-episodes")
     try:
         frames = parse_frames(args.frames)
         recipe = recipe_from_args(args)
         plan = plan_mix(frames, recipe)
-    except (ConfigError, ValueError) as exc:
-        log.error("%s", exc)
-        return 2
+    except ValueError as exc:  # a ConfigError, or frames the plan refuses
+        raise UsageError(str(exc)) from exc
     if args.show_config:
         print_result(json.dumps({p.name: to_dict(p.config) for p in plan}, indent=2))
         return 0
@@ -119,17 +114,12 @@ def run_command(args: argparse.Namespace) -> int:
         print_result(text)
         return 0
     workers = check_run_options(args, out_hint=" (or --dry-run)")
-    if workers is None:
-        return 2
     if not getattr(args, "quiet", False):  # the plan, before the run: on stderr
         print(text, file=sys.stderr, flush=True)
-    try:
-        reports = run_mix(plan, args.out, workers=workers, ray=args.ray,
-                          progress=not args.no_progress,
-                          episodes_per_shard=args.episodes_per_shard)
-    except ConfigMismatchError as exc:  # a resume with other configs: refused before any part
-        log.error("%s", exc)
-        return 2
+    # a resume with other configs: ConfigMismatchError (a UsageError), before any part
+    reports = run_mix(plan, args.out, workers=workers, ray=args.ray,
+                      progress=not args.no_progress,
+                      episodes_per_shard=args.episodes_per_shard)
     totals = {k: sum(getattr(r, k) for r in reports.values())
               for k in ("written", "skipped", "failed")}
     print_result(json.dumps({"out": args.out, **totals,

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from pz_dataset.episode import Episode
+from pz_dataset.errors import ExportError
 from pz_dataset.files import atomic_path
 from pz_dataset.io.mcap_episodes import instance_colors
 from pz_dataset.untrusted import path_inside
@@ -104,7 +105,7 @@ class ColorBy(StrEnum):
     RGB = "rgb"            # the frame-0 pixel color at track_uv
 
 
-class RerunExportError(ValueError):
+class RerunExportError(ExportError, ValueError):
     """The export was asked for something it cannot do (extension, option)."""
 
 

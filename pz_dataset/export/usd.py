@@ -54,6 +54,8 @@ from typing import Any
 
 import numpy as np
 
+from pz_dataset.errors import ExportError
+
 try:
     from pxr import Gf, Sdf, Usd, UsdGeom, UsdUtils, Vt
 except ImportError as exc:  # usd-core is an optional extra
@@ -114,7 +116,7 @@ class ColorBy(StrEnum):
     RGB = "rgb"                    # the frame-0 pixel color at track_uv
 
 
-class UsdExportError(ValueError):
+class UsdExportError(ExportError, ValueError):
     """The export was asked for something it cannot do (extension, option)."""
 
 

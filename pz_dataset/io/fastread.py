@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from pz_dataset.errors import FormatError
 from pz_dataset.io.layout import Location
 from pz_dataset.untrusted import (
     UntrustedInputError,
@@ -63,16 +64,16 @@ _DTYPES = {"bool": "|b1", "uint8": "|u1", "uint16": "<u2", "int32": "<i4", "floa
            "int64": "<i8", "float64": "<f8", "uint32": "<u4", "int16": "<i2", "int8": "|i1"}
 
 
-class UnsupportedLayout(ValueError):
+class UnsupportedLayout(FormatError, ValueError):
     """The array's ``zarr.json`` is unreadable or uses a zarr feature outside the
     subset the toolkit writes and reads (another codec, grid or key encoding)."""
 
 
-class ArrayMismatch(ValueError):
+class ArrayMismatch(FormatError, ValueError):
     """An array's dtype or shape on disk is not the expected one (damaged metadata)."""
 
 
-class ChunkError(ValueError):
+class ChunkError(FormatError, ValueError):
     """A chunk file is missing, fails its checksum or decodes to the wrong size."""
 
 

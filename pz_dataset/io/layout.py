@@ -34,9 +34,9 @@ from typing import Any
 import fsspec
 from fsspec.implementations.local import LocalFileSystem
 
-from pz_dataset.errors import DatasetFormatError
+from pz_dataset.errors import DatasetFormatError, UntrustedInputError
 from pz_dataset.files import TMP_PREFIX, write_bytes_atomic
-from pz_dataset.untrusted import UntrustedInputError, read_no_follow
+from pz_dataset.untrusted import read_no_follow
 
 INFO_FILE = "info.json"
 MANIFEST_FILE = "manifest.jsonl"

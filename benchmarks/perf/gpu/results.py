@@ -32,6 +32,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from pz_dataset.errors import RunError
+
 log = logging.getLogger(__name__)
 
 #: steps.tsv exit statuses of a step stopped by its time limit (timeout; timeout -k)
@@ -221,7 +223,7 @@ def _load(path: Path) -> dict[str, Any] | None:
 # ----------------------------------------------------------------------- collect
 
 
-class CollectError(RuntimeError):
+class CollectError(RunError, RuntimeError):
     """A results tarball that cannot be collected (says which and why)."""
 
 
