@@ -15,7 +15,7 @@ from pz_dataset.version import __version__
 
 if TYPE_CHECKING:  # what type checkers and IDEs see; at run time, _LAZY below
     from pz_dataset.episode import Episode
-    from pz_dataset.errors import DatasetFormatError, FormatVersionError, ShardError
+    from pz_dataset.errors import DatasetFormatError, FormatVersionError, PZError, ShardError
     from pz_dataset.io.manifest import ManifestEntry
     from pz_dataset.io.mcap_episodes import McapDataset
     from pz_dataset.io.reader import Dataset, open_dataset
@@ -31,6 +31,7 @@ _LAZY = {
     "Episode": "pz_dataset.episode",
     "DatasetFormatError": "pz_dataset.errors",
     "FormatVersionError": "pz_dataset.errors",
+    "PZError": "pz_dataset.errors",
     "ShardError": "pz_dataset.errors",
     "ManifestEntry": "pz_dataset.io.manifest",
     "McapDataset": "pz_dataset.io.mcap_episodes",
@@ -74,6 +75,7 @@ __all__ = [
     "FormatVersionError",
     "ManifestEntry",
     "McapDataset",
+    "PZError",
     "SchemaError",
     "ShardError",
     "Split",
