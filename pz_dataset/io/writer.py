@@ -73,6 +73,7 @@ class DatasetWriter:
         episodes_per_shard: episodes per shard before it is committed.
         max_shard_bytes: commit a shard early once it stores this many bytes.
         writer_tag: prefix of this writer's shard names.
+
     One writer at a time per folder: on a local file system a lock file
     (``.pz-writer.lock``, released when the process ends however it ends)
     makes a second writer, or ``pz repair`` during a run, fail at once.
