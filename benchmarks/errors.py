@@ -7,10 +7,10 @@ solvers need not import the metrics that import them.
 
 from __future__ import annotations
 
-from pz_dataset.errors import UsageError
+from pz_dataset.errors import FormatError
 
 __all__ = ["MetricInputError"]
 
 
-class MetricInputError(UsageError, ValueError):
+class MetricInputError(FormatError, ValueError):
     """The arrays given to a metric cannot be scored; the message says why."""
