@@ -11,7 +11,13 @@ import pytest
 
 import pz_dataset
 from pz_dataset.errors import DatasetFormatError, WriterLockedError
-from pz_dataset.io.folder import Recovery, RecoveryReport, open_folder, repair_folder
+from pz_dataset.io.folder import (
+    Recovery,
+    RecoveryReport,
+    inspect_folder,
+    open_folder,
+    repair_folder,
+)
 from pz_dataset.validate import validate_dataset
 
 
@@ -94,3 +100,27 @@ def test_an_open_folder_holds_the_lock_until_released(dataset_copy):
         repair_folder(dataset_copy)
     folder.release()
     assert repair_folder(dataset_copy).episodes == 6
+
+
+def _tree(path) -> dict[str, bytes]:
+    return {str(p.relative_to(path)): p.read_bytes() if p.is_file() else b""
+            for p in sorted(path.rglob("*"))}
+
+
+def test_inspect_reports_what_repair_does_and_changes_nothing(dataset_copy):
+    left = _leave_leftovers(dataset_copy)
+    (dataset_copy / ".pz-writer.lock").unlink(missing_ok=True)
+    before = _tree(dataset_copy)
+    seen = inspect_folder(dataset_copy)
+    assert _tree(dataset_copy) == before  # nothing written, deleted or locked
+    assert seen == RecoveryReport(
+        episodes=len(left["all"]), leftover_files_removed=1, unfinished_shards_removed=1,
+        shards_adopted=len(left["adopted"]), unlisted_episode_groups_removed=1)
+    assert repair_folder(dataset_copy) == seen
+
+
+def test_inspect_counts_a_damaged_info_file_as_rebuilt(dataset_copy):
+    (dataset_copy / "info.json").write_text("{not json")
+    seen = inspect_folder(dataset_copy)
+    assert (dataset_copy / "info.json").read_text() == "{not json"
+    assert seen.info_rebuilt and seen.repaired() == repair_folder(dataset_copy).repaired()

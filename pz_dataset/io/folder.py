@@ -6,7 +6,8 @@ up to date with the manifest; it returns the :class:`DatasetFolder` a
 :class:`~pz_dataset.io.writer.DatasetWriter` appends to, whose
 :attr:`~DatasetFolder.report` (a frozen :class:`RecoveryReport`) says what was
 done. :func:`repair_folder` (``pz repair``) runs the same recovery with the
-:attr:`Recovery.REPAIR` policy, writes the files and releases the lock.
+:attr:`Recovery.REPAIR` policy, writes the files and releases the lock;
+:func:`inspect_folder` reports what that would do and changes nothing.
 
 Recovery, whatever the policy (a resuming writer):
 
@@ -73,6 +74,7 @@ from pz_dataset.io.metadata import (
 )
 from pz_dataset.io.recovery import (
     config_record,
+    count_orphan_groups,
     episode_meta,
     generator_configs,
     remove_orphan_groups,
@@ -93,6 +95,7 @@ class Recovery(enum.Enum):
 
     RESUME = "resume"  # what interrupted writers leave: a writer opening the folder
     REPAIR = "repair"  # that, and damage no writer leaves: ``pz repair``
+    INSPECT = "inspect"  # count what REPAIR would mend; write, delete and lock nothing
 
 
 @dataclass(frozen=True)
@@ -308,11 +311,13 @@ def open_folder(path: str | os.PathLike[str] | Location, *,
         FormatVersionError: the folder is in a newer format version.
     """
     loc = path if isinstance(path, Location) else Location(path)
+    if policy is Recovery.INSPECT:
+        return _recover(loc, None, policy)
     refuse_links(loc, SHARDS_DIR, LOCK_FILE)
     loc.fs.makedirs(loc.join(SHARDS_DIR), exist_ok=True)
     lock = acquire_lock(loc)
     try:
-        return _recover(loc, lock, policy is Recovery.REPAIR)
+        return _recover(loc, lock, policy)
     except BaseException:
         if lock is not None:
             lock.close()
@@ -330,9 +335,17 @@ def repair_folder(path: str | os.PathLike[str] | Location) -> RecoveryReport:
     return folder.report
 
 
-def _recover(loc: Location, lock: IO[str] | None, repair: bool) -> DatasetFolder:
-    """The steps of :func:`open_folder` after the lock (``repair``: the policy)."""
-    info, info_rebuilt = _load_or_create_info(loc, repair)
+def inspect_folder(path: str | os.PathLike[str] | Location) -> RecoveryReport:
+    """What :func:`repair_folder` would find and mend, with nothing written, deleted or
+    locked (a writer at work may change the folder meanwhile)."""
+    return open_folder(path, policy=Recovery.INSPECT).report
+
+
+def _recover(loc: Location, lock: IO[str] | None, policy: Recovery) -> DatasetFolder:
+    """The steps of :func:`open_folder` after the lock."""
+    repair = policy is not Recovery.RESUME  # INSPECT counts what REPAIR does
+    dry = policy is Recovery.INSPECT
+    info, info_rebuilt = _load_or_create_info(loc, repair, write=not dry)
     header, entries = read_manifest(loc)
     revision = header.get("revision", 0)
     revision = revision if isinstance(revision, int) and revision >= 0 else 0
@@ -340,20 +353,21 @@ def _recover(loc: Location, lock: IO[str] | None, repair: bool) -> DatasetFolder
     if repair:
         entries, duplicates = unique_entries(entries)
     folder = DatasetFolder(loc, lock, info, entries, revision)
-    cleaned = _clean_and_adopt(folder)
+    cleaned = _clean_and_adopt(folder, delete=not dry)
     stale = not folder.info_current()
     restored = 0
     if stale or repair or cleaned["adopted"]:
         folder.totals(rebuild=True)  # rejections too, from the shards (read once)
         restored = _restore_configs(folder)
-    orphans = remove_orphan_groups(loc, sorted({e.shard for e in folder.entries})) \
-        if repair else 0
+    shards = sorted({e.shard for e in folder.entries})
+    orphans = 0 if not repair else count_orphan_groups(loc, shards) if dry \
+        else remove_orphan_groups(loc, shards)
     rewrite = bool(cleaned["adopted"] or stale or (repair and any(
         (info_rebuilt, duplicates, restored, orphans))))
     stats_problem, card_stale = _derived_state(folder)
-    if rewrite or entries != folder.entries:
+    if not dry and (rewrite or entries != folder.entries):
         folder.write_manifest_and_info()
-    elif repair or stats_problem is not None or card_stale:
+    elif not dry and (repair or stats_problem is not None or card_stale):
         folder.write_derived()
     folder.report = RecoveryReport(
         episodes=len(folder.entries), leftover_files_removed=cleaned["files"],
@@ -366,8 +380,10 @@ def _recover(loc: Location, lock: IO[str] | None, repair: bool) -> DatasetFolder
     return folder
 
 
-def _load_or_create_info(loc: Location, repair: bool) -> tuple[DatasetInfo, bool]:
-    """The folder's info (a new one for a new folder); whether it was rebuilt."""
+def _load_or_create_info(loc: Location, repair: bool, *, write: bool
+                         ) -> tuple[DatasetInfo, bool]:
+    """The folder's info (a new one for a new folder, written with ``write``); whether
+    it was rebuilt."""
     if loc.exists(INFO_FILE):
         try:
             info = read_info(loc)
@@ -377,7 +393,8 @@ def _load_or_create_info(loc: Location, repair: bool) -> tuple[DatasetInfo, bool
             log.warning("%s; rebuilding it from the manifest and the shards", exc)
             # its fingerprint matches no manifest: rebuilt by the recovery
             info = DatasetInfo(created={**creation_facts(), "rebuilt_by_repair": True})
-            loc.write_text_atomic(info.to_json(), INFO_FILE)
+            if write:
+                loc.write_text_atomic(info.to_json(), INFO_FILE)
             return info, True
         if _minor(info.format_version) > _minor(FORMAT_VERSION):
             raise FormatVersionError(
@@ -392,14 +409,15 @@ def _load_or_create_info(loc: Location, repair: bool) -> tuple[DatasetInfo, bool
     rebuilt = loc.exists(MANIFEST_FILE)
     if not rebuilt:
         info.fingerprint = fingerprint([])
-    loc.write_text_atomic(info.to_json(), INFO_FILE)
+    if write:
+        loc.write_text_atomic(info.to_json(), INFO_FILE)
     return info, rebuilt
 
 
-def _clean_and_adopt(folder: DatasetFolder) -> dict[str, int]:
-    """Delete what interrupted writers left and adopt complete but unlisted shards;
-    returns the counts of ``files``, ``unfinished`` and ``unlisted`` shards removed
-    and of the episodes ``adopted``.
+def _clean_and_adopt(folder: DatasetFolder, *, delete: bool = True) -> dict[str, int]:
+    """Delete what interrupted writers left (only count it unless ``delete``) and adopt
+    complete but unlisted shards (in memory); returns the counts of ``files``,
+    ``unfinished`` and ``unlisted`` shards removed and of the episodes ``adopted``.
 
     Only a local file system renames a shard atomically, so only there can an
     unlisted shard be trusted whole; elsewhere (object stores copy file by file)
@@ -409,33 +427,37 @@ def _clean_and_adopt(folder: DatasetFolder) -> dict[str, int]:
     counts = {"files": 0, "unfinished": 0, "unlisted": 0, "adopted": 0}
     for name in loc.listdir():
         if name.startswith(TMP_PREFIX):  # half-written manifest or info file
-            loc.remove(name)
+            if delete:
+                loc.remove(name)
             counts["files"] += 1
     listed = {e.shard for e in folder.entries}
     for name in loc.listdir(SHARDS_DIR):
         path = loc.join(SHARDS_DIR, name)
         unlisted = name.endswith(SHARD_SUFFIX) and name not in listed
         if name.startswith(TMP_PREFIX):
-            log.warning("removing unfinished shard %s%s", path,
-                        " (a symbolic link: only the link)" if loc.is_link(
-                            SHARDS_DIR, name) else "")
-            loc.remove(SHARDS_DIR, name)
+            if delete:
+                log.warning("removing unfinished shard %s%s", path,
+                            " (a symbolic link: only the link)" if loc.is_link(
+                                SHARDS_DIR, name) else "")
+                loc.remove(SHARDS_DIR, name)
             counts["unfinished"] += 1
         elif unlisted and loc.is_link(SHARDS_DIR, name):
             log.warning("ignoring unlisted shard %s: a symbolic link (links in a dataset "
                         "are not followed; pz validate names it)", path)
         elif unlisted and not loc.is_local:
-            log.warning("removing unlisted shard %s (not renamed atomically here)", path)
-            loc.fs.rm(path, recursive=True)
+            if delete:
+                log.warning("removing unlisted shard %s (not renamed atomically here)", path)
+                loc.fs.rm(path, recursive=True)
             counts["unlisted"] += 1
         elif unlisted:
             entries = shard_entries(loc, name)
             new = [e for e in entries if e.episode_id not in folder.ids]
             if not new and _all_listed_same(folder, entries):
                 # a retried parallel task's first copy: the same episodes, listed
-                log.warning("removing unlisted shard %s: its %d episodes are listed in "
-                            "other shards with the same checksums", path, len(entries))
-                loc.remove(SHARDS_DIR, name)
+                if delete:
+                    log.warning("removing unlisted shard %s: its %d episodes are listed in "
+                                "other shards with the same checksums", path, len(entries))
+                    loc.remove(SHARDS_DIR, name)
                 counts["unlisted"] += 1
                 continue
             if len(new) != len(entries):
@@ -446,8 +468,9 @@ def _clean_and_adopt(folder: DatasetFolder) -> dict[str, int]:
             folder.ids.update(e.episode_id for e in new)
             folder._note_configs_of(new)
             counts["adopted"] += len(new)
-            log.warning("adopted shard %s (%d episodes) missing from the manifest",
-                        name, len(new))
+            if delete:
+                log.warning("adopted shard %s (%d episodes) missing from the manifest",
+                            name, len(new))
     return counts
 
 

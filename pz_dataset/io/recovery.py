@@ -9,7 +9,7 @@ when a writer stopped before it refreshed them, or when they were damaged.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 from pz_dataset.errors import DatasetFormatError
@@ -134,9 +134,9 @@ def orphan_groups(loc: Location, name: str, listed: set[str]) -> list[str]:
     return sorted(n for n in names if n not in listed and n != "zarr.json")
 
 
-def remove_orphan_groups(loc: Location, names: Iterable[str]) -> int:
-    """Delete the unlisted episode groups of the given shards; returns how many."""
-    removed = 0
+def _removable_orphans(loc: Location, names: Iterable[str]) -> Iterator[tuple[str, str]]:
+    """(shard, group) of each unlisted episode group of the given shards that may be
+    removed: none of a shard reached through a link, or whose entries cannot be read."""
     for name in names:
         if loc.is_link(SHARDS_DIR, name) or loc.is_link(SHARDS_DIR, name, EPISODES_GROUP):
             log.warning("shard %s: a symbolic link on the way to its episode groups; "
@@ -148,13 +148,25 @@ def remove_orphan_groups(loc: Location, names: Iterable[str]) -> int:
             log.warning("%s", exc)
             continue
         for orphan in orphan_groups(loc, name, listed):
-            link = loc.is_link(SHARDS_DIR, name, episode_path(orphan))
-            log.warning("removing unlisted episode group %s of shard %s (an interrupted "
-                        "write)%s", orphan, name, "; a symbolic link: only the link" if link
-                        else "")
-            loc.remove(SHARDS_DIR, name, episode_path(orphan))
-            removed += 1
+            yield name, orphan
+
+
+def remove_orphan_groups(loc: Location, names: Iterable[str]) -> int:
+    """Delete the unlisted episode groups of the given shards; returns how many."""
+    removed = 0
+    for name, orphan in _removable_orphans(loc, names):
+        link = loc.is_link(SHARDS_DIR, name, episode_path(orphan))
+        log.warning("removing unlisted episode group %s of shard %s (an interrupted "
+                    "write)%s", orphan, name, "; a symbolic link: only the link" if link
+                    else "")
+        loc.remove(SHARDS_DIR, name, episode_path(orphan))
+        removed += 1
     return removed
+
+
+def count_orphan_groups(loc: Location, names: Iterable[str]) -> int:
+    """How many groups :func:`remove_orphan_groups` would delete (nothing is)."""
+    return sum(1 for _ in _removable_orphans(loc, names))
 
 
 def shard_pz_attributes(loc: Location, name: str) -> dict[str, Any]:
