@@ -21,6 +21,8 @@ from enum import StrEnum
 
 import numpy as np
 
+from pz_dataset.errors import FormatError
+
 #: Version of the on-disk episode format. The major number changes when a reader
 #: of the previous major version could not read the data correctly; the minor number
 #: when data gain something older readers may ignore (1.1: a crc32c checksum per chunk;
@@ -212,7 +214,7 @@ def infer_dims(shapes: dict[str, tuple[int, ...]]) -> dict[str, int]:
     return dims
 
 
-class SchemaError(ValueError):
+class SchemaError(FormatError, ValueError):
     """An array does not match the schema."""
 
     def __init__(self, field: str, message: str):

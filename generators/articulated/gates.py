@@ -7,7 +7,7 @@ import numpy as np
 
 from generators.articulated.config import ArticulatedConfig
 from generators.gates import PartMovesGate, PartSeenGate
-from pz_dataset.observe.observer import Rejected
+from pz_dataset.errors import Rejected
 
 __all__ = ["check_parts_apart", "observed_gates"]
 

@@ -21,7 +21,7 @@ from generators.articulated.sampling import (
     sample_joint_plan,
     sample_mover,
 )
-from pz_dataset.observe.observer import Rejected
+from pz_dataset.errors import Rejected
 
 __all__ = ["POSE_ATTEMPTS", "Kinematics", "record_kinematics", "record_poses"]
 

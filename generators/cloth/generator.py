@@ -14,8 +14,8 @@ from generators.cloth.sampling import ClothWorld, sample_world
 from generators.common import floor_object
 from generators.contract import Simulated
 from generators.episodes import EpisodeGenerator
+from pz_dataset.errors import Rejected
 from pz_dataset.observe.appearance import procedural_texture
-from pz_dataset.observe.observer import Rejected
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
 
 __all__ = ["GENERATOR", "ClothGenerator"]

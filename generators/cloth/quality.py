@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pz_dataset.observe.observer import Rejected
+from pz_dataset.errors import Rejected
 from pz_dataset.observe.warp_init import quiet_warp
 
 if TYPE_CHECKING:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from generators.rigid.config import RigidConfig
 from generators.rigid.sim import SimResult
-from pz_dataset.observe.observer import Rejected
+from pz_dataset.errors import Rejected
 
 __all__ = ["check_simulation"]
 
