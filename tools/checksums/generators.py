@@ -34,6 +34,7 @@ import numpy as np
 
 from pz_dataset.config import from_dict
 from pz_dataset.episode import Episode, canonical_json
+from tools.checksums import emit
 
 DATA_FILE = Path(__file__).resolve().parents[2] / "tests" / "data" / "generator_checksums.json"
 
@@ -171,12 +172,7 @@ def main() -> None:
     table = record_all(args.only)
     if args.only:
         table = {**json.loads(DATA_FILE.read_text()), **table}
-    text = json.dumps(table, indent=1, sort_keys=True) + "\n"
-    if args.record:
-        from pz_dataset.files import write_text_atomic
-
-        write_text_atomic(DATA_FILE, text)
-    print(text)
+    emit(table, DATA_FILE, record=args.record)
 
 
 if __name__ == "__main__":

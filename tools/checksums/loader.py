@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from tools.checksums import emit
 
 DATA_FILE = Path(__file__).resolve().parents[2] / "tests" / "data" / "loader_checksums.json"
 
@@ -81,12 +82,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = str(make_dataset(Path(tmp) / "data", **LOADER_DATASET))
         table = {name: run_case(path, kw) for name, kw in cases().items()}
-    text = json.dumps(table, indent=1, sort_keys=True) + "\n"
-    if args.record:
-        from pz_dataset.files import write_text_atomic
-
-        write_text_atomic(DATA_FILE, text)
-    print(text)
+    emit(table, DATA_FILE, record=args.record)
 
 
 if __name__ == "__main__":
