@@ -88,11 +88,12 @@ def run(args: argparse.Namespace) -> int:
         check_run_size(args.num_episodes, args.seed)
     except ValueError as exc:
         raise UsageError("--" + str(exc).replace("_", "-", 1)) from exc
-    workers = check_run_options(args)
+    opts = check_run_options(args)
     # a resume with another config: ConfigMismatchError (a UsageError), before a run
     report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
                               seed=args.seed, episodes_per_shard=args.episodes_per_shard,
-                              progress=not args.no_progress, workers=workers, ray=args.ray)
+                              progress=not args.no_progress, workers=opts.workers,
+                              ray=args.ray, device=opts.device)
     print_result(json.dumps({"out": args.out, **report.as_dict()}))
     return 1 if report.failed else 0
 

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from pz_dataset.cli_common import COUNT
+from pz_dataset.device import DEVICE_HELP, device_option, resolve_device
 from pz_dataset.errors import UsageError
 
-__all__ = ["add_generator_options", "check_run_options", "num_episodes"]
+__all__ = ["RunOptions", "add_generator_options", "check_run_options", "num_episodes"]
 
 
 def num_episodes(text: str) -> int:
@@ -45,6 +47,7 @@ _OPTIONS: tuple[tuple[tuple[str, ...], dict[str, Any]], ...] = (
                   "help": "run the episodes as Ray tasks: a local Ray without ADDRESS, else "
                   "a cluster ('auto', 'ray://host:10001'); --out must be visible to every "
                   "node"}),
+    (("--device",), {"type": device_option, "default": "cpu", "help": DEVICE_HELP}),
     (("--no-progress",), {"action": "store_true", "help": "no progress bar"}),
 )
 
@@ -62,9 +65,19 @@ def add_generator_options(p: argparse.ArgumentParser, *,
         raise ValueError(f"no shared option {', '.join(sorted(changes))}")
 
 
-def check_run_options(args: argparse.Namespace, *, out_hint: str = "") -> int:
+@dataclass(frozen=True)
+class RunOptions:
+    """What :func:`check_run_options` makes of the shared options."""
+
+    #: worker processes
+    workers: int
+    #: the Warp device: "cpu" or "cuda:N" (``--device``, resolved)
+    device: str
+
+
+def check_run_options(args: argparse.Namespace, *, out_hint: str = "") -> RunOptions:
     """The options every generating command shares (``--out``, ``--episodes-per-shard``,
-    ``--workers``): the worker count.
+    ``--workers``, ``--device``): the worker count and the device.
 
     Raises:
         UsageError: naming the option that is wrong.
@@ -83,4 +96,4 @@ def check_run_options(args: argparse.Namespace, *, out_hint: str = "") -> int:
     workers = workers_option(args.workers)
     if workers is None:
         raise UsageError("--workers must be >= 1")
-    return workers
+    return RunOptions(workers=workers, device=resolve_device(args.device))

@@ -16,11 +16,13 @@ import numpy as np
 
 from generators.common import episode_meta, package_versions
 from generators.contract import BatchGenerator, Generator, Simulated
+from pz_dataset.device import device_type
 from pz_dataset.episode import Episode
 from pz_dataset.errors import Rejected
 from pz_dataset.observe.observer import observe
 
-__all__ = ["EpisodeGenerator", "Made", "finish_episode", "make_episode", "make_episodes"]
+__all__ = ["EpisodeGenerator", "Made", "finish_episode", "make_episode", "make_episodes",
+           "on_device"]
 
 
 @dataclass(frozen=True)
@@ -33,39 +35,47 @@ class Made:
 
 
 def finish_episode(generator: Generator, config: Any, sim: Simulated,
-                   rng: np.random.Generator, *, seed: int, episode_id: str) -> Made:
+                   rng: np.random.Generator, *, seed: int, episode_id: str,
+                   device: str = "cpu") -> Made:
     """Observe ``sim.scene`` with ``rng`` (the episode's generator, after the
     simulation's draws), run ``sim.gates`` on the observation, write the meta.
 
     Raises:
         Rejected: from the observer's gates or from ``sim.gates``.
     """
-    obs = observe(sim.scene, sim.observer or config.observer, rng)
+    obs = observe(sim.scene, sim.observer or config.observer, rng, device=device)
     stats = {**obs.stats, **sim.stats}
     for gate in sim.gates:
         stats.update(gate.check(obs.arrays))
     meta = episode_meta(generator, config, seed=seed, episode_id=episode_id,
                         subtype=sim.subtype, physics=sim.scene.physics, stats=stats,
                         versions=package_versions(*generator.packages))
+    if device_type(device) != "cpu":  # (absent: the CPU, so CPU episodes keep their bytes)
+        meta["device"] = device_type(device)
     return Made(Episode.from_arrays(meta, **obs.arrays), {**sim.timings, **obs.timings})
 
 
-def make_episode(generator: Generator, config: Any, *, seed: int, episode_id: str) -> Made:
+def make_episode(generator: Generator, config: Any, *, seed: int, episode_id: str,
+                 device: str = "cpu") -> Made:
     """The episode of ``seed``: every random draw comes from
     ``numpy.random.default_rng(seed)``, the simulation's first, then the observer's.
+    ``device`` (a Warp device, :func:`pz_dataset.device.resolve_device`) is where the
+    observer renders and, through :func:`on_device`, where the generator simulates.
 
     Raises:
         ValueError: the config is invalid.
         Rejected: the scene fails a quality gate.
     """
+    config = on_device(generator, config, device)
     config.validate()
     rng = np.random.default_rng(seed)
     sim = generator.simulate(config, rng)
-    return finish_episode(generator, config, sim, rng, seed=seed, episode_id=episode_id)
+    return finish_episode(generator, config, sim, rng, seed=seed, episode_id=episode_id,
+                          device=device)
 
 
 def make_episodes(generator: Generator, config: Any, seeds: list[int],
-                  episode_ids: list[str]) -> list[Made | Rejected]:
+                  episode_ids: list[str], *, device: str = "cpu") -> list[Made | Rejected]:
     """The episodes of ``seeds``, or the :class:`Rejected` of each, in order. A
     :class:`~generators.contract.BatchGenerator` simulates them together (its
     results equal :func:`make_episode`'s up to the solver's floating-point
@@ -73,8 +83,9 @@ def make_episodes(generator: Generator, config: Any, seeds: list[int],
     if len(seeds) != len(episode_ids):
         raise ValueError(f"{len(seeds)} seeds but {len(episode_ids)} episode ids")
     if not isinstance(generator, BatchGenerator):
-        return [_made_or_rejected(generator, config, s, e)
+        return [_made_or_rejected(generator, config, s, e, device)
                 for s, e in zip(seeds, episode_ids, strict=True)]
+    config = on_device(generator, config, device)
     config.validate()
     rngs = [np.random.default_rng(s) for s in seeds]
     sims = generator.simulate_batch(config, rngs)
@@ -84,23 +95,34 @@ def make_episodes(generator: Generator, config: Any, seeds: list[int],
             out.append(sim)
             continue
         try:
-            out.append(finish_episode(generator, config, sim, rng, seed=seed, episode_id=eid))
+            out.append(finish_episode(generator, config, sim, rng, seed=seed, episode_id=eid,
+                                      device=device))
         except Rejected as rej:
             out.append(rej)
     return out
 
 
 def _made_or_rejected(generator: Generator, config: Any, seed: int,
-                      episode_id: str) -> Made | Rejected:
+                      episode_id: str, device: str) -> Made | Rejected:
     try:
-        return make_episode(generator, config, seed=seed, episode_id=episode_id)
+        return make_episode(generator, config, seed=seed, episode_id=episode_id, device=device)
     except Rejected as rej:
         return rej
+
+
+def on_device(generator: Generator, config: Any, device: str) -> Any:
+    """``config`` as ``generator`` runs it on ``device``: the generator's own
+    ``config_on_device`` (cloth moves its Newton solver there), else ``config`` itself
+    (a generator whose simulator has no GPU path; its observer still renders there)."""
+    move = getattr(generator, "config_on_device", None)
+    return config if move is None else move(config, device)
 
 
 class EpisodeGenerator:
     """Base of the registered generators: :meth:`generate`, for scripts and tests."""
 
-    def generate(self, config: Any, *, seed: int, episode_id: str) -> Episode:
+    def generate(self, config: Any, *, seed: int, episode_id: str,
+                 device: str = "cpu") -> Episode:
         """:func:`make_episode`'s episode (without the timings)."""
-        return make_episode(self, config, seed=seed, episode_id=episode_id).episode  # type: ignore[arg-type]
+        return make_episode(self, config, seed=seed, episode_id=episode_id,  # type: ignore[arg-type]
+                            device=device).episode

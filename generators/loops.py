@@ -81,18 +81,20 @@ class RejectionListener(Protocol):
 
 def make_indices(generator: Generator, config: Any, sink: EpisodeSink,
                  report: GenerationReport, *, indices: list[int], seed: int,
-                 max_attempts: int, progress: bool) -> None:
+                 max_attempts: int, progress: bool, device: str = "cpu") -> None:
     """Make the episodes ``indices`` of the run ``seed`` into ``sink`` (skipping those
     it has): ``config.worlds`` at a time when the generator is a
-    :class:`~generators.contract.BatchGenerator`, else one by one. A rejected
-    scene is retried with its next attempt's seed, up to ``max_attempts``."""
+    :class:`~generators.contract.BatchGenerator`, else one by one, on Warp's
+    ``device``. A rejected scene is retried with its next attempt's seed, up to
+    ``max_attempts``."""
     worlds = int(getattr(config, "worlds", 1))
     if worlds > 1 and isinstance(generator, BatchGenerator):
         _make_batched(generator, config, sink, report, indices=indices, seed=seed,
-                      worlds=worlds, max_attempts=max_attempts, progress=progress)
+                      worlds=worlds, max_attempts=max_attempts, progress=progress,
+                      device=device)
     else:
         _make_one_by_one(generator, config, sink, report, indices=indices, seed=seed,
-                         max_attempts=max_attempts, progress=progress)
+                         max_attempts=max_attempts, progress=progress, device=device)
 
 
 def _count_rejection(sink: EpisodeSink, report: GenerationReport, rej: Rejected,
@@ -113,7 +115,7 @@ def _count_failed(sink: EpisodeSink, report: GenerationReport) -> None:
 
 def _make_one_by_one(generator: Generator, config: Any, sink: EpisodeSink,
                      report: GenerationReport, *, indices: list[int], seed: int,
-                     max_attempts: int, progress: bool) -> None:
+                     max_attempts: int, progress: bool, device: str) -> None:
     bar = tqdm(indices, desc=f"generate {generator.name}", unit="ep", disable=not progress)
     for index in bar:
         eid = episode_id_for(generator.name, seed, index)
@@ -124,7 +126,7 @@ def _make_one_by_one(generator: Generator, config: Any, sink: EpisodeSink,
         for attempt in range(max_attempts):
             try:
                 made = make_episode(
-                    generator, config, episode_id=eid,
+                    generator, config, episode_id=eid, device=device,
                     seed=derive_seed(seed, index, attempt, generator=generator.name))
             except Rejected as rej:
                 _count_rejection(sink, report, rej, rejected)
@@ -142,7 +144,7 @@ def _make_one_by_one(generator: Generator, config: Any, sink: EpisodeSink,
 
 def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
                   report: GenerationReport, *, indices: list[int], seed: int, worlds: int,
-                  max_attempts: int, progress: bool) -> None:
+                  max_attempts: int, progress: bool, device: str) -> None:
     """Episodes simulated ``worlds`` at a time; a rejected episode goes back into the
     queue with its next attempt's seed. Episode ids and seeds are those of the
     one-by-one path, so results do not depend on ``worlds`` beyond the solver's
@@ -160,7 +162,7 @@ def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
         batch, pending = pending[:worlds], pending[worlds:]
         ids = [episode_id_for(generator.name, seed, i) for i, _ in batch]
         seeds = [derive_seed(seed, i, a, generator=generator.name) for i, a in batch]
-        results = make_episodes(generator, config, seeds, ids)
+        results = make_episodes(generator, config, seeds, ids, device=device)
         retry = []
         for (index, attempt), eid, res in zip(batch, ids, results, strict=True):
             if isinstance(res, Rejected):

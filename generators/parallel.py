@@ -36,7 +36,7 @@ from tqdm import tqdm
 from generators.loops import GenerationReport, make_indices
 from generators.registry import get_generator
 from pz_dataset.config import from_dict
-from pz_dataset.errors import RunError
+from pz_dataset.errors import RunError, UsageError
 from pz_dataset.io.writer import ShardWriter
 
 log = logging.getLogger(__name__)
@@ -109,7 +109,7 @@ class _TaskSink:
 
 def run_task(generator_name: str, config: dict[str, Any], out: str, seed: int,
              indices: list[int], max_attempts: int, task_id: int = 0, events=None,
-             parent_pid: int | None = None) -> dict[str, Any]:
+             parent_pid: int | None = None, device: str = "cpu") -> dict[str, Any]:
     """Make the episodes ``indices`` of a run into one new shard of ``out``.
 
     Runs in a worker process or a Ray task. Returns the committed shard's name
@@ -123,7 +123,7 @@ def run_task(generator_name: str, config: dict[str, Any], out: str, seed: int,
     report = GenerationReport()
     try:
         make_indices(generator, cfg, sink, report, indices=indices, seed=seed,
-                     max_attempts=max_attempts, progress=False)
+                     max_attempts=max_attempts, progress=False, device=device)
     except Exception as exc:
         # broken (a full disk, a simulator error): keep the episodes made, and say so
         name = _commit(shard, parent_pid)
@@ -197,9 +197,10 @@ def _absorb(writer, report, name: str, result: dict[str, Any]) -> None:
 
 def run_local(generator, config: dict[str, Any], writer, report, *, pending: list[int],
               seed: int, episodes_per_shard: int, max_attempts: int, workers: int,
-              progress: bool) -> None:
+              progress: bool, device: str = "cpu") -> None:
     """Make the ``pending`` episodes in ``workers`` local processes (spawned, so that
-    simulators and Warp start clean in each)."""
+    simulators and Warp start clean in each), each on Warp's ``device`` (one GPU may
+    serve several workers)."""
     tasks = plan_tasks(pending, workers, episodes_per_shard)
     ctx = mp.get_context("spawn")
     events = ctx.Queue()
@@ -213,7 +214,8 @@ def run_local(generator, config: dict[str, Any], writer, report, *, pending: lis
                                             os.getpid()))
     try:
         futures = {pool.submit(_run_in_pool, generator.name, config, out, seed, t,
-                               max_attempts, task_id=i): (i, t) for i, t in enumerate(tasks)}
+                               max_attempts, task_id=i, device=device): (i, t)
+                   for i, t in enumerate(tasks)}
         remaining = set(futures)
         while remaining:
             done, remaining = cf.wait(remaining, timeout=0.25,
@@ -240,6 +242,23 @@ def run_local(generator, config: dict[str, Any], writer, report, *, pending: lis
         bar.close()
 
 
+def ray_task_options(device: str, resources: dict[str, float]) -> tuple[dict[str, Any], int,
+                                                                         str]:
+    """The ``ray.remote`` options of a generation task on ``device``, how many tasks
+    the cluster runs at once, and what counts them ("CPUs" or "GPUs").
+
+    Raises:
+        UsageError: a CUDA device on a cluster that declares no GPU.
+    """
+    if device == "cpu":
+        return {}, max(1, int(resources.get("CPU", 1))), "CPUs"
+    gpus = int(resources.get("GPU", 0))
+    if gpus < 1:
+        raise UsageError("--device cuda with --ray: the Ray cluster declares no GPU "
+                         "(start its nodes with GPUs, or ray start --num-gpus N)")
+    return {"num_gpus": 1}, gpus, "GPUs"
+
+
 def _drain(events, bar, live: Counter[str]) -> None:
     while True:
         try:
@@ -254,13 +273,18 @@ def _drain(events, bar, live: Counter[str]) -> None:
 
 def run_ray(generator, config: dict[str, Any], writer, report, *, pending: list[int],
             seed: int, episodes_per_shard: int, max_attempts: int, address: str | None,
-            progress: bool, max_retries: int = 3) -> None:
+            progress: bool, max_retries: int = 3, device: str = "cpu") -> None:
     """Make the ``pending`` episodes as Ray tasks (``address`` None: a local Ray
     started by ``ray.init()``; "auto" or "ray://host:port": a running cluster).
 
     Every node must see ``writer``'s folder: a shared file system path or an
     fsspec URL (``s3://``, ``gs://``, ...). A failed task is retried up to
-    ``max_retries`` times; each attempt writes a shard of its own name."""
+    ``max_retries`` times; each attempt writes a shard of its own name.
+
+    With a CUDA ``device`` each task asks Ray for one GPU (``num_gpus=1``) and runs on
+    the GPU Ray gives it: Ray sets the task's ``CUDA_VISIBLE_DEVICES`` to that one,
+    so inside the task it is ``cuda:0``; as many tasks run at once as the cluster has
+    GPUs."""
     try:
         import ray
     except ImportError as exc:
@@ -269,14 +293,16 @@ def run_ray(generator, config: dict[str, Any], writer, report, *, pending: list[
     if started:
         ray.init(address=address, ignore_reinit_error=True, log_to_driver=False,
                  include_dashboard=False)
-    remote = ray.remote(max_retries=max_retries, retry_exceptions=True)(run_task)
-    workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    options, workers, unit = ray_task_options(device, ray.cluster_resources())
+    remote = ray.remote(max_retries=max_retries, retry_exceptions=True, **options)(run_task)
     tasks = plan_tasks(pending, workers, episodes_per_shard)
-    bar = tqdm(total=len(pending), desc=f"generate {generator.name} (ray, {workers} CPUs)",
+    bar = tqdm(total=len(pending), desc=f"generate {generator.name} (ray, {workers} {unit})",
                unit="ep", disable=not progress)
     try:
+        task_device = "cpu" if device == "cpu" else "cuda:0"  # (the GPU Ray assigned)
         refs = {remote.remote(generator.name, config, writer.loc.url, seed, t, max_attempts,
-                              task_id=i): (i, t) for i, t in enumerate(tasks)}
+                              task_id=i, device=task_device): (i, t)
+                for i, t in enumerate(tasks)}
         remaining = list(refs)
         while remaining:
             done, remaining = ray.wait(remaining, num_returns=1, timeout=1.0)

@@ -8,6 +8,7 @@ from typing import Any
 
 from generators import parallel
 from generators.contract import Generator
+from generators.episodes import on_device
 from generators.loops import (
     GenerationReport,
     derive_seed,
@@ -49,7 +50,7 @@ def check_run_size(num_episodes: int, seed: int) -> None:
 def generate_dataset(generator: Generator, config: Any, out: str, *, num_episodes: int,
                      seed: int, episodes_per_shard: int = 64, max_attempts: int = 20,
                      progress: bool = True, workers: int = 1,
-                     ray: str | bool | None = None) -> GenerationReport:
+                     ray: str | bool | None = None, device: str = "cpu") -> GenerationReport:
     """Generate episodes ``0 .. num_episodes-1`` of a run into ``out``.
 
     Episodes already in ``out`` (same ids) are skipped, so re-running after an
@@ -61,12 +62,19 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
     (True for a local Ray, or a cluster address) makes them as Ray tasks
     (:mod:`generators.parallel`). The episodes are the same either way.
 
+    ``device`` is a Warp device (``"cpu"``, ``"cuda:0"``, ...; resolved by
+    :func:`pz_dataset.device.resolve_device`): the observer renders there, and a
+    generator with a GPU simulator simulates there (its config says so:
+    :func:`generators.episodes.on_device`). The same seed gives the same episode on
+    the same device type.
+
     Raises:
         ValueError: a bad count, seed or config value (the config's ``validate()``:
             :class:`pz_dataset.config.ConfigError` names the key), before ``out`` is
             created; :class:`ConfigMismatchError` for a resume with another config.
     """
     check_run_size(num_episodes, seed)
+    config = on_device(generator, config, device)
     config.validate()  # (a config built in Python: its values, before the folder is made)
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -82,7 +90,7 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
         if (workers > 1 or ray) and pending:
             report.skipped = num_episodes - len(pending)
             common = {"pending": pending, "seed": seed, "episodes_per_shard": episodes_per_shard,
-                      "max_attempts": max_attempts, "progress": progress}
+                      "max_attempts": max_attempts, "progress": progress, "device": device}
             try:
                 if ray:
                     parallel.run_ray(generator, to_dict(config), writer, report,
@@ -98,7 +106,8 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
                 report.failed = len(pending) - report.written
         else:
             make_indices(generator, config, writer, report, indices=list(range(num_episodes)),
-                         seed=seed, max_attempts=max_attempts, progress=progress)
+                         seed=seed, max_attempts=max_attempts, progress=progress,
+                         device=device)
     log.info("%s: %d written, %d skipped, %d failed, rejected %s", generator.name,
              report.written, report.skipped, report.failed, dict(report.rejections) or "none")
     return report

@@ -150,6 +150,8 @@ def check_meta(meta: Mapping[str, Any]) -> None:
     for key in ("config", "versions", "physics", "stats"):
         if not isinstance(meta[key], dict):
             raise SchemaError("meta", f"{key} must be a JSON object")
+    if "device" in meta and meta["device"] != "cuda":  # (absent: the CPU)
+        raise SchemaError("meta", f"device {meta['device']!r} must be 'cuda' or absent")
     try:
         canonical_json(meta)
     except (TypeError, ValueError) as exc:

@@ -181,6 +181,12 @@ META_KEYS: dict[str, str] = {
     "stats": "summary numbers of the episode (JSON object, may be empty)",
 }
 
+#: Keys an episode's ``meta`` may carry, with their meaning (absent: the default said).
+OPTIONAL_META_KEYS: dict[str, str] = {
+    "device": "\"cuda\" when the episode was rendered (and, for cloth, simulated) on a GPU; "
+              "absent: the CPU",
+}
+
 
 def infer_dims(shapes: dict[str, tuple[int, ...]]) -> dict[str, int]:
     """Read the dimension sizes off a set of array shapes.
@@ -251,4 +257,6 @@ def markdown_table() -> str:
     lines += ["", "| meta key | meaning |", "| --- | --- |"]
     for key, meaning in META_KEYS.items():
         lines.append(f"| `{key}` | {meaning} |")
+    for key, meaning in OPTIONAL_META_KEYS.items():
+        lines.append(f"| `{key}` (optional) | {meaning} |")
     return "\n".join(lines) + "\n"

@@ -32,6 +32,14 @@ class ClothGenerator(EpisodeGenerator):
     config_cls = ClothConfig
     packages = ("newton", "warp", "scipy")
 
+    def config_on_device(self, config: ClothConfig, device: str) -> ClothConfig:
+        """``config`` with Newton's solver on ``device`` (a Warp device). The CPU leaves
+        ``config`` as it is, so ``--set sim.device=cuda:0`` still moves only the
+        simulation."""
+        if device == "cpu" or config.sim.device == device:
+            return config
+        return dataclasses.replace(config, sim=dataclasses.replace(config.sim, device=device))
+
     def simulate(self, config: ClothConfig, rng: np.random.Generator) -> Simulated:
         """One episode: :meth:`simulate_batch` with one world."""
         result = self.simulate_batch(config, [rng])[0]

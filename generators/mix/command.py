@@ -114,11 +114,11 @@ def run_command(args: argparse.Namespace) -> int:
     if args.dry_run:  # the plan is the result
         print_result(text)
         return 0
-    workers = check_run_options(args, out_hint=" (or --dry-run)")
+    opts = check_run_options(args, out_hint=" (or --dry-run)")
     if not getattr(args, "quiet", False):  # the plan, before the run: on stderr
         print(text, file=sys.stderr, flush=True)
     # a resume with other configs: ConfigMismatchError (a UsageError), before any part
-    reports = run_mix(plan, args.out, workers=workers, ray=args.ray,
+    reports = run_mix(plan, args.out, workers=opts.workers, ray=args.ray, device=opts.device,
                       progress=not args.no_progress,
                       episodes_per_shard=args.episodes_per_shard)
     totals = {k: sum(getattr(r, k) for r in reports.values())

@@ -15,6 +15,7 @@ from decimal import Decimal, InvalidOperation
 from fractions import Fraction
 from typing import Any
 
+from generators.episodes import on_device
 from generators.registry import get_generator
 from generators.runner import (
     GenerationReport,
@@ -278,18 +279,20 @@ def plan_mix(frames: int, recipe: MixRecipe | None = None) -> list[MixPart]:
 
 def run_mix(plan: list[MixPart], out: str, *, workers: int = 1, ray: str | bool | None = None,
             progress: bool = True, episodes_per_shard: int = 64,
-            max_attempts: int = 20) -> dict[str, GenerationReport]:
+            max_attempts: int = 20, device: str = "cpu") -> dict[str, GenerationReport]:
     """Make every part of ``plan`` into the dataset folder ``out``, one run per part.
 
     Rerunning the same plan resumes (each run skips the ids already listed); a
     part whose ids exist in ``out`` with another config is refused before any
     part is made (:class:`generators.runner.ConfigMismatchError`). The plan is
     recorded in ``info.json`` under ``mixes`` (by mix seed). With ``ray``, one
-    Ray session serves every part. Returns each part's report by part name.
+    Ray session serves every part. Every part runs on Warp's ``device``
+    (:func:`generators.runner.generate_dataset`). Returns each part's report by part name.
     """
     with DatasetWriter(out, episodes_per_shard=episodes_per_shard) as writer:
         for p in plan:  # refuse a resume with other configs before making anything
-            check_same_run(writer, get_generator(p.generator), p.config, p.seed)
+            g = get_generator(p.generator)
+            check_same_run(writer, g, on_device(g, p.config, device), p.seed)
         record = {"hold_out": sorted({f for p in plan for f in p.held_out}),
                   "frames": sum(p.frames for p in plan),
                   "parts": [{"name": p.name, "generator": p.generator, "subtype": p.subtype,
@@ -318,7 +321,7 @@ def run_mix(plan: list[MixPart], out: str, *, workers: int = 1, ray: str | bool 
             reports[p.name] = generate_dataset(
                 get_generator(p.generator), p.config, out, num_episodes=p.num_episodes,
                 seed=p.seed, episodes_per_shard=episodes_per_shard, max_attempts=max_attempts,
-                progress=progress, workers=workers, ray=ray)
+                progress=progress, workers=workers, ray=ray, device=device)
     finally:
         if started:
             ray_mod.shutdown()

@@ -98,8 +98,9 @@ class Observation:
 
 
 def observe(scene: SceneTrajectory, config: ObserverConfig,
-            rng: np.random.Generator) -> Observation:
-    """Render and track a scene. Raises :class:`Rejected` when a gate fails."""
+            rng: np.random.Generator, *, device: str = "cpu") -> Observation:
+    """Render and track a scene, the ray casts on Warp's ``device`` (``"cpu"``,
+    ``"cuda:0"``, ...). Raises :class:`Rejected` when a gate fails."""
     scene.check()
     config.validate()
     cam_cfg, gates = config.camera, config.gates
@@ -119,7 +120,7 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
     scene = add_surroundings(scene, config.surroundings, cam, light.positions, rng)
     scene = apply_texture_dir(scene, config.appearance, rng)
     roughness, specular = sample_materials(scene, config.appearance, rng)
-    mesh = SceneMesh(scene)
+    mesh = SceneMesh(scene, device=device)
     verts = [mesh.vertices(t) for t in range(T)]
     shader = Shader(mesh, light, roughness, specular, config.lighting, rng)
     dirs = pixel_directions(K, cam, H, W)
