@@ -111,6 +111,9 @@ def run_command(args: argparse.Namespace) -> int:
         return 0
     costs = load_costs(args.costs)
     text = format_plan(plan, costs, requested=frames, costs_path=args.costs)
+    if args.device != "cpu":  # (the costs file holds CPU figures only, so far)
+        text += ("\nnote: --device " + args.device + ": no GPU generation costs are measured "
+                 "yet; the times above are CPU core-hours (docs/generators.md, On a GPU)\n")
     if args.dry_run:  # the plan is the result
         print_result(text)
         return 0

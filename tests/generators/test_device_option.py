@@ -100,3 +100,11 @@ def test_a_local_ray_with_a_declared_gpu_gives_each_task_its_gpu():
         assert [int(i) for i in ids] == [0] and visible == "0"
     finally:
         ray.shutdown()
+
+
+def test_the_mix_dry_run_on_a_gpu_says_its_costs_are_cpu_figures(capsys):
+    assert pz(["generate", "mix", "--frames", "2.9M", "--dry-run", "--device", "cuda"]) == 0
+    out = capsys.readouterr().out
+    assert "--device cuda: no GPU generation costs are measured yet" in out
+    assert pz(["generate", "mix", "--frames", "2.9M", "--dry-run"]) == 0
+    assert "no GPU generation costs" not in capsys.readouterr().out
