@@ -404,9 +404,14 @@ def test_collect_refuses_links_and_foreign_tarballs(tmp_path):
 
 def test_calls_fit_the_device_tool(capsys):
     assert kit_main(["calls"]) == 0
-    lines = capsys.readouterr().out.strip().splitlines()
+    out = capsys.readouterr().out.strip().splitlines()
+    lines = [ln for ln in out if not ln.startswith("gen ")]
     assert [ln.split(":")[0] for ln in lines] == ["bench", "short", "baselines"]
     for ln in lines:
         call = json.loads(ln.split(": ", 1)[1])
         assert len(call["command"]) < 2000 and call["carry"] == [".gpukit/carry"]
         assert call["timeout_s"] == 600
+    for ln in out[len(lines):]:  # the gen part's call folders, where they are built
+        call = json.loads(ln.split(": ", 1)[1])
+        assert call["command"] == "bash tools/gpu/run.sh gen"
+        assert call["carry"][0].startswith(".gpukit/gen/call")

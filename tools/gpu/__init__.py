@@ -12,10 +12,16 @@ The kit's folder (``.gpukit/``, ignored by git)::
             manifest.json       wheels, data recipe, counts, checksums, build times
             SHA256SUMS          run.sh checks the carried files against it
         work/data/              the generated datasets before packing (stays here)
+        gen/                    the gen part's payload (tools/gpu/gen.py)
+            wheels/*.whl        Warp, Newton, mujoco-core, trimesh, zarr's wheels
+            work/               Warp's site tarball (.site.tar.xz) before splitting
+            call1/, call2/, ... one carried folder per call: pieces + gen-manifest.json
         results/                collected results tarballs, unpacked
         out/                    run.sh's tarballs when no OUT is set (a dry run here)
 
 Modules: :mod:`.recipe` (data recipe, wheel roots, the GPU image's packages),
 :mod:`.build` (wheels, data, manifest), :mod:`.travel` (what a call carries),
-:mod:`.results` (preflight, entry-point metadata, summary, collect), :mod:`.kit` (the command).
+:mod:`.results` (preflight, entry-point metadata, summary, collect), :mod:`.kit` (the command),
+:mod:`.gen` (the gen part's payload: repack, split over calls, stage) and :mod:`.gen_run`
+(its ``pz generate --device cuda`` steps).
 """

@@ -81,15 +81,18 @@ def _wheel_name(path: Path) -> tuple[str, str]:
     return canonicalize_name(name), str(version)
 
 
-def build_wheels(layout: KitLayout, pins: dict[str, str]) -> list[dict[str, Any]]:
+def build_wheels(layout: KitLayout, pins: dict[str, str], *, folder: Path | None = None
+                 ) -> list[dict[str, Any]]:
     """Download the pinned wheels for CPython 3.12 manylinux x86-64 into the kit
-    (``pip download --no-deps --only-binary=:all:``), unless they are there already;
-    wheels of other versions or packages are removed."""
-    folder = layout.wheels
+    (``pip download --no-deps --only-binary=:all:``; ``folder``, default the kit's
+    wheels), unless they are there already; wheels of other versions or packages are
+    removed."""
+    folder = layout.wheels if folder is None else folder
     have = {_wheel_name(p): p for p in folder.glob("*.whl")} if folder.is_dir() else {}
     want = set(pins.items())
     if set(have) != want:
-        with tempfile.TemporaryDirectory(dir=layout.root) as tmp:
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=folder.parent) as tmp:
             cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--no-deps",
                    "--only-binary=:all:", "--python-version", recipe.PYTHON_VERSION,
                    "--implementation", "cp", "--dest", tmp]
@@ -102,7 +105,7 @@ def build_wheels(layout: KitLayout, pins: dict[str, str]) -> list[dict[str, Any]
             got = {_wheel_name(p): p for p in Path(tmp).glob("*.whl")}
             if set(got) != want:
                 raise RuntimeError(f"pip downloaded {sorted(got)}, expected {sorted(want)}")
-            staging = layout.root / ".wheels.tmp"
+            staging = folder.parent / f".{folder.name}.tmp"
             shutil.rmtree(staging, ignore_errors=True)
             staging.mkdir(parents=True)
             for p in got.values():

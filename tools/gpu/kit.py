@@ -2,7 +2,8 @@
 
     python -m tools.gpu.kit build            # wheels + short-run data (minutes)
     python -m tools.gpu.kit check            # refuses when a call would be > 64 MiB
-    python -m tools.gpu.kit calls            # the device-tool call of each part
+    python -m tools.gpu.kit calls            # the device-tool call of each part (and of
+                                             # each gen call folder, tools/gpu/gen.py)
     python -m tools.gpu.kit collect results-bench.tgz results-short.tgz \
         results-baselines.tgz
 
@@ -22,6 +23,8 @@ from tools.gpu.layout import DEFAULT_ROOT, REPO, KitLayout
 
 #: the parts run.sh runs, one device call each
 PARTS = ("bench", "short", "baselines")
+#: the gen part's call folders (tools/gpu/gen.py; one call each, back to back)
+GEN_ROOT = DEFAULT_ROOT / "gen"
 #: a device call's longest command [s]; run.sh keeps its budget (540 s) inside it
 CALL_TIMEOUT_S = 600
 
@@ -57,6 +60,10 @@ def main(argv: list[str] | None = None) -> int:
     pf.add_argument("--out", type=Path, required=True)
     pf.add_argument("--kit", type=Path, default=KitLayout().carry)
     pf.add_argument("--dry", action="store_true")
+    pf.add_argument("--manifest", type=Path, help="a gen-manifest.json (the gen part's "
+                    "distributions) instead of the kit's manifest.json")
+    pf.add_argument("--modules", nargs="+", help="modules to import instead of the "
+                    "bench/short/baselines ones")
     ep = sub.add_parser("entrypoints", help="(run.sh) write the project's entry-point "
                         "metadata into a folder for PYTHONPATH (the project is not installed)")
     ep.add_argument("--into", type=Path, required=True)
@@ -97,17 +104,23 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd == "calls":
         for part in PARTS:
             print(f"{part}: {json.dumps(device_call(part, lean=args.lean))}")
+        for folder in sorted(GEN_ROOT.glob("call*"), key=lambda p: int(p.name[4:] or 0)):
+            call = {"command": "bash tools/gpu/run.sh gen",
+                    "carry": [folder.relative_to(REPO).as_posix()], "timeout_s": CALL_TIMEOUT_S}
+            print(f"gen {folder.name} (back to back): {json.dumps(call)}")
         return 0
     if args.cmd == "preflight":
         from tools.gpu.results import preflight
 
+        path = args.manifest or args.kit / "manifest.json"
         try:
-            manifest = json.loads((args.kit / "manifest.json").read_text())
+            manifest = json.loads(path.read_text())
         except (OSError, ValueError) as exc:
-            print(f"preflight: no readable manifest in {args.kit} ({exc})", file=sys.stderr)
+            print(f"preflight: no readable manifest {path} ({exc})", file=sys.stderr)
             manifest = {}
-        wheels = [w["name"] for w in manifest.get("wheels", [])]
-        return preflight(args.out, wheels=wheels, dry=args.dry)
+        wheels = [w["name"] for w in manifest.get("wheels", manifest.get("files", []))]
+        return preflight(args.out, wheels=wheels, dry=args.dry,
+                         modules=tuple(args.modules) if args.modules else None)
     if args.cmd == "entrypoints":
         from tools.gpu.results import write_entry_points
 

@@ -76,10 +76,17 @@ def write_entry_points(into: Path, pyproject: Path | None = None) -> Path:
 # --------------------------------------------------------------------- preflight
 
 
-def preflight(out: Path, *, wheels: list[str], dry: bool) -> int:
+#: modules the preflight imports (``modules=None``)
+PREFLIGHT_MODULES = ("zarr", "numcodecs", "pz_dataset", "benchmarks.emd_torch",
+                     "tools.perf.reference_gpu", "tools.gpu.short_run", "tools.perf.baselines")
+
+
+def preflight(out: Path, *, wheels: list[str], dry: bool,
+              modules: tuple[str, ...] | None = None) -> int:
     """Describe the machine into ``out`` (JSON) and check that the kit's packages and
-    the project import, and that what the wheels require is installed. Returns 1 when
-    something is missing (each problem is printed), else 0."""
+    the project (``modules``, default :data:`PREFLIGHT_MODULES`) import, and that what
+    the wheels require is installed. Returns 1 when something is missing (each problem
+    is printed), else 0."""
     from packaging.requirements import Requirement
     from packaging.utils import canonicalize_name
 
@@ -107,8 +114,7 @@ def preflight(out: Path, *, wheels: list[str], dry: bool) -> int:
                 continue
             if req.specifier and not req.specifier.contains(have, prereleases=True):
                 problems.append(f"{name} needs {req}, installed {req.name} {have}")
-    for module in ("zarr", "numcodecs", "pz_dataset", "benchmarks.emd_torch",
-                   "tools.perf.reference_gpu", "tools.gpu.short_run", "tools.perf.baselines"):
+    for module in PREFLIGHT_MODULES if modules is None else modules:
         try:
             __import__(module)
         except Exception as exc:  # report every failing import, not only the first
@@ -167,6 +173,8 @@ def step_status(step: dict[str, Any]) -> str:
     rc = step["rc"]
     if rc is None:
         return "skipped (no time left)"
+    if step["name"] == "stage" and rc == 3:
+        return "waiting for the next call's pieces"
     if rc in TIMED_OUT:
         return f"TIMED OUT after {step['seconds']} s (limit {step['limit']} s)"
     return "ok" if rc == 0 else f"FAILED (exit {rc})"
@@ -198,6 +206,11 @@ def summary(folder: Path) -> str:
                 f"FAILED {r['error']}" if r.get("error") else
                 f"{r['samples_per_s']:.1f} training samples/s, "
                 f"{r['scenes_per_s']:.1f} scenes/s"))
+    gen = _load(folder / "gen.json")
+    if gen:
+        from tools.gpu.gen_run import line
+
+        lines += [line(r) for r in gen.get("steps", [])]
     table_md = folder / "short" / "table.md"
     if table_md.is_file():
         lines.append(table_md.read_text().strip())

@@ -3,6 +3,8 @@
 #   bash tools/gpu/run.sh bench   # GPU EMD at N = 2048; PointZero Small/Base throughput
 #   bash tools/gpu/run.sh short   # the short training run against the analytic entries
 #   bash tools/gpu/run.sh baselines  # the learned entries' training and inference speed
+#   bash tools/gpu/run.sh gen     # pz generate --device cuda of every generator; one call
+#                                 # per folder .gpukit/gen/call*, back to back (tools/gpu/gen.py)
 # Installs the kit's wheels into a temporary site folder, unpacks the data into /tmp, runs the
 # part's steps, each under its own time limit inside the part's budget, and writes everything
 # into one tarball, $OUT/results-PART.tgz (python -m tools.gpu.kit collect reads it).
@@ -20,25 +22,29 @@
 #   PYTHON           the interpreter (default python3)
 #   SHORT_ARGS       extra arguments of tools.gpu.short_run, e.g. "--set time_limit_s=300"
 #   EMD_BATCH        problems per kind for tools.perf.emd_gpu (default 4096, LEAN=1: 1024)
+#   PZ_GPU_GEN       gen: the folder of the call folders (default .gpukit/gen)
+#   GEN_ARGS         gen: extra arguments of tools.gpu.gen_run, e.g. "--only cloth_k8"
 #   ONLY             run only these steps (names as in steps.tsv, e.g. "perf_compile
 #                    perf_sdpa_cudnn"); the checks, the install and the unpacking always run
 set -uo pipefail
 
 PART=${1:-}
 case "$PART" in
-  bench|short|baselines) ;;
-  *) echo "usage: bash tools/gpu/run.sh bench|short|baselines" >&2; exit 2 ;;
+  bench|short|baselines|gen) ;;
+  *) echo "usage: bash tools/gpu/run.sh bench|short|baselines|gen" >&2; exit 2 ;;
 esac
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)
 cd "$ROOT" || exit 2
 DRY=${PZ_GPU_KIT_DRY:-0}
 LEAN=${LEAN:-0}
 KIT=${PZ_GPU_KIT:-$ROOT/.gpukit/carry}
-if [ ! -f "$KIT/SHA256SUMS" ]; then
-  echo "run.sh: no kit at $KIT (build it with: make gpu-kit)" >&2
-  exit 2
+if [ "$PART" != gen ]; then
+  if [ ! -f "$KIT/SHA256SUMS" ]; then
+    echo "run.sh: no kit at $KIT (build it with: make gpu-kit)" >&2
+    exit 2
+  fi
+  KIT=$(cd "$KIT" && pwd)
 fi
-KIT=$(cd "$KIT" && pwd)
 TMP=${PZ_GPU_TMP:-/tmp/pz-gpu-kit}
 if [ "$DRY" = 1 ]; then PY=${PYTHON:-$ROOT/.venv/bin/python}; else PY=${PYTHON:-python3}; fi
 if [ "$LEAN" = 1 ]; then BUDGET=${PZ_GPU_BUDGET_S:-330}; else BUDGET=${PZ_GPU_BUDGET_S:-540}; fi
@@ -62,7 +68,7 @@ say() { echo "[run.sh $PART $(date +%H:%M:%S) +${SECONDS}s] $*"; }
 # step NAME MAX_S CMD...: run CMD under min(MAX_S, what is left of the budget), its output
 # to the console and logs/NAME.log; one line in steps.tsv (name, exit status, s, limit)
 LAST_RC=0
-SETUP=" verify wheels-check install entrypoints preflight unpack "
+SETUP=" verify wheels-check install entrypoints preflight unpack stage probe "
 step() {
   local name=$1 max=$2
   shift 2
@@ -89,6 +95,7 @@ step() {
 
 finish() {
   cp "$KIT/manifest.json" "$RES/manifest.json" 2>/dev/null
+  [ "$PART" = gen ] && cp "$TMP/gen-stage/gen-manifest.json" "$RES/" 2>/dev/null
   timeout 60 "$PY" -m tools.gpu.kit summary "$RES" > "$RES/summary.txt" 2>&1 \
     || cut -f1-4 "$RES/steps.tsv" > "$RES/summary.txt"
   local tgz=$OUT/results-$PART.tgz
@@ -101,9 +108,59 @@ finish() {
   if ((bytes > 16 * 1024 * 1024)); then
     say "WARNING: over the 16 MiB a file the device tool brings back"
   fi
-  if awk -F'\t' '$2 != "0" {bad = 1} END {exit !bad}' "$RES/steps.tsv"; then exit 1; fi
+  # gen's stage step exits 3 while pieces are still to come: not a failure
+  if awk -F'\t' '$2 != "0" && !($1 == "stage" && $2 == "3") {bad = 1} END {exit !bad}' \
+    "$RES/steps.tsv"; then exit 1; fi
   exit 0
 }
+
+# ------------------------------------------------------------------ gen: its own payload
+if [ "$PART" = gen ]; then
+  GEN=${PZ_GPU_GEN:-$ROOT/.gpukit/gen}
+  shopt -s nullglob
+  CALLS=("$GEN"/call*/)
+  shopt -u nullglob
+  if ((${#CALLS[@]} == 0)); then
+    echo "run.sh: no call folders in $GEN (build them with: python -m tools.gpu.gen build)" >&2
+    exit 2
+  fi
+  # this call's pieces into $TMP/gen-stage; joined, checked and unpacked once all came
+  step stage 180 "$PY" -m tools.gpu.gen stage "${CALLS[@]}" --stage "$TMP/gen-stage" \
+    --site "$TMP/gen-site" --wheels "$TMP/gen-wheels"
+  STAGE_RC=$LAST_RC
+  # what the machine has (a decompressor, the card, the image's packages)
+  step probe 60 bash -c 'for t in zstd xz nvidia-smi; do printf "%s: %s\n" "$t" \
+    "$(command -v $t || echo missing)"; done; nvidia-smi --query-gpu=name,driver_version,\
+memory.used,memory.total --format=csv; "$1" -c "import sys, importlib.metadata as m
+print(sys.version)
+for n in (\"fsspec\", \"tqdm\", \"pyyaml\", \"scipy\", \"numpy\", \"pillow\",
+          \"typing-extensions\", \"packaging\", \"networkx\", \"torch\"):
+    try: print(n, m.version(n))
+    except m.PackageNotFoundError: print(n, \"MISSING\")"' _ "$PY"
+  if [ "$STAGE_RC" != 0 ]; then
+    say "gen: payload not complete yet (stage exit $STAGE_RC): no steps run in this call"
+    finish
+  fi
+  if [ ! -f "$TMP/gen-site/.pip-done" ]; then
+    step install 120 "$PY" -m pip install -q --no-index --no-deps --no-compile --no-cache-dir \
+      --upgrade --target "$TMP/gen-site" "$TMP/gen-wheels"/*.whl
+    [ "$LAST_RC" = 0 ] && touch "$TMP/gen-site/.pip-done"
+  fi
+  step entrypoints 30 "$PY" -m tools.gpu.kit entrypoints --into "$TMP/meta"
+  export PYTHONPATH="$ROOT:$TMP/gen-site:$TMP/meta${ORIG_PYTHONPATH:+:$ORIG_PYTHONPATH}"
+  PFDRY=()
+  [ "$DRY" = 1 ] && PFDRY=(--dry)
+  step preflight 120 "$PY" -m tools.gpu.kit preflight --out "$RES/env.json" "${PFDRY[@]}" \
+    --manifest "$TMP/gen-stage/gen-manifest.json" --modules zarr numcodecs pz_dataset \
+    generators warp newton mujoco trimesh
+  read -r -a EXTRA <<< "${GEN_ARGS:-}"
+  GEN_DRY=()
+  [ "$DRY" = 1 ] && GEN_DRY=(--dry)
+  step gen $((BUDGET - RESERVE - SECONDS - 5)) "$PY" -m tools.gpu.gen_run --out "$RES" \
+    --data "$TMP/gen-data" --budget $((BUDGET - RESERVE - SECONDS - 15)) "${GEN_DRY[@]}" \
+    "${EXTRA[@]}"
+  finish
+fi
 
 # ------------------------------------------------------------------ wheels and data
 step verify 60 bash -c 'cd "$1" && sha256sum -c --quiet SHA256SUMS' _ "$KIT"

@@ -1,0 +1,199 @@
+"""The ``gen`` part's steps: ``pz generate --device cuda`` of every generator, timed.
+
+    python -m tools.gpu.gen_run --out RES --data /tmp/pz-gpu-kit/gen-data --budget 480
+
+Each step is one ``pz generate`` (``python -m pz_dataset.cli``, fixed seed, default
+224 x 224 px, ``--workers 1``, into a fresh folder) and ``pz validate`` of what it
+wrote, under the smaller of its own limit and what is left of ``--budget``. While a
+step runs, ``nvidia-smi`` is read every half second (the card's memory in use: its
+peak, and what stays after the step). Every step's figures go into ``RES/gen.json``
+(rewritten after each step, so a part stopped by its limit keeps the finished ones),
+its output into ``RES/logs/gen_<step>.log``. Seconds per episode are wall seconds of
+the ``pz generate`` process (its start, Warp's init and kernel compiles included)
+over the episodes written: the first cloth step with one world pays Warp's compiles
+(cached in ~/.cache/warp), the second one does not. See docs/gpu.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class GenStep:
+    name: str
+    generator: str
+    device: str
+    episodes: int
+    sets: tuple[str, ...] = ()
+    limit_s: int = 120
+
+    def argv(self, out: Path, seed: int) -> list[str]:
+        args = ["generate", self.generator, "--out", str(out), "--num-episodes",
+                str(self.episodes), "--seed", str(seed), "--workers", "1", "--device",
+                self.device]
+        for s in self.sets:
+            args += ["--set", s]
+        return args
+
+
+#: the steps, cheapest first (cloth with 32 worlds last: the largest; on a fresh machine
+#: the steps before it take ~470 s, so it takes a second call: GEN_ARGS="--only cloth_k32")
+STEPS = (
+    GenStep("test_scene_cuda", "test-scene", "cuda", 16, limit_s=90),
+    GenStep("test_scene_cpu", "test-scene", "cpu", 4, limit_s=90),
+    # its Warp compiles took more than 150 s on an H200 (2026-12-24): it timed out there
+    GenStep("cloth_k1_first", "cloth", "cuda", 1, ("worlds=1",), limit_s=240),
+    GenStep("cloth_k1", "cloth", "cuda", 1, ("worlds=1",), limit_s=90),
+    GenStep("cloth_k8", "cloth", "cuda", 8, ("worlds=8",), limit_s=120),
+    GenStep("rigid_cuda", "rigid", "cuda", 8, limit_s=90),
+    GenStep("articulated_cuda", "articulated", "cuda", 8, limit_s=90),
+    GenStep("cloth_k32", "cloth", "cuda", 32, ("worlds=32",), limit_s=180),
+)
+#: a dry run (PZ_GPU_KIT_DRY=1, on a CPU): tiny test scenes only
+DRY_STEPS = (GenStep("test_scene_cpu", "test-scene", "cpu", 2,
+                     ("observer.camera.height=32", "observer.camera.width=32"), limit_s=60),)
+
+
+def gpu_memory_mib() -> float | None:
+    """Memory in use on GPU 0 [MiB] (nvidia-smi), None without it."""
+    if not shutil.which("nvidia-smi"):
+        return None
+    try:
+        q = subprocess.run(["nvidia-smi", "--query-gpu=memory.used", "--format=csv,noheader,"
+                            "nounits", "-i", "0"], capture_output=True, text=True, timeout=10)
+        return float(q.stdout.split()[0])
+    except (OSError, ValueError, IndexError, subprocess.TimeoutExpired):
+        return None
+
+
+@dataclass
+class _Poll:
+    peak: float | None = None
+    stop: threading.Event = field(default_factory=threading.Event)
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            m = gpu_memory_mib()
+            if m is not None:
+                self.peak = m if self.peak is None else max(self.peak, m)
+            self.stop.wait(0.5)
+
+
+def _json_line(text: str) -> dict | None:
+    for line in reversed(text.splitlines()):
+        line = line.strip()
+        if line.startswith("{"):
+            try:
+                return json.loads(line)
+            except ValueError:
+                continue
+    return None
+
+
+def _run(argv: list[str], limit: float, log) -> tuple[int, float, str]:
+    """Run ``python -m pz_dataset.cli ARGV``; returns (exit status, wall s, stdout)."""
+    cmd = [sys.executable, "-m", "pz_dataset.cli", *argv]
+    log.write(f"$ {' '.join(cmd)}\n")
+    log.flush()
+    t = time.perf_counter()
+    try:
+        p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=log, text=True,
+                           timeout=max(limit, 1))
+        rc, out = p.returncode, p.stdout
+    except subprocess.TimeoutExpired as exc:
+        rc = 124
+        out = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+    wall = time.perf_counter() - t
+    log.write(out)
+    log.write(f"\n[exit {rc} after {wall:.1f} s]\n")
+    log.flush()
+    return rc, wall, out
+
+
+def run_steps(steps: tuple[GenStep, ...], out: Path, data: Path, budget: float,
+              seed: int = 0) -> dict:
+    """Run ``steps`` within ``budget`` seconds; writes and returns ``out/gen.json``."""
+    t0 = time.perf_counter()
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    result = {"budget_s": budget, "seed": seed, "gpu_memory_mib_before": gpu_memory_mib(),
+              "steps": []}
+    for step in steps:
+        left = budget - (time.perf_counter() - t0)
+        row = {**asdict(step), "sets": list(step.sets)}
+        if left < 20:
+            row["status"] = "skipped (no time left)"
+            result["steps"].append(row)
+            continue
+        folder = data / step.name
+        shutil.rmtree(folder, ignore_errors=True)
+        poll = _Poll()
+        th = threading.Thread(target=poll.run, daemon=True)
+        th.start()
+        with open(out / "logs" / f"gen_{step.name}.log", "w") as log:
+            rc, wall, text = _run(step.argv(folder, seed), min(step.limit_s, left - 10), log)
+            poll.stop.set()
+            th.join()
+            summary = _json_line(text) or {}
+            row.update(rc=rc, wall_s=round(wall, 2), result=summary,
+                       gpu_memory_peak_mib=poll.peak, gpu_memory_after_mib=gpu_memory_mib())
+            written = summary.get("written") or 0
+            row["s_per_episode"] = round(wall / written, 3) if written else None
+            row["rejections"] = summary.get("rejections")
+            left = budget - (time.perf_counter() - t0)
+            if written and left > 5:
+                vrc, vwall, vtext = _run(["validate", str(folder)], min(60, left - 2), log)
+                row["validate"] = {"rc": vrc, "wall_s": round(vwall, 2),
+                                   "text": vtext.strip().splitlines()[-1:] or [""]}
+        row["status"] = ("ok" if rc == 0 and row.get("validate", {}).get("rc") == 0
+                         else "timed out" if rc == 124 else f"failed (exit {rc})"
+                         if rc else "validate failed")
+        result["steps"].append(row)
+        (out / "gen.json").write_text(json.dumps(result, indent=1))
+        print(line(row), flush=True)
+    result["wall_s"] = round(time.perf_counter() - t0, 1)
+    (out / "gen.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
+def line(row: dict) -> str:
+    """One step of gen.json as a line of text."""
+    if "rc" not in row:
+        return f"{row['name']:<18} {row['status']}"
+    v = row.get("validate", {})
+    mem = row.get("gpu_memory_peak_mib")
+    spe = row.get("s_per_episode")
+    return (f"{row['name']:<18} {row['status']:<16} {row['result'].get('written', 0):>3} ep "
+            f"{row['wall_s']:>7.1f} s  " + (f"{spe:>7.2f} s/ep" if spe else "      - s/ep")
+            + f"  GPU peak {mem if mem is not None else '-'} MiB  rejections "
+            f"{row.get('rejections')}  validate: {' '.join(v.get('text', ['-']))}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, required=True, help="results folder (gen.json, logs)")
+    p.add_argument("--data", type=Path, required=True, help="scratch folder of the datasets")
+    p.add_argument("--budget", type=float, default=480, help="seconds for all the steps")
+    p.add_argument("--only", nargs="*", help="step names to run")
+    p.add_argument("--dry", action="store_true", help="tiny CPU steps (a smoke test)")
+    args = p.parse_args(argv)
+    steps = DRY_STEPS if args.dry else STEPS
+    if args.only:
+        steps = tuple(s for s in steps if s.name in args.only)
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    res = run_steps(steps, args.out, args.data, args.budget)
+    bad = [s for s in res["steps"] if s["status"] != "ok"]
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
