@@ -9,7 +9,6 @@ written), so an interrupted build loses at most the episodes in flight.
 from __future__ import annotations
 
 import gzip
-import hashlib
 import importlib.metadata as md
 import json
 import logging
@@ -28,19 +27,11 @@ from packaging.utils import canonicalize_name, parse_wheel_filename
 
 from pz_dataset.files import write_text_atomic
 from tools.gpu import recipe
-from tools.gpu.layout import KitLayout
+from tools.gpu.layout import KitLayout, sha256
 
 log = logging.getLogger(__name__)
 
 MANIFEST_FORMAT = 1
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 # ------------------------------------------------------------------------ wheels

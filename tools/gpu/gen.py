@@ -33,6 +33,8 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from tools.gpu.layout import sha256
+
 #: the manifest every call folder holds (the same file in each)
 MANIFEST = "gen-manifest.json"
 FORMAT = 1
@@ -47,14 +49,6 @@ SITE_TARS = ("warp-lang",)
 DROP_WARP_CPU = {"warp-lang": ("warp/bin/warp-clang.so",)}
 #: exit status of ``stage`` while pieces are still to come
 INCOMPLETE = 3
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 # --------------------------------------------------------------------- building
