@@ -9,6 +9,8 @@ timing, so that it is a pure function of the config and the seed.
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,8 +23,11 @@ from pz_dataset.episode import Episode
 from pz_dataset.errors import Rejected
 from pz_dataset.observe.observer import observe
 
-__all__ = ["EpisodeGenerator", "Made", "finish_episode", "make_episode", "make_episodes",
-           "on_device"]
+log = logging.getLogger(__name__)
+
+__all__ = ["EpisodeGenerator", "Made", "SimulatedEpisode", "finish_episode",
+           "finish_simulated", "make_episode", "make_episodes", "on_device",
+           "simulate_episodes", "with_auto_worlds"]
 
 
 @dataclass(frozen=True)
@@ -85,21 +90,45 @@ def make_episodes(generator: Generator, config: Any, seeds: list[int],
     if not isinstance(generator, BatchGenerator):
         return [_made_or_rejected(generator, config, s, e, device)
                 for s, e in zip(seeds, episode_ids, strict=True)]
+    sims = simulate_episodes(generator, config, seeds, device=device)
+    return [finish_simulated(generator, config, sim, seed=s, episode_id=e, device=device)
+            for sim, s, e in zip(sims, seeds, episode_ids, strict=True)]
+
+
+@dataclass(frozen=True)
+class SimulatedEpisode:
+    """A simulated scene and the episode's random generator after the simulation's
+    draws (what :func:`finish_episode` observes it with)."""
+
+    sim: Simulated
+    rng: np.random.Generator
+
+
+def simulate_episodes(generator: BatchGenerator, config: Any, seeds: list[int], *,
+                      device: str = "cpu") -> list[SimulatedEpisode | Rejected]:
+    """The first half of :func:`make_episodes` for a batch generator: simulate the
+    episodes of ``seeds`` together, one world each (the half that runs on the GPU
+    simulator; :func:`finish_simulated` is the other)."""
     config = on_device(generator, config, device)
     config.validate()
     rngs = [np.random.default_rng(s) for s in seeds]
     sims = generator.simulate_batch(config, rngs)
-    out: list[Made | Rejected] = []
-    for sim, rng, seed, eid in zip(sims, rngs, seeds, episode_ids, strict=True):
-        if isinstance(sim, Rejected):
-            out.append(sim)
-            continue
-        try:
-            out.append(finish_episode(generator, config, sim, rng, seed=seed, episode_id=eid,
-                                      device=device))
-        except Rejected as rej:
-            out.append(rej)
-    return out
+    return [s if isinstance(s, Rejected) else SimulatedEpisode(s, rng)
+            for s, rng in zip(sims, rngs, strict=True)]
+
+
+def finish_simulated(generator: Generator, config: Any, sim: SimulatedEpisode | Rejected,
+                     *, seed: int, episode_id: str, device: str = "cpu") -> Made | Rejected:
+    """The second half of :func:`make_episodes`: observe a simulated episode and run
+    its gates (a :class:`Rejected` passes through, and one raised is returned)."""
+    if isinstance(sim, Rejected):
+        return sim
+    config = on_device(generator, config, device)
+    try:
+        return finish_episode(generator, config, sim.sim, sim.rng, seed=seed,
+                              episode_id=episode_id, device=device)
+    except Rejected as rej:
+        return rej
 
 
 def _made_or_rejected(generator: Generator, config: Any, seed: int,
@@ -108,6 +137,24 @@ def _made_or_rejected(generator: Generator, config: Any, seed: int,
         return make_episode(generator, config, seed=seed, episode_id=episode_id, device=device)
     except Rejected as rej:
         return rej
+
+
+def with_auto_worlds(generator: Generator, config: Any, device: str, *, given: bool) -> Any:
+    """``config`` with as many worlds per batch as the GPU takes: on a CUDA ``device``, a
+    :class:`~generators.contract.BatchGenerator` with an ``auto_worlds(config, device)``
+    (cloth: from free GPU memory) simulates that many episodes together, unless
+    ``worlds`` was ``given`` (a ``--set worlds=K`` or a config file's). Says the choice
+    on stderr (a logging warning, as ``--device auto`` does). The CPU keeps ``config``."""
+    pick = getattr(generator, "auto_worlds", None)
+    if given or pick is None or device_type(device) == "cpu" \
+            or not isinstance(generator, BatchGenerator):
+        return config
+    worlds = int(pick(config, device))
+    if worlds != getattr(config, "worlds", 1):
+        log.warning("%s on %s: %d worlds per batch (from free GPU memory; --set worlds=K "
+                    "chooses)", generator.name, device, worlds)
+        config = dataclasses.replace(config, worlds=worlds)
+    return config
 
 
 def on_device(generator: Generator, config: Any, device: str) -> Any:

@@ -9,6 +9,7 @@ the run seed and the episode index alone (:func:`derive_seed`,
 from __future__ import annotations
 
 import logging
+import time
 import zlib
 from collections import Counter
 from dataclasses import dataclass, field
@@ -18,7 +19,14 @@ import numpy as np
 from tqdm import tqdm
 
 from generators.contract import BatchGenerator, Generator
-from generators.episodes import make_episode, make_episodes
+from generators.episodes import (
+    Made,
+    finish_simulated,
+    make_episode,
+    make_episodes,
+    simulate_episodes,
+)
+from pz_dataset.device import device_type
 from pz_dataset.episode import Episode
 from pz_dataset.errors import Rejected
 
@@ -48,10 +56,27 @@ def episode_id_for(generator_name: str, seed: int, index: int) -> str:
 
 @dataclass
 class GenerationReport:
+    """What a run did. ``seconds`` sums the wall-clock seconds of the written episodes'
+    steps (:class:`~generators.episodes.Made` timings: a batch's shared by its worlds,
+    then ``render_s``, ``track_s``, ...) and ``write_s`` (the sink's); it is made in
+    this process only (a parallel run's tasks keep their own) and is not part of
+    :meth:`as_dict`, which is the same for the same run on any machine."""
+
     written: int = 0
     skipped: int = 0
     failed: int = 0
     rejections: Counter[str] = field(default_factory=Counter)
+    seconds: Counter[str] = field(default_factory=Counter)
+
+    def add_written(self, made: Made, sink: EpisodeSink,
+                    rejections: Counter[str] | dict[str, int]) -> None:
+        """Write ``made`` into ``sink`` and count it, with its timings."""
+        t = time.perf_counter()
+        sink.write(made.episode, rejections=dict(rejections))
+        self.seconds["write_s"] += time.perf_counter() - t
+        for k, v in made.timings.items():
+            self.seconds[k] += float(v)
+        self.written += 1
 
     def as_dict(self) -> dict[str, Any]:
         return {"written": self.written, "skipped": self.skipped, "failed": self.failed,
@@ -81,17 +106,22 @@ class RejectionListener(Protocol):
 
 def make_indices(generator: Generator, config: Any, sink: EpisodeSink,
                  report: GenerationReport, *, indices: list[int], seed: int,
-                 max_attempts: int, progress: bool, device: str = "cpu") -> None:
+                 max_attempts: int, progress: bool, device: str = "cpu",
+                 overlap: bool | None = None) -> None:
     """Make the episodes ``indices`` of the run ``seed`` into ``sink`` (skipping those
     it has): ``config.worlds`` at a time when the generator is a
     :class:`~generators.contract.BatchGenerator`, else one by one, on Warp's
     ``device``. A rejected scene is retried with its next attempt's seed, up to
-    ``max_attempts``."""
+    ``max_attempts``. ``overlap`` (default: on a GPU) simulates the next batch while
+    the last is observed and written (:func:`_make_batched`); the CPU keeps the plain
+    schedule, so its batched runs make the episodes they always made."""
     worlds = int(getattr(config, "worlds", 1))
     if worlds > 1 and isinstance(generator, BatchGenerator):
+        if overlap is None:
+            overlap = device_type(device) != "cpu"
         _make_batched(generator, config, sink, report, indices=indices, seed=seed,
                       worlds=worlds, max_attempts=max_attempts, progress=progress,
-                      device=device)
+                      device=device, overlap=overlap)
     else:
         _make_one_by_one(generator, config, sink, report, indices=indices, seed=seed,
                          max_attempts=max_attempts, progress=progress, device=device)
@@ -132,8 +162,7 @@ def _make_one_by_one(generator: Generator, config: Any, sink: EpisodeSink,
                 _count_rejection(sink, report, rej, rejected)
                 log.debug("%s attempt %d rejected: %s", eid, attempt, rej)
                 continue
-            sink.write(made.episode, rejections=dict(rejected))
-            report.written += 1
+            report.add_written(made, sink, rejected)
             break
         else:
             _count_failed(sink, report)
@@ -144,40 +173,117 @@ def _make_one_by_one(generator: Generator, config: Any, sink: EpisodeSink,
 
 def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
                   report: GenerationReport, *, indices: list[int], seed: int, worlds: int,
-                  max_attempts: int, progress: bool, device: str) -> None:
+                  max_attempts: int, progress: bool, device: str,
+                  overlap: bool = False) -> None:
     """Episodes simulated ``worlds`` at a time; a rejected episode goes back into the
     queue with its next attempt's seed. Episode ids and seeds are those of the
     one-by-one path, so results do not depend on ``worlds`` beyond the solver's
-    floating-point tolerance (docs/generators.md)."""
-    pending = []
+    floating-point tolerance (docs/generators.md).
+
+    With ``overlap``, the next batch is simulated in a thread while this one's episodes
+    are observed, gated and written (the GPU does not wait for the writer). Which
+    attempts make up each batch is then fixed by this schedule alone: batch k + 1 is
+    drawn once batch k is simulated and batch k - 1 written, so it holds the retries of
+    batch k's simulation rejections and of batch k - 1's observation rejections, and a
+    run is as reproducible as without ``overlap`` (only the batches differ)."""
+    queue = _Queue(generator, sink, report, seed, max_attempts)
     for index in indices:
         if sink.has(episode_id_for(generator.name, seed, index)):
             report.skipped += 1
         else:
-            pending.append((index, 0))
-    bar = tqdm(total=len(pending), desc=f"generate {generator.name} x{worlds}", unit="ep",
-               disable=not progress)
-    rejected: dict[int, Counter[str]] = {}  # episode index -> its attempts' rejections
-    while pending:
-        batch, pending = pending[:worlds], pending[worlds:]
-        ids = [episode_id_for(generator.name, seed, i) for i, _ in batch]
-        seeds = [derive_seed(seed, i, a, generator=generator.name) for i, a in batch]
-        results = make_episodes(generator, config, seeds, ids, device=device)
-        retry = []
-        for (index, attempt), eid, res in zip(batch, ids, results, strict=True):
-            if isinstance(res, Rejected):
-                _count_rejection(sink, report, res, rejected.setdefault(index, Counter()))
-                if attempt + 1 < max_attempts:
-                    retry.append((index, attempt + 1))
+            queue.pending.append((index, 0))
+    queue.bar = tqdm(total=len(queue.pending), desc=f"generate {generator.name} x{worlds}",
+                     unit="ep", disable=not progress)
+    try:
+        if overlap:
+            _run_overlapped(generator, config, queue, worlds, device)
+        else:
+            while queue.pending:
+                batch = queue.take(worlds)
+                results = make_episodes(generator, config, queue.seeds(batch),
+                                        queue.ids(batch), device=device)
+                retry = [r for item, res in zip(batch, results, strict=True)
+                         if (r := queue.settle(item, res)) is not None]
+                queue.pending = retry + queue.pending
+                queue.show()
+    finally:
+        queue.bar.close()
+
+
+def _run_overlapped(generator: Generator, config: Any, queue: _Queue, worlds: int,
+                    device: str) -> None:
+    """:func:`_make_batched`'s schedule with ``overlap``: one simulation thread."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def simulate(batch):
+        return simulate_episodes(generator, config, queue.seeds(batch), device=device)
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="pz-simulate") as pool:
+        batch = queue.take(worlds)
+        future = pool.submit(simulate, batch) if batch else None
+        while future is not None:
+            sims = future.result()
+            ready, retry = [], []
+            for item, sim in zip(batch, sims, strict=True):
+                if isinstance(sim, Rejected):
+                    if (r := queue.settle(item, sim)) is not None:
+                        retry.append(r)
                 else:
-                    _count_failed(sink, report)
-                    bar.update(1)
-                    log.error("%s: every one of %d attempts was rejected", eid, max_attempts)
-                continue
-            sink.write(res.episode, rejections=dict(rejected.pop(index, {})))
-            report.written += 1
-            bar.update(1)
-        pending = retry + pending
-        if report.rejections:
-            bar.set_postfix(rejected=dict(report.rejections), refresh=False)
-    bar.close()
+                    ready.append((item, sim))
+            queue.pending = retry + queue.pending
+            batch = queue.take(worlds)  # simulated while `ready` is observed and written
+            future = pool.submit(simulate, batch) if batch else None
+            retry = []
+            for item, sim in ready:
+                res = finish_simulated(generator, config, sim, seed=queue.seeds([item])[0],
+                                       episode_id=queue.ids([item])[0], device=device)
+                if (r := queue.settle(item, res)) is not None:
+                    retry.append(r)
+            queue.pending = retry + queue.pending
+            queue.show()
+            if future is None and queue.pending:
+                batch = queue.take(worlds)
+                future = pool.submit(simulate, batch)
+
+
+class _Queue:
+    """The batched loops' attempts still to make, and what becomes of each result."""
+
+    def __init__(self, generator: Generator, sink: EpisodeSink, report: GenerationReport,
+                 seed: int, max_attempts: int):
+        self.generator, self.sink, self.report = generator, sink, report
+        self.seed, self.max_attempts = seed, max_attempts
+        self.pending: list[tuple[int, int]] = []  # (episode index, attempt)
+        self.rejected: dict[int, Counter[str]] = {}  # episode index -> its rejections
+        self.bar: Any = None
+
+    def take(self, n: int) -> list[tuple[int, int]]:
+        batch, self.pending = self.pending[:n], self.pending[n:]
+        return batch
+
+    def ids(self, batch: list[tuple[int, int]]) -> list[str]:
+        return [episode_id_for(self.generator.name, self.seed, i) for i, _ in batch]
+
+    def seeds(self, batch: list[tuple[int, int]]) -> list[int]:
+        return [derive_seed(self.seed, i, a, generator=self.generator.name) for i, a in batch]
+
+    def settle(self, item: tuple[int, int], res: Made | Rejected) -> tuple[int, int] | None:
+        """Write an episode, or count its rejection; the attempt to make next (None when
+        the episode is written or out of attempts)."""
+        index, attempt = item
+        if not isinstance(res, Rejected):
+            self.report.add_written(res, self.sink, self.rejected.pop(index, {}))
+            self.bar.update(1)
+            return None
+        _count_rejection(self.sink, self.report, res, self.rejected.setdefault(index, Counter()))
+        if attempt + 1 < self.max_attempts:
+            return index, attempt + 1
+        _count_failed(self.sink, self.report)
+        self.bar.update(1)
+        log.error("%s: every one of %d attempts was rejected", self.ids([item])[0],
+                  self.max_attempts)
+        return None
+
+    def show(self) -> None:
+        if self.report.rejections:
+            self.bar.set_postfix(rejected=dict(self.report.rejections), refresh=False)

@@ -1,0 +1,95 @@
+"""The batched generation loop with and without overlap (the next batch simulated in a
+thread while the last is observed and written): the same episodes, reproducibly, with
+rejected attempts retried (real cloth, small meshes, on the CPU)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("newton")
+
+from generators.cloth import GENERATOR, ClothConfig  # noqa: E402
+from generators.cloth.garments import GarmentConfig  # noqa: E402
+from generators.loops import GenerationReport, make_indices  # noqa: E402
+from pz_dataset.episode import Episode  # noqa: E402
+from pz_dataset.validate import check_episode  # noqa: E402
+
+
+class ListSink:
+    """An EpisodeSink that keeps episodes in memory, in the order written."""
+
+    def __init__(self, have: tuple[str, ...] = ()):
+        self.episodes: list[Episode] = []
+        self.rejections: dict[str, dict[str, int]] = {}
+        self.have = set(have)
+
+    def has(self, episode_id: str) -> bool:
+        return episode_id in self.have
+
+    def write(self, episode: Episode, *, rejections=None):
+        self.episodes.append(episode)
+        self.rejections[episode.meta["episode_id"]] = dict(rejections or {})
+
+
+def _config() -> ClothConfig:
+    cfg = ClothConfig(num_frames=4, settle_s=0.25, prefold_probability=0.0, worlds=2,
+                      subtypes=("towel",))
+    cfg.garment = GarmentConfig(target_vertices=100)
+    # a gate some of these seeds fail, after the simulation: retries take both paths
+    cfg.observer.gates.min_flow_px = 3.0
+    return cfg
+
+
+def _run(overlap: bool, have: tuple[str, ...] = ()) -> tuple[ListSink, GenerationReport]:
+    sink, report = ListSink(have), GenerationReport()
+    make_indices(GENERATOR, _config(), sink, report, indices=list(range(5)), seed=3,
+                 max_attempts=6, progress=False, overlap=overlap)
+    return sink, report
+
+
+def _by_id(sink: ListSink) -> dict[str, Episode]:
+    return {e.meta["episode_id"]: e for e in sink.episodes}
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {"plain": _run(False), "overlap": _run(True), "again": _run(True)}
+
+
+def test_overlap_is_reproducible_and_retries_rejections(runs):
+    (a, ra), (b, rb) = runs["overlap"], runs["again"]
+    assert ra.as_dict() == rb.as_dict()
+    assert [e.meta["episode_id"] for e in a.episodes] == [e.meta["episode_id"]
+                                                         for e in b.episodes]
+    for x, y in zip(a.episodes, b.episodes, strict=True):
+        for name, arr in x.arrays().items():
+            np.testing.assert_array_equal(arr, y.arrays()[name], err_msg=name)
+    assert ra.written == 5 and ra.failed == 0
+    assert sum(ra.rejections.values()) > 0, "the gate rejected nothing: retries untested"
+    for e in a.episodes:
+        assert not check_episode(e), e.meta["episode_id"]
+
+
+def test_overlap_makes_the_plain_schedules_episodes(runs):
+    (plain, rp), (over, ro) = runs["plain"], runs["overlap"]
+    assert rp.as_dict() == ro.as_dict()
+    p, o = _by_id(plain), _by_id(over)
+    assert sorted(p) == sorted(o)
+    for eid in p:
+        # the same seeds; worlds do not interact, but a world need not be bit-identical
+        # in another batch (VBD colours the whole model's graph at once): it stays close
+        assert p[eid].meta["seed"] == o[eid].meta["seed"]
+        assert plain.rejections[eid] == over.rejections[eid]
+        assert p[eid].meta["physics"]["action"] == o[eid].meta["physics"]["action"]
+        for t in (0, -1):
+            gap = np.abs(p[eid].tracks[t].mean(axis=0) - o[eid].tracks[t].mean(axis=0))
+            assert gap.max() < 0.01, (eid, t, gap)
+
+
+def test_overlap_skips_what_the_sink_has():
+    first = "cloth-s3-000000"
+    sink, report = _run(True, have=(first, "cloth-s3-000002", "cloth-s3-000003",
+                                    "cloth-s3-000004"))
+    assert report.skipped == 4 and report.written == 1
+    assert [e.meta["episode_id"] for e in sink.episodes] == ["cloth-s3-000001"]
