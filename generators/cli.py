@@ -65,9 +65,10 @@ def _subtypes(config_cls: type) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from generators.episodes import with_auto_worlds
     from generators.registry import get_generator
     from generators.runner import check_run_size, generate_dataset
-    from pz_dataset.config import load_config, to_dict
+    from pz_dataset.config import load_config, load_config_data, to_dict
 
     g = get_generator(args.generator)
     config = load_config(g.config_cls, file=args.config, overrides=args.set)  # ConfigError
@@ -89,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError("--" + str(exc).replace("_", "-", 1)) from exc
     opts = check_run_options(args)
+    given = "worlds" in load_config_data(file=args.config, overrides=args.set)
+    config = with_auto_worlds(g, config, opts.device, given=given)
     # a resume with another config: ConfigMismatchError (a UsageError), before a run
     report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
                               seed=args.seed, episodes_per_shard=args.episodes_per_shard,

@@ -18,7 +18,26 @@ from pz_dataset.errors import Rejected
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
 
-__all__ = ["GENERATOR", "ClothGenerator"]
+__all__ = ["GENERATOR", "MAX_AUTO_WORLDS", "WORLD_BYTES_PER_VERTEX", "ClothGenerator",
+           "auto_worlds"]
+
+#: GPU memory one world takes, per garment vertex [bytes], for :func:`auto_worlds`: the
+#: Newton model's share, VBD's self-contact lists, the collision pipeline's contacts and
+#: the recorded frames (an upper bound, to be replaced by the kit's measurement)
+WORLD_BYTES_PER_VERTEX = 16 * 1024
+#: the most worlds :func:`auto_worlds` picks (past it, throughput stops growing)
+MAX_AUTO_WORLDS = 256
+
+
+def auto_worlds(free_bytes: int, vertices: int, *, share: float = 0.5) -> int:
+    """Worlds per batch for ``free_bytes`` of free GPU memory and garments of
+    ``vertices`` vertices: the largest power of two whose worlds fit in ``share`` of
+    it (a power of two, so that small changes in free memory keep the same batches),
+    between 1 and :data:`MAX_AUTO_WORLDS`."""
+    fit = int(share * max(free_bytes, 0) // (WORLD_BYTES_PER_VERTEX * max(vertices, 1)))
+    if fit < 1:
+        return 1
+    return min(MAX_AUTO_WORLDS, 1 << (fit.bit_length() - 1))
 
 
 
@@ -39,6 +58,14 @@ class ClothGenerator(EpisodeGenerator):
         if device == "cpu" or config.sim.device == device:
             return config
         return dataclasses.replace(config, sim=dataclasses.replace(config.sim, device=device))
+
+    def auto_worlds(self, config: ClothConfig, device: str) -> int:
+        """Worlds per batch on the CUDA ``device`` (:func:`auto_worlds` of its free memory
+        as Warp reports it)."""
+        import warp as wp
+
+        return auto_worlds(int(wp.get_device(device).free_memory),
+                           int(config.garment.target_vertices))
 
     def simulate(self, config: ClothConfig, rng: np.random.Generator) -> Simulated:
         """One episode: :meth:`simulate_batch` with one world."""

@@ -3,13 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from typing import Any
 
 from generators.cli_options import add_generator_options, check_run_options
 from generators.mix.costs import COSTS_FILE, format_plan, load_costs
-from generators.mix.plan import PAPER_PARTS, MixRecipe, parse_frames, plan_mix, run_mix
+from generators.mix.plan import (
+    PAPER_PARTS,
+    MixPart,
+    MixRecipe,
+    parse_frames,
+    plan_mix,
+    run_mix,
+)
+from generators.registry import get_generator
 from pz_dataset.cli_common import print_result
 from pz_dataset.config import ConfigError, did_you_mean, read_config_file, to_dict
 from pz_dataset.errors import UsageError
@@ -96,6 +105,22 @@ def _read_sections(path: str) -> dict[str, Any]:
     return data
 
 
+def _with_auto_worlds(plan: list[MixPart], recipe: MixRecipe, device: str) -> list[MixPart]:
+    """The plan with each batch generator's worlds per batch chosen for ``device``
+    (:func:`generators.episodes.with_auto_worlds`), where the recipe does not give them
+    (a ``[cloth]`` section's ``worlds``, or ``--set cloth.worlds=K``)."""
+    from generators.episodes import with_auto_worlds
+
+    out = []
+    for p in plan:
+        given = ("worlds" in (recipe.configs.get(p.generator) or {})
+                 or any(o.split("=", 1)[0].strip() == "worlds"
+                        for o in recipe.overrides.get(p.generator, [])))
+        config = with_auto_worlds(get_generator(p.generator), p.config, device, given=given)
+        out.append(p if config is p.config else dataclasses.replace(p, config=config))
+    return out
+
+
 def run_command(args: argparse.Namespace) -> int:
     """``pz generate mix``."""
     if args.num_episodes is not None:
@@ -110,14 +135,17 @@ def run_command(args: argparse.Namespace) -> int:
         print_result(json.dumps({p.name: to_dict(p.config) for p in plan}, indent=2))
         return 0
     costs = load_costs(args.costs)
-    text = format_plan(plan, costs, requested=frames, costs_path=args.costs)
-    if args.device != "cpu":  # (the costs file holds CPU figures only, so far)
-        text += ("\nnote: --device " + args.device + ": no GPU generation costs are measured "
-                 "yet; the times above are CPU core-hours (docs/generators.md, On a GPU)\n")
+    device = args.device
+    if device == "auto":  # which device the plan is priced for (says which on stderr)
+        from pz_dataset.device import resolve_device
+
+        device = resolve_device(device)
+    text = format_plan(plan, costs, requested=frames, costs_path=args.costs, device=device)
     if args.dry_run:  # the plan is the result
         print_result(text)
         return 0
     opts = check_run_options(args, out_hint=" (or --dry-run)")
+    plan = _with_auto_worlds(plan, recipe, opts.device)
     if not getattr(args, "quiet", False):  # the plan, before the run: on stderr
         print(text, file=sys.stderr, flush=True)
     # a resume with other configs: ConfigMismatchError (a UsageError), before any part

@@ -105,6 +105,51 @@ def test_a_local_ray_with_a_declared_gpu_gives_each_task_its_gpu():
 def test_the_mix_dry_run_on_a_gpu_says_its_costs_are_cpu_figures(capsys):
     assert pz(["generate", "mix", "--frames", "2.9M", "--dry-run", "--device", "cuda"]) == 0
     out = capsys.readouterr().out
-    assert "--device cuda: no GPU generation costs are measured yet" in out
+    assert "--device cuda: no GPU generation costs are measured" in out \
+        or "GPU-h" in out  # (the shipped costs file may hold GPU costs: both say so)
     assert pz(["generate", "mix", "--frames", "2.9M", "--dry-run"]) == 0
     assert "no GPU generation costs" not in capsys.readouterr().out
+
+
+def test_auto_worlds_is_a_power_of_two_that_fits_half_the_free_memory():
+    from generators.cloth.generator import MAX_AUTO_WORLDS, WORLD_BYTES_PER_VERTEX, auto_worlds
+
+    per = WORLD_BYTES_PER_VERTEX * 1000  # one world of 1,000 vertices
+    assert auto_worlds(0, 1000) == 1
+    assert auto_worlds(per, 1000) == 1  # half of it does not fit one world: still one
+    assert auto_worlds(2 * per, 1000) == 1
+    assert auto_worlds(2 * 12 * per, 1000) == 8  # 12 fit: the power of two below
+    assert auto_worlds(2 * 16 * per, 1000) == 16
+    assert auto_worlds(2 * 16 * per, 2000) == 8  # larger garments, fewer worlds
+    assert auto_worlds(80 * 2 ** 30, 1000) == MAX_AUTO_WORLDS  # an 80 GB card: the cap
+    assert auto_worlds(2 * 16 * per, 1000, share=0.25) == 8
+
+
+def test_worlds_per_batch_are_chosen_on_a_gpu_only_when_not_given(caplog):
+    import dataclasses
+
+    from generators.cloth import GENERATOR, ClothConfig
+    from generators.cloth.generator import WORLD_BYTES_PER_VERTEX, ClothGenerator
+    from generators.episodes import with_auto_worlds
+    from generators.test_scene import GENERATOR as TEST_SCENE
+
+    class SixteenWorldsFree(ClothGenerator):
+        """The cloth generator on a card with room for 32 worlds (no GPU here)."""
+
+        def auto_worlds(self, config, device):
+            from generators.cloth.generator import auto_worlds
+
+            return auto_worlds(32 * WORLD_BYTES_PER_VERTEX * config.garment.target_vertices,
+                               config.garment.target_vertices)
+
+    cfg = ClothConfig()
+    assert with_auto_worlds(GENERATOR, cfg, "cpu", given=False) is cfg  # the CPU: as it is
+    gpu = SixteenWorldsFree()
+    assert with_auto_worlds(gpu, cfg, "cuda:0", given=True) is cfg  # --set worlds=K wins
+    with caplog.at_level(logging.WARNING):
+        chosen = with_auto_worlds(gpu, cfg, "cuda:0", given=False)
+    assert chosen.worlds == 16 and cfg.worlds == 1
+    assert dataclasses.replace(chosen, worlds=1) == cfg
+    assert "16 worlds per batch" in caplog.text and "--set worlds=K" in caplog.text
+    ts = TEST_SCENE.config_cls()  # not a batch generator: nothing to choose
+    assert with_auto_worlds(TEST_SCENE, ts, "cuda:0", given=False) is ts
