@@ -168,6 +168,38 @@ def test_estimate_from_measured_costs():
     assert "no measurements" in format_plan(plan, None)
 
 
+def test_gpu_estimate_from_costs_measured_on_a_gpu(tmp_path, capsys):
+    from generators.mix.costs import estimate_gpu
+
+    plan = plan_mix(10_000)
+    n = {p.name: p.num_episodes for p in plan}
+    cpu = {g: {"s_per_episode": 1.0, "bytes_per_episode": 1e6}
+           for g in ("cloth", "articulated", "rigid")}
+    gpu = {"date": "2026-12-24", "machine": "NVIDIA H100", "script": "g",
+           "costs": {"cloth": {"s_per_episode": 0.5, "worlds": 128},
+                     "articulated": {"s_per_episode": 0.1}, "rigid": {"s_per_episode": 0.2}}}
+    costs = {"costs": cpu, "devices": {"cuda": gpu}}
+    est = estimate_gpu(plan, costs)
+    cloth = n["cloth/shorts"] + n["cloth/tshirt"] + n["cloth/towel"]
+    gpu_s = cloth * 0.5 + n["articulated"] * 0.1 + n["rigid"] * 0.2
+    assert est["gpu_hours"] == pytest.approx(gpu_s / 3600)
+    assert est["wall_hours"]["one 8-GPU node"] == pytest.approx(gpu_s / 8 / 3600)
+    assert estimate_gpu(plan, {"costs": cpu}) is None
+    no_rigid = {"costs": cpu, "devices": {"cuda": {**gpu, "costs": {"cloth": {
+        "s_per_episode": 0.5}, "articulated": {"s_per_episode": 0.1}}}}}
+    assert estimate_gpu(plan, no_rigid)["gpu_hours"] is None  # a part not measured
+    text = format_plan(plan, costs, device="cuda:1")
+    assert "GPU-h" in text and "one 8-GPU node" in text and "NVIDIA H100" in text
+    assert "GPU-h" not in format_plan(plan, costs)  # the CPU's plan as it was
+    assert "no GPU generation costs" in format_plan(plan, {"costs": cpu}, device="cuda")
+    path = tmp_path / "costs.json"
+    path.write_text(json.dumps(costs))
+    assert pz(["generate", "mix", "--frames", "10000", "--dry-run", "--device", "cuda",
+               "--costs", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "4 nodes x 8 GPUs" in out and f"{gpu_s / 3600:.3f}" in out
+
+
 def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, capsys):
     costs = tmp_path / "costs.json"
     costs.write_text(json.dumps({"date": "2026-01-01", "machine": "here", "script": "s",
