@@ -30,38 +30,70 @@ from pathlib import Path
 
 @dataclass(frozen=True)
 class GenStep:
+    """One step: ``pz generate`` (``module`` ``pz_dataset.cli``, then ``pz validate``),
+    a timed run of :mod:`tools.gpu.gen_bench` (``worlds`` per batch, after a warm-up;
+    then ``pz validate`` of its run), or any other script (``module`` and ``args``;
+    ``{res}`` in an argument is the results folder, ``{data}`` the step's scratch
+    folder), whose last JSON line is its result."""
+
     name: str
-    generator: str
-    device: str
-    episodes: int
+    generator: str = ""
+    device: str = "cuda"
+    episodes: int = 0
     sets: tuple[str, ...] = ()
     limit_s: int = 120
+    module: str = "pz_dataset.cli"
+    worlds: int = 1
+    args: tuple[str, ...] = ()
 
-    def argv(self, out: Path, seed: int) -> list[str]:
-        args = ["generate", self.generator, "--out", str(out), "--num-episodes",
-                str(self.episodes), "--seed", str(seed), "--workers", "1", "--device",
-                self.device]
+    def argv(self, out: Path, seed: int, res: Path | None = None) -> list[str]:
+        if self.module == "pz_dataset.cli":
+            args = ["generate", self.generator, "--out", str(out), "--num-episodes",
+                    str(self.episodes), "--seed", str(seed), "--workers", "1", "--device",
+                    self.device]
+        elif self.module == "tools.gpu.gen_bench":
+            args = ["--generator", self.generator, "--device", self.device, "--episodes",
+                    str(self.episodes), "--worlds", str(self.worlds), "--out", str(out)]
+        else:
+            return [a.replace("{res}", str(res or out)).replace("{data}", str(out))
+                    for a in self.args]
         for s in self.sets:
             args += ["--set", s]
         return args
 
+    def written_folder(self, out: Path) -> Path | None:
+        """The dataset folder the step writes (validated after it), None for a script."""
+        return {"pz_dataset.cli": out, "tools.gpu.gen_bench": out / "run"}.get(self.module)
 
-#: the steps, cheapest first (cloth with 32 worlds last: the largest; on a fresh machine
-#: the steps before it take ~470 s, so it takes a second call: GEN_ARGS="--only cloth_k32")
+
+def _bench(name: str, generator: str, episodes: int, worlds: int = 1, limit_s: int = 120,
+           sets: tuple[str, ...] = ()) -> GenStep:
+    return GenStep(name, generator, "cuda:0", episodes, sets, limit_s,
+                   module="tools.gpu.gen_bench", worlds=worlds)
+
+
+#: the steps, in three groups of one call each (``GEN_ARGS="--only ..."``, docs/gpu.md):
+#: cloth's first step pays Warp's compiles (more than 150 s on an H200, 2026-12-24)
 STEPS = (
-    GenStep("test_scene_cuda", "test-scene", "cuda", 16, limit_s=90),
-    GenStep("test_scene_cpu", "test-scene", "cpu", 4, limit_s=90),
-    # its Warp compiles took more than 150 s on an H200 (2026-12-24): it timed out there
-    GenStep("cloth_k1_first", "cloth", "cuda", 1, ("worlds=1",), limit_s=240),
-    GenStep("cloth_k1", "cloth", "cuda", 1, ("worlds=1",), limit_s=90),
-    GenStep("cloth_k8", "cloth", "cuda", 8, ("worlds=8",), limit_s=120),
-    GenStep("rigid_cuda", "rigid", "cuda", 8, limit_s=90),
-    GenStep("articulated_cuda", "articulated", "cuda", 8, limit_s=90),
-    GenStep("cloth_k32", "cloth", "cuda", 32, ("worlds=32",), limit_s=180),
+    # call 3 (the one that installs): cloth at the default config, 1 to 32 worlds
+    _bench("cloth_k1", "cloth", 2, 1, limit_s=300),
+    _bench("cloth_k8", "cloth", 16, 8, limit_s=120),
+    _bench("cloth_k32", "cloth", 64, 32, limit_s=150),
+    # call 4: more worlds, and the other generators at 224 x 224
+    _bench("cloth_k128", "cloth", 128, 128, limit_s=240),
+    _bench("test_scene", "test-scene", 32, limit_s=90),
+    _bench("rigid", "rigid", 32, limit_s=90),
+    _bench("articulated", "articulated", 32, limit_s=90),
+    # the same on the card's CPU (one core): the baseline on the same host
+    GenStep("test_scene_cpu", "test-scene", "cpu", 4, limit_s=90,
+            module="tools.gpu.gen_bench"),
 )
 #: a dry run (PZ_GPU_KIT_DRY=1, on a CPU): tiny test scenes only
 DRY_STEPS = (GenStep("test_scene_cpu", "test-scene", "cpu", 2,
-                     ("observer.camera.height=32", "observer.camera.width=32"), limit_s=60),)
+                     ("observer.camera.height=32", "observer.camera.width=32"), limit_s=60),
+             GenStep("test_scene_bench_cpu", "test-scene", "cpu", 2,
+                     ("observer.camera.height=32", "observer.camera.width=32"), limit_s=60,
+                     module="tools.gpu.gen_bench"))
 
 
 def gpu_memory_mib() -> float | None:
@@ -100,9 +132,10 @@ def _json_line(text: str) -> dict | None:
     return None
 
 
-def _run(argv: list[str], limit: float, log) -> tuple[int, float, str]:
-    """Run ``python -m pz_dataset.cli ARGV``; returns (exit status, wall s, stdout)."""
-    cmd = [sys.executable, "-m", "pz_dataset.cli", *argv]
+def _run(argv: list[str], limit: float, log, module: str = "pz_dataset.cli"
+         ) -> tuple[int, float, str]:
+    """Run ``python -m MODULE ARGV``; returns (exit status, wall s, stdout)."""
+    cmd = [sys.executable, "-m", module, *argv]
     log.write(f"$ {' '.join(cmd)}\n")
     log.flush()
     t = time.perf_counter()
@@ -125,7 +158,8 @@ def run_steps(steps: tuple[GenStep, ...], out: Path, data: Path, budget: float,
     """Run ``steps`` within ``budget`` seconds; writes and returns ``out/gen.json``."""
     t0 = time.perf_counter()
     (out / "logs").mkdir(parents=True, exist_ok=True)
-    result = {"budget_s": budget, "seed": seed, "gpu_memory_mib_before": gpu_memory_mib(),
+    result = {"budget_s": budget, "seed": seed, "date": time.strftime("%Y-%m-%d"),
+              "gpu_memory_mib_before": gpu_memory_mib(),
               "steps": []}
     for step in steps:
         left = budget - (time.perf_counter() - t0)
@@ -140,20 +174,28 @@ def run_steps(steps: tuple[GenStep, ...], out: Path, data: Path, budget: float,
         th = threading.Thread(target=poll.run, daemon=True)
         th.start()
         with open(out / "logs" / f"gen_{step.name}.log", "w") as log:
-            rc, wall, text = _run(step.argv(folder, seed), min(step.limit_s, left - 10), log)
+            rc, wall, text = _run(step.argv(folder, seed, out), min(step.limit_s, left - 10),
+                                  log, step.module)
             poll.stop.set()
             th.join()
             summary = _json_line(text) or {}
             row.update(rc=rc, wall_s=round(wall, 2), result=summary,
                        gpu_memory_peak_mib=poll.peak, gpu_memory_after_mib=gpu_memory_mib())
-            written = summary.get("written") or 0
-            row["s_per_episode"] = round(wall / written, 3) if written else None
-            row["rejections"] = summary.get("rejections")
+            written = summary.get("written")
+            if written is None:  # a bench row
+                written = (summary.get("report") or {}).get("written")
+            row["s_per_episode"] = (summary.get("s_per_episode")
+                                    or (round(wall / written, 3) if written else None))
+            row["rejections"] = summary.get("rejections",
+                                            (summary.get("report") or {}).get("rejections"))
             left = budget - (time.perf_counter() - t0)
-            if written and left > 5:
-                vrc, vwall, vtext = _run(["validate", str(folder)], min(60, left - 2), log)
+            target = step.written_folder(folder)
+            if target is not None and written and left > 5:
+                vrc, vwall, vtext = _run(["validate", str(target)], min(60, left - 2), log)
                 row["validate"] = {"rc": vrc, "wall_s": round(vwall, 2),
                                    "text": vtext.strip().splitlines()[-1:] or [""]}
+            elif target is None:
+                row["validate"] = {"rc": 0, "text": ["(a script: nothing to validate)"]}
         row["status"] = ("ok" if rc == 0 and row.get("validate", {}).get("rc") == 0
                          else "timed out" if rc == 124 else f"failed (exit {rc})"
                          if rc else "validate failed")
@@ -172,7 +214,9 @@ def line(row: dict) -> str:
     v = row.get("validate", {})
     mem = row.get("gpu_memory_peak_mib")
     spe = row.get("s_per_episode")
-    return (f"{row['name']:<18} {row['status']:<16} {row['result'].get('written', 0):>3} ep "
+    res = row["result"]
+    written = res.get("written", (res.get("report") or {}).get("written", 0)) or 0
+    return (f"{row['name']:<18} {row['status']:<16} {written:>3} ep "
             f"{row['wall_s']:>7.1f} s  " + (f"{spe:>7.2f} s/ep" if spe else "      - s/ep")
             + f"  GPU peak {mem if mem is not None else '-'} MiB  rejections "
             f"{row.get('rejections')}  validate: {' '.join(v.get('text', ['-']))}")

@@ -159,6 +159,14 @@ for n in (\"fsspec\", \"tqdm\", \"pyyaml\", \"scipy\", \"numpy\", \"pillow\",
   step gen $((BUDGET - RESERVE - SECONDS - 5)) "$PY" -m tools.gpu.gen_run --out "$RES" \
     --data "$TMP/gen-data" --budget $((BUDGET - RESERVE - SECONDS - 15)) "${GEN_DRY[@]}" \
     "${EXTRA[@]}"
+  # Warp's compiled kernels (CUDA binaries, by arch) as $OUT/warp-cache.tgz beside the
+  # results, for a later session to look at or carry in; only when it can come back (16 MiB)
+  if [ "$DRY" != 1 ] && [ -d "$HOME/.cache/warp" ]; then
+    step warp-cache 60 bash -c 'tar czf "$1/.warp-cache.tmp" -C "$HOME/.cache" warp &&
+      s=$(stat -c %s "$1/.warp-cache.tmp") && echo "warp cache: $s bytes" &&
+      if [ "$s" -gt 16000000 ]; then rm "$1/.warp-cache.tmp"; echo "too large: dropped";
+      else mv "$1/.warp-cache.tmp" "$1/warp-cache.tgz"; fi' _ "$OUT"
+  fi
   finish
 fi
 
