@@ -33,12 +33,13 @@ from pz_dataset.errors import UsageError
 
 C = TypeVar("C")
 
-__all__ = ["DISTRIBUTION", "DISTRIBUTION_TOLERANCE", "FRACTION", "NON_NEGATIVE", "ORDERED",
-           "POSITIVE", "PROBABILITY", "ConfigError", "Fraction", "FractionRange", "NonNegative",
-           "NonNegativeInt", "NonNegativeRange", "Positive", "PositiveInt", "PositiveRange",
-           "Probability", "ProbabilityRange", "Range", "Rule", "at_least", "between",
-           "check_values", "config_diff", "deep_merge", "describe", "did_you_mean", "from_dict",
-           "keys_in", "load_config", "load_config_data", "read_config_file", "to_dict"]
+__all__ = ["DISTRIBUTION", "DISTRIBUTION_TOLERANCE", "FRACTION", "NON_NEGATIVE", "OMIT_DEFAULT",
+           "ORDERED", "POSITIVE", "PROBABILITY", "ConfigError", "Fraction", "FractionRange",
+           "NonNegative", "NonNegativeInt", "NonNegativeRange", "Positive", "PositiveInt",
+           "PositiveRange", "Probability", "ProbabilityRange", "Range", "Rule", "at_least",
+           "between", "check_values", "config_diff", "deep_merge", "describe", "did_you_mean",
+           "from_dict", "keys_in", "load_config", "load_config_data", "read_config_file",
+           "to_dict"]
 
 
 class ConfigError(UsageError, ValueError):
@@ -336,9 +337,28 @@ def from_dict(cls: type[C], data: dict[str, Any], *, where: str = "") -> C:
     return obj
 
 
+#: ``dataclasses.field(metadata=OMIT_DEFAULT)``: :func:`to_dict` leaves the field out
+#: while it has its default value, so adding an opt-in setting (one that changes how
+#: a result is computed, not the result) leaves every earlier config dict, and the
+#: ``config`` in earlier episodes' metadata, as it was
+OMIT_DEFAULT = {"omit_default": True}
+
+
 def to_dict(config: Any) -> dict[str, Any]:
-    """JSON-ready dict of a config dataclass (tuples become lists)."""
-    return json.loads(json.dumps(dataclasses.asdict(config)))
+    """JSON-ready dict of a config dataclass (tuples become lists), without the
+    :data:`OMIT_DEFAULT` fields that have their default value."""
+    out = dataclasses.asdict(config)
+    _drop_omitted_defaults(config, out)
+    return json.loads(json.dumps(out))
+
+
+def _drop_omitted_defaults(config: Any, out: dict[str, Any]) -> None:
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if f.metadata.get("omit_default") and value == _default(f):
+            del out[f.name]
+        elif dataclasses.is_dataclass(value) and isinstance(out.get(f.name), dict):
+            _drop_omitted_defaults(value, out[f.name])
 
 
 def describe(cls: type) -> list[tuple[str, str, str]]:

@@ -189,6 +189,16 @@ class ActionPlan:
             v = np.zeros(3)
         return c, self._pusher_quat_xyzw(), v
 
+    def pusher_poses(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`pusher_pose` at each of the times ``t`` (S,), vectorized, the same float64
+        numbers: centers (S, 3), the quaternion (x, y, z, w) (4,), velocities (S, 3)."""
+        p = self.pusher
+        s = self.sigma(np.asarray(t, dtype=np.float64))
+        c = p.start + p.direction * p.distance_m * smoothstep(s)[:, None]
+        v = p.direction * p.distance_m * smoothstep_rate(s)[:, None] / self.duration_s
+        v[s >= 1.0] = 0.0
+        return c, self._pusher_quat_xyzw(), v
+
     def _pusher_quat_xyzw(self) -> np.ndarray:
         # the capsule's axis (its local z) lies horizontal, across the push direction
         d = self.pusher.direction

@@ -17,9 +17,10 @@ import numpy as np
 from generators.cloth.actions import ActionPlan
 from generators.cloth.config import ClothConfig
 from generators.cloth.sampling import PREFOLD_S, ClothWorld, maybe_prefold, sample_action
-from generators.cloth.sim import ClothSim, WorldSpec
+from generators.cloth.sim import ClothSim, CommandTable, WorldSpec, wp
 
-__all__ = ["ClothRecording", "Recorded", "record_worlds", "run_phase"]
+__all__ = ["COMMAND_CHUNK", "ClothRecording", "PhaseTimes", "Recorded", "command_table",
+           "commanded", "held_runs", "record_worlds", "run_phase"]
 
 #: quasi_static: substeps between two rest checks
 _REST_CHECK_STEPS = 12
@@ -70,7 +71,9 @@ class ClothRecording:
 def record_worlds(config: ClothConfig,
                   worlds: list[ClothWorld]) -> tuple[list[ClothRecording], dict[str, float]]:
     """Settle, optionally pre-fold, then record the action of every world in one Newton
-    model. Returns each world's recording and the wall-clock timings."""
+    model. Returns each world's recording and the wall-clock timings: ``settle_s`` and
+    ``action_s`` (model building counts as settling), and over both the parts of
+    :class:`PhaseTimes` (``sim_command_s``, ``sim_launch_s``, ``sim_sync_s``)."""
     t_start = time.perf_counter()
     specs = [WorldSpec(w.initial, w.garment.vertices, w.garment.faces, w.material,
                        pusher_radius_m=w.pusher_radius_m,
@@ -80,67 +83,176 @@ def record_worlds(config: ClothConfig,
     dt = config.sim.substep_s
     per_frame = int(round(1.0 / (config.fps * dt)))
     none = [None] * len(worlds)
-    run_phase(sim, none, int(round(config.settle_s / dt)))
+    pt = PhaseTimes()
+    run_phase(sim, none, int(round(config.settle_s / dt)), times=pt)
     # optional pre-fold, unrecorded, then settle again
     pre = [maybe_prefold(config, w, sim.world_positions(w_i)) for w_i, w in enumerate(worlds)]
     if any(p is not None for p in pre):
-        run_phase(sim, pre, int(round(PREFOLD_S / dt)))
-        run_phase(sim, none, int(round(0.5 * config.settle_s / dt)))
+        run_phase(sim, pre, int(round(PREFOLD_S / dt)), times=pt)
+        run_phase(sim, none, int(round(0.5 * config.settle_s / dt)), times=pt)
     t_settle = time.perf_counter()
     first = [sim.world_positions(w_i) for w_i in range(len(worlds))]
     plans = [sample_action(config, w, q) for w, q in zip(worlds, first, strict=True)]
     if config.action_mode == "dynamic":
-        rec = run_phase(sim, plans, per_frame * (config.num_frames - 1), record_every=per_frame)
+        rec = run_phase(sim, plans, per_frame * (config.num_frames - 1), record_every=per_frame,
+                        times=pt)
     else:
-        rec = record_quasi_static(config, sim, plans, per_frame)
+        rec = record_quasi_static(config, sim, plans, per_frame, times=pt)
     t_end = time.perf_counter()
     out = [ClothRecording(np.stack([q.copy(), *rec.frames[w_i]]), plans[w_i], pre[w_i],
                           rec.max_speed[w_i], rec.grasp_error[w_i])
            for w_i, q in enumerate(first)]
-    return out, {"settle_s": t_settle - t_start, "action_s": t_end - t_settle}
+    return out, {"settle_s": t_settle - t_start, "action_s": t_end - t_settle,
+                 "sim_command_s": pt.command_s, "sim_launch_s": pt.launch_s,
+                 "sim_sync_s": pt.sync_s}
+
+
+#: the longest command table one upload holds [substeps] (host and device memory stay
+#: bounded for long phases; the tables themselves do not depend on it)
+COMMAND_CHUNK = 240
+
+
+@dataclass
+class PhaseTimes:
+    """Wall-clock seconds of the phases' parts, summed over phases.
+
+    Attributes:
+        command_s: the host building the command tables and loading them.
+        launch_s: in :meth:`ClothSim.step` (on a GPU the kernel launches, on the CPU
+            device the kernels themselves).
+        sync_s: reading frames and rest checks back, and waiting for the device at
+            each phase's end.
+        substeps: substeps run.
+    """
+
+    command_s: float = 0.0
+    launch_s: float = 0.0
+    sync_s: float = 0.0
+    substeps: int = 0
 
 
 def run_phase(sim: ClothSim, plans: list[ActionPlan | None], steps: int, t0: float = 0.0,
-              record_every: int = 0, hold: bool = False, settle_rate: float = 0.0) -> Recorded:
+              record_every: int = 0, hold: bool = False, settle_rate: float = 0.0,
+              times: PhaseTimes | None = None) -> Recorded:
     """``steps`` substeps from time ``t0``, every ``record_every``-th recorded (none at 0);
     with ``hold`` the grippers and pusher stay at their pose of ``t0`` at rest;
-    ``settle_rate`` as in :meth:`ClothSim.step`."""
+    ``settle_rate`` as in :meth:`ClothSim.step`; the parts' times are added to
+    ``times``. The commanded states come from :func:`command_table`, one table per run
+    of substeps with the same held particles (at most :data:`COMMAND_CHUNK` long)."""
+    times = times if times is not None else PhaseTimes()
     dt = sim.settings.substep_s
     n_worlds = len(sim.offsets)
     frames: list[list[np.ndarray]] = [[] for _ in range(n_worlds)]
     max_speed = [0.0] * n_worlds
     grasp_error = [0.0] * n_worlds
-    for k in range(steps):
-        t = t0 if hold else t0 + (k + 1) * dt
-        kin, pushers = _commanded(sim, plans, t, hold)
-        sim.set_held(kin[0] if kin is not None else np.zeros(0, np.int64))
-        sim.step(kin, pushers or None, settle_rate=settle_rate)
-        if record_every and (k + 1) % record_every == 0:
-            q = sim.positions()
-            qd = sim.velocities()
-            for w_i in range(n_worlds):
-                o, n = sim.offsets[w_i], sim.counts[w_i]
-                frames[w_i].append(q[o:o + n].copy())
-                max_speed[w_i] = max(max_speed[w_i],
-                                     float(np.linalg.norm(qd[o:o + n], axis=1).max()))
-            if kin is not None:
-                err = np.linalg.norm(q[kin[0]] - kin[1], axis=1)
-                for w_i in range(n_worlds):
-                    o, n = sim.offsets[w_i], sim.counts[w_i]
-                    mine = (kin[0] >= o) & (kin[0] < o + n)
-                    if mine.any():
-                        grasp_error[w_i] = max(grasp_error[w_i], float(err[mine].max()))
+    t = np.full(steps, float(t0)) if hold else t0 + np.arange(1, steps + 1) * dt
+    for a, b in held_runs(plans, t):
+        for c in range(a, b, COMMAND_CHUNK):
+            tic = time.perf_counter()
+            table = command_table(sim.offsets, plans, t[c:min(b, c + COMMAND_CHUNK)], hold)
+            sim.command(table)
+            times.command_s += time.perf_counter() - tic
+            for r in range(table.steps):
+                k = c + r
+                tic = time.perf_counter()
+                sim.step(settle_rate=settle_rate)
+                times.launch_s += time.perf_counter() - tic
+                if not (record_every and (k + 1) % record_every == 0):
+                    continue
+                tic = time.perf_counter()
+                _record(sim, table, r, frames, max_speed, grasp_error)
+                times.sync_s += time.perf_counter() - tic
+    tic = time.perf_counter()
+    wp.synchronize_device(sim.device)
+    times.sync_s += time.perf_counter() - tic
+    times.substeps += steps
     return Recorded(tuple(tuple(f) for f in frames), tuple(max_speed), tuple(grasp_error))
 
 
-def _commanded(sim: ClothSim, plans: list[ActionPlan | None], t: float, hold: bool):
-    """The held particles' commanded state at time ``t`` (global ids, positions,
-    velocities; None when nothing is held) and the pushers' poses."""
+def _record(sim: ClothSim, table: CommandTable, row: int, frames, max_speed,
+            grasp_error) -> None:
+    """Store each world's frame, its largest speed and its held particles' largest
+    distance from row ``row`` of ``table`` (the substep just run)."""
+    q = sim.positions()
+    qd = sim.velocities()
+    for w_i, (o, n) in enumerate(zip(sim.offsets, sim.counts, strict=True)):
+        frames[w_i].append(q[o:o + n].copy())
+        max_speed[w_i] = max(max_speed[w_i], float(np.linalg.norm(qd[o:o + n], axis=1).max()))
+    if len(table.held):
+        err = np.linalg.norm(q[table.held] - table.held_q[row], axis=1)
+        for w_i, (o, n) in enumerate(zip(sim.offsets, sim.counts, strict=True)):
+            mine = (table.held >= o) & (table.held < o + n)
+            if mine.any():
+                grasp_error[w_i] = max(grasp_error[w_i], float(err[mine].max()))
+
+
+def held_runs(plans: list[ActionPlan | None], t: np.ndarray) -> list[tuple[int, int]]:
+    """The runs [a, b) of the substeps ending at times ``t`` during which every world
+    holds the same particles (a world holds its grasps while
+    :meth:`ActionPlan.held_now`, which changes only at a drop's release)."""
+    held = np.zeros((len(plans), len(t)), dtype=bool)
+    for w_i, plan in enumerate(plans):
+        if plan is not None and plan.kind != "push":
+            held[w_i] = t < plan.release_s
+    change = np.flatnonzero((held[:, 1:] != held[:, :-1]).any(axis=0)) + 1
+    edges = [0, *change.tolist(), len(t)]
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+
+def command_table(offsets: list[int], plans: list[ActionPlan | None], t: np.ndarray,
+                  hold: bool) -> CommandTable:
+    """The commanded state of the substeps ending at times ``t`` (one run of
+    :func:`held_runs`), vectorized over the substeps: row k holds the same float64
+    numbers as :func:`commanded` at ``t[k]``."""
+    t = np.asarray(t, dtype=np.float64)
+    steps = len(t)
+    ids, pos, vel = [], [], []
+    p_worlds, p_q, p_quat, p_qd = [], [], [], []
+    for w_i, plan in enumerate(plans):
+        if plan is None:
+            continue
+        off = offsets[w_i]
+        if plan.kind == "push":
+            c, quat, v = plan.pusher_poses(t)
+            p_worlds.append(w_i)
+            p_q.append(c)
+            p_quat.append(quat)
+            p_qd.append(0.0 * v if hold else v)
+            continue
+        held = t < plan.release_s
+        if not held.any():
+            continue
+        if not held.all():
+            raise ValueError("command_table needs a run of substeps with one held set "
+                             "(held_runs)")
+        gp = plan.grasp_points(t)  # (S, G, 3)
+        gv = 0.0 * plan.grasp_points(t) if hold else plan.grasp_velocities(t)
+        for g_i, h in enumerate(plan.held):
+            shift = gp[:, g_i] - plan.start[g_i]  # (S, 3)
+            ids.append(h + off)
+            pos.append(plan.held_start[g_i][None] + shift[:, None])
+            vel.append(np.broadcast_to(gv[:, g_i, None], (steps, len(h), 3)))
+    free = CommandTable.free(steps)
+    return CommandTable(
+        np.concatenate(ids) if ids else free.held,
+        np.concatenate(pos, axis=1) if ids else free.held_q,
+        np.concatenate(vel, axis=1) if ids else free.held_qd,
+        np.asarray(p_worlds, dtype=np.int64),
+        np.stack(p_q, axis=1) if p_worlds else free.pusher_q,
+        np.stack(p_quat) if p_worlds else free.pusher_quat,
+        np.stack(p_qd, axis=1) if p_worlds else free.pusher_qd)
+
+
+def commanded(offsets: list[int], plans: list[ActionPlan | None], t: float, hold: bool):
+    """The held particles' commanded state at one time ``t`` (global ids, positions,
+    velocities; None when nothing is held) and the pushers' poses [(world, center,
+    quaternion xyzw, velocity)], one plan method call per world: the definition
+    :func:`command_table` is vectorized from (and checked against)."""
     ids, pos, vel, pushers = [], [], [], []
     for w_i, plan in enumerate(plans):
         if plan is None:
             continue
-        off = sim.offsets[w_i]
+        off = offsets[w_i]
         if plan.kind == "push":
             p, quat, v = plan.pusher_pose(t)
             pushers.append((w_i, p, quat, 0.0 * v if hold else v))
@@ -158,9 +270,10 @@ def _commanded(sim: ClothSim, plans: list[ActionPlan | None], t: float, hold: bo
 
 
 def record_quasi_static(config: ClothConfig, sim: ClothSim, plans: list[ActionPlan],
-                        per_frame: int) -> Recorded:
+                        per_frame: int, times: PhaseTimes | None = None) -> Recorded:
     """Each stored frame: move the grippers (or pusher) on to that frame's pose over one
     frame interval, then hold them there while the cloth settles (damped) to rest."""
+    times = times if times is not None else PhaseTimes()
     dt = sim.settings.substep_s
     check = _REST_CHECK_STEPS
     max_checks = int(np.ceil(config.quasi_static_settle_s / (check * dt)))
@@ -168,15 +281,16 @@ def record_quasi_static(config: ClothConfig, sim: ClothSim, plans: list[ActionPl
     rec = Recorded.nothing(len(plans))
     for f in range(1, config.num_frames):
         t0 = (f - 1) * per_frame * dt
-        run_phase(sim, plans, per_frame, t0=t0, settle_rate=rate)
+        run_phase(sim, plans, per_frame, t0=t0, settle_rate=rate, times=times)
         t_f = f * per_frame * dt
         for _ in range(max_checks):
-            free = sim.model.particle_mass.numpy() > 0
-            speed = np.linalg.norm(sim.velocities()[free], axis=1)
+            tic = time.perf_counter()
+            speed = np.linalg.norm(sim.velocities()[sim.free_mask()], axis=1)
+            times.sync_s += time.perf_counter() - tic
             if not len(speed) or speed.max() < config.quasi_static_rest_mps:
                 break
-            run_phase(sim, plans, check, t0=t_f, hold=True, settle_rate=rate)
+            run_phase(sim, plans, check, t0=t_f, hold=True, settle_rate=rate, times=times)
         # the stored frame, as run_phase records it (with the hold's kinematic state)
         rec = rec.then(run_phase(sim, plans, 1, t0=t_f, hold=True, record_every=1,
-                                 settle_rate=rate))
+                                 settle_rate=rate, times=times))
     return rec

@@ -44,14 +44,14 @@ from typing import Any
 
 import numpy as np
 
-from pz_dataset.config import Positive
+from pz_dataset.config import OMIT_DEFAULT, Positive
 from pz_dataset.observe.warp_init import quiet_warp
 
 wp = quiet_warp()  # Warp, initialized without its banner (in worker processes too)
 
 log = logging.getLogger(__name__)
 
-__all__ = ["SOLVERS", "ClothMaterial", "ClothModel", "ClothSim", "SimSettings",
+__all__ = ["SOLVERS", "ClothMaterial", "ClothModel", "ClothSim", "CommandTable", "SimSettings",
            "SolverKind", "WorldSpec", "build_model", "make_style3d_solver", "make_vbd_solver"]
 
 
@@ -127,6 +127,11 @@ class SimSettings:
     #: VBD: capacity of each vertex's vertex-triangle candidate list (edges get twice as
     #: many); candidates beyond it are dropped, so it must grow with the detection distance
     vbd_contact_buffer: int = 64
+    #: replay each substep's solver work (forces, collision detection, the VBD step) as a
+    #: captured CUDA graph instead of launching its kernels one by one (CUDA devices and
+    #: VBD only; the commanded kinematic state is still written by two launches per
+    #: substep outside the graph; left out of the config's JSON while off)
+    cuda_graph: bool = field(default=False, metadata=OMIT_DEFAULT)
 
     def validate(self) -> None:
         if self.solver not in SOLVERS:
@@ -148,6 +153,12 @@ class SimSettings:
         if not 0 < self.vbd_bound_relaxation < 1:
             raise ValueError("vbd_bound_relaxation must lie in (0, 1), got "
                              f"{self.vbd_bound_relaxation}")
+        if self.cuda_graph and not str(self.device).startswith("cuda"):
+            raise ValueError(f"cuda_graph needs a CUDA device (sim.device cuda or cuda:N), "
+                             f"got {self.device!r}")
+        if self.cuda_graph and self.solver != "vbd":
+            raise ValueError("cuda_graph needs solver vbd (Style3D rebuilds its collision "
+                             "BVH on a host-side schedule)")
 
     def vbd_speed_cap_mps(self) -> float:
         """The fastest a particle can move under VBD's self-contact motion bound [m/s]
@@ -233,11 +244,27 @@ def _neighbour_damping(qd: wp.array[wp.vec3], mass: wp.array[float], rate: wp.ar
 
 
 @wp.kernel
-def _set_kinematic(idx: wp.array[wp.int32], pos: wp.array[wp.vec3], vel: wp.array[wp.vec3],
-                   q: wp.array[wp.vec3], qd: wp.array[wp.vec3]):
-    k = wp.tid()
-    q[idx[k]] = pos[k]
-    qd[idx[k]] = vel[k]
+def _set_kinematic(step: int, count: int, idx: wp.array[wp.int32], pos: wp.array[wp.vec3],
+                   vel: wp.array[wp.vec3], q: wp.array[wp.vec3], qd: wp.array[wp.vec3]):
+    """Held particle j at substep ``step`` of a loaded command table (row-major
+    (substeps, count))."""
+    j = wp.tid()
+    q[idx[j]] = pos[step * count + j]
+    qd[idx[j]] = vel[step * count + j]
+
+
+@wp.kernel
+def _set_pushers(step: int, count: int, bodies: wp.array[wp.int32],
+                 pose: wp.array[wp.transform], twist: wp.array[wp.spatial_vector],
+                 q0: wp.array[wp.transform], qd0: wp.array[wp.spatial_vector],
+                 q1: wp.array[wp.transform], qd1: wp.array[wp.spatial_vector]):
+    """Pusher j's pose and velocity at substep ``step``, into both states."""
+    j = wp.tid()
+    b = bodies[j]
+    q0[b] = pose[step * count + j]
+    qd0[b] = twist[step * count + j]
+    q1[b] = pose[step * count + j]
+    qd1[b] = twist[step * count + j]
 
 
 def _neighbour_lists(faces: np.ndarray, n: int, offset: int) -> tuple[np.ndarray, np.ndarray]:
@@ -279,10 +306,42 @@ def _set_vbd_bending(model, worlds: list[tuple[int, int, WorldSpec]]) -> None:
     model.edge_bending_properties.assign(props)
 
 
-#: the commanded kinematic state at a time: (particle ids, positions (k, 3), velocities (k, 3))
-KinematicFn = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
-#: the commanded pusher pose at a time: (position (3,), quaternion xyzw (4,), velocity (3,))
-PusherFn = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+@dataclass(frozen=True)
+class CommandTable:
+    """The commanded kinematic state of a run of S substeps during which the same
+    particles are held: what :meth:`ClothSim.command` loads and :meth:`ClothSim.step`
+    writes, one row per substep. Positions are in each world's own frame, float64 (cast
+    to float32 on loading).
+
+    Attributes:
+        held: the held particles' global ids, shape (H,), int64 (kinematic for all S
+            substeps; the others are dynamic).
+        held_q, held_qd: their positions [m] and velocities [m/s] at the end of each
+            substep, shape (S, H, 3).
+        pusher_worlds: the worlds whose pusher is moved, shape (B,).
+        pusher_q: the pushers' centers [m], shape (S, B, 3).
+        pusher_quat: their orientations, quaternion (x, y, z, w), shape (B, 4).
+        pusher_qd: their linear velocities [m/s], shape (S, B, 3).
+    """
+
+    held: np.ndarray
+    held_q: np.ndarray
+    held_qd: np.ndarray
+    pusher_worlds: np.ndarray
+    pusher_q: np.ndarray
+    pusher_quat: np.ndarray
+    pusher_qd: np.ndarray
+
+    @property
+    def steps(self) -> int:
+        return len(self.held_q)
+
+    @classmethod
+    def free(cls, steps: int) -> CommandTable:
+        """``steps`` substeps with nothing held and no pusher moved."""
+        return cls(np.zeros(0, np.int64), np.zeros((steps, 0, 3)), np.zeros((steps, 0, 3)),
+                   np.zeros(0, np.int64), np.zeros((steps, 0, 3)), np.zeros((0, 4)),
+                   np.zeros((steps, 0, 3)))
 
 
 @dataclass(frozen=True)
@@ -526,8 +585,49 @@ class ClothSim:
         kind.start(self.solver, self.state0, s)
         self.time = 0.0
         self.steps = 0
+        # the loaded command table (device arrays) and how many of its rows were used
+        self._commands: tuple | None = None
+        self._command_steps = 0
+        self._command_used = 0
+        # cuda_graph: one captured graph of the solver work per (input state, settle rate)
+        self._graphs: dict[tuple[int, float], Any] = {}
 
     # -- kinematic control -------------------------------------------------------------
+    def command(self, table: CommandTable) -> None:
+        """Load the commanded state of the next ``table.steps`` substeps: its held
+        particles become kinematic (masses are written only if the held set changed),
+        and each :meth:`step` writes its row of positions, velocities and pusher poses
+        from the device copy (one upload per table, no host work per substep)."""
+        self.set_held(table.held)
+        dev = self.device
+        steps, n_held = table.held_q.shape[:2]
+        n_push = len(table.pusher_worlds)
+        held = None
+        if n_held:
+            ids = np.asarray(table.held, dtype=np.int64)
+            q = np.asarray(table.held_q) + self._particle_shift[ids]
+            held = (wp.array(ids.astype(np.int32), dtype=wp.int32, device=dev),
+                    wp.array(q.astype(np.float32).reshape(-1, 3), dtype=wp.vec3, device=dev),
+                    wp.array(np.asarray(table.held_qd, dtype=np.float32).reshape(-1, 3),
+                             dtype=wp.vec3, device=dev))
+        push = None
+        if n_push:
+            worlds = np.asarray(table.pusher_worlds, dtype=np.int64)
+            pose = np.zeros((steps, n_push, 7), np.float32)
+            pose[..., :3] = np.asarray(table.pusher_q) + self.shift[worlds]
+            pose[..., 3:] = np.asarray(table.pusher_quat)
+            twist = np.zeros((steps, n_push, 6), np.float32)
+            twist[..., :3] = table.pusher_qd
+            bodies = np.asarray(self.pusher_bodies, dtype=np.int64)[worlds]
+            if (bodies < 0).any():
+                raise ValueError("a commanded pusher's world has no pusher body")
+            push = (wp.array(bodies.astype(np.int32), dtype=wp.int32, device=dev),
+                    wp.array(pose.reshape(-1, 7), dtype=wp.transform, device=dev),
+                    wp.array(twist.reshape(-1, 6), dtype=wp.spatial_vector, device=dev))
+        self._commands = (n_held, held, n_push, push)
+        self._command_steps = steps
+        self._command_used = 0
+
     def set_held(self, held: np.ndarray) -> None:
         """Make exactly the particles ``held`` (global ids) kinematic; the others dynamic."""
         mass = self.mass.copy()
@@ -564,40 +664,61 @@ class ClothSim:
         o, n = self.offsets[w], self.counts[w]
         return self.positions()[o:o + n]
 
-    def step(self, kinematic: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-             pushers: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] | None = None,
-             settle_rate: float = 0.0) -> None:
-        """Advance one substep. ``kinematic`` = (global ids, positions, velocities) at the
-        end of the substep; ``pushers`` = [(world, position, quaternion xyzw, velocity)].
-        Positions are in each world's own frame. ``settle_rate`` [1/s] > 0 damps every
-        free particle's velocity towards rest at that rate after the substep (not
-        physical: used only to reach a static equilibrium sooner, whose positions do
+    def free_mask(self) -> np.ndarray:
+        """Which particles are dynamic (not held) now, shape (P,) (host copy: no sync)."""
+        return self._mass_now > 0
+
+    def step(self, settle_rate: float = 0.0) -> None:
+        """Advance one substep. With a command table loaded (:meth:`command`) its next row
+        (the kinematic particles' state at the end of this substep, the pushers' poses)
+        is written first; a step past its last row is an error. ``settle_rate`` [1/s] > 0
+        damps every free particle's velocity towards rest at that rate after the substep
+        (not physical: used only to reach a static equilibrium sooner, whose positions do
         not depend on damping)."""
-        dt = self.settings.substep_s
         s0, s1 = self.state0, self.state1
+        if self._commands is not None:
+            k = self._command_used
+            if k >= self._command_steps:
+                raise RuntimeError(f"the loaded command table has {self._command_steps} "
+                                   "substeps, all used: load the next one first")
+            n_held, held, n_push, push = self._commands
+            if n_held:
+                wp.launch(_set_kinematic, dim=n_held, device=self.device,
+                          inputs=[k, n_held, *held], outputs=[s0.particle_q, s0.particle_qd])
+            if n_push:
+                wp.launch(_set_pushers, dim=n_push, device=self.device,
+                          inputs=[k, n_push, *push],
+                          outputs=[s0.body_q, s0.body_qd, s1.body_q, s1.body_qd])
+            self._command_used = k + 1
+        if self.settings.cuda_graph:
+            self._replay(s0, s1, settle_rate)
+        else:
+            self._solve(s0, s1, settle_rate)
+        self.state0, self.state1 = s1, s0
+        self.time += self.settings.substep_s
+        self.steps += 1
+
+    def _replay(self, s0, s1, settle_rate: float) -> None:
+        """:meth:`_solve` as a captured graph: captured on the third substep from each
+        input state (the first ones run uncaptured so that the solver and the collision
+        pipeline allocate their buffers outside the capture), then replayed."""
+        key = (id(s0), float(settle_rate))
+        graph = self._graphs.get(key)
+        if graph is None:
+            if self.steps < 2:
+                self._solve(s0, s1, settle_rate)
+                return
+            with wp.ScopedCapture(device=self.device) as capture:
+                self._solve(s0, s1, settle_rate)
+            graph = self._graphs[key] = capture.graph
+        wp.capture_launch(graph)
+
+    def _solve(self, s0, s1, settle_rate: float) -> None:
+        """One substep's solver work from ``s0`` into ``s1``: the drag and damping forces,
+        (Style3D) collision detection, the solver step and the velocity fixes. The
+        same kernels every substep, except Style3D's BVH rebuild every 24th."""
+        dt = self.settings.substep_s
         s0.clear_forces()
-        if kinematic is not None and len(kinematic[0]):
-            idx, pos, vel = kinematic
-            pos = np.asarray(pos) + self._particle_shift[np.asarray(idx, dtype=np.int64)]
-            wp.launch(_set_kinematic, dim=len(idx), device=self.device,
-                      inputs=[wp.array(np.asarray(idx, dtype=np.int32), dtype=wp.int32,
-                                       device=self.device),
-                              wp.array(np.asarray(pos, dtype=np.float32), dtype=wp.vec3,
-                                       device=self.device),
-                              wp.array(np.asarray(vel, dtype=np.float32), dtype=wp.vec3,
-                                       device=self.device)],
-                      outputs=[s0.particle_q, s0.particle_qd])
-        if pushers:
-            bq = s0.body_q.numpy()
-            bqd = s0.body_qd.numpy()
-            for w, p, quat, v in pushers:
-                body = self.pusher_bodies[w]
-                bq[body, :3], bq[body, 3:] = np.asarray(p) + self.shift[w], quat
-                bqd[body, :3], bqd[body, 3:] = v, 0.0
-            s0.body_q.assign(bq)
-            s0.body_qd.assign(bqd)
-            s1.body_q.assign(bq)
-            s1.body_qd.assign(bqd)
         n = self.model.particle_count
         wp.launch(_air_drag, dim=self.num_tris, device=self.device,
                   inputs=[s0.particle_q, s0.particle_qd, self.tris, self.drag, self.density, dt],
@@ -617,6 +738,3 @@ class ClothSim:
             wp.launch(_settle_damping, dim=n, device=self.device,
                       inputs=[self.model.particle_mass, float(np.exp(-settle_rate * dt))],
                       outputs=[s1.particle_qd])
-        self.state0, self.state1 = s1, s0
-        self.time += dt
-        self.steps += 1

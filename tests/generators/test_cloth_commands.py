@@ -1,0 +1,177 @@
+"""The cloth worlds' command tables: every substep's commanded kinematic state of all
+worlds at once (generators/cloth/recording.py), loaded once and written by
+``ClothSim.step`` from the device copy."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+pytest.importorskip("newton")
+
+from generators.cloth import ClothConfig  # noqa: E402
+from generators.cloth.garments import GarmentConfig  # noqa: E402
+from generators.cloth.recording import (  # noqa: E402
+    COMMAND_CHUNK, PhaseTimes, command_table, commanded, held_runs, record_worlds, run_phase)
+from generators.cloth.sampling import sample_plan, sample_world  # noqa: E402
+from generators.cloth.sim import ClothSim, CommandTable, SimSettings, WorldSpec  # noqa: E402
+from pz_dataset.config import ConfigError, from_dict, to_dict  # noqa: E402
+
+DT = 1.0 / 480.0
+
+
+def _config(**kw) -> ClothConfig:
+    cfg = ClothConfig(num_frames=4, settle_s=0.25, prefold_probability=0.0, **kw)
+    cfg.garment = GarmentConfig(target_vertices=120)
+    return cfg
+
+
+def _plans():
+    """A drop (released mid-way), a push, no plan, a two-grasp fold and a lift, on the
+    worlds' initial positions, with their particle offsets."""
+    cfg = _config(two_grasp_probability=1.0)
+    plans, offsets, off = [], [], 0
+    for seed, action in enumerate(("drop", "push", None, "fold", "lift")):
+        w = sample_world(cfg, np.random.default_rng(seed))
+        offsets.append(off)
+        off += len(w.initial)
+        plans.append(None if action is None else
+                     sample_plan(cfg, w, w.initial, action, duration=0.2))
+    assert plans[0].release_s < 0.3 and len(plans[3].grasp_vertices) == 2
+    return offsets, plans
+
+
+def _same(a, b) -> bool:
+    """The same float64 numbers, bit for bit (signed zeros included)."""
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("hold", [False, True])
+def test_the_table_holds_the_per_substep_commanded_values_exactly(hold):
+    offsets, plans = _plans()
+    steps = 170  # past the drop's release and every motion's end
+    t = np.full(steps, 0.125) if hold else 0.0 + np.arange(1, steps + 1) * DT
+    runs = held_runs(plans, t)
+    if hold:
+        assert runs == [(0, steps)]
+    else:
+        # the drop's release splits the phase; nothing else changes the held set
+        release = int(np.searchsorted(t, plans[0].release_s))
+        assert runs == [(0, release), (release, steps)]
+    rows = 0
+    for a, b in runs:
+        table = command_table(offsets, plans, t[a:b], hold)
+        assert table.steps == b - a
+        for r in range(table.steps):
+            kin, pushers = commanded(offsets, plans, float(t[a + r]), hold)
+            assert _same(table.held, kin[0])
+            assert _same(table.held_q[r], kin[1]) and _same(table.held_qd[r], kin[2])
+            assert [w for w, *_ in pushers] == table.pusher_worlds.tolist() == [1]
+            _, p, quat, v = pushers[0]
+            assert _same(table.pusher_q[r, 0], p) and _same(table.pusher_qd[r, 0], v)
+            assert _same(table.pusher_quat[0], quat)
+            rows += 1
+    assert rows == steps
+
+
+def test_a_table_across_a_release_is_refused_and_free_phases_have_empty_tables():
+    offsets, plans = _plans()
+    t = np.arange(1, 171) * DT
+    with pytest.raises(ValueError, match="held_runs"):
+        command_table(offsets, plans, t, hold=False)
+    free = command_table(offsets, [None] * len(plans), t, hold=False)
+    assert free.steps == len(t) and free.held.size == 0 and free.pusher_worlds.size == 0
+    assert held_runs([None] * len(plans), t) == [(0, len(t))]
+
+
+def _sim(**settings) -> tuple[ClothSim, ClothConfig]:
+    cfg = _config(actions=("push",))
+    w = sample_world(cfg, np.random.default_rng(0))
+    spec = WorldSpec(w.initial, w.garment.vertices, w.garment.faces, w.material,
+                     pusher_radius_m=w.pusher_radius_m,
+                     pusher_half_length_m=w.pusher_half_length_m)
+    return ClothSim([spec, spec], SimSettings(**settings)), cfg
+
+
+def test_step_writes_the_loaded_rows_and_refuses_to_run_past_them():
+    sim, _ = _sim()
+    n = sim.counts[0]
+    held = np.array([3, n + 5])  # one particle in each world
+    steps = 3
+    q = np.stack([np.array([[0.1, 0.2, 0.3 + k], [-0.1, 0.0, 0.5 + k]]) for k in range(steps)])
+    table = dataclasses.replace(
+        CommandTable.free(steps), held=held, held_q=q, held_qd=np.zeros_like(q),
+        pusher_worlds=np.array([1]), pusher_q=np.tile([0.0, 0.3, 0.05], (steps, 1, 1)),
+        pusher_quat=np.array([[0.0, 0.0, 0.0, 1.0]]),
+        pusher_qd=np.tile([0.0, 0.2, 0.0], (steps, 1, 1)))
+    sim.command(table)
+    assert not sim.free_mask()[held].any() and sim.free_mask().sum() == sum(sim.counts) - 2
+    assert (sim.model.particle_mass.numpy()[held] == 0).all()
+    for k in range(steps):
+        sim.step()
+        # held particles stay exactly where their row put them (float32 of the float64)
+        got = sim.state0.particle_q.numpy()[held]
+        want = (q[k] + sim.shift[[0, 1]]).astype(np.float32)
+        np.testing.assert_array_equal(got, want)
+    body = sim.pusher_bodies[1]
+    pose = sim.state0.body_q.numpy()[body]
+    np.testing.assert_array_equal(pose[:3], np.float32([0.0 + sim.shift[1, 0], 0.3, 0.05]))
+    np.testing.assert_array_equal(sim.state0.body_qd.numpy()[body][:3], np.float32([0, 0.2, 0]))
+    # world 0's pusher was not commanded: still parked under the table
+    assert sim.state0.body_q.numpy()[sim.pusher_bodies[0]][2] == np.float32(-10.0)
+    with pytest.raises(RuntimeError, match="load the next one"):
+        sim.step()
+    # releasing restores the masses
+    sim.command(CommandTable.free(1))
+    assert sim.free_mask().all()
+    np.testing.assert_array_equal(sim.model.particle_mass.numpy(), sim.mass)
+
+
+def test_long_phases_are_loaded_in_chunks_with_the_same_result(monkeypatch):
+    import generators.cloth.recording as recording
+
+    cfg = _config(actions=("lift",))
+
+    def run(chunk):
+        monkeypatch.setattr(recording, "COMMAND_CHUNK", chunk)
+        w = sample_world(cfg, np.random.default_rng(4))
+        spec = WorldSpec(w.initial, w.garment.vertices, w.garment.faces, w.material)
+        sim = ClothSim([spec], SimSettings())
+        plan = sample_plan(cfg, w, w.initial, "lift", duration=0.05)
+        times = PhaseTimes()
+        rec = run_phase(sim, [plan], 30, record_every=10, times=times)
+        assert times.substeps == 30 and min(times.command_s, times.launch_s) > 0
+        return np.stack(rec.frames[0])
+
+    assert COMMAND_CHUNK >= 30
+    np.testing.assert_array_equal(run(7), run(COMMAND_CHUNK))
+
+
+def test_record_worlds_reports_the_parts_of_its_time():
+    cfg = _config(actions=("push",))
+    cfg.settle_s = 0.02
+    w = sample_world(cfg, np.random.default_rng(0))
+    _, timings = record_worlds(cfg, [w])
+    assert set(timings) == {"settle_s", "action_s", "sim_command_s", "sim_launch_s",
+                            "sim_sync_s"}
+    parts = timings["sim_command_s"] + timings["sim_launch_s"] + timings["sim_sync_s"]
+    assert 0 < parts <= timings["settle_s"] + timings["action_s"]
+
+
+def test_cuda_graph_needs_a_cuda_device_and_vbd_and_is_left_out_of_the_config_when_off():
+    with pytest.raises(ValueError, match="needs a CUDA device"):
+        SimSettings(cuda_graph=True).validate()
+    with pytest.raises(ValueError, match="needs solver vbd"):
+        SimSettings(cuda_graph=True, device="cuda:0", solver="style3d").validate()
+    SimSettings(cuda_graph=True, device="cuda:0").validate()
+    cfg = ClothConfig()
+    assert "cuda_graph" not in to_dict(cfg)["sim"]  # earlier episodes' config unchanged
+    on = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, device="cuda:0",
+                                                           cuda_graph=True))
+    assert to_dict(on)["sim"]["cuda_graph"] is True
+    assert from_dict(ClothConfig, to_dict(on)).sim.cuda_graph is True
+    with pytest.raises(ConfigError, match="needs a CUDA device"):
+        from_dict(ClothConfig, {"sim": {"cuda_graph": True}})
