@@ -128,10 +128,11 @@ class SimSettings:
     #: many); candidates beyond it are dropped, so it must grow with the detection distance
     vbd_contact_buffer: int = 64
     #: replay each substep's solver work (forces, collision detection, the VBD step) as a
-    #: captured CUDA graph instead of launching its kernels one by one (CUDA devices and
-    #: VBD only; the commanded kinematic state is still written by two launches per
-    #: substep outside the graph; left out of the config's JSON while off)
-    cuda_graph: bool = field(default=False, metadata=OMIT_DEFAULT)
+    #: captured Warp graph instead of launching its kernels one by one from Python: a
+    #: CUDA graph on a GPU, Warp's CPU graph on the CPU, with the same results (VBD only;
+    #: the commanded kinematic state is still written by up to two launches per substep
+    #: outside the graph; left out of the config's JSON while off)
+    graph_capture: bool = field(default=False, metadata=OMIT_DEFAULT)
 
     def validate(self) -> None:
         if self.solver not in SOLVERS:
@@ -153,12 +154,9 @@ class SimSettings:
         if not 0 < self.vbd_bound_relaxation < 1:
             raise ValueError("vbd_bound_relaxation must lie in (0, 1), got "
                              f"{self.vbd_bound_relaxation}")
-        if self.cuda_graph and not str(self.device).startswith("cuda"):
-            raise ValueError(f"cuda_graph needs a CUDA device (sim.device cuda or cuda:N), "
-                             f"got {self.device!r}")
-        if self.cuda_graph and self.solver != "vbd":
-            raise ValueError("cuda_graph needs solver vbd (Style3D rebuilds its collision "
-                             "BVH on a host-side schedule)")
+        if self.graph_capture and self.solver != "vbd":
+            raise ValueError("graph_capture needs solver vbd (Style3D rebuilds its collision "
+                             "BVH on a host-side schedule, which one graph cannot replay)")
 
     def vbd_speed_cap_mps(self) -> float:
         """The fastest a particle can move under VBD's self-contact motion bound [m/s]
@@ -589,7 +587,7 @@ class ClothSim:
         self._commands: tuple | None = None
         self._command_steps = 0
         self._command_used = 0
-        # cuda_graph: one captured graph of the solver work per (input state, settle rate)
+        # graph_capture: one captured graph of the solver work per (input state, settle rate)
         self._graphs: dict[tuple[int, float], Any] = {}
 
     # -- kinematic control -------------------------------------------------------------
@@ -690,7 +688,7 @@ class ClothSim:
                           inputs=[k, n_push, *push],
                           outputs=[s0.body_q, s0.body_qd, s1.body_q, s1.body_qd])
             self._command_used = k + 1
-        if self.settings.cuda_graph:
+        if self.settings.graph_capture:
             self._replay(s0, s1, settle_rate)
         else:
             self._solve(s0, s1, settle_rate)
@@ -699,9 +697,11 @@ class ClothSim:
         self.steps += 1
 
     def _replay(self, s0, s1, settle_rate: float) -> None:
-        """:meth:`_solve` as a captured graph: captured on the third substep from each
-        input state (the first ones run uncaptured so that the solver and the collision
-        pipeline allocate their buffers outside the capture), then replayed."""
+        """:meth:`_solve` as a captured graph, one per input state (the states alternate)
+        and settle rate: captured from the third substep on (the first two run
+        uncaptured, so that the solver and the collision pipeline allocate their buffers
+        outside a capture, as Newton's VBD asks), then replayed. Capturing records the
+        launches without running them, so the captured substep is replayed at once."""
         key = (id(s0), float(settle_rate))
         graph = self._graphs.get(key)
         if graph is None:

@@ -14,7 +14,14 @@ pytest.importorskip("newton")
 from generators.cloth import ClothConfig  # noqa: E402
 from generators.cloth.garments import GarmentConfig  # noqa: E402
 from generators.cloth.recording import (  # noqa: E402
-    COMMAND_CHUNK, PhaseTimes, command_table, commanded, held_runs, record_worlds, run_phase)
+    COMMAND_CHUNK,
+    PhaseTimes,
+    command_table,
+    commanded,
+    held_runs,
+    record_worlds,
+    run_phase,
+)
 from generators.cloth.sampling import sample_plan, sample_world  # noqa: E402
 from generators.cloth.sim import ClothSim, CommandTable, SimSettings, WorldSpec  # noqa: E402
 from pz_dataset.config import ConfigError, from_dict, to_dict  # noqa: E402
@@ -161,17 +168,32 @@ def test_record_worlds_reports_the_parts_of_its_time():
     assert 0 < parts <= timings["settle_s"] + timings["action_s"]
 
 
-def test_cuda_graph_needs_a_cuda_device_and_vbd_and_is_left_out_of_the_config_when_off():
-    with pytest.raises(ValueError, match="needs a CUDA device"):
-        SimSettings(cuda_graph=True).validate()
+def test_graph_capture_replays_the_same_substeps_bit_for_bit():
+    """Warp captures on the CPU device too, so the replayed graphs (one per input state
+    and settle rate) are checked against the launches here."""
+    cfg = _config(actions=("push",))
+    out = []
+    for capture in (False, True):
+        sim, _ = _sim(graph_capture=capture)
+        w = sample_world(cfg, np.random.default_rng(0))
+        plan = sample_plan(cfg, w, w.initial, "push", duration=0.05)
+        rec = run_phase(sim, [plan, None], 30, record_every=10)
+        held = run_phase(sim, [plan, None], 6, t0=0.05, hold=True, record_every=3,
+                         settle_rate=5.0)
+        assert len(sim._graphs) == (4 if capture else 0)
+        out.append(np.concatenate([np.stack(rec.frames[0] + held.frames[0]),
+                                   np.stack(rec.frames[1] + held.frames[1])]))
+    assert np.abs(out[0][-1] - out[0][0]).max() > 0.01  # the push moved the cloth
+    np.testing.assert_array_equal(out[1], out[0])
+
+
+def test_graph_capture_needs_vbd_and_is_left_out_of_the_config_when_off():
     with pytest.raises(ValueError, match="needs solver vbd"):
-        SimSettings(cuda_graph=True, device="cuda:0", solver="style3d").validate()
-    SimSettings(cuda_graph=True, device="cuda:0").validate()
+        SimSettings(graph_capture=True, solver="style3d").validate()
     cfg = ClothConfig()
-    assert "cuda_graph" not in to_dict(cfg)["sim"]  # earlier episodes' config unchanged
-    on = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, device="cuda:0",
-                                                           cuda_graph=True))
-    assert to_dict(on)["sim"]["cuda_graph"] is True
-    assert from_dict(ClothConfig, to_dict(on)).sim.cuda_graph is True
-    with pytest.raises(ConfigError, match="needs a CUDA device"):
-        from_dict(ClothConfig, {"sim": {"cuda_graph": True}})
+    assert "graph_capture" not in to_dict(cfg)["sim"]  # earlier episodes' config unchanged
+    on = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, graph_capture=True))
+    assert to_dict(on)["sim"]["graph_capture"] is True
+    assert from_dict(ClothConfig, to_dict(on)).sim.graph_capture is True
+    with pytest.raises(ConfigError, match="needs solver vbd"):
+        from_dict(ClothConfig, {"sim": {"graph_capture": True, "solver": "style3d"}})
