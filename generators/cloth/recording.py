@@ -68,12 +68,13 @@ class ClothRecording:
     grasp_error: float
 
 
-def record_worlds(config: ClothConfig,
-                  worlds: list[ClothWorld]) -> tuple[list[ClothRecording], dict[str, float]]:
+def record_worlds(config: ClothConfig, worlds: list[ClothWorld], times: PhaseTimes | None = None
+                  ) -> tuple[list[ClothRecording], dict[str, float]]:
     """Settle, optionally pre-fold, then record the action of every world in one Newton
     model. Returns each world's recording and the wall-clock timings: ``settle_s`` and
     ``action_s`` (model building counts as settling), and over both the parts of
-    :class:`PhaseTimes` (``sim_command_s``, ``sim_launch_s``, ``sim_sync_s``)."""
+    :class:`PhaseTimes` (``sim_command_s``, ``sim_launch_s``, ``sim_sync_s``), which are
+    also added to ``times`` (with the substep count) where given."""
     t_start = time.perf_counter()
     specs = [WorldSpec(w.initial, w.garment.vertices, w.garment.faces, w.material,
                        pusher_radius_m=w.pusher_radius_m,
@@ -83,7 +84,8 @@ def record_worlds(config: ClothConfig,
     dt = config.sim.substep_s
     per_frame = int(round(1.0 / (config.fps * dt)))
     none = [None] * len(worlds)
-    pt = PhaseTimes()
+    pt = times if times is not None else PhaseTimes()
+    before = dataclasses.replace(pt)
     run_phase(sim, none, int(round(config.settle_s / dt)), times=pt)
     # optional pre-fold, unrecorded, then settle again
     pre = [maybe_prefold(config, w, sim.world_positions(w_i)) for w_i, w in enumerate(worlds)]
@@ -103,8 +105,9 @@ def record_worlds(config: ClothConfig,
                           rec.max_speed[w_i], rec.grasp_error[w_i])
            for w_i, q in enumerate(first)]
     return out, {"settle_s": t_settle - t_start, "action_s": t_end - t_settle,
-                 "sim_command_s": pt.command_s, "sim_launch_s": pt.launch_s,
-                 "sim_sync_s": pt.sync_s}
+                 "sim_command_s": pt.command_s - before.command_s,
+                 "sim_launch_s": pt.launch_s - before.launch_s,
+                 "sim_sync_s": pt.sync_s - before.sync_s}
 
 
 #: the longest command table one upload holds [substeps] (host and device memory stay

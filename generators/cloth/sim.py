@@ -14,7 +14,10 @@ Grasped particles are kinematic: their mass is zero while held (both solvers
 then keep them exactly where they are put) and their position is written before every
 substep, so they follow the commanded path exactly; releasing one restores its
 mass. The pusher is a kinematic capsule body whose pose is written before every
-substep.
+substep. Both come from a :class:`CommandTable` of many substeps, uploaded once
+(:meth:`ClothSim.command`) and written row by row on the device by :meth:`ClothSim.step`,
+so a substep costs the host only its kernel launches (or one graph replay,
+``SimSettings.graph_capture``).
 
 Air drag is pressure drag on each triangle relative to still air: with ``v_n``
 the triangle's mean velocity along its normal ``n`` and ``A`` its area, the force

@@ -13,7 +13,15 @@ from generators.registry import get_generator
 from generators.runner import generate_dataset
 from generators.test_scene import GENERATOR, TestSceneConfig
 from pz_dataset.cli import main as pz
-from pz_dataset.config import ConfigError, deep_merge, from_dict, load_config, read_config_file
+from pz_dataset.config import (
+    OMIT_DEFAULT,
+    ConfigError,
+    deep_merge,
+    from_dict,
+    load_config,
+    read_config_file,
+    to_dict,
+)
 from tests.factories import SMALL, make_dataset, small_config
 
 #: the small test-scene config of tests/factories.py, as ``--set`` arguments
@@ -357,3 +365,23 @@ def test_deep_merge_merges_tables_and_replaces_the_rest():
     assert dst == {"a": 2, "t": {"x": 1, "u": {"p": 1, "q": 3}, "y": 4}, "s": 5,
                    "n": {"m": 1}, "new": {"z": 0}}
     assert deep_merge({"t": {"x": 1}}, {"t": {}}) == {"t": {"x": 1}}
+
+
+@dataclasses.dataclass
+class _Inner:
+    kept: int = 1
+    opt_in: bool = dataclasses.field(default=False, metadata=OMIT_DEFAULT)
+
+
+@dataclasses.dataclass
+class _Outer:
+    inner: _Inner = dataclasses.field(default_factory=_Inner)
+    level: float = dataclasses.field(default=0.5, metadata=OMIT_DEFAULT)
+
+
+def test_omit_default_fields_leave_the_config_dict_as_it_was_until_set():
+    assert to_dict(_Outer()) == {"inner": {"kept": 1}}
+    on = _Outer(_Inner(kept=2, opt_in=True), level=0.75)
+    assert to_dict(on) == {"inner": {"kept": 2, "opt_in": True}, "level": 0.75}
+    assert from_dict(_Outer, to_dict(on)) == on
+    assert from_dict(_Outer, to_dict(_Outer())) == _Outer()

@@ -1,0 +1,146 @@
+"""Cloth worlds in one model: simulation time per batch, per episode and per substep
+against the number of worlds, with the host's share.
+
+Usage: ``python -m tools.perf.cloth_batch [--worlds 1,2,4] [--device cpu] [--frames 10]
+[--set key=value ...] [--graph] [--out-json FILE | --from-json FILE] [--no-write]``
+
+Each row samples ``worlds`` episodes (seeds 0, 1, ...) and simulates them as the worlds
+of one Newton model, as ``ClothGenerator.simulate_batch`` does (``sample_world`` then
+``record_worlds``; its gates and scene building are left out, and nothing is rendered or
+written). The time splits into the parts ``record_worlds`` measures
+(:class:`generators.cloth.recording.PhaseTimes`): *command*, the host building and
+uploading the command tables of the grippers and pushers; *launch*, in
+``ClothSim.step`` (on a GPU the kernel launches, asynchronous until Warp's queue is
+full; on the CPU device the kernels themselves); *sync*, reading frames back and
+waiting for the device at each phase's end. Model building and sampling are the rest.
+A warm-up batch of one small world compiles the kernels first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tools.perf.report import machine, table, write_section
+
+NAME = "cloth_batch"
+TITLE = "Cloth worlds in one model"
+
+
+def _config(args: argparse.Namespace, device: str):
+    from generators.cloth import ClothConfig
+    from pz_dataset.config import load_config
+
+    sets = list(args.set or [])
+    if args.frames:
+        sets.append(f"num_frames={args.frames}")
+    sets += [f"sim.device={device}"]
+    if args.graph:
+        sets.append("sim.graph_capture=true")
+    return load_config(ClothConfig, overrides=sets), sets
+
+
+def measure(args: argparse.Namespace) -> dict:
+    """Time one batch per worlds count; returns the figures as a JSON-ready dict."""
+    import newton
+    import warp as wp
+
+    from generators.cloth.garments import GarmentConfig
+    from generators.cloth.recording import PhaseTimes, record_worlds
+    from generators.cloth.sampling import sample_world
+
+    cfg, sets = _config(args, args.device)
+    dev = wp.get_device(args.device)
+    warm = _config(args, args.device)[0]
+    warm.num_frames, warm.settle_s = 2, 0.01
+    warm.garment = GarmentConfig(target_vertices=60)
+    record_worlds(warm, [sample_world(warm, np.random.default_rng(0))])
+    out: dict = {"device": str(dev), "gpu": dev.name if dev.is_cuda else "none (CPU)",
+                 "host": machine(), "date": time.strftime("%Y-%m-%d"), "sets": sets,
+                 "warp": wp.__version__, "newton": newton.__version__, "rows": []}
+    for n in [int(x) for x in args.worlds.split(",")]:
+        t0 = time.perf_counter()
+        worlds = [sample_world(cfg, np.random.default_rng(args.seed + i)) for i in range(n)]
+        pt = PhaseTimes()
+        recs, _ = record_worlds(cfg, worlds, times=pt)
+        wall = time.perf_counter() - t0
+        row = {"worlds": n, "batch_s": wall, "substeps": pt.substeps,
+               "command_s": pt.command_s, "launch_s": pt.launch_s, "sync_s": pt.sync_s,
+               "particles": int(np.mean([len(w.initial) for w in worlds])),
+               "actions": sorted({r.plan.kind for r in recs}),
+               "prefold": any(r.prefold is not None for r in recs)}
+        out["rows"].append(row)
+        print(f"{n} worlds: {wall:.2f} s per batch, {wall / n:.3f} s per episode, "
+              f"{1e3 * wall / pt.substeps:.2f} ms per substep, command "
+              f"{1e6 * pt.command_s / pt.substeps:.1f} us per substep", flush=True)
+        if args.out_json:  # after each row, so that a run cut short keeps what it did
+            args.out_json.write_text(json.dumps(out, indent=1))
+    return out
+
+
+def render(fig: dict) -> str:
+    """The Markdown body of the section for figures from :func:`measure`."""
+    rows = []
+    for r in fig["rows"]:
+        n, wall, steps = r["worlds"], r["batch_s"], r["substeps"]
+        sim = r["command_s"] + r["launch_s"] + r["sync_s"]
+        rows.append([str(n), str(r["particles"]), str(steps), f"{wall:.2f}", f"{wall / n:.3f}",
+                     f"{1e3 * wall / steps:.2f}", f"{1e6 * r['command_s'] / steps:.1f}",
+                     f"{1e6 * r['launch_s'] / steps:.0f}", f"{r['sync_s']:.2f}",
+                     f"{100 * r['command_s'] / sim:.2f}",
+                     f"{100 * (r['command_s'] + r['launch_s']) / sim:.1f}",
+                     ", ".join(r["actions"]) + (" (+ pre-fold)" if r["prefold"] else "")])
+    text = table(["worlds", "particles / world", "substeps", "s / batch", "s / episode",
+                  "ms / substep", "command [us / substep]", "launch [us / substep]",
+                  "sync [s]", "command share [%]", "command + launch share [%]", "actions"],
+                 rows)
+    sets = ", ".join(f"`{s}`" for s in fig["sets"]) or "none"
+    cpu = not fig["device"].startswith("cuda")
+    note = ("On the CPU device the kernels run inside the launches, so *launch* is the "
+            "simulation itself and *command* is the host-side work per substep."
+            if cpu else
+            "On a GPU *launch* is the host issuing kernels (it blocks only when Warp's "
+            "queue is full) and *sync* the host waiting for the device: a large "
+            "command + launch share means the host bounds the batch.")
+    return (f"`tools/perf/cloth_batch.py` on {fig['gpu']} (device {fig['device']}, Warp "
+            f"{fig['warp']}, Newton {fig['newton']}): one batch per row, worlds from seeds "
+            f"0, 1, ..., simulated as the worlds of one model (sampling, model building, "
+            f"settling, any pre-fold and the recorded action; no gates, rendering or "
+            f"writing), after a warm-up batch. Config: the cloth defaults with {sets}. "
+            f"Shares are of command + launch + sync. {note}\n\n{text}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--worlds", default="1,2,4", help="comma-separated worlds counts")
+    ap.add_argument("--device", default="cpu", help="Warp device (cpu, cuda, cuda:0)")
+    ap.add_argument("--frames", type=int, default=0, help="num_frames (0: the default)")
+    ap.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="cloth config override (repeatable), e.g. settle_s=0.1")
+    ap.add_argument("--graph", action="store_true", help="sim.graph_capture on")
+    ap.add_argument("--seed", type=int, default=0, help="first world's seed")
+    ap.add_argument("--out-json", type=Path, help="also write the figures here")
+    ap.add_argument("--from-json", type=Path,
+                    help="write the section from these figures, measuring nothing")
+    ap.add_argument("--no-write", action="store_true", help="leave docs/performance.md alone")
+    args = ap.parse_args()
+    fig = json.loads(args.from_json.read_text()) if args.from_json else measure(args)
+    body = render(fig)
+    print(body)
+    if args.no_write:
+        return
+    if fig["device"].startswith("cuda"):
+        path = write_section(NAME, TITLE, body, command="python -m tools.perf.cloth_batch",
+                             measured_on=f"{fig['gpu']} (host {fig['host']})",
+                             date=fig["date"])
+    else:
+        path = write_section(NAME, TITLE, body)
+    print("wrote", path)
+
+
+if __name__ == "__main__":
+    main()
