@@ -2,7 +2,7 @@
 against the number of worlds, with the host's share.
 
 Usage: ``python -m tools.perf.cloth_batch [--worlds 1,2,4] [--device cpu] [--frames 10]
-[--set key=value ...] [--graph] [--out-json FILE | --from-json FILE] [--no-write]``
+[--set key=value ...] [--graph] [--out-json FILE | --from-json FILE ...] [--no-write]``
 
 Each row samples ``worlds`` episodes (seeds 0, 1, ...) and simulates them as the worlds
 of one Newton model, as ``ClothGenerator.simulate_batch`` does (``sample_world`` then
@@ -90,12 +90,12 @@ def render(fig: dict) -> str:
         sim = r["command_s"] + r["launch_s"] + r["sync_s"]
         rows.append([str(n), str(r["particles"]), str(steps), f"{wall:.2f}", f"{wall / n:.3f}",
                      f"{1e3 * wall / steps:.2f}", f"{1e6 * r['command_s'] / steps:.1f}",
-                     f"{1e6 * r['launch_s'] / steps:.0f}", f"{r['sync_s']:.2f}",
+                     f"{1e3 * r['launch_s'] / steps:.2f}", f"{r['sync_s']:.2f}",
                      f"{100 * r['command_s'] / sim:.2f}",
                      f"{100 * (r['command_s'] + r['launch_s']) / sim:.1f}",
                      ", ".join(r["actions"]) + (" (+ pre-fold)" if r["prefold"] else "")])
     text = table(["worlds", "particles / world", "substeps", "s / batch", "s / episode",
-                  "ms / substep", "command [us / substep]", "launch [us / substep]",
+                  "ms / substep", "command [us / substep]", "launch [ms / substep]",
                   "sync [s]", "command share [%]", "command + launch share [%]", "actions"],
                  rows)
     sets = ", ".join(f"`{s}`" for s in fig["sets"]) or "none"
@@ -106,7 +106,10 @@ def render(fig: dict) -> str:
             "On a GPU *launch* is the host issuing kernels (it blocks only when Warp's "
             "queue is full) and *sync* the host waiting for the device: a large "
             "command + launch share means the host bounds the batch.")
-    return (f"`tools/perf/cloth_batch.py` on {fig['gpu']} (device {fig['device']}, Warp "
+    where = "the CPU device" if cpu else f"{fig['gpu']} (device {fig['device']})"
+    graph = "sim.graph_capture=true" in fig["sets"]
+    return (f"`tools/perf/cloth_batch.py` on {where}, graph replay "
+            f"{'on' if graph else 'off'} (Warp "
             f"{fig['warp']}, Newton {fig['newton']}): one batch per row, worlds from seeds "
             f"0, 1, ..., simulated as the worlds of one model (sampling, model building, "
             f"settling, any pre-fold and the recorded action; no gates, rendering or "
@@ -124,15 +127,18 @@ def main() -> None:
     ap.add_argument("--graph", action="store_true", help="sim.graph_capture on")
     ap.add_argument("--seed", type=int, default=0, help="first world's seed")
     ap.add_argument("--out-json", type=Path, help="also write the figures here")
-    ap.add_argument("--from-json", type=Path,
-                    help="write the section from these figures, measuring nothing")
+    ap.add_argument("--from-json", type=Path, nargs="+",
+                    help="write the section from these figures (one table per file, e.g. "
+                         "without and with --graph), measuring nothing")
     ap.add_argument("--no-write", action="store_true", help="leave docs/performance.md alone")
     args = ap.parse_args()
-    fig = json.loads(args.from_json.read_text()) if args.from_json else measure(args)
-    body = render(fig)
+    figs = ([json.loads(f.read_text()) for f in args.from_json] if args.from_json
+            else [measure(args)])
+    body = "\n\n".join(render(f) for f in figs)
     print(body)
     if args.no_write:
         return
+    fig = figs[0]
     if fig["device"].startswith("cuda"):
         path = write_section(NAME, TITLE, body, command="python -m tools.perf.cloth_batch",
                              measured_on=f"{fig['gpu']} (host {fig['host']})",

@@ -1,0 +1,27 @@
+"""tools/perf/cloth_batch.py renders its figures per worlds count (no simulation here)."""
+
+from __future__ import annotations
+
+from tools.perf.cloth_batch import render
+
+
+def _fig(device: str, graph: bool) -> dict:
+    sets = ["num_frames=2", f"sim.device={device}"] + (["sim.graph_capture=true"] if graph
+                                                         else [])
+    return {"device": device, "gpu": "NVIDIA H100" if device != "cpu" else "none (CPU)",
+            "host": "test host", "date": "2026-12-24", "sets": sets, "warp": "1.20.1",
+            "newton": "1.9.0",
+            "rows": [{"worlds": 4, "batch_s": 2.0, "substeps": 100, "command_s": 0.01,
+                      "launch_s": 0.5, "sync_s": 1.49, "particles": 1000,
+                      "actions": ["drop", "push"], "prefold": True}]}
+
+
+def test_rows_give_per_episode_and_per_substep_figures_and_the_host_share():
+    text = render(_fig("cuda:0", graph=True))
+    assert "NVIDIA H100 (device cuda:0), graph replay on" in text
+    # 2 s / 4 worlds, 20 ms / substep, 100 us command per substep, 25.5 % host share
+    assert ("| 4 | 1000 | 100 | 2.00 | 0.500 | 20.00 | 100.0 | 5.00 | 1.49 | 0.50 | 25.5 | "
+            "drop, push (+ pre-fold) |") in text
+    assert "the host bounds the batch" in text
+    cpu = render(_fig("cpu", graph=False))
+    assert "on the CPU device, graph replay off" in cpu and "kernels run inside" in cpu
