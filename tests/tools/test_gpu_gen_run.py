@@ -80,3 +80,10 @@ def test_gen_costs_picks_the_fastest_row_and_memory_per_world(tmp_path, capsys):
     assert "cloth_k8" in capsys.readouterr().out
     (res / "gen.json").write_text(json.dumps({"steps": []}))
     assert main([str(res), "--no-write"]) == 1
+
+
+def test_every_step_is_in_one_group():
+    from tools.gpu.gen_run import GROUPS
+
+    grouped = [n for names in GROUPS.values() for n in names]
+    assert sorted(grouped) == sorted(s.name for s in STEPS)

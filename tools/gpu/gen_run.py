@@ -72,21 +72,47 @@ def _bench(name: str, generator: str, episodes: int, worlds: int = 1, limit_s: i
                    module="tools.gpu.gen_bench", worlds=worlds)
 
 
+def _script(name: str, module: str, *args: str, limit_s: int = 120) -> GenStep:
+    return GenStep(name, limit_s=limit_s, module=module, args=args)
+
+
 #: the steps, in three groups of one call each (``GEN_ARGS="--only ..."``, docs/gpu.md):
 #: cloth's first step pays Warp's compiles (more than 150 s on an H200, 2026-12-24)
+GROUPS = {
+    # the call that installs: cloth at the default config, 1 to 32 worlds
+    "cloth": ("cloth_k1", "cloth_k8", "cloth_k32"),
+    # simulation alone against worlds, with and without graph replay; 128 worlds
+    "worlds": ("cloth_batch", "cloth_batch_graph", "cloth_k32_graph", "cloth_k128"),
+    # the other generators at 224 x 224, rendering, quality by device, free fall, collapse
+    "others": ("test_scene", "rigid", "articulated", "test_scene_cpu", "render",
+               "cloth_quality", "cloth_freefall", "cloth_collapse"),
+}
 STEPS = (
-    # call 3 (the one that installs): cloth at the default config, 1 to 32 worlds
     _bench("cloth_k1", "cloth", 2, 1, limit_s=300),
     _bench("cloth_k8", "cloth", 16, 8, limit_s=120),
     _bench("cloth_k32", "cloth", 64, 32, limit_s=150),
-    # call 4: more worlds, and the other generators at 224 x 224
-    _bench("cloth_k128", "cloth", 128, 128, limit_s=240),
-    _bench("test_scene", "test-scene", 32, limit_s=90),
-    _bench("rigid", "rigid", 32, limit_s=90),
-    _bench("articulated", "articulated", 32, limit_s=90),
-    # the same on the card's CPU (one core): the baseline on the same host
-    GenStep("test_scene_cpu", "test-scene", "cpu", 4, limit_s=90,
+    _script("cloth_batch", "tools.perf.cloth_batch", "--device", "cuda:0", "--worlds",
+            "1,8,32,128", "--out-json", "{res}/cloth_batch.json", "--no-write", limit_s=150),
+    _script("cloth_batch_graph", "tools.perf.cloth_batch", "--device", "cuda:0", "--worlds",
+            "1,8,32,128", "--graph", "--out-json", "{res}/cloth_batch_graph.json",
+            "--no-write", limit_s=150),
+    _bench("cloth_k32_graph", "cloth", 64, 32, limit_s=120, sets=("sim.graph_capture=true",)),
+    _bench("cloth_k128", "cloth", 128, 128, limit_s=150),
+    _bench("test_scene", "test-scene", 32, limit_s=60),
+    _bench("rigid", "rigid", 32, limit_s=60),
+    _bench("articulated", "articulated", 32, limit_s=60),
+    # the same on the card's host CPU (one core): the baseline on the same machine
+    GenStep("test_scene_cpu", "test-scene", "cpu", 4, limit_s=60,
             module="tools.gpu.gen_bench"),
+    _script("render", "tools.perf.render", "--device", "cuda:0", "--episodes", "5",
+            "--json", "{res}/render.json", "--no-write", limit_s=90),
+    _script("cloth_quality", "tools.perf.cloth_quality", "--device", "cuda:0", "--seeds",
+            "64", "--worlds", "32", "--json", "{res}/cloth_quality.json", "--no-write",
+            limit_s=150),
+    _script("cloth_freefall", "tools.perf.cloth_freefall", "--device", "cuda:0", "--json",
+            "{res}/cloth_freefall.json", "--no-write", limit_s=60),
+    _script("cloth_collapse", "tools.perf.cloth_collapse", "--device", "cuda:0", "--json",
+            "{res}/cloth_collapse.json", "--no-write", limit_s=90),
 )
 #: a dry run (PZ_GPU_KIT_DRY=1, on a CPU): tiny test scenes only
 DRY_STEPS = (GenStep("test_scene_cpu", "test-scene", "cpu", 2,
@@ -228,9 +254,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--data", type=Path, required=True, help="scratch folder of the datasets")
     p.add_argument("--budget", type=float, default=480, help="seconds for all the steps")
     p.add_argument("--only", nargs="*", help="step names to run")
+    p.add_argument("--group", choices=sorted(GROUPS), help="one group of steps (a call's)")
     p.add_argument("--dry", action="store_true", help="tiny CPU steps (a smoke test)")
     args = p.parse_args(argv)
     steps = DRY_STEPS if args.dry else STEPS
+    if args.group and not args.dry:
+        steps = tuple(s for s in steps if s.name in GROUPS[args.group])
     if args.only:
         steps = tuple(s for s in steps if s.name in args.only)
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
