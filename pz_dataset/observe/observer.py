@@ -40,7 +40,7 @@ from pz_dataset.observe.appearance import (
 from pz_dataset.observe.camera import CameraConfig, sample_camera
 from pz_dataset.observe.conditioning import select_largest_displacement
 from pz_dataset.observe.points import shuffle_points
-from pz_dataset.observe.render import SceneMesh, pixel_directions
+from pz_dataset.observe.render import Hits, SceneMesh, pixel_directions
 from pz_dataset.observe.scene import SceneTrajectory
 from pz_dataset.observe.surroundings import SurroundingsConfig, add_surroundings
 from pz_dataset.observe.visibility import depth_test_visibility
@@ -97,10 +97,26 @@ class Observation:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+#: how frames are shaded: numpy on the host (ray casts on the device), or all in Warp kernels
+SHADING = ("numpy", "warp")
+
+
 def observe(scene: SceneTrajectory, config: ObserverConfig,
-            rng: np.random.Generator, *, device: str = "cpu") -> Observation:
-    """Render and track a scene, the ray casts on Warp's ``device`` (``"cpu"``,
-    ``"cuda:0"``, ...). Raises :class:`Rejected` when a gate fails."""
+            rng: np.random.Generator, *, device: str = "cpu",
+            shading: str | None = None) -> Observation:
+    """Render and track a scene on Warp's ``device`` (``"cpu"``, ``"cuda:0"``, ...).
+
+    ``shading`` picks the renderer: ``"numpy"`` (:class:`Shader` on the host, the ray
+    casts on ``device``) or ``"warp"`` (the whole frame in Warp kernels on ``device``,
+    :mod:`pz_dataset.observe.warp_shading`); None (the default) means numpy on the CPU
+    and Warp on a GPU. ``shading="warp"`` with ``device="cpu"`` runs the kernels on
+    Warp's CPU device (tests). Tracks, visibility and gates are the same host code on
+    both. Raises :class:`Rejected` when a gate fails, ``ValueError`` for an unknown
+    ``shading``."""
+    if shading is None:
+        shading = "numpy" if device == "cpu" else "warp"
+    if shading not in SHADING:
+        raise ValueError(f"shading must be one of {', '.join(SHADING)}, got {shading!r}")
     scene.check()
     config.validate()
     cam_cfg, gates = config.camera, config.gates
@@ -122,33 +138,23 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
     roughness, specular = sample_materials(scene, config.appearance, rng)
     mesh = SceneMesh(scene, device=device)
     verts = [mesh.vertices(t) for t in range(T)]
-    shader = Shader(mesh, light, roughness, specular, config.lighting, rng)
     dirs = pixel_directions(K, cam, H, W)
     origin = cam[:3, 3]
     S = config.supersample
     offsets = [((i + 0.5) / S - 0.5, (j + 0.5) / S - 0.5) for j in range(S) for i in range(S)]
     sub_dirs = [pixel_directions(K, cam, H, W, o) for o in offsets] if S > 1 else []
-    rows = np.arange(H).repeat(W).astype(np.float64)
-    backgrounds = [background_colors(light, H, W, rows + o[1]) for o in offsets]
-    depth = np.zeros((T, H, W), dtype=np.float32)
-    instance = np.zeros((T, H, W), dtype=np.uint16)
-    rgb = np.zeros((T, H, W, 3), dtype=np.uint8)
-    hits0 = None
-    for t in range(T):
-        hits = mesh.cast(t, origin, dirs)
-        hit = hits.face >= 0
-        depth[t] = np.where(hit, hits.t, 0.0).reshape(H, W)
-        instance[t] = np.where(hit, mesh.face_instance[np.maximum(hits.face, 0)], 0).reshape(H, W)
-        if S == 1:
-            linear = shader.shade(t, hits, origin, dirs, verts[t], backgrounds[0])
-        else:
-            linear = np.mean([shader.shade(t, mesh.cast(t, origin, d), origin, d, verts[t],
-                                           backgrounds[k], batch=k + 1)
-                              for k, d in enumerate(sub_dirs)], axis=0)
-        rgb[t] = encode_srgb8(linear * light.exposure).reshape(H, W, 3)
-        if t == 0:
-            hits0 = hits
-    assert hits0 is not None
+    if shading == "warp":
+        from pz_dataset.observe.warp_shading import WarpFrames
+
+        frames = WarpFrames(mesh, np.stack(verts), light, roughness, specular, config.lighting,
+                            rng, origin=origin, dirs=dirs, sub_dirs=sub_dirs,
+                            row_offsets=[o[1] for o in offsets], height=H, width=W,
+                            device=device).render()
+        rgb, depth, instance, hits0 = frames.rgb, frames.depth, frames.instance, frames.hits0
+    else:
+        rgb, depth, instance, hits0 = _render_numpy(
+            mesh, verts, Shader(mesh, light, roughness, specular, config.lighting, rng),
+            light, origin, dirs, sub_dirs, offsets, H, W)
     t_render = time.perf_counter()
 
     # exact tracks: the surface point each frame-0 foreground pixel sees
@@ -207,3 +213,34 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
     t_end = time.perf_counter()
     return Observation(arrays, stats, {"render_s": t_render - t_start,
                                        "track_s": t_end - t_render})
+
+
+def _render_numpy(mesh: SceneMesh, verts: list[np.ndarray], shader: Shader, light: Lighting,
+                  origin: np.ndarray, dirs: np.ndarray, sub_dirs: list[np.ndarray],
+                  offsets: list[tuple[float, float]], H: int, W: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Hits]:
+    """Every frame's rgb (T, H, W, 3), depth, instance and the frame-0 hits: the ray
+    casts on the mesh's device, shading in numpy (:class:`Shader`)."""
+    T = len(verts)
+    rows = np.arange(H).repeat(W).astype(np.float64)
+    backgrounds = [background_colors(light, H, W, rows + o[1]) for o in offsets]
+    depth = np.zeros((T, H, W), dtype=np.float32)
+    instance = np.zeros((T, H, W), dtype=np.uint16)
+    rgb = np.zeros((T, H, W, 3), dtype=np.uint8)
+    hits0 = None
+    for t in range(T):
+        hits = mesh.cast(t, origin, dirs)
+        hit = hits.face >= 0
+        depth[t] = np.where(hit, hits.t, 0.0).reshape(H, W)
+        instance[t] = np.where(hit, mesh.face_instance[np.maximum(hits.face, 0)], 0).reshape(H, W)
+        if not sub_dirs:
+            linear = shader.shade(t, hits, origin, dirs, verts[t], backgrounds[0])
+        else:
+            linear = np.mean([shader.shade(t, mesh.cast(t, origin, d), origin, d, verts[t],
+                                           backgrounds[k], batch=k + 1)
+                              for k, d in enumerate(sub_dirs)], axis=0)
+        rgb[t] = encode_srgb8(linear * light.exposure).reshape(H, W, 3)
+        if t == 0:
+            hits0 = hits
+    assert hits0 is not None
+    return rgb, depth, instance, hits0
