@@ -94,6 +94,8 @@ class Observation:
 
     arrays: dict[str, np.ndarray]
     stats: dict[str, Any]
+    #: seconds: ``render_s`` (camera, lights, room, mesh and every frame), ``frames_s``
+    #: (its last part: the frames' rays, shading and encoding), ``track_s``
     timings: dict[str, float] = field(default_factory=dict)
 
 
@@ -138,6 +140,7 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
     roughness, specular = sample_materials(scene, config.appearance, rng)
     mesh = SceneMesh(scene, device=device)
     verts = [mesh.vertices(t) for t in range(T)]
+    t_frames = time.perf_counter()
     dirs = pixel_directions(K, cam, H, W)
     origin = cam[:3, 3]
     S = config.supersample
@@ -212,7 +215,8 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
              "frame0_track_error_m": err}
     t_end = time.perf_counter()
     return Observation(arrays, stats, {"render_s": t_render - t_start,
-                                       "track_s": t_end - t_render})
+                                       "track_s": t_end - t_render,
+                                       "frames_s": t_render - t_frames})
 
 
 def _render_numpy(mesh: SceneMesh, verts: list[np.ndarray], shader: Shader, light: Lighting,

@@ -228,7 +228,7 @@ def _shade(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), indices: wp.array(d
     irr = wp.vec3(0.0)
     spec = wp.vec3(0.0)
     for k in range(light_pos.shape[0]):
-        to_l = light_pos[k] + jitter[r, k] * light_rad[k] - p
+        to_l = light_pos[k] + _unit(jitter[r, k], 1.0e-12) * light_rad[k] - p
         dist = wp.length(to_l)
         ldir = to_l / dist
         ndl = wp.max(wp.dot(ns, ldir), 0.0)
@@ -287,12 +287,15 @@ def _encode(color: wp.array(dtype=wp.vec3), batches: int, hw: int, exposure: flo
     rgb[j, 2] = _to_srgb8(c[2])
 
 
-def draw_ray_randoms(rng: np.random.Generator, n: int, num_lights: int, ao_rays: int
-                     ) -> tuple[np.ndarray, np.ndarray]:
+def draw_ray_randoms(rng: np.random.Generator, n: int, num_lights: int, ao_rays: int, *,
+                     normalize: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """One ray batch's random numbers, drawn as ``Shader._cache`` draws them: light
-    jitter unit vectors (n, L, 3), then AO uniforms (n, ao_rays, 2)."""
+    jitter unit vectors (n, L, 3), then AO uniforms (n, ao_rays, 2). ``normalize=False``
+    leaves the jitter vectors as drawn (the shading kernel normalizes them: a few ms of
+    host time less per 224^2 episode)."""
     jit = rng.standard_normal((n, num_lights, 3))
-    jit /= np.maximum(np.linalg.norm(jit, axis=-1, keepdims=True), 1e-12)
+    if normalize:
+        jit /= np.maximum(np.linalg.norm(jit, axis=-1, keepdims=True), 1e-12)
     return jit, rng.random((n, ao_rays, 2))
 
 
@@ -380,8 +383,8 @@ class WarpFrames:
             raise ValueError(f"{len(row_offsets)} row offsets for {len(color_dirs)} ray batches")
         self.batches = len(color_dirs)
         hw, L, k = height * width, len(lighting.positions), config.ao_rays
-        jit, aou = zip(*(draw_ray_randoms(shader_rng, hw, L, k) for _ in color_dirs),
-                       strict=True)
+        jit, aou = zip(*(draw_ray_randoms(shader_rng, hw, L, k, normalize=False)
+                         for _ in color_dirs), strict=True)
 
         def up(a, dtype, shape=None):
             a = np.ascontiguousarray(a, dtype=_NUMPY[dtype])

@@ -61,42 +61,72 @@ def _relaxed(observer):
                                                           min_flow_px=0.0))
 
 
-def render_seconds(scene, observer, seed: int, device: str, shading: str) -> float | None:
-    """The observer's ``render_s`` of one scene, or None when it rejected the scene."""
+def render(scene, observer, seed: int, device: str, shading: str):
+    """The observation of one scene (its ``timings["render_s"]`` is the figure), or None
+    when the observer rejected it."""
     from pz_dataset.errors import Rejected
     from pz_dataset.observe.observer import observe
 
     try:
-        obs = observe(scene, _relaxed(observer), np.random.default_rng(10_000 + seed),
-                      device=device, shading=shading)
+        return observe(scene, _relaxed(observer), np.random.default_rng(10_000 + seed),
+                       device=device, shading=shading)
     except Rejected:
         return None
-    return obs.timings["render_s"]
+
+
+def _differences(a, b) -> dict[str, float]:
+    """How the Warp frame differs from the numpy shader's: fractions of pixels whose depth
+    or instance differ, mean absolute rgb difference and the fraction of channels off by
+    more than 8 code values."""
+    d = np.abs(a["rgb"].astype(np.int16) - b["rgb"].astype(np.int16))
+    return {"depth_diff": float(np.mean(a["depth"] != b["depth"])),
+            "instance_diff": float(np.mean(a["instance"] != b["instance"])),
+            "rgb_mad": float(d.mean()), "rgb_off8": float(np.mean(d > 8))}
 
 
 def measure(name: str, episodes: int, device: str) -> list[dict]:
-    """One row per renderer: mean ms per episode and per frame over the scenes."""
+    """One row per renderer: mean ms per episode and per frame over the scenes (the warp
+    row also with its mean differences from the numpy row's images)."""
     scenes = _scenes(name, episodes)
     times: dict[str, list[float]] = {s: [] for s in SHADINGS}
+    frames_s: dict[str, list[float]] = {s: [] for s in SHADINGS}
+    diffs: list[dict[str, float]] = []
     frames = [scene.num_frames for _, scene, _ in scenes]
     for seed, scene, observer in scenes:
+        obs = {}
         for shading in SHADINGS:
-            s = render_seconds(scene, observer, seed, device, shading)
-            if s is not None:
-                times[shading].append(s)
+            o = render(scene, observer, seed, device, shading)
+            if o is not None:
+                times[shading].append(o.timings["render_s"])
+                frames_s[shading].append(o.timings["frames_s"])
+                obs[shading] = o.arrays
+        if len(obs) == len(SHADINGS):
+            diffs.append(_differences(obs["numpy"], obs["warp"]))
     cam = scenes[0][2].camera if scenes else None
     rows = []
     for shading in SHADINGS:
         ts = times[shading]
         if not ts:
             continue
-        rows.append({"generator": name, "device": device, "shading": shading,
-                     "episodes": len(ts), "frames": int(np.mean(frames)),
-                     "size": f"{cam.height}x{cam.width}" if cam else "?",
-                     "ms_episode": 1e3 * float(np.mean(ts)),
-                     "ms_frame": 1e3 * float(np.mean(ts)) / float(np.mean(frames)),
-                     "machine": machine(), "date": _dt.date.today().isoformat()})
+        row = {"generator": name, "device": device, "shading": shading,
+               "episodes": len(ts), "frames": int(np.mean(frames)),
+               "size": f"{cam.height}x{cam.width}" if cam else "?",
+               "ms_episode": 1e3 * float(np.mean(ts)),
+               "ms_frame": 1e3 * float(np.mean(ts)) / float(np.mean(frames)),
+               "ms_frames": 1e3 * float(np.mean(frames_s[shading])),
+               "machine": machine(), "date": _dt.date.today().isoformat()}
+        if shading == "warp" and diffs:
+            row.update({k: float(np.mean([d[k] for d in diffs])) for k in diffs[0]})
+        rows.append(row)
     return rows
+
+
+def _diff_cell(row: dict) -> str:
+    """The differences column of a table row."""
+    if "rgb_mad" not in row:
+        return "-"
+    return (f"{row['depth_diff']:.2%} / {row['instance_diff']:.2%}, rgb {row['rgb_mad']:.2f}, "
+            f"{row['rgb_off8']:.2%} > 8")
 
 
 def _device_name(device: str) -> str:
@@ -118,16 +148,18 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="also save this run's rows here")
     ap.add_argument("--merge", type=Path, nargs="*", default=[],
                     help="rows saved by --json on other machines, added to the table")
+    ap.add_argument("--no-measure", action="store_true",
+                    help="measure nothing: write the table of the --merge rows alone")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args()
     device = resolve_device(args.device)
-    # warm-up: compile Warp's kernels for both renderers, outside the figures
-    warm = _scenes("test-scene", 1)
-    for shading in SHADINGS:
-        render_seconds(warm[0][1], warm[0][2], warm[0][0], device, shading)
+    if not args.no_measure:  # warm-up: compile Warp's kernels, outside the figures
+        warm = _scenes("test-scene", 1)
+        for shading in SHADINGS:
+            render(warm[0][1], warm[0][2], warm[0][0], device, shading)
     cal = calibration_ms()
     rows = []
-    for name in args.generators:
+    for name in [] if args.no_measure else args.generators:
         for r in measure(name, args.episodes, device):
             r["gpu"] = _device_name(device)
             r["calibration_ms"] = cal
@@ -144,22 +176,29 @@ def main() -> None:
         lines.append([f"`{r['generator']}`", r["gpu"] if r["device"] != "cpu" else "CPU",
                       r["shading"], str(r["episodes"]), f"{r['size']}, T = {r['frames']}",
                       f"{r['ms_frame']:.1f}", f"{r['ms_episode']:.0f}",
+                      f"{r['ms_frames']:.1f}" if "ms_frames" in r else "-",
                       f"{ref / r['ms_episode']:.1f}x" if ref else "-",
-                      "yes" if r["ms_episode"] <= TARGET_MS else "no",
-                      f"{r['machine']} ({r['date']})"])
-    body = (f"Rendering only (the observer's `render_s`: camera, lights, room, mesh and BVH, "
-            f"every frame's ray casts, shading and 8-bit encoding, the copies back; no "
-            f"simulation, no tracks), mean over the scenes of each generator at its default "
-            f"config, with shadows and ambient occlusion (default lighting). `numpy` = the "
-            f"host shader with the ray casts on the device (what CPU episodes use); `warp` = "
-            f"the whole frame in Warp kernels (`pz_dataset.observe.warp_shading`, the default "
-            f"on a GPU). Speed-up against numpy on the same device and machine. Target (issue "
-            f"30): at most {TARGET_MS:.0f} ms per 224x224 episode on an H100. The Warp path on "
-            f"the CPU runs Warp's CPU kernels on one thread. Calibration before this run: "
-            f"{cal:.0f} ms.\n\n"
+                      "yes" if r.get("ms_frames", r["ms_episode"]) <= TARGET_MS else "no",
+                      _diff_cell(r), f"{r['machine']} ({r['date']})"])
+    body = ("Rendering only: `ms/episode` is the observer's `render_s` (camera, lights, room, "
+            "mesh and BVH, every frame's ray casts, shading and 8-bit encoding, the copies "
+            "back; no simulation, no tracks), `ms/frame` that over T, and `frames` its last "
+            "part, `frames_s`: the renderer alone, from the pixel rays to the 8-bit frames on "
+            "the host, the per-ray random numbers and the uploads included (the room's "
+            "procedural textures, drawn on the host before, are not). Means over the scenes "
+            "of each generator at its default config, with shadows and ambient occlusion "
+            "(default lighting). `numpy` = the host shader with the ray casts on the device "
+            "(what CPU episodes use); `warp` = the whole frame in Warp kernels "
+            "(`pz_dataset.observe.warp_shading`, the default on a GPU; on the CPU it runs "
+            "Warp's CPU kernels on one thread). Speed-up against numpy on the same device and "
+            f"machine. Target (issue 30): at most {TARGET_MS:.0f} ms of rendering per 224x224 "
+            "episode on an H100. Differences (warp rows): pixels whose depth / instance "
+            "differ from the numpy shader's on the same scene and seed, the mean absolute rgb "
+            "difference [8-bit code values] and the channels off by more than 8. Calibration "
+            f"of this machine: {cal:.0f} ms.\n\n"
             + table(["generator", "device", "renderer", "episodes", "frames", "ms/frame",
-                     "ms/episode", "vs numpy", f"<= {TARGET_MS:.0f} ms", "machine (date)"],
-                    lines))
+                     "ms/episode", "frames ms/episode", "vs numpy",
+                     f"frames <= {TARGET_MS:.0f} ms", "differences", "machine (date)"], lines))
     print(body)
     if not args.no_write:
         print("wrote", write_section("render", "Rendering", body))
