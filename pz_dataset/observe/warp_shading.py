@@ -438,34 +438,48 @@ class WarpFrames:
         else:
             self._mesh.refit()
 
-    def render(self) -> FrameArrays:
-        """Every frame's rgb, depth and instance, and the frame-0 hits."""
-        H, W, T, dev = self.H, self.W, self.T, self.device
+    def _launches(self) -> list:
+        """The frame's kernel launches, recorded once (Warp packs their arguments once;
+        each frame then sets its ``frame`` and launches): (launch, takes a frame)."""
+        H, W, dev = self.H, self.W, self.device
         hw, light, cfg = H * W, self.light, self.config
         out = [self._depth, self._instance, *self._hits]
+        cmds = [(wp.launch(_vertex_normals, dim=self.V, device=dev, record_cmd=True,
+                           inputs=[self._points, self._indices, self._vf_start, self._vf_face],
+                           outputs=[self._vnormals]), False)]
+        if self._center is not None:
+            cmds.append((wp.launch(_cast_center, dim=hw, device=dev, record_cmd=True,
+                                   inputs=[self._mesh.id, self._origin, self._center, 0, hw,
+                                           self._face_instance], outputs=out), True))
+        cmds.append((wp.launch(_shade, dim=self.batches * hw, device=dev, record_cmd=True,
+                               inputs=[
+            self._mesh.id, self._points, self._indices, self._vnormals, self._origin,
+            self._dirs, W, H, self._row_offset, self._face_object, self._uvs, self._colors,
+            self._tex, self._objects, self._exponent, self._specular, self._light_pos,
+            self._light_col, self._light_ref, self._light_rad, self._jitter, self._ao_u,
+            int(cfg.ao_rays), float(light.ao_radius), int(bool(cfg.shadows)),
+            float(light.ambient), wp.vec3(*light.sky), wp.vec3(*light.ground),
+            wp.vec3(*light.background[0]), wp.vec3(*light.background[1]),
+            float(np.cos(np.deg2rad(SMOOTH_MAX_DEG))),
+            -1 if self._center is not None else 0, 0, self._face_instance],
+            outputs=[self._color, *out]), True))
+        cmds.append((wp.launch(_encode, dim=hw, device=dev, record_cmd=True,
+                               inputs=[self._color, self.batches, hw, float(light.exposure), 0],
+                               outputs=[self._rgb]), True))
+        return cmds
+
+    def render(self) -> FrameArrays:
+        """Every frame's rgb, depth and instance, and the frame-0 hits."""
+        H, W, T = self.H, self.W, self.T
+        cmds = None
         for t in range(T):
             self._set_frame(t)
-            wp.launch(_vertex_normals, dim=self.V, device=dev,
-                      inputs=[self._points, self._indices, self._vf_start, self._vf_face],
-                      outputs=[self._vnormals])
-            if self._center is not None:
-                wp.launch(_cast_center, dim=hw, device=dev,
-                          inputs=[self._mesh.id, self._origin, self._center, t, hw,
-                                  self._face_instance], outputs=out)
-            wp.launch(_shade, dim=self.batches * hw, device=dev, inputs=[
-                self._mesh.id, self._points, self._indices, self._vnormals, self._origin,
-                self._dirs, W, H, self._row_offset, self._face_object, self._uvs, self._colors,
-                self._tex, self._objects, self._exponent, self._specular, self._light_pos,
-                self._light_col, self._light_ref, self._light_rad, self._jitter, self._ao_u,
-                int(cfg.ao_rays), float(light.ao_radius), int(bool(cfg.shadows)),
-                float(light.ambient), wp.vec3(*light.sky), wp.vec3(*light.ground),
-                wp.vec3(*light.background[0]), wp.vec3(*light.background[1]),
-                float(np.cos(np.deg2rad(SMOOTH_MAX_DEG))),
-                -1 if self._center is not None else 0, t, self._face_instance],
-                outputs=[self._color, *out])
-            wp.launch(_encode, dim=hw, device=dev,
-                      inputs=[self._color, self.batches, hw, float(light.exposure), t],
-                      outputs=[self._rgb])
+            if cmds is None:  # the mesh (its id) exists from the first frame on
+                cmds = self._launches()
+            for cmd, takes_frame in cmds:
+                if takes_frame:
+                    cmd.set_param_by_name("frame", t)
+                cmd.launch()
         face, tt, u, v, sign = (a.numpy() for a in self._hits)
         return FrameArrays(rgb=self._rgb.numpy().reshape(T, H, W, 3),
                            depth=self._depth.numpy().reshape(T, H, W),
