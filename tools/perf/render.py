@@ -23,6 +23,7 @@ import argparse
 import dataclasses
 import datetime as _dt
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -157,7 +158,7 @@ def main() -> None:
         warm = _scenes("test-scene", 1)
         for shading in SHADINGS:
             render(warm[0][1], warm[0][2], warm[0][0], device, shading)
-    cal = calibration_ms()
+    cal = 0.0 if args.no_measure else calibration_ms()
     rows = []
     for name in [] if args.no_measure else args.generators:
         for r in measure(name, args.episodes, device):
@@ -179,7 +180,8 @@ def main() -> None:
                       f"{r['ms_frames']:.1f}" if "ms_frames" in r else "-",
                       f"{ref / r['ms_episode']:.1f}x" if ref else "-",
                       "yes" if r.get("ms_frames", r["ms_episode"]) <= TARGET_MS else "no",
-                      _diff_cell(r), f"{r['machine']} ({r['date']})"])
+                      _diff_cell(r), f"{r['machine']} ({r['date']}; calibration "
+                      f"{r['calibration_ms']:.0f} ms)"])
     body = ("Rendering only: `ms/episode` is the observer's `render_s` (camera, lights, room, "
             "mesh and BVH, every frame's ray casts, shading and 8-bit encoding, the copies "
             "back; no simulation, no tracks), `ms/frame` that over T, and `frames` its last "
@@ -194,14 +196,22 @@ def main() -> None:
             f"machine. Target (issue 30): at most {TARGET_MS:.0f} ms of rendering per 224x224 "
             "episode on an H100. Differences (warp rows): pixels whose depth / instance "
             "differ from the numpy shader's on the same scene and seed, the mean absolute rgb "
-            "difference [8-bit code values] and the channels off by more than 8. Calibration "
-            f"of this machine: {cal:.0f} ms.\n\n"
+            "difference [8-bit code values] and the channels off by more than 8. Each row "
+            "names its machine, date and calibration workload (tools/perf/report.py; lower = "
+            "faster).\n\n"
             + table(["generator", "device", "renderer", "episodes", "frames", "ms/frame",
                      "ms/episode", "frames ms/episode", "vs numpy",
                      f"frames <= {TARGET_MS:.0f} ms", "differences", "machine (date)"], lines))
     print(body)
     if not args.no_write:
-        print("wrote", write_section("render", "Rendering", body))
+        cmd = " ".join(["python -m tools.perf.render", *sys.argv[1:]])
+        if args.no_measure:  # every figure from --merge: say so in the header
+            path = write_section("render", "Rendering", body, command=cmd,
+                                 measured_on="the machines named in each row",
+                                 date=", ".join(sorted({r["date"] for r in rows})))
+        else:
+            path = write_section("render", "Rendering", body, command=cmd)
+        print("wrote", path)
 
 
 if __name__ == "__main__":
