@@ -35,13 +35,15 @@ SHADINGS = ("numpy", "warp")
 TARGET_MS = 20.0  # issue 30: at most 20 ms of rendering per 224^2 episode on an H100
 
 
-def _scenes(name: str, episodes: int) -> list[tuple]:
-    """``episodes`` simulated scenes of generator ``name``: (seed, scene, the observer
-    config it is observed with) each."""
+def _scenes(name: str, episodes: int, overrides: dict | None = None) -> list[tuple]:
+    """``episodes`` simulated scenes of generator ``name`` at its default config (with
+    ``overrides``, nested keys as in ``--set``): (seed, scene, the observer config it
+    is observed with) each."""
     from generators.registry import Rejected, get_generator
+    from pz_dataset.config import from_dict
 
     gen = get_generator(name)
-    config = gen.config_cls()
+    config = from_dict(gen.config_cls, overrides or {})
     out, seed = [], 0
     while len(out) < episodes and seed < 20 * episodes:
         try:
@@ -85,10 +87,11 @@ def _differences(a, b) -> dict[str, float]:
             "rgb_mad": float(d.mean()), "rgb_off8": float(np.mean(d > 8))}
 
 
-def measure(name: str, episodes: int, device: str) -> list[dict]:
+def measure(name: str, episodes: int, device: str, overrides: dict | None = None
+            ) -> list[dict]:
     """One row per renderer: mean ms per episode and per frame over the scenes (the warp
     row also with its mean differences from the numpy row's images)."""
-    scenes = _scenes(name, episodes)
+    scenes = _scenes(name, episodes, overrides)
     times: dict[str, list[float]] = {s: [] for s in SHADINGS}
     frames_s: dict[str, list[float]] = {s: [] for s in SHADINGS}
     diffs: list[dict[str, float]] = []
