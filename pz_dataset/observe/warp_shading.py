@@ -31,6 +31,7 @@ the numpy shader by rounding, and a shadow or AO ray grazing an edge can flip.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -383,8 +384,12 @@ class WarpFrames:
             raise ValueError(f"{len(row_offsets)} row offsets for {len(color_dirs)} ray batches")
         self.batches = len(color_dirs)
         hw, L, k = height * width, len(lighting.positions), config.ao_rays
-        jit, aou = zip(*(draw_ray_randoms(shader_rng, hw, L, k, normalize=False)
-                         for _ in color_dirs), strict=True)
+        # the random numbers are drawn in a thread (numpy fills arrays without the GIL)
+        # while this one packs and uploads the rest; the same numbers either way
+        draws: list[tuple[np.ndarray, np.ndarray]] = []
+        drawer = threading.Thread(target=lambda: draws.extend(
+            draw_ray_randoms(shader_rng, hw, L, k, normalize=False) for _ in color_dirs))
+        drawer.start()
 
         def up(a, dtype, shape=None):
             a = np.ascontiguousarray(a, dtype=_NUMPY[dtype])
@@ -415,6 +420,10 @@ class WarpFrames:
         self._light_col = up(lighting.colors, wp.vec3)
         self._light_ref = up(lighting.ref_distance, wp.float32)
         self._light_rad = up(lighting.radius, wp.float32)
+        drawer.join()
+        if len(draws) != self.batches:
+            raise RuntimeError("drawing the per-ray random numbers failed")
+        jit, aou = zip(*draws, strict=True)
         self._jitter = up(np.concatenate(jit), wp.vec3, (self.batches * hw, L, 3))
         ao = np.concatenate(aou) if k else np.zeros((self.batches * hw, 1, 2))
         self._ao_u = up(ao, wp.vec2, (self.batches * hw, max(k, 1), 2))
