@@ -1,6 +1,7 @@
 """Free fall of a cloth in air with each Newton solver: how much of g t it reaches.
 
-Usage: ``python -m tools.perf.cloth_freefall [--no-write]``
+Usage: ``python -m tools.perf.cloth_freefall [--device cpu|cuda] [--json PATH] [--no-write]``
+``python -m tools.perf.cloth_freefall --from-json PATH`` (write rows measured elsewhere)
 
 A 300-vertex towel falls from 2 m for 0.4 s at the generator's settings (or a
 row's), with drag and internal damping off (and, in the last row, with the
@@ -13,12 +14,20 @@ Style3D's own velocity update scales the implicit Euler velocity by a hard-coded
 0.998 every substep (``exact_velocity=False`` shows it): after n = 96 substeps
 that leaves sum_k 0.998^k / n = 91 % of g t. The generator recomputes the
 velocity from the positions instead (``SimSettings.exact_velocity``, the default).
+
+``--device`` runs the solvers on that Warp device; the section keeps one set of rows per
+device (docs/performance-rows/cloth_freefall.json), so GPU rows join the CPU's. The time
+per substep is this process's CPU time on the CPU and wall time (synchronized) on a GPU,
+the first substep (kernel compilation) left out.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -42,7 +51,8 @@ CASES = [
 ]
 
 
-def measure(settings: dict, material: dict) -> tuple[float, float, float]:
+def measure(settings: dict, material: dict,
+            device: str = "cpu") -> tuple[float, float, float]:
     from generators.cloth.garments import GarmentConfig, make_garment
     from generators.cloth.sim import ClothMaterial, ClothSim, SimSettings, WorldSpec
 
@@ -50,43 +60,65 @@ def measure(settings: dict, material: dict) -> tuple[float, float, float]:
     v0 = g.vertices.copy()
     v0[:, 2] += 2.0
     mat = ClothMaterial(**{"drag": 0.0, "damping": 0.0, **material})
-    sim = ClothSim([WorldSpec(v0, g.vertices, g.faces, mat)], SimSettings(**settings))
+    import warp as wp
+
+    sim = ClothSim([WorldSpec(v0, g.vertices, g.faces, mat)],
+                   SimSettings(**{**settings, "device": device}))
     steps = int(round(FALL_S / sim.settings.substep_s))
-    t0 = time.process_time()
-    for _ in range(steps):
+    clock = time.process_time if device == "cpu" else time.perf_counter
+    sim.step()  # the first substep compiles kernels: not timed
+    wp.synchronize_device(sim.device)
+    t0 = clock()
+    for _ in range(steps - 1):
         sim.step()
-    cpu = time.process_time() - t0
+    wp.synchronize_device(sim.device)
+    cpu = clock() - t0
     vz = float(sim.velocities()[:, 2].mean())
     dz = float((sim.positions()[:, 2] - v0[:, 2]).mean())
-    return vz / (-G * FALL_S), dz / (-0.5 * G * FALL_S ** 2), 1e3 * cpu / steps
+    return vz / (-G * FALL_S), dz / (-0.5 * G * FALL_S ** 2), 1e3 * cpu / (steps - 1)
+
+
+HEADER = ["setting", "speed / g t", "drop / (g t^2 / 2)", "ms per substep"]
+INTRO = (f"A 300-vertex towel falls for {FALL_S} s, drag and damping off unless the row "
+         "says otherwise; its mean vertical speed as a fraction of g t and its mean drop "
+         "as a fraction of g t^2 / 2 (implicit Euler overshoots the drop by 1 / n for n "
+         "substeps). The generator's default is the first row. VBD's self-contact caps "
+         "each substep's motion at 0.5 x 0.85 x (margin 4 mm + gap): 0.6 m/s with the "
+         "2 mm gap at 1/240 s (the second row), 4.9 m/s with 2 cm at 1/480 s. Style3D's "
+         "own velocity update scales the velocity by 0.998 every substep. Times per "
+         "substep: the process's CPU time on the CPU, wall time on a GPU (rows measured "
+         "before the device column counted the first substep's kernel compilation too).")
 
 
 def main(argv: list[str] | None = None) -> None:
-    from tools.perf.report import table, write_section
+    from tools.perf.report import device_label, machine, write_device_section
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu", help="Warp device: cpu, cuda or cuda:N")
+    ap.add_argument("--json", type=Path, help="also write the rows here (for --from-json)")
+    ap.add_argument("--from-json", type=Path, help="write the section from rows measured "
+                    "elsewhere (a --json file) instead of measuring")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
-    import warp as wp
+    if args.from_json:
+        got = json.loads(args.from_json.read_text())
+    else:
+        import warp as wp
 
-    wp.config.quiet = True
-    rows = []
-    for label, settings, material in CASES:
-        v, d, ms = measure(settings, material)
-        rows.append([label, f"{v:.1%}", f"{d:.1%}", f"{ms:.1f}"])
-        print(" | ".join(rows[-1]), flush=True)
-    body = (f"A 300-vertex towel falls for {FALL_S} s, drag and damping off unless the row "
-            "says otherwise; its mean vertical speed as a fraction of g t and its mean drop "
-            "as a fraction of g t^2 / 2 (implicit Euler overshoots the drop by 1 / n for n "
-            "substeps). The generator's default is the first row. VBD's self-contact caps "
-            "each substep's motion at 0.5 x 0.85 x (margin 4 mm + gap): 0.6 m/s with the "
-            "2 mm gap at 1/240 s (the second row), 4.9 m/s with 2 cm at 1/480 s. Style3D's "
-            "own velocity update scales the velocity by 0.998 every substep. Times are this "
-            "process's CPU time.\n\n"
-            + table(["setting", "speed / g t", "drop / (g t^2 / 2)", "CPU ms per substep"],
-                    rows))
+        wp.config.quiet = True
+        device = "cuda:0" if args.device == "cuda" else args.device
+        rows = []
+        for label, settings, material in CASES:
+            v, d, ms = measure(settings, material, device)
+            rows.append([label, f"{v:.1%}", f"{d:.1%}", f"{ms:.1f}"])
+            print(" | ".join(rows[-1]), flush=True)
+        got = {"device": device_label(device), "machine": machine(),
+               "date": _dt.date.today().isoformat(), "rows": rows}
+        if args.json:
+            args.json.write_text(json.dumps(got, indent=1) + "\n")
     if not args.no_write:
-        write_section("cloth_freefall", "Cloth free fall", body)
+        write_device_section("cloth_freefall", "Cloth free fall", INTRO, HEADER, got["device"],
+                             got["rows"], measured_on=got["machine"], date=got["date"])
 
 
 if __name__ == "__main__":

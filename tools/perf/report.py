@@ -92,3 +92,51 @@ def table(header: list[str], rows: list[list[str]]) -> str:
     out = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
     out += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(out)
+
+
+#: per-device rows of the sections that keep them (docs/performance-rows/NAME.json)
+ROWS_DIR = DOC.parent / "performance-rows"
+
+
+def merge_device_rows(name: str, device: str, entry: dict) -> dict[str, dict]:
+    """Store ``entry`` (a device's rows and where they were measured) as section
+    ``name``'s rows of ``device``, keeping the other devices' rows; returns every
+    device's, in the order first stored. The file is docs/performance-rows/NAME.json."""
+    import json
+
+    path = ROWS_DIR / f"{name}.json"
+    rows = json.loads(path.read_text()) if path.exists() else {}
+    rows[device] = entry
+    ROWS_DIR.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(path, json.dumps(rows, indent=1) + "\n")
+    return rows
+
+
+def device_label(device: str) -> str:
+    """``cpu``, or ``cuda (GPU name)`` for a Warp CUDA device."""
+    if device == "cpu":
+        return "cpu"
+    import warp as wp
+
+    return f"cuda ({wp.get_device(device).name})"
+
+
+def write_device_section(name: str, title: str, intro: str, header: list[str], device: str,
+                         rows: list[list[str]], *, measured_on: str | None = None,
+                         date: str | None = None, command: str | None = None) -> Path:
+    """Write section ``name`` as one table with a device column: ``rows`` (under
+    ``header``) are ``device``'s, measured on ``measured_on`` (default this machine) on
+    ``date`` (default today); the rows stored earlier for other devices
+    (:func:`merge_device_rows`) are kept, and each device's machine and date are named."""
+    entry = {"machine": measured_on or machine(), "date": date or _dt.date.today().isoformat(),
+             "header": header, "rows": rows}
+    every = merge_device_rows(name, device, entry)
+    lines = [f"- {dev}: measured {e['date']} on {e['machine']}" for dev, e in every.items()]
+    out = [[dev, *r] for dev, e in every.items() for r in e["rows"]]
+    body = (intro.rstrip() + "\n\nRows by device:\n\n" + "\n".join(lines) + "\n\n"
+            + table(["device", *header], out))
+    here = measured_on is None and device == "cpu" and len(every) == 1
+    return write_section(name, title, body, command=command,
+                         measured_on=None if here else "; ".join(
+                             sorted({e["machine"] for e in every.values()})),
+                         date=", ".join(sorted({e["date"] for e in every.values()})))
