@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from generators.cloth.garments import Garment
     from generators.cloth.recording import ClothRecording
 
-__all__ = ["check_gates", "edge_strain", "mesh_edges", "self_intersections"]
+__all__ = ["check_gates", "edge_strain", "gate_figures", "mesh_edges", "self_intersections"]
 
 wp = quiet_warp()  # Warp, initialized without its banner (in worker processes too)
 
@@ -135,3 +135,21 @@ def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording) -> d
     return {"strain_p99": p99, "strain_max": float(strain.max()),
             "below_table_m": below, "self_intersections": si,
             "grasp_error_m": rec.grasp_error, "max_speed_mps": rec.max_speed}
+
+
+def gate_figures(config: ClothConfig, garment: Garment, rec: ClothRecording) -> dict:
+    """Every figure :func:`check_gates` tests, measured whether or not a gate fails
+    (non-finite positions give NaN figures): for statistics of rejected episodes too
+    (``tools/perf/cloth_quality.py``)."""
+    frames = rec.frames
+    finite = bool(np.isfinite(frames).all())
+    edges = mesh_edges(garment.faces)
+    rest = np.linalg.norm(garment.vertices[edges[:, 0]] - garment.vertices[edges[:, 1]], axis=1)
+    strain = np.abs(edge_strain(frames, edges, rest))
+    return {"finite": finite,
+            "strain_p99": float(np.percentile(strain, 99, axis=1).max()) if finite else np.nan,
+            "strain_max": float(strain.max()) if finite else np.nan,
+            "below_table_m": float(max(0.0, -frames[..., 2].min())) if finite else np.nan,
+            "self_intersections": (self_intersections(frames[-1], garment.faces, edges)
+                                   if finite else -1),
+            "grasp_error_m": float(rec.grasp_error), "max_speed_mps": float(rec.max_speed)}

@@ -94,20 +94,16 @@ def table(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(out)
 
 
-#: per-device rows of the sections that keep them (docs/performance-rows/NAME.json)
-ROWS_DIR = DOC.parent / "performance-rows"
-
-
 def merge_device_rows(name: str, device: str, entry: dict) -> dict[str, dict]:
     """Store ``entry`` (a device's rows and where they were measured) as section
     ``name``'s rows of ``device``, keeping the other devices' rows; returns every
     device's, in the order first stored. The file is docs/performance-rows/NAME.json."""
     import json
 
-    path = ROWS_DIR / f"{name}.json"
+    path = DOC.parent / "performance-rows" / f"{name}.json"  # beside DOC, read when called
     rows = json.loads(path.read_text()) if path.exists() else {}
     rows[device] = entry
-    ROWS_DIR.mkdir(parents=True, exist_ok=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps(rows, indent=1) + "\n")
     return rows
 

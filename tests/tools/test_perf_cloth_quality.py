@@ -1,0 +1,119 @@
+"""tools/perf/cloth_quality.py's statistics (Wilson interval, summaries, the parity
+verdicts) and the per-device rows of docs/performance.md sections (tools/perf/report.py)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from tools.perf import cloth_quality as cq
+from tools.perf import report
+
+
+def _episode(seed, accepted, reason=None, **fig):
+    base = {"strain_p99": 0.05, "strain_max": 0.2, "self_intersections": 0,
+            "below_table_m": 5e-4}
+    return {"seed": seed, "accepted": accepted, "reason": reason, **base, **fig}
+
+
+def _raw(label, episodes):
+    return {"device_label": label, "device": label, "machine": f"{label} box",
+            "date": "2026-12-24", "worlds": 1, "seeds": [e["seed"] for e in episodes],
+            "wall_s": 1.0, "episodes": episodes}
+
+
+def test_wilson_matches_the_closed_form_and_stays_in_bounds():
+    lo, hi = cq.wilson(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
+    lo, hi = cq.wilson(0, 20)
+    assert lo == 0.0 and hi == pytest.approx(3.8415 / (20 + 3.8415), rel=1e-4)
+    lo, hi = cq.wilson(20, 20)
+    assert hi == 1.0 and lo == pytest.approx(20 / (20 + 3.8415), rel=1e-4)
+    assert cq.wilson(0, 0) == (0.0, 1.0)
+    # narrower with more trials at the same rate, and containing the rate
+    assert (cq.wilson(50, 100)[1] - cq.wilson(50, 100)[0]
+            < cq.wilson(5, 10)[1] - cq.wilson(5, 10)[0])
+    assert cq.wilson(7, 9)[0] < 7 / 9 < cq.wilson(7, 9)[1]
+    with pytest.raises(ValueError):
+        cq.wilson(3, 2)
+
+
+def test_summary_counts_reasons_and_takes_figures_over_accepted_episodes_only():
+    eps = [_episode(0, True, strain_p99=0.02), _episode(1, True, strain_p99=0.04),
+           _episode(2, True, strain_p99=0.10), _episode(3, False, "strain", strain_p99=0.5),
+           _episode(4, False, "strain", strain_p99=0.6),
+           _episode(5, False, "through_table")]
+    s = cq.summarize(_raw("cpu", eps))
+    assert (s["n"], s["accepted"]) == (6, 3)
+    assert s["reasons"] == {"strain": 2, "through_table": 1}
+    assert s["strain_p99"]["median"] == pytest.approx(0.04)
+    assert 0.04 < s["strain_p99"]["p90"] < 0.10
+    assert s["wilson"] == cq.wilson(3, 6)
+    none = cq.summarize(_raw("cpu", [_episode(0, False, "nan")]))
+    assert none["strain_p99"] is None
+
+
+def test_compare_passes_matching_runs_and_flags_each_disagreement():
+    a = _raw("cpu", [_episode(i, True) for i in range(10)])
+    same = cq.compare(a, _raw("gpu", [_episode(i, True, strain_p99=0.052)
+                                      for i in range(10)]))
+    assert all(r["ok"] for r in same)
+    # acceptance 10/10 against 1/10: the intervals do not overlap
+    worse = _raw("gpu", [_episode(0, True)] + [_episode(i, False, "strain")
+                                               for i in range(1, 10)])
+    rows = {r["figure"]: r for r in cq.compare(a, worse)}
+    assert rows["acceptance"]["ok"] is False
+    assert rows["acceptance"]["difference"] == pytest.approx(-0.9)
+    # strain median 30 % higher: outside 10 %; self-intersections 0 against 2: within the
+    # absolute 2
+    b = _raw("gpu", [_episode(i, True, strain_p99=0.065, self_intersections=2)
+                     for i in range(10)])
+    rows = {r["figure"]: r for r in cq.compare(a, b)}
+    assert rows["strain_p99"]["ok"] is False and rows["acceptance"]["ok"] is True
+    assert rows["self_intersections"]["ok"] is True
+    assert not cq.within("self_intersections", 0.0, 3.0)
+    assert cq.within("below_table_m", 0.0, 1e-4) and not cq.within("below_table_m", 0, 2e-4)
+    assert cq.within("strain_p99", 0.100, 0.109) and not cq.within("strain_p99", 0.1, 0.12)
+    # a run without accepted episodes has no verdict on the figures
+    nothing = _raw("gpu", [_episode(0, False, "nan")])
+    rows = {r["figure"]: r for r in cq.compare(a, nothing)}
+    assert rows["strain_max"]["ok"] is None
+    table = cq.parity_table(a, b)
+    assert "| strain p99 (worst frame) (median) | 0.050 | 0.065 | 0.015 |" in table
+    assert "no accepted episode" in cq.parity_table(a, nothing)
+
+
+def test_device_rows_are_merged_not_overwritten(tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "DOC", tmp_path / "performance.md")
+    report.write_device_section("fall", "Fall", "intro", ["setting", "x"], "cpu",
+                                [["a", "1"]], measured_on="box", date="2026-12-20")
+    report.write_device_section("fall", "Fall", "intro", ["setting", "x"], "cuda (H200)",
+                                [["a", "2"]], measured_on="gpu box", date="2026-12-24")
+    report.write_device_section("fall", "Fall", "intro", ["setting", "x"], "cuda (H200)",
+                                [["a", "3"]], measured_on="gpu box", date="2026-12-24")
+    text = (tmp_path / "performance.md").read_text()
+    assert "| cpu | a | 1 |" in text and "| cuda (H200) | a | 3 |" in text
+    assert "| cuda (H200) | a | 2 |" not in text
+    assert text.index("| cpu |") < text.index("| cuda (H200) |")
+    stored = json.loads((tmp_path / "performance-rows" / "fall.json").read_text())
+    assert list(stored) == ["cpu", "cuda (H200)"]
+    assert stored["cpu"]["machine"] == "box"
+
+
+def test_the_quality_section_shows_both_devices_and_the_parity(tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "DOC", tmp_path / "performance.md")
+    a = _raw("cpu", [_episode(i, i % 2 == 0, None if i % 2 == 0 else "strain")
+                     for i in range(4)])
+    b = _raw("cuda (H200)", [_episode(i, True) for i in range(4)])
+    pa, pb = tmp_path / "a.json", tmp_path / "b.json"
+    pa.write_text(json.dumps(a))
+    pb.write_text(json.dumps(b))
+    cq.main(["--compare", str(pa), str(pb)])
+    text = (tmp_path / "performance.md").read_text()
+    assert "## Cloth quality by device" in text
+    assert "| cpu | 1 | 2 / 4 (50%, 95 % 15%-85%) | strain 2 |" in text
+    assert "| cuda (H200) | 1 | 4 / 4 (100%" in text
+    assert "| acceptance (95 % interval) | 50% (15%-85%) | 100% (51%-100%) | +50% |" in text
+    assert math.isclose(cq.wilson(2, 4)[0], 0.15, abs_tol=0.005)
