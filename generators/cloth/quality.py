@@ -21,7 +21,14 @@ if TYPE_CHECKING:
     from generators.cloth.garments import Garment
     from generators.cloth.recording import ClothRecording
 
-__all__ = ["check_gates", "edge_strain", "gate_figures", "mesh_edges", "self_intersections"]
+__all__ = ["GRIP_ZONE_RADII", "check_gates", "edge_strain", "gate_figures", "grip_zone_edges",
+           "mesh_edges", "self_intersections"]
+
+#: the grip zone: edges with an end within this many grasp radii (at least this many rest
+#: edge lengths) of a grasped vertex on the rest pattern; while the gripper holds, the
+#: cloth's weight and inertia pull on a few held particles there, a point load whose peak
+#: strain grows as the mesh is refined (tools/perf/cloth_quality.py, docs/generators.md)
+GRIP_ZONE_RADII = 3.0
 
 wp = quiet_warp()  # Warp, initialized without its banner (in worker processes too)
 
@@ -89,6 +96,19 @@ def _edge_triangle_crossings(mesh: wp.uint64, points: wp.array[wp.vec3],
     count[e] = n
 
 
+def grip_zone_edges(rest: np.ndarray, edges: np.ndarray, grasp_vertices: np.ndarray,
+                    grasp_radius_m: float) -> np.ndarray:
+    """Mask (E,) of the edges in the grip zone of any grasped vertex (:data:`GRIP_ZONE_RADII`),
+    by distance on the rest pattern ``rest`` (V, 3); none without grasps."""
+    if not len(grasp_vertices):
+        return np.zeros(len(edges), dtype=bool)
+    length = float(np.median(np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)))
+    zone = GRIP_ZONE_RADII * max(grasp_radius_m, length)
+    g = rest[np.asarray(grasp_vertices, dtype=np.int64)]
+    near = (np.linalg.norm(rest[:, None, :] - g[None], axis=2) <= zone).any(axis=1)
+    return near[edges[:, 0]] | near[edges[:, 1]]
+
+
 def self_intersections(points: np.ndarray, faces: np.ndarray,
                        edges: np.ndarray | None = None) -> int:
     """Number of (edge, triangle) pairs that cross, edges and triangles sharing no
@@ -106,11 +126,17 @@ def self_intersections(points: np.ndarray, faces: np.ndarray,
     return int(out.numpy().sum())
 
 
-def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording) -> dict:
+def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording, *,
+                strain_outside_grip: bool = False) -> dict:
     """The cloth's physics gates on a recording, in order: finite positions, no
     explosion, nothing through the table, bounded edge strain, the grasp held, few
     self-intersections at the end. Raises :class:`Rejected` with the first that fails;
-    returns the figures (``meta["physics"]["quality"]``)."""
+    returns the figures (``meta["physics"]["quality"]``).
+
+    The strain gate takes the worst frame's 99th percentile of every edge's |strain|;
+    with ``strain_outside_grip`` (not the generator's default: it would change the
+    recorded episodes' meta, docs/generators.md) the edges in a held grasp's grip zone
+    (:func:`grip_zone_edges`) are left out while the gripper holds."""
     frames = rec.frames
     if not np.isfinite(frames).all():
         raise Rejected("nan", "cloth positions became non-finite")
@@ -122,10 +148,14 @@ def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording) -> d
     edges = mesh_edges(garment.faces)
     rest = np.linalg.norm(garment.vertices[edges[:, 0]] - garment.vertices[edges[:, 1]], axis=1)
     strain = np.abs(edge_strain(frames, edges, rest))
-    p99 = float(np.percentile(strain, 99, axis=1).max())
+    if strain_outside_grip:
+        p99 = _p99_outside_grip(config, garment, rec, edges, strain)
+    else:
+        p99 = float(np.percentile(strain, 99, axis=1).max())
     if p99 > config.max_strain:
         raise Rejected("strain", f"99th-percentile edge strain {p99:.2f} > "
-                       f"{config.max_strain}")
+                       f"{config.max_strain}"
+                       + (" (outside the grip zones)" if strain_outside_grip else ""))
     if rec.grasp_error > config.max_grasp_error_m:
         raise Rejected("grasp_lost", f"a held particle is {rec.grasp_error * 1e3:.2f} mm off "
                        "its commanded path")
@@ -152,4 +182,20 @@ def gate_figures(config: ClothConfig, garment: Garment, rec: ClothRecording) -> 
             "below_table_m": float(max(0.0, -frames[..., 2].min())) if finite else np.nan,
             "self_intersections": (self_intersections(frames[-1], garment.faces, edges)
                                    if finite else -1),
+            "strain_p99_outside_grip": (_p99_outside_grip(config, garment, rec, edges, strain)
+                                        if finite else np.nan),
             "grasp_error_m": float(rec.grasp_error), "max_speed_mps": float(rec.max_speed)}
+
+
+def _p99_outside_grip(config: ClothConfig, garment: Garment, rec: ClothRecording,
+                      edges: np.ndarray, strain: np.ndarray) -> float:
+    """The worst frame's 99th-percentile |strain| over the edges outside the grip zone
+    while a gripper holds (every edge at the other frames)."""
+    plan = rec.plan
+    grip = grip_zone_edges(garment.vertices, edges, plan.grasp_vertices, config.grasp_radius_m)
+    times = np.arange(len(strain)) / config.fps
+    worst = 0.0
+    for k, t in enumerate(times):
+        keep = ~grip if (grip.any() and plan.held_now(float(t))) else slice(None)
+        worst = max(worst, float(np.percentile(strain[k, keep], 99)))
+    return worst

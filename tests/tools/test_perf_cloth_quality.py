@@ -13,8 +13,9 @@ from tools.perf import report
 
 
 def _episode(seed, accepted, reason=None, **fig):
-    base = {"strain_p99": 0.05, "strain_max": 0.2, "self_intersections": 0,
-            "below_table_m": 5e-4}
+    base = {"strain_p99": 0.05, "strain_p99_outside_grip": 0.04, "strain_max": 0.2,
+            "self_intersections": 0, "below_table_m": 5e-4,
+            "accepted_outside_grip": accepted or reason == "strain"}
     return {"seed": seed, "accepted": accepted, "reason": reason, **base, **fig}
 
 
@@ -51,6 +52,7 @@ def test_summary_counts_reasons_and_takes_figures_over_accepted_episodes_only():
     assert s["strain_p99"]["median"] == pytest.approx(0.04)
     assert 0.04 < s["strain_p99"]["p90"] < 0.10
     assert s["wilson"] == cq.wilson(3, 6)
+    assert s["accepted_outside_grip"] == 5 and s["wilson_outside_grip"] == cq.wilson(5, 6)
     none = cq.summarize(_raw("cpu", [_episode(0, False, "nan")]))
     assert none["strain_p99"] is None
 
@@ -113,7 +115,7 @@ def test_the_quality_section_shows_both_devices_and_the_parity(tmp_path, monkeyp
     cq.main(["--compare", str(pa), str(pb)])
     text = (tmp_path / "performance.md").read_text()
     assert "## Cloth quality by device" in text
-    assert "| cpu | 1 | 2 / 4 (50%, 95 % 15%-85%) | strain 2 |" in text
+    assert "| cpu | 1 | 2 / 4 (50%, 95 % 15%-85%) | strain 2 | 4 / 4 (95 % 51%-100%) |" in text
     assert "| cuda (H200) | 1 | 4 / 4 (100%" in text
     assert "| acceptance (95 % interval) | 50% (15%-85%) | 100% (51%-100%) | +50% |" in text
     assert math.isclose(cq.wilson(2, 4)[0], 0.15, abs_tol=0.005)

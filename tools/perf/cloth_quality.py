@@ -40,12 +40,14 @@ import numpy as np
 SECTION = ("cloth_quality", "Cloth quality by device")
 #: the per-episode figures summarized over the accepted episodes: (key, label, scale, format)
 FIGURES = (("strain_p99", "strain p99 (worst frame)", 1.0, "{:.3f}"),
+           ("strain_p99_outside_grip", "strain p99 outside the grip zones", 1.0, "{:.3f}"),
            ("strain_max", "strain max", 1.0, "{:.3f}"),
            ("self_intersections", "self-intersections at the end", 1.0, "{:.0f}"),
            ("below_table_m", "below table [mm]", 1e3, "{:.2f}"))
 #: parity tolerance of each figure's median: relative to the larger of the two medians,
 #: or absolute (in the figure's own unit), whichever is wider
-TOLERANCES = {"strain_p99": (0.10, 0.005), "strain_max": (0.10, 0.01),
+TOLERANCES = {"strain_p99": (0.10, 0.005), "strain_p99_outside_grip": (0.10, 0.005),
+              "strain_max": (0.10, 0.01),
               "self_intersections": (0.10, 2.0), "below_table_m": (0.10, 1e-4)}
 
 
@@ -72,10 +74,12 @@ def summarize(raw: dict) -> dict:
     for e in eps:
         if not e["accepted"]:
             reasons[e["reason"]] = reasons.get(e["reason"], 0) + 1
+    grip = [e for e in eps if e.get("accepted_outside_grip")]
     out = {"n": len(eps), "accepted": len(ok), "wilson": wilson(len(ok), len(eps)),
-           "reasons": dict(sorted(reasons.items()))}
+           "reasons": dict(sorted(reasons.items())),
+           "accepted_outside_grip": len(grip), "wilson_outside_grip": wilson(len(grip), len(eps))}
     for key, *_ in FIGURES:
-        vals = np.asarray([e[key] for e in ok], dtype=float)
+        vals = np.asarray([e[key] for e in ok if e.get(key) is not None], dtype=float)
         out[key] = ({"median": float(np.median(vals)), "p90": float(np.percentile(vals, 90))}
                     if len(vals) else None)
     return out
@@ -111,9 +115,12 @@ def compare(a: dict, b: dict) -> list[dict]:
 
 # -- measuring ---------------------------------------------------------------------------
 
-def measure(seeds: list[int], device: str, worlds: int) -> dict:
+def measure(seeds: list[int], device: str, worlds: int,
+            save_frames: Path | None = None) -> dict:
     """Simulate the seeds' episodes at the default cloth config on ``device``, ``worlds``
-    at a time, and gate them; the raw figures (JSON-able)."""
+    at a time, and gate them; the raw figures (JSON-able). With ``save_frames`` each
+    episode's recording is also written there (``seed-S.npz``: frames, rest pattern,
+    faces, grasped vertices and held particles) to trace a rejection later."""
     from generators.cloth import GENERATOR, ClothConfig
     from generators.cloth.quality import check_gates, gate_figures
     from generators.cloth.recording import record_worlds
@@ -136,7 +143,21 @@ def measure(seeds: list[int], device: str, worlds: int) -> dict:
                 e.update(accepted=True, reason=None, detail=None)
             except Rejected as r:
                 e.update(accepted=False, reason=r.reason, detail=str(r))
+            try:  # the strain gate without the grip zones (check_gates' option)
+                check_gates(config, w.garment, rec, strain_outside_grip=True)
+                e.update(accepted_outside_grip=True, reason_outside_grip=None)
+            except Rejected as r:
+                e.update(accepted_outside_grip=False, reason_outside_grip=r.reason)
             episodes.append(e)
+            if save_frames is not None:
+                save_frames.mkdir(parents=True, exist_ok=True)
+                plan = rec.plan
+                held = (np.concatenate(plan.held) if len(plan.held)
+                        else np.zeros(0, np.int64))
+                np.savez_compressed(save_frames / f"seed-{seed}.npz", frames=rec.frames,
+                                    rest=w.garment.vertices, faces=w.garment.faces,
+                                    grasp=plan.grasp_vertices, held=held,
+                                    action=plan.kind, kind=w.kind)
             print(f"seed {seed} {w.kind} {w.action}: "
                   f"{'accepted' if e['accepted'] else e['detail']}", flush=True)
     return {"device": device, "device_label": _device_label(device), "machine": _machine(),
@@ -167,8 +188,11 @@ def _rate(s: dict) -> str:
 def device_row(raw: dict) -> list[str]:
     """One device's row of the section's first table."""
     s = summarize(raw)
+    lo, hi = s["wilson_outside_grip"]
+    grip = (f"{s['accepted_outside_grip']} / {s['n']} (95 % {lo:.0%}-{hi:.0%})"
+            if any("accepted_outside_grip" in e for e in raw["episodes"]) else "-")
     cells = [raw["device_label"], f"{raw['worlds']}", _rate(s),
-             ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "-"]
+             ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "-", grip]
     for key, _, scale, fmt in FIGURES:
         m = s[key]
         cells.append("-" if m is None else
@@ -180,6 +204,7 @@ def device_table(raws: list[dict]) -> str:
     from tools.perf.report import table
 
     head = ["device", "worlds", "accepted (95 % Wilson)", "rejected by",
+            "accepted, strain gate outside the grip zones",
             *[f"{label}: median / p90" for _, label, *_ in FIGURES]]
     return table(head, [device_row(r) for r in raws])
 
@@ -218,7 +243,10 @@ def section_body(raws: list[dict], parity: tuple[dict, dict] | None) -> str:
             "below the table, 99th-percentile edge strain, grasp, self-intersections; not "
             "the observer's gates) on fixed seeds nothing was tuned on, simulated and gated "
             "only (`python -m tools.perf.cloth_quality --device D`). Figures over the "
-            "accepted episodes: median / 90th percentile. Rows: " + where + "."
+            "accepted episodes: median / 90th percentile. 'Strain gate outside the grip "
+            "zones': the acceptance if the strain gate left out the edges within "
+            "3 grasp radii of a held grasp (`check_gates(..., strain_outside_grip=True)`; "
+            "not the default, docs/generators.md). Rows: " + where + "."
             + ("" if len(seeds) == 1 else " The rows' seeds differ.")
             + "\n\n" + device_table(raws))
     if parity is not None:
@@ -254,6 +282,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", type=Path, help="write the raw figures here")
     ap.add_argument("--compare", nargs=2, type=Path, metavar=("A.json", "B.json"),
                     help="print (and write) the parity table of two runs' --json files")
+    ap.add_argument("--save-frames", type=Path, metavar="DIR",
+                    help="also write each episode's recording to DIR/seed-S.npz")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
     if args.compare:
@@ -268,7 +298,8 @@ def main(argv: list[str] | None = None) -> None:
 
     wp.config.quiet = True
     device = "cuda:0" if args.device == "cuda" else args.device
-    raw = measure(list(range(args.first, args.first + args.seeds)), device, args.worlds)
+    raw = measure(list(range(args.first, args.first + args.seeds)), device, args.worlds,
+                  args.save_frames)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(raw, indent=1) + "\n")
