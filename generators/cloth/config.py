@@ -11,6 +11,7 @@ from generators.cloth.sim import SimSettings
 from generators.contract import GeneratorConfig
 from pz_dataset.config import (
     FRACTION,
+    OMIT_DEFAULT,
     ORDERED,
     POSITIVE,
     FractionRange,
@@ -105,6 +106,10 @@ class ClothConfig(GeneratorConfig):
     max_strain: Positive = 0.15
     max_self_intersections: NonNegativeInt = 40
     max_grasp_error_m: NonNegative = 1.0e-4
+    #: the strain gate leaves out the edges in a held grasp's grip zone while the gripper
+    #: holds (the grippers' point load; docs/generators.md, cloth quality gates); off by
+    #: default, which keeps the recorded episodes' meta
+    strain_outside_grip: bool = field(default=False, metadata=OMIT_DEFAULT)
     #: largest particle speed during the simulation [m/s] (explosion)
     max_speed_mps: Positive = 15.0
     #: episodes simulated together as separate worlds of one Newton model

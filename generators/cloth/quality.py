@@ -127,7 +127,7 @@ def self_intersections(points: np.ndarray, faces: np.ndarray,
 
 
 def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording, *,
-                strain_outside_grip: bool = False) -> dict:
+                strain_outside_grip: bool | None = None) -> dict:
     """The cloth's physics gates on a recording, in order: finite positions, no
     explosion, nothing through the table, bounded edge strain, the grasp held, few
     self-intersections at the end. Raises :class:`Rejected` with the first that fails;
@@ -136,7 +136,10 @@ def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording, *,
     The strain gate takes the worst frame's 99th percentile of every edge's |strain|;
     with ``strain_outside_grip`` (not the generator's default: it would change the
     recorded episodes' meta, docs/generators.md) the edges in a held grasp's grip zone
-    (:func:`grip_zone_edges`) are left out while the gripper holds."""
+    (:func:`grip_zone_edges`) are left out while the gripper holds (None: the config's
+    ``strain_outside_grip``)."""
+    if strain_outside_grip is None:
+        strain_outside_grip = bool(config.strain_outside_grip)
     frames = rec.frames
     if not np.isfinite(frames).all():
         raise Rejected("nan", "cloth positions became non-finite")

@@ -5,6 +5,8 @@ every edge (generators/cloth/quality.py)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -74,6 +76,8 @@ def test_strain_at_a_held_grasp_is_not_the_cloth_overstretching(towel):
     assert figures["strain_p99_outside_grip"] < 0.01
     q = check_gates(config, towel, _rec(towel, frames, grasp), strain_outside_grip=True)
     assert q["strain_p99"] == pytest.approx(figures["strain_p99_outside_grip"])
+    keyed = dataclasses.replace(config, strain_outside_grip=True)  # the config key: the same
+    assert check_gates(keyed, towel, _rec(towel, frames, grasp)) == q
     # the default gate counts every edge: rejected
     with pytest.raises(Rejected) as err:
         check_gates(config, towel, _rec(towel, frames, grasp))
@@ -94,3 +98,12 @@ def test_overstretch_away_from_the_grasp_is_still_rejected(towel):
     with pytest.raises(Rejected) as err:
         check_gates(config, towel, _rec(towel, frames, grasp), strain_outside_grip=True)
     assert err.value.reason == "strain"
+
+
+def test_strain_outside_grip_is_a_config_key_left_out_of_the_meta_at_its_default():
+    from generators.cloth import ClothConfig
+    from pz_dataset.config import load_config, to_dict
+
+    assert "strain_outside_grip" not in to_dict(ClothConfig())
+    on = load_config(ClothConfig, overrides=["strain_outside_grip=true"])
+    assert on.strain_outside_grip is True and to_dict(on)["strain_outside_grip"] is True
