@@ -25,3 +25,24 @@ def test_rows_give_per_episode_and_per_substep_figures_and_the_host_share():
     assert "the host bounds the batch" in text
     cpu = render(_fig("cpu", graph=False))
     assert "on the CPU device, graph replay off" in cpu and "kernels run inside" in cpu
+
+
+def test_kernel_profile_sums_activities_by_name_and_ranks_them():
+    from types import SimpleNamespace
+
+    from tools.perf.cloth_batch import kernel_profile
+
+    res = [SimpleNamespace(name="forward kernel solve", elapsed=3.0),
+           SimpleNamespace(name="memcpy DtoH", elapsed=1.0),
+           SimpleNamespace(name="forward kernel solve", elapsed=4.0),
+           SimpleNamespace(name="forward kernel drag", elapsed=2.0)]
+    prof = kernel_profile(res, top=2)
+    assert [a["name"] for a in prof] == ["forward kernel solve", "forward kernel drag"]
+    assert prof[0]["ms"] == 7.0 and prof[0]["count"] == 2
+    assert abs(prof[0]["share"] - 0.7) < 1e-12
+    fig = _fig("cuda:0", graph=False)
+    fig["profile"] = {"worlds": 4, "substeps": 100, "activities": prof}
+    text = render(fig)
+    assert "Device time by activity in the 4-world batch" in text
+    assert "| forward kernel solve | 7.0 | 2 | 70.0 | 70.0 |" in text
+    assert "Device time" not in render(_fig("cuda:0", graph=False))

@@ -62,11 +62,21 @@ def measure(args: argparse.Namespace) -> dict:
     out: dict = {"device": str(dev), "gpu": dev.name if dev.is_cuda else "none (CPU)",
                  "host": machine(), "date": time.strftime("%Y-%m-%d"), "sets": sets,
                  "warp": wp.__version__, "newton": newton.__version__, "rows": []}
-    for n in [int(x) for x in args.worlds.split(",")]:
+    counts = [int(x) for x in args.worlds.split(",")]
+    profile = args.profile and dev.is_cuda
+    if args.profile and not dev.is_cuda:
+        print("--profile: Warp's activity timing needs a CUDA device; not profiled",
+              flush=True)
+    for n in counts:
         t0 = time.perf_counter()
         worlds = [sample_world(cfg, np.random.default_rng(args.seed + i)) for i in range(n)]
         pt = PhaseTimes()
+        if profile and n == max(counts):  # the largest batch, kernel by kernel
+            wp.timing_begin(cuda_filter=wp.TIMING_ALL)
         recs, _ = record_worlds(cfg, worlds, times=pt)
+        if profile and n == max(counts):
+            out["profile"] = {"worlds": n, "substeps": pt.substeps,
+                              "activities": kernel_profile(wp.timing_end())}
         wall = time.perf_counter() - t0
         row = {"worlds": n, "batch_s": wall, "substeps": pt.substeps,
                "command_s": pt.command_s, "launch_s": pt.launch_s, "sync_s": pt.sync_s,
@@ -80,6 +90,33 @@ def measure(args: argparse.Namespace) -> dict:
         if args.out_json:  # after each row, so that a run cut short keeps what it did
             args.out_json.write_text(json.dumps(out, indent=1))
     return out
+
+
+def kernel_profile(results, top: int = 15) -> list[dict]:
+    """Warp's activity timing results summed by name: the ``top`` activities by device
+    time, each with its total [ms], count and share of all recorded device time."""
+    total: dict[str, list[float]] = {}
+    for r in results:
+        t = total.setdefault(r.name, [0.0, 0])
+        t[0] += float(r.elapsed)
+        t[1] += 1
+    whole = sum(t[0] for t in total.values()) or 1.0
+    ranked = sorted(total.items(), key=lambda kv: -kv[1][0])[:top]
+    return [{"name": k, "ms": v[0], "count": int(v[1]), "share": v[0] / whole}
+            for k, v in ranked]
+
+
+def render_profile(fig: dict) -> str:
+    """The kernel profile's table (empty without one)."""
+    prof = fig.get("profile")
+    if not prof:
+        return ""
+    steps = max(int(prof["substeps"]), 1)
+    rows = [[a["name"], f"{a['ms']:.1f}", str(a["count"]), f"{1e3 * a['ms'] / steps:.1f}",
+             f"{100 * a['share']:.1f}"] for a in prof["activities"]]
+    return (f"Device time by activity in the {prof['worlds']}-world batch (Warp's activity "
+            "timing, `wp.timing_begin(TIMING_ALL)`: kernels, copies, graph launches):\n\n"
+            + table(["activity", "ms", "count", "us / substep", "share [%]"], rows))
 
 
 def render(fig: dict) -> str:
@@ -114,7 +151,8 @@ def render(fig: dict) -> str:
             f"0, 1, ..., simulated as the worlds of one model (sampling, model building, "
             f"settling, any pre-fold and the recorded action; no gates, rendering or "
             f"writing), after a warm-up batch. Config: the cloth defaults with {sets}. "
-            f"Shares are of command + launch + sync. {note}\n\n{text}")
+            f"Shares are of command + launch + sync. {note}\n\n{text}"
+            + (f"\n\n{render_profile(fig)}" if fig.get("profile") else ""))
 
 
 def main() -> None:
@@ -126,6 +164,9 @@ def main() -> None:
                     help="cloth config override (repeatable), e.g. settle_s=0.1")
     ap.add_argument("--graph", action="store_true", help="sim.graph_capture on")
     ap.add_argument("--seed", type=int, default=0, help="first world's seed")
+    ap.add_argument("--profile", action="store_true",
+                    help="on CUDA: device time by kernel in the largest batch (Warp's "
+                         "activity timing)")
     ap.add_argument("--out-json", type=Path, help="also write the figures here")
     ap.add_argument("--from-json", type=Path, nargs="+",
                     help="write the section from these figures (one table per file, e.g. "
