@@ -87,3 +87,15 @@ def test_every_step_is_in_one_group():
 
     grouped = [n for names in GROUPS.values() for n in names]
     assert sorted(grouped) == sorted(s.name for s in STEPS)
+
+
+def test_gen_costs_states_the_targets_and_by_how_much_they_are_missed():
+    from tools.gpu.gen_costs import targets
+
+    rows = [_row("cloth_k32", "cloth", 32, 0.9, 410.0), _row("rigid", "rigid", 1, 0.2, 50.0)]
+    text = targets(rows)
+    assert "0.900 s per episode at 32 worlds" in text and "9.0x over" in text
+    assert "not priced (articulated not measured)" in text
+    rows.append(_row("articulated", "articulated", 1, 0.05, 50.0))
+    text = targets(rows)
+    assert "GPU-hours against the target of 12" in text
