@@ -87,6 +87,8 @@ def test_pack_and_stage_over_calls(tmp_path):
         assert json.loads((c / gen.MANIFEST).read_text()) == m
 
     stage, site, wheels = tmp_path / "stage", tmp_path / "site", tmp_path / "wheels"
+    # a Warp kernel cache put into a call folder by hand is no piece: stage passes it over
+    (calls[0] / gen.WARP_CACHE).write_bytes(b"not a piece")
     for c in calls[:-1]:
         assert gen.stage([c], stage, site, wheels) == gen.INCOMPLETE
     assert not site.exists()
@@ -97,7 +99,7 @@ def test_pack_and_stage_over_calls(tmp_path):
     assert gen.stage([calls[-1]], stage, site, wheels) == 0  # done before: nothing to do
 
     # a damaged piece is refused
-    piece = next(p for p in calls[0].iterdir() if p.name != gen.MANIFEST)
+    piece = next(p for p in calls[0].iterdir() if p.name not in (gen.MANIFEST, gen.WARP_CACHE))
     piece.write_bytes(b"broken")
     assert gen.stage([calls[0]], tmp_path / "stage2", tmp_path / "site2",
                      tmp_path / "wheels2") == 1

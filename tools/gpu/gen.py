@@ -49,6 +49,9 @@ SITE_TARS = ("warp-lang",)
 DROP_WARP_CPU = {"warp-lang": ("warp/bin/warp-clang.so",)}
 #: exit status of ``stage`` while pieces are still to come
 INCOMPLETE = 3
+#: a Warp kernel cache brought back by an earlier run (``$OUT/warp-cache.tgz``), put into a
+#: call folder by hand: no piece of the manifest; ``run.sh gen`` unpacks it into ~/.cache
+WARP_CACHE = "warp-cache.tgz"
 
 
 # --------------------------------------------------------------------- building
@@ -259,7 +262,7 @@ def stage(calls: list[Path], stage_dir: Path, site: Path, wheels_out: Path) -> i
     want = {p["file"]: p for f in manifest["files"] for p in f["pieces"]}
     for folder in calls:
         for path in sorted(folder.iterdir()):
-            if path.name == MANIFEST:
+            if path.name in (MANIFEST, WARP_CACHE):
                 continue
             p = want.get(path.name)
             if p is None or path.stat().st_size != p["bytes"] or sha256(path) != p["sha256"]:

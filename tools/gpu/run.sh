@@ -148,6 +148,15 @@ for n in (\"fsspec\", \"tqdm\", \"pyyaml\", \"scipy\", \"numpy\", \"pillow\",
   fi
   step entrypoints 30 "$PY" -m tools.gpu.kit entrypoints --into "$TMP/meta"
   export PYTHONPATH="$ROOT:$TMP/gen-site:$TMP/meta${ORIG_PYTHONPATH:+:$ORIG_PYTHONPATH}"
+  # a Warp kernel cache an earlier session brought back (warp-cache.tgz put into a call
+  # folder): unpacked into ~/.cache/warp, so that this machine loads those kernels
+  # instead of compiling them (Warp recompiles any whose source or version changed)
+  for c in "${CALLS[@]}"; do
+    if [ "$DRY" != 1 ] && [ -f "$c/warp-cache.tgz" ] && [ ! -f "$HOME/.cache/.pz-warp-cache" ]; then
+      step warp-cache-in 60 bash -c 'mkdir -p "$HOME/.cache" && tar xzf "$1" -C "$HOME/.cache" \
+        --no-same-owner && touch "$HOME/.cache/.pz-warp-cache"' _ "$c/warp-cache.tgz"
+    fi
+  done
   PFDRY=()
   [ "$DRY" = 1 ] && PFDRY=(--dry)
   step preflight 120 "$PY" -m tools.gpu.kit preflight --out "$RES/env.json" "${PFDRY[@]}" \
