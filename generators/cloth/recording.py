@@ -20,7 +20,7 @@ from generators.cloth.sampling import PREFOLD_S, ClothWorld, maybe_prefold, samp
 from generators.cloth.sim import ClothSim, CommandTable, WorldSpec, wp
 
 __all__ = ["COMMAND_CHUNK", "ClothRecording", "PhaseTimes", "Recorded", "command_table",
-           "commanded", "held_runs", "record_worlds", "run_phase"]
+           "held_runs", "record_worlds", "run_phase"]
 
 #: quasi_static: substeps between two rest checks
 _REST_CHECK_STEPS = 12
@@ -206,7 +206,8 @@ def command_table(offsets: list[int], plans: list[ActionPlan | None], t: np.ndar
                   hold: bool) -> CommandTable:
     """The commanded state of the substeps ending at times ``t`` (one run of
     :func:`held_runs`), vectorized over the substeps: row k holds the same float64
-    numbers as :func:`commanded` at ``t[k]``."""
+    numbers as a per-substep loop over the worlds' plans at ``t[k]`` (the oracle of
+    tests/generators/test_cloth_commands.py)."""
     t = np.asarray(t, dtype=np.float64)
     steps = len(t)
     ids, pos, vel = [], [], []
@@ -244,32 +245,6 @@ def command_table(offsets: list[int], plans: list[ActionPlan | None], t: np.ndar
         np.stack(p_q, axis=1) if p_worlds else free.pusher_q,
         np.stack(p_quat) if p_worlds else free.pusher_quat,
         np.stack(p_qd, axis=1) if p_worlds else free.pusher_qd)
-
-
-def commanded(offsets: list[int], plans: list[ActionPlan | None], t: float, hold: bool):
-    """The held particles' commanded state at one time ``t`` (global ids, positions,
-    velocities; None when nothing is held) and the pushers' poses [(world, center,
-    quaternion xyzw, velocity)], one plan method call per world: the definition
-    :func:`command_table` is vectorized from (and checked against)."""
-    ids, pos, vel, pushers = [], [], [], []
-    for w_i, plan in enumerate(plans):
-        if plan is None:
-            continue
-        off = offsets[w_i]
-        if plan.kind == "push":
-            p, quat, v = plan.pusher_pose(t)
-            pushers.append((w_i, p, quat, 0.0 * v if hold else v))
-        elif plan.held_now(t):
-            gp = plan.grasp_points(t)
-            gv = 0.0 * plan.grasp_points(t) if hold else plan.grasp_velocities(t)
-            for g_i, held in enumerate(plan.held):
-                shift = gp[g_i] - plan.start[g_i]
-                ids.append(held + off)
-                pos.append(plan.held_start[g_i] + shift)
-                vel.append(np.tile(gv[g_i], (len(held), 1)))
-    if not ids:
-        return None, pushers
-    return (np.concatenate(ids), np.concatenate(pos), np.concatenate(vel)), pushers
 
 
 def record_quasi_static(config: ClothConfig, sim: ClothSim, plans: list[ActionPlan],

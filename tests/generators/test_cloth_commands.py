@@ -17,7 +17,6 @@ from generators.cloth.recording import (  # noqa: E402
     COMMAND_CHUNK,
     PhaseTimes,
     command_table,
-    commanded,
     held_runs,
     record_worlds,
     run_phase,
@@ -48,6 +47,33 @@ def _plans():
                      sample_plan(cfg, w, w.initial, action, duration=0.2))
     assert plans[0].release_s < 0.3 and len(plans[3].grasp_vertices) == 2
     return offsets, plans
+
+
+def commanded(offsets: list[int], plans: list, t: float, hold: bool):
+    """The held particles' commanded state at one time ``t`` (global ids, positions,
+    velocities; None when nothing is held) and the pushers' poses [(world, center,
+    quaternion xyzw, velocity)], one plan method call per world: the definition
+    ``command_table`` is vectorized from: the per-substep loop over worlds the generator ran
+    before, kept here as the tables' oracle."""
+    ids, pos, vel, pushers = [], [], [], []
+    for w_i, plan in enumerate(plans):
+        if plan is None:
+            continue
+        off = offsets[w_i]
+        if plan.kind == "push":
+            p, quat, v = plan.pusher_pose(t)
+            pushers.append((w_i, p, quat, 0.0 * v if hold else v))
+        elif plan.held_now(t):
+            gp = plan.grasp_points(t)
+            gv = 0.0 * plan.grasp_points(t) if hold else plan.grasp_velocities(t)
+            for g_i, held in enumerate(plan.held):
+                shift = gp[g_i] - plan.start[g_i]
+                ids.append(held + off)
+                pos.append(plan.held_start[g_i] + shift)
+                vel.append(np.tile(gv[g_i], (len(held), 1)))
+    if not ids:
+        return None, pushers
+    return (np.concatenate(ids), np.concatenate(pos), np.concatenate(vel)), pushers
 
 
 def _same(a, b) -> bool:
