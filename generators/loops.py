@@ -114,11 +114,19 @@ def make_indices(generator: Generator, config: Any, sink: EpisodeSink,
     ``device``. A rejected scene is retried with its next attempt's seed, up to
     ``max_attempts``. ``overlap`` (default: on a GPU) simulates the next batch while
     the last is observed and written (:func:`_make_batched`); the CPU keeps the plain
-    schedule, so its batched runs make the episodes they always made."""
+    schedule, so its batched runs make the episodes they always made, and so does a
+    config with ``sim.graph_capture`` (a capture would record the observer's launches
+    on the same stream too; asking for both is a ValueError)."""
     worlds = int(getattr(config, "worlds", 1))
     if worlds > 1 and isinstance(generator, BatchGenerator):
+        graphs = bool(getattr(getattr(config, "sim", None), "graph_capture", False))
         if overlap is None:
-            overlap = device_type(device) != "cpu"
+            overlap = device_type(device) != "cpu" and not graphs
+        elif overlap and graphs:
+            # a graph capture records every launch on the device's stream, the other
+            # thread's (the observer's) too
+            raise ValueError("overlap cannot run with sim.graph_capture: the observer's "
+                             "kernels would be captured into the simulation's graphs")
         _make_batched(generator, config, sink, report, indices=indices, seed=seed,
                       worlds=worlds, max_attempts=max_attempts, progress=progress,
                       device=device, overlap=overlap)

@@ -93,3 +93,13 @@ def test_overlap_skips_what_the_sink_has():
                                     "cloth-s3-000004"))
     assert report.skipped == 4 and report.written == 1
     assert [e.meta["episode_id"] for e in sink.episodes] == ["cloth-s3-000001"]
+
+
+def test_overlap_refuses_graph_capture():
+    import dataclasses
+
+    cfg = _config()
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, graph_capture=True))
+    with pytest.raises(ValueError, match="graph_capture"):
+        make_indices(GENERATOR, cfg, ListSink(), GenerationReport(), indices=[0], seed=3,
+                     max_attempts=1, progress=False, overlap=True)
