@@ -23,7 +23,9 @@ def test_a_bench_row_has_its_figures_and_a_valid_dataset(tmp_path):
         abs(row["episodes_per_hour"] * row["s_per_episode"] - 3600) < 5
     steps = row["step_s_per_episode"]
     assert {"render_s", "track_s", "write_s"} <= set(steps)
-    assert sum(steps.values()) <= row["s_per_episode"] * 1.05  # one thread: within the wall
+    assert steps["frames_s"] <= steps["render_s"]  # (a part of rendering)
+    top = sum(steps[k] for k in ("simulate_s", "render_s", "track_s", "write_s"))
+    assert top <= row["s_per_episode"] * 1.05  # one thread: the steps fit in the wall
     assert row["mempool_before_mib"] is None  # (the CPU has no Warp memory pool)
     assert len(open_dataset(str(tmp_path / "b" / "run"))) == 3
 
