@@ -314,6 +314,7 @@ def from_dict(cls: type[C], data: dict[str, Any], *, where: str = "") -> C:
     """
     if not isinstance(data, dict):
         raise ConfigError(f"{where or cls.__name__}: expected a table/object, got {data!r}")
+    data = _with_preset(cls, data, where)
     hints = _hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names, key=str)
@@ -335,6 +336,25 @@ def from_dict(cls: type[C], data: dict[str, Any], *, where: str = "") -> C:
         except ValueError as exc:
             raise ConfigError(f"{where or cls.__name__}: {exc}") from exc
     return obj
+
+
+def _with_preset(cls: type, data: dict[str, Any], where: str) -> dict[str, Any]:
+    """``data`` over the values of the preset it names, for a config class with
+    ``PRESETS`` (name -> nested dict of values, a ``preset`` field choosing one): the
+    preset's values first, then every key of ``data`` over them (so a key given with a
+    preset still wins), nested sections merged key by key (:func:`deep_merge`).
+
+    Raises:
+        ConfigError: a preset that is not one of ``PRESETS`` (naming the known ones).
+    """
+    presets = getattr(cls, "PRESETS", None)
+    if not presets or "preset" not in data or not isinstance(data["preset"], str):
+        return data  # (no preset named: the defaults; a non-string fails its coercion)
+    name = data["preset"]
+    if name not in presets:
+        raise ConfigError(f"{_join(where, 'preset')}: unknown preset {name!r}; known presets: "
+                          f"{', '.join(presets)}{did_you_mean(name, presets)}")
+    return deep_merge(json.loads(json.dumps(presets[name])), data)
 
 
 #: ``dataclasses.field(metadata=OMIT_DEFAULT)``: :func:`to_dict` leaves the field out

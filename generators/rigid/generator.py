@@ -79,7 +79,8 @@ class RigidGenerator(EpisodeGenerator):
         objects = body_meshes(config, world, sim, rng)
         start = np.mean([b.position for b in world.bodies], axis=0)
         end = sim.poses[-1, :, :3, 3].mean(axis=0)
-        center = np.array([*(0.5 * (start[:2] + end[:2])), 0.1])
+        center = (np.zeros(3) if config.look_at_origin
+                  else np.array([*(0.5 * (start[:2] + end[:2])), 0.1]))
         scene = SceneTrajectory(config.fps, objects, center=center,
                                 physics=physics_facts(world, sim),
                                 simulator={"name": "mujoco", "version": mujoco.__version__,

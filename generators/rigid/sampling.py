@@ -62,13 +62,17 @@ def _sample_body(config: RigidConfig, user: list, placed: list[Body],
             break
     vel, omega = np.zeros(3), np.zeros(3)
     if rng.random() < config.throw_probability:
-        to_center = -pos[:2] / max(np.linalg.norm(pos[:2]), 1e-6)
-        ang = rng.uniform(-0.6, 0.6)
-        c, s = np.cos(ang), np.sin(ang)
-        d = np.array([c * to_center[0] - s * to_center[1],
-                      s * to_center[0] + c * to_center[1]])
-        vel = np.array([*(d * uniform(rng, config.throw_speed_mps)),
-                        uniform(rng, config.throw_up_mps)])
+        if config.throw_box_mps > 0:  # Kubric MOVi's toss (movi_def_worker.py:264)
+            a = config.throw_box_mps
+            horizontal = rng.uniform(-a, a, 2) - pos[:2]
+        else:  # aimed at the center, within 0.6 rad
+            to_center = -pos[:2] / max(np.linalg.norm(pos[:2]), 1e-6)
+            ang = rng.uniform(-0.6, 0.6)
+            c, s = np.cos(ang), np.sin(ang)
+            d = np.array([c * to_center[0] - s * to_center[1],
+                          s * to_center[0] + c * to_center[1]])
+            horizontal = d * uniform(rng, config.throw_speed_mps)
+        vel = np.array([*horizontal, uniform(rng, config.throw_up_mps)])
         axis = rng.standard_normal(3)
         omega = axis / np.linalg.norm(axis) * uniform(rng, config.spin_radps)
     q = mujoco_matrix_to_quat(R)
