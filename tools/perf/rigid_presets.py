@@ -12,7 +12,8 @@ For each preset, episodes of the rigid generator from seeds ``seed, seed + 1, ..
 scores it (the scene's benchmark points, :func:`benchmarks.splits.benchmark_points`, the
 prediction of :func:`baselines.analytic.static`, the MDE at the final frame as
 :func:`benchmarks.harness.score_scene` takes it), and that MDE averaged over frames 1..T-1.
-Figures are means over episodes (scene-mean, as the benchmark's tables) with a bootstrap 95 % interval over episodes (10,000 resamples).
+Figures are means over episodes (scene-mean, as the benchmark's tables) with a bootstrap
+95 % interval over episodes (10,000 resamples).
 The section goes into docs/performance.md (``rigid_presets``).
 """
 
