@@ -68,10 +68,11 @@ def run(args: argparse.Namespace) -> int:
     from generators.episodes import with_auto_worlds
     from generators.registry import get_generator
     from generators.runner import check_run_size, generate_dataset
-    from pz_dataset.config import load_config, load_config_data, to_dict
+    from pz_dataset.config import from_dict, load_config_data, to_dict
 
     g = get_generator(args.generator)
-    config = load_config(g.config_cls, file=args.config, overrides=args.set)  # ConfigError
+    data = load_config_data(file=args.config, overrides=args.set)  # ConfigError
+    config = from_dict(g.config_cls, data)
     if getattr(args, "subtype", None):
         default = _subtypes(g.config_cls)
         if not default:
@@ -90,8 +91,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError("--" + str(exc).replace("_", "-", 1)) from exc
     opts = check_run_options(args)
-    given = "worlds" in load_config_data(file=args.config, overrides=args.set)
-    config = with_auto_worlds(g, config, opts.device, given=given)
+    config = with_auto_worlds(g, config, opts.device, given="worlds" in data)
     # a resume with another config: ConfigMismatchError (a UsageError), before a run
     report = generate_dataset(g, config, args.out, num_episodes=args.num_episodes,
                               seed=args.seed, episodes_per_shard=args.episodes_per_shard,
