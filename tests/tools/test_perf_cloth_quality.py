@@ -119,3 +119,19 @@ def test_the_quality_section_shows_both_devices_and_the_parity(tmp_path, monkeyp
     assert "| cuda (H200) | 1 | 4 / 4 (100%" in text
     assert "| acceptance (95 % interval) | 50% (15%-85%) | 100% (51%-100%) | +50% |" in text
     assert math.isclose(cq.wilson(2, 4)[0], 0.15, abs_tol=0.005)
+
+
+def test_compare_uses_only_the_seeds_both_runs_have():
+    # 8 CPU seeds all accepted; 16 GPU seeds, the first 8 accepted, the 8 extra rejected:
+    # on the shared seeds the two agree exactly
+    a = _raw("cpu", [_episode(i, True) for i in range(8)])
+    b = _raw("gpu", [_episode(i, True) for i in range(8)]
+             + [_episode(i, False, "strain") for i in range(8, 16)])
+    ca, cb = cq.common_seeds(a, b)
+    assert ca["seeds"] == cb["seeds"] == list(range(8)) and len(cb["episodes"]) == 8
+    rows = {r["figure"]: r for r in cq.compare(a, b)}
+    assert rows["acceptance"]["a"] == rows["acceptance"]["b"] == 1.0
+    body = cq.section_body([a, b], (a, b))
+    assert "on the 8 seeds both rows ran (from 0)" in body
+    with pytest.raises(ValueError, match="share no seed"):
+        cq.compare(a, _raw("gpu", [_episode(100, True)]))

@@ -91,11 +91,28 @@ def within(key: str, a: float, b: float) -> bool:
     return abs(a - b) <= max(rel * max(abs(a), abs(b)), absolute)
 
 
+def common_seeds(a: dict, b: dict) -> tuple[dict, dict]:
+    """Both runs restricted to the seeds they share, in ``a``'s order (a run of 64 GPU
+    seeds against 32 CPU seeds compares the 32); ValueError when they share none."""
+    shared = set(a["seeds"]) & set(b["seeds"])
+    if not shared:
+        raise ValueError(f"the runs share no seed ({a['device_label']}: {len(a['seeds'])} "
+                         f"from {a['seeds'][0]}, {b['device_label']}: {len(b['seeds'])} "
+                         f"from {b['seeds'][0]})")
+
+    def keep(raw: dict) -> dict:
+        return {**raw, "seeds": [s for s in raw["seeds"] if s in shared],
+                "episodes": [e for e in raw["episodes"] if e["seed"] in shared]}
+
+    return keep(a), keep(b)
+
+
 def compare(a: dict, b: dict) -> list[dict]:
-    """Parity rows of two runs' raw figures: acceptance (the Wilson intervals overlap) and
-    every figure's median (within :data:`TOLERANCES`). Each row: ``figure``, ``a``, ``b``,
-    ``difference`` (b - a, None where not a number) and ``ok`` (None where a run has no
-    accepted episode)."""
+    """Parity rows of two runs' raw figures on the seeds they share (:func:`common_seeds`):
+    acceptance (the Wilson intervals overlap) and every figure's median (within
+    :data:`TOLERANCES`). Each row: ``figure``, ``a``, ``b``, ``difference`` (b - a, None
+    where not a number) and ``ok`` (None where a run has no accepted episode)."""
+    a, b = common_seeds(a, b)
     sa, sb = summarize(a), summarize(b)
     (la, ha), (lb, hb) = sa["wilson"], sb["wilson"]
     ra, rb = sa["accepted"] / max(sa["n"], 1), sb["accepted"] / max(sb["n"], 1)
@@ -251,9 +268,11 @@ def section_body(raws: list[dict], parity: tuple[dict, dict] | None) -> str:
             + "\n\n" + device_table(raws))
     if parity is not None:
         a, b = parity
+        ca, _ = common_seeds(a, b)
         same = a["seeds"] == b["seeds"]
         body += ("\n\nParity (`--compare`), "
-                 + ("the same seeds" if same else "**different seeds**")
+                 + ("the same seeds" if same else
+                    f"on the {len(ca['seeds'])} seeds both rows ran (from {ca['seeds'][0]})")
                  + ": acceptance agrees when the two 95 % Wilson intervals overlap; a "
                  "figure's medians agree within the larger of the relative and the absolute "
                  "tolerance.\n\n" + parity_table(a, b))
