@@ -13,7 +13,7 @@ DEMO ?= demo
 # the episode `make demo` draws, exports to MCAP and to USD (a cloth episode: actuators too)
 DEMO_EPISODE ?= cloth-s655263838-000000
 
-.PHONY: install demo test lint docs perf perf-gpu gpu-kit leaderboard clean
+.PHONY: install demo test lint docs data-page perf perf-gpu gpu-kit leaderboard clean
 
 install: $(VENV)/.installed
 
@@ -71,6 +71,19 @@ docs: install
 	$(BIN)/python -m tools.docs.format --write docs/format.md
 	$(BIN)/python -m tools.docs.reference_model --write docs/reference_model.md
 	$(BIN)/python -m tools.docs.generators docs/generators.md --write
+
+# docs/data.md: the data's distributions per category and subtype, and the static entry
+# beside the paper's near-zero-motion row (tools/docs/data_page.py). Generates its episodes at
+# the default configs from seeds no config was tuned on (resumable: written episodes are
+# skipped), then writes the page and its plots (docs/img/data/). About an hour on 2 cores.
+DATA_PAGE ?= .cache/data-page
+DATA_PAGE_EPISODES ?= 24
+data-page: install
+	for g in cloth articulated rigid; do \
+		$(BIN)/pz generate $$g --out $(DATA_PAGE)/$$g --num-episodes $(DATA_PAGE_EPISODES) \
+			--seed 40000 --no-progress || exit 1; done
+	$(BIN)/python -m tools.docs.data_page $(DATA_PAGE)/cloth $(DATA_PAGE)/articulated \
+		$(DATA_PAGE)/rigid --json $(DATA_PAGE)/figures.json
 
 # Measure and rewrite docs/performance.md (minutes; not part of the tests).
 perf: install
