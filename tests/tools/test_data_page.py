@@ -65,10 +65,14 @@ def test_static_rows_compare_with_the_paper_and_the_band():
     assert "deformable" not in rows
     a = rows["articulated"]
     assert a[1] == "3" and a[2] == "11.2 [11.2, 11.2] (11.15)"
-    assert a[-2:] == ["1.00", "yes"]
+    assert a[-3:-1] == ["1.00", "yes"]
     r = rows["rigid"]
     assert r[3] == "100.0 [100.0, 100.0] (759.93)"  # 1 m^2 = 100 x 1e-2 m^2
-    assert r[-2:] == [f"{50 / 155.72:.2f}", "no"]
+    assert r[-3:-1] == [f"{50 / 155.72:.2f}", "no"]
+    # MSE / MDE^2: 1 m^2 / (0.5 m)^2 = 4; the paper's rigid row 7.5993 / 1.5572^2
+    assert r[-1] == f"4.00 ({7.5993 / 1.5572 ** 2:.2f})"
+    # half the points moving 2 m, half still: MSE 2, MDE 1 -> 2 = 1 / f
+    assert dp.spread([{"mse": 2.0, "mde": 1.0}]) == pytest.approx(2.0)
     lo, hi = dp.bootstrap_ci([1.0, 2.0, 3.0, 10.0])
     assert lo < 4.0 < hi and dp.bootstrap_ci([1.0, 2.0, 3.0, 10.0]) == (lo, hi)
 

@@ -185,14 +185,28 @@ def static_rows(scenes: list[dict]) -> list[list[str]]:
             lo, hi = bootstrap_ci(v)
             cells.append(f"{v.mean():.1f} [{lo:.1f}, {hi:.1f}] ({PAPER_NEAR_STATIC[cat][m]:g})")
         ratio = np.mean([s["mde"] for s in sc]) * 100 / PAPER_NEAR_STATIC[cat]["mde"]
-        cells += [f"{ratio:.2f}", "yes" if abs(ratio - 1) <= BAND else "no"]
+        cells += [f"{ratio:.2f}", "yes" if abs(ratio - 1) <= BAND else "no",
+                  f"{spread(sc):.2f} ({paper_spread(cat):.2f})"]
         rows.append(cells)
     return rows
 
 
 STATIC_HEAD = ["category", "scenes", "MDE [cm] (paper)", "MSE [1e-2 m^2] (paper)",
                "CD [cm] (paper)", "EMD [cm] (paper)", "MDE / paper's",
-               f"within ±{BAND:.0%}"]
+               f"within ±{BAND:.0%}", "MSE / MDE² (paper)"]
+
+
+def spread(scenes: list[dict]) -> float:
+    """MSE / MDE² of the category's means (both over scenes): 1 when every point of every
+    scene moves the same distance, larger when a share of the points stays still (a
+    share f of points moving d and the rest still gives 1 / f)."""
+    return float(np.mean([s["mse"] for s in scenes]) / np.mean([s["mde"] for s in scenes]) ** 2)
+
+
+def paper_spread(category: str) -> float:
+    """:func:`spread` of the paper's near-zero-motion row (its MSE is in 1e-2 m^2)."""
+    row = PAPER_NEAR_STATIC[category]
+    return (row["mse"] / 100) / (row["mde"] / 100) ** 2
 
 
 # -- plots -------------------------------------------------------------------------------
@@ -287,7 +301,11 @@ def page(data: dict[str, Any], plots: list[Path], out: Path) -> str:
         "over scenes with a bootstrap 95 % interval (10,000 resamples, seed 0), scored as "
         "`pz bench run DATA --model static` scores it (final frame, the scenes' benchmark "
         "points); the paper's value in parentheses. Target (issue 31): our MDE within "
-        f"±{BAND:.0%} of the paper's.",
+        f"±{BAND:.0%} of the paper's. *MSE / MDE²* compares the shape of the motion "
+        "rather than its size: a static prediction's MSE is the mean squared displacement "
+        "and its MDE the mean displacement, so the ratio is 1 when every point moves "
+        "alike and about 1 / f when a share f of the points moves and the rest stays "
+        "still; the paper's values follow from its table.",
         "",
         table(STATIC_HEAD, static_rows(data["static_scenes"])),
         "",
