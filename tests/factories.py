@@ -2,8 +2,8 @@
 
 Every test that needs a dataset makes it here (``make_dataset``, ``small_config``, the
 session fixtures of ``tests/conftest.py`` call them) with the test-scene generator: real
-rendering, tiny images. ``write_partnet_fixture`` and ``write_partnet_nonconvex_fixture``
-write PartNet-Mobility objects in the dataset's folder layout.
+rendering, tiny images. ``write_partnet_fixture``, ``write_partnet_nonconvex_fixture`` and
+``write_partnet_objects`` write PartNet-Mobility objects in the dataset's folder layout.
 """
 
 from __future__ import annotations
@@ -187,4 +187,146 @@ def write_partnet_nonconvex_fixture(root: Path) -> Path:
         mesh.export(obj / "textured_objs" / f"original-{k}.obj")
     (obj / "mobility.urdf").write_text(NONCONVEX_URDF)
     (obj / "meta.json").write_text(json.dumps({"model_cat": "StorageFurniture"}))
+    return root
+
+
+# --- z-up objects in the PartNet layout, one per case ``pz partnet check`` tells apart ------
+
+#: the colours of the textured object's files: the body's map_Kd image (a 4 x 4 of this
+#: colour), the door's plain Kd
+TEXTURE_RGB = (230, 20, 20)
+DOOR_KD = (0.1, 0.6, 0.2)
+
+
+def _obj_text(mesh, *, uv: bool = False, mtl: str | None = None) -> str:
+    """OBJ text of a trimesh mesh, with per-vertex uv (its x, z spread over [0, 1]) and
+    a material library when asked."""
+    import numpy as np
+
+    v = np.asarray(mesh.vertices)
+    lines = [f"mtllib {mtl}", "usemtl m0"] if mtl else []
+    lines += [f"v {a:.6f} {b:.6f} {c:.6f}" for a, b, c in v]
+    if uv:
+        span = np.ptp(v, axis=0) + 1e-9
+        t = (v - v.min(axis=0)) / span
+        lines += [f"vt {a:.6f} {c:.6f}" for a, _, c in t]
+        lines += [f"f {i + 1}/{i + 1} {j + 1}/{j + 1} {k + 1}/{k + 1}" for i, j, k in mesh.faces]
+    else:
+        lines += [f"f {i + 1} {j + 1} {k + 1}" for i, j, k in mesh.faces]
+    return "\n".join(lines) + "\n"
+
+
+def _box(extents, low):
+    """A box of ``extents`` whose lowest corner is ``low``."""
+    import numpy as np
+    import trimesh
+
+    e = np.asarray(extents, dtype=float)
+    return trimesh.creation.box(extents=e).apply_translation(np.asarray(low) + e / 2)
+
+
+def _urdf(links: dict[str, list[str]], joints: list[str]) -> str:
+    body = "".join(
+        f'<link name="{name}">' + "".join(
+            f'<visual><origin xyz="0 0 0"/><geometry><mesh filename="textured_objs/{f}"/>'
+            "</geometry></visual>" for f in files) + "</link>" for name, files in links.items())
+    return f'<?xml version="1.0"?><robot name="fixture">{body}{"".join(joints)}</robot>'
+
+
+def _joint(name: str, kind: str, child: str, xyz="0 0 0", axis="0 0 1", limit=None,
+           parent: str = "body") -> str:
+    lim = f'<limit lower="{limit[0]}" upper="{limit[1]}"/>' if limit else ""
+    return (f'<joint name="{name}" type="{kind}"><origin xyz="{xyz}" rpy="0 0 0"/>'
+            f'<axis xyz="{axis}"/><parent link="{parent}"/><child link="{child}"/>{lim}</joint>')
+
+
+#: every object ``write_partnet_objects`` can write, and what ``pz partnet check`` says
+#: about it: None for usable, else the reason
+PARTNET_OBJECTS = {"100": None, "101": None, "102": None, "200": "no_urdf", "201": "bad_urdf",
+                   "202": "missing_mesh", "203": "no_movable_joint", "204": "degenerate_size",
+                   "205": "unsafe_urdf", "206": "no_movable_joint"}
+
+
+def write_partnet_objects(root: Path, names=tuple(PARTNET_OBJECTS)) -> Path:
+    """Objects in the PartNet layout (z up, base 1 unit tall) under ``root``. Returns ``root``.
+
+    - 100: a cabinet whose body has its own texture (an mtl's map_Kd image in
+      ``images/``, uv in the OBJ), a door (revolute, hinged at its edge, plain mtl
+      colour) and a drawer (prismatic, inside the body when closed; no material);
+    - 101: the same body with a door hinged through its middle: opening it swings
+      half of it into the body (every motion collides);
+    - 102: a front panel that slides 1.5 % of the height (seen to move too little);
+    - 200: no mobility.urdf; 201: an unparsable URDF; 202: a mesh file missing;
+      203: only a continuous joint and a revolute one without range; 204: a flat
+      base (no height); 205: a URDF with an entity declaration; 206: a revolute
+      joint of 1 degree only.
+    """
+    import numpy as np
+    from PIL import Image
+
+    body = _box([0.6, 0.8, 1.0], [-0.3, -0.4, 0.0])
+    for name in names:
+        obj = root / name
+        (obj / "textured_objs").mkdir(parents=True)
+        files: dict[str, str] = {"body.obj": _obj_text(body)}
+        links = {"body": ["body.obj"]}
+        joints: list[str] = []
+        if name in ("100", "101"):
+            if name == "100":
+                (obj / "images").mkdir()
+                Image.fromarray(np.full((4, 4, 3), TEXTURE_RGB, dtype=np.uint8)).save(
+                    obj / "images" / "texture_0.png")
+                files["body.obj"] = _obj_text(body, uv=True, mtl="body.mtl")
+                files["body.mtl"] = "newmtl m0\nKd 1 1 1\nmap_Kd ../images/texture_0.png\n"
+                door = _box([0.02, 0.4, 0.9], [0.0, -0.4, 0.05])
+                files["door.obj"] = _obj_text(door, mtl="door.mtl")
+                files["door.mtl"] = "newmtl m0\nKd {} {} {}\n".format(*DOOR_KD)
+                files["drawer.obj"] = _obj_text(_box([0.3, 0.3, 0.2], [-0.3, -0.15, 0.0]))
+                links |= {"door": ["door.obj"], "drawer": ["drawer.obj"]}
+                joints += [_joint("joint_0", "revolute", "door", "0.3 0.4 0", "0 0 1", (0, 1.5)),
+                           _joint("joint_1", "prismatic", "drawer", "0.3 -0.2 0.3", "1 0 0",
+                                  (0, 0.25))]
+            else:
+                files["door.obj"] = _obj_text(_box([0.02, 0.4, 0.8], [-0.01, -0.2, 0.1]))
+                links["door"] = ["door.obj"]
+                joints.append(_joint("joint_0", "revolute", "door", "0.31 0 0", "0 0 1",
+                                     (0, 1.5)))
+        elif name == "102":
+            files["panel.obj"] = _obj_text(_box([0.02, 0.7, 0.9], [0.0, -0.35, 0.05]))
+            links["panel"] = ["panel.obj"]
+            joints.append(_joint("joint_0", "prismatic", "panel", "0.3 0 0", "1 0 0",
+                                 (0, 0.015)))
+        elif name in ("202", "203", "205", "206"):
+            files["knob.obj"] = _obj_text(_box([0.05, 0.05, 0.05], [0.0, -0.025, -0.025]))
+            links["knob"] = ["knob.obj"]
+            kind, limit = {"202": ("revolute", (0, 1)), "203": ("continuous", None),
+                           "205": ("revolute", (0, 1)),
+                           "206": ("revolute", (0, float(np.deg2rad(1.0))))}[name]
+            joints.append(_joint("joint_0", kind, "knob", "0.3 0 0.5", "1 0 0", limit))
+            if name == "203":
+                files["lid.obj"] = _obj_text(_box([0.6, 0.8, 0.02], [-0.3, -0.4, 0.0]))
+                links["lid"] = ["lid.obj"]
+                joints.append(_joint("joint_1", "revolute", "lid", "0 0 1", "0 1 0", (0.5, 0.5)))
+            if name == "202":
+                del files["knob.obj"]
+        elif name == "204":
+            import trimesh
+
+            flat = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]],
+                                   [[0, 1, 2], [1, 3, 2]], process=False)
+            files["body.obj"] = _obj_text(flat)
+            files["lid.obj"] = _obj_text(flat)
+            links["lid"] = ["lid.obj"]
+            joints.append(_joint("joint_0", "revolute", "lid", "0 0 0", "0 1 0", (0, 1)))
+        for fname, text in files.items():
+            (obj / "textured_objs" / fname).write_text(text)
+        urdf = _urdf(links, joints)
+        if name == "201":
+            urdf = urdf[:-20]
+        if name == "205":
+            urdf = urdf.replace('<?xml version="1.0"?>', '<?xml version="1.0"?><!DOCTYPE r '
+                                '[<!ENTITY a "aaaa">]>')
+        if name != "200":
+            (obj / "mobility.urdf").write_text(urdf)
+        (obj / "meta.json").write_text(json.dumps({"model_cat": "StorageFurniture"}))
     return root

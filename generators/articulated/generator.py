@@ -32,21 +32,31 @@ __all__ = ["GENERATOR", "ArticulatedGenerator", "fit_camera", "gripper_track", "
 def part_meshes(config: ArticulatedConfig, obj: ArticulatedObject, kin: Kinematics,
                 rng: np.random.Generator) -> list[MeshObject]:
     """One textured mesh per part (instance 1, part k) on its recorded poses, then the
-    floor."""
+    floor. A part whose mesh pieces bring looks of their own (PartNet-Mobility
+    materials) is one mesh per piece, each with its own texture; its pieces without
+    one take the part's procedural texture (drawn for every part alike)."""
     part_specs = {p.name: p for p in obj.spec.parts}
     objects = []
     for k in range(len(kin.bodies)):
         name = kin.body_name(k)
         pieces = obj.spec.base if name == "base" else part_specs[name].pieces
         mesh = obj.spec.base_mesh if name == "base" else part_specs[name].mesh
+        looks = obj.spec.base_looks if name == "base" else part_specs[name].looks
         if mesh is None:
             mesh = part_mesh(pieces)
         if mesh is None:
             raise ValueError(f"{obj.family}: part {name} has nothing to draw")
         v, f, uv = mesh[0] * obj.scale, mesh[1], mesh[2]
-        objects.append(MeshObject(name, f, v, kin.poses[:, k], instance=1, part=k,
-                                  appearance=Appearance(texture=procedural_texture(rng),
-                                                        uv=uv)))
+        texture = procedural_texture(rng)
+        if not looks:
+            objects.append(MeshObject(name, f, v, kin.poses[:, k], instance=1, part=k,
+                                      appearance=Appearance(texture=texture, uv=uv)))
+            continue
+        for i, (v0, v1, f0, f1, look) in enumerate(looks):
+            app = (Appearance(texture=texture, uv=uv[f0:f1]) if look is None
+                   else Appearance(texture=look.texture, uv=look.uv))
+            objects.append(MeshObject(f"{name}#{i}", f[f0:f1] - v0, v[v0:v1], kin.poses[:, k],
+                                      instance=1, part=k, appearance=app))
     objects.append(floor_object(6.0, config.num_frames, rng, tiles=(4.0, 16.0)))
     return objects
 
@@ -111,6 +121,9 @@ class ArticulatedGenerator(EpisodeGenerator):
             "joint_anchor_world": kin.anchor_world.tolist(),
             "camera_distance_m": list(camera.distance_m),
         }
+        if obj.spec.looks is not None:  # a PartNet-Mobility object: its mesh files' looks
+            physics["mesh_looks"] = dict(obj.spec.looks)
+            physics["procedural_texture"] = obj.spec.looks["none"] > 0
         scene = SceneTrajectory(config.fps, objects, actuators=actuators,
                                 center=vertices.mean(axis=0), physics=physics,
                                 simulator={"name": "mujoco (kinematics)",

@@ -2,7 +2,14 @@
 
 Frames are kinematic: each frame's joint values place the parts exactly (a
 position-controlled joint would only add settling error), and collision detection
-on the posed model rejects poses whose parts overlap (``gates.check_parts_apart``).
+on the posed model rejects poses whose parts overlap (``gates.check_parts_apart``;
+for PartNet-Mobility meshes, which carry no collision geometry, the mesh check of
+``overlap.py``).
+
+"Static equilibrium" for a kinematically moved object: every stored frame is a
+configuration at rest (no velocities, no dynamics between frames); the object
+holds it as if each joint were locked there, so nothing but the commanded joint
+changes from frame to frame.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import numpy as np
 from generators.articulated.config import ArticulatedConfig
 from generators.articulated.gates import check_parts_apart
 from generators.articulated.mjcf import build_mjcf
+from generators.articulated.overlap import PartOverlap, surface_points
 from generators.articulated.sampling import (
     ArticulatedObject,
     JointPlan,
@@ -23,7 +31,8 @@ from generators.articulated.sampling import (
 )
 from pz_dataset.errors import Rejected
 
-__all__ = ["POSE_ATTEMPTS", "Kinematics", "record_kinematics", "record_poses"]
+__all__ = ["POSE_ATTEMPTS", "Kinematics", "movable_joints", "part_overlap", "record_kinematics",
+           "record_poses"]
 
 #: draws of the fixed joints and the moving joint's start and target before a scene
 #: whose parts collide is rejected (``parts_collide``)
@@ -77,23 +86,79 @@ def record_poses(model, data, plan: JointPlan, mover: int, bodies: tuple[int, ..
     return poses
 
 
+def movable_joints(model, obj: ArticulatedObject) -> list[int]:
+    """The joints that may move, in MuJoCo's order: every joint of a procedural
+    object; of a PartNet-Mobility one, its revolute and prismatic joints with a
+    usable range (``PartSpec.movable``)."""
+    import mujoco
+
+    return sorted(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"j_{p.name}")
+                  for p in obj.spec.parts if p.movable)
+
+
+def _body_poses(model, data, bodies: tuple[int, ...]) -> np.ndarray:
+    out = np.tile(np.eye(4), (len(bodies), 1, 1))
+    for k, b in enumerate(bodies):
+        out[k, :3, :3] = data.xmat[b].reshape(3, 3)
+        out[k, :3, 3] = data.xpos[b]
+    return out
+
+
+def part_overlap(model, data, obj: ArticulatedObject, mover: int, bodies: tuple[int, ...],
+                 num_points: int) -> tuple[PartOverlap, np.ndarray] | None:
+    """The mesh check of a PartNet-Mobility object's moving joint ``mover`` and the
+    bodies' rest poses (bodies, 4, 4), every joint at the value of its range nearest
+    to 0; None for a procedural object (its convex pieces collide in MuJoCo)."""
+    import mujoco
+
+    if obj.spec.base_mesh is None:
+        return None
+    parts = {p.name: p for p in obj.spec.parts}
+    names = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in bodies)
+    moving = int(model.jnt_bodyid[mover])
+    def moves_with(b: int) -> bool:
+        while b > 0:
+            if b == moving:
+                return True
+            b = int(model.body_parentid[b])
+        return False
+
+    meshes = []
+    for b, name in zip(bodies, names, strict=True):
+        mesh = obj.spec.base_mesh if name == "base" else parts[name].mesh
+        meshes.append(None if moves_with(b) else (mesh[0] * obj.scale, mesh[1]))
+    mv = parts[names[bodies.index(moving)]].mesh
+    points = surface_points(mv[0] * obj.scale, mv[1], num_points)
+    data.qpos[:] = np.clip(0.0, model.jnt_range[:, 0], model.jnt_range[:, 1])
+    mujoco.mj_fwdPosition(model, data)
+    rest = _body_poses(model, data, bodies)
+    return PartOverlap(bodies.index(moving), names, points, tuple(meshes)), rest
+
+
 def record_kinematics(config: ArticulatedConfig, obj: ArticulatedObject,
                       rng: np.random.Generator) -> Kinematics:
-    """The MJCF model; the moving joint from start to target along a smoothstep, the
-    others at fixed values; the parts' poses by MuJoCo's forward kinematics. Values
-    are drawn again (up to ``POSE_ATTEMPTS`` times) while parts collide."""
+    """The MJCF model; one movable joint (:func:`movable_joints`) from start to target
+    along a smoothstep, the others at fixed values; the parts' poses by MuJoCo's
+    forward kinematics. Values are drawn again (up to ``POSE_ATTEMPTS`` times) while
+    parts collide (MuJoCo's contacts, or for PartNet-Mobility meshes
+    :class:`~generators.articulated.overlap.PartOverlap`)."""
     import mujoco
 
     model = mujoco.MjModel.from_xml_string(build_mjcf(obj.spec, obj.scale, obj.yaw))
     data = mujoco.MjData(model)
-    mover = sample_mover(model.njnt, rng)
+    mover = sample_mover(movable_joints(model, obj), rng)
     lo, hi = model.jnt_range[mover]
     bodies = tuple(range(1, model.nbody))
+    partnet = config.partnet_settings()
+    overlap = part_overlap(model, data, obj, mover, bodies,
+                           partnet.overlap_points if partnet else 0)
     for attempt in range(POSE_ATTEMPTS):
         plan = sample_joint_plan(model.jnt_range, mover, config.num_frames,
                                  config.min_motion_fraction, rng)
         try:
             poses = record_poses(model, data, plan, mover, bodies, config.max_penetration_m)
+            if overlap is not None:
+                overlap[0].check(poses, overlap[1], partnet.max_overlap_per_mille)
             break
         except Rejected:
             if attempt == POSE_ATTEMPTS - 1:

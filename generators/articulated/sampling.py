@@ -14,9 +14,10 @@ import numpy as np
 
 from generators.articulated.config import ArticulatedConfig
 from generators.articulated.families import FAMILIES
-from generators.articulated.partnet import find_objects, load_partnet
+from generators.articulated.partnet import PartnetError, find_objects, load_partnet
 from generators.articulated.spec import ArticulatedSpec
 from generators.mathutil import smoothstep
+from pz_dataset.errors import Rejected
 
 __all__ = ["ArticulatedObject", "JointPlan", "sample_joint_plan", "sample_mover",
            "sample_object"]
@@ -49,22 +50,34 @@ class JointPlan:
 
 
 def sample_object(config: ArticulatedConfig, rng: np.random.Generator) -> ArticulatedObject:
-    """A procedural family's object, or a PartNet-Mobility one, its scale and yaw."""
+    """A procedural family's object, or a PartNet-Mobility one (``source`` partnet,
+    with ``partnet.probability``), its scale and yaw.
+
+    Raises:
+        Rejected: ``partnet_unusable``, the drawn PartNet-Mobility object cannot be
+            used (``pz partnet check`` lists which and why).
+    """
     family = str(rng.choice(list(config.families)))
-    if config.partnet_root and rng.random() < config.partnet_probability:
-        found = find_objects(config.partnet_root)
-        spec = load_partnet(found[int(rng.integers(len(found)))], up=config.partnet_up)
+    partnet = config.partnet_settings()
+    if partnet is not None and rng.random() < partnet.probability:
+        found = find_objects(partnet.root)
+        folder = found[int(rng.integers(len(found)))]
+        try:
+            spec = load_partnet(folder, up=partnet.up)
+        except PartnetError as exc:
+            raise Rejected("partnet_unusable", f"{exc.code}: {exc}") from exc
         family = spec.family
-        scale = float(rng.uniform(*config.partnet_height_m))
+        scale = float(rng.uniform(*partnet.height_m))
     else:
         spec = FAMILIES[family](rng)
         scale = float(rng.uniform(*config.scale))
     return ArticulatedObject(spec, family, scale, float(rng.uniform(0, 2 * np.pi)))
 
 
-def sample_mover(num_joints: int, rng: np.random.Generator) -> int:
-    """The index of the one joint that moves."""
-    return int(rng.integers(num_joints))
+def sample_mover(movable: list[int], rng: np.random.Generator) -> int:
+    """The one joint that moves, drawn uniformly from ``movable`` (the indices of the
+    revolute and prismatic joints with a usable range)."""
+    return movable[int(rng.integers(len(movable)))]
 
 
 def _fixed_value(joint_range: np.ndarray, rng: np.random.Generator) -> float:

@@ -16,7 +16,22 @@ import numpy as np
 from generators.articulated import pieces as pc
 from generators.articulated.pieces import Piece
 
-__all__ = ["ArticulatedSpec", "PartSpec", "carcass", "door", "drawer", "flap", "handle", "lid"]
+__all__ = ["ArticulatedSpec", "PartSpec", "PieceLook", "carcass", "door", "drawer", "flap",
+           "handle", "lid"]
+
+
+@dataclass(frozen=True)
+class PieceLook:
+    """A mesh piece's own appearance (a PartNet-Mobility OBJ's material)."""
+
+    #: sRGB albedo in [0, 1], (h, w, 3); a plain colour is a 2 x 2 image of it
+    texture: np.ndarray
+    #: texture coordinates of each face corner of the piece, (F, 3, 2)
+    uv: np.ndarray
+
+
+#: a piece of a part's mesh: its vertex range, its face range and its own look (or None)
+PieceRange = tuple[int, int, int, int, "PieceLook | None"]
 
 
 @dataclass
@@ -37,6 +52,11 @@ class PartSpec:
     #: the part overlaps its parent at the joint by design (a pin through a lug, a
     #: lamp's elbow): their contacts are not checked
     touches_parent: bool = False
+    #: the mesh's pieces with looks of their own (empty: the part takes a procedural one)
+    looks: tuple[PieceRange, ...] = ()
+    #: the joint may be the one that moves (a revolute or prismatic joint with a usable
+    #: range); else it only stands at a fixed value (a PartNet-Mobility continuous joint)
+    movable: bool = True
 
 
 @dataclass
@@ -46,6 +66,11 @@ class ArticulatedSpec:
     parts: list[PartSpec] = field(default_factory=list)
     #: a triangle mesh (vertices, faces, uv) for the base instead of the pieces'
     base_mesh: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    #: the base mesh's pieces with looks of their own, as ``PartSpec.looks``
+    base_looks: tuple[PieceRange, ...] = ()
+    #: mesh files by the look they brought (``image``, ``colour``, ``none``); None for a
+    #: procedural object
+    looks: dict[str, int] | None = None
 
 
 def carcass(w: float, d: float, h: float, t: float, z0: float = 0.0, *, top: bool = True,

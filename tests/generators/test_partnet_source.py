@@ -1,0 +1,191 @@
+"""PartNet-Mobility as the articulated generator's source (``source=partnet``): the
+config, the joint choice, the meshes' own textures, the collision check between
+parts and the motion gate, on objects in the PartNet layout
+(tests/factories.py ``write_partnet_objects``)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from generators.articulated import GENERATOR, ArticulatedConfig
+from generators.articulated.kinematics import movable_joints, record_kinematics
+from generators.articulated.overlap import surface_points, winding_numbers
+from generators.articulated.sampling import sample_object
+from pz_dataset.config import ConfigError, from_dict, to_dict
+from pz_dataset.errors import Rejected
+from tests.factories import DOOR_KD, TEXTURE_RGB, write_partnet_objects
+
+SMALL = {"num_frames": 5, "min_moving_points": 10, "min_moving_flow_px": 1.0,
+         "observer": {"camera": {"height": 48, "width": 48}, "gates": {"min_points": 30}}}
+
+
+@pytest.fixture(scope="module")
+def roots(tmp_path_factory):
+    """One root per usable object (100 textured, 101 colliding door, 102 small
+    motion) and one with every object."""
+    out = {"all": write_partnet_objects(tmp_path_factory.mktemp("all"))}
+    for name in ("100", "101", "102"):
+        out[name] = write_partnet_objects(tmp_path_factory.mktemp(name), names=(name,))
+    return out
+
+
+def config(root, **extra) -> ArticulatedConfig:
+    data = json.loads(json.dumps(SMALL))
+    data.update({"source": "partnet", "partnet": {"root": str(root), "up": "z"}}, **extra)
+    return from_dict(ArticulatedConfig, data)
+
+
+# --- config -----------------------------------------------------------------------------
+
+
+def test_source_partnet_and_the_old_flat_keys(roots):
+    new = config(roots["100"])
+    assert new.partnet_settings().root == str(roots["100"]) and new.partnet_settings().up == "z"
+    old = from_dict(ArticulatedConfig, {"partnet_root": str(roots["100"]), "partnet_up": "z"})
+    assert old.partnet_settings() == new.partnet_settings()  # the old keys: aliases
+    assert from_dict(ArticulatedConfig, {}).partnet_settings() is None
+    with pytest.raises(ConfigError, match="partnet_root is the old name of partnet.root"):
+        from_dict(ArticulatedConfig, {"partnet_root": "a", "partnet": {"root": "b"}})
+    with pytest.raises(ConfigError, match='source = "partnet" needs partnet.root'):
+        from_dict(ArticulatedConfig, {"source": "partnet"})
+    with pytest.raises(ConfigError, match="source"):
+        from_dict(ArticulatedConfig, {"source": "shapenet"})
+    # new keys at their defaults stay out of the serialized config (episodes keep their meta)
+    assert not {"source", "partnet"} & set(to_dict(ArticulatedConfig()))
+    assert to_dict(new)["source"] == "partnet" and to_dict(new)["partnet"]["up"] == "z"
+
+
+# --- the joint choice ------------------------------------------------------------------
+
+
+def test_only_revolute_and_prismatic_joints_with_a_range_move(tmp_path):
+    """Object 102 plus a continuous knob: the knob is never the joint that moves."""
+    root = write_partnet_objects(tmp_path, names=("102",))
+    urdf = root / "102" / "mobility.urdf"
+    (root / "102" / "textured_objs" / "knob.obj").write_text(
+        (root / "102" / "textured_objs" / "body.obj").read_text())
+    text = urdf.read_text().replace(
+        "</robot>", '<link name="knob"><visual><geometry><mesh filename="textured_objs/knob.obj"/>'
+        '</geometry></visual></link><joint name="joint_9" type="continuous"><origin xyz="0 0 1.2"/>'
+        '<axis xyz="0 0 1"/><parent link="body"/><child link="knob"/></joint></robot>')
+    urdf.write_text(text)
+    cfg = config(root)
+    movers = set()
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        obj = sample_object(cfg, rng)
+        try:
+            kin = record_kinematics(cfg, obj, rng)
+        except Rejected:
+            continue
+        assert kin.joint_range[0] <= min(kin.q_start, kin.q_target)
+        assert max(kin.q_start, kin.q_target) <= kin.joint_range[1]
+        movers.add(kin.body_name(kin.bodies.index(int(kin.model.jnt_bodyid[kin.mover]))))
+    assert movers == {"panel"}
+    assert len(movable_joints(kin.model, obj)) == 1 and kin.model.njnt == 2
+
+
+# --- collisions between parts ------------------------------------------------------------
+
+
+def test_winding_numbers_tell_inside_from_outside():
+    import trimesh
+
+    box = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
+    v, f = np.asarray(box.vertices), np.asarray(box.faces)
+    w = winding_numbers(np.array([[0.0, 0, 0], [0.4, -0.3, 0.2], [0.7, 0, 0], [0, 0, -3.0]]), v, f)
+    np.testing.assert_allclose(w, [1, 1, 0, 0], atol=1e-9)
+    open_top = f[np.abs(v[f][:, :, 2].mean(1) - 0.5) > 1e-9]  # the top's two faces removed
+    assert 0.5 < winding_numbers(np.zeros((1, 3)), v, open_top)[0] < 1.0  # still inside
+    pts = surface_points(v, f, 60)
+    assert pts.shape == (60, 3) and np.allclose(np.abs(pts).max(axis=1), 0.5)
+
+
+def test_a_door_that_swings_into_the_body_is_rejected(roots):
+    cfg = config(roots["101"])
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        with pytest.raises(Rejected, match="door lies inside base") as err:
+            record_kinematics(cfg, sample_object(cfg, rng), rng)
+        assert err.value.reason == "parts_collide"
+
+
+def test_parts_that_slide_out_or_swing_away_pass(roots):
+    """Object 100's drawer starts inside the (solid) body as modelled: only overlap
+    beyond the rest pose counts; its door opens outwards."""
+    cfg = config(roots["100"])
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        record_kinematics(cfg, sample_object(cfg, rng), rng)  # no Rejected
+
+
+# --- the meshes' own textures ------------------------------------------------------------
+
+
+def _episodes(cfg, n, seeds=range(40)):
+    out = []
+    for seed in seeds:
+        try:
+            out.append(GENERATOR.generate(cfg, seed=seed, episode_id=f"e{seed}"))
+        except Rejected:
+            continue
+        if len(out) == n:
+            break
+    return out
+
+
+def test_the_meshes_own_textures_are_drawn(roots):
+    [ep] = _episodes(config(roots["100"]), 1)
+    ph = ep.meta["physics"]
+    assert ph["mesh_looks"] == {"image": 1, "colour": 1, "none": 1}
+    assert ph["procedural_texture"] is True  # the drawer has no material
+    u, v = np.rint(ep.track_uv).astype(int).T
+    rgb = ep.rgb[0, v, u].astype(np.float64)  # (N, 3) each tracked point's pixel, frame 0
+    body, door = rgb[ep.point_part == 0], rgb[ep.point_part == 1]  # (parts in URDF order)
+    assert len(body) > 20 and len(door) > 10
+    # the body's map_Kd image is red, the door's Kd green: shaded, but the hue holds
+    for pixels, colour in ((body, TEXTURE_RGB), (door, DOOR_KD)):
+        assert np.mean(np.argmax(pixels, axis=1) == int(np.argmax(colour))) > 0.95
+        top = np.sort(pixels, axis=1)
+        assert np.mean(top[:, 2] > 1.5 * top[:, 1]) > 0.9  # not a grey
+
+
+def test_textured_partnet_episodes_are_deterministic(roots):
+    cfg = config(roots["100"])
+    a, b = _episodes(cfg, 1), _episodes(cfg, 1)
+    for name, arr in a[0].arrays().items():
+        np.testing.assert_array_equal(arr, b[0].arrays()[name], err_msg=name)
+    assert a[0].meta == b[0].meta
+
+
+# --- the motion gate: the paper's optical-flow rejection ------------------------------------
+
+
+def test_motion_too_small_in_the_image_is_rejected(roots):
+    """Object 102's panel slides 1.5 % of the height: its 2D flow, from the exact
+    tracks, stays under the observer's gate (99th percentile of every point's,
+    ``no_motion``) or the moving part's (mean of its points', ``invisible_motion``)."""
+    cfg = config(roots["102"], min_moving_flow_px=3.0)
+    reasons = []
+    for seed in range(4):
+        with pytest.raises(Rejected) as err:
+            GENERATOR.generate(cfg, seed=seed, episode_id=f"s{seed}")
+        reasons.append(err.value.reason)
+    assert set(reasons) <= {"no_motion", "invisible_motion"}
+
+
+def test_an_unusable_object_is_a_rejected_sample(roots):
+    cfg = config(roots["all"])
+    reasons = set()
+    for seed in range(30):
+        try:
+            GENERATOR.generate(cfg, seed=seed, episode_id=f"a{seed}")
+            reasons.add("ok")
+        except Rejected as exc:
+            reasons.add(exc.reason)
+        if {"ok", "partnet_unusable"} <= reasons:
+            break
+    assert {"ok", "partnet_unusable"} <= reasons
