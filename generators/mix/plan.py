@@ -31,11 +31,15 @@ from pz_dataset.schema import Category
 
 log = logging.getLogger("generators.mix")  # the name its messages have always carried
 
-__all__ = ["HELD_OUT_SPLITS", "MIX_GENERATORS", "PAPER_PARTS", "MixPart", "MixRecipe",
-           "RecipePart", "family_field", "parse_frames", "plan_mix", "run_mix"]
+__all__ = ["HELD_OUT_SPLITS", "MIX_GENERATORS", "MIX_SPLIT_FRACTIONS", "PAPER_PARTS", "MixPart",
+           "MixRecipe", "RecipePart", "family_field", "parse_frames", "plan_mix", "run_mix"]
 
 #: Split fractions of a held-out family's episodes: every one of them is a test episode.
 HELD_OUT_SPLITS = {"test": 1.0}
+#: The mix's split fractions (unless a part's config gives ``split_fractions``): a test
+#: split of the paper's size (it evaluates on about 32k held-out scenes of 290k, 11 %)
+#: and a validation split of 2 % beside it, so 13 % of the scenes are not trained on
+MIX_SPLIT_FRACTIONS = {"train": 0.87, "val": 0.02, "test": 0.11}
 _SUFFIXES = {"k": 10**3, "m": 10**6, "g": 10**9, "b": 10**9}
 _RUN_SEEDS = 1_000_000_000  # run seeds have at most 9 digits, for readable episode ids
 
@@ -119,12 +123,15 @@ class MixRecipe:
         return dataclasses.replace(self, parts=tuple(parts))
 
     def config_for(self, part: RecipePart) -> Any:
-        """The part's generator config: defaults < ``configs`` < ``overrides``, then the
-        part's subtype (``subtypes`` or ``families`` restricted to it)."""
+        """The part's generator config: defaults with the mix's split fractions
+        (:data:`MIX_SPLIT_FRACTIONS`) < ``configs`` < ``overrides``, then the part's
+        subtype (``subtypes`` or ``families`` restricted to it)."""
         gen = get_generator(part.generator)
-        config = load_config(gen.config_cls, base=json.loads(json.dumps(
-            self.configs.get(part.generator, {}))), overrides=self.overrides.get(part.generator),
-            where=part.generator)  # (errors name rigid.throw_probability, as --set does)
+        base = {"split_fractions": dict(MIX_SPLIT_FRACTIONS)}
+        base.update(json.loads(json.dumps(self.configs.get(part.generator, {}))))
+        config = load_config(gen.config_cls, base=base,
+                             overrides=self.overrides.get(part.generator),
+                             where=part.generator)  # (errors name rigid.throw_probability)
         if part.subtype:
             name = family_field(config)
             if name is None:

@@ -295,3 +295,45 @@ def test_a_resume_with_other_configs_is_refused_before_anything_is_made(tmp_path
     with pytest.raises(ConfigMismatchError):
         run_mix(plan_mix(40, changed), str(tmp_path / "d"), progress=False)
     assert len(open_dataset(tmp_path / "d").entries) == 4  # rigid was not made either
+
+
+# --- the mix's splits: a test split of the paper's size -------------------------------------
+
+
+def test_the_mix_holds_out_a_test_split_of_the_papers_size():
+    """The paper evaluates on about 32k held-out scenes of 290k (11 %): the mix's test
+    split is 11 %, its validation split 2 % beside it, unless a part gives its own."""
+    from generators.mix.plan import MIX_SPLIT_FRACTIONS
+
+    assert MIX_SPLIT_FRACTIONS == {"train": 0.87, "val": 0.02, "test": 0.11}
+    for p in plan_mix(parse_frames("2.9M")):
+        assert p.config.split_fractions == MIX_SPLIT_FRACTIONS, p.name
+    held = {p.name: p for p in plan_mix(1000, MixRecipe(hold_out=("box",)))}
+    assert held["rigid [held out]"].config.split_fractions == HELD_OUT_SPLITS
+    assert held["rigid"].config.split_fractions == MIX_SPLIT_FRACTIONS
+    own = {p.name: p for p in plan_mix(1000, MixRecipe(
+        overrides={"rigid": ['split_fractions={"train": 0.5, "test": 0.5}']},
+        configs={"articulated": {"split_fractions": {"train": 1.0}}}))}
+    assert own["rigid"].config.split_fractions == {"train": 0.5, "test": 0.5}
+    assert own["articulated"].config.split_fractions == {"train": 1.0}
+    seeds = range(20_000)  # the hash gives each split its share
+    got = [split_for_seed(s, MIX_SPLIT_FRACTIONS) for s in seeds]
+    assert got.count("test") / len(got) == pytest.approx(0.11, abs=0.006)
+    assert got.count("val") / len(got) == pytest.approx(0.02, abs=0.003)
+
+
+def test_a_mix_draws_partnet_objects_when_its_articulated_part_says_so(tmp_path, capsys):
+    """``--set articulated.source=partnet --set articulated.partnet.root=DIR`` reaches
+    the articulated part: its episodes are the folder's objects."""
+    from pz_dataset.io.reader import open_dataset
+    from tests.factories import write_partnet_objects
+
+    root = write_partnet_objects(tmp_path / "partnet", names=("100",))
+    out = tmp_path / "mix"
+    assert pz(["generate", "mix", "--frames", "15", "--out", str(out), "--weight", "cloth=0",
+               "--weight", "rigid=0", "--workers", "1", "--no-progress",
+               "--set=articulated.source=partnet", f"--set=articulated.partnet.root={root}",
+               "--set=articulated.partnet.up=z", *TINY]) == 0
+    entries = open_dataset(out).entries
+    assert len(entries) == 3
+    assert {e["subtype"] for e in entries} == {"partnet:StorageFurniture:100"}
