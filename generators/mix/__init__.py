@@ -18,8 +18,11 @@ with :func:`generators.runner.generate_dataset` into one dataset folder;
 Each part is a run of its own with a run seed derived from the mix seed and
 the part's name, so its episode ids (``<generator>-s<run seed>-<index>``) differ
 from every other part's, the three cloth subtypes included. Splits stay a
-hash of each episode's seed; a held-out family's episodes all go to ``test``
-(its part's config has ``split_fractions = {"test": 1.0}``).
+hash of each episode's seed, with the mix's own fractions
+(``MIX_SPLIT_FRACTIONS``: 87 / 2 / 11 % train / val / test, a test split of the
+paper's size) unless a part's config gives ``split_fractions``; a held-out
+family's episodes all go to ``test`` (its part's config has
+``split_fractions = {"test": 1.0}``).
 
 Modules: :mod:`generators.mix.plan` (recipe, plan, run),
 :mod:`generators.mix.costs` (cost tables, the dry run's text) and
@@ -30,6 +33,7 @@ Modules: :mod:`generators.mix.plan` (recipe, plan, run),
 from generators.mix.costs import COSTS_FILE, estimate, format_plan, load_costs
 from generators.mix.plan import (
     HELD_OUT_SPLITS,
+    MIX_SPLIT_FRACTIONS,
     PAPER_PARTS,
     MixPart,
     MixRecipe,
@@ -39,5 +43,6 @@ from generators.mix.plan import (
     run_mix,
 )
 
-__all__ = ["COSTS_FILE", "HELD_OUT_SPLITS", "PAPER_PARTS", "MixPart", "MixRecipe", "RecipePart",
-           "estimate", "format_plan", "load_costs", "parse_frames", "plan_mix", "run_mix"]
+__all__ = ["COSTS_FILE", "HELD_OUT_SPLITS", "MIX_SPLIT_FRACTIONS", "PAPER_PARTS", "MixPart",
+           "MixRecipe", "RecipePart", "estimate", "format_plan", "load_costs", "parse_frames",
+           "plan_mix", "run_mix"]

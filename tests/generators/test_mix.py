@@ -10,6 +10,7 @@ import pytest
 
 from generators.mix import (
     HELD_OUT_SPLITS,
+    MIX_SPLIT_FRACTIONS,
     MixRecipe,
     estimate,
     format_plan,
@@ -253,7 +254,7 @@ def test_tiny_mix_run_resumes_and_holds_out(tmp_path, capsys):
         if e["subtype"] == "laptop":
             assert e["split"] == "test" and e["episode_id"].startswith(held[0].id_prefix)
         else:
-            assert e["split"] == split_for_seed(e["seed"])
+            assert e["split"] == split_for_seed(e["seed"], MIX_SPLIT_FRACTIONS)
     record = ds.info.extra["mixes"]["3"]
     assert record["hold_out"] == ["laptop"] and record["frames"] == 60
     assert pz(args) == 0  # the same command again: nothing left to make
@@ -303,8 +304,6 @@ def test_a_resume_with_other_configs_is_refused_before_anything_is_made(tmp_path
 def test_the_mix_holds_out_a_test_split_of_the_papers_size():
     """The paper evaluates on about 32k held-out scenes of 290k (11 %): the mix's test
     split is 11 %, its validation split 2 % beside it, unless a part gives its own."""
-    from generators.mix.plan import MIX_SPLIT_FRACTIONS
-
     assert MIX_SPLIT_FRACTIONS == {"train": 0.87, "val": 0.02, "test": 0.11}
     for p in plan_mix(parse_frames("2.9M")):
         assert p.config.split_fractions == MIX_SPLIT_FRACTIONS, p.name
