@@ -35,6 +35,7 @@ import numpy as np
 
 from generators.articulated.spec import ArticulatedSpec, PartSpec, PieceLook
 from generators.rigid.shapes import planar_uv
+from pz_dataset.errors import UntrustedInputError
 from pz_dataset.geometry import mujoco_matrix_to_quat, mujoco_quat_to_matrix
 
 __all__ = ["MAX_FILE_BYTES", "MAX_TEXTURE_PX", "MIN_PRISMATIC_RANGE", "MIN_REVOLUTE_RANGE_RAD",
@@ -54,7 +55,7 @@ MIN_PRISMATIC_RANGE = 0.01
 MIN_HEIGHT = 1e-4
 
 
-class PartnetError(ValueError):
+class PartnetError(UntrustedInputError):
     """An object folder that cannot be used; ``code`` is a short key
     (``no_urdf``, ``unsafe_urdf``, ``bad_urdf``, ``missing_mesh``, ``bad_mesh``,
     ``no_movable_joint``, ``no_base_mesh``, ``degenerate_size``)."""
