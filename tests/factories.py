@@ -242,9 +242,9 @@ def _joint(name: str, kind: str, child: str, xyz="0 0 0", axis="0 0 1", limit=No
 
 #: every object ``write_partnet_objects`` can write, and what ``pz partnet check`` says
 #: about it: None for usable, else the reason
-PARTNET_OBJECTS = {"100": None, "101": None, "102": None, "200": "no_urdf", "201": "bad_urdf",
-                   "202": "missing_mesh", "203": "no_movable_joint", "204": "degenerate_size",
-                   "205": "unsafe_urdf", "206": "no_movable_joint"}
+PARTNET_OBJECTS = {"100": None, "101": None, "102": None, "103": None, "200": "no_urdf",
+                   "201": "bad_urdf", "202": "missing_mesh", "203": "no_movable_joint",
+                   "204": "degenerate_size", "205": "unsafe_urdf", "206": "no_movable_joint"}
 
 
 def write_partnet_objects(root: Path, names=tuple(PARTNET_OBJECTS)) -> Path:
@@ -256,6 +256,8 @@ def write_partnet_objects(root: Path, names=tuple(PARTNET_OBJECTS)) -> Path:
     - 101: the same body with a door hinged through its middle: opening it swings
       half of it into the body (every motion collides);
     - 102: a front panel that slides 1.5 % of the height (seen to move too little);
+    - 103: a cap on a helper link without visuals: the helper slides up (prismatic),
+      the cap turns on it (continuous), PartNet-Mobility's way of screwing a lid;
     - 200: no mobility.urdf; 201: an unparsable URDF; 202: a mesh file missing;
       203: only a continuous joint and a revolute one without range; 204: a flat
       base (no height); 205: a URDF with an entity declaration; 206: a revolute
@@ -296,6 +298,12 @@ def write_partnet_objects(root: Path, names=tuple(PARTNET_OBJECTS)) -> Path:
             links["panel"] = ["panel.obj"]
             joints.append(_joint("joint_0", "prismatic", "panel", "0.3 0 0", "1 0 0",
                                  (0, 0.015)))
+        elif name == "103":
+            files["cap.obj"] = _obj_text(_box([0.2, 0.2, 0.05], [-0.1, -0.1, 0.0]))
+            links |= {"helper": [], "cap": ["cap.obj"]}
+            joints += [_joint("joint_0", "prismatic", "helper", "0 0 1", "0 0 1", (0, 0.1)),
+                       _joint("joint_1", "continuous", "cap", "0 0 0", "0 0 1",
+                              parent="helper")]
         elif name in ("202", "203", "205", "206"):
             files["knob.obj"] = _obj_text(_box([0.05, 0.05, 0.05], [0.0, -0.025, -0.025]))
             links["knob"] = ["knob.obj"]

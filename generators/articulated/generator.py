@@ -42,6 +42,8 @@ def part_meshes(config: ArticulatedConfig, obj: ArticulatedObject, kin: Kinemati
         pieces = obj.spec.base if name == "base" else part_specs[name].pieces
         mesh = obj.spec.base_mesh if name == "base" else part_specs[name].mesh
         looks = obj.spec.base_looks if name == "base" else part_specs[name].looks
+        if mesh is None and obj.spec.base_mesh is not None:
+            continue  # a PartNet-Mobility link without visuals: its children draw it
         if mesh is None:
             mesh = part_mesh(pieces)
         if mesh is None:
@@ -62,9 +64,10 @@ def part_meshes(config: ArticulatedConfig, obj: ArticulatedObject, kin: Kinemati
 
 
 def gripper_track(obj: ArticulatedObject, kin: Kinematics) -> tuple[int, np.ndarray]:
-    """The moving part's index and the gripper holding its handle: actuators
+    """The moving part's index (``Kinematics.part``) and the gripper holding its
+    handle: actuators
     (T, 1, 8) = handle position, the part's orientation (w, x, y, z), closed."""
-    part = kin.bodies.index(int(kin.model.jnt_bodyid[kin.mover]))
+    part = kin.part
     handle = {p.name: p for p in obj.spec.parts}[kin.body_name(part)].handle
     handle = handle * obj.scale
     act = np.zeros((len(kin.poses), 1, 8))

@@ -31,8 +31,8 @@ from generators.articulated.sampling import (
 )
 from pz_dataset.errors import Rejected
 
-__all__ = ["POSE_ATTEMPTS", "Kinematics", "movable_joints", "part_overlap", "record_kinematics",
-           "record_poses"]
+__all__ = ["POSE_ATTEMPTS", "Kinematics", "movable_joints", "moving_part", "part_overlap",
+           "record_kinematics", "record_poses"]
 
 #: draws of the fixed joints and the moving joint's start and target before a scene
 #: whose parts collide is rejected (``parts_collide``)
@@ -55,6 +55,9 @@ class Kinematics:
     #: the moving joint's axis and anchor in the world at the last frame
     axis_world: np.ndarray
     anchor_world: np.ndarray
+    #: the moving part: the index among ``bodies`` of the mover's body, or of the
+    #: first drawn body that moves with it where that one has nothing to draw
+    part: int
 
     def body_name(self, part: int) -> str:
         """The MJCF name of part ``part`` (0 = ``base``)."""
@@ -104,6 +107,31 @@ def _body_poses(model, data, bodies: tuple[int, ...]) -> np.ndarray:
     return out
 
 
+def _moves_with(model, body: int, moving: int) -> bool:
+    """``body`` is ``moving`` or hangs on it."""
+    while body > 0:
+        if body == moving:
+            return True
+        body = int(model.body_parentid[body])
+    return False
+
+
+def moving_part(model, obj: ArticulatedObject, mover: int, bodies: tuple[int, ...]) -> int:
+    """The index among ``bodies`` of the part seen to move with joint ``mover``: its
+    body, or where that one has nothing to draw (a PartNet-Mobility helper link) the
+    first drawn body hanging on it."""
+    import mujoco
+
+    moving = int(model.jnt_bodyid[mover])
+    meshes = {p.name: p.mesh for p in obj.spec.parts}
+    for k, b in enumerate(bodies):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)
+        drawn = obj.spec.base_mesh is None or meshes.get(name) is not None
+        if _moves_with(model, b, moving) and drawn:
+            return k
+    raise ValueError(f"{obj.family}: nothing drawn moves with joint {mover}")
+
+
 def part_overlap(model, data, obj: ArticulatedObject, mover: int, bodies: tuple[int, ...],
                  num_points: int) -> tuple[PartOverlap, np.ndarray] | None:
     """The mesh check of a PartNet-Mobility object's moving joint ``mover`` and the
@@ -116,23 +144,18 @@ def part_overlap(model, data, obj: ArticulatedObject, mover: int, bodies: tuple[
     parts = {p.name: p for p in obj.spec.parts}
     names = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in bodies)
     moving = int(model.jnt_bodyid[mover])
-    def moves_with(b: int) -> bool:
-        while b > 0:
-            if b == moving:
-                return True
-            b = int(model.body_parentid[b])
-        return False
-
     meshes = []
     for b, name in zip(bodies, names, strict=True):
         mesh = obj.spec.base_mesh if name == "base" else parts[name].mesh
-        meshes.append(None if moves_with(b) else (mesh[0] * obj.scale, mesh[1]))
-    mv = parts[names[bodies.index(moving)]].mesh
+        skip = mesh is None or _moves_with(model, b, moving)
+        meshes.append(None if skip else (mesh[0] * obj.scale, mesh[1]))
+    drawn = moving_part(model, obj, mover, bodies)
+    mv = parts[names[drawn]].mesh
     points = surface_points(mv[0] * obj.scale, mv[1], num_points)
     data.qpos[:] = np.clip(0.0, model.jnt_range[:, 0], model.jnt_range[:, 1])
     mujoco.mj_fwdPosition(model, data)
     rest = _body_poses(model, data, bodies)
-    return PartOverlap(bodies.index(moving), names, points, tuple(meshes)), rest
+    return PartOverlap(drawn, names, points, tuple(meshes)), rest
 
 
 def record_kinematics(config: ArticulatedConfig, obj: ArticulatedObject,
@@ -164,4 +187,5 @@ def record_kinematics(config: ArticulatedConfig, obj: ArticulatedObject,
             if attempt == POSE_ATTEMPTS - 1:
                 raise
     return Kinematics(model, mover, (float(lo), float(hi)), plan.q_start, plan.q_target,
-                      bodies, poses, data.xaxis[mover].copy(), data.xanchor[mover].copy())
+                      bodies, poses, data.xaxis[mover].copy(), data.xanchor[mover].copy(),
+                      moving_part(model, obj, mover, bodies))

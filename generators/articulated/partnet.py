@@ -12,7 +12,9 @@ origin, axis and limits). Links joined by ``fixed`` joints are merged into
 their parent; ``revolute``, ``continuous`` and ``prismatic`` joints become
 moving parts, and the revolute and prismatic ones whose range is usable
 (:data:`MIN_REVOLUTE_RANGE_RAD`, :data:`MIN_PRISMATIC_RANGE`) may be the one that
-moves (``PartSpec.movable``). Visual meshes are loaded with trimesh with their
+moves (``PartSpec.movable``). A moving link without visuals that carries other
+moving links (a helper link on which a cap slides and turns) is a part without a
+mesh: its children draw it. Visual meshes are loaded with trimesh with their
 own materials: a ``map_Kd`` image and the mesh's uv, or a plain ``Kd`` colour
 (:class:`PieceLook`); a mesh without either is drawn with a procedural texture.
 
@@ -315,10 +317,13 @@ def load_partnet(folder: str | Path, *, up: str = "y") -> ArticulatedSpec:
             name = f"{part_name}_{child}" if part_name != "base" else child
             attach(child, sub, np.eye(4), name)
             mesh = sub.mesh()
-            if mesh is None:
-                continue
+            if mesh is None and not any(p.parent == name for p in parts):
+                continue  # nothing to draw and nothing that hangs on it
+            # (a link without visuals that carries other moving links, a "helper" on
+            # which a cap slides and turns: a body of its own, drawn by its children)
             anchor = O[:3, 3]
-            far = mesh[0][np.argmax(np.linalg.norm(mesh[0], axis=1))]
+            far = (np.zeros(3) if mesh is None
+                   else mesh[0][np.argmax(np.linalg.norm(mesh[0], axis=1))])
             part = PartSpec(name, [], "slide" if kind == "prismatic" else "hinge",
                             anchor, axis / np.linalg.norm(axis), rng, far,
                             parent=part_name, quat=mujoco_matrix_to_quat(O[:3, :3]),
@@ -342,8 +347,9 @@ def load_partnet(folder: str | Path, *, up: str = "y") -> ArticulatedSpec:
     s = 1.0 / float(hi[2] - lo[2])
     shift = -np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
     for p in parts:
-        v, f, uv = p.mesh
-        p.mesh = (v * s, f, uv)
+        if p.mesh is not None:
+            v, f, uv = p.mesh
+            p.mesh = (v * s, f, uv)
         p.handle = p.handle * s
         if p.joint_type == "slide":
             p.range = (p.range[0] * s, p.range[1] * s)

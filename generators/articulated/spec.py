@@ -47,7 +47,8 @@ class PartSpec:
     #: rotation of the part frame in the parent frame (w, x, y, z)
     quat: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
     #: a triangle mesh (vertices, faces, uv) in the part frame instead of the pieces'
-    #: (PartNet-Mobility parts: drawn, never collided)
+    #: (PartNet-Mobility parts: drawn, never collided; None for a PartNet-Mobility link
+    #: without visuals that carries other parts)
     mesh: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     #: the part overlaps its parent at the joint by design (a pin through a lug, a
     #: lamp's elbow): their contacts are not checked

@@ -27,7 +27,7 @@ def test_check_says_which_objects_are_usable_and_why_not(root):
     assert by_id["100"].notes == ("some_textures",) and by_id["101"].notes == ("no_textures",)
     assert by_id["100"].joints == {"prismatic": 1, "revolute": 1}
     assert "declares a DTD" in by_id["205"].message
-    assert report.usable == 3 and report.reasons()["no_movable_joint"] == 2
+    assert report.usable == 4 and report.reasons()["no_movable_joint"] == 2
 
 
 def _pz_partnet(*argv: str) -> int:
@@ -40,12 +40,12 @@ def _pz_partnet(*argv: str) -> int:
 def test_check_command_json_and_exit_status(root, tmp_path, capsys, caplog):
     assert _pz_partnet(str(root), "--up", "z", "--json") == 0
     out = json.loads(capsys.readouterr().out)
-    assert (out["objects"], out["usable"], out["unusable"]) == (10, 3, 7)
-    assert out["reasons"]["unsafe_urdf"] == 1 and out["notes"] == {"no_textures": 2,
+    assert (out["objects"], out["usable"], out["unusable"]) == (11, 4, 7)
+    assert out["reasons"]["unsafe_urdf"] == 1 and out["notes"] == {"no_textures": 3,
                                                                      "some_textures": 1}
     assert _pz_partnet(str(root), "--up", "z") == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[-1].startswith("3 of 10 objects usable; unusable: bad_urdf 1")
+    assert lines[-1].startswith("4 of 11 objects usable; unusable: bad_urdf 1")
     assert any(ln.startswith("204: unusable, degenerate_size") for ln in lines)
     broken = write_partnet_objects(tmp_path / "broken", names=("201", "204"))
     assert _pz_partnet(str(broken), "--up", "z") == 1  # nothing usable

@@ -88,6 +88,27 @@ def test_only_revolute_and_prismatic_joints_with_a_range_move(tmp_path):
     assert len(movable_joints(kin.model, obj)) == 1 and kin.model.njnt == 2
 
 
+def test_a_helper_link_without_visuals_moves_the_part_it_carries(tmp_path):
+    """Object 103: the helper slides (the one movable joint), its cap rides on it; the
+    cap is the moving part, its points translate along the axis by the commanded
+    distance, the body's stay put."""
+    root = write_partnet_objects(tmp_path, names=("103",))
+    cfg = config(root)
+    [ep] = _episodes(cfg, 1)
+    ph = ep.meta["physics"]
+    assert (ph["moving_part"], ph["joint_type"]) == ("helper_cap", "prismatic")
+    idx = np.nonzero(ep.point_part == ph["moving_part_id"])[0]
+    assert len(idx) >= 10
+    axis = np.asarray(ph["joint_axis_world"])
+    moved = (ep.tracks[-1, idx] - ep.tracks[0, idx]).astype(np.float64)
+    np.testing.assert_allclose(moved, np.outer(np.full(len(idx), ph["q_target"] - ph["q_start"]),
+                                               axis), atol=1e-5)
+    still = ep.tracks[:, ep.point_part == 0].astype(np.float64)
+    assert np.abs(still - still[:1]).max() < 1e-6
+    np.testing.assert_allclose(ep.actuators[-1, 0, :3] - ep.actuators[0, 0, :3], moved[0],
+                               atol=1e-5)  # the gripper holds the cap
+
+
 # --- collisions between parts ------------------------------------------------------------
 
 
