@@ -4,13 +4,15 @@ PartNet-Mobility parts are drawn, not collided (their meshes are neither convex 
 closed, so MuJoCo's convex-hull contacts do not apply). Instead, points spread over
 the moving part's surface are tested for lying inside the other parts' meshes at
 every frame, with the generalized winding number (inside where it exceeds 1/2; it
-is defined for open meshes too). Parts of PartNet-Mobility objects touch and often
-overlap a little as modelled (a closed drawer inside its carcass), so what counts
-is the excess over the object's rest pose (every joint at the value of its range
-nearest to 0, the pose the object was modelled in): a scene is rejected
-(``parts_collide``) when, at some frame, more of the moving part's points lie
-inside another part than in the rest pose, by more than
-``partnet.max_overlap_per_mille`` of them.
+is defined for open meshes too), as Warp's BVH mesh query computes it (its fast
+winding number: a dipole approximation far from a BVH node's triangles).
+
+Parts of PartNet-Mobility objects touch and often overlap a little as modelled (a
+closed drawer inside its carcass), so what counts is the excess over the object's
+rest pose (every joint at the value of its range nearest to 0, the pose the object
+was modelled in): a scene is rejected (``parts_collide``) when, at some frame, more
+of the moving part's points lie inside another part than in the rest pose, by more
+than ``partnet.max_overlap_per_mille`` of them.
 """
 
 from __future__ import annotations
@@ -21,28 +23,57 @@ import numpy as np
 
 from pz_dataset.errors import Rejected
 
-__all__ = ["PartOverlap", "surface_points", "winding_numbers"]
+__all__ = ["PartOverlap", "inside_mesh", "surface_points"]
 
-#: faces per block of the winding-number sum (bounds its temporary arrays)
-_BLOCK = 1024
+_KERNEL = None
 
 
-def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Generalized winding number of each point (P, 3) about the mesh
-    (``vertices`` (V, 3), ``faces`` (F, 3)): 1 inside a closed outward mesh, 0
-    outside, between them near holes; (P,). Each triangle adds its solid angle
-    (Van Oosterom and Strackee's formula) over 4 pi."""
-    out = np.zeros(len(points))
-    for lo in range(0, len(faces), _BLOCK):
-        tri = vertices[faces[lo:lo + _BLOCK]]  # (B, 3, 3)
-        r = tri[None] - points[:, None, None]  # (P, B, 3, 3)
-        a, b, c = r[:, :, 0], r[:, :, 1], r[:, :, 2]
-        la, lb, lc = (np.linalg.norm(x, axis=-1) for x in (a, b, c))
-        det = np.einsum("pbi,pbi->pb", a, np.cross(b, c))
-        den = (la * lb * lc + np.einsum("pbi,pbi->pb", a, b) * lc
-               + np.einsum("pbi,pbi->pb", b, c) * la + np.einsum("pbi,pbi->pb", c, a) * lb)
-        out += 2.0 * np.arctan2(det, den).sum(axis=1)
-    return out / (4.0 * np.pi)
+def _warp():
+    from pz_dataset.observe.warp_init import quiet_warp
+
+    return quiet_warp()
+
+
+def _kernel():
+    """The inside test, built (and cached by Warp on disk) on first use: per point,
+    Warp's BVH query of the closest point with its sign from the fast winding number
+    (inside where the winding number exceeds 1/2)."""
+    global _KERNEL
+    if _KERNEL is None:
+        wp = _warp()
+
+        @wp.kernel
+        def inside(mesh: wp.uint64, points: wp.array(dtype=wp.vec3),
+                   out: wp.array(dtype=wp.int32)):
+            i = wp.tid()
+            q = wp.mesh_query_point_sign_winding_number(mesh, points[i], 1.0e6, 2.0, 0.5)
+            out[i] = 0
+            if q.result and q.sign < 0.0:
+                out[i] = 1
+
+        _KERNEL = inside
+    return _KERNEL
+
+
+def _wp_mesh(vertices: np.ndarray, faces: np.ndarray):
+    wp = _warp()
+    return wp.Mesh(points=wp.array(np.asarray(vertices, dtype=np.float32), dtype=wp.vec3),
+                   indices=wp.array(np.asarray(faces, dtype=np.int32).ravel(), dtype=wp.int32),
+                   support_winding_number=True)
+
+
+def inside_mesh(points: np.ndarray, mesh) -> np.ndarray:
+    """Which ``points`` (P, 3), in the mesh's frame, lie inside ``mesh`` (a
+    ``warp.Mesh`` built with winding numbers, or ``(vertices, faces)``): (P,) bool."""
+    wp = _warp()
+    if isinstance(mesh, tuple):
+        mesh = _wp_mesh(*mesh)
+    if not len(points):
+        return np.zeros(0, dtype=bool)
+    pts = wp.array(np.asarray(points, dtype=np.float32), dtype=wp.vec3)
+    out = wp.zeros(len(points), dtype=wp.int32)
+    wp.launch(_kernel(), dim=len(points), inputs=[mesh.id, pts, out])
+    return out.numpy().astype(bool)
 
 
 def surface_points(vertices: np.ndarray, faces: np.ndarray, count: int) -> np.ndarray:
@@ -71,8 +102,9 @@ class PartOverlap:
     #: bodies that move with it (its descendants)
     meshes: tuple[tuple[np.ndarray, np.ndarray] | None, ...]
 
-    def inside(self, poses: np.ndarray) -> np.ndarray:
-        """Per body, the moving part's points inside it at ``poses`` (bodies, 4, 4); (bodies,)."""
+    def inside(self, poses: np.ndarray, built: list | None = None) -> np.ndarray:
+        """Per body, the moving part's points inside it at ``poses`` (bodies, 4, 4);
+        (bodies,). ``built``: the bodies' Warp meshes, when already built."""
         P = self.points @ poses[self.mover, :3, :3].T + poses[self.mover, :3, 3]
         out = np.zeros(len(self.meshes), dtype=np.int64)
         for k, mesh in enumerate(self.meshes):
@@ -83,7 +115,7 @@ class PartOverlap:
             lo, hi = mesh[0].min(axis=0), mesh[0].max(axis=0)
             near = np.all((local >= lo) & (local <= hi), axis=1)  # (none outside is inside)
             if near.any():
-                out[k] = int((winding_numbers(local[near], *mesh) > 0.5).sum())
+                out[k] = int(inside_mesh(local[near], built[k] if built else mesh).sum())
         return out
 
     def check(self, poses: np.ndarray, rest: np.ndarray, max_per_mille: float) -> None:
@@ -95,9 +127,10 @@ class PartOverlap:
         """
         if not len(self.points):
             return
-        base = self.inside(rest)
+        built = [None if m is None else _wp_mesh(*m) for m in self.meshes]
+        base = self.inside(rest, built)
         for t in range(len(poses)):
-            excess = (self.inside(poses[t]) - base) * 1000.0 / len(self.points)
+            excess = (self.inside(poses[t], built) - base) * 1000.0 / len(self.points)
             k = int(np.argmax(excess))
             if excess[k] > max_per_mille:
                 raise Rejected("parts_collide", f"{self.names[self.mover]} lies inside "

@@ -12,7 +12,7 @@ import pytest
 
 from generators.articulated import GENERATOR, ArticulatedConfig
 from generators.articulated.kinematics import movable_joints, record_kinematics
-from generators.articulated.overlap import surface_points, winding_numbers
+from generators.articulated.overlap import inside_mesh, surface_points
 from generators.articulated.sampling import sample_object
 from pz_dataset.config import ConfigError, from_dict, to_dict
 from pz_dataset.errors import Rejected
@@ -112,15 +112,19 @@ def test_a_helper_link_without_visuals_moves_the_part_it_carries(tmp_path):
 # --- collisions between parts ------------------------------------------------------------
 
 
-def test_winding_numbers_tell_inside_from_outside():
+def test_the_inside_test_tells_inside_from_outside():
+    """Warp's winding-number query: inside a closed box, outside it, and inside a box
+    whose top is missing (an open mesh)."""
     import trimesh
 
     box = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
     v, f = np.asarray(box.vertices), np.asarray(box.faces)
-    w = winding_numbers(np.array([[0.0, 0, 0], [0.4, -0.3, 0.2], [0.7, 0, 0], [0, 0, -3.0]]), v, f)
-    np.testing.assert_allclose(w, [1, 1, 0, 0], atol=1e-9)
+    pts = np.array([[0.0, 0, 0], [0.4, -0.3, 0.2], [0.7, 0, 0], [0, 0, -3.0], [0.3, 0.3, -0.45]])
+    np.testing.assert_array_equal(inside_mesh(pts, (v, f)), [True, True, False, False, True])
     open_top = f[np.abs(v[f][:, :, 2].mean(1) - 0.5) > 1e-9]  # the top's two faces removed
-    assert 0.5 < winding_numbers(np.zeros((1, 3)), v, open_top)[0] < 1.0  # still inside
+    assert len(open_top) == 10
+    np.testing.assert_array_equal(inside_mesh(pts[[0, 2, 4]], (v, open_top)), [True, False, True])
+    assert inside_mesh(np.zeros((0, 3)), (v, f)).shape == (0,)
     pts = surface_points(v, f, 60)
     assert pts.shape == (60, 3) and np.allclose(np.abs(pts).max(axis=1), 0.5)
 
