@@ -51,3 +51,37 @@ def test_check_command_json_and_exit_status(root, tmp_path, capsys, caplog):
     assert _pz_partnet(str(broken), "--up", "z") == 1  # nothing usable
     assert _pz_partnet(str(tmp_path / "nowhere")) == 2
     assert "nowhere is not a folder" in caplog.text
+
+
+def test_files_outside_the_object_folder_or_through_links_are_refused(tmp_path, capsys):
+    """A copy is untrusted: nothing is read outside an object's folder, and no link is
+    followed (an object folder, a mesh, an image)."""
+    import numpy as np
+    from PIL import Image
+
+    root = write_partnet_objects(tmp_path / "root", names=("100", "101", "102"))
+    secret = tmp_path / "secret.png"
+    Image.fromarray(np.zeros((4, 4, 3), dtype=np.uint8)).save(secret)
+    (tmp_path / "outside.obj").write_text((root / "101" / "textured_objs" / "door.obj")
+                                          .read_text())
+    urdf = root / "101" / "mobility.urdf"  # a mesh named outside the object's folder
+    urdf.write_text(urdf.read_text().replace("textured_objs/door.obj", "../../outside.obj"))
+    door = root / "102" / "textured_objs" / "panel.obj"  # a mesh that is a link
+    door.unlink()
+    door.symlink_to(tmp_path / "outside.obj")
+    mtl = root / "100" / "textured_objs" / "body.mtl"  # an image named outside the folder
+    mtl.write_text(mtl.read_text().replace("../images/texture_0.png", "../../../secret.png"))
+    (root / "linked").symlink_to(root / "100", target_is_directory=True)
+    (root / "bad\x1bname").mkdir()
+    report = {o.object_id: o for o in check_partnet(root, up="z").objects}
+    assert (report["101"].reason, report["102"].reason) == ("bad_urdf", "bad_urdf")
+    assert "lies outside" in report["101"].message and "link" in report["102"].message
+    assert report["linked"].reason == "link"
+    # the image outside is refused unread: the body keeps its mtl's plain Kd colour
+    from generators.articulated.partnet import load_partnet
+
+    assert report["100"].usable
+    assert load_partnet(root / "100", up="z").looks == {"image": 0, "colour": 2, "none": 1}
+    assert _pz_partnet(str(root), "--up", "z") == 0
+    out = capsys.readouterr().out
+    assert "bad?name: unusable, no_urdf" in out and "\x1b" not in out
