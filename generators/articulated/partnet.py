@@ -59,8 +59,8 @@ MIN_HEIGHT = 1e-4
 
 class PartnetError(UntrustedInputError):
     """An object folder that cannot be used; ``code`` is a short key
-    (``no_urdf``, ``unsafe_urdf``, ``bad_urdf``, ``missing_mesh``, ``bad_mesh``,
-    ``no_movable_joint``, ``no_base_mesh``, ``degenerate_size``)."""
+    (``link``, ``no_urdf``, ``unsafe_urdf``, ``bad_urdf``, ``missing_mesh``,
+    ``bad_mesh``, ``no_movable_joint``, ``no_base_mesh``, ``degenerate_size``)."""
 
     def __init__(self, code: str, message: str):
         super().__init__(message)
@@ -225,6 +225,8 @@ def load_partnet(folder: str | Path, *, up: str = "y") -> ArticulatedSpec:
     import trimesh
 
     folder = Path(folder)
+    if folder.is_symlink():
+        raise PartnetError("link", f"{folder} is a link (not followed)")
     urdf = folder / "mobility.urdf"
     robot = read_urdf(folder)
     looks: dict[str, int] = {"image": 0, "colour": 0, "none": 0}

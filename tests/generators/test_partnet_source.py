@@ -214,3 +214,12 @@ def test_an_unusable_object_is_a_rejected_sample(roots):
         if {"ok", "partnet_unusable"} <= reasons:
             break
     assert {"ok", "partnet_unusable"} <= reasons
+
+
+def test_a_linked_object_folder_is_not_followed(roots, tmp_path):
+    from generators.articulated.partnet import PartnetError, load_partnet
+
+    (tmp_path / "9").symlink_to(roots["100"] / "100", target_is_directory=True)
+    with pytest.raises(PartnetError, match="is a link") as err:
+        load_partnet(tmp_path / "9", up="z")
+    assert err.value.code == "link"
