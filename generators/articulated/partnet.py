@@ -143,9 +143,12 @@ def _resolver(folder: Path, obj: Path):
     to the OBJ's folder, inside the object's ``folder`` only (:func:`_inside`)."""
     from trimesh.resolvers import FilePathResolver
 
+    root = str(folder.resolve())  # (``obj`` is a path under the resolved folder: _inside)
+
     class Confined(FilePathResolver):
         def get(self, name: str) -> bytes:
-            rel = Path(os.path.relpath(Path(self.parent) / name.strip(), folder.resolve()))
+            rel = Path(os.path.relpath(os.path.abspath(os.path.join(self.parent, name.strip())),
+                                       root))
             return _inside(folder, rel, f"{obj.name}: material file").read_bytes()
 
     return Confined(str(obj), allow_anywhere=True)

@@ -223,3 +223,14 @@ def test_a_linked_object_folder_is_not_followed(roots, tmp_path):
     with pytest.raises(PartnetError, match="is a link") as err:
         load_partnet(tmp_path / "9", up="z")
     assert err.value.code == "link"
+
+
+def test_a_root_given_through_a_link_reads_the_same_materials(roots, tmp_path):
+    """The user's own path to the copy may pass through a link (only links inside the
+    copy are refused): the object's materials load as they do without it."""
+    from generators.articulated.partnet import load_partnet
+
+    (tmp_path / "copy").symlink_to(roots["100"], target_is_directory=True)
+    looks = {"image": 1, "colour": 1, "none": 1}
+    assert load_partnet(tmp_path / "copy" / "100", up="z").looks == looks
+    assert load_partnet(roots["100"] / "100", up="z").looks == looks
