@@ -146,12 +146,19 @@ def _resolver(folder: Path, obj: Path):
     root = str(folder.resolve())  # (``obj`` is a path under the resolved folder: _inside)
 
     class Confined(FilePathResolver):
+        #: the names served (an OBJ's own material came from its files only if one is)
+        served: list[str]
+
         def get(self, name: str) -> bytes:
             rel = Path(os.path.relpath(os.path.abspath(os.path.join(self.parent, name.strip())),
                                        root))
-            return _inside(folder, rel, f"{obj.name}: material file").read_bytes()
+            data = _inside(folder, rel, f"{obj.name}: material file").read_bytes()
+            self.served.append(name.strip())
+            return data
 
-    return Confined(str(obj), allow_anywhere=True)
+    out = Confined(str(obj), allow_anywhere=True)
+    out.served = []
+    return out
 
 
 def _texture(image) -> np.ndarray:
@@ -164,14 +171,18 @@ def _texture(image) -> np.ndarray:
     return np.asarray(img, dtype=np.float32) / 255.0
 
 
-def _look(mesh) -> tuple[PieceLook | None, str]:
+def _look(mesh, served: list[str]) -> tuple[PieceLook | None, str]:
     """A loaded mesh's own appearance and its kind: its material's image on its uv
-    (``image``), its material's plain colour (``colour``), or none (``none``)."""
+    (``image``), its material's plain colour (``colour``), or none (``none``).
+    ``served``: the material files the resolver read for it; a material that came
+    from none of them is trimesh's placeholder (an OBJ with uv but no readable mtl)."""
     visual = getattr(mesh, "visual", None)
-    if getattr(visual, "kind", None) != "texture" or visual.material is None:
+    if getattr(visual, "kind", None) != "texture" or visual.material is None or not served:
         return None, "none"
     faces = np.asarray(mesh.faces)
     image = getattr(visual.material, "image", None)
+    if image is not None and image.info.get("file_path") is None:
+        image = None  # (not read from a map_Kd)
     uv = getattr(visual, "uv", None)
     if image is not None and uv is not None and len(uv) == len(mesh.vertices):
         return PieceLook(_texture(image), np.asarray(uv, dtype=np.float64)[faces]), "image"
@@ -242,15 +253,16 @@ def load_partnet(folder: str | Path, *, up: str = "y") -> ArticulatedSpec:
                 continue
             where = f"{urdf}: link {link.get('name')}"
             path = _inside(folder, Path(mesh_el.get("filename", "")), where)
+            resolver = _resolver(folder, path)
             try:
-                m = trimesh.load(str(path), force="mesh", resolver=_resolver(folder, path))
+                m = trimesh.load(str(path), force="mesh", resolver=resolver)
             except PartnetError:
                 raise
             except Exception as exc:  # a malformed mesh file is data, not a crash
                 raise PartnetError("bad_mesh", f"{where}: cannot read {path} ({exc})") from exc
             if not hasattr(m, "faces") or len(m.faces) == 0:
                 raise PartnetError("bad_mesh", f"{where}: {path} has no triangles")
-            look, kind = _look(m)
+            look, kind = _look(m, resolver.served)
             looks[kind] += 1
             try:
                 T = _origin(vis)

@@ -234,3 +234,15 @@ def test_a_root_given_through_a_link_reads_the_same_materials(roots, tmp_path):
     looks = {"image": 1, "colour": 1, "none": 1}
     assert load_partnet(tmp_path / "copy" / "100", up="z").looks == looks
     assert load_partnet(roots["100"] / "100", up="z").looks == looks
+
+
+def test_an_obj_whose_mtl_is_missing_has_no_look_of_its_own(tmp_path):
+    """The body's OBJ has uv and names body.mtl, which is gone: trimesh then makes a
+    placeholder material; the body counts as without a look (procedural texture)."""
+    from generators.articulated.partnet import load_partnet
+
+    root = write_partnet_objects(tmp_path, names=("100",))
+    (root / "100" / "textured_objs" / "body.mtl").unlink()
+    spec = load_partnet(root / "100", up="z")
+    assert spec.looks == {"image": 0, "colour": 1, "none": 2}
+    assert spec.base_looks == ()  # the base: one mesh with the procedural texture
