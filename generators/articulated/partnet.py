@@ -185,7 +185,12 @@ def _look(mesh, served: list[str]) -> tuple[PieceLook | None, str]:
         image = None  # (not read from a map_Kd)
     uv = getattr(visual, "uv", None)
     if image is not None and uv is not None and len(uv) == len(mesh.vertices):
-        return PieceLook(_texture(image), np.asarray(uv, dtype=np.float64)[faces]), "image"
+        try:
+            texture = _texture(image)
+        except Exception:  # an image PIL cannot convert is data: the plain colour then
+            texture = None
+        if texture is not None:
+            return PieceLook(texture, np.asarray(uv, dtype=np.float64)[faces]), "image"
     color = getattr(visual.material, "main_color", None)
     if color is None:
         return None, "none"

@@ -246,3 +246,11 @@ def test_an_obj_whose_mtl_is_missing_has_no_look_of_its_own(tmp_path):
     spec = load_partnet(root / "100", up="z")
     assert spec.looks == {"image": 0, "colour": 1, "none": 2}
     assert spec.base_looks == ()  # the base: one mesh with the procedural texture
+
+
+def test_a_broken_texture_image_leaves_the_mtl_colour(tmp_path):
+    from generators.articulated.partnet import load_partnet
+
+    root = write_partnet_objects(tmp_path, names=("100",))
+    (root / "100" / "images" / "texture_0.png").write_bytes(b"\x89PNG\r\n\x1a\nnot a png")
+    assert load_partnet(root / "100", up="z").looks == {"image": 0, "colour": 2, "none": 1}
