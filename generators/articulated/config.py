@@ -11,6 +11,7 @@ partnet_settings`); a config that gives both is refused.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 from generators.articulated.families import FAMILIES
@@ -112,6 +113,11 @@ class ArticulatedConfig(GeneratorConfig):
         if self.source == "partnet" and not self.partnet_settings().root:
             raise ValueError('source = "partnet" needs partnet.root, the folder of a local '
                              "PartNet-Mobility copy (<id>/mobility.urdf)")
+        root = (self.partnet_settings() or self.partnet).root
+        if root and not Path(root).is_dir():
+            key = "partnet_root" if self.partnet_root else "partnet.root"
+            raise ValueError(f"{key} {root} is not a folder (a local PartNet-Mobility copy, "
+                             "<id>/mobility.urdf)")
 
     def partnet_settings(self) -> PartnetConfig | None:
         """The PartNet-Mobility settings in force: the ``partnet`` group with

@@ -53,6 +53,10 @@ def test_source_partnet_and_the_old_flat_keys(roots):
         from_dict(ArticulatedConfig, {"source": "partnet"})
     with pytest.raises(ConfigError, match="source"):
         from_dict(ArticulatedConfig, {"source": "shapenet"})
+    with pytest.raises(ConfigError, match="partnet.root /nowhere/pn is not a folder"):
+        from_dict(ArticulatedConfig, {"source": "partnet", "partnet": {"root": "/nowhere/pn"}})
+    with pytest.raises(ConfigError, match="partnet_root /nowhere/pn is not a folder"):
+        from_dict(ArticulatedConfig, {"partnet_root": "/nowhere/pn"})
     # new keys at their defaults stay out of the serialized config (episodes keep their meta)
     assert not {"source", "partnet"} & set(to_dict(ArticulatedConfig()))
     assert to_dict(new)["source"] == "partnet" and to_dict(new)["partnet"]["up"] == "z"
