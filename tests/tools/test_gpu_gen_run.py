@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from tools.gpu.gen_bench import bench
 from tools.gpu.gen_run import DRY_STEPS, STEPS, GenStep, run_steps
 
@@ -101,3 +103,14 @@ def test_gen_costs_states_the_targets_and_by_how_much_they_are_missed():
     rows.append(_row("articulated", "articulated", 1, 0.05, 50.0))
     text = targets(rows)
     assert "GPU-hours against the target of 12" in text
+
+
+def test_only_runs_the_named_steps_in_the_order_given():
+    from tools.gpu.gen_run import STEPS, select_steps
+
+    picked = select_steps(STEPS, None, ["cloth_quality", "cloth_k1", "cloth_quality"])
+    assert [s.name for s in picked] == ["cloth_quality", "cloth_k1"]
+    assert [s.name for s in select_steps(STEPS, "cloth", None)] == [
+        "cloth_k1", "cloth_k8", "cloth_k32"]
+    with pytest.raises(ValueError, match="unknown step.*cloth_k2"):
+        select_steps(STEPS, None, ["cloth_k2"])

@@ -249,6 +249,22 @@ def line(row: dict) -> str:
             f"{row.get('rejections')}  validate: {' '.join(v.get('text', ['-']))}")
 
 
+def select_steps(steps: tuple[GenStep, ...], group: str | None, only: list[str] | None
+                 ) -> tuple[GenStep, ...]:
+    """The steps of ``group`` (in their order), or those named by ``only`` in the order
+    given (a short call runs what matters first); ValueError names an unknown step."""
+    if group:
+        steps = tuple(s for s in steps if s.name in GROUPS[group])
+    if only:
+        by_name = {s.name: s for s in steps}
+        unknown = [n for n in only if n not in by_name]
+        if unknown:
+            raise ValueError(f"unknown step(s) {', '.join(unknown)}; "
+                             f"known: {', '.join(by_name)}")
+        steps = tuple(by_name[n] for n in dict.fromkeys(only))
+    return steps
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True, help="results folder (gen.json, logs)")
@@ -258,11 +274,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--group", choices=sorted(GROUPS), help="one group of steps (a call's)")
     p.add_argument("--dry", action="store_true", help="tiny CPU steps (a smoke test)")
     args = p.parse_args(argv)
-    steps = DRY_STEPS if args.dry else STEPS
-    if args.group and not args.dry:
-        steps = tuple(s for s in steps if s.name in GROUPS[args.group])
-    if args.only:
-        steps = tuple(s for s in steps if s.name in args.only)
+    try:
+        steps = select_steps(DRY_STEPS if args.dry else STEPS,
+                             None if args.dry else args.group, args.only)
+    except ValueError as exc:
+        p.error(str(exc))
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
     res = run_steps(steps, args.out, args.data, args.budget)
     bad = [s for s in res["steps"] if s["status"] != "ok"]
