@@ -276,6 +276,13 @@ def load_config(cls: type[C], *, file: str | Path | None = None,
                      where=where)
 
 
+def default_config(cls: type[C]) -> C:
+    """The config a command gets with no file and no ``--set``: ``from_dict(cls, {})``,
+    the fields' defaults under the class's default preset where it has one (rigid:
+    ``kubric``), unlike ``cls()``, which keeps the fields' defaults."""
+    return from_dict(cls, {})
+
+
 def load_config_data(*, file: str | Path | None = None, overrides: list[str] | None = None,
                      base: dict[str, Any] | None = None) -> dict[str, Any]:
     """The merged ``base`` < ``file`` < ``overrides`` dict of :func:`load_config`, before
@@ -342,13 +349,20 @@ def _with_preset(cls: type, data: dict[str, Any], where: str) -> dict[str, Any]:
     """``data`` over the values of the preset it names, for a config class with
     ``PRESETS`` (name -> nested dict of values, a ``preset`` field choosing one): the
     preset's values first, then every key of ``data`` over them (so a key given with a
-    preset still wins), nested sections merged key by key (:func:`deep_merge`).
+    preset still wins), nested sections merged key by key (:func:`deep_merge`). A dict
+    that names no preset gets the class's ``DEFAULT_PRESET`` when it has one, and the
+    result names it (so that the config records which preset it came from).
 
     Raises:
         ConfigError: a preset that is not one of ``PRESETS`` (naming the known ones).
     """
     presets = getattr(cls, "PRESETS", None)
-    if not presets or "preset" not in data or not isinstance(data["preset"], str):
+    if not presets:
+        return data
+    default = getattr(cls, "DEFAULT_PRESET", None)
+    if "preset" not in data and default is not None:
+        data = {"preset": default, **data}
+    if "preset" not in data or not isinstance(data["preset"], str):
         return data  # (no preset named: the defaults; a non-string fails its coercion)
     name = data["preset"]
     if name not in presets:

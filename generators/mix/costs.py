@@ -12,7 +12,7 @@ from typing import Any
 
 from generators.mix.plan import MixPart
 from generators.registry import get_generator
-from pz_dataset.config import to_dict
+from pz_dataset.config import default_config, to_dict
 
 __all__ = ["CLUSTERS", "COSTS_FILE", "GPU_CLUSTERS", "estimate", "estimate_gpu",
            "format_gpu_plan", "format_plan", "load_costs"]
@@ -193,7 +193,7 @@ def format_plan(plan: list[MixPart], costs: dict[str, Any] | None, *,
 def _is_overridden(part: MixPart) -> bool:
     """Whether the part's config differs from its generator's defaults in more than the
     subtype, families and splits that the mix sets itself."""
-    default = to_dict(get_generator(part.generator).config_cls())
+    default = to_dict(default_config(get_generator(part.generator).config_cls))
     mine = to_dict(part.config)
     skip = {"subtypes", "families", "split_fractions"}
     return any(mine[k] != v for k, v in default.items() if k not in skip)

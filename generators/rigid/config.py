@@ -18,7 +18,7 @@ from pz_dataset.config import (
     Probability,
 )
 
-__all__ = ["PRESETS", "RigidConfig"]
+__all__ = ["DEFAULT_PRESET", "PRESETS", "RigidConfig"]
 
 #: Kubric's MOVi worker (google-research/kubric at 0ee21e2,
 #: ``challenges/movi/movi_def_worker.py``, the worker of MOVi-D/E/F; "def:N" below is
@@ -88,10 +88,14 @@ _KUBRIC: dict[str, Any] = {
 
 #: ``preset`` name -> the values it sets (nested dicts for the observer's sections),
 #: applied before the config file's and ``--set``'s values
-#: (:func:`pz_dataset.config.from_dict`): ``tabletop`` is the fields' defaults (tabletop
-#: drops and throws, 0.12-0.35 m objects, a camera 0.9-1.5 m away); ``kubric`` follows
-#: Kubric's MOVi worker (``_KUBRIC`` above)
+#: (:func:`pz_dataset.config.from_dict`): ``kubric`` (the default of a config read from a
+#: dict: the CLI, config files, the mix) follows Kubric's MOVi worker (``_KUBRIC`` above);
+#: ``tabletop`` is the fields' defaults (tabletop drops and throws, 0.12-0.35 m objects, a
+#: camera 0.9-1.5 m away)
 PRESETS: dict[str, dict[str, Any]] = {"tabletop": {}, "kubric": _KUBRIC}
+#: the preset of a config dict that names none (issue 31: the paper's rigid scenes are a
+#: modified Kubric's)
+DEFAULT_PRESET = "kubric"
 
 
 @dataclass
@@ -100,15 +104,18 @@ class RigidConfig(GeneratorConfig):
 
     The recording, ``num_frames / fps``, covers the fall, the impacts and the settling.
     ``preset`` picks a set of defaults (:data:`PRESETS`) when the config is read from
-    a dict, a file or ``--set`` (:func:`pz_dataset.config.from_dict`); a config built
-    in Python gets the fields' defaults, whatever ``preset`` says.
+    a dict, a file or ``--set`` (:func:`pz_dataset.config.from_dict`), ``kubric`` when
+    the dict names none (:data:`DEFAULT_PRESET`); a config built in Python gets the
+    fields' defaults, which are the ``tabletop`` preset's, whatever ``preset`` says.
     """
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = PRESETS
+    DEFAULT_PRESET: ClassVar[str] = DEFAULT_PRESET
 
-    #: defaults to start from: "tabletop" (the fields' defaults) or "kubric" (Kubric's
-    #: MOVi scenes: 0.75-3 m objects tossed at metres per second, a camera 7-9 m away)
-    preset: str = field(default="tabletop", metadata=OMIT_DEFAULT)
+    #: defaults to start from: "kubric" (the default when a config is read: Kubric's
+    #: MOVi scenes, 0.75-3 m objects tossed at metres per second, a camera 7-9 m away) or
+    #: "tabletop" (the fields' defaults: tabletop drops and throws); always recorded
+    preset: str = "tabletop"
 
     #: probability of 1, 2 and 3 objects
     num_objects_probs: Annotated[tuple[float, float, float], DISTRIBUTION] = (0.4, 0.35, 0.25)

@@ -60,7 +60,7 @@ class RigidGenerator(EpisodeGenerator):
 
     __test__ = False
     name = "rigid"
-    version = "1.0.0"
+    version = "2.0.0"  # 2.0.0: the kubric preset is the default; configs record preset
     category = "rigid"
     subtype = "drop"
     config_cls = RigidConfig

@@ -12,7 +12,7 @@ from generators.registry import Rejected
 from generators.rigid import GENERATOR, RigidConfig
 from generators.rigid.config import PRESETS
 from pz_dataset.cli import main as pz
-from pz_dataset.config import ConfigError, from_dict, load_config, to_dict
+from pz_dataset.config import ConfigError, default_config, from_dict, load_config, to_dict
 from pz_dataset.validate import check_episode
 
 SMALL = {"observer": {"camera": {"height": 64, "width": 64}, "gates": {"min_points": 40}}}
@@ -71,9 +71,15 @@ def test_an_unknown_preset_is_refused_naming_the_known_ones():
         RigidConfig(preset="x").validate()
 
 
-def test_the_default_config_dict_is_unchanged():
+def test_a_config_read_without_a_preset_is_kubric_and_records_it():
+    read = from_dict(RigidConfig, {})
+    assert read.preset == "kubric" and read.size_m == (0.75, 3.0) and read.look_at_origin
+    assert load_config(RigidConfig) == read == default_config(RigidConfig)  # pz generate rigid
+    assert to_dict(read)["preset"] == "kubric" and from_dict(RigidConfig, to_dict(read)) == read
+    # the fields' defaults are the tabletop preset's, and a tabletop config says so
     d = to_dict(RigidConfig())
-    assert not {"preset", "throw_box_mps", "look_at_origin"} & set(d)
+    assert d["preset"] == "tabletop" and from_dict(RigidConfig, d) == RigidConfig()
+    assert not {"throw_box_mps", "look_at_origin"} & set(d)
     assert from_dict(RigidConfig, {"preset": "tabletop"}) == RigidConfig()
     assert PRESETS["tabletop"] == {}
 
@@ -90,7 +96,7 @@ def test_show_config_lists_the_presets_values(capsys):
 def test_a_kubric_episode_is_valid_and_moves_at_movi_scale():
     seeds = range(40, 80)
     kubric = _episodes(_config(preset="kubric"), seeds, 4)
-    tabletop = _episodes(_config(), seeds, 4)
+    tabletop = _episodes(_config(preset="tabletop"), seeds, 4)
     for ep in kubric:
         assert check_episode(ep) == []
         assert ep.meta["config"]["preset"] == "kubric"

@@ -12,11 +12,12 @@ own. Each table sits between ``<!-- config:NAME:begin -->`` and
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import sys
 from pathlib import Path
 
-from pz_dataset.config import describe
+from pz_dataset.config import describe, from_dict, to_dict
 from pz_dataset.observe.observer import ObserverConfig
 
 __all__ = ["config_table", "observer_table", "render_tables", "update_doc"]
@@ -38,12 +39,41 @@ def observer_table() -> str:
     return "\n".join(_rows([(f"observer.{k}", d, h) for k, d, h in describe(ObserverConfig)]))
 
 
+def _flat(data: dict, prefix: str = "") -> dict[str, str]:
+    """Dotted key -> JSON value of a nested config dict."""
+    out = {}
+    for k, v in data.items():
+        if isinstance(v, dict) and k != "split_fractions":
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = json.dumps(v)
+    return out
+
+
 def config_table(config_cls: type) -> str:
-    """A generator's keys, and the observer keys whose defaults differ from the observer's."""
+    """A generator's keys, and the observer keys whose defaults differ from the observer's.
+
+    A config with a default preset (``DEFAULT_PRESET``: rigid's ``kubric``) shows the
+    values a config read without one gets (what ``pz generate`` uses) and, in a second
+    column, the fields' own defaults where they differ (the ``tabletop`` preset)."""
     shared = {f"observer.{k}": d for k, d, _ in describe(ObserverConfig)}
-    keep = [(k, d, h) for k, d, h in describe(config_cls)
-            if not k.startswith("observer.") or shared.get(k) != d]
-    return "\n".join(_rows(keep))
+    rows = describe(config_cls)
+    preset = getattr(config_cls, "DEFAULT_PRESET", None)
+    if preset is None:
+        keep = [(k, d, h) for k, d, h in rows
+                if not k.startswith("observer.") or shared.get(k) != d]
+        return "\n".join(_rows(keep))
+    read = _flat(to_dict(from_dict(config_cls, {})))
+    head = ["| key | default (preset `" + preset + "`) | fields' default (`tabletop`) | meaning |",
+            "| --- | --- | --- | --- |"]
+    lines = []
+    for k, d, h in rows:
+        r = read.get(k, d)
+        if k.startswith("observer.") and shared.get(k) == d == r:
+            continue
+        lines.append(f"| `{k}` | `{r}` | {'' if r == d else f'`{d}`'} | "
+                     f"{h.replace('|', '/')} |")
+    return "\n".join(head + lines)
 
 
 def render_tables() -> dict[str, str]:

@@ -16,6 +16,7 @@ from collections import Counter, defaultdict
 
 import numpy as np
 
+from pz_dataset.config import default_config
 from pz_dataset.io.writer import DatasetWriter
 from tools.perf.report import calibration_ms, table, write_section
 
@@ -65,7 +66,8 @@ def measure(name: str, episodes: int, out: str) -> tuple[list[str], Counter]:
     from generators.registry import get_generator
 
     gen = get_generator(name)
-    mean, _, rejected = timed_episodes(gen, gen.config_cls(), episodes, f"{out}/{name}")
+    mean, _, rejected = timed_episodes(gen, default_config(gen.config_cls), episodes,
+                                       f"{out}/{name}")
     row = [f"`{name}`", *(f"{mean[k]:.3f}" for k in ("simulate_s", "render_s", "track_s",
                                                     "write_s", "total_s", "cpu_s")),
            "yes" if mean["cpu_s"] <= TARGET_S else "no",

@@ -29,6 +29,7 @@ import time
 from collections import Counter, defaultdict
 from typing import Any
 
+from pz_dataset.config import default_config
 from pz_dataset.io.reader import open_dataset
 from tools.perf.report import calibration_ms, machine, table, write_section
 
@@ -44,7 +45,7 @@ def _warm_up(name: str, out: str) -> None:
     from generators.runner import generate_dataset
 
     gen = get_generator(name)
-    config = gen.config_cls()
+    config = default_config(gen.config_cls)
     if name == "cloth":
         config = dataclasses.replace(config, garment=dataclasses.replace(
             config.garment, target_vertices=100))
@@ -120,7 +121,7 @@ def measure_once(name: str, episodes: int, tmp: str) -> dict[str, Any]:
     from generators.runner import generate_dataset
 
     gen = get_generator(name)
-    config = gen.config_cls()
+    config = default_config(gen.config_cls)
     _warm_up(name, f"{tmp}/{name}-warm")
     rates, times, busy, other, reports, checks = {}, {}, {}, {}, {}, {}
     for workers in (1, 2):
