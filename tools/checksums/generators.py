@@ -94,6 +94,8 @@ def _cloth(kind: str) -> dict[str, Any]:
 CASES: tuple[Case, ...] = (
     Case("test-scene", "test-scene", {"num_frames": 5, "observer": _OBSERVER}, (0, 1, 2)),
     Case("rigid", "rigid", {"num_frames": 5, "observer": _OBSERVER}, (0, 1, 2)),
+    Case("rigid-tabletop", "rigid", {"preset": "tabletop", "num_frames": 5,
+                                     "observer": _OBSERVER}, (0, 1, 2)),
     Case("articulated", "articulated",
          {"num_frames": 5, "observer": _OBSERVER, "min_moving_points": 15,
           "min_moving_flow_px": 1.0}, (0, 1, 2, 3, 4, 5)),
