@@ -37,7 +37,8 @@ __all__ = ["DISTRIBUTION", "DISTRIBUTION_TOLERANCE", "FRACTION", "NON_NEGATIVE",
            "ORDERED", "POSITIVE", "PROBABILITY", "ConfigError", "Fraction", "FractionRange",
            "NonNegative", "NonNegativeInt", "NonNegativeRange", "Positive", "PositiveInt",
            "PositiveRange", "Probability", "ProbabilityRange", "Range", "Rule", "at_least",
-           "between", "check_values", "config_diff", "deep_merge", "describe", "did_you_mean",
+           "between", "check_values", "config_diff", "deep_merge", "default_config", "describe",
+           "did_you_mean",
            "from_dict", "keys_in", "load_config", "load_config_data", "read_config_file",
            "to_dict"]
 
