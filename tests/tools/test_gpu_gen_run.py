@@ -114,3 +114,15 @@ def test_only_runs_the_named_steps_in_the_order_given():
         "cloth_k1", "cloth_k8", "cloth_k32"]
     with pytest.raises(ValueError, match="unknown step.*cloth_k2"):
         select_steps(STEPS, None, ["cloth_k2"])
+
+
+def test_gen_costs_names_the_largest_step_of_each_row():
+    from tools.gpu.gen_costs import largest_parts
+
+    rows = [{"name": "rigid", "step_s_per_episode": {"simulate_s": 0.03, "render_s": 0.03,
+                                                     "track_s": 0.01, "write_s": 0.13}},
+            {"name": "cloth_k32", "step_s_per_episode": {"settle_s": 0.2, "action_s": 0.5,
+                                                         "render_s": 0.1, "write_s": 0.2}}]
+    assert largest_parts(rows) == ("Largest step per row (share of simulate + render + "
+                                   "track + write): rigid write 65%; cloth_k32 simulate 70%.")
+    assert largest_parts([{"name": "x", "step_s_per_episode": {}}]) == ""

@@ -35,3 +35,20 @@ def test_it_runs_without_importing_zarr(tmp_path):
                          text=True, check=True,
                          env={**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"})
     assert json.loads(out.stdout.strip().splitlines()[-1]) == [False, False]
+
+
+def test_rows_of_other_devices_are_kept_when_one_device_is_written(tmp_path, monkeypatch):
+    from tools.perf import render, report
+
+    monkeypatch.setattr(report, "DOC", tmp_path / "performance.md")
+
+    def row(device, gpu, ms):
+        return {"generator": "rigid", "device": device, "gpu": gpu, "shading": "warp",
+                "ms_episode": ms}
+
+    assert render.stored_rows([row("cpu", "-", 4000.0)]) == [row("cpu", "-", 4000.0)]
+    both = render.stored_rows([row("cuda:0", "NVIDIA H200", 30.0)])
+    assert [r["ms_episode"] for r in both] == [4000.0, 30.0]  # the CPU rows kept, first
+    again = render.stored_rows([row("cuda:0", "NVIDIA H200", 25.0)])
+    assert [r["ms_episode"] for r in again] == [4000.0, 25.0]  # the GPU's rows replaced
+    assert (tmp_path / "performance-rows" / "render.json").exists()

@@ -142,6 +142,26 @@ def _device_name(device: str) -> str:
     return str(quiet_warp().get_device(device).name)
 
 
+def _label(r: dict) -> str:
+    return "CPU" if r["device"] == "cpu" else r["gpu"]
+
+
+def stored_rows(rows: list[dict]) -> list[dict]:
+    """``rows`` stored per device (CPU, or the GPU's name) in
+    docs/performance-rows/render.json, replacing that device's earlier rows and keeping
+    the other devices'; returns every device's rows, CPU first."""
+    from tools.perf.report import merge_device_rows
+
+    stored: dict[str, dict] = {}
+    for label in dict.fromkeys(_label(r) for r in rows):
+        stored = merge_device_rows("render", label,
+                                   {"rows": [r for r in rows if _label(r) == label]})
+    if not rows:
+        return []
+    order = sorted(stored, key=lambda k: (k != "CPU", list(stored).index(k)))
+    return [r for k in order for r in stored[k]["rows"]]
+
+
 def main() -> None:
     from pz_dataset.device import resolve_device
 
@@ -172,6 +192,8 @@ def main() -> None:
         args.json.write_text(json.dumps(rows, indent=1) + "\n")
     for path in args.merge:
         rows += json.loads(path.read_text())
+    if not args.no_write:  # keep the other devices' rows (docs/performance-rows/render.json)
+        rows = stored_rows(rows)
     base = {(r["generator"], r["device"], r["machine"]): r["ms_episode"]
             for r in rows if r["shading"] == "numpy"}
     lines = []
