@@ -135,3 +135,14 @@ def test_compare_uses_only_the_seeds_both_runs_have():
     assert "on the 8 seeds both rows ran (from 0)" in body
     with pytest.raises(ValueError, match="share no seed"):
         cq.compare(a, _raw("gpu", [_episode(100, True)]))
+
+
+def test_saved_runs_are_written_without_measuring(tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "DOC", tmp_path / "performance.md")
+    a = _raw("cpu", [_episode(i, i != 3, None if i != 3 else "strain") for i in range(4)])
+    pa = tmp_path / "a.json"
+    pa.write_text(json.dumps(a))
+    cq.main(["--from-json", str(pa)])
+    text = (tmp_path / "performance.md").read_text()
+    assert "| cpu | 1 | 3 / 4 (75%" in text and "strain 1" in text
+    assert "Parity" not in text
