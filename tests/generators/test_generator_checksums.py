@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from tests.factories import write_partnet_fixture
-from tools.checksums.generators import CASES, DATA_FILE, Case, run_case
+from tools.checksums.generators import CASES, DATA_FILE, Case, rounded, run_case
 
 RECORDED = json.loads(DATA_FILE.read_text())
 
@@ -25,6 +26,16 @@ def test_every_case_is_recorded_and_the_record_is_not_trivial():
     for c in CASES:
         assert sorted(RECORDED[c.name], key=int) == [str(s) for s in c.seeds]
         assert any(isinstance(v, dict) for v in RECORDED[c.name].values()), c.name
+
+
+def test_meta_floats_are_digested_at_ten_significant_digits():
+    x = 0.11467639998989365
+    ulp = float(np.nextafter(x, 1.0))
+    want = {"a": [0.1146764, 3, "s"]}
+    assert rounded({"a": [x, 3, "s"]}) == rounded({"a": [ulp, 3, "s"]}) == want
+    assert rounded(x) != rounded(x * (1 + 1e-8))  # a real change is still seen
+    assert rounded(1.2329129860465443e-08) == 1.232912986e-08
+    assert np.isnan(rounded(float("nan"))) and rounded(True) is True
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])

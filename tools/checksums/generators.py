@@ -16,7 +16,13 @@ meta as canonical JSON (with a digest per top-level meta key besides, which name
 key a failure is in), except the values of ``meta["versions"]`` (only its package
 names count, so that a version bump of pz or of a simulator package alone does not
 re-record the file) and the PartNet fixture's temporary folder (recorded as
-``<partnet_root>``). The meta holds no wall-clock, timing or host fields. A seed
+``<partnet_root>``). The meta's floats enter rounded to :data:`META_DIGITS` significant
+digits: its float64 figures (a garment's tilt, a gate's strain percentile) are computed
+by numpy, whose transcendental and reduction kernels differ in the last bit between
+CPU types (AVX2 and AVX-512 code paths), while the float32 arrays are hashed
+bit for bit (measured 2026-12-24: on an AVX-512 AMD EPYC the cloth-tshirt case's
+arrays matched the record made on another machine and only ``meta.physics`` did not).
+The meta holds no wall-clock, timing or host fields. A seed
 whose scene a gate rejects is recorded as ``rejected:<reason>``.
 """
 
@@ -36,10 +42,25 @@ from pz_dataset.config import from_dict
 from pz_dataset.episode import Episode, canonical_json
 from tools.checksums import emit
 
+#: significant digits of the meta's floats in a digest (see the module docstring)
+META_DIGITS = 10
+
 DATA_FILE = Path(__file__).resolve().parents[2] / "tests" / "data" / "generator_checksums.json"
 
 #: a tiny observer: small images, a low point floor
 _OBSERVER = {"camera": {"height": 48, "width": 64}, "gates": {"min_points": 30}}
+
+
+def rounded(obj: Any, digits: int = META_DIGITS) -> Any:
+    """``obj`` (JSON-like) with every float rounded to ``digits`` significant digits
+    (non-finite floats as they are)."""
+    if isinstance(obj, float):
+        return float(f"{obj:.{digits}g}") if np.isfinite(obj) else obj
+    if isinstance(obj, dict):
+        return {k: rounded(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [rounded(v, digits) for v in obj]
+    return obj
 
 
 def episode_digest(ep: Episode, folders: dict[str, str] | None = None) -> dict[str, Any]:
@@ -54,7 +75,7 @@ def episode_digest(ep: Episode, folders: dict[str, str] | None = None) -> dict[s
         whole.update(head)
         whole.update(a.tobytes())
         parts[name] = hashlib.sha256(head + a.tobytes()).hexdigest()[:16]
-    meta = dict(ep.meta)
+    meta = rounded(dict(ep.meta))
     meta["versions"] = sorted(meta.get("versions", {}))
     def placed(obj: Any) -> bytes:
         text = canonical_json(obj)
