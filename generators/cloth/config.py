@@ -27,7 +27,7 @@ from pz_dataset.config import (
 
 __all__ = ["ACTION_MODES", "ClothConfig"]
 
-ACTION_MODES = ("dynamic", "quasi_static")
+ACTION_MODES = ("dynamic", "quasi_static", "static_equilibrium")
 
 
 @dataclass
@@ -52,9 +52,26 @@ class ClothConfig(GeneratorConfig):
     #: the motion lasts this fraction of the recording ((T - 1) / fps)
     action_fraction: Annotated[tuple[float, float], ORDERED, POSITIVE, FRACTION] = (0.7, 0.9)
     #: dynamic: the cloth moves with the grippers in real time; quasi_static: every
-    #: stored frame is the cloth's static equilibrium with the grippers (or pusher) held
-    #: at that frame's pose (the paper's actions; docs/generators.md)
+    #: stored frame is the cloth settled (damped dynamics) with the grippers (or pusher)
+    #: held at that frame's pose; static_equilibrium: every stored frame (and the settled
+    #: start) is solved for static equilibrium under that frame's gripper or pusher pose
+    #: by fully damped implicit steps (the paper's actions; docs/generators.md)
     action_mode: str = "dynamic"
+    #: static_equilibrium: the implicit relaxation step [s] (a larger step weakens the
+    #: pull towards the previous positions; each step moves a particle at most VBD's
+    #: self-contact motion bound)
+    equilibrium_step_s: Positive = field(default=0.02, metadata=OMIT_DEFAULT)
+    #: static_equilibrium: a frame is at equilibrium when no free particle moves by more
+    #: than this fraction of g step^2 in a step (the net force on it, as a fraction of
+    #: its weight, that such a step stands for)
+    equilibrium_tolerance: Positive = field(default=0.01, metadata=OMIT_DEFAULT)
+    #: static_equilibrium: at most this many steps per stored frame (and for the start's
+    #: settling, the pre-fold and its release); a frame short of the tolerance then is
+    #: rejected (reason equilibrium)
+    equilibrium_max_steps: PositiveInt = field(default=200, metadata=OMIT_DEFAULT)
+    #: static_equilibrium: the grippers (or pusher) move on along their path by at most
+    #: this much per step [m] between two frames
+    equilibrium_ramp_m: Positive = field(default=0.01, metadata=OMIT_DEFAULT)
     #: quasi_static: at each stored frame the cloth settles, its velocities damped at
     #: this rate [1/s], until no particle is faster than quasi_static_rest_mps [m/s] or
     #: for at most quasi_static_settle_s [s]
@@ -130,6 +147,11 @@ class ClothConfig(GeneratorConfig):
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, "
                              f"got {self.action_mode!r}")
+        if self.action_mode == "static_equilibrium" and not (
+                self.sim.solver == "vbd" and self.sim.self_contact):
+            raise ValueError("action_mode static_equilibrium needs sim.solver vbd with "
+                             "sim.self_contact on (its motion bound keeps every step within "
+                             "the table's contact detection)")
         steps = 1.0 / (self.fps * self.sim.substep_s)
         if abs(steps - round(steps)) > 1e-6:
             raise ValueError(f"1 / (fps * sim.substep_s) = {steps:.4f} must be a whole number")

@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 
 from generators.cloth.config import ClothConfig
+from generators.cloth.equilibrium import equilibrium_figures
 from generators.cloth.quality import check_gates
 from generators.cloth.recording import ClothRecording, record_worlds
 from generators.cloth.sampling import ClothWorld, sample_world
@@ -130,7 +131,9 @@ def simulated(config: ClothConfig, w: ClothWorld, rec: ClothRecording,
                "release_s": None if np.isinf(plan.release_s) else plan.release_s,
                "pusher": None if plan.pusher is None else
                {"radius_m": plan.pusher.radius_m, "half_length_m": plan.pusher.half_length_m},
-               "quality": quality}
+               "quality": quality,
+               **({"equilibrium": equilibrium_figures(config, rec.equilibrium)}
+                  if rec.equilibrium else {})}
     scene = SceneTrajectory(
         config.fps, objects, actuators=plan.actuators(times), cond_paths=cond,
         center=center, physics=physics,

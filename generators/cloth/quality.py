@@ -128,8 +128,9 @@ def self_intersections(points: np.ndarray, faces: np.ndarray,
 
 def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording, *,
                 strain_outside_grip: bool | None = None) -> dict:
-    """The cloth's physics gates on a recording, in order: finite positions, no
-    explosion, nothing through the table, bounded edge strain, the grasp held, few
+    """The cloth's physics gates on a recording, in order: finite positions, every
+    frame at equilibrium (static_equilibrium mode), no explosion, nothing through the
+    table, bounded edge strain, the grasp held, few
     self-intersections at the end. Raises :class:`Rejected` with the first that fails;
     returns the figures (``meta["physics"]["quality"]``).
 
@@ -143,6 +144,12 @@ def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording, *,
     frames = rec.frames
     if not np.isfinite(frames).all():
         raise Rejected("nan", "cloth positions became non-finite")
+    for k, e in enumerate(rec.equilibrium):
+        if not e.converged:
+            raise Rejected("equilibrium", f"frame {k} not at equilibrium: the largest net "
+                           f"force is {e.residual_max:.3f} of a particle's weight after "
+                           f"{e.steps} steps (equilibrium_tolerance "
+                           f"{config.equilibrium_tolerance})")
     if rec.max_speed > config.max_speed_mps:
         raise Rejected("explosion", f"particle speed {rec.max_speed:.1f} m/s")
     below = float(max(0.0, -frames[..., 2].min()))
@@ -165,9 +172,12 @@ def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording, *,
     si = self_intersections(frames[-1], garment.faces, edges)
     if si > config.max_self_intersections:
         raise Rejected("self_intersection", f"{si} edge-triangle crossings at the end")
-    return {"strain_p99": p99, "strain_max": float(strain.max()),
-            "below_table_m": below, "self_intersections": si,
-            "grasp_error_m": rec.grasp_error, "max_speed_mps": rec.max_speed}
+    out = {"strain_p99": p99, "strain_max": float(strain.max()),
+           "below_table_m": below, "self_intersections": si,
+           "grasp_error_m": rec.grasp_error, "max_speed_mps": rec.max_speed}
+    if rec.equilibrium:
+        out["equilibrium_residual_max"] = max(e.residual_max for e in rec.equilibrium)
+    return out
 
 
 def gate_figures(config: ClothConfig, garment: Garment, rec: ClothRecording) -> dict:
@@ -187,7 +197,11 @@ def gate_figures(config: ClothConfig, garment: Garment, rec: ClothRecording) -> 
                                    if finite else -1),
             "strain_p99_outside_grip": (_p99_outside_grip(config, garment, rec, edges, strain)
                                         if finite else np.nan),
-            "grasp_error_m": float(rec.grasp_error), "max_speed_mps": float(rec.max_speed)}
+            "grasp_error_m": float(rec.grasp_error), "max_speed_mps": float(rec.max_speed),
+            **({"equilibrium_residual_max": max(e.residual_max for e in rec.equilibrium),
+                "equilibrium_converged": all(e.converged for e in rec.equilibrium),
+                "equilibrium_steps": sum(e.steps for e in rec.equilibrium)}
+               if rec.equilibrium else {})}
 
 
 def _p99_outside_grip(config: ClothConfig, garment: Garment, rec: ClothRecording,

@@ -1,5 +1,6 @@
 """Simulating sampled cloth worlds in phases: settle, optionally pre-fold and settle
-again, then record the action, dynamically or as quasi-static equilibria.
+again, then record the action, dynamically, as quasi-static settling or as static
+equilibria (``generators/cloth/equilibrium.py``).
 
 Every phase returns what it recorded (a :class:`Recorded`); :func:`record_worlds`
 joins them into one :class:`ClothRecording` per world. Nothing is written into the
@@ -15,12 +16,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from generators.cloth.actions import ActionPlan
+from generators.cloth.commands import command_table, held_runs
 from generators.cloth.config import ClothConfig
+from generators.cloth.equilibrium import Equilibrium, solve_equilibrium
 from generators.cloth.sampling import PREFOLD_S, ClothWorld, maybe_prefold, sample_action
 from generators.cloth.sim import ClothSim, CommandTable, WorldSpec, wp
 
 __all__ = ["COMMAND_CHUNK", "ClothRecording", "PhaseTimes", "Recorded", "command_table",
-           "held_runs", "record_worlds", "run_phase"]
+           "held_runs", "record_equilibria", "record_worlds", "run_phase"]
 
 #: quasi_static: substeps between two rest checks
 _REST_CHECK_STEPS = 12
@@ -59,6 +62,9 @@ class ClothRecording:
         max_speed: the largest particle speed at a stored frame [m/s].
         grasp_error: the largest distance of a held particle from its commanded
             position at a stored frame [m].
+        equilibrium: static_equilibrium: each stored frame's solve (frame 0: the
+            settling, after the pre-fold's release where there was one); empty in the
+            other modes.
     """
 
     frames: np.ndarray
@@ -66,6 +72,7 @@ class ClothRecording:
     prefold: ActionPlan | None
     max_speed: float
     grasp_error: float
+    equilibrium: tuple[Equilibrium, ...] = ()
 
 
 def record_worlds(config: ClothConfig, worlds: list[ClothWorld], times: PhaseTimes | None = None
@@ -81,6 +88,8 @@ def record_worlds(config: ClothConfig, worlds: list[ClothWorld], times: PhaseTim
                        pusher_half_length_m=w.pusher_half_length_m)
              for w in worlds]
     sim = ClothSim(specs, dataclasses.replace(config.sim))
+    if config.action_mode == "static_equilibrium":
+        return record_equilibria(config, sim, worlds, t_start)
     dt = config.sim.substep_s
     per_frame = int(round(1.0 / (config.fps * dt)))
     none = [None] * len(worlds)
@@ -108,6 +117,46 @@ def record_worlds(config: ClothConfig, worlds: list[ClothWorld], times: PhaseTim
                  "sim_command_s": pt.command_s - before.command_s,
                  "sim_launch_s": pt.launch_s - before.launch_s,
                  "sim_sync_s": pt.sync_s - before.sync_s}
+
+
+def record_equilibria(config: ClothConfig, sim: ClothSim, worlds: list[ClothWorld],
+                      t_start: float) -> tuple[list[ClothRecording], dict[str, float]]:
+    """:func:`record_worlds` in ``static_equilibrium`` mode: the start's settling, the
+    optional pre-fold (the fold's end held, then released) and every stored frame are
+    equilibria (:func:`solve_equilibrium`), each warm-started from the one before.
+    The timings are ``settle_s`` and ``action_s`` (the sim_* parts are those of the
+    dynamic phases and 0 here)."""
+    n = len(worlds)
+    none = [None] * n
+    settled, _ = solve_equilibrium(config, sim, none, 0.0, 0.0)
+    pre = [maybe_prefold(config, w, sim.world_positions(w_i)) for w_i, w in enumerate(worlds)]
+    if any(p is not None for p in pre):
+        solve_equilibrium(config, sim, pre, 0.0, PREFOLD_S)
+        settled, _ = solve_equilibrium(config, sim, none, 0.0, 0.0)
+    t_settle = time.perf_counter()
+    first = [sim.world_positions(w_i) for w_i in range(n)]
+    plans = [sample_action(config, w, q) for w, q in zip(worlds, first, strict=True)]
+    frames: list[list[np.ndarray]] = [[q.copy()] for q in first]
+    solves: list[list[Equilibrium]] = [[e] for e in settled]
+    grasp_error = [0.0] * n
+    for f in range(1, config.num_frames):
+        eq, table = solve_equilibrium(config, sim, plans, (f - 1) / config.fps, f / config.fps)
+        q = sim.positions()
+        for w_i, (o, c) in enumerate(zip(sim.offsets, sim.counts, strict=True)):
+            frames[w_i].append(q[o:o + c].copy())
+            solves[w_i].append(eq[w_i])
+        if table is not None and len(table.held):
+            err = np.linalg.norm(q[table.held] - table.held_q[-1], axis=1)
+            for w_i, (o, c) in enumerate(zip(sim.offsets, sim.counts, strict=True)):
+                mine = (table.held >= o) & (table.held < o + c)
+                if mine.any():
+                    grasp_error[w_i] = max(grasp_error[w_i], float(err[mine].max()))
+    t_end = time.perf_counter()
+    out = [ClothRecording(np.stack(frames[w_i]), plans[w_i], pre[w_i], 0.0, grasp_error[w_i],
+                          tuple(solves[w_i]))
+           for w_i in range(n)]
+    return out, {"settle_s": t_settle - t_start, "action_s": t_end - t_settle,
+                 "sim_command_s": 0.0, "sim_launch_s": 0.0, "sim_sync_s": 0.0}
 
 
 #: the longest command table one upload holds [substeps] (host and device memory stay
@@ -187,64 +236,6 @@ def _record(sim: ClothSim, table: CommandTable, row: int, frames, max_speed,
             mine = (table.held >= o) & (table.held < o + n)
             if mine.any():
                 grasp_error[w_i] = max(grasp_error[w_i], float(err[mine].max()))
-
-
-def held_runs(plans: list[ActionPlan | None], t: np.ndarray) -> list[tuple[int, int]]:
-    """The runs [a, b) of the substeps ending at times ``t`` during which every world
-    holds the same particles (a world holds its grasps while
-    :meth:`ActionPlan.held_now`, which changes only at a drop's release)."""
-    held = np.zeros((len(plans), len(t)), dtype=bool)
-    for w_i, plan in enumerate(plans):
-        if plan is not None and plan.kind != "push":
-            held[w_i] = t < plan.release_s
-    change = np.flatnonzero((held[:, 1:] != held[:, :-1]).any(axis=0)) + 1
-    edges = [0, *change.tolist(), len(t)]
-    return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
-
-
-def command_table(offsets: list[int], plans: list[ActionPlan | None], t: np.ndarray,
-                  hold: bool) -> CommandTable:
-    """The commanded state of the substeps ending at times ``t`` (one run of
-    :func:`held_runs`), vectorized over the substeps: row k holds the same float64
-    numbers as a per-substep loop over the worlds' plans at ``t[k]`` (the oracle of
-    tests/generators/test_cloth_commands.py)."""
-    t = np.asarray(t, dtype=np.float64)
-    steps = len(t)
-    ids, pos, vel = [], [], []
-    p_worlds, p_q, p_quat, p_qd = [], [], [], []
-    for w_i, plan in enumerate(plans):
-        if plan is None:
-            continue
-        off = offsets[w_i]
-        if plan.kind == "push":
-            c, quat, v = plan.pusher_poses(t)
-            p_worlds.append(w_i)
-            p_q.append(c)
-            p_quat.append(quat)
-            p_qd.append(0.0 * v if hold else v)
-            continue
-        held = t < plan.release_s
-        if not held.any():
-            continue
-        if not held.all():
-            raise ValueError("command_table needs a run of substeps with one held set "
-                             "(held_runs)")
-        gp = plan.grasp_points(t)  # (S, G, 3)
-        gv = 0.0 * plan.grasp_points(t) if hold else plan.grasp_velocities(t)
-        for g_i, h in enumerate(plan.held):
-            shift = gp[:, g_i] - plan.start[g_i]  # (S, 3)
-            ids.append(h + off)
-            pos.append(plan.held_start[g_i][None] + shift[:, None])
-            vel.append(np.broadcast_to(gv[:, g_i, None], (steps, len(h), 3)))
-    free = CommandTable.free(steps)
-    return CommandTable(
-        np.concatenate(ids) if ids else free.held,
-        np.concatenate(pos, axis=1) if ids else free.held_q,
-        np.concatenate(vel, axis=1) if ids else free.held_qd,
-        np.asarray(p_worlds, dtype=np.int64),
-        np.stack(p_q, axis=1) if p_worlds else free.pusher_q,
-        np.stack(p_quat) if p_worlds else free.pusher_quat,
-        np.stack(p_qd, axis=1) if p_worlds else free.pusher_qd)
 
 
 def record_quasi_static(config: ClothConfig, sim: ClothSim, plans: list[ActionPlan],

@@ -220,6 +220,22 @@ def _implicit_velocity(q: wp.array[wp.vec3], q_prev: wp.array[wp.vec3], dt: floa
 
 
 @wp.kernel
+def _rest_after_relaxation(qd: wp.array[wp.vec3], mass: wp.array[float],
+                           world: wp.array[wp.int32], dt: float, moved: wp.array[float],
+                           world_moved: wp.array[float]):
+    """After a relaxation step: each free particle's displacement |x_new - x_old| [m]
+    (``dt * |qd|``, the solver's velocity) into ``moved`` and its world's largest into
+    ``world_moved``; then every velocity is set to zero (a fully damped step)."""
+    i = wp.tid()
+    d = float(0.0)  # noqa: UP018 (a mutable Warp variable)
+    if mass[i] > 0.0:
+        d = wp.length(qd[i]) * dt
+        wp.atomic_max(world_moved, world[i], d)
+    moved[i] = d
+    qd[i] = wp.vec3(0.0, 0.0, 0.0)
+
+
+@wp.kernel
 def _settle_damping(mass: wp.array[float], factor: float, qd: wp.array[wp.vec3]):
     i = wp.tid()
     if mass[i] > 0.0:
@@ -592,6 +608,9 @@ class ClothSim:
         self._command_used = 0
         # graph_capture: one captured graph of the solver work per (input state, settle rate)
         self._graphs: dict[tuple[int, float], Any] = {}
+        # relax: the last step's displacement per particle and its largest per world
+        self._moved = None
+        self._world_moved = None
 
     # -- kinematic control -------------------------------------------------------------
     def command(self, table: CommandTable) -> None:
@@ -677,20 +696,7 @@ class ClothSim:
         (not physical: used only to reach a static equilibrium sooner, whose positions do
         not depend on damping)."""
         s0, s1 = self.state0, self.state1
-        if self._commands is not None:
-            k = self._command_used
-            if k >= self._command_steps:
-                raise RuntimeError(f"the loaded command table has {self._command_steps} "
-                                   "substeps, all used: load the next one first")
-            n_held, held, n_push, push = self._commands
-            if n_held:
-                wp.launch(_set_kinematic, dim=n_held, device=self.device,
-                          inputs=[k, n_held, *held], outputs=[s0.particle_q, s0.particle_qd])
-            if n_push:
-                wp.launch(_set_pushers, dim=n_push, device=self.device,
-                          inputs=[k, n_push, *push],
-                          outputs=[s0.body_q, s0.body_qd, s1.body_q, s1.body_qd])
-            self._command_used = k + 1
+        self._write_command_row(strict=True)
         if self.settings.graph_capture:
             self._replay(s0, s1, settle_rate)
         else:
@@ -698,6 +704,89 @@ class ClothSim:
         self.state0, self.state1 = s1, s0
         self.time += self.settings.substep_s
         self.steps += 1
+
+    def _write_command_row(self, strict: bool) -> None:
+        """Write the loaded command table's next row (held particles and pushers) into the
+        current state. Past its last row: an error if ``strict``, else nothing is written
+        (the kinematic particles and pushers keep their last pose)."""
+        if self._commands is None:
+            return
+        s0, s1 = self.state0, self.state1
+        k = self._command_used
+        if k >= self._command_steps:
+            if not strict:
+                return
+            raise RuntimeError(f"the loaded command table has {self._command_steps} "
+                               "substeps, all used: load the next one first")
+        n_held, held, n_push, push = self._commands
+        if n_held:
+            wp.launch(_set_kinematic, dim=n_held, device=self.device,
+                      inputs=[k, n_held, *held], outputs=[s0.particle_q, s0.particle_qd])
+        if n_push:
+            wp.launch(_set_pushers, dim=n_push, device=self.device,
+                      inputs=[k, n_push, *push],
+                      outputs=[s0.body_q, s0.body_qd, s1.body_q, s1.body_qd])
+        self._command_used = k + 1
+
+    # -- static equilibrium ------------------------------------------------------------
+    def relax(self, step_s: float, friction_epsilon: float | None = None) -> None:
+        """One relaxation step towards the static equilibrium under the kinematic
+        constraints (VBD only): the loaded command table's next row is written where one
+        is left (after its last row the held particles and pushers stay put), then one
+        implicit VBD step of ``step_s`` [s] from rest (no velocity, so no drag or
+        damping force: gravity, elasticity, table and self-contact only), after which
+        every velocity is set to zero. Each free particle's displacement in this step is
+        kept (:meth:`relax_moved`); a step that moves nothing leaves every VBD vertex
+        block stationary with no inertial offset, i.e. at zero net force.
+
+        The first call widens the table and pusher contact detection to
+        ``self_contact_margin_m + self_contact_gap_m``: VBD's motion bound lets a particle
+        move up to half of that in one step, and a particle that crosses the table
+        between two detections is not pushed back out (measured: 3.5 mm under it).
+
+        ``friction_epsilon`` [m/s], where given, replaces VBD's friction regularization
+        for this step: its friction sticks only up to a slip of ``friction_epsilon *
+        step_s`` per step, and a step from rest starts that allowance afresh, so a cloth
+        under a tangential load creeps by up to that much every step (measured: a
+        uniform 0.06 mm per 0.02 s step at VBD's default 0.01 m/s, which no residual
+        below that can get past)."""
+        if self.settings.solver != "vbd":
+            raise ValueError("relaxation steps need sim.solver vbd")
+        s = self.settings
+        if self._moved is None:
+            n = self.model.particle_count
+            self._moved = wp.zeros(n, dtype=float, device=self.device)
+            self._world_moved = wp.zeros(len(self.offsets), dtype=float, device=self.device)
+            self.pipeline.set_collision_detection_range(
+                soft_contact_gap=max(s.particle_radius_m,
+                                     s.self_contact_margin_m + s.self_contact_gap_m))
+        self._write_command_row(strict=False)
+        s0, s1 = self.state0, self.state1
+        s0.particle_qd.zero_()
+        s0.clear_forces()
+        regularization = self.solver.friction_epsilon
+        if friction_epsilon is not None:
+            self.solver.friction_epsilon = friction_epsilon
+        try:
+            self.solver.step(s0, s1, self.control, self.contacts, step_s)
+        finally:
+            self.solver.friction_epsilon = regularization
+        self._world_moved.zero_()
+        wp.launch(_rest_after_relaxation, dim=self.model.particle_count, device=self.device,
+                  inputs=[s1.particle_qd, self.model.particle_mass, self.model.particle_world,
+                          float(step_s)], outputs=[self._moved, self._world_moved])
+        self.state0, self.state1 = s1, s0
+        self.steps += 1
+
+    def relax_world_moved(self) -> np.ndarray:
+        """Each world's largest free-particle displacement in the last :meth:`relax` step
+        [m], shape (W,) (a device read)."""
+        return self._world_moved.numpy().astype(np.float64)
+
+    def relax_moved(self) -> np.ndarray:
+        """Every particle's displacement in the last :meth:`relax` step [m], shape (P,)
+        (0 for held particles; a device read)."""
+        return self._moved.numpy().astype(np.float64)
 
     def _replay(self, s0, s1, settle_rate: float) -> None:
         """:meth:`_solve` as a captured graph, one per input state (the states alternate)
