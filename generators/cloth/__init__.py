@@ -16,8 +16,10 @@ Many episodes can share one Newton model as separate worlds
 The modules, in the order an episode passes through them: ``config.py`` (the
 :class:`ClothConfig`), ``garments.py`` and ``sampling.py`` (the frozen world and
 action plans drawn from the episode's rng; ``actions.py`` holds the plans' paths),
-``sim.py`` (the Newton model of the worlds and its solver), ``recording.py`` (the
-simulation's phases, each returning what it recorded), ``quality.py`` (the gates)
+``sim.py`` (the Newton model of the worlds and its solver), ``commands.py`` (the
+grippers' and pushers' commanded state), ``recording.py`` (the simulation's phases, each
+returning what it recorded), ``equilibrium.py`` (the ``static_equilibrium`` mode's
+solves), ``quality.py`` (the gates)
 and ``generator.py`` (the registered generator, which turns a recording into a scene).
 """
 
