@@ -135,3 +135,29 @@ def test_compare_uses_only_the_seeds_both_runs_have():
     assert "on the 8 seeds both rows ran (from 0)" in body
     with pytest.raises(ValueError, match="share no seed"):
         cq.compare(a, _raw("gpu", [_episode(100, True)]))
+
+
+def test_mode_rows_report_cpu_residuals_and_steps_per_action_mode():
+    def frames(res):
+        return [{"steps": 10, "residual_max": r, "residual_p99": r / 2,
+                 "converged": r <= 0.01} for r in res]
+
+    eq = _raw("cpu", [
+        {**_episode(0, True), "particles": 1000, "cpu_s": 20.0,
+         "equilibrium_frames": frames([0.002, 0.004])},
+        {**_episode(1, False, "equilibrium"), "particles": 1100, "cpu_s": 40.0,
+         "equilibrium_frames": frames([0.003, 0.5])}])
+    eq["action_mode"] = "static_equilibrium"
+    dyn = _raw("cpu", [{**_episode(0, True), "particles": 1000, "cpu_s": 80.0},
+                       {**_episode(1, True), "particles": 1100, "cpu_s": 90.0}])
+    dyn["action_mode"] = "dynamic"
+    row = cq.mode_row(eq)
+    assert row[0] == "static_equilibrium" and row[1] == "1050"
+    assert row[3] == "equilibrium 1"
+    assert row[4] == "30.0 (20.0-40.0)"
+    assert row[6].endswith("3 / 4 frames converged") and "/ 0.500;" in row[6]
+    assert row[7] == "20 (20-20)"
+    drow = cq.mode_row(dyn)
+    assert drow[4] == "85.0 (80.0-90.0)" and drow[6] == "-" and drow[7] == "-"
+    body = cq.modes_body([eq, dyn])
+    assert "--first 0 --seeds 2" in body and body.count("\n| ") >= 3
