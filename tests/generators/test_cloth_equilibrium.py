@@ -113,3 +113,19 @@ def test_static_equilibrium_needs_vbd_with_self_contact():
     cfg.sim.self_contact = False
     with pytest.raises(ValueError, match="self_contact"):
         cfg.validate()
+
+
+def test_two_worlds_in_one_model_stay_close_to_single_worlds():
+    cfg = eq_config(num_frames=3, actions=("lift", "push"))
+    seeds = [5, 6]
+    singles = [record_worlds(cfg, [sample_world(cfg, np.random.default_rng(s))])[0][0]
+               for s in seeds]
+    batch = record_worlds(cfg, [sample_world(cfg, np.random.default_rng(s)) for s in seeds])[0]
+    for single, rec in zip(singles, batch, strict=True):
+        assert all(e.converged for e in rec.equilibrium)
+        # each world's solve runs until the slowest world's has converged (a few more
+        # steps, the same equilibrium within the batching bound of docs/generators.md)
+        assert all(b.steps >= a.steps for a, b in zip(single.equilibrium, rec.equilibrium,
+                                                     strict=True))
+        assert np.abs(rec.frames - single.frames).mean() < 0.01
+        assert np.abs(rec.frames - single.frames).max() < 0.1
