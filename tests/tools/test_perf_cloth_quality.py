@@ -161,3 +161,14 @@ def test_mode_rows_report_cpu_residuals_and_steps_per_action_mode():
     assert drow[4] == "85.0 (80.0-90.0)" and drow[6] == "-" and drow[7] == "-"
     body = cq.modes_body([eq, dyn])
     assert "--first 0 --seeds 2" in body and body.count("\n| ") >= 3
+
+
+def test_saved_runs_are_written_without_measuring(tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "DOC", tmp_path / "performance.md")
+    a = _raw("cpu", [_episode(i, i != 3, None if i != 3 else "strain") for i in range(4)])
+    pa = tmp_path / "a.json"
+    pa.write_text(json.dumps(a))
+    cq.main(["--from-json", str(pa)])
+    text = (tmp_path / "performance.md").read_text()
+    assert "| cpu | 1 | 3 / 4 (75%" in text and "strain 1" in text
+    assert "Parity" not in text
