@@ -26,14 +26,25 @@ __all__ = ["DEFAULT_PRESET", "PRESETS", "RigidConfig"]
 #: ``kubric/core/scene.py``, "objects:N" of ``kubric/core/objects.py``). Kubric's
 #: units are SI (metres, seconds, kilograms; gravity -9.81 m/s^2), as ours.
 _KUBRIC: dict[str, Any] = {
-    # 1 to 3 dynamic objects, uniform (def:43-46, 252-253: randint(1, 3 + 1)); MOVi-D/E's
-    # 10-20 static distractors (def:39-42) are left out: the paper limits scenes to 3
-    "num_objects_probs": [1 / 3, 1 / 3, 1 / 3],
-    # 24 frames at 12 fps, 2 s (def:67-68); ours keeps T = num_frames = 10 and takes every
-    # 2nd MOVi frame: 6 fps, MOVi's frames 0, 2, ..., 18 (the first 1.5 s; num_frames=12
-    # covers the whole clip). PyBullet steps at 240 Hz (scene:64-65); MuJoCo steps at
-    # 1200 Hz here so that 1 / (fps x timestep) = 200 steps is whole
-    "fps": 6.0,
+    # MOVi-D/E place 10-20 static distractors (def:39-42, 215-243: at rest
+    # when the clip starts)
+    # and 1-3 dynamic objects (def:43-46, 252-253), 23 at most; the paper keeps "up to 3
+    # instead of 23". Ours: one tossed object and 0, 1 or 2 static ones, uniform (1 to 3
+    # objects). Measured on tuning seeds 41000-41031 at 12 fps (docs/data.md gives the
+    # page's own seeds): the static entry's MDE 252 cm [206, 299] and MSE / MDE^2 1.48,
+    # against 366 cm [331, 401] and 1.09 with MOVi's 1-3 dynamic objects and no static
+    # one; the paper's near-static row has 156 cm and 3.13 (about 2/3 of its points
+    # still). The price: 47 % of seeds rejected (too few points, no motion seen) against 18 %
+    "num_objects_probs": [1.0, 0.0, 0.0],
+    "num_static_probs": [1 / 3, 1 / 3, 1 / 3],
+    # STATIC_SPAWN_REGION: x, y in [-7, 7] m (def:30); they rest on the floor
+    "static_spawn_radius_m": 7.0,
+    # 24 frames at 12 fps, 2 s (def:67-68); ours keeps T = num_frames = 10 consecutive
+    # MOVi frames at its 12 fps: frames 0-9, the first 0.75 s (fps=6 takes every 2nd
+    # frame, the first 1.5 s: the static entry's MDE 621 cm on the page's seeds with no
+    # static objects). PyBullet steps at 240 Hz (scene:64-65); MuJoCo steps at 1200 Hz
+    # here so that 1 / (fps x timestep) = 100 steps is whole
+    "fps": 12.0,
     "timestep_s": 1 / 1200,
     # scale = U(0.75, 3.0), the object's largest extent in metres (def:258-259)
     "size_m": [0.75, 3.0],
@@ -119,6 +130,13 @@ class RigidConfig(GeneratorConfig):
 
     #: probability of 1, 2 and 3 objects
     num_objects_probs: Annotated[tuple[float, float, float], DISTRIBUTION] = (0.4, 0.35, 0.25)
+    #: probability of 0, 1 and 2 static objects besides them (Kubric MOVi's distractors:
+    #: at rest on the floor in a stable pose at the start, placed before the others)
+    num_static_probs: Annotated[tuple[float, float, float], DISTRIBUTION] = field(
+        default=(1.0, 0.0, 0.0), metadata=OMIT_DEFAULT)
+    #: static objects' positions lie within this distance of the center along x and along
+    #: y (a square) [m]
+    static_spawn_radius_m: NonNegative = field(default=7.0, metadata=OMIT_DEFAULT)
     #: shape families to draw from (box, cylinder, capsule, ellipsoid, hull, superquadric,
     #: compound)
     families: tuple[str, ...] = FAMILIES

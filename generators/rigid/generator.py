@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -17,7 +18,7 @@ from generators.episodes import EpisodeGenerator
 from generators.rigid.config import RigidConfig
 from generators.rigid.gates import check_simulation
 from generators.rigid.sampling import RigidWorld, sample_world
-from generators.rigid.sim import SimResult
+from generators.rigid.sim import SimResult, settle_static
 from generators.rigid.sim import simulate as simulate_bodies
 from pz_dataset.observe.appearance import procedural_texture
 from pz_dataset.observe.scene import Appearance, MeshObject, SceneTrajectory
@@ -45,7 +46,8 @@ def physics_facts(world: RigidWorld, sim: SimResult) -> dict:
         "objects": [{"family": b.shape.family, "radius_m": b.shape.radius,
                      "density": b.density, "mass_kg": float(m), "friction": b.friction,
                      "damping_ratio": b.damping_ratio, "velocity_mps": b.velocity.tolist(),
-                     "angular_velocity_radps": b.angular_velocity.tolist()}
+                     "angular_velocity_radps": b.angular_velocity.tolist(),
+                     **({"static": True} if b.static else {})}
                     for b, m in zip(world.bodies, sim.masses, strict=True)],
         "floor_friction": world.floor_friction,
         "max_penetration_m": sim.max_penetration,
@@ -60,7 +62,9 @@ class RigidGenerator(EpisodeGenerator):
 
     __test__ = False
     name = "rigid"
-    version = "2.0.0"  # 2.0.0: the kubric preset is the default; configs record preset
+    # 2.0.0: the kubric preset is the default; configs record preset. 2.1.0: kubric has
+    # MOVi's static distractors (0-2, one tossed object) and 12 fps
+    version = "2.1.0"
     category = "rigid"
     subtype = "drop"
     config_cls = RigidConfig
@@ -73,12 +77,16 @@ class RigidGenerator(EpisodeGenerator):
 
         t0 = time.perf_counter()
         world = sample_world(config, rng)
+        if any(b.static for b in world.bodies):
+            world = dataclasses.replace(world, bodies=settle_static(
+                world.bodies, timestep=config.timestep_s, floor_friction=world.floor_friction))
         sim = simulate_bodies(world.bodies, num_frames=config.num_frames, fps=config.fps,
                               timestep=config.timestep_s, floor_friction=world.floor_friction)
         check_simulation(config, sim)
         objects = body_meshes(config, world, sim, rng)
-        start = np.mean([b.position for b in world.bodies], axis=0)
-        end = sim.poses[-1, :, :3, 3].mean(axis=0)
+        moving = [i for i, b in enumerate(world.bodies) if not b.static]
+        start = np.mean([world.bodies[i].position for i in moving], axis=0)
+        end = sim.poses[-1, moving, :3, 3].mean(axis=0)
         center = (np.zeros(3) if config.look_at_origin
                   else np.array([*(0.5 * (start[:2] + end[:2])), 0.1]))
         scene = SceneTrajectory(config.fps, objects, center=center,

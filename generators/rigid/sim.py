@@ -67,4 +67,31 @@ def simulate(bodies: Sequence[Body], *, num_frames: int, fps: float, timestep: f
                      first_contact, finite)
 
 
-__all__ = ["SimResult", "simulate"]
+def settle_static(bodies: Sequence[Body], *, timestep: float, floor_friction: float,
+                  seconds: float = 2.0) -> tuple[Body, ...]:
+    """``bodies`` with every static one moved to where it comes to rest: the static
+    bodies alone on the floor, stepped for ``seconds`` from their sampled poses, then
+    stopped (Kubric MOVi lets its static objects settle for 100 frames and sets their
+    velocities to zero before it adds the moving ones). The others are returned as
+    they are."""
+    import dataclasses
+
+    import mujoco
+
+    static = [b for b in bodies if b.static]
+    if not static:
+        return tuple(bodies)
+    model = mujoco.MjModel.from_xml_string(build_mjcf(static, timestep=timestep,
+                                                      floor_friction=floor_friction))
+    data = mujoco.MjData(model)
+    for _ in range(int(round(seconds / timestep))):
+        mujoco.mj_step(model, data)
+    if not np.isfinite(data.qpos).all():
+        return tuple(b for b in bodies if not b.static)  # a settling that blew up: drop them
+    settled = iter([dataclasses.replace(b, position=np.array(data.xpos[i + 1]),
+                                        quat=np.array(data.xquat[i + 1]))
+                    for i, b in enumerate(static)])
+    return tuple(next(settled) if b.static else b for b in bodies)
+
+
+__all__ = ["SimResult", "settle_static", "simulate"]

@@ -63,7 +63,8 @@ def test_episode_is_valid_and_rigid():
     ep = _generate(small(num_objects_probs=[0, 0, 1]))
     assert check_episode(ep) == []
     assert ep.meta["generator"] == "rigid" and "mujoco" in ep.meta["versions"]
-    assert len(ep.meta["physics"]["objects"]) == 3
+    objects = ep.meta["physics"]["objects"]
+    assert sum(not o.get("static", False) for o in objects) == 3  # the kubric preset adds 0-2
     for k in np.unique(ep.point_instance):
         sel = np.nonzero(ep.point_instance == k)[0][:150]
         p = ep.tracks[:, sel].astype(np.float64)
@@ -173,3 +174,70 @@ def test_the_physics_gates_reject_a_non_finite_or_too_deep_run():
     with pytest.raises(Rejected) as err:
         check_simulation(cfg, run(0.0, finite=False))
     assert err.value.reason == "nan"
+
+
+def test_static_bodies_rest_on_the_floor_at_rest_and_are_placed_first():
+    import dataclasses
+
+    from generators.rigid.mjcf import build_mjcf
+    from generators.rigid.sampling import sample_world
+
+    cfg = small(num_objects_probs=[1.0, 0.0, 0.0], num_static_probs=[0.0, 0.0, 1.0],
+                static_spawn_radius_m=1.0, spawn_radius_m=0.2, drop_height_m=[0.3, 0.4],
+                size_m=[0.2, 0.3], families=["box", "cylinder", "hull"])
+    world = sample_world(cfg, np.random.default_rng(5))
+    assert [b.static for b in world.bodies] == [True, True, False]
+    statics = world.bodies[:2]
+    for b in statics:
+        R = np.empty(9)
+        import mujoco
+
+        mujoco.mju_quat2Mat(R, b.quat)
+        z = (b.shape.vertices @ R.reshape(3, 3).T)[:, 2] + b.position[2]
+        assert abs(z.min()) < 1e-9  # on the floor
+        assert np.all(b.velocity == 0) and np.all(b.angular_velocity == 0)
+        assert np.all(np.abs(b.position[:2]) <= 1.0)
+    a, b = statics
+    assert np.linalg.norm(a.position[:2] - b.position[:2]) > a.shape.radius + b.shape.radius
+    # no room for a second one: it is left out rather than placed overlapping
+    crowded = small(num_objects_probs=[1.0, 0.0, 0.0], num_static_probs=[0.0, 0.0, 1.0],
+                    static_spawn_radius_m=0.0)
+    assert [b.static for b in sample_world(crowded, np.random.default_rng(5)).bodies] == \
+        [True, False]
+    xml = build_mjcf(world.bodies, timestep=cfg.timestep_s, floor_friction=0.5)
+    assert xml.count("<freejoint/>") == 3  # free: a moving body can push them
+    far = dataclasses.replace(world, bodies=(*statics, dataclasses.replace(
+        world.bodies[2], position=np.array([30.0, 30.0, 1.0]))))  # nothing strikes them
+    sim = simulate(far.bodies, num_frames=cfg.num_frames, fps=cfg.fps,
+                   timestep=cfg.timestep_s, floor_friction=0.5)
+    assert sim.finite
+    for i in (0, 1):  # at rest in a stable pose: they stay (contact settles < 2 mm)
+        assert np.abs(sim.poses[:, i, :3, 3] - sim.poses[0, i, :3, 3]).max() < 2e-3
+        assert np.abs(sim.poses[:, i, :3, :3] - sim.poses[0, i, :3, :3]).max() < 1e-2
+    assert np.linalg.norm(sim.poses[-1, 2, :3, 3] - sim.poses[0, 2, :3, 3]) > 0.05
+
+
+def test_a_static_body_rests_on_a_face_in_a_stable_pose():
+    from generators.rigid.sampling import resting_rotation
+
+    box = make_shape("box", 0.3, np.random.default_rng(0))
+    dims = np.ptp(box.vertices, axis=0)
+    for seed in range(6):
+        R = resting_rotation(box, np.random.default_rng(seed))
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.isclose(np.linalg.det(R), 1)
+        v = box.vertices @ R.T
+        height = np.ptp(v[:, 2])
+        assert np.min(np.abs(dims - height)) < 1e-6  # one of the box's sides is vertical
+        # a face lies on the floor: at least 4 corners at the lowest height
+        assert np.sum(v[:, 2] - v[:, 2].min() < 1e-6) >= 4
+
+
+def test_a_config_without_static_bodies_draws_the_same_world_as_before():
+    from generators.rigid.sampling import sample_world
+
+    base = small(preset="tabletop")
+    same = small(preset="tabletop", num_static_probs=[1.0, 0.0, 0.0])
+    a, b = (sample_world(c, np.random.default_rng(11)) for c in (base, same))
+    assert len(a.bodies) == len(b.bodies)
+    for x, y in zip(a.bodies, b.bodies, strict=True):
+        assert np.array_equal(x.position, y.position) and not x.static

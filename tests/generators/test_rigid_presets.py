@@ -43,7 +43,7 @@ def _final_displacement(ep) -> float:
 def test_the_kubric_preset_sets_movi_values_and_a_users_value_wins():
     cfg = load_config(RigidConfig, overrides=["preset=kubric"])
     assert cfg.preset == "kubric"
-    assert cfg.size_m == (0.75, 3.0) and cfg.spawn_radius_m == 5.0 and cfg.fps == 6.0
+    assert cfg.size_m == (0.75, 3.0) and cfg.spawn_radius_m == 5.0 and cfg.fps == 12.0
     assert cfg.throw_box_mps == 4.0 and cfg.look_at_origin
     assert cfg.observer.camera.distance_m == (7.0, 9.0)
     assert cfg.observer.camera.fov_deg == (49.13, 49.13)
@@ -104,8 +104,9 @@ def test_a_kubric_episode_is_valid_and_moves_at_movi_scale():
         assert max(sizes) > 0.75  # metre-sized objects (radius: the bounding sphere's)
     far = np.mean([_final_displacement(ep) for ep in kubric])
     near = np.mean([_final_displacement(ep) for ep in tabletop])
-    # measured on these seeds: about 5 m against 0.4 m
-    assert far > 1.5 and far > 4 * near, (far, near)
+    # measured on these seeds: about 1.3 m against 0.35 m (kubric: 0.75 s, with static
+    # objects' points among them; 5 m at 6 fps and no static objects)
+    assert far > 0.9 and far > 3 * near, (far, near)
 
 
 def test_a_kubric_episode_is_deterministic():
