@@ -4,6 +4,7 @@ against a hand computation, and the page and plots it writes."""
 from __future__ import annotations
 
 import json
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -105,3 +106,19 @@ def test_the_page_from_a_real_dataset(dataset_dir, tmp_path):
     again = tmp_path / "again.md"
     dp.main(["--from-json", str(js), "--out", str(again), "--no-plots"])
     assert again.read_text().split("## The `static`")[1] == text.split("## The `static`")[1]
+
+
+def test_the_gap_splits_into_the_share_that_moves_and_how_far():
+    # a share f of points moving d, the rest still: MDE = f d, MSE = f d^2
+    f, d = dp.gap_factors(0.25 * 2.0, 0.25 * 2.0**2)
+    assert math.isclose(f, 0.25) and math.isclose(d, 2.0)
+    pf, pd = dp.gap_factors(1.5572, 7.5993)  # the paper's rigid row, in m and m^2
+    assert math.isclose(pd, 4.880, rel_tol=1e-3) and math.isclose(pf, 0.3191, rel_tol=1e-3)
+    # rigid scenes whose points all move as far as the paper's moving ones: the share is
+    # the factor named, and the MDE ratio is f / paper's f
+    scenes = [{"category": "rigid", "mde": pd, "mse": pd**2}] * 4
+    rows, notes = dp.gap_rows(scenes)
+    assert rows[0][0] == "rigid" and rows[0][3] == f"{1 / pf:.2f}" and rows[0][4] == "1.00"
+    assert "the share of points that move" in notes[0]
+    near = [{"category": "articulated", "mde": 0.1115, "mse": 0.0646}]
+    assert "within the band" in dp.gap_rows(near)[1][0]

@@ -209,6 +209,78 @@ def paper_spread(category: str) -> float:
     return (row["mse"] / 100) / (row["mde"] / 100) ** 2
 
 
+def gap_factors(mde: float, mse: float) -> tuple[float, float]:
+    """A static prediction's MDE [m] and MSE [m^2] as a share ``f`` of points moving a
+    distance ``d`` (the rest still): MSE = f d^2 and MDE = f d, so d = MSE / MDE and
+    f = MDE^2 / MSE. Returns ``(f, d)``."""
+    if mde <= 0 or mse <= 0:
+        return 0.0, 0.0
+    return mde**2 / mse, mse / mde
+
+
+#: per category, the generator choice each factor of the gap points at (the page states
+#: the factor that is further from the paper's; docs/generators.md has the measurements)
+GAP_CHOICES = {
+    "deformable": {
+        "share": "how much of the garment an action moves: ours is a dynamic simulation of "
+                 "one or two grasped points (fold, lift, drop, push), where the paper's "
+                 "frames are static equilibria under its action constraints; the "
+                 "static_equilibrium mode is not the default yet (docs/generators.md)",
+        "distance": "how far the grippers travel (actions.py's lift heights and fold "
+                    "spans) in the recording",
+    },
+    "articulated": {
+        "share": "the moving part's share of the object's visible surface",
+        "distance": "how far a moving part travels: our procedural families' sizes "
+                    "(scale 0.85-1.15 of each family's dimensions) and joint motions of "
+                    "30-100 % of the range, against PartNet-Mobility's real-size objects "
+                    "set to a random configuration of the joint's range (the paper's "
+                    "path; source=partnet, not the offline default)",
+    },
+    "rigid": {
+        "share": "how many tracked points belong to objects at rest: ours tracks only the "
+                 "objects; the kubric preset's 0-2 static objects in MOVi's +-7 m square are "
+                 "often out of a view of about +-3.7 m at the origin (docs/generators.md, "
+                 "rigid presets)",
+        "distance": "the toss and the clip: MOVi's velocities and 12 fps over T = 10",
+    },
+}
+
+
+def gap_rows(scenes: list[dict]) -> tuple[list[list[str]], list[str]]:
+    """Per category: the share f of moving points and their distance d implied by the
+    static entry's MSE and MDE (:func:`gap_factors`), ours and the paper's, their ratios,
+    and a sentence naming the factor further from the paper's and the choice behind it."""
+    rows, notes = [], []
+    for cat in CATEGORIES:
+        sc = [s for s in scenes if s["category"] == cat]
+        if not sc:
+            continue
+        f, d = gap_factors(float(np.mean([s["mde"] for s in sc])),
+                           float(np.mean([s["mse"] for s in sc])))
+        row = PAPER_NEAR_STATIC[cat]
+        pf, pd = gap_factors(row["mde"] / 100, row["mse"] / 100)
+        rf, rd = f / pf, d / pd
+        rows.append([cat, f"{f:.2f} ({pf:.2f})", f"{d * 100:.1f} ({pd * 100:.1f})",
+                     f"{rf:.2f}", f"{rd:.2f}"])
+        ratio = f * d / (pf * pd)
+        if abs(ratio - 1) <= BAND:
+            notes.append(f"- **{cat}**: within the band (MDE {ratio:.2f} of the paper's).")
+            continue
+        key = "share" if abs(np.log(rf)) >= abs(np.log(rd)) else "distance"
+        what = ("the share of points that move" if key == "share"
+                else "how far the moving points move")
+        other = rd if key == "share" else rf
+        notes.append(f"- **{cat}**: MDE {ratio:.2f} of the paper's; the larger factor is "
+                     f"{what} ({rf if key == 'share' else rd:.2f} of the paper's, the other "
+                     f"{other:.2f}): {GAP_CHOICES[cat][key]}.")
+    return rows, notes
+
+
+GAP_HEAD = ["category", "moving share f (paper)", "moving distance d [cm] (paper)",
+            "f / paper's", "d / paper's"]
+
+
 # -- plots -------------------------------------------------------------------------------
 
 def write_plots(episodes: list[dict], img: Path) -> list[Path]:
@@ -308,6 +380,22 @@ def page(data: dict[str, Any], plots: list[Path], out: Path) -> str:
         "still; the paper's values follow from its table.",
         "",
         table(STATIC_HEAD, static_rows(data["static_scenes"])),
+        "",
+    ]
+    rows, notes = gap_rows(data["static_scenes"])
+    lines += [
+        "## Where the gap is",
+        "",
+        "A static prediction's MDE and MSE read as a share f of points that move a "
+        "distance d while the rest stays still (MSE = f d², MDE = f d, so d = MSE / MDE "
+        "and f = MDE² / MSE) split each category's gap into how many points move and how "
+        "far. The factor further from the paper's is the one to change; the choice "
+        "behind it follows the table. With a handful of scenes per category the "
+        "intervals above are wide: a small sample can move a row in or out of the band.",
+        "",
+        table(GAP_HEAD, rows),
+        "",
+        *notes,
         "",
     ]
     return "\n".join(lines)
