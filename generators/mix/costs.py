@@ -126,6 +126,7 @@ def format_gpu_plan(plan: list[MixPart], costs: dict[str, Any] | None,
             lines.append(f"  {label.ljust(width)}  {_hours(h).rjust(9)}")
     lines.append("  seconds per episode of one warm process on one GPU (writing and rejected "
                  "attempts included), cloth with the worlds per batch it was measured at")
+    lines += stale_notes(plan, costs, device_type)
     return "\n".join(lines)
 
 
@@ -176,6 +177,7 @@ def format_plan(plan: list[MixPart], costs: dict[str, Any] | None, *,
         lines.append("  seconds per episode in one warm process on one core (rejected "
                      "attempts included) and bytes per episode on disk, at each generator's "
                      "default config")
+        lines += stale_notes(plan, costs)
         overridden = sorted({p.generator for p in plan if _is_overridden(p)})
         if overridden:
             lines.append("note: the costs are measured at default configs; "
@@ -188,6 +190,26 @@ def format_plan(plan: list[MixPart], costs: dict[str, Any] | None, *,
     if kind != "cpu":
         lines.append(format_gpu_plan(plan, costs, kind))
     return "\n".join(lines)
+
+
+def stale_notes(plan: list[MixPart], costs: dict[str, Any] | None,
+                device_type: str | None = None) -> list[str]:
+    """One note per generator of ``plan`` whose cost entry was measured at another
+    generator version than today's (``generator_version`` in the entry; an entry without
+    one is not judged): its episodes may cost differently now."""
+    table = (costs or {}).get("costs") or {}
+    if device_type is not None:
+        table = (((costs or {}).get("devices") or {}).get(device_type) or {}).get("costs") or {}
+    notes = []
+    for name in dict.fromkeys(p.generator for p in plan):
+        entry = table.get(name) or {}
+        then, now = entry.get("generator_version"), get_generator(name).version
+        if then is not None and then != now:
+            notes.append(f"note: {name}'s cost was measured at {name} generator {then}; "
+                         f"today's is {now} (its defaults may have changed: re-measure with "
+                         + ("the GPU kit's gen part)" if device_type else
+                            "`python -m tools.perf.scaling`)"))
+    return notes
 
 
 def _is_overridden(part: MixPart) -> bool:

@@ -336,3 +336,24 @@ def test_a_mix_draws_partnet_objects_when_its_articulated_part_says_so(tmp_path,
     entries = open_dataset(out).entries
     assert len(entries) == 3
     assert {e["subtype"] for e in entries} == {"partnet:StorageFurniture:100"}
+
+
+def test_a_cost_measured_at_another_generator_version_is_noted():
+    from generators.mix.costs import stale_notes
+    from generators.registry import get_generator
+
+    plan = plan_mix(10_000)
+    rigid_now = get_generator("rigid").version
+    entry = {"s_per_episode": 1.0, "bytes_per_episode": 1e6}
+    costs = {"costs": {"cloth": {**entry, "generator_version": get_generator("cloth").version},
+                       "articulated": dict(entry),  # no version recorded: not judged
+                       "rigid": {**entry, "generator_version": "0.9.0"}},
+             "devices": {"cuda": {"costs": {"rigid": {"s_per_episode": 0.2,
+                                                      "generator_version": rigid_now}}}}}
+    notes = stale_notes(plan, costs)
+    assert notes == [f"note: rigid's cost was measured at rigid generator 0.9.0; today's is "
+                     f"{rigid_now} (its defaults may have changed: re-measure with "
+                     "`python -m tools.perf.scaling`)"]
+    assert stale_notes(plan, costs, "cuda") == []
+    text = format_plan(plan, {**costs, "date": "d", "machine": "m", "script": "s"})
+    assert notes[0] in text

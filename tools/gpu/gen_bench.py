@@ -65,7 +65,8 @@ def bench(generator_name: str, device: str, out: Path, *, episodes: int, worlds:
 
     g = get_generator(generator_name)
     shutil.rmtree(out, ignore_errors=True)
-    row: dict[str, Any] = {"generator": generator_name, "device": device,
+    row: dict[str, Any] = {"generator": generator_name, "generator_version": g.version,
+                           "device": device,
                            "episodes": episodes, "worlds": worlds, "sets": sets}
     if warm:
         t = time.perf_counter()

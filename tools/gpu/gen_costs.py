@@ -79,7 +79,10 @@ def best_costs(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return {g: {"s_per_episode": r["s_per_episode"], "episodes_per_hour": r["episodes_per_hour"],
                 "worlds": r["worlds"], "episodes": r["report"]["written"],
                 "step_s_per_episode": r["step_s_per_episode"],
-                "rejected": r["report"]["rejections"]} for g, r in sorted(best.items())}
+                "rejected": r["report"]["rejections"],
+                **({"generator_version": r["generator_version"]}
+                   if "generator_version" in r else {})}
+            for g, r in sorted(best.items())}
 
 
 #: issue 30's targets on one H100 at the default configs

@@ -147,6 +147,7 @@ def measure_once(name: str, episodes: int, tmp: str) -> dict[str, Any]:
     start = startup_s(name)
     steady = episodes / max(times[2] - start, 1e-9) / (2 * rates[1])
     result = {
+        "generator_version": gen.version,
         "s_per_episode": 1.0 / rates[1],
         "bytes_per_episode": sum(nbytes) / len(nbytes),
         "episodes_per_s_1": rates[1],
@@ -223,7 +224,9 @@ def main() -> None:
         costs_table[name] = m["generator"]
         if name == "cloth":  # one timing for the three garments, bytes per garment
             for sub, s in m["subtypes"].items():
-                costs_table[f"{name}/{sub}"] = {**s, "s_per_episode": None}
+                costs_table[f"{name}/{sub}"] = {**s, "s_per_episode": None,
+                                                "generator_version": m["generator"][
+                                                    "generator_version"]}
     costs = {"script": "python -m tools.perf.scaling",
              "date": _dt.date.today().isoformat(), "machine": machine(),
              "calibration_ms": [round(cal, 1), round(cal_after, 1)],
