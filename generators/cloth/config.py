@@ -25,9 +25,10 @@ from pz_dataset.config import (
     Range,
 )
 
-__all__ = ["ACTION_MODES", "ClothConfig"]
+__all__ = ["ACTION_MODES", "EQUILIBRIUM_SOLVERS", "ClothConfig"]
 
 ACTION_MODES = ("dynamic", "quasi_static", "static_equilibrium")
+EQUILIBRIUM_SOLVERS = ("newton", "vbd")
 
 
 @dataclass
@@ -57,6 +58,16 @@ class ClothConfig(GeneratorConfig):
     #: start) is solved for static equilibrium under that frame's gripper or pusher pose
     #: by fully damped implicit steps (the paper's actions; docs/generators.md)
     action_mode: str = "dynamic"
+    #: static_equilibrium: how each frame is solved: newton (Newton's method on the whole
+    #: mesh's potential energy, generators/cloth/statics.py) or vbd (fully damped implicit
+    #: VBD steps, the first implementation; docs/generators.md)
+    equilibrium_solver: str = field(default="newton", metadata=OMIT_DEFAULT)
+    #: static_equilibrium, newton: at most this many Newton iterations per solve
+    equilibrium_newton_iterations: PositiveInt = field(default=60, metadata=OMIT_DEFAULT)
+    #: static_equilibrium, newton: the grippers move by at most this much between two
+    #: solves [m] (a pusher by at most this or half its radius); a solve that does not
+    #: converge is redone as two of half the jump (twice over at most)
+    equilibrium_jump_m: Positive = field(default=0.05, metadata=OMIT_DEFAULT)
     #: static_equilibrium: the implicit relaxation step [s] (a larger step weakens the
     #: pull towards the previous positions; each step moves a particle at most VBD's
     #: self-contact motion bound)
@@ -147,9 +158,13 @@ class ClothConfig(GeneratorConfig):
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, "
                              f"got {self.action_mode!r}")
-        if self.action_mode == "static_equilibrium" and not (
+        if self.equilibrium_solver not in EQUILIBRIUM_SOLVERS:
+            raise ValueError(f"equilibrium_solver must be one of {list(EQUILIBRIUM_SOLVERS)}, "
+                             f"got {self.equilibrium_solver!r}")
+        if self.action_mode == "static_equilibrium" and self.equilibrium_solver == "vbd" and not (
                 self.sim.solver == "vbd" and self.sim.self_contact):
-            raise ValueError("action_mode static_equilibrium needs sim.solver vbd with "
+            raise ValueError("action_mode static_equilibrium with equilibrium_solver vbd needs "
+                             "sim.solver vbd with "
                              "sim.self_contact on (its motion bound keeps every step within "
                              "the table's contact detection)")
         steps = 1.0 / (self.fps * self.sim.substep_s)

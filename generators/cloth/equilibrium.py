@@ -24,6 +24,7 @@ are equilibria too (the released garment lies on the table at the next frame).
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,11 +33,23 @@ from generators.cloth.actions import ActionPlan
 from generators.cloth.commands import command_table, held_runs
 from generators.cloth.config import ClothConfig
 from generators.cloth.sim import ClothSim, CommandTable
+from generators.cloth.statics import Capsule, Friction, GarmentEnergy, newton_minimize
 
-__all__ = ["GRAVITY", "Equilibrium", "equilibrium_figures", "ramp_steps", "solve_equilibrium"]
+log = logging.getLogger(__name__)
+
+__all__ = ["GRAVITY", "Equilibrium", "StaticWorld", "constraints_at", "equilibrium_figures",
+           "jump_steps", "ramp_steps", "solve_equilibrium", "solve_static", "solve_static_path",
+           "static_world"]
 
 #: the gravity the residual is measured against [m/s^2] (the model's)
 GRAVITY = 9.81
+#: the global solve's table friction: the slip [m] up to which friction acts as a stiff
+#: spring (static friction), beyond it as the sliding force mu N
+FRICTION_SLIP_M = 1.0e-4
+#: the global solve's unrecorded solves on the way between two frames (the grippers'
+#: path) stop at this residual or after this many Newton iterations
+PATH_TOLERANCE = 0.5
+PATH_ITERATIONS = 15
 
 
 @dataclass(frozen=True)
@@ -121,3 +134,146 @@ def equilibrium_figures(config: ClothConfig, frames: list[Equilibrium]) -> dict:
             "residual_max": [e.residual_max for e in frames],
             "residual_p99": [e.residual_p99 for e in frames],
             "converged": [e.converged for e in frames]}
+
+
+# -- the global solve (equilibrium_solver = "newton", generators/cloth/statics.py) -------
+
+@dataclass
+class StaticWorld:
+    """One world's garment energy for the global solve, its current equilibrium
+    positions (V, 3), its cloth-table friction coefficient and the table's normal force
+    on each particle there (V,) [N]."""
+
+    energy: GarmentEnergy
+    x: np.ndarray
+    friction: float
+    normal: np.ndarray
+
+
+def static_world(config: ClothConfig, world) -> StaticWorld:
+    """The :class:`StaticWorld` of a sampled :class:`~generators.cloth.sampling.ClothWorld`
+    at its initial pose: its material as Newton's VBD takes it (stretch as ``tri_ke``,
+    shear as ``tri_ka``, the hinge stiffness of the bending stiffness), the table and
+    pusher contact of ``config.sim`` (``contact_ke``, ``particle_radius_m``) and its
+    self-contact at ``self_contact_margin_m`` with the same stiffness."""
+    m, s = world.material, config.sim
+    energy = GarmentEnergy(world.garment.vertices, world.garment.faces, stretch=m.stretch,
+                           shear=m.shear, bending=m.bending, density=m.density,
+                           particle_radius_m=s.particle_radius_m, contact_ke=s.contact_ke,
+                           thickness_m=s.self_contact_margin_m, self_ke=s.contact_ke)
+    return StaticWorld(energy, np.asarray(world.initial, dtype=np.float64).copy(),
+                       float(m.friction), np.zeros(energy.n))
+
+
+def constraints_at(plan: ActionPlan | None, t: float
+                   ) -> tuple[np.ndarray, np.ndarray, Capsule | None]:
+    """The held particles (cloth-local ids) and their commanded positions at time ``t``
+    (as :func:`~generators.cloth.commands.command_table` places them) and the pusher's
+    capsule (None without one)."""
+    none = (np.zeros(0, np.int64), np.zeros((0, 3)), None)
+    if plan is None:
+        return none
+    if plan.kind == "push":
+        c, _, _ = plan.pusher_pose(float(t))
+        d = plan.pusher.direction
+        axis = np.array([-d[1], d[0], 0.0])
+        axis /= np.linalg.norm(axis)
+        return (none[0], none[1], Capsule(np.asarray(c, dtype=np.float64), axis,
+                                          plan.pusher.half_length_m, plan.pusher.radius_m))
+    if not plan.held_now(float(t)):
+        return none
+    gp = plan.grasp_points(np.asarray([float(t)]))[0]  # (G, 3)
+    ids = np.concatenate(plan.held)
+    pos = np.concatenate([plan.held_start[g] + (gp[g] - plan.start[g])
+                          for g in range(len(plan.held))])
+    return ids.astype(np.int64), pos, None
+
+
+def solve_static(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, t: float,
+                 rounds: int = 3, tolerance: float | None = None,
+                 max_iterations: int | None = None) -> Equilibrium:
+    """One equilibrium of ``sw`` under ``plan``'s constraints at time ``t``, from its
+    current positions, which it replaces (and its table normal forces).
+
+    Friction is lagged (:class:`~generators.cloth.statics.Friction`): the free particles
+    on the table now resist slipping from where they are with ``mu`` times their normal
+    force now; a particle that leaves the table in the solve loses its friction and the
+    frame is solved again from there (at most ``rounds`` solves). ``tolerance`` and
+    ``max_iterations`` default to the config's."""
+    tol = config.equilibrium_tolerance if tolerance is None else tolerance
+    cap_its = config.equilibrium_newton_iterations if max_iterations is None else max_iterations
+    e = sw.energy
+    ids, pos, cap = constraints_at(plan, t)
+    x = sw.x.copy()
+    x[ids] = pos
+    free = np.ones(e.n, dtype=bool)
+    free[ids] = False
+    on = np.flatnonzero(free & (sw.normal > 0))
+    mu_n = sw.friction * sw.normal[on]
+    its = 0
+    for k in range(rounds):
+        fr = Friction(on, sw.x[on, :2].copy(), mu_n, FRICTION_SLIP_M)
+        out = newton_minimize(e, x, free, tolerance=tol, max_iterations=cap_its,
+                              capsule=cap, friction=fr, proximal_s=config.equilibrium_step_s,
+                              max_move_m=config.equilibrium_jump_m)
+        its += out.iterations
+        x = out.x
+        left = out.normal[on] <= 0
+        if not left.any() or k == rounds - 1:
+            break
+        on, mu_n = on[~left], mu_n[~left]
+    sw.x = x
+    sw.normal = out.normal
+    res = out.residual
+    worst = float(res.max()) if res.size else 0.0
+    return Equilibrium(its, worst, float(np.percentile(res, 99)) if res.size else 0.0,
+                       worst <= tol)
+
+
+def jump_steps(config: ClothConfig, plan: ActionPlan | None, t0: float, t1: float) -> int:
+    """Solves between the poses at ``t0`` and ``t1``: the grippers move by at most
+    ``equilibrium_jump_m`` between two, a pusher by at most that or half its radius
+    (a particle it covers is then pushed out on its front side)."""
+    if plan is None or t1 <= t0:
+        return 1
+    jump = config.equilibrium_jump_m
+    if plan.kind == "push":
+        jump = min(jump, 0.5 * plan.pusher.radius_m)
+    return ramp_steps([plan], t0, t1, jump)
+
+
+def solve_static_path(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None,
+                      t0: float, t1: float, splits: int = 2) -> Equilibrium:
+    """The equilibrium at ``t1`` reached from the one at ``t0`` through
+    :func:`jump_steps` solves at evenly spaced times. The solves before the last are
+    the path only (unrecorded): they stop at :data:`PATH_TOLERANCE` or after
+    :data:`PATH_ITERATIONS` iterations. The last is solved to the config's tolerance; if
+    it does not converge, the last jump is redone from where it started as two of half
+    the jump (at most ``splits`` times over). Returns the last solve's figures with
+    every Newton iteration run counted in ``steps``."""
+    n = jump_steps(config, plan, t0, t1)
+    ts = t0 + (t1 - t0) * np.arange(n + 1) / n
+    steps = 0
+    for b in ts[1:-1]:
+        steps += solve_static(config, sw, plan, float(b), tolerance=PATH_TOLERANCE,
+                              max_iterations=PATH_ITERATIONS).steps
+    last = _solve_span(config, sw, plan, float(ts[-2]), float(ts[-1]), splits)
+    return Equilibrium(steps + last.steps, last.residual_max, last.residual_p99,
+                       last.converged)
+
+
+def _solve_span(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, ta: float,
+                tb: float, splits: int) -> Equilibrium:
+    start = (sw.x.copy(), sw.normal.copy())
+    eq = solve_static(config, sw, plan, tb)
+    if eq.converged or splits == 0 or plan is None or tb <= ta:
+        return eq
+    log.debug("equilibrium at t=%.4f not reached (residual %.3g): halving the jump", tb,
+              eq.residual_max)
+    sw.x, sw.normal = start
+    tm = 0.5 * (ta + tb)
+    first = solve_static(config, sw, plan, tm, tolerance=PATH_TOLERANCE,
+                         max_iterations=PATH_ITERATIONS)
+    second = _solve_span(config, sw, plan, tm, tb, splits - 1)
+    return Equilibrium(eq.steps + first.steps + second.steps, second.residual_max,
+                       second.residual_p99, second.converged)

@@ -18,12 +18,17 @@ import numpy as np
 from generators.cloth.actions import ActionPlan
 from generators.cloth.commands import command_table, held_runs
 from generators.cloth.config import ClothConfig
-from generators.cloth.equilibrium import Equilibrium, solve_equilibrium
+from generators.cloth.equilibrium import (
+    Equilibrium,
+    solve_equilibrium,
+    solve_static_path,
+    static_world,
+)
 from generators.cloth.sampling import PREFOLD_S, ClothWorld, maybe_prefold, sample_action
 from generators.cloth.sim import ClothSim, CommandTable, WorldSpec, wp
 
 __all__ = ["COMMAND_CHUNK", "ClothRecording", "PhaseTimes", "Recorded", "command_table",
-           "held_runs", "record_equilibria", "record_worlds", "run_phase"]
+           "held_runs", "record_equilibria", "record_static", "record_worlds", "run_phase"]
 
 #: quasi_static: substeps between two rest checks
 _REST_CHECK_STEPS = 12
@@ -83,6 +88,8 @@ def record_worlds(config: ClothConfig, worlds: list[ClothWorld], times: PhaseTim
     :class:`PhaseTimes` (``sim_command_s``, ``sim_launch_s``, ``sim_sync_s``), which are
     also added to ``times`` (with the substep count) where given."""
     t_start = time.perf_counter()
+    if config.action_mode == "static_equilibrium" and config.equilibrium_solver == "newton":
+        return record_static(config, worlds, t_start)
     specs = [WorldSpec(w.initial, w.garment.vertices, w.garment.faces, w.material,
                        pusher_radius_m=w.pusher_radius_m,
                        pusher_half_length_m=w.pusher_half_length_m)
@@ -156,6 +163,40 @@ def record_equilibria(config: ClothConfig, sim: ClothSim, worlds: list[ClothWorl
                           tuple(solves[w_i]))
            for w_i in range(n)]
     return out, {"settle_s": t_settle - t_start, "action_s": t_end - t_settle,
+                 "sim_command_s": 0.0, "sim_launch_s": 0.0, "sim_sync_s": 0.0}
+
+
+def record_static(config: ClothConfig, worlds: list[ClothWorld], t_start: float
+                  ) -> tuple[list[ClothRecording], dict[str, float]]:
+    """:func:`record_worlds` in ``static_equilibrium`` mode with the global solve
+    (``equilibrium_solver = "newton"``, no Newton model is built): per world, the
+    start's settling, the optional pre-fold (the fold's end held, then released) and
+    every stored frame are equilibria of :func:`~generators.cloth.statics.newton_minimize`
+    (:func:`~generators.cloth.equilibrium.solve_static_path`), each from the one before.
+    Worlds are solved one after the other. The held particles sit exactly at their
+    commanded positions (grasp error 0); the stored speed is 0."""
+    out = []
+    t_settle = 0.0
+    for w in worlds:
+        tic = time.perf_counter()
+        sw = static_world(config, w)
+        settled = solve_static_path(config, sw, None, 0.0, 0.0)
+        pre = maybe_prefold(config, w, sw.x)
+        if pre is not None:
+            solve_static_path(config, sw, pre, 0.0, PREFOLD_S)
+            settled = solve_static_path(config, sw, None, 0.0, 0.0)
+        t_settle += time.perf_counter() - tic
+        plan = sample_action(config, w, sw.x)
+        frames = [sw.x.copy()]
+        solves = [settled]
+        for f in range(1, config.num_frames):
+            solves.append(solve_static_path(config, sw, plan, (f - 1) / config.fps,
+                                            f / config.fps))
+            frames.append(sw.x.copy())
+        out.append(ClothRecording(np.stack(frames), plan, pre, 0.0, 0.0, tuple(solves)))
+    t_end = time.perf_counter()
+    setup = t_start - t_start
+    return out, {"settle_s": setup + t_settle, "action_s": t_end - t_start - t_settle,
                  "sim_command_s": 0.0, "sim_launch_s": 0.0, "sim_sync_s": 0.0}
 
 

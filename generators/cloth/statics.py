@@ -1,0 +1,650 @@
+"""A garment's potential energy and its static equilibrium by a global solve
+(``equilibrium_solver = "newton"``: Newton's method on the whole mesh, not the Newton
+physics library).
+
+:class:`GarmentEnergy` holds one garment (its rest mesh, material and particle masses) and
+evaluates, at positions ``x`` (V, 3), the potential energy, its gradient and a positive
+semi-definite approximation of its Hessian, vectorized over triangles, hinges and contact
+pairs (numpy; no loops over elements). The terms:
+
+- membrane: the stable Neo-Hookean membrane of Newton's VBD (``particle_vbd_kernels``,
+  ``_evaluate_membrane_from_vertices``), with the same parameters: per triangle of rest
+  area ``A``, ``A [mu/2 (tr F^T F - 2) + lam'/2 (J - alpha)^2]`` with ``mu = tri_ke``
+  (the material's ``stretch``), ``lam' = tri_ka + tri_ke`` (``tri_ka`` is the material's
+  ``shear``), ``alpha = 1 + mu / lam'`` and ``J`` the area ratio; its 6x6 Hessian in the
+  deformation gradient is projected to PSD per triangle (eigenvalues clamped at 0);
+- bending: VBD's dihedral-angle hinges, ``0.5 k L (theta - theta0)^2`` per interior edge
+  of rest length ``L``, ``k = 1.5 B / (h1 + h2)`` (``generators.cloth.sim._set_vbd_bending``),
+  with the Gauss-Newton Hessian ``k L grad(theta) grad(theta)^T``;
+- gravity ``m g z`` with Newton's lumped masses (density x area / 3 per corner);
+- the table: a bound ``z >= r`` on every free particle (``r`` the particle radius), kept
+  by the solve (:func:`newton_minimize`), whose normal force is what it cancels;
+- the pusher (a capsule): ``0.5 k_c (R + r - d)^2`` where a particle is closer than
+  ``R + r`` to the capsule's axis segment;
+- self-contact: every particle against every triangle not touching it or its mesh
+  neighbours closer than the contact thickness ``h``, the cubic (C2) penalty
+  ``k_s / (3 h) (h - d)^3`` with ``d`` the point-triangle distance
+  (candidates from a ``scipy.spatial.cKDTree`` of the triangle centroids, refreshed every
+  Newton iteration; edge-edge contacts are not modelled);
+- friction on the table, lagged (:class:`Friction`): the particles on the table at the
+  previous equilibrium resist slipping from their position there with a smoothed
+  Coulomb friction of the previous normal force (a stiff spring up to a slip of
+  ``eps``, the force ``mu N`` beyond).
+
+:func:`newton_minimize` minimizes the energy over the free particles with the held ones
+fixed: projected Newton with a sparse direct solve (SuperLU), a Levenberg-Marquardt
+term ``lambda M`` (for the garment's free rigid motions on a frictionless table), a step
+bound that keeps every particle-triangle pair within the candidate distance from crossing
+(its distance changes by at most the pair's relative displacement) and an Armijo
+backtracking line search. Its residual, per free particle, is the net force (minus the
+energy gradient, contact and friction included) over the particle's weight ``m g``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.spatial import cKDTree
+
+log = logging.getLogger(__name__)
+
+__all__ = ["GRAVITY", "Capsule", "Friction", "GarmentEnergy", "Minimized", "closest_on_triangles",
+           "dihedral_angles", "hinges", "lumped_masses", "newton_minimize"]
+
+#: gravity [m/s^2] (the Newton model's)
+GRAVITY = 9.81
+
+
+def lumped_masses(rest: np.ndarray, faces: np.ndarray, density: float) -> np.ndarray:
+    """Particle masses [kg] as Newton's ``add_cloth_mesh`` gives them: a third of each
+    incident triangle's rest area times the areal density, shape (V,)."""
+    rest = np.asarray(rest, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    area = 0.5 * np.linalg.norm(np.cross(rest[f[:, 1]] - rest[f[:, 0]],
+                                         rest[f[:, 2]] - rest[f[:, 0]]), axis=1)
+    m = np.zeros(len(rest))
+    for c in range(3):
+        np.add.at(m, f[:, c], density * area / 3.0)
+    return m
+
+
+def hinges(faces: np.ndarray) -> np.ndarray:
+    """The interior edges of a consistently oriented triangle mesh as hinges
+    (o0, o1, a, b), shape (H, 4): the edge a -> b lies in the face (a, b, o0) and b -> a
+    in the face (b, a, o1), VBD's vertex order (opposite 0, opposite 1, edge start,
+    edge end)."""
+    f = np.asarray(faces, dtype=np.int64)
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    o = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
+    n = int(f.max()) + 1 if len(f) else 0
+    key = a * n + b
+    rev = b * n + a
+    order = np.argsort(key)
+    pos = np.searchsorted(key[order], rev)
+    pos = np.minimum(pos, len(key) - 1)
+    found = key[order][pos] == rev
+    mine = found & (a < b)  # each interior edge once
+    other = order[pos[mine]]
+    return np.stack([o[mine], o[other], a[mine], b[mine]], axis=1)
+
+
+def dihedral_angles(x: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each hinge's signed dihedral angle theta (as VBD's ``atan2(sin, cos)`` of its
+    face normals), its gradient (H, 4, 3) and a validity mask (non-degenerate faces)."""
+    x0, x1, x2, x3 = (x[h[:, k]] for k in range(4))
+    e = x3 - x2
+    n1 = np.cross(x2 - x0, x3 - x0)
+    n2 = np.cross(x3 - x1, x2 - x1)
+    le = np.linalg.norm(e, axis=1)
+    l1 = np.linalg.norm(n1, axis=1)
+    l2 = np.linalg.norm(n2, axis=1)
+    ok = (le > 1e-6) & (l1 > 1e-2 * le * le) & (l2 > 1e-2 * le * le)
+    le_s, l1_s, l2_s = (np.where(ok, v, 1.0) for v in (le, l1, l2))
+    n1h, n2h, eh = n1 / l1_s[:, None], n2 / l2_s[:, None], e / le_s[:, None]
+    sin = (np.cross(n1h, n2h) * eh).sum(axis=1)
+    cos = (n1h * n2h).sum(axis=1)
+    theta = np.arctan2(sin, cos)
+    # d theta / d x (Bridson et al. 2003's forms, in this orientation)
+    q1 = n1 / (l1_s * l1_s)[:, None]
+    q2 = n2 / (l2_s * l2_s)[:, None]
+    g = np.empty((len(h), 4, 3))
+    g[:, 0] = -le_s[:, None] * q1
+    g[:, 1] = -le_s[:, None] * q2
+    g[:, 2] = (((x0 - x3) * eh).sum(axis=1)[:, None] * q1
+               + ((x1 - x3) * eh).sum(axis=1)[:, None] * q2)
+    g[:, 3] = (((x2 - x0) * eh).sum(axis=1)[:, None] * q1
+               + ((x2 - x1) * eh).sum(axis=1)[:, None] * q2)
+    g[:, 2] *= -1.0
+    g[:, 3] *= -1.0
+    theta = np.where(ok, theta, 0.0)
+    g[~ok] = 0.0
+    return theta, g, ok
+
+
+def closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
+                         ) -> np.ndarray:
+    """Barycentric coordinates (N, 3) of the point of each triangle (a, b, c) closest to
+    p (all (N, 3)); Ericson's region tests, vectorized."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = (ab * ap).sum(1), (ac * ap).sum(1)
+    bp = p - b
+    d3, d4 = (ab * bp).sum(1), (ac * bp).sum(1)
+    cp = p - c
+    d5, d6 = (ab * cp).sum(1), (ac * cp).sum(1)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    n = len(p)
+    bary = np.zeros((n, 3))
+    done = np.zeros(n, dtype=bool)
+
+    def put(mask, w):
+        nonlocal done
+        m = mask & ~done
+        bary[m] = w[m]
+        done |= m
+
+    one = np.ones(n)
+    zero = np.zeros(n)
+    put((d1 <= 0) & (d2 <= 0), np.stack([one, zero, zero], 1))
+    put((d3 >= 0) & (d4 <= d3), np.stack([zero, one, zero], 1))
+    put((d6 >= 0) & (d5 <= d6), np.stack([zero, zero, one], 1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = d1 / (d1 - d3)
+        put((vc <= 0) & (d1 >= 0) & (d3 <= 0), np.stack([1 - v, v, zero], 1))
+        w = d2 / (d2 - d6)
+        put((vb <= 0) & (d2 >= 0) & (d6 <= 0), np.stack([1 - w, zero, w], 1))
+        u = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        put((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), np.stack([zero, 1 - u, u], 1))
+        den = va + vb + vc
+        v = vb / den
+        w = vc / den
+        put(np.ones(n, dtype=bool), np.stack([1 - v - w, v, w], 1))
+    return np.nan_to_num(bary, nan=1.0 / 3.0)
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """A pusher: its axis segment's center [m] (3,), unit axis (3,), half length and
+    radius [m]."""
+
+    center: np.ndarray
+    axis: np.ndarray
+    half_length_m: float
+    radius_m: float
+
+
+@dataclass(frozen=True)
+class Friction:
+    """The lagged table friction of one solve (IPC's smoothed Coulomb friction with the
+    normal forces and the slip's origin taken from the previous equilibrium): particles
+    ``ids`` (A,) slip by ``u = xy - anchor_xy`` (A, 2); each has the friction potential
+    ``mu N f(|u|)`` with ``mu N`` [N] (A,) and IPC's C2 smoothing ``f(u) = -u^3 /
+    (3 eps^2) + u^2 / eps + eps / 3`` up to ``u = eps``, then ``u``: a stiff spring
+    (``2 mu N / eps`` at rest) while the slip is below ``eps`` [m] (static friction) and
+    the constant force ``mu N`` against the slip beyond it (sliding)."""
+
+    ids: np.ndarray
+    anchor_xy: np.ndarray
+    mu_n: np.ndarray
+    eps: float
+
+    def energy(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """The friction energy, its gradient (A, 2) and Hessian blocks (A, 2, 2) at x."""
+        u = x[self.ids, :2] - self.anchor_xy
+        n = np.linalg.norm(u, axis=1)
+        eps = self.eps
+        stick = n < eps
+        # IPC's f0: -u^3 / (3 eps^2) + u^2 / eps + eps / 3 below eps, u beyond (C2)
+        f = np.where(stick, -n ** 3 / (3 * eps * eps) + n * n / eps + eps / 3, n)
+        e = float((self.mu_n * f).sum())
+        unit = u / np.maximum(n, 1e-30)[:, None]
+        # f'(u) / u = 2 / eps - u / eps^2 below eps (the gradient is f'(u) u / |u|)
+        f1_over_u = np.where(stick, 2.0 / eps - n / (eps * eps), 1.0 / np.maximum(n, eps))
+        g = (f1_over_u * self.mu_n)[:, None] * u
+        # Hessian: f'/u I + (f'' - f'/u) unit unit^T, f'' = 2/eps - 2u/eps^2 (0 beyond eps)
+        f2 = np.where(stick, 2.0 / eps - 2.0 * n / (eps * eps), 0.0)
+        outer = unit[:, :, None] * unit[:, None, :]
+        hs = f1_over_u[:, None, None] * np.eye(2)[None] + (f2 - f1_over_u)[:, None, None] * outer
+        # PSD: f'' >= 0 and f'/u >= 0
+        return e, g, hs * self.mu_n[:, None, None]
+
+
+class GarmentEnergy:
+    """The potential energy of one garment at positions (V, 3) [m, J].
+
+    Args:
+        rest: the rest pattern (V, 3) (flat).
+        faces: triangles (F, 3), consistently oriented.
+        stretch, shear: VBD's ``tri_ke`` and ``tri_ka`` [N/m].
+        bending: plate bending stiffness B [N m].
+        density: areal density [kg/m^2].
+        particle_radius_m: the particles' collision radius against the table and pusher.
+        contact_ke: table and pusher contact stiffness [N/m].
+        thickness_m: self-contact thickness [m]; self_ke its stiffness [N/m].
+    """
+
+    def __init__(self, rest: np.ndarray, faces: np.ndarray, *, stretch: float, shear: float,
+                 bending: float, density: float, particle_radius_m: float, contact_ke: float,
+                 thickness_m: float, self_ke: float):
+        rest = np.asarray(rest, dtype=np.float64)
+        f = np.asarray(faces, dtype=np.int64)
+        if rest.ndim != 2 or rest.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+            raise ValueError(f"GarmentEnergy needs rest (V, 3) and faces (F, 3), got "
+                             f"{rest.shape} and {f.shape}")
+        self.n = len(rest)
+        self.faces = f
+        self.mass = lumped_masses(rest, f, density)
+        if (self.mass <= 0).any():
+            raise ValueError("GarmentEnergy: a vertex belongs to no triangle of positive area")
+        # membrane: rest frame per triangle (VBD's tri_pose: the inverse of the 2x2 rest
+        # edge matrix in the triangle's own plane)
+        e1 = rest[f[:, 1]] - rest[f[:, 0]]
+        e2 = rest[f[:, 2]] - rest[f[:, 0]]
+        u = e1 / np.linalg.norm(e1, axis=1, keepdims=True)
+        nrm = np.cross(e1, e2)
+        self.area = 0.5 * np.linalg.norm(nrm, axis=1)
+        v = np.cross(nrm / (2 * self.area)[:, None], u)
+        dm = np.empty((len(f), 2, 2))
+        dm[:, 0, 0] = (e1 * u).sum(1)
+        dm[:, 1, 0] = (e1 * v).sum(1)
+        dm[:, 0, 1] = (e2 * u).sum(1)
+        dm[:, 1, 1] = (e2 * v).sum(1)
+        self.dm_inv = np.linalg.inv(dm)
+        # dF/dx: F[:, c] = sum_v B[t, v, c] x_v
+        b = np.empty((len(f), 3, 2))
+        b[:, 1] = self.dm_inv[:, 0, :]
+        b[:, 2] = self.dm_inv[:, 1, :]
+        b[:, 0] = -(b[:, 1] + b[:, 2])
+        self.b = b
+        self.mu = float(stretch)
+        lam = float(shear) + self.mu
+        self.lam = float(np.sign(lam) * max(abs(lam), 1e-6))
+        self.alpha = 1.0 + self.mu / self.lam
+        # bending hinges
+        self.hinges = hinges(f)
+        h = self.hinges
+        a, c = rest[h[:, 2]], rest[h[:, 3]]
+        length = np.linalg.norm(c - a, axis=1)
+        axis = (c - a) / length[:, None]
+        heights = np.zeros(len(h))
+        for o in (h[:, 0], h[:, 1]):
+            d = rest[o] - a
+            heights += np.linalg.norm(d - (d * axis).sum(1, keepdims=True) * axis, axis=1)
+        self.hinge_k = 1.5 * float(bending) / heights * length  # k L
+        self.theta0 = dihedral_angles(rest, h)[0]
+        self.radius = float(particle_radius_m)
+        self.contact_ke = float(contact_ke)
+        self.thickness = float(thickness_m)
+        self.self_ke = float(self_ke)
+        self.weight = self.mass * GRAVITY
+        #: project the membrane's element Hessians to PSD (off: the exact Hessian)
+        self.project = True
+        # sparse assembly indices: per triangle 9x9, per hinge 12x12
+        self._tri_rows, self._tri_cols = _block_indices(f)
+        self._hinge_rows, self._hinge_cols = _block_indices(h)
+        # self-contact leaves out the triangles touching the particle or one of its mesh
+        # neighbours (those lie about an edge length away within the sheet)
+        nv, nt = self.n, len(f)
+        inc = sp.csr_matrix((np.ones(3 * nt), (f.reshape(-1), np.repeat(np.arange(nt), 3))),
+                            shape=(nv, nt))
+        e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+        adj = sp.csr_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]],
+                                                   np.r_[e[:, 1], e[:, 0]])),
+                            shape=(nv, nv)) + sp.identity(nv, format="csr")
+        near = (adj @ inc).tocsr()
+        near.data[:] = 1.0
+        self._near = near
+        self._centroid_reach = float(np.max(np.linalg.norm(
+            rest[f] - rest[f].mean(axis=1, keepdims=True), axis=2)))
+
+    # -- contact candidates -------------------------------------------------------------
+    def contact_pairs(self, x: np.ndarray, reach: float) -> np.ndarray:
+        """(particle, triangle) pairs, shape (N, 2), whose point-triangle distance may be
+        below ``reach`` (centroid within reach + the largest rest centroid-corner distance
+        x 1.5), triangles incident to the particle left out."""
+        cent = x[self.faces].mean(axis=1)
+        r = reach + 1.5 * self._centroid_reach
+        tree_t = cKDTree(cent)
+        tree_p = cKDTree(x)
+        pairs = tree_p.sparse_distance_matrix(tree_t, r, output_type="ndarray")
+        if not len(pairs):
+            return np.zeros((0, 2), np.int64)
+        p = pairs["i"].astype(np.int64)
+        t = pairs["j"].astype(np.int64)
+        incident = np.asarray(self._near[p, t]).ravel() > 0
+        out = np.stack([p[~incident], t[~incident]], axis=1)
+        return out[np.lexsort((out[:, 1], out[:, 0]))]
+
+    def pair_distances(self, x: np.ndarray, pairs: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance (N,), unit direction from the closest point to the particle (N, 3)
+        and the closest point's barycentric coordinates (N, 3) of each pair."""
+        p = x[pairs[:, 0]]
+        tri = x[self.faces[pairs[:, 1]]]
+        bary = closest_on_triangles(p, tri[:, 0], tri[:, 1], tri[:, 2])
+        q = (bary[:, :, None] * tri).sum(axis=1)
+        d = p - q
+        dist = np.linalg.norm(d, axis=1)
+        n = d / np.maximum(dist, 1e-12)[:, None]
+        return dist, n, bary
+
+    # -- energy -------------------------------------------------------------------------
+    def energy(self, x: np.ndarray, pairs: np.ndarray, capsule: Capsule | None = None,
+               friction: Friction | None = None, hessian: bool = True):
+        """The energy at x, its gradient (V, 3) and (with ``hessian``) the PSD Hessian
+        approximation as a sparse (3V, 3V) matrix (else None)."""
+        x = np.asarray(x, dtype=np.float64)
+        grad = np.zeros((self.n, 3))
+        rows, cols, vals = [], [], []
+        e = 0.0
+        # membrane
+        f = self.faces
+        xs = x[f]  # (T, 3 vertices, 3 coords)
+        F = np.einsum("tvc,tva->tac", self.b, xs)  # (T, 3 coords, 2 columns)
+        f0, f1 = F[:, :, 0], F[:, :, 1]
+        cr = np.cross(f0, f1)
+        J = np.sqrt(np.maximum((cr * cr).sum(1), 1e-20))
+        nrm = cr / J[:, None]
+        g0 = np.cross(f1, nrm)
+        g1 = np.cross(nrm, f0)
+        mu, lam, alpha = self.mu, self.lam, self.alpha
+        ic = (f0 * f0).sum(1) + (f1 * f1).sum(1)
+        e += float((self.area * (0.5 * mu * (ic - 2.0) + 0.5 * lam * (J - alpha) ** 2)).sum())
+        s = lam * (J - alpha)
+        P = mu * F + s[:, None, None] * np.stack([g0, g1], axis=2)  # (T, 3, 2)
+        gv = np.einsum("tvc,tac->tva", self.b, P) * self.area[:, None, None]
+        for k in range(3):
+            np.add.at(grad, f[:, k], gv[:, k])
+        if hessian:
+            hf = self._membrane_hessian_F(f0, f1, nrm, J, g0, g1, s)  # (T, 6, 6)
+            hx = np.einsum("tvc,twd,tcadb->tvawb", self.b, self.b,
+                           hf.reshape(-1, 2, 3, 2, 3)) * self.area[:, None, None, None, None]
+            rows.append(self._tri_rows)
+            cols.append(self._tri_cols)
+            vals.append(hx.reshape(-1))
+        # bending
+        h = self.hinges
+        if len(h):
+            theta, dth, _ = dihedral_angles(x, h)
+            dtheta = theta - self.theta0
+            dtheta = (dtheta + np.pi) % (2 * np.pi) - np.pi
+            e += float((0.5 * self.hinge_k * dtheta ** 2).sum())
+            gb = (self.hinge_k * dtheta)[:, None, None] * dth
+            for k in range(4):
+                np.add.at(grad, h[:, k], gb[:, k])
+            if hessian:
+                flat = dth.reshape(-1, 12)
+                hb = self.hinge_k[:, None, None] * flat[:, :, None] * flat[:, None, :]
+                rows.append(self._hinge_rows)
+                cols.append(self._hinge_cols)
+                vals.append(hb.reshape(-1))
+        # gravity
+        e += float((self.weight * x[:, 2]).sum())
+        grad[:, 2] += self.weight
+        diag = np.zeros((self.n, 3))
+        # pusher
+        if capsule is not None:
+            dist, n = _capsule_distance(x, capsule)
+            pen = capsule.radius_m + self.radius - dist
+            on = pen > 0
+            if on.any():
+                e += float(0.5 * self.contact_ke * (pen[on] ** 2).sum())
+                grad[on] -= (self.contact_ke * pen[on])[:, None] * n[on]
+                if hessian:
+                    ids = np.flatnonzero(on)
+                    blk = self.contact_ke * n[on][:, :, None] * n[on][:, None, :]
+                    r, c = _vertex_block_indices(ids)
+                    rows.append(r)
+                    cols.append(c)
+                    vals.append(blk.reshape(-1))
+        # self-contact
+        if len(pairs):
+            dist, n, bary = self.pair_distances(x, pairs)
+            pen = self.thickness - dist
+            on = pen > 0
+            if on.any():
+                pr, n, bary, pen = pairs[on], n[on], bary[on], pen[on]
+                # cubic penalty k / (3 h) (h - d)^3: C2 where contact starts
+                kh = self.self_ke / self.thickness
+                e += float(kh / 3.0 * (pen ** 3).sum())
+                coef = np.concatenate([np.ones((len(pr), 1)), -bary], axis=1)  # (N, 4)
+                jac = coef[:, :, None] * n[:, None, :]  # d dist / d (p, t0, t1, t2)
+                gsc = -(kh * pen * pen)[:, None, None] * jac
+                ids = np.concatenate([pr[:, :1], self.faces[pr[:, 1]]], axis=1)  # (N, 4)
+                for k in range(4):
+                    np.add.at(grad, ids[:, k], gsc[:, k])
+                if hessian:
+                    flat = jac.reshape(-1, 12)
+                    hs = (2.0 * kh * pen)[:, None, None] * flat[:, :, None] * flat[:, None, :]
+                    r, c = _block_indices(ids)
+                    rows.append(r)
+                    cols.append(c)
+                    vals.append(hs.reshape(-1))
+        # friction
+        if friction is not None and len(friction.ids):
+            ef, gf, hf = friction.energy(x)
+            e += ef
+            grad[friction.ids, :2] += gf
+            if hessian:
+                blk = np.zeros((len(friction.ids), 3, 3))
+                blk[:, :2, :2] = hf
+                r, c = _vertex_block_indices(friction.ids)
+                rows.append(r)
+                cols.append(c)
+                vals.append(blk.reshape(-1))
+        if not hessian:
+            return e, grad, None
+        rows.append(np.arange(3 * self.n))
+        cols.append(np.arange(3 * self.n))
+        vals.append(diag.reshape(-1))
+        H = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(3 * self.n, 3 * self.n)).tocsr()
+        return e, grad, H
+
+    def _membrane_hessian_F(self, f0, f1, nrm, J, g0, g1, s) -> np.ndarray:
+        """The membrane energy density's Hessian in (f0, f1), projected to PSD, (T, 6, 6)."""
+        t = len(f0)
+        mu, lam = self.mu, self.lam
+        g = np.concatenate([g0, g1], axis=1)  # dJ/dF (T, 6)
+        # dc/dF for c = f0 x f1: [-[f1]x, [f0]x]
+        dc = np.concatenate([-_skew(f1), _skew(f0)], axis=2)  # (T, 3, 6)
+        proj = np.eye(3)[None] - nrm[:, :, None] * nrm[:, None, :]
+        d2j = np.einsum("tai,tab,tbj->tij", dc, proj, dc) / J[:, None, None]
+        sk = _skew(nrm)
+        d2j[:, 0:3, 3:6] -= sk
+        d2j[:, 3:6, 0:3] += sk
+        hf = mu * np.broadcast_to(np.eye(6), (t, 6, 6)) + lam * g[:, :, None] * g[:, None, :] \
+            + s[:, None, None] * d2j
+        if not self.project:
+            return hf
+        w, v = np.linalg.eigh(hf)
+        w = np.abs(w)
+        return np.einsum("tij,tj,tkj->tik", v, w, v)
+
+    def residual(self, grad: np.ndarray, free: np.ndarray) -> np.ndarray:
+        """Each free particle's net force over its weight, ``|grad E_i| / (m_i g)``."""
+        return np.linalg.norm(grad[free], axis=1) / self.weight[free]
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    z = np.zeros(len(v))
+    return np.stack([np.stack([z, -v[:, 2], v[:, 1]], 1),
+                     np.stack([v[:, 2], z, -v[:, 0]], 1),
+                     np.stack([-v[:, 1], v[:, 0], z], 1)], axis=1)
+
+
+def _block_indices(elems: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices of the dense (3k x 3k) blocks of elements of k vertices,
+    flattened in the order of a (N, k, 3, k, 3) array."""
+    elems = np.asarray(elems, dtype=np.int64)
+    k = elems.shape[1]
+    dof = (3 * elems[:, :, None] + np.arange(3)[None, None]).reshape(len(elems), 3 * k)
+    rows = np.broadcast_to(dof[:, :, None], (len(elems), 3 * k, 3 * k)).reshape(-1)
+    cols = np.broadcast_to(dof[:, None, :], (len(elems), 3 * k, 3 * k)).reshape(-1)
+    return rows, cols
+
+
+def _vertex_block_indices(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return _block_indices(np.asarray(ids, dtype=np.int64)[:, None])
+
+
+def _capsule_distance(x: np.ndarray, cap: Capsule) -> tuple[np.ndarray, np.ndarray]:
+    """Each particle's distance to the capsule's axis segment and the unit direction from
+    the segment to it."""
+    rel = x - cap.center
+    s = np.clip(rel @ cap.axis, -cap.half_length_m, cap.half_length_m)
+    d = rel - s[:, None] * cap.axis
+    dist = np.linalg.norm(d, axis=1)
+    return dist, d / np.maximum(dist, 1e-12)[:, None]
+
+
+@dataclass(frozen=True)
+class Minimized:
+    """One :func:`newton_minimize` run.
+
+    Attributes:
+        x: the positions reached (V, 3).
+        iterations: Newton iterations run.
+        residual: each free particle's net force over its weight at ``x`` (F,).
+        converged: the largest residual is within the tolerance.
+        energy: the energy at ``x``.
+        normal: each particle's table normal force at ``x`` [N] (0 off the table), (V,).
+    """
+
+    x: np.ndarray
+    iterations: int
+    residual: np.ndarray
+    converged: bool
+    energy: float
+    normal: np.ndarray
+
+
+def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
+                    tolerance: float, max_iterations: int, capsule: Capsule | None = None,
+                    friction: Friction | None = None, proximal_s: float = 0.02,
+                    max_move_m: float = 0.05, exact_below: float = 1.0) -> Minimized:
+    """Minimize ``energy`` over the particles ``free`` (bool mask (V,)) from ``x`` (the
+    others stay where ``x`` has them) until every free particle's net force is within
+    ``tolerance`` of its weight or ``max_iterations`` Newton iterations have run.
+
+    Each iteration: contact candidates within the step's reach, the PSD Hessian with a
+    Levenberg-Marquardt term ``lambda m / proximal_s^2`` per particle (lambda starts at 1
+    and shrinks by 4 after an accepted step, grows by 10 after a failed one), a sparse
+    direct solve, a step bound (no particle moves by more than ``max_move_m``; no
+    particle-triangle pair within reach closes by more than half its distance) and an
+    Armijo backtracking line search on the energy."""
+    x = np.array(x, dtype=np.float64)
+    free = np.asarray(free, dtype=bool)
+    fdof = np.repeat(free, 3)
+    m3 = np.repeat(energy.mass, 3)[fdof] / proximal_s ** 2
+    lam = 1.0
+    h = energy.thickness
+    r = energy.radius
+    x[free, 2] = np.maximum(x[free, 2], r)
+    pairs_now = energy.contact_pairs(x, h)
+    e, g, H = energy.energy(x, pairs_now, capsule, friction)
+    res, active = _bound_residual(energy, x, g, free)
+    it = 0
+    while it < max_iterations and res.size and res.max() > tolerance:
+        it += 1
+        # the particles resting on the table with a net load into it keep their height
+        dof = fdof.copy()
+        dof.reshape(-1, 3)[active, 2] = False
+        sub = dof[fdof]
+        gf = g.reshape(-1)[dof]
+        tries = [H]
+        if res.max() < exact_below:
+            # near the solution, first the exact Hessian's step (quadratic convergence
+            # where it is a descent the line search takes whole)
+            energy.project = False
+            try:
+                tries.insert(0, energy.energy(x, pairs_now, capsule, friction)[2])
+            finally:
+                energy.project = True
+        done = False
+        for k, Hk in enumerate(tries):
+            exact = k == 0 and len(tries) == 2
+            A = Hk[dof][:, dof] + sp.diags(lam * m3[sub])
+            try:
+                dx = -spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(gf)
+            except RuntimeError:
+                continue
+            slope = float(gf @ dx)
+            if not slope < 0:
+                continue
+            step = np.zeros((energy.n, 3))
+            step.reshape(-1)[dof] = dx
+            move = float(np.linalg.norm(step, axis=1).max())
+            # candidates within the step's reach (bounded: a longer step is shortened)
+            reach = h + min(2.0 * move, 2.0 * max_move_m)
+            pairs = energy.contact_pairs(x, reach)
+            alpha = bound = _step_bound(energy, x, step, pairs, reach, max_move_m)
+            for _ in range(2 if exact else 30):
+                xt = x + alpha * step
+                xt[free, 2] = np.maximum(xt[free, 2], r)
+                actual = float((g * (xt - x)).sum())
+                et = energy.energy(xt, pairs, capsule, friction, hessian=False)[0]
+                if actual < 0 and et <= e + 1e-4 * actual:
+                    done = True
+                    break
+                alpha *= 0.5
+            if done:
+                break
+        if not done:
+            lam *= 10.0
+            if lam > 1e12:
+                break
+            continue
+        log.debug("it %d e %.6g res %.3g alpha %.3g bound %.3g lam %.3g move %.3g pairs %d "
+                  "exact %s", it, et, res.max(), alpha, bound, lam, move, len(pairs), exact)
+        x = xt
+        lam = max(lam / 4.0, 1e-2)
+        pairs_now = energy.contact_pairs(x, h)
+        e, g, H = energy.energy(x, pairs_now, capsule, friction)
+        res, active = _bound_residual(energy, x, g, free)
+    # the reported residual with fresh candidates at the solution (the thickness's reach)
+    pairs = energy.contact_pairs(x, energy.thickness)
+    e, g, _ = energy.energy(x, pairs, capsule, friction, hessian=False)
+    res, active = _bound_residual(energy, x, g, free)
+    normal = np.where(active, g[:, 2], 0.0)
+    return Minimized(x, it, res, bool(not res.size or res.max() <= tolerance), e, normal)
+
+
+def _bound_residual(energy: GarmentEnergy, x: np.ndarray, g: np.ndarray, free: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The free particles' residuals with the table's reaction: a free particle on the
+    table (``z <= r``) whose energy gradient pushes it down is held up by the table's
+    normal force, which cancels that component. Returns the residuals (F,) and the mask
+    (V,) of those particles."""
+    active = free & (x[:, 2] <= energy.radius + 1e-12) & (g[:, 2] > 0)
+    net = g.copy()
+    net[active, 2] = 0.0
+    return energy.residual(net, free), active
+
+
+def _step_bound(energy: GarmentEnergy, x: np.ndarray, step: np.ndarray, pairs: np.ndarray,
+                reach: float, max_move_m: float) -> float:
+    """The largest step fraction (at most 1) under which no particle moves by more than
+    ``max_move_m`` or by more than half the candidate reach, and no candidate pair closes
+    by more than half its current distance (a pair's distance changes by at most the
+    largest relative displacement of the particle and a triangle corner)."""
+    move = float(np.linalg.norm(step, axis=1).max()) if len(step) else 0.0
+    alpha = 1.0
+    if move > 0:
+        alpha = min(alpha, max_move_m / move, 0.5 * (reach - energy.thickness) / move
+                    if reach > energy.thickness else alpha)
+    if len(pairs):
+        dist, _, _ = energy.pair_distances(x, pairs)
+        rel = np.linalg.norm(step[pairs[:, 0], None, :] - step[energy.faces[pairs[:, 1]]],
+                             axis=2).max(axis=1)
+        # pairs already deep in contact are left to the penalty
+        keep = (rel > 0) & (dist > 0.25 * energy.thickness)
+        if keep.any():
+            alpha = min(alpha, float((0.5 * dist[keep] / rel[keep]).min()))
+    return max(alpha, 1e-6)
