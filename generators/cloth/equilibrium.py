@@ -126,10 +126,12 @@ def solve_equilibrium(config: ClothConfig, sim: ClothSim, plans: list[ActionPlan
 
 
 def equilibrium_figures(config: ClothConfig, frames: list[Equilibrium]) -> dict:
-    """The per-frame residuals as ``meta["physics"]["equilibrium"]``: the tolerance and
-    step, and per stored frame the steps run, the largest and 99th-percentile residual
-    (net force over weight) and whether it converged."""
-    return {"step_s": config.equilibrium_step_s, "tolerance": config.equilibrium_tolerance,
+    """The per-frame residuals as ``meta["physics"]["equilibrium"]``: the solver, the
+    tolerance and step, and per stored frame the steps run (VBD relaxation steps or
+    Newton iterations), the largest and 99th-percentile residual (net force over
+    weight) and whether it converged."""
+    return {"solver": config.equilibrium_solver, "step_s": config.equilibrium_step_s,
+            "tolerance": config.equilibrium_tolerance,
             "steps": [e.steps for e in frames],
             "residual_max": [e.residual_max for e in frames],
             "residual_p99": [e.residual_p99 for e in frames],

@@ -1,6 +1,8 @@
-"""The cloth generator's static_equilibrium action mode (generators/cloth/equilibrium.py):
-per-frame residuals, the held particles on their path, still grippers leave the cloth
-where it was, determinism, the equilibrium gate (small meshes, few frames)."""
+"""The cloth generator's static_equilibrium action mode with the VBD relaxation solve
+(``equilibrium_solver = "vbd"``, generators/cloth/equilibrium.py): per-frame residuals,
+the held particles on their path, still grippers leave the cloth where it was,
+determinism, the equilibrium gate (small meshes, few frames). The global solve's tests
+are in test_cloth_statics.py."""
 
 from __future__ import annotations
 
@@ -23,6 +25,7 @@ def eq_config(**kw) -> ClothConfig:
     """A towel on a grippy table (friction 1) lifted a little by one gripper, the motion
     over by frame 2 of 5."""
     kw = {"num_frames": 5, "prefold_probability": 0.0, "action_mode": "static_equilibrium",
+          "equilibrium_solver": "vbd",
           "subtypes": ("towel",), "actions": ("lift",), "two_grasp_probability": 0.0,
           "grasp_modes": ("corner",), "action_fraction": (0.5, 0.5),
           "lift_height_m": (0.06, 0.06), "lift_drift_m": (0.0, 0.0),
@@ -102,12 +105,13 @@ def test_meta_carries_the_per_frame_residuals(lifted):
         assert len(eq[key]) == cfg.num_frames, key
     assert physics["quality"]["equilibrium_residual_max"] == max(eq["residual_max"])
     assert physics["action_mode"] == "static_equilibrium"
+    assert eq["solver"] == "vbd"
 
 
 def test_static_equilibrium_needs_vbd_with_self_contact():
     cfg = eq_config()
     cfg.sim.solver = "style3d"
-    with pytest.raises(ValueError, match="static_equilibrium needs sim.solver vbd"):
+    with pytest.raises(ValueError, match="equilibrium_solver vbd needs sim.solver vbd"):
         cfg.validate()
     cfg = eq_config()
     cfg.sim.self_contact = False
