@@ -46,6 +46,9 @@ GRAVITY = 9.81
 #: the global solve's table friction: the slip [m] up to which friction acts as a stiff
 #: spring (static friction), beyond it as the sliding force mu N
 FRICTION_SLIP_M = 1.0e-4
+#: the global solve's self-contact stiffness [N/m] (its cubic penalty's k: a layer of
+#: 1 mN per particle sinks about 0.2 mm into the 4 mm contact layer under it)
+SELF_CONTACT_KE = 100.0
 #: the global solve's unrecorded solves on the way between two frames (the grippers'
 #: path) stop at this residual or after this many Newton iterations
 PATH_TOLERANCE = 0.5
@@ -162,7 +165,7 @@ def static_world(config: ClothConfig, world) -> StaticWorld:
     energy = GarmentEnergy(world.garment.vertices, world.garment.faces, stretch=m.stretch,
                            shear=m.shear, bending=m.bending, density=m.density,
                            particle_radius_m=s.particle_radius_m, contact_ke=s.contact_ke,
-                           thickness_m=s.self_contact_margin_m, self_ke=s.contact_ke)
+                           thickness_m=s.self_contact_margin_m, self_ke=SELF_CONTACT_KE)
     return StaticWorld(energy, np.asarray(world.initial, dtype=np.float64).copy(),
                        float(m.friction), np.zeros(energy.n))
 

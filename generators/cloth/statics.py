@@ -52,6 +52,10 @@ from scipy.spatial import cKDTree
 
 log = logging.getLogger(__name__)
 
+#: a factorization of the Newton matrix is reused for at most this many iterations
+#: (while its steps are taken whole and the free degrees of freedom stay the same)
+REFACTOR_EVERY = 4
+
 __all__ = ["GRAVITY", "Capsule", "Friction", "GarmentEnergy", "Minimized", "closest_on_triangles",
            "dihedral_angles", "hinges", "lumped_masses", "newton_minimize"]
 
@@ -551,6 +555,7 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
     e, g, H = energy.energy(x, pairs_now, capsule, friction)
     res, active = _bound_residual(energy, x, g, free)
     it = 0
+    lu, lu_dof, lu_it, last_full = None, None, 0, False
     while it < max_iterations and res.size and res.max() > tolerance:
         it += 1
         # the particles resting on the table with a net load into it keep their height
@@ -568,12 +573,22 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
             finally:
                 energy.project = True
         done = False
+        reuse = (lu is not None and len(tries) == 1 and np.array_equal(dof, lu_dof)
+                 and it - lu_it < REFACTOR_EVERY and last_full)
         for k, Hk in enumerate(tries):
             exact = k == 0 and len(tries) == 2
-            A = Hk[dof][:, dof] + sp.diags(lam * m3[sub])
-            try:
-                dx = -spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(gf)
-            except RuntimeError:
+            if not reuse:
+                A = Hk[dof][:, dof] + sp.diags(lam * m3[sub])
+                try:
+                    lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A",
+                                   diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+                except RuntimeError:
+                    lu = None
+                    continue
+                lu_dof, lu_it = dof, it
+            dx = -lu.solve(gf)
+            if not np.isfinite(dx).all():
+                lu = None
                 continue
             slope = float(gf @ dx)
             if not slope < 0:
@@ -597,14 +612,19 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
             if done:
                 break
         if not done:
+            if reuse:  # an old factorization's step failed: refactor, same lambda
+                lu = None
+                continue
             lam *= 10.0
             if lam > 1e12:
                 break
             continue
+        last_full = alpha == bound
         log.debug("it %d e %.6g res %.3g alpha %.3g bound %.3g lam %.3g move %.3g pairs %d "
                   "exact %s", it, et, res.max(), alpha, bound, lam, move, len(pairs), exact)
         x = xt
-        lam = max(lam / 4.0, 1e-2)
+        if not reuse:
+            lam = max(lam / 4.0, 1e-2)
         pairs_now = energy.contact_pairs(x, h)
         e, g, H = energy.energy(x, pairs_now, capsule, friction)
         res, active = _bound_residual(energy, x, g, free)
