@@ -56,32 +56,34 @@ class ClothConfig(GeneratorConfig):
     #: stored frame is the cloth settled (damped dynamics) with the grippers (or pusher)
     #: held at that frame's pose; static_equilibrium: every stored frame (and the settled
     #: start) is solved for static equilibrium under that frame's gripper or pusher pose
-    #: by fully damped implicit steps (the paper's actions; docs/generators.md)
+    #: (equilibrium_solver; the paper's actions; docs/generators.md)
     action_mode: str = "dynamic"
     #: static_equilibrium: how each frame is solved: newton (Newton's method on the whole
     #: mesh's potential energy, generators/cloth/statics.py) or vbd (fully damped implicit
     #: VBD steps, the first implementation; docs/generators.md)
     equilibrium_solver: str = field(default="newton", metadata=OMIT_DEFAULT)
-    #: static_equilibrium, newton: at most this many Newton iterations per solve
+    #: static_equilibrium, newton: at most this many Newton iterations per solve (a
+    #: frame's last solve; a lagged-friction round solves again)
     equilibrium_newton_iterations: PositiveInt = field(default=60, metadata=OMIT_DEFAULT)
     #: static_equilibrium, newton: the grippers move by at most this much between two
     #: solves [m] (a pusher by at most this or half its radius); a solve that does not
     #: converge is redone as two of half the jump (twice over at most)
     equilibrium_jump_m: Positive = field(default=0.05, metadata=OMIT_DEFAULT)
-    #: static_equilibrium: the implicit relaxation step [s] (a larger step weakens the
-    #: pull towards the previous positions; each step moves a particle at most VBD's
-    #: self-contact motion bound)
+    #: static_equilibrium: vbd: the implicit relaxation step [s] (a larger step weakens
+    #: the pull towards the previous positions; each step moves a particle at most VBD's
+    #: self-contact motion bound); newton: the time scale of its Levenberg-Marquardt
+    #: term (at most lambda m / step^2 per particle, lambda from 1 down to 0.01)
     equilibrium_step_s: Positive = field(default=0.02, metadata=OMIT_DEFAULT)
-    #: static_equilibrium: a frame is at equilibrium when no free particle moves by more
-    #: than this fraction of g step^2 in a step (the net force on it, as a fraction of
-    #: its weight, that such a step stands for)
+    #: static_equilibrium: a frame is at equilibrium when no free particle's net force
+    #: exceeds this fraction of its weight (vbd: measured as its move in a step over
+    #: g step^2; newton: the energy gradient, contact and friction included)
     equilibrium_tolerance: Positive = field(default=0.01, metadata=OMIT_DEFAULT)
-    #: static_equilibrium: at most this many steps per stored frame (and for the start's
-    #: settling, the pre-fold and its release); a frame short of the tolerance then is
-    #: rejected (reason equilibrium)
+    #: static_equilibrium, vbd: at most this many steps per stored frame (and for the
+    #: start's settling, the pre-fold and its release); a frame short of the tolerance
+    #: then is rejected (reason equilibrium, in both solvers)
     equilibrium_max_steps: PositiveInt = field(default=200, metadata=OMIT_DEFAULT)
-    #: static_equilibrium: the grippers (or pusher) move on along their path by at most
-    #: this much per step [m] between two frames
+    #: static_equilibrium, vbd: the grippers (or pusher) move on along their path by at
+    #: most this much per step [m] between two frames
     equilibrium_ramp_m: Positive = field(default=0.01, metadata=OMIT_DEFAULT)
     #: quasi_static: at each stored frame the cloth settles, its velocities damped at
     #: this rate [1/s], until no particle is faster than quasi_static_rest_mps [m/s] or
