@@ -29,7 +29,8 @@ pairs (numpy; no loops over elements). The terms:
 - friction on the table, lagged (:class:`Friction`): the particles on the table at the
   previous equilibrium resist slipping from their position there with a smoothed
   Coulomb friction of the previous normal force (a stiff spring up to a slip of
-  ``eps``, the force ``mu N`` beyond).
+  ``eps``, the force ``mu N`` beyond), while they are on the table (the set is
+  refreshed every Newton iteration).
 
 :func:`newton_minimize` minimizes the energy over the free particles with the held ones
 fixed: projected Newton with a sparse direct solve (SuperLU), a Levenberg-Marquardt
@@ -197,6 +198,12 @@ class Friction:
     anchor_xy: np.ndarray
     mu_n: np.ndarray
     eps: float
+
+    def on_table(self, x: np.ndarray, radius: float) -> Friction:
+        """This friction for the particles of ``ids`` on the table at x (``z <= radius``)
+        only: one lifted off it has none."""
+        keep = x[self.ids, 2] <= radius + 1e-12
+        return Friction(self.ids[keep], self.anchor_xy[keep], self.mu_n[keep], self.eps)
 
     def energy(self, x: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
         """The friction energy, its gradient (A, 2) and Hessian blocks (A, 2, 2) at x."""
@@ -551,6 +558,8 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
     h = energy.thickness
     r = energy.radius
     x[free, 2] = np.maximum(x[free, 2], r)
+    lagged = friction
+    friction = None if lagged is None else lagged.on_table(x, r)
     pairs_now = energy.contact_pairs(x, h)
     e, g, H = energy.energy(x, pairs_now, capsule, friction)
     res, active = _bound_residual(energy, x, g, free)
@@ -625,11 +634,13 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
         x = xt
         if not reuse:
             lam = max(lam / 4.0, 1e-2)
+        friction = None if lagged is None else lagged.on_table(x, r)
         pairs_now = energy.contact_pairs(x, h)
         e, g, H = energy.energy(x, pairs_now, capsule, friction)
         res, active = _bound_residual(energy, x, g, free)
     # the reported residual with fresh candidates at the solution (the thickness's reach)
     pairs = energy.contact_pairs(x, energy.thickness)
+    friction = None if lagged is None else lagged.on_table(x, r)
     e, g, _ = energy.energy(x, pairs, capsule, friction, hessian=False)
     res, active = _bound_residual(energy, x, g, free)
     normal = np.where(active, g[:, 2], 0.0)
