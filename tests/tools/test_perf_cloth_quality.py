@@ -148,11 +148,12 @@ def test_mode_rows_report_cpu_residuals_and_steps_per_action_mode():
         {**_episode(1, False, "equilibrium"), "particles": 1100, "cpu_s": 40.0,
          "equilibrium_frames": frames([0.003, 0.5])}])
     eq["action_mode"] = "static_equilibrium"
+    eq["equilibrium_solver"] = "newton"
     dyn = _raw("cpu", [{**_episode(0, True), "particles": 1000, "cpu_s": 80.0},
                        {**_episode(1, True), "particles": 1100, "cpu_s": 90.0}])
     dyn["action_mode"] = "dynamic"
     row = cq.mode_row(eq)
-    assert row[0] == "static_equilibrium" and row[1] == "1050"
+    assert row[0] == "static_equilibrium (newton)" and row[1] == "1050"
     assert row[3] == "equilibrium 1"
     assert row[4] == "30.0 (20.0-40.0)"
     assert row[6].endswith("3 / 4 frames converged") and "/ 0.500;" in row[6]
@@ -172,3 +173,28 @@ def test_saved_runs_are_written_without_measuring(tmp_path, monkeypatch):
     text = (tmp_path / "performance.md").read_text()
     assert "| cpu | 1 | 3 / 4 (75%" in text and "strain 1" in text
     assert "Parity" not in text
+
+
+def test_saved_parts_of_a_modes_run_are_joined_per_mode(tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "DOC", tmp_path / "performance.md")
+
+    def part(seeds):
+        raw = _raw("cpu", [{**_episode(sd, True), "particles": 1100, "cpu_s": 10.0 + sd,
+                            "equilibrium_frames": [{"steps": 5, "residual_max": 0.001,
+                                                    "residual_p99": 0.0005,
+                                                    "converged": True}]}
+                           for sd in seeds])
+        raw.update(action_mode="static_equilibrium", equilibrium_solver="newton",
+                   seeds=list(seeds), load_avg=[3.5, 3.0, 2.5])
+        return raw
+
+    merged = cq.merge_runs([part([1, 3]), part([0, 2])])
+    assert len(merged) == 1
+    assert merged[0]["seeds"] == [0, 1, 2, 3]
+    assert [e["seed"] for e in merged[0]["episodes"]] == [0, 1, 2, 3]
+    lines = tmp_path / "parts.jsonl"
+    lines.write_text("\n".join(json.dumps(p) for p in (part([1, 3]), part([0, 2]))))
+    cq.main(["--modes-from-json", str(lines)])
+    text = (tmp_path / "performance.md").read_text()
+    assert "static_equilibrium (newton)" in text and "seeds 0-3" in text
+    assert "4 / 4 frames converged" in text and "3.5, 3.5" in text
