@@ -273,6 +273,8 @@ class GarmentEnergy:
         b[:, 2] = self.dm_inv[:, 1, :]
         b[:, 0] = -(b[:, 1] + b[:, 2])
         self.b = b
+        # d vec(F) / d x per triangle, (T, 6, 9): vec(F) is (f0, f1), x is (x0, x1, x2)
+        self._dfdx = np.einsum("tvc,ab->tcavb", b, np.eye(3)).reshape(len(f), 6, 9)
         self.mu = float(stretch)
         lam = float(shear) + self.mu
         self.lam = float(np.sign(lam) * max(abs(lam), 1e-6))
@@ -347,9 +349,11 @@ class GarmentEnergy:
 
     # -- energy -------------------------------------------------------------------------
     def energy(self, x: np.ndarray, pairs: np.ndarray, capsule: Capsule | None = None,
-               friction: Friction | None = None, hessian: bool = True):
+               friction: Friction | None = None, hessian: bool = True,
+               triplets: bool = False):
         """The energy at x, its gradient (V, 3) and (with ``hessian``) the PSD Hessian
-        approximation as a sparse (3V, 3V) matrix (else None)."""
+        approximation as a sparse (3V, 3V) matrix (else None); with ``triplets`` the
+        Hessian as its unsummed COO entries (rows, cols, values) instead."""
         x = np.asarray(x, dtype=np.float64)
         grad = np.zeros((self.n, 3))
         rows, cols, vals = [], [], []
@@ -374,8 +378,8 @@ class GarmentEnergy:
             np.add.at(grad, f[:, k], gv[:, k])
         if hessian:
             hf = self._membrane_hessian_F(f0, f1, nrm, J, g0, g1, s)  # (T, 6, 6)
-            hx = np.einsum("tvc,twd,tcadb->tvawb", self.b, self.b,
-                           hf.reshape(-1, 2, 3, 2, 3)) * self.area[:, None, None, None, None]
+            d = self._dfdx
+            hx = np.matmul(np.matmul(d.transpose(0, 2, 1), hf), d) * self.area[:, None, None]
             rows.append(self._tri_rows)
             cols.append(self._tri_cols)
             vals.append(hx.reshape(-1))
@@ -454,6 +458,8 @@ class GarmentEnergy:
         rows.append(np.arange(3 * self.n))
         cols.append(np.arange(3 * self.n))
         vals.append(diag.reshape(-1))
+        if triplets:
+            return e, grad, (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
         H = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                           shape=(3 * self.n, 3 * self.n)).tocsr()
         return e, grad, H
@@ -561,7 +567,7 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
     lagged = friction
     friction = None if lagged is None else lagged.on_table(x, r)
     pairs_now = energy.contact_pairs(x, h)
-    e, g, H = energy.energy(x, pairs_now, capsule, friction)
+    e, g, H = energy.energy(x, pairs_now, capsule, friction, triplets=True)
     res, active = _bound_residual(energy, x, g, free)
     it = 0
     lu, lu_dof, lu_it, last_full = None, None, 0, False
@@ -578,7 +584,8 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
             # where it is a descent the line search takes whole)
             energy.project = False
             try:
-                tries.insert(0, energy.energy(x, pairs_now, capsule, friction)[2])
+                tries.insert(0, energy.energy(x, pairs_now, capsule, friction,
+                                              triplets=True)[2])
             finally:
                 energy.project = True
         done = False
@@ -587,7 +594,7 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
         for k, Hk in enumerate(tries):
             exact = k == 0 and len(tries) == 2
             if not reuse:
-                A = Hk[dof][:, dof] + sp.diags(lam * m3[sub])
+                A = _reduced(Hk, dof) + sp.diags(lam * m3[sub])
                 try:
                     lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A",
                                    diag_pivot_thresh=0.0, options={"SymmetricMode": True})
@@ -636,7 +643,7 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
             lam = max(lam / 4.0, 1e-2)
         friction = None if lagged is None else lagged.on_table(x, r)
         pairs_now = energy.contact_pairs(x, h)
-        e, g, H = energy.energy(x, pairs_now, capsule, friction)
+        e, g, H = energy.energy(x, pairs_now, capsule, friction, triplets=True)
         res, active = _bound_residual(energy, x, g, free)
     # the reported residual with fresh candidates at the solution (the thickness's reach)
     pairs = energy.contact_pairs(x, energy.thickness)
@@ -645,6 +652,18 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
     res, active = _bound_residual(energy, x, g, free)
     normal = np.where(active, g[:, 2], 0.0)
     return Minimized(x, it, res, bool(not res.size or res.max() <= tolerance), e, normal)
+
+
+def _reduced(trip: tuple[np.ndarray, np.ndarray, np.ndarray], dof: np.ndarray) -> sp.csc_matrix:
+    """The Hessian's rows and columns of the degrees of freedom ``dof`` (bool (3V,)) as a
+    CSC matrix, from its COO entries (duplicates summed)."""
+    rows, cols, vals = trip
+    red = np.full(len(dof), -1, dtype=np.int64)
+    red[dof] = np.arange(int(dof.sum()))
+    r, c = red[rows], red[cols]
+    keep = (r >= 0) & (c >= 0)
+    n = int(dof.sum())
+    return sp.csc_matrix((vals[keep], (r[keep], c[keep])), shape=(n, n))
 
 
 def _bound_residual(energy: GarmentEnergy, x: np.ndarray, g: np.ndarray, free: np.ndarray
