@@ -1,8 +1,11 @@
 """Recording cloth worlds as static equilibria (``action_mode = "static_equilibrium"``).
 
 The paper's cloth frames: given the action points' constraints, the other points are
-solved for static equilibrium. Here every solve is a run of fully damped implicit VBD
-steps (:meth:`ClothSim.relax`: one implicit step of ``equilibrium_step_s`` from rest,
+solved for static equilibrium. ``equilibrium_solver = "newton"`` (the default) solves
+each frame globally, by Newton's method on the garment's potential energy
+(:mod:`generators.cloth.statics`; :func:`solve_static_path` and below, one world at a
+time, no Newton model). ``equilibrium_solver = "vbd"``: every solve is a run of fully
+damped implicit VBD steps (:meth:`ClothSim.relax`: one implicit step of ``equilibrium_step_s`` from rest,
 then every velocity set to zero), a proximal descent on the elastic, gravity, table and
 self-contact energy, warm-started from the previous frame's equilibrium. Between two
 frames the grippers (or the pusher) move on along their commanded path by at most

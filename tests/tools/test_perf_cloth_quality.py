@@ -197,4 +197,4 @@ def test_saved_parts_of_a_modes_run_are_joined_per_mode(tmp_path, monkeypatch):
     cq.main(["--modes-from-json", str(lines)])
     text = (tmp_path / "performance.md").read_text()
     assert "static_equilibrium (newton)" in text and "seeds 0-3" in text
-    assert "4 / 4 frames converged" in text and "3.5, 3.5" in text
+    assert "4 / 4 frames converged" in text and "processes 3.5;" in text

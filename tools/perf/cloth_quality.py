@@ -361,8 +361,13 @@ def modes_body(raws: list[dict]) -> str:
             "solver steps per episode (VBD steps or Newton iterations): median (range)"]
     seeds = sorted({sd for r in raws for sd in r["seeds"]})
     loads = [la for r in raws for la in (r.get("load_avg_parts") or [r.get("load_avg")]) if la]
-    load = (f"; load average (1 min) at the end of each measuring process "
-            f"{', '.join(f'{la[0]:.1f}' for la in loads)}" if loads else "")
+    shown = list(dict.fromkeys(f"{la[0]:.1f}" for la in loads))
+    parts = max(len(r.get("load_avg_parts") or [None]) for r in raws)
+    load = (f"; load average (1 min) at the end of the measuring processes "
+            f"{', '.join(shown)}" if loads else "")
+    if parts > 1:
+        load += (f"; measured as {parts} single-seed runs of `measure`, two processes side "
+                 "by side, joined by `--modes-from-json`")
     return ("The default cloth config in each `action_mode` on the same seeds, nothing "
             "tuned on them (`python -m tools.perf.cloth_quality --modes dynamic "
             f"static_equilibrium --first {r0['seeds'][0]} --seeds {len(r0['seeds'])}`; "
