@@ -5,13 +5,13 @@ solved for static equilibrium. ``equilibrium_solver = "newton"`` (the default) s
 each frame globally, by Newton's method on the garment's potential energy
 (:mod:`generators.cloth.statics`; :func:`solve_static_path` and below, one world at a
 time, no Newton model). ``equilibrium_solver = "vbd"``: every solve is a run of fully
-damped implicit VBD steps (:meth:`ClothSim.relax`: one implicit step of ``equilibrium_step_s`` from rest,
-then every velocity set to zero), a proximal descent on the elastic, gravity, table and
-self-contact energy, warm-started from the previous frame's equilibrium. Between two
-frames the grippers (or the pusher) move on along their commanded path by at most
-``equilibrium_ramp_m`` per step, then stay at the frame's pose until no free particle
-of any world moves by more than ``equilibrium_tolerance * g * step^2`` in a step, or
-for at most ``equilibrium_max_steps`` steps.
+damped implicit VBD steps (:meth:`ClothSim.relax`: one implicit step of
+``equilibrium_step_s`` from rest, then every velocity set to zero), a proximal descent
+on the elastic, gravity, table and self-contact energy, warm-started from the previous
+frame's equilibrium. Between two frames the grippers (or the pusher) move on along their
+commanded path by at most ``equilibrium_ramp_m`` per step, then stay at the frame's pose
+until no free particle of any world moves by more than ``equilibrium_tolerance * g *
+step^2`` in a step, or for at most ``equilibrium_max_steps`` steps.
 
 A step of length ``dt`` from rest moves a particle of mass ``m`` by ``dt^2 / m`` times
 the net force at its end (implicit Euler with zero start velocity), so the displacement
