@@ -236,8 +236,14 @@ def main() -> None:
              "worker processes (spawn included) / (2 x episodes/s with 1); "
              "efficiency_2_steady: the same with one worker start-up taken off; a "
              "generator/subtype "
-             "entry without s_per_episode uses its generator's",
+             "entry without s_per_episode uses its generator's; generator_version: the "
+             "generator's version when the entry was measured (a dry run notes an entry "
+             "measured at another version than today's)",
              "costs": costs_table}
+    if COSTS_FILE.exists():  # the GPU figures (tools.gpu.gen_costs) are not ours to drop
+        devices = json.loads(COSTS_FILE.read_text()).get("devices")
+        if devices:
+            costs["devices"] = devices
     rows = []
     for name, m in measured.items():
         g = m["generator"]
