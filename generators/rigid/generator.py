@@ -77,9 +77,8 @@ class RigidGenerator(EpisodeGenerator):
 
         t0 = time.perf_counter()
         world = sample_world(config, rng)
-        if any(b.static for b in world.bodies):
-            world = dataclasses.replace(world, bodies=settle_static(
-                world.bodies, timestep=config.timestep_s, floor_friction=world.floor_friction))
+        world = dataclasses.replace(world, bodies=settle_static(  # no-op without static ones
+            world.bodies, timestep=config.timestep_s, floor_friction=world.floor_friction))
         sim = simulate_bodies(world.bodies, num_frames=config.num_frames, fps=config.fps,
                               timestep=config.timestep_s, floor_friction=world.floor_friction)
         check_simulation(config, sim)

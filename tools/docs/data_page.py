@@ -267,13 +267,13 @@ def gap_rows(scenes: list[dict]) -> tuple[list[list[str]], list[str]]:
         if abs(ratio - 1) <= BAND:
             notes.append(f"- **{cat}**: within the band (MDE {ratio:.2f} of the paper's).")
             continue
-        key = "share" if abs(np.log(rf)) >= abs(np.log(rd)) else "distance"
-        what = ("the share of points that move" if key == "share"
-                else "how far the moving points move")
-        other = rd if key == "share" else rf
+        if abs(np.log(rf)) >= abs(np.log(rd)):
+            key, what, larger, other = "share", "the share of points that move", rf, rd
+        else:
+            key, what, larger, other = "distance", "how far the moving points move", rd, rf
         notes.append(f"- **{cat}**: MDE {ratio:.2f} of the paper's; the larger factor is "
-                     f"{what} ({rf if key == 'share' else rd:.2f} of the paper's, the other "
-                     f"{other:.2f}): {GAP_CHOICES[cat][key]}.")
+                     f"{what} ({larger:.2f} of the paper's, the other {other:.2f}): "
+                     f"{GAP_CHOICES[cat][key]}.")
     return rows, notes
 
 
@@ -291,8 +291,6 @@ def write_plots(episodes: list[dict], img: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pz_dataset.files import atomic_path
-
     img.mkdir(parents=True, exist_ok=True)
     groups = _group(episodes, "category")
     cats = [c for c in CATEGORIES if c in groups]
@@ -307,12 +305,7 @@ def write_plots(episodes: list[dict], img: Path) -> list[Path]:
     ax.set_xlabel("per-point final displacement [m]")
     ax.set_ylabel("density")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = img / "displacement.png"
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    out.append(path)
+    out.append(_save(fig, img / "displacement.png"))
     fig, ax = plt.subplots(figsize=(6, 3.2), dpi=100)
     for c in cats:
         ax.hist([e["camera_distance_m"] for e in groups[c]], bins=20, histtype="step",
@@ -320,13 +313,21 @@ def write_plots(episodes: list[dict], img: Path) -> list[Path]:
     ax.set_xlabel("camera distance to the tracked points' centroid [m]")
     ax.set_ylabel("episodes")
     ax.legend(fontsize=8)
+    out.append(_save(fig, img / "camera_distance.png"))
+    return out
+
+
+def _save(fig, path: Path) -> Path:
+    """Write ``fig`` as a PNG at ``path`` (through a temporary name) and close it."""
+    import matplotlib.pyplot as plt
+
+    from pz_dataset.files import atomic_path
+
     fig.tight_layout()
-    path = img / "camera_distance.png"
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)
-    out.append(path)
-    return out
+    return path
 
 
 # -- the page ----------------------------------------------------------------------------
