@@ -8,7 +8,11 @@ The warm-up makes one small episode of the same generator on the same device int
 the renderer's), so the timed run measures the steady state. The timed run is
 :func:`generators.runner.generate_dataset` of ``--episodes`` episodes into ``OUT/run``
 (seed 0, one process, writing and rejected attempts included) at the generator's
-default config with ``worlds`` episodes per batch (a batch generator), plus ``--set``.
+default config with ``worlds`` episodes per batch (a batch generator), plus ``--set``,
+in this process or, with ``--workers N``, in N spawned processes that share the device
+(each writes shards of its own; the GPU host's cores then write in parallel, which is
+what bounds a GPU run of the one-world generators). With workers the step seconds are
+the parent's only (none): the wall is the figure.
 
 Printed as one JSON line (and written to ``--json``): wall seconds, seconds and
 episodes per hour per episode written, the summed step seconds
@@ -58,8 +62,10 @@ def _mempool_mib(device: str) -> float | None:
 
 
 def bench(generator_name: str, device: str, out: Path, *, episodes: int, worlds: int,
-          sets: list[str], seed: int = 0, warm: bool = True) -> dict[str, Any]:
-    """Warm up, then time one run; returns the row (see the module's doc)."""
+          sets: list[str], seed: int = 0, warm: bool = True, workers: int = 1
+          ) -> dict[str, Any]:
+    """Warm up, then time one run (``workers`` processes sharing ``device``); returns
+    the row (see the module's doc)."""
     from generators.registry import get_generator
     from generators.runner import generate_dataset
 
@@ -67,7 +73,8 @@ def bench(generator_name: str, device: str, out: Path, *, episodes: int, worlds:
     shutil.rmtree(out, ignore_errors=True)
     row: dict[str, Any] = {"generator": generator_name, "generator_version": g.version,
                            "device": device,
-                           "episodes": episodes, "worlds": worlds, "sets": sets}
+                           "episodes": episodes, "worlds": worlds, "workers": workers,
+                           "sets": sets}
     if warm:
         t = time.perf_counter()
         generate_dataset(g, _config(g, [*sets, *WARM_SETS.get(generator_name, [])]),
@@ -79,7 +86,7 @@ def bench(generator_name: str, device: str, out: Path, *, episodes: int, worlds:
     row["mempool_before_mib"] = _mempool_mib(device)
     t = time.perf_counter()
     report = generate_dataset(g, config, str(out / "run"), num_episodes=episodes, seed=seed,
-                              progress=False, device=device)
+                              progress=False, device=device, workers=workers)
     wall = time.perf_counter() - t
     n = report.written
     row.update(wall_s=round(wall, 3), report=report.as_dict(),
@@ -97,13 +104,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--device", default="cuda:0")
     p.add_argument("--episodes", type=int, default=8)
     p.add_argument("--worlds", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes sharing the device (spawned after the warm-up, which "
+                        "fills Warp's kernel cache they load)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", type=Path, required=True, help="scratch folder (replaced)")
     p.add_argument("--json", type=Path, help="also write the row here")
     p.add_argument("--no-warm", action="store_true", help="no warm-up run")
     args = p.parse_args(argv)
     row = bench(args.generator, args.device, args.out, episodes=args.episodes,
-                worlds=args.worlds, sets=args.set, warm=not args.no_warm)
+                worlds=args.worlds, sets=args.set, warm=not args.no_warm,
+                workers=args.workers)
     text = json.dumps(row)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

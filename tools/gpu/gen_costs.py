@@ -77,7 +77,8 @@ def best_costs(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
         if g not in best or r["episodes_per_hour"] > best[g]["episodes_per_hour"]:
             best[g] = r
     return {g: {"s_per_episode": r["s_per_episode"], "episodes_per_hour": r["episodes_per_hour"],
-                "worlds": r["worlds"], "episodes": r["report"]["written"],
+                "worlds": r["worlds"], "workers": r.get("workers", 1),
+                "episodes": r["report"]["written"],
                 "step_s_per_episode": r["step_s_per_episode"],
                 "rejected": r["report"]["rejections"],
                 **({"generator_version": r["generator_version"]}
@@ -145,19 +146,21 @@ def _f(x: Any, fmt: str) -> str:
 def table(rows: list[dict[str, Any]]) -> str:
     """The markdown table of the rows."""
     extra = per_world_mib(rows)
-    head = ("| step | device | worlds | episodes | s / episode | episodes / h | simulate | "
-            "render | track | write | rejections | Warp pool MiB | card peak MiB | "
-            "MiB / extra world |\n|" + " --- |" * 14)
+    head = ("| step | device | worlds | workers | episodes | s / episode | episodes / h | "
+            "simulate | render | track | write | rejections | Warp pool MiB | card peak MiB | "
+            "MiB / extra world |\n|" + " --- |" * 15)
     lines = [head]
     for r in rows:
         st = r["step_s_per_episode"]
         sim = sum(v for k, v in st.items() if k in ("settle_s", "action_s", "simulate_s"))
         rej = ", ".join(f"{k} {v}" for k, v in sorted(r["report"]["rejections"].items()))
         lines.append(
-            f"| {r['name']} | {r['device']} | {r['worlds']} | {r['report']['written']} | "
-            f"{r['s_per_episode']:.3f} | {r['episodes_per_hour']:,.0f} | {sim:.3f} | "
-            f"{st.get('render_s', 0):.3f} | {st.get('track_s', 0):.3f} | "
-            f"{st.get('write_s', 0):.3f} | {rej or 'none'} | "
+            f"| {r['name']} | {r['device']} | {r['worlds']} | {r.get('workers', 1)} | "
+            f"{r['report']['written']} | "
+            f"{r['s_per_episode']:.3f} | {r['episodes_per_hour']:,.0f} | "
+            + (f"{sim:.3f} | {st.get('render_s', 0):.3f} | {st.get('track_s', 0):.3f} | "
+               f"{st.get('write_s', 0):.3f} | " if st else "- | - | - | - | ")
+            + f"{rej or 'none'} | "
             f"{_f(r.get('mempool_after_mib'), '{:.0f}')} | "
             f"{_f(r.get('gpu_memory_peak_mib'), '{:.0f}')} | "
             f"{_f(extra.get(r['name']), '{:.1f}')} |")
@@ -187,7 +190,10 @@ def main(argv: list[str] | None = None) -> int:
             "and rejected attempts included. simulate / render / track / write: each "
             "step's seconds per episode written (a batch's simulation shared by its "
             "worlds); with the next batch simulated while the last is written they add "
-            "up to more than the wall. Warp pool: Warp's memory-pool high-water mark "
+            "up to more than the wall. workers: processes sharing the card (spawned "
+            "after the warm-up; each writes shards of its own, so the host's cores write "
+            "in parallel); their wall includes their start, and their step seconds stay "
+            "in the workers (-). Warp pool: Warp's memory-pool high-water mark "
             "after the run (the arrays Warp allocated); card peak: nvidia-smi's memory "
             "in use, CUDA context included.")
     write_section(SECTION, "Generation on a GPU", body, command="python -m tools.gpu.gen_run "

@@ -45,6 +45,7 @@ class GenStep:
     module: str = "pz_dataset.cli"
     worlds: int = 1
     args: tuple[str, ...] = ()
+    workers: int = 1
 
     def argv(self, out: Path, seed: int, res: Path | None = None) -> list[str]:
         if self.module == "pz_dataset.cli":
@@ -54,6 +55,8 @@ class GenStep:
         elif self.module == "tools.gpu.gen_bench":
             args = ["--generator", self.generator, "--device", self.device, "--episodes",
                     str(self.episodes), "--worlds", str(self.worlds), "--out", str(out)]
+            if self.workers > 1:
+                args += ["--workers", str(self.workers)]
         else:
             return [a.replace("{res}", str(res or out)).replace("{data}", str(out))
                     for a in self.args]
@@ -67,9 +70,9 @@ class GenStep:
 
 
 def _bench(name: str, generator: str, episodes: int, worlds: int = 1, limit_s: int = 120,
-           sets: tuple[str, ...] = ()) -> GenStep:
+           sets: tuple[str, ...] = (), workers: int = 1) -> GenStep:
     return GenStep(name, generator, "cuda:0", episodes, sets, limit_s,
-                   module="tools.gpu.gen_bench", worlds=worlds)
+                   module="tools.gpu.gen_bench", worlds=worlds, workers=workers)
 
 
 def _script(name: str, module: str, *args: str, limit_s: int = 120) -> GenStep:
@@ -84,8 +87,9 @@ GROUPS = {
     # simulation alone against worlds, with and without graph replay; 128 worlds
     "worlds": ("cloth_batch", "cloth_batch_graph", "cloth_k32_graph", "cloth_k128"),
     # the other generators at 224 x 224, rendering, quality by device, free fall, collapse
-    "others": ("test_scene", "rigid", "articulated", "test_scene_cpu", "render",
-               "cloth_quality", "cloth_freefall", "cloth_collapse"),
+    "others": ("test_scene", "rigid", "articulated", "rigid_w8", "articulated_w8",
+               "test_scene_cpu", "render", "cloth_quality", "cloth_freefall",
+               "cloth_collapse"),
 }
 STEPS = (
     _bench("cloth_k1", "cloth", 2, 1, limit_s=300),
@@ -102,6 +106,10 @@ STEPS = (
     _bench("test_scene", "test-scene", 32, limit_s=60),
     _bench("rigid", "rigid", 32, limit_s=60),
     _bench("articulated", "articulated", 32, limit_s=60),
+    # 8 processes sharing the card: one world's episode spends ~70 % of its time writing
+    # on the host (2026-12-24), so the host's cores write in parallel
+    _bench("rigid_w8", "rigid", 256, limit_s=90, workers=8),
+    _bench("articulated_w8", "articulated", 256, limit_s=90, workers=8),
     # the same on the card's host CPU (one core): the baseline on the same machine
     GenStep("test_scene_cpu", "test-scene", "cpu", 4, limit_s=60,
             module="tools.gpu.gen_bench"),
