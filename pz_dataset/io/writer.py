@@ -9,11 +9,14 @@ import time
 from collections.abc import Mapping
 from typing import Any
 
+import fsspec
 import numpy as np
 import zarr
+from zarr.core.sync import sync
 
 from pz_dataset.episode import Episode
 from pz_dataset.errors import ChecksumMismatchError
+from pz_dataset.io import fastwrite
 from pz_dataset.io import stats as feature_stats
 from pz_dataset.io.folder import (
     DatasetFolder,
@@ -35,7 +38,7 @@ from pz_dataset.io.manifest import DIMENSIONS, ManifestEntry
 from pz_dataset.io.metadata import DatasetInfo
 from pz_dataset.io.recovery import SHARD_ATTR
 from pz_dataset.io.zarr_store import checksum_codec, compressor_for, store_for
-from pz_dataset.schema import EPISODE_FIELDS, FORMAT_VERSION
+from pz_dataset.schema import EPISODE_FIELDS, FIELDS, FORMAT_VERSION
 
 log = logging.getLogger(__name__)
 
@@ -64,6 +67,12 @@ class DatasetWriter:
       and recovers what interrupted writers left; :attr:`recovery` reports it),
       and :meth:`has` reports the committed episode ids so callers skip them;
     - no link is followed (:class:`~pz_dataset.errors.UnsafeFolderError`).
+
+    An episode's files are encoded and written directly by a few threads
+    (:func:`write_episode_group`, :mod:`pz_dataset.io.fastwrite`): the same bytes as
+    zarr-python's own path, and its manifest ``nbytes`` (what ``max_shard_bytes``
+    adds up) is the size of the files written, counted as they are written. Its
+    statistics and checksum are computed by the same threads meanwhile.
 
     Leaving the ``with`` block by an exception (Ctrl-C included) commits the
     episodes already written, then re-raises.
@@ -154,19 +163,26 @@ class DatasetWriter:
             self._open_shard()
         assert self._shard_root is not None and self._shard_final is not None
         dims = episode.dims
-        actual = episode.checksum()
-        if checksum is not None and actual != checksum:
-            raise ChecksumMismatchError(f"episode {eid}: content checksum {actual[:19]}... "
-                                        f"is not the expected {checksum[:19]}...; not written")
-        checksum = actual
+        sums = None
+        if checksum is not None:
+            actual = episode.checksum()
+            if actual != checksum:
+                raise ChecksumMismatchError(f"episode {eid}: content checksum "
+                                            f"{actual[:19]}... is not the expected "
+                                            f"{checksum[:19]}...; not written")
+        else:  # computed by the writing threads while the chunks are encoded
+            sums = fastwrite.submit(episode.checksum)
+        stats_job = fastwrite.submit(feature_stats.episode_stats, episode)
         group_path = self.loc.join(SHARDS_DIR, self._shard_tmp, episode_path(eid))
         try:  # until the entry is recorded, an interruption removes the episode's group
-            self._write_group(episode, dims)
+            nbytes = self._write_group(episode, dims)
+            if sums is not None:
+                checksum = sums.result()
+            assert checksum is not None
             if verify:
                 self._verify_group(eid, dims, checksum)
-            entry = manifest_entry(episode, dims, self._shard_final, checksum,
-                                   self.loc.du(SHARDS_DIR, self._shard_tmp, episode_path(eid)))
-            stats = feature_stats.episode_stats(episode)
+            entry = manifest_entry(episode, dims, self._shard_final, checksum, nbytes)
+            stats = stats_job.result()
             self._shard_entries.append(entry)
             self._shard_stats[eid] = stats
             if rejections:
@@ -240,9 +256,9 @@ class DatasetWriter:
 
     # -- internals ----------------------------------------------------------------
 
-    def _write_group(self, episode: Episode, dims: dict[str, int]) -> None:
+    def _write_group(self, episode: Episode, dims: dict[str, int]) -> int:
         assert self._shard_root is not None
-        write_episode_group(self._shard_root, episode, dims)
+        return write_episode_group(self._shard_root, episode, dims)
 
     def adopt_shard(self, name: str) -> int:
         """List a complete shard that another process wrote into ``shards/`` (a
@@ -330,14 +346,13 @@ class ShardWriter:
         (``rejections``: as :meth:`DatasetWriter.write`'s)."""
         episode.check_structure()
         dims = episode.dims
-        checksum = episode.checksum()
+        sums = fastwrite.submit(episode.checksum)  # while the chunks are encoded
+        stats_job = fastwrite.submit(feature_stats.episode_stats, episode)
         group_path = self.loc.join(SHARDS_DIR, self._tmp, episode_path(episode.episode_id))
         try:  # an interrupted episode leaves no group for commit() to keep
-            write_episode_group(self._root, episode, dims)
-            entry = manifest_entry(episode, dims, self.name, checksum,
-                                   self.loc.du(SHARDS_DIR, self._tmp,
-                                               episode_path(episode.episode_id)))
-            self._stats[episode.episode_id] = feature_stats.episode_stats(episode)
+            nbytes = write_episode_group(self._root, episode, dims)
+            entry = manifest_entry(episode, dims, self.name, sums.result(), nbytes)
+            self._stats[episode.episode_id] = stats_job.result()
             if rejections:
                 self._rejections[episode.episode_id] = _episode_rejections(episode, rejections)
         except BaseException:
@@ -391,21 +406,51 @@ def remove_partial_group(loc: Location, group_path: str, *, settle_s: float = 0.
                 group_path)
 
 
-def write_episode_group(root: zarr.Group, episode: Episode, dims: dict[str, int]) -> None:
-    """Write one episode's arrays and meta as ``episodes/<id>`` of a shard group."""
+def field_array_kwargs(name: str, shape: tuple[int, ...], chunks: tuple[int, ...]
+                       ) -> dict[str, Any]:
+    """``zarr.create_array``'s arguments for field ``name`` of an episode
+    (docs/format.md, "Arrays")."""
+    spec = FIELDS[name]
+    return dict(
+        name=name, shape=shape, dtype=spec.np_dtype, chunks=chunks,
+        # the crc32c codec appends a checksum to every chunk; readers verify it
+        compressors=[compressor_for(spec.codec, spec.np_dtype.itemsize), checksum_codec()],
+        fill_value=np.zeros((), dtype=spec.np_dtype).item(),
+        attributes={"unit": spec.unit, "frame": spec.frame},
+        # every chunk is written, so a missing chunk file means damage
+        config={"write_empty_chunks": True},
+    )
+
+
+def write_episode_group(root: zarr.Group, episode: Episode, dims: dict[str, int]) -> int:
+    """Write one episode's arrays and meta as ``episodes/<id>`` of a shard group;
+    returns the bytes stored under it (its manifest entry's ``nbytes``).
+
+    The files are written directly (:func:`pz_dataset.io.fastwrite.write_group`):
+    the same bytes as :func:`write_episode_group_serial` writes through zarr-python,
+    in a fraction of its time."""
+    fastwrite.ensure_group(root, EPISODES_GROUP)
+    arrays = {spec.name: getattr(episode, spec.name) for spec in EPISODE_FIELDS}
+    chunks = {spec.name: spec.resolve_chunks(dims) for spec in EPISODE_FIELDS}
+    return fastwrite.write_group(root, episode_path(episode.episode_id), {"meta": episode.meta},
+                                 arrays, chunks, field_array_kwargs)
+
+
+def write_episode_group_serial(root: zarr.Group, episode: Episode, dims: dict[str, int]
+                               ) -> int:
+    """:func:`write_episode_group` through zarr-python's synchronous API, one call
+    after another, and the group's size from the files (the writer's path until
+    2026-12-24): the reference that the direct path is tested against
+    (tests/pz_dataset/test_writer_bytes.py) and timed against (tools/perf/writer.py)."""
     group = root.require_group(EPISODES_GROUP).create_group(episode.episode_id)
     for spec in EPISODE_FIELDS:
         data = getattr(episode, spec.name)
-        arr = group.create_array(
-            spec.name, shape=data.shape, dtype=spec.np_dtype,
-            chunks=spec.resolve_chunks(dims),
-            # the crc32c codec appends a checksum to every chunk; readers verify it
-            compressors=[compressor_for(spec.codec, spec.np_dtype.itemsize), checksum_codec()],
-            fill_value=np.zeros((), dtype=spec.np_dtype).item(),
-            attributes={"unit": spec.unit, "frame": spec.frame},
-            # every chunk is written, so a missing chunk file means damage
-            config={"write_empty_chunks": True},
-        )
+        arr = group.create_array(**field_array_kwargs(spec.name, data.shape,
+                                                      spec.resolve_chunks(dims)))
         if data.size:
             arr[...] = data
     group.attrs["meta"] = episode.meta
+    path = episode_path(episode.episode_id)
+    if isinstance(root.store, zarr.storage.LocalStore):
+        return int(fsspec.filesystem("file").du(os.path.join(str(root.store.root), path)))
+    return int(sync(root.store.getsize_prefix(path)))

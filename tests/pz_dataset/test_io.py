@@ -180,29 +180,46 @@ def test_interrupt_inside_with_commits_written_episodes(dataset_dir, tmp_path):
     assert not [p for p in (out / "shards").iterdir() if p.name.startswith(".tmp-")]
 
 
-def test_interrupt_mid_episode_leaves_no_partial_group(dataset_dir, tmp_path, monkeypatch):
-    """Ctrl-C while the 5th array of an episode is written (injected into zarr)."""
+@pytest.mark.parametrize("where", ["file write", "main thread"])
+def test_interrupt_mid_episode_leaves_no_partial_group(dataset_dir, tmp_path, monkeypatch,
+                                                       where):
+    """Ctrl-C while the second episode's files are written: raised by the 5th file
+    write of that episode (on a writing thread), or in the main thread while it
+    waits for the writing threads."""
+    from pz_dataset.io import fastwrite
+
     src = pz_dataset.open(dataset_dir)
     out = tmp_path / "out"
-    calls = {"n": 0}
-    real = zarr.Group.create_array
+    calls = {"armed": False, "n": 0}
+    real_put, real_wait = fastwrite._put_local, fastwrite.wait_futures
 
-    def create_array(self, *args, **kwargs):
-        calls["n"] += 1
-        if calls["n"] == len(FIELD_NAMES) + 5:  # inside the second episode
+    def put(path, data):
+        if calls["armed"] and where == "file write":
+            calls["n"] += 1
+            if calls["n"] == 5:
+                raise KeyboardInterrupt
+        return real_put(path, data)
+
+    def wait(futures):
+        if calls["armed"] and where == "main thread" and calls["n"] == 0:
+            calls["n"] += 1
+            real_wait(futures[:5])  # some files written, others not
             raise KeyboardInterrupt
-        return real(self, *args, **kwargs)
+        return real_wait(futures)
 
-    monkeypatch.setattr(zarr.Group, "create_array", create_array)
+    monkeypatch.setattr(fastwrite, "_put_local", put)
+    monkeypatch.setattr(fastwrite, "wait_futures", wait)
     with pytest.raises(KeyboardInterrupt):
         with DatasetWriter(out, episodes_per_shard=100) as w:
             w.write(src[0])
+            calls["armed"] = True
             w.write(src[1])
     monkeypatch.undo()
     ds = pz_dataset.open(out)
     assert ds.episode_ids == [src.episode_ids[0]]
     shard = zarr.open_group(str(out / "shards" / ds.entries[0]["shard"]), mode="r")
     assert list(shard["episodes"].group_keys()) == [src.episode_ids[0]]
+    assert not [p for p in out.rglob("*") if p.name.endswith(".partial")]
     from pz_dataset.validate import validate_dataset
 
     assert validate_dataset(str(out)).problems == []
