@@ -169,6 +169,11 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_pool_after_fork)
 
 
+def thread_count() -> int:
+    """How many writing threads this process has."""
+    return _executor()._max_workers
+
+
 def submit(fn: Callable[..., Any], *args: Any) -> Future:
     """Run ``fn(*args)`` on this process's writing threads (numpy and hashlib work
     that can run beside the encoding: an episode's statistics and checksum)."""
