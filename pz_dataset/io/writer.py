@@ -385,10 +385,13 @@ def remove_partial_group(loc: Location, group_path: str, *, settle_s: float = 0.
     """Delete the group of an episode whose write failed, and keep deleting it until it
     stays gone for ``quiet_checks`` checks ``settle_s`` apart.
 
-    zarr writes an array's chunks concurrently on its own event loop: when one chunk
-    write fails, the error reaches the caller while the others may still be running,
-    and a late one recreates its folder after a single delete (a shard then holds an
-    unlisted episode group). Only the failure path pays the wait (about 0.15 s)."""
+    An episode's files are written concurrently. The direct writer
+    (:mod:`pz_dataset.io.fastwrite`) waits for all of them before it raises, but
+    zarr-python's path (:func:`write_episode_group_serial`) raises while its other
+    chunk writes may still be running, and a late one recreates its folder after a
+    single delete (a shard then holds an unlisted episode group); so does a file
+    system that finishes a write late. Only the failure path pays the wait (about
+    0.15 s)."""
     quiet = 0
     for _ in range(max_checks):
         try:
