@@ -177,8 +177,9 @@ def main(argv: list[str] | None = None) -> None:
         f"compared file by file. Machine load: load average "
         f"{load_start[0]:.1f} / {load_start[1]:.1f} / {load_start[2]:.1f} (1 / 5 / 15 "
         f"min) at the start, {load_end[0]:.1f} / {load_end[1]:.1f} / {load_end[2]:.1f} "
-        f"at the end (nothing else of ours ran; other sessions' jobs may share the "
-        f"host); calibration {cal:.0f} ms.\n\n" + table(header, rows))
+        f"at the end (the benchmark itself keeps the writing threads busy; nothing "
+        f"else of ours ran; other sessions' jobs may share the host); calibration "
+        f"workload at the start {cal:.0f} ms.\n\n" + table(header, rows))
     if notes:
         body += "\n\n" + "; ".join(notes)
     print(body)
