@@ -37,8 +37,13 @@ _KUBRIC: dict[str, Any] = {
     # still). The price: 47 % of seeds rejected (too few points, no motion seen) against 18 %
     "num_objects_probs": [1.0, 0.0, 0.0],
     "num_static_probs": [1 / 3, 1 / 3, 1 / 3],
-    # STATIC_SPAWN_REGION: x, y in [-7, 7] m (def:30); they rest on the floor
-    "static_spawn_radius_m": 7.0,
+    # STATIC_SPAWN_REGION: x, y in [-7, 7] m (def:30) holds MOVi's 10-20 of them; with
+    # 0-2 ours lie in [-3.5, 3.5] m, inside the view at the origin (about +-3.7 m), so
+    # that they are seen (rigid 2.2.0; 2.1.0 had MOVi's 7 m). On the floor, at rest.
+    # The static entry's MDE with 3.5 m against 7 m, same seeds, 224 x 224: tuning seeds
+    # 41000 on 193 cm [140, 250] against 252 [206, 299]; seeds 42000 on, not tuned on,
+    # 225 [167, 285] against 278 [223, 335] (the paper: 155.7)
+    "static_spawn_radius_m": 3.5,
     # 24 frames at 12 fps, 2 s (def:67-68); ours keeps T = num_frames = 10 consecutive
     # MOVi frames at its 12 fps: frames 0-9, the first 0.75 s (fps=6 takes every 2nd
     # frame, the first 1.5 s: the static entry's MDE 621 cm on the page's seeds with no

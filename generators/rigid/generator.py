@@ -63,8 +63,9 @@ class RigidGenerator(EpisodeGenerator):
     __test__ = False
     name = "rigid"
     # 2.0.0: the kubric preset is the default; configs record preset. 2.1.0: kubric has
-    # MOVi's static distractors (0-2, one tossed object) and 12 fps
-    version = "2.1.0"
+    # MOVi's static distractors (0-2, one tossed object) and 12 fps. 2.2.0: kubric's static
+    # objects within 3.5 m (in view) instead of MOVi's 7 m
+    version = "2.2.0"
     category = "rigid"
     subtype = "drop"
     config_cls = RigidConfig

@@ -239,9 +239,10 @@ GAP_CHOICES = {
     },
     "rigid": {
         "share": "how many tracked points belong to objects at rest: ours tracks only the "
-                 "objects; the kubric preset's 0-2 static objects in MOVi's +-7 m square are "
-                 "often out of a view of about +-3.7 m at the origin (docs/generators.md, "
-                 "rigid presets)",
+                 "objects, and with the paper's 'up to 3 objects' the still ones are the "
+                 "kubric preset's 0-2 static objects (within +-3.5 m, in a view of about "
+                 "+-3.7 m at the origin; none in a third of the scenes), where MOVi has "
+                 "10-20 (docs/generators.md, rigid presets)",
         "distance": "the toss and the clip: MOVi's velocities and 12 fps over T = 10",
     },
 }
