@@ -178,7 +178,8 @@ def test_gpu_estimate_from_costs_measured_on_a_gpu(tmp_path, capsys):
            for g in ("cloth", "articulated", "rigid")}
     gpu = {"date": "2026-12-24", "machine": "NVIDIA H100", "script": "g",
            "costs": {"cloth": {"s_per_episode": 0.5, "worlds": 128},
-                     "articulated": {"s_per_episode": 0.1}, "rigid": {"s_per_episode": 0.2}}}
+                     "articulated": {"s_per_episode": 0.1, "workers": 8},
+                     "rigid": {"s_per_episode": 0.2}}}
     costs = {"costs": cpu, "devices": {"cuda": gpu}}
     est = estimate_gpu(plan, costs)
     cloth = n["cloth/shorts"] + n["cloth/tshirt"] + n["cloth/towel"]
@@ -191,6 +192,11 @@ def test_gpu_estimate_from_costs_measured_on_a_gpu(tmp_path, capsys):
     assert estimate_gpu(plan, no_rigid)["gpu_hours"] is None  # a part not measured
     text = format_plan(plan, costs, device="cuda:1")
     assert "GPU-h" in text and "one 8-GPU node" in text and "NVIDIA H100" in text
+    # each part's setting: worlds per batch x worker processes sharing the GPU
+    rows = {line.split()[0]: line.split() for line in text.splitlines() if line.strip()}
+    assert rows["cloth/towel"][2:5] == ["128", "x", "1"]
+    assert rows["articulated"][2:5] == ["1", "x", "8"]
+    assert rows["rigid"][2:5] == ["1", "x", "1"]
     assert "GPU-h" not in format_plan(plan, costs)  # the CPU's plan as it was
     assert "no GPU generation costs" in format_plan(plan, {"costs": cpu}, device="cuda")
     path = tmp_path / "costs.json"

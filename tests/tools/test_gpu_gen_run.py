@@ -54,6 +54,9 @@ def test_step_command_lines():
     assert script.argv(Path("/data/q"), 0, Path("/res")) == ["--json", "/res/q.json", "--tmp",
                                                             "/data/q"]
     assert script.written_folder(Path("/d")) is None
+    w = next(s for s in STEPS if s.name == "rigid_w8").argv(Path("/d"), 0)
+    assert w[w.index("--workers") + 1] == "8"
+    assert "--workers" not in b.argv(Path("/d"), 0)  # one process unless asked
 
 
 def _row(name, generator, worlds, s, pool, device="cuda:0"):
@@ -74,7 +77,12 @@ def test_gen_costs_picks_the_fastest_row_and_memory_per_world(tmp_path, capsys):
     assert best["cloth"]["worlds"] == 32 and best["cloth"]["s_per_episode"] == 0.9
     assert best["rigid"]["s_per_episode"] == 0.2  # the CPU row is no GPU cost
     text = table(rows)
-    assert text.count("\n") == len(rows) + 1 and "| cloth_k32 | cuda:0 | 32 |" in text
+    assert text.count("\n") == len(rows) + 1 and "| cloth_k32 | cuda:0 | 32 | 1 |" in text
+    # workers sharing the card: the parent holds no step seconds, so those cells are '-'
+    w8 = {**_row("rigid_w8", "rigid", 1, 0.05, 9.0), "workers": 8, "step_s_per_episode": {}}
+    line = table([w8]).splitlines()[-1]
+    assert line.startswith("| rigid_w8 | cuda:0 | 1 | 8 | 8 | 0.050 | 72,000 | - | - | - | - |")
+    assert best_costs([*rows, w8])["rigid"]["workers"] == 8
     res = tmp_path / "res"
     res.mkdir()
     steps = [{"name": r["name"], "module": "tools.gpu.gen_bench", "status": "ok",

@@ -203,9 +203,10 @@ def main(argv: list[str] | None = None) -> int:
     costs.setdefault("devices", {})["cuda"] = {
         "script": "python -m tools.gpu.gen_run (kit part gen), python -m tools.gpu.gen_costs",
         "date": date, "machine": card,
-        "about": "s_per_episode: wall seconds per written episode of one warm process on "
-                 "one GPU (generate_dataset at the default config, worlds per batch as "
-                 "listed, writing and rejected attempts included)",
+        "about": "s_per_episode: wall seconds per written episode on one GPU of one warm "
+                 "process, or of `workers` processes sharing it (generate_dataset at the "
+                 "default config, worlds per batch as listed, writing and rejected attempts "
+                 "included)",
         "costs": best_costs(rows)}
     write_text_atomic(args.costs, json.dumps(costs, indent=2) + "\n")
     print(f"wrote docs/performance.md ({SECTION}) and {args.costs}", file=sys.stderr)

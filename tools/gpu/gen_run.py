@@ -94,7 +94,9 @@ GROUPS = {
 STEPS = (
     _bench("cloth_k1", "cloth", 2, 1, limit_s=300),
     _bench("cloth_k8", "cloth", 16, 8, limit_s=120),
-    _bench("cloth_k32", "cloth", 64, 32, limit_s=150),
+    # 64 episodes at 32 worlds: 3-4 batches of ~35 s each on an H200 (2026-12-24: 150 s
+    # was too short)
+    _bench("cloth_k32", "cloth", 64, 32, limit_s=240),
     _script("cloth_batch", "tools.perf.cloth_batch", "--device", "cuda:0", "--worlds",
             "1,8,32,128", "--profile", "--out-json", "{res}/cloth_batch.json", "--no-write",
             limit_s=150),
