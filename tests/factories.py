@@ -338,3 +338,20 @@ def write_partnet_objects(root: Path, names=tuple(PARTNET_OBJECTS)) -> Path:
             (obj / "mobility.urdf").write_text(urdf)
         (obj / "meta.json").write_text(json.dumps({"model_cat": "StorageFurniture"}))
     return root
+
+
+def lifted_towel_config(*, target_vertices: int, **kw):
+    """A cloth config in ``action_mode="static_equilibrium"``: a 0.3 m square towel on a
+    grippy table (friction 1), lifted by one corner gripper without drift, no pre-fold
+    and no crumpling; ``kw`` overrides or adds config keys (frames, solver, the lift)."""
+    from generators.cloth import ClothConfig
+    from generators.cloth.garments import GarmentConfig
+
+    kw = {"prefold_probability": 0.0, "action_mode": "static_equilibrium",
+          "subtypes": ("towel",), "actions": ("lift",), "two_grasp_probability": 0.0,
+          "grasp_modes": ("corner",), "lift_drift_m": (0.0, 0.0),
+          "crumple_probability": 0.0, "friction": (1.0, 1.0), **kw}
+    cfg = ClothConfig(**kw)
+    cfg.garment = GarmentConfig(target_vertices=target_vertices, towel_width_m=(0.3, 0.3),
+                                towel_aspect=(1.0, 1.0))
+    return cfg

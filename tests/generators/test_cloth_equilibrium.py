@@ -13,27 +13,20 @@ pytest.importorskip("newton")
 
 from generators.cloth import ClothConfig  # noqa: E402
 from generators.cloth.equilibrium import GRAVITY  # noqa: E402
-from generators.cloth.garments import GarmentConfig  # noqa: E402
 from generators.cloth.generator import simulated  # noqa: E402
 from generators.cloth.quality import check_gates  # noqa: E402
 from generators.cloth.recording import record_worlds  # noqa: E402
 from generators.cloth.sampling import sample_world  # noqa: E402
 from pz_dataset.errors import Rejected  # noqa: E402
+from tests.factories import lifted_towel_config  # noqa: E402
 
 
 def eq_config(**kw) -> ClothConfig:
     """A towel on a grippy table (friction 1) lifted a little by one gripper, the motion
     over by frame 2 of 5."""
-    kw = {"num_frames": 5, "prefold_probability": 0.0, "action_mode": "static_equilibrium",
-          "equilibrium_solver": "vbd",
-          "subtypes": ("towel",), "actions": ("lift",), "two_grasp_probability": 0.0,
-          "grasp_modes": ("corner",), "action_fraction": (0.5, 0.5),
-          "lift_height_m": (0.06, 0.06), "lift_drift_m": (0.0, 0.0),
-          "crumple_probability": 0.0, "friction": (1.0, 1.0), **kw}
-    cfg = ClothConfig(**kw)
-    cfg.garment = GarmentConfig(target_vertices=120, towel_width_m=(0.3, 0.3),
-                                towel_aspect=(1.0, 1.0))
-    return cfg
+    return lifted_towel_config(target_vertices=120, **{
+        "num_frames": 5, "equilibrium_solver": "vbd", "action_fraction": (0.5, 0.5),
+        "lift_height_m": (0.06, 0.06), **kw})
 
 
 @pytest.fixture(scope="module")

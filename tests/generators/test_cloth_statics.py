@@ -25,6 +25,7 @@ from generators.cloth.statics import (  # noqa: E402
     lumped_masses,
     newton_minimize,
 )
+from tests.factories import lifted_towel_config  # noqa: E402
 
 R = 0.003  # particle radius [m]
 
@@ -133,15 +134,8 @@ def test_a_flat_towel_on_the_table_stays_where_it_lies():
 
 
 def static_config(**kw) -> ClothConfig:
-    kw = {"num_frames": 4, "prefold_probability": 0.0, "action_mode": "static_equilibrium",
-          "subtypes": ("towel",), "actions": ("lift",), "two_grasp_probability": 0.0,
-          "grasp_modes": ("corner",), "action_fraction": (0.6, 0.6),
-          "lift_height_m": (0.1, 0.1), "lift_drift_m": (0.0, 0.0),
-          "crumple_probability": 0.0, "friction": (1.0, 1.0), **kw}
-    cfg = ClothConfig(**kw)
-    cfg.garment = GarmentConfig(target_vertices=150, towel_width_m=(0.3, 0.3),
-                                towel_aspect=(1.0, 1.0))
-    return cfg
+    return lifted_towel_config(target_vertices=150, **{
+        "num_frames": 4, "action_fraction": (0.6, 0.6), "lift_height_m": (0.1, 0.1), **kw})
 
 
 @pytest.fixture(scope="module")
