@@ -84,8 +84,9 @@ def record_worlds(config: ClothConfig, worlds: list[ClothWorld], times: PhaseTim
                   ) -> tuple[list[ClothRecording], dict[str, float]]:
     """Settle, optionally pre-fold, then record the action of every world in one Newton
     model. Returns each world's recording and the wall-clock timings: ``settle_s`` and
-    ``action_s`` (model building counts as settling), and over both the parts of
-    :class:`PhaseTimes` (``sim_command_s``, ``sim_launch_s``, ``sim_sync_s``), which are
+    ``action_s`` (model building counts as settling, and is also ``sim_build_s``), and
+    over both the parts of :class:`PhaseTimes` (``sim_command_s``, ``sim_launch_s``,
+    ``sim_sync_s``), which are
     also added to ``times`` (with the substep count) where given."""
     t_start = time.perf_counter()
     if config.action_mode == "static_equilibrium" and config.equilibrium_solver == "newton":
@@ -94,7 +95,9 @@ def record_worlds(config: ClothConfig, worlds: list[ClothWorld], times: PhaseTim
                        pusher_radius_m=w.pusher_radius_m,
                        pusher_half_length_m=w.pusher_half_length_m)
              for w in worlds]
+    tic = time.perf_counter()
     sim = ClothSim(specs, dataclasses.replace(config.sim))
+    build_s = time.perf_counter() - tic
     if config.action_mode == "static_equilibrium":
         return record_equilibria(config, sim, worlds, t_start)
     dt = config.sim.substep_s
@@ -102,6 +105,7 @@ def record_worlds(config: ClothConfig, worlds: list[ClothWorld], times: PhaseTim
     none = [None] * len(worlds)
     pt = times if times is not None else PhaseTimes()
     before = dataclasses.replace(pt)
+    pt.build_s += build_s
     run_phase(sim, none, int(round(config.settle_s / dt)), times=pt)
     # optional pre-fold, unrecorded, then settle again
     pre = [maybe_prefold(config, w, sim.world_positions(w_i)) for w_i, w in enumerate(worlds)]
@@ -121,6 +125,7 @@ def record_worlds(config: ClothConfig, worlds: list[ClothWorld], times: PhaseTim
                           rec.max_speed[w_i], rec.grasp_error[w_i])
            for w_i, q in enumerate(first)]
     return out, {"settle_s": t_settle - t_start, "action_s": t_end - t_settle,
+                 "sim_build_s": build_s,
                  "sim_command_s": pt.command_s - before.command_s,
                  "sim_launch_s": pt.launch_s - before.launch_s,
                  "sim_sync_s": pt.sync_s - before.sync_s}
@@ -210,6 +215,8 @@ class PhaseTimes:
     """Wall-clock seconds of the phases' parts, summed over phases.
 
     Attributes:
+        build_s: the host building the Newton model, its solver and collision pipeline
+            (:class:`ClothSim`), added once per batch by :func:`record_worlds`.
         command_s: the host building the command tables and loading them.
         launch_s: in :meth:`ClothSim.step` (on a GPU the kernel launches, on the CPU
             device the kernels themselves).
@@ -218,6 +225,7 @@ class PhaseTimes:
         substeps: substeps run.
     """
 
+    build_s: float = 0.0
     command_s: float = 0.0
     launch_s: float = 0.0
     sync_s: float = 0.0

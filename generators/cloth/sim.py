@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from generators.cloth.contact_filter import external_maps, topological_filters
 from pz_dataset.config import OMIT_DEFAULT, Positive
 from pz_dataset.observe.warp_init import quiet_warp
 
@@ -471,11 +472,18 @@ def make_vbd_solver(model, pipeline, s: SimSettings) -> tuple[Any, Any]:
 
     kw = {}
     if s.self_contact:
+        # Newton's own two-ring filters, built with sparse products instead of its
+        # Python loops (the same lists: generators/cloth/contact_filter.py)
+        vertex_map, edge_map = external_maps(topological_filters(
+            model.edge_indices.numpy(), model.tri_indices.numpy(), model.particle_count))
         kw = dict(particle_enable_self_contact=True,
                   particle_self_contact_margin=s.self_contact_margin_m,
                   particle_self_contact_gap=s.self_contact_gap_m,
                   particle_vertex_contact_buffer_size=s.vbd_contact_buffer,
-                  particle_edge_contact_buffer_size=2 * s.vbd_contact_buffer)
+                  particle_edge_contact_buffer_size=2 * s.vbd_contact_buffer,
+                  particle_topological_contact_filter_threshold=1,
+                  particle_external_vertex_contact_filtering_map=vertex_map,
+                  particle_external_edge_contact_filtering_map=edge_map)
     kw["dat_conservative_bound_relaxation"] = s.vbd_bound_relaxation
     solver = newton.solvers.SolverVBD(
         model, iterations=s.iterations, collision_pipeline=pipeline,

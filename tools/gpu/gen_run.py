@@ -79,13 +79,15 @@ def _script(name: str, module: str, *args: str, limit_s: int = 120) -> GenStep:
     return GenStep(name, limit_s=limit_s, module=module, args=args)
 
 
-#: the steps, in three groups of one call each (``GEN_ARGS="--only ..."``, docs/gpu.md):
+#: the steps, in groups of one call each (``GEN_ARGS="--only ..."``, docs/gpu.md):
 #: cloth's first step pays Warp's compiles (more than 150 s on an H200, 2026-12-24)
 GROUPS = {
     # the call that installs: cloth at the default config, 1 to 32 worlds
     "cloth": ("cloth_k1", "cloth_k8", "cloth_k32"),
-    # simulation alone against worlds, with and without graph replay; 128 worlds
-    "worlds": ("cloth_batch", "cloth_batch_graph", "cloth_k32_graph", "cloth_k128"),
+    # simulation alone against worlds, and 128 worlds through pz generate's path
+    "worlds": ("cloth_batch", "cloth_k128"),
+    # the same with graph replay, and the kernel profile
+    "graphs": ("cloth_batch_graph", "cloth_profile"),
     # the other generators at 224 x 224, rendering, quality by device, free fall, collapse
     "others": ("test_scene", "rigid", "articulated", "rigid_w8", "articulated_w8",
                "test_scene_cpu", "render", "cloth_quality", "cloth_freefall",
@@ -97,14 +99,19 @@ STEPS = (
     # 64 episodes at 32 worlds: 3-4 batches of ~35 s each on an H200 (2026-12-24: 150 s
     # was too short)
     _bench("cloth_k32", "cloth", 64, 32, limit_s=240),
+    # 2026-12-24, H200, before the sparse contact filters: one batch took 11.7 s with
+    # 1 world, 26 s with 8 and 47 s with 32 (150 s was too short for 1, 8, 32 and 128)
     _script("cloth_batch", "tools.perf.cloth_batch", "--device", "cuda:0", "--worlds",
-            "1,8,32,128", "--profile", "--out-json", "{res}/cloth_batch.json", "--no-write",
-            limit_s=150),
+            "1,32,128", "--out-json", "{res}/cloth_batch.json", "--no-write", limit_s=240),
     _script("cloth_batch_graph", "tools.perf.cloth_batch", "--device", "cuda:0", "--worlds",
-            "1,8,32,128", "--graph", "--out-json", "{res}/cloth_batch_graph.json",
-            "--no-write", limit_s=150),
-    _bench("cloth_k32_graph", "cloth", 64, 32, limit_s=120, sets=("sim.graph_capture=true",)),
-    _bench("cloth_k128", "cloth", 128, 128, limit_s=150),
+            "1,32,128", "--graph", "--out-json", "{res}/cloth_batch_graph.json",
+            "--no-write", limit_s=200),
+    # device time by kernel: 3 frames of 32 worlds (Warp's activity timing slows the
+    # launches, so its batch time is not the one to quote)
+    _script("cloth_profile", "tools.perf.cloth_batch", "--device", "cuda:0", "--worlds",
+            "32", "--frames", "3", "--profile", "--out-json", "{res}/cloth_profile.json",
+            "--no-write", limit_s=90),
+    _bench("cloth_k128", "cloth", 128, 128, limit_s=300),
     _bench("test_scene", "test-scene", 32, limit_s=60),
     _bench("rigid", "rigid", 32, limit_s=60),
     _bench("articulated", "articulated", 32, limit_s=60),

@@ -70,6 +70,7 @@ def measure(args: argparse.Namespace) -> dict:
     for n in counts:
         t0 = time.perf_counter()
         worlds = [sample_world(cfg, np.random.default_rng(args.seed + i)) for i in range(n)]
+        sample_s = time.perf_counter() - t0
         pt = PhaseTimes()
         if profile and n == max(counts):  # the largest batch, kernel by kernel
             wp.timing_begin(cuda_filter=wp.TIMING_ALL)
@@ -79,13 +80,16 @@ def measure(args: argparse.Namespace) -> dict:
                               "activities": kernel_profile(wp.timing_end())}
         wall = time.perf_counter() - t0
         row = {"worlds": n, "batch_s": wall, "substeps": pt.substeps,
+               "sample_s": sample_s, "build_s": pt.build_s,
                "command_s": pt.command_s, "launch_s": pt.launch_s, "sync_s": pt.sync_s,
                "particles": int(np.mean([len(w.initial) for w in worlds])),
                "actions": sorted({r.plan.kind for r in recs}),
                "prefold": any(r.prefold is not None for r in recs)}
         out["rows"].append(row)
         print(f"{n} worlds: {wall:.2f} s per batch, {wall / n:.3f} s per episode, "
-              f"{1e3 * wall / pt.substeps:.2f} ms per substep, command "
+              f"{1e3 * wall / pt.substeps:.2f} ms per substep, model building "
+              f"{pt.build_s:.2f} s, launch {1e3 * pt.launch_s / pt.substeps:.2f} ms and "
+              f"command "
               f"{1e6 * pt.command_s / pt.substeps:.1f} us per substep", flush=True)
         if args.out_json:  # after each row, so that a run cut short keeps what it did
             args.out_json.write_text(json.dumps(out, indent=1))
@@ -106,6 +110,13 @@ def kernel_profile(results, top: int = 15) -> list[dict]:
             for k, v in ranked]
 
 
+def device_ms(prof: dict) -> float:
+    """All device time the profile recorded [ms] (its activities are the top ones, each
+    with its share of the whole)."""
+    top = max(prof["activities"], key=lambda a: a["share"], default=None)
+    return top["ms"] / top["share"] if top and top["share"] > 0 else 0.0
+
+
 def render_profile(fig: dict) -> str:
     """The kernel profile's table (empty without one)."""
     prof = fig.get("profile")
@@ -115,7 +126,9 @@ def render_profile(fig: dict) -> str:
     rows = [[a["name"], f"{a['ms']:.1f}", str(a["count"]), f"{1e3 * a['ms'] / steps:.1f}",
              f"{100 * a['share']:.1f}"] for a in prof["activities"]]
     return (f"Device time by activity in the {prof['worlds']}-world batch (Warp's activity "
-            "timing, `wp.timing_begin(TIMING_ALL)`: kernels, copies, graph launches):\n\n"
+            "timing, `wp.timing_begin(TIMING_ALL)`: kernels, copies, graph launches), "
+            f"{device_ms(prof) / 1e3:.2f} s in all, {device_ms(prof) / steps:.2f} ms a "
+            "substep:\n\n"
             + table(["activity", "ms", "count", "us / substep", "share [%]"], rows))
 
 
@@ -125,14 +138,17 @@ def render(fig: dict) -> str:
     for r in fig["rows"]:
         n, wall, steps = r["worlds"], r["batch_s"], r["substeps"]
         sim = r["command_s"] + r["launch_s"] + r["sync_s"]
+        build = f"{r['build_s']:.2f}" if "build_s" in r else "-"
         rows.append([str(n), str(r["particles"]), str(steps), f"{wall:.2f}", f"{wall / n:.3f}",
+                     build,
                      f"{1e3 * wall / steps:.2f}", f"{1e6 * r['command_s'] / steps:.1f}",
                      f"{1e3 * r['launch_s'] / steps:.2f}", f"{r['sync_s']:.2f}",
                      f"{100 * r['command_s'] / sim:.2f}",
                      f"{100 * (r['command_s'] + r['launch_s']) / sim:.1f}",
                      ", ".join(r["actions"]) + (" (+ pre-fold)" if r["prefold"] else "")])
     text = table(["worlds", "particles / world", "substeps", "s / batch", "s / episode",
-                  "ms / substep", "command [us / substep]", "launch [ms / substep]",
+                  "model building [s]", "ms / substep", "command [us / substep]",
+                  "launch [ms / substep]",
                   "sync [s]", "command share [%]", "command + launch share [%]", "actions"],
                  rows)
     sets = ", ".join(f"`{s}`" for s in fig["sets"]) or "none"
