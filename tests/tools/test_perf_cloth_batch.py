@@ -20,11 +20,12 @@ def test_rows_give_per_episode_and_per_substep_figures_and_the_host_share():
     text = render(_fig("cuda:0", graph=True))
     assert "NVIDIA H100 (device cuda:0), graph replay on" in text
     # 2 s / 4 worlds, 20 ms / substep, 100 us command per substep, 25.5 % host share
-    assert ("| 4 | 1000 | 100 | 2.00 | 0.500 | - | 20.00 | 100.0 | 5.00 | 1.49 | 0.50 | 25.5 | "
-            "drop, push (+ pre-fold) |") in text  # a row of before model building was timed
+    # (a row from before model building was timed: "-")
+    assert ("| 4 | 1000 | 100 | 2.00 | 0.500 | 0.00 | - | 20.00 | 100.0 | 5.00 | 1.49 | 0.50 "
+            "| 25.5 | drop, push (+ pre-fold) |") in text
     fig = _fig("cuda:0", graph=True)
     fig["rows"][0]["build_s"] = 0.25
-    assert "| 0.500 | 0.25 | 20.00 |" in render(fig)
+    assert "| 0.500 | 0.00 | 0.25 | 20.00 |" in render(fig)
     assert "the host bounds the batch" in text
     cpu = render(_fig("cpu", graph=False))
     assert "on the CPU device, graph replay off" in cpu and "kernels run inside" in cpu

@@ -140,15 +140,15 @@ def render(fig: dict) -> str:
         sim = r["command_s"] + r["launch_s"] + r["sync_s"]
         build = f"{r['build_s']:.2f}" if "build_s" in r else "-"
         rows.append([str(n), str(r["particles"]), str(steps), f"{wall:.2f}", f"{wall / n:.3f}",
-                     build,
+                     f"{wall - sim:.2f}", build,
                      f"{1e3 * wall / steps:.2f}", f"{1e6 * r['command_s'] / steps:.1f}",
                      f"{1e3 * r['launch_s'] / steps:.2f}", f"{r['sync_s']:.2f}",
                      f"{100 * r['command_s'] / sim:.2f}",
                      f"{100 * (r['command_s'] + r['launch_s']) / sim:.1f}",
                      ", ".join(r["actions"]) + (" (+ pre-fold)" if r["prefold"] else "")])
     text = table(["worlds", "particles / world", "substeps", "s / batch", "s / episode",
-                  "model building [s]", "ms / substep", "command [us / substep]",
-                  "launch [ms / substep]",
+                  "outside the substeps [s]", "model building [s]", "ms / substep",
+                  "command [us / substep]", "launch [ms / substep]",
                   "sync [s]", "command share [%]", "command + launch share [%]", "actions"],
                  rows)
     sets = ", ".join(f"`{s}`" for s in fig["sets"]) or "none"
@@ -167,7 +167,10 @@ def render(fig: dict) -> str:
             f"0, 1, ..., simulated as the worlds of one model (sampling, model building, "
             f"settling, any pre-fold and the recorded action; no gates, rendering or "
             f"writing), after a warm-up batch. Config: the cloth defaults with {sets}. "
-            f"Shares are of command + launch + sync. {note}\n\n{text}"
+            f"Shares are of command + launch + sync; *outside the substeps* is the rest of "
+            f"the batch: sampling the worlds and building the model (*model building*: "
+            f"`ClothSim`, timed in runs since 2026-12-24's sparse contact filters). {note}"
+            + (f" {fig['note']}" if fig.get("note") else "") + f"\n\n{text}"
             + (f"\n\n{render_profile(fig)}" if fig.get("profile") else ""))
 
 
