@@ -90,6 +90,10 @@ class ClothMaterial:
         return {k: float(v) for k, v in self.__dict__.items()}
 
 
+#: SimSettings.self_contact_detection's choices (Newton's CollisionFrequencyType names)
+SELF_CONTACT_DETECTION = ("pre_post_init", "pre_init")
+
+
 @dataclass
 class SimSettings:
     """Solver settings shared by all worlds of a model."""
@@ -137,6 +141,11 @@ class SimSettings:
     #: the commanded kinematic state is still written by up to two launches per substep
     #: outside the graph; left out of the config's JSON while off)
     graph_capture: bool = field(default=False, metadata=OMIT_DEFAULT)
+    #: VBD: when a substep detects self-contacts: "pre_post_init" (Newton's default:
+    #: before and after the solver's initial guess) or "pre_init" (once, before it: half
+    #: the detection work, which is 45 % of a 32-world batch's device time; left out of
+    #: the config's JSON at its default)
+    self_contact_detection: str = field(default="pre_post_init", metadata=OMIT_DEFAULT)
 
     def validate(self) -> None:
         if self.solver not in SOLVERS:
@@ -158,6 +167,12 @@ class SimSettings:
         if not 0 < self.vbd_bound_relaxation < 1:
             raise ValueError("vbd_bound_relaxation must lie in (0, 1), got "
                              f"{self.vbd_bound_relaxation}")
+        if self.self_contact_detection not in SELF_CONTACT_DETECTION:
+            raise ValueError("self_contact_detection must be "
+                             f"{' or '.join(SELF_CONTACT_DETECTION)}, got "
+                             f"{self.self_contact_detection!r}")
+        if self.self_contact_detection != "pre_post_init" and self.solver != "vbd":
+            raise ValueError("self_contact_detection applies to solver vbd only")
         if self.graph_capture and self.solver != "vbd":
             raise ValueError("graph_capture needs solver vbd (Style3D rebuilds its collision "
                              "BVH on a host-side schedule, which one graph cannot replay)")
@@ -484,6 +499,11 @@ def make_vbd_solver(model, pipeline, s: SimSettings) -> tuple[Any, Any]:
                   particle_topological_contact_filter_threshold=1,
                   particle_external_vertex_contact_filtering_map=vertex_map,
                   particle_external_edge_contact_filtering_map=edge_map)
+        if s.self_contact_detection != "pre_post_init":
+            base = newton.solvers.SolverBase
+            kw["collision_frequency_type"] = {
+                base.CollisionSlot.SOFT_SELF_CONTACT:
+                    base.CollisionFrequencyType[s.self_contact_detection.upper()]}
     kw["dat_conservative_bound_relaxation"] = s.vbd_bound_relaxation
     solver = newton.solvers.SolverVBD(
         model, iterations=s.iterations, collision_pipeline=pipeline,

@@ -223,3 +223,32 @@ def test_graph_capture_needs_vbd_and_is_left_out_of_the_config_when_off():
     assert from_dict(ClothConfig, to_dict(on)).sim.graph_capture is True
     with pytest.raises(ConfigError, match="needs solver vbd"):
         from_dict(ClothConfig, {"sim": {"graph_capture": True, "solver": "style3d"}})
+
+
+def test_self_contact_detection_once_a_substep_halves_the_detections():
+    counts = {}
+    for mode in ("pre_post_init", "pre_init"):
+        sim, _ = _sim(self_contact_detection=mode)
+        detect = sim.pipeline._detect_soft_self_contact
+        calls = []
+
+        def counted(*a, _detect=detect, _calls=calls, **k):
+            _calls.append(1)
+            return _detect(*a, **k)
+
+        sim.pipeline._detect_soft_self_contact = counted
+        run_phase(sim, [None, None], 4)
+        counts[mode] = len(calls)
+    assert counts == {"pre_post_init": 8, "pre_init": 4}
+
+
+def test_self_contact_detection_is_checked_and_left_out_of_the_config_at_its_default():
+    with pytest.raises(ValueError, match="self_contact_detection must be"):
+        SimSettings(self_contact_detection="always").validate()
+    with pytest.raises(ValueError, match="vbd only"):
+        SimSettings(self_contact_detection="pre_init", solver="style3d").validate()
+    cfg = ClothConfig()
+    assert "self_contact_detection" not in to_dict(cfg)["sim"]
+    on = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim,
+                                                          self_contact_detection="pre_init"))
+    assert from_dict(ClothConfig, to_dict(on)).sim.self_contact_detection == "pre_init"

@@ -198,3 +198,14 @@ def test_saved_parts_of_a_modes_run_are_joined_per_mode(tmp_path, monkeypatch):
     text = (tmp_path / "performance.md").read_text()
     assert "static_equilibrium (newton)" in text and "seeds 0-3" in text
     assert "4 / 4 frames converged" in text and "processes 3.5;" in text
+
+
+def test_config_overrides_are_checked_before_anything_is_simulated():
+    from pz_dataset.config import ConfigError
+    from tools.perf.cloth_quality import main
+
+    pytest.importorskip("newton")
+    with pytest.raises(ConfigError, match="self_contact_detektion"):
+        main(["--seeds", "1", "--set", "sim.self_contact_detektion=pre_init", "--no-write"])
+    with pytest.raises(ConfigError, match="self_contact_detection"):
+        main(["--seeds", "1", "--set", "sim.self_contact_detection=never", "--no-write"])

@@ -88,6 +88,9 @@ GROUPS = {
     "worlds": ("cloth_batch", "cloth_k128"),
     # the same with graph replay, and the kernel profile
     "graphs": ("cloth_batch_graph", "cloth_profile"),
+    # self-contact detected once a substep instead of twice: speed and quality on the
+    # cloth_quality step's seeds (compare with --compare)
+    "detection": ("cloth_batch_pre_init", "cloth_quality_pre_init"),
     # the other generators at 224 x 224, rendering, quality by device, free fall, collapse
     "others": ("test_scene", "rigid", "articulated", "rigid_w8", "articulated_w8",
                "test_scene_cpu", "render", "cloth_quality", "cloth_freefall",
@@ -112,6 +115,12 @@ STEPS = (
             "32", "--frames", "3", "--profile", "--out-json", "{res}/cloth_profile.json",
             "--no-write", limit_s=90),
     _bench("cloth_k128", "cloth", 128, 128, limit_s=300),
+    _script("cloth_batch_pre_init", "tools.perf.cloth_batch", "--device", "cuda:0",
+            "--worlds", "1,32", "--graph", "--set", "sim.self_contact_detection=pre_init",
+            "--out-json", "{res}/cloth_batch_pre_init.json", "--no-write", limit_s=120),
+    _script("cloth_quality_pre_init", "tools.perf.cloth_quality", "--device", "cuda:0",
+            "--seeds", "64", "--worlds", "32", "--set", "sim.self_contact_detection=pre_init",
+            "--json", "{res}/cloth_quality_pre_init.json", "--no-write", limit_s=150),
     _bench("test_scene", "test-scene", 32, limit_s=60),
     _bench("rigid", "rigid", 32, limit_s=60),
     _bench("articulated", "articulated", 32, limit_s=60),

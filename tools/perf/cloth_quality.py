@@ -146,19 +146,24 @@ def compare(a: dict, b: dict) -> list[dict]:
 # -- measuring ---------------------------------------------------------------------------
 
 def measure(seeds: list[int], device: str, worlds: int,
-            save_frames: Path | None = None, action_mode: str = "dynamic") -> dict:
+            save_frames: Path | None = None, action_mode: str = "dynamic",
+            sets: tuple[str, ...] = ()) -> dict:
     """Simulate the seeds' episodes at the default cloth config on ``device``, ``worlds``
     at a time, and gate them; the raw figures (JSON-able). With ``save_frames`` each
     episode's recording is also written there (``seed-S.npz``: frames, rest pattern,
-    faces, grasped vertices and held particles) to trace a rejection later."""
+    faces, grasped vertices and held particles) to trace a rejection later. ``sets``
+    are config overrides (``key=value``, as ``pz generate --set``); they are part of the
+    run's label, so runs with and without them keep separate rows."""
     from generators.cloth import GENERATOR, ClothConfig
     from generators.cloth.quality import check_gates, gate_figures
     from generators.cloth.recording import record_worlds
     from generators.cloth.sampling import sample_world
+    from pz_dataset.config import load_config
     from pz_dataset.errors import Rejected
 
-    config = GENERATOR.config_on_device(ClothConfig(worlds=worlds, action_mode=action_mode),
-                                        device)
+    base = load_config(ClothConfig, overrides=[f"worlds={worlds}",
+                                               f"action_mode={action_mode}", *sets])
+    config = GENERATOR.config_on_device(base, device)
     config.validate()
     episodes, t0 = [], time.perf_counter()
     for start in range(0, len(seeds), worlds):
@@ -200,7 +205,8 @@ def measure(seeds: list[int], device: str, worlds: int,
                   f"{'accepted' if e['accepted'] else e['detail']}", flush=True)
     import os
 
-    return {"device": device, "device_label": _device_label(device), "machine": _machine(),
+    label = _device_label(device) + "".join(f", {s}" for s in sets)
+    return {"device": device, "device_label": label, "machine": _machine(), "sets": list(sets),
             "date": _dt.date.today().isoformat(), "worlds": worlds, "seeds": seeds,
             "action_mode": action_mode, "equilibrium_solver": config.equilibrium_solver,
             "load_avg": list(os.getloadavg()), "wall_s": time.perf_counter() - t0,
@@ -427,6 +433,9 @@ def main(argv: list[str] | None = None) -> None:
                     help="write the modes section from saved --modes runs (JSON lists or "
                     "JSON lines of runs; parts of one mode's seeds are joined) without "
                     "measuring")
+    ap.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="cloth config override (repeatable), e.g. "
+                         "sim.self_contact_detection=pre_init")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args(argv)
     if args.compare:
@@ -481,7 +490,7 @@ def main(argv: list[str] | None = None) -> None:
             write_section(*MODES_SECTION, body,
                           command="python -m tools.perf.cloth_quality --modes ...")
         return
-    raw = measure(seeds, device, args.worlds, args.save_frames)
+    raw = measure(seeds, device, args.worlds, args.save_frames, sets=tuple(args.set or ()))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(raw, indent=1) + "\n")
