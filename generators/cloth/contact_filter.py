@@ -15,10 +15,12 @@ Newton 1.9 builds these lists with Python loops over vertices and edges
 32 worlds, more host time than the batch's kernel launches leave to the GPU
 (docs/performance.md, "Cloth worlds in one model"). :func:`topological_filters` gives
 the same lists (the same sets, sorted per row, as Newton's ``set_to_csr`` writes them)
-from three sparse products with :mod:`scipy.sparse`, for every world of a model at once;
-:func:`external_maps` hands them to ``SolverVBD`` through its public external filter
-maps, with the solver's own topological filter turned off (threshold 1), so the
-detector's lists are identical to the ones Newton would build.
+from three sparse products with :mod:`scipy.sparse`, for every world of a model at once.
+``generators.cloth.sim.make_vbd_solver`` builds the solver with its own topological
+filter off (threshold 1) and gives these lists to the collision pipeline's detector
+(``set_collision_filter_list``), or, where that detector cannot be reached, to the
+solver's public external filter maps (:func:`external_maps`); either way the detector's
+lists are identical to the ones Newton would build.
 """
 
 from __future__ import annotations

@@ -485,29 +485,51 @@ def make_vbd_solver(model, pipeline, s: SimSettings) -> tuple[Any, Any]:
     """Newton's VBD solver, detecting contacts through ``pipeline`` itself."""
     import newton
 
-    kw = {}
+    kw: dict[str, Any] = {}
+    filters = None
     if s.self_contact:
         # Newton's own two-ring filters, built with sparse products instead of its
-        # Python loops (the same lists: generators/cloth/contact_filter.py)
-        vertex_map, edge_map = external_maps(topological_filters(
-            model.edge_indices.numpy(), model.tri_indices.numpy(), model.particle_count))
+        # Python loops (the same lists: generators/cloth/contact_filter.py); the solver's
+        # own topological filter is off (threshold 1)
+        filters = topological_filters(model.edge_indices.numpy(), model.tri_indices.numpy(),
+                                      model.particle_count)
         kw = dict(particle_enable_self_contact=True,
                   particle_self_contact_margin=s.self_contact_margin_m,
                   particle_self_contact_gap=s.self_contact_gap_m,
                   particle_vertex_contact_buffer_size=s.vbd_contact_buffer,
                   particle_edge_contact_buffer_size=2 * s.vbd_contact_buffer,
-                  particle_topological_contact_filter_threshold=1,
-                  particle_external_vertex_contact_filtering_map=vertex_map,
-                  particle_external_edge_contact_filtering_map=edge_map)
+                  particle_topological_contact_filter_threshold=1)
         if s.self_contact_detection != "pre_post_init":
             base = newton.solvers.SolverBase
             kw["collision_frequency_type"] = {
                 base.CollisionSlot.SOFT_SELF_CONTACT:
                     base.CollisionFrequencyType[s.self_contact_detection.upper()]}
     kw["dat_conservative_bound_relaxation"] = s.vbd_bound_relaxation
-    solver = newton.solvers.SolverVBD(
-        model, iterations=s.iterations, collision_pipeline=pipeline,
-        integrate_with_external_rigid_solver=True, **kw)
+
+    def make(**extra):
+        return newton.solvers.SolverVBD(
+            model, iterations=s.iterations, collision_pipeline=pipeline,
+            integrate_with_external_rigid_solver=True, **kw, **extra)
+
+    if filters is None:
+        return make(), None
+    # the lists go straight into the pipeline's detector (a private attribute of Newton
+    # 1.9's CollisionPipeline, read before any detection); where it is missing, through
+    # the solver's public external maps (the same lists, built into the detector by
+    # Newton's slower set-based code)
+    solver = make()
+    detector = getattr(pipeline, "_soft_self_contact_detector", None)
+    if detector is None or not hasattr(detector, "set_collision_filter_list"):
+        log.debug("no self-contact detector on the pipeline: filters through the maps")
+        vertex_map, edge_map = external_maps(filters)
+        return make(particle_external_vertex_contact_filtering_map=vertex_map,
+                    particle_external_edge_contact_filtering_map=edge_map), None
+    dev = model.device
+    detector.set_collision_filter_list(
+        wp.array(filters.vertex_tris, dtype=wp.int32, device=dev),
+        wp.array(filters.vertex_tris_offsets, dtype=wp.int32, device=dev),
+        wp.array(filters.edge_edges, dtype=wp.int32, device=dev),
+        wp.array(filters.edge_edges_offsets, dtype=wp.int32, device=dev))
     return solver, None
 
 

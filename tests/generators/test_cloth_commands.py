@@ -187,11 +187,14 @@ def test_record_worlds_reports_the_parts_of_its_time():
     cfg = _config(actions=("push",))
     cfg.settle_s = 0.02
     w = sample_world(cfg, np.random.default_rng(0))
-    _, timings = record_worlds(cfg, [w])
-    assert set(timings) == {"settle_s", "action_s", "sim_command_s", "sim_launch_s",
-                            "sim_sync_s"}
-    parts = timings["sim_command_s"] + timings["sim_launch_s"] + timings["sim_sync_s"]
+    times = PhaseTimes()
+    _, timings = record_worlds(cfg, [w], times=times)
+    assert set(timings) == {"settle_s", "action_s", "sim_build_s", "sim_command_s",
+                            "sim_launch_s", "sim_sync_s"}
+    parts = (timings["sim_build_s"] + timings["sim_command_s"] + timings["sim_launch_s"]
+             + timings["sim_sync_s"])
     assert 0 < parts <= timings["settle_s"] + timings["action_s"]
+    assert 0 < timings["sim_build_s"] == times.build_s < timings["settle_s"]
 
 
 def test_graph_capture_replays_the_same_substeps_bit_for_bit():

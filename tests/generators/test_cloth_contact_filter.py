@@ -69,15 +69,27 @@ def test_the_same_lists_as_newtons_loops_on_three_garments():
         np.testing.assert_array_equal(ours, getattr(newton_det, theirs).numpy())
 
 
-def test_the_solver_gets_them_through_its_public_maps():
+def test_the_solver_gets_them_directly_or_through_its_public_maps():
     import newton
 
     cfg, model = _model(2)
-    pipeline = newton.CollisionPipeline(model, soft_contact_gap=cfg.sim.particle_radius_m)
-    make_vbd_solver(model, pipeline, cfg.sim)
-    det = pipeline._soft_self_contact_detector  # read only, to compare
     f = topological_filters(model.edge_indices.numpy(), model.tri_indices.numpy(),
                             model.particle_count)
-    np.testing.assert_array_equal(det.edge_filtering_list.numpy(), f.edge_edges)
-    np.testing.assert_array_equal(det.vertex_triangle_filtering_list_offsets.numpy(),
-                                  f.vertex_tris_offsets)
+    direct = newton.CollisionPipeline(model, soft_contact_gap=cfg.sim.particle_radius_m)
+    make_vbd_solver(model, direct, cfg.sim)
+    # the fallback where the pipeline's detector cannot be reached
+    vmap, emap = external_maps(f)
+    mapped = newton.CollisionPipeline(model, soft_contact_gap=cfg.sim.particle_radius_m)
+    newton.solvers.SolverVBD(model, collision_pipeline=mapped,
+                             integrate_with_external_rigid_solver=True,
+                             particle_enable_self_contact=True,
+                             particle_topological_contact_filter_threshold=1,
+                             particle_external_vertex_contact_filtering_map=vmap,
+                             particle_external_edge_contact_filtering_map=emap)
+    for pipeline in (direct, mapped):
+        det = pipeline._soft_self_contact_detector  # read only, to compare
+        for ours, theirs in [(f.vertex_tris, "vertex_triangle_filtering_list"),
+                             (f.vertex_tris_offsets, "vertex_triangle_filtering_list_offsets"),
+                             (f.edge_edges, "edge_filtering_list"),
+                             (f.edge_edges_offsets, "edge_filtering_list_offsets")]:
+            np.testing.assert_array_equal(getattr(det, theirs).numpy(), ours)
