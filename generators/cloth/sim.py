@@ -477,8 +477,28 @@ def _vbd_add_cloth(builder, common: dict, m: ClothMaterial) -> None:
                            tri_kd=1e-4, edge_ke=m.bending, edge_kd=1e-5)
 
 
-def _vbd_finish(builder) -> None:
-    builder.color(include_bending=True)
+def _vbd_finish(builder, worlds: list[tuple[int, int]]) -> None:
+    """Colour each world's particle graph on its own (Newton's ``color_graph``, with the
+    graph ``ModelBuilder.color(include_bending=True)`` builds) and merge colour k of every
+    world into the model's colour k: a world's Gauss-Seidel order is the one it has
+    alone, whatever else is in the batch, and colouring costs the same per world."""
+    from newton.utils import color_graph
+
+    tris = np.asarray(builder.tri_indices, dtype=np.int64).reshape(-1, 3)
+    edges = np.asarray(builder.edge_indices, dtype=np.int64).reshape(-1, 4)
+    groups: list[list[np.ndarray]] = []
+    for offset, count in worlds:
+        t = tris[(tris[:, 0] >= offset) & (tris[:, 0] < offset + count)] - offset
+        e = edges[(edges[:, 2] >= offset) & (edges[:, 2] < offset + count)]
+        e = e[(e[:, 0] >= 0) & (e[:, 1] >= 0), :2] - offset  # hinges' opposite vertices
+        pairs = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]], e])
+        pairs = np.unique(np.sort(pairs, axis=1), axis=0).astype(np.int32)
+        colours = color_graph(count, wp.array(pairs, dtype=int, device="cpu"))
+        for k, c in enumerate(colours):
+            if k == len(groups):
+                groups.append([])
+            groups[k].append(np.asarray(c, dtype=np.int64) + offset)
+    builder.set_coloring([np.concatenate(g) for g in groups])
 
 
 def make_vbd_solver(model, pipeline, s: SimSettings) -> tuple[Any, Any]:
@@ -580,7 +600,7 @@ def build_model(worlds: list[WorldSpec], s: SimSettings, device) -> ClothModel:
         densities.append(np.full(len(faces), m.density))
         rates.append(np.full(len(rest), m.damping))
         neighbours.append(_neighbour_lists(faces, len(rest), offset))
-    kind.finish(b)
+    kind.finish(b, list(zip(offsets, counts, strict=True)))
     model = b.finalize(device=device)
     kind.tune(model, [(offsets[w], counts[w], spec) for w, spec in enumerate(worlds)])
     model.soft_contact_ke = s.contact_ke

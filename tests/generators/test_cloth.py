@@ -276,14 +276,16 @@ def test_two_worlds_in_one_model_match_single_worlds():
 
     runs = batched()
     times = np.arange(cfg.num_frames) / cfg.fps
+    # each world is coloured alone, so the first world (not shifted) is its single run
+    np.testing.assert_array_equal(runs[0][1].frames, singles[0])
     for (w, rec), (_, again), single in zip(runs, batched(), singles, strict=True):
         frames = rec.frames
         # a batched run is reproducible
         np.testing.assert_array_equal(frames, again.frames)
-        # worlds do not interact, but a batched world need not be bit-identical to its
-        # single-world run (Style3D's conjugate-gradient step sizes are sums over the whole
-        # model; VBD colours the whole model's graph at once): it stays close
-        # (docs/generators.md)
+        # worlds do not interact, but a later world need not be bit-identical to its
+        # single-world run: it simulates 5 m along x, where float32 rounds differently
+        # (and Style3D's conjugate-gradient step sizes are sums over the whole model); it
+        # stays close (docs/generators.md)
         assert np.abs(frames - single).mean() < 0.01
         assert np.abs(frames - single).max() < 0.1
         if rec.plan.kind != "push":
