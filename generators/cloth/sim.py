@@ -6,9 +6,13 @@ garment; worlds share nothing but the time step, so on a GPU many independent
 episodes advance together (``device="cuda:0"``), and on the CPU the same code
 runs with one or a few worlds.
 
-Worlds are also placed ``world_spacing_m`` apart along x (and shifted back in
-every position this class returns), because Style3D's self-collision does not
-look at world ids.
+With Style3D, worlds are also placed ``world_spacing_m`` apart along x (5 m; shifted
+back in every position this class returns), because its self-collision does not look
+at world ids. VBD's worlds share one place: its self-contact BVH queries each world's
+own primitives and Newton's particle-shape contacts skip other worlds' shapes, so
+worlds do not interact, and none of them loses float32 resolution far from the origin
+(at 128 worlds 5 m apart the last one would sit at 635 m, where float32 steps by 61 um,
+more than a slow particle moves in a substep).
 
 Grasped particles are kinematic: their mass is zero while held (both solvers
 then keep them exactly where they are put) and their position is written before every
@@ -48,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from generators.cloth.contact_filter import external_maps, topological_filters
-from pz_dataset.config import OMIT_DEFAULT, Positive
+from pz_dataset.config import OMIT_DEFAULT
 from pz_dataset.observe.warp_init import quiet_warp
 
 wp = quiet_warp()  # Warp, initialized without its banner (in worker processes too)
@@ -90,6 +94,9 @@ class ClothMaterial:
         return {k: float(v) for k, v in self.__dict__.items()}
 
 
+#: Style3D's distance between neighbouring worlds [m] (SimSettings.world_spacing_m unset)
+STYLE3D_WORLD_SPACING_M = 5.0
+
 #: SimSettings.self_contact_detection's choices (Newton's CollisionFrequencyType names)
 SELF_CONTACT_DETECTION = ("pre_post_init", "pre_init")
 
@@ -125,8 +132,11 @@ class SimSettings:
     particle_radius_m: float = 0.003
     #: Warp device ("cpu", "cuda:0", ...)
     device: str = "cpu"
-    #: distance between neighbouring worlds along x [m]
-    world_spacing_m: Positive = 5.0
+    #: distance between neighbouring worlds along x [m]; unset (the default), VBD's worlds
+    #: share one place (world ids keep their contacts apart, and every world keeps
+    #: float32's resolution near the origin) and Style3D's are 5 m apart (its
+    #: self-collision ignores world ids)
+    world_spacing_m: float | None = None
     #: Style3D: recompute the velocity as (x - x_prev) / dt after every substep, undoing
     #: the solver's hard-coded 0.998 velocity scaling (free fall then reaches g t)
     exact_velocity: bool = True
@@ -173,9 +183,20 @@ class SimSettings:
                              f"{self.self_contact_detection!r}")
         if self.self_contact_detection != "pre_post_init" and self.solver != "vbd":
             raise ValueError("self_contact_detection applies to solver vbd only")
+        if self.world_spacing_m is not None and (
+                self.world_spacing_m < 0 or (self.solver == "style3d"
+                                             and self.world_spacing_m == 0)):
+            raise ValueError("world_spacing_m must be >= 0 (> 0 with style3d, whose "
+                             f"self-collision ignores world ids), got {self.world_spacing_m}")
         if self.graph_capture and self.solver != "vbd":
             raise ValueError("graph_capture needs solver vbd (Style3D rebuilds its collision "
                              "BVH on a host-side schedule, which one graph cannot replay)")
+
+    def spacing_m(self) -> float:
+        """The distance between neighbouring worlds along x that is used [m]."""
+        if self.world_spacing_m is not None:
+            return float(self.world_spacing_m)
+        return 0.0 if self.solver == "vbd" else STYLE3D_WORLD_SPACING_M
 
     def vbd_speed_cap_mps(self) -> float:
         """The fastest a particle can move under VBD's self-contact motion bound [m/s]
@@ -576,7 +597,7 @@ def build_model(worlds: list[WorldSpec], s: SimSettings, device) -> ClothModel:
     tris, drags, densities, rates, neighbours = [], [], [], [], []
     for w, spec in enumerate(worlds):
         m = spec.material
-        shift[w, 0] = w * s.world_spacing_m
+        shift[w, 0] = w * s.spacing_m()
         b.begin_world(label=f"cloth_{w}")
         cfg = b.default_shape_cfg.copy()
         cfg.ke, cfg.kd = s.contact_ke, s.contact_kd

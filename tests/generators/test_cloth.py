@@ -276,18 +276,17 @@ def test_two_worlds_in_one_model_match_single_worlds():
 
     runs = batched()
     times = np.arange(cfg.num_frames) / cfg.fps
-    # each world is coloured alone, so the first world (not shifted) is its single run
+    # each world is coloured alone and VBD's worlds share one place, so the first world
+    # is its single run bit for bit
     np.testing.assert_array_equal(runs[0][1].frames, singles[0])
     for (w, rec), (_, again), single in zip(runs, batched(), singles, strict=True):
         frames = rec.frames
         # a batched run is reproducible
         np.testing.assert_array_equal(frames, again.frames)
-        # worlds do not interact, but a later world need not be bit-identical to its
-        # single-world run: it simulates 5 m along x, where float32 rounds differently
-        # (and Style3D's conjugate-gradient step sizes are sums over the whole model); it
-        # stays close (docs/generators.md)
-        assert np.abs(frames - single).mean() < 0.01
-        assert np.abs(frames - single).max() < 0.1
+        # worlds do not interact; a later world is its single run up to float32 rounding
+        # (something shared by all worlds, most likely the order in which the one
+        # self-contact BVH finds a world's contacts, still changes it; docs/generators.md)
+        assert np.abs(frames - single).max() < 1e-4
         if rec.plan.kind != "push":
             np.testing.assert_allclose(frames[:, rec.plan.grasp_vertices],
                                        rec.plan.grasp_points(times), atol=1e-5)

@@ -255,3 +255,16 @@ def test_self_contact_detection_is_checked_and_left_out_of_the_config_at_its_def
     on = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim,
                                                           self_contact_detection="pre_init"))
     assert from_dict(ClothConfig, to_dict(on)).sim.self_contact_detection == "pre_init"
+
+
+def test_vbd_worlds_share_one_place_and_style3d_worlds_are_spread():
+    assert SimSettings().spacing_m() == 0.0
+    assert SimSettings(solver="style3d").spacing_m() == 5.0
+    assert SimSettings(world_spacing_m=2.5).spacing_m() == 2.5
+    with pytest.raises(ValueError, match="world_spacing_m must be"):
+        SimSettings(solver="style3d", world_spacing_m=0.0).validate()
+    with pytest.raises(ValueError, match="world_spacing_m must be"):
+        SimSettings(world_spacing_m=-1.0).validate()
+    sim, _ = _sim()  # two VBD worlds
+    assert not sim.shift.any()
+    np.testing.assert_array_equal(sim.world_positions(0), sim.world_positions(1))
