@@ -125,6 +125,23 @@ class BatchGenerator(Protocol):
 
 
 @runtime_checkable
+class PreparedBatches(Protocol):
+    """A batch generator whose ``simulate_batch`` splits in two: host-side preparation
+    (sampling, building the simulator's model) and the simulation itself, so a schedule
+    can prepare the next batch while one runs (``simulate_batch(config, rngs)`` is
+    ``run_prepared(config, prepare_batch(config, rngs))``)."""
+
+    def prepare_batch(self, config: Any, rngs: list[np.random.Generator]) -> Any:
+        """Everything of ``simulate_batch`` before the simulation (draws from ``rngs``
+        exactly what ``simulate_batch`` draws before it)."""
+        ...
+
+    def run_prepared(self, config: Any, prepared: Any) -> list[Simulated | Rejected]:
+        """The rest of ``simulate_batch``, on what :meth:`prepare_batch` returned."""
+        ...
+
+
+@runtime_checkable
 class SheetVariants(Protocol):
     """A generator whose contact sheet shows chosen variants (``pz sheet``)."""
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from generators.common import episode_meta, package_versions
-from generators.contract import BatchGenerator, Generator, Simulated
+from generators.contract import BatchGenerator, Generator, PreparedBatches, Simulated
 from pz_dataset.device import device_type
 from pz_dataset.episode import Episode
 from pz_dataset.errors import Rejected
@@ -25,9 +25,9 @@ from pz_dataset.observe.observer import observe
 
 log = logging.getLogger(__name__)
 
-__all__ = ["EpisodeGenerator", "Made", "SimulatedEpisode", "finish_episode",
-           "finish_simulated", "make_episode", "make_episodes", "on_device",
-           "simulate_episodes", "with_auto_worlds"]
+__all__ = ["EpisodeGenerator", "Made", "PreparedEpisodes", "SimulatedEpisode",
+           "finish_episode", "finish_simulated", "make_episode", "make_episodes", "on_device",
+           "prepare_episodes", "simulate_episodes", "simulate_prepared", "with_auto_worlds"]
 
 
 @dataclass(frozen=True)
@@ -115,6 +115,34 @@ def simulate_episodes(generator: BatchGenerator, config: Any, seeds: list[int], 
     sims = generator.simulate_batch(config, rngs)
     return [s if isinstance(s, Rejected) else SimulatedEpisode(s, rng)
             for s, rng in zip(sims, rngs, strict=True)]
+
+
+@dataclass
+class PreparedEpisodes:
+    """A batch prepared by :func:`prepare_episodes`, for :func:`simulate_prepared`."""
+
+    config: Any
+    rngs: list[np.random.Generator]
+    prepared: Any
+
+
+def prepare_episodes(generator: PreparedBatches, config: Any, seeds: list[int], *,
+                     device: str = "cpu") -> PreparedEpisodes:
+    """The host-side first part of :func:`simulate_episodes` (sampling and building the
+    model), which a pipelined schedule runs while another batch simulates."""
+    config = on_device(generator, config, device)
+    config.validate()
+    rngs = [np.random.default_rng(s) for s in seeds]
+    return PreparedEpisodes(config, rngs, generator.prepare_batch(config, rngs))
+
+
+def simulate_prepared(generator: PreparedBatches, batch: PreparedEpisodes
+                      ) -> list[SimulatedEpisode | Rejected]:
+    """:func:`simulate_episodes` of a batch :func:`prepare_episodes` made: the same
+    results as simulating its seeds in one go."""
+    sims = generator.run_prepared(batch.config, batch.prepared)
+    return [s if isinstance(s, Rejected) else SimulatedEpisode(s, rng)
+            for s, rng in zip(sims, batch.rngs, strict=True)]
 
 
 def finish_simulated(generator: Generator, config: Any, sim: SimulatedEpisode | Rejected,

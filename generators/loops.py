@@ -18,13 +18,15 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from tqdm import tqdm
 
-from generators.contract import BatchGenerator, Generator
+from generators.contract import BatchGenerator, Generator, PreparedBatches
 from generators.episodes import (
     Made,
     finish_simulated,
     make_episode,
     make_episodes,
+    prepare_episodes,
     simulate_episodes,
+    simulate_prepared,
 )
 from pz_dataset.device import device_type
 from pz_dataset.episode import Episode
@@ -193,7 +195,9 @@ def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
     attempts make up each batch is then fixed by this schedule alone: batch k + 1 is
     drawn once batch k is simulated and batch k - 1 written, so it holds the retries of
     batch k's simulation rejections and of batch k - 1's observation rejections, and a
-    run is as reproducible as without ``overlap`` (only the batches differ)."""
+    run is as reproducible as without ``overlap`` (only the batches differ). A generator
+    that prepares batches (cloth) is pipelined one step further: batch k + 1 is drawn,
+    sampled and built when batch k starts (:func:`_run_overlapped`)."""
     queue = _Queue(generator, sink, report, seed, max_attempts)
     for index in indices:
         if sink.has(episode_id_for(generator.name, seed, index)):
@@ -220,15 +224,40 @@ def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
 
 def _run_overlapped(generator: Generator, config: Any, queue: _Queue, worlds: int,
                     device: str) -> None:
-    """:func:`_make_batched`'s schedule with ``overlap``: one simulation thread."""
-    from concurrent.futures import ThreadPoolExecutor
+    """:func:`_make_batched`'s schedule with ``overlap``: one simulation thread, and for a
+    generator with :class:`~generators.contract.PreparedBatches` (cloth) a preparation
+    thread that samples and builds batch k + 1 while batch k simulates (on a GPU the
+    host's model building then runs while the device works). Batch k + 1 is then drawn
+    when batch k starts, so a retry of batch k's simulation goes into batch k + 2; the
+    batches are still fixed by the schedule alone."""
+    from concurrent.futures import Future, ThreadPoolExecutor
 
-    def simulate(batch):
+    pipelined = isinstance(generator, PreparedBatches)
+
+    def simulate(batch, prepared: Future | None):
+        if prepared is not None:
+            return simulate_prepared(generator, prepared.result())
         return simulate_episodes(generator, config, queue.seeds(batch), device=device)
 
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="pz-simulate") as pool:
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="pz-simulate") as pool, \
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="pz-prepare") as prep_pool:
+
+        def prepare(batch) -> Future | None:
+            if not pipelined or not batch:
+                return None
+            return prep_pool.submit(prepare_episodes, generator, config,
+                                    queue.seeds(batch), device=device)
+
+        def ahead() -> tuple[list, Future | None]:
+            """The batch after the one just started, drawn and prepared now."""
+            if not pipelined:
+                return [], None
+            nxt = queue.take(worlds)
+            return nxt, prepare(nxt)
+
         batch = queue.take(worlds)
-        future = pool.submit(simulate, batch) if batch else None
+        future = pool.submit(simulate, batch, prepare(batch)) if batch else None
+        nxt, nxt_prep = ahead() if batch else ([], None)
         while future is not None:
             sims = future.result()
             ready, retry = [], []
@@ -239,8 +268,13 @@ def _run_overlapped(generator: Generator, config: Any, queue: _Queue, worlds: in
                 else:
                     ready.append((item, sim))
             queue.pending = retry + queue.pending
-            batch = queue.take(worlds)  # simulated while `ready` is observed and written
-            future = pool.submit(simulate, batch) if batch else None
+            if not nxt:  # nothing drawn ahead (or no pipeline): draw the next batch now
+                nxt = queue.take(worlds)
+                nxt_prep = prepare(nxt)
+            # simulated while `ready` is observed and written
+            batch = nxt
+            future = pool.submit(simulate, batch, nxt_prep) if batch else None
+            nxt, nxt_prep = ahead() if batch else ([], None)
             retry = []
             for item, sim in ready:
                 res = finish_simulated(generator, config, sim, seed=queue.seeds([item])[0],
@@ -251,7 +285,8 @@ def _run_overlapped(generator: Generator, config: Any, queue: _Queue, worlds: in
             queue.show()
             if future is None and queue.pending:
                 batch = queue.take(worlds)
-                future = pool.submit(simulate, batch)
+                future = pool.submit(simulate, batch, prepare(batch))
+                nxt, nxt_prep = ahead()
 
 
 class _Queue:

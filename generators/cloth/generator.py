@@ -10,7 +10,7 @@ import numpy as np
 from generators.cloth.config import ClothConfig
 from generators.cloth.equilibrium import equilibrium_figures
 from generators.cloth.quality import check_gates
-from generators.cloth.recording import ClothRecording, record_worlds
+from generators.cloth.recording import BuiltWorlds, ClothRecording, build_worlds, record_worlds
 from generators.cloth.sampling import ClothWorld, sample_world
 from generators.common import floor_object
 from generators.contract import Simulated
@@ -80,8 +80,20 @@ class ClothGenerator(EpisodeGenerator):
         """Simulate one episode per rng together, one world each, in one Newton model.
         Returns the Simulated or the Rejected of each, in order; the timings are the
         batch's divided by its size."""
-        worlds = [sample_world(config, rng) for rng in rngs]
-        recordings, timings = record_worlds(config, worlds)
+        return self.run_prepared(config, self.prepare_batch(config, rngs))
+
+    def prepare_batch(self, config: ClothConfig, rngs: list[np.random.Generator]
+                      ) -> BuiltWorlds:
+        """The first part of :meth:`simulate_batch`: sample the worlds and build their
+        Newton model (host work a pipelined schedule does while another batch runs)."""
+        return build_worlds(config, [sample_world(config, rng) for rng in rngs])
+
+    def run_prepared(self, config: ClothConfig, built: BuiltWorlds
+                     ) -> list[Simulated | Rejected]:
+        """The rest of :meth:`simulate_batch`: simulate a built batch and gate it."""
+        worlds = built.worlds
+        recordings, timings = record_worlds(config, built)
+        built.sim = None  # the model's device memory goes as soon as it is recorded
         timings = {k: v / len(worlds) for k, v in timings.items()}
         out: list[Simulated | Rejected] = []
         for w, rec in zip(worlds, recordings, strict=True):

@@ -27,8 +27,9 @@ from generators.cloth.equilibrium import (
 from generators.cloth.sampling import PREFOLD_S, ClothWorld, maybe_prefold, sample_action
 from generators.cloth.sim import ClothSim, CommandTable, WorldSpec, wp
 
-__all__ = ["COMMAND_CHUNK", "ClothRecording", "PhaseTimes", "Recorded", "command_table",
-           "held_runs", "record_equilibria", "record_static", "record_worlds", "run_phase"]
+__all__ = ["COMMAND_CHUNK", "BuiltWorlds", "ClothRecording", "PhaseTimes", "Recorded",
+           "build_worlds", "command_table", "held_runs", "record_equilibria", "record_static",
+           "record_worlds", "run_phase"]
 
 #: quasi_static: substeps between two rest checks
 _REST_CHECK_STEPS = 12
@@ -80,24 +81,49 @@ class ClothRecording:
     equilibrium: tuple[Equilibrium, ...] = ()
 
 
-def record_worlds(config: ClothConfig, worlds: list[ClothWorld], times: PhaseTimes | None = None
-                  ) -> tuple[list[ClothRecording], dict[str, float]]:
-    """Settle, optionally pre-fold, then record the action of every world in one Newton
-    model. Returns each world's recording and the wall-clock timings: ``settle_s`` and
-    ``action_s`` (model building counts as settling, and is also ``sim_build_s``), and
-    over both the parts of :class:`PhaseTimes` (``sim_command_s``, ``sim_launch_s``,
-    ``sim_sync_s``), which are
-    also added to ``times`` (with the substep count) where given."""
-    t_start = time.perf_counter()
+@dataclass
+class BuiltWorlds:
+    """A batch's worlds with their Newton model built (:func:`build_worlds`), ready for
+    :func:`record_worlds`; ``sim`` is None where the config's path builds none (the
+    host-side static solver)."""
+
+    worlds: list[ClothWorld]
+    sim: ClothSim | None
+    build_s: float
+
+
+def build_worlds(config: ClothConfig, worlds: list[ClothWorld]) -> BuiltWorlds:
+    """The Newton model of ``worlds`` (:class:`ClothSim`), timed; the part of
+    :func:`record_worlds` that a pipelined schedule builds while another batch runs."""
     if config.action_mode == "static_equilibrium" and config.equilibrium_solver == "newton":
-        return record_static(config, worlds, t_start)
+        return BuiltWorlds(list(worlds), None, 0.0)
     specs = [WorldSpec(w.initial, w.garment.vertices, w.garment.faces, w.material,
                        pusher_radius_m=w.pusher_radius_m,
                        pusher_half_length_m=w.pusher_half_length_m)
              for w in worlds]
     tic = time.perf_counter()
     sim = ClothSim(specs, dataclasses.replace(config.sim))
-    build_s = time.perf_counter() - tic
+    return BuiltWorlds(list(worlds), sim, time.perf_counter() - tic)
+
+
+def record_worlds(config: ClothConfig, worlds: list[ClothWorld] | BuiltWorlds,
+                  times: PhaseTimes | None = None
+                  ) -> tuple[list[ClothRecording], dict[str, float]]:
+    """Settle, optionally pre-fold, then record the action of every world in one Newton
+    model (built here, or beforehand by :func:`build_worlds`). Returns each world's
+    recording and the wall-clock timings: ``settle_s`` and ``action_s`` (model building
+    counts as settling, and is also ``sim_build_s``), and over both the parts of
+    :class:`PhaseTimes` (``sim_command_s``, ``sim_launch_s``, ``sim_sync_s``), which are
+    also added to ``times`` (with the substep count) where given."""
+    t_start = time.perf_counter()
+    if isinstance(worlds, BuiltWorlds):  # built beforehand: its building still counts
+        built = worlds
+        t_start -= built.build_s
+    else:
+        built = build_worlds(config, worlds)
+    worlds, sim, build_s = built.worlds, built.sim, built.build_s
+    if sim is None:
+        return record_static(config, worlds, t_start)
     if config.action_mode == "static_equilibrium":
         return record_equilibria(config, sim, worlds, t_start)
     dt = config.sim.substep_s

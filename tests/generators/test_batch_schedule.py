@@ -78,7 +78,7 @@ def test_overlap_makes_the_plain_schedules_episodes(runs):
     assert sorted(p) == sorted(o)
     for eid in p:
         # the same seeds; worlds do not interact, but a world need not be bit-identical
-        # in another batch (VBD colours the whole model's graph at once): it stays close
+        # in another slot of another batch (float32 rounding): it stays close
         assert p[eid].meta["seed"] == o[eid].meta["seed"]
         assert plain.rejections[eid] == over.rejections[eid]
         assert p[eid].meta["physics"]["action"] == o[eid].meta["physics"]["action"]
@@ -103,3 +103,55 @@ def test_overlap_refuses_graph_capture():
     with pytest.raises(ValueError, match="graph_capture"):
         make_indices(GENERATOR, cfg, ListSink(), GenerationReport(), indices=[0], seed=3,
                      max_attempts=1, progress=False, overlap=True)
+
+
+class _Logged:
+    """The cloth generator itself, with each prepared batch's start and end and each
+    run's start and end logged (to see the schedule's order)."""
+
+    def __init__(self):
+        import threading
+
+        self.events: list[tuple[str, int]] = []
+        self._lock = threading.Lock()
+        self._n = 0
+
+    def __getattr__(self, name):
+        return getattr(GENERATOR, name)
+
+    def _log(self, what, k):
+        with self._lock:
+            self.events.append((what, k))
+
+    def prepare_batch(self, config, rngs):
+        with self._lock:
+            k, self._n = self._n, self._n + 1
+        self._log("prepare", k)
+        built = GENERATOR.prepare_batch(config, rngs)
+        self._log("prepared", k)
+        return k, built
+
+    def run_prepared(self, config, prepared):
+        k, built = prepared
+        self._log("run", k)
+        out = GENERATOR.run_prepared(config, built)
+        self._log("ran", k)
+        return out
+
+
+def test_the_next_batch_is_built_while_one_simulates():
+    gen = _Logged()
+    sink, report = ListSink(), GenerationReport()
+    make_indices(gen, _config(), sink, report, indices=list(range(4)), seed=3,
+                 max_attempts=6, progress=False, overlap=True)
+    assert report.written == 4
+    ev = gen.events
+    # batch 1 is built before batch 0's simulation ends, and runs after it
+    assert ev.index(("prepare", 1)) < ev.index(("ran", 0)) < ev.index(("run", 1))
+    # the same episodes as the generator's own pipelined run
+    again = ListSink()
+    make_indices(GENERATOR, _config(), again, GenerationReport(), indices=list(range(4)),
+                 seed=3, max_attempts=6, progress=False, overlap=True)
+    for x, y in zip(sink.episodes, again.episodes, strict=True):
+        assert x.meta["episode_id"] == y.meta["episode_id"]
+        np.testing.assert_array_equal(x.tracks, y.tracks)
