@@ -30,9 +30,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-#: the ring distance these filters implement (Newton's default threshold)
-RINGS = 2
-
 
 @dataclass(frozen=True)
 class ContactFilters:

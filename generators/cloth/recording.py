@@ -81,11 +81,16 @@ class ClothRecording:
     equilibrium: tuple[Equilibrium, ...] = ()
 
 
+def _host_static(config: ClothConfig) -> bool:
+    """Whether the config's frames come from the host-side static solver (no model)."""
+    return config.action_mode == "static_equilibrium" and config.equilibrium_solver == "newton"
+
+
 @dataclass
 class BuiltWorlds:
     """A batch's worlds with their Newton model built (:func:`build_worlds`), ready for
     :func:`record_worlds`; ``sim`` is None where the config's path builds none (the
-    host-side static solver)."""
+    host-side static solver) and once the generator has recorded it."""
 
     worlds: list[ClothWorld]
     sim: ClothSim | None
@@ -95,7 +100,7 @@ class BuiltWorlds:
 def build_worlds(config: ClothConfig, worlds: list[ClothWorld]) -> BuiltWorlds:
     """The Newton model of ``worlds`` (:class:`ClothSim`), timed; the part of
     :func:`record_worlds` that a pipelined schedule builds while another batch runs."""
-    if config.action_mode == "static_equilibrium" and config.equilibrium_solver == "newton":
+    if _host_static(config):
         return BuiltWorlds(list(worlds), None, 0.0)
     specs = [WorldSpec(w.initial, w.garment.vertices, w.garment.faces, w.material,
                        pusher_radius_m=w.pusher_radius_m,
@@ -122,8 +127,10 @@ def record_worlds(config: ClothConfig, worlds: list[ClothWorld] | BuiltWorlds,
     else:
         built = build_worlds(config, worlds)
     worlds, sim, build_s = built.worlds, built.sim, built.build_s
-    if sim is None:
+    if _host_static(config):
         return record_static(config, worlds, t_start)
+    if sim is None:
+        raise ValueError("these worlds have no Newton model (recorded already?)")
     if config.action_mode == "static_equilibrium":
         return record_equilibria(config, sim, worlds, t_start)
     dt = config.sim.substep_s

@@ -507,6 +507,11 @@ def _vbd_finish(builder, worlds: list[tuple[int, int]]) -> None:
 
     tris = np.asarray(builder.tri_indices, dtype=np.int64).reshape(-1, 3)
     edges = np.asarray(builder.edge_indices, dtype=np.int64).reshape(-1, 4)
+    # as Newton's graph: hinges with a stiffness or a damping, both opposite vertices
+    props = np.asarray(builder.edge_bending_properties, dtype=np.float64).reshape(-1, 2)
+    edges = edges[(props[:, 0] != 0) | (props[:, 1] != 0)]
+    lame = np.asarray(builder.tri_materials, dtype=np.float64).reshape(len(tris), -1)
+    tris = tris[(lame[:, 0] != 0) | (lame[:, 1] != 0)]  # elements with a stiffness
     groups: list[list[np.ndarray]] = []
     for offset, count in worlds:
         t = tris[(tris[:, 0] >= offset) & (tris[:, 0] < offset + count)] - offset

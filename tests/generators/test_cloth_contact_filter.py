@@ -1,5 +1,6 @@
-"""The sparse two-ring self-contact filters: a hand-checked square, Newton's own lists on
-real garments of several worlds, and a solver that gets them through the public maps."""
+"""A cloth model's build: the sparse two-ring self-contact filters (a hand-checked
+square, Newton's own lists on real garments of several worlds, the solver's two ways in)
+and the per-world colouring (each world's colours are Newton's for it alone)."""
 
 import numpy as np
 import pytest
@@ -93,3 +94,40 @@ def test_the_solver_gets_them_directly_or_through_its_public_maps():
                              (f.edge_edges, "edge_filtering_list"),
                              (f.edge_edges_offsets, "edge_filtering_list_offsets")]:
             np.testing.assert_array_equal(getattr(det, theirs).numpy(), ours)
+
+
+def test_each_world_is_coloured_as_it_is_alone():
+    import dataclasses
+
+    import warp as wp
+
+    from generators.cloth.sim import SOLVERS
+
+    cfg = ClothConfig()
+    cfg.garment = GarmentConfig(target_vertices=150)
+    specs = []
+    for seed, kind in enumerate(("towel", "tshirt")):
+        cfg.subtypes = (kind,)
+        w = sample_world(cfg, np.random.default_rng(seed))
+        specs.append(WorldSpec(w.initial, w.garment.vertices, w.garment.faces, w.material))
+    cpu = wp.get_device("cpu")
+
+    def colours(model, lo=0, hi=None):
+        hi = model.particle_count if hi is None else hi
+        out = []
+        for g in model.particle_color_groups:
+            g = g.numpy()
+            out.append(sorted((g[(g >= lo) & (g < hi)] - lo).tolist()))
+        return [c for c in out if c]
+
+    ours = build_model(specs, cfg.sim, cpu)
+    n0 = ours.counts[0]
+    # Newton's own colouring of one world alone
+    vbd = SOLVERS["vbd"]
+    SOLVERS["vbd"] = dataclasses.replace(vbd, finish=lambda b, _w: b.color(include_bending=True))
+    try:
+        alone = [build_model([spec], cfg.sim, cpu).model for spec in specs]
+    finally:
+        SOLVERS["vbd"] = vbd
+    assert colours(ours.model, 0, n0) == colours(alone[0])
+    assert colours(ours.model, n0) == colours(alone[1])
