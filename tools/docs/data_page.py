@@ -34,13 +34,12 @@ import argparse
 import datetime as _dt
 import json
 import logging
-import math
-from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from benchmarks.intervals import bootstrap_ci  # the toolkit's one bootstrap
 from pz_dataset.files import write_text_atomic
 
 log = logging.getLogger(__name__)
@@ -61,18 +60,6 @@ SCALE = {"mde": 100.0, "cd": 100.0, "emd": 100.0, "mse": 100.0}
 UNITS = {"mde": "cm", "cd": "cm", "emd": "cm", "mse": "1e-2 m^2"}
 #: the results files' metric names
 RESULT_KEY = {"mde": "mde", "cd": "chamfer", "emd": "emd", "mse": "mse"}
-
-
-def bootstrap_ci(values: Iterable[float], *, resamples: int = 10_000, seed: int = 0
-                 ) -> tuple[float, float]:
-    """95 % percentile interval of the mean of ``values`` over bootstrap resamples
-    (``(nan, nan)`` for no values)."""
-    v = np.asarray(list(values), dtype=np.float64)
-    if len(v) == 0:
-        return math.nan, math.nan
-    rng = np.random.default_rng(seed)
-    means = v[rng.integers(0, len(v), (resamples, len(v)))].mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
 def episode_figures(ep) -> dict[str, Any]:

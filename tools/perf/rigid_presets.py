@@ -26,21 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.intervals import bootstrap_ci  # the toolkit's one bootstrap
 from tools.perf.report import table, write_section
 
 NAME = "rigid_presets"
 TITLE = "Rigid presets: how far the objects move"
 #: the paper's near-zero-motion baseline on rigid scenes [cm] (issue 31)
 PAPER_STATIC_MDE_CM = 155.7
-
-
-def bootstrap_ci(values: np.ndarray, *, resamples: int = 10_000, seed: int = 0
-                 ) -> tuple[float, float]:
-    """95 % percentile interval of the mean of ``values`` over bootstrap resamples."""
-    v = np.asarray(values, dtype=np.float64)
-    rng = np.random.default_rng(seed)
-    means = v[rng.integers(0, len(v), (resamples, len(v)))].mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
 
 
 def episode_figures(ep) -> dict:
