@@ -7,7 +7,8 @@ model for S samples, checks them (shape, finite values) and computes every
 metric at the final frame for every sample, the metrics of the pointwise medoid
 and the per-timestep curves (MSE, MDE and Chamfer, averaged over samples; EMD
 curves with ``emd_curves``). The results file (JSON, written atomically) holds
-the per-scene errors, the sample statistics per category and overall, the model
+the per-scene errors, the sample statistics per category and overall with the
+95 % bootstrap interval over scenes of each (:mod:`benchmarks.intervals`), the model
 card, and the hash of the split's episode ids and content checksums.
 
 With ``tapvid3d`` the harness also computes TAPVid-3D's metrics
@@ -37,6 +38,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from benchmarks.intervals import result_intervals
 from benchmarks.metrics import METRICS, PAPER_METRICS, curves
 from benchmarks.protocol import Model, Scene
 from benchmarks.splits import DEFAULT_NUM_POINTS, benchmark_points, entries_hash, match_dataset
@@ -260,16 +262,19 @@ class ScenePool:
 
 
 def assemble_results(scenes_out: list[dict[str, Any]], **header: Any) -> dict[str, Any]:
-    """The results dict: ``header`` fields, the sample statistics and the scenes
-    (of the metrics every scene has)."""
+    """The results dict: ``header`` fields, the sample statistics, their 95 %
+    bootstrap intervals over scenes (``intervals``:
+    :func:`benchmarks.intervals.result_intervals`; absent for no scenes) and the
+    scenes (of the metrics every scene has)."""
     names = [m for m in METRICS if all(m in s["errors"] for s in scenes_out)] \
         if scenes_out else list(PAPER_METRICS)
     errors = {m: np.array([s["errors"][m] for s in scenes_out]).T for m in names}
     medoid = {m: np.array([s["medoid"][m] for s in scenes_out]) for m in names}
     summary = summarize(errors, medoid, [s["category"] for s in scenes_out])
+    extra = {"intervals": result_intervals(scenes_out, names)} if scenes_out else {}
     return {"results_version": RESULTS_VERSION, **header, "num_scenes": len(scenes_out),
             "units": {m: METRICS[m].unit for m in names},
-            "statistic_kinds": KIND, "summary": summary, "scenes": scenes_out}
+            "statistic_kinds": KIND, "summary": summary, **extra, "scenes": scenes_out}
 
 
 def split_header(split: str, entries: list[ManifestEntry],

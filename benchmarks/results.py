@@ -21,6 +21,14 @@ read before any of it is used (:func:`check_results`):
   and a digest ``hash``; ``seed`` an integer; ``seconds`` a number >= 0;
   ``scenes`` a list of objects; ``units`` and ``statistic_kinds`` objects. Each
   may be absent or null; other keys are ignored.
+- in a scene (each optional, as the tables read them for intervals):
+  ``episode_id`` and ``category`` strings, ``errors`` metric -> a non-empty list
+  of numbers, ``medoid`` metric -> a number (numbers checked as in ``summary``);
+- ``intervals`` (absent in files written before them; then the tables bootstrap
+  the scenes themselves): an object with ``resamples`` an integer >= 1, ``seed``
+  an integer, ``level`` a number in (0, 1), ``method`` a string, and ``ci95``:
+  statistic (of :data:`benchmarks.intervals.INTERVAL_STATISTICS`) -> metric ->
+  group -> ``[lo, hi]``, two numbers (checked as in ``summary``) with lo <= hi.
 
 A problem is a :class:`ResultsFileError` (a ``ValueError``) of one line that names
 the file and the key: ``results/a.json: summary['mean']['mde']['overall'] is not
@@ -35,6 +43,7 @@ import math
 import os
 from typing import Any
 
+from benchmarks.intervals import INTERVAL_STATISTICS
 from benchmarks.jsonfile import key_path, read_json_file, shown
 from benchmarks.metrics import METRICS
 from benchmarks.names import entry_name_problem
@@ -181,8 +190,9 @@ def check_results(obj: Any, where: str) -> dict[str, Any]:
     if obj.get("scenes") is not None:
         c.typed(obj["scenes"], ("scenes",), (list,), "a list")
         for i, scene in enumerate(obj["scenes"]):
-            c.typed(scene, ("scenes", i), (dict,), "an object")
+            _check_scene(c, scene, ("scenes", i))
     _check_card(c, obj.get("card"))
+    _check_intervals(c, obj.get("intervals"))
     _check_split_file(c, obj.get("split_file"))
     _check_summary(c, obj["summary"])
     return obj
@@ -221,3 +231,57 @@ def _check_summary(c: _Checker, summary: Any) -> None:
             c.typed(groups, ("summary", stat, metric), (dict,), "an object")
             for group, value in groups.items():
                 c.number(value, ("summary", stat, metric, group), metric)
+
+
+def _check_scene(c: _Checker, scene: Any, path: tuple[str | int, ...]) -> None:
+    c.typed(scene, path, (dict,), "an object")
+    for key in ("episode_id", "category"):
+        if scene.get(key) is not None:
+            c.typed(scene[key], (*path, key), (str,), "a string")
+    errors = scene.get("errors")
+    if errors is not None:
+        c.typed(errors, (*path, "errors"), (dict,), "an object")
+        for metric, values in errors.items():
+            c.typed(values, (*path, "errors", metric), (list,), "a list")
+            if not values:
+                c.fail((*path, "errors", metric), "is an empty list (no sample's error)")
+            for k, v in enumerate(values):
+                c.number(v, (*path, "errors", metric, k), metric)
+    medoid = scene.get("medoid")
+    if medoid is not None:
+        c.typed(medoid, (*path, "medoid"), (dict,), "an object")
+        for metric, v in medoid.items():
+            c.number(v, (*path, "medoid", metric), metric)
+
+
+def _check_intervals(c: _Checker, intervals: Any) -> None:
+    if intervals is None:
+        return
+    path: tuple[str | int, ...] = ("intervals",)
+    c.typed(intervals, path, (dict,), "an object")
+    c.count(intervals.get("resamples"), (*path, "resamples"), 1)
+    c.count(intervals.get("seed"), (*path, "seed"), -(1 << 63))
+    level = intervals.get("level")
+    c.number(level, (*path, "level"), "")
+    if not 0 < level < 1:
+        c.fail((*path, "level"), f"is {level!r}, not a coverage in (0, 1)")
+    if intervals.get("method") is not None:
+        c.typed(intervals["method"], (*path, "method"), (str,), "a string")
+    ci = intervals.get("ci95")
+    c.typed(ci, (*path, "ci95"), (dict,), "an object")
+    for stat, metrics in ci.items():
+        if stat not in INTERVAL_STATISTICS:
+            c.fail((*path, "ci95", stat), "is not a statistic with intervals ("
+                   f"{', '.join(INTERVAL_STATISTICS)})")
+        c.typed(metrics, (*path, "ci95", stat), (dict,), "an object")
+        for metric, groups in metrics.items():
+            c.typed(groups, (*path, "ci95", stat, metric), (dict,), "an object")
+            for group, pair in groups.items():
+                where = (*path, "ci95", stat, metric, group)
+                c.typed(pair, where, (list,), "a list [lo, hi]")
+                if len(pair) != 2:
+                    c.fail(where, f"holds {len(pair)} values, not 2 ([lo, hi])")
+                for k, v in enumerate(pair):
+                    c.number(v, (*where, k), metric)
+                if pair[0] > pair[1]:
+                    c.fail(where, f"is [{pair[0]!r}, {pair[1]!r}]: lo above hi")

@@ -104,6 +104,29 @@ DAMAGE = {
                 "results_version '2' is not one this toolkit reads"),
     "top-list": (lambda g: "[1, 2, 3]", "top level is a list, not an object"),
     "not-json": (lambda g: '{"model": ', "not valid JSON"),
+    "ci-nan": (lambda g: _text_with(g, ("intervals", "ci95", "mean", "mde", "overall", 0),
+                                    "NaN"),
+               "intervals['ci95']['mean']['mde']['overall'][0] is not a finite number (nan)"),
+    "ci-three": (lambda g: json.dumps(_set(g, ("intervals", "ci95", "mean", "mde", "rigid"),
+                                           [0.1, 0.2, 0.3])),
+                 "intervals['ci95']['mean']['mde']['rigid'] holds 3 values, not 2"),
+    "ci-reversed": (lambda g: json.dumps(_set(g, ("intervals", "ci95", "mean", "mde",
+                                                  "overall"), [0.3, 0.1])),
+                    "intervals['ci95']['mean']['mde']['overall'] is [0.3, 0.1]: lo above hi"),
+    "ci-statistic": (lambda g: json.dumps(_set(g, ("intervals", "ci95", "pooled_median"), {})),
+                     "intervals['ci95']['pooled_median'] is not a statistic with intervals"),
+    "ci-resamples": (lambda g: json.dumps(_set(g, ("intervals", "resamples"), 0)),
+                     "intervals['resamples'] is 0, not an integer >= 1"),
+    "ci-level": (lambda g: json.dumps(_set(g, ("intervals", "level"), 95)),
+                 "intervals['level'] is 95, not a coverage in (0, 1)"),
+    "scene-id": (lambda g: json.dumps(_set(g, ("scenes", 0, "episode_id"), 7)),
+                 "scenes[0]['episode_id'] is not a string (7)"),
+    "scene-errors": (lambda g: json.dumps(_set(g, ("scenes", 1, "errors", "mde"), [])),
+                     "scenes[1]['errors']['mde'] is an empty list"),
+    "scene-negative": (lambda g: json.dumps(_set(g, ("scenes", 0, "errors", "emd", 1), -1)),
+                       "scenes[0]['errors']['emd'][1] is -1; emd is never negative"),
+    "scene-medoid": (lambda g: json.dumps(_set(g, ("scenes", 0, "medoid", "mse"), "x")),
+                     "scenes[0]['medoid']['mse'] is not a finite number (a string)"),
     "forged-name": (lambda g: json.dumps(_set(g, ("model",), "x |\n| 1 | forged |")),
                     "model 'x |\\n| 1 | forged |' holds a control or format character"),
 }
@@ -111,6 +134,28 @@ DAMAGE = {
 
 def _good(good_dir: Path) -> dict:
     return json.loads((good_dir / "static.json").read_text())
+
+
+def test_results_carry_intervals_and_old_files_without_them_load(good_dir, tmp_path):
+    from benchmarks.intervals import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, bootstrap_ci, scene_table
+
+    good = _good(good_dir)
+    iv = good["intervals"]
+    assert (iv["resamples"], iv["seed"], iv["level"]) == (BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED,
+                                                          0.95)
+    for stat in ("first", "mean", "medoid", "oracle"):
+        for metric, groups in good["summary"][stat].items():
+            assert set(iv["ci95"][stat][metric]) == set(groups)
+            for group, value in groups.items():
+                lo, hi = iv["ci95"][stat][metric][group]
+                assert lo <= value + 1e-12 and value <= hi + 1e-12, (stat, metric, group)
+    # the recorded interval is the bootstrap of the file's own per-scene values
+    vals = scene_table(good["scenes"], "mean", "mde")["overall"]
+    assert iv["ci95"]["mean"]["mde"]["overall"] == list(bootstrap_ci(
+        [vals[k] for k in sorted(vals)]))
+    old = {k: v for k, v in good.items() if k != "intervals"}
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    assert load_results(tmp_path / "old.json")["summary"] == good["summary"]
 
 
 @pytest.mark.parametrize("name", list(DAMAGE))
