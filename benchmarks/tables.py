@@ -8,6 +8,18 @@ ranked together (``benchmarks.stats.KIND``); every table holds one statistic.
 Entries are ranked by :data:`RANK_COLUMN` (overall MDE): equal values as printed
 share a rank, entries without the value get none and come last.
 
+When every results file holds its per-scene values (``scenes``) and the statistic
+is a mean over scenes (:data:`benchmarks.intervals.INTERVAL_STATISTICS`), every
+value gets its 95 % interval from a paired bootstrap over the scenes, across the
+files given (:mod:`benchmarks.intervals`: 10,000 resamples, seed 0), printed as
+``mean [lo, hi]``; the ranks are then shared ranks
+(:func:`benchmarks.intervals.shared_ranks`: an entry takes the position of the
+best-placed entry whose difference interval with it holds 0), and the Markdown
+table is followed by the difference interval of every pair of entries in the
+ranking column. Files scored on different scenes are refused
+(:class:`benchmarks.intervals.SceneMismatchError`, naming the missing episode ids).
+Files without scenes are tabled as before: no intervals, ranks by value.
+
 :func:`table_data` computes the values and marks once; :func:`markdown_table`,
 :func:`latex_table` and the HTML leaderboard (``benchmarks.leaderboard``) only
 format them.
@@ -19,13 +31,23 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from benchmarks.intervals import (
+    BOOTSTRAP_RESAMPLES,
+    BOOTSTRAP_SEED,
+    INTERVAL_STATISTICS,
+    PairedBootstrap,
+    group_bootstrap,
+    scene_table,
+    shared_ranks,
+)
 from benchmarks.metrics import METRICS, PAPER_METRICS, RANK_METRIC
 from benchmarks.names import check_entry_name
 from benchmarks.stats import KIND
 from pz_dataset.markdown import escape_markdown
 
-__all__ = ["GROUPS", "RANK_COLUMN", "TableData", "better_sentence", "latex_escape", "latex_table",
-           "markdown_table", "rank_marks", "rank_order", "rank_positions", "rank_sentence",
+__all__ = ["GROUPS", "RANK_COLUMN", "TableData", "better_sentence", "column_bootstrap", "entry_key",
+           "interval_sentence", "latex_escape", "latex_table", "markdown_table",
+           "pairwise_markdown", "rank_marks", "rank_order", "rank_positions", "rank_sentence",
            "table_columns", "table_data", "units_sentence"]
 
 GROUPS = ("deformable", "articulated", "rigid", "overall")
@@ -52,7 +74,13 @@ class TableData:
         rank_by: the (group, metric) column the rows are ranked by, or None when
             the table has no such column (then every rank is None).
         ranks: per row, its rank by ``rank_by`` (1 = best; equal values share a
-            rank, the next rank skips: 1, 2, 2, 4), None where the value is missing.
+            rank, the next rank skips: 1, 2, 2, 4), None where the value is missing;
+            with intervals, shared ranks (see the module's docstring).
+        intervals: per row and column, the (lo, hi) 95 % interval in paper units
+            rounded as printed, or None (no per-scene values); empty lists
+            when the table has no intervals.
+        bootstrap: per column with intervals, the paired bootstrap of the rows
+            (entries named by :func:`entry_key`, values in SI units).
     """
 
     statistic: str
@@ -61,11 +89,25 @@ class TableData:
     marks: list[list[str]]
     rank_by: tuple[str, str] | None = None
     ranks: list[int | None] = dataclasses.field(default_factory=list)
+    intervals: list[list[tuple[float, float] | None]] = dataclasses.field(default_factory=list)
+    bootstrap: dict[tuple[str, str], PairedBootstrap] = dataclasses.field(default_factory=dict)
+
+    @property
+    def shared(self) -> bool:
+        """Whether the ranks are shared ranks from the rank column's intervals."""
+        return self.rank_by is not None and self.rank_by in self.bootstrap
 
     @property
     def order(self) -> list[int]:
-        """Row indices best first (see :func:`rank_order`)."""
-        return rank_order(self.ranks)
+        """Row indices best first (see :func:`rank_order`); rows sharing a rank
+        from intervals come by their value in the ranking column, best first."""
+        if not self.shared or self.rank_by is None:
+            return rank_order(self.ranks)
+        c = self.columns.index(self.rank_by)
+        sign = -1.0 if METRICS[self.rank_by[1]].higher_is_better else 1.0
+        return sorted(range(len(self.ranks)), key=lambda i: (
+            self.ranks[i] is None, self.ranks[i] or 0,
+            0.0 if self.values[i][c] is None else sign * self.values[i][c], i))
 
 
 def units_sentence(unit: str = "display_unit", metrics: list[str] | None = None) -> str:
@@ -153,9 +195,42 @@ def rank_order(ranks: list[int | None]) -> list[int]:
                   key=lambda i: (ranks[i] is None, ranks[i] or 0, i))
 
 
+def entry_key(results: list[dict[str, Any]], i: int) -> str:
+    """The name of row ``i`` in a table's paired bootstraps (and in their errors):
+    ``"results 2 (static)"``."""
+    return f"results {i + 1} ({results[i]['model']})"
+
+
+def column_bootstrap(results: list[dict[str, Any]], statistic: str,
+                     columns: list[tuple[str, str]]) -> dict[tuple[str, str], PairedBootstrap]:
+    """Per (group, metric) column, the paired bootstrap of the results' per-scene
+    values; empty unless the statistic is
+    a mean over scenes and every result holds scenes. A column whose metric some
+    result's summary lacks gets none. Entries are named by :func:`entry_key`.
+
+    Raises:
+        benchmarks.intervals.SceneMismatchError: results on different scenes.
+        ValueError: a result's scene without a value of a summarized metric.
+    """
+    if statistic not in INTERVAL_STATISTICS or not results \
+            or any(not r.get("scenes") for r in results):
+        return {}
+    out: dict[tuple[str, str], PairedBootstrap] = {}
+    for metric in dict.fromkeys(m for _, m in columns):
+        if any(metric not in _summary(r, statistic) for r in results):
+            continue
+        per_entry = {entry_key(results, i): scene_table(r["scenes"], statistic, metric,
+                                                        where=entry_key(results, i))
+                     for i, r in enumerate(results)}
+        groups = group_bootstrap(per_entry, where=f"{statistic} {metric}")
+        out.update({(g, m): groups[g] for g, m in columns if m == metric and g in groups})
+    return out
+
+
 def table_data(results: list[dict[str, Any]], statistic: str = "mean",
                columns: list[tuple[str, str]] | None = None, *,
-               rank_by: tuple[str, str] | None = RANK_COLUMN) -> TableData:
+               rank_by: tuple[str, str] | None = RANK_COLUMN,
+               intervals: bool = True) -> TableData:
     """Values in paper units, their marks and the rows' ranks, one row per results dict.
 
     Args:
@@ -166,6 +241,8 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
         rank_by: the (group, metric) column that ranks the rows (default: overall
             MDE, :data:`RANK_COLUMN`); None, or a column the table does not have,
             leaves the rows unranked.
+        intervals: compute intervals and shared ranks where the results allow
+            (:func:`column_bootstrap`); False: values and ranks by value only.
     Raises:
         ValueError: on an unknown statistic, a ``rank_by`` naming an unknown group
             or metric, or a results dict whose ``model`` is not an acceptable entry
@@ -189,13 +266,28 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
             row.append(None if v is None else round(float(v) * METRICS[m].scale, 2))
         values.append(row)
     high = [METRICS[m].higher_is_better for _, m in cols]
+    boot = column_bootstrap(results, statistic, cols) if intervals else {}
+    ci: list[list[tuple[float, float] | None]] = []
+    if boot:
+        for i, row in enumerate(values):
+            ci.append([None if v is None or col not in boot else tuple(
+                round(x * METRICS[col[1]].scale, 2)
+                for x in boot[col].ci95[entry_key(results, i)])
+                for v, col in zip(row, cols, strict=True)])
     if rank_by is not None and tuple(rank_by) in cols:
         c = cols.index(tuple(rank_by))
-        ranks = rank_positions([row[c] for row in values], high[c])
         rank_col: tuple[str, str] | None = (rank_by[0], rank_by[1])
+        column = [row[c] for row in values]
+        if rank_col in boot:
+            pb = boot[rank_col]
+            ranks = shared_ranks(column, lambda a, b: pb.indistinct(
+                entry_key(results, a), entry_key(results, b)), high[c])
+        else:
+            ranks = rank_positions(column, high[c])
     else:
         ranks, rank_col = [None] * len(values), None
-    return TableData(statistic, cols, values, rank_marks(values, high), rank_col, ranks)
+    return TableData(statistic, cols, values, rank_marks(values, high), rank_col, ranks,
+                     ci, boot)
 
 
 def rank_sentence(rank_by: tuple[str, str] | None) -> str:
@@ -229,14 +321,60 @@ def _footer(results: list[dict[str, Any]], statistic: str,
 
 
 def _cells(values: list[float | None], marks: list[str], missing: str,
-           styles: dict[str, str]) -> list[str]:
+           styles: dict[str, str], intervals: list[tuple[float, float] | None] | None = None,
+           interval_style: str = "{}") -> list[str]:
     """A row's values as printed (two decimals, ``missing`` for None), each wrapped
-    in its mark's format string (``styles["best"]``, ``styles["second"]``)."""
+    in its mark's format string (``styles["best"]``, ``styles["second"]``), then its
+    interval ``[lo, hi]`` (in ``interval_style``) where ``intervals`` has one."""
     out = []
-    for v, mark in zip(values, marks, strict=True):
+    for k, (v, mark) in enumerate(zip(values, marks, strict=True)):
         text = missing if v is None else f"{v:.2f}"
-        out.append(styles[mark].format(text) if mark in styles else text)
+        text = styles[mark].format(text) if mark in styles else text
+        if intervals and intervals[k] is not None:
+            lo, hi = intervals[k]
+            text += " " + interval_style.format(f"[{lo:.2f}, {hi:.2f}]")
+        out.append(text)
     return out
+
+
+def interval_sentence(data: TableData) -> str:
+    """How the table's intervals and ranks were made, for its footer; empty without
+    intervals."""
+    if not data.bootstrap:
+        return ""
+    text = (f"[lo, hi]: 95 % interval of the mean, paired bootstrap over scenes "
+            f"({BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED})")
+    if data.shared:
+        text += ("; an entry shares the rank of the best-placed entry whose difference "
+                 "interval with it holds 0")
+    return text
+
+
+def pairwise_markdown(results: list[dict[str, Any]], data: TableData) -> str:
+    """The difference of every pair of entries in the ranking column, row minus
+    column, with its 95 % paired bootstrap interval, as a Markdown table (rows and
+    columns best first); empty when the ranking column has no intervals."""
+    if not data.shared or data.rank_by is None:
+        return ""
+    pb, metric = data.bootstrap[data.rank_by], METRICS[data.rank_by[1]]
+    order = data.order
+    names = [escape_markdown(f"{results[i]['model']}-{data.statistic}") for i in order]
+    lines = [f"Differences in {data.rank_by[0]} {metric.label} [{metric.display_unit}], "
+             "row minus column, with 95 % paired bootstrap intervals:", "",
+             "| entry | " + " | ".join(names) + " |",
+             "|" + "|".join(" --- " for _ in range(len(names) + 1)) + "|"]
+    for a, name in zip(order, names, strict=True):
+        cells = []
+        for b in order:
+            if a == b:
+                cells.append("-")
+                continue
+            pair = (entry_key(results, a), entry_key(results, b))
+            d = pb.diff[pair] * metric.scale
+            lo, hi = (x * metric.scale for x in pb.diff_ci95[pair])
+            cells.append(f"{d:.2f} [{lo:.2f}, {hi:.2f}]")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def markdown_table(results: list[dict[str, Any]], statistic: str = "mean", *,
@@ -255,13 +393,17 @@ def markdown_table(results: list[dict[str, Any]], statistic: str = "mean", *,
         cells = ([("-" if rank is None else str(rank))] if ranked else []) + [
             escape_markdown(f"{results[i]['model']}-{statistic}"),
             *_cells(data.values[i], data.marks[i], "-",
-                    {"best": "**{}**", "second": "<u>{}</u>"})]
+                    {"best": "**{}**", "second": "<u>{}</u>"},
+                    data.intervals[i] if data.intervals else None)]
         lines.append("| " + " | ".join(cells) + " |")
     shown = list(dict.fromkeys(m for _, m in data.columns))
     footer = _footer(results, statistic, shown)
     if ranked:
         footer = footer[:-1] + f", {rank_sentence(data.rank_by)}."
-    return "\n".join(lines) + "\n\n" + footer
+    if data.bootstrap:
+        footer += f" {interval_sentence(data)}."
+    pairs = pairwise_markdown(results, data)
+    return "\n".join(lines) + "\n\n" + footer + (f"\n\n{pairs}" if pairs else "")
 
 
 def latex_escape(text: str) -> str:
@@ -275,7 +417,10 @@ def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
 
     One column group per category (and overall) under a ``\\multicolumn`` header,
     the best value of a column in ``\\textbf``, the second in ``\\underline``.
-    Needs ``\\usepackage{booktabs}`` in the preamble.
+    Needs ``\\usepackage{booktabs}`` in the preamble. With intervals (see the
+    module's docstring) every value is followed by its ``[lo, hi]`` in
+    ``\\scriptsize``, and a first column holds the shared rank, rows best first;
+    without, the rows keep the order of ``results`` and have no rank.
 
     Args:
         results: results dicts as ``benchmarks.harness.run_model`` returns them.
@@ -284,34 +429,46 @@ def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
             its kind, the units and the numbers of scenes.
         label: a ``\\label`` for the table, if given.
     """
-    data = table_data(results, statistic, rank_by=None)
+    data = table_data(results, statistic)
+    if not data.shared:  # no intervals: unranked, in the order given
+        data = dataclasses.replace(data, rank_by=None, ranks=[None] * len(results))
+    lead = 2 if data.shared else 1  # label columns before the values
     groups = list(dict.fromkeys(g for g, _ in data.columns))
     shown = list(dict.fromkeys(m for _, m in data.columns))
     per_group = max(1, len(shown))
-    spec = "l" + "c" * len(data.columns)
+    spec = "l" * lead + "c" * len(data.columns)
     if caption is None:
         scenes = ", ".join(str(n) for n in sorted({res["num_scenes"] for res in results}))
         caption = latex_escape(f"{statistic} ({KIND[statistic]}) over {scenes} scenes") + (
             f". {units_sentence('latex_unit', shown or None)}; {better_sentence(shown)}; "
             r"best in \textbf{bold}, second \underline{underlined}.")
+        if data.bootstrap:
+            caption += " " + latex_escape(interval_sentence(data)) + (
+                f"; {latex_escape(rank_sentence(data.rank_by))}." if data.shared else ".")
     lines = [r"% requires \usepackage{booktabs}", r"\begin{table}[t]", r"\centering",
              rf"\caption{{{caption}}}"]
     if label:
         lines.append(rf"\label{{{label}}}")
     lines += [rf"\begin{{tabular}}{{{spec}}}", r"\toprule"]
-    head = [""] + [rf"\multicolumn{{{per_group}}}{{c}}{{{latex_escape(g.capitalize())}}}"
-                   for g in groups]
+    blank = [""] * lead
+    head = blank + [rf"\multicolumn{{{per_group}}}{{c}}{{{latex_escape(g.capitalize())}}}"
+                    for g in groups]
     lines.append(" & ".join(head) + r" \\")
-    lines.append(" ".join(rf"\cmidrule(lr){{{2 + i * per_group}-{1 + (i + 1) * per_group}}}"
-                          for i in range(len(groups))))
-    lines.append(" & ".join(["Entry", *(METRICS[m].label for _, m in data.columns)]) + r" \\")
-    lines.append(" & ".join(["", *(rf"{{\scriptsize ({METRICS[m].latex_unit})}}"
-                                   for _, m in data.columns)]) + r" \\")
+    lines.append(" ".join(rf"\cmidrule(lr){{{lead + 1 + i * per_group}-"
+                          rf"{lead + (i + 1) * per_group}}}" for i in range(len(groups))))
+    lines.append(" & ".join([*(["Rank"] if data.shared else []), "Entry",
+                             *(METRICS[m].label for _, m in data.columns)]) + r" \\")
+    lines.append(" & ".join([*blank, *(rf"{{\scriptsize ({METRICS[m].latex_unit})}}"
+                                       for _, m in data.columns)]) + r" \\")
     lines.append(r"\midrule")
-    for res, values, marks in zip(results, data.values, data.marks, strict=True):
-        cells = [latex_escape(f"{res['model']}-{statistic}"),
-                 *_cells(values, marks, "--", {"best": r"\textbf{{{}}}",
-                                               "second": r"\underline{{{}}}"})]
+    for i in data.order if data.shared else range(len(results)):
+        rank = data.ranks[i]
+        cells = [*([("--" if rank is None else str(rank))] if data.shared else []),
+                 latex_escape(f"{results[i]['model']}-{statistic}"),
+                 *_cells(data.values[i], data.marks[i], "--",
+                         {"best": r"\textbf{{{}}}", "second": r"\underline{{{}}}"},
+                         data.intervals[i] if data.intervals else None,
+                         r"{{\scriptsize {}}}")]
         lines.append(" & ".join(cells) + r" \\")
     lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
     return "\n".join(lines) + "\n"

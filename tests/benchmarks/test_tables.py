@@ -221,3 +221,79 @@ def test_cli_table_format_latex(tmp_path, capsys):
     assert r"\begin{tabular}" in out and "b-oracle" in out
     assert pz(["bench", "table", *map(str, paths)]) == 0
     assert "| b-mean |" in capsys.readouterr().out
+
+
+def _scene_results(name, mde, category="rigid", ids=None):
+    """A results dict as the harness assembles it, from per-scene MDE [m] (S = 1;
+    the other metrics are MDE times 2)."""
+    from benchmarks.harness import assemble_results
+
+    ids = ids or [f"ep{k}" for k in range(len(mde))]
+    scenes = [{"episode_id": e, "category": category, "subtype": None, "num_points": 8,
+               "errors": {"mse": [2 * v], "mde": [v], "chamfer": [2 * v], "emd": [2 * v]},
+               "medoid": {"mse": 2 * v, "mde": v, "chamfer": 2 * v, "emd": 2 * v},
+               "curves": {}} for e, v in zip(ids, mde, strict=True)]
+    return assemble_results(scenes, model=name)
+
+
+A = [0.10, 0.20, 0.15, 0.30, 0.12, 0.18]
+#: B: A plus differences of mean +0.01 m whose interval holds 0; C: A plus 1 m everywhere
+B = [a + d for a, d in zip(A, [0.05, -0.03, 0.05, -0.03, 0.05, -0.03], strict=True)]
+C = [a + 1.0 for a in A]
+
+
+def test_intervals_and_shared_ranks_from_per_scene_values():
+    from benchmarks.intervals import paired_bootstrap
+
+    rows = [_scene_results("cee", C), _scene_results("bee", B), _scene_results("ay", A)]
+    data = table_data(rows)
+    pb = data.bootstrap[("overall", "mde")]
+    k = [f"results {i + 1} ({r['model']})" for i, r in enumerate(rows)]
+    assert pb.indistinct(k[1], k[2]) and not pb.indistinct(k[0], k[2])
+    assert data.shared and data.ranks == [3, 1, 1]
+    # every cell's interval is the paired bootstrap of that column, in cm as printed
+    ref = paired_bootstrap({"0": dict(enumerate(C)), "1": dict(enumerate(B)),
+                            "2": dict(enumerate(A))})  # the same resamples: ids sort alike
+    c = data.columns.index(("overall", "mde"))
+    for i in range(3):
+        want = tuple(round(100 * x, 2) for x in ref.ci95[str(i)])
+        assert data.intervals[i][c] == want
+        assert data.values[i][c] == round(100 * ref.mean[str(i)], 2)
+    text = markdown_table(rows)
+    lines = text.splitlines()
+    lo, hi = data.intervals[2][c]
+    assert lines[2].startswith("| 1 | ay-mean |") and f"[{lo:.2f}, {hi:.2f}]" in lines[2]
+    assert lines[3].startswith("| 1 | bee-mean |") and lines[4].startswith("| 3 | cee-mean |")
+    assert "paired bootstrap over scenes (10,000 resamples, seed 0)" in text
+    assert "shares the rank of the best-placed entry" in text
+    # every pair's difference, row minus column, best first
+    d_lo, d_hi = (100 * x for x in pb.diff_ci95[(k[0], k[2])])
+    assert "Differences in overall MDE [cm], row minus column" in text
+    assert f"| cee-mean | {100 * pb.diff[(k[0], k[2])]:.2f} [{d_lo:.2f}, {d_hi:.2f}] |" in text
+    latex = latex_table(rows)
+    body = [ln for ln in latex.splitlines() if ln.endswith(r"\\") and "-mean" in ln]
+    assert [ln.split(" & ")[:2] for ln in body] == [["1", "ay-mean"], ["1", "bee-mean"],
+                                                    ["3", "cee-mean"]]
+    assert rf"{{\scriptsize [{lo:.2f}, {hi:.2f}]}}" in body[0]
+    assert r"\begin{tabular}{ll" + "c" * 8 + "}" in latex  # rigid and overall, 4 metrics each
+    assert r"\cmidrule(lr){3-6} \cmidrule(lr){7-10}" in latex
+    # no intervals for the pooled median (not a mean over scenes): ranks by value
+    pooled = table_data(rows, "pooled_median")
+    assert pooled.bootstrap == {} and pooled.ranks == [3, 2, 1]
+    # the same files without scenes: ranks by value, no intervals
+    bare = [{k: v for k, v in r.items() if k != "scenes"} for r in rows]
+    assert table_data(bare).ranks == [3, 2, 1] and "bootstrap" not in markdown_table(bare)
+
+
+def test_table_refuses_files_on_different_scenes(tmp_path, caplog):
+    a = _scene_results("ay", A)
+    b = _scene_results("bee", A[:4] + [0.2, 0.2], ids=["ep0", "ep1", "ep2", "ep3", "x1", "x2"])
+    paths = []
+    for r in (a, b):
+        paths.append(tmp_path / f"{r['model']}.json")
+        paths[-1].write_text(json.dumps(r))
+    assert pz(["bench", "table", *map(str, paths)]) == 2
+    msg = " ".join(r.getMessage() for r in caplog.records)
+    assert "entries were scored on different scenes" in msg
+    assert "results 1 (ay) lacks 2 of the 8 scenes (x1, x2)" in msg
+    assert "results 2 (bee) lacks 2 of the 8 scenes (ep4, ep5)" in msg
