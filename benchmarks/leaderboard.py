@@ -25,6 +25,15 @@ ones), reversed on the next click; missing values stay last. The best value of a
 column is bold and the second underlined, ranked as printed (two decimals) by
 ``benchmarks.tables.table_data``, the same code as the Markdown and LaTeX tables.
 
+When every results file holds its per-scene values, each value is shown with its
+95 % interval ``[lo, hi]`` from a paired bootstrap over the scenes
+(:mod:`benchmarks.intervals`: 10,000 resamples, seed 0), the ranks are shared
+ranks (an entry takes the position of the best-placed entry whose difference
+interval with it holds 0), and below the table every pair of entries' difference
+in the ranking column is shown with its interval. Entries scored on different
+scenes cannot be paired: the board is then built without intervals, with a
+warning naming the missing episode ids.
+
 The page fetches nothing: the data sits in a ``<script type="application/json">``
 tag with ``<``, ``>`` and ``&`` written as JSON escapes, and every text from a
 results file reaches the HTML escaped (Python) or through ``textContent`` (JS).
@@ -42,12 +51,15 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from benchmarks.intervals import interval_header
 from benchmarks.metrics import METRICS
 from benchmarks.results import ResultsFileError, load_results
 from benchmarks.stats import KIND, STATISTICS
 from benchmarks.tables import (
     RANK_COLUMN,
+    TableData,
     better_sentence,
+    entry_key,
     rank_sentence,
     table_columns,
     table_data,
@@ -71,7 +83,7 @@ _META = (("code", "Code", False), ("parameters", "Parameters", True),
          ("num_scenes", "Scenes", True), ("split_hash", "Split", True),
          ("predictions_sha256", "Predictions", True))
 #: widths [em] of the pinned columns: rank, entry, and each overall metric
-RANK_EM, ENTRY_EM, METRIC_EM = 3.5, 13.0, 5.2
+RANK_EM, ENTRY_EM, METRIC_EM = 3.5, 13.0, 7.0
 
 
 def load_results_dir(results_dir: str | os.PathLike[str]) -> list[tuple[str, dict[str, Any]]]:
@@ -120,7 +132,13 @@ def leaderboard_data(named: list[tuple[str, dict[str, Any]]], *,
     (statistic -> ``kind``, ``values`` per entry and column in paper units as
     printed, ``marks`` per entry and column: "best", "second" or "", ``ranks`` per
     entry: 1 = best by ``rank_by``, equal printed values share a rank, None where
-    the entry has no value there).
+    the entry has no value there; ``intervals`` per entry and column [lo, hi] in
+    paper units as printed or None, empty without intervals; ``shared``, whether the
+    ranks are shared ranks from intervals; ``order``, the rows best first;
+    ``differences`` per entry pair [i][j] the difference i - j in the ranking column
+    and its interval, [d, lo, hi] in paper units, None on the diagonal, empty without
+    intervals); ``intervals`` (:func:`benchmarks.intervals.interval_header`, or None
+    when no table has intervals).
     """
     built = built or datetime.now(UTC)
     results = [r for _, r in named]
@@ -139,9 +157,28 @@ def leaderboard_data(named: list[tuple[str, dict[str, Any]]], *,
             "summary": {s: r["summary"][s] for s in stats if s in r["summary"]},
         })
     tables = {}
+    paired = True
     for s in stats:
-        t = table_data(results, s, columns, rank_by=RANK_COLUMN)
-        tables[s] = {"kind": KIND[s], "values": t.values, "marks": t.marks, "ranks": t.ranks}
+        try:
+            t = table_data(results, s, columns, rank_by=RANK_COLUMN, intervals=paired)
+        except ValueError as exc:  # scenes that cannot be paired (SceneMismatchError) or
+            # lack a value: the board is still built, without intervals
+            if not paired:
+                raise
+            log.warning("%s; the board is built without intervals", exc)
+            paired = False
+            t = table_data(results, s, columns, rank_by=RANK_COLUMN, intervals=False)
+        tables[s] = {"kind": KIND[s], "values": t.values, "marks": t.marks, "ranks": t.ranks,
+                     "intervals": [[None if c is None else list(c) for c in row]
+                                   for row in t.intervals],
+                     "shared": t.shared, "order": t.order,
+                     "differences": _differences(results, t)}
+    if not paired:  # found at a later statistic: no statistic keeps intervals
+        for s in stats:
+            tables[s].update(intervals=[], shared=False, differences=[],
+                             order=sorted(range(len(results)), key=lambda i, r=tables[s][
+                                 "ranks"]: (r[i] is None, r[i] or 0, i)))
+    any_ci = any(t["intervals"] for t in tables.values())
     rank_by = list(RANK_COLUMN) if tuple(RANK_COLUMN) in columns else None
     return {
         "leaderboard_version": LEADERBOARD_VERSION,
@@ -155,7 +192,21 @@ def leaderboard_data(named: list[tuple[str, dict[str, Any]]], *,
                     for g, m in columns],
         "split_hashes": sorted({str(e["split_hash"]) for e in entries if e["split_hash"]}),
         "entries": entries, "tables": tables,
+        "intervals": interval_header() if any_ci else None,
     }
+
+
+def _differences(results: list[dict[str, Any]], t: TableData) -> list[list[Any]]:
+    """Per entry pair [i][j]: [d, lo, hi] of entry i minus entry j in the ranking
+    column, paper units rounded as printed; None on the diagonal; [] without
+    shared ranks."""
+    if not t.shared or t.rank_by is None:
+        return []
+    pb, scale = t.bootstrap[t.rank_by], METRICS[t.rank_by[1]].scale
+    keys = [entry_key(results, i) for i in range(len(results))]
+    return [[None if a == b else [round(pb.diff[(a, b)] * scale, 2),
+                                  *(round(x * scale, 2) for x in pb.diff_ci95[(a, b)])]
+             for b in keys] for a in keys]
 
 
 def build_leaderboard(results_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str], *,
@@ -319,7 +370,8 @@ def render_page(data: dict[str, Any]) -> str:
     head2.append("</tr>")
     rows = []
     ranks = table["ranks"]
-    order = sorted(range(len(ranks)), key=lambda i: (ranks[i] is None, ranks[i] or 0, i))
+    order = table.get("order") or sorted(range(len(ranks)),
+                                         key=lambda i: (ranks[i] is None, ranks[i] or 0, i))
     for i in order:
         entry = data["entries"][i]
         rank = "–" if ranks[i] is None else str(ranks[i])
@@ -328,7 +380,9 @@ def render_page(data: dict[str, Any]) -> str:
         for c, (v, mark) in enumerate(zip(table["values"][i], table["marks"][i],
                                            strict=True)):
             cls = " ".join(x for x in ("metric", mark, pins[c]) if x)
-            cells.append(f'<td class="{cls}">{"–" if v is None else f"{v:.2f}"}</td>')
+            ci = table.get("intervals") and table["intervals"][i][c]
+            small = f'<small class="ci">[{ci[0]:.2f}, {ci[1]:.2f}]</small>' if ci else ""
+            cells.append(f'<td class="{cls}">{"–" if v is None else f"{v:.2f}"}{small}</td>')
         cells += [_meta_cell(key, entry, stat) for key, _, _ in _META]
         rows.append(f'<tr data-entry="{i}">' + "".join(cells) + "</tr>")
     options = "".join(
@@ -339,6 +393,17 @@ def render_page(data: dict[str, Any]) -> str:
     rank_by = data.get("rank_by")
     rank_by_text = (rank_sentence((rank_by[0], rank_by[1])) if rank_by
                     else "not ranked (no overall column)")
+    ci_text = ""
+    if data.get("intervals"):
+        iv = data["intervals"]
+        ci_text = (f"<p>Under each value: its 95 % interval [lo, hi], a paired bootstrap "
+                   f"over the scenes ({iv['resamples']:,} resamples, seed {iv['seed']}; the "
+                   "same resampled scenes for every entry). Where the ranks come from "
+                   "intervals, an entry shares the rank of the best-placed entry whose "
+                   "difference interval with it holds 0 (so a shared rank means no "
+                   "entry above it is better with 95 % confidence).</p>")
+    diffs = _differences_html(data)
+    widen = " With intervals, ranks are shared (below)." if ci_text else ""
     notice = (f'<p class="notice">The entries were scored on {splits} different splits '
               "(column Split): their numbers are not comparable.</p>" if splits > 1 else "")
     return f"""<!DOCTYPE html>
@@ -356,7 +421,7 @@ def render_page(data: dict[str, Any]) -> str:
 <p>3D point-track completion: errors at the final frame, per category and overall.
 {html.escape(units_sentence("html_unit", shown))} (CD: Chamfer distance); {better_sentence(shown)}.
 Entries are {html.escape(rank_by_text)}; equal values as printed share a rank and
-entries without one come last. The best value of a column is <b>bold</b>, the second
+entries without one come last.{widen} The best value of a column is <b>bold</b>, the second
 <u>underlined</u> (ranked as printed). Click a column header to sort by it, best
 first; click again to reverse.</p>
 <form id="controls"><label for="statistic">Statistic</label>
@@ -369,6 +434,7 @@ shown and ranked at a time, statistics of different kinds are never ranked toget
 <thead>{"".join(head1)}{"".join(head2)}</thead>
 <tbody>{"".join(rows)}</tbody>
 </table></div>
+{ci_text}{diffs}
 <footer>Built {built} from {len(data["entries"])} results files.
 Hashes are shortened to {HASH_CHARS} hex digits; hover for the full hash.
 The numbers: <a href="results.json">results.json</a>.</footer>
@@ -377,6 +443,40 @@ The numbers: <a href="results.json">results.json</a>.</footer>
 </body>
 </html>
 """
+
+
+def _differences_html(data: dict[str, Any]) -> str:
+    """Per statistic with shared ranks, a table of every pair's difference in the
+    ranking column (row minus column, with its interval); only the selected
+    statistic's is visible (``data-stat``)."""
+    rank_by = data.get("rank_by")
+    if not rank_by:
+        return ""
+    metric = METRICS[rank_by[1]]
+    out = []
+    for stat, table in data["tables"].items():
+        diffs = table.get("differences")
+        if not diffs:
+            continue
+        order = table["order"]
+        names = [html.escape(str(data["entries"][i]["model"])) for i in order]
+        head = "".join(f'<th scope="col">{n}</th>' for n in names)
+        rows = []
+        for a, name in zip(order, names, strict=True):
+            cells = []
+            for b in order:
+                d = diffs[a][b]
+                cells.append('<td class="num">–</td>' if d is None else
+                             f'<td class="num">{d[0]:.2f}<small class="ci">'
+                             f"[{d[1]:.2f}, {d[2]:.2f}]</small></td>")
+            rows.append(f'<tr><th scope="row">{name}</th>{"".join(cells)}</tr>')
+        hidden = "" if stat == data["default_statistic"] else " hidden"
+        out.append(f'<section class="differences" data-stat="{html.escape(stat)}"{hidden}>'
+                   f"<h2>Differences in {html.escape(rank_by[0])} {metric.label} "
+                   f"[{metric.html_unit}], {html.escape(stat)}: row minus column</h2>"
+                   f'<table><thead><tr><th></th>{head}</tr></thead>'
+                   f'<tbody>{"".join(rows)}</tbody></table></section>')
+    return "".join(out)
 
 
 _CSS = """
@@ -392,6 +492,9 @@ th.group { text-align: center; border-bottom: 1px solid #999; }
 td.num, td.metric { text-align: right; font-variant-numeric: tabular-nums; }
 td.best { font-weight: 700; }
 td.second { text-decoration: underline; }
+small.ci { display: block; font-size: .75em; color: #555; font-weight: 400; }
+td.second small.ci { text-decoration: none; }
+.differences h2 { font-size: 1.05em; margin: 1em 0 .3em; }
 th button { font: inherit; font-weight: 600; background: none; border: 0; padding: 0;
   cursor: pointer; color: inherit; }
 th button small { display: block; font-weight: 400; color: #555; }
@@ -419,7 +522,10 @@ _JS = """
   function isColumn(key) { return /^c[0-9]+$/.test(key); }
 
   function value(i, key) {
-    if (key === "rank") { return data.tables[select.value].ranks[i]; }
+    if (key === "rank") {  /* by the table's order: shared ranks come best first */
+      var t = data.tables[select.value];
+      return t.ranks[i] === null ? null : t.order.indexOf(i);
+    }
     if (isColumn(key)) {
       return data.tables[select.value].values[i][Number(key.slice(1))];
     }
@@ -463,12 +569,22 @@ _JS = """
       tr.querySelectorAll("td.metric").forEach(function (td, c) {
         var v = table.values[i][c];
         var mark = table.marks[i][c];
+        var ci = table.intervals.length ? table.intervals[i][c] : null;
         td.textContent = v === null ? "\\u2013" : v.toFixed(2);
+        if (ci) {
+          var small = document.createElement("small");
+          small.className = "ci";
+          small.textContent = "[" + ci[0].toFixed(2) + ", " + ci[1].toFixed(2) + "]";
+          td.appendChild(small);
+        }
         td.classList.remove("best", "second");
         if (mark) { td.classList.add(mark); }
       });
     });
     document.getElementById("kind").textContent = table.kind;
+    document.querySelectorAll("section.differences").forEach(function (sec) {
+      sec.hidden = sec.dataset.stat !== stat;
+    });
     sortRows();
   }
 

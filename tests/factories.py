@@ -4,6 +4,8 @@ Every test that needs a dataset makes it here (``make_dataset``, ``small_config`
 session fixtures of ``tests/conftest.py`` call them) with the test-scene generator: real
 rendering, tiny images. ``write_partnet_fixture``, ``write_partnet_nonconvex_fixture`` and
 ``write_partnet_objects`` write PartNet-Mobility objects in the dataset's folder layout.
+``scene_results`` assembles a results dict from given per-scene errors (``PAIRED_MDE``:
+three entries whose intervals and shared ranks the table and board tests check).
 """
 
 from __future__ import annotations
@@ -355,3 +357,25 @@ def lifted_towel_config(*, target_vertices: int, **kw):
     cfg.garment = GarmentConfig(target_vertices=target_vertices, towel_width_m=(0.3, 0.3),
                                 towel_aspect=(1.0, 1.0))
     return cfg
+
+
+#: per-scene MDE [m] of three entries on six scenes: "bee" is "ay" plus differences of
+#: mean +0.01 m whose paired interval holds 0; "cee" is "ay" plus 1 m on every scene
+PAIRED_MDE = {"ay": [0.10, 0.20, 0.15, 0.30, 0.12, 0.18]}
+PAIRED_MDE["bee"] = [a + d for a, d in zip(PAIRED_MDE["ay"], [0.05, -0.03] * 3, strict=True)]
+PAIRED_MDE["cee"] = [a + 1.0 for a in PAIRED_MDE["ay"]]
+
+
+def scene_results(name: str, mde: list[float], category: str = "rigid",
+                  ids: list[str] | None = None) -> dict:
+    """A results dict as ``benchmarks.harness.assemble_results`` makes it, from per-scene
+    MDE [m] (S = 1 sample; MSE, CD and EMD set to twice the MDE); episode ids
+    ``ep0``, ``ep1``, ... unless given."""
+    from benchmarks.harness import assemble_results
+
+    ids = ids or [f"ep{k}" for k in range(len(mde))]
+    scenes = [{"episode_id": e, "category": category, "subtype": None, "num_points": 8,
+               "errors": {"mse": [2 * v], "mde": [v], "chamfer": [2 * v], "emd": [2 * v]},
+               "medoid": {"mse": 2 * v, "mde": v, "chamfer": 2 * v, "emd": 2 * v},
+               "curves": {}} for e, v in zip(ids, mde, strict=True)]
+    return assemble_results(scenes, model=name)

@@ -109,8 +109,11 @@ def test_build_writes_page_and_data(results_dir, tmp_path, caplog):
     assert data["rank_by"] == ["overall", "mde"]
     for stat in KIND:
         t = table_data(results, stat, cols)
-        assert data["tables"][stat] == {"kind": KIND[stat], "values": t.values,
-                                        "marks": t.marks, "ranks": t.ranks}
+        shown = {k: data["tables"][stat][k] for k in ("kind", "values", "marks", "ranks")}
+        assert shown == {"kind": KIND[stat], "values": t.values, "marks": t.marks,
+                         "ranks": t.ranks}
+        # the synthetic entry has no scenes: no intervals on this board
+        assert data["tables"][stat]["intervals"] == [] and not data["tables"][stat]["shared"]
 
 
 def test_page_is_self_contained_and_escaped(site):
@@ -477,4 +480,77 @@ def test_browser_higher_is_better_sorts_best_first(browser, tmp_path, monkeypatc
     assert th.get_attribute("aria-sort") == "descending"
     th.click()
     assert [r["model"] for r in browser.execute_script(_READ_TABLE)] == ["low", "mid", "high"]
+    assert _severe(browser) == []
+
+
+def test_board_shows_intervals_shared_ranks_and_differences(tmp_path, caplog):
+    from tests.factories import PAIRED_MDE
+    from tests.factories import scene_results as _scene_results
+
+    A, B, C = PAIRED_MDE["ay"], PAIRED_MDE["bee"], PAIRED_MDE["cee"]
+
+    folder = tmp_path / "res"
+    folder.mkdir()
+    for name, mde in (("cee", C), ("bee", B), ("ay", A)):
+        (folder / f"{name}.json").write_text(json.dumps(_scene_results(name, mde)))
+    page = build_leaderboard(folder, tmp_path / "site").read_text()
+    data = json.loads((tmp_path / "site" / "results.json").read_text())
+    assert [e["model"] for e in data["entries"]] == ["ay", "bee", "cee"]  # by file name
+    mean = data["tables"]["mean"]
+    results = [json.loads((folder / f"{n}.json").read_text()) for n in ("ay", "bee", "cee")]
+    cols = [(c["group"], c["metric"]) for c in data["columns"]]
+    t = table_data(results, "mean", cols)
+    assert mean["shared"] and mean["ranks"] == [1, 1, 3] and mean["order"] == [0, 1, 2]
+    assert mean["intervals"] == [[list(c) for c in row] for row in t.intervals]
+    assert data["intervals"]["resamples"] == 10_000 and data["intervals"]["seed"] == 0
+    c = cols.index(("overall", "mde"))
+    lo, hi = mean["intervals"][0][c]
+    assert f'{mean["values"][0][c]:.2f}<small class="ci">[{lo:.2f}, {hi:.2f}]</small>' in page
+    # ay - cee: C is A + 1 m on every scene, so -100 cm exactly
+    assert mean["differences"][0][2] == [-100.0, -100.0, -100.0]
+    assert mean["differences"][1][1] is None
+    assert mean["differences"][1][0][1] <= 0 <= mean["differences"][1][0][2]
+    assert page.count('<section class="differences"') == 4  # first, mean, medoid, oracle
+    assert '<section class="differences" data-stat="mean">' in page  # shown, others hidden
+    assert "an entry shares the rank of the best-placed entry" in page
+    assert data["tables"]["pooled_median"]["intervals"] == []
+    # entries on different scenes: the board is built, without intervals, with a warning
+    (folder / "dee.json").write_text(json.dumps(_scene_results("dee", A[:4], ids=["q0", "q1",
+                                                                                "ep0", "ep1"])))
+    with caplog.at_level(logging.WARNING, logger="benchmarks.leaderboard"):
+        page = build_leaderboard(folder, tmp_path / "site2").read_text()
+    warned = " ".join(r.getMessage() for r in caplog.records)
+    assert "results 4 (dee) lacks 4 of the 8 scenes (ep2, ep3, ep4, ep5)" in warned
+    assert "built without intervals" in warned
+    data = json.loads((tmp_path / "site2" / "results.json").read_text())
+    assert data["intervals"] is None and not data["tables"]["mean"]["shared"]
+    assert 'small class="ci"' not in page.split("<script", 1)[0]
+
+
+def test_browser_intervals_and_differences_follow_the_statistic(browser, tmp_path):
+    from selenium.webdriver.support.ui import Select
+
+    from tests.factories import PAIRED_MDE, scene_results
+
+    folder = tmp_path / "res"
+    folder.mkdir()
+    for name, mde in PAIRED_MDE.items():
+        (folder / f"{name}.json").write_text(json.dumps(scene_results(name, mde)))
+    site = tmp_path / "site"
+    build_leaderboard(folder, site)
+    data = _open(browser, site)
+    for stat in ("oracle", "mean"):
+        Select(browser.find_element("id", "statistic")).select_by_value(stat)
+        rows = browser.execute_script(_READ_TABLE)
+        table = data["tables"][stat]
+        assert [r["entry"] for r in rows] == table["order"]
+        for r in rows:
+            for c, cell in enumerate(r["cells"]):
+                v, (lo, hi) = table["values"][r["entry"]][c], table["intervals"][r["entry"]][c]
+                assert cell[0] == f"{v:.2f}[{lo:.2f}, {hi:.2f}]"
+        shown = browser.execute_script(
+            "return Array.from(document.querySelectorAll('section.differences'))"
+            ".filter(function (s) { return !s.hidden; }).map(function (s) "
+            "{ return s.dataset.stat; });")
+        assert shown == [stat]
     assert _severe(browser) == []

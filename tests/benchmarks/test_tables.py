@@ -23,6 +23,8 @@ from benchmarks.tables import (
 )
 from pz_dataset.cli import main as pz
 from pz_dataset.markdown import escape_markdown
+from tests.factories import PAIRED_MDE
+from tests.factories import scene_results as _scene_results
 
 METRICS = ("mse", "mde", "chamfer", "emd")
 #: a name with every character that LaTeX treats specially
@@ -223,23 +225,7 @@ def test_cli_table_format_latex(tmp_path, capsys):
     assert "| b-mean |" in capsys.readouterr().out
 
 
-def _scene_results(name, mde, category="rigid", ids=None):
-    """A results dict as the harness assembles it, from per-scene MDE [m] (S = 1;
-    the other metrics are MDE times 2)."""
-    from benchmarks.harness import assemble_results
-
-    ids = ids or [f"ep{k}" for k in range(len(mde))]
-    scenes = [{"episode_id": e, "category": category, "subtype": None, "num_points": 8,
-               "errors": {"mse": [2 * v], "mde": [v], "chamfer": [2 * v], "emd": [2 * v]},
-               "medoid": {"mse": 2 * v, "mde": v, "chamfer": 2 * v, "emd": 2 * v},
-               "curves": {}} for e, v in zip(ids, mde, strict=True)]
-    return assemble_results(scenes, model=name)
-
-
-A = [0.10, 0.20, 0.15, 0.30, 0.12, 0.18]
-#: B: A plus differences of mean +0.01 m whose interval holds 0; C: A plus 1 m everywhere
-B = [a + d for a, d in zip(A, [0.05, -0.03, 0.05, -0.03, 0.05, -0.03], strict=True)]
-C = [a + 1.0 for a in A]
+A, B, C = PAIRED_MDE["ay"], PAIRED_MDE["bee"], PAIRED_MDE["cee"]
 
 
 def test_intervals_and_shared_ranks_from_per_scene_values():
