@@ -289,7 +289,6 @@ class Board:
         train_table = table(["entry", "steps", "samples", "wall time", "samples/s",
                              "parameters", "final loss", "config"], rows)
         n = results[0]["num_scenes"] if results else 0
-        order = ordering(results)
         text = (f"Run {time.strftime('%Y-%m-%d')} on {machine()} by `python -m "
                 f"tools.leaderboard_run --steps {self.steps}`.\n\n"
                 f"Scores: mean over {self.samples} samples (deterministic entries scored "
@@ -298,7 +297,7 @@ class Board:
                 f"Training, every learned entry on the same data for the same "
                 f"{self.steps} steps of batch {BATCH} x {self.num_points} points, one loader "
                 f"worker (wall time on this machine, which other jobs shared):\n\n{train_table}\n\n"
-                f"Overall EMD ordering here (best first): {' < '.join(order)}. The paper's "
+                f"{ordering_sentence(results)} The paper's "
                 f"synthetic table: {' < '.join(PAPER_ORDER)} on every category.")
         _write_text(self.root / "leaderboard.md", text + "\n")
         return text
@@ -360,6 +359,26 @@ def ordering(results: list[dict[str, Any]]) -> list[str]:
     """Entry names by overall mean EMD, best first."""
     scored = [(r["summary"]["mean"]["emd"]["overall"], r["model"]) for r in results]
     return [name for _, name in sorted(scored)]
+
+
+def ordering_sentence(results: list[dict[str, Any]]) -> str:
+    """The overall mean EMD ordering as a sentence: with every file's scenes, each
+    entry with its shared rank and its mean's 95 % interval [cm]
+    (``benchmarks.tables.table_data``: paired bootstrap over the scenes); without,
+    the strict order of the means."""
+    from benchmarks.tables import table_data
+
+    if not results:
+        return "Overall EMD ordering here: no results yet."
+    data = table_data(results, "mean", [("overall", "emd")], rank_by=("overall", "emd"))
+    if not data.shared:
+        return f"Overall EMD ordering here (best first): {' < '.join(ordering(results))}."
+    parts = [f"{results[i]['model']} {data.ranks[i]} ({data.values[i][0]:.2f} "
+             f"[{data.intervals[i][0][0]:.2f}, {data.intervals[i][0][1]:.2f}])"
+             for i in data.order]
+    return ("Overall EMD ordering here (best first; entry, rank, mean [95 % interval] in cm; "
+            "an entry shares the rank of the best-placed entry whose paired difference "
+            f"interval with it holds 0): {', '.join(parts)}.")
 
 
 def write_doc(text: str, doc: Path = REPO / "docs" / "leaderboard.md") -> Path:

@@ -16,6 +16,7 @@ from tools.leaderboard_run import (
     Entry,
     main,
     ordering,
+    ordering_sentence,
     write_doc,
 )
 
@@ -46,7 +47,8 @@ def test_a_tiny_board_trains_scores_reports_and_resumes(tmp_path, capsys):
     learned = json.loads((root / "results" / "particleformer.json").read_text())
     assert learned["card"]["parameters"] > 0 and learned["card"]["step"] == 12
     text = doc.read_text()
-    assert text.startswith("# Board\n\nprose\n") and text.endswith("after\n") and "old" not in text
+    assert text.startswith("# Board\n\nprose\n") and text.endswith("after\n")
+    assert "\nold\n" not in text  # the block replaced ("holds" in its text has "old")
     assert "particleformer" in text and "| 12 of 12 | 192 |" in text and "< " in text
     assert (root / "site" / "index.html").is_file()
     out = capsys.readouterr().out
@@ -94,6 +96,16 @@ def test_ordering_and_the_doc_block(tmp_path):
         return {"model": name, "summary": {"mean": {"emd": {"overall": v}}}}
 
     assert ordering([res("a", 0.3), res("b", 0.1), res("c", 0.2)]) == ["b", "c", "a"]
+    # without scenes the strict order; with them shared ranks and intervals
+    bare = [dict(res("a", 0.3), num_scenes=1), dict(res("b", 0.1), num_scenes=1)]
+    assert ordering_sentence(bare) == "Overall EMD ordering here (best first): b < a."
+    from tests.factories import PAIRED_MDE, scene_results
+
+    paired = [scene_results(n, PAIRED_MDE[n]) for n in ("cee", "bee", "ay")]
+    text = ordering_sentence(paired)  # EMD is twice the MDE there: 35.00, 37.00, 235.00 cm
+    assert text.startswith("Overall EMD ordering here (best first; entry, rank")
+    assert "ay 1 (35.00 [" in text and "bee 1 (37.00 [" in text and "cee 3 (235.00 [" in text
+    assert text.index("ay 1") < text.index("bee 1") < text.index("cee 3")
     assert PAPER_ORDER[0] == "pointzero"
     bad = tmp_path / "bad.md"
     bad.write_text("# no block\n")
