@@ -28,6 +28,7 @@ format them.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -204,13 +205,14 @@ def entry_key(results: list[dict[str, Any]], i: int) -> str:
 def column_bootstrap(results: list[dict[str, Any]], statistic: str,
                      columns: list[tuple[str, str]]) -> dict[tuple[str, str], PairedBootstrap]:
     """Per (group, metric) column, the paired bootstrap of the results' per-scene
-    values; empty unless the statistic is
-    a mean over scenes and every result holds scenes. A column whose metric some
-    result's summary lacks gets none. Entries are named by :func:`entry_key`.
+    values; empty unless the statistic is a mean over scenes and every result holds
+    scenes. A column whose metric some result's summary lacks gets none. Entries are
+    named by :func:`entry_key`.
 
     Raises:
         benchmarks.intervals.SceneMismatchError: results on different scenes.
-        ValueError: a result's scene without a value of a summarized metric.
+        ValueError: a result's scene without a value of a summarized metric, or a
+            summary value that is not the mean of the file's scenes (an edited file).
     """
     if statistic not in INTERVAL_STATISTICS or not results \
             or any(not r.get("scenes") for r in results):
@@ -223,6 +225,16 @@ def column_bootstrap(results: list[dict[str, Any]], statistic: str,
                                                         where=entry_key(results, i))
                      for i, r in enumerate(results)}
         groups = group_bootstrap(per_entry, where=f"{statistic} {metric}")
+        for g, pb in groups.items():
+            for i, r in enumerate(results):
+                said = _summary(r, statistic)[metric].get(g)
+                mean = pb.mean[entry_key(results, i)]
+                if said is not None and not math.isclose(said, mean, rel_tol=1e-9,
+                                                         abs_tol=1e-12):
+                    raise ValueError(
+                        f"{entry_key(results, i)}: summary[{statistic!r}][{metric!r}][{g!r}] "
+                        f"is {said!r}, but its scenes average {mean!r}: the file's summary "
+                        "and scenes disagree")
         out.update({(g, m): groups[g] for g, m in columns if m == metric and g in groups})
     return out
 

@@ -271,6 +271,15 @@ def test_intervals_and_shared_ranks_from_per_scene_values():
     assert table_data(bare).ranks == [3, 2, 1] and "bootstrap" not in markdown_table(bare)
 
 
+def test_table_refuses_a_summary_its_scenes_contradict():
+    rows = [_scene_results("ay", A), _scene_results("bee", B)]
+    rows[1]["summary"]["mean"]["mde"]["overall"] = 0.01  # edited: not its scenes' mean
+    with pytest.raises(ValueError, match=r"results 2 \(bee\): summary\['mean'\]\['mde'\]"
+                                         r"\['overall'\] is 0.01, but its scenes average"):
+        table_data(rows)
+    assert table_data(rows, "oracle").shared  # the other statistics are consistent
+
+
 def test_table_refuses_files_on_different_scenes(tmp_path, caplog):
     a = _scene_results("ay", A)
     b = _scene_results("bee", A[:4] + [0.2, 0.2], ids=["ep0", "ep1", "ep2", "ep3", "x1", "x2"])
