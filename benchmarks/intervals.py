@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.metrics import METRICS
+from pz_dataset.errors import UsageError
 
 __all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "INTERVAL_STATISTICS", "LEVEL",
            "PairedBootstrap", "SceneMismatchError", "align_scenes", "bootstrap_ci",
@@ -60,8 +61,9 @@ INTERVAL_STATISTICS = ("first", "mean", "medoid", "oracle")
 _NAMED = 8
 
 
-class SceneMismatchError(ValueError):
-    """Entries to be paired were scored on different scene sets."""
+class SceneMismatchError(UsageError, ValueError):
+    """Entries to be paired were scored on different scene sets (a usage error: the
+    command line exits 2)."""
 
 
 def resample_indices(n: int, *, resamples: int = BOOTSTRAP_RESAMPLES,
