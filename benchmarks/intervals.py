@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.metrics import METRICS
+from benchmarks.stats import per_scene
 from pz_dataset.errors import UsageError
 
 __all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "INTERVAL_STATISTICS", "LEVEL",
@@ -246,15 +246,8 @@ def scene_value(scene: Mapping[str, Any], statistic: str, metric: str) -> float:
     if statistic not in INTERVAL_STATISTICS:
         raise ValueError(f"statistic {statistic!r} has no per-scene value "
                          f"(those that do: {', '.join(INTERVAL_STATISTICS)})")
-    if statistic == "medoid":
-        return float(scene["medoid"][metric])
-    e = np.asarray(scene["errors"][metric], dtype=np.float64)
-    if statistic == "first":
-        return float(e[0])
-    if statistic == "mean":
-        return float(e.mean())
-    higher = metric in METRICS and METRICS[metric].higher_is_better
-    return float(e.max() if higher else e.min())
+    medoid = scene["medoid"][metric] if statistic == "medoid" else math.nan
+    return float(per_scene(metric, scene["errors"][metric], medoid)[statistic])
 
 
 def scene_table(scenes: Sequence[Mapping[str, Any]], statistic: str, metric: str, *,

@@ -26,7 +26,7 @@ import numpy as np
 
 from benchmarks.metrics import METRICS
 
-__all__ = ["KIND", "STATISTICS", "pointwise_medoid", "summarize"]
+__all__ = ["KIND", "STATISTICS", "per_scene", "pointwise_medoid", "summarize"]
 
 STATISTICS = ("first", "mean", "medoid", "oracle", "pooled_median")
 
@@ -57,6 +57,18 @@ def pointwise_medoid(samples: np.ndarray, chunk: int = 1 << 16) -> np.ndarray:
     return out.reshape(s.shape[1:])
 
 
+def per_scene(metric: str, errors: np.ndarray, medoid: np.ndarray | float
+              ) -> dict[str, np.ndarray]:
+    """Each scene's value of ``metric`` at every statistic that averages over scenes
+    (``first``, ``mean``, ``medoid``, ``oracle``), from its S errors, shape (S, B) or
+    (S,) for one scene, and the medoid's error(s)."""
+    e = np.asarray(errors, dtype=np.float64)
+    higher = metric in METRICS and METRICS[metric].higher_is_better
+    return {"first": e[0], "mean": e.mean(axis=0),
+            "medoid": np.asarray(medoid, dtype=np.float64),
+            "oracle": e.max(axis=0) if higher else e.min(axis=0)}
+
+
 def summarize(errors: dict[str, np.ndarray], medoid_errors: dict[str, np.ndarray],
               groups: Sequence[str]) -> dict[str, dict[str, dict[str, float]]]:
     """All statistics of all metrics, per group and overall.
@@ -77,10 +89,7 @@ def summarize(errors: dict[str, np.ndarray], medoid_errors: dict[str, np.ndarray
             raise ValueError(f"{metric}: errors must have shape (S, B={len(groups)}), "
                              f"got {e.shape}")
         med = np.asarray(medoid_errors[metric], dtype=np.float64)
-        higher = metric in METRICS and METRICS[metric].higher_is_better
-        per_scene = {"first": e[0], "mean": e.mean(axis=0), "medoid": med,
-                     "oracle": e.max(axis=0) if higher else e.min(axis=0)}
-        for stat, v in per_scene.items():
+        for stat, v in per_scene(metric, e, med).items():
             row = {g: float(v[groups == g].mean()) for g in names}
             row["overall"] = float(v.mean())
             out[stat][metric] = row
