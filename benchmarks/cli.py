@@ -84,6 +84,33 @@ def _add_workers_option(parser: argparse.ArgumentParser, what: str) -> None:
                              "process); the results are the same")
 
 
+#: ``--statistic`` of ``pz bench table``: benchmarks.stats.STATISTICS (not imported here,
+#: so that building the parser imports no metric; a test keeps the two equal)
+STATISTIC_NAMES = ("first", "mean", "medoid", "oracle", "oracle_mde", "pooled_median",
+                   "pooled_median_subdataset")
+#: ``--mse-unit`` -> the display unit of MSE (benchmarks.metrics.display_units("mse"))
+MSE_UNITS = {"1e-2m2": "1e-2 m^2", "cm2": "cm^2"}
+
+
+def _add_mse_unit_option(parser: argparse.ArgumentParser, *, table: bool = False) -> None:
+    default = ("the unit the results files record, which must agree" if table
+               else "1e-2m2")
+    parser.add_argument("--mse-unit", choices=tuple(MSE_UNITS), default=None,
+                        help="show MSE in 1e-2 m^2 (1e-2m2: the paper's synthetic tables) "
+                             "or cm^2 (cm2: its real-world tables); values are stored in "
+                             "m^2 either way" + ("" if table else ", the unit is recorded "
+                                                 "in the results file (display_units)")
+                             + f" (default: {default})")
+
+
+def _with_mse_unit(results: dict, args: argparse.Namespace) -> dict:
+    """The results with the ``--mse-unit`` asked for in their ``display_units``."""
+    if getattr(args, "mse_unit", None):
+        results["display_units"] = {**results.get("display_units", {}),
+                                    "mse": MSE_UNITS[args.mse_unit]}
+    return results
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Score models on a dataset split, write predictions files, tables and leaderboards."""
     bench = subparsers.add_parser("bench", help="score models on a dataset split")
@@ -97,13 +124,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      "counts as predicted visible)")
     run.add_argument("--limit", type=COUNT, help="score only the first N scenes")
     add_out_option(run, kind="file", what="the results JSON to write", suffixes=(".json",))
+    _add_mse_unit_option(run)
     _add_workers_option(run, "while the model predicts")
     run.set_defaults(func=_run)
     _register_submissions(sub)
     table = sub.add_parser("table", help="print a Markdown or LaTeX table of results files")
     table.add_argument("results", nargs="+", help="results JSON files")
-    table.add_argument("--statistic", default="mean",
-                       help="first, mean, medoid, oracle or pooled_median")
+    table.add_argument("--statistic", default="mean", choices=STATISTIC_NAMES,
+                       metavar="STATISTIC",
+                       help="first, mean, medoid (no ground truth); oracle (per-metric "
+                       "best of S) or oracle_mde (all metrics of the sample of lowest "
+                       "MDE, the paper's real-world best-of-S), both oracles choosing with "
+                       "the ground truth; pooled_median (per category) or "
+                       "pooled_median_subdataset (per sub-dataset, as the paper); "
+                       "docs/benchmark.md says more (default: mean)")
+    _add_mse_unit_option(table, table=True)
     table.add_argument("--format", choices=("markdown", "latex"), default="markdown",
                        help="markdown or latex (a booktabs table)")
     table.set_defaults(func=_table)
@@ -151,7 +186,8 @@ def _run(args: argparse.Namespace) -> int:
                             workers=args.workers, tapvid3d=args.tapvid3d)
     except ValueError as exc:  # split file unusable, dataset mismatch, bad predictions
         raise UsageError(str(exc)) from exc
-    return _report(results, args.out, seconds=round(results["seconds"], 2))
+    return _report(_with_mse_unit(results, args), args.out,
+                   seconds=round(results["seconds"], 2))
 
 
 def _report(results: dict, out: str, **extra) -> int:
@@ -193,7 +229,8 @@ def _table(args: argparse.Namespace) -> int:
     fmt = latex_table if args.format == "latex" else markdown_table
     try:  # every file checked before any is used (a bad one: its name and the key)
         results = [load_results(p) for p in args.results]
-        print_result(fmt(results, args.statistic))
+        units = {"mse": MSE_UNITS[args.mse_unit]} if args.mse_unit else None
+        print_result(fmt(results, args.statistic, units=units))
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     return 0
@@ -249,6 +286,7 @@ def _register_submissions(sub: argparse._SubParsersAction) -> None:
     score.add_argument("--max-bytes", type=COUNT, help="refuse larger files (default: 10%% "
                        "over the raw float32 size of S samples of the split's scenes)")
     add_out_option(score, kind="file", what="the results JSON to write", suffixes=(".json",))
+    _add_mse_unit_option(score)
     _add_workers_option(score, "once checked")
     score.set_defaults(func=_score)
     split = sub.add_parser("split", help="pin a split: write its episode ids and content "
@@ -305,7 +343,8 @@ def _score(args: argparse.Namespace) -> int:
                                     workers=args.workers, tapvid3d=args.tapvid3d)
     except ValueError as exc:  # SubmissionError, SplitMismatchError, SplitFileError
         raise UsageError(str(exc)) from exc
-    return _report(results, args.out, predictions_sha256=results["predictions_sha256"])
+    return _report(_with_mse_unit(results, args), args.out,
+                   predictions_sha256=results["predictions_sha256"])
 
 
 def _split(args: argparse.Namespace) -> int:

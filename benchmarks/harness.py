@@ -39,7 +39,7 @@ import numpy as np
 from tqdm import tqdm
 
 from benchmarks.intervals import result_intervals
-from benchmarks.metrics import METRICS, PAPER_METRICS, curves
+from benchmarks.metrics import DISPLAY_UNITS, METRICS, PAPER_METRICS, curves
 from benchmarks.protocol import Model, Scene
 from benchmarks.splits import DEFAULT_NUM_POINTS, benchmark_points, entries_hash, match_dataset
 from benchmarks.stats import KIND, pointwise_medoid, summarize
@@ -264,16 +264,20 @@ class ScenePool:
 def assemble_results(scenes_out: list[dict[str, Any]], **header: Any) -> dict[str, Any]:
     """The results dict: ``header`` fields, the sample statistics, their 95 %
     bootstrap intervals over scenes (``intervals``:
-    :func:`benchmarks.intervals.result_intervals`; absent for no scenes) and the
-    scenes (of the metrics every scene has)."""
+    :func:`benchmarks.intervals.result_intervals`; absent for no scenes), the
+    display units tables show (``display_units``: the defaults unless ``header``
+    has them) and the scenes (of the metrics every scene has). The pooled median
+    per sub-dataset needs every scene's ``subtype``."""
     names = [m for m in METRICS if all(m in s["errors"] for s in scenes_out)] \
         if scenes_out else list(PAPER_METRICS)
     errors = {m: np.array([s["errors"][m] for s in scenes_out]).T for m in names}
     medoid = {m: np.array([s["medoid"][m] for s in scenes_out]) for m in names}
-    summary = summarize(errors, medoid, [s["category"] for s in scenes_out])
+    summary = summarize(errors, medoid, [s["category"] for s in scenes_out],
+                        [s.get("subtype") for s in scenes_out])
     extra = {"intervals": result_intervals(scenes_out, names)} if scenes_out else {}
-    return {"results_version": RESULTS_VERSION, **header, "num_scenes": len(scenes_out),
-            "units": {m: METRICS[m].unit for m in names},
+    shown = {m: METRICS[m].display_unit for m in DISPLAY_UNITS}
+    return {"results_version": RESULTS_VERSION, "display_units": shown, **header,
+            "num_scenes": len(scenes_out), "units": {m: METRICS[m].unit for m in names},
             "statistic_kinds": KIND, "summary": summary, **extra, "scenes": scenes_out}
 
 

@@ -28,8 +28,9 @@ distinguishable" is not transitive, so two entries whose interval holds 0 may
 still get different ranks when the better one shares a rank further up.)
 
 Only statistics that are means over scenes get intervals
-(:data:`INTERVAL_STATISTICS`: ``first``, ``mean``, ``medoid``, ``oracle``);
-the pooled median is not a mean over scenes and has none.
+(:data:`INTERVAL_STATISTICS`: ``first``, ``mean``, ``medoid``, ``oracle``,
+``oracle_mde``); the pooled medians (per category and per sub-dataset) are not
+means over scenes and have none: :func:`scene_value` refuses them.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.stats import per_scene
+from benchmarks.stats import PER_SCENE_STATISTICS, SELECTING_METRIC, per_scene
 from pz_dataset.errors import UsageError
 
 __all__ = ["BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "INTERVAL_STATISTICS", "LEVEL",
@@ -56,7 +57,7 @@ BOOTSTRAP_SEED = 0
 #: coverage of the percentile interval
 LEVEL = 0.95
 #: the statistics that are means over scenes, and so get intervals
-INTERVAL_STATISTICS = ("first", "mean", "medoid", "oracle")
+INTERVAL_STATISTICS = PER_SCENE_STATISTICS
 #: at most this many missing episode ids are named in a mismatch error
 _NAMED = 8
 
@@ -242,12 +243,23 @@ def shared_ranks(means: Sequence[float | None], indistinct: Any,
 def scene_value(scene: Mapping[str, Any], statistic: str, metric: str) -> float:
     """One scene's value of ``metric`` at ``statistic``, as ``benchmarks.stats.summarize``
     averages it: ``first`` the first sample's error, ``mean`` the mean of the S errors,
-    ``medoid`` the medoid's error, ``oracle`` the best of the S errors."""
+    ``medoid`` the medoid's error, ``oracle`` the best of the S errors, ``oracle_mde``
+    the error of the sample of lowest MDE (the scene's ``errors`` must hold MDE)."""
     if statistic not in INTERVAL_STATISTICS:
-        raise ValueError(f"statistic {statistic!r} has no per-scene value "
+        raise ValueError(f"statistic {statistic!r} has no per-scene value, so no interval "
                          f"(those that do: {', '.join(INTERVAL_STATISTICS)})")
     medoid = scene["medoid"][metric] if statistic == "medoid" else math.nan
-    return float(per_scene(metric, scene["errors"][metric], medoid)[statistic])
+    selecting = None
+    if statistic == "oracle_mde":
+        selecting = (scene.get("errors") or {}).get(SELECTING_METRIC)
+        if selecting is None:
+            raise ValueError(f"scene {scene.get('episode_id')!r} has no {SELECTING_METRIC!r} "
+                             "errors, which select its oracle_mde sample")
+        if len(selecting) != len(scene["errors"][metric]):
+            raise ValueError(f"scene {scene.get('episode_id')!r}: {len(selecting)} "
+                             f"{SELECTING_METRIC} errors but {len(scene['errors'][metric])} "
+                             f"{metric} errors (one per sample each)")
+    return float(per_scene(metric, scene["errors"][metric], medoid, selecting)[statistic])
 
 
 def scene_table(scenes: Sequence[Mapping[str, Any]], statistic: str, metric: str, *,
@@ -266,7 +278,10 @@ def scene_table(scenes: Sequence[Mapping[str, Any]], statistic: str, metric: str
         src = s.get("medoid" if statistic == "medoid" else "errors") or {}
         if metric not in src:
             raise ValueError(f"{where}: scenes[{k}] ({eid}) has no {metric!r} value")
-        v = scene_value(s, statistic, metric)
+        try:
+            v = scene_value(s, statistic, metric)
+        except ValueError as exc:
+            raise ValueError(f"{where}: scenes[{k}]: {exc}") from None
         out["overall"][eid] = v
         out.setdefault(str(s.get("category")), {})[eid] = v
     return out

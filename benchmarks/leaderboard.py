@@ -52,7 +52,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.intervals import interval_header
-from benchmarks.metrics import METRICS
+from benchmarks.metrics import METRICS, shown_in
 from benchmarks.results import ResultsFileError, load_results
 from benchmarks.stats import KIND, STATISTICS
 from benchmarks.tables import (
@@ -63,6 +63,7 @@ from benchmarks.tables import (
     rank_sentence,
     table_columns,
     table_data,
+    table_units,
     units_sentence,
 )
 from pz_dataset.files import TMP_PREFIX, atomic_path
@@ -121,7 +122,9 @@ def leaderboard_data(named: list[tuple[str, dict[str, Any]]], *,
     """The merged table data of results dicts: what the page shows, JSON-ready.
 
     Keys: ``leaderboard_version``; ``built`` (ISO 8601, UTC); ``statistics``
-    (statistic -> kind, those any entry has); ``default_statistic``; ``rank_by``
+    (statistic -> kind, those any entry has); ``default_statistic``;
+    ``display_units`` (metric -> the unit shown, for the metrics with a choice:
+    :func:`benchmarks.tables.table_units`, the defaults when the files disagree); ``rank_by``
     ([group, metric] of the ranking column, or None); ``columns`` (group, metric,
     label, unit, higher_is_better per metric column; the overall group first);
     ``split_hashes`` (the distinct ones); ``entries`` (per results file: file,
@@ -158,16 +161,23 @@ def leaderboard_data(named: list[tuple[str, dict[str, Any]]], *,
         })
     tables = {}
     paired = True
+    try:  # the unit the files record; files that disagree: the defaults, with a warning
+        units = table_units(results)
+    except ValueError as exc:
+        log.warning("%s; the board shows the defaults", exc)
+        units = table_units(results, strict=False)
     for s in stats:
         try:
-            t = table_data(results, s, columns, rank_by=RANK_COLUMN, intervals=paired)
+            t = table_data(results, s, columns, rank_by=RANK_COLUMN, intervals=paired,
+                           units=units)
         except ValueError as exc:  # scenes that cannot be paired (SceneMismatchError) or
             # lack a value: the board is still built, without intervals
             if not paired:
                 raise
             log.warning("%s; the board is built without intervals", exc)
             paired = False
-            t = table_data(results, s, columns, rank_by=RANK_COLUMN, intervals=False)
+            t = table_data(results, s, columns, rank_by=RANK_COLUMN, intervals=False,
+                           units=units)
         tables[s] = {"kind": KIND[s], "values": t.values, "marks": t.marks, "ranks": t.ranks,
                      "intervals": [[None if c is None else list(c) for c in row]
                                    for row in t.intervals],
@@ -186,8 +196,9 @@ def leaderboard_data(named: list[tuple[str, dict[str, Any]]], *,
         "statistics": {s: KIND[s] for s in stats},
         "default_statistic": DEFAULT_STATISTIC if DEFAULT_STATISTIC in stats else stats[0],
         "rank_by": rank_by,
+        "display_units": units,
         "columns": [{"group": g, "metric": m, "label": METRICS[m].label,
-                     "unit": METRICS[m].html_unit,
+                     "unit": shown_in(m, units.get(m)).html_unit,
                      "higher_is_better": METRICS[m].higher_is_better}
                     for g, m in columns],
         "split_hashes": sorted({str(e["split_hash"]) for e in entries if e["split_hash"]}),
@@ -202,7 +213,7 @@ def _differences(results: list[dict[str, Any]], t: TableData) -> list[list[Any]]
     shared ranks."""
     if not t.shared or t.rank_by is None:
         return []
-    pb, scale = t.bootstrap[t.rank_by], METRICS[t.rank_by[1]].scale
+    pb, scale = t.bootstrap[t.rank_by], t.metric(t.rank_by[1]).scale
     keys = [entry_key(results, i) for i in range(len(results))]
     return [[None if a == b else [round(pb.diff[(a, b)] * scale, 2),
                                   *(round(x * scale, 2) for x in pb.diff_ci95[(a, b)])]
@@ -344,6 +355,7 @@ def render_page(data: dict[str, Any]) -> str:
     pins, pin_css = _pins(cols)
     groups = list(dict.fromkeys(c["group"] for c in cols))
     shown = list(dict.fromkeys(c["metric"] for c in cols)) or None
+    units = units_sentence("html_unit", shown, data.get("display_units"))
     head1 = ['<tr><th rowspan="2" scope="col" data-sort="rank" class="rank pin pin-0" '
              'aria-sort="ascending"><button type="button" title="rank">#</button></th>'
              '<th rowspan="2" scope="col" data-sort="model" class="pin pin-1">'
@@ -419,7 +431,7 @@ def render_page(data: dict[str, Any]) -> str:
 <body>
 <h1>PointZero benchmark leaderboard</h1>
 <p>3D point-track completion: errors at the final frame, per category and overall.
-{html.escape(units_sentence("html_unit", shown))} (CD: Chamfer distance); {better_sentence(shown)}.
+{html.escape(units)} (CD: Chamfer distance); {better_sentence(shown)}.
 Entries are {html.escape(rank_by_text)}; equal values as printed share a rank and
 entries without one come last.{widen} The best value of a column is <b>bold</b>, the second
 <u>underlined</u> (ranked as printed). Click a column header to sort by it, best
@@ -452,7 +464,7 @@ def _differences_html(data: dict[str, Any]) -> str:
     rank_by = data.get("rank_by")
     if not rank_by:
         return ""
-    metric = METRICS[rank_by[1]]
+    metric = shown_in(rank_by[1], (data.get("display_units") or {}).get(rank_by[1]))
     out = []
     for stat, table in data["tables"].items():
         diffs = table.get("differences")

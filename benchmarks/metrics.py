@@ -25,6 +25,9 @@ of results files), the function, its SI unit and how tables show it (display
 scale and unit, short label, LaTeX and HTML units, whether higher is better).
 The harness, the tables and the leaderboard read it; none has a table of its own.
 :data:`RANK_METRIC` names the metric whose overall column ranks the entries.
+:data:`DISPLAY_UNITS` names the other units a metric may be shown in (MSE in cm^2,
+the paper's real-world tables, beside 1e-2 m^2); :func:`shown_in` gives the metric
+with that unit's scale and labels. Values in results files stay in SI units.
 
 After the paper's four, the registry holds TAPVid-3D's metrics
 (:mod:`benchmarks.tapvid3d`): ``tapvid3d_apd``, ``tapvid3d_oa`` and
@@ -38,7 +41,7 @@ hold.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -46,8 +49,9 @@ import numpy as np
 from benchmarks.errors import MetricInputError
 from benchmarks.tapvid3d import apd, average_jaccard, occlusion_accuracy
 
-__all__ = ["CAMERA_METRICS", "METRICS", "PAPER_METRICS", "RANK_METRIC", "Metric",
-           "MetricInputError", "chamfer", "curves", "emd", "mde", "mse"]
+__all__ = ["CAMERA_METRICS", "DISPLAY_UNITS", "METRICS", "PAPER_METRICS", "RANK_METRIC",
+           "Metric", "MetricInputError", "chamfer", "curves", "display_units", "emd", "mde",
+           "mse", "shown_in"]
 
 
 def _is_torch(a: Any) -> bool:
@@ -255,6 +259,36 @@ METRICS: dict[str, Metric] = {m.name: m for m in (
 PAPER_METRICS: tuple[str, ...] = tuple(n for n, m in METRICS.items() if not m.needs_camera)
 #: TAPVid-3D's metrics, computed on request (``pz bench run --tapvid3d``)
 CAMERA_METRICS: tuple[str, ...] = tuple(n for n, m in METRICS.items() if m.needs_camera)
+
+#: metric -> display unit -> (scale from the SI unit, HTML unit, LaTeX unit): the units a
+#: metric may be shown in besides its own (``Metric.display_unit``, the default). MSE in
+#: cm^2 is the paper's unit for real recordings; 1e-2 m^2 its unit for synthetic data.
+DISPLAY_UNITS: dict[str, dict[str, tuple[float, str, str]]] = {
+    "mse": {"cm^2": (1e4, "cm²", r"$\mathrm{cm}^2$")},
+}
+
+
+def display_units(metric: str) -> tuple[str, ...]:
+    """The units ``metric`` may be shown in, its default (``Metric.display_unit``) first."""
+    return (METRICS[metric].display_unit, *DISPLAY_UNITS.get(metric, {}))
+
+
+def shown_in(metric: str, unit: str | None = None) -> Metric:
+    """``METRICS[metric]`` with the scale and labels of display ``unit`` (one of
+    :func:`display_units`; None or the default: the metric itself).
+
+    Raises:
+        ValueError: a unit the metric is not shown in."""
+    m = METRICS[metric]
+    if unit is None or unit == m.display_unit:
+        return m
+    if unit not in DISPLAY_UNITS.get(metric, {}):
+        raise ValueError(f"{metric} is shown in {' or '.join(display_units(metric))}, "
+                         f"not {unit!r}")
+    scale, html_unit, latex_unit = DISPLAY_UNITS[metric][unit]
+    return replace(m, scale=scale, display_unit=unit, html_unit=html_unit,
+                   latex_unit=latex_unit)
+
 
 #: the metric whose overall column orders the tables and the leaderboard by default
 #: (MDE: the paper's first column and the number its text quotes)

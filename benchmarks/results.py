@@ -19,10 +19,14 @@ read before any of it is used (:func:`check_results`):
   ``predictions`` strings; ``split_hash`` and ``predictions_sha256`` sha256 hex
   digests; ``split_file`` an object with a string ``name`` and ``split_version``
   and a digest ``hash``; ``seed`` an integer; ``seconds`` a number >= 0;
-  ``scenes`` a list of objects; ``units`` and ``statistic_kinds`` objects. Each
-  may be absent or null; other keys are ignored.
+  ``scenes`` a list of objects; ``units`` and ``statistic_kinds`` objects;
+  ``display_units`` (absent in files written before it: every metric in its
+  default unit) an object of metric -> the unit tables show it in, each metric one
+  with a choice (:data:`benchmarks.metrics.DISPLAY_UNITS`, so far ``mse``) and each
+  unit one of :func:`benchmarks.metrics.display_units` (``"1e-2 m^2"``, ``"cm^2"``).
+  Each may be absent or null; other keys are ignored.
 - in a scene (each optional, as the tables read them for intervals):
-  ``episode_id`` and ``category`` strings, ``errors`` metric -> a non-empty list
+  ``episode_id``, ``category`` and ``subtype`` strings, ``errors`` metric -> a non-empty list
   of numbers, ``medoid`` metric -> a number (numbers checked as in ``summary``);
 - ``intervals`` (absent in files written before them; then the tables bootstrap
   the scenes themselves): an object with ``resamples`` an integer >= 1, ``seed``
@@ -45,7 +49,7 @@ from typing import Any
 
 from benchmarks.intervals import INTERVAL_STATISTICS
 from benchmarks.jsonfile import key_path, read_json_file, shown
-from benchmarks.metrics import METRICS
+from benchmarks.metrics import DISPLAY_UNITS, METRICS, display_units
 from benchmarks.names import entry_name_problem
 from benchmarks.stats import STATISTICS
 from pz_dataset.errors import UntrustedInputError
@@ -194,6 +198,7 @@ def check_results(obj: Any, where: str) -> dict[str, Any]:
     _check_card(c, obj.get("card"))
     _check_intervals(c, obj.get("intervals"))
     _check_split_file(c, obj.get("split_file"))
+    _check_display_units(c, obj.get("display_units"))
     _check_summary(c, obj["summary"])
     return obj
 
@@ -210,6 +215,21 @@ def _check_card(c: _Checker, card: Any) -> None:
         c.count(params, ("card", "parameters"), 0)
     elif params is not None:
         c.typed(params, ("card", "parameters"), (str,), "a count or a string")
+
+
+def _check_display_units(c: _Checker, units: Any) -> None:
+    if units is None:
+        return
+    c.typed(units, ("display_units",), (dict,), "an object")
+    for metric, unit in units.items():
+        where = ("display_units", metric)
+        if metric not in DISPLAY_UNITS:
+            c.fail(where, "is not a metric with a choice of display unit ("
+                   f"{', '.join(DISPLAY_UNITS)})")
+        c.typed(unit, where, (str,), "a string")
+        if unit not in display_units(metric):
+            c.fail(where, f"is {shown(unit)}, not a unit {metric} is shown in ("
+                   f"{', '.join(map(repr, display_units(metric)))})")
 
 
 def _check_split_file(c: _Checker, pinned: Any) -> None:
@@ -235,7 +255,7 @@ def _check_summary(c: _Checker, summary: Any) -> None:
 
 def _check_scene(c: _Checker, scene: Any, path: tuple[str | int, ...]) -> None:
     c.typed(scene, path, (dict,), "an object")
-    for key in ("episode_id", "category"):
+    for key in ("episode_id", "category", "subtype"):
         if scene.get(key) is not None:
             c.typed(scene[key], (*path, key), (str,), "a string")
     errors = scene.get("errors")

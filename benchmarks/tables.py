@@ -1,9 +1,12 @@
 """Result tables in the paper's layout: per category and overall, paper units.
 
-MDE, CD and EMD in cm and MSE in 1e-2 m^2 (synthetic data), best value of a
-column in bold and the second underlined. Labels, units, display scales and
-whether lower or higher is better are the metric registry's
-(:data:`benchmarks.metrics.METRICS`). Only rows of one statistic kind are
+MDE, CD and EMD in cm and MSE in 1e-2 m^2 (synthetic data) or, on request, in
+cm^2 (the paper's real-world tables), best value of a column in bold and the
+second underlined. Labels, units, display scales and whether lower or higher is
+better are the metric registry's (:data:`benchmarks.metrics.METRICS`, and
+:data:`benchmarks.metrics.DISPLAY_UNITS` for the other units); which unit a table
+shows is :func:`table_units`' choice: the one asked for, else the one the results
+files record (``display_units``), which must then agree. Only rows of one statistic kind are
 ranked together (``benchmarks.stats.KIND``); every table holds one statistic.
 Entries are ranked by :data:`RANK_COLUMN` (overall MDE): equal values as printed
 share a rank, entries without the value get none and come last.
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,15 +45,23 @@ from benchmarks.intervals import (
     scene_table,
     shared_ranks,
 )
-from benchmarks.metrics import METRICS, PAPER_METRICS, RANK_METRIC
+from benchmarks.metrics import (
+    DISPLAY_UNITS,
+    METRICS,
+    PAPER_METRICS,
+    RANK_METRIC,
+    Metric,
+    display_units,
+    shown_in,
+)
 from benchmarks.names import check_entry_name
-from benchmarks.stats import KIND
+from benchmarks.stats import KIND, LABELS
 from pz_dataset.markdown import escape_markdown
 
 __all__ = ["GROUPS", "RANK_COLUMN", "TableData", "better_sentence", "column_bootstrap", "entry_key",
            "interval_sentence", "latex_escape", "latex_table", "markdown_table",
            "pairwise_markdown", "rank_marks", "rank_order", "rank_positions", "rank_sentence",
-           "table_columns", "table_data", "units_sentence"]
+           "table_columns", "table_data", "table_units", "units_sentence"]
 
 GROUPS = ("deformable", "articulated", "rigid", "overall")
 #: the (group, metric) column that ranks the entries by default
@@ -82,6 +94,8 @@ class TableData:
             when the table has no intervals.
         bootstrap: per column with intervals, the paired bootstrap of the rows
             (entries named by :func:`entry_key`, values in SI units).
+        metrics: per metric with a choice of display unit (:func:`table_units`), the
+            metric as shown (:func:`benchmarks.metrics.shown_in`); see :meth:`metric`.
     """
 
     statistic: str
@@ -92,6 +106,11 @@ class TableData:
     ranks: list[int | None] = dataclasses.field(default_factory=list)
     intervals: list[list[tuple[float, float] | None]] = dataclasses.field(default_factory=list)
     bootstrap: dict[tuple[str, str], PairedBootstrap] = dataclasses.field(default_factory=dict)
+    metrics: dict[str, Metric] = dataclasses.field(default_factory=dict)
+
+    def metric(self, name: str) -> Metric:
+        """The metric ``name`` as this table shows it (its scale and units)."""
+        return self.metrics.get(name, METRICS[name])
 
     @property
     def shared(self) -> bool:
@@ -111,7 +130,8 @@ class TableData:
             0.0 if self.values[i][c] is None else sign * self.values[i][c], i))
 
 
-def units_sentence(unit: str = "display_unit", metrics: list[str] | None = None) -> str:
+def units_sentence(unit: str = "display_unit", metrics: list[str] | None = None,
+                   units: Mapping[str, str] | None = None) -> str:
     """The metrics' display units as a phrase, metrics of one unit together:
     ``"MSE in 1e-2 m^2, MDE, CD and EMD in cm"``.
 
@@ -119,15 +139,58 @@ def units_sentence(unit: str = "display_unit", metrics: list[str] | None = None)
         unit: which unit of :class:`benchmarks.metrics.Metric` to name:
             ``"display_unit"``, ``"html_unit"`` or ``"latex_unit"``.
         metrics: the metrics to name; default: the paper's (``PAPER_METRICS``).
+        units: metric -> display unit, for metrics not shown in their default
+            (:func:`benchmarks.metrics.shown_in`).
     """
     by_unit: dict[str, list[str]] = {}
-    for metric in (METRICS[m] for m in (PAPER_METRICS if metrics is None else metrics)):
+    units = units or {}
+    for metric in (shown_in(m, units.get(m))
+                   for m in (PAPER_METRICS if metrics is None else metrics)):
         by_unit.setdefault(getattr(metric, unit), []).append(metric.label)
     parts = []
     for text, labels in by_unit.items():
         names = labels[0] if len(labels) == 1 else f"{', '.join(labels[:-1])} and {labels[-1]}"
         parts.append(f"{names} in {text}")
     return ", ".join(parts)
+
+
+def table_units(results: list[dict[str, Any]], units: Mapping[str, str] | None = None, *,
+                strict: bool = True) -> dict[str, str]:
+    """Metric -> the display unit a table of ``results`` shows it in, for every metric
+    with a choice (:data:`benchmarks.metrics.DISPLAY_UNITS`): ``units[metric]`` where
+    given (``pz bench table --mse-unit``), else the unit every results file records
+    (its ``display_units``; a file without one: the metric's default).
+
+    Args:
+        strict: when the files record different units for a metric not in ``units``,
+            raise (True) or show the default (False: the leaderboard).
+    Raises:
+        ValueError: a unit or metric unknown in ``units``; with ``strict``, files
+            that disagree (naming each file's unit).
+    """
+    units = dict(units or {})
+    for m, u in units.items():
+        if m not in DISPLAY_UNITS:
+            raise ValueError(f"{m!r} has no choice of display unit (those that do: "
+                             f"{', '.join(DISPLAY_UNITS)})")
+        shown_in(m, u)
+    out = {}
+    for m in DISPLAY_UNITS:
+        if m in units:
+            out[m] = units[m]
+            continue
+        default = METRICS[m].display_unit
+        said: dict[str, list[str]] = {}
+        for i, r in enumerate(results):
+            u = (r.get("display_units") or {}).get(m, default)
+            said.setdefault(u, []).append(entry_key(results, i))
+        if len(said) > 1 and strict:
+            raise ValueError(f"the results files show {METRICS[m].label} in different units ("
+                             + "; ".join(f"{u}: {', '.join(e)}" for u, e in said.items())
+                             + f"); choose one of {' or '.join(display_units(m))} "
+                             "(pz bench table --mse-unit)")
+        out[m] = next(iter(said)) if len(said) == 1 else default
+    return out
 
 
 def _summary(result: dict[str, Any], statistic: str) -> dict[str, dict[str, float]]:
@@ -242,7 +305,7 @@ def column_bootstrap(results: list[dict[str, Any]], statistic: str,
 def table_data(results: list[dict[str, Any]], statistic: str = "mean",
                columns: list[tuple[str, str]] | None = None, *,
                rank_by: tuple[str, str] | None = RANK_COLUMN,
-               intervals: bool = True) -> TableData:
+               intervals: bool = True, units: Mapping[str, str] | None = None) -> TableData:
     """Values in paper units, their marks and the rows' ranks, one row per results dict.
 
     Args:
@@ -255,8 +318,10 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
             leaves the rows unranked.
         intervals: compute intervals and shared ranks where the results allow
             (:func:`column_bootstrap`); False: values and ranks by value only.
+        units: metric -> display unit (:func:`table_units`; default: the files').
     Raises:
-        ValueError: on an unknown statistic, a ``rank_by`` naming an unknown group
+        ValueError: on an unknown statistic, display units as :func:`table_units`
+            raises them, a ``rank_by`` naming an unknown group
             or metric, or a results dict whose ``model`` is not an acceptable entry
             name (:mod:`benchmarks.names`).
     """
@@ -268,6 +333,7 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
     for i, r in enumerate(results):
         check_entry_name(r.get("model"), f"results {i + 1} of {len(results)} ('model')")
     cols = table_columns(results, [statistic]) if columns is None else list(columns)
+    shown = {m: shown_in(m, u) for m, u in table_units(results, units).items()}
     values = []
     for r in results:
         summary = _summary(r, statistic)
@@ -275,7 +341,8 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
         for g, m in cols:
             v = summary.get(m, {}).get(g)
             # ranked as printed (two decimals), so that equal printed values tie
-            row.append(None if v is None else round(float(v) * METRICS[m].scale, 2))
+            row.append(None if v is None else round(float(v) * shown.get(m, METRICS[m]).scale,
+                                                    2))
         values.append(row)
     high = [METRICS[m].higher_is_better for _, m in cols]
     boot = column_bootstrap(results, statistic, cols) if intervals else {}
@@ -283,7 +350,7 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
     if boot:
         for i, row in enumerate(values):
             ci.append([None if v is None or col not in boot else tuple(
-                round(x * METRICS[col[1]].scale, 2)
+                round(x * shown.get(col[1], METRICS[col[1]]).scale, 2)
                 for x in boot[col].ci95[entry_key(results, i)])
                 for v, col in zip(row, cols, strict=True)])
     if rank_by is not None and tuple(rank_by) in cols:
@@ -299,7 +366,7 @@ def table_data(results: list[dict[str, Any]], statistic: str = "mean",
     else:
         ranks, rank_col = [None] * len(values), None
     return TableData(statistic, cols, values, rank_marks(values, high), rank_col, ranks,
-                     ci, boot)
+                     ci, boot, shown)
 
 
 def rank_sentence(rank_by: tuple[str, str] | None) -> str:
@@ -323,13 +390,22 @@ def better_sentence(metrics: list[str] | None = None) -> str:
     return f"lower is better, except {names}: higher"
 
 
+def _what(statistic: str) -> str:
+    """What a statistic that is not a plain scene mean is, for a footer: empty for
+    the scene-mean kind, else ``" oracle_mde: best-of-S by MDE: ..."``."""
+    if KIND[statistic] == "scene-mean":
+        return ""
+    return f" {statistic}: {LABELS[statistic]}."
+
+
 def _footer(results: list[dict[str, Any]], statistic: str,
-            metrics: list[str] | None = None) -> str:
+            metrics: list[str] | None = None, units: Mapping[str, str] | None = None) -> str:
     n = ", ".join(str(k) for k in sorted({res["num_scenes"] for res in results}))
     extra = ""
-    if metrics and any(METRICS[m].higher_is_better for m in metrics):
-        extra = f" {units_sentence(metrics=metrics)}; {better_sentence(metrics)}."
-    return f"{statistic} ({KIND[statistic]}) over {n} scenes.{extra}"
+    if metrics and (any(METRICS[m].higher_is_better for m in metrics) or any(
+            shown_in(m, (units or {}).get(m)) is not METRICS[m] for m in metrics)):
+        extra = f" {units_sentence(metrics=metrics, units=units)}; {better_sentence(metrics)}."
+    return f"{statistic} ({KIND[statistic]}) over {n} scenes.{_what(statistic)}{extra}"
 
 
 def _cells(values: list[float | None], marks: list[str], missing: str,
@@ -368,7 +444,7 @@ def pairwise_markdown(results: list[dict[str, Any]], data: TableData) -> str:
     columns best first); empty when the ranking column has no intervals."""
     if not data.shared or data.rank_by is None:
         return ""
-    pb, metric = data.bootstrap[data.rank_by], METRICS[data.rank_by[1]]
+    pb, metric = data.bootstrap[data.rank_by], data.metric(data.rank_by[1])
     order = data.order
     names = [escape_markdown(f"{results[i]['model']}-{data.statistic}") for i in order]
     lines = [f"Differences in {data.rank_by[0]} {metric.label} [{metric.display_unit}], "
@@ -390,15 +466,17 @@ def pairwise_markdown(results: list[dict[str, Any]], data: TableData) -> str:
 
 
 def markdown_table(results: list[dict[str, Any]], statistic: str = "mean", *,
-                   rank_by: tuple[str, str] | None = RANK_COLUMN) -> str:
+                   rank_by: tuple[str, str] | None = RANK_COLUMN,
+                   units: Mapping[str, str] | None = None) -> str:
     """One row per results file: its rank, then each group's four metrics at
     ``statistic``; rows best first by ``rank_by`` (see :func:`table_data`; None
-    keeps the order of ``results`` and prints no rank column). Entry names are
-    Markdown-escaped (:func:`pz_dataset.markdown.escape_markdown`)."""
-    data = table_data(results, statistic, rank_by=rank_by)
+    keeps the order of ``results`` and prints no rank column), in the display
+    ``units`` of :func:`table_units`. Entry names are Markdown-escaped
+    (:func:`pz_dataset.markdown.escape_markdown`)."""
+    data = table_data(results, statistic, rank_by=rank_by, units=units)
     ranked = data.rank_by is not None
     head = (["rank"] if ranked else []) + ["entry"] + [
-        f"{g} {METRICS[m].column}" for g, m in data.columns]
+        f"{g} {data.metric(m).column}" for g, m in data.columns]
     lines = ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
     for i in data.order if ranked else range(len(results)):
         rank = data.ranks[i]
@@ -409,7 +487,8 @@ def markdown_table(results: list[dict[str, Any]], statistic: str = "mean", *,
                     data.intervals[i] if data.intervals else None)]
         lines.append("| " + " | ".join(cells) + " |")
     shown = list(dict.fromkeys(m for _, m in data.columns))
-    footer = _footer(results, statistic, shown)
+    footer = _footer(results, statistic, shown,
+                     {m: d.display_unit for m, d in data.metrics.items()})
     if ranked:
         footer = footer[:-1] + f", {rank_sentence(data.rank_by)}."
     if data.bootstrap:
@@ -424,7 +503,8 @@ def latex_escape(text: str) -> str:
 
 
 def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
-                caption: str | None = None, label: str | None = None) -> str:
+                caption: str | None = None, label: str | None = None,
+                units: Mapping[str, str] | None = None) -> str:
     """The table of :func:`markdown_table` as a booktabs ``table`` float.
 
     One column group per category (and overall) under a ``\\multicolumn`` header,
@@ -440,19 +520,23 @@ def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
         caption: the caption (LaTeX source, not escaped); default: the statistic,
             its kind, the units and the numbers of scenes.
         label: a ``\\label`` for the table, if given.
+        units: metric -> display unit (:func:`table_units`; default: the files').
     """
-    data = table_data(results, statistic)
+    data = table_data(results, statistic, units=units)
     if not data.shared:  # no intervals: unranked, in the order given
         data = dataclasses.replace(data, rank_by=None, ranks=[None] * len(results))
     lead = 2 if data.shared else 1  # label columns before the values
     groups = list(dict.fromkeys(g for g, _ in data.columns))
     shown = list(dict.fromkeys(m for _, m in data.columns))
+    shown_units = {m: d.display_unit for m, d in data.metrics.items()}
     per_group = max(1, len(shown))
     spec = "l" * lead + "c" * len(data.columns)
     if caption is None:
         scenes = ", ".join(str(n) for n in sorted({res["num_scenes"] for res in results}))
-        caption = latex_escape(f"{statistic} ({KIND[statistic]}) over {scenes} scenes") + (
-            f". {units_sentence('latex_unit', shown or None)}; {better_sentence(shown)}; "
+        caption = latex_escape(f"{statistic} ({KIND[statistic]}) over {scenes} scenes."
+                               f"{_what(statistic)}") + (
+            f" {units_sentence('latex_unit', shown or None, shown_units)}; "
+            f"{better_sentence(shown)}; "
             r"best in \textbf{bold}, second \underline{underlined}.")
         if data.bootstrap:
             caption += " " + latex_escape(interval_sentence(data)) + (
@@ -470,7 +554,7 @@ def latex_table(results: list[dict[str, Any]], statistic: str = "mean", *,
                           rf"{lead + (i + 1) * per_group}}}" for i in range(len(groups))))
     lines.append(" & ".join([*(["Rank"] if data.shared else []), "Entry",
                              *(METRICS[m].label for _, m in data.columns)]) + r" \\")
-    lines.append(" & ".join([*blank, *(rf"{{\scriptsize ({METRICS[m].latex_unit})}}"
+    lines.append(" & ".join([*blank, *(rf"{{\scriptsize ({data.metric(m).latex_unit})}}"
                                        for _, m in data.columns)]) + r" \\")
     lines.append(r"\midrule")
     for i in data.order if data.shared else range(len(results)):

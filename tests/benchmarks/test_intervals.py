@@ -143,7 +143,7 @@ def test_group_bootstrap_and_result_intervals_per_category():
     assert out["resamples"] == BOOTSTRAP_RESAMPLES and out["seed"] == BOOTSTRAP_SEED
     assert out["ci95"]["mean"]["mde"]["rigid"] == [0.2, 0.2]
     assert out["ci95"]["mean"]["mde"]["overall"] == list(per["overall"].ci95["m"])
-    assert set(out["ci95"]) == {"first", "mean", "medoid", "oracle"}
+    assert set(out["ci95"]) == {"first", "mean", "medoid", "oracle", "oracle_mde"}
     with pytest.raises(ValueError, match=r"x.json: scenes\[1\] \(r1\) has no 'emd'"):
         scene_table([scenes[1] | {"errors": {"emd": [0.1]}}, scenes[0]], "mean", "emd",
                     where="x.json")

@@ -510,10 +510,14 @@ def test_board_shows_intervals_shared_ranks_and_differences(tmp_path, caplog):
     assert mean["differences"][0][2] == [-100.0, -100.0, -100.0]
     assert mean["differences"][1][1] is None
     assert mean["differences"][1][0][1] <= 0 <= mean["differences"][1][0][2]
-    assert page.count('<section class="differences"') == 4  # first, mean, medoid, oracle
+    # first, mean, medoid, oracle, oracle_mde (the pooled medians have no intervals)
+    assert page.count('<section class="differences"') == 5
     assert '<section class="differences" data-stat="mean">' in page  # shown, others hidden
     assert "an entry shares the rank of the best-placed entry" in page
     assert data["tables"]["pooled_median"]["intervals"] == []
+    assert data["tables"]["pooled_median_subdataset"]["intervals"] == []
+    assert data["tables"]["oracle_mde"]["shared"]
+    assert data["display_units"] == {"mse": "1e-2 m^2"}
     # entries on different scenes: the board is built, without intervals, with a warning
     (folder / "dee.json").write_text(json.dumps(_scene_results("dee", A[:4], ids=["q0", "q1",
                                                                                 "ep0", "ep1"])))

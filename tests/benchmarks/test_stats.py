@@ -38,8 +38,11 @@ def test_summarize_follows_the_definitions():
                                [2.0, 6.0, 4.0, 6.0]])}
     medoid = {"mde": np.array([1.5, 3.0, 3.0, 5.0])}
     groups = ["rigid", "rigid", "deformable", "deformable"]
-    out = summarize(errors, medoid, groups)
+    out = summarize(errors, medoid, groups, ["drop", "drop", "towel", "shorts"])
     assert set(out) == set(STATISTICS) == set(KIND)
+    # without subtypes there is no sub-dataset, so no pooled median per sub-dataset
+    assert set(summarize(errors, medoid, groups)) == set(STATISTICS) - {
+        "pooled_median_subdataset"}
     assert out["first"]["mde"] == {"deformable": 5.0, "rigid": 2.5, "overall": 3.75}
     assert out["mean"]["mde"]["rigid"] == pytest.approx((2.0 + 4.0) / 2)
     assert out["oracle"]["mde"]["deformable"] == pytest.approx((2.0 + 4.0) / 2)

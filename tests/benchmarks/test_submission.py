@@ -221,9 +221,12 @@ def test_cli_split_predict_score(ds, tmp_path, capsys):
     assert printed["predictions_sha256"] == res["predictions_sha256"] == predictions_sha256(preds)
     assert res["num_points"] == 64 and res["samples"] == 2
     assert res["scenes"][0]["num_points"] <= 64
-    # scored in two processes: the same scenes, values and order
+    # scored in two processes: the same scenes, values and order; MSE shown in cm^2
+    # changes only the unit the file records (values stay in m^2)
     out2 = tmp_path / "res2.json"
     assert pz(["bench", "score", str(preds), "--data", str(ds.url), "--split-file", str(split),
-               "--out", str(out2), "--no-progress", "--workers", "2"]) == 0
+               "--out", str(out2), "--no-progress", "--workers", "2", "--mse-unit", "cm2"]) == 0
     res2 = json.loads(out2.read_text())
     assert res2["scenes"] == res["scenes"] and res2["summary"] == res["summary"]
+    assert res["display_units"] == {"mse": "1e-2 m^2"} and res2["display_units"] == {
+        "mse": "cm^2"}
