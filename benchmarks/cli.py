@@ -100,6 +100,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _add_workers_option(run, "while the model predicts")
     run.set_defaults(func=_run)
     _register_submissions(sub)
+    _register_inputs(sub)
     table = sub.add_parser("table", help="print a Markdown or LaTeX table of results files")
     table.add_argument("results", nargs="+", help="results JSON files")
     table.add_argument("--statistic", default="mean",
@@ -134,7 +135,6 @@ def _run(args: argparse.Namespace) -> int:
     from benchmarks.harness import run_model
     from benchmarks.protocol import get_model
     from benchmarks.submission import resolve_samples
-    from pz_dataset.io.reader import open_dataset
 
     check_out(args.out, kind="file", suffixes=(".json",))
     try:
@@ -143,7 +143,7 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(exc.args[0]) from None
     try:
         split_file = _split_file(args)
-        results = run_model(model, open_dataset(args.data), split=args.split,
+        results = run_model(model, _scored_data(args.data), split=args.split,
                             samples=resolve_samples(args.samples, split_file), seed=args.seed,
                             num_points=args.num_points,
                             emd_curves=args.emd_curves, limit=args.limit,
@@ -228,7 +228,8 @@ def _models(args: argparse.Namespace) -> int:
 def _register_submissions(sub: argparse._SubParsersAction) -> None:
     """``pz bench predict``, ``pz bench score`` and ``pz bench split``."""
     pred = sub.add_parser("predict", help="run a registered model and write a predictions "
-                          "file (a leaderboard submission)")
+                          "file (a leaderboard submission); DATA may be an inputs folder "
+                          "(pz bench export-inputs), whose split, points and S it takes")
     pred.add_argument("--model", required=True, help="model name (pz bench models lists them)")
     _add_scene_options(pred)
     pred.add_argument("--limit", type=COUNT, help="only the first N scenes")
@@ -264,6 +265,51 @@ def _register_submissions(sub: argparse._SubParsersAction) -> None:
     split.set_defaults(func=_split)
 
 
+def _register_inputs(sub: argparse._SubParsersAction) -> None:
+    """``pz bench export-inputs``: a pinned split's private test inputs."""
+    exp = sub.add_parser("export-inputs", help="write what a model may see of each scene of "
+                         "a pinned split (frame-0 RGB-D, camera, observed points, "
+                         "conditioning tracks; no ground truth), for submitters: pz bench "
+                         "predict takes the folder as DATA")
+    add_data_option(exp)
+    exp.add_argument("--split-file", required=True, help="pinned split file (pz bench split): "
+                     "its episodes, points and S")
+    add_progress_option(exp)
+    add_out_option(exp, kind="folder", what="the inputs folder to write (replaced whole only "
+                   "when complete)")
+    exp.set_defaults(func=_export_inputs)
+
+
+def _export_inputs(args: argparse.Namespace) -> int:
+    from benchmarks.inputs import export_inputs, is_inputs_folder
+    from pz_dataset.io.reader import open_dataset
+
+    check_out(args.out, kind="folder")
+    if is_inputs_folder(args.data):
+        raise UsageError(f"{args.data}: is an inputs folder; export from the full dataset")
+    try:
+        split_file = _split_file(args)
+        out = export_inputs(open_dataset(args.data), split_file, args.out,
+                            progress=not args.no_progress)
+    except ValueError as exc:  # split file unusable, dataset mismatch
+        raise UsageError(str(exc)) from exc
+    print_result(json.dumps({"out": out, "scenes": len(split_file["episodes"]),
+                             "split_file": split_file["name"], "hash": split_file["hash"]}))
+    return 0
+
+
+def _scored_data(path: str):
+    """The full dataset to score on; an inputs folder (no ground truth) is refused."""
+    from benchmarks.inputs import is_inputs_folder
+    from pz_dataset.io.reader import open_dataset
+
+    if is_inputs_folder(path):
+        raise UsageError(f"{path}: is an inputs folder (pz bench export-inputs), which holds "
+                         "no ground truth; scoring needs the full dataset (pz bench predict "
+                         "takes an inputs folder)")
+    return open_dataset(path)
+
+
 def _split_file(args: argparse.Namespace):
     from benchmarks.splits import load_split_file
 
@@ -271,6 +317,7 @@ def _split_file(args: argparse.Namespace):
 
 
 def _predict(args: argparse.Namespace) -> int:
+    from benchmarks.inputs import is_inputs_folder, read_inputs
     from benchmarks.protocol import get_model
     from benchmarks.submission import write_model_predictions
     from pz_dataset.io.reader import open_dataset
@@ -278,7 +325,10 @@ def _predict(args: argparse.Namespace) -> int:
     check_out(args.out, kind="folder", suffixes=(".zarr",))
     try:
         model = get_model(args.model)
-        out = write_model_predictions(model, open_dataset(args.data), args.out,
+        # an inputs folder (pz bench export-inputs) or the full dataset: the same file
+        source = read_inputs(args.data) if is_inputs_folder(args.data) \
+            else open_dataset(args.data)
+        out = write_model_predictions(model, source, args.out,
                                       split=args.split, samples=args.samples, seed=args.seed,
                                       num_points=args.num_points, limit=args.limit,
                                       split_file=_split_file(args),
@@ -293,11 +343,10 @@ def _predict(args: argparse.Namespace) -> int:
 
 def _score(args: argparse.Namespace) -> int:
     from benchmarks.submission import score_predictions
-    from pz_dataset.io.reader import open_dataset
 
     check_out(args.out, kind="file", suffixes=(".json",))
     try:
-        results = score_predictions(args.predictions, open_dataset(args.data),
+        results = score_predictions(args.predictions, _scored_data(args.data),
                                     split=args.split, split_file=_split_file(args),
                                     num_points=args.num_points, samples=args.samples,
                                     emd_curves=args.emd_curves,

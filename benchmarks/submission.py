@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -56,7 +57,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["BENCHMARK_SAMPLES", "CARD_FIELDS", "FRAME0_TOLERANCE_M", "MAX_CHUNKS",
            "PREDICTIONS_VERSION", "PredictionsWriter", "SubmissionError", "check_card",
-           "predictions_sha256", "resolve_samples", "score_predictions",
+           "frame0_problems", "predictions_sha256", "resolve_samples", "score_predictions",
            "write_model_predictions"]
 
 PREDICTIONS_VERSION = "1"
@@ -82,6 +83,79 @@ class SubmissionError(UntrustedInputError):
         more = f"\n  ... and {len(problems) - 100} more" if len(problems) > 100 else ""
         super().__init__(f"{where}: submission rejected, {len(problems)} problem"
                          f"{'s' if len(problems) != 1 else ''}:\n  {shown}{more}")
+
+
+class _Problems:
+    """The problems found in a predictions file, one line per root cause.
+
+    A problem of one scene is filed under a key (its text with the episode id left
+    out and the numbers blanked, or a key the caller gives, e.g. the axes a shape
+    differs in): the same problem on many scenes is one line, naming the first
+    scene and the count, not one line per scene. Other problems are kept as they
+    come. ``len`` counts every problem filed (so "any problem yet" is ``if problems``).
+    """
+
+    def __init__(self) -> None:
+        self._lines: list[str | tuple[Any, ...]] = []
+        self._groups: dict[tuple[Any, ...], list[tuple[str, str]]] = {}
+        self._causes: dict[tuple[Any, ...], str] = {}
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def append(self, text: str) -> None:
+        self._lines.append(text)
+        self._count += 1
+
+    def extend(self, texts: list[str]) -> None:
+        for text in texts:
+            self.append(text)
+
+    def cause(self, text: str, key: tuple[Any, ...]) -> None:
+        """A problem of the whole file that explains the scene problems filed under
+        ``key`` (a declared ``samples`` of another S explains arrays whose samples axis
+        differs): those are told on its line, not on one of their own."""
+        self._causes[("scene", *key)] = text
+        self._lines.append(("cause", *key))
+        self._groups.setdefault(("scene", *key), [])
+        self._count += 1
+
+    def scene(self, eid: str, text: str, key: tuple[Any, ...] | None = None) -> None:
+        """File ``text`` (without the ``episode ID:`` prefix) as a problem of ``eid``."""
+        key = ("scene", *(key if key is not None else (re.sub(r"\d+(\.\d+)?", "#", text),)))
+        if key not in self._groups:
+            self._groups[key] = []
+        if key not in self._causes and key not in self._lines:
+            self._lines.append(key)
+        self._groups[key].append((eid, text))
+        self._count += 1
+
+    def lines(self, num_scenes: int) -> list[str]:
+        out = []
+        for line in self._lines:
+            if isinstance(line, str):
+                out.append(line)
+                continue
+            if line[0] == "cause":
+                key = ("scene", *line[1:])
+                text, found = self._causes[key], self._groups[key]
+                if found:
+                    text += (f"; so the arrays of {len(found)} of {num_scenes} scenes have "
+                             f"the wrong shape too (first: episode {found[0][0]}: "
+                             f"{found[0][1]})")
+                out.append(text)
+                continue
+            found = self._groups[line]
+            eid, text = found[0]
+            more = ""
+            if len(found) > 1:
+                others = ", ".join(e for e, _ in found[1:4]) + (", ..." if len(found) > 4 else "")
+                more = (f" (the same problem in {len(found) - 1} more scene"
+                        f"{'s' if len(found) > 2 else ''}, {len(found)} of {num_scenes}: "
+                        f"{others})")
+            out.append(f"episode {eid}: {text}{more}")
+        return out
 
 
 def check_card(card: Any) -> list[str]:
@@ -248,8 +322,17 @@ def size_limit(entries: list[ManifestEntry], samples: int, num_points: int) -> i
     return int(1.1 * raw) + 16384 * len(entries) + (1 << 20)
 
 
+def _shape_key(meta: Any, want: tuple[int, ...], text: str) -> tuple[Any, ...] | None:
+    """The root cause of a wrong shape: the axes it differs in (one line for every
+    scene whose points axis is wrong, whatever each scene's N)."""
+    found = meta.get("shape") if isinstance(meta, dict) else None
+    if not text.startswith("shape") or not isinstance(found, list) or len(found) != len(want):
+        return None
+    return ("shape", tuple(i for i, (a, b) in enumerate(zip(found, want, strict=True)) if a != b))
+
+
 def _structure(where: str, entries: list[ManifestEntry], num_points: int, samples: int,
-               max_bytes: int | None, problems: list[str]) -> _Structure:
+               max_bytes: int | None, problems: _Problems) -> _Structure:
     """Check everything the metadata tells, with every bound derived from the split."""
     out = _Structure()
     store = UntrustedStore(where, max_files=64 + len(entries) * (8 + 4 * MAX_CHUNKS))
@@ -279,11 +362,14 @@ def _structure(where: str, entries: list[ManifestEntry], num_points: int, sample
     out.card = dict(attrs["card"]) if isinstance(attrs.get("card"), dict) else {}
     declared = attrs.get("samples")
     if declared != samples or isinstance(declared, bool):
-        problems.append(f"samples is {declared!r}; the benchmark pins {samples} samples "
-                        f"per scene")
+        problems.cause(f"samples is {declared!r}; the benchmark pins {samples} samples "
+                       f"per scene (write S = {samples}: the split file's samples)",
+                       ("shape", (0,)))
     if attrs.get("num_points") != num_points:
-        problems.append(f"num_points is {attrs.get('num_points')!r}; the benchmark uses "
-                        f"{num_points}")
+        problems.cause(f"num_points is {attrs.get('num_points')!r}; the benchmark uses "
+                       f"{num_points} (N = min(num_points, tracked points) per scene: "
+                       "write the points of the split's scenes, in their order)",
+                       ("shape", (2,)))
     if attrs.get("points_rule") != POINTS_RULE:
         problems.append(f"points_rule is {attrs.get('points_rule')!r}, expected "
                         f"{POINTS_RULE!r}")
@@ -298,10 +384,10 @@ def _structure(where: str, entries: list[ManifestEntry], num_points: int, sample
     wanted = [e.episode_id for e in entries]
     for eid in wanted:
         if eid not in present:
-            problems.append(f"episode {eid}: missing")
+            problems.scene(eid, "missing")
             out.bad.add(eid)
     for eid in sorted(present - set(wanted)):
-        problems.append(f"episode {eid}: not in the split (extra)")
+        problems.scene(eid, "not in the split (extra)")
     listed = attrs.get("episode_ids")
     if not isinstance(listed, list) or sorted(map(str, listed)) != sorted(present):
         problems.append("episode_ids in the attributes do not list the stored tracks")
@@ -309,11 +395,12 @@ def _structure(where: str, entries: list[ManifestEntry], num_points: int, sample
         eid = e.episode_id
         if eid not in present:
             continue
+        meta, want = None, _expected_shape(e, samples, num_points)
         try:
             meta = store.read_json(f"{_TRACKS}/{eid}/zarr.json", _ARRAY_META_BYTES)
-            check_array_meta(meta, _expected_shape(e, samples, num_points), MAX_CHUNKS)
+            check_array_meta(meta, want, MAX_CHUNKS)
         except StoreError as exc:
-            problems.append(f"episode {eid}: {exc}")
+            problems.scene(eid, str(exc), _shape_key(meta, want, str(exc)))
             out.bad.add(eid)
     out.store = store
     return out
@@ -350,11 +437,11 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
         num_points, split = int(split_file["num_points"]), split_file["split"]
     samples = resolve_samples(samples, split_file)
     view, entries = select_entries(dataset, split, split_file=split_file)
-    problems: list[str] = []
+    problems = _Problems()
     checked = _structure(where, entries, num_points, samples, max_bytes, problems)
     store = checked.store
     if store is None:
-        raise SubmissionError(where, problems)
+        raise SubmissionError(where, problems.lines(len(entries)))
     t0 = time.perf_counter()
     todo = [e for e in entries if e.episode_id not in checked.bad]
     scenes_out = []
@@ -362,7 +449,7 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
         _score_checked(store, view, todo, num_points, samples, pool, scenes_out, problems,
                        progress, tapvid3d)
     if problems:
-        raise SubmissionError(where, problems)
+        raise SubmissionError(where, problems.lines(len(entries)))
     try:
         digest = store.sha256(max_file_bytes=store.total_bytes)
     except StoreError as exc:  # changed while it was scored
@@ -376,7 +463,7 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
 
 
 def _score_checked(store, view, todo, num_points: int, samples: int, pool: ScenePool,
-                   scenes_out: list[dict[str, Any]], problems: list[str],
+                   scenes_out: list[dict[str, Any]], problems: _Problems,
                    progress: bool, tapvid3d: bool = False) -> None:
     """Read, check and queue every scene of ``todo``; after the first problem the
     rest are still read and checked (every problem is listed) but not scored."""
@@ -387,22 +474,51 @@ def _score_checked(store, view, todo, num_points: int, samples: int, pool: Scene
             pred = store.read_array(f"{_TRACKS}/{eid}", (samples, *gt.shape),
                                     max_chunks=MAX_CHUNKS)
         except StoreError as exc:
-            problems.append(f"episode {eid}: unreadable ({exc})")
+            problems.scene(eid, f"unreadable ({exc})")
             continue
-        found = prediction_problems(pred, (samples, *gt.shape), f"episode {eid}")
+        prefix = f"episode {eid}: "
+        found = [p.removeprefix(prefix) for p in
+                 prediction_problems(pred, (samples, *gt.shape), prefix[:-2])]
         if not found:
-            off = np.median(np.linalg.norm(pred[:, 0] - scene.points[None], axis=-1), axis=-1)
-            if off.max() > FRAME0_TOLERANCE_M:
-                found = [f"episode {eid}: frame 0 is {off.max() * 100:.1f} cm (median) from "
-                         f"the observed points: points out of order, or frame 0 is not the "
-                         f"observed points"]
-        problems.extend(found)
+            found = frame0_problems(pred, scene)
+        for text in found:
+            problems.scene(eid, text)
         if problems:  # keep checking, stop scoring
             continue
         info = {"episode_id": eid, "category": scene.meta["category"],
                 "subtype": scene.meta["subtype"], "num_points": int(gt.shape[1])}
         scenes_out += pool.submit(info, pred, gt, bool((pred == pred[:1]).all()), *camera)
     scenes_out += pool.finish()
+
+
+def frame0_problems(pred: np.ndarray, scene) -> list[str]:
+    """Why frame 0 of S samples (S, T, N, 3) is not the scene's observed points
+    (median distance per sample over :data:`FRAME0_TOLERANCE_M`); [] when it is.
+
+    The benchmark scores world-frame positions [m]. A prediction whose frame 0 is
+    the observed points once mapped by the scene's ``cam_to_world`` is camera-frame
+    output, and is told so with the fix; any other mismatch is a wrong point order
+    (or a frame 0 that is not the observed points)."""
+    def worst(pts: np.ndarray) -> float:
+        return float(np.median(np.linalg.norm(pts - scene.points[None], axis=-1),
+                               axis=-1).max())
+
+    first = np.asarray(pred[:, 0], np.float64)
+    off = worst(first)
+    if off <= FRAME0_TOLERANCE_M:
+        return []
+    pose = np.asarray(scene.cam_to_world, np.float64)
+    if worst(first @ pose[:3, :3].T + pose[:3, 3]) <= FRAME0_TOLERANCE_M:
+        return [f"the prediction is in the camera frame, not the world frame: frame 0 is "
+                f"{off * 100:.1f} cm (median) from the observed points, and matches them "
+                f"once mapped by the scene's cam_to_world. The benchmark scores world "
+                f"coordinates [m], the frame of Scene.points: map every frame by "
+                f"cam_to_world before writing (x_world = R @ x_cam + t, R = "
+                f"cam_to_world[:3, :3], t = cam_to_world[:3, 3]; "
+                f"pz_dataset.loader.InputMap.of_scene(..., 'camera').denormalize does "
+                f"it for a model that works in the camera frame)"]
+    return [f"frame 0 is {off * 100:.1f} cm (median) from the observed points: points "
+            f"out of order, or frame 0 is not the observed points"]
 
 
 def write_model_predictions(model, dataset, out: str | os.PathLike[str], *, split: str = "test",
@@ -413,12 +529,33 @@ def write_model_predictions(model, dataset, out: str | os.PathLike[str], *, spli
                             progress: bool = True) -> str:
     """Run a registered model over a split and write its predictions file.
 
-    The samples are drawn exactly as :func:`benchmarks.harness.run_model` draws
-    them (same seeds), so scoring the file reproduces ``pz bench run``."""
-    if split_file is not None:
-        num_points, split = int(split_file["num_points"]), split_file["split"]
-    samples = resolve_samples(samples, split_file)
-    view, entries = select_entries(dataset, split, limit=limit, split_file=split_file)
+    ``dataset`` is the full dataset (a :class:`pz_dataset.io.view.DatasetView`) or
+    an inputs folder (:class:`benchmarks.inputs.InputsFolder`, what ``pz bench
+    export-inputs`` writes): the scenes, and so the file, are the same. With an
+    inputs folder the split, ``num_points`` and S are the folder's (a
+    ``split_file`` given must be the one it was exported from; ``split`` and
+    ``num_points`` are not used). The samples are drawn exactly as
+    :func:`benchmarks.harness.run_model` draws them (same seeds), so scoring the
+    file reproduces ``pz bench run``."""
+    from benchmarks.inputs import InputsFolder
+
+    if isinstance(dataset, InputsFolder):
+        if split_file is not None:
+            dataset.check_split_file(split_file)
+        samples = resolve_samples(samples, {"samples": dataset.samples,
+                                            "name": dataset.split_file["name"]})
+        num_points, split = dataset.num_points, dataset.split
+        if limit is not None and limit < 1:
+            raise ValueError(f"limit must be an integer >= 1 (or None: every scene), "
+                             f"got {limit!r}")
+        scenes = dataset.scenes(limit=limit, progress=progress, desc=f"predict {model.name}")
+    else:
+        if split_file is not None:
+            num_points, split = int(split_file["num_points"]), split_file["split"]
+        samples = resolve_samples(samples, split_file)
+        view, entries = select_entries(dataset, split, limit=limit, split_file=split_file)
+        scenes = (scene for scene, _gt in benchmark_scenes(
+            view, entries, num_points, desc=f"predict {model.name}", progress=progress))
     card = card if card is not None else (getattr(model, "card", None) or {})
     if not isinstance(card, dict):
         raise ValueError("; ".join(check_card(card)))
@@ -426,7 +563,7 @@ def write_model_predictions(model, dataset, out: str | os.PathLike[str], *, spli
     card.setdefault("name", model.name)
     with PredictionsWriter(out, card, samples=samples, num_points=num_points,
                            split=split) as writer:
-        for scene, gt in benchmark_scenes(view, entries, num_points,
-                                          desc=f"predict {model.name}", progress=progress):
-            writer.add(scene.episode_id, model_samples(model, scene, gt.shape, samples, seed))
+        for scene in scenes:
+            shape = (scene.num_frames, len(scene.points), 3)
+            writer.add(scene.episode_id, model_samples(model, scene, shape, samples, seed))
     return os.fspath(out)
