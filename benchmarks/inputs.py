@@ -76,7 +76,7 @@ _SCENES_DIR = "scenes"
 MAX_FRAMES = 100_000
 #: image height or width at most [px]
 MAX_IMAGE_SIDE = 16_384
-#: manifest bytes at most: 1 MiB plus 1 KiB per scene (checked once the count is known)
+#: manifest bytes at most (about 250 bytes per scene)
 _MANIFEST_BYTES = 64 << 20
 #: bytes an .npz may take beyond its arrays' raw size (zip and .npy headers, deflate)
 _NPZ_SLACK = 1 << 16
