@@ -24,7 +24,8 @@ $(VENV)/.installed: pyproject.toml Makefile
 	touch $@
 
 # Plan the paper's mix, generate a small one on every core (with test scenes), validate it,
-# summarize it, plot it, load batches, draw and export one episode, score the analytic entries.
+# summarize it, plot it, load batches, draw and export one episode, score the analytic entries
+# (rigid-fit as a submitter would: predicted from the split's inputs folder, then scored).
 demo: install
 	$(BIN)/pz generate mix --dry-run --frames 2.9M
 	$(BIN)/pz generate mix --frames 240 --out $(DEMO)/data --seed 0 --episodes-per-shard 8 \
@@ -48,8 +49,10 @@ demo: install
 		$(BIN)/pz bench run $(DEMO)/data --model $$m --split-file $(DEMO)/split.json \
 			--samples 10 --out $(DEMO)/results/$$m.json --no-progress || exit 1; \
 	done
-	$(BIN)/pz bench predict $(DEMO)/data --model rigid-fit --split-file $(DEMO)/split.json \
-		--samples 10 --out $(DEMO)/submissions/rigid-fit.zarr --no-progress
+	$(BIN)/pz bench export-inputs $(DEMO)/data --split-file $(DEMO)/split.json \
+		--out $(DEMO)/inputs --no-progress
+	$(BIN)/pz bench predict $(DEMO)/inputs --model rigid-fit \
+		--out $(DEMO)/submissions/rigid-fit.zarr --no-progress
 	$(BIN)/pz bench score $(DEMO)/data $(DEMO)/submissions/rigid-fit.zarr \
 		--split-file $(DEMO)/split.json --out $(DEMO)/results/rigid-fit.json --no-progress
 	$(BIN)/pz bench table $(DEMO)/results/static.json $(DEMO)/results/nearest-track.json \

@@ -110,8 +110,10 @@ def benchmark_scenes(view: DatasetView, entries: list[ManifestEntry], num_points
     (and, ``with_camera``, the :class:`benchmarks.tapvid3d.TrackCamera` of the
     scored points, as a third item).
 
-    This is what a team iterates over to write a predictions file: predict
-    ``scene`` and store the result under ``scene.episode_id``."""
+    A team that holds the dataset can iterate over this to write a predictions
+    file (predict ``scene``, store the result under ``scene.episode_id``); one that
+    holds the split's inputs folder only gets the same scenes from
+    :meth:`benchmarks.inputs.InputsFolder.scenes`."""
     for entry in tqdm(entries, desc=desc, unit="scene", disable=not progress):
         ep = view[entry.episode_id]
         idx = benchmark_points(ep.episode_id, int(np.asarray(ep.tracks).shape[1]), num_points)

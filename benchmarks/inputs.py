@@ -293,6 +293,9 @@ def read_inputs(path: str | os.PathLike[str]) -> InputsFolder:
     where = f"{folder}/{INPUTS_FILE}"
     if "://" in folder:
         raise InputsError(f"{folder}: an inputs folder must be a local folder")
+    if os.path.islink(folder.rstrip("/") or "/"):
+        raise InputsError(f"{folder}: a symbolic link (links are not followed); pass the "
+                          "folder itself")
     if not os.path.exists(where) and not os.path.islink(where):
         raise InputsError(f"{folder}: no {INPUTS_FILE}; not an inputs folder (pz bench "
                           "export-inputs DATA --split-file F --out DIR writes one)")

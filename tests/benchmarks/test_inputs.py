@@ -373,3 +373,47 @@ def test_numpy_example_submits_from_the_inputs_and_scores(ds, inputs_dir, split_
         for m in ("mse", "mde", "chamfer", "emd"):
             assert a["errors"][m] == pytest.approx(b["errors"][m], rel=1e-5, abs=1e-9)
     assert zarr.open_group(str(preds), mode="r").attrs["samples"] == 2
+
+
+def test_sizes_and_links_are_bounded_by_the_manifest(inputs_copy, tmp_path):
+    manifest = json.loads((inputs_copy / INPUTS_FILE).read_text())
+    row = manifest["scenes"][0]
+    scene = inputs_copy / "scenes" / f"{row['episode_id']}.npz"
+    with np.load(scene, allow_pickle=False) as z:
+        points = z["points"]
+    # more points than the manifest declares: refused by the header, before decoding
+    _rewrite(scene, points=np.concatenate([points, points]))
+    with pytest.raises(InputsError, match=r"array 'points' has shape .*\(points, 3\)"):
+        next(read_inputs(inputs_copy).scenes())
+    _rewrite(scene, points=points)
+    (inputs_copy / INPUTS_FILE).write_text(json.dumps(
+        {**manifest, "scenes": [{**row, "height": 10**6}]}))
+    with pytest.raises(InputsError, match="height is 1000000, expected 1 to 16384"):
+        read_inputs(inputs_copy)
+    (inputs_copy / INPUTS_FILE).write_text(json.dumps(
+        {**manifest, "scenes": [{**row, "num_points": NPTS + 1}]}))
+    with pytest.raises(InputsError, match=f"num_points is {NPTS + 1}, expected 1 to {NPTS}"):
+        read_inputs(inputs_copy)
+    (inputs_copy / INPUTS_FILE).write_text(json.dumps(manifest))
+    link = tmp_path / "linked"
+    os.symlink(inputs_copy, link)
+    with pytest.raises(InputsError, match="a symbolic link"):
+        read_inputs(link)
+    real = tmp_path / "manifest.json"
+    (inputs_copy / INPUTS_FILE).rename(real)
+    os.symlink(real, inputs_copy / INPUTS_FILE)
+    with pytest.raises(InputsError, match="symbolic link"):
+        read_inputs(inputs_copy)
+
+
+def test_export_refuses_a_dataset_that_does_not_match_and_writes_nothing(ds, split_path,
+                                                                          tmp_path):
+    pinned = json.loads(Path(split_path).read_text())
+    pinned["episodes"][0]["checksum"] = "0" * 64
+    pinned["hash"] = split_hash((e["episode_id"], e["checksum"]) for e in pinned["episodes"])
+    edited = tmp_path / "edited.json"
+    edited.write_text(json.dumps(pinned))
+    out = tmp_path / "inputs"
+    assert pz(["bench", "export-inputs", str(ds.url), "--split-file", str(edited),
+               "--out", str(out), "--no-progress"]) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["edited.json"]
