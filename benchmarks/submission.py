@@ -363,8 +363,7 @@ def _structure(where: str, entries: list[ManifestEntry], num_points: int, sample
     declared = attrs.get("samples")
     if declared != samples or isinstance(declared, bool):
         problems.cause(f"samples is {declared!r}; the benchmark pins {samples} samples "
-                       f"per scene (write S = {samples}: the split file's samples)",
-                       ("shape", (0,)))
+                       f"per scene", ("shape", (0,)))
     if attrs.get("num_points") != num_points:
         problems.cause(f"num_points is {attrs.get('num_points')!r}; the benchmark uses "
                        f"{num_points} (N = min(num_points, tracked points) per scene: "
