@@ -1,7 +1,7 @@
 """The ``pz`` command.
 
 ``pz_dataset`` owns ``info``, ``validate``, ``stats``, ``repair``, ``convert``,
-``export`` and ``show``. Other packages add subcommands through the
+``export``, ``show`` and ``import``. Other packages add subcommands through the
 ``pz.commands`` entry-point group: each entry is a ``register(subparsers)``
 function named like the subcommand it adds, whose docstring's first line is that
 subcommand's one-line help. This module imports none of them, and ``pz`` loads a
@@ -44,7 +44,8 @@ from pz_dataset.errors import EXIT_OK, UsageError, exit_code
 log = logging.getLogger("pz")
 
 #: the subcommands this module defines
-BUILTIN_COMMANDS = ("info", "validate", "stats", "repair", "convert", "export", "show")
+BUILTIN_COMMANDS = ("info", "validate", "stats", "repair", "convert", "export", "show",
+                    "import")
 
 
 def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
@@ -85,15 +86,16 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_repair)
 
     p = sub.add_parser("convert", help="convert between zarr datasets and folders of MCAP "
-                       "episodes (lossless), or to TAPVid-3D .npz clips or Rerun .rrd "
-                       "recordings")
+                       "episodes (lossless), or to TAPVid-3D .npz clips, Rerun .rrd "
+                       "recordings or RGB-D recording folders")
     add_dataset_argument(p, help="dataset folder, folder of MCAP episodes, or fsspec URL")
-    p.add_argument("--to", required=True, choices=("mcap", "rerun", "tapvid3d", "zarr"),
+    p.add_argument("--to", required=True, choices=("mcap", "rerun", "rgbd", "tapvid3d", "zarr"),
                    help="container to write")
     add_out_option(p, kind="folder", what="a folder of MCAP episodes (--to mcap), a zarr "
                    "dataset folder (--to zarr), created or extended, a folder of "
                    "TAPVid-3D <episode_id>.npz clips (--to tapvid3d) or of Rerun "
-                   "<episode_id>.rrd recordings (--to rerun)")
+                   "<episode_id>.rrd recordings (--to rerun) or of RGB-D recording folders "
+                   "<episode_id>/ that pz import rgbd reads (--to rgbd)")
     add_episode_options(p, multiple=True, what="only this episode")
     p.add_argument("--no-viewing", action="store_true",
                    help="MCAP: arrays and metadata only, no Foxglove topics")
@@ -106,8 +108,25 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
                    "(default: 300)")
     p.add_argument("--color-by", choices=("instance", "rgb"), default=None,
                    help="rerun: point and trail colors (default: instance)")
+    p.add_argument("--depth-mm", action="store_true", help="rgbd: depth as uint16 "
+                   "millimetres, as RGB-D cameras write it (default: float32 metres)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_convert)
+
+    p = sub.add_parser("import", help="make episodes from recordings (real RGB-D frames with "
+                       "2D point tracks)")
+    imp = p.add_subparsers(dest="format", metavar="FORMAT", required=True)
+    p = imp.add_parser("rgbd", help="RGB-D frames, intrinsics, optional poses and 2D point "
+                       "tracks with visibility (CoTracker, TAPIR), one sub-folder per episode "
+                       "(docs/real_world.md): tracks lifted to 3D through each frame's depth")
+    p.add_argument("src", metavar="DIR", help="folder of recordings, one sub-folder per "
+                   "episode holding episode.json, rgbd.npz and tracks.npz")
+    add_out_option(p, kind="folder", what="the dataset folder to write, created or extended")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"),
+                   help="split of the episodes whose episode.json names none")
+    p.add_argument("--episodes-per-shard", type=int, default=64, help="shard size")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_import_rgbd)
 
     p = sub.add_parser("export", help="write one episode for other tools (USD)")
     export = p.add_subparsers(dest="format", metavar="FORMAT", required=True)
@@ -455,10 +474,29 @@ def _cmd_convert(args: argparse.Namespace) -> int:
                          viewing=not args.no_viewing,
                          episodes_per_shard=args.episodes_per_shard,
                          progress=not args.no_progress, max_points=args.max_points,
-                         max_tracks=args.max_tracks, color_by=args.color_by)
+                         max_tracks=args.max_tracks, color_by=args.color_by,
+                         depth_mm=args.depth_mm)
     except (KeyError, ValueError) as exc:
         raise UsageError(exc.args[0]) from exc
     print_result(json.dumps({"out": args.out, "to": args.to, **counts}))
+    return 0
+
+
+def _cmd_import_rgbd(args: argparse.Namespace) -> int:
+    import json
+
+    from pz_dataset.rgbd import RecordingError, import_rgbd
+
+    check_out(args.out, kind="folder")
+    try:
+        counts = import_rgbd(args.src, args.out, split=args.split,
+                             episodes_per_shard=args.episodes_per_shard,
+                             progress=not args.no_progress)
+    except RecordingError:
+        raise
+    except ValueError as exc:
+        raise UsageError(exc.args[0]) from exc
+    print_result(json.dumps({"out": args.out, **counts}))
     return 0
 
 

@@ -1,7 +1,8 @@
 """``pz convert``: zarr datasets to folders of MCAP episodes and back, losslessly,
 episodes to TAPVid-3D ``.npz`` clips (:mod:`pz_dataset.tapvid3d`; one way:
-JPEG frames, camera-frame tracks, no depth) and to Rerun ``.rrd`` recordings
-(:mod:`pz_dataset.export.rrd`; one way, for viewing).
+JPEG frames, camera-frame tracks, no depth), to Rerun ``.rrd`` recordings
+(:mod:`pz_dataset.export.rrd`; one way, for viewing) and to the RGB-D recording layout
+that ``pz import rgbd`` reads (:mod:`pz_dataset.rgbd`: 2D tracks, RGB-D frames).
 
 Both directions resume: an MCAP file that already holds the episode with the
 same content checksum is kept, and a zarr dataset skips the episodes it has.
@@ -24,14 +25,13 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
 from collections.abc import Iterable
 
 from tqdm import tqdm
 
 from pz_dataset.episode import Episode
 from pz_dataset.errors import ChecksumMismatchError, FormatError
-from pz_dataset.io.layout import INFO_FILE, Location
+from pz_dataset.io.layout import INFO_FILE, Location, first_missing_folder, remove_created
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import (
     MCAP_SUFFIX,
@@ -49,7 +49,7 @@ log = logging.getLogger(__name__)
 
 __all__ = ["CONTAINERS", "ConversionError", "convert", "output_paths"]
 
-CONTAINERS = ("mcap", "rerun", "tapvid3d", "zarr")
+CONTAINERS = ("mcap", "rerun", "rgbd", "tapvid3d", "zarr")
 
 
 class ConversionError(FormatError, RuntimeError):
@@ -70,7 +70,7 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
             episodes: list[str] | None = None, viewing: bool = True,
             episodes_per_shard: int = 64, progress: bool = True,
             max_points: int | None = None, max_tracks: int | None = None,
-            color_by: str | None = None) -> dict[str, int]:
+            color_by: str | None = None, depth_mm: bool = False) -> dict[str, int]:
     """Convert the dataset at ``src`` into container ``to`` at ``out``.
 
     Args:
@@ -87,6 +87,9 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
         max_tracks: with ``rerun``, the points drawn as trails (line strips), the
             first ones (default 300).
         color_by: with ``rerun``, ``instance`` (default) or ``rgb`` point colors.
+        depth_mm: with ``rgbd`` (one ``<episode_id>/`` recording folder per episode,
+            :func:`pz_dataset.rgbd.write_recording`), depth as uint16 millimetres
+            instead of float32 metres.
     Returns:
         counts of ``written`` and ``skipped`` (already there) episodes.
     """
@@ -102,7 +105,23 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
     for name, value in (("max_tracks", max_tracks), ("color_by", color_by)):
         if value is not None and to != "rerun":
             raise ValueError(f"{name} applies to --to rerun only, not {to!r}")
+    if depth_mm and to != "rgbd":
+        raise ValueError(f"depth_mm applies to --to rgbd only, not {to!r}")
     bar = tqdm(entries, desc=f"convert to {to}", unit="ep", disable=not progress)
+    if to == "rgbd":
+        from pz_dataset.rgbd import write_recording
+
+        loc = Location(out)
+        if not loc.is_local:
+            raise ValueError(f"{out}: --to rgbd writes to a local folder only")
+        targets = output_paths(loc, entries, "")
+        for entry in bar:
+            ep = ds.read_whole(entry.episode_id)
+            _check(ep, entry)
+            write_recording(ep, os.path.dirname(targets[entry.episode_id]),
+                            depth_dtype="uint16" if depth_mm else "float32")
+            counts["written"] += 1
+        return counts
     if to == "tapvid3d":
         from pz_dataset.tapvid3d import NPZ_SUFFIX, episode_to_npz, write_npz
 
@@ -168,7 +187,7 @@ def _to_zarr(ds: DatasetView, entries: Iterable[ManifestEntry], out: str | os.Pa
     Episodes the target lists already are skipped.
     """
     loc = Location(out)
-    new_top = _first_missing(loc)  # what to remove if nothing gets converted
+    new_top = first_missing_folder(loc)  # what to remove if nothing gets converted
     have = {e.episode_id for e in read_manifest(loc)[1]} if new_top is None \
         and loc.exists(INFO_FILE) else set()
     writer: DatasetWriter | None = None
@@ -198,36 +217,8 @@ def _to_zarr(ds: DatasetView, entries: Iterable[ManifestEntry], out: str | os.Pa
                 writer.close()
         finally:
             if new_top is not None and (writer is None or writer.num_committed == 0):
-                _remove_new(loc, new_top)
+                remove_created(loc, new_top)
         raise
-
-
-def _first_missing(loc: Location) -> str | None:
-    """The outermost folder of ``loc``'s root (the root, or a parent of it) that does
-    not exist yet, which a writer would create; None if the root exists (a link
-    counts as existing, even dangling)."""
-    if not loc.is_local:
-        return None if loc.fs.exists(loc.root) else loc.root
-    path = os.path.abspath(loc.root)
-    if os.path.lexists(path):
-        return None
-    while not os.path.lexists(os.path.dirname(path)):
-        path = os.path.dirname(path)
-    return path
-
-
-def _remove_new(loc: Location, top: str) -> None:
-    """Remove ``top``, a folder this conversion created, with what it holds."""
-    log.info("nothing was converted: removing %s, which this conversion created", top)
-    try:
-        if loc.is_local:
-            shutil.rmtree(top)
-        elif loc.fs.exists(top):
-            loc.fs.rm(top, recursive=True)
-    except FileNotFoundError:
-        pass
-    except OSError as exc:  # the conversion's own error is the one to report
-        log.warning("cannot remove %s, which this conversion created: %s", top, exc)
 
 
 def output_paths(loc: Location, entries: list[ManifestEntry], suffix: str

@@ -103,6 +103,10 @@ READERS = {
                          "--no-progress"],
     "convert-rerun": ["convert", "{data}", "--to", "rerun", "--out", "{out}/rrd",
                       "--no-progress"],
+    "convert-rgbd": ["convert", "{data}", "--to", "rgbd", "--depth-mm", "--out", "{out}/rec",
+                     "--no-progress"],
+    # a dataset folder is no folder of recordings: its "shards" has no episode.json
+    "import-rgbd": ["import", "rgbd", "{data}", "--out", "{out}/imported", "--no-progress"],
     "export-usd": ["export", "usd", "{data}", "--out", "{out}/ep.usdc"],
     "show": ["show", "{data}", "--out", "{out}/sheet.png"],
     "bench-run": ["bench", "run", "{data}", "--model", "static", "--split", "all",
@@ -124,7 +128,8 @@ WRITERS = {
 UNREADABLE = {"missing", "a-file", "empty", "deep-info", "path-id", "abs-id", "huge-int"}
 #: the readers that read episodes' arrays or their shard's metadata
 ARRAY_READERS = {"validate", "stats", "convert-mcap", "convert-zarr", "convert-tapvid3d",
-                 "convert-rerun", "export-usd", "show", "bench-run", "bench-predict"}
+                 "convert-rerun", "convert-rgbd", "export-usd", "show", "bench-run",
+                 "bench-predict"}
 
 
 def _must_fail(name: str, kind: str) -> bool:
@@ -134,7 +139,7 @@ def _must_fail(name: str, kind: str) -> bool:
         return kind in UNREADABLE - {"deep-info", "empty"} or kind.endswith("-link")
     if name == "generate":  # creates a missing or empty folder; refuses what it cannot extend
         return kind in UNREADABLE - {"missing", "empty"} or kind.endswith("-link")
-    if kind in UNREADABLE:
+    if kind in UNREADABLE or name == "import-rgbd":
         return True
     if (name, kind) in (("export-usd", "bomb"), ("stats", "bomb")):
         return False  # the bomb is an rgb chunk; these read tracks and cameras only
@@ -243,6 +248,9 @@ BAD_ARGUMENTS = {
     "max-episodes-negative": ["stats", "{data}", "--max-episodes", "-1", "--out",
                               "{out}/plots"],
     "unknown-target": ["convert", "{data}", "--to", "nope", "--out", "{out}/c"],
+    "depth-mm-not-rgbd": ["convert", "{data}", "--to", "mcap", "--depth-mm", "--out",
+                          "{out}/c"],
+    "import-bad-split": ["import", "rgbd", "{data}", "--split", "all", "--out", "{out}/i"],
     "out-is-a-folder": ["bench", "run", "{data}", "--model", "static", "--out", "{out}"],
     "wrong-extension": ["export", "usd", "{data}", "--out", "{out}/ep.txt"],
     "missing-results": ["bench", "table", "{out}/missing.json"],

@@ -27,7 +27,9 @@ writer at each one).
 from __future__ import annotations
 
 import json
+import logging
 import os
+import shutil
 import uuid
 from typing import Any
 
@@ -37,6 +39,8 @@ from fsspec.implementations.local import LocalFileSystem
 from pz_dataset.errors import DatasetFormatError, UntrustedInputError
 from pz_dataset.files import TMP_PREFIX, write_bytes_atomic
 from pz_dataset.untrusted import read_no_follow
+
+log = logging.getLogger(__name__)
 
 INFO_FILE = "info.json"
 MANIFEST_FILE = "manifest.jsonl"
@@ -162,6 +166,35 @@ class Location:
     def du(self, *parts: str) -> int:
         """Bytes stored under a path."""
         return int(self.fs.du(self.join(*parts), total=True))
+
+
+def first_missing_folder(loc: Location) -> str | None:
+    """The outermost folder of ``loc``'s root (the root, or a parent of it) that does
+    not exist yet, which a writer would create; None if the root exists (a link
+    counts as existing, even dangling)."""
+    if not loc.is_local:
+        return None if loc.fs.exists(loc.root) else loc.root
+    path = os.path.abspath(loc.root)
+    if os.path.lexists(path):
+        return None
+    while not os.path.lexists(os.path.dirname(path)):
+        path = os.path.dirname(path)
+    return path
+
+
+def remove_created(loc: Location, top: str) -> None:
+    """Remove ``top``, a folder this run created (:func:`first_missing_folder`), with what it
+    holds."""
+    log.info("nothing was written: removing %s, which this run created", top)
+    try:
+        if loc.is_local:
+            shutil.rmtree(top)
+        elif loc.fs.exists(top):
+            loc.fs.rm(top, recursive=True)
+    except FileNotFoundError:
+        pass
+    except OSError as exc:  # the run's own error is the one to report
+        log.warning("cannot remove %s, which this run created: %s", top, exc)
 
 
 def dumps_line(obj: dict[str, Any]) -> str:
