@@ -12,7 +12,8 @@ layout's written source)::
                                     [m x depth_scale] or uint16 [depth_scale m];
                                     K (3, 3); optional cam_to_world (T, 4, 4) or (4, 4)
         tracks.npz                  tracks (T, N, 2) float [px] (u, v);
-                                    visibility (T, N) bool (a leading batch of 1 is dropped)
+                                    visibility (T, N) bool (CoTracker's leading batch of 1
+                                    and trailing 1 are dropped)
 
 :func:`lift_recording` turns one into an :class:`~pz_dataset.episode.Episode`: a
 track's pixel at frame t is *measured* when the tracker marks it visible, it lies
@@ -270,7 +271,9 @@ def read_recording(folder: str | os.PathLike[str], *, default_split: str = "test
         _need(tracks_where, tr, "f", "float32 or float64 pixels")
         if shape[1] < 1:
             raise _fail(tracks_where, "tracks", "no track (N = 0)")
-        if _squeeze_batch(vis.shape, 2) != shape[:2]:
+        vshape = vis.shape[:-1] if len(vis.shape) == 4 and vis.shape[3] == 1 else vis.shape
+        vshape = _squeeze_batch(vshape, 2)  # CoTracker's (1, T, N) or (1, T, N, 1)
+        if vshape != shape[:2]:
             raise _fail(tracks_where, "visibility", f"shape {vis.shape}, expected "
                         f"{shape[:2]} (T, N) as tracks")
         if vis.dtype != np.bool_:

@@ -125,6 +125,17 @@ def test_a_conditioning_track_hidden_at_the_end_becomes_a_held_path(tmp_path):
                                                       _lift([5, 3], 2)], atol=1e-6)
 
 
+def test_cotracker_batch_dimensions_are_dropped(tmp_path):
+    plain = lift_recording(read_recording(_toy(tmp_path, "plain")))
+    tracks = np.array([[[1, 1], [2, 1], [4, 3], [6, 4]], [[2, 1], [3, 2], [5, 3], [5, 4]],
+                       [[3, 2], [4, 3], [6, 3], [4, 4]]], np.float32)[None]  # (1, T, N, 2)
+    vis = np.ones((1, T, 4, 1), bool)  # (B, T, N, 1)
+    vis[0, 1, 1] = vis[0, 2, 2] = False
+    batched = lift_recording(read_recording(_toy(tmp_path / "b", "plain", tracks=tracks,
+                                                 visibility=vis)))
+    assert batched.equals(plain)
+
+
 def test_two_tracks_on_one_pixel_keep_the_conditioning_one(tmp_path):
     tracks = np.array([[[1, 1], [1.2, 0.9]], [[2, 1], [2, 2]], [[3, 1], [3, 3]]], np.float32)
     folder = _toy(tmp_path, tracks=tracks, visibility=np.ones((T, 2), bool),
