@@ -125,6 +125,9 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="test", choices=("train", "val", "test"),
                    help="split of the episodes whose episode.json names none")
     p.add_argument("--episodes-per-shard", type=int, default=64, help="shard size")
+    p.add_argument("--max-bytes", type=COUNT, default=8 << 30,  # rgbd.MAX_RECORDING_BYTES
+                   help="refuse an rgbd.npz or tracks.npz whose arrays declare more bytes "
+                   "(each array is allocated at its declared size)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_import_rgbd)
 
@@ -491,7 +494,7 @@ def _cmd_import_rgbd(args: argparse.Namespace) -> int:
     try:
         counts = import_rgbd(args.src, args.out, split=args.split,
                              episodes_per_shard=args.episodes_per_shard,
-                             progress=not args.no_progress)
+                             max_bytes=args.max_bytes, progress=not args.no_progress)
     except RecordingError:
         raise
     except ValueError as exc:

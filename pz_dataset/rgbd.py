@@ -74,8 +74,9 @@ TRACKS_FILE = "tracks.npz"
 #: ``meta["generator"]`` and ``meta["generator_version"]`` of an imported episode
 IMPORTER = "import-rgbd"
 IMPORTER_VERSION = "1.0.0"
-#: bytes the arrays of one recording may declare at most (both ``.npz`` files)
-MAX_RECORDING_BYTES = 32 << 30
+#: bytes the arrays of one ``.npz`` of a recording may declare at most, by default (each
+#: array is allocated at its declared size before it is inflated: ``--max-bytes``)
+MAX_RECORDING_BYTES = 8 << 30
 _MAX_JSON_BYTES = 1 << 20
 _EPISODE_KEYS = {"rgbd_layout", "category", "subtype", "fps", "cond_idx", "depth_scale",
                  "split", "pixel_center"}
@@ -192,7 +193,7 @@ def _squeeze_batch(shape: tuple[int, ...], ndim: int) -> tuple[int, ...]:
 
 
 def _read_npz(folder: Path, name: str, keys: dict[str, tuple[int, ...] | None],
-              required: tuple[str, ...], check) -> dict[str, np.ndarray]:
+              required: tuple[str, ...], check, max_bytes: int) -> dict[str, np.ndarray]:
     where = str(folder / name)
     path = folder / name
     try:
@@ -202,7 +203,7 @@ def _read_npz(folder: Path, name: str, keys: dict[str, tuple[int, ...] | None],
     if stat.S_ISLNK(st.st_mode) or not stat.S_ISREG(st.st_mode):
         raise RecordingError(f"{where}: not a regular file (links are not followed)")
     try:
-        return read_npz_bounded(path, where, keys, max_bytes=MAX_RECORDING_BYTES,
+        return read_npz_bounded(path, where, keys, max_bytes=max_bytes,
                                 required=required, check=check)
     except RecordingError:
         raise
@@ -215,9 +216,10 @@ def _need(where: str, h: NpyHeader, kinds: str, dtype_text: str) -> None:
         raise _fail(where, h.key, f"dtype {h.dtype}, expected {dtype_text}")
 
 
-def read_recording(folder: str | os.PathLike[str], *, default_split: str = "test"
-                   ) -> Recording:
-    """Read and check one episode folder of the layout (module docstring).
+def read_recording(folder: str | os.PathLike[str], *, default_split: str = "test",
+                   max_bytes: int = MAX_RECORDING_BYTES) -> Recording:
+    """Read and check one episode folder of the layout (module docstring); each ``.npz``
+    may declare at most ``max_bytes`` of arrays.
 
     Raises:
         RecordingError: a missing or malformed file, key, shape, dtype or value,
@@ -258,7 +260,7 @@ def read_recording(folder: str | os.PathLike[str], *, default_split: str = "test
 
     arrays = _read_npz(folder, RGBD_FILE, {"rgb": None, "depth": None, "K": None,
                                            "cam_to_world": None},
-                       ("rgb", "depth", "K"), check_rgbd)
+                       ("rgb", "depth", "K"), check_rgbd, max_bytes)
     T = dims["T"]
 
     def check_tracks(headers: Mapping[str, NpyHeader]) -> None:
@@ -283,7 +285,7 @@ def read_recording(folder: str | os.PathLike[str], *, default_split: str = "test
         dims["N"] = shape[1]
 
     tracks = _read_npz(folder, TRACKS_FILE, {"tracks": None, "visibility": None},
-                       ("tracks", "visibility"), check_tracks)
+                       ("tracks", "visibility"), check_tracks, max_bytes)
     N = dims["N"]
     uv = tracks["tracks"].reshape(T, N, 2).astype(np.float32)
     visibility = tracks["visibility"].reshape(T, N)
@@ -496,10 +498,12 @@ def episode_folders(root: str | os.PathLike[str]) -> list[Path]:
 
 def import_rgbd(src: str | os.PathLike[str], out: str | os.PathLike[str], *,
                 split: str = "test", episodes_per_shard: int = 64,
-                progress: bool = True) -> dict[str, int]:
+                max_bytes: int = MAX_RECORDING_BYTES, progress: bool = True
+                ) -> dict[str, int]:
     """Import every episode folder of ``src`` into the dataset at ``out`` (created or
     extended; written by :class:`~pz_dataset.io.writer.DatasetWriter`, so each shard
-    appears whole). ``split`` is the split of episodes whose ``episode.json`` names none.
+    appears whole). ``split`` is the split of episodes whose ``episode.json`` names none;
+    ``max_bytes`` bounds each ``.npz``'s declared arrays (:func:`read_recording`).
 
     An episode already in ``out`` with the same content is skipped (a re-run resumes);
     with other content it is a :class:`~pz_dataset.errors.ConflictError`. The target is
@@ -530,7 +534,8 @@ def import_rgbd(src: str | os.PathLike[str], out: str | os.PathLike[str], *,
     writer = None
     try:
         for folder in tqdm(folders, desc="import rgbd", unit="ep", disable=not progress):
-            ep = lift_recording(read_recording(folder, default_split=split))
+            ep = lift_recording(read_recording(folder, default_split=split,
+                                               max_bytes=max_bytes))
             eid = ep.episode_id
             if writer is None:
                 writer = DatasetWriter(out, episodes_per_shard=episodes_per_shard)

@@ -303,6 +303,33 @@ def test_re_import_skips_and_other_content_conflicts(round_trip, tmp_path, capsy
                      "--no-progress"]) == 1
 
 
+def test_a_declared_size_beyond_max_bytes_is_refused_before_reading(tmp_path, caplog):
+    folder = _toy(tmp_path)
+    assert cli.main(["import", "rgbd", str(folder.parent), "--out", str(tmp_path / "o"),
+                     "--max-bytes", "500", "--no-progress"]) == 1
+    assert str(folder / "rgbd.npz") in caplog.text and "500" in caplog.text
+    assert not (tmp_path / "o").exists()
+    from pz_dataset.cli import build_parser
+    from pz_dataset.rgbd import MAX_RECORDING_BYTES
+
+    args = build_parser(["import"]).parse_args(["import", "rgbd", "D", "--out", "o"])
+    assert args.max_bytes == MAX_RECORDING_BYTES
+
+
+def test_import_prints_only_its_result(tmp_path):
+    import subprocess
+    import sys
+
+    folder = _toy(tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "pz_dataset", "import", "rgbd",
+                           str(folder.parent), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout) == {"out": str(tmp_path / "o"), "written": 1,
+                                       "skipped": 0, "points": 2}
+    assert len(proc.stdout.splitlines()) == 1 and "\r" not in proc.stderr
+
+
 def test_cli_import_usage_errors(tmp_path, caplog):
     assert cli.main(["import", "rgbd", str(tmp_path / "none"), "--out", str(tmp_path / "o"),
                      "--no-progress"]) == 1
