@@ -488,14 +488,15 @@ def _cmd_convert(args: argparse.Namespace) -> int:
 def _cmd_import_rgbd(args: argparse.Namespace) -> int:
     import json
 
-    from pz_dataset.rgbd import RecordingError, import_rgbd
+    from pz_dataset.errors import PZError
+    from pz_dataset.rgbd import import_rgbd
 
     check_out(args.out, kind="folder")
     try:
         counts = import_rgbd(args.src, args.out, split=args.split,
                              episodes_per_shard=args.episodes_per_shard,
                              max_bytes=args.max_bytes, progress=not args.no_progress)
-    except RecordingError:
+    except PZError:  # a recording refused (exit 1), a conflict, the writer's own errors
         raise
     except ValueError as exc:
         raise UsageError(exc.args[0]) from exc

@@ -142,7 +142,10 @@ def _read_episode_json(folder: Path, default_split: str) -> dict[str, Any]:
                              "docs/real_world.md)") from None
     except UntrustedInputError as exc:
         raise RecordingError(f"{where}: {exc}") from None
-    doc = load_json(raw, where)
+    try:
+        doc = load_json(raw, where)
+    except ValueError as exc:  # (load_json's refusals name the file already)
+        raise RecordingError(str(exc)) from None
     if not isinstance(doc, dict):
         raise RecordingError(f"{where}: must be a JSON object")
     unknown = sorted(set(doc) - _EPISODE_KEYS)
@@ -226,7 +229,8 @@ def read_recording(folder: str | os.PathLike[str], *, default_split: str = "test
             naming the file and the field.
     """
     folder = Path(folder)
-    eid = check_id(folder.name, str(folder.parent), "episode folder name")
+    name = Path(os.path.abspath(folder)).name  # (".", "ep/" name their folder too)
+    eid = check_id(name, str(folder), "episode folder name")
     doc = _read_episode_json(folder, default_split)
     rgbd_where, tracks_where = str(folder / RGBD_FILE), str(folder / TRACKS_FILE)
     dims: dict[str, int] = {}
@@ -472,7 +476,8 @@ def lift_recording(rec: Recording) -> Episode:
 
 def episode_folders(root: str | os.PathLike[str]) -> list[Path]:
     """The episode folders of a recording folder, by name: every sub-folder whose name
-    does not start with ``.`` (plain files beside them are ignored).
+    does not start with ``.`` (plain files beside them are ignored); ``root`` itself
+    when it holds an ``episode.json`` (one recording).
 
     Raises:
         RecordingError: ``root`` is not a folder, holds a link, a sub-folder name that
@@ -481,6 +486,8 @@ def episode_folders(root: str | os.PathLike[str]) -> list[Path]:
     root = Path(root)
     if not root.is_dir():
         raise RecordingError(f"{root}: not a folder of recordings (docs/real_world.md)")
+    if os.path.lexists(root / EPISODE_FILE):
+        return [root]
     folders = []
     for entry in sorted(os.scandir(root), key=lambda e: e.name):
         if entry.name.startswith("."):

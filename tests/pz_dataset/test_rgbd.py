@@ -330,6 +330,44 @@ def test_import_prints_only_its_result(tmp_path):
     assert len(proc.stdout.splitlines()) == 1 and "\r" not in proc.stderr
 
 
+def test_one_recording_folder_imports_alone(tmp_path, monkeypatch):
+    folder = _toy(tmp_path, "one-ep")
+    _toy(tmp_path, "other")
+    monkeypatch.chdir(folder)
+    assert import_rgbd(".", tmp_path / "o", progress=False)["written"] == 1
+    assert pz_dataset.open(tmp_path / "o").episode_ids == ["one-ep"]
+
+
+HOSTILE = {  # episode folder -> what to do to it; each refused in one line, nothing written
+    "deep-json": lambda f: (f / "episode.json").write_text("[" * 5000 + "]" * 5000),
+    "nan-json": lambda f: (f / "episode.json").write_text('{"fps": NaN}'),
+    "not-utf8": lambda f: (f / "episode.json").write_bytes(b"\xff\xfe{}"),
+    "not-a-zip": lambda f: (f / "rgbd.npz").write_bytes(b"PK\x03\x04 nothing"),
+    "npy-as-npz": lambda f: np.save(f / "tracks.npy", np.zeros(3)) or
+    (f / "tracks.npy").rename(f / "tracks.npz"),
+    "object-dtype": lambda f: np.savez(f / "tracks.npz", tracks=np.array([None, 1]),
+                                       visibility=np.ones((T, 4), bool)),
+    "json-link": lambda f: ((f / "episode.json").unlink(),
+                            (f / "episode.json").symlink_to(f.parent.parent / "x.json")),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(HOSTILE))
+def test_hostile_recordings_are_one_line_errors(tmp_path, caplog, capsys, kind):
+    import logging
+
+    folder = _toy(tmp_path)
+    (tmp_path / "x.json").write_text("{}")
+    HOSTILE[kind](folder)
+    caplog.set_level(logging.ERROR)
+    assert cli.main(["import", "rgbd", str(folder.parent), "--out", str(tmp_path / "o"),
+                     "--no-progress"]) == 1
+    errors = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
+    assert len(errors) == 1 and "\n" not in errors[0] and str(folder) in errors[0], errors
+    assert "Traceback" not in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
 def test_cli_import_usage_errors(tmp_path, caplog):
     assert cli.main(["import", "rgbd", str(tmp_path / "none"), "--out", str(tmp_path / "o"),
                      "--no-progress"]) == 1
