@@ -8,6 +8,7 @@ from typing import Annotated
 from generators.cloth.actions import ACTIONS, GRASP_MODES
 from generators.cloth.garments import KINDS, GarmentConfig
 from generators.cloth.sim import SimSettings
+from generators.cloth.statics import CONTACT_MODELS
 from generators.contract import GeneratorConfig
 from pz_dataset.config import (
     FRACTION,
@@ -65,6 +66,10 @@ class ClothConfig(GeneratorConfig):
     #: static_equilibrium, newton: at most this many Newton iterations per solve (a
     #: frame's last solve; a lagged-friction round solves again)
     equilibrium_newton_iterations: PositiveInt = field(default=60, metadata=OMIT_DEFAULT)
+    #: static_equilibrium, newton: the self-contact model: penalty (a cubic penalty on
+    #: point-triangle distances) or ipc (IPC's barrier on point-triangle and edge-edge
+    #: distances with continuous collision detection, the IPC Toolkit; docs/generators.md)
+    equilibrium_contact: str = field(default="penalty", metadata=OMIT_DEFAULT)
     #: static_equilibrium, newton: the grippers move by at most this much between two
     #: solves [m] (a pusher by at most this or half its radius); a solve that does not
     #: converge is redone as two of half the jump (twice over at most)
@@ -163,6 +168,9 @@ class ClothConfig(GeneratorConfig):
         if self.equilibrium_solver not in EQUILIBRIUM_SOLVERS:
             raise ValueError(f"equilibrium_solver must be one of {list(EQUILIBRIUM_SOLVERS)}, "
                              f"got {self.equilibrium_solver!r}")
+        if self.equilibrium_contact not in CONTACT_MODELS:
+            raise ValueError(f"equilibrium_contact must be one of {list(CONTACT_MODELS)}, "
+                             f"got {self.equilibrium_contact!r}")
         if self.action_mode == "static_equilibrium" and self.equilibrium_solver == "vbd" and not (
                 self.sim.solver == "vbd" and self.sim.self_contact):
             raise ValueError("action_mode static_equilibrium with equilibrium_solver vbd needs "

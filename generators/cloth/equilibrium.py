@@ -41,8 +41,8 @@ from generators.cloth.statics import Capsule, Friction, GarmentEnergy, newton_mi
 log = logging.getLogger(__name__)
 
 __all__ = ["GRAVITY", "Equilibrium", "StaticWorld", "constraints_at", "equilibrium_figures",
-           "jump_steps", "ramp_steps", "solve_equilibrium", "solve_static", "solve_static_path",
-           "static_world"]
+           "jump_steps", "move_held", "ramp_steps", "solve_equilibrium", "solve_static",
+           "solve_static_path", "static_world"]
 
 #: the gravity the residual is measured against [m/s^2] (the model's)
 GRAVITY = 9.81
@@ -68,12 +68,16 @@ class Equilibrium:
             step, ``|dx| / (g dt^2)``.
         residual_p99: its 99th percentile over the world's free particles.
         converged: ``residual_max`` is within the tolerance.
+        grasp_error_m: the global solve with IPC contact: the largest distance of a held
+            particle from its commanded position (the grippers stop where going on would
+            drag the cloth through itself); 0 otherwise.
     """
 
     steps: int
     residual_max: float
     residual_p99: float
     converged: bool
+    grasp_error_m: float = 0.0
 
 
 def ramp_steps(plans: list[ActionPlan | None], t0: float, t1: float, ramp_m: float) -> int:
@@ -135,13 +139,17 @@ def equilibrium_figures(config: ClothConfig, frames: list[Equilibrium]) -> dict:
     """The per-frame residuals as ``meta["physics"]["equilibrium"]``: the solver, the
     tolerance and step, and per stored frame the steps run (VBD relaxation steps or
     Newton iterations), the largest and 99th-percentile residual (net force over
-    weight) and whether it converged."""
-    return {"solver": config.equilibrium_solver, "step_s": config.equilibrium_step_s,
-            "tolerance": config.equilibrium_tolerance,
-            "steps": [e.steps for e in frames],
-            "residual_max": [e.residual_max for e in frames],
-            "residual_p99": [e.residual_p99 for e in frames],
-            "converged": [e.converged for e in frames]}
+    weight) and whether it converged; the global solve adds its self-contact model
+    (``contact``: ``penalty`` or ``ipc``)."""
+    out = {"solver": config.equilibrium_solver, "step_s": config.equilibrium_step_s,
+           "tolerance": config.equilibrium_tolerance,
+           "steps": [e.steps for e in frames],
+           "residual_max": [e.residual_max for e in frames],
+           "residual_p99": [e.residual_p99 for e in frames],
+           "converged": [e.converged for e in frames]}
+    if config.equilibrium_solver == "newton":
+        out["contact"] = config.equilibrium_contact
+    return out
 
 
 # -- the global solve (equilibrium_solver = "newton", generators/cloth/statics.py) -------
@@ -168,7 +176,8 @@ def static_world(config: ClothConfig, world) -> StaticWorld:
     energy = GarmentEnergy(world.garment.vertices, world.garment.faces, stretch=m.stretch,
                            shear=m.shear, bending=m.bending, density=m.density,
                            particle_radius_m=s.particle_radius_m, contact_ke=s.contact_ke,
-                           thickness_m=s.self_contact_margin_m, self_ke=SELF_CONTACT_KE)
+                           thickness_m=s.self_contact_margin_m, self_ke=SELF_CONTACT_KE,
+                           contact=config.equilibrium_contact)
     return StaticWorld(energy, np.asarray(world.initial, dtype=np.float64).copy(),
                        float(m.friction), np.zeros(energy.n))
 
@@ -212,13 +221,12 @@ def solve_static(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, 
     cap_its = config.equilibrium_newton_iterations if max_iterations is None else max_iterations
     e = sw.energy
     ids, pos, cap = constraints_at(plan, t)
-    x = sw.x.copy()
-    x[ids] = pos
     free = np.ones(e.n, dtype=bool)
     free[ids] = False
     on = np.flatnonzero(free & (sw.normal > 0))
     mu_n = sw.friction * sw.normal[on]
-    its = 0
+    x, its = move_held(config, sw, ids, pos, free, cap, tol)
+    grasp = float(np.linalg.norm(x[ids] - pos, axis=1).max()) if len(ids) else 0.0
     for k in range(rounds):
         fr = Friction(on, sw.x[on, :2].copy(), mu_n, FRICTION_SLIP_M)
         out = newton_minimize(e, x, free, tolerance=tol, max_iterations=cap_its,
@@ -235,7 +243,60 @@ def solve_static(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, 
     res = out.residual
     worst = float(res.max()) if res.size else 0.0
     return Equilibrium(its, worst, float(np.percentile(res, 99)) if res.size else 0.0,
-                       worst <= tol)
+                       worst <= tol and grasp <= config.max_grasp_error_m, grasp)
+
+
+#: IPC contact: the held particles' move to a frame's pose is cut into at most this many
+#: collision-free pieces, the free particles relaxed between two
+HELD_PIECES = 8
+
+
+def move_held(config: ClothConfig, sw: StaticWorld, ids: np.ndarray, pos: np.ndarray,
+               free: np.ndarray, cap: Capsule | None, tol: float) -> tuple[np.ndarray, int]:
+    """The start of a solve: ``sw``'s positions with the held particles ``ids`` moved to
+    ``pos``, and the Newton iterations spent on the way. With the penalty contact they
+    jump there. With IPC contact they move as far as no pair of the mesh comes to the
+    barrier's ``dmin`` on the way (continuous collision detection, the free particles
+    standing still), then the free particles relax (to :data:`PATH_TOLERANCE`, at most
+    :data:`PATH_ITERATIONS` iterations) and the held ones go on, at most
+    :data:`HELD_PIECES` times; where they still fall short the grippers stop there (the
+    cloth would have to pass through itself) and the caller reports the grasp error."""
+    x = sw.x.copy()
+    b = sw.energy.barrier
+    if b is None or not len(ids):
+        x[ids] = pos
+        return x, 0
+    its = 0
+    for _ in range(HELD_PIECES):
+        target = x.copy()
+        target[ids] = pos
+        frac = b.step_fraction(x, target)
+        if frac >= 1.0 and b.min_distance(target) > b.dmin:
+            return target, its
+        frac = min(frac, 1.0)
+        if frac <= 1e-6:
+            break
+        # the detection's distance tolerance: a move it allows may still end a hair
+        # within dmin of a pair pressed against the barrier, so the move is halved
+        # until every pair is above dmin
+        step = 0.9 * frac
+        for _ in range(20):
+            trial = x.copy()
+            trial[ids] = x[ids] + step * (pos - x[ids])
+            if b.min_distance(trial) > b.dmin:
+                break
+            step *= 0.5
+        else:
+            break
+        x = trial
+        out = newton_minimize(sw.energy, x, free, tolerance=PATH_TOLERANCE,
+                              max_iterations=PATH_ITERATIONS, capsule=cap,
+                              proximal_s=config.equilibrium_step_s,
+                              max_move_m=config.equilibrium_jump_m)
+        x, its = out.x, its + out.iterations
+    log.debug("held particles %.4g m short of their pose (the step would cross the cloth)",
+              float(np.linalg.norm(x[ids] - pos, axis=1).max()))
+    return x, its
 
 
 def jump_steps(config: ClothConfig, plan: ActionPlan | None, t0: float, t1: float) -> int:
@@ -267,7 +328,7 @@ def solve_static_path(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | N
                               max_iterations=PATH_ITERATIONS).steps
     last = _solve_span(config, sw, plan, float(ts[-2]), float(ts[-1]), splits)
     return Equilibrium(steps + last.steps, last.residual_max, last.residual_p99,
-                       last.converged)
+                       last.converged, last.grasp_error_m)
 
 
 def _solve_span(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, ta: float,
@@ -284,4 +345,4 @@ def _solve_span(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, t
                          max_iterations=PATH_ITERATIONS)
     second = _solve_span(config, sw, plan, tm, tb, splits - 1)
     return Equilibrium(eq.steps + first.steps + second.steps, second.residual_max,
-                       second.residual_p99, second.converged)
+                       second.residual_p99, second.converged, second.grasp_error_m)

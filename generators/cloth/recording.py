@@ -212,7 +212,9 @@ def record_static(config: ClothConfig, worlds: list[ClothWorld], t_start: float
     every stored frame are equilibria of :func:`~generators.cloth.statics.newton_minimize`
     (:func:`~generators.cloth.equilibrium.solve_static_path`), each from the one before.
     Worlds are solved one after the other. The held particles sit exactly at their
-    commanded positions (grasp error 0); the stored speed is 0."""
+    commanded positions (grasp error 0; with IPC contact, where the grippers stopped short
+    of a pose that would drag the cloth through itself, the distance by which they did);
+    the stored speed is 0."""
     out = []
     t_settle = 0.0
     for w in worlds:
@@ -231,7 +233,8 @@ def record_static(config: ClothConfig, worlds: list[ClothWorld], t_start: float
             solves.append(solve_static_path(config, sw, plan, (f - 1) / config.fps,
                                             f / config.fps))
             frames.append(sw.x.copy())
-        out.append(ClothRecording(np.stack(frames), plan, pre, 0.0, 0.0, tuple(solves)))
+        grasp = max(e.grasp_error_m for e in solves)
+        out.append(ClothRecording(np.stack(frames), plan, pre, 0.0, grasp, tuple(solves)))
     t_end = time.perf_counter()
     setup = t_start - t_start
     return out, {"settle_s": setup + t_settle, "action_s": t_end - t_start - t_settle,

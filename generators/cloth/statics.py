@@ -62,6 +62,103 @@ __all__ = ["GRAVITY", "Capsule", "Friction", "GarmentEnergy", "Minimized", "clos
 
 #: gravity [m/s^2] (the Newton model's)
 GRAVITY = 9.81
+#: the self-contact models of :class:`GarmentEnergy`: ``penalty`` (a cubic penalty on
+#: point-triangle distances, no edge-edge terms) and ``ipc`` (IPC's barrier on
+#: point-triangle and edge-edge distances with continuous collision detection, from the
+#: IPC Toolkit, ``ipctk``)
+CONTACT_MODELS = ("penalty", "ipc")
+
+
+class Barrier:
+    """IPC self-contact of one garment (the IPC Toolkit, ``ipctk``): the barrier
+    potential of Li et al. 2020 on every point-triangle and edge-edge pair of the mesh
+    closer than ``dmin + dhat`` (pairs sharing a vertex left out), infinite at ``dmin``,
+    and the continuous collision detection that keeps every step of a solve from bringing
+    a pair to ``dmin`` (so a garment that starts intersection-free stays so).
+
+    The barrier's stiffness is set so that one point-triangle pair at ``dmin + dhat / 2``
+    pushes with ``weight_n`` (a typical particle's weight): a layer resting on another
+    sits about half the activation distance above it."""
+
+    def __init__(self, rest: np.ndarray, faces: np.ndarray, *, dmin_m: float, dhat_m: float,
+                 weight_n: float):
+        import ipctk  # the IPC Toolkit; imported here so the penalty model needs none
+
+        if not (dmin_m >= 0 and dhat_m > 0):
+            raise ValueError(f"Barrier needs dmin >= 0 and dhat > 0, got {dmin_m}, {dhat_m}")
+        # one thread: ipctk's parallel sums of the gradient and Hessian change their order
+        # from run to run, and the same seed must give a bit-identical episode (episodes
+        # run in parallel as processes instead)
+        ipctk.set_num_threads(1)
+        self._ipc = ipctk
+        f = np.asfortranarray(np.asarray(faces, dtype=np.int32))
+        self.mesh = ipctk.CollisionMesh(np.asfortranarray(rest, dtype=np.float64),
+                                        ipctk.edges(f), f)
+        self.dmin, self.dhat = float(dmin_m), float(dhat_m)
+        # stiffness: the force of one pair at dmin + dhat / 2 with unit stiffness
+        probe = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0],
+                          [0.25, 0.25, self.dmin + 0.5 * self.dhat]])
+        pf = np.array([[0, 1, 2]], dtype=np.int32)
+        pm = ipctk.CollisionMesh(probe, ipctk.edges(pf), pf)
+        unit = ipctk.BarrierPotential(self.dhat, 1.0, True)
+        pc = ipctk.NormalCollisions()
+        pc.build(pm, probe, self.dhat, self.dmin)
+        f1 = float(np.abs(unit.gradient(pc, pm, probe)[-1]))
+        self.stiffness = float(weight_n) / f1
+        self.potential = ipctk.BarrierPotential(self.dhat, self.stiffness, True)
+
+    def _collisions(self, x: np.ndarray):
+        c = self._ipc.NormalCollisions()
+        c.build(self.mesh, x, self.dhat, self.dmin)
+        return c
+
+    def terms(self, x: np.ndarray, hessian: bool, project: bool = True
+              ) -> tuple[float, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+        """The barrier energy at x (V, 3), its gradient (V, 3) and (with ``hessian``) its
+        Hessian as COO entries (projected to PSD per pair with ``project``); the energy
+        is ``inf`` where a pair is at or below ``dmin``."""
+        x = np.asfortranarray(x, dtype=np.float64)
+        c = self._collisions(x)
+        if not len(c):
+            return 0.0, np.zeros_like(x), None
+        # (ipctk's minimum distance is a squared distance)
+        if c.compute_minimum_distance(self.mesh, x) <= self.dmin * self.dmin:
+            return float("inf"), np.zeros_like(x), None
+        e = float(self.potential(c, self.mesh, x))
+        g = np.asarray(self.potential.gradient(c, self.mesh, x)).reshape(-1, 3)
+        if not hessian:
+            return e, g, None
+        method = (self._ipc.PSDProjectionMethod.CLAMP if project
+                  else self._ipc.PSDProjectionMethod.NONE)
+        h = self.potential.hessian(c, self.mesh, x, method).tocoo()
+        return e, g, (h.row.astype(np.int64), h.col.astype(np.int64), h.data)
+
+    def step_fraction(self, x0: np.ndarray, x1: np.ndarray) -> float:
+        """The largest fraction of the straight step x0 -> x1 that brings no pair to
+        ``dmin`` (continuous collision detection; 1: the whole step)."""
+        return float(self._ipc.compute_collision_free_stepsize(
+            self.mesh, np.asfortranarray(x0, dtype=np.float64),
+            np.asfortranarray(x1, dtype=np.float64), self.dmin))
+
+    def step_is_free(self, x0: np.ndarray, x1: np.ndarray) -> bool:
+        """Whether the straight step x0 -> x1 keeps every pair above ``dmin``."""
+        return bool(self._ipc.is_step_collision_free(
+            self.mesh, np.asfortranarray(x0, dtype=np.float64),
+            np.asfortranarray(x1, dtype=np.float64), self.dmin))
+
+    def min_distance(self, x: np.ndarray) -> float:
+        """The smallest distance of two non-adjacent elements within ``dmin + dhat``
+        (``inf`` if none is)."""
+        x = np.asfortranarray(x, dtype=np.float64)
+        c = self._collisions(x)
+        if not len(c):
+            return float("inf")
+        return float(np.sqrt(c.compute_minimum_distance(self.mesh, x)))  # ipctk's is squared
+
+    def intersecting(self, x: np.ndarray) -> bool:
+        """Whether an edge of the mesh crosses one of its triangles at x."""
+        return bool(self._ipc.has_intersections(self.mesh,
+                                                np.asfortranarray(x, dtype=np.float64)))
 
 
 def lumped_masses(rest: np.ndarray, faces: np.ndarray, density: float) -> np.ndarray:
@@ -242,7 +339,8 @@ class GarmentEnergy:
 
     def __init__(self, rest: np.ndarray, faces: np.ndarray, *, stretch: float, shear: float,
                  bending: float, density: float, particle_radius_m: float, contact_ke: float,
-                 thickness_m: float, self_ke: float):
+                 thickness_m: float, self_ke: float, contact: str = "penalty",
+                 barrier_dmin_m: float | None = None):
         rest = np.asarray(rest, dtype=np.float64)
         f = np.asarray(faces, dtype=np.int64)
         if rest.ndim != 2 or rest.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
@@ -315,12 +413,24 @@ class GarmentEnergy:
         self._near = near
         self._centroid_reach = float(np.max(np.linalg.norm(
             rest[f] - rest[f].mean(axis=1, keepdims=True), axis=2)))
+        if contact not in CONTACT_MODELS:
+            raise ValueError(f"GarmentEnergy: contact must be one of {list(CONTACT_MODELS)}, "
+                             f"got {contact!r}")
+        self.contact = contact
+        self.barrier: Barrier | None = None
+        if contact == "ipc":
+            dmin = 0.25 * self.thickness if barrier_dmin_m is None else float(barrier_dmin_m)
+            self.barrier = Barrier(rest, f, dmin_m=dmin, dhat_m=self.thickness - dmin,
+                                   weight_n=float(np.median(self.weight)))
 
     # -- contact candidates -------------------------------------------------------------
     def contact_pairs(self, x: np.ndarray, reach: float) -> np.ndarray:
         """(particle, triangle) pairs, shape (N, 2), whose point-triangle distance may be
         below ``reach`` (centroid within reach + the largest rest centroid-corner distance
-        x 1.5), triangles incident to the particle left out."""
+        x 1.5), triangles incident to the particle left out; none with the ``ipc``
+        contact model (its pairs are the barrier's own)."""
+        if self.barrier is not None:
+            return np.zeros((0, 2), np.int64)
         cent = x[self.faces].mean(axis=1)
         r = reach + 1.5 * self._centroid_reach
         tree_t = cKDTree(cent)
@@ -361,7 +471,7 @@ class GarmentEnergy:
         # membrane
         f = self.faces
         xs = x[f]  # (T, 3 vertices, 3 coords)
-        F = np.einsum("tvc,tva->tac", self.b, xs)  # (T, 3 coords, 2 columns)
+        F = np.matmul(xs.transpose(0, 2, 1), self.b)  # (T, 3 coords, 2 columns)
         f0, f1 = F[:, :, 0], F[:, :, 1]
         cr = np.cross(f0, f1)
         J = np.sqrt(np.maximum((cr * cr).sum(1), 1e-20))
@@ -373,7 +483,7 @@ class GarmentEnergy:
         e += float((self.area * (0.5 * mu * (ic - 2.0) + 0.5 * lam * (J - alpha) ** 2)).sum())
         s = lam * (J - alpha)
         P = mu * F + s[:, None, None] * np.stack([g0, g1], axis=2)  # (T, 3, 2)
-        gv = np.einsum("tvc,tac->tva", self.b, P) * self.area[:, None, None]
+        gv = np.matmul(self.b, P.transpose(0, 2, 1)) * self.area[:, None, None]
         for k in range(3):
             np.add.at(grad, f[:, k], gv[:, k])
         if hessian:
@@ -441,6 +551,17 @@ class GarmentEnergy:
                     rows.append(r)
                     cols.append(c)
                     vals.append(hs.reshape(-1))
+        # self-contact, IPC's barrier
+        if self.barrier is not None:
+            eb, gb, hb = self.barrier.terms(x, hessian, self.project)
+            if not np.isfinite(eb):
+                return float("inf"), grad, None
+            e += eb
+            grad += gb
+            if hessian and hb is not None:
+                rows.append(hb[0])
+                cols.append(hb[1])
+                vals.append(hb[2])
         # friction
         if friction is not None and len(friction.ids):
             ef, gf, hf = friction.energy(x)
@@ -472,7 +593,7 @@ class GarmentEnergy:
         # dc/dF for c = f0 x f1: [-[f1]x, [f0]x]
         dc = np.concatenate([-_skew(f1), _skew(f0)], axis=2)  # (T, 3, 6)
         proj = np.eye(3)[None] - nrm[:, :, None] * nrm[:, None, :]
-        d2j = np.einsum("tai,tab,tbj->tij", dc, proj, dc) / J[:, None, None]
+        d2j = np.matmul(np.matmul(dc.transpose(0, 2, 1), proj), dc) / J[:, None, None]
         sk = _skew(nrm)
         d2j[:, 0:3, 3:6] -= sk
         d2j[:, 3:6, 0:3] += sk
@@ -482,7 +603,7 @@ class GarmentEnergy:
             return hf
         w, v = np.linalg.eigh(hf)
         w = np.abs(w)
-        return np.einsum("tij,tj,tkj->tik", v, w, v)
+        return np.matmul(v * w[:, None, :], v.transpose(0, 2, 1))  # V diag(|w|) V^T
 
     def residual(self, grad: np.ndarray, free: np.ndarray) -> np.ndarray:
         """Each free particle's net force over its weight, ``|grad E_i| / (m_i g)``."""
@@ -568,6 +689,12 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
     friction = None if lagged is None else lagged.on_table(x, r)
     pairs_now = energy.contact_pairs(x, h)
     e, g, H = energy.energy(x, pairs_now, capsule, friction, triplets=True)
+    if not np.isfinite(e):
+        # IPC contact: a start with a pair at or within dmin (an intersecting or
+        # over-pressed state) has no finite energy to descend; it is no equilibrium
+        log.debug("no finite energy at the start (a pair within the barrier's dmin)")
+        inf = np.full(int(free.sum()), np.inf)
+        return Minimized(x, 0, inf, False, e, np.zeros(energy.n))
     res, active = _bound_residual(energy, x, g, free)
     it = 0
     lu, lu_dof, lu_it, last_full = None, None, 0, False
@@ -616,9 +743,17 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
             reach = h + min(2.0 * move, 2.0 * max_move_m)
             pairs = energy.contact_pairs(x, reach)
             alpha = bound = _step_bound(energy, x, step, pairs, reach, max_move_m)
+            if energy.barrier is not None:
+                # continuous collision detection: no pair reaches dmin along the step
+                alpha = bound = bound * energy.barrier.step_fraction(x, x + bound * step)
+                if not alpha > 0:
+                    continue
             for _ in range(2 if exact else 30):
                 xt = x + alpha * step
                 xt[free, 2] = np.maximum(xt[free, 2], r)
+                if energy.barrier is not None and not energy.barrier.step_is_free(x, xt):
+                    alpha *= 0.5  # the table's projection bent the step into a pair
+                    continue
                 actual = float((g * (xt - x)).sum())
                 et = energy.energy(xt, pairs, capsule, friction, hessian=False)[0]
                 if actual < 0 and et <= e + 1e-4 * actual:

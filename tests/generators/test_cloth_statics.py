@@ -19,6 +19,7 @@ from generators.cloth.quality import self_intersections  # noqa: E402
 from generators.cloth.recording import record_worlds  # noqa: E402
 from generators.cloth.sampling import sample_world  # noqa: E402
 from generators.cloth.statics import (  # noqa: E402
+    Barrier,
     Capsule,
     Friction,
     GarmentEnergy,
@@ -222,3 +223,186 @@ def test_a_fold_does_not_pass_through_itself():
 def test_an_unknown_solver_is_refused():
     with pytest.raises(ValueError, match="equilibrium_solver must be one of"):
         ClothConfig(action_mode="static_equilibrium", equilibrium_solver="cg").validate()
+
+
+# -- IPC self-contact (equilibrium_contact = "ipc", the IPC Toolkit) ----------------------
+
+ipctk = pytest.importorskip("ipctk")
+
+
+def two_layers(n: int = 60, width: float = 0.2, gap: float = 0.0025):
+    """A towel folded flat onto itself: the half beyond the middle line mirrored over it
+    and ``gap`` higher, the crease a vertical step; (rest, faces, x)."""
+    rest, faces = towel(n, width)
+    x = rest.copy()
+    c = 0.5 * (rest[:, 0].min() + rest[:, 0].max())
+    top = rest[:, 0] > c + 1e-9
+    x[top, 0] = 2 * c - rest[top, 0]
+    x[top, 2] += gap
+    x[:, 2] += R
+    return rest, faces, x, top
+
+
+def test_the_barrier_holds_a_particle_weight_at_half_its_activation_distance():
+    b = Barrier(np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 5, 5]]),
+                np.array([[0, 1, 2]]), dmin_m=0.001, dhat_m=0.003, weight_n=2e-3)
+    probe = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0.3, 0.2, 0.0]])
+    for z, above in ((0.0025, True), (0.0015, True), (0.0039, True), (0.0041, False)):
+        probe[3, 2] = z
+        e, g, _ = b.terms(probe, hessian=False)
+        if not above:
+            assert e == 0.0 and not g.any()
+            continue
+        assert e > 0 and g[3, 2] < 0  # pushes the point away from the triangle
+        if z == 0.0025:  # dmin + dhat / 2
+            assert -g[3, 2] == pytest.approx(2e-3, rel=1e-9)
+    # nearer, stronger; at dmin, infinite
+    probe[3, 2] = 0.0015
+    f_near = -b.terms(probe, hessian=False)[1][3, 2]
+    assert f_near > 2e-3
+    probe[3, 2] = 0.001
+    assert b.terms(probe, hessian=False)[0] == float("inf")
+    assert b.min_distance(probe) == pytest.approx(0.001, rel=1e-9)
+
+
+def test_gradient_with_the_barrier_matches_finite_differences():
+    rest, faces, x, _ = two_layers(40)
+    e = energy_of(rest, faces, contact="ipc")
+    assert e.barrier is not None and e.barrier.dmin == pytest.approx(0.001)
+    en, g, H = e.energy(x, e.contact_pairs(x, e.thickness))
+    eb, gb, hb = e.barrier.terms(x, hessian=True)
+    assert np.isfinite(en) and eb > 0 and hb is not None  # the layers are in contact
+    fd = fd_gradient(e, x, e.contact_pairs(x, e.thickness), h=1e-8)
+    scale = np.abs(g).max()
+    np.testing.assert_allclose(g, fd, atol=1e-5 * scale)
+    # the barrier's own part: finite differences of its energy alone
+    fdb = np.zeros_like(x)
+    for i in range(len(x)):
+        for a in range(3):
+            xp, xm = x.copy(), x.copy()
+            xp[i, a] += 1e-8
+            xm[i, a] -= 1e-8
+            fdb[i, a] = (e.barrier.terms(xp, False)[0] - e.barrier.terms(xm, False)[0]) / 2e-8
+    np.testing.assert_allclose(gb, fdb, atol=1e-5 * np.abs(gb).max())
+    # the Hessian: symmetric, and PSD as the solve takes it
+    Hd = H.toarray()
+    np.testing.assert_allclose(Hd, Hd.T, atol=1e-9 * np.abs(Hd).max())
+
+
+def test_a_step_through_the_other_layer_is_cut_by_collision_detection():
+    rest, faces, x, top = two_layers(60)
+    e = energy_of(rest, faces, contact="ipc")
+    target = x.copy()
+    target[top, 2] -= 0.01  # the top layer 1 cm down: through the bottom one
+    frac = e.barrier.step_fraction(x, target)
+    assert 0.0 < frac < 1.0
+    assert not e.barrier.step_is_free(x, target)
+    stop = x + frac * (target - x)
+    assert e.barrier.min_distance(stop) > e.barrier.dmin
+    assert not e.barrier.intersecting(stop)
+    assert e.barrier.step_is_free(x, x + 0.9 * frac * (target - x))
+
+
+def test_a_layer_pressed_onto_another_settles_on_it_without_crossing():
+    # the folded towel's top layer starts 3.5 mm above the bottom one and settles: its
+    # far half rests on the bottom layer, above dmin, nothing crosses (near the crease
+    # the bending holds the fold open)
+    rest, faces, x, top = two_layers(80, gap=0.0035)
+    e = energy_of(rest, faces, contact="ipc")
+    free = np.ones(len(x), dtype=bool)
+    out = newton_minimize(e, x, free, tolerance=0.01, max_iterations=100)
+    assert out.converged
+    assert not e.barrier.intersecting(out.x)
+    assert e.barrier.min_distance(out.x) > e.barrier.dmin
+    c = 0.5 * (rest[:, 0].min() + rest[:, 0].max())
+    far = np.abs(rest[:, 0] - c) > 0.08
+    assert np.abs(out.x[~top & far, 2] - R).max() < 1e-3  # the bottom layer on the table
+    gap = out.x[top & far, 2] - R
+    assert e.barrier.dmin < gap.min() < e.barrier.dmin + e.barrier.dhat
+    assert np.median(gap) < e.barrier.dmin + e.barrier.dhat + 5e-4
+
+
+def test_held_particles_stop_short_where_going_on_would_cross_the_cloth():
+    from generators.cloth.equilibrium import StaticWorld, move_held
+
+    rest, faces, x, top = two_layers(80)
+    cfg = static_config(equilibrium_contact="ipc")
+    e = energy_of(rest, faces, contact="ipc")
+    sw = StaticWorld(e, x.copy(), 0.5, np.zeros(len(x)))
+    # a bottom-layer vertex and the top-layer triangle straight above it, all held; the
+    # bottom one is commanded 5 cm up, through the triangle
+    c = 0.5 * (rest[:, 0].min() + rest[:, 0].max())
+    inner = ~top & (np.abs(rest[:, 0] - c) > 0.04) & (np.abs(rest[:, 1] - rest[:, 1].mean())
+                                                      < 0.04)
+    below = int(np.flatnonzero(inner)[0])
+    tri_top = faces[top[faces].all(axis=1)]
+    p = x[below, :2]
+    a, b, q = (x[tri_top[:, k], :2] for k in range(3))
+
+    def cross(u, v):
+        return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+
+    s1, s2, s3 = cross(b - a, p - a), cross(q - b, p - b), cross(a - q, p - q)
+    inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
+    assert inside.any()
+    above = tri_top[np.flatnonzero(inside)[0]]
+    ids = np.concatenate([[below], above])
+    pos = x[ids].copy()
+    pos[0, 2] += 0.05
+    free = np.ones(len(x), dtype=bool)
+    free[ids] = False
+    moved, its = move_held(cfg, sw, ids, pos, free, None, 0.01)
+    short = float(np.linalg.norm(moved[below] - pos[0]))
+    assert short > 0.04  # it stopped under the held triangle above it
+    assert moved[below, 2] < moved[above, 2].min()
+    np.testing.assert_array_equal(moved[above], x[above])
+    assert not e.barrier.intersecting(moved)
+    # without an obstacle the held particles go all the way
+    clear = pos.copy()
+    clear[0, 2] = x[below, 2]
+    clear[0, 1] += 0.001
+    moved2, _ = move_held(cfg, StaticWorld(e, x.copy(), 0.5, np.zeros(len(x))), ids, clear,
+                          free, None, 0.01)
+    np.testing.assert_allclose(moved2[ids], clear, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def ipc_fold():
+    cfg = static_config(actions=("fold",), num_frames=5, action_fraction=(0.8, 0.8),
+                        equilibrium_contact="ipc")
+    cfg.garment = GarmentConfig(target_vertices=120, towel_width_m=(0.25, 0.25),
+                                towel_aspect=(1.0, 1.0))
+    w = sample_world(cfg, np.random.default_rng(3))
+    return cfg, w, record_worlds(cfg, [w])[0][0]
+
+
+def test_an_ipc_fold_converges_and_no_frame_intersects(ipc_fold):
+    cfg, w, rec = ipc_fold
+    assert rec.plan.kind == "fold"
+    assert all(e.converged for e in rec.equilibrium)
+    assert rec.grasp_error == 0.0
+    b = Barrier(w.garment.vertices, w.garment.faces, dmin_m=0.25 * cfg.sim.self_contact_margin_m,
+                dhat_m=0.75 * cfg.sim.self_contact_margin_m, weight_n=1e-3)
+    for f in rec.frames:
+        assert not b.intersecting(f)
+        assert b.min_distance(f) > b.dmin
+    assert self_intersections(rec.frames[-1], w.garment.faces) == 0
+    # folded: the grasped corner came down over the other half
+    g = rec.plan.grasp_vertices
+    assert np.linalg.norm(rec.frames[-1][g, :2] - rec.frames[0][g, :2], axis=-1).max() > 0.1
+    physics = simulated(cfg, w, rec, {}).scene.physics
+    assert physics["equilibrium"]["contact"] == "ipc"
+
+
+def test_ipc_same_seed_same_episode(ipc_fold):
+    cfg, w, rec = ipc_fold
+    again = record_worlds(cfg, [sample_world(cfg, np.random.default_rng(3))])[0][0]
+    np.testing.assert_array_equal(rec.frames, again.frames)
+    assert rec.equilibrium == again.equilibrium
+
+
+def test_an_unknown_contact_model_is_refused():
+    with pytest.raises(ValueError, match="equilibrium_contact must be one of"):
+        ClothConfig(action_mode="static_equilibrium", equilibrium_contact="springs").validate()
+    with pytest.raises(ValueError, match="contact must be one of"):
+        energy_of(*towel(20), contact="springs")

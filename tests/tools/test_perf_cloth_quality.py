@@ -153,7 +153,9 @@ def test_mode_rows_report_cpu_residuals_and_steps_per_action_mode():
                        {**_episode(1, True), "particles": 1100, "cpu_s": 90.0}])
     dyn["action_mode"] = "dynamic"
     row = cq.mode_row(eq)
-    assert row[0] == "static_equilibrium (newton)" and row[1] == "1050"
+    assert row[0] == "static_equilibrium (newton, penalty contact)" and row[1] == "1050"
+    assert cq.mode_row({**eq, "equilibrium_contact": "ipc"})[0] == (
+        "static_equilibrium (newton, ipc contact)")
     assert row[3] == "equilibrium 1"
     assert row[4] == "30.0 (20.0-40.0)"
     assert row[6].endswith("3 / 4 frames converged") and "/ 0.500;" in row[6]
@@ -190,13 +192,15 @@ def test_saved_parts_of_a_modes_run_are_joined_per_mode(tmp_path, monkeypatch):
 
     merged = cq.merge_runs([part([1, 3]), part([0, 2])])
     assert len(merged) == 1
+    # runs of another contact model are a row of their own
+    assert len(cq.merge_runs([part([1]), {**part([0]), "equilibrium_contact": "ipc"}])) == 2
     assert merged[0]["seeds"] == [0, 1, 2, 3]
     assert [e["seed"] for e in merged[0]["episodes"]] == [0, 1, 2, 3]
     lines = tmp_path / "parts.jsonl"
     lines.write_text("\n".join(json.dumps(p) for p in (part([1, 3]), part([0, 2]))))
     cq.main(["--modes-from-json", str(lines)])
     text = (tmp_path / "performance.md").read_text()
-    assert "static_equilibrium (newton)" in text and "seeds 0-3" in text
+    assert "static_equilibrium (newton, penalty contact)" in text and "seeds 0-3" in text
     assert "4 / 4 frames converged" in text and "processes 3.5;" in text
 
 

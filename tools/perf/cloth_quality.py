@@ -209,17 +209,19 @@ def measure(seeds: list[int], device: str, worlds: int,
     return {"device": device, "device_label": label, "machine": _machine(), "sets": list(sets),
             "date": _dt.date.today().isoformat(), "worlds": worlds, "seeds": seeds,
             "action_mode": action_mode, "equilibrium_solver": config.equilibrium_solver,
+            "equilibrium_contact": config.equilibrium_contact,
             "load_avg": list(os.getloadavg()), "wall_s": time.perf_counter() - t0,
             "episodes": episodes}
 
 
 def merge_runs(raws: list[dict]) -> list[dict]:
     """Saved runs (:func:`measure`'s figures, say one per process on parts of the seeds)
-    joined per action mode and equilibrium solver, in first-seen order: their seeds and
-    episodes concatenated (sorted by seed), the load averages of every part kept."""
+    joined per action mode, equilibrium solver and contact model, in first-seen order:
+    their seeds and episodes concatenated (sorted by seed), the load averages of every
+    part kept."""
     out: dict[tuple, dict] = {}
     for raw in raws:
-        key = (raw["action_mode"], raw.get("equilibrium_solver"))
+        key = (raw["action_mode"], raw.get("equilibrium_solver"), _contact(raw))
         if key not in out:
             out[key] = {**raw, "seeds": [], "episodes": [], "load_avg_parts": []}
         m = out[key]
@@ -228,6 +230,12 @@ def merge_runs(raws: list[dict]) -> list[dict]:
         m["load_avg_parts"].append(raw.get("load_avg"))
         m["wall_s"] = m.get("wall_s", 0.0) + raw["wall_s"]
     return list(out.values())
+
+
+def _contact(raw: dict) -> str:
+    """A run's self-contact model of the global solve (runs saved before the key: the
+    penalty, then the only one)."""
+    return raw.get("equilibrium_contact") or "penalty"
 
 
 def _device_label(device: str) -> str:
@@ -349,7 +357,9 @@ def mode_row(raw: dict) -> list[str]:
         residual, steps_s = "-", "-"
     mode = raw["action_mode"]
     if mode == "static_equilibrium":
-        mode += f" ({raw.get('equilibrium_solver') or 'vbd'})"
+        solver = raw.get("equilibrium_solver") or "vbd"
+        mode += (f" ({solver}, {_contact(raw)} contact)" if solver == "newton"
+                 else f" ({solver})")
     return [mode, f"{np.median([e['particles'] for e in eps]):.0f}", _rate(s),
             ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "-",
             f"{np.median(cpu):.1f} ({cpu.min():.1f}-{cpu.max():.1f})",
@@ -479,7 +489,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.modes:
         from tools.perf.report import write_section
 
-        raws = [measure(seeds, device, args.worlds, args.save_frames, mode)
+        raws = [measure(seeds, device, args.worlds, args.save_frames, mode,
+                        sets=tuple(args.set or ()))
                 for mode in args.modes]
         if args.json:
             args.json.parent.mkdir(parents=True, exist_ok=True)
