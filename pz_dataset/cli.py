@@ -101,6 +101,13 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-points", type=int, default=None,
                    help="tapvid3d, rerun: keep at most this many points per episode (a "
                    "uniform random subset; default: all)")
+    p.add_argument("--layout", choices=("flat", "tapnet"), default=None,
+                   help="tapvid3d: flat (default: every clip in --out) or tapnet "
+                   "(tapnet's evaluate_model.py layout: <category>/<episode_id>.npz and "
+                   "the split lists splits.json)")
+    p.add_argument("--minival-size", type=int, default=None, metavar="K",
+                   help="tapvid3d --layout tapnet: clips per source in the minival list, "
+                   "the rest in full_eval (default: 50, tapnet's)")
     p.add_argument("--max-tracks", type=int, default=None, metavar="N",
                    help="rerun: points drawn as trails (line strips), the first N "
                    "(default: 300)")
@@ -455,7 +462,8 @@ def _cmd_convert(args: argparse.Namespace) -> int:
                          viewing=not args.no_viewing,
                          episodes_per_shard=args.episodes_per_shard,
                          progress=not args.no_progress, max_points=args.max_points,
-                         max_tracks=args.max_tracks, color_by=args.color_by)
+                         max_tracks=args.max_tracks, color_by=args.color_by,
+                         layout=args.layout, minival_size=args.minival_size)
     except (KeyError, ValueError) as exc:
         raise UsageError(exc.args[0]) from exc
     print_result(json.dumps({"out": args.out, "to": args.to, **counts}))

@@ -1,6 +1,7 @@
 """``pz convert``: zarr datasets to folders of MCAP episodes and back, losslessly,
 episodes to TAPVid-3D ``.npz`` clips (:mod:`pz_dataset.tapvid3d`; one way:
-JPEG frames, camera-frame tracks, no depth) and to Rerun ``.rrd`` recordings
+JPEG frames, camera-frame tracks, no depth; in one folder, or in tapnet's layout of
+source folders and split lists, :mod:`pz_dataset.tapvid3d_layout`) and to Rerun ``.rrd`` recordings
 (:mod:`pz_dataset.export.rrd`; one way, for viewing).
 
 Both directions resume: an MCAP file that already holds the episode with the
@@ -70,7 +71,8 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
             episodes: list[str] | None = None, viewing: bool = True,
             episodes_per_shard: int = 64, progress: bool = True,
             max_points: int | None = None, max_tracks: int | None = None,
-            color_by: str | None = None) -> dict[str, int]:
+            color_by: str | None = None, layout: str | None = None,
+            minival_size: int | None = None) -> dict[str, int]:
     """Convert the dataset at ``src`` into container ``to`` at ``out``.
 
     Args:
@@ -87,6 +89,11 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
         max_tracks: with ``rerun``, the points drawn as trails (line strips), the
             first ones (default 300).
         color_by: with ``rerun``, ``instance`` (default) or ``rgb`` point colors.
+        layout: with ``tapvid3d``, ``flat`` (default: every clip in ``out``) or
+            ``tapnet`` (tapnet's own layout: ``out/<category>/<episode_id>.npz`` and
+            the split lists ``out/splits.json``; :mod:`pz_dataset.tapvid3d_layout`).
+        minival_size: with ``layout="tapnet"``, the clips per source in tapnet's
+            ``minival`` list (default 50, tapnet's); the rest go to ``full_eval``.
     Returns:
         counts of ``written`` and ``skipped`` (already there) episodes.
     """
@@ -102,6 +109,10 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
     for name, value in (("max_tracks", max_tracks), ("color_by", color_by)):
         if value is not None and to != "rerun":
             raise ValueError(f"{name} applies to --to rerun only, not {to!r}")
+    if layout is not None and to != "tapvid3d":
+        raise ValueError(f"layout applies to --to tapvid3d only, not {to!r}")
+    if minival_size is not None and layout != "tapnet":
+        raise ValueError("minival_size applies to --layout tapnet only")
     bar = tqdm(entries, desc=f"convert to {to}", unit="ep", disable=not progress)
     if to == "tapvid3d":
         from pz_dataset.tapvid3d import NPZ_SUFFIX, episode_to_npz, write_npz
@@ -109,6 +120,10 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
         loc = Location(out)
         if not loc.is_local:
             raise ValueError(f"{out}: --to tapvid3d writes to a local folder only")
+        if layout == "tapnet":
+            return _to_tapnet(ds, entries, bar, loc.root, max_points, minival_size, counts)
+        if layout not in (None, "flat"):
+            raise ValueError(f"unknown layout {layout!r}; choose flat or tapnet")
         targets = output_paths(loc, entries, NPZ_SUFFIX)
         for entry in bar:
             ep = ds.read_whole(entry.episode_id)
@@ -153,6 +168,36 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
             counts["written"] += 1
         return counts
     _to_zarr(ds, bar, out, episodes_per_shard, counts)
+    return counts
+
+
+def _to_tapnet(ds: DatasetView, entries: list[ManifestEntry], bar: Iterable[ManifestEntry],
+               root: str, max_points: int | None, minival_size: int | None,
+               counts: dict[str, int]) -> dict[str, int]:
+    """Clips in tapnet's layout (:mod:`pz_dataset.tapvid3d_layout`): every path checked
+    first, each clip written atomically, the split lists last."""
+    from pz_dataset.tapvid3d import episode_to_npz, write_npz
+    from pz_dataset.tapvid3d_layout import MINIVAL_SIZE, assign_splits, clip_paths, write_splits
+
+    if minival_size is None:
+        minival_size = MINIVAL_SIZE
+    assign_splits({}, minival_size=minival_size)  # a bad size is refused before any write
+    targets = clip_paths(root, {e.episode_id: e.category for e in entries})
+    by_source: dict[str, list[str]] = {}
+    for entry in bar:
+        ep = ds.read_whole(entry.episode_id)
+        _check(ep, entry)
+        if ep.meta.get("category") != entry.category:  # the folder was named by the manifest
+            raise ConversionError(f"{entry.episode_id}: the manifest says category "
+                                  f"{entry.category!r}, the episode "
+                                  f"{ep.meta.get('category')!r}; not converted")
+        path = write_npz(episode_to_npz(ep, max_points=max_points), targets[entry.episode_id])
+        by_source.setdefault(entry.category, []).append(path.name)
+        counts["written"] += 1
+    lists = assign_splits(by_source, minival_size=minival_size)
+    write_splits(root, lists)
+    counts["minival"] = sum(len(v) for v in lists.lists["minival"].values())
+    counts["full_eval"] = sum(len(v) for v in lists.lists["full_eval"].values())
     return counts
 
 
