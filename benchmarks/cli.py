@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 
 from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES
 from pz_dataset.cli_common import (
@@ -158,6 +159,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     t3d.add_argument("--scaling", default="median",
                      choices=("median", "mean", "per_trajectory", "none"),
                      help="scale alignment of the predictions (TAPVid-3D's default: median)")
+    t3d.add_argument("--split", choices=("minival", "full_eval"), default=None,
+                     help="tapnet's layout (GT_DIR holds splits.json: pz convert --layout "
+                     "tapnet): the split list to score (default: minival, as tapnet's)")
+    t3d.add_argument("--source", action="append", default=None, metavar="NAME",
+                     help="tapnet's layout: score only this source folder (repeatable; "
+                     "default: every source of the split lists)")
     add_out_option(t3d, kind="file", what="the results JSON to write", suffixes=(".json",))
     t3d.set_defaults(func=_tapvid3d)
     models = sub.add_parser("models", help="list the registered models")
@@ -207,13 +214,27 @@ def _tapvid3d(args: argparse.Namespace) -> int:
     from benchmarks.tapvid3d_score import score_clips
 
     check_out(args.out, kind="file", suffixes=(".json",))
+    from pz_dataset.tapvid3d_layout import SPLITS_FILE
+
+    tapnet = os.path.lexists(os.path.join(args.gt_dir, SPLITS_FILE))
+    if not tapnet and (args.split or args.source):
+        raise UsageError(f"--split and --source apply to tapnet's layout only; "
+                         f"{args.gt_dir} has no {SPLITS_FILE} (pz convert --to tapvid3d "
+                         "--layout tapnet writes one)")
     try:
-        results = score_clips(args.gt_dir, args.pred_dir, scaling=args.scaling)
+        if tapnet:
+            from benchmarks.tapvid3d_score import score_layout
+
+            results = score_layout(args.gt_dir, args.pred_dir, split=args.split or "minival",
+                                   sources=args.source, scaling=args.scaling)
+        else:
+            results = score_clips(args.gt_dir, args.pred_dir, scaling=args.scaling)
     except ValueError as exc:  # ClipScoringError
         raise UsageError(str(exc)) from exc
     path = write_results(results, args.out)
     mean = results["mean"]
-    print_result(json.dumps({"out": str(path), "clips": results["num_clips"],
+    where = {"split": results["split"], "sources": list(results["sources"])} if tapnet else {}
+    print_result(json.dumps({"out": str(path), "clips": results["num_clips"], **where,
                              "scaling": args.scaling,
                              "apd": mean["average_pts_within_thresh"],
                              "oa": mean["occlusion_accuracy"],

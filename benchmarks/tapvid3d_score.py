@@ -9,6 +9,11 @@ scored with :func:`benchmarks.tapvid3d.tapvid3d_metrics` at the intrinsics of
 its frames resized to a 256-pixel shorter side; the results hold every clip's
 metrics and their mean over clips (TAPVid-3D averages over clips too).
 
+A root in tapnet's layout (``pz convert --to tapvid3d --layout tapnet``: source
+folders and ``splits.json``) is scored by :func:`score_layout`: the clips of one
+split list per source, averaged per source and then over the sources, as tapnet's
+``evaluate_model.py`` averages.
+
 Unlike TAPVid-3D's script, a missing or malformed prediction is not scored as
 zero: :class:`ClipScoringError` lists every such problem and no result is made.
 Clips and predictions are untrusted files, read by
@@ -38,7 +43,7 @@ from pz_dataset.tapvid3d import NPZ_SUFFIX, TapVid3DFormatError, read_npz
 from pz_dataset.untrusted import read_no_follow, regular_file
 from pz_dataset.untrusted_npz import read_npz_bounded
 
-__all__ = ["ClipScoringError", "prediction_max_bytes", "score_clips"]
+__all__ = ["ClipScoringError", "prediction_max_bytes", "score_clips", "score_layout"]
 
 
 class ClipScoringError(UntrustedInputError):
@@ -144,9 +149,28 @@ def score_clips(gt_dir: str | os.PathLike[str], pred_dir: str | os.PathLike[str]
     if not files:
         raise ClipScoringError(os.fspath(gt_root), [f"no {NPZ_SUFFIX} clips in the folder"])
     problems: list[str] = []
-    clips = []
     digest = hashlib.sha256()
-    for path in files:
+    clips = _score_files([(p, p.name) for p in files], pred_root, scaling, resolution,
+                         problems, digest)
+    if problems:
+        raise ClipScoringError(os.fspath(pred_root), problems)
+    return {"scaling": scaling, "resolution": resolution, "num_clips": len(clips),
+            "predictions": os.fspath(pred_root), "predictions_sha256": digest.hexdigest(),
+            "mean": _mean(clips), "clips": clips}
+
+
+def _mean(rows: list[dict[str, Any]]) -> dict[str, float]:
+    keys = [k for k in rows[0] if k not in ("name", "source", "num_frames", "num_points")]
+    return {k: float(np.mean([c[k] for c in rows])) for k in keys}
+
+
+def _score_files(files: list[tuple[Path, str]], pred_root: Path, scaling: str,
+                 resolution: int, problems: list[str], digest) -> list[dict[str, Any]]:
+    """Every clip's metrics: ``files`` are (clip path, the prediction's path relative to
+    ``pred_root``); problems are appended to ``problems``, the predictions' name, size
+    and bytes to ``digest``."""
+    clips = []
+    for path, rel in files:
         try:
             clip = read_npz(path)
         except TapVid3DFormatError as exc:
@@ -154,10 +178,10 @@ def score_clips(gt_dir: str | os.PathLike[str], pred_dir: str | os.PathLike[str]
             continue
         shape = clip.visibility.shape
         try:
-            data = _read_prediction(pred_root, path.name, shape)
-            digest.update(f"{path.name}\0{len(data)}\0".encode())
+            data = _read_prediction(pred_root, rel, shape)
+            digest.update(f"{rel}\0{len(data)}\0".encode())
             digest.update(data)
-            xyz, vis = _prediction(data, path.name, shape)
+            xyz, vis = _prediction(data, rel, shape)
             intr = eval_intrinsics(clip.fx_fy_cx_cy, clip.image_hw(), resolution)
             q = np.rint(clip.queries_xyt[:, 2]).astype(np.int64)
             m = tapvid3d_metrics(clip.tracks_xyz, clip.visibility, xyz, vis, intr,
@@ -171,9 +195,57 @@ def score_clips(gt_dir: str | os.PathLike[str], pred_dir: str | os.PathLike[str]
             continue
         clips.append({"name": clip.name, "num_frames": clip.num_frames,
                       "num_points": clip.num_points, **{k: float(v) for k, v in m.items()}})
+    return clips
+
+
+def score_layout(gt_root: str | os.PathLike[str], pred_root: str | os.PathLike[str], *,
+                 split: str = "minival", sources: list[str] | None = None,
+                 scaling: str = "median", resolution: int = 256) -> dict[str, Any]:
+    """TAPVid-3D metrics on clips in tapnet's layout, as tapnet's ``evaluate_model.py``
+    averages them: per source over the clips ``split`` lists, then over the sources.
+
+    ``gt_root`` holds ``splits.json`` and ``<source>/<clip>.npz``
+    (:mod:`pz_dataset.tapvid3d_layout`); ``pred_root`` the same subfolders and file
+    names. Files are read as :func:`score_clips` reads them (no link followed, on the
+    way into a source folder either).
+
+    Returns ``{"layout": "tapnet", "split", "sources": {source: {"num_clips", "mean"}},
+    "scaling", "resolution", "num_clips", "predictions", "predictions_sha256", "mean",
+    "clips"}``: ``mean`` over the sources' means, ``clips`` with their ``source``;
+    ``predictions_sha256`` hashes each prediction as ``<source>/<file>``, size, bytes.
+
+    Raises:
+        ClipScoringError: the layout unreadable (:class:`TapnetLayoutError`'s
+            problems), or any prediction missing or malformed; all are listed.
+    """
+    from pz_dataset.tapvid3d_layout import TapnetLayoutError, split_files
+
+    if scaling not in SCALINGS:
+        raise ValueError(f"unknown scaling {scaling!r}; choose one of {', '.join(SCALINGS)}")
+    gt, pred = Path(gt_root), Path(pred_root)
+    for name, root in (("ground truth", gt), ("predictions", pred)):
+        if root.is_symlink() or not root.is_dir():
+            raise ClipScoringError(os.fspath(root), [f"the {name} folder does not exist "
+                                                     "or is a symbolic link"])
+    try:
+        by_source = split_files(gt, split, sources)
+    except TapnetLayoutError as exc:
+        raise ClipScoringError(os.fspath(gt), exc.problems) from None
+    problems: list[str] = []
+    digest = hashlib.sha256()
+    per_source: dict[str, dict[str, Any]] = {}
+    clips: list[dict[str, Any]] = []
+    for source, paths in by_source.items():
+        rows = _score_files([(p, f"{source}/{p.name}") for p in paths], pred, scaling,
+                            resolution, problems, digest)
+        if rows:
+            per_source[source] = {"num_clips": len(rows), "mean": _mean(rows)}
+        clips += [{"source": source, **r} for r in rows]
     if problems:
-        raise ClipScoringError(os.fspath(pred_root), problems)
-    keys = [k for k in clips[0] if k not in ("name", "num_frames", "num_points")]
-    return {"scaling": scaling, "resolution": resolution, "num_clips": len(clips),
-            "predictions": os.fspath(pred_root), "predictions_sha256": digest.hexdigest(),
-            "mean": {k: float(np.mean([c[k] for c in clips])) for k in keys}, "clips": clips}
+        raise ClipScoringError(os.fspath(pred), problems)
+    means = [v["mean"] for v in per_source.values()]
+    return {"layout": "tapnet", "split": split, "sources": per_source, "scaling": scaling,
+            "resolution": resolution, "num_clips": len(clips),
+            "predictions": os.fspath(pred), "predictions_sha256": digest.hexdigest(),
+            "mean": {k: float(np.mean([m[k] for m in means])) for k in means[0]},
+            "clips": clips}
