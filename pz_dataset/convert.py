@@ -177,12 +177,19 @@ def _to_tapnet(ds: DatasetView, entries: list[ManifestEntry], bar: Iterable[Mani
     """Clips in tapnet's layout (:mod:`pz_dataset.tapvid3d_layout`): every path checked
     first, each clip written atomically, the split lists last."""
     from pz_dataset.tapvid3d import episode_to_npz, write_npz
-    from pz_dataset.tapvid3d_layout import MINIVAL_SIZE, assign_splits, clip_paths, write_splits
+    from pz_dataset.tapvid3d_layout import (
+        MINIVAL_SIZE,
+        SPLITS_FILE,
+        assign_splits,
+        clip_paths,
+        write_splits,
+    )
 
     if minival_size is None:
         minival_size = MINIVAL_SIZE
     assign_splits({}, minival_size=minival_size)  # a bad size is refused before any write
     targets = clip_paths(root, {e.episode_id: e.category for e in entries})
+    path_inside(root, SPLITS_FILE)  # a link there is refused before any clip is written
     by_source: dict[str, list[str]] = {}
     for entry in bar:
         ep = ds.read_whole(entry.episode_id)

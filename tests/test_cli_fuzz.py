@@ -83,6 +83,7 @@ HOSTILE = {
                                      / "zarr.json").write_text(DEEP),
     "path-id": lambda d, o: _edit_manifest(d, episode_id="../../escape"),
     "abs-id": lambda d, o: _edit_manifest(d, episode_id=str(o / "abs-escape")),
+    "path-category": lambda d, o: _edit_manifest(d, category="../../escape"),
     "huge-int": lambda d, o: _edit_manifest(d, N="RAW:1" + "0" * 400),
     "shards-link": _link_shards,
     "lock-link": _link_lock,
@@ -103,6 +104,8 @@ READERS = {
                          "--no-progress"],
     "convert-rerun": ["convert", "{data}", "--to", "rerun", "--out", "{out}/rrd",
                       "--no-progress"],
+    "convert-tapnet": ["convert", "{data}", "--to", "tapvid3d", "--layout", "tapnet",
+                       "--out", "{out}/t3d", "--no-progress"],
     "export-usd": ["export", "usd", "{data}", "--out", "{out}/ep.usdc"],
     "show": ["show", "{data}", "--out", "{out}/sheet.png"],
     "bench-run": ["bench", "run", "{data}", "--model", "static", "--split", "all",
@@ -124,7 +127,8 @@ WRITERS = {
 UNREADABLE = {"missing", "a-file", "empty", "deep-info", "path-id", "abs-id", "huge-int"}
 #: the readers that read episodes' arrays or their shard's metadata
 ARRAY_READERS = {"validate", "stats", "convert-mcap", "convert-zarr", "convert-tapvid3d",
-                 "convert-rerun", "export-usd", "show", "bench-run", "bench-predict"}
+                 "convert-tapnet", "convert-rerun", "export-usd", "show", "bench-run",
+                 "bench-predict"}
 
 
 def _must_fail(name: str, kind: str) -> bool:
@@ -136,6 +140,8 @@ def _must_fail(name: str, kind: str) -> bool:
         return kind in UNREADABLE - {"missing", "empty"} or kind.endswith("-link")
     if kind in UNREADABLE:
         return True
+    if kind == "path-category":  # a category names a folder in tapnet's layout only
+        return name == "convert-tapnet"
     if (name, kind) in (("export-usd", "bomb"), ("stats", "bomb")):
         return False  # the bomb is an rgb chunk; these read tracks and cameras only
     return name in ARRAY_READERS and kind in ("bomb", "shards-link", "deep-shard-json")

@@ -222,3 +222,12 @@ def test_a_category_other_than_the_episodes_is_refused(dataset_copy, tmp_path, c
     assert _convert(dataset_copy, out) == 1
     assert f"{episode_id}: the manifest says category 'articulated'" in caplog.text
     assert not (out / SPLITS_FILE).exists()
+
+
+def test_a_linked_splits_file_is_refused_before_any_clip(dataset_dir, tmp_path, caplog):
+    out = tmp_path / "t"
+    out.mkdir()
+    (out / SPLITS_FILE).symlink_to(tmp_path / "elsewhere.json")
+    assert _convert(dataset_dir, out) == 2
+    assert "symbolic link" in caplog.text
+    assert sorted(os.listdir(out)) == [SPLITS_FILE] and not (tmp_path / "elsewhere.json").exists()
