@@ -244,7 +244,7 @@ def split_files(root: str | os.PathLike[str], split: str,
     if split not in TAPNET_SPLITS:
         raise TapnetLayoutError(f"unknown split {split!r}; choose one of "
                                 f"{', '.join(TAPNET_SPLITS)}")
-    wanted = list(lists.sources if sources is None else sources)
+    wanted = list(dict.fromkeys(lists.sources if sources is None else sources))  # once each
     if not wanted:
         raise TapnetLayoutError(f"{os.fspath(root)}: {SPLITS_FILE} names no source")
     base = Path(root)

@@ -191,7 +191,9 @@ def test_split_files_list_every_missing_or_linked_clip(tmp_path):
         split_files(tmp_path, "minival", ["c"])
     (tmp_path / "a" / "2.npz").unlink()
     (tmp_path / "a" / "2.npz").write_bytes(b"y")
-    assert [p.name for p in split_files(tmp_path, "minival", ["a"])["a"]] == ["1.npz", "2.npz"]
+    assert {s: [p.name for p in ps] for s, ps in split_files(tmp_path, "minival",
+                                                              ["a", "a"]).items()} \
+        == {"a": ["1.npz", "2.npz"]}
     os.remove(tmp_path / SPLITS_FILE)
     (tmp_path / SPLITS_FILE).symlink_to(tmp_path / "a" / "1.npz")
     with pytest.raises(TapnetLayoutError, match="link"):
