@@ -95,7 +95,8 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
         minival_size: with ``layout="tapnet"``, the clips per source in tapnet's
             ``minival`` list (default 50, tapnet's); the rest go to ``full_eval``.
     Returns:
-        counts of ``written`` and ``skipped`` (already there) episodes.
+        counts of ``written`` and ``skipped`` (already there) episodes; with
+        ``layout="tapnet"`` also the clips listed in ``minival`` and ``full_eval``.
     """
     if to not in CONTAINERS:
         raise ValueError(f"unknown container {to!r}; choose one of {', '.join(CONTAINERS)}")
