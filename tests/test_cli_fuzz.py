@@ -83,6 +83,7 @@ HOSTILE = {
                                      / "zarr.json").write_text(DEEP),
     "path-id": lambda d, o: _edit_manifest(d, episode_id="../../escape"),
     "abs-id": lambda d, o: _edit_manifest(d, episode_id=str(o / "abs-escape")),
+    "path-category": lambda d, o: _edit_manifest(d, category="../../escape"),
     "huge-int": lambda d, o: _edit_manifest(d, N="RAW:1" + "0" * 400),
     "shards-link": _link_shards,
     "lock-link": _link_lock,
@@ -103,6 +104,8 @@ READERS = {
                          "--no-progress"],
     "convert-rerun": ["convert", "{data}", "--to", "rerun", "--out", "{out}/rrd",
                       "--no-progress"],
+    "convert-tapnet": ["convert", "{data}", "--to", "tapvid3d", "--layout", "tapnet",
+                       "--out", "{out}/t3d", "--no-progress"],
     "convert-rgbd": ["convert", "{data}", "--to", "rgbd", "--depth-mm", "--out", "{out}/rec",
                      "--no-progress"],
     # a dataset folder is no folder of recordings: its "shards" has no episode.json
@@ -128,8 +131,8 @@ WRITERS = {
 UNREADABLE = {"missing", "a-file", "empty", "deep-info", "path-id", "abs-id", "huge-int"}
 #: the readers that read episodes' arrays or their shard's metadata
 ARRAY_READERS = {"validate", "stats", "convert-mcap", "convert-zarr", "convert-tapvid3d",
-                 "convert-rerun", "convert-rgbd", "export-usd", "show", "bench-run",
-                 "bench-predict"}
+                 "convert-tapnet", "convert-rerun", "convert-rgbd", "export-usd", "show",
+                 "bench-run", "bench-predict"}
 
 
 def _must_fail(name: str, kind: str) -> bool:
@@ -141,6 +144,8 @@ def _must_fail(name: str, kind: str) -> bool:
         return kind in UNREADABLE - {"missing", "empty"} or kind.endswith("-link")
     if kind in UNREADABLE or name == "import-rgbd":
         return True
+    if kind == "path-category":  # a category names a folder in tapnet's layout only
+        return name == "convert-tapnet"
     if (name, kind) in (("export-usd", "bomb"), ("stats", "bomb")):
         return False  # the bomb is an rgb chunk; these read tracks and cameras only
     return name in ARRAY_READERS and kind in ("bomb", "shards-link", "deep-shard-json")
