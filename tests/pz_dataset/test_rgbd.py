@@ -379,3 +379,24 @@ def test_cli_import_usage_errors(tmp_path, caplog):
                      str(tmp_path / "o"), "--episodes-per-shard", "0", "--no-progress"]) == 2
     assert "episodes_per_shard must be an integer >= 1" in caplog.text
     assert not (tmp_path / "o").exists()
+
+
+def test_imported_episodes_load_for_training(round_trip):
+    torch = pytest.importorskip("torch")
+    from pz_dataset.torch import PointTrackDataset, denormalize
+
+    _, data = round_trip["mm"]
+    ep = pz_dataset.open(data)[2]
+    for source in ("tracks", "depth"):
+        ds = PointTrackDataset(str(data), num_points=32, num_frames=6, image_size=32,
+                               augment=None, points_from=source)
+        s = ds[(2, 0)]
+        idx = s["point_idx"].numpy()
+        world = denormalize(s["tracks"], s).numpy()
+        np.testing.assert_allclose(world, ep.tracks[:, idx], atol=1e-5)
+        np.testing.assert_array_equal(s["visible"].numpy(), ep.visible[:, idx])
+        points = (s["points"] * s["scale"] + s["center"]).numpy()
+        # frame 0's points from the depth map are the tracks' (the same pixel's depth)
+        assert np.abs(points - (s["tracks"][0] * s["scale"] + s["center"]).numpy()).max() \
+            < 1e-4
+        assert isinstance(s["image"], torch.Tensor)
