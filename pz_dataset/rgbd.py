@@ -63,8 +63,8 @@ log = logging.getLogger(__name__)
 
 __all__ = ["EPISODE_FILE", "IMPORTER", "IMPORTER_VERSION", "LAYOUT_VERSION",
            "MAX_RECORDING_BYTES", "RGBD_FILE", "TRACKS_FILE", "Recording", "RecordingError",
-           "import_rgbd", "lift_recording", "read_recording", "recording_from_episode",
-           "write_recording"]
+           "episode_folders", "import_rgbd", "lift_recording", "read_recording",
+           "recording_from_episode", "write_recording"]
 
 #: version of the folder layout (``episode.json``'s ``rgbd_layout``)
 LAYOUT_VERSION = 1
@@ -108,6 +108,8 @@ class Recording:
             centers at integers; ``pixel_center`` subtracted).
         visibility: (T, N) bool, the tracker's flags.
         cond_idx: (Na,) int indices into N of the conditioning tracks.
+        pixel_center: ``episode.json``'s ``pixel_center`` (already subtracted from ``uv``).
+        source: the folder it was read from (named by errors).
     """
 
     episode_id: str
@@ -125,6 +127,7 @@ class Recording:
     visibility: np.ndarray
     cond_idx: np.ndarray
     pixel_center: float = 0.0
+    source: str = ""
 
 
 # -- reading ------------------------------------------------------------------------------
@@ -328,7 +331,7 @@ def read_recording(folder: str | os.PathLike[str], *, default_split: str = "test
                      arrays["rgb"], depth_m.astype(np.float32), quantum,
                      K.astype(np.float32), cams, pose is not None,
                      (uv - np.float32(center)) if center else uv, visibility, cond_idx,
-                     center)
+                     center, str(folder))
 
 
 def _check_poses(where: str, cams: np.ndarray) -> None:
@@ -397,11 +400,11 @@ def lift_recording(rec: Recording) -> Episode:
 
     Raises:
         RecordingError: no track is measured at frame 0 and the last frame, or a
-            conditioning track is not kept (the message says why).
+            conditioning track is not measured at frame 0 (naming the recording's folder).
     """
     T, H, W = rec.depth_m.shape
     N = rec.uv.shape[1]
-    where = rec.episode_id
+    where = rec.source or rec.episode_id
     measured, row, col = _measured(rec)
     world = _lift(rec, row, col)  # (T, N, 3) float64
     tracks32 = world.astype(np.float32)
@@ -550,8 +553,10 @@ def import_rgbd(src: str | os.PathLike[str], out: str | os.PathLike[str], *,
             if eid in have:
                 if have[eid] != ep.checksum():
                     raise ConflictError(f"{loc.url} already holds episode {eid} with other "
-                                        f"content than {folder}; import into another "
-                                        "folder, or rename the episode folder")
+                                        f"content than {folder} makes (another recording, "
+                                        "or one imported by another toolkit version); "
+                                        "import into another folder, or rename the "
+                                        "episode folder")
                 counts["skipped"] += 1
                 continue
             writer.write(ep, verify=True)

@@ -181,8 +181,7 @@ def test_malformed_recordings_name_the_file_and_field(tmp_path, make, file, word
     with pytest.raises(RecordingError) as exc:
         lift_recording(read_recording(folder))
     assert words in str(exc.value)
-    if file is not None:
-        assert str(folder / file) in str(exc.value)
+    assert str(folder / (file or "")).rstrip("/") in str(exc.value)
     assert isinstance(exc.value, UntrustedInputError) and isinstance(exc.value, PZError)
     out = tmp_path / "out"
     with pytest.raises(RecordingError):
