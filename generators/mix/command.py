@@ -20,7 +20,7 @@ from generators.mix.plan import (
 )
 from generators.registry import get_generator
 from pz_dataset.cli_common import print_result
-from pz_dataset.config import ConfigError, did_you_mean, read_config_file, to_dict
+from pz_dataset.config import ConfigError, read_config_file, to_dict
 from pz_dataset.errors import UsageError
 
 __all__ = ["add_mix_parser", "recipe_from_args", "run_command"]
@@ -40,17 +40,23 @@ def add_mix_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
         "  pz generate mix --frames 100k --out DIR --hold-out cabinet,shorts\n"
         "  pz generate mix --frames 5000 --out DIR --set cloth.garment.target_vertices=300\n"
         "  pz generate mix --frames 2.9M --out s3://bucket/pz --ray auto\n"
-        "--set and --config address a generator: --set GENERATOR.KEY=VALUE; a --config "
-        "file has one section per generator and an optional [weights] section.")
+        "  pz generate mix --frames 5000 --out DIR --set observer.camera.height=64 \\\n"
+        "      --set observer.camera.width=64 --set cloth.observer.camera.height=128\n"
+        "--set and --config address a generator (--set GENERATOR.KEY=VALUE; a --config "
+        "file's section per generator) or every generator (--set KEY=VALUE; a --config "
+        "file's keys outside the generators' sections), and a generator's own key wins; "
+        "an optional [weights] section replaces recipe weights.")
     add_generator_options(p, changes={  # the shared options, as the mix reads them
         # the mix counts frames, not episodes: --num-episodes is refused (run_command)
         "num_episodes": {"help": argparse.SUPPRESS, "default": None},
         "seed": {"help": "mix seed (>= 0); each part's run seed derives from it and the "
                  "part's name"},
         "config": {"help": "JSON or TOML file: one section per generator (cloth, "
-                   "articulated, rigid) and an optional weights section"},
-        "set": {"help": "override one config value of one generator: GENERATOR.KEY=VALUE "
-                "(JSON value; repeatable)"},
+                   "articulated, rigid), keys for every generator outside them, and an "
+                   "optional weights section"},
+        "set": {"help": "override one config value of one generator, GENERATOR.KEY=VALUE, "
+                "or of every generator, KEY=VALUE (num_frames, fps, observer.*, "
+                "split_fractions; a generator's own key wins); JSON value; repeatable"},
     })
     p.add_argument("--frames", default="2.9M",
                    help="stored frames in all, at most (2.9M, 100k, 5000, 1.2e6; default 2.9M)")
@@ -72,8 +78,19 @@ def add_mix_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
 
 def recipe_from_args(args: argparse.Namespace) -> MixRecipe:
     """The recipe a command line asks for."""
-    sections: dict[str, Any] = _read_sections(args.config) if args.config else {}
-    weights = dict(sections.pop("weights", {}) or {})
+    sections: dict[str, Any] = read_config_file(args.config) if args.config else {}
+    weights = sections.pop("weights", {}) or {}
+    if not isinstance(weights, dict):
+        raise ConfigError(f"config file {args.config}: weights must be a section of "
+                          "PART = WEIGHT")
+    weights = dict(weights)
+    gens = {p.generator for p in PAPER_PARTS}
+    for name, value in sections.items():
+        if name in gens and not isinstance(value, dict):
+            raise ConfigError(f"config file {args.config}: {name} must be a section of "
+                              f"{name}'s config values")
+    # keys outside the generators' sections go to every generator
+    common = {k: v for k, v in sections.items() if k not in gens}
     for item in args.weight:
         key, sep, value = item.partition("=")
         try:
@@ -83,26 +100,24 @@ def recipe_from_args(args: argparse.Namespace) -> MixRecipe:
         if not sep:
             raise ConfigError(f"--weight {item!r}: expected PART=NUMBER")
     overrides: dict[str, list[str]] = {}
+    shared: list[str] = []
     known = sorted({p.generator for p in PAPER_PARTS})
     for item in args.set:
         gen, dot, rest = item.partition(".")
-        if not dot or "=" not in rest or "=" in gen or gen not in known:
-            hint = did_you_mean(gen, known) if dot and "=" not in gen else ""
+        if "=" not in item:
             raise ConfigError(f"--set {item!r}: the mix needs GENERATOR.KEY=VALUE with a "
-                              f"generator of the mix ({', '.join(known)}){hint}, e.g. "
-                              "cloth.garment.target_vertices=300")
-        overrides.setdefault(gen, []).append(rest)
+                              f"generator of the mix ({', '.join(known)}), e.g. "
+                              "cloth.garment.target_vertices=300, or KEY=VALUE for every "
+                              "generator, e.g. observer.camera.height=64")
+        if dot and gen in known and "=" not in gen:
+            overrides.setdefault(gen, []).append(rest)
+        else:  # a key for every generator (checked against each: MixRecipe.check_shared)
+            shared.append(item)
+    sections = {k: v for k, v in sections.items() if k in known}
     hold = tuple(f.strip() for item in args.hold_out for f in item.split(",") if f.strip())
-    recipe = MixRecipe(seed=args.seed, configs=sections, overrides=overrides, hold_out=hold)
+    recipe = MixRecipe(seed=args.seed, configs=sections, overrides=overrides, hold_out=hold,
+                       shared=common, shared_overrides=shared)
     return recipe.with_weights(weights) if weights else recipe
-
-
-def _read_sections(path: str) -> dict[str, Any]:
-    data = read_config_file(path)
-    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
-        raise ConfigError(f"config file {path}: expected one section per generator "
-                          "(and an optional weights section)")
-    return data
 
 
 def _with_auto_worlds(plan: list[MixPart], recipe: MixRecipe, device: str) -> list[MixPart]:
@@ -114,8 +129,10 @@ def _with_auto_worlds(plan: list[MixPart], recipe: MixRecipe, device: str) -> li
     out = []
     for p in plan:
         given = ("worlds" in (recipe.configs.get(p.generator) or {})
+                 or "worlds" in recipe.shared
                  or any(o.split("=", 1)[0].strip() == "worlds"
-                        for o in recipe.overrides.get(p.generator, [])))
+                        for o in [*recipe.overrides.get(p.generator, []),
+                                  *recipe.shared_overrides]))
         config = with_auto_worlds(get_generator(p.generator), p.config, device, given=given)
         out.append(p if config is p.config else dataclasses.replace(p, config=config))
     return out

@@ -16,6 +16,7 @@ from fractions import Fraction
 from typing import Any
 
 from generators.episodes import on_device
+from generators.mix.shared import check_shared, dotted_keys, merge_sections
 from generators.registry import get_generator
 from generators.runner import (
     GenerationReport,
@@ -24,7 +25,7 @@ from generators.runner import (
     generate_dataset,
     run_prefix,
 )
-from pz_dataset.config import ConfigError, did_you_mean, load_config
+from pz_dataset.config import ConfigError, did_you_mean, load_config, load_config_data
 from pz_dataset.io.writer import DatasetWriter
 from pz_dataset.loader import PAPER_MIX_WEIGHTS
 from pz_dataset.schema import Category
@@ -91,6 +92,12 @@ class MixRecipe:
     configs: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: generator -> ``key=value`` overrides (``--set generator.key=value``)
     overrides: dict[str, list[str]] = field(default_factory=dict)
+    #: config values for every generator (a ``--config`` file's keys outside the
+    #: generators' sections), below each generator's own (:mod:`generators.mix.shared`)
+    shared: dict[str, Any] = field(default_factory=dict)
+    #: ``key=value`` overrides for every generator (``--set observer.camera.height=64``),
+    #: over ``shared`` and below each generator's own
+    shared_overrides: list[str] = field(default_factory=list)
     #: asset families (articulated or rigid families, cloth subtypes) held out: test only
     hold_out: tuple[str, ...] = ()
 
@@ -124,13 +131,23 @@ class MixRecipe:
 
     def config_for(self, part: RecipePart) -> Any:
         """The part's generator config: defaults with the mix's split fractions
-        (:data:`MIX_SPLIT_FRACTIONS`) < ``configs`` < ``overrides``, then the part's
-        subtype (``subtypes`` or ``families`` restricted to it)."""
+        (:data:`MIX_SPLIT_FRACTIONS`) < ``shared`` < ``shared_overrides`` < ``configs``
+        < ``overrides``, then the part's subtype (``subtypes`` or ``families``
+        restricted to it).
+
+        Raises:
+            ConfigError: a bad key or value (naming the generator); a shared key that
+                a generator of the recipe lacks (naming the key and the generator).
+        """
         gen = get_generator(part.generator)
-        base = {"split_fractions": dict(MIX_SPLIT_FRACTIONS)}
-        base.update(json.loads(json.dumps(self.configs.get(part.generator, {}))))
-        config = load_config(gen.config_cls, base=base,
-                             overrides=self.overrides.get(part.generator),
+        cls = gen.config_cls
+        self.check_shared()
+        base: dict[str, Any] = {"split_fractions": dict(MIX_SPLIT_FRACTIONS)}
+        shared = load_config_data(base=json.loads(json.dumps(self.shared)),
+                                  overrides=self.shared_overrides)
+        merge_sections(cls, base, shared)
+        merge_sections(cls, base, json.loads(json.dumps(self.configs.get(part.generator, {}))))
+        config = load_config(cls, base=base, overrides=self.overrides.get(part.generator),
                              where=part.generator)  # (errors name rigid.throw_probability)
         if part.subtype:
             name = family_field(config)
@@ -140,6 +157,19 @@ class MixRecipe:
             config = dataclasses.replace(config, **{name: (part.subtype,)})
             _validate(config, part.name)
         return config
+
+    def check_shared(self) -> None:
+        """Refuse a shared key (``shared``, ``shared_overrides``) that a generator of the
+        recipe's weighted parts lacks (:func:`generators.mix.shared.check_shared`)."""
+        gens = {p.generator: get_generator(p.generator).config_cls
+                for p in self.parts if p.weight > 0}
+        for item in self.shared_overrides:
+            if "=" not in item:
+                raise ConfigError(f"--set {item!r}: expected KEY=VALUE or GENERATOR.KEY=VALUE")
+            check_shared(item.split("=", 1)[0].strip(), gens, item=item)
+        for cls in gens.values():
+            for key in dotted_keys(cls, self.shared):
+                check_shared(key, gens)
 
     def run_seed(self, name: str) -> int:
         """Run seed of the part called ``name``: a hash of the mix seed and the name."""

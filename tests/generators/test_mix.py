@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from fractions import Fraction
 
+import numpy as np
 import pytest
 
 from generators.mix import (
     HELD_OUT_SPLITS,
     MIX_SPLIT_FRACTIONS,
     MixRecipe,
+    RecipePart,
     estimate,
     format_plan,
     parse_frames,
@@ -19,7 +22,7 @@ from generators.mix import (
     run_mix,
 )
 from pz_dataset.cli import main as pz
-from pz_dataset.config import ConfigError
+from pz_dataset.config import ConfigError, to_dict
 from pz_dataset.observe.splits import split_for_seed
 
 #: Tiny articulated and rigid scenes (real simulation and rendering, small images).
@@ -363,3 +366,140 @@ def test_a_cost_measured_at_another_generator_version_is_noted():
     assert stale_notes(plan, costs, "cuda") == []
     text = format_plan(plan, {**costs, "date": "d", "machine": "m", "script": "s"})
     assert notes[0] in text
+
+
+# --- options given once for every generator of a mix ----------------------------------------
+
+
+def test_a_key_without_a_generator_reaches_every_generator_and_its_own_key_wins(tmp_path,
+                                                                                capsys):
+    """Order: shared file values < shared --set < a generator's section < its --set."""
+    cfg = tmp_path / "mix.toml"
+    cfg.write_text("fps = 5.0\nnum_frames = 6\n[observer.camera]\nheight = 32\nwidth = 40\n"
+                   "[rigid.observer.camera]\nheight = 48\n[weights]\ncloth = 0.5\n")
+    assert pz(["generate", "mix", "--config", str(cfg), "--show-config",
+               "--set", "observer.camera.height=64", "--set", "num_frames=8",
+               "--set", "cloth.observer.camera.height=128",
+               "--set", 'split_fractions={"train": 0.5, "test": 0.5}']) == 0
+    shown = json.loads(capsys.readouterr().out)
+    got = {k: (v["observer"]["camera"]["height"], v["observer"]["camera"]["width"],
+               v["num_frames"], v["fps"]) for k, v in shown.items()}
+    assert got == {"cloth/shorts": (128, 40, 8, 5.0), "cloth/tshirt": (128, 40, 8, 5.0),
+                   "cloth/towel": (128, 40, 8, 5.0), "articulated": (64, 40, 8, 5.0),
+                   "rigid": (48, 40, 8, 5.0)}
+    # a dict-valued setting is replaced whole, never mixed with the mix's own fractions
+    assert {json.dumps(v["split_fractions"]) for v in shown.values()} == {
+        '{"train": 0.5, "test": 0.5}'}
+    # the other observer values stay the generators' own (rigid's preset included)
+    from generators.registry import get_generator
+    from pz_dataset.config import default_config, to_dict
+
+    rigid = to_dict(default_config(get_generator("rigid").config_cls))["observer"]
+    assert shown["rigid"]["observer"]["camera"]["distance_m"] == rigid["camera"]["distance_m"]
+    assert shown["rigid"]["observer"]["lighting"] == rigid["lighting"]
+
+
+def test_a_held_out_part_keeps_its_test_split_under_shared_fractions():
+    plan = plan_mix(1000, MixRecipe(hold_out=("box",), shared_overrides=[
+        'split_fractions={"train": 0.5, "test": 0.5}']))
+    by = {p.name: p for p in plan}
+    assert by["rigid [held out]"].config.split_fractions == HELD_OUT_SPLITS
+    assert by["rigid"].config.split_fractions == {"train": 0.5, "test": 0.5}
+
+
+@pytest.mark.parametrize("item, needles", [
+    ("observer.camera.heigth=64", ["'observer.camera.heigth'", "cloth has no config key",
+                                   "did you mean 'height'"]),
+    ("worlds=4", ["articulated has no config key 'worlds'", "cloth has it",
+                  "--set cloth.worlds=4"]),
+    ("garment.target_vertices=300", ["articulated has no config key",
+                                     "cloth.garment.target_vertices=300"]),
+    ("clth.garment.x=1", ["'clth' a generator of the mix", "did you mean 'cloth'"]),
+    ("nothing", ["KEY=VALUE"]),
+])
+def test_a_shared_key_a_generator_lacks_is_refused(item, needles, caplog):
+    with caplog.at_level(logging.ERROR):
+        assert pz(["generate", "mix", "--frames", "1000", "--dry-run", "--set", item]) == 2
+    for needle in needles:
+        assert needle in caplog.text, needle
+
+
+def test_a_shared_key_is_checked_against_every_weighted_generator():
+    # worlds is cloth's alone: fine once cloth is the only generator with a weight
+    only_cloth = MixRecipe(shared_overrides=["worlds=2"]).with_weights(
+        {"articulated": 0, "rigid": 0})
+    assert {p.config.worlds for p in plan_mix(100, only_cloth)} == {2}
+    with pytest.raises(ConfigError, match="rigid has no config key 'worlds'"):
+        plan_mix(100, MixRecipe(shared_overrides=["worlds=2"]).with_weights({"articulated": 0}))
+    with pytest.raises(ConfigError, match=r"config key 'scale' \(outside the generators' "
+                       r"sections\).*cloth has no config key 'scale'.*articulated has it"):
+        plan_mix(100, MixRecipe(shared={"scale": [0.9, 1.1]}))
+
+
+@dataclasses.dataclass
+class _Inner:
+    height: int = 1
+    probs: dict = dataclasses.field(default_factory=lambda: {"a": 0.5, "b": 0.5})
+
+
+@dataclasses.dataclass
+class _A:
+    inner: _Inner = dataclasses.field(default_factory=_Inner)
+    extra: int = 0
+
+
+@dataclasses.dataclass
+class _B:
+    inner: _Inner = dataclasses.field(default_factory=_Inner)
+
+
+def test_find_key_walks_nested_sections():
+    from generators.mix.shared import check_shared, find_key, merge_sections
+
+    A, B = _A, _B
+    assert find_key(A, "inner.height") is None and find_key(A, "inner.probs.a") is None
+    assert find_key(A, "inner.width") == ("inner.width", ["height", "probs"])
+    assert find_key(B, "extra") == ("extra", ["inner"])
+    with pytest.raises(ConfigError, match="b has no config key 'extra' \\(a has it"):
+        check_shared("extra", {"a": A, "b": B}, item="extra=3")
+    check_shared("inner.height", {"a": A, "b": B}, item="inner.height=3")
+    dst = {"inner": {"height": 2, "probs": {"a": 1.0}}}
+    assert merge_sections(A, dst, {"inner": {"probs": {"b": 1.0}}, "extra": 1}) == {
+        "inner": {"height": 2, "probs": {"b": 1.0}}, "extra": 1}
+
+
+#: A tiny mix of test scenes and rigid drops (the TINY rigid config, 64 x 64).
+SMALL_MIX = (RecipePart("test-scene"), RecipePart("rigid"))
+SMALL_EACH = ["num_frames=5", "observer.gates.min_points=30"]
+
+
+def test_a_mix_with_shared_keys_makes_the_episodes_of_per_generator_keys(tmp_path):
+    """One --set per key for every generator, or the same keys per generator: the same
+    configs, so the same episodes (checksums and arrays), 64 x 64, and each episode's
+    meta.config records the values it was made with."""
+    from pz_dataset.io.reader import open_dataset
+
+    size = ["observer.camera.height=64", "observer.camera.width=64"]
+    shared = MixRecipe(parts=SMALL_MIX, seed=5, shared_overrides=[*size, *SMALL_EACH])
+    each = MixRecipe(parts=SMALL_MIX, seed=5, overrides={
+        g: [*size, *SMALL_EACH] for g in ("test-scene", "rigid")})
+    plans = [plan_mix(20, r) for r in (shared, each)]
+    assert [to_dict(p.config) for p in plans[0]] == [to_dict(p.config) for p in plans[1]]
+    sets = []
+    for name, plan in zip(("shared", "each"), plans, strict=True):
+        run_mix(plan, str(tmp_path / name), progress=False)
+        sets.append(open_dataset(tmp_path / name))
+    a, b = sets
+    assert len(a.entries) == len(b.entries) == 4
+    assert {e["subtype"] for e in a.entries} >= {"test_scene"}
+    assert [(e["episode_id"], e["checksum"]) for e in a.entries] == \
+        [(e["episode_id"], e["checksum"]) for e in b.entries]
+    for e in a.entries:
+        assert (e["H"], e["W"], e["T"]) == (64, 64, 5)
+    for i in range(len(a.entries)):
+        ea, eb = a[i], b[i]
+        assert ea.rgb.shape == (5, 64, 64, 3)
+        np.testing.assert_array_equal(ea.rgb, eb.rgb)
+        np.testing.assert_array_equal(ea.tracks, eb.tracks)
+        cam = ea.meta["config"]["observer"]["camera"]
+        assert (cam["height"], cam["width"], ea.meta["config"]["num_frames"]) == (64, 64, 5)
