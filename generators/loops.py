@@ -69,13 +69,22 @@ class GenerationReport:
     failed: int = 0
     rejections: Counter[str] = field(default_factory=Counter)
     seconds: Counter[str] = field(default_factory=Counter)
+    #: wall seconds of each episode written in this process, in order: from the last
+    #: one's write (or the report's start) to the end of its own, so its rejected
+    #: attempts are in it (a batch's seconds fall on its first episode); the per-episode
+    #: spread that ``python -m tools.perf.scaling`` records
+    episode_s: list[float] = field(default_factory=list)
+    _mark: float = field(default_factory=time.perf_counter, repr=False, compare=False)
 
     def add_written(self, made: Made, sink: EpisodeSink,
                     rejections: Counter[str] | dict[str, int]) -> None:
         """Write ``made`` into ``sink`` and count it, with its timings."""
         t = time.perf_counter()
         sink.write(made.episode, rejections=dict(rejections))
-        self.seconds["write_s"] += time.perf_counter() - t
+        now = time.perf_counter()
+        self.seconds["write_s"] += now - t
+        self.episode_s.append(now - self._mark)
+        self._mark = now
         for k, v in made.timings.items():
             self.seconds[k] += float(v)
         self.written += 1

@@ -24,8 +24,15 @@ paper's size) unless a part's config gives ``split_fractions``; a held-out
 family's episodes all go to ``test`` (its part's config has
 ``split_fractions = {"test": 1.0}``).
 
+Options a mix gives once for every generator (``--set observer.camera.height=64``)
+are in :mod:`generators.mix.shared`; a generator's own key wins over them.
+:mod:`generators.mix.scaling` scales a measured cost to a part's resolution, frames
+and supersampling and gives its low and high figures from the measured spread.
+
 Modules: :mod:`generators.mix.plan` (recipe, plan, run),
-:mod:`generators.mix.costs` (cost tables, the dry run's text) and
+:mod:`generators.mix.shared` (keys for every generator),
+:mod:`generators.mix.costs` (cost tables, the dry run's text),
+:mod:`generators.mix.scaling` (the costs' scaling and spread) and
 :mod:`generators.mix.command` (``pz generate mix``, registered by
 :mod:`generators.cli`). This package exports the library, not the command.
 """

@@ -503,3 +503,182 @@ def test_a_mix_with_shared_keys_makes_the_episodes_of_per_generator_keys(tmp_pat
         np.testing.assert_array_equal(ea.tracks, eb.tracks)
         cam = ea.meta["config"]["observer"]["camera"]
         assert (cam["height"], cam["width"], ea.meta["config"]["num_frames"]) == (64, 64, 5)
+
+
+# --- estimates with ranges, scaled to each part's config ------------------------------------
+
+
+def _spread(lo, mid, hi, n):
+    return {"min": lo, "median": mid, "max": hi, "episodes": n}
+
+
+#: Measured at the defaults (224 x 224, 10 frames): cloth with a spread and a split.
+SPREAD_COSTS = {"date": "2026-01-01", "machine": "m", "script": "s", "costs": {
+    "cloth": {"s_per_episode": 100.0, "s_per_episode_spread": _spread(50.0, 90.0, 200.0, 4),
+              "bytes_per_episode": 2e6, "bytes_per_episode_spread": _spread(1e6, 2e6, 3e6, 4),
+              "bytes_parts": {"pixels": 1.2e6, "points": 0.6e6, "fixed": 0.2e6},
+              "step_s_per_episode": {"render_s": 10.0, "track_s": 5.0, "write_s": 1.0},
+              "episodes": 4},
+    "articulated": {"s_per_episode": 1.0, "bytes_per_episode": 1e6, "episodes": 16},
+    "rigid": {"s_per_episode": 2.0, "bytes_per_episode": 1e6, "episodes": 16}}}
+
+
+def test_low_and_high_figures_come_from_the_measured_spread():
+    plan = plan_mix(10_000)
+    n = {p.name: p.num_episodes for p in plan}
+    cloth = n["cloth/shorts"] + n["cloth/tshirt"] + n["cloth/towel"]
+    est = estimate(plan, SPREAD_COSTS)
+    rows = {r["part"]: r for r in est["parts"]}
+    # each cloth episode at the cheapest (50 s) and at the dearest (200 s) measured one
+    assert rows["cloth/towel"]["core_hours_range"] == pytest.approx(
+        (n["cloth/towel"] * 50 / 3600, n["cloth/towel"] * 200 / 3600))
+    assert rows["cloth/towel"]["bytes_range"] == pytest.approx(
+        (n["cloth/towel"] * 1e6, n["cloth/towel"] * 3e6))
+    assert rows["rigid"]["core_hours_range"] is None  # no spread recorded: a single figure
+    other = n["articulated"] * 1.0 + n["rigid"] * 2.0
+    lo, hi = est["core_hours_range"]
+    assert (lo, hi) == pytest.approx(((cloth * 50 + other) / 3600, (cloth * 200 + other) / 3600))
+    assert lo < est["core_hours"] < hi
+    assert est["spread_unknown"] == {"time": ["articulated", "rigid"],
+                                     "bytes": ["articulated", "rigid"]}
+    node = est["wall_hours"]["one 64-core node"]
+    assert node["ideal_range"] == pytest.approx((lo / 64, hi / 64))
+    text = format_plan(plan, SPREAD_COSTS)
+    assert "core-h low–high" in text and "bytes low–high" in text
+    total = next(line for line in text.splitlines() if line.startswith("total"))
+    assert f"{lo:.1f}–{hi:.1f}" in total
+    assert "episodes measured: cloth 4\n" in text
+    assert "spread of the time unknown for articulated, rigid" in text
+
+
+def test_an_old_cost_file_without_a_spread_gives_single_figures(tmp_path, capsys):
+    old = {"date": "d", "machine": "m", "script": "s",
+           "costs": {g: {"s_per_episode": 1.0, "bytes_per_episode": 1e6}
+                     for g in ("cloth", "articulated", "rigid")}}
+    plan = plan_mix(10_000)
+    est = estimate(plan, old)
+    assert all(r["core_hours_range"] is None and r["bytes_range"] is None
+               for r in est["parts"])
+    assert est["core_hours_range"] == pytest.approx((est["core_hours"], est["core_hours"]))
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    assert pz(["generate", "mix", "--frames", "10000", "--dry-run", "--costs", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "low–high" not in text and "spread: unknown" in text
+    assert f"{est['core_hours']:.3f}" in text
+    # the package's file: measured before the spread was recorded, marked unknown
+    from generators.mix import COSTS_FILE, load_costs
+
+    shipped = load_costs(COSTS_FILE)
+    assert shipped["costs"]["cloth"]["s_per_episode_spread"] is None
+    assert shipped["devices"]["cuda"]["costs"]["cloth"]["s_per_episode_spread"] is None
+    assert "spread: unknown" in format_plan(plan_mix(2_900_000), shipped, device="cuda")
+
+
+def test_the_scaling_model_by_hand():
+    from generators.mix.scaling import Dims, array_part, scale_entry
+
+    assert [array_part(a) for a in ("rgb", "depth", "instance", "tracks", "visible",
+                                    "track_uv", "point_instance", "K", "cond_tracks",
+                                    "cam_to_world", "actuators")] == \
+        ["pixels"] * 3 + ["points"] * 4 + ["fixed"] * 4
+    measured, planned = Dims(100, 100, 10, 1), Dims(50, 50, 20, 2)
+    # pixels x (H W T) ratio 0.5; frames x2; color rays x4
+    sc = scale_entry(measured, planned, bytes_parts={"pixels": 600, "points": 200,
+                                                     "fixed": 200},
+                     steps={"render_s": 2.0, "track_s": 1.0, "write_s": 0.5,
+                            "frames_s": 0.7}, s_per_episode=10.0)
+    assert sc.bytes == pytest.approx((800 * 0.5 + 200) / 1000)  # 0.6
+    # render 2 x 0.5 x 4 + track 1 x 0.5 + write 0.5 x 0.6 + the rest 6.5 x 2
+    assert sc.time == pytest.approx((4 + 0.5 + 0.3 + 13) / 10)
+    assert sc.bytes_split and sc.time_split
+    bare = scale_entry(measured, planned, bytes_parts=None, steps={}, s_per_episode=10.0)
+    assert (bare.bytes, bare.time, bare.bytes_split, bare.time_split) == (0.5, 2.0, False,
+                                                                         False)
+
+
+def test_the_estimate_follows_set_changes(capsys, tmp_path):
+    """The package's costs at 224 x 224: a 64 x 64 mix's bytes are 64²/224² of them."""
+    from generators.mix import COSTS_FILE, load_costs
+
+    costs = load_costs(COSTS_FILE)
+    full = estimate(plan_mix(10_000), costs)
+    small = estimate(plan_mix(10_000, MixRecipe(shared_overrides=[
+        "observer.camera.height=64", "observer.camera.width=64"])), costs)
+    assert small["bytes"] == pytest.approx(full["bytes"] * 64 * 64 / (224 * 224))
+    assert small["core_hours"] == pytest.approx(full["core_hours"])  # no step times: frames
+    frames = estimate(plan_mix(10_000, MixRecipe(shared_overrides=["num_frames=5"])), costs)
+    # half the bytes per episode, twice the episodes (within their rounding)
+    assert frames["bytes"] == pytest.approx(full["bytes"], rel=1e-3)
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(SPREAD_COSTS))
+    assert pz(["generate", "mix", "--frames", "10000", "--dry-run", "--costs", str(path),
+               "--set", "observer.camera.height=112", "--set", "observer.camera.width=112",
+               "--set", "cloth.garment.target_vertices=300"]) == 0
+    text = capsys.readouterr().out
+    # cloth: (pixels + points) x 1/4 + fixed; time: render and track x 1/4, write x bytes
+    b = (1.8e6 / 4 + 0.2e6) / 2e6
+    t = (10 / 4 + 5 / 4 + 1 * b + 84) / 100
+    assert (f"scaled: cloth at 112x112, 10 frames from 224x224, 10 frames: bytes x{b:.3g}, "
+            f"time x{t:.3g}") in text
+    assert "scaled: rigid at 112x112, 10 frames from 224x224, 10 frames: bytes x0.25 (all " \
+        "with H·W·T: no bytes_parts), time x1 (with the frames only: no step times)" in text
+    assert "cloth runs with config changes the scaling does not follow" in text
+    est = estimate(plan_mix(10_000, MixRecipe(shared_overrides=[
+        "observer.camera.height=112", "observer.camera.width=112"])), SPREAD_COSTS)
+    towel = next(r for r in est["parts"] if r["part"] == "cloth/towel")
+    assert towel["s_per_episode"] == pytest.approx(100 * t)
+    assert towel["core_hours_range"][1] == pytest.approx(towel["core_hours"] * 2.0)
+
+
+#: The byte estimate from a measured tiny mix lies within this factor of what another
+#: resolution and frame count write (docs/generators.md, "Dry run").
+BYTES_FACTOR = 1.3
+
+
+def test_the_byte_estimate_holds_for_a_real_tiny_mix(tmp_path):
+    """Measure a tiny mix (test scenes and rigid drops) at 128², 5 frames and at 64², 8
+    frames as ``python -m tools.perf.scaling`` measures; each predicts the other's bytes."""
+    from generators.mix.scaling import BYTE_PARTS, spread_summary
+    from pz_dataset.io.reader import open_dataset
+    from tools.perf.scaling import episode_bytes, measured_at
+
+    runs = {}
+    for hw, t in ((128, 5), (64, 8)):
+        recipe = MixRecipe(parts=SMALL_MIX, seed=2, shared_overrides=[
+            f"observer.camera.height={hw}", f"observer.camera.width={hw}", f"num_frames={t}",
+            "observer.gates.min_points=30"])
+        plan = plan_mix(8 * t, recipe)
+        out = tmp_path / f"m{hw}"
+        reports = run_mix(plan, str(out), progress=False)
+        for r in reports.values():  # one wall time per written episode, rejections in it
+            assert len(r.episode_s) == r.written and all(s > 0 for s in r.episode_s)
+        rows = episode_bytes(str(out))
+        assert len(rows) == len(open_dataset(out).entries) == 8
+        for r in rows:
+            assert r["nbytes"] == sum(r[k] for k in BYTE_PARTS)
+            assert min(r[k] for k in BYTE_PARTS) > 0 and (r["H"], r["T"]) == (hw, t)
+        costs = {}
+        for p in plan:
+            mine = [r for r, e in zip(rows, open_dataset(out).entries, strict=True)
+                    if e["episode_id"].startswith(p.id_prefix)]
+            nb = [r["nbytes"] for r in mine]
+            costs[p.generator] = {
+                "s_per_episode": 1.0, "bytes_per_episode": sum(nb) / len(nb),
+                "bytes_per_episode_spread": spread_summary(nb),
+                "bytes_parts": {k: sum(r[k] for r in mine) / len(mine) for k in BYTE_PARTS},
+                "measured_at": measured_at(p.config, mine)}
+        written = sum(r["nbytes"] for r in rows)
+        runs[hw] = (plan, {"costs": costs}, written)
+    for a, b in ((128, 64), (64, 128)):
+        plan_b, written_b = runs[b][0], runs[b][2]
+        est = estimate(plan_b, runs[a][1])
+        assert 1 / BYTES_FACTOR < est["bytes"] / written_b < BYTES_FACTOR, (a, b)
+        lo, hi = est["bytes_range"]
+        assert lo <= est["bytes"] <= hi
+        bare = {"costs": {g: {k: v for k, v in e.items() if k != "bytes_parts"}
+                          for g, e in runs[a][1]["costs"].items()}}
+        ratio = estimate(plan_b, bare)["bytes"] / written_b  # all bytes with H W T
+        assert 1 / 2 < ratio < 2, (a, b, ratio)
+        # the fixed part is what the H W T-only model misses at the smaller size
+        assert abs(est["bytes"] / written_b - 1) < abs(ratio - 1), (a, b)

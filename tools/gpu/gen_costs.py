@@ -80,6 +80,8 @@ def best_costs(rows: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
                 "worlds": r["worlds"], "workers": r.get("workers", 1),
                 "episodes": r["report"]["written"],
                 "step_s_per_episode": r["step_s_per_episode"],
+                # a row is one run's wall over its episodes: no per-episode samples
+                "s_per_episode_spread": None,
                 "rejected": r["report"]["rejections"],
                 **({"generator_version": r["generator_version"]}
                    if "generator_version" in r else {})}
@@ -206,7 +208,10 @@ def main(argv: list[str] | None = None) -> int:
         "about": "s_per_episode: wall seconds per written episode on one GPU of one warm "
                  "process, or of `workers` processes sharing it (generate_dataset at the "
                  "default config, worlds per batch as listed, writing and rejected attempts "
-                 "included)",
+                 "included); step_s_per_episode: each step's seconds per episode written "
+                 "(render_s and track_s scale with the pixels in a dry run: "
+                 "generators.mix.scaling); s_per_episode_spread: null, a run's wall time "
+                 "holds no per-episode samples (the spread is unknown)",
         "costs": best_costs(rows)}
     write_text_atomic(args.costs, json.dumps(costs, indent=2) + "\n")
     print(f"wrote docs/performance.md ({SECTION}) and {args.costs}", file=sys.stderr)

@@ -117,6 +117,7 @@ def measure(name: str, episodes: int, tmp: str, *, retries: int = 3,
 
 def measure_once(name: str, episodes: int, tmp: str) -> dict[str, Any]:
     """Rates with 1 and 2 workers and bytes per episode of ``episodes`` default episodes."""
+    from generators.mix.scaling import spread_summary
     from generators.registry import get_generator
     from generators.runner import generate_dataset
 
@@ -138,18 +139,30 @@ def measure_once(name: str, episodes: int, tmp: str) -> dict[str, Any]:
         entries = open_dataset(out).entries
         checks[workers] = {e["episode_id"]: e["checksum"] for e in entries}
         if workers == 1:
-            by_subtype: dict[str, list[int]] = defaultdict(list)
-            for e in entries:
-                by_subtype[e["subtype"]].append(int(e["nbytes"]))
-            nbytes = [b for v in by_subtype.values() for b in v]
+            sizes = episode_bytes(out)
+            by_subtype: dict[str, list[dict[str, Any]]] = defaultdict(list)
+            for row in sizes:
+                by_subtype[row["subtype"]].append(row)
+            nbytes = [r["nbytes"] for r in sizes]
     if checks[1] != checks[2]:
         raise RuntimeError(f"{name}: 1 and 2 workers made different episodes")
     start = startup_s(name)
     steady = episodes / max(times[2] - start, 1e-9) / (2 * rates[1])
+    worlds = int(getattr(config, "worlds", 1))
+    samples = list(reports[1].episode_s)
+    if worlds > 1:  # a batch's seconds fall on its first episode: per batch, per world
+        samples = [sum(samples[i:i + worlds]) / len(samples[i:i + worlds])
+                   for i in range(0, len(samples), worlds)]
     result = {
         "generator_version": gen.version,
         "s_per_episode": 1.0 / rates[1],
+        "s_per_episode_spread": spread_summary(samples),
         "bytes_per_episode": sum(nbytes) / len(nbytes),
+        "bytes_per_episode_spread": spread_summary(nbytes),
+        "bytes_parts": _mean_parts(sizes),
+        "measured_at": measured_at(config, sizes),
+        "step_s_per_episode": {k: v / max(1, reports[1].written)
+                               for k, v in sorted(reports[1].seconds.items())},
         "episodes_per_s_1": rates[1],
         "episodes_per_s_2": rates[2],
         "efficiency_2": rates[2] / (2 * rates[1]),
@@ -162,9 +175,52 @@ def measure_once(name: str, episodes: int, tmp: str) -> dict[str, Any]:
         "rejected": dict(sum((Counter(r.rejections) for r in reports.values()), Counter())),
         "failed": sum(r.failed for r in reports.values()),
     }
-    subtypes = {s: {"bytes_per_episode": sum(v) / len(v), "episodes": len(v)}
+    subtypes = {s: {"bytes_per_episode": sum(r["nbytes"] for r in v) / len(v),
+                    "bytes_per_episode_spread": spread_summary([r["nbytes"] for r in v]),
+                    "bytes_parts": _mean_parts(v), "episodes": len(v)}
                 for s, v in sorted(by_subtype.items())}
     return {"generator": result, "subtypes": subtypes}
+
+
+def episode_bytes(out: str) -> list[dict[str, Any]]:
+    """Per episode of the local dataset folder ``out``, in manifest order: its
+    ``subtype``, ``nbytes`` (the manifest's) and the bytes of each kind of
+    :data:`generators.mix.scaling.BYTE_PARTS` (``pixels``: the arrays with an image
+    dimension; ``points``: those with a point dimension; ``fixed``: the rest, the
+    episode's meta and every array's metadata included), ``N`` its points."""
+    from generators.mix.scaling import array_part
+    from pz_dataset.io.layout import SHARDS_DIR, episode_path
+
+    rows = []
+    for e in open_dataset(out).entries:
+        folder = os.path.join(out, SHARDS_DIR, e["shard"], episode_path(e["episode_id"]))
+        parts = {"pixels": 0, "points": 0}
+        for name in sorted(os.listdir(folder)):
+            path = os.path.join(folder, name)
+            kind = array_part(name) if os.path.isdir(path) else "fixed"
+            if kind == "fixed":
+                continue
+            parts[kind] += sum(os.path.getsize(os.path.join(d, f))
+                               for d, _, files in os.walk(path) for f in files)
+        nbytes = int(e["nbytes"])
+        rows.append({"subtype": e["subtype"], "nbytes": nbytes, "N": int(e["N"]),
+                     "H": int(e["H"]), "W": int(e["W"]), "T": int(e["T"]), **parts,
+                     "fixed": nbytes - parts["pixels"] - parts["points"]})
+    return rows
+
+
+def _mean_parts(rows: list[dict[str, Any]]) -> dict[str, float]:
+    from generators.mix.scaling import BYTE_PARTS
+
+    return {k: sum(r[k] for r in rows) / len(rows) for k in BYTE_PARTS}
+
+
+def measured_at(config: Any, rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The dims a cost entry was measured at (``H``, ``W``, ``T``, ``supersample``) and
+    its mean points per episode ``N``."""
+    return {"H": int(config.observer.camera.height), "W": int(config.observer.camera.width),
+            "T": int(config.num_frames), "supersample": int(config.observer.supersample),
+            "N": sum(r["N"] for r in rows) / len(rows)}
 
 
 def paper_plan(costs: dict[str, Any]) -> tuple[str, dict[str, Any]]:
@@ -238,7 +294,15 @@ def main() -> None:
              "generator/subtype "
              "entry without s_per_episode uses its generator's; generator_version: the "
              "generator's version when the entry was measured (a dry run notes an entry "
-             "measured at another version than today's)",
+             "measured at another version than today's); s_per_episode_spread, "
+             "bytes_per_episode_spread: min, median and max per episode over the "
+             "`episodes` measured (seconds: the 1-worker run's wall time from one written "
+             "episode to the next, rejected attempts included; null: not recorded, the "
+             "spread is unknown); bytes_parts: mean bytes per episode of the image arrays "
+             "(pixels), the per-point arrays (points) and the rest (fixed); measured_at: "
+             "the config's H, W, T, supersample and the mean points N; step_s_per_episode: "
+             "each step's seconds per episode written (the 1-worker run); a dry run scales "
+             "bytes and time to each part's config with them (generators.mix.scaling)",
              "costs": costs_table}
     if COSTS_FILE.exists():  # the GPU figures (tools.gpu.gen_costs) are not ours to drop
         devices = json.loads(COSTS_FILE.read_text()).get("devices")
