@@ -377,8 +377,8 @@ def _scale_notes(plan: list[MixPart], rows: list[dict[str, Any]], *,
         seen.add(key)
         how = []
         if not gpu:
-            how.append(f"bytes x{sc.bytes:.3g}" + ("" if sc.bytes_split else
-                                                   " (all with H·W·T: no bytes_parts)"))
+            how.append(f"bytes x{sc.bytes:.3g}" + (
+                "" if sc.bytes_split else " (all of them with the pixels: no bytes_parts)"))
         how.append(f"time x{sc.time:.3g}" + ("" if sc.time_split else
                                              " (with the frames only: no step times)"))
         lines.append(f"  scaled: {p.generator} at {e['planned'].text()} from "

@@ -5,14 +5,15 @@ A cost entry of ``generators/mix/costs.json`` is measured at one config (its
 mix that renders another resolution, stores another number of frames or supersamples
 otherwise gets the entry's figures scaled (docs/generators.md, "Dry run"):
 
-- bytes per episode = fixed + (pixels + points) x (H W T) / (H0 W0 T0): the image
-  arrays (``rgb``, ``depth``, ``instance``: T x H x W) grow with the pixels and frames,
-  the per-point arrays (``tracks``, ``visible``, ``track_uv``, ...: N or T x N) with the
-  points and frames, and N, every foreground pixel of frame 0, grows with H W (the same
-  cameras see the same share of object); the rest (meta, ``K``, ``cam_to_world``, the
-  conditioning tracks, the arrays' metadata) stays. The entry's ``bytes_parts`` (bytes
-  of each kind per episode) weigh the three; an entry without them scales all of its
-  bytes with H W T.
+- bytes per episode = fixed + (pixels + points) x (H W / H0 W0)^a x T / T0, with
+  a = :data:`AREA_EXPONENT`: the image arrays (``rgb``, ``depth``, ``instance``:
+  T x H x W) grow with the pixels and frames, the per-point arrays (``tracks``,
+  ``visible``, ``track_uv``, ...: N or T x N) with the points and frames, and N, every
+  foreground pixel of frame 0, grows with H W (the same cameras see the same share of
+  object); compressed, a larger image costs less per pixel, hence a < 1. The rest
+  (meta, ``K``, ``cam_to_world``, the conditioning tracks, the arrays' metadata) stays.
+  The entry's ``bytes_parts`` (bytes of each kind per episode) weigh the three; an
+  entry without them scales all of its bytes like the first two.
 - seconds per episode = rendering x (H W T s²) / (H0 W0 T0 s0²) (s: the observer's
   ``supersample``) + tracking x (H W T) / (H0 W0 T0) + writing x the bytes' factor +
   the rest (simulation, sampling, gates) x T / T0. The entry's ``step_s_per_episode``
@@ -33,14 +34,21 @@ from typing import Any
 
 from pz_dataset.schema import FIELDS
 
-__all__ = ["BYTE_PARTS", "MODELED_KEYS", "Dims", "Scaled", "array_part", "scale_entry",
-           "spread_of", "spread_summary"]
+__all__ = ["AREA_EXPONENT", "BYTE_PARTS", "MODELED_KEYS", "Dims", "Scaled", "array_part",
+           "scale_entry", "spread_of", "spread_summary"]
 
 #: The kinds of an episode's bytes: image arrays, per-point arrays, the rest.
 BYTE_PARTS = ("pixels", "points", "fixed")
 #: The config keys whose changes the scaling follows (dotted).
 MODELED_KEYS = ("observer.camera.height", "observer.camera.width", "num_frames",
                 "observer.supersample")
+#: How the compressed bytes of the image and per-point arrays follow the image area:
+#: (H W / H0 W0) ** AREA_EXPONENT. Measured on 2026-12-24: the tiny mix of test scenes and
+#: rigid drops of tests/generators/test_mix.py's byte check (mix seed 2, 5 frames), made at
+#: 64², 128² and 224², stored its image bytes with an exponent of 0.88 between each pair
+#: (a larger image compresses better per pixel); cloth and articulated scenes were not
+#: measured.
+AREA_EXPONENT = 0.88
 #: The steps of ``step_s_per_episode`` that scale with the pixels (and the bytes).
 _PIXEL_STEPS = ("render_s", "track_s")
 
@@ -102,15 +110,17 @@ def scale_entry(measured: Dims, planned: Dims, *, bytes_parts: dict[str, Any] | 
                 steps: dict[str, Any] | None, s_per_episode: float | None) -> Scaled:
     """The factors of :mod:`generators.mix.scaling`'s model for a part at ``planned``
     from an entry measured at ``measured``."""
-    px = (planned.H * planned.W * planned.T) / (measured.H * measured.W * measured.T)
+    area = (planned.H * planned.W) / (measured.H * measured.W)
     frames = planned.T / measured.T
+    px = area * frames  # pixels (and points) x frames: rendering and tracking time
+    stored = area ** AREA_EXPONENT * frames  # their compressed bytes
     rays = (planned.supersample / measured.supersample) ** 2
     parts = {k: float((bytes_parts or {}).get(k) or 0.0) for k in BYTE_PARTS}
     total = sum(parts.values())
     if total > 0:
-        b = ((parts["pixels"] + parts["points"]) * px + parts["fixed"]) / total
+        b = ((parts["pixels"] + parts["points"]) * stored + parts["fixed"]) / total
     else:
-        b = px
+        b = stored
     steps = {k: float(v) for k, v in (steps or {}).items() if isinstance(v, int | float)}
     s = float(s_per_episode or 0.0)
     if s > 0 and steps.get("render_s"):

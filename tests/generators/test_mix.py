@@ -576,25 +576,31 @@ def test_an_old_cost_file_without_a_spread_gives_single_figures(tmp_path, capsys
 
 
 def test_the_scaling_model_by_hand():
-    from generators.mix.scaling import Dims, array_part, scale_entry
+    from generators.mix.scaling import AREA_EXPONENT, Dims, array_part, scale_entry
 
     assert [array_part(a) for a in ("rgb", "depth", "instance", "tracks", "visible",
                                     "track_uv", "point_instance", "K", "cond_tracks",
                                     "cam_to_world", "actuators")] == \
         ["pixels"] * 3 + ["points"] * 4 + ["fixed"] * 4
+    assert AREA_EXPONENT == 0.88
     measured, planned = Dims(100, 100, 10, 1), Dims(50, 50, 20, 2)
-    # pixels x (H W T) ratio 0.5; frames x2; color rays x4
+    # area x1/4, frames x2, color rays x4: pixel work x0.5; stored bytes 0.25**0.88 x 2
+    stored = 0.25 ** 0.88 * 2  # 0.5905
     sc = scale_entry(measured, planned, bytes_parts={"pixels": 600, "points": 200,
                                                      "fixed": 200},
                      steps={"render_s": 2.0, "track_s": 1.0, "write_s": 0.5,
                             "frames_s": 0.7}, s_per_episode=10.0)
-    assert sc.bytes == pytest.approx((800 * 0.5 + 200) / 1000)  # 0.6
-    # render 2 x 0.5 x 4 + track 1 x 0.5 + write 0.5 x 0.6 + the rest 6.5 x 2
-    assert sc.time == pytest.approx((4 + 0.5 + 0.3 + 13) / 10)
+    b = (800 * stored + 200) / 1000
+    assert sc.bytes == pytest.approx(b) and sc.bytes == pytest.approx(0.6724, abs=1e-4)
+    # render 2 x 0.5 x 4 + track 1 x 0.5 + write 0.5 x b + the rest 6.5 x 2 (frames_s is
+    # a part of render_s: not counted twice)
+    assert sc.time == pytest.approx((4 + 0.5 + 0.5 * b + 13) / 10)
     assert sc.bytes_split and sc.time_split
     bare = scale_entry(measured, planned, bytes_parts=None, steps={}, s_per_episode=10.0)
-    assert (bare.bytes, bare.time, bare.bytes_split, bare.time_split) == (0.5, 2.0, False,
-                                                                         False)
+    assert bare.bytes == pytest.approx(stored)
+    assert (bare.time, bare.bytes_split, bare.time_split) == (2.0, False, False)
+    same = scale_entry(measured, measured, bytes_parts=None, steps=None, s_per_episode=1.0)
+    assert (same.bytes, same.time) == (1.0, 1.0)
 
 
 def test_the_estimate_follows_set_changes(capsys, tmp_path):
@@ -605,7 +611,7 @@ def test_the_estimate_follows_set_changes(capsys, tmp_path):
     full = estimate(plan_mix(10_000), costs)
     small = estimate(plan_mix(10_000, MixRecipe(shared_overrides=[
         "observer.camera.height=64", "observer.camera.width=64"])), costs)
-    assert small["bytes"] == pytest.approx(full["bytes"] * 64 * 64 / (224 * 224))
+    assert small["bytes"] == pytest.approx(full["bytes"] * (64 * 64 / (224 * 224)) ** 0.88)
     assert small["core_hours"] == pytest.approx(full["core_hours"])  # no step times: frames
     frames = estimate(plan_mix(10_000, MixRecipe(shared_overrides=["num_frames=5"])), costs)
     # half the bytes per episode, twice the episodes (within their rounding)
@@ -616,13 +622,15 @@ def test_the_estimate_follows_set_changes(capsys, tmp_path):
                "--set", "observer.camera.height=112", "--set", "observer.camera.width=112",
                "--set", "cloth.garment.target_vertices=300"]) == 0
     text = capsys.readouterr().out
-    # cloth: (pixels + points) x 1/4 + fixed; time: render and track x 1/4, write x bytes
-    b = (1.8e6 / 4 + 0.2e6) / 2e6
+    # cloth: (pixels + points) x (1/4)**0.88 + fixed; time: render and track x 1/4,
+    # write x bytes
+    b = (1.8e6 * 0.25 ** 0.88 + 0.2e6) / 2e6
     t = (10 / 4 + 5 / 4 + 1 * b + 84) / 100
     assert (f"scaled: cloth at 112x112, 10 frames from 224x224, 10 frames: bytes x{b:.3g}, "
             f"time x{t:.3g}") in text
-    assert "scaled: rigid at 112x112, 10 frames from 224x224, 10 frames: bytes x0.25 (all " \
-        "with H·W·T: no bytes_parts), time x1 (with the frames only: no step times)" in text
+    assert "scaled: rigid at 112x112, 10 frames from 224x224, 10 frames: bytes x0.295 (all " \
+        "of them with the pixels: no bytes_parts), time x1 (with the frames only: no step " \
+        "times)" in text
     assert "cloth runs with config changes the scaling does not follow" in text
     est = estimate(plan_mix(10_000, MixRecipe(shared_overrides=[
         "observer.camera.height=112", "observer.camera.width=112"])), SPREAD_COSTS)
@@ -633,7 +641,7 @@ def test_the_estimate_follows_set_changes(capsys, tmp_path):
 
 #: The byte estimate from a measured tiny mix lies within this factor of what another
 #: resolution and frame count write (docs/generators.md, "Dry run").
-BYTES_FACTOR = 1.3
+BYTES_FACTOR = 1.15
 
 
 def test_the_byte_estimate_holds_for_a_real_tiny_mix(tmp_path):
@@ -678,7 +686,33 @@ def test_the_byte_estimate_holds_for_a_real_tiny_mix(tmp_path):
         assert lo <= est["bytes"] <= hi
         bare = {"costs": {g: {k: v for k, v in e.items() if k != "bytes_parts"}
                           for g, e in runs[a][1]["costs"].items()}}
-        ratio = estimate(plan_b, bare)["bytes"] / written_b  # all bytes with H W T
-        assert 1 / 2 < ratio < 2, (a, b, ratio)
-        # the fixed part is what the H W T-only model misses at the smaller size
+        ratio = estimate(plan_b, bare)["bytes"] / written_b  # all bytes with the pixels
+        assert 1 / 1.3 < ratio < 1.3, (a, b, ratio)
+        # the fixed part is what the model without bytes_parts misses
         assert abs(est["bytes"] / written_b - 1) < abs(ratio - 1), (a, b)
+
+
+def test_gpu_hours_get_their_range_where_the_gpu_entries_record_a_spread():
+    from generators.mix.costs import estimate_gpu
+
+    plan = plan_mix(10_000)
+    n = {p.name: p.num_episodes for p in plan}
+    gpu = {"costs": {"cloth": {"s_per_episode": 2.0, "worlds": 8,
+                               "s_per_episode_spread": _spread(1.0, 2.0, 4.0, 16)},
+                     "articulated": {"s_per_episode": 0.1, "s_per_episode_spread": None},
+                     "rigid": {"s_per_episode": 0.2}}}
+    costs = {**SPREAD_COSTS, "devices": {"cuda": gpu}}
+    est = estimate_gpu(plan, costs)
+    cloth = n["cloth/shorts"] + n["cloth/tshirt"] + n["cloth/towel"]
+    other = n["articulated"] * 0.1 + n["rigid"] * 0.2
+    assert est["gpu_hours_range"] == pytest.approx(((cloth + other) / 3600,
+                                                    (cloth * 4 + other) / 3600))
+    assert est["spread_unknown"] == ["articulated", "rigid"]
+    text = format_plan(plan, costs, device="cuda")
+    gpu_text = text[text.index("on cuda"):]
+    assert "GPU-h low–high" in gpu_text and "episodes measured: cloth 16" in gpu_text
+    rows = {line.split()[0]: line.split() for line in gpu_text.splitlines() if line.strip()}
+    assert rows["cloth/towel"][2:5] == ["8", "x", "1"]
+    lo, hi = est["gpu_hours_range"]
+    assert rows["total"][-1] == f"{lo:.3f}–{hi:.3f}" or rows["total"][-1] == \
+        f"{lo:,.1f}–{hi:,.1f}"
