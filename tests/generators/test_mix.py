@@ -716,3 +716,19 @@ def test_gpu_hours_get_their_range_where_the_gpu_entries_record_a_spread():
     lo, hi = est["gpu_hours_range"]
     assert rows["total"][-1] == f"{lo:.3f}–{hi:.3f}" or rows["total"][-1] == \
         f"{lo:,.1f}–{hi:,.1f}"
+
+
+@pytest.mark.parametrize("text, message", [
+    ("cloth = 5\n", "cloth must be a section"),
+    ("weights = 2\n", "weights must be a section"),
+    ("[fluids]\nviscosity = 1\n", "'fluids' a generator of the mix"),
+    ("[observer.camera]\nheigth = 64\n", "did you mean 'height'"),
+])
+def test_a_config_file_with_a_bad_shared_key_or_section_is_refused(tmp_path, caplog, text,
+                                                                   message):
+    cfg = tmp_path / "mix.toml"
+    cfg.write_text(text)
+    with caplog.at_level(logging.ERROR):
+        assert pz(["generate", "mix", "--config", str(cfg), "--frames", "1000",
+                   "--dry-run"]) == 2
+    assert message in caplog.text
