@@ -29,7 +29,7 @@ from pz_dataset.episode import Episode, check_meta
 from pz_dataset.errors import DatasetFormatError, ShardError
 from pz_dataset.geometry import in_image, project, rotation_error, unproject
 from pz_dataset.io import stats as feature_stats
-from pz_dataset.io.card import card_fingerprint
+from pz_dataset.io.card import card_fingerprint, index_problems
 from pz_dataset.io.layout import (
     CARD_FILE,
     EPISODES_GROUP,
@@ -346,6 +346,12 @@ def _check_stats_and_card(loc: Location, found_print: str, entries: list[Manifes
                 bad("-", "stats", f"{STATS_FILE} disagrees with the manifest: "
                     f"{'; '.join(found[:3])} (a writer stopped before refreshing it); {fix}",
                     "warning")
+    try:
+        for problem in index_problems(loc, entries):
+            bad("-", "card", f"{problem} (the episode index the card's configs block "
+                f"names); {fix}", "warning")
+    except DatasetFormatError as exc:
+        bad("-", "card", f"{exc}; `pz repair` replaces it", "warning")
     if not loc.exists(CARD_FILE):
         bad("-", "card", f"no {CARD_FILE} dataset card; {fix}", "warning")
         return

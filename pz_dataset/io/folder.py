@@ -28,7 +28,7 @@ manifest lines, unlisted episode groups inside listed shards, any generator
 config missing from ``info.json``; ``stats.json`` and ``README.md`` are always
 recomputed from the shards.
 
-No link is followed: the lock file, ``shards/`` and the shards and episode
+No link is followed: the lock file, ``shards/``, ``index/`` and the shards and episode
 groups a writer would enter or delete must not be symbolic links
 (:class:`~pz_dataset.errors.UnsafeFolderError`).
 """
@@ -50,9 +50,10 @@ from pz_dataset.errors import (
     WriterLockedError,
 )
 from pz_dataset.io import stats as feature_stats
-from pz_dataset.io.card import card_fingerprint, render_card
+from pz_dataset.io.card import card_fingerprint, index_files, index_problems, render_card
 from pz_dataset.io.layout import (
     CARD_FILE,
+    INDEX_DIR,
     INFO_FILE,
     LOCK_FILE,
     MANIFEST_FILE,
@@ -236,7 +237,7 @@ class DatasetFolder:
                    totals: feature_stats.Totals, rejections: Rejections) -> None:
         """Add the statistics and rejections of ``entries`` of shard ``name``: those the
         shard keeps, else the statistics computed from the episode's arrays (shards
-        written before they were kept)."""
+        written before they were kept, or before ``depth_object`` was)."""
         from pz_dataset.io.reader import read_group_episode
 
         try:
@@ -250,7 +251,7 @@ class DatasetFolder:
         for e in entries:
             where = f"{name}: episode {e.episode_id}"
             stats = kept.get(e.episode_id)
-            if stats is None:
+            if stats is None or feature_stats.predates_features(stats):
                 try:
                     ep = read_group_episode(self.loc, name, e.episode_id, e.dims)
                     stats = feature_stats.episode_stats(ep)
@@ -286,11 +287,17 @@ class DatasetFolder:
         self.write_derived()
 
     def write_derived(self) -> None:
-        """Replace ``stats.json`` and the ``README.md`` card (after the manifest and
-        the info file, which they are derived from)."""
+        """Replace ``stats.json``, the ``index/`` files and the ``README.md`` card (after
+        the manifest and the info file, which they are derived from)."""
         stats = self.totals().moments()
         self.loc.write_text_atomic(feature_stats.to_json(stats), STATS_FILE)
         name = self.loc.root.rstrip("/").rsplit("/", 1)[-1] or "dataset"
+        index = index_files(self.entries)
+        for path, text in index.items():
+            self.loc.write_text_atomic(text, *path.split("/"))
+        for old in self.loc.listdir(INDEX_DIR):  # a split no episode is in any more
+            if old.endswith(".jsonl") and f"{INDEX_DIR}/{old}" not in index:
+                self.loc.remove(INDEX_DIR, old)
         self.loc.write_text_atomic(
             render_card(self.info, self.entries, stats, name=name,
                         fingerprint=self.info.fingerprint or fingerprint(self.entries)),
@@ -313,7 +320,7 @@ def open_folder(path: str | os.PathLike[str] | Location, *,
     loc = path if isinstance(path, Location) else Location(path)
     if policy is Recovery.INSPECT:
         return _recover(loc, None, policy)
-    refuse_links(loc, SHARDS_DIR, LOCK_FILE)
+    refuse_links(loc, SHARDS_DIR, LOCK_FILE, INDEX_DIR)
     loc.fs.makedirs(loc.join(SHARDS_DIR), exist_ok=True)
     lock = acquire_lock(loc)
     try:
@@ -498,7 +505,8 @@ def _restore_configs(folder: DatasetFolder) -> int:
 def _derived_state(folder: DatasetFolder) -> tuple[str | None, bool]:
     """What is wrong with ``stats.json`` (None: it agrees with the manifest, in the
     size features and counts; see :func:`pz_dataset.io.stats.check_against_entries`)
-    and whether the card names another fingerprint than the manifest's."""
+    and whether the card names another fingerprint than the manifest's (or an
+    ``index/`` file is missing or behind the manifest)."""
     loc = folder.loc
     problem = None
     if loc.exists(STATS_FILE):
@@ -517,7 +525,11 @@ def _derived_state(folder: DatasetFolder) -> tuple[str | None, bool]:
         card = None
     if problem is not None:
         log.warning("%s/%s: %s; recomputing it from the shards", loc.url, STATS_FILE, problem)
-    return problem, card != fingerprint(folder.entries)
+    try:
+        index_stale = bool(index_problems(loc, folder.entries))
+    except DatasetFormatError:
+        index_stale = True
+    return problem, card != fingerprint(folder.entries) or index_stale
 
 
 def add_rejections(total: Rejections, more: Any, where: str = "rejections") -> None:

@@ -7,6 +7,8 @@ A dataset folder (a local path or any fsspec URL)::
       manifest.jsonl            header line, then one JSON line per committed episode
       stats.json                per-feature min, max, mean, std, count (LeRobot's layout)
       README.md                 the dataset card (license, features, splits, configs, citation)
+      index/<split>.jsonl       one JSON line per episode of the split (the manifest's
+                                columns but shard): the card's ``configs`` block names them
       shards/
         w0-000000.zarr/         a zarr v3 group holding many episodes
           zarr.json             attributes["pz"]: format version, shard name, entries,
@@ -42,6 +44,8 @@ INFO_FILE = "info.json"
 MANIFEST_FILE = "manifest.jsonl"
 STATS_FILE = "stats.json"
 CARD_FILE = "README.md"
+#: the per-split episode index beside the card (pz_dataset.io.card.index_files)
+INDEX_DIR = "index"
 SHARDS_DIR = "shards"
 SHARD_SUFFIX = ".zarr"
 EPISODES_GROUP = "episodes"

@@ -10,9 +10,11 @@ shape (3, 1, 1)).
 
 Features (:data:`STATS_FEATURES`): ``tracks``, ``cond_tracks`` (m, world frame, per
 axis x, y, z), ``actuators`` (per component: x, y, z in m, quaternion w, x, y, z,
-closure), ``depth`` (m, foreground pixels only: depth > 0), ``rgb`` (per channel
-R, G, B in [0, 1]), ``visible`` (the fraction of visible point-frames) and the
-episode sizes ``T``, ``N``, ``H``, ``W``, ``Na``, ``G`` (one value per episode).
+closure), ``depth`` (m, every pixel with a surface: depth > 0, so the room's walls
+and floor and the support too), ``depth_object`` (m, object pixels only: instance > 0
+and depth > 0), ``rgb`` (per channel R, G, B in [0, 1]), ``visible`` (the fraction
+of visible point-frames) and the episode sizes ``T``, ``N``, ``H``, ``W``, ``Na``,
+``G`` (one value per episode).
 
 How it stays cheap: the writer reduces each episode to its own statistics while
 the episode is in memory (:func:`episode_stats`), keeps them in the shard's
@@ -50,6 +52,7 @@ from pz_dataset.untrusted import MalformedJSON, load_json
 
 __all__ = ["SCALE_BITS", "STATS_FEATURES", "STAT_KEYS", "Moments", "Totals", "aggregate",
            "check_against_entries", "episode_stats", "from_json", "merge", "parse_stats",
+           "predates_features",
            "stats_from_entries", "to_json"]
 
 #: exact sums are integers in units of 2**-SCALE_BITS: the square of the smallest
@@ -64,14 +67,16 @@ STATS_FEATURES: dict[str, tuple[str, str]] = {
     "tracks": ("m", "per axis x, y, z (world frame)"),
     "cond_tracks": ("m", "per axis x, y, z (world frame)"),
     "actuators": ("m, -", "per component: x, y, z, quaternion w, x, y, z, closure"),
-    "depth": ("m", "foreground pixels only (depth > 0)"),
+    "depth": ("m", "every pixel with a surface (depth > 0): objects, support, room"),
+    "depth_object": ("m", "object pixels only (instance > 0, depth > 0)"),
     "rgb": ("-", "per channel R, G, B, scaled to [0, 1]"),
     "visible": ("-", "fraction of visible point-frames"),
     **{d: ("-", "per episode") for d in DIMENSIONS},
 }
 
 #: the number of components of each feature
-WIDTHS: dict[str, int] = {"tracks": 3, "cond_tracks": 3, "actuators": 8, "depth": 1, "rgb": 3,
+WIDTHS: dict[str, int] = {"tracks": 3, "cond_tracks": 3, "actuators": 8, "depth": 1,
+                         "depth_object": 1, "rgb": 3,
                           "visible": 1, **{d: 1 for d in DIMENSIONS}}
 
 
@@ -157,9 +162,19 @@ def episode_stats(ep: Episode) -> dict[str, dict[str, Any]]:
     depth = ep.depth[ep.depth > 0]
     if depth.size:
         out["depth"] = Moments.of(depth.reshape(-1, 1))
+    on_object = ep.depth[(ep.instance > 0) & (ep.depth > 0)]
+    if on_object.size:
+        out["depth_object"] = Moments.of(on_object.reshape(-1, 1))
     for d in DIMENSIONS:
         out[d] = Moments(1, [dims[d]], [0.0], [dims[d]], [dims[d]])
     return {k: out[k].to_dict() for k in STATS_FEATURES if k in out}
+
+
+def predates_features(stats: Any) -> bool:
+    """Whether one episode's kept statistics were written before ``depth_object``
+    existed (they have ``depth`` but not it: every episode with tracked points has
+    object pixels), so they are computed again from the episode's arrays."""
+    return isinstance(stats, Mapping) and "depth" in stats and "depth_object" not in stats
 
 
 def merge(total: dict[str, Moments], stats: Mapping[str, Mapping[str, Any]],
@@ -334,6 +349,8 @@ def check_against_entries(stats: Mapping[str, Moments],
                 or not np.allclose(a["mean"], b["mean"], rtol=1e-9, atol=1e-9) \
                 or not np.allclose(a["std"], b["std"], rtol=1e-6, atol=1e-6):
             problems.append(f"{d!r} is {_short(a)}, the manifest gives {_short(b)}")
+    if "depth" in stats and "depth_object" not in stats:
+        problems.append("no 'depth_object' (object pixels' depth): written by an older toolkit")
     per_episode = {"tracks": sum(e.T * e.N for e in entries),
                    "visible": sum(e.T * e.N for e in entries),
                    "cond_tracks": sum(e.T * e.Na for e in entries),

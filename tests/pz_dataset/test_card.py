@@ -19,6 +19,7 @@ from pz_dataset.io.folder import repair_folder
 from pz_dataset.io.layout import CARD_FILE, STATS_FILE, Location
 from pz_dataset.io.metadata import fingerprint
 from pz_dataset.io.writer import DatasetWriter
+from pz_dataset.schema import DIMENSIONS as SCHEMA_DIMENSIONS
 from pz_dataset.schema import EPISODE_FIELDS
 from pz_dataset.validate import validate_dataset
 
@@ -240,3 +241,148 @@ def test_reopening_keeps_the_card_of_the_same_episodes(dataset_dir, tmp_path):
     assert (dst / CARD_FILE).read_bytes() == before
     assert card_fingerprint(before.decode()) == pz_dataset.open(dst).info.fingerprint
     assert _findings(dst) == []
+
+
+def _front_matter(text: str) -> dict:
+    import yaml  # the dev extra's PyYAML: the card's YAML as any YAML reader parses it
+
+    assert text.startswith("---\n")
+    return yaml.safe_load(text[4:].split("\n---\n", 1)[0])
+
+
+def test_card_front_matter_is_hub_yaml_with_a_configs_block(dataset_dir):
+    """The front matter parses as YAML; its ``configs`` block (the Hub's card spec) names
+    one file per split, and each lists that split's episodes, the manifest's columns but
+    the shard (which follows the worker count: the index does not)."""
+    text = (dataset_dir / CARD_FILE).read_text()
+    meta = _front_matter(text)
+    ds = pz_dataset.open(dataset_dir)
+    assert meta["license"] == "apache-2.0" and meta["task_categories"] == ["robotics"]
+    assert meta["pz_fingerprint"] == ds.info.fingerprint
+    assert meta["size_categories"] == "n<1K"
+    splits = sorted({e.split for e in ds.entries})
+    (config,) = meta["configs"]
+    assert config["config_name"] == "default"
+    assert sorted(f["split"] for f in config["data_files"]) == splits
+    for f in config["data_files"]:
+        assert f["path"] == f"index/{f['split']}.jsonl"
+        rows = [json.loads(line) for line in (dataset_dir / f["path"]).read_text().splitlines()]
+        want = sorted((e for e in ds.entries if e.split == f["split"]),
+                      key=lambda e: e.episode_id)
+        assert rows == [{k: v for k, v in e.to_dict().items() if k != "shard"} for e in want]
+
+
+def test_card_is_short_and_links_the_full_configs(dataset_dir):
+    """No config dumps: the generator table and a link to info.json, which holds them."""
+    text = (dataset_dir / CARD_FILE).read_text()
+    info = json.loads((dataset_dir / "info.json").read_text())
+    assert len(text.splitlines()) < 150
+    assert "```json" not in text and "<details>" not in text
+    assert "[`info.json`](info.json), key `generator_configs`" in text
+    assert info["generator_configs"]  # the link's target holds every config in full
+    for rec in info["generator_configs"].values():
+        assert isinstance(rec["config"], dict) and rec["config"]
+    ds = pz_dataset.open(dataset_dir)
+    t = [e.T for e in ds.entries]
+    assert f"| `T` | {SCHEMA_DIMENSIONS['T']} | {min(t)} | {max(t)} |" in text
+
+
+def test_depth_statistics_over_objects_and_over_all_pixels(dataset_dir):
+    """``depth``: every pixel with a surface; ``depth_object``: instance > 0 only; both
+    named in the card, and both the arrays' statistics."""
+    stats = _stats(dataset_dir)
+    eps = list(pz_dataset.open(dataset_dir))
+    every = np.concatenate([e.depth[e.depth > 0] for e in eps])
+    on_object = np.concatenate([e.depth[(e.instance > 0) & (e.depth > 0)] for e in eps])
+    assert 0 < len(on_object) < len(every)
+    _assert_close(stats["depth"], _naive(every[:, None]), "depth")
+    _assert_close(stats["depth_object"], _naive(on_object[:, None]), "depth_object")
+    text = (dataset_dir / CARD_FILE).read_text()
+    assert "| `depth` | m | every pixel with a surface (depth > 0)" in text
+    assert "| `depth_object` | m | object pixels only (instance > 0, depth > 0)" in text
+    assert "foreground pixels only" not in text
+
+
+def test_depth_statistics_of_a_toy_episode_by_hand(dataset_dir):
+    """2 frames of 2 x 2 pixels: a wall at 3 m, an object pixel at 1 m in frame 0 and
+    at 2 m in frame 1, one pixel without a surface."""
+    ep = pz_dataset.open(dataset_dir)[0]
+    arrays = {f.name: getattr(ep, f.name) for f in EPISODE_FIELDS}
+    depth = np.array([[[1.0, 3.0], [3.0, 0.0]], [[2.0, 3.0], [3.0, 0.0]]], np.float32)
+    instance = np.array([[[1, 0], [0, 0]], [[1, 0], [0, 0]]], np.uint16)
+    arrays.update(depth=depth, instance=instance, rgb=np.zeros((2, 2, 2, 3), np.uint8))
+    from pz_dataset.episode import Episode
+
+    toy = Episode(ep.meta, arrays, dims={**ep.dims, "T": 2, "H": 2, "W": 2})
+    got = feature_stats.episode_stats(toy)
+    # all pixels with a surface: 1, 3, 3, 2, 3, 3 -> mean 15/6 = 2.5, squared deviations
+    # 2.25 + 5 x 0.25 = 3.5, population variance 3.5 / 6
+    assert got["depth"]["count"] == [6] and got["depth"]["min"] == [1.0]
+    assert got["depth"]["mean"][0] == pytest.approx(2.5)
+    assert got["depth"]["std"][0] == pytest.approx((3.5 / 6) ** 0.5)
+    # object pixels: 1 and 2
+    assert got["depth_object"] == {"min": [1.0], "max": [2.0], "mean": [1.5], "std": [0.5],
+                                   "count": [2]}
+
+
+def test_statistics_kept_before_depth_object_are_recomputed(dataset_copy):
+    """Shards whose kept statistics predate ``depth_object``: validate says so, and
+    ``pz repair`` computes it from the arrays, as a fresh writer keeps it."""
+    good = _stats(dataset_copy)
+    for zj in (dataset_copy / "shards").glob("*.zarr/zarr.json"):
+        node = json.loads(zj.read_text())
+        for stats in node["attributes"]["pz"]["episode_stats"].values():
+            del stats["depth_object"]
+        zj.write_text(json.dumps(node))
+    old = dict(good)
+    del old["depth_object"]
+    (dataset_copy / STATS_FILE).write_text(json.dumps(old))
+    found = _findings(dataset_copy)
+    assert [(p.field, p.severity) for p in found] == [("stats", "warning")]
+    assert "no 'depth_object'" in found[0].message and "pz repair" in found[0].message
+    repair_folder(dataset_copy)
+    again = _stats(dataset_copy)
+    assert list(again) == list(good)
+    _assert_close(again["depth_object"], {**good["depth_object"],
+                                          "count": good["depth_object"]["count"][0]}, "d")
+    assert _findings(dataset_copy) == []
+
+
+def test_missing_or_stale_index_is_a_warning_that_reopening_fixes(dataset_copy):
+    index = sorted((dataset_copy / "index").glob("*.jsonl"))
+    assert index
+    index[0].unlink()
+    (dataset_copy / "index" / "old.jsonl").write_text("{}\n")  # a split no longer there
+    found = _findings(dataset_copy)
+    assert [(p.field, p.severity) for p in found] == [("card", "warning")]
+    assert f"no index/{index[0].name}" in found[0].message
+    DatasetWriter(dataset_copy).close()
+    assert _findings(dataset_copy) == []
+    assert sorted((dataset_copy / "index").glob("*.jsonl")) == index
+
+
+def test_only_hub_split_names_get_an_index_file(dataset_dir):
+    import dataclasses
+
+    from pz_dataset.io.card import hub_splits, index_files
+
+    e = pz_dataset.open(dataset_dir).entries[0]
+    entries = [dataclasses.replace(e, split=s, episode_id=f"{e.episode_id}-{i}")
+               for i, s in enumerate(["test", "extra_1", "all", "a b", "../x", "train"])]
+    assert hub_splits(entries) == ["train", "test", "extra_1"]
+    assert sorted(index_files(entries)) == ["index/extra_1.jsonl", "index/test.jsonl",
+                                            "index/train.jsonl"]
+
+
+def test_a_card_of_two_splits_names_both_index_files(tmp_path):
+    from tests.factories import make_dataset
+
+    path = make_dataset(tmp_path / "two", num_episodes=4,
+                        split_fractions={"train": 0.5, "test": 0.5})
+    ds = pz_dataset.open(path)
+    meta = _front_matter((path / CARD_FILE).read_text())
+    files = {f["split"]: f["path"] for f in meta["configs"][0]["data_files"]}
+    assert list(files) == ["train", "test"]  # the schema's order
+    for split, rel in files.items():
+        ids = [json.loads(line)["episode_id"] for line in (path / rel).read_text().splitlines()]
+        assert ids == [e.episode_id for e in ds.entries if e.split == split] and ids

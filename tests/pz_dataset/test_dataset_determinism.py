@@ -65,7 +65,9 @@ def _manifest_ids(out: Path) -> list[str]:
 def _assert_same_dataset(a: Path, b: Path) -> None:
     assert a.name == b.name  # the card names the folder
     assert _manifest_ids(a) == _manifest_ids(b) == sorted(_manifest_ids(a))
-    for name in DERIVED:
+    index = sorted(p.relative_to(a) for p in (a / "index").glob("*.jsonl"))
+    assert index and index == sorted(p.relative_to(b) for p in (b / "index").glob("*.jsonl"))
+    for name in (*DERIVED, *index):
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
     da, db = pz_dataset.open(a), pz_dataset.open(b)
     assert [e.checksum for e in da.entries] == [e.checksum for e in db.entries]
