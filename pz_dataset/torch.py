@@ -79,7 +79,8 @@ class PointTrackDataset(Dataset):
 
     Arguments as :class:`pz_dataset.loader.SampleReader` (``frame="camera"`` or
     ``"world"``, ``augment``, ``sensor`` and the filters among them: an unknown
-    split, category or subtype raises ``ValueError``); ``ds[i]`` is one sample,
+    split, category or subtype raises ``ValueError``; ``split="all"``, as ``--split all``,
+    keeps every split); ``ds[i]`` is one sample,
     ``ds[(i, epoch)]`` one sample at an explicit epoch, ``ds[(i, epoch, draw)]``
     the sample of draw ``draw`` of that epoch, ``ds[[k1, k2, ...]]`` a batch.
     """

@@ -26,6 +26,8 @@ __all__ = ["VERIFY_LEVELS", "DatasetView"]
 
 #: ``verify`` levels of :func:`pz_dataset.open`
 VERIFY_LEVELS = ("chunks", "full")
+#: the split filter that keeps every split (``--split all`` of the commands)
+ALL_SPLITS = "all"
 
 
 class DatasetView(ABC):
@@ -116,11 +118,16 @@ class DatasetView(ABC):
                split: str | list[str] | None = None) -> Self:
         """A view holding only the episodes that match every given filter.
 
+        ``split="all"`` (or a list holding ``"all"``) keeps every split, as ``--split
+        all`` does on the command line.
+
         Raises:
             ValueError: a category or split that does not exist, or subtypes none
                 of which an episode of this view has; the message lists the valid
                 values with their episode counts.
         """
+        if split == ALL_SPLITS or (not isinstance(split, str | None) and ALL_SPLITS in split):
+            split = None
         self._check_filter("category", category, [c.value for c in Category])
         self._check_filter("split", split, [s.value for s in Split])
         self._check_filter("subtype", subtype, None)

@@ -327,6 +327,18 @@ def test_filters_fail_loudly_on_values_that_do_not_exist(dataset_dir):
     assert len(ds.filter(split="test")) == sum(e.split == "test" for e in ds.entries)
 
 
+def test_split_all_keeps_every_split_as_the_cli_does(tmp_path):
+    path = make_dataset(tmp_path / "d", num_episodes=4, split_fractions={"train": 0.5, "test": 0.5})
+    ds = pz_dataset.open(path)
+    assert len({e.split for e in ds.entries}) > 1
+    assert pz_dataset.open(path, split="all").episode_ids == ds.episode_ids
+    assert ds.filter(split=["all"]).episode_ids == ds.episode_ids
+    test = ds.filter(split="test")
+    assert 0 < len(test) < len(ds)
+    assert test.filter(split="all").episode_ids == test.episode_ids  # the view's, not more
+    assert ds.filter(split="all", subtype="test_scene").episode_ids == ds.episode_ids
+
+
 def test_slices_and_repr(dataset_dir):
     ds = pz_dataset.open(dataset_dir)
     part = ds[1:4]

@@ -23,6 +23,17 @@ def _ds(path, **kw):
     return PointTrackDataset(str(path), **kw)
 
 
+def test_split_all_is_every_split(loader_dir):
+    """``split="all"`` in Python, as ``--split all`` on the command line."""
+    every = _ds(loader_dir)
+    assert _ds(loader_dir, split="all").entries == every.entries
+    splits = {e.split for e in every.entries}
+    one = sorted(splits)[0]
+    assert len(_ds(loader_dir, split=one)) == sum(e.split == one for e in every.entries)
+    with pytest.raises(ValueError, match="unknown split 'al'"):
+        _ds(loader_dir, split="al")
+
+
 def test_sample_shapes_and_types(loader_dir):
     ds = _ds(loader_dir, augment=AugmentConfig())
     s = ds[0]
