@@ -172,6 +172,5 @@ def test_a_hostile_license_and_config_key_add_no_front_matter_key_or_row(dataset
     # a code span: fenced by more backticks than it holds, so its HTML stays text
     assert hostile[:2] == "``" == hostile[-2:] and "``" not in hostile[2:-2]
     assert not any(line.startswith("| forged") for line in text.splitlines())
-    assert "<summary><code>" + "test-scene" in text
-    assert "forged | 1 | &lt;/summary&gt;&lt;script&gt;</code></summary>" in text
+    # the card shows config keys in that table only (the configs are in info.json)
     assert text.count("</summary><script>") == 1 and "</summary><script>" in hostile
