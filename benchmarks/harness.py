@@ -36,7 +36,6 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from benchmarks.intervals import result_intervals
 from benchmarks.metrics import DISPLAY_UNITS, METRICS, PAPER_METRICS, curves
@@ -46,6 +45,7 @@ from benchmarks.stats import KIND, pointwise_medoid, summarize
 from benchmarks.tapvid3d import TrackCamera
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.view import DatasetView
+from pz_dataset.progress import progress_bar
 from pz_dataset.summary import empty_selection_message, split_counts
 
 log = logging.getLogger(__name__)
@@ -114,7 +114,7 @@ def benchmark_scenes(view: DatasetView, entries: list[ManifestEntry], num_points
     file (predict ``scene``, store the result under ``scene.episode_id``); one that
     holds the split's inputs folder only gets the same scenes from
     :meth:`benchmarks.inputs.InputsFolder.scenes`."""
-    for entry in tqdm(entries, desc=desc, unit="scene", disable=not progress):
+    for entry in progress_bar(entries, desc=desc, unit="scene", enabled=progress):
         ep = view[entry.episode_id]
         idx = benchmark_points(ep.episode_id, int(np.asarray(ep.tracks).shape[1]), num_points)
         scene, gt = _scene(ep, idx)

@@ -51,7 +51,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from benchmarks.harness import benchmark_scenes, select_entries
 from benchmarks.jsonfile import read_json_file
@@ -60,6 +59,7 @@ from benchmarks.splits import POINTS_RULE, SPLIT_FILE_VERSION
 from pz_dataset.errors import UntrustedInputError, UsageError
 from pz_dataset.files import TMP_PREFIX, write_text_atomic
 from pz_dataset.loader import MAX_COND_TRACKS
+from pz_dataset.progress import progress_bar
 from pz_dataset.untrusted import check_id, read_no_follow
 from pz_dataset.untrusted_npz import NpyHeader, read_npz_bounded
 
@@ -203,7 +203,7 @@ class InputsFolder:
                desc: str = "inputs") -> Iterator[Scene]:
         """Every scene (the first ``limit``), in the split file's order."""
         rows = self.scenes_meta[:limit] if limit else self.scenes_meta
-        for row in tqdm(rows, desc=desc, unit="scene", disable=not progress):
+        for row in progress_bar(rows, desc=desc, unit="scene", enabled=progress):
             yield self.scene(row)
 
     def check_split_file(self, split_file: dict[str, Any]) -> None:

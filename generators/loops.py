@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from tqdm import tqdm
 
 from generators.contract import BatchGenerator, Generator, PreparedBatches
 from generators.episodes import (
@@ -31,6 +30,7 @@ from generators.episodes import (
 from pz_dataset.device import device_type
 from pz_dataset.episode import Episode
 from pz_dataset.errors import Rejected
+from pz_dataset.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -156,7 +156,8 @@ def _count_failed(sink: EpisodeSink, report: GenerationReport) -> None:
 def _make_one_by_one(generator: Generator, config: Any, sink: EpisodeSink,
                      report: GenerationReport, *, indices: list[int], seed: int,
                      max_attempts: int, progress: bool, device: str) -> None:
-    bar = tqdm(indices, desc=f"generate {generator.name}", unit="ep", disable=not progress)
+    bar = progress_bar(indices, desc=f"generate {generator.name}", unit="ep",
+                       enabled=progress)
     for index in bar:
         eid = episode_id_for(generator.name, seed, index)
         if sink.has(eid):
@@ -204,8 +205,9 @@ def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
             report.skipped += 1
         else:
             queue.pending.append((index, 0))
-    queue.bar = tqdm(total=len(queue.pending), desc=f"generate {generator.name} x{worlds}",
-                     unit="ep", disable=not progress)
+    queue.bar = progress_bar(total=len(queue.pending),
+                             desc=f"generate {generator.name} x{worlds}", unit="ep",
+                             enabled=progress)
     try:
         if overlap:
             _run_overlapped(generator, config, queue, worlds, device)

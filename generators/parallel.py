@@ -31,13 +31,12 @@ import uuid
 from collections import Counter
 from typing import Any
 
-from tqdm import tqdm
-
 from generators.loops import GenerationReport, make_indices
 from generators.registry import get_generator
 from pz_dataset.config import from_dict
 from pz_dataset.errors import RunError, UsageError
 from pz_dataset.io.writer import ShardWriter
+from pz_dataset.progress import progress_bar
 
 log = logging.getLogger(__name__)
 
@@ -205,8 +204,8 @@ def run_local(generator, config: dict[str, Any], writer, report, *, pending: lis
     ctx = mp.get_context("spawn")
     events = ctx.Queue()
     out = writer.loc.url
-    bar = tqdm(total=len(pending), desc=f"generate {generator.name} ({workers} workers)",
-               unit="ep", disable=not progress)
+    bar = progress_bar(total=len(pending), desc=f"generate {generator.name} ({workers} workers)",
+                       unit="ep", enabled=progress)
     live: Counter[str] = Counter()
     pool = cf.ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
                                   initializer=_init_worker,
@@ -296,8 +295,9 @@ def run_ray(generator, config: dict[str, Any], writer, report, *, pending: list[
     options, workers, unit = ray_task_options(device, ray.cluster_resources())
     remote = ray.remote(max_retries=max_retries, retry_exceptions=True, **options)(run_task)
     tasks = plan_tasks(pending, workers, episodes_per_shard)
-    bar = tqdm(total=len(pending), desc=f"generate {generator.name} (ray, {workers} {unit})",
-               unit="ep", disable=not progress)
+    bar = progress_bar(total=len(pending),
+                       desc=f"generate {generator.name} (ray, {workers} {unit})", unit="ep",
+                       enabled=progress)
     try:
         task_device = "cpu" if device == "cpu" else "cuda:0"  # (the GPU Ray assigned)
         refs = {remote.remote(generator.name, config, writer.loc.url, seed, t, max_attempts,

@@ -295,13 +295,13 @@ def _cmd_info(args: argparse.Namespace) -> int:
 def _cmd_validate(args: argparse.Namespace) -> int:
     import json
 
-    from tqdm import tqdm
-
+    from pz_dataset.progress import progress_bar
     from pz_dataset.validate import validate_dataset
 
     report = validate_dataset(args.data, check_arrays=not args.no_arrays,
-                              progress=lambda it: tqdm(it, desc="validate", unit="ep",
-                                                       disable=args.no_progress))
+                              progress=lambda it: progress_bar(
+                                  it, desc="validate", unit="ep",
+                                  enabled=not args.no_progress))
     if args.json:
         print_result(json.dumps({
             "path": args.data, "ok": report.ok, "episodes_checked": report.episodes_checked,

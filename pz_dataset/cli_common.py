@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
 from pz_dataset.errors import UsageError
+from pz_dataset.progress import PROGRESS_LOGGER
 
 __all__ = ["COUNT", "NON_NEGATIVE_INT", "OutPathError", "PzHelpFormatter",
            "PzParser", "PzRawHelpFormatter", "add_dataset_argument", "add_episode_options",
@@ -327,8 +328,9 @@ _HANDLER: logging.Handler | None = None
 
 
 def configure_logging(verbose: int = 0, quiet: bool = False) -> int:
-    """Log to stderr at WARNING (``verbose`` 1: INFO, 2: DEBUG; ``quiet``: ERROR);
-    returns the level. (Progress bars: :func:`progress_allowed`.)"""
+    """Log to stderr at WARNING (``verbose`` 1: INFO, 2: DEBUG; ``quiet``: ERROR), the
+    progress lines of :mod:`pz_dataset.progress` at INFO unless ``quiet``; returns the
+    level. (Progress bars: :func:`progress_allowed`.)"""
     global _HANDLER
     level = logging.ERROR if quiet else [logging.WARNING, logging.INFO,
                                          logging.DEBUG][min(max(verbose, 0), 2)]
@@ -338,6 +340,9 @@ def configure_logging(verbose: int = 0, quiet: bool = False) -> int:
         _HANDLER.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
         root.addHandler(_HANDLER)
     root.setLevel(level)
+    # the progress lines of long commands without a terminal (pz_dataset.progress): shown
+    # at the default level too, silenced by --quiet
+    logging.getLogger(PROGRESS_LOGGER).setLevel(level if quiet else min(level, logging.INFO))
     logging.captureWarnings(True)
     return level
 

@@ -27,8 +27,6 @@ import os
 import shutil
 from collections.abc import Iterable
 
-from tqdm import tqdm
-
 from pz_dataset.episode import Episode
 from pz_dataset.errors import ChecksumMismatchError, FormatError
 from pz_dataset.io.layout import INFO_FILE, Location
@@ -43,6 +41,7 @@ from pz_dataset.io.metadata import read_manifest
 from pz_dataset.io.reader import open_dataset
 from pz_dataset.io.view import DatasetView
 from pz_dataset.io.writer import DatasetWriter
+from pz_dataset.progress import progress_bar
 from pz_dataset.untrusted import check_id, path_inside
 
 log = logging.getLogger(__name__)
@@ -102,7 +101,7 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
     for name, value in (("max_tracks", max_tracks), ("color_by", color_by)):
         if value is not None and to != "rerun":
             raise ValueError(f"{name} applies to --to rerun only, not {to!r}")
-    bar = tqdm(entries, desc=f"convert to {to}", unit="ep", disable=not progress)
+    bar = progress_bar(entries, desc=f"convert to {to}", unit="ep", enabled=progress)
     if to == "tapvid3d":
         from pz_dataset.tapvid3d import NPZ_SUFFIX, episode_to_npz, write_npz
 

@@ -94,7 +94,8 @@ def stats_figures(ds: DatasetView, *, max_episodes: int = 2000,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
-    from tqdm import tqdm
+
+    from pz_dataset.progress import progress_bar
 
     if max_episodes < 1:
         raise ValueError(f"max_episodes must be >= 1, got {max_episodes}")
@@ -103,7 +104,7 @@ def stats_figures(ds: DatasetView, *, max_episodes: int = 2000,
     motion: dict[str, list[float]] = defaultdict(list)
     points: dict[str, list[int]] = defaultdict(list)
     vis: dict[str, list[np.ndarray]] = defaultdict(list)
-    for i in tqdm(picks, desc="stats", unit="ep", disable=not progress):
+    for i in progress_bar(picks, desc="stats", unit="ep", enabled=progress):
         entry = ds.entries[int(i)]
         ep = ds[int(i)]
         cat = entry.category
