@@ -97,7 +97,8 @@ def _add_builtin_commands(sub: argparse._SubParsersAction) -> None:
     add_episode_options(p, multiple=True, what="only this episode")
     p.add_argument("--no-viewing", action="store_true",
                    help="MCAP: arrays and metadata only, no Foxglove topics")
-    p.add_argument("--episodes-per-shard", type=int, default=64, help="zarr: shard size")
+    p.add_argument("--episodes-per-shard", type=int, default=None,
+                   help="zarr: shard size (default: 64)")
     p.add_argument("--max-points", type=int, default=None,
                    help="tapvid3d, rerun: keep at most this many points per episode (a "
                    "uniform random subset; default: all)")
@@ -442,17 +443,21 @@ def _cmd_show(args: argparse.Namespace) -> int:
 def _cmd_convert(args: argparse.Namespace) -> int:
     import json
 
-    from pz_dataset.convert import convert
+    from pz_dataset.convert import check_options, convert
 
     check_out(args.out, kind="folder")
+    viewing = False if args.no_viewing else None  # None: not given (check_options)
     try:
+        check_options(args.to, args.out, viewing=viewing,
+                      episodes_per_shard=args.episodes_per_shard, max_points=args.max_points,
+                      max_tracks=args.max_tracks, color_by=args.color_by)
         episodes = None
         if episode_keys(args) is not None:
             from pz_dataset.io.reader import open_dataset
 
             episodes = select_episode_ids(open_dataset(args.data), args)
         counts = convert(args.data, args.out, to=args.to, episodes=episodes,
-                         viewing=not args.no_viewing,
+                         viewing=viewing,
                          episodes_per_shard=args.episodes_per_shard,
                          progress=not args.no_progress, max_points=args.max_points,
                          max_tracks=args.max_tracks, color_by=args.color_by)

@@ -29,6 +29,7 @@ from collections.abc import Iterable
 
 from pz_dataset.episode import Episode
 from pz_dataset.errors import ChecksumMismatchError, FormatError
+from pz_dataset.export.rrd import SUFFIX as RRD_SUFFIX
 from pz_dataset.io.layout import INFO_FILE, Location
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import (
@@ -42,11 +43,13 @@ from pz_dataset.io.reader import open_dataset
 from pz_dataset.io.view import DatasetView
 from pz_dataset.io.writer import DatasetWriter
 from pz_dataset.progress import progress_bar
+from pz_dataset.tapvid3d import NPZ_SUFFIX
 from pz_dataset.untrusted import check_id, path_inside
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CONTAINERS", "ConversionError", "convert", "output_paths"]
+__all__ = ["CONTAINERS", "EPISODE_FILE_SUFFIXES", "TARGET_OPTIONS", "ConversionError",
+           "check_options", "convert", "output_paths"]
 
 CONTAINERS = ("mcap", "rerun", "tapvid3d", "zarr")
 
@@ -65,9 +68,60 @@ def _select(ds, episodes: list[str] | None) -> list[ManifestEntry]:
     return [e for e in ds.entries if e.episode_id in wanted]
 
 
+#: the options of :func:`convert` that apply to some targets only: keyword -> (the
+#: ``pz convert`` flag, the targets it applies to)
+TARGET_OPTIONS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "viewing": ("--no-viewing", ("mcap",)),
+    "episodes_per_shard": ("--episodes-per-shard", ("zarr",)),
+    "max_points": ("--max-points", ("tapvid3d", "rerun")),
+    "max_tracks": ("--max-tracks", ("rerun",)),
+    "color_by": ("--color-by", ("rerun",)),
+}
+
+#: the file suffixes of the episode files the targets write into ``out``: an ``out``
+#: named like one of them is a file name where every target writes a folder
+EPISODE_FILE_SUFFIXES = (MCAP_SUFFIX, NPZ_SUFFIX, RRD_SUFFIX)
+
+DEFAULT_EPISODES_PER_SHARD = 64
+
+
+def check_options(to: str, out: str | os.PathLike[str], **options: object) -> None:
+    """Refuse what does not fit target ``to`` before anything is read or written.
+
+    ``options`` are :func:`convert`'s keywords of :data:`TARGET_OPTIONS`; one that is
+    not None (given) for a target it does not apply to is refused. Every target
+    writes a folder: an ``out`` whose name ends in an episode file's suffix
+    (``c1.npz``, ``a.rrd``, ``x.mcap``) is refused too, since it would become a
+    folder of that name.
+
+    Raises:
+        ValueError: an unknown target, or an option of another target (naming the
+            flag and the targets it applies to).
+        OutPathError: ``out`` named like a file (a :class:`UsageError` and a ValueError).
+    """
+    from pz_dataset.cli_common import OutPathError
+
+    if to not in CONTAINERS:
+        raise ValueError(f"unknown container {to!r}; choose one of {', '.join(CONTAINERS)}")
+    for name, value in options.items():
+        flag, targets = TARGET_OPTIONS[name]
+        if value is not None and to not in targets:
+            where = " and ".join(targets)
+            raise ValueError(f"{name} applies to --to {where} only, not {to!r} ({flag} "
+                             f"does nothing for --to {to}: leave it out, or choose --to "
+                             f"{targets[0]})")
+    name = os.fspath(out).rstrip("/").rsplit("/", 1)[-1]
+    suffix = next((x for x in EPISODE_FILE_SUFFIXES if name.lower().endswith(x)), None)
+    if suffix is not None:
+        raise OutPathError(
+            f"--out {os.fspath(out)}: names a {suffix} file, but --to {to} writes a folder "
+            f"there ({'one file per episode' if to != 'zarr' else 'a zarr dataset'}, even "
+            f"for one episode); give a folder name, e.g. {name[:-len(suffix)] or 'out'}/")
+
+
 def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str,
-            episodes: list[str] | None = None, viewing: bool = True,
-            episodes_per_shard: int = 64, progress: bool = True,
+            episodes: list[str] | None = None, viewing: bool | None = None,
+            episodes_per_shard: int | None = None, progress: bool = True,
             max_points: int | None = None, max_tracks: int | None = None,
             color_by: str | None = None) -> dict[str, int]:
     """Convert the dataset at ``src`` into container ``to`` at ``out``.
@@ -79,31 +133,34 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
             written again on every run) or ``rerun`` (one ``<episode_id>.rrd``
             Rerun recording per episode in folder ``out``, written again on every
             run; needs the ``rerun`` extra).
+        out: the folder written, for every target (:func:`check_options`).
         episodes: convert only these episode ids.
-        viewing: with ``mcap``, also write the Foxglove viewing topics.
+        viewing: with ``mcap``, also write the Foxglove viewing topics (default True).
+        episodes_per_shard: with ``zarr``, the shard size (default 64).
         max_points: with ``tapvid3d`` and ``rerun``, keep at most this many points
             per episode (the first ones, a uniform random subset).
         max_tracks: with ``rerun``, the points drawn as trails (line strips), the
             first ones (default 300).
         color_by: with ``rerun``, ``instance`` (default) or ``rgb`` point colors.
+    An option given (not None) for a target it does not apply to is refused
+    (:func:`check_options`), before anything is read.
+
     Returns:
         counts of ``written`` and ``skipped`` (already there) episodes.
     """
-    if to not in CONTAINERS:
-        raise ValueError(f"unknown container {to!r}; choose one of {', '.join(CONTAINERS)}")
+    check_options(to, out, viewing=viewing, episodes_per_shard=episodes_per_shard,
+                  max_points=max_points, max_tracks=max_tracks, color_by=color_by)
+    viewing = True if viewing is None else viewing
+    episodes_per_shard = (DEFAULT_EPISODES_PER_SHARD if episodes_per_shard is None
+                          else episodes_per_shard)
     if episodes_per_shard < 1:
         raise ValueError(f"episodes_per_shard must be >= 1, got {episodes_per_shard}")
     ds = open_dataset(src)
     entries = _select(ds, episodes)
     counts = {"written": 0, "skipped": 0}
-    if max_points is not None and to not in ("tapvid3d", "rerun"):
-        raise ValueError(f"max_points applies to --to tapvid3d and rerun only, not {to!r}")
-    for name, value in (("max_tracks", max_tracks), ("color_by", color_by)):
-        if value is not None and to != "rerun":
-            raise ValueError(f"{name} applies to --to rerun only, not {to!r}")
     bar = progress_bar(entries, desc=f"convert to {to}", unit="ep", enabled=progress)
     if to == "tapvid3d":
-        from pz_dataset.tapvid3d import NPZ_SUFFIX, episode_to_npz, write_npz
+        from pz_dataset.tapvid3d import episode_to_npz, write_npz
 
         loc = Location(out)
         if not loc.is_local:
@@ -126,7 +183,7 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
                 "max_tracks": rrd.DEFAULT_MAX_TRACKS if max_tracks is None else max_tracks,
                 "color_by": color_by or rrd.ColorBy.INSTANCE}
         rrd.check_options(**opts)
-        targets = output_paths(loc, entries, rrd.SUFFIX)
+        targets = output_paths(loc, entries, RRD_SUFFIX)
         for entry in bar:
             ep = ds.read_whole(entry.episode_id)
             rrd.export_rerun(ep, targets[entry.episode_id], checksum=_check(ep, entry),

@@ -96,3 +96,66 @@ def test_install_hint_names_the_extra_that_exists():
 def test_s3_url_without_s3fs_names_the_s3_extra(caplog):
     assert pz(["info", "s3://pz-no-such-bucket/data"]) == 1
     assert "pip install 'pointzero-toolkit[s3]' provides s3fs" in caplog.text
+
+
+@pytest.mark.parametrize("to, extra, message", [
+    ("rerun", ["--no-viewing"],
+     "viewing applies to --to mcap only, not 'rerun' (--no-viewing does nothing"),
+    ("tapvid3d", ["--no-viewing"], "viewing applies to --to mcap only, not 'tapvid3d'"),
+    ("zarr", ["--no-viewing"], "viewing applies to --to mcap only, not 'zarr'"),
+    ("mcap", ["--episodes-per-shard", "8"],
+     "episodes_per_shard applies to --to zarr only, not 'mcap' (--episodes-per-shard"),
+    ("tapvid3d", ["--episodes-per-shard", "8"], "episodes_per_shard applies to --to zarr only"),
+    ("rerun", ["--episodes-per-shard", "64"], "episodes_per_shard applies to --to zarr only"),
+    ("zarr", ["--max-points", "5"], "max_points applies to --to tapvid3d and rerun only"),
+    ("mcap", ["--max-points", "5"], "max_points applies to --to tapvid3d and rerun only"),
+    ("tapvid3d", ["--max-tracks", "3"], "max_tracks applies to --to rerun only"),
+    ("zarr", ["--color-by", "rgb"], "color_by applies to --to rerun only, not 'zarr'"),
+])
+def test_convert_refuses_options_of_another_target(to, extra, message, dataset_dir, tmp_path,
+                                                   caplog, capsys):
+    out = tmp_path / "out"
+    assert pz(["convert", str(dataset_dir), "--to", to, "--out", str(out), "--no-progress",
+               *extra]) == 2
+    assert message in caplog.text
+    assert not out.exists() and capsys.readouterr().out == ""
+
+
+@pytest.mark.parametrize("to, out_name", [
+    ("tapvid3d", "c1.npz"), ("rerun", "c1.rrd"), ("mcap", "c1.mcap"), ("zarr", "c1.npz"),
+    ("tapvid3d", "C1.NPZ"), ("tapvid3d", "c1.npz/"),
+])
+def test_convert_refuses_an_out_named_like_a_file(to, out_name, dataset_dir, tmp_path, caplog,
+                                                  capsys):
+    """Every target writes a folder, even for one episode: ``--out c1.npz --index 0`` once
+    made a folder called c1.npz."""
+    out = str(tmp_path / out_name)
+    assert pz(["convert", str(dataset_dir), "--to", to, "--out", out, "--index", "0",
+               "--no-progress"]) == 2
+    suffix = "." + out_name.rstrip("/").rsplit(".", 1)[1].lower()
+    assert f"--out {out}: names a {suffix} file, but --to {to} writes a folder there" in caplog.text
+    assert "give a folder name, e.g. " in caplog.text
+    assert not (tmp_path / out_name.rstrip("/")).exists() and capsys.readouterr().out == ""
+
+
+def test_convert_takes_the_options_of_its_target(dataset_dir, tmp_path, capsys):
+    """The options of each target still work, and a folder name with a dot is a folder."""
+    import json
+
+    import pz_dataset
+
+    out = tmp_path / "ds.v2"
+    assert pz(["convert", str(dataset_dir), "--to", "zarr", "--out", str(out),
+               "--episodes-per-shard", "2", "--no-progress"]) == 0
+    ds = pz_dataset.open(out)
+    assert len({e.shard for e in ds.entries}) == 3 and len(ds) == 6
+    assert json.loads(capsys.readouterr().out)["written"] == 6
+    mcap = tmp_path / "m"
+    assert pz(["convert", str(dataset_dir), "--to", "mcap", "--out", str(mcap), "--index", "0",
+               "--no-viewing", "--no-progress"]) == 0
+    assert len(list(mcap.glob("*.mcap"))) == 1
+    from pz_dataset.convert import check_options
+
+    with pytest.raises(ValueError, match="viewing applies to --to mcap only"):
+        check_options("zarr", tmp_path / "z", viewing=True)  # given, even as True
+    check_options("mcap", tmp_path / "z", viewing=True, episodes_per_shard=None)
