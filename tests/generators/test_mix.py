@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 from fractions import Fraction
 
+import numpy as np
 import pytest
 
 from generators.mix import (
     HELD_OUT_SPLITS,
     MIX_SPLIT_FRACTIONS,
     MixRecipe,
+    RecipePart,
     estimate,
     format_plan,
     parse_frames,
@@ -19,7 +22,7 @@ from generators.mix import (
     run_mix,
 )
 from pz_dataset.cli import main as pz
-from pz_dataset.config import ConfigError
+from pz_dataset.config import ConfigError, to_dict
 from pz_dataset.observe.splits import split_for_seed
 
 #: Tiny articulated and rigid scenes (real simulation and rendering, small images).
@@ -363,3 +366,369 @@ def test_a_cost_measured_at_another_generator_version_is_noted():
     assert stale_notes(plan, costs, "cuda") == []
     text = format_plan(plan, {**costs, "date": "d", "machine": "m", "script": "s"})
     assert notes[0] in text
+
+
+# --- options given once for every generator of a mix ----------------------------------------
+
+
+def test_a_key_without_a_generator_reaches_every_generator_and_its_own_key_wins(tmp_path,
+                                                                                capsys):
+    """Order: shared file values < shared --set < a generator's section < its --set."""
+    cfg = tmp_path / "mix.toml"
+    cfg.write_text("fps = 5.0\nnum_frames = 6\n[observer.camera]\nheight = 32\nwidth = 40\n"
+                   "[rigid.observer.camera]\nheight = 48\n[weights]\ncloth = 0.5\n")
+    assert pz(["generate", "mix", "--config", str(cfg), "--show-config",
+               "--set", "observer.camera.height=64", "--set", "num_frames=8",
+               "--set", "cloth.observer.camera.height=128",
+               "--set", 'split_fractions={"train": 0.5, "test": 0.5}']) == 0
+    shown = json.loads(capsys.readouterr().out)
+    got = {k: (v["observer"]["camera"]["height"], v["observer"]["camera"]["width"],
+               v["num_frames"], v["fps"]) for k, v in shown.items()}
+    assert got == {"cloth/shorts": (128, 40, 8, 5.0), "cloth/tshirt": (128, 40, 8, 5.0),
+                   "cloth/towel": (128, 40, 8, 5.0), "articulated": (64, 40, 8, 5.0),
+                   "rigid": (48, 40, 8, 5.0)}
+    # a dict-valued setting is replaced whole, never mixed with the mix's own fractions
+    assert {json.dumps(v["split_fractions"]) for v in shown.values()} == {
+        '{"train": 0.5, "test": 0.5}'}
+    # the other observer values stay the generators' own (rigid's preset included)
+    from generators.registry import get_generator
+    from pz_dataset.config import default_config, to_dict
+
+    rigid = to_dict(default_config(get_generator("rigid").config_cls))["observer"]
+    assert shown["rigid"]["observer"]["camera"]["distance_m"] == rigid["camera"]["distance_m"]
+    assert shown["rigid"]["observer"]["lighting"] == rigid["lighting"]
+
+
+def test_a_held_out_part_keeps_its_test_split_under_shared_fractions():
+    plan = plan_mix(1000, MixRecipe(hold_out=("box",), shared_overrides=[
+        'split_fractions={"train": 0.5, "test": 0.5}']))
+    by = {p.name: p for p in plan}
+    assert by["rigid [held out]"].config.split_fractions == HELD_OUT_SPLITS
+    assert by["rigid"].config.split_fractions == {"train": 0.5, "test": 0.5}
+
+
+@pytest.mark.parametrize("item, needles", [
+    ("observer.camera.heigth=64", ["'observer.camera.heigth'", "cloth has no config key",
+                                   "did you mean 'height'"]),
+    ("worlds=4", ["articulated has no config key 'worlds'", "cloth has it",
+                  "--set cloth.worlds=4"]),
+    ("garment.target_vertices=300", ["articulated has no config key",
+                                     "cloth.garment.target_vertices=300"]),
+    ("clth.garment.x=1", ["'clth' a generator of the mix", "did you mean 'cloth'"]),
+    ("nothing", ["KEY=VALUE"]),
+])
+def test_a_shared_key_a_generator_lacks_is_refused(item, needles, caplog):
+    with caplog.at_level(logging.ERROR):
+        assert pz(["generate", "mix", "--frames", "1000", "--dry-run", "--set", item]) == 2
+    for needle in needles:
+        assert needle in caplog.text, needle
+
+
+def test_a_shared_key_is_checked_against_every_weighted_generator():
+    # worlds is cloth's alone: fine once cloth is the only generator with a weight
+    only_cloth = MixRecipe(shared_overrides=["worlds=2"]).with_weights(
+        {"articulated": 0, "rigid": 0})
+    assert {p.config.worlds for p in plan_mix(100, only_cloth)} == {2}
+    with pytest.raises(ConfigError, match="rigid has no config key 'worlds'"):
+        plan_mix(100, MixRecipe(shared_overrides=["worlds=2"]).with_weights({"articulated": 0}))
+    with pytest.raises(ConfigError, match=r"config key 'scale' \(outside the generators' "
+                       r"sections\).*cloth has no config key 'scale'.*articulated has it"):
+        plan_mix(100, MixRecipe(shared={"scale": [0.9, 1.1]}))
+
+
+@dataclasses.dataclass
+class _Inner:
+    height: int = 1
+    probs: dict = dataclasses.field(default_factory=lambda: {"a": 0.5, "b": 0.5})
+
+
+@dataclasses.dataclass
+class _A:
+    inner: _Inner = dataclasses.field(default_factory=_Inner)
+    extra: int = 0
+
+
+@dataclasses.dataclass
+class _B:
+    inner: _Inner = dataclasses.field(default_factory=_Inner)
+
+
+def test_find_key_walks_nested_sections():
+    from generators.mix.shared import check_shared, find_key, merge_sections
+
+    A, B = _A, _B
+    assert find_key(A, "inner.height") is None and find_key(A, "inner.probs.a") is None
+    assert find_key(A, "inner.width") == ("inner.width", ["height", "probs"])
+    assert find_key(B, "extra") == ("extra", ["inner"])
+    with pytest.raises(ConfigError, match="b has no config key 'extra' \\(a has it"):
+        check_shared("extra", {"a": A, "b": B}, item="extra=3")
+    check_shared("inner.height", {"a": A, "b": B}, item="inner.height=3")
+    dst = {"inner": {"height": 2, "probs": {"a": 1.0}}}
+    assert merge_sections(A, dst, {"inner": {"probs": {"b": 1.0}}, "extra": 1}) == {
+        "inner": {"height": 2, "probs": {"b": 1.0}}, "extra": 1}
+
+
+#: A tiny mix of test scenes and rigid drops (the TINY rigid config, 64 x 64).
+SMALL_MIX = (RecipePart("test-scene"), RecipePart("rigid"))
+SMALL_EACH = ["num_frames=5", "observer.gates.min_points=30"]
+
+
+def test_a_mix_with_shared_keys_makes_the_episodes_of_per_generator_keys(tmp_path):
+    """One --set per key for every generator, or the same keys per generator: the same
+    configs, so the same episodes (checksums and arrays), 64 x 64, and each episode's
+    meta.config records the values it was made with."""
+    from pz_dataset.io.reader import open_dataset
+
+    size = ["observer.camera.height=64", "observer.camera.width=64"]
+    shared = MixRecipe(parts=SMALL_MIX, seed=5, shared_overrides=[*size, *SMALL_EACH])
+    each = MixRecipe(parts=SMALL_MIX, seed=5, overrides={
+        g: [*size, *SMALL_EACH] for g in ("test-scene", "rigid")})
+    plans = [plan_mix(20, r) for r in (shared, each)]
+    assert [to_dict(p.config) for p in plans[0]] == [to_dict(p.config) for p in plans[1]]
+    sets = []
+    for name, plan in zip(("shared", "each"), plans, strict=True):
+        run_mix(plan, str(tmp_path / name), progress=False)
+        sets.append(open_dataset(tmp_path / name))
+    a, b = sets
+    assert len(a.entries) == len(b.entries) == 4
+    assert {e["subtype"] for e in a.entries} >= {"test_scene"}
+    assert [(e["episode_id"], e["checksum"]) for e in a.entries] == \
+        [(e["episode_id"], e["checksum"]) for e in b.entries]
+    for e in a.entries:
+        assert (e["H"], e["W"], e["T"]) == (64, 64, 5)
+    for i in range(len(a.entries)):
+        ea, eb = a[i], b[i]
+        assert ea.rgb.shape == (5, 64, 64, 3)
+        np.testing.assert_array_equal(ea.rgb, eb.rgb)
+        np.testing.assert_array_equal(ea.tracks, eb.tracks)
+        cam = ea.meta["config"]["observer"]["camera"]
+        assert (cam["height"], cam["width"], ea.meta["config"]["num_frames"]) == (64, 64, 5)
+
+
+# --- estimates with ranges, scaled to each part's config ------------------------------------
+
+
+def _spread(lo, mid, hi, n):
+    return {"min": lo, "median": mid, "max": hi, "episodes": n}
+
+
+#: Measured at the defaults (224 x 224, 10 frames): cloth with a spread and a split.
+SPREAD_COSTS = {"date": "2026-01-01", "machine": "m", "script": "s", "costs": {
+    "cloth": {"s_per_episode": 100.0, "s_per_episode_spread": _spread(50.0, 90.0, 200.0, 4),
+              "bytes_per_episode": 2e6, "bytes_per_episode_spread": _spread(1e6, 2e6, 3e6, 4),
+              "bytes_parts": {"pixels": 1.2e6, "points": 0.6e6, "fixed": 0.2e6},
+              "step_s_per_episode": {"render_s": 10.0, "track_s": 5.0, "write_s": 1.0},
+              "episodes": 4},
+    "articulated": {"s_per_episode": 1.0, "bytes_per_episode": 1e6, "episodes": 16},
+    "rigid": {"s_per_episode": 2.0, "bytes_per_episode": 1e6, "episodes": 16}}}
+
+
+def test_low_and_high_figures_come_from_the_measured_spread():
+    plan = plan_mix(10_000)
+    n = {p.name: p.num_episodes for p in plan}
+    cloth = n["cloth/shorts"] + n["cloth/tshirt"] + n["cloth/towel"]
+    est = estimate(plan, SPREAD_COSTS)
+    rows = {r["part"]: r for r in est["parts"]}
+    # each cloth episode at the cheapest (50 s) and at the dearest (200 s) measured one
+    assert rows["cloth/towel"]["core_hours_range"] == pytest.approx(
+        (n["cloth/towel"] * 50 / 3600, n["cloth/towel"] * 200 / 3600))
+    assert rows["cloth/towel"]["bytes_range"] == pytest.approx(
+        (n["cloth/towel"] * 1e6, n["cloth/towel"] * 3e6))
+    assert rows["rigid"]["core_hours_range"] is None  # no spread recorded: a single figure
+    other = n["articulated"] * 1.0 + n["rigid"] * 2.0
+    lo, hi = est["core_hours_range"]
+    assert (lo, hi) == pytest.approx(((cloth * 50 + other) / 3600, (cloth * 200 + other) / 3600))
+    assert lo < est["core_hours"] < hi
+    assert est["spread_unknown"] == {"time": ["articulated", "rigid"],
+                                     "bytes": ["articulated", "rigid"]}
+    node = est["wall_hours"]["one 64-core node"]
+    assert node["ideal_range"] == pytest.approx((lo / 64, hi / 64))
+    text = format_plan(plan, SPREAD_COSTS)
+    assert "core-h low–high" in text and "bytes low–high" in text
+    total = next(line for line in text.splitlines() if line.startswith("total"))
+    assert f"{lo:.1f}–{hi:.1f}" in total
+    assert "episodes measured: cloth 4\n" in text
+    assert "spread of the time unknown for articulated, rigid" in text
+
+
+def test_an_old_cost_file_without_a_spread_gives_single_figures(tmp_path, capsys):
+    old = {"date": "d", "machine": "m", "script": "s",
+           "costs": {g: {"s_per_episode": 1.0, "bytes_per_episode": 1e6}
+                     for g in ("cloth", "articulated", "rigid")}}
+    plan = plan_mix(10_000)
+    est = estimate(plan, old)
+    assert all(r["core_hours_range"] is None and r["bytes_range"] is None
+               for r in est["parts"])
+    assert est["core_hours_range"] == pytest.approx((est["core_hours"], est["core_hours"]))
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    assert pz(["generate", "mix", "--frames", "10000", "--dry-run", "--costs", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "low–high" not in text and "spread: unknown" in text
+    assert f"{est['core_hours']:.3f}" in text
+    # the package's file: measured before the spread was recorded, marked unknown
+    from generators.mix import COSTS_FILE, load_costs
+
+    shipped = load_costs(COSTS_FILE)
+    assert shipped["costs"]["cloth"]["s_per_episode_spread"] is None
+    assert shipped["devices"]["cuda"]["costs"]["cloth"]["s_per_episode_spread"] is None
+    assert "spread: unknown" in format_plan(plan_mix(2_900_000), shipped, device="cuda")
+
+
+def test_the_scaling_model_by_hand():
+    from generators.mix.scaling import AREA_EXPONENT, Dims, array_part, scale_entry
+
+    assert [array_part(a) for a in ("rgb", "depth", "instance", "tracks", "visible",
+                                    "track_uv", "point_instance", "K", "cond_tracks",
+                                    "cam_to_world", "actuators")] == \
+        ["pixels"] * 3 + ["points"] * 4 + ["fixed"] * 4
+    assert AREA_EXPONENT == 0.88
+    measured, planned = Dims(100, 100, 10, 1), Dims(50, 50, 20, 2)
+    # area x1/4, frames x2, color rays x4: pixel work x0.5; stored bytes 0.25**0.88 x 2
+    stored = 0.25 ** 0.88 * 2  # 0.5905
+    sc = scale_entry(measured, planned, bytes_parts={"pixels": 600, "points": 200,
+                                                     "fixed": 200},
+                     steps={"render_s": 2.0, "track_s": 1.0, "write_s": 0.5,
+                            "frames_s": 0.7}, s_per_episode=10.0)
+    b = (800 * stored + 200) / 1000
+    assert sc.bytes == pytest.approx(b) and sc.bytes == pytest.approx(0.6724, abs=1e-4)
+    # render 2 x 0.5 x 4 + track 1 x 0.5 + write 0.5 x b + the rest 6.5 x 2 (frames_s is
+    # a part of render_s: not counted twice)
+    assert sc.time == pytest.approx((4 + 0.5 + 0.5 * b + 13) / 10)
+    assert sc.bytes_split and sc.time_split
+    bare = scale_entry(measured, planned, bytes_parts=None, steps={}, s_per_episode=10.0)
+    assert bare.bytes == pytest.approx(stored)
+    assert (bare.time, bare.bytes_split, bare.time_split) == (2.0, False, False)
+    same = scale_entry(measured, measured, bytes_parts=None, steps=None, s_per_episode=1.0)
+    assert (same.bytes, same.time) == (1.0, 1.0)
+
+
+def test_the_estimate_follows_set_changes(capsys, tmp_path):
+    """The package's costs at 224 x 224: a 64 x 64 mix's bytes are 64²/224² of them."""
+    from generators.mix import COSTS_FILE, load_costs
+
+    costs = load_costs(COSTS_FILE)
+    full = estimate(plan_mix(10_000), costs)
+    small = estimate(plan_mix(10_000, MixRecipe(shared_overrides=[
+        "observer.camera.height=64", "observer.camera.width=64"])), costs)
+    assert small["bytes"] == pytest.approx(full["bytes"] * (64 * 64 / (224 * 224)) ** 0.88)
+    assert small["core_hours"] == pytest.approx(full["core_hours"])  # no step times: frames
+    frames = estimate(plan_mix(10_000, MixRecipe(shared_overrides=["num_frames=5"])), costs)
+    # half the bytes per episode, twice the episodes (within their rounding)
+    assert frames["bytes"] == pytest.approx(full["bytes"], rel=1e-3)
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(SPREAD_COSTS))
+    assert pz(["generate", "mix", "--frames", "10000", "--dry-run", "--costs", str(path),
+               "--set", "observer.camera.height=112", "--set", "observer.camera.width=112",
+               "--set", "cloth.garment.target_vertices=300"]) == 0
+    text = capsys.readouterr().out
+    # cloth: (pixels + points) x (1/4)**0.88 + fixed; time: render and track x 1/4,
+    # write x bytes
+    b = (1.8e6 * 0.25 ** 0.88 + 0.2e6) / 2e6
+    t = (10 / 4 + 5 / 4 + 1 * b + 84) / 100
+    assert (f"scaled: cloth at 112x112, 10 frames from 224x224, 10 frames: bytes x{b:.3g}, "
+            f"time x{t:.3g}") in text
+    assert "scaled: rigid at 112x112, 10 frames from 224x224, 10 frames: bytes x0.295 (all " \
+        "of them with the pixels: no bytes_parts), time x1 (with the frames only: no step " \
+        "times)" in text
+    assert "cloth runs with config changes the scaling does not follow" in text
+    est = estimate(plan_mix(10_000, MixRecipe(shared_overrides=[
+        "observer.camera.height=112", "observer.camera.width=112"])), SPREAD_COSTS)
+    towel = next(r for r in est["parts"] if r["part"] == "cloth/towel")
+    assert towel["s_per_episode"] == pytest.approx(100 * t)
+    assert towel["core_hours_range"][1] == pytest.approx(towel["core_hours"] * 2.0)
+
+
+#: The byte estimate from a measured tiny mix lies within this factor of what another
+#: resolution and frame count write (docs/generators.md, "Dry run").
+BYTES_FACTOR = 1.15
+
+
+def test_the_byte_estimate_holds_for_a_real_tiny_mix(tmp_path):
+    """Measure a tiny mix (test scenes and rigid drops) at 128², 5 frames and at 64², 8
+    frames as ``python -m tools.perf.scaling`` measures; each predicts the other's bytes."""
+    from generators.mix.scaling import BYTE_PARTS, spread_summary
+    from pz_dataset.io.reader import open_dataset
+    from tools.perf.scaling import episode_bytes, measured_at
+
+    runs = {}
+    for hw, t in ((128, 5), (64, 8)):
+        recipe = MixRecipe(parts=SMALL_MIX, seed=2, shared_overrides=[
+            f"observer.camera.height={hw}", f"observer.camera.width={hw}", f"num_frames={t}",
+            "observer.gates.min_points=30"])
+        plan = plan_mix(8 * t, recipe)
+        out = tmp_path / f"m{hw}"
+        reports = run_mix(plan, str(out), progress=False)
+        for r in reports.values():  # one wall time per written episode, rejections in it
+            assert len(r.episode_s) == r.written and all(s > 0 for s in r.episode_s)
+        rows = episode_bytes(str(out))
+        assert len(rows) == len(open_dataset(out).entries) == 8
+        for r in rows:
+            assert r["nbytes"] == sum(r[k] for k in BYTE_PARTS)
+            assert min(r[k] for k in BYTE_PARTS) > 0 and (r["H"], r["T"]) == (hw, t)
+        costs = {}
+        for p in plan:
+            mine = [r for r, e in zip(rows, open_dataset(out).entries, strict=True)
+                    if e["episode_id"].startswith(p.id_prefix)]
+            nb = [r["nbytes"] for r in mine]
+            costs[p.generator] = {
+                "s_per_episode": 1.0, "bytes_per_episode": sum(nb) / len(nb),
+                "bytes_per_episode_spread": spread_summary(nb),
+                "bytes_parts": {k: sum(r[k] for r in mine) / len(mine) for k in BYTE_PARTS},
+                "measured_at": measured_at(p.config, mine)}
+        written = sum(r["nbytes"] for r in rows)
+        runs[hw] = (plan, {"costs": costs}, written)
+    for a, b in ((128, 64), (64, 128)):
+        plan_b, written_b = runs[b][0], runs[b][2]
+        est = estimate(plan_b, runs[a][1])
+        assert 1 / BYTES_FACTOR < est["bytes"] / written_b < BYTES_FACTOR, (a, b)
+        lo, hi = est["bytes_range"]
+        assert lo <= est["bytes"] <= hi
+        bare = {"costs": {g: {k: v for k, v in e.items() if k != "bytes_parts"}
+                          for g, e in runs[a][1]["costs"].items()}}
+        ratio = estimate(plan_b, bare)["bytes"] / written_b  # all bytes with the pixels
+        assert 1 / 1.3 < ratio < 1.3, (a, b, ratio)
+        # the fixed part is what the model without bytes_parts misses
+        assert abs(est["bytes"] / written_b - 1) < abs(ratio - 1), (a, b)
+
+
+def test_gpu_hours_get_their_range_where_the_gpu_entries_record_a_spread():
+    from generators.mix.costs import estimate_gpu
+
+    plan = plan_mix(10_000)
+    n = {p.name: p.num_episodes for p in plan}
+    gpu = {"costs": {"cloth": {"s_per_episode": 2.0, "worlds": 8,
+                               "s_per_episode_spread": _spread(1.0, 2.0, 4.0, 16)},
+                     "articulated": {"s_per_episode": 0.1, "s_per_episode_spread": None},
+                     "rigid": {"s_per_episode": 0.2}}}
+    costs = {**SPREAD_COSTS, "devices": {"cuda": gpu}}
+    est = estimate_gpu(plan, costs)
+    cloth = n["cloth/shorts"] + n["cloth/tshirt"] + n["cloth/towel"]
+    other = n["articulated"] * 0.1 + n["rigid"] * 0.2
+    assert est["gpu_hours_range"] == pytest.approx(((cloth + other) / 3600,
+                                                    (cloth * 4 + other) / 3600))
+    assert est["spread_unknown"] == ["articulated", "rigid"]
+    text = format_plan(plan, costs, device="cuda")
+    gpu_text = text[text.index("on cuda"):]
+    assert "GPU-h low–high" in gpu_text and "episodes measured: cloth 16" in gpu_text
+    rows = {line.split()[0]: line.split() for line in gpu_text.splitlines() if line.strip()}
+    assert rows["cloth/towel"][2:5] == ["8", "x", "1"]
+    lo, hi = est["gpu_hours_range"]
+    assert rows["total"][-1] == f"{lo:.3f}–{hi:.3f}" or rows["total"][-1] == \
+        f"{lo:,.1f}–{hi:,.1f}"
+
+
+@pytest.mark.parametrize("text, message", [
+    ("cloth = 5\n", "cloth must be a section"),
+    ("weights = 2\n", "weights must be a section"),
+    ("[fluids]\nviscosity = 1\n", "'fluids' a generator of the mix"),
+    ("[observer.camera]\nheigth = 64\n", "did you mean 'height'"),
+])
+def test_a_config_file_with_a_bad_shared_key_or_section_is_refused(tmp_path, caplog, text,
+                                                                   message):
+    cfg = tmp_path / "mix.toml"
+    cfg.write_text(text)
+    with caplog.at_level(logging.ERROR):
+        assert pz(["generate", "mix", "--config", str(cfg), "--frames", "1000",
+                   "--dry-run"]) == 2
+    assert message in caplog.text
