@@ -1,8 +1,10 @@
 """``pz convert``: zarr datasets to folders of MCAP episodes and back, losslessly,
 episodes to TAPVid-3D ``.npz`` clips (:mod:`pz_dataset.tapvid3d`; one way:
 JPEG frames, camera-frame tracks, no depth; in one folder, or in tapnet's layout of
-source folders and split lists, :mod:`pz_dataset.tapvid3d_layout`) and to Rerun ``.rrd`` recordings
-(:mod:`pz_dataset.export.rrd`; one way, for viewing).
+source folders and split lists, :mod:`pz_dataset.tapvid3d_layout`), to Rerun ``.rrd``
+recordings (:mod:`pz_dataset.export.rrd`; one way, for viewing) and to the RGB-D
+recording layout that ``pz import rgbd`` reads (:mod:`pz_dataset.rgbd`: 2D tracks,
+RGB-D frames).
 
 Both directions resume: an MCAP file that already holds the episode with the
 same content checksum is kept, and a zarr dataset skips the episodes it has.
@@ -25,13 +27,12 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
 from collections.abc import Iterable
 
 from pz_dataset.episode import Episode
 from pz_dataset.errors import ChecksumMismatchError, FormatError
 from pz_dataset.export.rrd import SUFFIX as RRD_SUFFIX
-from pz_dataset.io.layout import INFO_FILE, Location
+from pz_dataset.io.layout import INFO_FILE, Location, first_missing_folder, remove_created
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.io.mcap_episodes import (
     MCAP_SUFFIX,
@@ -52,7 +53,7 @@ log = logging.getLogger(__name__)
 __all__ = ["CONTAINERS", "EPISODE_FILE_SUFFIXES", "TARGET_OPTIONS", "ConversionError",
            "check_options", "convert", "output_paths"]
 
-CONTAINERS = ("mcap", "rerun", "tapvid3d", "zarr")
+CONTAINERS = ("mcap", "rerun", "rgbd", "tapvid3d", "zarr")
 
 
 class ConversionError(FormatError, RuntimeError):
@@ -77,6 +78,7 @@ TARGET_OPTIONS: dict[str, tuple[str, tuple[str, ...]]] = {
     "max_points": ("--max-points", ("tapvid3d", "rerun")),
     "max_tracks": ("--max-tracks", ("rerun",)),
     "color_by": ("--color-by", ("rerun",)),
+    "depth_mm": ("--depth-mm", ("rgbd",)),
 }
 
 #: the file suffixes of the episode files the targets write into ``out``: an ``out``
@@ -125,7 +127,7 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
             episodes_per_shard: int | None = None, progress: bool = True,
             max_points: int | None = None, max_tracks: int | None = None,
             color_by: str | None = None, layout: str | None = None,
-            minival_size: int | None = None) -> dict[str, int]:
+            minival_size: int | None = None, depth_mm: bool | None = None) -> dict[str, int]:
     """Convert the dataset at ``src`` into container ``to`` at ``out``.
 
     Args:
@@ -149,6 +151,9 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
             the split lists ``out/splits.json``; :mod:`pz_dataset.tapvid3d_layout`).
         minival_size: with ``layout="tapnet"``, the clips per source in tapnet's
             ``minival`` list (default 50, tapnet's); the rest go to ``full_eval``.
+        depth_mm: with ``rgbd`` (one ``<episode_id>/`` recording folder per episode,
+            :func:`pz_dataset.rgbd.write_recording`), depth as uint16 millimetres
+            instead of float32 metres.
 
     An option given (not None) for a target it does not apply to is refused
     (:func:`check_options`), before anything is read.
@@ -158,7 +163,8 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
         ``layout="tapnet"`` also the clips listed in ``minival`` and ``full_eval``.
     """
     check_options(to, out, viewing=viewing, episodes_per_shard=episodes_per_shard,
-                  max_points=max_points, max_tracks=max_tracks, color_by=color_by)
+                  max_points=max_points, max_tracks=max_tracks, color_by=color_by,
+                  depth_mm=depth_mm)
     if layout is not None and to != "tapvid3d":
         raise ValueError(f"layout applies to --to tapvid3d only, not {to!r}")
     if minival_size is not None and layout != "tapnet":
@@ -172,6 +178,20 @@ def convert(src: str | os.PathLike[str], out: str | os.PathLike[str], *, to: str
     entries = _select(ds, episodes)
     counts = {"written": 0, "skipped": 0}
     bar = progress_bar(entries, desc=f"convert to {to}", unit="ep", enabled=progress)
+    if to == "rgbd":
+        from pz_dataset.rgbd import write_recording
+
+        loc = Location(out)
+        if not loc.is_local:
+            raise ValueError(f"{out}: --to rgbd writes to a local folder only")
+        targets = output_paths(loc, entries, "")
+        for entry in bar:
+            ep = ds.read_whole(entry.episode_id)
+            _check(ep, entry)
+            write_recording(ep, os.path.dirname(targets[entry.episode_id]),
+                            depth_dtype="uint16" if depth_mm else "float32")
+            counts["written"] += 1
+        return counts
     if to == "tapvid3d":
         from pz_dataset.tapvid3d import episode_to_npz, write_npz
 
@@ -278,7 +298,7 @@ def _to_zarr(ds: DatasetView, entries: Iterable[ManifestEntry], out: str | os.Pa
     Episodes the target lists already are skipped.
     """
     loc = Location(out)
-    new_top = _first_missing(loc)  # what to remove if nothing gets converted
+    new_top = first_missing_folder(loc)  # what to remove if nothing gets converted
     have = {e.episode_id for e in read_manifest(loc)[1]} if new_top is None \
         and loc.exists(INFO_FILE) else set()
     writer: DatasetWriter | None = None
@@ -308,36 +328,8 @@ def _to_zarr(ds: DatasetView, entries: Iterable[ManifestEntry], out: str | os.Pa
                 writer.close()
         finally:
             if new_top is not None and (writer is None or writer.num_committed == 0):
-                _remove_new(loc, new_top)
+                remove_created(loc, new_top)
         raise
-
-
-def _first_missing(loc: Location) -> str | None:
-    """The outermost folder of ``loc``'s root (the root, or a parent of it) that does
-    not exist yet, which a writer would create; None if the root exists (a link
-    counts as existing, even dangling)."""
-    if not loc.is_local:
-        return None if loc.fs.exists(loc.root) else loc.root
-    path = os.path.abspath(loc.root)
-    if os.path.lexists(path):
-        return None
-    while not os.path.lexists(os.path.dirname(path)):
-        path = os.path.dirname(path)
-    return path
-
-
-def _remove_new(loc: Location, top: str) -> None:
-    """Remove ``top``, a folder this conversion created, with what it holds."""
-    log.info("nothing was converted: removing %s, which this conversion created", top)
-    try:
-        if loc.is_local:
-            shutil.rmtree(top)
-        elif loc.fs.exists(top):
-            loc.fs.rm(top, recursive=True)
-    except FileNotFoundError:
-        pass
-    except OSError as exc:  # the conversion's own error is the one to report
-        log.warning("cannot remove %s, which this conversion created: %s", top, exc)
 
 
 def output_paths(loc: Location, entries: list[ManifestEntry], suffix: str

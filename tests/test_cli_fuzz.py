@@ -106,6 +106,10 @@ READERS = {
                       "--no-progress"],
     "convert-tapnet": ["convert", "{data}", "--to", "tapvid3d", "--layout", "tapnet",
                        "--out", "{out}/t3d", "--no-progress"],
+    "convert-rgbd": ["convert", "{data}", "--to", "rgbd", "--depth-mm", "--out", "{out}/rec",
+                     "--no-progress"],
+    # a dataset folder is no folder of recordings: its "shards" has no episode.json
+    "import-rgbd": ["import", "rgbd", "{data}", "--out", "{out}/imported", "--no-progress"],
     "export-usd": ["export", "usd", "{data}", "--out", "{out}/ep.usdc"],
     "show": ["show", "{data}", "--out", "{out}/sheet.png"],
     "bench-run": ["bench", "run", "{data}", "--model", "static", "--split", "all",
@@ -127,8 +131,8 @@ WRITERS = {
 UNREADABLE = {"missing", "a-file", "empty", "deep-info", "path-id", "abs-id", "huge-int"}
 #: the readers that read episodes' arrays or their shard's metadata
 ARRAY_READERS = {"validate", "stats", "convert-mcap", "convert-zarr", "convert-tapvid3d",
-                 "convert-tapnet", "convert-rerun", "export-usd", "show", "bench-run",
-                 "bench-predict"}
+                 "convert-tapnet", "convert-rerun", "convert-rgbd", "export-usd", "show",
+                 "bench-run", "bench-predict"}
 
 
 def _must_fail(name: str, kind: str) -> bool:
@@ -138,7 +142,7 @@ def _must_fail(name: str, kind: str) -> bool:
         return kind in UNREADABLE - {"deep-info", "empty"} or kind.endswith("-link")
     if name == "generate":  # creates a missing or empty folder; refuses what it cannot extend
         return kind in UNREADABLE - {"missing", "empty"} or kind.endswith("-link")
-    if kind in UNREADABLE:
+    if kind in UNREADABLE or name == "import-rgbd":
         return True
     if kind == "path-category":  # a category names a folder in tapnet's layout only
         return name == "convert-tapnet"
@@ -249,6 +253,9 @@ BAD_ARGUMENTS = {
     "max-episodes-negative": ["stats", "{data}", "--max-episodes", "-1", "--out",
                               "{out}/plots"],
     "unknown-target": ["convert", "{data}", "--to", "nope", "--out", "{out}/c"],
+    "depth-mm-not-rgbd": ["convert", "{data}", "--to", "mcap", "--depth-mm", "--out",
+                          "{out}/c"],
+    "import-bad-split": ["import", "rgbd", "{data}", "--split", "all", "--out", "{out}/i"],
     "out-is-a-folder": ["bench", "run", "{data}", "--model", "static", "--out", "{out}"],
     "wrong-extension": ["export", "usd", "{data}", "--out", "{out}/ep.txt"],
     "missing-results": ["bench", "table", "{out}/missing.json"],

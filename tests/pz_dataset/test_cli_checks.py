@@ -111,6 +111,10 @@ def test_s3_url_without_s3fs_names_the_s3_extra(caplog):
     ("mcap", ["--max-points", "5"], "max_points applies to --to tapvid3d and rerun only"),
     ("tapvid3d", ["--max-tracks", "3"], "max_tracks applies to --to rerun only"),
     ("zarr", ["--color-by", "rgb"], "color_by applies to --to rerun only, not 'zarr'"),
+    ("mcap", ["--depth-mm"], "depth_mm applies to --to rgbd only, not 'mcap' (--depth-mm "
+     "does nothing"),
+    ("rgbd", ["--max-points", "5"], "max_points applies to --to tapvid3d and rerun only, "
+     "not 'rgbd'"),
 ])
 def test_convert_refuses_options_of_another_target(to, extra, message, dataset_dir, tmp_path,
                                                    caplog, capsys):
@@ -123,7 +127,7 @@ def test_convert_refuses_options_of_another_target(to, extra, message, dataset_d
 
 @pytest.mark.parametrize("to, out_name", [
     ("tapvid3d", "c1.npz"), ("rerun", "c1.rrd"), ("mcap", "c1.mcap"), ("zarr", "c1.npz"),
-    ("tapvid3d", "C1.NPZ"), ("tapvid3d", "c1.npz/"),
+    ("tapvid3d", "C1.NPZ"), ("tapvid3d", "c1.npz/"), ("rgbd", "c1.npz"),
 ])
 def test_convert_refuses_an_out_named_like_a_file(to, out_name, dataset_dir, tmp_path, caplog,
                                                   capsys):
