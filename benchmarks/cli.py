@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES
+from benchmarks.splits import ALL_POINTS, DEFAULT_NUM_POINTS, DEFAULT_SAMPLES
 from pz_dataset.cli_common import (
     COUNT,
     NON_NEGATIVE_INT,
@@ -54,10 +54,22 @@ def add_seed_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=NON_NEGATIVE_INT, default=0, help="seed of the samples")
 
 
-def add_num_points_option(parser: argparse.ArgumentParser) -> None:
-    """``--num-points``, benchmark points per scene (default :data:`DEFAULT_NUM_POINTS`)."""
-    parser.add_argument("--num-points", type=COUNT, default=DEFAULT_NUM_POINTS,
-                        help="benchmark points per scene")
+def num_points_type(text: str) -> int | str:
+    """argparse ``type`` of ``--num-points``: a count >= 1, or ``all``."""
+    return ALL_POINTS if text == ALL_POINTS else COUNT(text)
+
+
+def add_num_points_option(parser: argparse.ArgumentParser, *, pinned: bool = True) -> None:
+    """``--num-points``, benchmark points per scene: a count or ``all`` (every tracked
+    point). Default None: the split file's, else :data:`DEFAULT_NUM_POINTS`
+    (``pinned`` False, for ``pz bench split``: the default itself)."""
+    default = f"the split file's, else {DEFAULT_NUM_POINTS}" if pinned \
+        else str(DEFAULT_NUM_POINTS)
+    parser.add_argument("--num-points", type=num_points_type,
+                        default=None if pinned else DEFAULT_NUM_POINTS,
+                        help=f"benchmark points per scene, or 'all' (every tracked point "
+                             f"of each scene; docs/benchmark.md, 'All points') (default: "
+                             f"{default})")
 
 
 def add_progress_option(parser: argparse.ArgumentParser) -> None:
@@ -295,7 +307,7 @@ def _register_submissions(sub: argparse._SubParsersAction) -> None:
     add_data_option(split)
     add_split_options(split, split_file=False)
     split.add_argument("--name", help="the split's name (default pointzero-SPLIT)")
-    add_num_points_option(split)
+    add_num_points_option(split, pinned=False)
     add_samples_option(split, default=DEFAULT_SAMPLES,
                        help=f"S, the samples per scene every entry is scored with (default "
                             f"{DEFAULT_SAMPLES})")

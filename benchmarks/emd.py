@@ -44,10 +44,12 @@ try:
 except ImportError:  # pragma: no cover - numba is a core dependency
     _nb = None
 
-__all__ = ["EMDResult", "emd_assignment"]
+__all__ = ["EMD_PATHS", "EMDResult", "emd_assignment", "emd_solver"]
 
 #: epsilon-scaling factor between auction phases
 _THETA = 10.0
+#: the paths :func:`emd_assignment` may take (``EMDResult.method``)
+EMD_PATHS = ("sparse", "dense", "rows")
 
 
 @dataclass
@@ -61,7 +63,8 @@ class EMDResult:
         edges: candidate edges the auction used.
         rounds: certificate rounds of the sparse path (1 when the first candidate
             graph sufficed), epsilon phases of the dense path.
-        method: ``"sparse"`` or ``"dense"``, the path that produced the result.
+        method: ``"sparse"``, ``"dense"`` or ``"rows"`` (dense without the cost
+            matrix), the path that produced the result.
         bids: auction bids made by that path.
     """
 
@@ -352,31 +355,36 @@ def _dense_costs(x, y, out):
             out[i, j] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
 
 
+@_jit(inline="always")
+def _best_two(row, prices):
+    """The best object j of ``row + prices`` and its margin to the second best."""
+    best = np.inf
+    second = np.inf
+    bj = -1
+    for j in range(row.shape[0]):
+        v = row[j] + prices[j]
+        if v < second:  # rare once the first few are seen: a cheap, predictable branch
+            if v < best:
+                second = best
+                best = v
+                bj = j
+            else:
+                second = v
+    return bj, second - best
+
+
 @_jit()
 def _auction_dense(c, prices, eps, max_bids, assign, owner):
     """The Gauss-Seidel auction of ``_auction`` on the dense cost matrix ``c`` (N, N):
     every bid scans its person's whole row, so no edge is ever missing. Only the
     unassigned persons bid. Returns the number of bids, or -1 past max_bids."""
-    n = assign.shape[0]
     stack, top = _bidders(assign)
     bids = 0
     while top > 0:
         top -= 1
         i = stack[top]
-        row = c[i]
-        best = np.inf
-        second = np.inf
-        bj = -1
-        for j in range(n):
-            v = row[j] + prices[j]
-            if v < second:  # rare once the first few are seen: a cheap, predictable branch
-                if v < best:
-                    second = best
-                    best = v
-                    bj = j
-                else:
-                    second = v
-        top = _take(i, bj, second - best + eps, prices, assign, owner, stack, top)
+        bj, raise_by = _best_two(c[i], prices)
+        top = _take(i, bj, raise_by + eps, prices, assign, owner, stack, top)
         bids += 1
         if bids > max_bids:
             return -1
@@ -391,6 +399,51 @@ def _dense_row_min(c, prices, best):
         b = np.inf
         for j in range(c.shape[1]):
             b = min(b, row[j] + prices[j])
+        best[i] = b
+
+
+@_jit(inline="always")
+def _dist(a0, a1, a2, b0, b1, b2):
+    """|a - b| of two points given by their coordinates."""
+    d0 = a0 - b0
+    d1 = a1 - b1
+    d2 = a2 - b2
+    return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+
+
+@_jit()
+def _auction_rows(x, yt, prices, eps, max_bids, assign, owner, row):
+    """The auction of ``_auction_dense`` without the cost matrix: each bid computes its
+    person's row |x_i - y_j| into ``row`` (N,) from the coordinates (``yt``:
+    y transposed, (3, N), so the pass vectorizes), then picks its best two. Memory
+    O(N) instead of 8 N^2 bytes; the same bids, values and prices as on the matrix."""
+    n = assign.shape[0]
+    stack, top = _bidders(assign)
+    bids = 0
+    y0, y1, y2 = yt[0], yt[1], yt[2]
+    while top > 0:
+        top -= 1
+        i = stack[top]
+        a0, a1, a2 = x[i, 0], x[i, 1], x[i, 2]
+        for j in range(n):
+            row[j] = _dist(a0, a1, a2, y0[j], y1[j], y2[j])
+        bj, raise_by = _best_two(row, prices)
+        top = _take(i, bj, raise_by + eps, prices, assign, owner, stack, top)
+        bids += 1
+        if bids > max_bids:
+            return -1
+    return bids
+
+
+@_jit(parallel=True)
+def _rows_min(x, yt, prices, best):
+    """best[i] = min_j (|x_i - y_j| + p_j) over all N^2 pairs, from the coordinates."""
+    y0, y1, y2 = yt[0], yt[1], yt[2]
+    for i in _nb.prange(x.shape[0]):
+        a0, a1, a2 = x[i, 0], x[i, 1], x[i, 2]
+        b = np.inf
+        for j in range(y0.shape[0]):
+            b = min(b, _dist(a0, a1, a2, y0[j], y1[j], y2[j]) + prices[j])
         best[i] = b
 
 
@@ -455,17 +508,39 @@ def _coarse_prices(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float] | N
 
 
 def _dense_assignment(x: np.ndarray, y: np.ndarray, rel_tol: float, theta: float = 4.0,
-                      max_phases: int = 60) -> EMDResult:
+                      max_phases: int = 60, matrix: bool | None = None) -> EMDResult:
     """The auction on all N^2 pairs, from coarse-scale prices, with epsilon scaling
-    and a certificate after every phase (exact: the row minima are over all pairs)."""
+    and a certificate after every phase (exact: the row minima are over all pairs).
+
+    ``matrix``: keep the N x N cost matrix (8 N^2 bytes) or compute each row when it
+    is needed (``method="rows"``: O(N) memory, the same result); None: the matrix
+    while it has at most :data:`_DENSE_MAX_ENTRIES` entries."""
     n = len(x)
-    c = np.empty((n, n))
-    _dense_costs(x, y, c)
+    if matrix is None:
+        matrix = n * n <= _DENSE_MAX_ENTRIES
+    if matrix:
+        c = np.empty((n, n))
+        _dense_costs(x, y, c)
+
+        def bid(prices, eps, assign, owner):
+            return _auction_dense(c, prices, eps, 1 << 40, assign, owner)
+
+        def row_min(prices, best):
+            _dense_row_min(c, prices, best)
+    else:
+        yt = np.ascontiguousarray(y.T)
+        row = np.empty(n)
+
+        def bid(prices, eps, assign, owner):
+            return _auction_rows(x, yt, prices, eps, 1 << 40, assign, owner, row)
+
+        def row_min(prices, best):
+            _rows_min(x, yt, prices, best)
     start = _coarse_prices(x, y)
     best = np.empty(n)
     if start is None:  # pragma: no cover
         prices = np.zeros(n)
-        _dense_row_min(c, prices, best)
+        row_min(prices, best)
         eps = float(best.mean())
     else:
         prices, h = start
@@ -475,10 +550,10 @@ def _dense_assignment(x: np.ndarray, y: np.ndarray, rel_tol: float, theta: float
     rows = np.arange(n)
     lower, value, perm, bids, phases = -np.inf, np.inf, None, 0, 0
     while phases < max_phases:
-        bids += _auction_dense(c, prices, eps, 1 << 40, assign, owner)
+        bids += bid(prices, eps, assign, owner)
         phases += 1
-        _dense_row_min(c, prices, best)
-        matched = c[rows, assign]
+        row_min(prices, best)
+        matched = c[rows, assign] if matrix else np.sqrt(((x - y[assign]) ** 2).sum(axis=1))
         v = float(matched.mean())
         if v < value:
             value, perm = v, assign.copy()
@@ -492,7 +567,8 @@ def _dense_assignment(x: np.ndarray, y: np.ndarray, rel_tol: float, theta: float
         drop = np.nonzero(matched + prices[assign] - best > eps)[0]
         owner[assign[drop]] = -1
         assign[drop] = -1
-    return EMDResult(value, lower, perm, n * n, phases, method="dense", bids=bids)
+    return EMDResult(value, lower, perm, n * n, phases, method="dense" if matrix else "rows",
+                     bids=bids)
 
 
 def _sparse_assignment(x: np.ndarray, y: np.ndarray, rel_tol: float, k: int,
@@ -537,6 +613,8 @@ def _sparse_assignment(x: np.ndarray, y: np.ndarray, rel_tol: float, k: int,
     bids = 0
     for rnd in range(1, max_rounds + 2):
         dense = rnd > max_rounds
+        if dense and n * n > _DENSE_MAX_ENTRIES:  # no N^2 edge lists: the rows path
+            return None
         if dense:
             rows = np.repeat(np.arange(n), n)
             cols = np.tile(np.arange(n), n)
@@ -585,7 +663,8 @@ def _sparse_assignment(x: np.ndarray, y: np.ndarray, rel_tol: float, k: int,
 _SPARSE_BIDS_PER_POINT = 256
 #: centroids farther apart than this many median k-th neighbour distances: dense at once
 _FAR_SHIFT = 0.5
-#: the dense path's cost matrix stays under this many entries (float64: 8 bytes each)
+#: the dense path keeps its cost matrix up to this many entries (float64: 8 bytes each,
+#: 512 MiB: N = 8192); above, it computes each row when a bid needs it (``"rows"``)
 _DENSE_MAX_ENTRIES = 1 << 26
 
 
@@ -598,22 +677,25 @@ def emd_assignment(x: np.ndarray, y: np.ndarray, *, rel_tol: float = 1e-4, k: in
         rel_tol: target certified relative gap.
         k: nearest neighbours per point in the sparse path's first candidate graph.
         max_rounds: sparse certificate rounds before every pair becomes a candidate.
-        method: ``"sparse"`` (kNN candidate graph), ``"dense"`` (all pairs, coarse
-            starting prices) or ``"auto"``: sparse, and dense as soon as the sparse
-            auction has spent ``_SPARSE_BIDS_PER_POINT`` bids per point (a price war).
+        method: ``"sparse"`` (kNN candidate graph; all pairs if its certificate
+            rounds run out), ``"dense"`` (all pairs, coarse starting prices; the cost
+            matrix while it has at most ``_DENSE_MAX_ENTRIES`` entries, else each row
+            computed when a bid needs it), ``"rows"`` (the dense path without the
+            matrix, whatever N) or ``"auto"``: sparse, and dense as soon as the
+            sparse auction has spent ``_SPARSE_BIDS_PER_POINT`` bids per point (a
+            price war). The result's ``method`` names the path that produced it
+            (``"rows"``: the dense path without a matrix).
     """
-    if method not in ("auto", "sparse", "dense"):
-        raise ValueError(f"method must be 'auto', 'sparse' or 'dense', got {method!r}")
+    if method not in ("auto", "sparse", "dense", "rows"):
+        raise ValueError(f"method must be 'auto', 'sparse', 'dense' or 'rows', got {method!r}")
     x = np.ascontiguousarray(x, dtype=np.float64)
     y = np.ascontiguousarray(y, dtype=np.float64)
     n = len(x)
     if n == 1:
         v = float(np.linalg.norm(x[0] - y[0]))
         return EMDResult(v, v, np.zeros(1, dtype=np.int64), 1, 0)
-    if method == "auto" and n * n > _DENSE_MAX_ENTRIES:
-        method = "sparse"
-    if method == "dense":
-        return _dense_assignment(x, y, rel_tol)
+    if method in ("dense", "rows"):
+        return _dense_assignment(x, y, rel_tol, matrix=None if method == "dense" else False)
     knn = _knn(x, y, max(2, k))
     if method == "auto":
         # far apart: EMD >= |mean(x) - mean(y)| (Jensen), and a shift of more than a
@@ -624,3 +706,16 @@ def emd_assignment(x: np.ndarray, y: np.ndarray, *, rel_tol: float = 1e-4, k: in
     budget = _SPARSE_BIDS_PER_POINT * n if method == "auto" else None
     res = _sparse_assignment(x, y, rel_tol, k, max_rounds, budget, knn)
     return res if res is not None else _dense_assignment(x, y, rel_tol)
+
+
+def emd_solver(largest_points: int, *, rel_tol: float = 1e-4) -> dict:
+    """What a results file records of the EMDs of scenes of up to ``largest_points``
+    points (``results["emd"]``): this solver, exact to the certified ``rel_tol``
+    (no approximation at any N), and the paths it may have taken: ``sparse`` and
+    ``dense`` (the cost matrix), and ``rows`` (the dense path computing each row,
+    no matrix) once N^2 passes :data:`_DENSE_MAX_ENTRIES` (N > 8192)."""
+    paths = ["sparse", "dense"] if largest_points ** 2 <= _DENSE_MAX_ENTRIES \
+        else ["sparse", "rows"]
+    return {"solver": "benchmarks.emd", "exact": True, "rel_tol": float(rel_tol),
+            "largest_points": int(largest_points), "paths": paths,
+            "dense_matrix_max_points": int(math.isqrt(_DENSE_MAX_ENTRIES))}

@@ -41,7 +41,7 @@ from tqdm import tqdm
 from benchmarks.intervals import result_intervals
 from benchmarks.metrics import DISPLAY_UNITS, METRICS, PAPER_METRICS, curves
 from benchmarks.protocol import Model, Scene
-from benchmarks.splits import DEFAULT_NUM_POINTS, benchmark_points, entries_hash, match_dataset
+from benchmarks.splits import benchmark_points, entries_hash, match_dataset, resolve_num_points
 from benchmarks.stats import KIND, pointwise_medoid, summarize
 from benchmarks.tapvid3d import TrackCamera
 from pz_dataset.io.manifest import ManifestEntry
@@ -103,7 +103,7 @@ def _scene(ep, idx: np.ndarray) -> tuple[Scene, np.ndarray]:
     return scene, gt
 
 
-def benchmark_scenes(view: DatasetView, entries: list[ManifestEntry], num_points: int, *,
+def benchmark_scenes(view: DatasetView, entries: list[ManifestEntry], num_points: int | str, *,
                      desc: str = "bench", progress: bool = True, with_camera: bool = False
                      ) -> Iterator[tuple[Any, ...]]:
     """Each entry's :class:`Scene` and its ground-truth tracks (T, N, 3) float64 [m]
@@ -266,7 +266,8 @@ class ScenePool:
 def assemble_results(scenes_out: list[dict[str, Any]], **header: Any) -> dict[str, Any]:
     """The results dict: ``header`` fields, the sample statistics, their 95 %
     bootstrap intervals over scenes (``intervals``:
-    :func:`benchmarks.intervals.result_intervals`; absent for no scenes), the
+    :func:`benchmarks.intervals.result_intervals`; absent for no scenes), the EMD
+    solver (``emd``: :func:`benchmarks.emd.emd_solver` of the largest scene), the
     display units tables show (``display_units``: the defaults unless ``header``
     has them) and the scenes (of the metrics every scene has). The pooled median
     per sub-dataset needs every scene's ``subtype``."""
@@ -277,6 +278,10 @@ def assemble_results(scenes_out: list[dict[str, Any]], **header: Any) -> dict[st
     summary = summarize(errors, medoid, [s["category"] for s in scenes_out],
                         [s.get("subtype") for s in scenes_out])
     extra = {"intervals": result_intervals(scenes_out, names)} if scenes_out else {}
+    if scenes_out and "emd" in names:  # the EMD solver, its exactness and its paths
+        from benchmarks.emd import emd_solver
+
+        extra["emd"] = emd_solver(max(int(s.get("num_points", 1)) for s in scenes_out))
     shown = {m: METRICS[m].display_unit for m in DISPLAY_UNITS}
     return {"results_version": RESULTS_VERSION, "display_units": shown, **header,
             "num_scenes": len(scenes_out), "units": {m: METRICS[m].unit for m in names},
@@ -294,7 +299,7 @@ def split_header(split: str, entries: list[ManifestEntry],
 
 
 def run_model(model: Model, dataset: DatasetView, *, split: str, samples: int, seed: int = 0,
-              num_points: int = DEFAULT_NUM_POINTS, emd_curves: bool = False,
+              num_points: int | str | None = None, emd_curves: bool = False,
               limit: int | None = None, progress: bool = True,
               split_file: dict[str, Any] | None = None, workers: int = 1,
               tapvid3d: bool = False) -> dict[str, Any]:
@@ -303,13 +308,17 @@ def run_model(model: Model, dataset: DatasetView, *, split: str, samples: int, s
     ``tapvid3d`` adds TAPVid-3D's metrics (APD, OA, 3D-AJ; the model predicts no
     occlusion, so every point counts as predicted visible).
 
-    With ``split_file`` the episodes and ``num_points`` are the pinned split's.
-    ``workers`` > 1 scores scenes in that many processes (:class:`ScenePool`)
-    while the model predicts the next ones here; the results are the same."""
+    ``num_points``: benchmark points per scene, an integer or ``"all"`` (every
+    tracked point; default: the split file's, else 2048). With ``split_file`` the
+    episodes and ``num_points`` are the pinned split's (another ``num_points``
+    given is refused: ValueError). ``workers`` > 1 scores scenes in that many
+    processes (:class:`ScenePool`) while the model predicts the next ones here; the
+    results are the same."""
     if samples < 1:
         raise ValueError(f"samples must be >= 1, got {samples}")
+    num_points = resolve_num_points(num_points, split_file)
     if split_file is not None:
-        num_points, split = int(split_file["num_points"]), split_file["split"]
+        split = split_file["split"]
     view, entries = select_entries(dataset, split, limit=limit, split_file=split_file)
     scenes_out = []
     t0 = time.perf_counter()

@@ -30,7 +30,8 @@ Layout (format version :data:`INPUTS_VERSION`)::
         cond_tracks   float32 (T, k, 3)  conditioning tracks [m], world frame, 1 <= k <= 3
 
 N is the scene's number of benchmark points (``min(num_points, tracked points)``,
-the split's rule :data:`benchmarks.splits.POINTS_RULE`), T the frames to predict.
+every tracked point when the split pins ``num_points: "all"``; the split's rule
+:data:`benchmarks.splits.POINTS_RULE`), T the frames to predict.
 
 The folder is written under a temporary name beside ``DIR`` and renamed into
 place whole. It is read as a stranger's folder: no link followed, every array's
@@ -56,7 +57,7 @@ from tqdm import tqdm
 from benchmarks.harness import benchmark_scenes, select_entries
 from benchmarks.jsonfile import read_json_file
 from benchmarks.protocol import Scene
-from benchmarks.splits import POINTS_RULE, SPLIT_FILE_VERSION
+from benchmarks.splits import ALL_POINTS, POINTS_RULE, SPLIT_FILE_VERSION, check_num_points
 from pz_dataset.errors import UntrustedInputError, UsageError
 from pz_dataset.files import TMP_PREFIX, write_text_atomic
 from pz_dataset.loader import MAX_COND_TRACKS
@@ -142,14 +143,15 @@ class InputsFolder:
             ``split_version`` and ``hash`` (its fingerprint over the episode ids and
             content checksums). split: the split's name in the dataset. samples: S,
             the samples per scene the split pins. num_points: benchmark points per
-            scene. scenes_meta: the scenes, in the split file's order.
+            scene (an integer, or ``"all"``). scenes_meta: the scenes, in the split
+            file's order.
     """
 
     path: str
     split_file: dict[str, str]
     split: str
     samples: int
-    num_points: int
+    num_points: int | str
     scenes_meta: tuple[InputScene, ...]
 
     def __len__(self) -> int:
@@ -216,7 +218,7 @@ class InputsFolder:
                               f"{split_file['name']!r} (hash {split_file['hash'][:12]}); "
                               "export the inputs of that split again")
         for key in ("num_points", "samples"):
-            if int(split_file[key]) != getattr(self, key):
+            if split_file[key] != getattr(self, key):
                 raise InputsError(f"{self.path}: {key} is {getattr(self, key)}, the split "
                                   f"file pins {split_file[key]}")
 
@@ -254,7 +256,7 @@ def _text(data: dict[str, Any], key: str, where: str) -> str:
     return value
 
 
-def _row(item: Any, num_points: int, where: str) -> InputScene:
+def _row(item: Any, num_points: int | str, where: str) -> InputScene:
     if not isinstance(item, dict):
         raise InputsError(f"{where}: not an object")
     try:
@@ -269,12 +271,15 @@ def _row(item: Any, num_points: int, where: str) -> InputScene:
     if fps is not None and (isinstance(fps, bool) or not isinstance(fps, int | float)
                             or not 0 < fps < 1e6):
         raise InputsError(f"{where}: fps must be a positive number, not {fps!r:.40}")
+    num_frames = _int_field(item, "num_frames", 1, MAX_FRAMES, where)
+    height = _int_field(item, "height", 1, MAX_IMAGE_SIDE, where)
+    width = _int_field(item, "width", 1, MAX_IMAGE_SIDE, where)
+    # N: at most the split's count; with ``all``, at most H * W (every point is a
+    # foreground pixel of frame 0)
+    most = height * width if num_points == ALL_POINTS else num_points
     return InputScene(
-        eid, _text(item, "category", where), subtype, fps,
-        _int_field(item, "num_frames", 1, MAX_FRAMES, where),
-        _int_field(item, "num_points", 1, num_points, where),
-        _int_field(item, "height", 1, MAX_IMAGE_SIDE, where),
-        _int_field(item, "width", 1, MAX_IMAGE_SIDE, where),
+        eid, _text(item, "category", where), subtype, fps, num_frames,
+        _int_field(item, "num_points", 1, most, where), height, width,
         _int_field(item, "num_cond", 1, MAX_COND_TRACKS, where))
 
 
@@ -321,7 +326,9 @@ def read_inputs(path: str | os.PathLike[str]) -> InputsFolder:
                           f"{split_file['split_version']!r} is not {SPLIT_FILE_VERSION!r}")
     split = _text(data, "split", where)
     samples = _int_field(data, "samples", 1, 1 << 20, where)
-    num_points = _int_field(data, "num_points", 1, 1 << 24, where)
+    num_points = data.get("num_points")
+    if num_points != ALL_POINTS:
+        num_points = _int_field(data, "num_points", 1, 1 << 24, where)
     items = _field(data, "scenes", list, where)
     if not items:
         raise InputsError(f"{where}: scenes is empty")
@@ -391,7 +398,7 @@ def export_inputs(dataset, split_file: dict[str, Any], out: str | os.PathLike[st
             not any(final.iterdir()) or is_inputs_folder(final)))):
         raise UsageError(f"{final}: exists and is not an inputs folder; refusing to "
                          "replace it")
-    num_points = int(split_file["num_points"])
+    num_points = check_num_points(split_file["num_points"])
     view, entries = select_entries(dataset, split_file["split"], split_file=split_file)
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = final.with_name(f"{TMP_PREFIX}{secrets.token_hex(4)}-{final.name}")

@@ -15,7 +15,8 @@ read before any of it is used (:func:`check_results`):
   at most 1 for a fraction (unit ``"1"``, TAPVid-3D's scores);
 - ``results_version`` (when present) one this toolkit reads; ``card`` an object
   whose ``code`` and ``training_data`` are strings and ``parameters`` a count or
-  a string; ``samples`` and ``num_points`` integers >= 1; ``split``, ``data`` and
+  a string; ``samples`` an integer >= 1; ``num_points`` an integer >= 1 or
+  ``"all"``; ``split``, ``data`` and
   ``predictions`` strings; ``split_hash`` and ``predictions_sha256`` sha256 hex
   digests; ``split_file`` an object with a string ``name`` and ``split_version``
   and a digest ``hash``; ``seed`` an integer; ``seconds`` a number >= 0;
@@ -24,6 +25,9 @@ read before any of it is used (:func:`check_results`):
   default unit) an object of metric -> the unit tables show it in, each metric one
   with a choice (:data:`benchmarks.metrics.DISPLAY_UNITS`, so far ``mse``) and each
   unit one of :func:`benchmarks.metrics.display_units` (``"1e-2 m^2"``, ``"cm^2"``).
+  ``emd`` (absent in files written before it) an object: ``solver`` a string,
+  ``exact`` a bool, ``rel_tol`` a number in (0, 1), ``largest_points`` an integer
+  >= 1, ``paths`` a list of :data:`benchmarks.emd.EMD_PATHS`.
   Each may be absent or null; other keys are ignored.
 - in a scene (each optional, as the tables read them for intervals):
   ``episode_id``, ``category`` and ``subtype`` strings, ``errors`` metric -> a non-empty list
@@ -144,7 +148,7 @@ class _Checker:
 
 #: optional top-level fields: key -> (check, its argument)
 _OPTIONAL = {
-    "samples": ("count", 1), "num_points": ("count", 1), "seed": ("count", -(1 << 63)),
+    "samples": ("count", 1), "num_points": ("num_points", 1), "seed": ("count", -(1 << 63)),
     "split": ("str", None), "data": ("str", None), "predictions": ("str", None),
     "split_hash": ("digest", None), "predictions_sha256": ("digest", None),
     "units": ("object", None), "statistic_kinds": ("object", None),
@@ -179,7 +183,10 @@ def check_results(obj: Any, where: str) -> dict[str, Any]:
         value = obj.get(key)
         if value is None:
             continue
-        if kind == "count":
+        if kind == "num_points":
+            if value != "all":
+                c.count(value, (key,), arg)
+        elif kind == "count":
             c.count(value, (key,), arg)
         elif kind == "digest":
             c.digest(value, (key,))
@@ -199,6 +206,7 @@ def check_results(obj: Any, where: str) -> dict[str, Any]:
     _check_intervals(c, obj.get("intervals"))
     _check_split_file(c, obj.get("split_file"))
     _check_display_units(c, obj.get("display_units"))
+    _check_emd(c, obj.get("emd"))
     _check_summary(c, obj["summary"])
     return obj
 
@@ -215,6 +223,28 @@ def _check_card(c: _Checker, card: Any) -> None:
         c.count(params, ("card", "parameters"), 0)
     elif params is not None:
         c.typed(params, ("card", "parameters"), (str,), "a count or a string")
+
+
+def _check_emd(c: _Checker, emd: Any) -> None:
+    from benchmarks.emd import EMD_PATHS
+
+    if emd is None:
+        return
+    c.typed(emd, ("emd",), (dict,), "an object")
+    c.typed(emd.get("solver"), ("emd", "solver"), (str,), "a string")
+    if not isinstance(emd.get("exact"), bool):
+        c.fail(("emd", "exact"), f"is {_what(emd.get('exact'))}, not true or false")
+    tol = emd.get("rel_tol")
+    c.number(tol, ("emd", "rel_tol"), "")
+    if not 0 < tol < 1:
+        c.fail(("emd", "rel_tol"), f"is {tol!r}, not a number in (0, 1)")
+    c.count(emd.get("largest_points"), ("emd", "largest_points"), 1)
+    paths = emd.get("paths")
+    c.typed(paths, ("emd", "paths"), (list,), "a list")
+    for i, p in enumerate(paths):
+        if p not in EMD_PATHS:
+            c.fail(("emd", "paths", i), f"is {shown(p)}, not one of "
+                   f"{', '.join(map(repr, EMD_PATHS))}")
 
 
 def _check_display_units(c: _Checker, units: Any) -> None:

@@ -17,6 +17,10 @@ File layout (JSON)::
      "num_points": 2048, "samples": 10, "points_rule": "crc32-episode-id-v1",
      "hash": "<sha256 over the sorted id:checksum lines>",
      "episodes": [{"episode_id": "...", "checksum": "...", "category": "..."}, ...]}
+
+``num_points`` is a positive integer (each scene scores ``min(num_points, tracked
+points)`` of its points) or the string ``"all"`` (:data:`ALL_POINTS`: every tracked
+point, so N differs from scene to scene: thousands to tens of thousands at 224^2).
 """
 
 from __future__ import annotations
@@ -37,10 +41,11 @@ from pz_dataset.io.view import DatasetView
 from pz_dataset.summary import empty_selection_message
 from pz_dataset.untrusted import MAX_ID_LENGTH, check_id
 
-__all__ = ["DEFAULT_NUM_POINTS", "DEFAULT_SAMPLES", "MAX_SPLIT_FILE_BYTES", "POINTS_RULE",
-           "SPLIT_FILE_VERSION", "SplitFileError", "SplitMismatchError", "benchmark_points",
-           "entries_hash", "load_split_file", "make_split_file", "match_dataset", "split_hash",
-           "write_split_file"]
+__all__ = ["ALL_POINTS", "DEFAULT_NUM_POINTS", "DEFAULT_SAMPLES", "MAX_SPLIT_FILE_BYTES",
+           "POINTS_RULE", "SPLIT_FILE_VERSION", "SplitFileError", "SplitMismatchError",
+           "benchmark_points", "check_num_points", "entries_hash", "load_split_file",
+           "make_split_file", "match_dataset", "resolve_num_points", "scene_points",
+           "split_hash", "write_split_file"]
 
 SPLIT_FILE_VERSION = "1"
 #: name of the rule of :func:`benchmark_points` (recorded in split and predictions files)
@@ -49,6 +54,8 @@ POINTS_RULE = "crc32-episode-id-v1"
 DEFAULT_SAMPLES = 10
 #: benchmark points per scene, unless a split file pins another count
 DEFAULT_NUM_POINTS = 2048
+#: ``num_points`` that scores every tracked point of each scene (``--num-points all``)
+ALL_POINTS = "all"
 #: largest split file read [bytes] (about 150 bytes per pinned episode)
 MAX_SPLIT_FILE_BYTES = 64 << 20
 
@@ -68,11 +75,54 @@ class SplitMismatchError(UsageError, ValueError):
                          f"({len(problems)} problems):\n  {shown}{more}")
 
 
-def benchmark_points(episode_id: str, n_available: int, num_points: int) -> np.ndarray:
+def check_num_points(value: Any, where: str = "num_points") -> int | str:
+    """``value`` if it is a benchmark point count: an integer >= 1 or :data:`ALL_POINTS`.
+
+    Raises:
+        ValueError: anything else (a bool, 0, a float, another string), naming ``where``.
+    """
+    if value == ALL_POINTS and isinstance(value, str):
+        return ALL_POINTS
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{where} must be a positive integer, not {value!r:.40} (or "
+                         f"{ALL_POINTS!r}: every tracked point)")
+    return value
+
+
+def resolve_num_points(num_points: int | str | None,
+                       split_file: dict[str, Any] | None) -> int | str:
+    """The benchmark points per scene of a run: the split file's when it pins a split,
+    else ``num_points``, else :data:`DEFAULT_NUM_POINTS`.
+
+    Raises:
+        ValueError: ``num_points`` is not a point count (:func:`check_num_points`), or
+            differs from the count the split file pins (scoring 2,048 points of a split
+            pinned with ``all``, or the reverse, would compare other scenes).
+    """
+    if num_points is not None:
+        num_points = check_num_points(num_points)
+    if split_file is None:
+        return DEFAULT_NUM_POINTS if num_points is None else num_points
+    pinned = check_num_points(split_file["num_points"])
+    if num_points is not None and num_points != pinned:
+        raise ValueError(f"num_points={num_points}, but split file {split_file['name']!r} "
+                         f"pins num_points={pinned}; leave --num-points out to use the "
+                         "file's, or pin another split (pz bench split --num-points)")
+    return pinned
+
+
+def scene_points(n_available: int, num_points: int | str) -> int:
+    """N, the benchmark points of a scene that tracks ``n_available`` points:
+    ``min(num_points, n_available)``, or all of them for :data:`ALL_POINTS`."""
+    return n_available if num_points == ALL_POINTS else min(n_available, int(num_points))
+
+
+def benchmark_points(episode_id: str, n_available: int, num_points: int | str) -> np.ndarray:
     """The scene's benchmark point indices (rule :data:`POINTS_RULE`): a subset seeded
-    by the episode id, the same for every model."""
+    by the episode id, the same for every model; every point, in stored order, when
+    ``num_points`` is :data:`ALL_POINTS` or at least ``n_available``."""
     rng = np.random.default_rng(zlib.crc32(episode_id.encode()))
-    if n_available <= num_points:
+    if scene_points(n_available, num_points) == n_available:
         return np.arange(n_available)
     return np.sort(rng.choice(n_available, num_points, replace=False))
 
@@ -91,14 +141,14 @@ def entries_hash(entries: Iterable[ManifestEntry]) -> str:
 
 
 def make_split_file(dataset: DatasetView, *, split: str = "test", name: str | None = None,
-                    num_points: int = DEFAULT_NUM_POINTS,
+                    num_points: int | str = DEFAULT_NUM_POINTS,
                     samples: int = DEFAULT_SAMPLES) -> dict[str, Any]:
     """A split file pinning the episodes of ``split`` ("all" for every episode),
-    the benchmark points per scene and S, the samples per scene."""
+    the benchmark points per scene (an integer, or :data:`ALL_POINTS`) and S, the
+    samples per scene."""
     if samples < 1:
         raise ValueError(f"samples must be >= 1, got {samples}")
-    if num_points < 1:  # 0 once pinned a split that scores no point
-        raise ValueError(f"num_points must be >= 1, got {num_points}")
+    num_points = check_num_points(num_points)  # 0 once pinned a split that scores no point
     view = dataset if split == "all" else dataset.filter(split=split)
     entries = sorted(view.entries, key=lambda e: e.episode_id)
     if not entries:
@@ -110,7 +160,7 @@ def make_split_file(dataset: DatasetView, *, split: str = "test", name: str | No
         raise ValueError(f"{dataset.url}: {len(missing)} episodes have no content checksum "
                          f"in the manifest (first: {missing[0]}); cannot pin them")
     return {"split_version": SPLIT_FILE_VERSION, "name": name or f"pointzero-{split}",
-            "split": split, "num_points": int(num_points), "samples": int(samples),
+            "split": split, "num_points": num_points, "samples": int(samples),
             "points_rule": POINTS_RULE,
             "hash": entries_hash(entries),
             "episodes": [{"episode_id": e.episode_id, "checksum": e.checksum,
@@ -190,7 +240,10 @@ def load_split_file(path: str | os.PathLike[str]) -> dict[str, Any]:
     if data["points_rule"] != POINTS_RULE:
         raise SplitFileError(f"{where}: points_rule {data['points_rule']!r:.40} is not "
                              f"{POINTS_RULE!r}; scenes would not match")
-    _count(data, "num_points", where)
+    try:
+        check_num_points(data["num_points"], f"{where}: num_points")
+    except ValueError as exc:
+        raise SplitFileError(str(exc)) from None
     data.setdefault("samples", DEFAULT_SAMPLES)
     _count(data, "samples", where)
     eps = data["episodes"]

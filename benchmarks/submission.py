@@ -46,7 +46,13 @@ from benchmarks.harness import (
     split_header,
 )
 from benchmarks.names import entry_name_problem
-from benchmarks.splits import DEFAULT_NUM_POINTS, DEFAULT_SAMPLES, POINTS_RULE
+from benchmarks.splits import (
+    DEFAULT_SAMPLES,
+    POINTS_RULE,
+    check_num_points,
+    resolve_num_points,
+    scene_points,
+)
 from benchmarks.untrusted import StoreError, UntrustedStore, check_array_meta
 from pz_dataset.errors import UntrustedInputError
 from pz_dataset.io.layout import TMP_PREFIX, Location
@@ -195,17 +201,19 @@ class PredictionsWriter:
         out: the predictions folder to write (a path or fsspec URL).
         card: model card (see :data:`CARD_FIELDS`).
         samples: S, the number of samples per scene.
-        num_points: the benchmark's points per scene (the split's).
+        num_points: the benchmark's points per scene (the split's): an integer, or
+            ``"all"`` (every tracked point; N then differs between scenes).
         split: the split name, recorded for the reader.
     """
 
     def __init__(self, out: str | os.PathLike[str], card: dict[str, Any], *, samples: int,
-                 num_points: int, split: str = "test"):
+                 num_points: int | str, split: str = "test"):
         problems = check_card(card)
         if problems:
             raise ValueError("; ".join(problems))
         if samples < 1:
             raise ValueError(f"samples must be >= 1, got {samples}")
+        num_points = check_num_points(num_points)
         text = os.fspath(out).rstrip("/")
         parent, _, self._name = text.rpartition("/")
         self._loc = Location(parent or ".")
@@ -301,8 +309,9 @@ def resolve_samples(samples: int | None, split_file: dict[str, Any] | None) -> i
     return value
 
 
-def _expected_shape(entry: ManifestEntry, samples: int, num_points: int) -> tuple[int, ...]:
-    return (samples, entry.T, min(entry.N, num_points), 3)
+def _expected_shape(entry: ManifestEntry, samples: int,
+                    num_points: int | str) -> tuple[int, ...]:
+    return (samples, entry.T, scene_points(entry.N, num_points), 3)
 
 
 @dataclass
@@ -315,7 +324,7 @@ class _Structure:
     bad: set[str] = field(default_factory=set)
 
 
-def size_limit(entries: list[ManifestEntry], samples: int, num_points: int) -> int:
+def size_limit(entries: list[ManifestEntry], samples: int, num_points: int | str) -> int:
     """Bytes a valid predictions file of ``entries`` may occupy: 10 % over the raw
     float32 size of S samples per scene, plus metadata room."""
     raw = sum(4 * int(np.prod(_expected_shape(e, samples, num_points))) for e in entries)
@@ -331,7 +340,7 @@ def _shape_key(meta: Any, want: tuple[int, ...], text: str) -> tuple[Any, ...] |
     return ("shape", tuple(i for i, (a, b) in enumerate(zip(found, want, strict=True)) if a != b))
 
 
-def _structure(where: str, entries: list[ManifestEntry], num_points: int, samples: int,
+def _structure(where: str, entries: list[ManifestEntry], num_points: int | str, samples: int,
                max_bytes: int | None, problems: _Problems) -> _Structure:
     """Check everything the metadata tells, with every bound derived from the split."""
     out = _Structure()
@@ -364,11 +373,13 @@ def _structure(where: str, entries: list[ManifestEntry], num_points: int, sample
     if declared != samples or isinstance(declared, bool):
         problems.cause(f"samples is {declared!r}; the benchmark pins {samples} samples "
                        f"per scene", ("shape", (0,)))
-    if attrs.get("num_points") != num_points:
-        problems.cause(f"num_points is {attrs.get('num_points')!r}; the benchmark uses "
-                       f"{num_points} (N = min(num_points, tracked points) per scene: "
-                       "write the points of the split's scenes, in their order)",
-                       ("shape", (2,)))
+    declared = attrs.get("num_points")
+    if declared != num_points or isinstance(declared, bool):
+        rule = "every tracked point" if num_points == "all" else \
+            "N = min(num_points, tracked points)"
+        problems.cause(f"num_points is {declared!r}; the benchmark uses {num_points!r} "
+                       f"({rule} per scene: write the points of the split's scenes, in "
+                       "their order)", ("shape", (2,)))
     if attrs.get("points_rule") != POINTS_RULE:
         problems.append(f"points_rule is {attrs.get('points_rule')!r}, expected "
                         f"{POINTS_RULE!r}")
@@ -407,7 +418,7 @@ def _structure(where: str, entries: list[ManifestEntry], num_points: int, sample
 
 def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "test",
                       split_file: dict[str, Any] | None = None,
-                      num_points: int = DEFAULT_NUM_POINTS,
+                      num_points: int | str | None = None,
                       samples: int | None = None, emd_curves: bool = False,
                       max_bytes: int | None = None, progress: bool = True,
                       workers: int = 1, tapvid3d: bool = False) -> dict[str, Any]:
@@ -424,16 +435,18 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
     dtype (float32), shape (S, T, N, 3), chunk grid (at most :data:`MAX_CHUNKS`
     chunks, every one present) and codecs (an allow-list); each chunk's decoded
     size, known before decoding; finite values; frame 0 equal to the observed
-    points (point order). With ``split_file`` the episodes, ``num_points`` and S
-    are the pinned split's. Raises :class:`SubmissionError` listing every
-    problem, else returns a results dict (the layout of
+    points (point order). ``num_points`` is an integer or ``"all"`` (default: the
+    split file's, else 2048). With ``split_file`` the episodes, ``num_points`` and S
+    are the pinned split's (another ``num_points`` given: ValueError). Raises
+    :class:`SubmissionError` listing every problem, else returns a results dict (the layout of
     :func:`benchmarks.harness.run_model`) with the predictions' sha256.
     ``workers`` > 1 scores the checked scenes in that many processes
     (:class:`benchmarks.harness.ScenePool`) while this one reads and checks the
     next; the file is read and checked here only."""
     where = os.fspath(path)
+    num_points = resolve_num_points(num_points, split_file)
     if split_file is not None:
-        num_points, split = int(split_file["num_points"]), split_file["split"]
+        split = split_file["split"]
     samples = resolve_samples(samples, split_file)
     view, entries = select_entries(dataset, split, split_file=split_file)
     problems = _Problems()
@@ -461,7 +474,7 @@ def score_predictions(path: str | os.PathLike[str], dataset, *, split: str = "te
         seconds=time.perf_counter() - t0)
 
 
-def _score_checked(store, view, todo, num_points: int, samples: int, pool: ScenePool,
+def _score_checked(store, view, todo, num_points: int | str, samples: int, pool: ScenePool,
                    scenes_out: list[dict[str, Any]], problems: _Problems,
                    progress: bool, tapvid3d: bool = False) -> None:
     """Read, check and queue every scene of ``todo``; after the first problem the
@@ -522,7 +535,7 @@ def frame0_problems(pred: np.ndarray, scene) -> list[str]:
 
 def write_model_predictions(model, dataset, out: str | os.PathLike[str], *, split: str = "test",
                             samples: int | None = None, seed: int = 0,
-                            num_points: int = DEFAULT_NUM_POINTS,
+                            num_points: int | str | None = None,
                             split_file: dict[str, Any] | None = None,
                             card: dict[str, Any] | None = None, limit: int | None = None,
                             progress: bool = True) -> str:
@@ -532,25 +545,27 @@ def write_model_predictions(model, dataset, out: str | os.PathLike[str], *, spli
     an inputs folder (:class:`benchmarks.inputs.InputsFolder`, what ``pz bench
     export-inputs`` writes): the scenes, and so the file, are the same. With an
     inputs folder the split, ``num_points`` and S are the folder's (a
-    ``split_file`` given must be the one it was exported from; ``split`` and
-    ``num_points`` are not used). The samples are drawn exactly as
-    :func:`benchmarks.harness.run_model` draws them (same seeds), so scoring the
-    file reproduces ``pz bench run``."""
+    ``split_file`` given must be the one it was exported from; ``split`` is not
+    used, a ``num_points`` or ``samples`` other than the folder's is refused). The
+    samples are drawn exactly as :func:`benchmarks.harness.run_model` draws them
+    (same seeds), so scoring the file reproduces ``pz bench run``."""
     from benchmarks.inputs import InputsFolder
 
     if isinstance(dataset, InputsFolder):
         if split_file is not None:
             dataset.check_split_file(split_file)
-        samples = resolve_samples(samples, {"samples": dataset.samples,
-                                            "name": dataset.split_file["name"]})
-        num_points, split = dataset.num_points, dataset.split
+        pinned = {"samples": dataset.samples, "num_points": dataset.num_points,
+                  "name": dataset.split_file["name"]}
+        samples = resolve_samples(samples, pinned)
+        num_points, split = resolve_num_points(num_points, pinned), dataset.split
         if limit is not None and limit < 1:
             raise ValueError(f"limit must be an integer >= 1 (or None: every scene), "
                              f"got {limit!r}")
         scenes = dataset.scenes(limit=limit, progress=progress, desc=f"predict {model.name}")
     else:
+        num_points = resolve_num_points(num_points, split_file)
         if split_file is not None:
-            num_points, split = int(split_file["num_points"]), split_file["split"]
+            split = split_file["split"]
         samples = resolve_samples(samples, split_file)
         view, entries = select_entries(dataset, split, limit=limit, split_file=split_file)
         scenes = (scene for scene, _gt in benchmark_scenes(

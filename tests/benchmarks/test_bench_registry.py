@@ -159,7 +159,11 @@ def test_shared_bench_options_keep_their_defaults():
     score = _bench("score", "p.zarr", "--data", "d", "--out", "o.json")
     split = _bench("split", "d", "--out", "s.json")
     for args in (run, pred, score, split):
-        assert args.split == "test" and args.num_points == 2048
+        assert args.split == "test"
+    # run, predict, score: None, the split file's count, else 2048 (resolve_num_points)
+    assert run.num_points is pred.num_points is score.num_points is None
+    assert split.num_points == 2048
+    assert _bench("split", "d", "--out", "s.json", "--num-points", "all").num_points == "all"
     for args in (run, pred, score):
         assert args.data == "d" and args.split_file is None and args.samples is None
         assert args.no_progress is False
