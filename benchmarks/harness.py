@@ -114,9 +114,11 @@ def benchmark_scenes(view: DatasetView, entries: list[ManifestEntry], num_points
     file (predict ``scene``, store the result under ``scene.episode_id``); one that
     holds the split's inputs folder only gets the same scenes from
     :meth:`benchmarks.inputs.InputsFolder.scenes`."""
-    for entry in tqdm(entries, desc=desc, unit="scene", disable=not progress):
+    bar = tqdm(entries, desc=desc, unit="scene", disable=not progress)
+    for entry in bar:
         ep = view[entry.episode_id]
         idx = benchmark_points(ep.episode_id, int(np.asarray(ep.tracks).shape[1]), num_points)
+        bar.set_postfix_str(f"N={len(idx):,}", refresh=False)  # all points: N varies
         scene, gt = _scene(ep, idx)
         yield (scene, gt, TrackCamera.of_episode(ep, idx)) if with_camera else (scene, gt)
 
