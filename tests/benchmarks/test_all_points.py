@@ -140,6 +140,25 @@ def test_rows_path_is_the_matrix_path_without_the_matrix():
         emd_assignment(x, y, method="matrix")
 
 
+def test_sparse_hands_over_to_rows_instead_of_n2_edge_lists(monkeypatch):
+    """Once its certificate rounds run out the sparse path took every pair as an edge
+    (N^2 edge lists); above the matrix bound it now hands over to the rows path."""
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial.distance import cdist
+
+    rng = np.random.default_rng(5)
+    x = rng.random((200, 3))
+    y = x[rng.permutation(200)] + rng.normal(scale=0.01, size=(200, 3))
+    c = cdist(x, y)
+    r, k = linear_sum_assignment(c)
+    opt = c[r, k].mean()
+    assert emd_assignment(x, y, method="sparse", max_rounds=0).method == "sparse"
+    monkeypatch.setattr(emd_module, "_DENSE_MAX_ENTRIES", 100 * 100)
+    res = emd_assignment(x, y, method="sparse", max_rounds=0)
+    assert res.method == "rows" and res.gap <= 1e-4
+    assert res.lower <= opt * (1 + 1e-12) <= res.value * (1 + 1e-12) <= opt * (1 + 1e-4)
+
+
 def test_emd_solver_names_the_paths_by_n():
     assert emd_solver(2048)["paths"] == ["sparse", "dense"]
     assert emd_solver(8192)["paths"] == ["sparse", "dense"]
