@@ -210,8 +210,9 @@ def record_static(config: ClothConfig, worlds: list[ClothWorld], t_start: float
     (``equilibrium_solver = "newton"``, no Newton model is built): per world, the
     start's settling, the optional pre-fold (the fold's end held, then released) and
     every stored frame are equilibria of :func:`~generators.cloth.statics.newton_minimize`
-    (:func:`~generators.cloth.equilibrium.solve_static_path`), each from the one before.
-    Worlds are solved one after the other. The held particles sit exactly at their
+    (:func:`~generators.cloth.equilibrium.solve_static_path`), each from the one before
+    (the settling from the sampled garment lowered onto the table). Worlds are solved one
+    after the other. The held particles sit exactly at their
     commanded positions (grasp error 0; with IPC contact, where the grippers stopped short
     of a pose that would drag the cloth through itself, the distance by which they did);
     the stored speed is 0."""
@@ -220,6 +221,10 @@ def record_static(config: ClothConfig, worlds: list[ClothWorld], t_start: float
     for w in worlds:
         tic = time.perf_counter()
         sw = static_world(config, w)
+        # the start's settling is frictionless with nothing held: the garment is first
+        # lowered as a whole onto the table (a rigid move, no pair's distance changes),
+        # so the solve starts at its contact instead of descending the fall
+        sw.x[:, 2] -= sw.x[:, 2].min() - sw.energy.radius
         settled = solve_static_path(config, sw, None, 0.0, 0.0)
         pre = maybe_prefold(config, w, sw.x)
         if pre is not None:
