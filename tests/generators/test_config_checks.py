@@ -353,8 +353,9 @@ def test_the_python_api_refuses_counts_below_one_too(dataset_dir):
         with pytest.raises(ValueError, match="limit must be an integer >= 1"):
             select_entries(ds, "all", limit=limit)
     assert len(select_entries(ds, "all", limit=2)[1]) == 2
-    with pytest.raises(ValueError, match="num_points must be >= 1"):
-        make_split_file(ds, split="all", num_points=0)
+    for bad in (0, -3, True, "some"):
+        with pytest.raises(ValueError, match="num_points must be a positive integer"):
+            make_split_file(ds, split="all", num_points=bad)
 
 
 def test_deep_merge_merges_tables_and_replaces_the_rest():
