@@ -70,6 +70,10 @@ class ClothConfig(GeneratorConfig):
     #: point-triangle distances) or ipc (IPC's barrier on point-triangle and edge-edge
     #: distances with continuous collision detection, the IPC Toolkit; docs/generators.md)
     equilibrium_contact: str = field(default="penalty", metadata=OMIT_DEFAULT)
+    #: static_equilibrium, newton, ipc: the barrier's stiffness, as the load one
+    #: point-triangle pair pushes with at dmin + dhat / 2, in median particle weights
+    #: (stiffer keeps pressed layers off dmin, where the solve is ill-conditioned)
+    equilibrium_barrier_load: Positive = field(default=100.0, metadata=OMIT_DEFAULT)
     #: static_equilibrium, newton: the grippers move by at most this much between two
     #: solves [m] (a pusher by at most this or half its radius); a solve that does not
     #: converge is redone as two of half the jump (twice over at most)

@@ -177,7 +177,8 @@ def static_world(config: ClothConfig, world) -> StaticWorld:
                            shear=m.shear, bending=m.bending, density=m.density,
                            particle_radius_m=s.particle_radius_m, contact_ke=s.contact_ke,
                            thickness_m=s.self_contact_margin_m, self_ke=SELF_CONTACT_KE,
-                           contact=config.equilibrium_contact)
+                           contact=config.equilibrium_contact,
+                           barrier_load=config.equilibrium_barrier_load)
     return StaticWorld(energy, np.asarray(world.initial, dtype=np.float64).copy(),
                        float(m.friction), np.zeros(energy.n))
 

@@ -335,12 +335,17 @@ class GarmentEnergy:
         particle_radius_m: the particles' collision radius against the table and pusher.
         contact_ke: table and pusher contact stiffness [N/m].
         thickness_m: self-contact thickness [m]; self_ke its stiffness [N/m].
+        contact: the self-contact model (:data:`CONTACT_MODELS`).
+        barrier_dmin_m: ``ipc``: the barrier's dmin (default a quarter of the
+            thickness; dhat is the rest of it).
+        barrier_load: ``ipc``: the barrier's stiffness, as the load one point-triangle
+            pair pushes with at ``dmin + dhat / 2``, in median particle weights.
     """
 
     def __init__(self, rest: np.ndarray, faces: np.ndarray, *, stretch: float, shear: float,
                  bending: float, density: float, particle_radius_m: float, contact_ke: float,
                  thickness_m: float, self_ke: float, contact: str = "penalty",
-                 barrier_dmin_m: float | None = None):
+                 barrier_dmin_m: float | None = None, barrier_load: float = 1.0):
         rest = np.asarray(rest, dtype=np.float64)
         f = np.asarray(faces, dtype=np.int64)
         if rest.ndim != 2 or rest.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
@@ -421,7 +426,7 @@ class GarmentEnergy:
         if contact == "ipc":
             dmin = 0.25 * self.thickness if barrier_dmin_m is None else float(barrier_dmin_m)
             self.barrier = Barrier(rest, f, dmin_m=dmin, dhat_m=self.thickness - dmin,
-                                   weight_n=float(np.median(self.weight)))
+                                   weight_n=float(barrier_load) * float(np.median(self.weight)))
 
     # -- contact candidates -------------------------------------------------------------
     def contact_pairs(self, x: np.ndarray, reach: float) -> np.ndarray:
