@@ -12,12 +12,16 @@ last checkpoint.
    ``ROOT/data/heldout`` (other seeds: no training episode is held out).
 2. **Split**: ``pz bench split ROOT/data/heldout --split all`` pins the held-out
    scenes and their 512 benchmark points into ``ROOT/split.json``.
-3. **Training** (:data:`ENTRIES`): each learned entry gets the same budget, in
-   samples seen: ``steps`` optimizer steps of batch 16 (default 1000), the
-   whole warm-up and cosine schedule. A budget of samples, not of wall time,
-   gives the same models on any machine and under any load; the wall time of
-   each run is measured and reported beside it. ``ROOT/runs/NAME/plan.json``
-   records the plan and marks a finished run.
+3. **Training** (:data:`ENTRIES`), under one :class:`Protocol` (:data:`PROTOCOL`):
+   every learned entry trains on the same episodes (split ``all`` of the training
+   folder, pinned by its fingerprint in ``ROOT/protocol.json``), with the paper's
+   horizon H = 10, for the same budget in samples seen: ``steps`` optimizer steps
+   of batch 16 (default 1000), the whole warm-up and cosine schedule; a run whose
+   config deviates is refused (:func:`check_protocol`). A budget of samples, not of
+   wall time, gives the same models on any machine and under any load; the wall
+   time of each run is measured and reported beside it.
+   ``ROOT/runs/NAME/plan.json`` records the plan and the protocol and marks a
+   finished run.
 4. **Scoring**: ``pz bench run --split-file ROOT/split.json --workers 2`` for
    every learned entry (checkpoints named in ``ROOT/entries.toml``, read through
    ``POINTZERO_ENTRY_CONFIG``) and every analytic one.
@@ -41,7 +45,7 @@ import shlex
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -90,8 +94,99 @@ DATA: tuple[DataStep, ...] = (
     DataStep("heldout", "cloth", 12, 602, ("--subtype", "all", *_GARMENT)),
 )
 
-#: every learned entry trains with these (the CPU loader, a CPU-sized batch)
-_COMMON = ("data.num_workers=1", f"batch_size={BATCH}", "time_limit_s=0")
+#: the paper's horizon H: frames per sample, frame 0 included (Sec. "Baselines": every
+#: method "with a prediction horizon of H = 10"; T = 10 frames, frames 2..T predicted)
+HORIZON = 10
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """The board's one protocol: every learned entry's training run is derived from it
+    (:meth:`overrides`), :func:`check_configs` refuses a run that deviates, and the
+    board writes it (:meth:`as_dict`) into ``ROOT/protocol.json``, every run's
+    ``plan.json`` and the leaderboard's text.
+
+    - the episodes: the whole training folder (``split``: ``"all"``, every episode
+      whatever split ``pz generate`` gave it; the held-out scenes are another folder,
+      of other seeds), pinned by the folder's dataset fingerprint
+      (:func:`episodes_fingerprint`, recorded when the board runs);
+    - the horizon: ``horizon`` frames per sample (the paper's H = 10). PointZero
+      predicts the H - 1 future frames at once (``model.num_frames = H``); every
+      baseline trains its differentiable rollout over the whole horizon, H - 1 steps
+      from frame 0 (``rollout.num_frames = H``, ``rollout.steps = H - 1``), the steps
+      it rolls out at scoring. No entry is held below H by memory at the board's size;
+      the GPU figures of docs/performance.md (PTv3 at 16 x 2048 points: 9.6 GiB at
+      5 steps) leave room for 9 on an 80 GB card;
+    - the budget: ``steps`` optimizer steps of ``batch_size`` samples for every entry
+      (``budget`` samples seen), ``num_points`` points a sample, the same loader
+      (frame, augmentations, category mix, one epoch = the dataset's length), the
+      whole warm-up and cosine schedule, no time limit;
+    - scoring: ``samples`` samples a scene (S; deterministic entries are scored once),
+      the held-out split's ``num_points`` points.
+    """
+
+    split: str = "all"
+    horizon: int = HORIZON
+    steps: int = STEPS
+    batch_size: int = BATCH
+    num_points: int = NUM_POINTS
+    samples: int = SAMPLES
+    #: the coordinates every model sees (pz_train.config.DataConfig.frame)
+    frame: str = "camera"
+
+    def __post_init__(self) -> None:
+        from pz_dataset.config import ConfigError
+
+        for name in ("horizon", "steps", "batch_size", "num_points", "samples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"protocol: {name} must be an integer >= 1, got {value!r}")
+        if self.horizon < 2:
+            raise ConfigError(f"protocol: horizon must be >= 2 frames, got {self.horizon}")
+
+    @property
+    def budget(self) -> int:
+        """Training samples seen by every entry: steps x batch."""
+        return self.steps * self.batch_size
+
+    @property
+    def rollout_steps(self) -> int:
+        """The steps a rolled-out baseline trains: the whole horizon from frame 0."""
+        return self.horizon - 1
+
+    def overrides(self, task: str) -> list[str]:
+        """The ``key=value`` overrides that put a run of ``task`` (a config's ``task``
+        key) on the protocol; they come last, so that no entry's own setting wins."""
+        if task == "pointzero":
+            horizon = [f"model.num_frames={self.horizon}"]
+        else:
+            horizon = [f"rollout.num_frames={self.horizon}",
+                       f"rollout.steps={self.rollout_steps}"]
+        return [f"data.split={json.dumps(self.split)}", f"data.num_points={self.num_points}",
+                f"data.frame={json.dumps(self.frame)}", "data.samples_per_epoch=null",
+                "data.num_workers=1", f"batch_size={self.batch_size}", f"steps={self.steps}",
+                "time_limit_s=0", *horizon]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"split": self.split, "horizon": self.horizon,
+                "rollout_steps": self.rollout_steps, "steps": self.steps,
+                "batch_size": self.batch_size, "budget_samples": self.budget,
+                "num_points": self.num_points, "samples": self.samples, "frame": self.frame}
+
+    def sentence(self) -> str:
+        """The protocol in one paragraph (the board's text)."""
+        return (f"Protocol (`tools.leaderboard_run.Protocol`): every learned entry trains on "
+                f"split `{self.split}` of the training folder (every episode of it), "
+                f"{self.steps} steps of batch {self.batch_size} = {self.budget:,} samples of "
+                f"{self.num_points} points, in the `{self.frame}` frame, with the horizon "
+                f"H = {self.horizon} (PointZero predicts the {self.rollout_steps} future "
+                f"frames at once; every baseline trains its {self.rollout_steps}-step rollout "
+                f"from frame 0, as it rolls out at scoring); scored with S = {self.samples} "
+                f"samples a scene (deterministic entries once).")
+
+
+#: the published board's protocol
+PROTOCOL = Protocol()
 
 
 @dataclass(frozen=True)
@@ -108,15 +203,25 @@ class Entry:
     #: board run of 2026-12-20, about twice PTv3's time a step)
     cost: float = 1.0
 
+    @property
+    def task(self) -> str:
+        """The ``task`` key of the entry's config file (default ``pointzero``)."""
+        from pz_dataset.config import read_config_file
+        from pz_train.config import DEFAULT_TASK
+
+        return str(read_config_file(REPO / self.config).get("task", DEFAULT_TASK))
+
     def overrides(self, steps: int, num_points: int = NUM_POINTS,
-                  log_every: int = 20) -> list[str]:
-        """The ``key=value`` overrides of the entry's board run."""
-        return [*_COMMON, f"data.num_points={num_points}", f"log_every={log_every}",
-                *self.sets, f"steps={steps}", f"checkpoint_every={max(1, steps // 4)}"]
+                  log_every: int = 20, protocol: Protocol = PROTOCOL) -> list[str]:
+        """The ``key=value`` overrides of the entry's board run: its own settings, then
+        ``protocol``'s (with ``steps`` and ``num_points`` of this board)."""
+        p = replace(protocol, steps=steps, num_points=num_points)
+        return [f"log_every={log_every}", *self.sets, f"checkpoint_every={max(1, steps // 4)}",
+                *p.overrides(self.task)]
 
     def train_argv(self, root: Path, steps: int, num_points: int = NUM_POINTS,
-                   log_every: int = 20) -> list[str]:
-        sets = self.overrides(steps, num_points, log_every)
+                   log_every: int = 20, protocol: Protocol = PROTOCOL) -> list[str]:
+        sets = self.overrides(steps, num_points, log_every, protocol)
         return ["train", str(root / "data" / "train"), "--config", str(REPO / self.config),
                 "--out", str(root / "runs" / self.name),
                 "--no-progress", *[x for s in sets for x in ("--set", s)]]
@@ -126,6 +231,10 @@ ENTRIES: tuple[Entry, ...] = (
     # PointZero tiny, regression, scratch image encoder at 112 px
     Entry("pointzero-reg", "reference_model/configs/short_gpu.toml",
           ('model.size="tiny"', "optim.lr=1e-3", "optim.warmup_steps=100"), cost=0.4),
+    # the same network and budget with the flow-matching objective, scored with S samples
+    Entry("pointzero-fm", "reference_model/configs/short_gpu.toml",
+          ('model.size="tiny"', 'objective.kind="fm"', "optim.lr=1e-3",
+           "optim.warmup_steps=100"), cost=0.4),
     Entry("particleformer", "baselines/configs/particleformer.toml", ("optim.warmup_steps=100",),
           cost=7.0),
     Entry("pgnd", "baselines/configs/pgnd.toml", ("optim.warmup_steps=100",), cost=3.4),
@@ -133,6 +242,89 @@ ENTRIES: tuple[Entry, ...] = (
     Entry("ptv3", "baselines/configs/ptv3.toml", ("optim.warmup_steps=100",), cost=3.5),
 )
 ANALYTIC = ("static", "nearest-track", "rigid-fit")
+
+
+def entry_configs(entries: tuple[Entry, ...], protocol: Protocol = PROTOCOL, *,
+                  data: Path | None = None) -> dict[str, Any]:
+    """Each entry's run config as the board's ``pz train`` builds it (its file and
+    :meth:`Entry.overrides` under ``protocol``; ``data``: the training folder), by
+    name. Nothing is trained."""
+    from pz_train.task import load_run_config
+
+    out = {}
+    for e in entries:
+        sets = e.overrides(protocol.steps, protocol.num_points, protocol=protocol)
+        if data is not None:
+            sets.append(f"data.path={json.dumps(str(data))}")
+        out[e.name] = load_run_config(file=REPO / e.config, overrides=sets)
+    return out
+
+
+def protocol_problems(configs: dict[str, Any], protocol: Protocol = PROTOCOL) -> list[str]:
+    """What in the run configs ``configs`` (by entry name) deviates from ``protocol``:
+    the split, the budget (steps, batch), the points, the frame, the horizon (PointZero's
+    ``model.num_frames``; a baseline's rollout frames and trained steps), and any
+    difference between the entries' ``data`` sections (the loader's worker count
+    and the folder aside); one line per problem, naming the entry and the key."""
+    import dataclasses
+
+    problems = []
+    want = {"data.split": protocol.split, "data.num_points": protocol.num_points,
+            "data.frame": protocol.frame, "steps": protocol.steps,
+            "batch_size": protocol.batch_size, "time_limit_s": 0}
+    for name, cfg in configs.items():
+        found = {"data.split": cfg.data.split, "data.num_points": cfg.data.num_points,
+                 "data.frame": cfg.data.frame, "steps": cfg.steps,
+                 "batch_size": cfg.batch_size, "time_limit_s": cfg.time_limit_s}
+        if cfg.task == "pointzero":
+            want_h = {"model.num_frames": protocol.horizon}
+            found_h = {"model.num_frames": cfg.model.num_frames}
+        else:
+            want_h = {"rollout.num_frames": protocol.horizon,
+                      "rollout.steps (trained)": protocol.rollout_steps}
+            found_h = {"rollout.num_frames": cfg.rollout.num_frames,
+                       "rollout.steps (trained)": cfg.rollout.train_steps}
+        for key, value in {**want, **want_h}.items():
+            got = {**found, **found_h}[key]
+            if got != value:
+                problems.append(f"{name}: {key} is {got!r}, the protocol's is {value!r}")
+    loaders = {name: {k: v for k, v in dataclasses.asdict(cfg.data).items()
+                      if k not in ("num_workers", "path")} for name, cfg in configs.items()}
+    if loaders:
+        first, ref = next(iter(loaders.items()))
+        for name, d in loaders.items():
+            for key in sorted(set(ref) | set(d)):
+                if d.get(key) != ref.get(key):
+                    problems.append(f"{name}: data.{key} is {d.get(key)!r}, {first}'s is "
+                                    f"{ref.get(key)!r}")
+    return problems
+
+
+def check_protocol(entries: tuple[Entry, ...], protocol: Protocol = PROTOCOL, *,
+                   data: Path | None = None) -> dict[str, Any]:
+    """:func:`entry_configs`, refused when :func:`protocol_problems` finds any.
+
+    Raises:
+        pz_dataset.config.ConfigError: every deviation, one per line.
+    """
+    from pz_dataset.config import ConfigError
+
+    configs = entry_configs(entries, protocol, data=data)
+    problems = protocol_problems(configs, protocol)
+    if problems:
+        raise ConfigError("the board's entries deviate from its protocol "
+                          "(tools.leaderboard_run.Protocol):\n  " + "\n  ".join(problems))
+    return configs
+
+
+def episodes_fingerprint(folder: Path, split: str = "all") -> tuple[str, int]:
+    """The dataset fingerprint (:func:`pz_dataset.io.metadata.fingerprint`) and the
+    number of the episodes of ``folder`` that ``split`` trains on."""
+    from pz_dataset import open_dataset
+    from pz_dataset.io.metadata import fingerprint
+
+    ds = open_dataset(str(folder), split=None if split == "all" else split)
+    return fingerprint(ds.entries), len(ds.entries)
 
 #: the paper's synthetic table orders the methods the same way on every category
 #: (best first; "~" marks a tie the paper reports as about equal)
@@ -156,6 +348,31 @@ class Board:
     log_every: int = 20
     pz: list[str] = field(default_factory=lambda: [sys.executable, "-m", "pz_dataset.cli"])
 
+    @property
+    def protocol(self) -> Protocol:
+        """:data:`PROTOCOL` with this board's steps, points and samples."""
+        return replace(PROTOCOL, steps=self.steps, num_points=self.num_points,
+                       samples=self.samples)
+
+    @property
+    def train_dir(self) -> Path:
+        return self.root / "data" / "train"
+
+    @property
+    def protocol_file(self) -> Path:
+        return self.root / "protocol.json"
+
+    def protocol_record(self) -> dict[str, Any]:
+        """The protocol and the episodes it trains on (the training folder's fingerprint
+        and count under the protocol's split), as ``ROOT/protocol.json`` holds it; the
+        episodes are None before the data exist (a dry run)."""
+        rec: dict[str, Any] = {**self.protocol.as_dict(), "episodes": None,
+                               "episodes_fingerprint": None}
+        if (self.train_dir / "info.json").is_file():
+            fp, n = episodes_fingerprint(self.train_dir, self.protocol.split)
+            rec.update(episodes=n, episodes_fingerprint=fp)
+        return rec
+
     # -- running pz -----------------------------------------------------------------
     def run(self, argv: list[str], *, env: dict[str, str] | None = None,
             log_file: Path | None = None) -> None:
@@ -176,6 +393,8 @@ class Board:
     def data(self) -> None:
         for step in self.data_steps:  # pz generate resumes: episodes already written are skipped
             self.run(step.argv(self.root))
+        if not self.dry_run:
+            _write_json(self.protocol_file, self.protocol_record())
 
     # -- 2. split ---------------------------------------------------------------------
     @property
@@ -197,14 +416,24 @@ class Board:
     def plan(self, e: Entry) -> dict[str, Any]:
         """``e``'s run: the steps it trains (kept, so that a rerun with another
         ``--steps`` does not mix two budgets in one folder)."""
+        from pz_dataset.config import ConfigError
+
         path = self.run_dir(e) / "plan.json"
+        record = self.protocol_record()
         if path.is_file():
             plan = json.loads(path.read_text())
             if plan["steps"] != self.steps:
                 raise ValueError(f"{path}: this run trains {plan['steps']} steps, not "
                                  f"{self.steps}; use another --root or remove the run")
+            old = (plan.get("protocol") or {}).get("episodes_fingerprint")
+            new = record["episodes_fingerprint"]
+            if old and new and old != new:
+                raise ConfigError(f"{path}: this run trains on the episodes {old[:19]}..., "
+                                  f"but {self.train_dir} now holds {new[:19]}...; use "
+                                  "another --root or remove the run")
             return plan
-        plan = {"steps": self.steps, "batch_size": BATCH}
+        plan = {"steps": self.steps, "batch_size": self.protocol.batch_size,
+                "protocol": record}
         if not self.dry_run:
             _write_json(path, plan)
         return plan
@@ -216,6 +445,7 @@ class Board:
 
         from tqdm import tqdm
 
+        check_protocol(entries, self.protocol, data=self.train_dir)
         threads = max(1, (os.cpu_count() or 1) // self.lanes)
         order = sorted(entries, key=lambda e: -e.cost)
         with ThreadPoolExecutor(self.lanes) as pool, \
@@ -234,7 +464,8 @@ class Board:
             return
         t = time.perf_counter()
         env = {} if threads is None else {"OMP_NUM_THREADS": str(threads)}
-        self.run(e.train_argv(self.root, plan["steps"], self.num_points, self.log_every),
+        self.run(e.train_argv(self.root, plan["steps"], self.num_points, self.log_every,
+                              self.protocol),
                  log_file=self.run_dir(e) / "stdout.log", env=env)
         if not self.dry_run:
             plan["train_wall_s"] = plan.get("train_wall_s", 0.0) + time.perf_counter() - t
@@ -289,13 +520,20 @@ class Board:
         train_table = table(["entry", "steps", "samples", "wall time", "samples/s",
                              "parameters", "final loss", "config"], rows)
         n = results[0]["num_scenes"] if results else 0
+        rec = self.protocol_record()
+        episodes = ("" if rec["episodes_fingerprint"] is None else
+                    f" The training episodes: {rec['episodes']} (dataset fingerprint "
+                    f"`{rec['episodes_fingerprint']}`; `{self.protocol_file.name}` of the "
+                    f"run).")
         text = (f"Run {time.strftime('%Y-%m-%d')} on {machine()} by `python -m "
                 f"tools.leaderboard_run --steps {self.steps}`.\n\n"
+                f"{self.protocol.sentence()}{episodes}\n\n"
                 f"Scores: mean over {self.samples} samples (deterministic entries scored "
                 f"once), {n} held-out scenes, {self.num_points} points each.\n\n"
                 f"{markdown_table(results) if results else '(no results yet)'}\n\n"
                 f"Training, every learned entry on the same data for the same "
-                f"{self.steps} steps of batch {BATCH} x {self.num_points} points, one loader "
+                f"{self.steps} steps of batch {self.protocol.batch_size} x {self.num_points} "
+                f"points, one loader "
                 f"worker (wall time on this machine, which other jobs shared):\n\n{train_table}\n\n"
                 f"{ordering_sentence(results)} The paper's "
                 f"synthetic table: {' < '.join(PAPER_ORDER)} on every category.")

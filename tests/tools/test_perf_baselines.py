@@ -93,5 +93,8 @@ def test_run_overrides_of_both_scales(tmp_path):
     cfg, sets = perf.run_overrides(gbnd, tmp_path, tmp_path / "o", 23, scale="gpu")
     assert cfg == "baselines/configs/gbnd_gpu.toml" and "batch_size=16" not in sets
     assert "steps=23" in sets
+    fm = {e.name: e for e in ENTRIES}["pointzero-fm"]  # the GPU config with its objective
+    cfg, sets = perf.run_overrides(fm, tmp_path, tmp_path / "o", 23, scale="gpu")
+    assert cfg == "reference_model/configs/short_gpu.toml" and 'objective.kind="fm"' in sets
     __import__("pytest").raises(ValueError, perf.run_overrides, gbnd, tmp_path, tmp_path, 1,
                                 scale="huge")

@@ -53,6 +53,7 @@ WARMUP_STEPS = 3
 #: ParticleFormer's own (already the paper's size) and the short GPU run's PointZero Small
 GPU_CONFIGS = {
     "pointzero-reg": "reference_model/configs/short_gpu.toml",
+    "pointzero-fm": "reference_model/configs/short_gpu.toml",  # with the entry's objective
     "particleformer": "baselines/configs/particleformer.toml",
     "pgnd": "baselines/configs/pgnd_gpu.toml",
     "gbnd": "baselines/configs/gbnd_gpu.toml",
@@ -108,6 +109,7 @@ def run_overrides(entry, train_dir: Path, out_dir: Path, total_steps: int, *,
         config, sets = entry.config, list(entry.overrides(total_steps))
     elif scale == "gpu":
         config, sets = GPU_CONFIGS[entry.name], [f"steps={total_steps}", "time_limit_s=0"]
+        sets += [s for s in entry.sets if s.startswith("objective.")]  # pointzero-fm's
     else:
         raise ValueError(f"scale must be one of {SCALES}, got {scale!r}")
     sets += [f"data.path={json.dumps(str(train_dir))}", f"out_dir={json.dumps(str(out_dir))}",
