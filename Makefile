@@ -109,7 +109,7 @@ gpu-kit: install
 # Two to three hours with two lanes on 2 cores (see docs/leaderboard.md); resumable.
 LEADERBOARD_STEPS ?= 1000
 leaderboard: install
-	@echo "make leaderboard: two to three hours on 2 cores; progress below; resumable"
+	@echo "make leaderboard: several hours on 2 cores (not timed since pointzero-fm and the 9-step rollouts); progress below; resumable"
 	$(BIN)/python -m tools.leaderboard_run --steps $(LEADERBOARD_STEPS) --write-doc
 
 clean:
