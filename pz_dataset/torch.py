@@ -64,6 +64,7 @@ if TYPE_CHECKING:
 from pz_dataset.loader import denormalize as _denormalize
 
 __all__ = ["PAPER_MIX_WEIGHTS", "AugmentConfig", "CategoryMixSampler", "PointTrackDataset",
+           "batch_tensors",
            "denormalize", "make_loader"]
 
 _TORCH_DTYPES = {np.dtype(k).str: v for k, v in [
@@ -143,19 +144,46 @@ class PointTrackDataset(Dataset):
     def _batch(self, keys: list) -> dict[str, torch.Tensor]:
         """A whole batch written into one set of tensors (no per-sample collation).
 
-        In a DataLoader worker the tensors live in shared memory from the start,
-        so handing them to the main process copies nothing.
+        Every key's tensor is a view of one byte buffer (:func:`batch_tensors`); in a
+        DataLoader worker that buffer lives in shared memory from the start, so handing
+        the batch to the main process copies nothing and passes one file descriptor,
+        not one per key.
         """
         in_worker = torch.utils.data.get_worker_info() is not None
-        out: dict[str, torch.Tensor] = {}
-        for k, (shape, dtype) in self.reader.sample_shapes().items():
-            t = torch.empty((len(keys), *shape), dtype=_TORCH_DTYPES[dtype.str])
-            out[k] = t.share_memory_() if in_worker else t
+        out = batch_tensors(self.reader.sample_shapes(), len(keys), shared=in_worker)
         views = {k: t.numpy() for k, t in out.items()}
         for b, key in enumerate(keys):
             index, epoch, draw = self._key(key)
             self.reader.sample(index, epoch, draw, out={k: v[b, ...] for k, v in views.items()})
         return out
+
+
+#: byte alignment of each key's tensor inside a batch's buffer (a cache line)
+_ALIGN = 64
+
+
+def batch_tensors(shapes: dict[str, tuple[tuple[int, ...], np.dtype]], batch: int, *,
+                  shared: bool = False) -> dict[str, torch.Tensor]:
+    """Uninitialized tensors (batch, *shape) of each key, views of one byte buffer.
+
+    Each key starts at a multiple of 64 bytes. ``shared``: the buffer is in shared
+    memory, which a DataLoader worker hands to the main process as one file
+    descriptor (the tensors arrive as views of one storage there too).
+    """
+    offsets, size = {}, 0
+    for k, (shape, dtype) in shapes.items():
+        offsets[k] = size
+        size += -(-batch * int(np.prod(shape, dtype=np.int64)) * dtype.itemsize // _ALIGN) \
+            * _ALIGN
+    buf = torch.empty(max(size, 1), dtype=torch.uint8)
+    if shared:
+        buf.share_memory_()
+    out = {}
+    for k, (shape, dtype) in shapes.items():
+        n = batch * int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        out[k] = buf[offsets[k]:offsets[k] + n].view(_TORCH_DTYPES[dtype.str]).view(
+            batch, *shape)
+    return out
 
 
 def denormalize(x: torch.Tensor, sample: dict[str, torch.Tensor], *,
@@ -230,7 +258,8 @@ def make_loader(dataset: PointTrackDataset, batch_size: int, *,
     """A DataLoader that builds each batch in one piece inside the worker.
 
     Same samples as ``DataLoader(dataset, batch_size, sampler=...)``, faster: no
-    per-sample tensors, no collation copy, batches born in shared memory. The
+    per-sample tensors, no collation copy, batches born in shared memory, every key
+    a view of one buffer (:func:`batch_tensors`: one file descriptor per batch). The
     default sampler is a :class:`CategoryMixSampler` with the paper's weights.
     ``frame`` ("camera" or "world"), when given, is the frame the caller expects:
     a dataset built in the other frame is refused (the frame is the dataset's

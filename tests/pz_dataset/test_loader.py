@@ -12,7 +12,13 @@ from pz_dataset.io.layout import Location
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.loader import AugmentConfig, mix_probabilities, normalization, normalize
 from pz_dataset.schema import FIELD_NAMES
-from pz_dataset.torch import CategoryMixSampler, PointTrackDataset, denormalize, make_loader
+from pz_dataset.torch import (
+    CategoryMixSampler,
+    PointTrackDataset,
+    batch_tensors,
+    denormalize,
+    make_loader,
+)
 
 NP = 256
 
@@ -512,3 +518,39 @@ def test_sample_is_its_steps_in_order(loader_dir, points_from):
     for k in plain:
         np.testing.assert_array_equal(plain[k], timed[k], err_msg=k)
     assert not hasattr(reader, "step_clock")
+
+
+def test_batch_tensors_are_aligned_views_of_one_buffer():
+    shapes = {"a": ((3,), np.dtype(np.float32)), "s": ((), np.dtype(np.float32)),
+              "m": ((5,), np.dtype(bool)), "i": ((2, 2), np.dtype(np.int64)),
+              "u": ((3, 4, 4), np.dtype(np.uint8))}
+    t = batch_tensors(shapes, 7)
+    assert {k: (tuple(v.shape), v.dtype) for k, v in t.items()} == {
+        "a": ((7, 3), torch.float32), "s": ((7,), torch.float32), "m": ((7, 5), torch.bool),
+        "i": ((7, 2, 2), torch.int64), "u": ((7, 3, 4, 4), torch.uint8)}
+    assert len({v.untyped_storage().data_ptr() for v in t.values()}) == 1
+    # 84, 28, 35, 224 bytes, each rounded up to 64: offsets 0, 128, 192, 256, 512
+    assert [v.storage_offset() * v.element_size() for v in t.values()] == [0, 128, 192, 256, 512]
+    assert t["u"].untyped_storage().nbytes() == 512 + 7 * 48 + (-7 * 48) % 64
+    for k, v in t.items():  # no two keys overlap: each keeps what was written
+        v.view(torch.uint8).fill_(len(k) + ord(k))
+    for k, v in t.items():
+        assert bool((v.view(torch.uint8) == len(k) + ord(k)).all()), k
+    assert not t["a"].is_shared() and batch_tensors(shapes, 2, shared=True)["a"].is_shared()
+
+
+def test_make_loader_batch_arrives_as_one_storage(loader_dir):
+    """A worker's batch crosses to the main process as one shared buffer (one file
+    descriptor), with the values of per-sample reads."""
+    ds = _ds(loader_dir, augment=AugmentConfig())
+    sampler = CategoryMixSampler(ds, num_samples=8, seed=3)
+    keys = list(sampler)
+    batches = list(make_loader(ds, 4, sampler=sampler, num_workers=2))
+    assert len(batches) == 2
+    for j, batch in enumerate(batches):
+        assert len({v.untyped_storage().data_ptr() for v in batch.values()}) == 1
+        assert set(batch) == set(ds.reader.sample_shapes())
+        for b in range(4):
+            ref = ds[keys[4 * j + b]]
+            for k, v in ref.items():
+                assert batch[k].dtype == v.dtype and torch.equal(batch[k][b], v), k
