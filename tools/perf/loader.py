@@ -119,10 +119,11 @@ def _cpu_s(pid: int | None = None) -> float:
 
 def dataloader_rate(path: str, workers: int, augment: bool, batches: int, fast: bool,
                     batch_size: int = 64, sampler_kind: str = "mix"
-                    ) -> tuple[float, float, float]:
-    """Samples/s, the largest worker's peak RSS [MB] and the CPU time per sample [ms]
-    of the main process and its workers together, over ``batches`` batches after 4
-    warm-up batches (the worker pids are the DataLoader iterator's ``_workers``).
+                    ) -> tuple[float, float, float, float]:
+    """Samples/s, the largest worker's peak RSS [MB], the CPU time per sample [ms]
+    of the main process and its workers together, and that of the main process alone,
+    over ``batches`` batches after 4 warm-up batches (the worker pids are the
+    DataLoader iterator's ``_workers``).
 
     ``sampler_kind`` "shuffle" is a plain ``DataLoader(..., shuffle=True)``'s sampler,
     ``RandomSampler(ds)``, drawing as many permutations as the run needs (the
@@ -151,7 +152,8 @@ def dataloader_rate(path: str, workers: int, augment: bool, batches: int, fast: 
     for _ in range(warm):
         next(it)
     pids = [w.pid for w in getattr(it, "_workers", [])]
-    cpu0 = _cpu_s() + sum(_cpu_s(p) for p in pids)
+    main0 = _cpu_s()
+    cpu0 = main0 + sum(_cpu_s(p) for p in pids)
     t = time.perf_counter()
     n = 0
     for _ in range(batches):
@@ -159,11 +161,13 @@ def dataloader_rate(path: str, workers: int, augment: bool, batches: int, fast: 
     rate = n / (time.perf_counter() - t)
     # at both readings the workers are as many batches ahead (the DataLoader keeps
     # its prefetch queue full), so the difference is the work of the n samples
-    cpu_ms = (_cpu_s() + sum(_cpu_s(p) for p in pids) - cpu0) / n * 1e3
+    main1 = _cpu_s()
+    cpu_ms = (main1 + sum(_cpu_s(p) for p in pids) - cpu0) / n * 1e3
+    main_ms = (main1 - main0) / n * 1e3
     del it, loader
     torch.cuda.is_available()
     peak_children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    return rate, peak_children, cpu_ms
+    return rate, peak_children, cpu_ms, main_ms
 
 
 #: the table's row of each step of ``SampleReader.sample`` (``pz_dataset.loader.SAMPLE_STEPS``)
@@ -261,8 +265,17 @@ def step_costs(path: str, n: int, repeats: int = 3) -> tuple[list[list[str]], fl
     return rows, total
 
 
+def sample_bytes(path: str) -> dict[str, int]:
+    """Bytes of each key of one sample of the loader table's setting."""
+    from pz_dataset.loader import SampleReader
+
+    shapes = SampleReader(path, num_points=2048, num_frames=10, image_size=224).sample_shapes()
+    return {k: int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+            for k, (shape, dtype) in shapes.items()}
+
+
 def _fresh_process_rate(path: str, setting: tuple[bool, int, bool, int, str],
-                        batches: int) -> tuple[float, float, float, float]:
+                        batches: int) -> tuple[float, float, float, float, float]:
     """One loader setting in a new process, so that no state of this one is forked."""
     fast, workers, augment, batch, kind = setting
     out = subprocess.run(
@@ -270,7 +283,7 @@ def _fresh_process_rate(path: str, setting: tuple[bool, int, bool, int, str],
          str(batches), "--one", f"{int(fast)},{workers},{int(augment)},{batch},{kind}"],
         capture_output=True, text=True, check=True)
     res = json.loads(out.stdout.strip().splitlines()[-1])
-    return res["rate"], res["peak"], res["calibration"], res["cpu_ms"]
+    return res["rate"], res["peak"], res["calibration"], res["cpu_ms"], res["main_ms"]
 
 
 def main() -> None:
@@ -292,9 +305,10 @@ def main() -> None:
     if args.one:
         f, w, a, b, kind = args.one.split(",")
         cal = calibration_ms()
-        rate, peak, cpu_ms = dataloader_rate(args.data, int(w), bool(int(a)), args.batches,
-                                             bool(int(f)), int(b), kind)
-        print(json.dumps({"rate": rate, "peak": peak, "calibration": cal, "cpu_ms": cpu_ms}))
+        rate, peak, cpu_ms, main_ms = dataloader_rate(
+            args.data, int(w), bool(int(a)), args.batches, bool(int(f)), int(b), kind)
+        print(json.dumps({"rate": rate, "peak": peak, "calibration": cal, "cpu_ms": cpu_ms,
+                          "main_ms": main_ms}))
         return
     load = "load average {:.1f} / {:.1f} / {:.1f} (1 / 5 / 15 min) at the start".format(
         *os.getloadavg())
@@ -329,12 +343,13 @@ def main() -> None:
                       "on" if augment else "off", str(batch),
                       "shuffle" if kind == "shuffle" else "mix", f"{max(rates):.0f}",
                       f"{np.median(rates):.0f}", f"{min(r[3] for r in runs):.2f}",
+                      f"{min(r[4] for r in runs):.2f}" if workers else "-",
                       f"{max(r[1] for r in runs):.0f}" if workers else "-",
                       f"{min(r[2] for r in runs):.0f}-{max(r[2] for r in runs):.0f}"])
         print(lrows[-1], flush=True)
     steps, step_total = step_costs(path, 1500)
     issue = lrows[-1]  # SETTINGS ends with issue 21's setting
-    issue_cpu = float(issue[7])
+    issue_cpu, issue_main = float(issue[7]), float(issue[8])
     ceiling = 2000 / issue_cpu
     verdict = (
         f"**Issue 21's target**, 1,000 samples/s from the plain `DataLoader` (last row of the "
@@ -348,12 +363,15 @@ def main() -> None:
         "apart: the chunk reads and the image augmentations first); the remaining "
         f"{issue_cpu - step_total:.2f} ms or so is the `DataLoader`'s moving of batches from "
         "its workers to the main process, which the 0-worker rows do not pay: each batch "
-        "allocated in fresh shared memory per key (by `default_collate`, or by "
-        "`make_loader`'s batch), the page faults of filling it (the workers' system time), "
-        "the file descriptors sent per tensor, the mapping and freeing in the main process. "
+        "allocated in fresh shared memory (per key by `default_collate`; one buffer for all "
+        "keys in `make_loader`'s batch), the page faults of filling it (the workers' system "
+        "time), a file descriptor sent per tensor (a connection to the worker's resource "
+        "sharer each: 13 a batch for `default_collate`, 1 for `make_loader`), the mapping and "
+        f"freeing in the main process, whose own share is {issue_main:.2f} ms/sample. "
         "On this shared VM the CPU time per sample of one setting varies by up to a third "
         "between runs (the neighbours' load slows every core), so compare rows of one run.")
     main_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    moved = sample_bytes(path)
 
     body = "\n\n".join([
         f"Data: {source}; N per episode: median {np.median(ns):.0f}, range "
@@ -379,7 +397,8 @@ def main() -> None:
         "at most 2000 / (CPU ms/sample) samples/s. Peak RSS is the largest worker "
         f"process (this script's own process peaked at {main_rss:.0f} MB):\n\n"
         + table(["loader", "workers", "augmentations", "batch", "sampler", "best samples/s",
-                 "median samples/s", "CPU ms/sample", "worker peak RSS MB",
+                 "median samples/s", "CPU ms/sample", "main process CPU ms/sample",
+                 "worker peak RSS MB",
                  "calibration ms"], lrows),
         "**Where a sample's CPU time goes** (one process, no workers, default "
         "augmentations, batch 32 through `default_collate`; the steps of "
@@ -392,6 +411,12 @@ def main() -> None:
         "one not:\n\n"
         + table(["step", "CPU ms/sample", "share"], steps),
         verdict,
+        f"**Bytes a sample moves** from a worker to the main process (2048 points, T = 10, "
+        f"224x224 image): {sum(moved.values()) / 1e3:.0f} kB; "
+        + ", ".join(f"`{k}` {v / 1e3:.1f}" for k, v in sorted(moved.items(),
+                                                          key=lambda kv: -kv[1])[:5])
+        + f" kB, the other keys {sum(sorted(moved.values())[:-5])} bytes together; the image "
+        "travels as uint8 (3, 224, 224), not as float32.",
         f"**Bytes per episode on disk** at the default resolution: mean "
         f"{nbytes.mean() / 1e6:.2f} MB, median {np.median(nbytes) / 1e6:.2f} MB "
         f"({nbytes.mean() / 10 / 1e3:.0f} kB per frame).",
