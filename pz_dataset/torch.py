@@ -64,8 +64,7 @@ if TYPE_CHECKING:
 from pz_dataset.loader import denormalize as _denormalize
 
 __all__ = ["PAPER_MIX_WEIGHTS", "AugmentConfig", "CategoryMixSampler", "PointTrackDataset",
-           "batch_tensors",
-           "denormalize", "make_loader"]
+           "batch_tensors", "collate", "denormalize", "make_loader"]
 
 _TORCH_DTYPES = {np.dtype(k).str: v for k, v in [
     ("float32", torch.float32), ("bool", torch.bool), ("uint8", torch.uint8),
@@ -183,6 +182,33 @@ def batch_tensors(shapes: dict[str, tuple[tuple[int, ...], np.dtype]], batch: in
         n = batch * int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
         out[k] = buf[offsets[k]:offsets[k] + n].view(_TORCH_DTYPES[dtype.str]).view(
             batch, *shape)
+    return out
+
+
+def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """A ``collate_fn`` for a plain ``DataLoader``: the samples stacked as
+    ``default_collate`` stacks them (same keys, dtypes, shapes and values), every key a
+    view of one buffer (:func:`batch_tensors`), in shared memory inside a worker, so
+    that a batch crosses to the main process as one file descriptor, not one per key.
+
+        >>> DataLoader(ds, batch_size=32, shuffle=True, num_workers=2, collate_fn=collate)
+
+    Raises:
+        ValueError: no samples, or samples whose keys, shapes or dtypes differ.
+    """
+    if not samples:
+        raise ValueError("collate: no samples")
+    first = samples[0]
+    shapes = {k: (tuple(v.shape), np.dtype(v.numpy().dtype)) for k, v in first.items()}
+    for i, s in enumerate(samples[1:], start=1):
+        got = {k: (tuple(v.shape), np.dtype(v.numpy().dtype)) for k, v in s.items()}
+        if got != shapes:
+            bad = sorted(k for k in set(got) | set(shapes) if got.get(k) != shapes.get(k))
+            raise ValueError(f"collate: sample {i} differs from sample 0 in {bad}")
+    in_worker = torch.utils.data.get_worker_info() is not None
+    out = batch_tensors(shapes, len(samples), shared=in_worker)
+    for k, t in out.items():
+        torch.stack([s[k] for s in samples], out=t)
     return out
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, default_collate
 
 import pz_dataset
 from pz_dataset.frames import from_frame, to_frame
@@ -16,6 +16,7 @@ from pz_dataset.torch import (
     CategoryMixSampler,
     PointTrackDataset,
     batch_tensors,
+    collate,
     denormalize,
     make_loader,
 )
@@ -554,3 +555,37 @@ def test_make_loader_batch_arrives_as_one_storage(loader_dir):
             ref = ds[keys[4 * j + b]]
             for k, v in ref.items():
                 assert batch[k].dtype == v.dtype and torch.equal(batch[k][b], v), k
+
+
+def test_collate_is_default_collate_in_one_buffer(loader_dir):
+    ds = _ds(loader_dir, augment=AugmentConfig(image_p=1.0))
+    samples = [ds[(i, 1, i + 3)] for i in range(5)]
+    got, ref = collate(samples), default_collate(samples)
+    assert list(got) == list(ref)
+    for k in ref:
+        assert got[k].dtype == ref[k].dtype and torch.equal(got[k], ref[k]), k
+    assert len({v.untyped_storage().data_ptr() for v in got.values()}) == 1
+    with pytest.raises(ValueError, match="no samples"):
+        collate([])
+    odd = dict(samples[1], image=samples[1]["image"][:, :8])
+    with pytest.raises(ValueError, match=r"sample 1 differs from sample 0 in \['image'\]"):
+        collate([samples[0], odd])
+
+
+def test_plain_dataloader_with_collate_gives_the_same_batches(loader_dir):
+    """The plain shuffled DataLoader of the issue, with and without ``collate``: the same
+    batches, and with it each batch arrives from a worker as one storage."""
+    ds = _ds(loader_dir, augment=AugmentConfig())
+
+    def batches(**kw):
+        torch.manual_seed(5)  # the shuffle's permutation
+        return list(DataLoader(ds, batch_size=3, shuffle=True, num_workers=2, **kw))
+
+    plain, ours = batches(), batches(collate_fn=collate)
+    assert len(plain) == len(ours) == -(-len(ds) // 3)
+    for a, b in zip(plain, ours, strict=True):
+        assert list(a) == list(b)
+        for k in a:
+            assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), k
+        assert len({v.untyped_storage().data_ptr() for v in b.values()}) == 1
+        assert len({v.untyped_storage().data_ptr() for v in a.values()}) == len(a)
