@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from tools.perf.loader import dataloader_rate, sample_bytes
+import pytest
+
+from tools.perf.loader import SETTINGS, dataloader_rate, sample_bytes
 
 
 def test_sample_bytes_are_the_keys_sizes(loader_dir):
@@ -15,8 +17,12 @@ def test_sample_bytes_are_the_keys_sizes(loader_dir):
     assert sum(got.values()) == 458_223
 
 
-def test_dataloader_rate_splits_main_process_time(loader_dir):
-    rate, peak, cpu_ms, main_ms = dataloader_rate(str(loader_dir), 2, True, 3, False, 8,
-                                                  "shuffle")
+def test_the_last_setting_is_the_plain_dataloader():
+    assert SETTINGS[-1] == (False, 2, True, 32, "shuffle")
+
+
+@pytest.mark.parametrize("kind", ["shuffle", "shuffle-collate"])
+def test_dataloader_rate_splits_main_process_time(loader_dir, kind):
+    rate, peak, cpu_ms, main_ms = dataloader_rate(str(loader_dir), 2, True, 3, False, 8, kind)
     assert rate > 0 and peak > 0
     assert 0 < main_ms < cpu_ms  # the workers do the sampling

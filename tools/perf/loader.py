@@ -100,11 +100,13 @@ def naive_layout(path: str, tmp: str, num_points: int, n: int) -> tuple[float, f
 
 
 #: the loader settings of the table: (loader, workers, augment, batch size, sampler);
-#: "mix" is the CategoryMixSampler, "shuffle" what ``shuffle=True`` makes (below)
+#: "mix" is the CategoryMixSampler, "shuffle" what ``shuffle=True`` makes (below),
+#: "shuffle-collate" the same with ``collate_fn=pz_dataset.torch.collate``; the last
+#: setting is the issue's plain DataLoader
 SETTINGS: list[tuple[bool, int, bool, int, str]] = [
     (fast, workers, augment, 64, "mix")
     for fast in (False, True) for workers in (0, 2) for augment in (False, True)
-] + [(False, 2, True, 32, "shuffle")]
+] + [(False, 2, True, 32, "shuffle-collate"), (False, 2, True, 32, "shuffle")]
 
 
 def _cpu_s(pid: int | None = None) -> float:
@@ -135,19 +137,21 @@ def dataloader_rate(path: str, workers: int, augment: bool, batches: int, fast: 
     from torch.utils.data import DataLoader, RandomSampler
 
     from pz_dataset.loader import AugmentConfig
-    from pz_dataset.torch import CategoryMixSampler, PointTrackDataset, make_loader
+    from pz_dataset.torch import CategoryMixSampler, PointTrackDataset, collate, make_loader
 
     ds = PointTrackDataset(path, num_points=2048, num_frames=10, image_size=224,
                            augment=AugmentConfig() if augment else None)
     warm, spare = 4, 16  # spare: batches left in the sampler, so the workers stay busy
     total = (batches + warm + spare) * batch_size
-    sampler = (RandomSampler(ds, num_samples=total) if sampler_kind == "shuffle"
+    sampler = (RandomSampler(ds, num_samples=total) if sampler_kind.startswith("shuffle")
                else CategoryMixSampler(ds, num_samples=total, seed=0))
+    extra = {"collate_fn": collate} if sampler_kind == "shuffle-collate" else {}
     if fast:
         loader = make_loader(ds, batch_size, sampler=sampler, num_workers=workers)
     else:
         loader = DataLoader(ds, batch_size=batch_size, sampler=sampler, num_workers=workers,
-                            prefetch_factor=4 if workers and sampler_kind == "mix" else None)
+                            prefetch_factor=4 if workers and sampler_kind == "mix" else None,
+                            **extra)
     it = iter(loader)
     for _ in range(warm):
         next(it)
@@ -339,9 +343,10 @@ def main() -> None:
         fast, workers, augment, batch, kind = setting
         runs = [_fresh_process_rate(path, setting, args.batches) for _ in range(args.repeats)]
         rates = [r[0] for r in runs]
-        lrows.append(["`make_loader`" if fast else "`DataLoader`", str(workers),
-                      "on" if augment else "off", str(batch),
-                      "shuffle" if kind == "shuffle" else "mix", f"{max(rates):.0f}",
+        name = ("`make_loader`" if fast else "`DataLoader` + `collate`"
+                if kind == "shuffle-collate" else "`DataLoader`")
+        lrows.append([name, str(workers), "on" if augment else "off", str(batch),
+                      "shuffle" if kind.startswith("shuffle") else "mix", f"{max(rates):.0f}",
                       f"{np.median(rates):.0f}", f"{min(r[3] for r in runs):.2f}",
                       f"{min(r[4] for r in runs):.2f}" if workers else "-",
                       f"{max(r[1] for r in runs):.0f}" if workers else "-",
@@ -390,7 +395,9 @@ def main() -> None:
         "`shuffle=True` makes, `RandomSampler(ds)`, drawing as many permutations as the "
         "run needs (an epoch of a dataset that large; the last row is issue 21's plain "
         "`DataLoader(ds, batch_size=32, shuffle=True, num_workers=2)` with "
-        "`augment=AugmentConfig()`). Each setting run `--repeats` times, each run in a "
+        "`augment=AugmentConfig()`, the row above it the same with "
+        "`collate_fn=pz_dataset.torch.collate`, one buffer per batch). Each setting run "
+        "`--repeats` times, each run in a "
         "fresh process (calibration measured at the start of each run). CPU ms/sample = "
         "user + system time of the main process and its workers over the timed batches, "
         "the best run: what a sample costs whatever else the machine runs; two cores give "
