@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, default_collate
 
 import pz_dataset
 from pz_dataset.frames import from_frame, to_frame
@@ -12,7 +12,14 @@ from pz_dataset.io.layout import Location
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.loader import AugmentConfig, mix_probabilities, normalization, normalize
 from pz_dataset.schema import FIELD_NAMES
-from pz_dataset.torch import CategoryMixSampler, PointTrackDataset, denormalize, make_loader
+from pz_dataset.torch import (
+    CategoryMixSampler,
+    PointTrackDataset,
+    batch_tensors,
+    collate,
+    denormalize,
+    make_loader,
+)
 
 NP = 256
 
@@ -512,3 +519,73 @@ def test_sample_is_its_steps_in_order(loader_dir, points_from):
     for k in plain:
         np.testing.assert_array_equal(plain[k], timed[k], err_msg=k)
     assert not hasattr(reader, "step_clock")
+
+
+def test_batch_tensors_are_aligned_views_of_one_buffer():
+    shapes = {"a": ((3,), np.dtype(np.float32)), "s": ((), np.dtype(np.float32)),
+              "m": ((5,), np.dtype(bool)), "i": ((2, 2), np.dtype(np.int64)),
+              "u": ((3, 4, 4), np.dtype(np.uint8))}
+    t = batch_tensors(shapes, 7)
+    assert {k: (tuple(v.shape), v.dtype) for k, v in t.items()} == {
+        "a": ((7, 3), torch.float32), "s": ((7,), torch.float32), "m": ((7, 5), torch.bool),
+        "i": ((7, 2, 2), torch.int64), "u": ((7, 3, 4, 4), torch.uint8)}
+    assert len({v.untyped_storage().data_ptr() for v in t.values()}) == 1
+    # 84, 28, 35, 224 bytes, each rounded up to 64: offsets 0, 128, 192, 256, 512
+    assert [v.storage_offset() * v.element_size() for v in t.values()] == [0, 128, 192, 256, 512]
+    assert t["u"].untyped_storage().nbytes() == 512 + 7 * 48 + (-7 * 48) % 64
+    for k, v in t.items():  # no two keys overlap: each keeps what was written
+        v.view(torch.uint8).fill_(len(k) + ord(k))
+    for k, v in t.items():
+        assert bool((v.view(torch.uint8) == len(k) + ord(k)).all()), k
+    assert not t["a"].is_shared() and batch_tensors(shapes, 2, shared=True)["a"].is_shared()
+
+
+def test_make_loader_batch_arrives_as_one_storage(loader_dir):
+    """A worker's batch crosses to the main process as one shared buffer (one file
+    descriptor), with the values of per-sample reads."""
+    ds = _ds(loader_dir, augment=AugmentConfig())
+    sampler = CategoryMixSampler(ds, num_samples=8, seed=3)
+    keys = list(sampler)
+    batches = list(make_loader(ds, 4, sampler=sampler, num_workers=2))
+    assert len(batches) == 2
+    for j, batch in enumerate(batches):
+        assert len({v.untyped_storage().data_ptr() for v in batch.values()}) == 1
+        assert set(batch) == set(ds.reader.sample_shapes())
+        for b in range(4):
+            ref = ds[keys[4 * j + b]]
+            for k, v in ref.items():
+                assert batch[k].dtype == v.dtype and torch.equal(batch[k][b], v), k
+
+
+def test_collate_is_default_collate_in_one_buffer(loader_dir):
+    ds = _ds(loader_dir, augment=AugmentConfig(image_p=1.0))
+    samples = [ds[(i, 1, i + 3)] for i in range(5)]
+    got, ref = collate(samples), default_collate(samples)
+    assert list(got) == list(ref)
+    for k in ref:
+        assert got[k].dtype == ref[k].dtype and torch.equal(got[k], ref[k]), k
+    assert len({v.untyped_storage().data_ptr() for v in got.values()}) == 1
+    with pytest.raises(ValueError, match="no samples"):
+        collate([])
+    odd = dict(samples[1], image=samples[1]["image"][:, :8])
+    with pytest.raises(ValueError, match=r"sample 1 differs from sample 0 in \['image'\]"):
+        collate([samples[0], odd])
+
+
+def test_plain_dataloader_with_collate_gives_the_same_batches(loader_dir):
+    """The plain shuffled DataLoader of the issue, with and without ``collate``: the same
+    batches, and with it each batch arrives from a worker as one storage."""
+    ds = _ds(loader_dir, augment=AugmentConfig())
+
+    def batches(**kw):
+        torch.manual_seed(5)  # the shuffle's permutation
+        return list(DataLoader(ds, batch_size=3, shuffle=True, num_workers=2, **kw))
+
+    plain, ours = batches(), batches(collate_fn=collate)
+    assert len(plain) == len(ours) == -(-len(ds) // 3)
+    for a, b in zip(plain, ours, strict=True):
+        assert list(a) == list(b)
+        for k in a:
+            assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), k
+        assert len({v.untyped_storage().data_ptr() for v in b.values()}) == 1
+        assert len({v.untyped_storage().data_ptr() for v in a.values()}) == len(a)
