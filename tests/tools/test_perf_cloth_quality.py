@@ -155,7 +155,10 @@ def test_mode_rows_report_cpu_residuals_and_steps_per_action_mode():
     row = cq.mode_row(eq)
     assert row[0] == "static_equilibrium (newton, penalty contact)" and row[1] == "1050"
     assert cq.mode_row({**eq, "equilibrium_contact": "ipc"})[0] == (
-        "static_equilibrium (newton, ipc contact)")
+        "static_equilibrium (newton, ipc contact, barrier 1 weights)")
+    assert cq.mode_row({**eq, "equilibrium_contact": "ipc",
+                        "equilibrium_barrier_load": 100.0})[0] == (
+        "static_equilibrium (newton, ipc contact, barrier 100 weights)")
     assert row[3] == "equilibrium 1"
     assert row[4] == "30.0 (20.0-40.0)"
     assert row[6].endswith("3 / 4 frames converged") and "/ 0.500;" in row[6]
@@ -194,6 +197,9 @@ def test_saved_parts_of_a_modes_run_are_joined_per_mode(tmp_path, monkeypatch):
     assert len(merged) == 1
     # runs of another contact model are a row of their own
     assert len(cq.merge_runs([part([1]), {**part([0]), "equilibrium_contact": "ipc"}])) == 2
+    ipc = {"equilibrium_contact": "ipc"}
+    assert len(cq.merge_runs([{**part([1]), **ipc},
+                              {**part([0]), **ipc, "equilibrium_barrier_load": 100.0}])) == 2
     assert merged[0]["seeds"] == [0, 1, 2, 3]
     assert [e["seed"] for e in merged[0]["episodes"]] == [0, 1, 2, 3]
     lines = tmp_path / "parts.jsonl"

@@ -210,6 +210,7 @@ def measure(seeds: list[int], device: str, worlds: int,
             "date": _dt.date.today().isoformat(), "worlds": worlds, "seeds": seeds,
             "action_mode": action_mode, "equilibrium_solver": config.equilibrium_solver,
             "equilibrium_contact": config.equilibrium_contact,
+            "equilibrium_barrier_load": config.equilibrium_barrier_load,
             "load_avg": list(os.getloadavg()), "wall_s": time.perf_counter() - t0,
             "episodes": episodes}
 
@@ -234,8 +235,14 @@ def merge_runs(raws: list[dict]) -> list[dict]:
 
 def _contact(raw: dict) -> str:
     """A run's self-contact model of the global solve (runs saved before the key: the
-    penalty, then the only one)."""
-    return raw.get("equilibrium_contact") or "penalty"
+    penalty, then the only one), with the IPC barrier's stiffness (runs saved before
+    that key: 1 weight, then the only setting)."""
+    contact = raw.get("equilibrium_contact") or "penalty"
+    if contact == "ipc":
+        contact += f" contact, barrier {raw.get('equilibrium_barrier_load', 1.0):g} weights"
+    else:
+        contact += " contact"
+    return contact
 
 
 def _device_label(device: str) -> str:
@@ -358,7 +365,7 @@ def mode_row(raw: dict) -> list[str]:
     mode = raw["action_mode"]
     if mode == "static_equilibrium":
         solver = raw.get("equilibrium_solver") or "vbd"
-        mode += (f" ({solver}, {_contact(raw)} contact)" if solver == "newton"
+        mode += (f" ({solver}, {_contact(raw)})" if solver == "newton"
                  else f" ({solver})")
     return [mode, f"{np.median([e['particles'] for e in eps]):.0f}", _rate(s),
             ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "-",
