@@ -226,7 +226,7 @@ def solve_static(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, 
     free[ids] = False
     on = np.flatnonzero(free & (sw.normal > 0))
     mu_n = sw.friction * sw.normal[on]
-    x, its = move_held(config, sw, ids, pos, free, cap, tol)
+    x, its = move_held(config, sw, ids, pos, free, cap)
     grasp = float(np.linalg.norm(x[ids] - pos, axis=1).max()) if len(ids) else 0.0
     for k in range(rounds):
         fr = Friction(on, sw.x[on, :2].copy(), mu_n, FRICTION_SLIP_M)
@@ -253,7 +253,7 @@ HELD_PIECES = 8
 
 
 def move_held(config: ClothConfig, sw: StaticWorld, ids: np.ndarray, pos: np.ndarray,
-               free: np.ndarray, cap: Capsule | None, tol: float) -> tuple[np.ndarray, int]:
+               free: np.ndarray, cap: Capsule | None) -> tuple[np.ndarray, int]:
     """The start of a solve: ``sw``'s positions with the held particles ``ids`` moved to
     ``pos``, and the Newton iterations spent on the way. With the penalty contact they
     jump there. With IPC contact they move as far as no pair of the mesh comes to the

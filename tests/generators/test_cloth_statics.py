@@ -351,7 +351,7 @@ def test_held_particles_stop_short_where_going_on_would_cross_the_cloth():
     pos[0, 2] += 0.05
     free = np.ones(len(x), dtype=bool)
     free[ids] = False
-    moved, its = move_held(cfg, sw, ids, pos, free, None, 0.01)
+    moved, its = move_held(cfg, sw, ids, pos, free, None)
     short = float(np.linalg.norm(moved[below] - pos[0]))
     assert short > 0.04  # it stopped under the held triangle above it
     assert moved[below, 2] < moved[above, 2].min()
@@ -362,7 +362,7 @@ def test_held_particles_stop_short_where_going_on_would_cross_the_cloth():
     clear[0, 2] = x[below, 2]
     clear[0, 1] += 0.001
     moved2, _ = move_held(cfg, StaticWorld(e, x.copy(), 0.5, np.zeros(len(x))), ids, clear,
-                          free, None, 0.01)
+                          free, None)
     np.testing.assert_allclose(moved2[ids], clear, atol=1e-12)
 
 
