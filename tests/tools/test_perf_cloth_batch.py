@@ -51,3 +51,25 @@ def test_kernel_profile_sums_activities_by_name_and_ranks_them():
     assert "0.01 s in all, 0.10 ms a substep" in text  # 7 ms is 70 % of 10 ms
     assert "| forward kernel solve | 7.0 | 2 | 70.0 | 70.0 |" in text
     assert "Device time" not in render(_fig("cuda:0", graph=False))
+
+
+def test_build_profile_ranks_host_functions_of_a_real_build_by_cumulative_time():
+    from generators.cloth import ClothConfig
+    from generators.cloth.garments import GarmentConfig
+    from pz_dataset.config import load_config
+    from tools.perf.cloth_batch import build_profile
+
+    cfg = load_config(ClothConfig, overrides=["sim.device=cpu"])
+    cfg.garment = GarmentConfig(target_vertices=60)
+    prof = build_profile(cfg, 2, seed=0, top=8)
+    assert prof["worlds"] == 2 and prof["wall_s"] > 0
+    fns = prof["functions"]
+    assert len(fns) == 8
+    cum = [f["cumtime_s"] for f in fns]
+    assert cum == sorted(cum, reverse=True)
+    assert any("build_model" in f["function"] for f in fns)
+    fig = _fig("cuda:0", graph=False)
+    fig["build_profile"] = prof
+    text = render(fig)
+    assert "Model building of 2 worlds on the host under cProfile" in text
+    assert "`sim.py:" in text

@@ -104,8 +104,11 @@ STEPS = (
     _bench("cloth_k32", "cloth", 64, 32, limit_s=240),
     # 2026-12-24, H200, before the sparse contact filters: one batch took 11.7 s with
     # 1 world, 26 s with 8 and 47 s with 32 (150 s was too short for 1, 8, 32 and 128)
+    # and the host's model building of 32 worlds under cProfile (2026-12-24, H200: 9 s
+    # for 32 worlds, 49 s for 128, against 0.09 s a world on this 2-core CPU)
     _script("cloth_batch", "tools.perf.cloth_batch", "--device", "cuda:0", "--worlds",
-            "1,32,128", "--out-json", "{res}/cloth_batch.json", "--no-write", limit_s=240),
+            "1,32,128", "--profile-build", "32", "--out-json", "{res}/cloth_batch.json",
+            "--no-write", limit_s=260),
     _script("cloth_batch_graph", "tools.perf.cloth_batch", "--device", "cuda:0", "--worlds",
             "1,32,128", "--graph", "--out-json", "{res}/cloth_batch_graph.json",
             "--no-write", limit_s=200),

@@ -2,7 +2,8 @@
 against the number of worlds, with the host's share.
 
 Usage: ``python -m tools.perf.cloth_batch [--worlds 1,2,4] [--device cpu] [--frames 10]
-[--set key=value ...] [--graph] [--out-json FILE | --from-json FILE ...] [--no-write]``
+[--set key=value ...] [--graph] [--profile] [--profile-build N]
+[--out-json FILE | --from-json FILE ...] [--no-write]``
 
 Each row samples ``worlds`` episodes (seeds 0, 1, ...) and simulates them as the worlds
 of one Newton model, as ``ClothGenerator.simulate_batch`` does (``sample_world`` then
@@ -14,6 +15,10 @@ uploading the command tables of the grippers and pushers; *launch*, in
 full; on the CPU device the kernels themselves); *sync*, reading frames back and
 waiting for the device at each phase's end. Model building and sampling are the rest.
 A warm-up batch of one small world compiles the kernels first.
+
+``--profile-build N`` builds the model of N worlds once more after the rows, untimed, under
+``cProfile``, and keeps the host functions with the most cumulative time (where model
+building goes on the machine that runs it).
 """
 
 from __future__ import annotations
@@ -93,7 +98,52 @@ def measure(args: argparse.Namespace) -> dict:
               f"{1e6 * pt.command_s / pt.substeps:.1f} us per substep", flush=True)
         if args.out_json:  # after each row, so that a run cut short keeps what it did
             args.out_json.write_text(json.dumps(out, indent=1))
+    if args.profile_build:
+        out["build_profile"] = build_profile(cfg, args.profile_build, args.seed)
+        if args.out_json:
+            args.out_json.write_text(json.dumps(out, indent=1))
     return out
+
+
+def build_profile(cfg, n: int, seed: int, top: int = 25) -> dict:
+    """Model building of ``n`` worlds under cProfile, after one unprofiled build of the
+    first world: its wall seconds (profiled, so longer than unprofiled) and the ``top``
+    functions by cumulative time."""
+    import cProfile
+    import pstats
+
+    from generators.cloth.recording import build_worlds
+    from generators.cloth.sampling import sample_world
+
+    worlds = [sample_world(cfg, np.random.default_rng(seed + i)) for i in range(n)]
+    build_worlds(cfg, worlds[:1])  # unprofiled: Newton's lazy imports are no building
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    build_worlds(cfg, worlds)
+    prof.disable()
+    wall = time.perf_counter() - t0
+    st = pstats.Stats(prof).stats  # {(file, line, name): (cc, nc, tt, ct, callers)}
+    ranked = sorted(st.items(), key=lambda kv: -kv[1][3])[:top]
+    rows = [{"function": f"{Path(k[0]).name}:{k[1]}({k[2]})", "calls": int(v[1]),
+             "tottime_s": float(v[2]), "cumtime_s": float(v[3])} for k, v in ranked]
+    print(f"model building of {n} worlds under cProfile: {wall:.2f} s", flush=True)
+    for r in rows[:12]:
+        print(f"  {r['cumtime_s']:8.2f} s cum {r['tottime_s']:8.2f} s own {r['calls']:8d} "
+              f"x {r['function']}", flush=True)
+    return {"worlds": n, "wall_s": wall, "functions": rows}
+
+
+def render_build_profile(fig: dict) -> str:
+    """The model-building profile's table (empty without one)."""
+    prof = fig.get("build_profile")
+    if not prof:
+        return ""
+    rows = [[f"`{r['function']}`", str(r["calls"]), f"{r['tottime_s']:.2f}",
+             f"{r['cumtime_s']:.2f}"] for r in prof["functions"]]
+    return (f"Model building of {prof['worlds']} worlds on the host under cProfile "
+            f"({prof['wall_s']:.2f} s profiled), the functions with the most cumulative "
+            "time:\n\n" + table(["function", "calls", "own s", "cumulative s"], rows))
 
 
 def kernel_profile(results, top: int = 15) -> list[dict]:
@@ -171,7 +221,8 @@ def render(fig: dict) -> str:
             f"the batch: sampling the worlds and building the model (*model building*: "
             f"`ClothSim`, timed in runs since 2026-12-24's sparse contact filters). {note}"
             + (f" {fig['note']}" if fig.get("note") else "") + f"\n\n{text}"
-            + (f"\n\n{render_profile(fig)}" if fig.get("profile") else ""))
+            + (f"\n\n{render_profile(fig)}" if fig.get("profile") else "")
+            + (f"\n\n{render_build_profile(fig)}" if fig.get("build_profile") else ""))
 
 
 def main() -> None:
@@ -186,6 +237,8 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true",
                     help="on CUDA: device time by kernel in the largest batch (Warp's "
                          "activity timing)")
+    ap.add_argument("--profile-build", type=int, default=0, metavar="N",
+                    help="after the rows: model building of N worlds under cProfile")
     ap.add_argument("--out-json", type=Path, help="also write the figures here")
     ap.add_argument("--from-json", type=Path, nargs="+",
                     help="write the section from these figures (one table per file, e.g. "
