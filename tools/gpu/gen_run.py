@@ -88,6 +88,10 @@ GROUPS = {
     "worlds": ("cloth_batch", "cloth_k128"),
     # the same with graph replay, and the kernel profile
     "graphs": ("cloth_batch_graph", "cloth_profile"),
+    # 256 worlds (what --device cuda picks on an 80 GB card) over more than one full
+    # batch, so that the retries' small batches at the end weigh less (2026-12-24, H100:
+    # 128 episodes at 128 worlds took 1.24 s an episode, the simulation alone 0.54 s)
+    "steady": ("cloth_k256",),
     # self-contact detected once a substep instead of twice: speed and quality on the
     # cloth_quality step's seeds (compare with --compare)
     "detection": ("cloth_batch_pre_init", "cloth_quality_pre_init"),
@@ -118,6 +122,7 @@ STEPS = (
             "32", "--frames", "3", "--profile", "--out-json", "{res}/cloth_profile.json",
             "--no-write", limit_s=90),
     _bench("cloth_k128", "cloth", 128, 128, limit_s=300),
+    _bench("cloth_k256", "cloth", 384, 256, limit_s=540),
     _script("cloth_batch_pre_init", "tools.perf.cloth_batch", "--device", "cuda:0",
             "--worlds", "1,32", "--graph", "--set", "sim.self_contact_detection=pre_init",
             "--out-json", "{res}/cloth_batch_pre_init.json", "--no-write", limit_s=120),
