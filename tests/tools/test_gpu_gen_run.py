@@ -57,6 +57,16 @@ def test_step_command_lines():
     w = next(s for s in STEPS if s.name == "rigid_w8").argv(Path("/d"), 0)
     assert w[w.index("--workers") + 1] == "8"
     assert "--workers" not in b.argv(Path("/d"), 0)  # one process unless asked
+    # a physics lever passes the same settings to its timing and to its quality step
+    timing, quality = (next(s for s in STEPS if s.name == n)
+                       for n in ("cloth_batch_dt240", "cloth_quality_dt240"))
+    sets = [a for s in (timing, quality) for a in
+            [s.args[i + 1] for i, x in enumerate(s.args) if x == "--set"]]
+    assert sets == 2 * ["sim.substep_s=0.004166666666666667", "sim.self_contact_gap_m=0.04",
+                        "sim.vbd_contact_buffer=128"]
+    assert timing.argv(Path("/d"), 0, Path("/r"))[-3:] == ["--out-json",
+                                                          "/r/cloth_batch_dt240.json",
+                                                          "--no-write"]
 
 
 def _row(name, generator, worlds, s, pool, device="cuda:0"):

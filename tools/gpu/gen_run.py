@@ -79,6 +79,18 @@ def _script(name: str, module: str, *args: str, limit_s: int = 120) -> GenStep:
     return GenStep(name, limit_s=limit_s, module=module, args=args)
 
 
+def _levers(name: str, sets: tuple[str, ...]) -> tuple[GenStep, GenStep]:
+    """A physics lever's two steps: ``cloth_batch`` at 32 and 128 worlds and
+    ``cloth_quality`` on 64 seeds at 32 worlds, both with ``sets``."""
+    flags = tuple(a for kv in sets for a in ("--set", kv))
+    return (_script(f"cloth_batch_{name}", "tools.perf.cloth_batch", "--device", "cuda:0",
+                    "--worlds", "32,128", *flags, "--out-json",
+                    f"{{res}}/cloth_batch_{name}.json", "--no-write", limit_s=200),
+            _script(f"cloth_quality_{name}", "tools.perf.cloth_quality", "--device",
+                    "cuda:0", "--seeds", "64", "--worlds", "32", *flags, "--json",
+                    f"{{res}}/cloth_quality_{name}.json", "--no-write", limit_s=150))
+
+
 #: the steps, in groups of one call each (``GEN_ARGS="--only ..."``, docs/gpu.md):
 #: cloth's first step pays Warp's compiles (more than 150 s on an H200, 2026-12-24)
 GROUPS = {
@@ -92,6 +104,13 @@ GROUPS = {
     # batch, so that the retries' small batches at the end weigh less (2026-12-24, H100:
     # 128 episodes at 128 worlds took 1.24 s an episode, the simulation alone 0.54 s)
     "steady": ("cloth_k256",),
+    # the physics levers against the 0.1 s target (self-contact is 86 % of the device
+    # time, 2026-12-24, H100), each timed at 32 and 128 worlds and gated on the
+    # cloth_quality seeds (compare with --compare against cloth_quality): half as many
+    # substeps with twice the detection gap (the same 4.5-4.9 m/s speed cap), and fewer
+    # VBD iterations with detection once a substep
+    "levers_dt": ("cloth_batch_dt240", "cloth_quality_dt240"),
+    "levers_it": ("cloth_batch_it3", "cloth_quality_it3"),
     # self-contact detected once a substep instead of twice: speed and quality on the
     # cloth_quality step's seeds (compare with --compare)
     "detection": ("cloth_batch_pre_init", "cloth_quality_pre_init"),
@@ -129,6 +148,9 @@ STEPS = (
     _script("cloth_quality_pre_init", "tools.perf.cloth_quality", "--device", "cuda:0",
             "--seeds", "64", "--worlds", "32", "--set", "sim.self_contact_detection=pre_init",
             "--json", "{res}/cloth_quality_pre_init.json", "--no-write", limit_s=150),
+    *_levers("dt240", ("sim.substep_s=0.004166666666666667", "sim.self_contact_gap_m=0.04",
+                       "sim.vbd_contact_buffer=128")),
+    *_levers("it3", ("sim.iterations=3", "sim.self_contact_detection=pre_init")),
     _bench("test_scene", "test-scene", 32, limit_s=60),
     _bench("rigid", "rigid", 32, limit_s=60),
     _bench("articulated", "articulated", 32, limit_s=60),
