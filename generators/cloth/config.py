@@ -66,6 +66,12 @@ class ClothConfig(GeneratorConfig):
     #: static_equilibrium, newton: at most this many Newton iterations per solve (a
     #: frame's last solve; a lagged-friction round solves again)
     equilibrium_newton_iterations: PositiveInt = field(default=60, metadata=OMIT_DEFAULT)
+    #: static_equilibrium, newton: a frame's solve (or a settling) that ends short of the
+    #: tolerance goes on from where it ended, with its friction lagged there, for at
+    #: most this many more solves before its jump is halved (0: halved at once; each
+    #: Newton step of a stiff membrane's large swings is about a millimetre, so the
+    #: halving's restart from the jump's start discards that progress)
+    equilibrium_continue_solves: NonNegativeInt = field(default=0, metadata=OMIT_DEFAULT)
     #: static_equilibrium, newton: the self-contact model: penalty (a cubic penalty on
     #: point-triangle distances) or ipc (IPC's barrier on point-triangle and edge-edge
     #: distances with continuous collision detection, the IPC Toolkit; docs/generators.md)

@@ -41,8 +41,8 @@ from generators.cloth.statics import Capsule, Friction, GarmentEnergy, newton_mi
 log = logging.getLogger(__name__)
 
 __all__ = ["GRAVITY", "Equilibrium", "StaticWorld", "constraints_at", "equilibrium_figures",
-           "jump_steps", "move_held", "ramp_steps", "solve_equilibrium", "solve_static",
-           "solve_static_path", "static_world"]
+           "jump_steps", "move_held", "ramp_steps", "solve_continued", "solve_equilibrium",
+           "solve_static", "solve_static_path", "static_world"]
 
 #: the gravity the residual is measured against [m/s^2] (the model's)
 GRAVITY = 9.81
@@ -332,10 +332,29 @@ def solve_static_path(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | N
                        last.converged, last.grasp_error_m)
 
 
+def solve_continued(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None,
+                    t: float) -> Equilibrium:
+    """:func:`solve_static` at time ``t``; while it ends short of the tolerance, at most
+    ``equilibrium_continue_solves`` more solves from where the last ended (its friction
+    lagged there, a fresh Levenberg-Marquardt term and iteration budget). Returns the
+    last solve's figures with every solve's Newton iterations in ``steps``."""
+    eq = solve_static(config, sw, plan, t)
+    steps = eq.steps
+    for _ in range(config.equilibrium_continue_solves):
+        if eq.converged:
+            break
+        log.debug("equilibrium at t=%.4f not reached (residual %.3g): going on", t,
+                  eq.residual_max)
+        eq = solve_static(config, sw, plan, t)
+        steps += eq.steps
+    return Equilibrium(steps, eq.residual_max, eq.residual_p99, eq.converged,
+                       eq.grasp_error_m)
+
+
 def _solve_span(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, ta: float,
                 tb: float, splits: int) -> Equilibrium:
     start = (sw.x.copy(), sw.normal.copy())
-    eq = solve_static(config, sw, plan, tb)
+    eq = solve_continued(config, sw, plan, tb)
     if eq.converged or splits == 0 or plan is None or tb <= ta:
         return eq
     log.debug("equilibrium at t=%.4f not reached (residual %.3g): halving the jump", tb,
