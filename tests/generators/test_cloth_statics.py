@@ -220,6 +220,55 @@ def test_a_fold_does_not_pass_through_itself():
     assert self_intersections(rec.frames[-1], w.garment.faces) == 0
 
 
+def _falling_towel(**kw):
+    """A small towel's static world 5 cm above the table with nothing held (the settling
+    has to bring it down: more Newton iterations than a tight budget allows)."""
+    from generators.cloth.equilibrium import static_world
+
+    cfg = static_config(**kw)
+    w = sample_world(cfg, np.random.default_rng(5))
+    sw = static_world(cfg, w)
+    sw.x[:, 2] += 0.05 - sw.x[:, 2].min()
+    return cfg, sw
+
+
+def test_a_solve_short_of_the_tolerance_goes_on_from_where_it_ended():
+    from generators.cloth.equilibrium import solve_continued, solve_static
+
+    # off (the default): exactly one solve, the same as solve_static's
+    cfg, sw = _falling_towel(equilibrium_newton_iterations=3)
+    assert cfg.equilibrium_continue_solves == 0
+    _, ref = _falling_towel(equilibrium_newton_iterations=3)
+    one = solve_continued(cfg, sw, None, 0.0)
+    assert one == solve_static(cfg, ref, None, 0.0)
+    np.testing.assert_array_equal(sw.x, ref.x)
+    assert not one.converged and one.residual_max > cfg.equilibrium_tolerance
+    # on: it goes on from there until the residual is within the tolerance
+    cfg, sw = _falling_towel(equilibrium_newton_iterations=3, equilibrium_continue_solves=40)
+    on = solve_continued(cfg, sw, None, 0.0)
+    assert on.converged and on.residual_max <= cfg.equilibrium_tolerance
+    assert on.steps > one.steps
+    # it came down onto the table and rests there
+    assert sw.x[:, 2].min() == pytest.approx(cfg.sim.particle_radius_m, abs=1e-9)
+    assert (sw.normal > 0).sum() > 0.9 * len(sw.x)
+    # the budget is a cap: fewer further solves than it needs leave it short
+    cfg, sw = _falling_towel(equilibrium_newton_iterations=3, equilibrium_continue_solves=1)
+    short = solve_continued(cfg, sw, None, 0.0)
+    assert not short.converged and one.steps < short.steps < on.steps
+
+
+def test_continued_solves_are_deterministic():
+    from generators.cloth.equilibrium import solve_continued
+
+    runs = []
+    for _ in range(2):
+        cfg, sw = _falling_towel(equilibrium_newton_iterations=3,
+                                 equilibrium_continue_solves=40)
+        runs.append((solve_continued(cfg, sw, None, 0.0), sw.x.copy()))
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
 def test_an_unknown_solver_is_refused():
     with pytest.raises(ValueError, match="equilibrium_solver must be one of"):
         ClothConfig(action_mode="static_equilibrium", equilibrium_solver="cg").validate()

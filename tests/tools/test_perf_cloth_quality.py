@@ -153,18 +153,27 @@ def test_mode_rows_report_cpu_residuals_and_steps_per_action_mode():
                        {**_episode(1, True), "particles": 1100, "cpu_s": 90.0}])
     dyn["action_mode"] = "dynamic"
     row = cq.mode_row(eq)
-    assert row[0] == "static_equilibrium (newton, penalty contact)" and row[1] == "1050"
+    assert row[0] == "static_equilibrium (newton, penalty contact)"
     assert cq.mode_row({**eq, "equilibrium_contact": "ipc"})[0] == (
         "static_equilibrium (newton, ipc contact, barrier 1 weights)")
     assert cq.mode_row({**eq, "equilibrium_contact": "ipc",
                         "equilibrium_barrier_load": 100.0})[0] == (
         "static_equilibrium (newton, ipc contact, barrier 100 weights)")
-    assert row[3] == "equilibrium 1"
-    assert row[4] == "30.0 (20.0-40.0)"
-    assert row[6].endswith("3 / 4 frames converged") and "/ 0.500;" in row[6]
-    assert row[7] == "20 (20-20)"
+    assert row[1] == "0-1" and row[2] == "1050"
+    assert row[4] == "equilibrium 1"
+    assert row[5] == "30.0 (20.0-40.0)"
+    assert row[7].endswith("3 / 4 frames converged") and "/ 0.500;" in row[7]
+    assert row[8] == "20 (20-20)"
     drow = cq.mode_row(dyn)
-    assert drow[4] == "85.0 (80.0-90.0)" and drow[6] == "-" and drow[7] == "-"
+    assert drow[5] == "85.0 (80.0-90.0)" and drow[7] == "-" and drow[8] == "-"
+    # other overrides are named in the label; the contact's are named once
+    sets = {"sets": ["equilibrium_contact=ipc", "equilibrium_continue_solves=3"],
+            "equilibrium_contact": "ipc", "equilibrium_barrier_load": 100.0}
+    assert cq.mode_row({**eq, **sets})[0] == (
+        "static_equilibrium (newton, ipc contact, barrier 100 weights, "
+        "equilibrium_continue_solves=3)")
+    # rows on the seeds the solve was tuned on say so
+    assert cq.mode_row({**eq, "seeds": [30000, 30001]})[1] == "30000-30001 (tuned on)"
     body = cq.modes_body([eq, dyn])
     assert "--first 0 --seeds 2" in body and body.count("\n| ") >= 3
 
@@ -200,6 +209,10 @@ def test_saved_parts_of_a_modes_run_are_joined_per_mode(tmp_path, monkeypatch):
     ipc = {"equilibrium_contact": "ipc"}
     assert len(cq.merge_runs([{**part([1]), **ipc},
                               {**part([0]), **ipc, "equilibrium_barrier_load": 100.0}])) == 2
+    # and so are runs with other overrides, or on another block of 1,000 seeds
+    cont = {"sets": ["equilibrium_continue_solves=3"]}
+    assert len(cq.merge_runs([part([1]), {**part([0]), **cont}])) == 2
+    assert len(cq.merge_runs([part([1]), part([1001])])) == 2
     assert merged[0]["seeds"] == [0, 1, 2, 3]
     assert [e["seed"] for e in merged[0]["episodes"]] == [0, 1, 2, 3]
     lines = tmp_path / "parts.jsonl"

@@ -217,12 +217,14 @@ def measure(seeds: list[int], device: str, worlds: int,
 
 def merge_runs(raws: list[dict]) -> list[dict]:
     """Saved runs (:func:`measure`'s figures, say one per process on parts of the seeds)
-    joined per action mode, equilibrium solver and contact model, in first-seen order:
-    their seeds and episodes concatenated (sorted by seed), the load averages of every
-    part kept."""
+    joined per action mode, equilibrium solver, contact model, other config overrides
+    (:func:`_settings`) and block of 1,000 seeds (30000-30999 and 31000-31999 are rows of
+    their own), in first-seen order: their seeds and episodes concatenated (sorted by
+    seed), the load averages of every part kept."""
     out: dict[tuple, dict] = {}
     for raw in raws:
-        key = (raw["action_mode"], raw.get("equilibrium_solver"), _contact(raw))
+        key = (raw["action_mode"], raw.get("equilibrium_solver"), _contact(raw),
+               _settings(raw), min(raw["seeds"], default=0) // 1000)
         if key not in out:
             out[key] = {**raw, "seeds": [], "episodes": [], "load_avg_parts": []}
         m = out[key]
@@ -243,6 +245,20 @@ def _contact(raw: dict) -> str:
     else:
         contact += " contact"
     return contact
+
+
+#: the config overrides a row's label names through :func:`_contact` instead
+CONTACT_KEYS = ("equilibrium_contact", "equilibrium_barrier_load")
+#: the seeds the global static solve's stalls were traced on and its settings chosen on
+#: (``equilibrium_continue_solves``; docs/generators.md): rows on them say so
+TUNED_SEEDS = range(30000, 30011)
+
+
+def _settings(raw: dict) -> str:
+    """A run's config overrides besides the contact model's (``key=value``, joined by
+    commas; empty without any)."""
+    return ", ".join(s for s in raw.get("sets") or ()
+                     if s.split("=", 1)[0] not in CONTACT_KEYS)
 
 
 def _device_label(device: str) -> str:
@@ -365,9 +381,13 @@ def mode_row(raw: dict) -> list[str]:
     mode = raw["action_mode"]
     if mode == "static_equilibrium":
         solver = raw.get("equilibrium_solver") or "vbd"
-        mode += (f" ({solver}, {_contact(raw)})" if solver == "newton"
-                 else f" ({solver})")
-    return [mode, f"{np.median([e['particles'] for e in eps]):.0f}", _rate(s),
+        extra = "".join(f", {x}" for x in [_settings(raw)] if x)
+        mode += (f" ({solver}, {_contact(raw)}{extra})" if solver == "newton"
+                 else f" ({solver}{extra})")
+    seeds = sorted(raw["seeds"])
+    tuned = " (tuned on)" if set(seeds) & set(TUNED_SEEDS) else ""
+    return [mode, _seed_ranges(seeds) + tuned,
+            f"{np.median([e['particles'] for e in eps]):.0f}", _rate(s),
             ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "-",
             f"{np.median(cpu):.1f} ({cpu.min():.1f}-{cpu.max():.1f})",
             "-" if p99 is None else f"{p99['median']:.3f} / {p99['p90']:.3f}",
@@ -378,7 +398,7 @@ def modes_body(raws: list[dict]) -> str:
     from tools.perf.report import table
 
     r0 = raws[0]
-    head = ["action_mode", "particles (median)", "accepted (95 % Wilson)", "rejected by",
+    head = ["action_mode", "seeds", "particles (median)", "accepted (95 % Wilson)", "rejected by",
             "CPU s per episode: median (range)", "strain p99 of the accepted: median / p90",
             "equilibrium residual per frame (net force / weight): median / p99 / max",
             "solver steps per episode (VBD steps or Newton iterations): median (range)"]
@@ -391,10 +411,13 @@ def modes_body(raws: list[dict]) -> str:
     if parts > 1:
         load += (f"; measured as {parts} single-seed runs of `measure`, two processes side "
                  "by side, joined by `--modes-from-json`")
-    return ("The default cloth config in each `action_mode` on the same seeds, nothing "
-            "tuned on them (`python -m tools.perf.cloth_quality --modes dynamic "
-            f"static_equilibrium --first {r0['seeds'][0]} --seeds {len(r0['seeds'])}`; "
-            f"seeds {_seed_ranges(seeds)}), "
+    tuned = _seed_ranges(list(TUNED_SEEDS))
+    return ("The default cloth config in each `action_mode` (with the row's overrides, "
+            "`--set`) on the row's seeds (`python -m tools.perf.cloth_quality --modes "
+            f"dynamic static_equilibrium --first {r0['seeds'][0]} --seeds "
+            f"{len(r0['seeds'])}`; seeds {_seed_ranges(seeds)}; seeds {tuned}, marked "
+            "'tuned on', are those the global solve's stalls were traced on and its "
+            "settings chosen on, docs/generators.md; nothing was tuned on the others), "
             f"{r0['device_label']}, {r0['worlds']} world(s) per model, simulated and gated "
             "only (the physics gates, no rendering). CPU seconds: this process's CPU time "
             "per episode over settling, pre-fold and recording, on a shared 2-core machine "
