@@ -317,10 +317,11 @@ def solve_static_path(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | N
     """The equilibrium at ``t1`` reached from the one at ``t0`` through
     :func:`jump_steps` solves at evenly spaced times. The solves before the last are
     the path only (unrecorded): they stop at :data:`PATH_TOLERANCE` or after
-    :data:`PATH_ITERATIONS` iterations. The last is solved to the config's tolerance; if
-    it does not converge, the last jump is redone from where it started as two of half
-    the jump (at most ``splits`` times over). Returns the last solve's figures with
-    every Newton iteration run counted in ``steps``."""
+    :data:`PATH_ITERATIONS` iterations. The last is solved to the config's tolerance
+    (going on from where it ended, :func:`solve_continued`); if it does not converge,
+    the last jump is redone from where it started as two of half the jump (at most
+    ``splits`` times over). Returns the last solve's figures with every Newton
+    iteration run counted in ``steps``."""
     n = jump_steps(config, plan, t0, t1)
     ts = t0 + (t1 - t0) * np.arange(n + 1) / n
     steps = 0
