@@ -111,6 +111,10 @@ GROUPS = {
     # VBD iterations with detection once a substep
     "levers_dt": ("cloth_batch_dt240", "cloth_quality_dt240"),
     "levers_it": ("cloth_batch_it3", "cloth_quality_it3"),
+    # a smaller detection reach at the default substep: margin + gap 16 mm against 24
+    # (the speed cap 3.3 m/s against 4.9; a drop from the highest lift lands at about
+    # 2.6 m/s), so fewer candidate pairs for detection, forces and truncation
+    "levers_gap": ("cloth_batch_gap12", "cloth_quality_gap12"),
     # self-contact detected once a substep instead of twice: speed and quality on the
     # cloth_quality step's seeds (compare with --compare)
     "detection": ("cloth_batch_pre_init", "cloth_quality_pre_init"),
@@ -151,6 +155,7 @@ STEPS = (
     *_levers("dt240", ("sim.substep_s=0.004166666666666667", "sim.self_contact_gap_m=0.04",
                        "sim.vbd_contact_buffer=128")),
     *_levers("it3", ("sim.iterations=3", "sim.self_contact_detection=pre_init")),
+    *_levers("gap12", ("sim.self_contact_gap_m=0.012",)),
     _bench("test_scene", "test-scene", 32, limit_s=60),
     _bench("rigid", "rigid", 32, limit_s=60),
     _bench("articulated", "articulated", 32, limit_s=60),
