@@ -19,7 +19,7 @@ AO of still surfaces far from moving geometry is reused across frames.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Annotated
 
 import numpy as np
@@ -31,6 +31,7 @@ from pz_dataset.config import (
     PositiveRange,
     Probability,
     ProbabilityRange,
+    OMIT_DEFAULT,
     Range,
 )
 from pz_dataset.observe.render import Hits, SceneMesh
@@ -43,13 +44,16 @@ from pz_dataset.observe.textures import (
     random_palette,
 )
 
-__all__ = ["PATTERNS", "AppearanceConfig", "Lighting", "LightingConfig", "Shader",
+__all__ = ["PATTERNS", "RAY_RANDOMS", "AppearanceConfig", "Lighting", "LightingConfig", "Shader",
            "apply_texture_dir", "background_colors", "encode_srgb8", "linear_to_srgb",
            "procedural_texture", "random_palette", "sample_materials", "srgb_to_linear"]
 
 #: Smooth (interpolated) normals are used where they stay within this angle of
 #: the face normal; beyond it (box edges) the face is shaded flat.
 SMOOTH_MAX_DEG = 35.0
+
+#: where the Warp shader's per-ray random numbers come from (``LightingConfig.ray_randoms``)
+RAY_RANDOMS = ("auto", "host", "device")
 
 
 @dataclass
@@ -85,10 +89,19 @@ class LightingConfig:
     ao_radius_m: PositiveRange = (0.04, 0.15)
     #: exposure multiplier of the linear image before sRGB encoding
     exposure: PositiveRange = (0.9, 1.15)
+    #: where the per-ray random numbers (soft-shadow jitter, AO directions) come from:
+    #: ``host`` (numpy, the numpy shader's numbers: both shaders give the same image),
+    #: ``device`` (Warp's counter-based RNG inside the Warp shader, seeded from the
+    #: observer's generator: no host draws and uploads, other noise of the same
+    #: distribution), ``auto`` (device for the Warp shader on a GPU, else host)
+    ray_randoms: str = field(default="auto", metadata=OMIT_DEFAULT)
 
     def validate(self) -> None:
         if not 0 <= self.ao_rays <= 64:
             raise ValueError(f"lighting.ao_rays must lie in 0..64, got {self.ao_rays}")
+        if self.ray_randoms not in RAY_RANDOMS:
+            raise ValueError(f"lighting.ray_randoms must be one of {', '.join(RAY_RANDOMS)}, "
+                             f"got {self.ray_randoms!r}")
 
 
 @dataclass

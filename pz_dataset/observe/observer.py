@@ -121,6 +121,10 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
         raise ValueError(f"shading must be one of {', '.join(SHADING)}, got {shading!r}")
     scene.check()
     config.validate()
+    if shading == "numpy" and config.lighting.ray_randoms == "device":
+        raise ValueError("observer.lighting.ray_randoms = device needs the Warp shader "
+                         "(a GPU device, or shading='warp'); the numpy shader draws them on "
+                         "the host")
     cam_cfg, gates = config.camera, config.gates
     H, W, T = cam_cfg.height, cam_cfg.width, scene.num_frames
     verts = [np.concatenate([o.world_vertices(t) for o in scene.objects]) for t in range(T)]

@@ -42,7 +42,7 @@ from pz_dataset.observe.warp_init import quiet_warp
 
 wp = quiet_warp()
 
-__all__ = ["FrameArrays", "WarpFrames", "draw_ray_randoms"]
+__all__ = ["FrameArrays", "WarpFrames", "draw_ray_randoms", "ray_randoms_on_device"]
 
 #: albedo source of an object (column 0 of the per-object table)
 _PLAIN, _TEXTURE, _COLORS = 0, 1, 2
@@ -169,15 +169,20 @@ def _shade(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), indices: wp.array(d
            specular: wp.array(dtype=wp.float32), light_pos: wp.array(dtype=wp.vec3),
            light_col: wp.array(dtype=wp.vec3), light_ref: wp.array(dtype=wp.float32),
            light_rad: wp.array(dtype=wp.float32), jitter: wp.array2d(dtype=wp.vec3),
-           ao_u: wp.array2d(dtype=wp.vec2), ao_rays: int, ao_radius: float, shadows: int,
+           ao_u: wp.array2d(dtype=wp.vec2), rng_seed: int, device_rng: int, ao_rays: int,
+           ao_radius: float, shadows: int,
            ambient: float, sky: wp.vec3, ground: wp.vec3, bg_top: wp.vec3, bg_bottom: wp.vec3,
            cos_smooth: float, hits_batch: int, frame: int, face_instance: wp.array(dtype=wp.int32),
            color: wp.array(dtype=wp.vec3), depth: wp.array(dtype=wp.float32),
            instance: wp.array(dtype=wp.uint16), hit_face: wp.array(dtype=wp.int32),
            hit_t: wp.array(dtype=wp.float32), hit_u: wp.array(dtype=wp.float32),
            hit_v: wp.array(dtype=wp.float32), hit_sign: wp.array(dtype=wp.float32)):
-    """Linear color of ray ``r`` = batch * H * W + pixel (``Shader._shade_hits``)."""
+    """Linear color of ray ``r`` = batch * H * W + pixel (``Shader._shade_hits``).
+    ``device_rng`` 0: the ray's random numbers are ``jitter[r]`` and ``ao_u[r]`` (drawn on
+    the host); else drawn here from Warp's RNG at (``rng_seed``, r), the same for every
+    frame: the lights' jitter directions in light order, then the AO uniforms."""
     r = wp.tid()
+    state = wp.rand_init(rng_seed, r)
     hw = width * height
     b = r // hw
     i = r - b * hw
@@ -229,7 +234,12 @@ def _shade(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), indices: wp.array(d
     irr = wp.vec3(0.0)
     spec = wp.vec3(0.0)
     for k in range(light_pos.shape[0]):
-        to_l = light_pos[k] + _unit(jitter[r, k], 1.0e-12) * light_rad[k] - p
+        jd = wp.vec3(0.0)
+        if device_rng != 0:
+            jd = wp.sample_unit_sphere_surface(state)
+        else:
+            jd = _unit(jitter[r, k], 1.0e-12)
+        to_l = light_pos[k] + jd * light_rad[k] - p
         dist = wp.length(to_l)
         ldir = to_l / dist
         ndl = wp.max(wp.dot(ns, ldir), 0.0)
@@ -256,7 +266,11 @@ def _shade(mesh: wp.uint64, points: wp.array(dtype=wp.vec3), indices: wp.array(d
         t2 = wp.cross(ns, t1)
         blocked = wp.int32(0)
         for j in range(ao_rays):
-            uu = ao_u[r, j]
+            uu = wp.vec2(0.0)
+            if device_rng != 0:
+                uu = wp.vec2(wp.randf(state), wp.randf(state))
+            else:
+                uu = ao_u[r, j]
             rad = wp.sqrt(uu[0])
             phi = 2.0 * wp.pi * (float(j) + uu[1]) / float(ao_rays)  # stratified in azimuth
             z = wp.sqrt(wp.max(1.0 - uu[0], 0.0))
@@ -298,6 +312,14 @@ def draw_ray_randoms(rng: np.random.Generator, n: int, num_lights: int, ao_rays:
     if normalize:
         jit /= np.maximum(np.linalg.norm(jit, axis=-1, keepdims=True), 1e-12)
     return jit, rng.random((n, ao_rays, 2))
+
+
+def ray_randoms_on_device(config: LightingConfig, device: str) -> bool:
+    """Whether the Warp shader draws its per-ray random numbers on ``device``
+    (``config.ray_randoms``: ``auto`` = on a CUDA device, numpy's on the CPU)."""
+    if config.ray_randoms == "auto":
+        return wp.get_device(device).is_cuda
+    return config.ray_randoms == "device"
 
 
 @dataclass
@@ -384,12 +406,16 @@ class WarpFrames:
             raise ValueError(f"{len(row_offsets)} row offsets for {len(color_dirs)} ray batches")
         self.batches = len(color_dirs)
         hw, L, k = height * width, len(lighting.positions), config.ao_rays
-        # the random numbers are drawn in a thread (numpy fills arrays without the GIL)
-        # while this one packs and uploads the rest; the same numbers either way
+        self.device_rng = ray_randoms_on_device(config, device)
+        # host: the random numbers are drawn in a thread (numpy fills arrays without the
+        # GIL) while this one packs and uploads the rest; the same numbers either way.
+        # device: the shading kernel draws them; one seed from the shader's generator
+        self._rng_seed = int(shader_rng.integers(2 ** 31 - 1)) if self.device_rng else 0
         draws: list[tuple[np.ndarray, np.ndarray]] = []
         drawer = threading.Thread(target=lambda: draws.extend(
             draw_ray_randoms(shader_rng, hw, L, k, normalize=False) for _ in color_dirs))
-        drawer.start()
+        if not self.device_rng:
+            drawer.start()
 
         def up(a, dtype, shape=None):
             a = np.ascontiguousarray(a, dtype=_NUMPY[dtype])
@@ -420,13 +446,17 @@ class WarpFrames:
         self._light_col = up(lighting.colors, wp.vec3)
         self._light_ref = up(lighting.ref_distance, wp.float32)
         self._light_rad = up(lighting.radius, wp.float32)
-        drawer.join()
-        if len(draws) != self.batches:
-            raise RuntimeError("drawing the per-ray random numbers failed")
-        jit, aou = zip(*draws, strict=True)
-        self._jitter = up(np.concatenate(jit), wp.vec3, (self.batches * hw, L, 3))
-        ao = np.concatenate(aou) if k else np.zeros((self.batches * hw, 1, 2))
-        self._ao_u = up(ao, wp.vec2, (self.batches * hw, max(k, 1), 2))
+        if self.device_rng:  # placeholders: the kernel reads neither
+            self._jitter = wp.zeros((1, max(L, 1)), dtype=wp.vec3, device=device)
+            self._ao_u = wp.zeros((1, max(k, 1)), dtype=wp.vec2, device=device)
+        else:
+            drawer.join()
+            if len(draws) != self.batches:
+                raise RuntimeError("drawing the per-ray random numbers failed")
+            jit, aou = zip(*draws, strict=True)
+            self._jitter = up(np.concatenate(jit), wp.vec3, (self.batches * hw, L, 3))
+            ao = np.concatenate(aou) if k else np.zeros((self.batches * hw, 1, 2))
+            self._ao_u = up(ao, wp.vec2, (self.batches * hw, max(k, 1), 2))
         self._dirs = up(np.concatenate(color_dirs), wp.vec3)
         self._center = up(dirs, wp.vec3) if sub_dirs else None
         self._row_offset = up(row_offsets, wp.float32)
@@ -466,7 +496,7 @@ class WarpFrames:
             self._dirs, W, H, self._row_offset, self._face_object, self._uvs, self._colors,
             self._tex, self._objects, self._exponent, self._specular, self._light_pos,
             self._light_col, self._light_ref, self._light_rad, self._jitter, self._ao_u,
-            int(cfg.ao_rays), float(light.ao_radius), int(bool(cfg.shadows)),
+            self._rng_seed, int(self.device_rng), int(cfg.ao_rays), float(light.ao_radius), int(bool(cfg.shadows)),
             float(light.ambient), wp.vec3(*light.sky), wp.vec3(*light.ground),
             wp.vec3(*light.background[0]), wp.vec3(*light.background[1]),
             float(np.cos(np.deg2rad(SMOOTH_MAX_DEG))),

@@ -9,6 +9,8 @@ absolute difference must stay under 0.5 code values, and at most 1 % of pixel
 channels may differ by more than 8 (a shadow or AO ray grazing an edge).
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -170,3 +172,47 @@ def test_ray_random_numbers_are_the_numpy_shaders():
 def test_unknown_shading_is_an_error():
     with pytest.raises(ValueError, match="shading must be one of numpy, warp"):
         observe(_test_scene(0), _config(), np.random.default_rng(0), shading="opengl")
+
+
+def _device_randoms(config):
+    config.lighting = dataclasses.replace(config.lighting, ray_randoms="device")
+    return config
+
+
+@pytest.mark.parametrize("supersample", [1, 2])
+def test_device_ray_randoms_keep_the_geometry_and_the_image_statistics(supersample):
+    """Warp's own random numbers (issue 30: no host draws on a GPU): the same hits, so
+    the same tracks and visibility; other soft-shadow and AO noise of the same
+    distribution, so the image is close to the numpy shader's but not equal to it."""
+    scene = _test_scene(0)
+    a = observe(scene, _config(supersample), np.random.default_rng(10))
+    b = observe(scene, _device_randoms(_config(supersample)), np.random.default_rng(10),
+                shading="warp")
+    for key in ("depth", "instance"):
+        assert np.mean(a.arrays[key] != b.arrays[key]) <= 0.002, key
+    if all(np.array_equal(a.arrays[k], b.arrays[k]) for k in ("depth", "instance")):
+        for key in EXACT:
+            np.testing.assert_array_equal(a.arrays[key], b.arrays[key], err_msg=key)
+    assert a.stats == b.stats
+    diff = b.arrays["rgb"].astype(np.int16) - a.arrays["rgb"].astype(np.int16)
+    assert np.abs(diff).mean() < 2.5, np.abs(diff).mean()  # noise, not another image
+    assert abs(diff.mean()) < 0.5, diff.mean()  # and no bias (lighter or darker)
+    assert not np.array_equal(a.arrays["rgb"], b.arrays["rgb"])  # other numbers
+    again = observe(scene, _device_randoms(_config(supersample)), np.random.default_rng(10),
+                    shading="warp")
+    np.testing.assert_array_equal(again.arrays["rgb"], b.arrays["rgb"])  # deterministic
+    other = observe(scene, _device_randoms(_config(supersample)), np.random.default_rng(11),
+                    shading="warp")
+    assert not np.array_equal(other.arrays["rgb"], b.arrays["rgb"])
+
+
+def test_ray_randoms_setting_is_checked_and_resolved():
+    from pz_dataset.observe.warp_shading import ray_randoms_on_device
+
+    assert not ray_randoms_on_device(LightingConfig(), "cpu")  # auto: numpy's on the CPU
+    assert ray_randoms_on_device(LightingConfig(ray_randoms="device"), "cpu")
+    assert not ray_randoms_on_device(LightingConfig(ray_randoms="host"), "cpu")
+    with pytest.raises(ValueError, match="lighting.ray_randoms must be one of auto, host"):
+        LightingConfig(ray_randoms="gpu").validate()
+    with pytest.raises(ValueError, match="needs the Warp shader"):
+        observe(_test_scene(0), _device_randoms(_config()), np.random.default_rng(0))

@@ -1,4 +1,4 @@
-"""tools/perf/render.py: both renderers on a small test scene, without zarr (no timings
+"""tools/perf/render.py: every renderer on a small test scene, without zarr (no timings
 asserted)."""
 
 from __future__ import annotations
@@ -22,9 +22,12 @@ def test_measure_gives_a_row_per_renderer_and_the_differences():
     for r in rows:
         assert r["episodes"] == 1 and r["frames"] == 3 and r["size"] == "32x40"
         assert r["ms_episode"] >= r["ms_frames"] > 0
-    warp = rows[1]
+    warp, device = rows[1], rows[2]
     assert warp["depth_diff"] <= 0.002 and warp["instance_diff"] <= 0.002
     assert warp["rgb_mad"] < 0.5 and "rgb_mad" not in rows[0]
+    # Warp's own random numbers: the same geometry, other shading noise
+    assert device["depth_diff"] <= 0.002 and device["instance_diff"] <= 0.002
+    assert 0.0 < device["rgb_mad"] < 3.0
 
 
 def test_it_runs_without_importing_zarr(tmp_path):
