@@ -26,12 +26,12 @@ import numpy as np
 
 from pz_dataset.config import (
     DISTRIBUTION,
+    OMIT_DEFAULT,
     NonNegativeRange,
     PositiveInt,
     PositiveRange,
     Probability,
     ProbabilityRange,
-    OMIT_DEFAULT,
     Range,
 )
 from pz_dataset.observe.render import Hits, SceneMesh
