@@ -115,6 +115,9 @@ GROUPS = {
     # (the speed cap 3.3 m/s against 4.9; a drop from the highest lift lands at about
     # 2.6 m/s), so fewer candidate pairs for detection, forces and truncation
     "levers_gap": ("cloth_batch_gap12", "cloth_quality_gap12"),
+    # 2026-12-24, H200: gap 0.012 kept the acceptance (48 of 64 against 50) but rejected 7
+    # for self-intersection against 1; a reach of 20 mm between the two
+    "levers_gap16": ("cloth_batch_gap16", "cloth_quality_gap16"),
     # self-contact detected once a substep instead of twice: speed and quality on the
     # cloth_quality step's seeds (compare with --compare)
     "detection": ("cloth_batch_pre_init", "cloth_quality_pre_init"),
@@ -156,6 +159,7 @@ STEPS = (
                        "sim.vbd_contact_buffer=128")),
     *_levers("it3", ("sim.iterations=3", "sim.self_contact_detection=pre_init")),
     *_levers("gap12", ("sim.self_contact_gap_m=0.012",)),
+    *_levers("gap16", ("sim.self_contact_gap_m=0.016",)),
     _bench("test_scene", "test-scene", 32, limit_s=60),
     _bench("rigid", "rigid", 32, limit_s=60),
     _bench("articulated", "articulated", 32, limit_s=60),

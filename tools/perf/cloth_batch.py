@@ -251,11 +251,14 @@ def main() -> None:
     print(body)
     if args.no_write:
         return
-    fig = figs[0]
-    if fig["device"].startswith("cuda"):
+    if args.from_json or figs[0]["device"].startswith("cuda"):
+        # saved or GPU figures: the header names the machines that measured them (each
+        # table names its own), not this one's calibration
+        on = [f["host"] if f["device"] == "cpu" else f"{f['gpu']} (host {f['host']})"
+              for f in figs]
         path = write_section(NAME, TITLE, body, command="python -m tools.perf.cloth_batch",
-                             measured_on=f"{fig['gpu']} (host {fig['host']})",
-                             date=fig["date"])
+                             measured_on="; ".join(dict.fromkeys(on)),
+                             date=", ".join(sorted({f["date"] for f in figs})))
     else:
         path = write_section(NAME, TITLE, body)
     print("wrote", path)
