@@ -94,8 +94,10 @@ class Observation:
 
     arrays: dict[str, np.ndarray]
     stats: dict[str, Any]
-    #: seconds: ``render_s`` (camera, lights, room, mesh and every frame), ``frames_s``
-    #: (its last part: the frames' rays, shading and encoding), ``track_s``
+    #: seconds: ``render_s`` (camera, lights, room, mesh and every frame), its parts
+    #: ``scene_s`` (camera, lights, room and its textures, materials), ``mesh_s`` (the
+    #: ray-cast mesh and its BVH, every frame's vertices) and ``frames_s`` (the frames'
+    #: rays, shading and encoding), and ``track_s``
     timings: dict[str, float] = field(default_factory=dict)
 
 
@@ -142,6 +144,7 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
     scene = add_surroundings(scene, config.surroundings, cam, light.positions, rng)
     scene = apply_texture_dir(scene, config.appearance, rng)
     roughness, specular = sample_materials(scene, config.appearance, rng)
+    t_mesh = time.perf_counter()
     mesh = SceneMesh(scene, device=device)
     verts = [mesh.vertices(t) for t in range(T)]
     t_frames = time.perf_counter()
@@ -220,7 +223,9 @@ def observe(scene: SceneTrajectory, config: ObserverConfig,
     t_end = time.perf_counter()
     return Observation(arrays, stats, {"render_s": t_render - t_start,
                                        "track_s": t_end - t_render,
-                                       "frames_s": t_render - t_frames})
+                                       "frames_s": t_render - t_frames,
+                                       "scene_s": t_mesh - t_start,
+                                       "mesh_s": t_frames - t_mesh})
 
 
 def _render_numpy(mesh: SceneMesh, verts: list[np.ndarray], shader: Shader, light: Lighting,

@@ -22,6 +22,8 @@ def test_measure_gives_a_row_per_renderer_and_the_differences():
     for r in rows:
         assert r["episodes"] == 1 and r["frames"] == 3 and r["size"] == "32x40"
         assert r["ms_episode"] >= r["ms_frames"] > 0
+        assert r["ms_scene"] > 0 and r["ms_mesh"] > 0
+        assert r["ms_scene"] + r["ms_mesh"] + r["ms_frames"] <= r["ms_episode"] * 1.001
     warp, device = rows[1], rows[2]
     assert warp["depth_diff"] <= 0.002 and warp["instance_diff"] <= 0.002
     assert warp["rgb_mad"] < 0.5 and "rgb_mad" not in rows[0]

@@ -102,6 +102,8 @@ def measure(name: str, episodes: int, device: str, overrides: dict | None = None
     scenes = _scenes(name, episodes, overrides)
     times: dict[str, list[float]] = {s: [] for s in SHADINGS}
     frames_s: dict[str, list[float]] = {s: [] for s in SHADINGS}
+    parts: dict[str, dict[str, list[float]]] = {s: {"scene_s": [], "mesh_s": []}
+                                                for s in SHADINGS}
     diffs: list[dict[str, float]] = []
     frames = [scene.num_frames for _, scene, _ in scenes]
     for seed, scene, observer in scenes:
@@ -111,6 +113,8 @@ def measure(name: str, episodes: int, device: str, overrides: dict | None = None
             if o is not None:
                 times[shading].append(o.timings["render_s"])
                 frames_s[shading].append(o.timings["frames_s"])
+                for k in parts[shading]:
+                    parts[shading][k].append(o.timings[k])
                 obs[shading] = o.arrays
         if len(obs) == len(SHADINGS):
             diffs.append({s: _differences(obs["numpy"], obs[s]) for s in SHADINGS[1:]})
@@ -126,6 +130,8 @@ def measure(name: str, episodes: int, device: str, overrides: dict | None = None
                "ms_episode": 1e3 * float(np.mean(ts)),
                "ms_frame": 1e3 * float(np.mean(ts)) / float(np.mean(frames)),
                "ms_frames": 1e3 * float(np.mean(frames_s[shading])),
+               "ms_scene": 1e3 * float(np.mean(parts[shading]["scene_s"])),
+               "ms_mesh": 1e3 * float(np.mean(parts[shading]["mesh_s"])),
                "machine": machine(), "date": _dt.date.today().isoformat()}
         if shading != "numpy" and diffs:
             row.update({k: float(np.mean([d[shading][k] for d in diffs]))
@@ -212,6 +218,8 @@ def main() -> None:
                       r["shading"], str(r["episodes"]), f"{r['size']}, T = {r['frames']}",
                       f"{r['ms_frame']:.1f}", f"{r['ms_episode']:.0f}",
                       f"{r['ms_frames']:.1f}" if "ms_frames" in r else "-",
+                      (f"{r['ms_scene']:.1f} / {r['ms_mesh']:.1f}" if "ms_scene" in r
+                       else "-"),
                       f"{ref / r['ms_episode']:.1f}x" if ref else "-",
                       "yes" if r.get("ms_frames", r["ms_episode"]) <= TARGET_MS else "no",
                       _diff_cell(r), f"{r['machine']} ({r['date']}; calibration "
@@ -221,7 +229,11 @@ def main() -> None:
             "back; no simulation, no tracks), `ms/frame` that over T, and `frames` its last "
             "part, `frames_s`: the renderer alone, from the pixel rays to the 8-bit frames on "
             "the host, the per-ray random numbers and the uploads included (the room's "
-            "procedural textures, drawn on the host before, are not). Means over the scenes "
+            "procedural textures, drawn on the host before, are not); `set-up` its "
+            "first parts: `scene` (camera, lights, the room and its procedural textures, "
+            "materials; on the host) and `mesh` (the ray-cast mesh, its BVH and every "
+            "frame's vertices; rows without it were measured before it was timed). Means "
+            "over the scenes "
             "of each generator at its default config, with shadows and ambient occlusion "
             "(default lighting). `numpy` = the host shader with the ray casts on the device "
             "(what CPU episodes use); `warp` = the whole frame in Warp kernels "
@@ -239,7 +251,8 @@ def main() -> None:
             "names its machine, date and calibration workload (tools/perf/report.py; lower = "
             "faster).\n\n"
             + table(["generator", "device", "renderer", "episodes", "frames", "ms/frame",
-                     "ms/episode", "frames ms/episode", "vs numpy",
+                     "ms/episode", "frames ms/episode", "set-up: scene / mesh ms",
+                     "vs numpy",
                      f"frames <= {TARGET_MS:.0f} ms", "differences", "machine (date)"], lines))
     print(body)
     if not args.no_write:
