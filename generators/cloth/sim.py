@@ -603,24 +603,33 @@ def build_model(worlds: list[WorldSpec], s: SimSettings, device) -> ClothModel:
     for w, spec in enumerate(worlds):
         m = spec.material
         shift[w, 0] = w * s.spacing_m()
-        b.begin_world(label=f"cloth_{w}")
-        cfg = b.default_shape_cfg.copy()
+        # each world in a builder of its own, merged in whole: Newton's element adders
+        # convert the builder's whole particle list on every call, which in one shared
+        # builder grows with the worlds already added (quadratic in the batch)
+        wb = newton.ModelBuilder(up_axis=newton.Axis.Z, gravity=(0.0, 0.0, -9.81))
+        kind.prepare(wb)
+        cfg = wb.default_shape_cfg.copy()
         cfg.ke, cfg.kd = s.contact_ke, s.contact_kd
         # both solvers mix friction as sqrt(soft_contact_mu * shape_mu)
         cfg.mu = m.friction ** 2 / max(s.self_friction, 1e-6)
-        b.add_ground_plane(cfg=cfg)
-        pusher_bodies.append(_add_pusher(b, spec, s, w) if spec.pusher_radius_m > 0 else -1)
+        wb.add_ground_plane(cfg=cfg)
+        pusher = _add_pusher(wb, spec, s, w) if spec.pusher_radius_m > 0 else -1
         rest = np.asarray(spec.rest_vertices, dtype=np.float64)
         faces = np.asarray(spec.faces, dtype=np.int64)
         offset = b.particle_count
         offsets.append(offset)
         counts.append(len(rest))
+        # float32 vertices: what a list of wp.vec3 holds, without building one
         common = dict(pos=wp.vec3(0.0, 0.0, 0.0), rot=wp.quat_identity(),
-                      vel=wp.vec3(0.0, 0.0, 0.0), vertices=[wp.vec3(*p) for p in rest],
+                      vel=wp.vec3(0.0, 0.0, 0.0), vertices=rest.astype(np.float32),
                       indices=faces.astype(np.int32).ravel().tolist(), density=m.density,
                       particle_radius=s.particle_radius_m)
-        kind.add_cloth(b, common, m)
+        kind.add_cloth(wb, common, m)
+        bodies = b.body_count
+        b.begin_world(label=f"cloth_{w}")
+        b.add_builder(wb)
         b.end_world()
+        pusher_bodies.append(bodies + pusher if pusher >= 0 else -1)
         tris.append(faces + offset)
         drags.append(np.full(len(faces), m.drag))
         densities.append(np.full(len(faces), m.density))

@@ -323,6 +323,44 @@ def test_sampled_worlds_and_plans_are_frozen_and_a_push_has_a_pusher():
         w.material.shear = 1.0
 
 
+def test_a_batch_model_holds_each_world_as_it_is_alone():
+    """Each world is built in a builder of its own and merged in (build_model): world k
+    of a batch has the particles, triangles, hinges and pusher of the 1-world model of
+    its spec, at its offset, and each pusher is a body of its own world."""
+    from generators.cloth.sim import build_model
+
+    cfg = small_config(actions=("push", "lift"))
+    specs = []
+    for seed in range(4):
+        w = sample_world(cfg, np.random.default_rng(seed))
+        specs.append(WorldSpec(w.initial, w.garment.vertices, w.garment.faces, w.material,
+                               pusher_radius_m=w.pusher_radius_m,
+                               pusher_half_length_m=w.pusher_half_length_m))
+    assert {s.pusher_radius_m > 0 for s in specs} == {True, False}  # both kinds in it
+    batch = build_model(specs, cfg.sim, "cpu")
+    m = batch.model
+    body_world = m.body_world.numpy()
+    tri, edge = m.tri_indices.numpy(), m.edge_indices.numpy()
+    for k, spec in enumerate(specs):
+        alone = build_model([spec], cfg.sim, "cpu")
+        a, off, n = alone.model, batch.offsets[k], batch.counts[k]
+        assert n == a.particle_count
+        for name in ("particle_q", "particle_mass", "particle_radius"):
+            np.testing.assert_array_equal(getattr(m, name).numpy()[off:off + n],
+                                          getattr(a, name).numpy(), err_msg=name)
+        mine = tri[(tri[:, 0] >= off) & (tri[:, 0] < off + n)] - off
+        np.testing.assert_array_equal(mine, a.tri_indices.numpy())
+        hinges = edge[(edge[:, 2] >= off) & (edge[:, 2] < off + n)]
+        hinges = np.where(hinges >= 0, hinges - off, hinges)
+        np.testing.assert_array_equal(hinges, a.edge_indices.numpy())
+        if spec.pusher_radius_m > 0:
+            assert batch.pusher_bodies[k] >= 0 and body_world[batch.pusher_bodies[k]] == k
+        else:
+            assert batch.pusher_bodies[k] == -1
+    assert len(set(b for b in batch.pusher_bodies if b >= 0)) == sum(
+        s.pusher_radius_m > 0 for s in specs)
+
+
 def test_a_prefold_goes_into_the_recording_not_the_world():
     cfg = small_config(actions=("lift",))
     cfg.num_frames, cfg.prefold_probability = 2, 1.0
