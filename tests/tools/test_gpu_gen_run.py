@@ -144,3 +144,40 @@ def test_gen_costs_names_the_largest_step_of_each_row():
     assert largest_parts(rows) == ("Largest step per row (share of simulate + render + "
                                    "track + write): rigid write 65%; cloth_k32 simulate 70%.")
     assert largest_parts([{"name": "x", "step_s_per_episode": {}}]) == ""
+
+
+def test_gen_costs_keeps_the_cards_apart(tmp_path, capsys, monkeypatch):
+    """Folders of two cards: one table each, the targets and the costs file from the card
+    asked for (by default the first folder's), a card that measured nothing refused."""
+    from tools.gpu.gen_costs import main
+
+    def folder(name, gpu, rows):
+        res = tmp_path / name
+        res.mkdir()
+        steps = [{"name": r["name"], "module": "tools.gpu.gen_bench", "status": "ok",
+                  "result": r} for r in rows]
+        (res / "gen.json").write_text(json.dumps({"date": "2026-12-24", "steps": steps}))
+        (res / "env.json").write_text(json.dumps({"gpu": gpu}))
+        return str(res)
+
+    a = folder("a", "NVIDIA H100 80GB HBM3", [_row("cloth_k32", "cloth", 32, 0.9, 410.0),
+                                               _row("rigid", "rigid", 1, 0.3, 50.0)])
+    b = folder("b", "NVIDIA H200", [_row("rigid", "rigid", 1, 0.2, 50.0)])
+    costs = tmp_path / "costs.json"
+    import tools.perf.report as report
+
+    monkeypatch.setattr(report, "DOC", tmp_path / "performance.md")
+    assert main([a, b, "--costs", str(costs)]) == 0
+    out = capsys.readouterr().out
+    assert "On NVIDIA H100 80GB HBM3 (2026-12-24):" in out and "On NVIDIA H200" in out
+    assert "measured on NVIDIA H100 80GB HBM3" in out
+    cuda = json.loads(costs.read_text())["devices"]["cuda"]
+    # the H100's rigid row prices the costs, not the faster H200 row
+    assert cuda["machine"].endswith("H100 80GB HBM3")
+    assert cuda["costs"]["rigid"]["s_per_episode"] == 0.3
+    assert "NVIDIA H200" in (tmp_path / "performance.md").read_text()
+    assert main([a, b, "--costs", str(costs), "--costs-card", "h200"]) == 0
+    cuda = json.loads(costs.read_text())["devices"]["cuda"]
+    assert cuda["machine"] == "NVIDIA H200" and set(cuda["costs"]) == {"rigid"}
+    assert main([a, b, "--costs", str(costs), "--costs-card", "A100"]) == 2
+    assert "no rows of such a card" in capsys.readouterr().err
