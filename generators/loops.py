@@ -205,10 +205,14 @@ def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
     attempts make up each batch is then fixed by this schedule alone: batch k + 1 is
     drawn once batch k is simulated and batch k - 1 written, so it holds the retries of
     batch k's simulation rejections and of batch k - 1's observation rejections, and a
-    run is as reproducible as without ``overlap`` (only the batches differ). A generator
+    run is as reproducible as without ``overlap`` (only the batches differ). A batch the
+    queue would leave short (a run's last ones, mostly retries) is filled with the next
+    attempts of the episodes still open (:class:`_Queue`, ``speculate``): they cost
+    little in a batch that runs anyway, and the episodes and counts stay those of the
+    plain schedule, each episode its lowest accepted attempt. A generator
     that prepares batches (cloth) is pipelined one step further: batch k + 1 is drawn,
     sampled and built when batch k starts (:func:`_run_overlapped`)."""
-    queue = _Queue(generator, sink, report, seed, max_attempts)
+    queue = _Queue(generator, sink, report, seed, max_attempts, speculate=overlap)
     for index in indices:
         if sink.has(episode_id_for(generator.name, seed, index)):
             report.skipped += 1
@@ -220,6 +224,10 @@ def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
     try:
         if overlap:
             _run_overlapped(generator, config, queue, worlds, device)
+            if queue.speculated:
+                log.info("%s: %d attempts simulated ahead of need to fill short batches, "
+                         "%d of them dropped (a lower attempt was accepted)",
+                         generator.name, queue.speculated, queue.wasted)
         else:
             while queue.pending:
                 batch = queue.take(worlds)
@@ -301,19 +309,62 @@ def _run_overlapped(generator: Generator, config: Any, queue: _Queue, worlds: in
 
 
 class _Queue:
-    """The batched loops' attempts still to make, and what becomes of each result."""
+    """The batched loops' attempts still to make, and what becomes of each result.
+
+    With ``speculate`` (the overlapped schedule), a batch that the pending attempts
+    would leave short (a run's last batches, mostly retries) is filled with the next
+    attempts of the episodes still open, simulated before the earlier attempts are
+    known to fail. Results are then resolved per episode in attempt order, as the plain
+    schedule makes them: an episode is its lowest accepted attempt, only the attempts
+    below it count as its rejections, and the attempts above it are dropped unseen; so
+    which seed makes which episode, and every count, stay those of the plain schedule.
+    """
 
     def __init__(self, generator: Generator, sink: EpisodeSink, report: GenerationReport,
-                 seed: int, max_attempts: int):
+                 seed: int, max_attempts: int, *, speculate: bool = False):
         self.generator, self.sink, self.report = generator, sink, report
         self.seed, self.max_attempts = seed, max_attempts
+        self.speculate = speculate
         self.pending: list[tuple[int, int]] = []  # (episode index, attempt)
         self.rejected: dict[int, Counter[str]] = {}  # episode index -> its rejections
+        self.launched: dict[int, int] = {}  # episode index -> its highest attempt taken
+        self.next: dict[int, int] = {}  # episode index -> its lowest attempt not resolved
+        self.early: dict[int, dict[int, Made | Rejected]] = {}  # results ahead of `next`
+        self.closed: set[int] = set()  # written, or out of attempts
+        self.speculated = 0  # attempts taken ahead of need
+        self.wasted = 0  # of them, dropped because a lower attempt was accepted
         self.bar: Any = None
 
     def take(self, n: int) -> list[tuple[int, int]]:
         batch, self.pending = self.pending[:n], self.pending[n:]
+        if self.speculate and len(batch) < n:
+            batch += self._ahead(n - len(batch), batch)
+        for index, attempt in batch:
+            self.launched[index] = max(self.launched.get(index, -1), attempt)
         return batch
+
+    def _ahead(self, n: int, batch: list[tuple[int, int]]) -> list[tuple[int, int]]:
+        """Up to ``n`` next attempts of the open episodes, round robin over them (those of
+        ``batch`` first, then those in flight), each below ``max_attempts``."""
+        top = dict(self.launched)
+        for index, attempt in batch:
+            top[index] = max(top.get(index, -1), attempt)
+        open_ = [i for i in dict.fromkeys([i for i, _ in batch] + list(top))
+                 if i not in self.closed]
+        out: list[tuple[int, int]] = []
+        while len(out) < n:
+            grew = False
+            for index in open_:
+                if len(out) == n:
+                    break
+                if top[index] + 1 < self.max_attempts:
+                    top[index] += 1
+                    out.append((index, top[index]))
+                    grew = True
+            if not grew:
+                break
+        self.speculated += len(out)
+        return out
 
     def ids(self, batch: list[tuple[int, int]]) -> list[str]:
         return [episode_id_for(self.generator.name, self.seed, i) for i, _ in batch]
@@ -322,21 +373,41 @@ class _Queue:
         return [derive_seed(self.seed, i, a, generator=self.generator.name) for i, a in batch]
 
     def settle(self, item: tuple[int, int], res: Made | Rejected) -> tuple[int, int] | None:
-        """Write an episode, or count its rejection; the attempt to make next (None when
-        the episode is written or out of attempts)."""
+        """Take an attempt's result: write the episode, or count its rejection, in
+        attempt order. Returns the attempt to make next (None when the episode is
+        written, out of attempts, or its next attempt is already on its way)."""
         index, attempt = item
-        if not isinstance(res, Rejected):
-            self.report.add_written(res, self.sink, self.rejected.pop(index, {}))
-            self.bar.update(1)
+        if index in self.closed:  # a speculative attempt above the accepted one
+            self.wasted += 1
             return None
-        _count_rejection(self.sink, self.report, res, self.rejected.setdefault(index, Counter()))
-        if attempt + 1 < self.max_attempts:
-            return index, attempt + 1
-        _count_failed(self.sink, self.report)
-        self.bar.update(1)
-        log.error("%s: every one of %d attempts was rejected", self.ids([item])[0],
-                  self.max_attempts)
-        return None
+        self.early.setdefault(index, {})[attempt] = res
+        a = self.next.get(index, 0)
+        while a in self.early[index]:
+            r = self.early[index].pop(a)
+            if not isinstance(r, Rejected):
+                self.report.add_written(r, self.sink, self.rejected.pop(index, {}))
+                self.bar.update(1)
+                self._close(index)
+                return None
+            _count_rejection(self.sink, self.report, r,
+                             self.rejected.setdefault(index, Counter()))
+            a += 1
+        self.next[index] = a
+        if a >= self.max_attempts:
+            _count_failed(self.sink, self.report)
+            self.bar.update(1)
+            log.error("%s: every one of %d attempts was rejected", self.ids([item])[0],
+                      self.max_attempts)
+            self._close(index)
+            return None
+        if a <= self.launched.get(index, -1):
+            return None  # taken ahead already: its result will come
+        return index, a
+
+    def _close(self, index: int) -> None:
+        self.closed.add(index)
+        self.wasted += len(self.early.pop(index, {}))
+        self.next.pop(index, None)
 
     def show(self) -> None:
         if self.report.rejections:

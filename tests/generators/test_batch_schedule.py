@@ -4,6 +4,8 @@ rejected attempts retried (real cloth, small meshes, on the CPU)."""
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 
@@ -52,9 +54,39 @@ def _by_id(sink: ListSink) -> dict[str, Episode]:
     return {e.meta["episode_id"]: e for e in sink.episodes}
 
 
+class _Notes(logging.Handler):
+    def __init__(self):
+        super().__init__(logging.INFO)
+        self.lines: list[str] = []
+
+    def emit(self, record):
+        self.lines.append(record.getMessage())
+
+
 @pytest.fixture(scope="module")
 def runs():
-    return {"plain": _run(False), "overlap": _run(True), "again": _run(True)}
+    notes = _Notes()
+    logger = logging.getLogger("generators.loops")
+    level = logger.level
+    logger.addHandler(notes)
+    logger.setLevel(logging.INFO)
+    try:
+        out = {"plain": _run(False), "overlap": _run(True), "again": _run(True)}
+    finally:
+        logger.removeHandler(notes)
+        logger.setLevel(level)
+    out["notes"] = notes.lines
+    return out
+
+
+def test_short_batches_are_filled_ahead_without_changing_the_episodes(runs):
+    """The overlapped schedule fills its last, short batches with later attempts of the
+    open episodes; the plain-schedule comparison below holds with them (the same
+    episodes, seeds and rejection counts)."""
+    ahead = [line for line in runs["notes"] if "ahead of need" in line]
+    assert len(ahead) == 2, runs["notes"]  # both overlapped runs, not the plain one
+    assert ahead[0] == ahead[1]  # reproducible
+    assert int(ahead[0].split(": ")[1].split()[0]) > 0
 
 
 def test_overlap_is_reproducible_and_retries_rejections(runs):
