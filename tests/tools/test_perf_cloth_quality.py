@@ -232,3 +232,18 @@ def test_config_overrides_are_checked_before_anything_is_simulated():
         main(["--seeds", "1", "--set", "sim.self_contact_detektion=pre_init", "--no-write"])
     with pytest.raises(ConfigError, match="self_contact_detection"):
         main(["--seeds", "1", "--set", "sim.self_contact_detection=never", "--no-write"])
+
+
+def test_over_limits_counts_every_limit_whichever_gate_rejected():
+    """An episode over the strain and the self-intersection limits is rejected for strain
+    (the first gate) but counts under both limits."""
+    from tools.perf.cloth_quality import device_row, over_limits
+
+    raw = _raw("cuda", [
+        _episode(0, False, "strain", strain_p99=0.3, self_intersections=100),
+        _episode(1, False, "self_intersection", strain_p99=0.05, self_intersections=41),
+        _episode(2, True, strain_p99=0.05, self_intersections=40),
+        _episode(3, False, "through_table", strain_p99=0.05, self_intersections=0,
+                 below_table_m=0.01)])
+    assert over_limits(raw) == "strain 1, self-intersections 2, below the table 1"
+    assert over_limits(raw) in device_row(raw)

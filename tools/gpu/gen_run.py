@@ -115,8 +115,9 @@ GROUPS = {
     # (the speed cap 3.3 m/s against 4.9; a drop from the highest lift lands at about
     # 2.6 m/s), so fewer candidate pairs for detection, forces and truncation
     "levers_gap": ("cloth_batch_gap12", "cloth_quality_gap12"),
-    # 2026-12-24, H200: gap 0.012 kept the acceptance (48 of 64 against 50) but rejected 7
-    # for self-intersection against 1; a reach of 20 mm between the two
+    # 2026-12-24, H200: gap 0.012 kept the acceptance (48 of 64 against 50) and the
+    # episodes over each gate's limit (self-intersections 10 against 9) at 1.65x the
+    # substeps' speed; a reach of 20 mm between the two, for the margin
     "levers_gap16": ("cloth_batch_gap16", "cloth_quality_gap16"),
     # self-contact detected once a substep instead of twice: speed and quality on the
     # cloth_quality step's seeds (compare with --compare)

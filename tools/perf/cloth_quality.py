@@ -288,7 +288,8 @@ def device_row(raw: dict) -> list[str]:
     grip = (f"{s['accepted_outside_grip']} / {s['n']} (95 % {lo:.0%}-{hi:.0%})"
             if any("accepted_outside_grip" in e for e in raw["episodes"]) else "-")
     cells = [raw["device_label"], f"{raw['worlds']}", _rate(s),
-             ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "-", grip]
+             ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "-", grip,
+             over_limits(raw)]
     for key, _, scale, fmt in FIGURES:
         m = s[key]
         cells.append("-" if m is None else
@@ -296,11 +297,29 @@ def device_row(raw: dict) -> list[str]:
     return cells
 
 
+def over_limits(raw: dict) -> str:
+    """How many episodes exceed each gate's limit, whichever gate rejected them (a
+    rejection names the first gate that fails, in ``check_gates``' order, so an episode
+    over two limits counts for one reason only): strain, self-intersections, below the
+    table, at the default config's limits."""
+    from generators.cloth.config import ClothConfig
+
+    cfg = ClothConfig()
+    eps = raw["episodes"]
+    counts = [("strain", sum(e["strain_p99"] > cfg.max_strain for e in eps)),
+              ("self-intersections", sum(e["self_intersections"] > cfg.max_self_intersections
+                                         for e in eps)),
+              ("below the table", sum(e["below_table_m"] > cfg.max_below_table_m
+                                      for e in eps))]
+    return ", ".join(f"{name} {n}" for name, n in counts)
+
+
 def device_table(raws: list[dict]) -> str:
     from tools.perf.report import table
 
     head = ["device", "worlds", "accepted (95 % Wilson)", "rejected by",
             "accepted, strain gate outside the grip zones",
+            "over each limit, whichever gate rejected",
             *[f"{label}: median / p90" for _, label, *_ in FIGURES]]
     return table(head, [device_row(r) for r in raws])
 
