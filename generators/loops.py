@@ -118,7 +118,7 @@ class RejectionListener(Protocol):
 def make_indices(generator: Generator, config: Any, sink: EpisodeSink,
                  report: GenerationReport, *, indices: list[int], seed: int,
                  max_attempts: int, progress: bool, device: str = "cpu",
-                 overlap: bool | None = None) -> None:
+                 overlap: bool | None = None, fill_ahead: bool = False) -> None:
     """Make the episodes ``indices`` of the run ``seed`` into ``sink`` (skipping those
     it has): ``config.worlds`` at a time when the generator is a
     :class:`~generators.contract.BatchGenerator`, else one by one, on Warp's
@@ -127,7 +127,9 @@ def make_indices(generator: Generator, config: Any, sink: EpisodeSink,
     the last is observed and written (:func:`_make_batched`); the CPU keeps the plain
     schedule, so its batched runs make the episodes they always made, and so does a
     config with ``sim.graph_capture`` (a capture would record the observer's launches
-    on the same stream too; asking for both is a ValueError)."""
+    on the same stream too; asking for both is a ValueError). ``fill_ahead`` (off by
+    default; the overlapped schedule only) fills short batches with later attempts
+    (:class:`_Queue`)."""
     worlds = int(getattr(config, "worlds", 1))
     if worlds > 1 and isinstance(generator, BatchGenerator):
         graphs = bool(getattr(getattr(config, "sim", None), "graph_capture", False))
@@ -140,7 +142,7 @@ def make_indices(generator: Generator, config: Any, sink: EpisodeSink,
                              "kernels would be captured into the simulation's graphs")
         _make_batched(generator, config, sink, report, indices=indices, seed=seed,
                       worlds=worlds, max_attempts=max_attempts, progress=progress,
-                      device=device, overlap=overlap)
+                      device=device, overlap=overlap, fill_ahead=fill_ahead and overlap)
     else:
         _make_one_by_one(generator, config, sink, report, indices=indices, seed=seed,
                          max_attempts=max_attempts, progress=progress, device=device)
@@ -194,7 +196,7 @@ def _make_one_by_one(generator: Generator, config: Any, sink: EpisodeSink,
 def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
                   report: GenerationReport, *, indices: list[int], seed: int, worlds: int,
                   max_attempts: int, progress: bool, device: str,
-                  overlap: bool = False) -> None:
+                  overlap: bool = False, fill_ahead: bool = False) -> None:
     """Episodes simulated ``worlds`` at a time; a rejected episode goes back into the
     queue with its next attempt's seed. Episode ids and seeds are those of the
     one-by-one path, so results do not depend on ``worlds`` beyond the solver's
@@ -205,14 +207,16 @@ def _make_batched(generator: Generator, config: Any, sink: EpisodeSink,
     attempts make up each batch is then fixed by this schedule alone: batch k + 1 is
     drawn once batch k is simulated and batch k - 1 written, so it holds the retries of
     batch k's simulation rejections and of batch k - 1's observation rejections, and a
-    run is as reproducible as without ``overlap`` (only the batches differ). A batch the
-    queue would leave short (a run's last ones, mostly retries) is filled with the next
-    attempts of the episodes still open (:class:`_Queue`, ``speculate``): they cost
-    little in a batch that runs anyway, and the episodes and counts stay those of the
-    plain schedule, each episode its lowest accepted attempt. A generator
+    run is as reproducible as without ``overlap`` (only the batches differ). With
+    ``fill_ahead``, a batch the queue leaves short (a run's last ones, mostly retries)
+    is filled with the next attempts of the episodes still open (:class:`_Queue`,
+    ``speculate``); the episodes and counts stay those of the plain schedule, each
+    episode its lowest accepted attempt. Off by default: an attempt filled in costs a
+    world's share of a batch, which pays only where a batch costs about the same
+    whatever its size (few worlds, the host's launches bounding it). A generator
     that prepares batches (cloth) is pipelined one step further: batch k + 1 is drawn,
     sampled and built when batch k starts (:func:`_run_overlapped`)."""
-    queue = _Queue(generator, sink, report, seed, max_attempts, speculate=overlap)
+    queue = _Queue(generator, sink, report, seed, max_attempts, speculate=fill_ahead)
     for index in indices:
         if sink.has(episode_id_for(generator.name, seed, index)):
             report.skipped += 1
@@ -337,7 +341,7 @@ class _Queue:
 
     def take(self, n: int) -> list[tuple[int, int]]:
         batch, self.pending = self.pending[:n], self.pending[n:]
-        if self.speculate and len(batch) < n:
+        if self.speculate and 0 < len(batch) < n:  # a batch that runs anyway, short
             batch += self._ahead(n - len(batch), batch)
         for index, attempt in batch:
             self.launched[index] = max(self.launched.get(index, -1), attempt)
@@ -345,7 +349,10 @@ class _Queue:
 
     def _ahead(self, n: int, batch: list[tuple[int, int]]) -> list[tuple[int, int]]:
         """Up to ``n`` next attempts of the open episodes, round robin over them (those of
-        ``batch`` first, then those in flight), each below ``max_attempts``."""
+        ``batch`` first, then those in flight), each below ``max_attempts`` and at most
+        one beyond the episode's lowest attempt not yet resolved (a pipelined schedule
+        draws batches before the last ones' results: without the bound it would stack
+        attempt after attempt of every open episode)."""
         top = dict(self.launched)
         for index, attempt in batch:
             top[index] = max(top.get(index, -1), attempt)
@@ -357,14 +364,19 @@ class _Queue:
             for index in open_:
                 if len(out) == n:
                     break
-                if top[index] + 1 < self.max_attempts:
-                    top[index] += 1
+                nxt = top[index] + 1
+                if nxt < self.max_attempts and nxt <= self._lowest(index) + 1:
+                    top[index] = nxt
                     out.append((index, top[index]))
                     grew = True
             if not grew:
                 break
         self.speculated += len(out)
         return out
+
+    def _lowest(self, index: int) -> int:
+        """Episode ``index``'s lowest attempt whose result is not resolved yet."""
+        return self.next.get(index, 0)
 
     def ids(self, batch: list[tuple[int, int]]) -> list[str]:
         return [episode_id_for(self.generator.name, self.seed, i) for i, _ in batch]

@@ -50,7 +50,8 @@ def check_run_size(num_episodes: int, seed: int) -> None:
 def generate_dataset(generator: Generator, config: Any, out: str, *, num_episodes: int,
                      seed: int, episodes_per_shard: int = 64, max_attempts: int = 20,
                      progress: bool = True, workers: int = 1,
-                     ray: str | bool | None = None, device: str = "cpu") -> GenerationReport:
+                     ray: str | bool | None = None, device: str = "cpu",
+                     fill_ahead: bool = False) -> GenerationReport:
     """Generate episodes ``0 .. num_episodes-1`` of a run into ``out``.
 
     Episodes already in ``out`` (same ids) are skipped, so re-running after an
@@ -66,7 +67,9 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
     :func:`pz_dataset.device.resolve_device`): the observer renders there, and a
     generator with a GPU simulator simulates there (its config says so:
     :func:`generators.episodes.on_device`). The same seed gives the same episode on
-    the same device type.
+    the same device type. ``fill_ahead`` (one process, overlapped batches:
+    :func:`generators.loops.make_indices`) fills a run's short last batches with later
+    attempts; the episodes stay the same.
 
     Raises:
         ValueError: a bad count, seed or config value (the config's ``validate()``:
@@ -78,6 +81,8 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
     config.validate()  # (a config built in Python: its values, before the folder is made)
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if fill_ahead and (workers > 1 or ray):
+        raise ValueError("fill_ahead runs in one process: use workers=1 and no ray")
     if (workers > 1 or ray) and str(out).startswith("memory://"):
         raise ValueError(f"{out}: a memory:// folder lives in one process, so worker "
                          "processes cannot write to it; use --workers 1 or a path or URL "
@@ -107,7 +112,7 @@ def generate_dataset(generator: Generator, config: Any, out: str, *, num_episode
         else:
             make_indices(generator, config, writer, report, indices=list(range(num_episodes)),
                          seed=seed, max_attempts=max_attempts, progress=progress,
-                         device=device)
+                         device=device, fill_ahead=fill_ahead)
     log.info("%s: %d written, %d skipped, %d failed, rejected %s", generator.name,
              report.written, report.skipped, report.failed, dict(report.rejections) or "none")
     return report

@@ -43,10 +43,11 @@ def _config() -> ClothConfig:
     return cfg
 
 
-def _run(overlap: bool, have: tuple[str, ...] = ()) -> tuple[ListSink, GenerationReport]:
+def _run(overlap: bool, have: tuple[str, ...] = (), fill_ahead: bool = False
+         ) -> tuple[ListSink, GenerationReport]:
     sink, report = ListSink(have), GenerationReport()
     make_indices(GENERATOR, _config(), sink, report, indices=list(range(5)), seed=3,
-                 max_attempts=6, progress=False, overlap=overlap)
+                 max_attempts=6, progress=False, overlap=overlap, fill_ahead=fill_ahead)
     return sink, report
 
 
@@ -72,6 +73,8 @@ def runs():
     logger.setLevel(logging.INFO)
     try:
         out = {"plain": _run(False), "overlap": _run(True), "again": _run(True)}
+        out["notes_before_fill"] = list(notes.lines)
+        out["fill"] = _run(True, fill_ahead=True)
     finally:
         logger.removeHandler(notes)
         logger.setLevel(level)
@@ -79,14 +82,31 @@ def runs():
     return out
 
 
-def test_short_batches_are_filled_ahead_without_changing_the_episodes(runs):
-    """The overlapped schedule fills its last, short batches with later attempts of the
-    open episodes; the plain-schedule comparison below holds with them (the same
-    episodes, seeds and rejection counts)."""
+def test_short_batches_filled_ahead_make_the_plain_schedules_episodes(runs):
+    """fill_ahead: the overlapped schedule fills its last, short batches with later
+    attempts of the open episodes; the episodes, their seeds and every rejection count
+    stay the plain schedule's (each episode its lowest accepted attempt). Off by
+    default: the runs without it fill nothing."""
+    assert not any("ahead of need" in line for line in runs["notes_before_fill"])
     ahead = [line for line in runs["notes"] if "ahead of need" in line]
-    assert len(ahead) == 2, runs["notes"]  # both overlapped runs, not the plain one
-    assert ahead[0] == ahead[1]  # reproducible
-    assert int(ahead[0].split(": ")[1].split()[0]) > 0
+    assert len(ahead) == 1, runs["notes"]
+    assert int(ahead[0].split(": ")[1].split()[0]) > 0  # some attempts ran ahead
+    (plain, rp), (fill, rf) = runs["plain"], runs["fill"]
+    assert rp.as_dict() == rf.as_dict()
+    p, f = _by_id(plain), _by_id(fill)
+    assert sorted(p) == sorted(f)
+    for eid in p:
+        assert p[eid].meta["seed"] == f[eid].meta["seed"], eid
+        assert plain.rejections[eid] == fill.rejections[eid], eid
+
+
+def test_fill_ahead_needs_one_process(tmp_path):
+    from generators.runner import generate_dataset
+
+    with pytest.raises(ValueError, match="fill_ahead runs in one process"):
+        generate_dataset(GENERATOR, _config(), str(tmp_path / "d"), num_episodes=2, seed=0,
+                         workers=2, fill_ahead=True)
+    assert not (tmp_path / "d").exists()
 
 
 def test_overlap_is_reproducible_and_retries_rejections(runs):

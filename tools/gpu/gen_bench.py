@@ -62,8 +62,8 @@ def _mempool_mib(device: str) -> float | None:
 
 
 def bench(generator_name: str, device: str, out: Path, *, episodes: int, worlds: int,
-          sets: list[str], seed: int = 0, warm: bool = True, workers: int = 1
-          ) -> dict[str, Any]:
+          sets: list[str], seed: int = 0, warm: bool = True, workers: int = 1,
+          fill_ahead: bool = False) -> dict[str, Any]:
     """Warm up, then time one run (``workers`` processes sharing ``device``); returns
     the row (see the module's doc)."""
     from generators.registry import get_generator
@@ -74,7 +74,7 @@ def bench(generator_name: str, device: str, out: Path, *, episodes: int, worlds:
     row: dict[str, Any] = {"generator": generator_name, "generator_version": g.version,
                            "device": device,
                            "episodes": episodes, "worlds": worlds, "workers": workers,
-                           "sets": sets}
+                           "sets": sets, **({"fill_ahead": True} if fill_ahead else {})}
     if warm:
         t = time.perf_counter()
         generate_dataset(g, _config(g, [*sets, *WARM_SETS.get(generator_name, [])]),
@@ -86,7 +86,8 @@ def bench(generator_name: str, device: str, out: Path, *, episodes: int, worlds:
     row["mempool_before_mib"] = _mempool_mib(device)
     t = time.perf_counter()
     report = generate_dataset(g, config, str(out / "run"), num_episodes=episodes, seed=seed,
-                              progress=False, device=device, workers=workers)
+                              progress=False, device=device, workers=workers,
+                              fill_ahead=fill_ahead)
     wall = time.perf_counter() - t
     n = report.written
     row.update(wall_s=round(wall, 3), report=report.as_dict(),
@@ -111,10 +112,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True, help="scratch folder (replaced)")
     p.add_argument("--json", type=Path, help="also write the row here")
     p.add_argument("--no-warm", action="store_true", help="no warm-up run")
+    p.add_argument("--fill-ahead", action="store_true",
+                   help="fill the run's short last batches with later attempts "
+                        "(generate_dataset's fill_ahead)")
     args = p.parse_args(argv)
     row = bench(args.generator, args.device, args.out, episodes=args.episodes,
                 worlds=args.worlds, sets=args.set, warm=not args.no_warm,
-                workers=args.workers)
+                workers=args.workers, fill_ahead=args.fill_ahead)
     text = json.dumps(row)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

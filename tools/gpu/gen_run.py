@@ -46,6 +46,7 @@ class GenStep:
     worlds: int = 1
     args: tuple[str, ...] = ()
     workers: int = 1
+    fill_ahead: bool = False
 
     def argv(self, out: Path, seed: int, res: Path | None = None) -> list[str]:
         if self.module == "pz_dataset.cli":
@@ -57,6 +58,8 @@ class GenStep:
                     str(self.episodes), "--worlds", str(self.worlds), "--out", str(out)]
             if self.workers > 1:
                 args += ["--workers", str(self.workers)]
+            if self.fill_ahead:
+                args += ["--fill-ahead"]
         else:
             return [a.replace("{res}", str(res or out)).replace("{data}", str(out))
                     for a in self.args]
@@ -70,9 +73,10 @@ class GenStep:
 
 
 def _bench(name: str, generator: str, episodes: int, worlds: int = 1, limit_s: int = 120,
-           sets: tuple[str, ...] = (), workers: int = 1) -> GenStep:
+           sets: tuple[str, ...] = (), workers: int = 1, fill_ahead: bool = False) -> GenStep:
     return GenStep(name, generator, "cuda:0", episodes, sets, limit_s,
-                   module="tools.gpu.gen_bench", worlds=worlds, workers=workers)
+                   module="tools.gpu.gen_bench", worlds=worlds, workers=workers,
+                   fill_ahead=fill_ahead)
 
 
 def _script(name: str, module: str, *args: str, limit_s: int = 120) -> GenStep:
@@ -119,6 +123,9 @@ GROUPS = {
     # episodes over each gate's limit (self-intersections 10 against 9) at 1.65x the
     # substeps' speed; a reach of 20 mm between the two, for the margin
     "levers_gap16": ("cloth_batch_gap16", "cloth_quality_gap16"),
+    # a run's short last batches filled with later attempts (generate_dataset's
+    # fill_ahead), against cloth_k32 and cloth_k128 of the same card
+    "fill": ("cloth_k32_fill", "cloth_k128_fill"),
     # self-contact detected once a substep instead of twice: speed and quality on the
     # cloth_quality step's seeds (compare with --compare)
     "detection": ("cloth_batch_pre_init", "cloth_quality_pre_init"),
@@ -150,6 +157,8 @@ STEPS = (
             "--no-write", limit_s=90),
     _bench("cloth_k128", "cloth", 128, 128, limit_s=300),
     _bench("cloth_k256", "cloth", 384, 256, limit_s=540),
+    _bench("cloth_k32_fill", "cloth", 64, 32, limit_s=240, fill_ahead=True),
+    _bench("cloth_k128_fill", "cloth", 128, 128, limit_s=300, fill_ahead=True),
     _script("cloth_batch_pre_init", "tools.perf.cloth_batch", "--device", "cuda:0",
             "--worlds", "1,32", "--graph", "--set", "sim.self_contact_detection=pre_init",
             "--out-json", "{res}/cloth_batch_pre_init.json", "--no-write", limit_s=120),
