@@ -109,8 +109,9 @@ class SimSettings:
     #: with self-contact on) or style3d (faster, but out-of-plane motion is heavily
     #: over-damped; docs/generators.md)
     solver: str = "vbd"
-    #: substep [s]; VBD's self-contact bounds each particle's motion per substep by
-    #: 0.5 x vbd_bound_relaxation x (margin + gap), so this and the gap set its speed cap
+    #: substep [s]; VBD's self-contact bounds each particle's motion between two
+    #: detections by 0.5 x vbd_bound_relaxation x (margin + gap), so this, the gap and
+    #: the detections per substep (self_contact_detection) set its speed cap
     substep_s: float = 1.0 / 480.0
     #: non-linear iterations per substep
     iterations: int = 5

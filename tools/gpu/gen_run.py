@@ -115,9 +115,8 @@ GROUPS = {
     # VBD iterations with detection once a substep
     "levers_dt": ("cloth_batch_dt240", "cloth_quality_dt240"),
     "levers_it": ("cloth_batch_it3", "cloth_quality_it3"),
-    # a smaller detection reach at the default substep: margin + gap 16 mm against 24
-    # (the speed cap 3.3 m/s against 4.9; a drop from the highest lift lands at about
-    # 2.6 m/s), so fewer candidate pairs for detection, forces and truncation
+    # a smaller detection reach at the default substep: margin + gap 16 mm against 24,
+    # so fewer candidate pairs for detection, forces and truncation
     "levers_gap": ("cloth_batch_gap12", "cloth_quality_gap12"),
     # 2026-12-24, H200: gap 0.012 kept the acceptance (48 of 64 against 50) and the
     # episodes over each gate's limit (self-intersections 10 against 9) at 1.65x the
