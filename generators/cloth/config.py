@@ -8,7 +8,7 @@ from typing import Annotated
 from generators.cloth.actions import ACTIONS, GRASP_MODES
 from generators.cloth.garments import KINDS, GarmentConfig
 from generators.cloth.sim import SimSettings
-from generators.cloth.statics import CONTACT_MODELS
+from generators.cloth.statics import ASSEMBLIES, CONTACT_MODELS
 from generators.contract import GeneratorConfig
 from pz_dataset.config import (
     FRACTION,
@@ -80,6 +80,11 @@ class ClothConfig(GeneratorConfig):
     #: point-triangle pair pushes with at dmin + dhat / 2, in median particle weights
     #: (stiffer keeps pressed layers off dmin, where the solve is ill-conditioned)
     equilibrium_barrier_load: Positive = field(default=100.0, metadata=OMIT_DEFAULT)
+    #: static_equilibrium, newton: how each Newton iteration sums the Hessian into its
+    #: sparse matrix: coo (SciPy's conversion of every entry, each iteration) or cached
+    #: (into the mesh's sparsity pattern, computed once; the same matrix up to the order
+    #: of its sums' terms, faster; docs/generators.md)
+    equilibrium_assembly: str = field(default="coo", metadata=OMIT_DEFAULT)
     #: static_equilibrium, newton: the grippers move by at most this much between two
     #: solves [m] (a pusher by at most this or half its radius); a solve that does not
     #: converge is redone as two of half the jump (twice over at most)
@@ -181,6 +186,9 @@ class ClothConfig(GeneratorConfig):
         if self.equilibrium_contact not in CONTACT_MODELS:
             raise ValueError(f"equilibrium_contact must be one of {list(CONTACT_MODELS)}, "
                              f"got {self.equilibrium_contact!r}")
+        if self.equilibrium_assembly not in ASSEMBLIES:
+            raise ValueError(f"equilibrium_assembly must be one of {list(ASSEMBLIES)}, "
+                             f"got {self.equilibrium_assembly!r}")
         if self.action_mode == "static_equilibrium" and self.equilibrium_solver == "vbd" and not (
                 self.sim.solver == "vbd" and self.sim.self_contact):
             raise ValueError("action_mode static_equilibrium with equilibrium_solver vbd needs "

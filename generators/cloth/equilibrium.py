@@ -178,7 +178,8 @@ def static_world(config: ClothConfig, world) -> StaticWorld:
                            particle_radius_m=s.particle_radius_m, contact_ke=s.contact_ke,
                            thickness_m=s.self_contact_margin_m, self_ke=SELF_CONTACT_KE,
                            contact=config.equilibrium_contact,
-                           barrier_load=config.equilibrium_barrier_load)
+                           barrier_load=config.equilibrium_barrier_load,
+                           assembly=config.equilibrium_assembly)
     return StaticWorld(energy, np.asarray(world.initial, dtype=np.float64).copy(),
                        float(m.friction), np.zeros(energy.n))
 

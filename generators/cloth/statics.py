@@ -56,12 +56,23 @@ log = logging.getLogger(__name__)
 #: a factorization of the Newton matrix is reused for at most this many iterations
 #: (while its steps are taken whole and the free degrees of freedom stay the same)
 REFACTOR_EVERY = 4
+#: skip the Hessian after a step whose factorization the next iteration may reuse
+#: (evaluated there when it is not reused after all): the same iterations, bit for bit
+LAZY_HESSIAN = True
 
-__all__ = ["GRAVITY", "Capsule", "Friction", "GarmentEnergy", "Minimized", "closest_on_triangles",
-           "dihedral_angles", "hinges", "lumped_masses", "newton_minimize"]
+__all__ = ["ASSEMBLIES", "GRAVITY", "Capsule", "Friction", "GarmentEnergy", "Minimized",
+           "closest_on_triangles", "dihedral_angles", "hinges", "lumped_masses",
+           "newton_minimize"]
 
 #: gravity [m/s^2] (the Newton model's)
 GRAVITY = 9.81
+#: how the Newton matrix is assembled from the Hessian's COO entries: ``coo`` (SciPy's
+#: COO to CSC conversion, which sorts and sums every entry each iteration) and ``cached``
+#: (the membrane's, bending's and diagonal entries summed into the mesh's sparsity
+#: pattern, computed once, by ``numpy.bincount``; the contact and friction entries, whose
+#: pattern changes, added as a small COO matrix; the same matrix up to the order of the
+#: sums' terms)
+ASSEMBLIES = ("coo", "cached")
 #: the self-contact models of :class:`GarmentEnergy`: ``penalty`` (a cubic penalty on
 #: point-triangle distances, no edge-edge terms) and ``ipc`` (IPC's barrier on
 #: point-triangle and edge-edge distances with continuous collision detection, from the
@@ -106,10 +117,17 @@ class Barrier:
         f1 = float(np.abs(unit.gradient(pc, pm, probe)[-1]))
         self.stiffness = float(weight_n) / f1
         self.potential = ipctk.BarrierPotential(self.dhat, self.stiffness, True)
+        self._last: tuple[np.ndarray, object] | None = None
 
     def _collisions(self, x: np.ndarray):
+        """The pairs within ``dmin + dhat`` at x; the last build is kept and reused at
+        the same positions (a solve evaluates the energy where its line search ended
+        again, with the Hessian)."""
+        if self._last is not None and np.array_equal(self._last[0], x):
+            return self._last[1]
         c = self._ipc.NormalCollisions()
         c.build(self.mesh, x, self.dhat, self.dmin)
+        self._last = (np.array(x, copy=True), c)
         return c
 
     def terms(self, x: np.ndarray, hessian: bool, project: bool = True
@@ -340,12 +358,15 @@ class GarmentEnergy:
             thickness; dhat is the rest of it).
         barrier_load: ``ipc``: the barrier's stiffness, as the load one point-triangle
             pair pushes with at ``dmin + dhat / 2``, in median particle weights.
+        assembly: how :func:`newton_minimize` sums the Hessian's entries into its sparse
+            matrix (:data:`ASSEMBLIES`).
     """
 
     def __init__(self, rest: np.ndarray, faces: np.ndarray, *, stretch: float, shear: float,
                  bending: float, density: float, particle_radius_m: float, contact_ke: float,
                  thickness_m: float, self_ke: float, contact: str = "penalty",
-                 barrier_dmin_m: float | None = None, barrier_load: float = 1.0):
+                 barrier_dmin_m: float | None = None, barrier_load: float = 1.0,
+                 assembly: str = "coo"):
         rest = np.asarray(rest, dtype=np.float64)
         f = np.asarray(faces, dtype=np.int64)
         if rest.ndim != 2 or rest.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
@@ -421,6 +442,11 @@ class GarmentEnergy:
         if contact not in CONTACT_MODELS:
             raise ValueError(f"GarmentEnergy: contact must be one of {list(CONTACT_MODELS)}, "
                              f"got {contact!r}")
+        if assembly not in ASSEMBLIES:
+            raise ValueError(f"GarmentEnergy: assembly must be one of {list(ASSEMBLIES)}, "
+                             f"got {assembly!r}")
+        self.assembly = assembly
+        self._pattern = _MeshPattern(self) if assembly == "cached" else None
         self.contact = contact
         self.barrier: Barrier | None = None
         if contact == "ipc":
@@ -489,8 +515,9 @@ class GarmentEnergy:
         s = lam * (J - alpha)
         P = mu * F + s[:, None, None] * np.stack([g0, g1], axis=2)  # (T, 3, 2)
         gv = np.matmul(self.b, P.transpose(0, 2, 1)) * self.area[:, None, None]
-        for k in range(3):
-            np.add.at(grad, f[:, k], gv[:, k])
+        # the membrane's and the hinges' gradients are summed per vertex below, in the
+        # order of np.add.at over the triangles' corners, then the hinges' vertices
+        parts_ids, parts_g = [f[:, k] for k in range(3)], [gv[:, k] for k in range(3)]
         if hessian:
             hf = self._membrane_hessian_F(f0, f1, nrm, J, g0, g1, s)  # (T, 6, 6)
             d = self._dfdx
@@ -506,14 +533,17 @@ class GarmentEnergy:
             dtheta = (dtheta + np.pi) % (2 * np.pi) - np.pi
             e += float((0.5 * self.hinge_k * dtheta ** 2).sum())
             gb = (self.hinge_k * dtheta)[:, None, None] * dth
-            for k in range(4):
-                np.add.at(grad, h[:, k], gb[:, k])
+            parts_ids += [h[:, k] for k in range(4)]
+            parts_g += [gb[:, k] for k in range(4)]
             if hessian:
                 flat = dth.reshape(-1, 12)
                 hb = self.hinge_k[:, None, None] * flat[:, :, None] * flat[:, None, :]
                 rows.append(self._hinge_rows)
                 cols.append(self._hinge_cols)
                 vals.append(hb.reshape(-1))
+        ids_all, g_all = np.concatenate(parts_ids), np.concatenate(parts_g)
+        for c in range(3):  # (bincount sums each bin's weights in order, from 0)
+            grad[:, c] = np.bincount(ids_all, weights=g_all[:, c], minlength=self.n)
         # gravity
         e += float((self.weight * x[:, 2]).sum())
         grad[:, 2] += self.weight
@@ -726,11 +756,11 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
         for k, Hk in enumerate(tries):
             exact = k == 0 and len(tries) == 2
             if not reuse:
-                A = _reduced(Hk, dof) + sp.diags(lam * m3[sub])
+                if Hk is None:  # skipped after the last step, expecting a reuse
+                    Hk = H = energy.energy(x, pairs_now, capsule, friction, triplets=True)[2]
                 try:
-                    lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A",
-                                   diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-                except RuntimeError:
+                    lu = _factor(energy, Hk, dof, lam * m3[sub])
+                except (RuntimeError, ValueError):
                     lu = None
                     continue
                 lu_dof, lu_it = dof, it
@@ -760,7 +790,7 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
                     alpha *= 0.5  # the table's projection bent the step into a pair
                     continue
                 actual = float((g * (xt - x)).sum())
-                et = energy.energy(xt, pairs, capsule, friction, hessian=False)[0]
+                et, gt, _ = energy.energy(xt, pairs, capsule, friction, hessian=False)
                 if actual < 0 and et <= e + 1e-4 * actual:
                     done = True
                     break
@@ -781,9 +811,20 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
         x = xt
         if not reuse:
             lam = max(lam / 4.0, 1e-2)
+        searched = friction
         friction = None if lagged is None else lagged.on_table(x, r)
         pairs_now = energy.contact_pairs(x, h)
-        e, g, H = energy.energy(x, pairs_now, capsule, friction, triplets=True)
+        # the Hessian is skipped where the next iteration may reuse this factorization
+        # (it is evaluated there if it does not: the same matrix, later)
+        may_reuse = (LAZY_HESSIAN and lu is not None and alpha == bound
+                     and it + 1 - lu_it < REFACTOR_EVERY)
+        if may_reuse and energy.barrier is not None and _same_friction(searched, friction):
+            # the line search's energy and gradient at x are this energy's (IPC contact
+            # has no candidate pairs; the same particles on the table)
+            e, g, H = et, gt, None
+        else:
+            e, g, H = energy.energy(x, pairs_now, capsule, friction, hessian=not may_reuse,
+                                    triplets=True)
         res, active = _bound_residual(energy, x, g, free)
     # the reported residual with fresh candidates at the solution (the thickness's reach)
     pairs = energy.contact_pairs(x, energy.thickness)
@@ -792,6 +833,75 @@ def newton_minimize(energy: GarmentEnergy, x: np.ndarray, free: np.ndarray, *,
     res, active = _bound_residual(energy, x, g, free)
     normal = np.where(active, g[:, 2], 0.0)
     return Minimized(x, it, res, bool(not res.size or res.max() <= tolerance), e, normal)
+
+
+def _factor(energy: GarmentEnergy, trip: tuple[np.ndarray, np.ndarray, np.ndarray],
+            dof: np.ndarray, lm: np.ndarray):
+    """A factorization (``.solve(b)``) of the Newton matrix of the degrees of freedom
+    ``dof`` (bool (3V,)): the Hessian's COO entries ``trip`` summed (as
+    ``energy.assembly`` says) plus the Levenberg-Marquardt diagonal ``lm`` (one value per
+    degree of freedom kept). RuntimeError or ValueError where it fails."""
+    if energy._pattern is None:
+        A = _reduced(trip, dof) + sp.diags(lm)
+    else:
+        A = energy._pattern.matrix(trip, dof, lm)
+    return spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                     options={"SymmetricMode": True})
+
+
+class _MeshPattern:
+    """The sparsity pattern of a garment's membrane, bending and diagonal Hessian
+    entries (fixed by the mesh) as a canonical CSC matrix of the 3V degrees of freedom,
+    and each entry's slot in it: :meth:`matrix` sums a Hessian's entries with
+    ``numpy.bincount`` instead of sorting them every iteration."""
+
+    def __init__(self, energy: GarmentEnergy):
+        n3 = 3 * energy.n
+        rows = np.concatenate([energy._tri_rows, energy._hinge_rows, np.arange(n3)])
+        cols = np.concatenate([energy._tri_cols, energy._hinge_cols, np.arange(n3)])
+        uniq, slot = np.unique(cols * n3 + rows, return_inverse=True)
+        #: the COO entries of the membrane and the hinges come first in the Hessian's
+        #: triplets (GarmentEnergy.energy), the diagonal last
+        self.head = len(energy._tri_rows) + len(energy._hinge_rows)
+        self.n3, self.nnz = n3, len(uniq)
+        self.slot = slot[:self.head]
+        self.diag_slot = slot[self.head:]
+        self.indices = (uniq % n3).astype(np.int32)
+        self.indptr = np.searchsorted(uniq // n3, np.arange(n3 + 1)).astype(np.int32)
+
+    def matrix(self, trip: tuple[np.ndarray, np.ndarray, np.ndarray], dof: np.ndarray,
+               lm: np.ndarray) -> sp.csc_matrix:
+        n3 = self.n3
+        full = self._full(trip)
+        # the rows and columns of dof, renumbered
+        red = np.full(n3, -1, dtype=np.int64)
+        red[dof] = np.arange(int(dof.sum()))
+        colof = np.repeat(np.arange(n3), np.diff(full.indptr))
+        keep = dof[full.indices] & dof[colof]
+        k = int(dof.sum())
+        counts = np.bincount(red[colof[keep]], minlength=k)
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        data = full.data[keep]
+        # the Levenberg-Marquardt term on the kept diagonal
+        r_new = red[full.indices[keep]]
+        c_new = red[colof[keep]]
+        data = data + np.where(r_new == c_new, lm[c_new], 0.0)
+        return sp.csc_matrix((data, r_new.astype(np.int32), indptr.astype(np.int32)),
+                             shape=(k, k))
+
+
+    def _full(self, trip: tuple[np.ndarray, np.ndarray, np.ndarray]) -> sp.csc_matrix:
+        """The Hessian of every degree of freedom, canonical CSC."""
+        rows, cols, vals = trip
+        n3 = self.n3
+        data = np.bincount(self.slot, weights=vals[:self.head], minlength=self.nnz)
+        data[self.diag_slot] += vals[len(vals) - n3:]
+        full = sp.csc_matrix((data, self.indices, self.indptr), shape=(n3, n3))
+        mid = slice(self.head, len(vals) - n3)
+        if len(vals) - n3 > self.head:  # contact and friction entries
+            full = full + sp.csc_matrix((vals[mid], (rows[mid], cols[mid])), shape=(n3, n3))
+        full.sum_duplicates()
+        return full
 
 
 def _reduced(trip: tuple[np.ndarray, np.ndarray, np.ndarray], dof: np.ndarray) -> sp.csc_matrix:
@@ -804,6 +914,14 @@ def _reduced(trip: tuple[np.ndarray, np.ndarray, np.ndarray], dof: np.ndarray) -
     keep = (r >= 0) & (c >= 0)
     n = int(dof.sum())
     return sp.csc_matrix((vals[keep], (r[keep], c[keep])), shape=(n, n))
+
+
+def _same_friction(a: Friction | None, b: Friction | None) -> bool:
+    """Whether two restrictions of one lagged friction (:meth:`Friction.on_table`) hold
+    the same particles."""
+    if a is None or b is None:
+        return a is b
+    return bool(np.array_equal(a.ids, b.ids))
 
 
 def _bound_residual(energy: GarmentEnergy, x: np.ndarray, g: np.ndarray, free: np.ndarray

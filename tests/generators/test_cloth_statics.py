@@ -455,3 +455,98 @@ def test_an_unknown_contact_model_is_refused():
         ClothConfig(action_mode="static_equilibrium", equilibrium_contact="springs").validate()
     with pytest.raises(ValueError, match="contact must be one of"):
         energy_of(*towel(20), contact="springs")
+
+
+# -- the solve's speedups: the same episode bit for bit, the cached assembly -------------
+
+def _ipc_fold_recording(cfg):
+    cfg.garment = GarmentConfig(target_vertices=120, towel_width_m=(0.25, 0.25),
+                                towel_aspect=(1.0, 1.0))
+    w = sample_world(cfg, np.random.default_rng(3))
+    return record_worlds(cfg, [w])[0][0]
+
+
+def test_the_skipped_hessian_and_reused_line_search_change_no_bit(ipc_fold, monkeypatch):
+    """LAZY_HESSIAN (a Hessian skipped where the factorization may be reused, the line
+    search's energy and gradient taken at the accepted step) against every Hessian
+    evaluated after every step: the same frames and residuals, bit for bit."""
+    import generators.cloth.statics as statics
+
+    cfg, _, rec = ipc_fold
+    assert statics.LAZY_HESSIAN
+    monkeypatch.setattr(statics, "LAZY_HESSIAN", False)
+    cfg2 = static_config(actions=("fold",), num_frames=5, action_fraction=(0.8, 0.8),
+                         equilibrium_contact="ipc")
+    eager = _ipc_fold_recording(cfg2)
+    np.testing.assert_array_equal(rec.frames, eager.frames)
+    assert rec.equilibrium == eager.equilibrium
+
+
+def test_the_gradient_sum_is_np_add_at_s_bit_for_bit():
+    """The membrane's and hinges' gradients summed by bincount equal np.add.at's
+    sums over the corners in the same order, bit for bit."""
+    rest, faces = towel(60)
+    e = energy_of(rest, faces)
+    x = rest + np.random.default_rng(4).normal(scale=0.003, size=rest.shape)
+    _, g, _ = e.energy(x, np.zeros((0, 2), np.int64), hessian=False)
+    ref = np.zeros_like(g)
+    f = e.faces
+    xs = x[f]
+    F = np.matmul(xs.transpose(0, 2, 1), e.b)
+    f0, f1 = F[:, :, 0], F[:, :, 1]
+    cr = np.cross(f0, f1)
+    J = np.sqrt(np.maximum((cr * cr).sum(1), 1e-20))
+    nrm = cr / J[:, None]
+    s = e.lam * (J - e.alpha)
+    P = e.mu * F + s[:, None, None] * np.stack([np.cross(f1, nrm), np.cross(nrm, f0)], axis=2)
+    gv = np.matmul(e.b, P.transpose(0, 2, 1)) * e.area[:, None, None]
+    for k in range(3):
+        np.add.at(ref, f[:, k], gv[:, k])
+    from generators.cloth.statics import dihedral_angles
+
+    theta, dth, _ = dihedral_angles(x, e.hinges)
+    d = (theta - e.theta0 + np.pi) % (2 * np.pi) - np.pi
+    gb = (e.hinge_k * d)[:, None, None] * dth
+    for k in range(4):
+        np.add.at(ref, e.hinges[:, k], gb[:, k])
+    ref[:, 2] += e.weight
+    np.testing.assert_array_equal(g, ref)
+
+
+def test_the_cached_assembly_is_scipy_s_matrix():
+    """equilibrium_assembly=cached: the Newton matrix of a subset of the degrees of
+    freedom, contact and friction entries included, equals SciPy's COO sum (to rounding)
+    with the same sparsity."""
+    import scipy.sparse as sps
+
+    from generators.cloth.statics import _MeshPattern, _reduced
+
+    rest, faces = towel(40)
+    e = energy_of(rest, faces, thickness_m=0.03, assembly="cached")
+    rng = np.random.default_rng(1)
+    x = rest + rng.normal(scale=0.004, size=rest.shape)
+    x[:, 2] += 0.01
+    cap = Capsule(np.array([0.0, 0.0, 0.01]), np.array([0.0, 1.0, 0.0]), 0.05, 0.01)
+    fr = Friction(np.array([0, 3, 5, 7]), x[[0, 3, 5, 7], :2], np.full(4, 1e-3), 1e-4)
+    pairs = e.contact_pairs(x, 0.03)
+    assert len(pairs)
+    _, _, trip = e.energy(x, pairs, cap, fr, triplets=True)
+    dof = np.ones(3 * e.n, dtype=bool)
+    dof[[0, 1, 2, 3 * 7 + 2]] = False
+    lm = rng.uniform(1.0, 2.0, int(dof.sum()))
+    ref = (_reduced(trip, dof) + sps.diags(lm)).tocsc()
+    got = _MeshPattern(e).matrix(trip, dof, lm)
+    diff = abs(ref - got)
+    assert diff.max() <= 1e-12 * abs(ref).max()
+    assert got.shape == ref.shape and got.has_canonical_format
+
+
+def test_a_cached_assembly_fold_converges_deterministically():
+    cfg = static_config(actions=("fold",), num_frames=5, action_fraction=(0.8, 0.8),
+                        equilibrium_contact="ipc", equilibrium_assembly="cached")
+    runs = [_ipc_fold_recording(cfg) for _ in range(2)]
+    assert all(e.converged for e in runs[0].equilibrium)
+    np.testing.assert_array_equal(runs[0].frames, runs[1].frames)
+    assert runs[0].equilibrium == runs[1].equilibrium
+    with pytest.raises(ValueError, match="equilibrium_assembly must be one of"):
+        ClothConfig(action_mode="static_equilibrium", equilibrium_assembly="dense").validate()
