@@ -85,6 +85,11 @@ class ClothConfig(GeneratorConfig):
     #: (into the mesh's sparsity pattern, computed once; the same matrix up to the order
     #: of its sums' terms, faster; docs/generators.md)
     equilibrium_assembly: str = field(default="coo", metadata=OMIT_DEFAULT)
+    #: static_equilibrium, newton: each solve at a new time starts from the last
+    #: equilibrium with its free particles off the table moved on by the last solve's
+    #: motion (scaled to the time step, cut by continuous collision detection with ipc)
+    #: instead of standing still (docs/generators.md)
+    equilibrium_extrapolate: bool = field(default=False, metadata=OMIT_DEFAULT)
     #: static_equilibrium, newton: the grippers move by at most this much between two
     #: solves [m] (a pusher by at most this or half its radius); a solve that does not
     #: converge is redone as two of half the jump (twice over at most)

@@ -164,6 +164,18 @@ class StaticWorld:
     x: np.ndarray
     friction: float
     normal: np.ndarray
+    #: ``equilibrium_extrapolate``: the time of ``x`` and the equilibrium before it (at
+    #: an earlier time) with its time; None before the first solve
+    t: float | None = None
+    x_prev: np.ndarray | None = None
+    t_prev: float | None = None
+
+    def history(self) -> tuple:
+        """The positions, normal forces and times, for :meth:`restore`."""
+        return (self.x.copy(), self.normal.copy(), self.t, self.x_prev, self.t_prev)
+
+    def restore(self, state: tuple) -> None:
+        self.x, self.normal, self.t, self.x_prev, self.t_prev = state
 
 
 def static_world(config: ClothConfig, world) -> StaticWorld:
@@ -227,7 +239,9 @@ def solve_static(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, 
     free[ids] = False
     on = np.flatnonzero(free & (sw.normal > 0))
     mu_n = sw.friction * sw.normal[on]
-    x, its = move_held(config, sw, ids, pos, free, cap)
+    entry = sw.x
+    start = _extrapolated(sw, t, free) if config.equilibrium_extrapolate else None
+    x, its = move_held(config, sw, ids, pos, free, cap, start)
     grasp = float(np.linalg.norm(x[ids] - pos, axis=1).max()) if len(ids) else 0.0
     for k in range(rounds):
         fr = Friction(on, sw.x[on, :2].copy(), mu_n, FRICTION_SLIP_M)
@@ -240,6 +254,8 @@ def solve_static(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, 
         if not left.any() or k == rounds - 1:
             break
         on, mu_n = on[~left], mu_n[~left]
+    if sw.t is None or t != sw.t:
+        sw.x_prev, sw.t_prev, sw.t = entry, sw.t, float(t)
     sw.x = x
     sw.normal = out.normal
     res = out.residual
@@ -253,8 +269,40 @@ def solve_static(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, 
 HELD_PIECES = 8
 
 
+def _extrapolated(sw: StaticWorld, t: float, free: np.ndarray) -> np.ndarray | None:
+    """``equilibrium_extrapolate``: the start of a solve at time ``t`` after the
+    equilibria at ``sw.t_prev`` and ``sw.t``: the free particles off the table moved on
+    by the last solve's motion, scaled by the ratio of the time steps (at most 1), kept
+    above the table and, with IPC contact, cut by continuous collision detection (0.9
+    of the collision-free fraction; none where a pair would end within dmin). None where
+    there is nothing to extrapolate (the first solve, the same time again, a step
+    back)."""
+    if sw.x_prev is None or sw.t is None or sw.t_prev is None or not sw.t > sw.t_prev:
+        return None
+    scale = min(1.0, (float(t) - sw.t) / (sw.t - sw.t_prev))
+    if not scale > 0:
+        return None
+    moving = free & (sw.normal <= 0)
+    d = np.zeros_like(sw.x)
+    d[moving] = scale * (sw.x[moving] - sw.x_prev[moving])
+    if not np.abs(d).max(initial=0.0) > 0:
+        return None
+    r = sw.energy.radius
+    cand = sw.x + d
+    cand[moving, 2] = np.maximum(cand[moving, 2], r)
+    b = sw.energy.barrier
+    if b is not None:
+        frac = min(1.0, b.step_fraction(sw.x, cand))
+        if frac < 1.0:
+            cand = sw.x + 0.9 * frac * (cand - sw.x)
+        if not frac > 0 or not b.min_distance(cand) > b.dmin:
+            return None
+    return cand
+
+
 def move_held(config: ClothConfig, sw: StaticWorld, ids: np.ndarray, pos: np.ndarray,
-               free: np.ndarray, cap: Capsule | None) -> tuple[np.ndarray, int]:
+               free: np.ndarray, cap: Capsule | None, start: np.ndarray | None = None
+               ) -> tuple[np.ndarray, int]:
     """The start of a solve: ``sw``'s positions with the held particles ``ids`` moved to
     ``pos``, and the Newton iterations spent on the way. With the penalty contact they
     jump there. With IPC contact they move as far as no pair of the mesh comes to the
@@ -262,8 +310,9 @@ def move_held(config: ClothConfig, sw: StaticWorld, ids: np.ndarray, pos: np.nda
     standing still), then the free particles relax (to :data:`PATH_TOLERANCE`, at most
     :data:`PATH_ITERATIONS` iterations) and the held ones go on, at most
     :data:`HELD_PIECES` times; where they still fall short the grippers stop there (the
-    cloth would have to pass through itself) and the caller reports the grasp error."""
-    x = sw.x.copy()
+    cloth would have to pass through itself) and the caller reports the grasp error.
+    ``start``: the positions to move from instead of ``sw.x``."""
+    x = (sw.x if start is None else start).copy()
     b = sw.energy.barrier
     if b is None or not len(ids):
         x[ids] = pos
@@ -355,13 +404,13 @@ def solve_continued(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | Non
 
 def _solve_span(config: ClothConfig, sw: StaticWorld, plan: ActionPlan | None, ta: float,
                 tb: float, splits: int) -> Equilibrium:
-    start = (sw.x.copy(), sw.normal.copy())
+    start = sw.history()
     eq = solve_continued(config, sw, plan, tb)
     if eq.converged or splits == 0 or plan is None or tb <= ta:
         return eq
     log.debug("equilibrium at t=%.4f not reached (residual %.3g): halving the jump", tb,
               eq.residual_max)
-    sw.x, sw.normal = start
+    sw.restore(start)
     tm = 0.5 * (ta + tb)
     first = solve_static(config, sw, plan, tm, tolerance=PATH_TOLERANCE,
                          max_iterations=PATH_ITERATIONS)

@@ -550,3 +550,39 @@ def test_a_cached_assembly_fold_converges_deterministically():
     assert runs[0].equilibrium == runs[1].equilibrium
     with pytest.raises(ValueError, match="equilibrium_assembly must be one of"):
         ClothConfig(action_mode="static_equilibrium", equilibrium_assembly="dense").validate()
+
+
+def test_an_extrapolated_start_keeps_the_fold_exact_and_free_of_intersection():
+    """equilibrium_extrapolate: each solve at a new time starts from the last
+    equilibrium moved on by the last solve's motion; every frame still converges to the
+    tolerance, no frame intersects itself, the same seed gives the same episode, and
+    off (the default) the history it keeps changes nothing."""
+    from generators.cloth.equilibrium import StaticWorld, _extrapolated
+
+    cfg = static_config(actions=("fold",), num_frames=5, action_fraction=(0.8, 0.8),
+                        equilibrium_contact="ipc", equilibrium_extrapolate=True)
+    runs = [_ipc_fold_recording(cfg) for _ in range(2)]
+    rec = runs[0]
+    assert all(e.converged for e in rec.equilibrium)
+    np.testing.assert_array_equal(rec.frames, runs[1].frames)
+    assert rec.equilibrium == runs[1].equilibrium
+    w = sample_world(cfg, np.random.default_rng(3))
+    b = Barrier(w.garment.vertices, w.garment.faces, dmin_m=0.25 * cfg.sim.self_contact_margin_m,
+                dhat_m=0.75 * cfg.sim.self_contact_margin_m, weight_n=1e-3)
+    for f in rec.frames:
+        assert not b.intersecting(f)
+    # the start: the last motion carried on (half of it for half the time step), the
+    # particles on the table left where they are, nothing before a second time
+    rest, faces = towel(30)
+    e = energy_of(rest, faces)
+    x0 = rest + [0.0, 0.0, R]
+    x1 = x0 + [0.0, 0.0, 0.01]
+    normal = np.zeros(len(rest))
+    normal[0] = 1e-3
+    sw = StaticWorld(e, x1.copy(), 0.5, normal, t=0.2, x_prev=x0, t_prev=0.1)
+    free = np.ones(len(rest), dtype=bool)
+    start = _extrapolated(sw, 0.25, free)
+    np.testing.assert_allclose(start[1:], x1[1:] + [0.0, 0.0, 0.005], atol=1e-15)
+    np.testing.assert_array_equal(start[0], x1[0])
+    assert _extrapolated(sw, 0.2, free) is None
+    assert _extrapolated(StaticWorld(e, x1.copy(), 0.5, normal), 0.3, free) is None
