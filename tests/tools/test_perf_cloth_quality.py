@@ -164,8 +164,10 @@ def test_mode_rows_report_cpu_residuals_and_steps_per_action_mode():
     assert row[5] == "30.0 (20.0-40.0)"
     assert row[7].endswith("3 / 4 frames converged") and "/ 0.500;" in row[7]
     assert row[8] == "20 (20-20)"
+    assert row[9] == "1500 (1000-2000)"  # CPU ms per step: 20 s and 40 s over 20 steps
     drow = cq.mode_row(dyn)
     assert drow[5] == "85.0 (80.0-90.0)" and drow[7] == "-" and drow[8] == "-"
+    assert drow[9] == "-"
     # other overrides are named in the label; the contact's are named once
     sets = {"sets": ["equilibrium_contact=ipc", "equilibrium_continue_solves=3"],
             "equilibrium_contact": "ipc", "equilibrium_barrier_load": 100.0}

@@ -376,8 +376,10 @@ def mode_row(raw: dict) -> list[str]:
         residual = (f"{np.median(r):.4f} / {np.percentile(r, 99):.3f} / {r.max():.3f}; "
                     f"{conv} / {len(frames)} frames converged")
         steps_s = f"{np.median(steps):.0f} ({steps.min()}-{steps.max()})"
+        ms = 1e3 * cpu / np.maximum(steps, 1)
+        per_step = f"{np.median(ms):.0f} ({ms.min():.0f}-{ms.max():.0f})"
     else:
-        residual, steps_s = "-", "-"
+        residual, steps_s, per_step = "-", "-", "-"
     mode = raw["action_mode"]
     if mode == "static_equilibrium":
         solver = raw.get("equilibrium_solver") or "vbd"
@@ -391,7 +393,7 @@ def mode_row(raw: dict) -> list[str]:
             ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "-",
             f"{np.median(cpu):.1f} ({cpu.min():.1f}-{cpu.max():.1f})",
             "-" if p99 is None else f"{p99['median']:.3f} / {p99['p90']:.3f}",
-            residual, steps_s]
+            residual, steps_s, per_step]
 
 
 def modes_body(raws: list[dict]) -> str:
@@ -401,7 +403,8 @@ def modes_body(raws: list[dict]) -> str:
     head = ["action_mode", "seeds", "particles (median)", "accepted (95 % Wilson)", "rejected by",
             "CPU s per episode: median (range)", "strain p99 of the accepted: median / p90",
             "equilibrium residual per frame (net force / weight): median / p99 / max",
-            "solver steps per episode (VBD steps or Newton iterations): median (range)"]
+            "solver steps per episode (VBD steps or Newton iterations): median (range)",
+            "CPU ms per solver step (an episode's CPU over its steps): median (range)"]
     seeds = sorted({sd for r in raws for sd in r["seeds"]})
     loads = [la for r in raws for la in (r.get("load_avg_parts") or [r.get("load_avg")]) if la]
     shown = list(dict.fromkeys(f"{la[0]:.1f}" for la in loads))
