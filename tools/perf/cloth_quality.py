@@ -252,6 +252,9 @@ CONTACT_KEYS = ("equilibrium_contact", "equilibrium_barrier_load")
 #: the seeds the global static solve's stalls were traced on and its settings chosen on
 #: (``equilibrium_continue_solves``; docs/generators.md): rows on them say so
 TUNED_SEEDS = range(30000, 30011)
+#: the seeds whose episodes were profiled to choose the global solve's speedups
+#: (``equilibrium_assembly``): the rows say so in the text
+PROFILED_SEEDS = (31002, 31007, 31010)
 
 
 def _settings(raw: dict) -> str:
@@ -415,12 +418,17 @@ def modes_body(raws: list[dict]) -> str:
         load += (f"; measured as {parts} single-seed runs of `measure`, two processes side "
                  "by side, joined by `--modes-from-json`")
     tuned = _seed_ranges(list(TUNED_SEEDS))
+    traced = sorted(set(seeds) & set(PROFILED_SEEDS))
+    profiled = (f" seeds {', '.join(map(str, traced))} were profiled to choose the global "
+                "solve's speedups and `equilibrium_assembly` (docs/generators.md, 'Where the "
+                "time goes');" if traced else "")
     return ("The default cloth config in each `action_mode` (with the row's overrides, "
             "`--set`) on the row's seeds (`python -m tools.perf.cloth_quality --modes "
             f"dynamic static_equilibrium --first {r0['seeds'][0]} --seeds "
             f"{len(r0['seeds'])}`; seeds {_seed_ranges(seeds)}; seeds {tuned}, marked "
             "'tuned on', are those the global solve's stalls were traced on and its "
-            "settings chosen on, docs/generators.md; nothing was tuned on the others), "
+            f"settings chosen on, docs/generators.md;{profiled} nothing was tuned on the "
+            "others), "
             f"{r0['device_label']}, {r0['worlds']} world(s) per model, simulated and gated "
             "only (the physics gates, no rendering). CPU seconds: this process's CPU time "
             "per episode over settling, pre-fold and recording, on a shared 2-core machine "
