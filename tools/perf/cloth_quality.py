@@ -252,6 +252,9 @@ CONTACT_KEYS = ("equilibrium_contact", "equilibrium_barrier_load")
 #: the seeds the global static solve's stalls were traced on and its settings chosen on
 #: (``equilibrium_continue_solves``; docs/generators.md): rows on them say so
 TUNED_SEEDS = range(30000, 30011)
+#: the seeds whose episodes were profiled to choose the global solve's speedups
+#: (``equilibrium_assembly``): the rows say so in the text
+PROFILED_SEEDS = (31002, 31007, 31010)
 
 
 def _settings(raw: dict) -> str:
@@ -395,8 +398,10 @@ def mode_row(raw: dict) -> list[str]:
         residual = (f"{np.median(r):.4f} / {np.percentile(r, 99):.3f} / {r.max():.3f}; "
                     f"{conv} / {len(frames)} frames converged")
         steps_s = f"{np.median(steps):.0f} ({steps.min()}-{steps.max()})"
+        ms = 1e3 * cpu / np.maximum(steps, 1)
+        per_step = f"{np.median(ms):.0f} ({ms.min():.0f}-{ms.max():.0f})"
     else:
-        residual, steps_s = "-", "-"
+        residual, steps_s, per_step = "-", "-", "-"
     mode = raw["action_mode"]
     if mode == "static_equilibrium":
         solver = raw.get("equilibrium_solver") or "vbd"
@@ -410,7 +415,7 @@ def mode_row(raw: dict) -> list[str]:
             ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "-",
             f"{np.median(cpu):.1f} ({cpu.min():.1f}-{cpu.max():.1f})",
             "-" if p99 is None else f"{p99['median']:.3f} / {p99['p90']:.3f}",
-            residual, steps_s]
+            residual, steps_s, per_step]
 
 
 def modes_body(raws: list[dict]) -> str:
@@ -420,7 +425,8 @@ def modes_body(raws: list[dict]) -> str:
     head = ["action_mode", "seeds", "particles (median)", "accepted (95 % Wilson)", "rejected by",
             "CPU s per episode: median (range)", "strain p99 of the accepted: median / p90",
             "equilibrium residual per frame (net force / weight): median / p99 / max",
-            "solver steps per episode (VBD steps or Newton iterations): median (range)"]
+            "solver steps per episode (VBD steps or Newton iterations): median (range)",
+            "CPU ms per solver step (an episode's CPU over its steps): median (range)"]
     seeds = sorted({sd for r in raws for sd in r["seeds"]})
     loads = [la for r in raws for la in (r.get("load_avg_parts") or [r.get("load_avg")]) if la]
     shown = list(dict.fromkeys(f"{la[0]:.1f}" for la in loads))
@@ -431,12 +437,17 @@ def modes_body(raws: list[dict]) -> str:
         load += (f"; measured as {parts} single-seed runs of `measure`, two processes side "
                  "by side, joined by `--modes-from-json`")
     tuned = _seed_ranges(list(TUNED_SEEDS))
+    traced = sorted(set(seeds) & set(PROFILED_SEEDS))
+    profiled = (f" seeds {', '.join(map(str, traced))} were profiled to choose the global "
+                "solve's speedups and `equilibrium_assembly` (docs/generators.md, 'Where the "
+                "time goes');" if traced else "")
     return ("The default cloth config in each `action_mode` (with the row's overrides, "
             "`--set`) on the row's seeds (`python -m tools.perf.cloth_quality --modes "
             f"dynamic static_equilibrium --first {r0['seeds'][0]} --seeds "
             f"{len(r0['seeds'])}`; seeds {_seed_ranges(seeds)}; seeds {tuned}, marked "
             "'tuned on', are those the global solve's stalls were traced on and its "
-            "settings chosen on, docs/generators.md; nothing was tuned on the others), "
+            f"settings chosen on, docs/generators.md;{profiled} nothing was tuned on the "
+            "others), "
             f"{r0['device_label']}, {r0['worlds']} world(s) per model, simulated and gated "
             "only (the physics gates, no rendering). CPU seconds: this process's CPU time "
             "per episode over settling, pre-fold and recording, on a shared 2-core machine "
