@@ -12,7 +12,7 @@ pairs (numpy; no loops over elements). The terms:
   area ``A``, ``A [mu/2 (tr F^T F - 2) + lam'/2 (J - alpha)^2]`` with ``mu = tri_ke``
   (the material's ``stretch``), ``lam' = tri_ka + tri_ke`` (``tri_ka`` is the material's
   ``shear``), ``alpha = 1 + mu / lam'`` and ``J`` the area ratio; its 6x6 Hessian in the
-  deformation gradient is projected to PSD per triangle (eigenvalues clamped at 0);
+  deformation gradient is projected to PSD per triangle (absolute eigenvalues);
 - bending: VBD's dihedral-angle hinges, ``0.5 k L (theta - theta0)^2`` per interior edge
   of rest length ``L``, ``k = 1.5 B / (h1 + h2)`` (``generators.cloth.sim._set_vbd_bending``),
   with the Gauss-Newton Hessian ``k L grad(theta) grad(theta)^T``;
