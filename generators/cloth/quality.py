@@ -145,6 +145,14 @@ def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording, *,
     if not np.isfinite(frames).all():
         raise Rejected("nan", "cloth positions became non-finite")
     for k, e in enumerate(rec.equilibrium):
+        if not e.converged and e.residual_max <= config.equilibrium_tolerance:
+            # at equilibrium, but where the grippers stopped short of the frame's pose
+            # (going on would drag the cloth through itself): the grasp gate's reason
+            raise Rejected("grasp_lost", f"frame {k}: the held particles stopped "
+                           f"{e.grasp_error_m * 1e3:.1f} mm short of the commanded pose "
+                           f"(max_grasp_error_m {config.max_grasp_error_m}); the frame is "
+                           f"at equilibrium there (largest net force "
+                           f"{e.residual_max:.3f} of a particle's weight)")
         if not e.converged:
             raise Rejected("equilibrium", f"frame {k} not at equilibrium: the largest net "
                            f"force is {e.residual_max:.3f} of a particle's weight after "

@@ -107,3 +107,24 @@ def test_strain_outside_grip_is_a_config_key_left_out_of_the_meta_at_its_default
     assert "strain_outside_grip" not in to_dict(ClothConfig())
     on = load_config(ClothConfig, overrides=["strain_outside_grip=true"])
     assert on.strain_outside_grip is True and to_dict(on)["strain_outside_grip"] is True
+
+
+def test_a_frame_at_equilibrium_short_of_its_pose_is_a_lost_grasp(towel):
+    """A static frame whose residual is within the tolerance but whose grippers stopped
+    short (the global solve's IPC contact) is rejected for the grasp, with the distance,
+    not as 'not at equilibrium'; a frame over the tolerance still is."""
+    from generators.cloth.equilibrium import Equilibrium
+
+    cfg = ClothConfig(action_mode="static_equilibrium")
+    frames = _stretched(towel, np.arange(0), 1.0)
+    short = Equilibrium(40, 0.001, 0.0005, False, grasp_error_m=0.2)
+    rec = dataclasses.replace(_rec(towel, frames, 0), grasp_error=0.2,
+                              equilibrium=(Equilibrium(5, 0.0, 0.0, True),) * 2 + (short,) * 2)
+    with pytest.raises(Rejected, match="frame 2: the held particles stopped 200.0 mm") as err:
+        check_gates(cfg, towel, rec)
+    assert err.value.reason == "grasp_lost"
+    stalled = Equilibrium(60, 3.5, 1.0, False, grasp_error_m=0.0)
+    rec = dataclasses.replace(rec, grasp_error=0.0, equilibrium=(stalled,) * T)
+    with pytest.raises(Rejected, match="frame 0 not at equilibrium") as err:
+        check_gates(cfg, towel, rec)
+    assert err.value.reason == "equilibrium"
