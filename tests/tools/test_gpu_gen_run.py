@@ -32,6 +32,24 @@ def test_a_bench_row_has_its_figures_and_a_valid_dataset(tmp_path):
     assert len(open_dataset(str(tmp_path / "b" / "run"))) == 3
 
 
+def test_a_bench_run_logs_its_progress_lines(tmp_path, monkeypatch, caplog):
+    """A timed run logs pz's progress lines (what a step stopped at its time limit
+    leaves in its log), and gen_bench's command shows them."""
+    import logging
+
+    from tools.gpu.gen_bench import show_progress
+
+    monkeypatch.setenv("PZ_PROGRESS_INTERVAL_S", "0.02")
+    caplog.set_level(logging.INFO, logger="pz.progress")
+    bench("test-scene", "cpu", tmp_path / "b", episodes=2, worlds=1, sets=TINY, warm=False)
+    lines = [r.getMessage() for r in caplog.records if r.name == "pz.progress"]
+    assert lines and all(m.startswith("generate test-scene: ") for m in lines), lines
+    progress = logging.getLogger("pz.progress")
+    monkeypatch.setattr(progress, "level", logging.WARNING)
+    show_progress()
+    assert progress.isEnabledFor(logging.INFO)
+
+
 def test_dry_steps_run_validate_and_write_gen_json(tmp_path):
     res = run_steps(DRY_STEPS, tmp_path / "res", tmp_path / "data", budget=300)
     assert [s["status"] for s in res["steps"]] == ["ok", "ok"]

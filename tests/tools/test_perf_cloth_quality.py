@@ -249,3 +249,21 @@ def test_over_limits_counts_every_limit_whichever_gate_rejected():
                  below_table_m=0.01)])
     assert over_limits(raw) == "strain 1, self-intersections 2, below the table 1"
     assert over_limits(raw) in device_row(raw)
+
+
+def test_speed_cap_names_the_run_cap_and_the_episodes_near_it():
+    """The cap follows the run's ``sets`` (a smaller self-contact gap lowers it: 4.9 m/s
+    at the default's 24 mm reach, 3.26 at 16 mm) and counts episodes at 90 % of it."""
+    from generators.cloth.sim import SimSettings
+    from tools.perf.cloth_quality import device_row, speed_cap
+
+    eps = [_episode(0, True, max_speed_mps=1.5), _episode(1, True, max_speed_mps=3.0),
+           _episode(2, False, "strain", max_speed_mps=4.6)]
+    raw = _raw("cpu", eps)
+    cap = SimSettings().vbd_speed_cap_mps()
+    assert cap == pytest.approx(0.5 * 0.85 * 0.024 * 480)
+    assert speed_cap(raw) == f"4.60 (cap {cap:.2f}); 1 of 3 at 90 % of it"
+    small = {**raw, "sets": ["sim.self_contact_gap_m=0.012"]}
+    assert speed_cap(small) == "4.60 (cap 3.26); 2 of 3 at 90 % of it"
+    assert speed_cap(small) in device_row(small)
+    assert speed_cap(_raw("cpu", [_episode(0, True)])) == "-"

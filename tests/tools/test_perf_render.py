@@ -57,3 +57,18 @@ def test_rows_of_other_devices_are_kept_when_one_device_is_written(tmp_path, mon
     again = render.stored_rows([row("cuda:0", "NVIDIA H200", 25.0)])
     assert [r["ms_episode"] for r in again] == [4000.0, 25.0]  # the GPU's rows replaced
     assert (tmp_path / "performance-rows" / "render.json").exists()
+
+
+def test_speed_ups_compare_rows_of_the_same_card_on_alike_hosts():
+    """Two cards whose hosts have the same description each compare with their own numpy
+    row."""
+    from tools.perf.render import vs_numpy
+
+    def row(gpu, shading, ms, generator="rigid"):
+        return {"generator": generator, "device": "cuda:0", "machine": "Xeon, 16 cores",
+                "gpu": gpu, "shading": shading, "ms_episode": ms}
+
+    rows = [row("H200", "numpy", 1000.0), row("H200", "warp", 50.0),
+            row("H100", "numpy", 1500.0), row("H100", "warp", 60.0),
+            row("H100", "warp", 30.0, generator="articulated")]
+    assert vs_numpy(rows) == ["1.0x", "20.0x", "1.0x", "25.0x", "-"]

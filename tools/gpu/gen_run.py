@@ -108,6 +108,10 @@ GROUPS = {
     # batch, so that the retries' small batches at the end weigh less (2026-12-24, H100:
     # 128 episodes at 128 worlds took 1.24 s an episode, the simulation alone 0.54 s)
     "steady": ("cloth_k256",),
+    # the same at the smaller self-contact reach (levers_gap below; 2026-12-25, H100: 384
+    # episodes did not finish in 512 s, so both steps now make 288, and gen_bench logs
+    # its progress lines, which show the rate of a step stopped at its limit)
+    "steady_gap12": ("cloth_k256_gap12",),
     # the physics levers against the 0.1 s target (self-contact is 86 % of the device
     # time, 2026-12-24, H100), each timed at 32 and 128 worlds and gated on the
     # cloth_quality seeds (compare with --compare against cloth_quality): half as many
@@ -155,7 +159,9 @@ STEPS = (
             "32", "--frames", "3", "--profile", "--out-json", "{res}/cloth_profile.json",
             "--no-write", limit_s=90),
     _bench("cloth_k128", "cloth", 128, 128, limit_s=300),
-    _bench("cloth_k256", "cloth", 384, 256, limit_s=540),
+    _bench("cloth_k256", "cloth", 288, 256, limit_s=540),
+    _bench("cloth_k256_gap12", "cloth", 288, 256, limit_s=540,
+           sets=("sim.self_contact_gap_m=0.012",)),
     _bench("cloth_k32_fill", "cloth", 64, 32, limit_s=240, fill_ahead=True),
     _bench("cloth_k128_fill", "cloth", 128, 128, limit_s=300, fill_ahead=True),
     _script("cloth_batch_pre_init", "tools.perf.cloth_batch", "--device", "cuda:0",
@@ -354,6 +360,8 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         p.error(str(exc))
     os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    # gen_bench's progress lines in each step's log, twice as often as pz's default
+    os.environ.setdefault("PZ_PROGRESS_INTERVAL_S", "15")
     res = run_steps(steps, args.out, args.data, args.budget)
     bad = [s for s in res["steps"] if s["status"] != "ok"]
     return 1 if bad else 0

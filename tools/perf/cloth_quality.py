@@ -292,7 +292,7 @@ def device_row(raw: dict) -> list[str]:
             if any("accepted_outside_grip" in e for e in raw["episodes"]) else "-")
     cells = [raw["device_label"], f"{raw['worlds']}", _rate(s),
              ", ".join(f"{k} {v}" for k, v in s["reasons"].items()) or "-", grip,
-             over_limits(raw)]
+             over_limits(raw), speed_cap(raw)]
     for key, _, scale, fmt in FIGURES:
         m = s[key]
         cells.append("-" if m is None else
@@ -317,12 +317,31 @@ def over_limits(raw: dict) -> str:
     return ", ".join(f"{name} {n}" for name, n in counts)
 
 
+def speed_cap(raw: dict) -> str:
+    """The run's fastest stored particle against VBD's self-contact speed cap at the
+    run's settings (:meth:`SimSettings.vbd_speed_cap_mps`: a free fall stalls there),
+    with the episodes whose fastest particle reached 90 % of the cap: a lever that
+    lowers the cap below the motions the default makes shows here. Over every episode,
+    accepted or not; ``-`` for another solver or a run without speeds."""
+    from generators.cloth.config import ClothConfig
+    from pz_dataset.config import load_config
+
+    speeds = [e["max_speed_mps"] for e in raw["episodes"] if "max_speed_mps" in e]
+    sim = load_config(ClothConfig, overrides=list(raw.get("sets") or [])).sim
+    if not speeds or sim.solver != "vbd":
+        return "-"
+    cap = sim.vbd_speed_cap_mps()
+    near = sum(v >= 0.9 * cap for v in speeds)
+    return f"{max(speeds):.2f} (cap {cap:.2f}); {near} of {len(speeds)} at 90 % of it"
+
+
 def device_table(raws: list[dict]) -> str:
     from tools.perf.report import table
 
     head = ["device", "worlds", "accepted (95 % Wilson)", "rejected by",
             "accepted, strain gate outside the grip zones",
             "over each limit, whichever gate rejected",
+            "fastest particle [m/s] (VBD's speed cap)",
             *[f"{label}: median / p90" for _, label, *_ in FIGURES]]
     return table(head, [device_row(r) for r in raws])
 

@@ -177,6 +177,18 @@ def stored_rows(rows: list[dict]) -> list[dict]:
     return [r for k in order for r in stored[k]["rows"]]
 
 
+def vs_numpy(rows: list[dict]) -> list[str]:
+    """Each row's speed-up against the numpy shader's row of the same generator, device,
+    machine and card (two cards' hosts can have the same description), ``-`` without
+    one."""
+    def same(r: dict) -> tuple:
+        return r["generator"], r["device"], r["machine"], r.get("gpu")
+
+    base = {same(r): r["ms_episode"] for r in rows if r["shading"] == "numpy"}
+    return [f"{base[same(r)] / r['ms_episode']:.1f}x" if same(r) in base else "-"
+            for r in rows]
+
+
 def main() -> None:
     from pz_dataset.device import resolve_device
 
@@ -191,6 +203,8 @@ def main() -> None:
                     help="measure nothing: write the table of the --merge rows alone")
     ap.add_argument("--no-write", action="store_true", help="print only")
     args = ap.parse_args()
+    if args.no_measure and not args.merge:
+        ap.error("--no-measure writes the table of the --merge rows: name at least one file")
     device = resolve_device(args.device)
     if not args.no_measure:  # warm-up: compile Warp's kernels, outside the figures
         warm = _scenes("test-scene", 1)
@@ -209,18 +223,15 @@ def main() -> None:
         rows += json.loads(path.read_text())
     if not args.no_write:  # keep the other devices' rows (docs/performance-rows/render.json)
         rows = stored_rows(rows)
-    base = {(r["generator"], r["device"], r["machine"]): r["ms_episode"]
-            for r in rows if r["shading"] == "numpy"}
     lines = []
-    for r in rows:
-        ref = base.get((r["generator"], r["device"], r["machine"]))
+    for r, speedup in zip(rows, vs_numpy(rows), strict=True):
         lines.append([f"`{r['generator']}`", r["gpu"] if r["device"] != "cpu" else "CPU",
                       r["shading"], str(r["episodes"]), f"{r['size']}, T = {r['frames']}",
                       f"{r['ms_frame']:.1f}", f"{r['ms_episode']:.0f}",
                       f"{r['ms_frames']:.1f}" if "ms_frames" in r else "-",
                       (f"{r['ms_scene']:.1f} / {r['ms_mesh']:.1f}" if "ms_scene" in r
                        else "-"),
-                      f"{ref / r['ms_episode']:.1f}x" if ref else "-",
+                      speedup,
                       "yes" if r.get("ms_frames", r["ms_episode"]) <= TARGET_MS else "no",
                       _diff_cell(r), f"{r['machine']} ({r['date']}; calibration "
                       f"{r['calibration_ms']:.0f} ms)"])
