@@ -412,9 +412,9 @@ class WarpFrames:
         # device: the shading kernel draws them; one seed from the shader's generator
         self._rng_seed = int(shader_rng.integers(2 ** 31 - 1)) if self.device_rng else 0
         draws: list[tuple[np.ndarray, np.ndarray]] = []
-        drawer = threading.Thread(target=lambda: draws.extend(
+        drawer = None if self.device_rng else threading.Thread(target=lambda: draws.extend(
             draw_ray_randoms(shader_rng, hw, L, k, normalize=False) for _ in color_dirs))
-        if not self.device_rng:
+        if drawer is not None:
             drawer.start()
 
         def up(a, dtype, shape=None):
@@ -446,7 +446,7 @@ class WarpFrames:
         self._light_col = up(lighting.colors, wp.vec3)
         self._light_ref = up(lighting.ref_distance, wp.float32)
         self._light_rad = up(lighting.radius, wp.float32)
-        if self.device_rng:  # placeholders: the kernel reads neither
+        if drawer is None:  # placeholders: the kernel reads neither
             self._jitter = wp.zeros((1, max(L, 1)), dtype=wp.vec3, device=device)
             self._ao_u = wp.zeros((1, max(k, 1)), dtype=wp.vec2, device=device)
         else:

@@ -207,3 +207,24 @@ def test_the_next_batch_is_built_while_one_simulates():
     for x, y in zip(sink.episodes, again.episodes, strict=True):
         assert x.meta["episode_id"] == y.meta["episode_id"]
         np.testing.assert_array_equal(x.tracks, y.tracks)
+
+
+def test_worker_processes_make_the_one_process_batches_episodes(runs, tmp_path):
+    """Batched cloth in two worker processes (the GPU path's ``--workers N --set
+    worlds=K``: each task's episodes in batches of its own): the episodes, seeds and
+    rejection counts of the one-process run."""
+    import pz_dataset
+    from generators.runner import generate_dataset
+
+    out = tmp_path / "d"
+    report = generate_dataset(GENERATOR, _config(), str(out), num_episodes=5, seed=3,
+                              episodes_per_shard=3, max_attempts=6, progress=False,
+                              workers=2)
+    plain, rp = runs["plain"]
+    assert report.written == rp.written and report.rejections == rp.rejections
+    ds = pz_dataset.open(str(out))
+    assert len({e["shard"] for e in ds.entries}) == 3  # tasks of 2, 2 and 1 episodes
+    want = _by_id(plain)
+    assert sorted(ds.episode_ids) == sorted(want)
+    for eid, ep in want.items():
+        assert ds[eid].equals(ep), eid

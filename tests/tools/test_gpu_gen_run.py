@@ -75,6 +75,9 @@ def test_step_command_lines():
     w = next(s for s in STEPS if s.name == "rigid_w8").argv(Path("/d"), 0)
     assert w[w.index("--workers") + 1] == "8"
     assert "--workers" not in b.argv(Path("/d"), 0)  # one process unless asked
+    # cloth batches in processes sharing the card: workers and worlds both passed
+    c = next(s for s in STEPS if s.name == "cloth_w4").argv(Path("/d"), 0)
+    assert (c[c.index("--workers") + 1], c[c.index("--worlds") + 1]) == ("4", "64")
     # a physics lever passes the same settings to its timing and to its quality step
     timing, quality = (next(s for s in STEPS if s.name == n)
                        for n in ("cloth_batch_dt240", "cloth_quality_dt240"))

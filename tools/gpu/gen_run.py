@@ -126,6 +126,10 @@ GROUPS = {
     # episodes over each gate's limit (self-intersections 10 against 9) at 1.65x the
     # substeps' speed; a reach of 20 mm between the two, for the margin
     "levers_gap16": ("cloth_batch_gap16", "cloth_quality_gap16"),
+    # the host's share spread over processes: 4 or 8 pz workers share the card, each
+    # building, tracking and writing its own batches (2026-12-25, H100: model building
+    # took 27 of the 84 s of a 128-world batch, and the substeps 0.37 s an episode)
+    "cloth_workers": ("cloth_w4", "cloth_w8"),
     # a run's short last batches filled with later attempts (generate_dataset's
     # fill_ahead), against cloth_k32 and cloth_k128 of the same card
     "fill": ("cloth_k32_fill", "cloth_k128_fill"),
@@ -162,6 +166,9 @@ STEPS = (
     _bench("cloth_k256", "cloth", 288, 256, limit_s=540),
     _bench("cloth_k256_gap12", "cloth", 288, 256, limit_s=540,
            sets=("sim.self_contact_gap_m=0.012",)),
+    # 256 episodes: 4 x 64 and 8 x 32 worlds at once (tasks of at most 64 episodes)
+    _bench("cloth_w4", "cloth", 256, 64, limit_s=270, workers=4),
+    _bench("cloth_w8", "cloth", 256, 32, limit_s=270, workers=8),
     _bench("cloth_k32_fill", "cloth", 64, 32, limit_s=240, fill_ahead=True),
     _bench("cloth_k128_fill", "cloth", 128, 128, limit_s=300, fill_ahead=True),
     _script("cloth_batch_pre_init", "tools.perf.cloth_batch", "--device", "cuda:0",
