@@ -45,9 +45,10 @@ def value_noise(rng: np.random.Generator, size: int, cells: int) -> np.ndarray:
     f = f * f * (3 - 2 * f)
     i0, i1 = i % cells, (i + 1) % cells
     fx, fy = f[None, :], f[:, None]
-    top = grid[i0][:, i0] * (1 - fx) + grid[i0][:, i1] * fx
-    bot = grid[i1][:, i0] * (1 - fx) + grid[i1][:, i1] * fx
-    return top * (1 - fy) + bot * fy
+    # along x once per grid row, then the rows gathered: the same values as
+    # interpolating grid[i0][:, i0] ... at every pixel
+    rows = grid[:, i0] * (1 - fx) + grid[:, i1] * fx
+    return rows[i0] * (1 - fy) + rows[i1] * fy
 
 
 def fbm(rng: np.random.Generator, size: int, cells: int, octaves: int = 4,
@@ -65,6 +66,23 @@ def fbm(rng: np.random.Generator, size: int, cells: int, octaves: int = 4,
     return out / total
 
 
+@functools.lru_cache(maxsize=8)
+def _unit_grid(size: int) -> tuple[np.ndarray, np.ndarray]:
+    """``y, x`` of ``np.mgrid[0:size, 0:size] / size`` (read-only, made once a size)."""
+    y, x = np.mgrid[0:size, 0:size] / size
+    y.setflags(write=False)
+    x.setflags(write=False)
+    return y, x
+
+
+def _mix(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> list[np.ndarray]:
+    """Per channel ``a (1 - mask) + b mask`` of colors ``a``, ``b`` (3,): the planes of
+    ``a * (1 - mask[..., None]) + b * mask[..., None]``, value for value, without
+    broadcasting a trailing axis of 3 (numpy's slow case)."""
+    keep = 1 - mask
+    return [a[c] * keep + b[c] * mask for c in range(3)]
+
+
 def procedural_texture(rng: np.random.Generator, size: int = 128,
                        patterns: tuple[str, ...] = PATTERNS) -> np.ndarray:
     """A random tileable texture in [0, 1] (sRGB albedo), shape (size, size, 3).
@@ -73,12 +91,15 @@ def procedural_texture(rng: np.random.Generator, size: int = 128,
     with subtle noise), ``checker``, ``stripes``, ``dots``, ``noise`` (fractal
     value noise), ``wood`` (warped grain bands), ``fabric`` (plain weave),
     ``marble`` (veins in stone). Scale (integer frequencies) and hue are random.
+
+    Computed one color channel at a time (the same values as whole-image broadcasting,
+    several times faster at this size).
     """
     unknown = sorted(set(patterns) - set(PATTERNS))
     if unknown or not patterns:
         raise ValueError(f"unknown texture patterns {unknown}; choose from {list(PATTERNS)}")
     kind = str(rng.choice(list(patterns)))
-    y, x = np.mgrid[0:size, 0:size] / size
+    y, x = _unit_grid(size)
     if kind in ("checker", "stripes", "dots", "noise"):
         c = random_palette(rng)
         if kind == "checker":
@@ -94,11 +115,11 @@ def procedural_texture(rng: np.random.Generator, size: int = 128,
             mask = (fx * fx + fy * fy < rng.uniform(0.04, 0.16)).astype(float)
         else:
             mask = fbm(rng, size, int(rng.integers(2, 9)), octaves=int(rng.integers(1, 5)))
-        img = c[0] * (1 - mask[..., None]) + c[1] * mask[..., None]
+        planes = _mix(c[0], c[1], mask)
     elif kind == "solid":
         base = hsv(rng.random(), rng.uniform(0.0, 0.8), rng.uniform(0.15, 0.95))
         shade = 1 + rng.uniform(0.02, 0.1) * (fbm(rng, size, int(rng.integers(2, 6))) - 0.5)
-        img = base * shade[..., None]
+        planes = [base[c] * shade for c in range(3)]
     elif kind == "wood":
         hue = rng.uniform(0.04, 0.11)
         light = hsv(hue, rng.uniform(0.35, 0.7), rng.uniform(0.55, 0.9))
@@ -112,7 +133,7 @@ def procedural_texture(rng: np.random.Generator, size: int = 128,
         ring = ring ** rng.uniform(1.5, 4.0)
         fibre = fbm(rng, size, max(size // 4, 2), octaves=1)
         mask = np.clip(ring + 0.15 * (fibre - 0.5), 0, 1)
-        img = light * (1 - mask[..., None]) + dark * mask[..., None]
+        planes = _mix(light, dark, mask)
     elif kind == "fabric":
         n = int(rng.integers(8, 33))  # threads per tile
         hue = rng.random()
@@ -122,10 +143,10 @@ def procedural_texture(rng: np.random.Generator, size: int = 128,
         over = ((np.floor(gx) + np.floor(gy)) % 2) == 0  # plain weave: alternate over/under
         prof_x = np.sin(np.pi * (gx % 1.0)) ** 0.6  # thread cross-section brightness
         prof_y = np.sin(np.pi * (gy % 1.0)) ** 0.6
-        color = np.where(over[..., None], warp_c, weft_c)
         prof = np.where(over, prof_x, prof_y)
         fuzz = fbm(rng, size, max(size // 4, 2), octaves=1)
-        img = color * (0.65 + 0.35 * prof + 0.1 * (fuzz - 0.5))[..., None]
+        shade = 0.65 + 0.35 * prof + 0.1 * (fuzz - 0.5)
+        planes = [np.where(over, warp_c[c], weft_c[c]) * shade for c in range(3)]
     else:  # marble
         base = hsv(rng.random(), rng.uniform(0.0, 0.25), rng.uniform(0.6, 0.95))
         vein = hsv(rng.random(), rng.uniform(0.0, 0.4), rng.uniform(0.1, 0.5))
@@ -134,11 +155,11 @@ def procedural_texture(rng: np.random.Generator, size: int = 128,
         s = np.abs(np.sin(2 * np.pi * (kx * x + ky * y + rng.uniform(1.5, 4.0) * turb)))
         mask = (1 - s) ** rng.uniform(4.0, 12.0)
         cloud = fbm(rng, size, int(rng.integers(2, 6)), octaves=3)
-        img = (base * (0.9 + 0.1 * cloud[..., None])) * (1 - mask[..., None]) \
-            + vein * mask[..., None]
+        stone, keep = 0.9 + 0.1 * cloud, 1 - mask
+        planes = [(base[c] * stone) * keep + vein[c] * mask for c in range(3)]
     grain = rng.uniform(0.0, 0.04)
-    img = img * (1 + grain * rng.standard_normal((size, size, 1)))
-    return np.clip(img, 0.0, 1.0)
+    factor = 1 + grain * rng.standard_normal((size, size))
+    return np.stack([np.clip(p * factor, 0.0, 1.0) for p in planes], axis=-1)
 
 
 def image_paths(texture_dir: str | Path) -> list[Path]:

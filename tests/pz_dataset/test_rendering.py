@@ -232,6 +232,26 @@ def test_texture_families_tile_and_stay_in_range(family):
     assert not np.array_equal(img, other)
 
 
+#: each family's texture of seed 11 at 64 x 64 (SHA-256 of the float64 bytes, first 16
+#: hex digits), recorded before the textures were computed one channel at a time: every
+#: episode's room depends on these values (the generators' checksums too)
+TEXTURE_DIGESTS = {
+    "solid": "ea7e0ea4d067a27d", "checker": "a07c49aaaa4a455f",
+    "stripes": "f84f4532f4377a69", "dots": "006a9d10b84cc557",
+    "noise": "6ad19ee372e44e03", "wood": "72b2004a30d3cfa7",
+    "fabric": "abf4d73537b9866f", "marble": "712d8407b221e159",
+}
+
+
+@pytest.mark.parametrize("family", PATTERNS)
+def test_texture_values_are_the_recorded_ones(family):
+    import hashlib
+
+    img = procedural_texture(np.random.default_rng(11), size=64, patterns=(family,))
+    assert img.dtype == np.float64 and img.flags.c_contiguous
+    assert hashlib.sha256(img.tobytes()).hexdigest()[:16] == TEXTURE_DIGESTS[family]
+
+
 def test_unknown_texture_family():
     with pytest.raises(ValueError, match="unknown texture patterns"):
         procedural_texture(np.random.default_rng(0), patterns=("plaid",))
