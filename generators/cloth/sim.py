@@ -693,7 +693,11 @@ class ClothSim:
             base += len(nb)
         self.nbr_start = arr(np.concatenate(starts), wp.int32)
         self.nbr = arr(np.concatenate(nbrs), wp.int32)
-        self.pipeline = newton.CollisionPipeline(model, soft_contact_gap=s.particle_radius_m)
+        # contacts of the pushers (kinematic) with the table (static) are kept, as
+        # Newton 1.9 does when the argument is omitted (deprecated there: its default
+        # will become False)
+        self.pipeline = newton.CollisionPipeline(model, soft_contact_gap=s.particle_radius_m,
+                                                 include_static_kinematic_pairs=True)
         kind = SOLVERS[s.solver]
         self.solver, self.contacts = kind.make(model, self.pipeline, s)
         self.state0, self.state1 = model.state(), model.state()
