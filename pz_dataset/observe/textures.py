@@ -92,8 +92,8 @@ def procedural_texture(rng: np.random.Generator, size: int = 128,
     value noise), ``wood`` (warped grain bands), ``fabric`` (plain weave),
     ``marble`` (veins in stone). Scale (integer frequencies) and hue are random.
 
-    Computed one color channel at a time (the same values as whole-image broadcasting,
-    several times faster at this size).
+    Computed one color channel at a time: the same values as broadcasting over the
+    whole (size, size, 3) image, about 1.3 times faster at 128 x 128.
     """
     unknown = sorted(set(patterns) - set(PATTERNS))
     if unknown or not patterns:

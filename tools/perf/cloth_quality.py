@@ -383,7 +383,11 @@ def section_body(raws: list[dict], parity: tuple[dict, dict] | None) -> str:
             "accepted episodes: median / 90th percentile. 'Strain gate outside the grip "
             "zones': the acceptance if the strain gate left out the edges within "
             "3 grasp radii of a held grasp (`check_gates(..., strain_outside_grip=True)`; "
-            "not the default, docs/generators.md). Rows: " + where + "."
+            "not the default, docs/generators.md). 'Fastest particle': the largest "
+            "stored particle speed over every episode, accepted or not, beside VBD's "
+            "self-contact speed cap at the row's settings (`SimSettings.vbd_speed_cap_mps`: "
+            "a free fall stalls there), and how many episodes reached 90 % of the cap. "
+            "Rows: " + where + "."
             + ("" if len(seeds) == 1 else " The rows' seeds differ.")
             + "\n\n" + device_table(raws))
     if parity is not None:
