@@ -126,6 +126,9 @@ GROUPS = {
     # episodes over each gate's limit (self-intersections 10 against 9) at 1.65x the
     # substeps' speed; a reach of 20 mm between the two, for the margin
     "levers_gap16": ("cloth_batch_gap16", "cloth_quality_gap16"),
+    # the strain rejections' cause, the grippers' point load (1 to 7 particles held in a
+    # 2 cm radius, docs/generators.md): quality only, grasping 3.5 and 5 cm patches
+    "levers_grasp": ("cloth_quality_grasp35", "cloth_quality_grasp50"),
     # the host's share spread over processes: 4 or 8 pz workers share the card, each
     # building, tracking and writing its own batches (2026-12-25, H100: model building
     # took 27 of the 84 s of a 128-world batch, and the substeps 0.37 s an episode)
@@ -182,6 +185,7 @@ STEPS = (
     *_levers("it3", ("sim.iterations=3", "sim.self_contact_detection=pre_init")),
     *_levers("gap12", ("sim.self_contact_gap_m=0.012",)),
     *_levers("gap16", ("sim.self_contact_gap_m=0.016",)),
+    *(_levers(f"grasp{r}", (f"grasp_radius_m=0.0{r}",))[1] for r in (35, 50)),
     _bench("test_scene", "test-scene", 32, limit_s=60),
     _bench("rigid", "rigid", 32, limit_s=60),
     _bench("articulated", "articulated", 32, limit_s=60),
