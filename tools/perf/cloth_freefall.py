@@ -48,6 +48,10 @@ CASES = [
     ("style3d, exact velocity, 5 x 10 iterations, 1/240 s (the default before)", _S3D, {}),
     ("style3d, 5 x 20 iterations, 1/240 s", {**_S3D, "linear_iterations": 20}, {}),
     ("vbd (default), air drag 0.7 N s^2/m^4", {}, {"drag": 0.7}),
+    # the kit's smaller-reach levers (docs/generators.md, "Seventh run"): their speed caps,
+    # 4.1 and 3.3 m/s, fall below g t = 3.9 m/s within this fall
+    ("vbd, self-contact on, 1/480 s, gap 1.6 cm (lever)", {"self_contact_gap_m": 0.016}, {}),
+    ("vbd, self-contact on, 1/480 s, gap 1.2 cm (lever)", {"self_contact_gap_m": 0.012}, {}),
 ]
 
 
@@ -84,7 +88,8 @@ INTRO = (f"A 300-vertex towel falls for {FALL_S} s, drag and damping off unless 
          "as a fraction of g t^2 / 2 (implicit Euler overshoots the drop by 1 / n for n "
          "substeps). The generator's default is the first row. VBD's self-contact caps "
          "each substep's motion at 0.5 x 0.85 x (margin 4 mm + gap): 0.6 m/s with the "
-         "2 mm gap at 1/240 s (the second row), 4.9 m/s with 2 cm at 1/480 s. Style3D's "
+         "2 mm gap at 1/240 s (the second row), 4.9 m/s with 2 cm at 1/480 s, 4.1 and "
+         "3.3 m/s with 1.6 and 1.2 cm (the last two rows: g t is 3.9 m/s). Style3D's "
          "own velocity update scales the velocity by 0.998 every substep. Times per "
          "substep: the process's CPU time on the CPU, wall time on a GPU (rows measured "
          "before the device column counted the first substep's kernel compilation too).")
