@@ -31,11 +31,17 @@ def towel():
     return make_garment("towel", GarmentConfig(target_vertices=300), np.random.default_rng(3))
 
 
+def _flat(g) -> np.ndarray:
+    """The flat towel 1 cm up, as T frames."""
+    v = g.vertices.copy()
+    v[:, 2] = 0.01
+    return np.repeat(v[None], T, axis=0)
+
+
 def _stretched(g, mask_vertices: np.ndarray, factor: float) -> np.ndarray:
     """The flat towel 1 cm up, with the edges among ``mask_vertices`` stretched by
     ``factor``: those vertices are moved away from their centroid."""
-    v = g.vertices.copy()
-    v[:, 2] = 0.01
+    v = _flat(g)[0]
     c = v[mask_vertices].mean(axis=0)
     v[mask_vertices] = c + (v[mask_vertices] - c) * factor
     return np.repeat(v[None], T, axis=0)
@@ -116,7 +122,7 @@ def test_a_frame_at_equilibrium_short_of_its_pose_is_a_lost_grasp(towel):
     from generators.cloth.equilibrium import Equilibrium
 
     cfg = ClothConfig(action_mode="static_equilibrium")
-    frames = _stretched(towel, np.arange(0), 1.0)
+    frames = _flat(towel)
     short = Equilibrium(40, 0.001, 0.0005, False, grasp_error_m=0.2)
     rec = dataclasses.replace(_rec(towel, frames, 0), grasp_error=0.2,
                               equilibrium=(Equilibrium(5, 0.0, 0.0, True),) * 2 + (short,) * 2)
