@@ -193,6 +193,17 @@ def touched_cells(idx: torch.Tensor, n: int) -> tuple[torch.Tensor, torch.Tensor
     return cells, valid, pos[inverse].reshape(lin.shape)
 
 
+def _sq_dist(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Exact squared distances (B, Q, S) of a (B, Q, 3) and b (B, S, 3) in fp32, axis by
+    axis (no |a|^2 + |b|^2 - 2ab cancellation; on a GPU far faster than ``torch.cdist``'s
+    direct kernel, which took 20 ms a call at the GPU config's 32 x ~5000 x 1000)."""
+    a, b = a.float(), b.float()
+    d = (a[..., 0, None] - b[:, None, :, 0]).square()
+    for axis in (1, 2):
+        d += (a[..., axis, None] - b[:, None, :, axis]).square()
+    return d
+
+
 def average_features(cell_pos: torch.Tensor, cell_valid: torch.Tensor, pos: torch.Tensor,
                      valid: torch.Tensor, feat: torch.Tensor, radius: float) -> torch.Tensor:
     """Each cell's mean feature of the valid particles closer than ``radius`` (0 if none).
@@ -206,9 +217,8 @@ def average_features(cell_pos: torch.Tensor, cell_valid: torch.Tensor, pos: torc
     Returns:
         (B, G, C): sum_j [d_gj < r] f_j / (count_g + 1e-5) (the original's average).
     """
-    d = torch.cdist(cell_pos.float(), pos.float(),
-                    compute_mode="donot_use_mm_for_euclid_dist")  # (B, G, M)
-    near = (d < radius) & valid[:, None, :] & cell_valid[:, :, None]
+    near = _sq_dist(cell_pos, pos) < radius * radius  # (B, G, M)
+    near = near & valid[:, None, :] & cell_valid[:, :, None]
     w = near.float()
     count = w.sum(dim=-1, keepdim=True)  # (B, G, 1)
     return (w @ feat) / (count + _COUNT_EPS)  # (B, G, C); the sum under autocast in bf16
@@ -238,8 +248,6 @@ def override_velocities(v: torch.Tensor, cell_pos: torch.Tensor, cond_pos: torch
         the velocities (B, G, 3).
     """
     hit, nearest = near_conditioning(cell_pos, cond_pos, cond_valid, radius)
-    if not bool(hit.any()):
-        return v
     given = torch.gather(cond_vel, 1, nearest[..., None].expand(-1, -1, 3))  # (B, G, 3)
     return torch.where(hit[..., None], given.to(v.dtype), v)
 
@@ -249,7 +257,7 @@ def near_conditioning(x: torch.Tensor, cond_pos: torch.Tensor, cond_valid: torch
     """Which points x (B, Q, 3) lie within ``radius`` of a valid conditioning particle
     (B, Q) bool, and the nearest one's index (B, Q) int64."""
     B, Q, _ = x.shape
-    if cond_pos.shape[1] == 0 or not bool(cond_valid.any()):
+    if cond_pos.shape[1] == 0:  # (no host read of cond_valid: an all-invalid row hits none)
         return (torch.zeros(B, Q, dtype=torch.bool, device=x.device),
                 torch.zeros(B, Q, dtype=torch.long, device=x.device))
     d = torch.cdist(x.float(), cond_pos.float(), compute_mode="donot_use_mm_for_euclid_dist")
@@ -272,10 +280,12 @@ def _layer(d_in: int, d_out: int, *, relu: bool = True) -> list[nn.Module]:
     return [nn.Linear(d_in, d_out), nn.BatchNorm1d(d_out)] + ([nn.ReLU()] if relu else [])
 
 
-def _masked_max(h: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """Max over each row's valid points of packed features h (V, C): (B, C)."""
+def _masked_max(h: torch.Tensor, valid: torch.Tensor,
+                where: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
+    """Max over each row's valid points of packed features h (V, C): (B, C); ``where`` is
+    ``valid.nonzero(as_tuple=True)`` when the caller has it (one host read fewer)."""
     full = h.new_full((*valid.shape, h.shape[-1]), float("-inf"))
-    full[valid] = h
+    full[where if where is not None else valid] = h
     return full.amax(dim=1)
 
 
@@ -293,9 +303,10 @@ class InputTransform(nn.Module):
         self.head = nn.Sequential(*_layer(width, width // 2), *_layer(width // 2, width // 4),
                                   nn.Linear(width // 4, 9))
 
-    def forward(self, h: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    def forward(self, h: torch.Tensor, valid: torch.Tensor,
+                where: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
         """Packed per-point inputs h (V, C) of the valid rows of (B, M): (B, 3, 3)."""
-        pooled = _masked_max(self.points(h), valid)  # (B, width)
+        pooled = _masked_max(self.points(h), valid, where)  # (B, width)
         eye = torch.eye(3, device=h.device, dtype=pooled.dtype).reshape(1, 9)
         return (self.head(pooled) + eye).reshape(-1, 3, 3)
 
@@ -317,15 +328,15 @@ class PointNetEncoder(nn.Module):
     def forward(self, x: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
         """Inputs x (B, M, C) -> per-point features (B, M, F) (0 at invalid rows), or the
         global feature (B, F)."""
-        h = x[valid]  # (V, C)
-        trans = self.stn(h, valid)  # (B, 3, 3)
-        rows = valid.nonzero()[:, 0]  # (V,)
-        xyz = torch.bmm(h[:, None, :3], trans[rows].to(h.dtype))[:, 0]  # (V, 3)
+        where = valid.nonzero(as_tuple=True)  # the one host read of the packing
+        h = x[where]  # (V, C)
+        trans = self.stn(h, valid, where)  # (B, 3, 3)
+        xyz = torch.bmm(h[:, None, :3], trans[where[0]].to(h.dtype))[:, 0]  # (V, 3)
         f = self.points(torch.cat([xyz, h[:, 3:]], dim=-1))  # (V, F)
         if self.global_feat:
-            return _masked_max(f, valid)
+            return _masked_max(f, valid, where)
         out = f.new_zeros(*valid.shape, f.shape[-1])
-        out[valid] = f
+        out[where] = f
         return out
 
 
@@ -429,9 +440,8 @@ class PGND(ParticleDynamics):
         new = (obj + c.dt * v_p).clamp(lo, hi)
         if c.particle_forcing:
             hit, nearest = near_conditioning(u[:, :P], cond_pos, cond_valid, c.cond_radius)
-            if bool(hit.any()):
-                given = torch.gather(cond_disp, 1, nearest[..., None].expand(-1, -1, 3))
-                new = torch.where(hit[..., None], u[:, :P] + given, new)
+            given = torch.gather(cond_disp, 1, nearest[..., None].expand(-1, -1, 3))
+            new = torch.where(hit[..., None], u[:, :P] + given, new)
         disp = (new - u[:, :P]) / c.box_scale  # (B, P, 3) normalized units
         return torch.cat([disp, disp.new_zeros(B, u.shape[1] - P, 3)], dim=1)
 

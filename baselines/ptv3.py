@@ -39,12 +39,22 @@ as PTv3's offsets do):
 The sparse convolutions are voxel-hash point convolutions in pure torch: the
 points of one cell are averaged, each of the k^3 neighbour offsets of a cell is
 looked up among the occupied cells of the scene (sorted keys, ``searchsorted``),
-and per offset the occupied pairs are gathered, multiplied by that offset's
-weight and added to their cells (gather, matrix product, scatter, as sparse
-convolution libraries do: the cost follows the occupied neighbours, not k^3);
-each point adds a linear map of its own features, so that points sharing a cell
-stay distinct (with one point per cell this is exactly a submanifold
-convolution, PTv3's ``SubMConv3d``).
+and the neighbours' features are combined with the offsets' weights; each point
+adds a linear map of its own features, so that points sharing a cell stay
+distinct (with one point per cell this is exactly a submanifold convolution,
+PTv3's ``SubMConv3d``). Two ways compute the same sum (``model.sparse_conv``):
+
+- ``"gather"`` (the default): every cell's k^3 neighbour features (zeros where a
+  neighbour is empty) are gathered into one (V, k^3 C_in) matrix and multiplied
+  by all offsets' weights at once: one matrix product per convolution, whatever
+  the occupancy, at the memory of V k^3 C_in values (the im2col of dense
+  convolutions, on the occupied cells only);
+- ``"offsets"``: per kernel offset the occupied (cell, neighbour) pairs are
+  gathered, multiplied by that offset's weight and added to their cells (gather,
+  matrix product, scatter, as sparse convolution libraries do): the work follows
+  the occupied pairs, but it takes one matrix product per offset (up to k^3 per
+  convolution, 125 for the 5 x 5 x 5 stem) and reads the offsets' pair counts on
+  the host.
 
 Trained on position MSE of multi-step rollouts (the default loss of
 :class:`baselines.rollout.ParticleDynamics`).
@@ -59,6 +69,7 @@ from typing import Annotated, NamedTuple
 import torch
 import torch.nn.functional as F
 from torch import nn
+from torch.nn.attention import SDPBackend, sdpa_kernel
 
 from baselines.curves import MAX_DEPTH, ORDERS, encode
 from baselines.entry import BaselineEntry, make_baseline_entry
@@ -67,8 +78,16 @@ from baselines.task import BaselineRunConfig, BaselineTask
 from pz_dataset.config import POSITIVE
 from pz_dataset.loader import CATEGORY_INDEX
 
+#: the ways the sparse convolutions compute (``PTv3Config.sparse_conv``)
+SPARSE_CONVS = ("gather", "offsets")
+#: the SDPA kernels the patch attention may use (``PTv3Config.sdpa``): "no-cudnn" every
+#: one of torch's but cuDNN's, "auto" torch's choice (cuDNN first on recent GPUs)
+SDPA_CHOICES = {"no-cudnn": (SDPBackend.FLASH_ATTENTION, SDPBackend.EFFICIENT_ATTENTION,
+                             SDPBackend.MATH),
+                "auto": None}
+
 __all__ = ["ConvTable", "PTv3", "PTv3Config", "PTv3RunConfig", "PTv3Task", "SerializedLevel",
-           "make_entry", "patch_attention", "pool", "serialize"]
+           "SPARSE_CONVS", "make_entry", "patch_attention", "pool", "serialize"]
 
 
 @dataclass
@@ -111,6 +130,14 @@ class PTv3Config(ParticleConfig):
     #: typical per-step displacement [normalized units]: motion inputs are divided by
     #: it, the head's output multiplied
     motion_scale: float = 0.05
+    #: how the sparse convolutions compute: "gather" (one matrix product over every
+    #: cell's k^3 neighbours) or "offsets" (one per occupied kernel offset); the same
+    #: sums (see the module docstring)
+    sparse_conv: str = "gather"
+    #: the attention kernels: "no-cudnn" (flash, memory-efficient or math) or "auto"
+    #: (torch's choice, cuDNN's first on an H100: its host-side work took 3-4 ms a call
+    #: there, as the patch counts change every step; docs/baselines.md)
+    sdpa: str = "no-cudnn"
 
     def validate(self) -> None:
         super().validate()
@@ -145,34 +172,58 @@ class PTv3Config(ParticleConfig):
             raise ValueError("grid_size, motion_scale and mlp_ratio must be > 0")
         if not 0 <= self.drop_path < 1:
             raise ValueError(f"drop_path must lie in [0, 1), got {self.drop_path}")
+        if self.sdpa not in SDPA_CHOICES:
+            raise ValueError(f"sdpa must be one of {list(SDPA_CHOICES)}, got {self.sdpa!r}")
+        if self.sparse_conv not in SPARSE_CONVS:
+            raise ValueError(f"sparse_conv must be one of {list(SPARSE_CONVS)}, "
+                             f"got {self.sparse_conv!r}")
 
 
 # --------------------------------------------------------------------- point levels
 class Patches(NamedTuple):
     """Attention patches of one order: (num_patches, K) point indices, which slots are
-    real keys (a scene shorter than K pads its one patch), which slot writes each
-    point's output (each point exactly once), and whether any slot is padding."""
+    real keys (a scene shorter than K pads its one patch), which slots write their
+    point's output (each point exactly once), whether any slot is padding, and for
+    each point (N,) its writing slot in the flattened (num_patches K) slots."""
 
     index: torch.Tensor
     valid: torch.Tensor
     primary: torch.Tensor
     padded: bool
+    slot: torch.Tensor
+
+
+class ConvPairs(NamedTuple):
+    """The occupied (cell, neighbour) pairs of a :class:`ConvTable`, ``dst``, ``src``
+    (E,), grouped by kernel offset, with ``taps`` = (offset, pairs) per offset that
+    has any (the ``"offsets"`` convolution's; reading the counts syncs the host)."""
+
+    dst: torch.Tensor
+    src: torch.Tensor
+    taps: tuple[tuple[int, int], ...]
 
 
 class ConvTable(NamedTuple):
     """The voxel hash of one level for a k^3 convolution: the cell of each point
     ``inv`` (N,), the neighbour cells of each cell ``nbr`` (V, k^3; V = none), the
-    points per cell (V,), V, and the occupied (cell, neighbour) pairs ``dst``,
-    ``src`` (E,) grouped by kernel offset, with ``taps`` = (offset, pairs) per
-    offset that has any."""
+    points per cell (V,), V, and whether every point has a cell of its own."""
 
     inv: torch.Tensor
     nbr: torch.Tensor
     per_cell: torch.Tensor
     num_cells: int
-    dst: torch.Tensor
-    src: torch.Tensor
-    taps: tuple[tuple[int, int], ...]
+    one_per_cell: bool
+
+    def pairs(self) -> ConvPairs:
+        """The occupied pairs, offset by offset (computed on each call)."""
+        V, k3 = self.nbr.shape
+        found = self.nbr < V
+        dst, off = found.nonzero(as_tuple=True)  # cell-major; regroup offset by offset
+        by_off = torch.sort(off, stable=True).indices
+        dst, off = dst[by_off], off[by_off]
+        counts = torch.bincount(off, minlength=k3).tolist()
+        taps = tuple((o, n) for o, n in enumerate(counts) if n)
+        return ConvPairs(dst, self.nbr[dst, off], taps)
 
 
 class SerializedLevel:
@@ -184,16 +235,19 @@ class SerializedLevel:
         depth: grid depth (cells per side ``2**depth``); 0 once one cell is left.
         codes: one code per order (n_orders, N) int64, the scene in the top bits.
         num_scenes: B.
+        unique_cells: every point has a cell of its own (the coarse levels of
+            :func:`pool`): the voxel hash then needs no ``torch.unique``.
     """
 
     def __init__(self, cells: torch.Tensor, batch: torch.Tensor, depth: int,
-                 codes: torch.Tensor, num_scenes: int):
+                 codes: torch.Tensor, num_scenes: int, *, unique_cells: bool = False):
         self.cells, self.batch, self.depth, self.codes = cells, batch, depth, codes
-        self.num_scenes = num_scenes
+        self.num_scenes, self.unique_cells = num_scenes, unique_cells
         self.order = torch.sort(codes, dim=1, stable=True).indices  # (n_orders, N)
         self.counts = torch.bincount(batch, minlength=num_scenes)  # (B,)
-        self._patches: dict[tuple[int, int], Patches] = {}
+        self._patches: dict[int, Patches] = {}  # by patch size, index (n_orders, Pt, K)
         self._conv: dict[int, ConvTable] = {}
+        self._pairs: dict[int, ConvPairs] = {}
 
     @property
     def num_points(self) -> int:
@@ -201,17 +255,23 @@ class SerializedLevel:
 
     def patches(self, order_index: int, patch_size: int) -> Patches:
         """The patches of order ``order_index`` (cached)."""
-        key = (order_index, patch_size)
-        if key not in self._patches:
-            self._patches[key] = _patch_index(self.order[order_index], self.counts,
-                                              patch_size)
-        return self._patches[key]
+        if patch_size not in self._patches:  # every order's at once: one set of host reads
+            self._patches[patch_size] = _patch_index(self.order, self.counts, patch_size)
+        every = self._patches[patch_size]
+        return every._replace(index=every.index[order_index], slot=every.slot[order_index])
 
     def conv_table(self, kernel: int) -> ConvTable:
         """The voxel hash of a ``kernel``^3 convolution (cached)."""
         if kernel not in self._conv:
-            self._conv[kernel] = _conv_table(self.cells, self.batch, self.depth, kernel)
+            self._conv[kernel] = _conv_table(self.cells, self.batch, self.depth, kernel,
+                                             unique_cells=self.unique_cells)
         return self._conv[kernel]
+
+    def conv_pairs(self, kernel: int) -> ConvPairs:
+        """The occupied pairs of the ``kernel``^3 table, offset by offset (cached)."""
+        if kernel not in self._pairs:
+            self._pairs[kernel] = self.conv_table(kernel).pairs()
+        return self._pairs[kernel]
 
 
 def _scene_prefix(codes: torch.Tensor, batch: torch.Tensor, depth: int) -> torch.Tensor:
@@ -242,8 +302,23 @@ def serialize(pos: torch.Tensor, batch: torch.Tensor, num_scenes: int, grid_size
         raise ValueError(f"PTv3 serialization: a scene spans {top + 1} cells of "
                          f"{grid_size} per side (depth {depth}); at most 2**{MAX_DEPTH} "
                          "fit a code; increase model.grid_size")
-    codes = torch.stack([_scene_prefix(encode(cells, depth, o), batch, depth) for o in orders])
-    return SerializedLevel(cells, batch, depth, codes, num_scenes)
+    return SerializedLevel(cells, batch, depth, _codes(cells, batch, depth, orders),
+                           num_scenes, unique_cells=False)
+
+
+def _codes(cells: torch.Tensor, batch: torch.Tensor, depth: int,
+           orders: tuple[str, ...]) -> torch.Tensor:
+    """The codes (n_orders, N) of ``orders``, the scene in the top bits: one encoding per
+    curve, of the cells and their x/y-swapped copies stacked (the same codes as
+    :func:`baselines.curves.encode` order by order, in fewer operations)."""
+    codes: dict[str, torch.Tensor] = {}
+    for curve in dict.fromkeys(o.removesuffix("-trans") for o in orders):
+        variants = [o for o in orders if o.removesuffix("-trans") == curve]
+        stacked = torch.stack([cells[:, [1, 0, 2]] if o.endswith("-trans") else cells
+                               for o in variants])  # (n, N, 3)
+        for o, c in zip(variants, encode(stacked, depth, curve).unbind(0), strict=True):
+            codes[o] = c
+    return _scene_prefix(torch.stack([codes[o] for o in orders]), batch, depth)
 
 
 def pool(level: SerializedLevel) -> tuple[SerializedLevel, torch.Tensor]:
@@ -258,12 +333,13 @@ def pool(level: SerializedLevel) -> tuple[SerializedLevel, torch.Tensor]:
     head = head.scatter_reduce(0, cluster, torch.arange(n, device=key.device), "amin")
     coarse = SerializedLevel(level.cells[head] >> shift, level.batch[head],
                              level.depth - shift, level.codes[:, head] >> (3 * shift),
-                             level.num_scenes)
+                             level.num_scenes, unique_cells=True)
     return coarse, cluster
 
 
 def _patch_index(order: torch.Tensor, counts: torch.Tensor, patch_size: int) -> Patches:
-    """Patches of ``patch_size`` consecutive points of ``order`` (N,), scene by scene
+    """Patches of ``patch_size`` consecutive points of ``order`` (N,) or of each of
+    several orders (n_orders, N) (then ``index`` is (n_orders, Pt, K)), scene by scene
     (the scenes are contiguous in ``order``, scene 0 first: codes carry the scene in
     their top bits). A scene of n > K points has ceil(n / K) patches, the last one the
     last K points (its extra slots repeat points of the previous patch, whose outputs
@@ -281,23 +357,32 @@ def _patch_index(order: torch.Tensor, counts: torch.Tensor, patch_size: int) -> 
     borrow = over & (n > K)
     pad = over & (n <= K)
     pos = torch.where(borrow, pos - K, pos).masked_fill(pad, 0)
-    index = order[starts[scene][:, None] + pos]
-    return Patches(index, ~pad, ~over, bool(pad.any()))
+    index = order[..., starts[scene][:, None] + pos]
+    primary = ~over
+    written = primary.reshape(-1).nonzero().squeeze(1)  # (N,) slots that write, in order
+    points = index.reshape(*index.shape[:-2], -1)[..., written]  # their points
+    slot = torch.empty_like(points).scatter_(-1, points, written.expand_as(points))
+    return Patches(index, ~pad, primary, bool(pad.any()), slot)
 
 
-def _conv_table(cells: torch.Tensor, batch: torch.Tensor, depth: int,
-                kernel: int) -> ConvTable:
+def _conv_table(cells: torch.Tensor, batch: torch.Tensor, depth: int, kernel: int, *,
+                unique_cells: bool = False) -> ConvTable:
     dev = cells.device
     side = 1 << depth
 
     def key(c: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         return ((b * side + c[..., 0]) * side + c[..., 1]) * side + c[..., 2]
 
-    uniq, inv = torch.unique(key(cells, batch), sorted=True, return_inverse=True)
-    V = uniq.shape[0]
     n = cells.shape[0]
-    head = torch.full((V,), n, dtype=torch.long, device=dev)
-    head = head.scatter_reduce(0, inv, torch.arange(n, device=dev), "amin")
+    if unique_cells:  # a sort gives what unique would, without reading V on the host
+        uniq, head = torch.sort(key(cells, batch))
+        inv = torch.empty_like(head).scatter_(0, head, torch.arange(n, device=dev))
+        V = n
+    else:
+        uniq, inv = torch.unique(key(cells, batch), sorted=True, return_inverse=True)
+        V = uniq.shape[0]
+        head = torch.full((V,), n, dtype=torch.long, device=dev)
+        head = head.scatter_reduce(0, inv, torch.arange(n, device=dev), "amin")
     r = kernel // 2
     ax = torch.arange(-r, r + 1, device=dev)
     offsets = torch.stack(torch.meshgrid(ax, ax, ax, indexing="ij"), -1).reshape(-1, 3)
@@ -308,12 +393,7 @@ def _conv_table(cells: torch.Tensor, batch: torch.Tensor, depth: int,
     found = inside & (uniq[at] == nkey)
     nbr = torch.where(found, at, V)  # V: no neighbour
     per_cell = torch.bincount(inv, minlength=V)
-    dst, off = found.nonzero(as_tuple=True)  # cell-major; regroup offset by offset
-    by_off = torch.sort(off, stable=True).indices
-    dst, off = dst[by_off], off[by_off]
-    counts = torch.bincount(off, minlength=kernel ** 3).tolist()
-    taps = tuple((o, n) for o, n in enumerate(counts) if n)
-    return ConvTable(inv, nbr, per_cell, V, dst, nbr[dst, off], taps)
+    return ConvTable(inv, nbr, per_cell, V, V == n)
 
 
 # --------------------------------------------------------------------------- layers
@@ -325,11 +405,15 @@ class VoxelConv(nn.Module):
         c_in, c_out: channels.
         kernel: odd side of the kernel.
         bias: a bias term.
+        impl: ``"gather"`` or ``"offsets"`` (:data:`SPARSE_CONVS`, the module docstring).
     """
 
-    def __init__(self, c_in: int, c_out: int, kernel: int, *, bias: bool = True):
+    def __init__(self, c_in: int, c_out: int, kernel: int, *, bias: bool = True,
+                 impl: str = "gather"):
         super().__init__()
-        self.kernel = kernel
+        if impl not in SPARSE_CONVS:
+            raise ValueError(f"impl must be one of {list(SPARSE_CONVS)}, got {impl!r}")
+        self.kernel, self.impl = kernel, impl
         bound = 1.0 / math.sqrt(kernel ** 3 * c_in)  # nn.Linear's default over the fan-in
         self.weight = nn.Parameter(torch.empty(kernel ** 3, c_in, c_out).uniform_(-bound, bound))
         self.bias = nn.Parameter(torch.empty(c_out).uniform_(-bound, bound)) if bias else None
@@ -338,17 +422,62 @@ class VoxelConv(nn.Module):
     def forward(self, x: torch.Tensor, level: SerializedLevel) -> torch.Tensor:
         table = level.conv_table(self.kernel)
         V = table.num_cells
-        cell = x.new_zeros(V, x.shape[1]).index_add_(0, table.inv, x)  # (V, C): sums
-        if level.num_points != V:
+        if table.one_per_cell:  # the cells are the points, in the order of inv
+            cell = x.new_zeros(V, x.shape[1]).index_copy_(0, table.inv, x)
+        else:
+            cell = x.new_zeros(V, x.shape[1]).index_add_(0, table.inv, x)  # (V, C): sums
             cell = cell / table.per_cell[:, None].to(x.dtype)
-        # gather, multiply, scatter: the occupied pairs only, one matrix product per offset
-        pairs = cell[table.src].split([n for _, n in table.taps])
-        w = self.weight.to(cell.dtype).unbind(0)  # one backward op, not one per offset
-        y = torch.cat([p @ w[o] for p, (o, _) in zip(pairs, table.taps, strict=True)])
-        out = y.new_zeros(V, y.shape[1]).index_add_(0, table.dst, y)
+        if self.impl == "gather":
+            dt = (torch.get_autocast_dtype(x.device.type)
+                  if torch.is_autocast_enabled(x.device.type) else cell.dtype)
+            out = _GatherConv.apply(cell.to(dt), self.weight.to(dt), table.nbr)
+        else:
+            w = self.weight.to(cell.dtype)
+            # gather, multiply, scatter: the occupied pairs only, one product per offset
+            pr = level.conv_pairs(self.kernel)
+            pairs = cell[pr.src].split([n for _, n in pr.taps])
+            ws = w.unbind(0)  # one backward op, not one per offset
+            y = torch.cat([p @ ws[o] for p, (o, _) in zip(pairs, pr.taps, strict=True)])
+            out = y.new_zeros(V, y.shape[1]).index_add_(0, pr.dst, y)
         if self.bias is not None:
             out = out + self.bias.to(out.dtype)
-        return out[table.inv] + self.self_weight(x)
+        return out.index_select(0, table.inv) + self.self_weight(x)
+
+
+class _GatherConv(torch.autograd.Function):
+    """The ``"gather"`` convolution of cell features (V, C_in) by weights (k^3, C_in, C_out)
+    over the neighbour table ``nbr`` (V, k^3; V = none): out = [f_nbr(v, 0) .. f_nbr(v, k^3-1)]
+    @ [W_0; ..; W_{k^3-1}], with a zero row for empty neighbours.
+
+    Its input gradient is the same kind of gather, not a scatter: the table is symmetric
+    (cell b is cell a's neighbour at offset o exactly when a is b's at -o, index
+    k^3 - 1 - o), so dL/df_b = sum_o g_nbr(b, o) W_{k^3-1-o}^T. A scatter (the gradient
+    of ``index_select``) would add every empty neighbour's gradient into the one zero
+    row: atomics on one address, 97 ms a training step on an H100.
+    """
+
+    @staticmethod
+    def forward(ctx, cell: torch.Tensor, weight: torch.Tensor, nbr: torch.Tensor) -> torch.Tensor:
+        V, c_in = cell.shape
+        padded = torch.cat([cell, cell.new_zeros(1, c_in)])
+        nb = padded.index_select(0, nbr.reshape(-1)).view(V, -1)  # (V, k^3 C_in)
+        ctx.save_for_backward(nb, weight, nbr)
+        return nb @ weight.reshape(-1, weight.shape[2])
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        nb, weight, nbr = ctx.saved_tensors
+        grad = grad.to(nb.dtype)
+        grad_cell = grad_w = None
+        if ctx.needs_input_grad[1]:
+            grad_w = (nb.t() @ grad).view_as(weight)
+        if ctx.needs_input_grad[0]:
+            V, c_out = grad.shape
+            padded = torch.cat([grad, grad.new_zeros(1, c_out)])
+            gn = padded.index_select(0, nbr.reshape(-1)).view(V, -1)  # (V, k^3 C_out)
+            w_t = weight.flip(0).transpose(1, 2).reshape(-1, weight.shape[1])  # W_{-o}^T
+            grad_cell = gn @ w_t
+        return grad_cell, grad_w, None
 
 
 class DropPath(nn.Module):
@@ -366,51 +495,60 @@ class DropPath(nn.Module):
         return x * (keep / (1.0 - self.p))[level.batch][:, None]
 
 
-def patch_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor,
-                    patches: Patches) -> torch.Tensor:
+def patch_attention(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, patches: Patches,
+                    sdpa: str = "no-cudnn") -> torch.Tensor:
     """Multi-head attention within patches: q, k, v (N, H, d) -> (N, H, d).
 
     Each point attends to the keys of its patch (:class:`Patches`); padded slots are
     masked out. With one patch per scene this is full attention within each scene.
+    ``sdpa`` picks the kernels (:data:`SDPA_CHOICES`).
     """
     N, H, d = q.shape
-    idx = patches.index  # (Pt, K)
+    return _attend(torch.stack([q, k, v], 1), patches, sdpa).view(N, H, d)
 
-    def gather(t: torch.Tensor) -> torch.Tensor:
-        return t[idx].transpose(1, 2)  # (Pt, H, K, d)
 
+def _attend(qkv: torch.Tensor, patches: Patches, sdpa: str = "no-cudnn") -> torch.Tensor:
+    """:func:`patch_attention` of packed queries, keys and values (N, 3, H, d) -> (N, H d):
+    one gather of the patches' slots, one SDPA call, one gather of each point's
+    writing slot (gathers by ``index_select``, whose gradient is an ``index_add``)."""
+    N, _, H, d = qkv.shape
+    Pt, K = patches.index.shape
+    g = qkv.reshape(N, -1).index_select(0, patches.index.reshape(-1))
+    q, k, v = g.view(Pt, K, 3, H, d).permute(2, 0, 3, 1, 4).unbind(0)  # (Pt, H, K, d)
     mask = patches.valid[:, None, None, :] if patches.padded else None
-    o = F.scaled_dot_product_attention(gather(q), gather(k), gather(v), attn_mask=mask)
-    o = o.transpose(1, 2)  # (Pt, K, H, d)
-    out = q.new_empty(N, H, d)
-    out[idx[patches.primary]] = o[patches.primary]
-    return out
+    backends = SDPA_CHOICES[sdpa]
+    if backends is None:
+        o = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)  # (Pt, H, K, d)
+    else:
+        with sdpa_kernel(list(backends)):
+            o = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+    return o.transpose(1, 2).reshape(Pt * K, H * d).index_select(0, patches.slot)
 
 
 class SerializedAttention(nn.Module):
-    def __init__(self, channels: int, heads: int, patch_size: int):
+    def __init__(self, channels: int, heads: int, patch_size: int, sdpa: str = "no-cudnn"):
         super().__init__()
-        self.heads, self.patch_size = heads, patch_size
+        self.heads, self.patch_size, self.sdpa = heads, patch_size, sdpa
         self.qkv = nn.Linear(channels, 3 * channels)
         self.proj = nn.Linear(channels, channels)
 
     def forward(self, x: torch.Tensor, level: SerializedLevel, order_index: int) -> torch.Tensor:
         N, C = x.shape
-        q, k, v = self.qkv(x).view(N, 3, self.heads, C // self.heads).unbind(1)
-        o = patch_attention(q, k, v, level.patches(order_index, self.patch_size))
-        return self.proj(o.reshape(N, C))
+        qkv = self.qkv(x).view(N, 3, self.heads, C // self.heads)
+        return self.proj(_attend(qkv, level.patches(order_index, self.patch_size), self.sdpa))
 
 
 class Block(nn.Module):
     """x += CPE(x); x += Attn(LN(x)); x += MLP(LN(x)), the last two with drop path."""
 
     def __init__(self, channels: int, heads: int, patch_size: int, mlp_ratio: float,
-                 drop_path: float, cpe_kernel: int):
+                 drop_path: float, cpe_kernel: int, sparse_conv: str = "gather",
+                 sdpa: str = "no-cudnn"):
         super().__init__()
-        self.cpe = VoxelConv(channels, channels, cpe_kernel)
+        self.cpe = VoxelConv(channels, channels, cpe_kernel, impl=sparse_conv)
         self.cpe_out = nn.Sequential(nn.Linear(channels, channels), nn.LayerNorm(channels))
         self.norm1 = nn.LayerNorm(channels)
-        self.attn = SerializedAttention(channels, heads, patch_size)
+        self.attn = SerializedAttention(channels, heads, patch_size, sdpa)
         self.norm2 = nn.LayerNorm(channels)
         hidden = int(channels * mlp_ratio)
         self.mlp = nn.Sequential(nn.Linear(channels, hidden), nn.GELU(),
@@ -463,7 +601,8 @@ class Stage(nn.Module):
         super().__init__()
         self.down, self.up = down, up
         self.blocks = nn.ModuleList(
-            Block(channels, heads, patch_size, cfg.mlp_ratio, drop_paths[i], cfg.cpe_kernel)
+            Block(channels, heads, patch_size, cfg.mlp_ratio, drop_paths[i], cfg.cpe_kernel,
+                  cfg.sparse_conv, cfg.sdpa)
             for i in range(depth))
 
 
@@ -476,7 +615,8 @@ class PTv3(ParticleDynamics):
         c = cfg
         S = len(c.enc_depths)
         self.in_channels = 3 + 3 * (1 + c.history_steps) + 1 + len(CATEGORY_INDEX)
-        self.stem = VoxelConv(self.in_channels, c.enc_channels[0], c.stem_kernel, bias=False)
+        self.stem = VoxelConv(self.in_channels, c.enc_channels[0], c.stem_kernel, bias=False,
+                              impl=c.sparse_conv)
         self.stem_out = nn.Sequential(nn.LayerNorm(c.enc_channels[0]), nn.GELU())
         enc_dp = torch.linspace(0, c.drop_path, sum(c.enc_depths)).tolist()
         self.enc = nn.ModuleList()

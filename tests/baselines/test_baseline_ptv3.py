@@ -11,6 +11,7 @@ import torch.nn.functional as F
 
 from baselines import curves
 from baselines.ptv3 import (
+    SPARSE_CONVS,
     Pooling,
     PTv3,
     PTv3Config,
@@ -179,7 +180,9 @@ def test_pooling_merges_parent_cells_and_unpooling_restores_the_points():
 def test_conv_table_against_a_naive_lookup():
     pos, batch = two_scenes(60, 40, seed=3)
     lvl = serialize(pos, batch, 2, 0.25, curves.ORDERS)
-    inv, nbr, per_cell, V, dst, src, taps = lvl.conv_table(3)
+    inv, nbr, per_cell, V, one_per_cell = lvl.conv_table(3)
+    dst, src, taps = lvl.conv_pairs(3)
+    assert not one_per_cell and V < len(batch)
     cells = {}
     for i, (b, c) in enumerate(zip(batch.tolist(), lvl.cells.tolist(), strict=True)):
         cells.setdefault((b, *c), set()).add(i)
@@ -229,6 +232,9 @@ def test_patches_cover_each_point_once_in_serialized_runs():
         assert p.index.shape == (5 + 3, K) and not p.padded and p.valid.all()
         written = p.index[p.primary]
         assert torch.equal(written.sort().values, torch.arange(60))
+        # each point's writing slot holds that point, and it is a primary slot
+        assert torch.equal(p.index.reshape(-1)[p.slot], torch.arange(60))
+        assert p.primary.reshape(-1)[p.slot].all()
         order = lvl.order[o].tolist()
         rank = {i: r for r, i in enumerate(order)}
         for row in p.index.tolist():
@@ -275,7 +281,8 @@ def test_config_errors_name_the_key():
                        ({"dec_depths": [1]}, "dec_depths"),
                        ({"enc_heads": [3, 2, 2]}, "divisible"),
                        ({"orders": ["z", "peano"]}, "orders"),
-                       ({"cpe_kernel": 4}, "odd")]:
+                       ({"cpe_kernel": 4}, "odd"),
+                       ({"sparse_conv": "dense"}, "sparse_conv")]:
         with pytest.raises(ConfigError, match=match):
             from_dict(PTv3Config, {**TINY, **bad})
 
@@ -322,13 +329,14 @@ def test_points_sharing_a_cell_stay_distinct():
     assert (disp[:, 1:] - disp[:, :1]).abs().amax() > 1e-5
 
 
-def test_voxel_conv_against_a_naive_loop():
+@pytest.mark.parametrize("impl", SPARSE_CONVS)
+def test_voxel_conv_against_a_naive_loop(impl):
     """One point per cell: a submanifold convolution (sum over occupied neighbours of
     W_offset f) plus the per-point term; shared cells average their points first."""
     pos, batch = two_scenes(50, 30, seed=5)
     lvl = serialize(pos, batch, 2, 0.3, curves.ORDERS)
     torch.manual_seed(0)
-    conv = VoxelConv(4, 3, 3)
+    conv = VoxelConv(4, 3, 3, impl=impl)
     x = torch.randn(80, 4, generator=torch.Generator().manual_seed(6))
     with torch.no_grad():
         out = conv(x, lvl)
@@ -343,3 +351,54 @@ def test_voxel_conv_against_a_naive_loop():
             if nb in mean:
                 want = want + mean[nb] @ conv.weight[o]
         torch.testing.assert_close(out[i], want.detach(), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("grid, kernel", [(0.3, 3), (0.3, 5), (0.02, 3)])
+def test_sparse_conv_ways_agree_in_values_and_gradients(grid, kernel):
+    """"gather" and "offsets" compute the same sums and the same gradients, with shared
+    cells (grid 0.3) and with one point per cell (grid 0.02: the index_copy path)."""
+    pos, batch = two_scenes(70, 45, seed=8)
+    lvl = serialize(pos, batch, 2, grid, curves.ORDERS)
+    assert lvl.conv_table(kernel).one_per_cell == (grid == 0.02)
+    x = torch.randn(115, 6, generator=torch.Generator().manual_seed(9))
+    outs, grads = [], []
+    for impl in SPARSE_CONVS:
+        torch.manual_seed(1)
+        conv = VoxelConv(6, 5, kernel, impl=impl)
+        xi = x.clone().requires_grad_(True)
+        y = conv(xi, lvl)
+        (y * torch.arange(5.0)).sum().backward()
+        outs.append(y.detach())
+        grads.append((xi.grad, conv.weight.grad, conv.bias.grad))
+    torch.testing.assert_close(outs[0], outs[1], rtol=1e-5, atol=1e-6)
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="impl must be one of"):
+        VoxelConv(6, 5, 3, impl="dense")
+
+
+def test_model_outputs_do_not_depend_on_the_sparse_conv_way():
+    outs = []
+    for impl in SPARSE_CONVS:
+        torch.manual_seed(0)
+        model = TestPTv3.perturbed(tiny_model(sparse_conv=impl, grid_size=0.3)).eval()
+        b = fake_batch()
+        with torch.no_grad():
+            outs.append(model(b["points"][:, :16], b["cond_tracks"], b["cond_mask"],
+                              b["category"], 3))
+    torch.testing.assert_close(outs[0], outs[1], rtol=1e-4, atol=1e-5)
+    assert (outs[0][:, 1:] - outs[0][:, :1]).abs().amax() > 1e-4
+
+
+def test_gather_conv_gradient_is_the_flipped_gather():
+    """The "gather" convolution's hand-written backward (a gather over the symmetric
+    neighbour table with the flipped kernel, no scatter) against finite differences."""
+    from baselines.ptv3 import _GatherConv
+
+    pos, batch = two_scenes(30, 20, seed=11)
+    lvl = serialize(pos, batch, 2, 0.3, curves.ORDERS)
+    table = lvl.conv_table(3)
+    g = torch.Generator().manual_seed(12)
+    cell = torch.randn(table.num_cells, 3, dtype=torch.float64, generator=g, requires_grad=True)
+    w = torch.randn(27, 3, 2, dtype=torch.float64, generator=g, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda c, k: _GatherConv.apply(c, k, table.nbr), (cell, w))

@@ -237,8 +237,16 @@ def test_dry_baselines_times_the_learned_entries_from_the_packed_data(dry_runs):
     # the short part ran before on the same scratch folder: its unpacked data are reused
     assert "data already unpacked" in dry_runs["baselines_log"]
     assert [s["name"] for s in steps] == ["verify", "entrypoints", "preflight", "baselines",
-                                          "baselines_gpu_scale"]
+                                          "baselines_gpu_scale", "baselines_profile"]
     assert all(s["rc"] == 0 for s in steps)
+    prof = json.loads((folder / "baselines_profile.json").read_text())["results"]
+    assert [(r["entry"], r["variant"]) for r in prof] == [("ptv3", "as configured"),
+                                                         ("ptv3", "offsets+cudnn")]
+    assert prof[1]["sets"] == ['model.sparse_conv="offsets"', 'model.sdpa="auto"']
+    for r in prof:
+        assert "error" not in r and r["s_per_step"] > 0 and r["top_host"]
+    # one matrix product per occupied kernel offset: far more operators a step
+    assert prof[1]["aten_ops_per_step"] > 1.5 * prof[0]["aten_ops_per_step"]
     board = json.loads((folder / "baselines.json").read_text())
     assert board["data"] == "the test loader dataset" and board["env"]["device_type"] == "cpu"
     assert [(r["entry"], r["scale"]) for r in board["results"]] == [
@@ -337,6 +345,9 @@ def test_collect_writes_the_sections_of_a_dry_run(dry_runs, tmp_path):
     assert "## Learned entries on a GPU" in gpu and "(a CPU check, not a GPU)" in gpu
     assert "| `gbnd` | board |" in gpu and "| `gbnd` | GPU-scale (`gbnd_gpu.toml`) |" in gpu
     assert "Data: the test loader dataset; not the leaderboard's data" in gpu
+    prof = text.split("<!-- perf:baselines_profile:begin -->")[1].split("<!-- perf:")[0]
+    assert "## Learned entries: where a training step goes" in prof
+    assert "| `ptv3` | as configured |" in prof and "| `ptv3` | offsets+cudnn |" in prof
     assert (tmp_path / "r" / "results-short" / "short" / "table.md").is_file()
     assert report.DOC != doc  # the page is the repository's again
 

@@ -92,7 +92,9 @@ def test_run_overrides_of_both_scales(tmp_path):
     assert "batch_size=16" in sets and "data.num_points=512" in sets and 'device="cuda"' in sets
     cfg, sets = perf.run_overrides(gbnd, tmp_path, tmp_path / "o", 23, scale="gpu")
     assert cfg == "baselines/configs/gbnd_gpu.toml" and "batch_size=16" not in sets
-    assert "steps=23" in sets
+    assert "steps=23" in sets and "compile=false" in sets  # the config compiles; a CPU not
+    _, sets = perf.run_overrides(gbnd, tmp_path, tmp_path / "o", 23, scale="gpu", device="cuda")
+    assert "compile=false" not in sets
     fm = {e.name: e for e in ENTRIES}["pointzero-fm"]  # the GPU config with its objective
     cfg, sets = perf.run_overrides(fm, tmp_path, tmp_path / "o", 23, scale="gpu")
     assert cfg == "reference_model/configs/short_gpu.toml" and 'objective.kind="fm"' in sets

@@ -14,6 +14,7 @@ A results tarball (``results-<part>.tgz``, written by run.sh) holds::
                          table.md, the results JSONs, train.log; no weights)
     baselines.json       baselines: figures of tools.perf.baselines at the board's settings
     baselines_gpu_scale.json  baselines: the same at each entry's GPU-scale config
+    baselines_profile.json    baselines: tools.perf.baselines_profile (where a step goes)
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ TIMED_OUT = {124, 137}
 PERF_ORDER = ("perf_eager.json", "perf_compile.json")
 #: the tools.perf.baselines JSONs of the ``baselines`` part, in the docs table's order
 BASELINES_JSONS = ("baselines.json", "baselines_gpu_scale.json")
+#: the tools.perf.baselines_profile JSON of the ``baselines`` part
+PROFILE_JSON = "baselines_profile.json"
 #: entry points that the parts resolve through importlib.metadata (group, name)
 ENTRY_POINTS = (("pointzero.tasks", "pointzero"), ("pointzero.tasks", "gbnd"),
                 ("pointzero.models", "static"), ("pointzero.models", "pointzero-reg"),
@@ -206,6 +209,11 @@ def summary(folder: Path) -> str:
                 f"FAILED {r['error']}" if r.get("error") else
                 f"{r['samples_per_s']:.1f} training samples/s, "
                 f"{r['scenes_per_s']:.1f} scenes/s"))
+    for r in (_load(folder / PROFILE_JSON) or {}).get("results", []):
+        lines.append(f"profile {r['entry']} ({r['variant']}): " + (
+            f"FAILED {r['error']}" if r.get("error") else
+            f"{r['s_per_step'] * 1e3:.0f} ms/step, "
+            f"{r.get('launches_per_step') or 0:.0f} launches/step"))
     gen = _load(folder / "gen.json")
     if gen:
         from tools.gpu.gen_run import line
@@ -314,6 +322,7 @@ def collect(tarballs: list[Path], *, into: Path, doc: Path | None = None,
     short: Path | None = None
     perf: list[Path] = []
     baselines: list[Path] = []
+    profiles: list[Path] = []
     for t, f in zip(tarballs, folders, strict=True):
         env = _load(f / "env.json") or {}
         if env.get("dry") and not allow_dry:
@@ -327,6 +336,8 @@ def collect(tarballs: list[Path], *, into: Path, doc: Path | None = None,
             emd = f / "emd_gpu.json"
         perf += perf_jsons(f)
         baselines += [f / n for n in BASELINES_JSONS if (f / n).is_file()]
+        if (f / PROFILE_JSON).is_file():
+            profiles.append(f / PROFILE_JSON)
         if (f / "short" / "summary.json").is_file():
             short = f / "short"
     saved = report.DOC
@@ -366,6 +377,11 @@ def collect(tarballs: list[Path], *, into: Path, doc: Path | None = None,
                 raise CollectError("tools.perf.baselines --from-json refused "
                                    f"{', '.join(map(str, baselines))}")
             written.append("baselines_gpu")
+        if profiles:
+            from tools.perf import baselines_profile
+
+            baselines_profile.main(["--from-json", *map(str, profiles)])
+            written.append(baselines_profile.SECTION)
     finally:
         report.DOC = saved
     return written

@@ -16,6 +16,9 @@
 #                    second call skips the install and the unpacking)
 #   PZ_GPU_BUDGET_S  wall-clock budget of the whole part [s] (default 540, LEAN=1: 330)
 #   BASELINES_ARGS   extra arguments of tools.perf.baselines, e.g. "--steps 10 --entries gbnd pgnd"
+#   PROFILE_ARGS     extra arguments of tools.perf.baselines_profile, e.g. "--entries ptv3"
+#   PROFILE_LIMIT_S  the time limit of that step [s] (default 240)
+#   PROFILE_BEFORE   its PTv3 "before" variant (default offsets+cudnn; empty: none)
 #   LEAN=1           fewer and smaller steps for a smaller budget
 #   PZ_GPU_KIT_DRY=1 smoke test on a CPU: tiny steps with this machine's Python (PYTHON,
 #                    default .venv/bin/python); the wheels are only test-installed for 3.12
@@ -293,6 +296,22 @@ elif [ "$PART" = baselines ]; then
   step baselines_gpu_scale 260 "$PY" -m tools.perf.baselines --train "$DATA/train" \
     --heldout "$DATA/eval" --describe "$NOTE" --scale gpu "${BL[@]}" "${GPU_ENTRIES[@]}" \
     "${EXTRA[@]}" --json "$RES/baselines_gpu_scale.json"
+  # where each entry's GPU-scale training step goes (torch.profiler), PTv3 also with its
+  # older per-offset sparse convolution and torch's choice of attention kernels (cuDNN's):
+  # the before and after of one card
+  read -r -a PEXTRA <<< "${PROFILE_ARGS:-}"
+  if [ "$DRY" = 1 ]; then
+    PROF=(--device cpu --scale board --steps 1 --warmup 1 --profile-steps 1 --batch-size 2
+          --entries ptv3)
+  else
+    PROF=(--device cuda --num-workers 8)
+  fi
+  BEFORE=${PROFILE_BEFORE-'ptv3:offsets+cudnn:model.sparse_conv="offsets";model.sdpa="auto"'}
+  VARIANT=()
+  [ -n "$BEFORE" ] && VARIANT=(--variant "$BEFORE")
+  step baselines_profile "${PROFILE_LIMIT_S:-240}" "$PY" -m tools.perf.baselines_profile \
+    --train "$DATA/train" --describe "$NOTE" "${PROF[@]}" "${VARIANT[@]}" \
+    "${PEXTRA[@]}" --json "$RES/baselines_profile.json"
 else
   unpack_data
   if [ "$DRY" = 1 ]; then

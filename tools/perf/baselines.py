@@ -110,6 +110,8 @@ def run_overrides(entry, train_dir: Path, out_dir: Path, total_steps: int, *,
     elif scale == "gpu":
         config, sets = GPU_CONFIGS[entry.name], [f"steps={total_steps}", "time_limit_s=0"]
         sets += [s for s in entry.sets if s.startswith("objective.")]  # pointzero-fm's
+        if device == "cpu":  # a CPU check of a GPU config runs eager (no inductor build)
+            sets.append("compile=false")
     else:
         raise ValueError(f"scale must be one of {SCALES}, got {scale!r}")
     sets += [f"data.path={json.dumps(str(train_dir))}", f"out_dir={json.dumps(str(out_dir))}",
@@ -127,10 +129,13 @@ def run_overrides(entry, train_dir: Path, out_dir: Path, total_steps: int, *,
 def train_rate(entry, train_dir: Path, steps: int, *, warmup: int = WARMUP_STEPS,
                scale: str = "board", device: str = "cpu", batch_size: int | None = None,
                num_points: int | None = None, num_workers: int = 0,
-               save_to: Path | None = None) -> dict[str, Any]:
+               save_to: Path | None = None, sets: list[str] | tuple[str, ...] = (),
+               after=None) -> dict[str, Any]:
     """Seconds per optimizer step of ``entry`` (its board settings, or its GPU-scale
     config); with ``save_to`` (no board) it trains on every episode of ``train_dir`` and
-    then saves its checkpoint into that run folder (``checkpoint`` in the result)."""
+    then saves its checkpoint into that run folder (``checkpoint`` in the result).
+    ``sets`` are further ``key=value`` overrides; ``after(trainer, batches, sync)`` runs
+    after the timed steps (a profiler's, :mod:`tools.perf.baselines_profile`)."""
     import torch
 
     from pz_train.task import load_run_config
@@ -141,11 +146,11 @@ def train_rate(entry, train_dir: Path, steps: int, *, warmup: int = WARMUP_STEPS
         raise ValueError(f"steps must be >= 1 and warmup >= 0, got {steps} and {warmup}")
     with contextlib.ExitStack() as stack:
         out_dir = save_to or Path(stack.enter_context(tempfile.TemporaryDirectory()))
-        config, sets = run_overrides(entry, train_dir, out_dir, steps + warmup, scale=scale,
-                                     device=device, batch_size=batch_size,
-                                     num_points=num_points, num_workers=num_workers,
-                                     all_episodes=save_to is not None)
-        cfg = load_run_config(file=REPO / config, overrides=sets)
+        config, overrides = run_overrides(entry, train_dir, out_dir, steps + warmup,
+                                          scale=scale, device=device, batch_size=batch_size,
+                                          num_points=num_points, num_workers=num_workers,
+                                          all_episodes=save_to is not None)
+        cfg = load_run_config(file=REPO / config, overrides=[*overrides, *sets])
         trainer = Trainer(cfg, progress=False)
         dev = trainer.device
         _reset_peak(dev)
@@ -161,6 +166,8 @@ def train_rate(entry, train_dir: Path, steps: int, *, warmup: int = WARMUP_STEPS
             trainer.train_step(next(it))
         _sync(dev)
         dt = (time.perf_counter() - t) / steps
+        if after is not None:
+            after(trainer, it, lambda: _sync(dev))
         out: dict[str, Any] = {
             "config": config, "batch_size": cfg.batch_size, "num_points": cfg.data.num_points,
             "num_workers": cfg.data.num_workers,
