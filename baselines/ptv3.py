@@ -70,6 +70,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 from torch.nn.attention import SDPBackend, sdpa_kernel
+from torch.profiler import record_function
 
 from baselines.curves import MAX_DEPTH, ORDERS, encode
 from baselines.entry import BaselineEntry, make_baseline_entry
@@ -256,15 +257,17 @@ class SerializedLevel:
     def patches(self, order_index: int, patch_size: int) -> Patches:
         """The patches of order ``order_index`` (cached)."""
         if patch_size not in self._patches:  # every order's at once: one set of host reads
-            self._patches[patch_size] = _patch_index(self.order, self.counts, patch_size)
+            with record_function("pz.ptv3.tables"):
+                self._patches[patch_size] = _patch_index(self.order, self.counts, patch_size)
         every = self._patches[patch_size]
         return every._replace(index=every.index[order_index], slot=every.slot[order_index])
 
     def conv_table(self, kernel: int) -> ConvTable:
         """The voxel hash of a ``kernel``^3 convolution (cached)."""
         if kernel not in self._conv:
-            self._conv[kernel] = _conv_table(self.cells, self.batch, self.depth, kernel,
-                                             unique_cells=self.unique_cells)
+            with record_function("pz.ptv3.tables"):
+                self._conv[kernel] = _conv_table(self.cells, self.batch, self.depth, kernel,
+                                                 unique_cells=self.unique_cells)
         return self._conv[kernel]
 
     def conv_pairs(self, kernel: int) -> ConvPairs:
@@ -556,9 +559,14 @@ class Block(nn.Module):
         self.drop_path = DropPath(drop_path)
 
     def forward(self, x: torch.Tensor, level: SerializedLevel, order_index: int) -> torch.Tensor:
-        x = x + self.cpe_out(self.cpe(x, level))
-        x = x + self.drop_path(self.attn(self.norm1(x), level, order_index), level)
-        return x + self.drop_path(self.mlp(self.norm2(x)), level)
+        # the labels name the host time of each part in a torch.profiler trace
+        # (tools.perf.baselines_profile); a table built on first use counts in its own
+        with record_function("pz.ptv3.cpe"):
+            x = x + self.cpe_out(self.cpe(x, level))
+        with record_function("pz.ptv3.attention"):
+            x = x + self.drop_path(self.attn(self.norm1(x), level, order_index), level)
+        with record_function("pz.ptv3.mlp"):
+            return x + self.drop_path(self.mlp(self.norm2(x)), level)
 
 
 def _proj(c_in: int, c_out: int) -> nn.Sequential:
@@ -652,7 +660,7 @@ class PTv3(ParticleDynamics):
         c = self.cfg
         B, M, _ = inp.pos.shape
         b, m = inp.valid.nonzero(as_tuple=True)  # the real particles, scene by scene
-        with torch.no_grad():
+        with torch.no_grad(), record_function("pz.ptv3.tables"):
             levels = [serialize(inp.pos[b, m], b, B, c.grid_size, tuple(c.orders))]
         x = self.stem_out(self.stem(self.features(inp)[b, m], levels[0]))  # (N, C0)
         n_orders = len(c.orders)
@@ -660,7 +668,7 @@ class PTv3(ParticleDynamics):
         skips, clusters = [], []
         for s, stage in enumerate(self.enc):
             if stage.down is not None:
-                with torch.no_grad():
+                with torch.no_grad(), record_function("pz.ptv3.tables"):
                     coarse, cluster = pool(levels[-1])
                 x = stage.down(x, cluster, coarse.num_points)
                 levels.append(coarse)

@@ -245,6 +245,8 @@ def test_dry_baselines_times_the_learned_entries_from_the_packed_data(dry_runs):
     assert prof[1]["sets"] == ['model.sparse_conv="offsets"', 'model.sdpa="auto"']
     for r in prof:
         assert "error" not in r and r["s_per_step"] > 0 and r["top_host"]
+        assert set(r["labels_ms_per_step"]) == {"pz.ptv3.tables", "pz.ptv3.cpe",
+                                                "pz.ptv3.attention", "pz.ptv3.mlp"}
     # one matrix product per occupied kernel offset: far more operators a step
     assert prof[1]["aten_ops_per_step"] > 1.5 * prof[0]["aten_ops_per_step"]
     board = json.loads((folder / "baselines.json").read_text())

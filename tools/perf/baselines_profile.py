@@ -22,7 +22,10 @@ per step:
 - **allocations**: the CUDA runtime's ``cudaMalloc``/``cudaFree`` calls (shapes
   that change every step can make the caching allocator allocate and free);
 - the operators of most device time (CPU time on a CPU), and the host-side events
-  of most self CPU time, per step.
+  of most self CPU time, per step;
+- the host time inside a model's own ``record_function("pz.<model>.<part>")``
+  labels (PTv3: its tables, CPE, attention and MLP; inclusive, forward only:
+  autograd's backward runs outside them).
 
 The JSON keeps every figure and the top operators; ``--from-json`` writes the
 ``baselines_profile`` section of docs/performance.md (before/after rows of the
@@ -50,6 +53,8 @@ LAUNCHES = ("cudaLaunchKernel", "cuLaunchKernel", "cudaLaunchKernelExC", "cuLaun
 SYNCS = ("cudaStreamSynchronize", "cudaDeviceSynchronize", "cudaEventSynchronize")
 #: the CUDA runtime's allocations and frees (the caching allocator growing or emptying)
 ALLOCS = ("cudaMalloc", "cudaFree", "cudaMallocAsync", "cudaFreeAsync", "cudaHostAlloc")
+#: the prefix of the models' record_function labels (PTv3's "pz.ptv3.cpe", ...)
+LABEL_PREFIX = "pz."
 #: aten's host read of a tensor value (item, int(), tolist)
 HOST_READ = "aten::_local_scalar_dense"
 TOP = 12
@@ -95,6 +100,9 @@ def summarize(prof, steps: int, device: str) -> dict[str, Any]:
     top_host = [{"op": a.key, "ms_per_step": a.self_cpu_time_total / 1e3 / steps,
                  "calls_per_step": a.count / steps} for a in host[:TOP]]
     host_ms = sum(a.self_cpu_time_total for a in ka if a.device_type == DeviceType.CPU) / 1e3
+    # the models' own labels (record_function("pz.<model>.<part>")): host time, inclusive
+    labels = {a.key: a.cpu_time_total / 1e3 / steps for a in ka
+              if a.key.startswith(LABEL_PREFIX) and a.device_type == DeviceType.CPU}
     return {
         "profile_steps": steps,
         "device_events_per_step": len(dev_events) / steps if device == "cuda" else None,
@@ -107,6 +115,7 @@ def summarize(prof, steps: int, device: str) -> dict[str, Any]:
         "host_self_ms_per_step": host_ms / steps,
         "top": top,
         "top_host": top_host,
+        "labels_ms_per_step": dict(sorted(labels.items(), key=lambda kv: -kv[1])),
     }
 
 
@@ -214,6 +223,10 @@ def table(results: list[dict[str, Any]]) -> str:
                 out += (f"; on the host ({r['host_self_ms_per_step']:.0f} ms of self CPU "
                         f"time, {r['allocs_per_step']:.0f} allocations or frees): "
                         f"{ops(r['top_host'])}")
+            if r.get("labels_ms_per_step"):
+                out += "; forward host time by part: " + ", ".join(
+                    f"`{k.removeprefix(LABEL_PREFIX)}` {v:.0f} ms"
+                    for k, v in r["labels_ms_per_step"].items())
     return out
 
 
