@@ -71,3 +71,17 @@ def test_table_and_doc_section(tmp_path, monkeypatch):
     text = doc.read_text()
     assert "<!-- perf:baselines_profile:begin -->" in text
     assert "**NVIDIA H100 80GB HBM3**, 2026-12-25 (`run.json`; 5 timed steps" in text
+
+
+def test_a_cpu_profile_with_shapes(loader_dir, tmp_path):
+    """A real profile of GBND's board config on this CPU: figures per step, the top
+    operators by input shape, no GPU-only columns."""
+    out = tmp_path / "p.json"
+    assert bp.main(["--train", str(loader_dir), "--entries", "gbnd", "--scale", "board",
+                    "--batch-size", "2", "--num-points", "512", "--steps", "1", "--warmup",
+                    "0", "--profile-steps", "1", "--shapes", "--json", str(out)]) == 0
+    r = json.loads(out.read_text())["results"][0]
+    assert r["entry"] == "gbnd" and r["s_per_step"] > 0 and r["aten_ops_per_step"] > 100
+    assert r["launches_per_step"] is None and r["device_busy_ms_per_step"] is None
+    assert r["top_by_shape"] and all(t["ms_per_step"] > 0 for t in r["top_by_shape"])
+    assert any(t["shapes"] != "[]" for t in r["top_by_shape"])

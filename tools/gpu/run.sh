@@ -304,7 +304,7 @@ elif [ "$PART" = baselines ]; then
     PROF=(--device cpu --scale board --steps 1 --warmup 1 --profile-steps 1 --batch-size 2
           --entries ptv3)
   else
-    PROF=(--device cuda --num-workers 8)
+    PROF=(--device cuda --num-workers 8 --shapes)
   fi
   BEFORE=${PROFILE_BEFORE-'ptv3:offsets+cudnn:model.sparse_conv="offsets";model.sdpa="auto"'}
   VARIANT=()

@@ -68,8 +68,9 @@ def parse_variant(text: str) -> tuple[str, str, list[str]]:
     return parts[0], parts[1], [s for s in parts[2].split(";") if s]
 
 
-def summarize(prof, steps: int, device: str) -> dict[str, Any]:
-    """Per-step figures of a finished ``torch.profiler.profile`` over ``steps`` steps."""
+def summarize(prof, steps: int, device: str, *, shapes: bool = False) -> dict[str, Any]:
+    """Per-step figures of a finished ``torch.profiler.profile`` over ``steps`` steps;
+    ``shapes`` (a profile that recorded them) adds the top operators by input shapes."""
     from torch.autograd import DeviceType
 
     events = prof.events()
@@ -103,7 +104,18 @@ def summarize(prof, steps: int, device: str) -> dict[str, Any]:
     # the models' own labels (record_function("pz.<model>.<part>")): host time, inclusive
     labels = {a.key: a.cpu_time_total / 1e3 / steps for a in ka
               if a.key.startswith(LABEL_PREFIX) and a.device_type == DeviceType.CPU}
+    by_shape = []
+    if shapes:
+        own_dev = (lambda a: a.self_device_time_total) if device == "cuda" else (
+            lambda a: a.self_cpu_time_total)
+        grouped = sorted((a for a in prof.key_averages(group_by_input_shape=True)
+                          if a.device_type == DeviceType.CPU and own_dev(a) > 0),
+                         key=own_dev, reverse=True)
+        by_shape = [{"op": a.key, "shapes": str(a.input_shapes)[:160],
+                     "ms_per_step": own_dev(a) / 1e3 / steps,
+                     "calls_per_step": a.count / steps} for a in grouped[:TOP]]
     return {
+        "top_by_shape": by_shape,
         "profile_steps": steps,
         "device_events_per_step": len(dev_events) / steps if device == "cuda" else None,
         "launches_per_step": launches / steps if device == "cuda" else None,
@@ -120,7 +132,7 @@ def summarize(prof, steps: int, device: str) -> dict[str, Any]:
 
 
 def profile_entry(entry, train_dir: Path, *, sets: list[str], steps: int, warmup: int,
-                  profile_steps: int, scale: str, device: str,
+                  profile_steps: int, scale: str, device: str, shapes: bool = False,
                   batch_size: int | None = None, num_points: int | None = None,
                   num_workers: int = 0) -> dict[str, Any]:
     """Timed steps then profiled steps of one entry (with ``sets`` applied)."""
@@ -132,11 +144,11 @@ def profile_entry(entry, train_dir: Path, *, sets: list[str], steps: int, warmup
 
     def after(trainer, batches, sync) -> None:
         acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if device == "cuda" else [])
-        with profile(activities=acts) as prof:
+        with profile(activities=acts, record_shapes=shapes) as prof:
             for _ in range(profile_steps):
                 trainer.train_step(next(batches))
             sync()
-        prof_box["summary"] = summarize(prof, profile_steps, device)
+        prof_box["summary"] = summarize(prof, profile_steps, device, shapes=shapes)
 
     out = train_rate(entry, train_dir, steps, warmup=warmup, scale=scale, device=device,
                      batch_size=batch_size, num_points=num_points, num_workers=num_workers,
@@ -149,6 +161,7 @@ def profile_entry(entry, train_dir: Path, *, sets: list[str], steps: int, warmup
 
 def run(entries, variants: list[tuple[str, str, list[str]]], train_dir: Path, *,
         steps: int, warmup: int, profile_steps: int, scale: str, device: str,
+        shapes: bool = False,
         batch_size: int | None = None, num_points: int | None = None, num_workers: int = 0,
         on_result=None) -> list[dict[str, Any]]:
     """Every entry as configured, then every variant; a failure is a row with ``error``."""
@@ -163,7 +176,7 @@ def run(entries, variants: list[tuple[str, str, list[str]]], train_dir: Path, *,
         try:
             res.update(profile_entry(e, train_dir, sets=sets, steps=steps, warmup=warmup,
                                      profile_steps=profile_steps, scale=scale, device=device,
-                                     batch_size=batch_size, num_points=num_points,
+                                     shapes=shapes, batch_size=batch_size, num_points=num_points,
                                      num_workers=num_workers))
         except Exception as exc:  # one run's failure (out of memory, ...) is a row
             log.exception("%s (%s) failed", e.name, name)
@@ -282,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="timed steps (20, as tools.perf.baselines times them)")
     p.add_argument("--warmup", type=int, default=3, help="warm-up steps")
     p.add_argument("--profile-steps", type=int, default=2, help="profiled steps")
+    p.add_argument("--shapes", action="store_true",
+                   help="also record input shapes: the top operators by shape in the JSON")
     p.add_argument("--batch-size", type=int, help="replace the config's batch")
     p.add_argument("--num-points", type=int, help="replace the config's training points")
     p.add_argument("--num-workers", type=int, default=0, help="loader worker processes")
@@ -324,7 +339,8 @@ def main(argv: list[str] | None = None) -> int:
 
     results = run([known[n] for n in names], variants, args.train.resolve(),
                   steps=args.steps, warmup=args.warmup, profile_steps=args.profile_steps,
-                  scale=args.scale, device=args.device, batch_size=args.batch_size,
+                  scale=args.scale, device=args.device, shapes=args.shapes,
+                  batch_size=args.batch_size,
                   num_points=args.num_points, num_workers=args.num_workers, on_result=keep)
     keep(results)
     print(table(results))
