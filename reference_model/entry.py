@@ -7,7 +7,14 @@ Each factory takes no argument (the ``pointzero.models`` entry-point contract of
 2. ``POINTZERO_CHECKPOINT`` (any objective; the entry checks it matches);
 3. ``POINTZERO_ENTRY_CONFIG``: a JSON or TOML file whose table named after the
    entry (or whose top level) holds ``checkpoint`` and optionally ``device``,
-   ``ema``, ``batch_samples``, ``precision``, ``frame``.
+   ``ema``, ``batch_samples``, ``precision``, ``frame``;
+4. ``pointzero-reg`` only: the checkpoint packaged with the toolkit
+   (:data:`PACKAGED`, written by ``python -m tools.package_checkpoint``; its
+   ``card.json`` names the data and budget it came from), so that ``pz bench run
+   DATA --model pointzero-reg`` works on a fresh install.
+
+A checkpoint folder's ``card.json``, where there is one, is the ``card`` key of the
+entry's card (and so of every results JSON).
 
 ``PZ_DEVICE`` picks the device (default: cuda when available). A checkpoint
 path may be a checkpoint folder, its ``model.safetensors`` or a run folder.
@@ -28,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -42,10 +50,14 @@ from reference_model.objectives import sample, trajectory_from_output
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ENTRY_CONFIG_ENV", "GENERIC_ENV", "PointZeroEntry", "make_fm", "make_jit",
-           "make_reg"]
+__all__ = ["ENTRY_CONFIG_ENV", "GENERIC_ENV", "PACKAGED", "PointZeroEntry", "make_fm",
+           "make_jit", "make_reg"]
 
 GENERIC_ENV = "POINTZERO_CHECKPOINT"
+#: the regression checkpoint that ships with the toolkit (package data)
+PACKAGED = Path(__file__).resolve().parent / "checkpoints" / "pointzero-reg"
+#: largest card.json read [bytes]
+MAX_CARD_BYTES = 1 << 20
 _ENV = {"reg": "PZ_CHECKPOINT_REG", "fm": "PZ_CHECKPOINT_FM", "jit": "PZ_CHECKPOINT_JIT"}
 
 
@@ -106,6 +118,11 @@ class PointZeroEntry:
                         f"grid mu={self.objective.sample_mu}, sigma={self.objective.sample_sigma}"),
             "description": "PointZero reference model (3D point track completion)",
         }
+        card_file = Path(ckpt.path) / "card.json"
+        if card_file.is_file():
+            from benchmarks.jsonfile import read_json_file
+
+            self.card["card"] = read_json_file(card_file, MAX_CARD_BYTES, "checkpoint card")
 
     def input_map(self, scene: Scene) -> InputMap:
         """The map of the scene's world positions to this model's normalized inputs."""
@@ -190,6 +207,10 @@ def _make(kind: str) -> PointZeroEntry:
     name = f"pointzero-{kind}"
     opts = entry_config(name)
     ckpt = os.environ.get(_ENV[kind]) or os.environ.get(GENERIC_ENV) or opts.get("checkpoint")
+    if not ckpt and kind == "reg" and (PACKAGED / "model.safetensors").is_file():
+        log.info("%s: no checkpoint given; using the packaged one, %s (its card.json says "
+                 "what it was trained on)", name, PACKAGED)
+        ckpt = str(PACKAGED)
     if not ckpt:
         raise RuntimeError(f"{name}: no checkpoint given; set {_ENV[kind]} (or {GENERIC_ENV}) "
                            f"to a checkpoint or run folder, or {ENTRY_CONFIG_ENV} to a JSON/TOML "
