@@ -51,17 +51,9 @@ def test_the_entry_falls_back_to_the_packaged_checkpoint(monkeypatch, loader_dir
 
 @pytest.fixture(scope="module")
 def reg_run(loader_dir, tmp_path_factory):
-    from tests.reference_model.test_reference_model import pz_train
+    from tests.reference_model.test_reference_model import tiny_run
 
-    out = tmp_path_factory.mktemp("reg") / "run"
-    cfg = tmp_path_factory.mktemp("cfg") / "train.toml"
-    cfg.write_text('steps = 2\nbatch_size = 2\nlog_every = 1\n'
-                   '[model]\nsize = "tiny"\nimage_size = 28\n[objective]\nkind = "reg"\n'
-                   '[data]\nsplit = "all"\nnum_points = 64\nnum_workers = 0\n'
-                   '[optim]\nwarmup_steps = 1\nlr = 1e-3\n')
-    assert pz_train(["train", "--config", str(cfg), "--data", str(loader_dir), "--out",
-                     str(out), "--no-progress"]) == 0
-    return out
+    return tiny_run(loader_dir, tmp_path_factory, "reg", 2)
 
 
 def test_package_tool_copies_scores_and_cards(reg_run, loader_dir, tmp_path):

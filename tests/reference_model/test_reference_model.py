@@ -288,20 +288,25 @@ def pz_train(argv: list[str]) -> int:
     return args.func(args)
 
 
-@pytest.fixture(scope="module")
-def fm_run(loader_dir, tmp_path_factory):
-    """A tiny flow-matching run of ``pz train`` (3 steps, EMA on)."""
-    out = tmp_path_factory.mktemp("fm") / "run"
+def tiny_run(loader_dir, tmp_path_factory, kind: str, steps: int):
+    """A tiny ``pz train`` run of objective ``kind`` on loader_dir (EMA on): its folder."""
+    out = tmp_path_factory.mktemp(kind) / "run"
     cfg = tmp_path_factory.mktemp("cfg") / "train.toml"
-    cfg.write_text('steps = 3\nbatch_size = 2\nlog_every = 1\ntensorboard = true\n'
+    cfg.write_text(f'steps = {steps}\nbatch_size = 2\nlog_every = 1\ntensorboard = true\n'
                    '[model]\nsize = "tiny"\nimage_size = 28\n'
-                   '[objective]\nkind = "fm"\n'
+                   f'[objective]\nkind = "{kind}"\n'
                    '[data]\nsplit = "all"\nnum_points = 64\nnum_workers = 0\n'
                    '[optim]\nwarmup_steps = 1\nlr = 1e-3\n')
     rc = pz_train(["train", "--config", str(cfg), "--data", str(loader_dir), "--out", str(out),
                    "--no-progress"])
     assert rc == 0
     return out
+
+
+@pytest.fixture(scope="module")
+def fm_run(loader_dir, tmp_path_factory):
+    """A tiny flow-matching run of ``pz train`` (3 steps, EMA on)."""
+    return tiny_run(loader_dir, tmp_path_factory, "fm", 3)
 
 
 def test_pz_train_writes_checkpoint(fm_run):
