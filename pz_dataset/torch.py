@@ -48,8 +48,10 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import torch
-from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler
+from torch.utils.data import BatchSampler, DataLoader, Dataset, Sampler, default_collate
+from torch.utils.data._utils.collate import default_collate_fn_map
 
+from pz_dataset.batchpool import PooledBatch, worker_pool
 from pz_dataset.frames import DEFAULT_FRAME, Frame, check_frame
 from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.loader import (
@@ -63,8 +65,8 @@ if TYPE_CHECKING:
     from pz_dataset.observe.sensor import SensorConfig
 from pz_dataset.loader import denormalize as _denormalize
 
-__all__ = ["PAPER_MIX_WEIGHTS", "AugmentConfig", "CategoryMixSampler", "PointTrackDataset",
-           "batch_tensors", "collate", "denormalize", "make_loader"]
+__all__ = ["PAPER_MIX_WEIGHTS", "AugmentConfig", "BatchSample", "CategoryMixSampler",
+           "PointTrackDataset", "batch_tensors", "collate", "denormalize", "make_loader"]
 
 _TORCH_DTYPES = {np.dtype(k).str: v for k, v in [
     ("float32", torch.float32), ("bool", torch.bool), ("uint8", torch.uint8),
@@ -82,7 +84,9 @@ class PointTrackDataset(Dataset):
     split, category or subtype raises ``ValueError``; ``split="all"``, as ``--split all``,
     keeps every split); ``ds[i]`` is one sample,
     ``ds[(i, epoch)]`` one sample at an explicit epoch, ``ds[(i, epoch, draw)]``
-    the sample of draw ``draw`` of that epoch, ``ds[[k1, k2, ...]]`` a batch.
+    the sample of draw ``draw`` of that epoch, ``ds[[k1, k2, ...]]`` a batch. A
+    batching ``DataLoader`` gets each batch built in one piece through
+    :meth:`__getitems__` (same values as per-sample reads).
     """
 
     def __init__(self, path: str, num_points: int = 2048, *, num_frames: int = 10,
@@ -140,13 +144,29 @@ class PointTrackDataset(Dataset):
         arrays = self.reader.sample(index, epoch, draw)
         return {k: torch.from_numpy(v) for k, v in arrays.items()}
 
+    def __getitems__(self, keys: list[Key]) -> list[BatchSample]:
+        """The samples of ``keys`` for a batching ``DataLoader``, built as one batch.
+
+        PyTorch's map-style fetcher calls this (instead of ``ds[k]`` per key) whenever
+        it batches. The batch is written in one piece (as ``ds[keys]``: one buffer, in
+        shared memory inside a worker) and each returned sample is a
+        :class:`BatchSample`, a dict of views of its row; ``default_collate`` then
+        hands the batch back as it is, with no stacking copy, so a plain
+        ``DataLoader(ds, batch_size=32, shuffle=True, num_workers=2)`` moves one buffer
+        per batch from its workers. The values are those of ``ds[k]`` for each key.
+        """
+        batch = self._batch(list(keys))
+        return [BatchSample({k: v[b] for k, v in batch.items()}, batch, b)
+                for b in range(len(keys))]
+
     def _batch(self, keys: list) -> dict[str, torch.Tensor]:
         """A whole batch written into one set of tensors (no per-sample collation).
 
         Every key's tensor is a view of one byte buffer (:func:`batch_tensors`); in a
-        DataLoader worker that buffer lives in shared memory from the start, so handing
-        the batch to the main process copies nothing and passes one file descriptor,
-        not one per key.
+        DataLoader worker that buffer is shared memory from the start (one of the
+        worker's reused buffers when one is free, :mod:`pz_dataset.batchpool`), so
+        handing the batch to the main process copies nothing and passes one file
+        descriptor, not one per key.
         """
         in_worker = torch.utils.data.get_worker_info() is not None
         out = batch_tensors(self.reader.sample_shapes(), len(keys), shared=in_worker)
@@ -155,6 +175,62 @@ class PointTrackDataset(Dataset):
             index, epoch, draw = self._key(key)
             self.reader.sample(index, epoch, draw, out={k: v[b, ...] for k, v in views.items()})
         return out
+
+
+class BatchSample(dict):
+    """One sample of a batch that :meth:`PointTrackDataset.__getitems__` built in one
+    piece: a plain dict of tensors (views of row ``position`` of ``batch``'s).
+
+    ``default_collate`` (and :func:`collate`) give back ``batch`` itself when handed
+    every row of one batch in order; any other list of samples is stacked as usual.
+    """
+
+    __slots__ = ("batch", "position", "_views")
+
+    def __init__(self, sample: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
+                 position: int):
+        super().__init__(sample)
+        self.batch = batch
+        self.position = position
+        self._views = tuple(sample.values())
+
+    def unchanged(self) -> bool:
+        """Whether it still holds exactly the row views it was made with."""
+        return len(self) == len(self._views) and all(
+            a is b for a, b in zip(self.values(), self._views, strict=True))
+
+    def __reduce__(self):  # pickled (a custom collate_fn returning it): a plain dict
+        return dict, (dict(self),)
+
+
+def _whole_batch(samples: list) -> dict[str, torch.Tensor] | None:
+    """The batch ``samples`` are, when they are every row of one batch built by
+    :meth:`PointTrackDataset.__getitems__`, in order and unchanged; else None."""
+    first = samples[0]
+    if not isinstance(first, BatchSample):
+        return None
+    batch = first.batch
+    if len(next(iter(batch.values()))) != len(samples):
+        return None
+    for b, s in enumerate(samples):
+        if not isinstance(s, BatchSample) or s.batch is not batch or s.position != b \
+                or not s.unchanged():
+            return None
+    return batch if isinstance(batch, PooledBatch) else dict(batch)
+
+
+def _collate_batch_samples(samples: list, *, collate_fn_map=None) -> Any:
+    """``default_collate``'s rule for :class:`BatchSample`: the built batch, or the
+    samples stacked as plain dicts."""
+    whole = _whole_batch(samples)
+    if whole is not None:
+        return whole
+    return default_collate([dict(s) for s in samples])
+
+
+# the documented extension point of torch.utils.data.default_collate (its docstring
+# extends ``default_collate_fn_map`` in place); looked up by exact type first
+default_collate_fn_map[BatchSample] = _collate_batch_samples
 
 
 #: byte alignment of each key's tensor inside a batch's buffer (a cache line)
@@ -167,22 +243,33 @@ def batch_tensors(shapes: dict[str, tuple[tuple[int, ...], np.dtype]], batch: in
 
     Each key starts at a multiple of 64 bytes. ``shared``: the buffer is in shared
     memory, which a DataLoader worker hands to the main process as one file
-    descriptor (the tensors arrive as views of one storage there too).
+    descriptor (the tensors arrive as views of one storage there too). Inside a
+    worker that buffer is one of the worker's reused ones when one is free
+    (:mod:`pz_dataset.batchpool`; the result is then a
+    :class:`~pz_dataset.batchpool.PooledBatch`), else fresh shared memory.
     """
     offsets, size = {}, 0
     for k, (shape, dtype) in shapes.items():
         offsets[k] = size
         size += -(-batch * int(np.prod(shape, dtype=np.int64)) * dtype.itemsize // _ALIGN) \
             * _ALIGN
-    buf = torch.empty(max(size, 1), dtype=torch.uint8)
-    if shared:
-        buf.share_memory_()
+    size = max(size, 1)
+    pool = worker_pool() if shared else None
+    taken = pool.take(size) if pool is not None else None
+    if taken is not None:
+        buf, fd = taken
+    else:
+        buf = torch.UntypedStorage._new_shared(size) if shared else None
+        # _new_shared: shared pages from the start, as default_collate does in a worker
+        # (share_memory_ would allocate private pages first and copy them over)
+        buf = torch.empty(size, dtype=torch.uint8) if buf is None else \
+            torch.empty(0, dtype=torch.uint8).set_(buf)
     out = {}
     for k, (shape, dtype) in shapes.items():
         n = batch * int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
         out[k] = buf[offsets[k]:offsets[k] + n].view(_TORCH_DTYPES[dtype.str]).view(
             batch, *shape)
-    return out
+    return PooledBatch(out, buf, fd) if taken is not None else out
 
 
 def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
@@ -198,6 +285,9 @@ def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     """
     if not samples:
         raise ValueError("collate: no samples")
+    whole = _whole_batch(samples)
+    if whole is not None:  # a batch __getitems__ built: already one buffer
+        return whole
     first = samples[0]
     shapes = {k: (tuple(v.shape), np.dtype(v.numpy().dtype)) for k, v in first.items()}
     for i, s in enumerate(samples[1:], start=1):
@@ -283,9 +373,11 @@ def make_loader(dataset: PointTrackDataset, batch_size: int, *,
                 frame: Frame | None = None, **kwargs: Any) -> DataLoader:
     """A DataLoader that builds each batch in one piece inside the worker.
 
-    Same samples as ``DataLoader(dataset, batch_size, sampler=...)``, faster: no
-    per-sample tensors, no collation copy, batches born in shared memory, every key
-    a view of one buffer (:func:`batch_tensors`: one file descriptor per batch). The
+    Same samples as ``DataLoader(dataset, batch_size, sampler=...)``, which also
+    builds each batch in one piece (:meth:`PointTrackDataset.__getitems__`): no
+    per-sample tensors, no collation copy, batches born in shared memory (a worker's
+    reused buffers, :mod:`pz_dataset.batchpool`), every key a view of one buffer
+    (:func:`batch_tensors`: one file descriptor per batch); a 4-batch prefetch. The
     default sampler is a :class:`CategoryMixSampler` with the paper's weights.
     ``frame`` ("camera" or "world"), when given, is the frame the caller expects:
     a dataset built in the other frame is refused (the frame is the dataset's

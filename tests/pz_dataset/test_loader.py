@@ -6,6 +6,7 @@ import torch
 from torch.utils.data import DataLoader, default_collate
 
 import pz_dataset
+from pz_dataset import batchpool
 from pz_dataset.frames import from_frame, to_frame
 from pz_dataset.io.fastread import ChunkCache
 from pz_dataset.io.layout import Location
@@ -13,6 +14,7 @@ from pz_dataset.io.manifest import ManifestEntry
 from pz_dataset.loader import AugmentConfig, mix_probabilities, normalization, normalize
 from pz_dataset.schema import FIELD_NAMES
 from pz_dataset.torch import (
+    BatchSample,
     CategoryMixSampler,
     PointTrackDataset,
     batch_tensors,
@@ -572,20 +574,76 @@ def test_collate_is_default_collate_in_one_buffer(loader_dir):
         collate([samples[0], odd])
 
 
-def test_plain_dataloader_with_collate_gives_the_same_batches(loader_dir):
-    """The plain shuffled DataLoader of the issue, with and without ``collate``: the same
-    batches, and with it each batch arrives from a worker as one storage."""
-    ds = _ds(loader_dir, augment=AugmentConfig())
+class _PerSample(torch.utils.data.Dataset):
+    """A dataset's samples one ``ds[k]`` at a time (no ``__getitems__``): what a plain
+    DataLoader did before batches were built in one piece."""
 
-    def batches(**kw):
-        torch.manual_seed(5)  # the shuffle's permutation
-        return list(DataLoader(ds, batch_size=3, shuffle=True, num_workers=2, **kw))
+    def __init__(self, ds):
+        self.ds = ds
 
-    plain, ours = batches(), batches(collate_fn=collate)
-    assert len(plain) == len(ours) == -(-len(ds) // 3)
-    for a, b in zip(plain, ours, strict=True):
-        assert list(a) == list(b)
+    def __len__(self):
+        return len(self.ds)
+
+    def __getitem__(self, key):
+        return self.ds[key]
+
+
+def _same_batches(got, ref):
+    assert len(got) == len(ref)
+    for a, b in zip(got, ref, strict=True):
+        assert list(a) == list(b) and type(a) is dict
         for k in a:
             assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), k
-        assert len({v.untyped_storage().data_ptr() for v in b.values()}) == 1
-        assert len({v.untyped_storage().data_ptr() for v in a.values()}) == len(a)
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_plain_dataloader_builds_each_batch_in_one_piece(loader_dir, workers):
+    """The issue's plain shuffled DataLoader: the batches of per-sample reads stacked by
+    ``default_collate`` (same permutation, same values), each arriving as one storage;
+    with ``collate`` the same."""
+    ds = _ds(loader_dir, augment=AugmentConfig())
+
+    def batches(data, **kw):
+        torch.manual_seed(5)  # the shuffle's permutation
+        return list(DataLoader(data, batch_size=3, shuffle=True, num_workers=workers, **kw))
+
+    plain, ref = batches(ds), batches(_PerSample(ds))
+    assert len(plain) == -(-len(ds) // 3)
+    _same_batches(plain, ref)
+    _same_batches(batches(ds, collate_fn=collate), ref)
+    for a, b in zip(plain, ref, strict=True):
+        assert len({v.untyped_storage().data_ptr() for v in a.values()}) == 1
+        assert len({v.untyped_storage().data_ptr() for v in b.values()}) == len(b)
+        if workers and batchpool.pool_available():  # in a buffer the worker reuses
+            assert a["points"].data_ptr() % 4096 == batchpool.HEADER_BYTES
+
+
+def test_batch_samples_stack_as_plain_dicts_when_not_one_whole_batch(loader_dir):
+    """``__getitems__``'s samples are views of one batch; collation hands that batch back
+    only for all its rows in order, unchanged: any other list is stacked as before."""
+    ds = _ds(loader_dir, augment=AugmentConfig())
+    keys = [(2, 1, 0), (0, 1, 1), (3, 1, 2), (1, 1, 3)]
+    samples = ds.__getitems__(keys)
+    ref = [ds[k] for k in keys]
+    for s, r in zip(samples, ref, strict=True):
+        assert isinstance(s, BatchSample) and list(s) == list(r)
+        for k in r:
+            assert torch.equal(s[k], r[k]), k
+    whole = default_collate(samples)
+    assert whole is not samples[0].batch and whole.keys() == samples[0].batch.keys()
+    assert all(whole[k] is samples[0].batch[k] for k in whole)  # no copy
+    _same_batches([collate(samples)], [default_collate(ref)])
+    parts = [(samples[1:3], ref[1:3]), (samples[::-1], ref[::-1]),
+             (samples[:2] + ds.__getitems__(keys[2:]), ref)]  # rows of two batches
+    for part, want in parts:
+        got = default_collate(part)
+        assert got["points"].untyped_storage().data_ptr() != \
+            samples[0]["points"].untyped_storage().data_ptr()
+        _same_batches([got], [default_collate(want)])
+    changed = ds.__getitems__(keys)
+    changed[1]["points"] = torch.zeros_like(changed[1]["points"])
+    got = default_collate(changed)
+    assert not got["points"][1].any() and torch.equal(got["points"][0], ref[0]["points"])
+    import pickle  # a BatchSample pickles as the plain dict it holds (no batch with it)
+    back = pickle.loads(pickle.dumps(samples[2]))
+    assert type(back) is dict and torch.equal(back["tracks"], ref[2]["tracks"])

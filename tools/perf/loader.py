@@ -12,9 +12,10 @@ unless ``--data`` is given):
    frames, a 224x224 image, batch 64) with 0 and 2 workers, augmentations off
    and on, with the peak memory of the worker processes, and issue 21's setting:
    a plain ``DataLoader(ds, batch_size=32, shuffle=True, num_workers=2)`` with the
-   default augmentations; beside samples/s, the CPU time per sample of the main
-   process and its workers together, which a shared machine's load changes far
-   less than the wall-clock rate;
+   default augmentations; the 2-worker loaders also with ``PZ_WORKER_BUFFERS=0``
+   (fresh shared memory for every batch, no reused worker buffers); beside
+   samples/s, the CPU time per sample of the main process and its workers
+   together, which a shared machine's load changes far less than the wall-clock rate;
 4. where a sample's CPU time goes, step by step (one process, no workers);
 5. stored bytes per episode.
 """
@@ -101,12 +102,16 @@ def naive_layout(path: str, tmp: str, num_points: int, n: int) -> tuple[float, f
 
 #: the loader settings of the table: (loader, workers, augment, batch size, sampler);
 #: "mix" is the CategoryMixSampler, "shuffle" what ``shuffle=True`` makes (below),
-#: "shuffle-collate" the same with ``collate_fn=pz_dataset.torch.collate``; the last
-#: setting is the issue's plain DataLoader
+#: "shuffle-collate" the same with ``collate_fn=pz_dataset.torch.collate``; a "-fresh"
+#: suffix runs with ``PZ_WORKER_BUFFERS=0`` (no reused worker buffers: fresh shared
+#: memory for every batch, as before pz_dataset.batchpool); the last setting is the
+#: issue's plain DataLoader
 SETTINGS: list[tuple[bool, int, bool, int, str]] = [
     (fast, workers, augment, 64, "mix")
     for fast in (False, True) for workers in (0, 2) for augment in (False, True)
-] + [(False, 2, True, 32, "shuffle-collate"), (False, 2, True, 32, "shuffle")]
+] + [(True, 2, False, 64, "mix-fresh"), (True, 2, True, 64, "mix-fresh"),
+     (False, 2, True, 32, "shuffle-fresh"), (False, 2, True, 32, "shuffle-collate"),
+     (False, 2, True, 32, "shuffle")]
 
 
 def _cpu_s(pid: int | None = None) -> float:
@@ -150,7 +155,8 @@ def dataloader_rate(path: str, workers: int, augment: bool, batches: int, fast: 
         loader = make_loader(ds, batch_size, sampler=sampler, num_workers=workers)
     else:
         loader = DataLoader(ds, batch_size=batch_size, sampler=sampler, num_workers=workers,
-                            prefetch_factor=4 if workers and sampler_kind == "mix" else None,
+                            prefetch_factor=4 if workers and sampler_kind.startswith("mix")
+                            else None,
                             **extra)
     it = iter(loader)
     for _ in range(warm):
@@ -282,10 +288,13 @@ def _fresh_process_rate(path: str, setting: tuple[bool, int, bool, int, str],
                         batches: int) -> tuple[float, float, float, float, float]:
     """One loader setting in a new process, so that no state of this one is forked."""
     fast, workers, augment, batch, kind = setting
+    env = dict(os.environ)
+    if kind.endswith("-fresh"):
+        env["PZ_WORKER_BUFFERS"] = "0"
     out = subprocess.run(
         [sys.executable, "-m", "tools.perf.loader", "--data", path, "--batches",
          str(batches), "--one", f"{int(fast)},{workers},{int(augment)},{batch},{kind}"],
-        capture_output=True, text=True, check=True)
+        capture_output=True, text=True, check=True, env=env)
     res = json.loads(out.stdout.strip().splitlines()[-1])
     return res["rate"], res["peak"], res["calibration"], res["cpu_ms"], res["main_ms"]
 
@@ -345,6 +354,8 @@ def main() -> None:
         rates = [r[0] for r in runs]
         name = ("`make_loader`" if fast else "`DataLoader` + `collate`"
                 if kind == "shuffle-collate" else "`DataLoader`")
+        if kind.endswith("-fresh"):
+            name += ", fresh shared memory"
         lrows.append([name, str(workers), "on" if augment else "off", str(batch),
                       "shuffle" if kind.startswith("shuffle") else "mix", f"{max(rates):.0f}",
                       f"{np.median(rates):.0f}", f"{min(r[3] for r in runs):.2f}",
@@ -356,25 +367,40 @@ def main() -> None:
     issue = lrows[-1]  # SETTINGS ends with issue 21's setting
     issue_cpu, issue_main = float(issue[7]), float(issue[8])
     ceiling = 2000 / issue_cpu
+    def row(name: str, augment: str, batch: str = "64") -> list[str]:
+        return next(r for r in lrows if r[0] == name and r[1] == "2" and r[2] == augment
+                    and r[3] == batch)
+
+    fresh_issue = row("`DataLoader`, fresh shared memory", "on", "32")
+    fast_off, fast_off_fresh = row("`make_loader`", "off"), \
+        row("`make_loader`, fresh shared memory", "off")
     verdict = (
-        f"**Issue 21's target**, 1,000 samples/s from the plain `DataLoader` (last row of the "
-        f"loader table): {issue[5]} samples/s at best here, under the load above"
+        f"**The plain `DataLoader` target** of issues 21 and 34, 1,000 samples/s (last row of "
+        f"the loader table): {issue[5]} samples/s at best here ({issue[6]} median), under "
+        "the load above"
         + (", so not shown on this machine" if float(issue[5]) < 1000 else "")
         + f". Its {issue_cpu:.2f} CPU ms/sample would allow at most {ceiling:.0f} "
         "samples/s if the main process and both workers had two idle cores to themselves "
         + ("(short of 1,000 even then). " if ceiling < 1000 else
            "(a bound: the three processes never share two cores perfectly). ")
         + f"The sample itself costs {step_total:.2f} ms (the step table, measured minutes "
-        "apart: the chunk reads and the image augmentations first); the remaining "
-        f"{issue_cpu - step_total:.2f} ms or so is the `DataLoader`'s moving of batches from "
-        "its workers to the main process, which the 0-worker rows do not pay: each batch "
-        "allocated in fresh shared memory (per key by `default_collate`; one buffer for all "
-        "keys in `make_loader`'s batch), the page faults of filling it (the workers' system "
-        "time), a file descriptor sent per tensor (a connection to the worker's resource "
-        "sharer each: 13 a batch for `default_collate`, 1 for `make_loader`), the mapping and "
-        f"freeing in the main process, whose own share is {issue_main:.2f} ms/sample. "
-        "On this shared VM the CPU time per sample of one setting varies by up to a third "
-        "between runs (the neighbours' load slows every core), so compare rows of one run.")
+        "apart: the chunk reads and the image augmentations first); the rest, "
+        f"{issue_cpu - step_total:.2f} ms or so, is the moving of batches from the workers "
+        "to the main process. `PointTrackDataset.__getitems__` (which PyTorch's fetcher calls "
+        "whenever it batches) builds each batch in one buffer, which `default_collate` hands "
+        "back as it is, and a worker writes it into one of its reused shared buffers "
+        "(`pz_dataset.batchpool`): one file descriptor a batch and no fresh pages. The rows "
+        "marked *fresh shared memory* run the same loaders with `PZ_WORKER_BUFFERS=0`, "
+        "fresh shared pages for every batch (what PyTorch's collation does in a worker), "
+        "whose faulting and zeroing the workers pay: "
+        f"{fresh_issue[7]} against {issue[7]} CPU ms/sample for the plain `DataLoader` "
+        f"({fresh_issue[5]} against {issue[5]} samples/s), {fast_off_fresh[7]} against "
+        f"{fast_off[7]} for `make_loader` without augmentations ({fast_off_fresh[5]} against "
+        f"{fast_off[5]} samples/s). The main process's own share is {issue_main:.2f} "
+        "ms/sample. The reused buffers stay mapped in the workers, so a worker's resident "
+        "memory grows by the batches it has out at once (the peak RSS column). On this "
+        "shared VM the CPU time per sample of one setting varies by up to a third between "
+        "runs (the neighbours' load slows every core), so compare rows of one run.")
     main_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     moved = sample_bytes(path)
 
@@ -396,7 +422,8 @@ def main() -> None:
         "run needs (an epoch of a dataset that large; the last row is issue 21's plain "
         "`DataLoader(ds, batch_size=32, shuffle=True, num_workers=2)` with "
         "`augment=AugmentConfig()`, the row above it the same with "
-        "`collate_fn=pz_dataset.torch.collate`, one buffer per batch). Each setting run "
+        "`collate_fn=pz_dataset.torch.collate`). *Fresh shared memory*: run with "
+        "`PZ_WORKER_BUFFERS=0`, no reused worker buffers. Each setting run "
         "`--repeats` times, each run in a "
         "fresh process (calibration measured at the start of each run). CPU ms/sample = "
         "user + system time of the main process and its workers over the timed batches, "
@@ -412,10 +439,9 @@ def main() -> None:
         "`SampleReader.sample` (`pz_dataset.loader.SAMPLE_STEPS`) timed with "
         "`time.process_time` by wrapping each step's method, best of 3 passes of 1500 "
         f"samples; {step_total:.3f} ms/sample with no step wrapped). In a 2-worker "
-        "`DataLoader` the collation also writes each batch into "
-        "fresh shared memory, whose page faults count as the workers' system time, and the "
-        "main process maps and frees every batch; the table above has those costs, this "
-        "one not:\n\n"
+        "`DataLoader` a batch is built in one buffer (no per-sample tensors, no "
+        "collation copy) and the main process maps and frees every batch; the table above "
+        "has those costs, this one not:\n\n"
         + table(["step", "CPU ms/sample", "share"], steps),
         verdict,
         f"**Bytes a sample moves** from a worker to the main process (2048 points, T = 10, "
