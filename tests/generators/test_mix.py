@@ -566,11 +566,18 @@ def test_an_old_cost_file_without_a_spread_gives_single_figures(tmp_path, capsys
     text = capsys.readouterr().out
     assert "low–high" not in text and "spread: unknown" in text
     assert f"{est['core_hours']:.3f}" in text
-    # the package's file: measured before the spread was recorded, marked unknown
+    # the package's file: its CPU entries record the spread (tools.perf.scaling of
+    # 2026-12-25), its GPU entries (the kit's one run each) do not
     from generators.mix import COSTS_FILE, load_costs
 
     shipped = load_costs(COSTS_FILE)
-    assert shipped["costs"]["cloth"]["s_per_episode_spread"] is None
+    for g in ("cloth", "articulated", "rigid"):
+        spread = shipped["costs"][g]["s_per_episode_spread"]
+        assert spread["min"] <= spread["median"] <= spread["max"], g
+        assert spread["episodes"] == shipped["costs"][g]["episodes"] > 0, g
+    cpu = format_plan(plan_mix(2_900_000), shipped)
+    assert "low–high" in cpu and "spread: unknown" not in cpu
+    assert "episodes measured: cloth 4, articulated 16, rigid 16" in cpu
     assert shipped["devices"]["cuda"]["costs"]["cloth"]["s_per_episode_spread"] is None
     assert "spread: unknown" in format_plan(plan_mix(2_900_000), shipped, device="cuda")
 
@@ -604,18 +611,29 @@ def test_the_scaling_model_by_hand():
 
 
 def test_the_estimate_follows_set_changes(capsys, tmp_path):
-    """The package's costs at 224 x 224: a 64 x 64 mix's bytes are 64²/224² of them."""
+    """The package's costs at 224 x 224: a 64 x 64 mix's image and per-point bytes are
+    (64²/224²)^0.88 of them, the fixed part stays (each part's own ``bytes_parts``); its
+    time drops by the rendering's share, most for articulated, least for cloth."""
     from generators.mix import COSTS_FILE, load_costs
 
     costs = load_costs(COSTS_FILE)
     full = estimate(plan_mix(10_000), costs)
     small = estimate(plan_mix(10_000, MixRecipe(shared_overrides=[
         "observer.camera.height=64", "observer.camera.width=64"])), costs)
-    assert small["bytes"] == pytest.approx(full["bytes"] * (64 * 64 / (224 * 224)) ** 0.88)
-    assert small["core_hours"] == pytest.approx(full["core_hours"])  # no step times: frames
+    r = (64 * 64 / (224 * 224)) ** 0.88
+    for a, b in zip(full["parts"], small["parts"], strict=True):
+        parts = costs["costs"][a["part"]]["bytes_parts"]
+        f, grow = parts["fixed"], parts["pixels"] + parts["points"]
+        assert b["bytes"] == pytest.approx(a["bytes"] * (f + grow * r) / (f + grow)), a["part"]
+        assert b["core_hours"] < a["core_hours"]
+        if a["part"] == "articulated":  # rendering is most of it
+            assert b["core_hours"] < 0.2 * a["core_hours"]
+        if a["part"].startswith("cloth"):  # simulation is most of it
+            assert b["core_hours"] > 0.95 * a["core_hours"]
     frames = estimate(plan_mix(10_000, MixRecipe(shared_overrides=["num_frames=5"])), costs)
-    # half the bytes per episode, twice the episodes (within their rounding)
-    assert frames["bytes"] == pytest.approx(full["bytes"], rel=1e-3)
+    # half the image and per-point bytes per episode, twice the episodes: the same bytes
+    # but for the fixed part (an episode's meta, K, ...), which every episode stores
+    assert full["bytes"] < frames["bytes"] < 1.01 * full["bytes"]
     path = tmp_path / "c.json"
     path.write_text(json.dumps(SPREAD_COSTS))
     assert pz(["generate", "mix", "--frames", "10000", "--dry-run", "--costs", str(path),
