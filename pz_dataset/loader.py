@@ -357,6 +357,14 @@ class SampleReader:
     def __len__(self) -> int:
         return len(self.ds)
 
+    def __getstate__(self) -> dict:
+        """Pickled (a DataLoader worker started by spawn or forkserver, the default on
+        Linux from Python 3.14) without this process's chunk readers, work buffers and
+        caches, which the other process makes afresh on first use."""
+        state = dict(self.__dict__)
+        state.update(_pid=None, _cache=None, _noise=None, _scratch=None, _poses={})
+        return state
+
     @property
     def entries(self) -> list[ManifestEntry]:
         return self.ds.entries

@@ -647,3 +647,21 @@ def test_batch_samples_stack_as_plain_dicts_when_not_one_whole_batch(loader_dir)
     import pickle  # a BatchSample pickles as the plain dict it holds (no batch with it)
     back = pickle.loads(pickle.dumps(samples[2]))
     assert type(back) is dict and torch.equal(back["tracks"], ref[2]["tracks"])
+
+
+def test_a_used_dataset_pickles_and_spawned_workers_give_the_same_batches(loader_dir):
+    """After samples were read in this process (its chunk readers hold local functions),
+    the dataset still pickles, as spawn and forkserver workers (Python 3.14's default on
+    Linux) need, and gives the same samples there."""
+    import pickle
+
+    ds = _ds(loader_dir, augment=AugmentConfig())
+    keys = [(i % len(ds), 0, i) for i in range(6)]
+    ref = [ds[k] for k in keys]
+    back = pickle.loads(pickle.dumps(ds))
+    for k, r in zip(keys, ref, strict=True):
+        for name, v in back[k].items():
+            assert torch.equal(v, r[name]), (k, name)
+    got = list(DataLoader(ds, batch_size=3, sampler=keys, num_workers=1,
+                          multiprocessing_context="spawn"))
+    _same_batches(got, [default_collate(ref[:3]), default_collate(ref[3:])])
