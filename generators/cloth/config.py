@@ -153,6 +153,10 @@ class ClothConfig(GeneratorConfig):
     wrinkle_crumpled_m: NonNegativeRange = (0.03, 0.08)
     #: probability of folding the garment once (unrecorded) before the recording
     prefold_probability: Probability = 0.2
+    #: how long the pre-fold's half turn lasts [s] (a slower fold whips less: at 0.6 s a
+    #: towel's free edge reaches VBD's speed cap, docs/generators.md); left out of the
+    #: episode's meta while it has its default
+    prefold_s: Positive = field(default=0.6, metadata=OMIT_DEFAULT)
     #: settling time before the recording (and again after a pre-fold) [s]
     settle_s: NonNegative = 0.6
     #: quality gates: deepest particle under the table [m]; 99th-percentile edge strain;

@@ -21,8 +21,8 @@ if TYPE_CHECKING:
     from generators.cloth.garments import Garment
     from generators.cloth.recording import ClothRecording
 
-__all__ = ["GRIP_ZONE_RADII", "check_gates", "edge_strain", "gate_figures", "grip_zone_edges",
-           "mesh_edges", "self_intersections"]
+__all__ = ["GRIP_ZONE_RADII", "check_gates", "edge_crossings", "edge_strain", "gate_figures",
+           "grip_zone_edges", "mesh_edges", "self_intersections"]
 
 #: the grip zone: edges with an end within this many grasp radii (at least this many rest
 #: edge lengths) of a grasped vertex on the rest pattern; while the gripper holds, the
@@ -109,11 +109,9 @@ def grip_zone_edges(rest: np.ndarray, edges: np.ndarray, grasp_vertices: np.ndar
     return near[edges[:, 0]] | near[edges[:, 1]]
 
 
-def self_intersections(points: np.ndarray, faces: np.ndarray,
-                       edges: np.ndarray | None = None) -> int:
-    """Number of (edge, triangle) pairs that cross, edges and triangles sharing no
-    vertex. 0 for an intersection-free mesh; a cloth passing through itself
-    scores at least a few (each crossing curve is cut by several edges)."""
+def edge_crossings(points: np.ndarray, faces: np.ndarray,
+                   edges: np.ndarray | None = None) -> np.ndarray:
+    """Per edge (E,), the number of triangles sharing no vertex with it that it crosses."""
     edges = mesh_edges(faces) if edges is None else edges
     pts = wp.array(np.asarray(points, dtype=np.float32), dtype=wp.vec3, device="cpu")
     idx = wp.array(np.asarray(faces, dtype=np.int32).ravel(), dtype=wp.int32, device="cpu")
@@ -123,7 +121,15 @@ def self_intersections(points: np.ndarray, faces: np.ndarray,
               inputs=[mesh.id, pts, idx, wp.array(edges.astype(np.int32), dtype=wp.int32,
                                                   device="cpu")],
               outputs=[out], device="cpu")
-    return int(out.numpy().sum())
+    return out.numpy()
+
+
+def self_intersections(points: np.ndarray, faces: np.ndarray,
+                       edges: np.ndarray | None = None) -> int:
+    """Number of (edge, triangle) pairs that cross, edges and triangles sharing no
+    vertex. 0 for an intersection-free mesh; a cloth passing through itself
+    scores at least a few (each crossing curve is cut by several edges)."""
+    return int(edge_crossings(points, faces, edges).sum())
 
 
 def check_gates(config: ClothConfig, garment: Garment, rec: ClothRecording, *,

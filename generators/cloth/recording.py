@@ -24,7 +24,7 @@ from generators.cloth.equilibrium import (
     solve_static_path,
     static_world,
 )
-from generators.cloth.sampling import PREFOLD_S, ClothWorld, maybe_prefold, sample_action
+from generators.cloth.sampling import ClothWorld, maybe_prefold, sample_action
 from generators.cloth.sim import ClothSim, CommandTable, WorldSpec, wp
 
 __all__ = ["COMMAND_CHUNK", "BuiltWorlds", "ClothRecording", "PhaseTimes", "Recorded",
@@ -143,7 +143,7 @@ def record_worlds(config: ClothConfig, worlds: list[ClothWorld] | BuiltWorlds,
     # optional pre-fold, unrecorded, then settle again
     pre = [maybe_prefold(config, w, sim.world_positions(w_i)) for w_i, w in enumerate(worlds)]
     if any(p is not None for p in pre):
-        run_phase(sim, pre, int(round(PREFOLD_S / dt)), times=pt)
+        run_phase(sim, pre, int(round(config.prefold_s / dt)), times=pt)
         run_phase(sim, none, int(round(0.5 * config.settle_s / dt)), times=pt)
     t_settle = time.perf_counter()
     first = [sim.world_positions(w_i) for w_i in range(len(worlds))]
@@ -176,7 +176,7 @@ def record_equilibria(config: ClothConfig, sim: ClothSim, worlds: list[ClothWorl
     settled, _ = solve_equilibrium(config, sim, none, 0.0, 0.0)
     pre = [maybe_prefold(config, w, sim.world_positions(w_i)) for w_i, w in enumerate(worlds)]
     if any(p is not None for p in pre):
-        solve_equilibrium(config, sim, pre, 0.0, PREFOLD_S)
+        solve_equilibrium(config, sim, pre, 0.0, config.prefold_s)
         settled, _ = solve_equilibrium(config, sim, none, 0.0, 0.0)
     t_settle = time.perf_counter()
     first = [sim.world_positions(w_i) for w_i in range(n)]
@@ -228,7 +228,7 @@ def record_static(config: ClothConfig, worlds: list[ClothWorld], t_start: float
         settled = solve_static_path(config, sw, None, 0.0, 0.0)
         pre = maybe_prefold(config, w, sw.x)
         if pre is not None:
-            solve_static_path(config, sw, pre, 0.0, PREFOLD_S)
+            solve_static_path(config, sw, pre, 0.0, config.prefold_s)
             settled = solve_static_path(config, sw, None, 0.0, 0.0)
         t_settle += time.perf_counter() - tic
         plan = sample_action(config, w, sw.x)

@@ -21,9 +21,6 @@ from pz_dataset.geometry import axis_angle_to_matrix
 
 __all__ = ["ClothWorld", "maybe_prefold", "sample_action", "sample_plan", "sample_world"]
 
-#: a pre-fold's motion time [s]
-PREFOLD_S = 0.6
-
 
 @dataclass(frozen=True)
 class ClothWorld:
@@ -98,7 +95,7 @@ def maybe_prefold(config: ClothConfig, world: ClothWorld, q: np.ndarray) -> Acti
     """With ``prefold_probability``, an unrecorded fold of the settled garment at
     positions ``q`` (V, 3); else None."""
     if world.rng.random() < config.prefold_probability:
-        return sample_plan(config, world, q, "fold", PREFOLD_S)
+        return sample_plan(config, world, q, "fold", config.prefold_s)
     return None
 
 

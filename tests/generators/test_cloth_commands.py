@@ -268,3 +268,27 @@ def test_vbd_worlds_share_one_place_and_style3d_worlds_are_spread():
     sim, _ = _sim()  # two VBD worlds
     assert not sim.shift.any()
     np.testing.assert_array_equal(sim.world_positions(0), sim.world_positions(1))
+
+
+def test_prefold_s_sets_the_prefold_and_stays_out_of_the_default_meta():
+    """The pre-fold's duration is the config's ``prefold_s``; at its default (0.6 s) the
+    key is left out of an episode's meta (so adding it changed no episode)."""
+    import dataclasses
+
+    import numpy as np
+
+    from generators.cloth import ClothConfig
+    from generators.cloth.sampling import maybe_prefold, sample_world
+    from pz_dataset.config import default_config, load_config, to_dict
+
+    base = default_config(ClothConfig)
+    assert base.prefold_s == 0.6 and "prefold_s" not in to_dict(base)
+    slow = load_config(ClothConfig, overrides=["prefold_s=1.2", "prefold_probability=1.0"])
+    assert to_dict(slow)["prefold_s"] == 1.2
+    world = sample_world(slow, np.random.default_rng(4))
+    plan = maybe_prefold(slow, world, world.initial)
+    assert plan is not None and plan.kind == "fold" and plan.duration_s == 1.2
+    fast = dataclasses.replace(slow, prefold_s=0.6)
+    again = maybe_prefold(fast, sample_world(fast, np.random.default_rng(4)), world.initial)
+    assert again.duration_s == 0.6  # the same draws, another duration
+    assert np.array_equal(again.grasp_vertices, plan.grasp_vertices)
