@@ -3,8 +3,9 @@
 A batch built in a worker must reach the main process through shared memory. PyTorch's
 own path (``Tensor.share_memory_``, what ``default_collate`` does inside a worker)
 allocates fresh shared pages for every batch, and on Linux a fresh page costs its
-zeroing and its fault: 28 to 35 ms of CPU for a 29 MB batch (64 samples of 224x224) on the
-reference machine, about as much as reading and augmenting a fifth of the batch.
+zeroing and its fault: about 32 ms of CPU for a 29 MB batch (64 samples of 224x224) on
+the reference machine, half of what reading and augmenting its samples costs
+(docs/loading.md, the loader table of docs/performance.md).
 
 Here each worker keeps a few buffers of its own (``memfd_create``, mapped once) and
 writes each batch into one that the main process has given back. A buffer starts with a
