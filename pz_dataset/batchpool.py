@@ -162,10 +162,7 @@ class PooledBatch(dict):
 
 def _release(mm: mmap.mmap) -> None:
     """The main process is done with a batch: its buffer goes back to the worker."""
-    try:
-        mm[0] = _FREE
-    except ValueError:  # already closed
-        pass
+    mm[0] = _FREE  # the finalizer holds mm open until then
 
 
 def _rebuild(df: Any, nbytes: int, layout: dict[str, Any]) -> dict[str, Any]:
@@ -183,7 +180,7 @@ def _rebuild(df: Any, nbytes: int, layout: dict[str, Any]) -> dict[str, Any]:
         if entry[0] == "view":
             _, off, dtype, shape = entry
             dt = getattr(torch, dtype)
-            n = int(np.prod(shape, dtype=np.int64)) * torch.empty((), dtype=dt).element_size()
+            n = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
             out[k] = data[off:off + n].view(dt).view(shape)
         else:
             out[k] = entry[1]
